@@ -1,0 +1,337 @@
+//! f-local Byzantine adversaries.
+//!
+//! A compromised node runs the same harness as a regular one (a *shadow* [`NodeState`] fed
+//! with its measurements and inbox, so it always has an honest-looking estimate), but sends
+//! what its [`Strategy`] says, possibly a different message to each out-neighbour. It is
+//! omniscient: it sees the true modal state, every node's estimate of the round and every
+//! node's plan. Deviations are scaled by `s_j = max(|z_j[k]|, 1)` so that an attack stays
+//! meaningful however fast an unstable plant grows. Randomised strategies draw from the
+//! counter-based stream `(seed, adversary, recipient)` at index `k n + j`.
+
+use crate::model::System;
+use crate::node::{Incoming, NodePlan, NodeState, StepError};
+use crate::rng::{link_stream, symmetric, CounterRng, Purpose};
+use nalgebra::DVector;
+use std::collections::VecDeque;
+use std::fmt;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Side {
+    High,
+    Low,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum GarbageKind {
+    /// Every value NaN.
+    Nan,
+    /// Every value infinite (alternating sign by mode).
+    Inf,
+    /// Bytes that do not decode.
+    Bytes,
+    /// NaN, inf and bytes in turn, round by round.
+    Mixed,
+}
+
+/// What a compromised node does.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Strategy {
+    /// Follows the algorithm (a control experiment).
+    Honest,
+    /// Never sends.
+    Silent,
+    /// Honest until round `at`, silent from then on (a crash fault).
+    Crash { at: u64 },
+    /// Sends `value` for every mode.
+    Constant { value: f64 },
+    /// Sends `z_j + offset s_j`.
+    Bias { offset: f64 },
+    /// Sends `z_j + scale s_j u`, `u` uniform in `[-1, 1)`, fresh per recipient, mode and round.
+    Random { scale: f64 },
+    /// Sends `z_j + slope k s_j`: a deviation that grows with the round.
+    Ramp { slope: f64 },
+    /// Sends `z_j + offset s_j` to its even-positioned out-neighbours and `z_j - offset s_j`
+    /// to the others.
+    TwoFaced { offset: f64 },
+    /// Stays inside the honest range so that trimming keeps it: sends each recipient the
+    /// largest (`High`) or smallest (`Low`) current estimate among that recipient's regular
+    /// MEDAG neighbours.
+    Stealthy { side: Side },
+    /// A fresh stamp on a stale value: the true state of round `k - age`, stamped `k`.
+    FreshStale { age: u64 },
+    /// A stamp `ahead` rounds in the future on a wrong value (regular nodes refuse it).
+    FutureStamp { ahead: u64 },
+    /// Stamp 0 on a value that rescales to `z_j + offset s_j` at round `k` (or `f64::MAX`
+    /// when that cannot be expressed): tries to abuse the rescaling.
+    AncientStamp { offset: f64 },
+    /// Non-finite values or undecodable bytes.
+    Garbage { kind: GarbageKind },
+    /// Example 1: a compromised source that runs the honest algorithm on the measurements of
+    /// a plant started at `x0` instead of the real one.
+    ConflictingSource { x0: Vec<f64> },
+}
+
+impl Strategy {
+    /// The strategy's family name, as written in scenario files.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Strategy::Honest => "honest",
+            Strategy::Silent => "silent",
+            Strategy::Crash { .. } => "crash",
+            Strategy::Constant { .. } => "constant",
+            Strategy::Bias { .. } => "bias",
+            Strategy::Random { .. } => "random",
+            Strategy::Ramp { .. } => "ramp",
+            Strategy::TwoFaced { .. } => "two-faced",
+            Strategy::Stealthy { .. } => "stealthy",
+            Strategy::FreshStale { .. } => "fresh-stale",
+            Strategy::FutureStamp { .. } => "future-stamp",
+            Strategy::AncientStamp { .. } => "ancient-stamp",
+            Strategy::Garbage { .. } => "garbage",
+            Strategy::ConflictingSource { .. } => "conflicting-source",
+        }
+    }
+}
+
+impl fmt::Display for Strategy {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Strategy::Crash { at } => write!(f, "crash at round {at}"),
+            Strategy::Constant { value } => write!(f, "constant {value}"),
+            Strategy::Bias { offset } => write!(f, "bias {offset}"),
+            Strategy::Random { scale } => write!(f, "random, scale {scale}"),
+            Strategy::Ramp { slope } => write!(f, "ramp, slope {slope}"),
+            Strategy::TwoFaced { offset } => write!(f, "two-faced ±{offset}"),
+            Strategy::Stealthy { side } => write!(f, "stealthy ({})", if *side == Side::High { "high" } else { "low" }),
+            Strategy::FreshStale { age } => write!(f, "fresh stamp on a value {age} rounds old"),
+            Strategy::FutureStamp { ahead } => write!(f, "stamps {ahead} rounds in the future"),
+            Strategy::AncientStamp { offset } => write!(f, "ancient stamps, offset {offset}"),
+            Strategy::Garbage { kind } => write!(f, "garbage ({kind:?})"),
+            Strategy::ConflictingSource { x0 } => write!(f, "conflicting source, x0 = {x0:?}"),
+            other => f.write_str(other.name()),
+        }
+    }
+}
+
+/// What an adversary sends to one recipient.
+#[derive(Clone, Debug, PartialEq)]
+pub enum Forged {
+    Estimate { stamp: u64, values: Vec<f64> },
+    Undecodable,
+}
+
+/// What an omniscient adversary sees at round `k`, before anyone sends.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    pub round: u64,
+    /// The true modal state `z[k]`.
+    pub z: &'a [f64],
+    /// `zhat_l[k]` of every node, `n` values per node.
+    pub estimates: &'a [f64],
+    pub regular: &'a [bool],
+    pub plans: &'a [NodePlan],
+}
+
+/// A compromised node.
+#[derive(Clone, Debug)]
+pub struct Adversary {
+    id: usize,
+    strategy: Strategy,
+    shadow: NodeState,
+    recipients: Vec<usize>,
+    rngs: Vec<CounterRng>,
+    fake: Option<(DVector<f64>, System)>,
+    history: VecDeque<Vec<f64>>,
+}
+
+impl Adversary {
+    /// `recipients` are the node's out-neighbours; `system` is the real plant.
+    pub fn new(
+        plan: NodePlan,
+        strategy: Strategy,
+        recipients: Vec<usize>,
+        system: &System,
+        seed: u64,
+    ) -> Result<Self, String> {
+        let id = plan.id;
+        let fake = match &strategy {
+            Strategy::ConflictingSource { x0 } => {
+                if x0.len() != system.dim() {
+                    return Err(format!(
+                        "conflicting-source `x0` of node {id} has {} entries, expected {}",
+                        x0.len(),
+                        system.dim()
+                    ));
+                }
+                if x0.iter().any(|v| !v.is_finite()) {
+                    return Err(format!("conflicting-source `x0` of node {id} has a non-finite entry"));
+                }
+                Some((DVector::from_vec(x0.clone()), system.clone()))
+            }
+            _ => None,
+        };
+        let rngs = recipients
+            .iter()
+            .map(|&r| CounterRng::new(seed, Purpose::Adversary, link_stream(id, r)))
+            .collect();
+        Ok(Self {
+            id,
+            strategy,
+            shadow: NodeState::new(plan),
+            recipients,
+            rngs,
+            fake,
+            history: VecDeque::new(),
+        })
+    }
+
+    pub fn id(&self) -> usize {
+        self.id
+    }
+    pub fn strategy(&self) -> &Strategy {
+        &self.strategy
+    }
+    pub fn recipients(&self) -> &[usize] {
+        &self.recipients
+    }
+    /// The shadow's honest-looking estimate.
+    pub fn shadow_estimate(&self) -> &[f64] {
+        self.shadow.estimate()
+    }
+
+    /// The measurement the shadow observer should get this round: the real one, or the
+    /// fake plant's for the conflicting-source attack.
+    pub fn measurement(&self, real: &[f64]) -> Vec<f64> {
+        match &self.fake {
+            Some((x, sys)) => (sys.c(self.id) * x).iter().copied().collect(),
+            None => real.to_vec(),
+        }
+    }
+
+    /// The messages of round `view.round`: `(recipient, message)` for every recipient that
+    /// gets one, ascending.
+    pub fn act(&mut self, view: &View<'_>, out: &mut Vec<(usize, Forged)>) {
+        out.clear();
+        let k = view.round;
+        let z = view.z;
+        let n = z.len();
+        let scale = |j: usize| z[j].abs().max(1.0);
+        if let Strategy::FreshStale { age } = self.strategy {
+            self.history.push_back(z.to_vec());
+            while self.history.len() as u64 > age + 1 {
+                self.history.pop_front();
+            }
+        }
+        for (pos, &to) in self.recipients.iter().enumerate() {
+            let honest = || self.shadow.estimate().to_vec();
+            let shifted = |delta: &dyn Fn(usize) -> f64| (0..n).map(|j| z[j] + delta(j) * scale(j)).collect::<Vec<f64>>();
+            let msg = match &self.strategy {
+                Strategy::Honest | Strategy::ConflictingSource { .. } => Some(Forged::Estimate { stamp: k, values: honest() }),
+                Strategy::Silent => None,
+                Strategy::Crash { at } => (k < *at).then(|| Forged::Estimate { stamp: k, values: honest() }),
+                Strategy::Constant { value } => Some(Forged::Estimate {
+                    stamp: k,
+                    values: vec![*value; n],
+                }),
+                Strategy::Bias { offset } => Some(Forged::Estimate {
+                    stamp: k,
+                    values: shifted(&|_| *offset),
+                }),
+                Strategy::Random { scale: s } => {
+                    let rng = &mut self.rngs[pos];
+                    let draws: Vec<f64> = (0..n).map(|j| symmetric(rng.at(k * n as u64 + j as u64)[0])).collect();
+                    Some(Forged::Estimate {
+                        stamp: k,
+                        values: shifted(&|j| s * draws[j]),
+                    })
+                }
+                Strategy::Ramp { slope } => Some(Forged::Estimate {
+                    stamp: k,
+                    values: shifted(&|_| slope * k as f64),
+                }),
+                Strategy::TwoFaced { offset } => {
+                    let sign = if pos % 2 == 0 { 1.0 } else { -1.0 };
+                    Some(Forged::Estimate {
+                        stamp: k,
+                        values: shifted(&|_| sign * offset),
+                    })
+                }
+                Strategy::Stealthy { side } => {
+                    let mut values = honest();
+                    if let Some(plan) = view.plans.get(to) {
+                        for cm in &plan.consensus {
+                            let honest_vals = cm
+                                .neighbours
+                                .iter()
+                                .filter(|&&l| view.regular.get(l).copied().unwrap_or(false))
+                                .filter_map(|&l| view.estimates.get(l * n + cm.mode).copied());
+                            let pick = match side {
+                                Side::High => honest_vals.fold(f64::NEG_INFINITY, f64::max),
+                                Side::Low => honest_vals.fold(f64::INFINITY, f64::min),
+                            };
+                            if pick.is_finite() {
+                                values[cm.mode] = pick;
+                            }
+                        }
+                    }
+                    Some(Forged::Estimate { stamp: k, values })
+                }
+                Strategy::FreshStale { .. } => Some(Forged::Estimate {
+                    stamp: k,
+                    values: self.history.front().cloned().unwrap_or_else(|| vec![0.0; n]),
+                }),
+                Strategy::FutureStamp { ahead } => Some(Forged::Estimate {
+                    stamp: k.saturating_add((*ahead).max(1)),
+                    values: shifted(&|_| 10.0),
+                }),
+                Strategy::AncientStamp { offset } => {
+                    let lambdas = &self.shadow.plan().lambdas;
+                    let values = (0..n)
+                        .map(|j| {
+                            let target = z[j] + offset * scale(j);
+                            let p = crate::rules::rescale(lambdas[j], k, 1.0);
+                            let v = target / p;
+                            if p != 0.0 && v.is_finite() {
+                                v
+                            } else {
+                                f64::MAX
+                            }
+                        })
+                        .collect();
+                    Some(Forged::Estimate { stamp: 0, values })
+                }
+                Strategy::Garbage { kind } => {
+                    let kind = match kind {
+                        GarbageKind::Mixed => [GarbageKind::Nan, GarbageKind::Inf, GarbageKind::Bytes][(k % 3) as usize],
+                        other => *other,
+                    };
+                    Some(match kind {
+                        GarbageKind::Nan => Forged::Estimate {
+                            stamp: k,
+                            values: vec![f64::NAN; n],
+                        },
+                        GarbageKind::Inf => Forged::Estimate {
+                            stamp: k,
+                            values: (0..n)
+                                .map(|j| if j % 2 == 0 { f64::INFINITY } else { f64::NEG_INFINITY })
+                                .collect(),
+                        },
+                        _ => Forged::Undecodable,
+                    })
+                }
+            };
+            if let Some(m) = msg {
+                out.push((to, m));
+            }
+        }
+    }
+
+    /// Advances the shadow (and the fake plant) by one round.
+    pub fn step(&mut self, k: u64, y: &[f64], inbox: &[Incoming<'_>]) -> Result<(), StepError> {
+        self.shadow.step(k, y, inbox)?;
+        if let Some((x, sys)) = &mut self.fake {
+            *x = sys.a() * &*x;
+        }
+        Ok(())
+    }
+}

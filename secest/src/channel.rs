@@ -1,0 +1,328 @@
+//! Channel models: what each link does with each round's message.
+//!
+//! A decision is a pure function of `(seed, from, to, round)` ([`ChannelModel::decide`]),
+//! so it does not depend on process scheduling. [`LinkChannel`] gives the same decisions
+//! with a fast path for rounds asked in order.
+//!
+//! For the message sent on a link at round `k` the decision says whether it is dropped or
+//! arrives `d` rounds later (`d = 0`: on time). The erasure-delay channel of Section VI-B is
+//! defined from the receiver's side instead: with probability `e` the receiver gets, in
+//! place of this round's message, the message of round `k - tau` (`tau` uniform in
+//! `[1, T]`); that is a `replay`, and this round's message is then counted as dropped.
+
+use crate::rng::{below, link_stream, unit, CounterRng, Purpose};
+use std::fmt;
+
+/// The time-varying graph of Assumption 2.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Schedule {
+    /// Each link is up exactly once in every `T+1` consecutive rounds, at a phase drawn per
+    /// link.
+    Periodic { t: u64 },
+    /// Each link is up with probability `up_probability` in each round, and in any case in
+    /// one round (drawn) of every block of `floor((T+2)/2)` rounds, so that every window of
+    /// `T+1` consecutive rounds holds an up round.
+    Random { t: u64, up_probability: f64 },
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum ChannelModel {
+    Perfect,
+    Schedule(Schedule),
+    /// Bernoulli erasures, i.i.d. over links and rounds.
+    Erasure { p: f64 },
+    /// Every message arrives `tau` rounds late, `tau` uniform in `[0, T]`.
+    Delay { t: u64 },
+    /// Section VI-B, eq. (channel).
+    ErasureDelay { e: f64, t: u64 },
+}
+
+/// The fate of the message sent on a link in a round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Fate {
+    Dropped,
+    /// Arrives this many rounds after it was sent.
+    Arrives(u64),
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Decision {
+    pub current: Fate,
+    /// The receiver also gets (a copy of) the message sent this many rounds ago.
+    pub replay: Option<u64>,
+}
+
+impl Decision {
+    const ON_TIME: Decision = Decision {
+        current: Fate::Arrives(0),
+        replay: None,
+    };
+    const DROPPED: Decision = Decision {
+        current: Fate::Dropped,
+        replay: None,
+    };
+}
+
+impl ChannelModel {
+    pub fn name(&self) -> &'static str {
+        match self {
+            ChannelModel::Perfect => "perfect",
+            ChannelModel::Schedule(Schedule::Periodic { .. }) => "schedule (periodic)",
+            ChannelModel::Schedule(Schedule::Random { .. }) => "schedule (random)",
+            ChannelModel::Erasure { .. } => "erasure",
+            ChannelModel::Delay { .. } => "delay",
+            ChannelModel::ErasureDelay { .. } => "erasure-delay",
+        }
+    }
+
+    /// Checks the parameters; the message names the offending one.
+    pub fn validate(&self) -> Result<(), String> {
+        let prob = |name: &str, v: f64| {
+            if (0.0..=1.0).contains(&v) {
+                Ok(())
+            } else {
+                Err(format!("`{name}` must be a probability in [0, 1], got {v}"))
+            }
+        };
+        match *self {
+            ChannelModel::Perfect => Ok(()),
+            ChannelModel::Schedule(Schedule::Periodic { .. }) => Ok(()),
+            ChannelModel::Schedule(Schedule::Random { up_probability, .. }) => prob("up_probability", up_probability),
+            ChannelModel::Erasure { p } => prob("p", p),
+            ChannelModel::Delay { .. } => Ok(()),
+            ChannelModel::ErasureDelay { e, t } => {
+                prob("e", e)?;
+                if t == 0 {
+                    Err("`T` must be at least 1 for the erasure-delay channel".into())
+                } else {
+                    Ok(())
+                }
+            }
+        }
+    }
+
+    /// The longest a message can be in flight or be replayed after it was sent: the
+    /// history a driver must keep.
+    pub fn max_delay(&self) -> u64 {
+        match *self {
+            ChannelModel::Delay { t } | ChannelModel::ErasureDelay { t, .. } => t,
+            _ => 0,
+        }
+    }
+
+    /// Whether the model keeps every link up at least once in every window of `T+1`
+    /// rounds (Assumption 2), and with which `T`; `None` when it makes no such promise.
+    pub fn window_guarantee(&self) -> Option<u64> {
+        match *self {
+            ChannelModel::Perfect => Some(0),
+            ChannelModel::Schedule(Schedule::Periodic { t }) | ChannelModel::Schedule(Schedule::Random { t, .. }) => Some(t),
+            ChannelModel::Delay { t } => Some(t),
+            ChannelModel::ErasureDelay { t, .. } => Some(t),
+            ChannelModel::Erasure { p } if p == 0.0 => Some(0),
+            ChannelModel::Erasure { .. } => None,
+        }
+    }
+
+    /// The decision for the message sent on `from -> to` at `round`.
+    pub fn decide(&self, seed: u64, from: usize, to: usize, round: u64) -> Decision {
+        LinkChannel::new(*self, seed, from, to).decide(round)
+    }
+}
+
+impl fmt::Display for ChannelModel {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match *self {
+            ChannelModel::Perfect => write!(f, "perfect"),
+            ChannelModel::Schedule(Schedule::Periodic { t }) => write!(f, "schedule periodic, T = {t}"),
+            ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
+                write!(f, "schedule random, T = {t}, up probability {up_probability}")
+            }
+            ChannelModel::Erasure { p } => write!(f, "erasure, p = {p}"),
+            ChannelModel::Delay { t } => write!(f, "delay, T = {t}"),
+            ChannelModel::ErasureDelay { e, t } => write!(f, "erasure-delay, e = {e}, T = {t}"),
+        }
+    }
+}
+
+/// One link's decisions, with cached random streams.
+#[derive(Clone, Debug)]
+pub struct LinkChannel {
+    model: ChannelModel,
+    rounds: CounterRng,
+    blocks: CounterRng,
+    phase: u64,
+}
+
+impl LinkChannel {
+    pub fn new(model: ChannelModel, seed: u64, from: usize, to: usize) -> Self {
+        let stream = link_stream(from, to);
+        let mut blocks = CounterRng::new(seed, Purpose::Schedule, stream);
+        let phase = match model {
+            ChannelModel::Schedule(Schedule::Periodic { t }) => below(blocks.at(u64::MAX)[0], t + 1),
+            _ => 0,
+        };
+        Self {
+            model,
+            rounds: CounterRng::new(seed, Purpose::Channel, stream),
+            blocks,
+            phase,
+        }
+    }
+
+    pub fn decide(&mut self, round: u64) -> Decision {
+        match self.model {
+            ChannelModel::Perfect => Decision::ON_TIME,
+            ChannelModel::Schedule(Schedule::Periodic { t }) => {
+                if (round + self.phase) % (t + 1) == 0 {
+                    Decision::ON_TIME
+                } else {
+                    Decision::DROPPED
+                }
+            }
+            ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
+                let block = (t + 2) / 2;
+                let slot = below(self.blocks.at(round / block)[0], block);
+                let up = round % block == slot || unit(self.rounds.at(round)[0]) < up_probability;
+                if up {
+                    Decision::ON_TIME
+                } else {
+                    Decision::DROPPED
+                }
+            }
+            ChannelModel::Erasure { p } => {
+                if unit(self.rounds.at(round)[0]) < p {
+                    Decision::DROPPED
+                } else {
+                    Decision::ON_TIME
+                }
+            }
+            ChannelModel::Delay { t } => Decision {
+                current: Fate::Arrives(below(self.rounds.at(round)[0], t + 1)),
+                replay: None,
+            },
+            ChannelModel::ErasureDelay { e, t } => {
+                let [w0, w1] = self.rounds.at(round);
+                if unit(w0) < e {
+                    Decision {
+                        current: Fate::Dropped,
+                        replay: Some(1 + below(w1, t)),
+                    }
+                } else {
+                    Decision::ON_TIME
+                }
+            }
+        }
+    }
+}
+
+/// What one link did over a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct LinkCounts {
+    /// Messages the sender put on the link.
+    pub sent: u64,
+    /// Messages received in the round they were sent.
+    pub on_time: u64,
+    /// Receptions of a message older than the current round (late or replayed).
+    pub delayed: u64,
+    /// Messages the channel erased.
+    pub dropped: u64,
+    /// Messages still in flight when the run ended.
+    pub in_flight: u64,
+}
+
+impl LinkCounts {
+    /// All receptions.
+    pub fn delivered(&self) -> u64 {
+        self.on_time + self.delayed
+    }
+    pub fn add(&mut self, o: &LinkCounts) {
+        self.sent += o.sent;
+        self.on_time += o.on_time;
+        self.delayed += o.delayed;
+        self.dropped += o.dropped;
+        self.in_flight += o.in_flight;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn decisions_are_pure_functions_of_seed_link_round() {
+        for model in [
+            ChannelModel::Erasure { p: 0.4 },
+            ChannelModel::Delay { t: 3 },
+            ChannelModel::ErasureDelay { e: 0.5, t: 4 },
+            ChannelModel::Schedule(Schedule::Random { t: 5, up_probability: 0.2 }),
+            ChannelModel::Schedule(Schedule::Periodic { t: 3 }),
+        ] {
+            let mut link = LinkChannel::new(model, 11, 2, 5);
+            let seq: Vec<Decision> = (0..200).map(|k| link.decide(k)).collect();
+            for k in [0u64, 7, 64, 133, 199] {
+                assert_eq!(model.decide(11, 2, 5, k), seq[k as usize], "{model} round {k}");
+            }
+            let other: Vec<Decision> = (0..200).map(|k| model.decide(12, 2, 5, k)).collect();
+            if !matches!(model, ChannelModel::Schedule(Schedule::Periodic { .. })) {
+                assert_ne!(seq, other, "{model}: another seed, other decisions");
+            }
+        }
+    }
+
+    fn up(d: Decision) -> bool {
+        d.current == Fate::Arrives(0)
+    }
+
+    #[test]
+    fn schedules_keep_assumption_2() {
+        for t in 0..8u64 {
+            for model in [
+                ChannelModel::Schedule(Schedule::Periodic { t }),
+                ChannelModel::Schedule(Schedule::Random { t, up_probability: 0.0 }),
+                ChannelModel::Schedule(Schedule::Random { t, up_probability: 0.3 }),
+            ] {
+                for link in 0..20 {
+                    let mut ch = LinkChannel::new(model, 3, link, link + 1);
+                    let ups: Vec<bool> = (0..300).map(|k| up(ch.decide(k))).collect();
+                    for k in t as usize..300 {
+                        assert!(ups[k - t as usize..=k].iter().any(|&u| u), "{model} link {link} window ending {k}");
+                    }
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn periodic_is_up_exactly_once_per_period() {
+        let mut ch = LinkChannel::new(ChannelModel::Schedule(Schedule::Periodic { t: 4 }), 1, 0, 1);
+        let ups: Vec<bool> = (0..50).map(|k| up(ch.decide(k))).collect();
+        for w in ups.chunks(5) {
+            assert_eq!(w.iter().filter(|&&u| u).count(), 1);
+        }
+    }
+
+    #[test]
+    fn erasure_rate_and_delay_bounds() {
+        let mut ch = LinkChannel::new(ChannelModel::Erasure { p: 0.3 }, 5, 0, 1);
+        let drops = (0..20_000).filter(|&k| !up(ch.decide(k))).count() as f64 / 20_000.0;
+        assert!((drops - 0.3).abs() < 0.02, "{drops}");
+        let mut d = LinkChannel::new(ChannelModel::Delay { t: 3 }, 5, 0, 1);
+        let mut seen = [false; 4];
+        for k in 0..1000 {
+            match d.decide(k).current {
+                Fate::Arrives(x) => seen[x as usize] = true,
+                Fate::Dropped => panic!("delay channel never drops"),
+            }
+        }
+        assert!(seen.iter().all(|&s| s));
+        let mut ed = LinkChannel::new(ChannelModel::ErasureDelay { e: 0.5, t: 2 }, 5, 0, 1);
+        for k in 0..1000 {
+            let dec = ed.decide(k);
+            match dec.current {
+                Fate::Dropped => assert!(matches!(dec.replay, Some(1..=2))),
+                Fate::Arrives(0) => assert_eq!(dec.replay, None),
+                other => panic!("unexpected {other:?}"),
+            }
+        }
+    }
+}

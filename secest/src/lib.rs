@@ -1,0 +1,33 @@
+//! Secure distributed state estimation of an LTI system over time-varying networks and
+//! analog erasure channels (Mitra and Sundaram): the mathematics and a deterministic
+//! in-process simulator.
+//!
+//! **This crate does no IO, reads no clock and spawns nothing.** The processes (`plant`,
+//! `node`, `orchestrator`) are drivers around it.
+//!
+//! Where to start reading:
+//! - [`model`]: the plant, Assumption 1, the modal decomposition, detectability, sources;
+//! - [`design`]: MEDAGs, strong robustness with a witness, f-locality;
+//! - [`observer`]: the local Luenberger observers of Lemma 1;
+//! - [`node`]: one node's step function ([`node::NodeState::step`]), shared by all drivers,
+//!   with the update [`rules`];
+//! - [`channel`]: the channel models, pure functions of `(seed, link, round)` ([`rng`]);
+//! - [`adversary`]: the Byzantine strategies;
+//! - [`theory`]: `pbar`, the MSS criterion, the Theorem 1 bound;
+//! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
+//! - [`trace`]: errors and the trace digest.
+
+pub mod adversary;
+pub mod channel;
+pub mod design;
+pub mod graph;
+pub mod model;
+pub mod node;
+pub mod observer;
+pub mod rng;
+pub mod rules;
+pub mod sim;
+pub mod theory;
+pub mod trace;
+
+pub use nalgebra;

@@ -1,0 +1,369 @@
+//! The plant and its sensors: validation, the modal decomposition and detectability.
+//!
+//! `x[k+1] = A x[k]`, `y_i[k] = C_i x[k]`. Under Assumption 1 (real, distinct eigenvalues)
+//! `z = V x` diagonalises the plant: `V A V^-1 = diag(lambda_1..lambda_n)`. The
+//! decomposition is deterministic, so every process that reads the same scenario computes
+//! the same bits:
+//! - eigenvalues are ordered by decreasing `|lambda|`, ties by decreasing `lambda`;
+//! - `V^-1 = U` has unit-norm eigenvectors as columns, each signed so that its entry of
+//!   largest magnitude (the first one, on a tie) is positive.
+
+use nalgebra::{DMatrix, DVector, Schur};
+use thiserror::Error;
+
+/// Relative tolerance under which two eigenvalues count as repeated, or an imaginary part
+/// as zero (times `max(1, ||A||_F)`).
+pub const EIGEN_TOL: f64 = 1e-8;
+/// Relative tolerance under which a column of `C_i V^-1` counts as zero (times
+/// `||C_i||_F ||V^-1||_F`).
+pub const DETECT_TOL: f64 = 1e-9;
+/// Largest condition number of the eigenvector matrix that is accepted.
+pub const MAX_EIGVEC_COND: f64 = 1e12;
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum ModelError {
+    #[error("`A` is empty: the state needs at least one dimension")]
+    Empty,
+    #[error("`A` is {rows}x{cols}: it must be square")]
+    NotSquare { rows: usize, cols: usize },
+    #[error("`{field}` has a non-finite entry at row {row}, column {col}")]
+    NonFinite {
+        field: String,
+        row: usize,
+        col: usize,
+    },
+    #[error("`C` of node {node} has {cols} columns, expected {expected} (the state dimension)")]
+    CDimension {
+        node: usize,
+        cols: usize,
+        expected: usize,
+    },
+    #[error("`x0` has {len} entries, expected {expected} (the state dimension)")]
+    X0Dimension { len: usize, expected: usize },
+    #[error("`A` has the complex eigenvalues {re} ± {im}i: Assumption 1 needs real, distinct eigenvalues")]
+    ComplexEigenvalue { re: f64, im: f64 },
+    #[error("`A` has the repeated eigenvalue {a} (and {b}): Assumption 1 needs real, distinct eigenvalues")]
+    RepeatedEigenvalue { a: f64, b: f64 },
+    #[error("the eigen-decomposition of `A` did not converge")]
+    NoConvergence,
+    #[error("the eigenvectors of `A` are nearly dependent (condition number {cond:.3e}): the modal coordinates would be meaningless")]
+    IllConditioned { cond: f64 },
+}
+
+/// A validated plant with its sensors.
+#[derive(Clone, Debug)]
+pub struct System {
+    a: DMatrix<f64>,
+    c: Vec<DMatrix<f64>>,
+    x0: DVector<f64>,
+    modal: Modal,
+}
+
+/// The modal decomposition of `A`.
+#[derive(Clone, Debug)]
+pub struct Modal {
+    /// `lambda_j`, ordered as the module doc says.
+    pub lambdas: Vec<f64>,
+    /// `V`: `z = V x`.
+    pub v: DMatrix<f64>,
+    /// `V^-1`, the eigenvectors as columns: `x = V^-1 z`.
+    pub v_inv: DMatrix<f64>,
+}
+
+fn check_finite(m: &DMatrix<f64>, field: &str) -> Result<(), ModelError> {
+    for r in 0..m.nrows() {
+        for c in 0..m.ncols() {
+            if !m[(r, c)].is_finite() {
+                return Err(ModelError::NonFinite {
+                    field: field.to_string(),
+                    row: r,
+                    col: c,
+                });
+            }
+        }
+    }
+    Ok(())
+}
+
+impl System {
+    /// Validates `A`, one `C_i` per node (`r_i x n`, `r_i` may be 0) and `x0`.
+    pub fn new(a: DMatrix<f64>, c: Vec<DMatrix<f64>>, x0: DVector<f64>) -> Result<Self, ModelError> {
+        if a.nrows() == 0 && a.ncols() == 0 {
+            return Err(ModelError::Empty);
+        }
+        if a.nrows() != a.ncols() {
+            return Err(ModelError::NotSquare {
+                rows: a.nrows(),
+                cols: a.ncols(),
+            });
+        }
+        let n = a.nrows();
+        check_finite(&a, "A")?;
+        for (i, ci) in c.iter().enumerate() {
+            if ci.nrows() > 0 && ci.ncols() != n {
+                return Err(ModelError::CDimension {
+                    node: i,
+                    cols: ci.ncols(),
+                    expected: n,
+                });
+            }
+            check_finite(ci, &format!("C[{i}]"))?;
+        }
+        if x0.len() != n {
+            return Err(ModelError::X0Dimension {
+                len: x0.len(),
+                expected: n,
+            });
+        }
+        for (r, v) in x0.iter().enumerate() {
+            if !v.is_finite() {
+                return Err(ModelError::NonFinite {
+                    field: "x0".into(),
+                    row: r,
+                    col: 0,
+                });
+            }
+        }
+        // Normalise zero-row sensors to r_i x n.
+        let c = c
+            .into_iter()
+            .map(|ci| if ci.nrows() == 0 { DMatrix::zeros(0, n) } else { ci })
+            .collect();
+        let modal = modal_decomposition(&a)?;
+        Ok(Self { a, c, x0, modal })
+    }
+
+    pub fn dim(&self) -> usize {
+        self.a.nrows()
+    }
+    pub fn nodes(&self) -> usize {
+        self.c.len()
+    }
+    pub fn a(&self) -> &DMatrix<f64> {
+        &self.a
+    }
+    pub fn c(&self, node: usize) -> &DMatrix<f64> {
+        &self.c[node]
+    }
+    pub fn x0(&self) -> &DVector<f64> {
+        &self.x0
+    }
+    pub fn modal(&self) -> &Modal {
+        &self.modal
+    }
+    pub fn lambdas(&self) -> &[f64] {
+        &self.modal.lambdas
+    }
+
+    /// Spectral radius `rho` of `A`.
+    pub fn spectral_radius(&self) -> f64 {
+        self.modal
+            .lambdas
+            .iter()
+            .fold(0.0_f64, |m, l| m.max(l.abs()))
+    }
+
+    /// `Cbar_i = C_i V^-1`.
+    pub fn cbar(&self, node: usize) -> DMatrix<f64> {
+        &self.c[node] * &self.modal.v_inv
+    }
+
+    /// Replaces the sensors (used to give every node a row count, or to rebuild with
+    /// another node count); revalidates.
+    pub fn with_sensors(&self, c: Vec<DMatrix<f64>>) -> Result<Self, ModelError> {
+        Self::new(self.a.clone(), c, self.x0.clone())
+    }
+
+    /// Detectability, sources and `Omega_U`.
+    pub fn analyse(&self) -> Analysis {
+        let n = self.dim();
+        let nodes = self.nodes();
+        let vinv_norm = self.modal.v_inv.norm();
+        let mut detects = vec![vec![false; n]; nodes];
+        for (i, row) in detects.iter_mut().enumerate() {
+            let cbar = self.cbar(i);
+            let tol = DETECT_TOL * self.c[i].norm() * vinv_norm;
+            for (j, d) in row.iter_mut().enumerate() {
+                let stable = self.modal.lambdas[j].abs() < 1.0;
+                let seen = cbar.nrows() > 0 && cbar.column(j).norm() > tol;
+                *d = stable || seen;
+            }
+        }
+        let mut sources = vec![Vec::new(); n];
+        for (j, s) in sources.iter_mut().enumerate() {
+            if self.modal.lambdas[j].abs() >= 1.0 {
+                *s = (0..nodes).filter(|&i| detects[i][j]).collect();
+            }
+        }
+        let omega_u = (0..n)
+            .filter(|&j| self.modal.lambdas[j].abs() >= 1.0 && sources[j].len() < nodes)
+            .collect();
+        Analysis {
+            detects,
+            sources,
+            omega_u,
+        }
+    }
+}
+
+/// What each node can see.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Analysis {
+    /// `detects[i][j]`: node `i` detects mode `j` (`j` in `O_i`).
+    pub detects: Vec<Vec<bool>>,
+    /// `S_j` for each unstable or marginal mode (empty for stable ones).
+    pub sources: Vec<Vec<usize>>,
+    /// `Omega_U`: modes with `|lambda| >= 1` that some node does not detect.
+    pub omega_u: Vec<usize>,
+}
+
+impl Analysis {
+    /// `O_i`.
+    pub fn detected(&self, node: usize) -> Vec<usize> {
+        (0..self.detects[node].len())
+            .filter(|&j| self.detects[node][j])
+            .collect()
+    }
+    /// `UO_i`.
+    pub fn undetected(&self, node: usize) -> Vec<usize> {
+        (0..self.detects[node].len())
+            .filter(|&j| !self.detects[node][j])
+            .collect()
+    }
+}
+
+/// The deterministic eigen-decomposition of a real matrix with real, distinct eigenvalues.
+pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
+    let n = a.nrows();
+    let scale = a.norm().max(1.0);
+    let schur = Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
+    let eig = schur.complex_eigenvalues();
+    let mut lambdas = Vec::with_capacity(n);
+    for e in eig.iter() {
+        if e.im.abs() > EIGEN_TOL * scale || !e.re.is_finite() {
+            return Err(ModelError::ComplexEigenvalue {
+                re: e.re,
+                im: e.im.abs(),
+            });
+        }
+        lambdas.push(e.re);
+    }
+    let mut by_value = lambdas.clone();
+    by_value.sort_by(|x, y| x.total_cmp(y));
+    for w in by_value.windows(2) {
+        if (w[1] - w[0]).abs() <= EIGEN_TOL * scale {
+            return Err(ModelError::RepeatedEigenvalue { a: w[0], b: w[1] });
+        }
+    }
+    lambdas.sort_by(|x, y| y.abs().total_cmp(&x.abs()).then(y.total_cmp(x)));
+
+    let mut u = DMatrix::zeros(n, n);
+    for (j, &l) in lambdas.iter().enumerate() {
+        let shifted = a - DMatrix::identity(n, n) * l;
+        let svd = shifted.svd(false, true);
+        let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
+        let mut best = 0;
+        for s in 1..n {
+            if svd.singular_values[s] < svd.singular_values[best] {
+                best = s;
+            }
+        }
+        let mut vec: DVector<f64> = vt.row(best).transpose();
+        let norm = vec.norm();
+        if norm == 0.0 || !norm.is_finite() {
+            return Err(ModelError::NoConvergence);
+        }
+        vec /= norm;
+        let mut arg = 0;
+        for r in 1..n {
+            if vec[r].abs() > vec[arg].abs() {
+                arg = r;
+            }
+        }
+        if vec[arg] < 0.0 {
+            vec = -vec;
+        }
+        u.set_column(j, &vec);
+    }
+    let sv = u.clone().svd(false, false).singular_values;
+    let (mut smax, mut smin) = (0.0_f64, f64::INFINITY);
+    for s in sv.iter() {
+        smax = smax.max(*s);
+        smin = smin.min(*s);
+    }
+    let cond = if smin > 0.0 { smax / smin } else { f64::INFINITY };
+    if !(cond <= MAX_EIGVEC_COND) {
+        return Err(ModelError::IllConditioned { cond });
+    }
+    let v = u.clone().try_inverse().ok_or(ModelError::IllConditioned { cond })?;
+    Ok(Modal {
+        lambdas,
+        v,
+        v_inv: u,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn sys(a: DMatrix<f64>, c: Vec<DMatrix<f64>>) -> Result<System, ModelError> {
+        let n = a.nrows();
+        System::new(a, c, DVector::from_element(n, 1.0))
+    }
+
+    #[test]
+    fn diagonalises_a_general_matrix() {
+        let a = DMatrix::from_row_slice(3, 3, &[1.5, 0.2, 0.0, 0.1, 0.7, 0.3, 0.0, 0.4, -1.1]);
+        let s = sys(a.clone(), vec![]).unwrap();
+        let m = s.modal();
+        let d = &m.v * &a * &m.v_inv;
+        for r in 0..3 {
+            for c in 0..3 {
+                let want = if r == c { m.lambdas[r] } else { 0.0 };
+                assert!((d[(r, c)] - want).abs() < 1e-10, "{d}");
+            }
+        }
+        for w in m.lambdas.windows(2) {
+            assert!(w[0].abs() >= w[1].abs());
+        }
+    }
+
+    #[test]
+    fn rejects_what_assumption_1_excludes() {
+        let rot = DMatrix::from_row_slice(2, 2, &[0.0, -1.0, 1.0, 0.0]);
+        assert!(matches!(sys(rot, vec![]), Err(ModelError::ComplexEigenvalue { .. })));
+        let jordan = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 2.0]);
+        assert!(matches!(sys(jordan, vec![]), Err(ModelError::RepeatedEigenvalue { .. })));
+        let rect = DMatrix::zeros(2, 3);
+        assert!(matches!(sys(rect, vec![]), Err(ModelError::NotSquare { .. })));
+        let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
+        assert!(matches!(sys(nan, vec![]), Err(ModelError::NonFinite { .. })));
+        let a = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.5]);
+        let bad_c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0])];
+        assert!(matches!(sys(a.clone(), bad_c), Err(ModelError::CDimension { node: 0, .. })));
+        let bad_x0 = System::new(a, vec![], DVector::from_element(3, 0.0));
+        assert!(matches!(bad_x0, Err(ModelError::X0Dimension { .. })));
+    }
+
+    #[test]
+    fn detectability_sources_and_omega_u() {
+        let a = DMatrix::from_row_slice(3, 3, &[2.0, 0.0, 0.0, 0.0, -1.5, 0.0, 0.0, 0.0, 0.5]);
+        let c = vec![
+            DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]),
+            DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 0.0]),
+            DMatrix::zeros(0, 3),
+            DMatrix::from_row_slice(1, 3, &[0.0, 0.0, 1.0]),
+        ];
+        let s = sys(a, c).unwrap();
+        assert_eq!(s.lambdas(), &[2.0, -1.5, 0.5]);
+        let an = s.analyse();
+        assert_eq!(an.sources[0], vec![0, 1]);
+        assert_eq!(an.sources[1], vec![1]);
+        assert!(an.sources[2].is_empty());
+        assert_eq!(an.omega_u, vec![0, 1]);
+        assert_eq!(an.detected(2), vec![2]);
+        assert_eq!(an.undetected(2), vec![0, 1]);
+        assert_eq!(an.undetected(1), Vec::<usize>::new());
+    }
+}

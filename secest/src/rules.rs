@@ -1,0 +1,153 @@
+//! The update rules and the pure aggregations they use.
+//!
+//! All of them see only finite values: the node turns anything else into "no value" first.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// How a node updates a mode it cannot detect.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+pub enum Rule {
+    /// SW-LFSE (Section IV): latest value per MEDAG neighbour, rescaled by
+    /// `lambda^(k - stamp)`, 0 before anything arrived; drop the `f` largest and `f`
+    /// smallest; `lambda` times the uniform average of the rest.
+    SwLfse,
+    /// Section VI-A: with at least `2f+1` values stamped this round, trim and average them;
+    /// otherwise run open loop, `zhat[k+1] = lambda zhat[k]`.
+    ErasureLfse,
+    /// The Remark in Section IV: the median of the SW-LFSE values (needs `2f+1` of them).
+    Median,
+    /// The memoryless LFSE of the CDC paper: this round's values, 0 for missing ones,
+    /// trimmed. A baseline.
+    Lfse,
+    /// Plain average of the SW-LFSE values, no trimming. A baseline.
+    Mean,
+}
+
+impl Rule {
+    pub const ALL: [Rule; 5] = [Rule::SwLfse, Rule::ErasureLfse, Rule::Median, Rule::Lfse, Rule::Mean];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            Rule::SwLfse => "sw-lfse",
+            Rule::ErasureLfse => "erasure-lfse",
+            Rule::Median => "median",
+            Rule::Lfse => "lfse",
+            Rule::Mean => "mean",
+        }
+    }
+
+    /// The robustness multiplier `m` of the MEDAG threshold `m f + 1` when none is given:
+    /// 3 for the erasure algorithm (Theorem 2 needs `m >= 3`), 2 otherwise.
+    pub fn default_m(self) -> usize {
+        match self {
+            Rule::ErasureLfse => 3,
+            _ => 2,
+        }
+    }
+}
+
+impl fmt::Display for Rule {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for Rule {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, Self::Err> {
+        Rule::ALL
+            .into_iter()
+            .find(|r| r.name() == s)
+            .ok_or_else(|| {
+                format!(
+                    "unknown rule `{s}`, expected one of: {}",
+                    Rule::ALL.map(Rule::name).join(", ")
+                )
+            })
+    }
+}
+
+/// `lambda^tau * value`, or 0 when that is not finite (an ancient stamp whose rescaling
+/// overflows counts as no value).
+pub fn rescale(lambda: f64, tau: u64, value: f64) -> f64 {
+    let p = match i32::try_from(tau) {
+        Ok(t) => lambda.powi(t),
+        Err(_) => lambda.powf(tau as f64),
+    };
+    let r = p * value;
+    if r.is_finite() {
+        r
+    } else {
+        0.0
+    }
+}
+
+/// Sorts `values` and averages all but the `f` largest and `f` smallest; `None` with fewer
+/// than `2f+1` values.
+pub fn trimmed_mean(values: &mut [f64], f: usize) -> Option<f64> {
+    let n = values.len();
+    if n < 2 * f + 1 {
+        return None;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    let kept = &values[f..n - f];
+    Some(kept.iter().sum::<f64>() / kept.len() as f64)
+}
+
+/// The median of at least `2f+1` values (the mean of the two middle ones for an even count).
+pub fn median(values: &mut [f64], f: usize) -> Option<f64> {
+    let n = values.len();
+    if n < 2 * f + 1 || n == 0 {
+        return None;
+    }
+    values.sort_unstable_by(f64::total_cmp);
+    Some(if n % 2 == 1 {
+        values[n / 2]
+    } else {
+        0.5 * (values[n / 2 - 1] + values[n / 2])
+    })
+}
+
+/// The plain average; `None` for no values.
+pub fn mean(values: &[f64]) -> Option<f64> {
+    if values.is_empty() {
+        return None;
+    }
+    Some(values.iter().sum::<f64>() / values.len() as f64)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn trimming() {
+        assert_eq!(trimmed_mean(&mut [5.0, -100.0, 1.0, 2.0, 100.0], 1), Some((5.0 + 1.0 + 2.0) / 3.0));
+        assert_eq!(trimmed_mean(&mut [1.0, 2.0], 1), None);
+        assert_eq!(trimmed_mean(&mut [3.0], 0), Some(3.0));
+        assert_eq!(median(&mut [9.0, 1.0, 5.0], 1), Some(5.0));
+        assert_eq!(median(&mut [4.0, 1.0, 3.0, 2.0], 1), Some(2.5));
+        assert_eq!(median(&mut [4.0, 1.0], 1), None);
+        assert_eq!(mean(&[1.0, 3.0]), Some(2.0));
+        assert_eq!(mean(&[]), None);
+    }
+
+    #[test]
+    fn rescaling_never_overflows() {
+        assert_eq!(rescale(2.0, 3, 1.5), 12.0);
+        assert_eq!(rescale(-1.0, 3, 1.0), -1.0);
+        assert_eq!(rescale(2.0, 5000, 1.0), 0.0);
+        assert_eq!(rescale(2.0, u64::MAX, 1e-300), 0.0);
+        assert_eq!(rescale(-1.0, u64::MAX - 1, 2.0), 2.0);
+        assert_eq!(rescale(1.5, 0, 7.0), 7.0);
+    }
+
+    #[test]
+    fn names_round_trip() {
+        for r in Rule::ALL {
+            assert_eq!(r.name().parse::<Rule>().unwrap(), r);
+        }
+        assert!("nope".parse::<Rule>().unwrap_err().contains("sw-lfse"));
+    }
+}

@@ -1,0 +1,482 @@
+//! Scenarios, the design phase that every driver shares, and the in-process simulator.
+//!
+//! Rounds (spec "Rounds"): at round `k` the plant hands `y_i[k]` to every node; every node
+//! sends `zhat_i[k]` stamped `k` to its out-neighbours (a compromised node sends what its
+//! strategy says); the channel decides per link what arrives at `k`; every node updates to
+//! `zhat_i[k+1]`; the reported error of round `k` is that of `xhat_i[k] = V^-1 zhat_i[k]`.
+//! Deliveries reach a node ordered by (sender, send round).
+
+use crate::adversary::{Adversary, Forged, Strategy, View};
+use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
+use crate::design::{f_local_violations, FLocalViolation, Medag};
+use crate::graph::Graph;
+use crate::model::{Analysis, System};
+use crate::node::{ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, StepError};
+use crate::observer::{Observer, ObserverError};
+use crate::rules::Rule;
+use nalgebra::DVector;
+use thiserror::Error;
+
+/// A complete experiment, validated by the `scenario` crate.
+#[derive(Clone, Debug)]
+pub struct Scenario {
+    pub name: String,
+    pub system: System,
+    pub graph: Graph,
+    /// The adversary bound `f` the algorithm is designed for.
+    pub f: usize,
+    pub rule: Rule,
+    /// The robustness multiplier: MEDAGs are built for the threshold `m f + 1`.
+    pub m: usize,
+    pub channel: ChannelModel,
+    /// Compromised nodes and their strategies, ascending by node, unique.
+    pub adversaries: Vec<(usize, Strategy)>,
+    pub rounds: u64,
+    pub seed: u64,
+    /// Run even when the adversary set is not f-local (to see the failure).
+    pub allow_non_f_local: bool,
+    /// A run has converged when every regular node's final relative error is below this.
+    pub tolerance: f64,
+}
+
+impl Scenario {
+    /// `m f + 1`.
+    pub fn threshold(&self) -> usize {
+        self.m * self.f + 1
+    }
+    pub fn is_adversary(&self, node: usize) -> bool {
+        self.adversaries.iter().any(|(a, _)| *a == node)
+    }
+    pub fn adversary_ids(&self) -> Vec<usize> {
+        self.adversaries.iter().map(|(a, _)| *a).collect()
+    }
+}
+
+#[derive(Debug, Error, Clone, PartialEq)]
+pub enum DesignError {
+    #[error("the system has sensors for {sensors} nodes but the graph has {graph} nodes")]
+    NodeCount { sensors: usize, graph: usize },
+    #[error("adversary node {node} does not exist (the graph has nodes 0..{n})")]
+    AdversaryOutOfRange { node: usize, n: usize },
+    #[error("node {node} is listed as an adversary twice")]
+    DuplicateAdversary { node: usize },
+    #[error("the adversary set is not {f}-local: {}; set `allow_non_f_local = true` to run it anyway", describe_violations(.violations))]
+    NotFLocal { f: usize, violations: Vec<FLocalViolation> },
+    #[error(transparent)]
+    Observer(#[from] ObserverError),
+    #[error("{0}")]
+    Adversary(String),
+    #[error("rounds: with spectral radius {rho} the state grows like {rho}^k and leaves the f64 range after about {limit} rounds; use at most that many rounds or a slower plant")]
+    Overflow { rho: f64, limit: u64 },
+    #[error("rounds must be at least 1")]
+    NoRounds,
+    #[error("m must be at least 1")]
+    BadM,
+}
+
+fn describe_violations(v: &[FLocalViolation]) -> String {
+    let shown: Vec<String> = v
+        .iter()
+        .take(5)
+        .map(|x| format!("node {} hears {} compromised nodes {:?}", x.node, x.compromised_neighbours.len(), x.compromised_neighbours))
+        .collect();
+    let more = if v.len() > 5 { format!(" and {} more", v.len() - 5) } else { String::new() };
+    format!("{}{more}", shown.join(", "))
+}
+
+/// The output of the design phase: identical in every process that reads the scenario.
+#[derive(Clone, Debug)]
+pub struct Design {
+    pub analysis: Analysis,
+    pub threshold: usize,
+    /// One MEDAG per mode of `Omega_U`, in the order of `analysis.omega_u`.
+    pub medags: Vec<Medag>,
+    pub plans: Vec<NodePlan>,
+    pub regular: Vec<bool>,
+    /// Empty when the adversary set is f-local.
+    pub f_local_violations: Vec<FLocalViolation>,
+}
+
+impl Design {
+    pub fn new(sc: &Scenario) -> Result<Self, DesignError> {
+        let nodes = sc.graph.len();
+        if sc.system.nodes() != nodes {
+            return Err(DesignError::NodeCount {
+                sensors: sc.system.nodes(),
+                graph: nodes,
+            });
+        }
+        if sc.rounds == 0 {
+            return Err(DesignError::NoRounds);
+        }
+        if sc.m == 0 {
+            return Err(DesignError::BadM);
+        }
+        let rho = sc.system.spectral_radius();
+        if rho > 1.0 {
+            let x0 = sc.system.x0().amax().max(1.0);
+            let limit = ((300.0 - x0.log10()) / rho.log10()).floor().max(0.0) as u64;
+            if sc.rounds > limit {
+                return Err(DesignError::Overflow { rho, limit });
+            }
+        }
+        let mut regular = vec![true; nodes];
+        for (a, _) in &sc.adversaries {
+            if *a >= nodes {
+                return Err(DesignError::AdversaryOutOfRange { node: *a, n: nodes });
+            }
+            if !regular[*a] {
+                return Err(DesignError::DuplicateAdversary { node: *a });
+            }
+            regular[*a] = false;
+        }
+        for (a, strategy) in &sc.adversaries {
+            if let Strategy::ConflictingSource { x0 } = strategy {
+                if x0.len() != sc.system.dim() || x0.iter().any(|v| !v.is_finite()) {
+                    return Err(DesignError::Adversary(format!(
+                        "the conflicting-source `x0` of node {a} must have {} finite entries, got {x0:?}",
+                        sc.system.dim()
+                    )));
+                }
+            }
+        }
+        let violations = f_local_violations(&sc.graph, &sc.adversary_ids(), sc.f);
+        if !violations.is_empty() && !sc.allow_non_f_local {
+            return Err(DesignError::NotFLocal {
+                f: sc.f,
+                violations,
+            });
+        }
+        let analysis = sc.system.analyse();
+        let threshold = sc.threshold();
+        let medags: Vec<Medag> = analysis
+            .omega_u
+            .iter()
+            .map(|&j| Medag::build(&sc.graph, j, &analysis.sources[j], threshold))
+            .collect();
+        let lambdas = sc.system.lambdas().to_vec();
+        let mut plans = Vec::with_capacity(nodes);
+        for i in 0..nodes {
+            let modes = analysis.detected(i);
+            let cbar_full = sc.system.cbar(i);
+            let cbar = cbar_full.select_columns(modes.iter());
+            let lo: Vec<f64> = modes.iter().map(|&j| lambdas[j]).collect();
+            let observer = Observer::design(i, modes, lo, cbar)?;
+            let consensus = analysis
+                .undetected(i)
+                .into_iter()
+                .map(|j| {
+                    let medag = medags
+                        .iter()
+                        .find(|m| m.mode == j)
+                        .expect("every undetected mode is in Omega_U");
+                    match medag.level[i] {
+                        Some(q) => ConsensusMode {
+                            mode: j,
+                            neighbours: medag.neighbours[i].clone(),
+                            level: Some(q),
+                        },
+                        None => ConsensusMode {
+                            mode: j,
+                            neighbours: sc.graph.in_neighbours(i).to_vec(),
+                            level: None,
+                        },
+                    }
+                })
+                .collect();
+            plans.push(NodePlan {
+                id: i,
+                lambdas: lambdas.clone(),
+                observer,
+                consensus,
+                rule: sc.rule,
+                f: sc.f,
+            });
+        }
+        Ok(Self {
+            analysis,
+            threshold,
+            medags,
+            plans,
+            regular,
+            f_local_violations: violations,
+        })
+    }
+
+    /// Strongly `threshold`-robust w.r.t. every `S_j`, `j` in `Omega_U`.
+    pub fn is_robust(&self) -> bool {
+        self.medags.iter().all(Medag::is_robust)
+    }
+
+    /// The MEDAG of `mode`, if it is in `Omega_U`.
+    pub fn medag(&self, mode: usize) -> Option<&Medag> {
+        self.medags.iter().find(|m| m.mode == mode)
+    }
+}
+
+/// What a sink sees of round `k`, before the round's update.
+#[derive(Clone, Copy, Debug)]
+pub struct RoundView<'a> {
+    pub round: u64,
+    /// `x[k]`.
+    pub x: &'a [f64],
+    /// `z[k] = V x[k]`.
+    pub z: &'a [f64],
+    /// `zhat_i[k]` of every node (a compromised node's shadow), `n` values per node.
+    pub estimates: &'a [f64],
+    pub regular: &'a [bool],
+}
+
+/// Receives every round of a run.
+pub trait Sink {
+    fn round(&mut self, view: &RoundView<'_>);
+}
+
+impl Sink for () {
+    fn round(&mut self, _: &RoundView<'_>) {}
+}
+
+impl<A: Sink, B: Sink> Sink for (A, B) {
+    fn round(&mut self, view: &RoundView<'_>) {
+        self.0.round(view);
+        self.1.round(view);
+    }
+}
+
+impl<S: Sink + ?Sized> Sink for &mut S {
+    fn round(&mut self, view: &RoundView<'_>) {
+        (**self).round(view);
+    }
+}
+
+/// What a run did besides the per-round trace.
+#[derive(Clone, Debug)]
+pub struct Outcome {
+    pub rounds: u64,
+    /// Per link `(from, to)`, in graph edge order.
+    pub links: Vec<((usize, usize), LinkCounts)>,
+    pub node_stats: Vec<NodeStats>,
+}
+
+impl Outcome {
+    pub fn channel_totals(&self) -> LinkCounts {
+        let mut t = LinkCounts::default();
+        for (_, c) in &self.links {
+            t.add(c);
+        }
+        t
+    }
+}
+
+#[derive(Debug, Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Step(#[from] StepError),
+    #[error("{0}")]
+    Adversary(String),
+}
+
+enum Member {
+    Regular(NodeState),
+    Compromised(Box<Adversary>),
+}
+
+/// Runs the scenario in-process, round by round.
+pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
+    let nodes = sc.graph.len();
+    let n = sc.system.dim();
+    let window = sc.channel.max_delay() as usize + 1;
+    let modal = sc.system.modal();
+
+    let mut members: Vec<Member> = Vec::with_capacity(nodes);
+    let mut adv_index = vec![usize::MAX; nodes];
+    let mut adv_count = 0;
+    for i in 0..nodes {
+        let plan = design.plans[i].clone();
+        match sc.adversaries.iter().find(|(a, _)| *a == i) {
+            Some((_, strategy)) => {
+                let adv = Adversary::new(plan, strategy.clone(), sc.graph.out_neighbours(i).to_vec(), &sc.system, sc.seed)
+                    .map_err(SimError::Adversary)?;
+                adv_index[i] = adv_count;
+                adv_count += 1;
+                members.push(Member::Compromised(Box::new(adv)));
+            }
+            None => members.push(Member::Regular(NodeState::new(plan))),
+        }
+    }
+
+    let edges: Vec<(usize, usize)> = sc.graph.edges().collect();
+    let mut edge_offset = vec![0usize; nodes + 1];
+    for i in 0..nodes {
+        edge_offset[i + 1] = edge_offset[i] + sc.graph.in_neighbours(i).len();
+    }
+    let edge_index = |from: usize, to: usize| -> usize {
+        edge_offset[to] + sc.graph.in_neighbours(to).binary_search(&from).unwrap_or(0)
+    };
+    let mut links: Vec<LinkChannel> = edges
+        .iter()
+        .map(|&(from, to)| LinkChannel::new(sc.channel, sc.seed, from, to))
+        .collect();
+    let mut counts = vec![LinkCounts::default(); edges.len()];
+
+    let mut hist = vec![vec![0.0; nodes * n]; window];
+    let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
+    let mut pending: Vec<Vec<(usize, usize, u64)>> = vec![Vec::new(); window];
+    let mut now: Vec<(usize, usize, u64)> = Vec::new();
+    let mut ranges = vec![(0usize, 0usize); nodes];
+
+    let c: Vec<_> = (0..nodes).map(|i| sc.system.c(i).clone()).collect();
+    let mut y = vec![Vec::new(); nodes];
+    let mut x: DVector<f64> = sc.system.x0().clone();
+    let mut z: DVector<f64>;
+    let mut scratch: Vec<(usize, Forged)> = Vec::new();
+
+    for k in 0..sc.rounds {
+        let slot = (k % window as u64) as usize;
+        z = &modal.v * &x;
+        for (i, m) in members.iter().enumerate() {
+            let e = match m {
+                Member::Regular(s) => s.estimate(),
+                Member::Compromised(a) => a.shadow_estimate(),
+            };
+            hist[slot][i * n..(i + 1) * n].copy_from_slice(e);
+        }
+        sink.round(&RoundView {
+            round: k,
+            x: x.as_slice(),
+            z: z.as_slice(),
+            estimates: &hist[slot],
+            regular: &design.regular,
+        });
+
+        // Adversaries decide, seeing everything.
+        {
+            let view = View {
+                round: k,
+                z: z.as_slice(),
+                estimates: &hist[slot],
+                regular: &design.regular,
+                plans: &design.plans,
+            };
+            for m in members.iter_mut() {
+                if let Member::Compromised(a) = m {
+                    let ai = adv_index[a.id()];
+                    a.act(&view, &mut scratch);
+                    std::mem::swap(&mut adv_msgs[slot][ai], &mut scratch);
+                }
+            }
+        }
+
+        let sent = |from: usize, to: usize, s_slot: usize| -> bool {
+            match adv_index[from] {
+                usize::MAX => true,
+                ai => adv_msgs[s_slot][ai].binary_search_by_key(&to, |(r, _)| *r).is_ok(),
+            }
+        };
+
+        // The channel.
+        now.clear();
+        now.append(&mut pending[slot]);
+        let had_pending = !now.is_empty();
+        for (e, &(from, to)) in edges.iter().enumerate() {
+            let d = links[e].decide(k);
+            if sent(from, to, slot) {
+                counts[e].sent += 1;
+                match d.current {
+                    Fate::Dropped => counts[e].dropped += 1,
+                    Fate::Arrives(0) => now.push((to, from, k)),
+                    Fate::Arrives(late) => pending[((k + late) % window as u64) as usize].push((to, from, k)),
+                }
+            }
+            if let Some(age) = d.replay {
+                if age <= k && (age as usize) < window {
+                    let s = k - age;
+                    if sent(from, to, (s % window as u64) as usize) {
+                        now.push((to, from, s));
+                    }
+                }
+            }
+        }
+        if had_pending || window > 1 {
+            now.sort_unstable();
+        }
+
+        // Inboxes.
+        let mut inbox: Vec<Incoming<'_>> = Vec::with_capacity(now.len());
+        ranges.iter_mut().for_each(|r| *r = (0, 0));
+        let mut start = 0;
+        for (idx, &(to, from, s)) in now.iter().enumerate() {
+            if idx > 0 && now[idx - 1].0 != to {
+                start = inbox.len();
+            }
+            let e = edge_index(from, to);
+            if s == k {
+                counts[e].on_time += 1;
+            } else {
+                counts[e].delayed += 1;
+            }
+            let s_slot = (s % window as u64) as usize;
+            let payload = match adv_index[from] {
+                usize::MAX => Payload::Estimate {
+                    stamp: s,
+                    values: &hist[s_slot][from * n..(from + 1) * n],
+                },
+                ai => {
+                    let msgs = &adv_msgs[s_slot][ai];
+                    match msgs.binary_search_by_key(&to, |(r, _)| *r) {
+                        Ok(p) => match &msgs[p].1 {
+                            Forged::Estimate { stamp, values } => Payload::Estimate { stamp: *stamp, values },
+                            Forged::Undecodable => Payload::Undecodable,
+                        },
+                        Err(_) => continue,
+                    }
+                }
+            };
+            inbox.push(Incoming { from, payload });
+            ranges[to] = (start, inbox.len());
+        }
+
+        // Updates.
+        for (i, m) in members.iter_mut().enumerate() {
+            let ci = &c[i];
+            let yi = &mut y[i];
+            yi.clear();
+            for r in 0..ci.nrows() {
+                let mut s = 0.0;
+                for col in 0..n {
+                    s += ci[(r, col)] * x[col];
+                }
+                yi.push(s);
+            }
+            let (a, b) = ranges[i];
+            let msgs = &inbox[a..b];
+            match m {
+                Member::Regular(s) => s.step(k, yi, msgs)?,
+                Member::Compromised(adv) => {
+                    let fake = adv.measurement(yi);
+                    adv.step(k, &fake, msgs)?;
+                }
+            }
+        }
+        drop(inbox);
+        x = sc.system.a() * &x;
+    }
+
+    for list in &pending {
+        for &(to, from, _) in list {
+            counts[edge_index(from, to)].in_flight += 1;
+        }
+    }
+    let node_stats = members
+        .iter()
+        .map(|m| match m {
+            Member::Regular(s) => *s.stats(),
+            Member::Compromised(_) => NodeStats::default(),
+        })
+        .collect();
+    Ok(Outcome {
+        rounds: sc.rounds,
+        links: edges.into_iter().zip(counts).collect(),
+        node_stats,
+    })
+}

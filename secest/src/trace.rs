@@ -1,0 +1,129 @@
+//! Per-round errors and the trace digest.
+//!
+//! The error of node `i` at round `k` is `e_i[k] = xhat_i[k] - x[k]` with
+//! `xhat_i[k] = V^-1 zhat_i[k]`; the relative error is `|e_i[k]| / max(|x[k]|, 1)` (2-norms):
+//! for an unstable plant the absolute error cannot fall below about `1e-16 |x[k]|`.
+//!
+//! The trace digest is BLAKE3 over, for every round and every regular node in ascending
+//! order, the little-endian bits of each component of `zhat_i[k]`: two runs with the same
+//! digest computed the same estimates bit for bit.
+
+use crate::model::Modal;
+use crate::sim::{RoundView, Sink};
+
+/// `(|e|, |e| / max(|x|, 1))` for one node.
+pub fn state_error(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
+    let n = x.len();
+    let mut sq = 0.0;
+    let mut xs = 0.0;
+    for r in 0..n {
+        let mut xhat = 0.0;
+        for (c, z) in zhat.iter().enumerate() {
+            xhat += modal.v_inv[(r, c)] * z;
+        }
+        let e = xhat - x[r];
+        sq += e * e;
+        xs += x[r] * x[r];
+    }
+    let abs = sq.sqrt();
+    (abs, abs / xs.sqrt().max(1.0))
+}
+
+/// Hashes every regular node's estimate bits over all rounds.
+#[derive(Clone, Debug, Default)]
+pub struct TraceDigest {
+    hasher: blake3::Hasher,
+    buf: Vec<u8>,
+}
+
+impl TraceDigest {
+    pub fn new() -> Self {
+        Self::default()
+    }
+    /// Feeds one round: `estimates` holds `n` values per node.
+    pub fn feed(&mut self, estimates: &[f64], regular: &[bool]) {
+        let n = estimates.len() / regular.len().max(1);
+        self.buf.clear();
+        for (i, &r) in regular.iter().enumerate() {
+            if r {
+                for v in &estimates[i * n..(i + 1) * n] {
+                    self.buf.extend_from_slice(&v.to_bits().to_le_bytes());
+                }
+            }
+        }
+        self.hasher.update(&self.buf);
+    }
+    pub fn hex(&self) -> String {
+        self.hasher.finalize().to_hex().to_string()
+    }
+}
+
+impl Sink for TraceDigest {
+    fn round(&mut self, view: &RoundView<'_>) {
+        self.feed(view.estimates, view.regular);
+    }
+}
+
+/// Records every node's errors in every round (flat, `nodes` per round), and the digest.
+#[derive(Clone, Debug)]
+pub struct ErrorTrace {
+    modal: Modal,
+    pub nodes: usize,
+    pub abs: Vec<f64>,
+    pub rel: Vec<f64>,
+    /// `|z_j[k]|` per round and mode, and every node's modal error per round and mode.
+    pub modal_abs: Vec<f64>,
+    pub state_norm: Vec<f64>,
+    pub digest: TraceDigest,
+    pub rounds: u64,
+}
+
+impl ErrorTrace {
+    pub fn new(modal: Modal, nodes: usize) -> Self {
+        Self {
+            modal,
+            nodes,
+            abs: Vec::new(),
+            rel: Vec::new(),
+            modal_abs: Vec::new(),
+            state_norm: Vec::new(),
+            digest: TraceDigest::new(),
+            rounds: 0,
+        }
+    }
+    /// Errors of round `k`: `(abs, rel)` slices with one entry per node.
+    pub fn round_errors(&self, k: u64) -> (&[f64], &[f64]) {
+        let a = k as usize * self.nodes;
+        (&self.abs[a..a + self.nodes], &self.rel[a..a + self.nodes])
+    }
+    /// `|zhat_i^(j)[k] - z^(j)[k]|`.
+    pub fn modal_error(&self, k: u64, node: usize, mode: usize) -> f64 {
+        let n = self.modal.lambdas.len();
+        self.modal_abs[(k as usize * self.nodes + node) * n + mode]
+    }
+    /// The last round's errors.
+    pub fn final_errors(&self) -> (&[f64], &[f64]) {
+        if self.rounds == 0 {
+            return (&[], &[]);
+        }
+        self.round_errors(self.rounds - 1)
+    }
+}
+
+impl Sink for ErrorTrace {
+    fn round(&mut self, view: &RoundView<'_>) {
+        let n = view.x.len();
+        for i in 0..self.nodes {
+            let zhat = &view.estimates[i * n..(i + 1) * n];
+            let (a, r) = state_error(&self.modal, view.x, zhat);
+            self.abs.push(a);
+            self.rel.push(r);
+            for j in 0..n {
+                self.modal_abs.push((zhat[j] - view.z[j]).abs());
+            }
+        }
+        self.state_norm.push(view.x.iter().map(|v| v * v).sum::<f64>().sqrt());
+        self.digest.round(view);
+        self.rounds += 1;
+    }
+}
