@@ -1,1 +1,635 @@
+//! The TOML scenario format: one file describes a whole experiment (system, sensors, graph,
+//! `f`, algorithm, channel, adversaries, rounds, seed). [`parse`] turns the text into a
+//! validated [`secest::sim::Scenario`]; every error names the source, the field and what was
+//! expected, and nothing here panics on input. The format is documented field by field in
+//! `docs/scenario-format.md`; [`EMBEDDED`] holds the files of `configs/`.
+//!
+//! Node ids are 0-based everywhere.
 
+use secest::adversary::{GarbageKind, Side, Strategy};
+use secest::channel::{ChannelModel, Schedule};
+use secest::graph::Graph;
+use secest::model::System;
+use secest::nalgebra::{DMatrix, DVector};
+use secest::rules::Rule;
+use secest::sim::Scenario;
+use serde::Deserialize;
+use std::fmt;
+
+/// The scenarios of `configs/`, by file stem.
+pub const EMBEDDED: &[(&str, &str)] = &[
+    ("quickstart", include_str!("../../configs/quickstart.toml")),
+    ("theorem1-schedule", include_str!("../../configs/theorem1-schedule.toml")),
+    ("corollary1-delay", include_str!("../../configs/corollary1-delay.toml")),
+    ("proposition1-erasure-delay", include_str!("../../configs/proposition1-erasure-delay.toml")),
+    ("theorem2-erasure", include_str!("../../configs/theorem2-erasure.toml")),
+    ("example1-impossible", include_str!("../../configs/example1-impossible.toml")),
+    ("remark-silent-m2", include_str!("../../configs/remark-silent-m2.toml")),
+    ("baseline-mean", include_str!("../../configs/baseline-mean.toml")),
+    ("baseline-lfse-schedule", include_str!("../../configs/baseline-lfse-schedule.toml")),
+];
+
+/// The text of an embedded scenario.
+pub fn embedded(name: &str) -> Option<&'static str> {
+    EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
+}
+
+/// A scenario that could not be read.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ScenarioError {
+    /// The file (or embedded name) it came from.
+    pub source: String,
+    /// The field, as a TOML path, when one is to blame.
+    pub field: Option<String>,
+    pub message: String,
+}
+
+impl fmt::Display for ScenarioError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match &self.field {
+            Some(field) => write!(f, "{}: field `{field}`: {}", self.source, self.message),
+            None => write!(f, "{}: {}", self.source, self.message),
+        }
+    }
+}
+
+impl std::error::Error for ScenarioError {}
+
+/// A parsed scenario with the text around it.
+#[derive(Clone, Debug)]
+pub struct Loaded {
+    pub scenario: Scenario,
+    pub description: Option<String>,
+    pub source: String,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct File {
+    name: Option<String>,
+    description: Option<String>,
+    #[serde(default)]
+    seed: u64,
+    rounds: u64,
+    #[serde(default)]
+    f: usize,
+    system: SystemSpec,
+    #[serde(default)]
+    sensors: Vec<SensorSpec>,
+    graph: GraphSpec,
+    #[serde(default)]
+    algorithm: AlgorithmSpec,
+    #[serde(default)]
+    channel: ChannelSpec,
+    #[serde(default)]
+    adversary: Vec<AdversarySpec>,
+    #[serde(default)]
+    options: OptionsSpec,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SystemSpec {
+    #[serde(rename = "A")]
+    a: Option<Vec<Vec<f64>>>,
+    eigenvalues: Option<Vec<f64>>,
+    x0: Vec<f64>,
+}
+
+#[derive(Deserialize)]
+#[serde(untagged)]
+enum Nodes {
+    List(Vec<usize>),
+    Text(String),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct SensorSpec {
+    nodes: Nodes,
+    #[serde(rename = "C")]
+    c: Vec<Vec<f64>>,
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "kind", rename_all = "kebab-case", deny_unknown_fields)]
+enum GraphSpec {
+    Complete {
+        nodes: usize,
+    },
+    Ring {
+        nodes: usize,
+    },
+    Circulant {
+        nodes: usize,
+        k: usize,
+    },
+    Edges {
+        nodes: usize,
+        edges: Vec<(usize, usize)>,
+        #[serde(default)]
+        undirected: bool,
+    },
+    RandomRobust {
+        nodes: usize,
+        r: usize,
+        roots: Option<usize>,
+        #[serde(default)]
+        extra_p: f64,
+        #[serde(default)]
+        undirected: bool,
+        #[serde(default)]
+        seed: u64,
+    },
+    ErdosRenyi {
+        nodes: usize,
+        p: f64,
+        #[serde(default)]
+        undirected: bool,
+        #[serde(default)]
+        seed: u64,
+    },
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum RuleSpec {
+    SwLfse,
+    ErasureLfse,
+    Median,
+    Lfse,
+    Mean,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct AlgorithmSpec {
+    #[serde(default = "default_rule")]
+    rule: RuleSpec,
+    m: Option<usize>,
+}
+
+fn default_rule() -> RuleSpec {
+    RuleSpec::SwLfse
+}
+
+impl Default for AlgorithmSpec {
+    fn default() -> Self {
+        Self {
+            rule: RuleSpec::SwLfse,
+            m: None,
+        }
+    }
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum Variant {
+    Periodic,
+    Random,
+}
+
+#[derive(Deserialize, Default)]
+#[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
+enum ChannelSpec {
+    #[default]
+    Perfect,
+    Schedule {
+        variant: Variant,
+        #[serde(rename = "T")]
+        t: u64,
+        #[serde(default)]
+        up_probability: f64,
+    },
+    Erasure {
+        p: f64,
+    },
+    Delay {
+        #[serde(rename = "T")]
+        t: u64,
+    },
+    ErasureDelay {
+        e: f64,
+        #[serde(rename = "T")]
+        t: u64,
+    },
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum SideSpec {
+    High,
+    Low,
+}
+
+#[derive(Deserialize, Clone, Copy)]
+#[serde(rename_all = "kebab-case")]
+enum GarbageSpec {
+    Nan,
+    Inf,
+    Bytes,
+    Mixed,
+}
+
+fn one() -> f64 {
+    1.0
+}
+fn ramp_default() -> f64 {
+    0.01
+}
+fn age_default() -> u64 {
+    5
+}
+fn ahead_default() -> u64 {
+    10
+}
+fn side_default() -> SideSpec {
+    SideSpec::High
+}
+fn garbage_default() -> GarbageSpec {
+    GarbageSpec::Mixed
+}
+
+#[derive(Deserialize)]
+#[serde(tag = "strategy", rename_all = "kebab-case", deny_unknown_fields)]
+enum AdversarySpec {
+    Honest {
+        nodes: Nodes,
+    },
+    Silent {
+        nodes: Nodes,
+    },
+    Crash {
+        nodes: Nodes,
+        at: u64,
+    },
+    Constant {
+        nodes: Nodes,
+        value: f64,
+    },
+    Bias {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        offset: f64,
+    },
+    Random {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        scale: f64,
+    },
+    Ramp {
+        nodes: Nodes,
+        #[serde(default = "ramp_default")]
+        slope: f64,
+    },
+    TwoFaced {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        offset: f64,
+    },
+    Stealthy {
+        nodes: Nodes,
+        #[serde(default = "side_default")]
+        side: SideSpec,
+    },
+    FreshStale {
+        nodes: Nodes,
+        #[serde(default = "age_default")]
+        age: u64,
+    },
+    FutureStamp {
+        nodes: Nodes,
+        #[serde(default = "ahead_default")]
+        ahead: u64,
+    },
+    AncientStamp {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        offset: f64,
+    },
+    Garbage {
+        nodes: Nodes,
+        #[serde(default = "garbage_default")]
+        kind: GarbageSpec,
+    },
+    ConflictingSource {
+        nodes: Nodes,
+        x0: Vec<f64>,
+    },
+}
+
+fn tolerance_default() -> f64 {
+    1e-6
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct OptionsSpec {
+    #[serde(default)]
+    allow_non_f_local: bool,
+    #[serde(default = "tolerance_default")]
+    tolerance: f64,
+}
+
+impl Default for OptionsSpec {
+    fn default() -> Self {
+        Self {
+            allow_non_f_local: false,
+            tolerance: tolerance_default(),
+        }
+    }
+}
+
+struct Ctx<'a> {
+    source: &'a str,
+}
+
+impl Ctx<'_> {
+    fn err(&self, field: impl Into<String>, message: impl Into<String>) -> ScenarioError {
+        ScenarioError {
+            source: self.source.to_string(),
+            field: Some(field.into()),
+            message: message.into(),
+        }
+    }
+
+    fn matrix(&self, field: &str, rows: &[Vec<f64>], cols: Option<usize>, what: &str) -> Result<DMatrix<f64>, ScenarioError> {
+        let width = cols.unwrap_or_else(|| rows.first().map_or(0, Vec::len));
+        for (r, row) in rows.iter().enumerate() {
+            if row.len() != width {
+                return Err(self.err(field, format!("row {r} has {} entries, expected {width} ({what})", row.len())));
+            }
+            if let Some(c) = row.iter().position(|v| !v.is_finite()) {
+                return Err(self.err(field, format!("row {r}, column {c} is not a finite number")));
+            }
+        }
+        Ok(DMatrix::from_row_iterator(rows.len(), width, rows.iter().flatten().copied()))
+    }
+
+    fn nodes(&self, field: &str, sel: &Nodes, n: usize) -> Result<Vec<usize>, ScenarioError> {
+        let ids: Vec<usize> = match sel {
+            Nodes::List(v) => v.clone(),
+            Nodes::Text(t) => {
+                let t = t.trim();
+                if t == "all" {
+                    (0..n).collect()
+                } else if let Some((a, b)) = t.split_once("..") {
+                    let (inclusive, b) = match b.strip_prefix('=') {
+                        Some(b) => (true, b),
+                        None => (false, b),
+                    };
+                    let parse = |s: &str| {
+                        s.trim().parse::<usize>().map_err(|_| {
+                            self.err(field, format!("`{t}` is not a node list: expected [ids], \"all\", \"a..b\" or \"a..=b\""))
+                        })
+                    };
+                    let (a, b) = (parse(a)?, parse(b)?);
+                    if inclusive {
+                        (a..=b).collect()
+                    } else {
+                        (a..b).collect()
+                    }
+                } else {
+                    return Err(self.err(field, format!("`{t}` is not a node list: expected [ids], \"all\", \"a..b\" or \"a..=b\"")));
+                }
+            }
+        };
+        if let Some(bad) = ids.iter().find(|&&i| i >= n) {
+            return Err(self.err(field, format!("node {bad} does not exist: the graph has nodes 0..{n}")));
+        }
+        let mut sorted = ids.clone();
+        sorted.sort_unstable();
+        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
+            return Err(self.err(field, format!("node {} is listed twice", w[0])));
+        }
+        Ok(sorted)
+    }
+}
+
+/// Parses and validates a scenario; `source` names the file in errors.
+pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
+    let ctx = Ctx { source };
+    let file: File = toml::from_str(text).map_err(|e| ScenarioError {
+        source: source.to_string(),
+        field: None,
+        message: e.to_string().trim_end().to_string(),
+    })?;
+
+    // System.
+    let a = match (&file.system.a, &file.system.eigenvalues) {
+        (Some(_), Some(_)) => return Err(ctx.err("system", "give either `A` or `eigenvalues`, not both")),
+        (None, None) => return Err(ctx.err("system", "missing `A` (the system matrix) or `eigenvalues` (a diagonal A)")),
+        (Some(rows), None) => {
+            let n = rows.len();
+            if n == 0 {
+                return Err(ctx.err("system.A", "is empty: the state needs at least one dimension"));
+            }
+            ctx.matrix("system.A", rows, Some(n), "A must be square")?
+        }
+        (None, Some(eigs)) => {
+            if eigs.is_empty() {
+                return Err(ctx.err("system.eigenvalues", "is empty: the state needs at least one dimension"));
+            }
+            if let Some(j) = eigs.iter().position(|v| !v.is_finite()) {
+                return Err(ctx.err("system.eigenvalues", format!("entry {j} is not a finite number")));
+            }
+            DMatrix::from_diagonal(&DVector::from_vec(eigs.clone()))
+        }
+    };
+    let n = a.nrows();
+    let a_field = if file.system.a.is_some() { "system.A" } else { "system.eigenvalues" };
+    if file.system.x0.len() != n {
+        return Err(ctx.err("system.x0", format!("has {} entries, expected {n} (the state dimension)", file.system.x0.len())));
+    }
+
+    // Graph.
+    let gerr = |field: &str, e: secest::graph::GraphError| ctx.err(field, e.to_string());
+    let graph = match &file.graph {
+        GraphSpec::Complete { nodes } => Graph::complete(*nodes).map_err(|e| gerr("graph.nodes", e))?,
+        GraphSpec::Ring { nodes } => Graph::circulant(*nodes, 1).map_err(|e| gerr("graph.nodes", e))?,
+        GraphSpec::Circulant { nodes, k } => Graph::circulant(*nodes, *k).map_err(|e| gerr("graph.k", e))?,
+        GraphSpec::Edges { nodes, edges, undirected } => {
+            if *undirected {
+                Graph::from_undirected(*nodes, edges)
+            } else {
+                Graph::from_edges(*nodes, edges)
+            }
+            .map_err(|e| gerr("graph.edges", e))?
+        }
+        GraphSpec::RandomRobust {
+            nodes,
+            r,
+            roots,
+            extra_p,
+            undirected,
+            seed,
+        } => Graph::random_robust(*nodes, *r, roots.unwrap_or(*r), *extra_p, *undirected, *seed).map_err(|e| gerr("graph", e))?,
+        GraphSpec::ErdosRenyi { nodes, p, undirected, seed } => {
+            Graph::erdos_renyi(*nodes, *p, *undirected, *seed).map_err(|e| gerr("graph.p", e))?
+        }
+    };
+    let nodes = graph.len();
+
+    // Sensors.
+    let mut c: Vec<Option<(usize, DMatrix<f64>)>> = vec![None; nodes];
+    for (s, spec) in file.sensors.iter().enumerate() {
+        let ids = ctx.nodes(&format!("sensors[{s}].nodes"), &spec.nodes, nodes)?;
+        let field = format!("sensors[{s}].C");
+        let m = ctx.matrix(&field, &spec.c, Some(n), "the state dimension")?;
+        for i in ids {
+            if let Some((prev, _)) = &c[i] {
+                return Err(ctx.err(
+                    format!("sensors[{s}].nodes"),
+                    format!("node {i} already has a sensor in sensors[{prev}]: list each node once"),
+                ));
+            }
+            c[i] = Some((s, m.clone()));
+        }
+    }
+    let c: Vec<DMatrix<f64>> = c.into_iter().map(|o| o.map_or_else(|| DMatrix::zeros(0, n), |(_, m)| m)).collect();
+    let system = System::new(a, c, DVector::from_vec(file.system.x0.clone())).map_err(|e| {
+        let field = match &e {
+            secest::model::ModelError::X0Dimension { .. } => "system.x0".to_string(),
+            secest::model::ModelError::CDimension { .. } => "sensors".to_string(),
+            _ => a_field.to_string(),
+        };
+        ctx.err(field, e.to_string())
+    })?;
+
+    // Algorithm.
+    let rule = match file.algorithm.rule {
+        RuleSpec::SwLfse => Rule::SwLfse,
+        RuleSpec::ErasureLfse => Rule::ErasureLfse,
+        RuleSpec::Median => Rule::Median,
+        RuleSpec::Lfse => Rule::Lfse,
+        RuleSpec::Mean => Rule::Mean,
+    };
+    let m = file.algorithm.m.unwrap_or(rule.default_m());
+    if m == 0 {
+        return Err(ctx.err("algorithm.m", "must be at least 1 (MEDAGs are built for the threshold m f + 1)"));
+    }
+
+    // Channel.
+    let channel = match file.channel {
+        ChannelSpec::Perfect => ChannelModel::Perfect,
+        ChannelSpec::Schedule { variant, t, up_probability } => ChannelModel::Schedule(match variant {
+            Variant::Periodic => {
+                if up_probability != 0.0 {
+                    return Err(ctx.err("channel.up_probability", "only the random schedule has an up probability"));
+                }
+                Schedule::Periodic { t }
+            }
+            Variant::Random => Schedule::Random { t, up_probability },
+        }),
+        ChannelSpec::Erasure { p } => ChannelModel::Erasure { p },
+        ChannelSpec::Delay { t } => ChannelModel::Delay { t },
+        ChannelSpec::ErasureDelay { e, t } => ChannelModel::ErasureDelay { e, t },
+    };
+    channel.validate().map_err(|e| ctx.err("channel", e))?;
+    if channel.max_delay() > 10_000 {
+        return Err(ctx.err("channel.T", "must be at most 10000 (drivers keep T rounds of history)"));
+    }
+
+    // Adversaries.
+    let mut adversaries: Vec<(usize, Strategy)> = Vec::new();
+    let mut owner: Vec<Option<usize>> = vec![None; nodes];
+    for (g, spec) in file.adversary.iter().enumerate() {
+        let field = format!("adversary[{g}].nodes");
+        let (sel, strategy) = match spec {
+            AdversarySpec::Honest { nodes } => (nodes, Strategy::Honest),
+            AdversarySpec::Silent { nodes } => (nodes, Strategy::Silent),
+            AdversarySpec::Crash { nodes, at } => (nodes, Strategy::Crash { at: *at }),
+            AdversarySpec::Constant { nodes, value } => (nodes, Strategy::Constant { value: *value }),
+            AdversarySpec::Bias { nodes, offset } => (nodes, Strategy::Bias { offset: *offset }),
+            AdversarySpec::Random { nodes, scale } => (nodes, Strategy::Random { scale: *scale }),
+            AdversarySpec::Ramp { nodes, slope } => (nodes, Strategy::Ramp { slope: *slope }),
+            AdversarySpec::TwoFaced { nodes, offset } => (nodes, Strategy::TwoFaced { offset: *offset }),
+            AdversarySpec::Stealthy { nodes, side } => (
+                nodes,
+                Strategy::Stealthy {
+                    side: match side {
+                        SideSpec::High => Side::High,
+                        SideSpec::Low => Side::Low,
+                    },
+                },
+            ),
+            AdversarySpec::FreshStale { nodes, age } => (nodes, Strategy::FreshStale { age: *age }),
+            AdversarySpec::FutureStamp { nodes, ahead } => (nodes, Strategy::FutureStamp { ahead: *ahead }),
+            AdversarySpec::AncientStamp { nodes, offset } => (nodes, Strategy::AncientStamp { offset: *offset }),
+            AdversarySpec::Garbage { nodes, kind } => (
+                nodes,
+                Strategy::Garbage {
+                    kind: match kind {
+                        GarbageSpec::Nan => GarbageKind::Nan,
+                        GarbageSpec::Inf => GarbageKind::Inf,
+                        GarbageSpec::Bytes => GarbageKind::Bytes,
+                        GarbageSpec::Mixed => GarbageKind::Mixed,
+                    },
+                },
+            ),
+            AdversarySpec::ConflictingSource { nodes, x0 } => {
+                if x0.len() != n {
+                    return Err(ctx.err(format!("adversary[{g}].x0"), format!("has {} entries, expected {n} (the state dimension)", x0.len())));
+                }
+                if x0.iter().any(|v| !v.is_finite()) {
+                    return Err(ctx.err(format!("adversary[{g}].x0"), "has a non-finite entry"));
+                }
+                (nodes, Strategy::ConflictingSource { x0: x0.clone() })
+            }
+        };
+        let finite = match &strategy {
+            Strategy::Constant { value } => value.is_finite(),
+            Strategy::Bias { offset } | Strategy::TwoFaced { offset } | Strategy::AncientStamp { offset } => offset.is_finite(),
+            Strategy::Random { scale } => scale.is_finite(),
+            Strategy::Ramp { slope } => slope.is_finite(),
+            _ => true,
+        };
+        if !finite {
+            return Err(ctx.err(format!("adversary[{g}]"), "parameters must be finite numbers (use strategy = \"garbage\" to send NaN or inf)"));
+        }
+        for i in ctx.nodes(&field, sel, nodes)? {
+            if let Some(prev) = owner[i] {
+                return Err(ctx.err(field, format!("node {i} is already compromised by adversary[{prev}]")));
+            }
+            owner[i] = Some(g);
+            adversaries.push((i, strategy.clone()));
+        }
+    }
+    adversaries.sort_by_key(|(i, _)| *i);
+
+    if file.rounds == 0 {
+        return Err(ctx.err("rounds", "must be at least 1"));
+    }
+    if file.rounds > 100_000_000 {
+        return Err(ctx.err("rounds", "must be at most 100000000"));
+    }
+    if !(file.options.tolerance > 0.0 && file.options.tolerance.is_finite()) {
+        return Err(ctx.err("options.tolerance", format!("must be a positive number, got {}", file.options.tolerance)));
+    }
+    let name = file.name.clone().unwrap_or_else(|| {
+        std::path::Path::new(source)
+            .file_stem()
+            .map_or_else(|| source.to_string(), |s| s.to_string_lossy().into_owned())
+    });
+    Ok(Loaded {
+        scenario: Scenario {
+            name,
+            system,
+            graph,
+            f: file.f,
+            rule,
+            m,
+            channel,
+            adversaries,
+            rounds: file.rounds,
+            seed: file.seed,
+            allow_non_f_local: file.options.allow_non_f_local,
+            tolerance: file.options.tolerance,
+        },
+        description: file.description,
+        source: source.to_string(),
+    })
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,117 @@
+use super::*;
+
+const MINIMAL: &str = r#"
+rounds = 10
+f = 0
+[system]
+A = [[2.0, 0.0], [0.0, 0.5]]
+x0 = [1.0, 1.0]
+[[sensors]]
+nodes = [0]
+C = [[1.0, 0.0]]
+[graph]
+kind = "complete"
+nodes = 3
+"#;
+
+fn err(text: &str) -> ScenarioError {
+    match parse(text, "bad.toml") {
+        Ok(_) => panic!("expected an error for:\n{text}"),
+        Err(e) => e,
+    }
+}
+
+#[test]
+fn every_embedded_config_parses() {
+    for (name, text) in EMBEDDED {
+        let l = parse(text, name).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(&l.scenario.name, name, "the `name` field matches the file name");
+        assert!(l.description.is_some(), "{name} has a description");
+    }
+}
+
+#[test]
+fn minimal_file_and_defaults() {
+    let l = parse(MINIMAL, "min.toml").unwrap();
+    let s = l.scenario;
+    assert_eq!(s.name, "min");
+    assert_eq!(s.rule, Rule::SwLfse);
+    assert_eq!(s.m, 2);
+    assert_eq!(s.channel, ChannelModel::Perfect);
+    assert_eq!(s.seed, 0);
+    assert_eq!(s.tolerance, 1e-6);
+    assert_eq!(s.system.c(1).nrows(), 0);
+}
+
+#[test]
+fn errors_name_the_file_and_the_field() {
+    let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[2.0, 0.0], [0.0, 0.5, 1.0]]"));
+    assert_eq!(e.field.as_deref(), Some("system.A"));
+    assert!(e.to_string().starts_with("bad.toml: field `system.A`: row 1 has 3 entries, expected 2"), "{e}");
+
+    let e = err(&MINIMAL.replace("C = [[1.0, 0.0]]", "C = [[1.0, 0.0, 3.0]]"));
+    assert_eq!(e.field.as_deref(), Some("sensors[0].C"));
+
+    let e = err(&MINIMAL.replace("nodes = [0]", "nodes = [5]"));
+    assert_eq!(e.field.as_deref(), Some("sensors[0].nodes"));
+    assert!(e.message.contains("node 5 does not exist"));
+
+    let e = err(&MINIMAL.replace("x0 = [1.0, 1.0]", "x0 = [1.0]"));
+    assert_eq!(e.field.as_deref(), Some("system.x0"));
+
+    let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[0.0, -1.0], [1.0, 0.0]]"));
+    assert_eq!(e.field.as_deref(), Some("system.A"));
+    assert!(e.message.contains("complex"), "{e}");
+
+    let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[2.0, 1.0], [0.0, 2.0]]"));
+    assert!(e.message.contains("repeated"), "{e}");
+
+    let e = err(&MINIMAL.replace("rounds = 10", "rounds = 10\nrouns = 3"));
+    assert!(e.message.contains("rouns"), "unknown keys are named: {e}");
+
+    let e = err(&MINIMAL.replace("kind = \"complete\"", "kind = \"hypercube\""));
+    assert!(e.message.contains("hypercube") && e.message.contains("random-robust"), "{e}");
+
+    let e = err(&format!("{MINIMAL}\n[channel]\nmodel = \"erasure\"\np = 1.5\n"));
+    assert_eq!(e.field.as_deref(), Some("channel"));
+    assert!(e.message.contains("probability"), "{e}");
+
+    let e = err(&format!("{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"bias\"\noffest = 2.0\n"));
+    assert!(e.message.contains("offest"), "{e}");
+
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"silent\"\n[[adversary]]\nnodes = [1, 2]\nstrategy = \"constant\"\nvalue = 1.0\n"
+    ));
+    assert_eq!(e.field.as_deref(), Some("adversary[1].nodes"));
+    assert!(e.message.contains("already compromised by adversary[0]"), "{e}");
+
+    let e = err(&format!("{MINIMAL}\n[[adversary]]\nnodes = \"0..x\"\nstrategy = \"silent\"\n"));
+    assert!(e.message.contains("not a node list"), "{e}");
+
+    let e = err("this is not toml = = =");
+    assert!(e.to_string().starts_with("bad.toml: "), "{e}");
+
+    let e = err(&MINIMAL.replace("rounds = 10", "rounds = 0"));
+    assert_eq!(e.field.as_deref(), Some("rounds"));
+}
+
+#[test]
+fn node_selectors() {
+    let l = parse(
+        &format!("{MINIMAL}\n[[adversary]]\nnodes = \"1..=2\"\nstrategy = \"silent\"\n"),
+        "x",
+    )
+    .unwrap();
+    assert_eq!(l.scenario.adversary_ids(), vec![1, 2]);
+    let l = parse(&MINIMAL.replace("nodes = [0]", "nodes = \"all\""), "x").unwrap();
+    assert!((0..3).all(|i| l.scenario.system.c(i).nrows() == 1));
+}
+
+#[test]
+fn eigenvalue_shorthand() {
+    let t = MINIMAL.replace("A = [[2.0, 0.0], [0.0, 0.5]]", "eigenvalues = [2.0, 0.5]");
+    let l = parse(&t, "x").unwrap();
+    assert_eq!(l.scenario.system.lambdas(), &[2.0, 0.5]);
+    let both = MINIMAL.replace("A = [[2.0, 0.0], [0.0, 0.5]]", "A = [[1.0]]\neigenvalues = [2.0]");
+    assert_eq!(err(&both).field.as_deref(), Some("system"));
+}
