@@ -1,0 +1,370 @@
+//! `orchestrator check`: the design-phase analysis and the guarantee verdict.
+
+use anyhow::{Context, Result};
+use scenario::Loaded;
+use secest::channel::ChannelModel;
+use secest::rules::Rule;
+use secest::sim::Design;
+use secest::theory::MssVerdict;
+use serde::Serialize;
+use std::fmt::Write as _;
+
+#[derive(Serialize)]
+pub struct Report {
+    pub scenario: String,
+    pub source: String,
+    pub nodes: usize,
+    pub edges: usize,
+    pub state_dim: usize,
+    pub spectral_radius: f64,
+    pub f: usize,
+    pub rule: String,
+    pub m: usize,
+    pub threshold: usize,
+    pub channel: String,
+    pub modes: Vec<ModeReport>,
+    pub observers: ObserverReport,
+    pub adversaries: AdversaryReport,
+    /// The Theorem 2 numbers, for the erasure algorithm or an erasure channel.
+    pub mss: Option<MssReport>,
+    pub guarantee: Guarantee,
+}
+
+#[derive(Serialize)]
+pub struct ModeReport {
+    pub mode: usize,
+    pub lambda: f64,
+    /// `"stable"`, `"marginal"` or `"unstable"`.
+    pub kind: &'static str,
+    pub sources: Vec<usize>,
+    /// Whether some node cannot detect it (`Omega_U`).
+    pub in_omega_u: bool,
+    /// The MEDAG of a mode in `Omega_U`.
+    pub medag: Option<MedagReport>,
+}
+
+#[derive(Serialize)]
+pub struct MedagReport {
+    pub threshold: usize,
+    pub strongly_robust: bool,
+    /// Nodes the design could not place: a set that is not threshold-reachable.
+    pub witness: Vec<usize>,
+    /// `levels[q]`: the nodes of level `q` (0 = sources).
+    pub levels: Vec<Vec<usize>>,
+    /// `N_i^(j)` of every placed non-source node, as `[node, [neighbours]]`.
+    pub neighbours: Vec<(usize, Vec<usize>)>,
+}
+
+#[derive(Serialize)]
+pub struct ObserverReport {
+    pub max_spectral_radius: f64,
+    pub worst_node: usize,
+    pub per_node: Vec<f64>,
+}
+
+#[derive(Serialize)]
+pub struct AdversaryReport {
+    pub nodes: Vec<usize>,
+    pub strategies: Vec<String>,
+    pub f_local: bool,
+    /// Regular nodes with more than f compromised in-neighbours: `[node, [adversaries]]`.
+    pub violations: Vec<(usize, Vec<usize>)>,
+}
+
+#[derive(Serialize)]
+pub struct MssReport {
+    pub rho: f64,
+    pub p: f64,
+    pub pbar: f64,
+    pub rho2_pbar: f64,
+    pub max_tolerable_p: Option<f64>,
+    pub m_at_least_3: bool,
+    pub criterion_holds: bool,
+}
+
+#[derive(Serialize)]
+pub struct Guarantee {
+    /// The result the verdict is about.
+    pub claim: String,
+    pub holds: bool,
+    /// Every condition, with whether it holds.
+    pub conditions: Vec<(String, bool)>,
+}
+
+pub fn analyse(loaded: &Loaded) -> Result<Report> {
+    let mut sc = loaded.scenario.clone();
+    // The verdict reports f-locality instead of refusing.
+    sc.allow_non_f_local = true;
+    let design = Design::new(&sc).with_context(|| format!("{}: design phase", loaded.source))?;
+    let lambdas = sc.system.lambdas();
+    let an = &design.analysis;
+    let modes: Vec<ModeReport> = (0..lambdas.len())
+        .map(|j| {
+            let l = lambdas[j];
+            let kind = if l.abs() < 1.0 {
+                "stable"
+            } else if l.abs() == 1.0 {
+                "marginal"
+            } else {
+                "unstable"
+            };
+            let medag = design.medag(j).map(|m| MedagReport {
+                threshold: m.threshold,
+                strongly_robust: m.is_robust(),
+                witness: m.witness.clone(),
+                levels: m.levels(),
+                neighbours: (0..sc.graph.len())
+                    .filter(|&i| m.level[i].is_some_and(|q| q > 0))
+                    .map(|i| (i, m.neighbours[i].clone()))
+                    .collect(),
+            });
+            ModeReport {
+                mode: j,
+                lambda: l,
+                kind,
+                sources: if l.abs() >= 1.0 {
+                    an.sources[j].clone()
+                } else {
+                    (0..sc.graph.len()).collect()
+                },
+                in_omega_u: an.omega_u.contains(&j),
+                medag,
+            }
+        })
+        .collect();
+    let radii: Vec<f64> = design.plans.iter().map(|p| p.observer.spectral_radius).collect();
+    let (worst_node, max_rho) = radii
+        .iter()
+        .copied()
+        .enumerate()
+        .fold((0, 0.0_f64), |acc, (i, r)| if r > acc.1 { (i, r) } else { acc });
+    let violations: Vec<(usize, Vec<usize>)> = design
+        .f_local_violations
+        .iter()
+        .map(|v| (v.node, v.compromised_neighbours.clone()))
+        .collect();
+    let adversaries = AdversaryReport {
+        nodes: sc.adversary_ids(),
+        strategies: sc.adversaries.iter().map(|(_, s)| s.to_string()).collect(),
+        f_local: violations.is_empty(),
+        violations,
+    };
+    let rho = sc.system.spectral_radius();
+    let erasure_p = match sc.channel {
+        ChannelModel::Erasure { p } => Some(p),
+        ChannelModel::Perfect if sc.rule == Rule::ErasureLfse => Some(0.0),
+        _ => None,
+    };
+    let mss = erasure_p.map(|p| {
+        let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
+        MssReport {
+            rho,
+            p,
+            pbar: v.pbar,
+            rho2_pbar: v.effective,
+            max_tolerable_p: v.max_tolerable_p,
+            m_at_least_3: v.m_ok,
+            criterion_holds: v.criterion_ok,
+        }
+    });
+
+    let robust = design.is_robust();
+    let f_local = adversaries.f_local;
+    let thr = design.threshold;
+    let robust_cond = (format!("strongly {thr}-robust w.r.t. every S_j, j in Omega_U"), robust);
+    let flocal_cond = (format!("the adversary set is {}-local", sc.f), f_local);
+    let window = sc.channel.window_guarantee();
+    let (claim, conditions) = match sc.rule {
+        Rule::SwLfse | Rule::Median => {
+            let claim = match sc.channel {
+                ChannelModel::Delay { .. } => "Corollary 1 (SW-LFSE, bounded delays)",
+                ChannelModel::ErasureDelay { .. } => "Proposition 1 (SW-LFSE, erasure and delay)",
+                _ => "Theorem 1 (SW-LFSE, time-varying networks)",
+            };
+            let claim = if sc.rule == Rule::Median {
+                format!("{claim}, with the median (Remark 3)")
+            } else {
+                claim.to_string()
+            };
+            (
+                claim,
+                vec![
+                    (format!("m = {} >= 2 (threshold at least 2f+1)", sc.m), sc.m >= 2),
+                    robust_cond,
+                    flocal_cond,
+                    (
+                        match window {
+                            Some(0) => format!("the channel ({}) delivers every message on time", sc.channel),
+                            Some(t) => format!("the channel keeps every link up in every window of T+1 = {} rounds", t + 1),
+                            None => format!("the channel ({}) keeps every link up in every window of T+1 rounds", sc.channel),
+                        },
+                        window.is_some(),
+                    ),
+                ],
+            )
+        }
+        Rule::ErasureLfse => {
+            let chan_ok = erasure_p.is_some();
+            let mut c = vec![
+                (format!("m = {} >= 3 (Remark 6)", sc.m), sc.m >= 3),
+                robust_cond,
+                flocal_cond,
+                (format!("the channel ({}) is a Bernoulli erasure channel", sc.channel), chan_ok),
+            ];
+            if let Some(m) = &mss {
+                c.push((format!("rho^2 pbar = {:.4} < 1", m.rho2_pbar), m.criterion_holds));
+            }
+            ("Theorem 2 (erasure algorithm, mean-square stability)".to_string(), c)
+        }
+        Rule::Lfse => (
+            "LFSE (CDC 2016): static network, no losses".to_string(),
+            vec![
+                (format!("m = {} >= 2 (threshold at least 2f+1)", sc.m), sc.m >= 2),
+                robust_cond,
+                flocal_cond,
+                (format!("the channel ({}) is perfect", sc.channel), window == Some(0)),
+            ],
+        ),
+        Rule::Mean => (
+            "plain average: no resilience guarantee, correct only without adversaries".to_string(),
+            vec![
+                ("no node is compromised".to_string(), sc.adversaries.is_empty()),
+                robust_cond,
+                (
+                    format!("the channel ({}) keeps every link up in every window of T+1 rounds", sc.channel),
+                    window.is_some(),
+                ),
+            ],
+        ),
+    };
+    let holds = conditions.iter().all(|(_, ok)| *ok);
+    Ok(Report {
+        scenario: sc.name.clone(),
+        source: loaded.source.clone(),
+        nodes: sc.graph.len(),
+        edges: sc.graph.edge_count(),
+        state_dim: sc.system.dim(),
+        spectral_radius: rho,
+        f: sc.f,
+        rule: sc.rule.to_string(),
+        m: sc.m,
+        threshold: thr,
+        channel: sc.channel.to_string(),
+        modes,
+        observers: ObserverReport {
+            max_spectral_radius: max_rho,
+            worst_node,
+            per_node: radii,
+        },
+        adversaries,
+        mss,
+        guarantee: Guarantee { claim, holds, conditions },
+    })
+}
+
+fn list(v: &[usize]) -> String {
+    const SHOW: usize = 16;
+    let mut s: Vec<String> = v.iter().take(SHOW).map(|x| x.to_string()).collect();
+    if v.len() > SHOW {
+        s.push(format!("... ({} in all)", v.len()));
+    }
+    format!("{{{}}}", s.join(", "))
+}
+
+impl Report {
+    pub fn human(&self) -> String {
+        let mut o = String::new();
+        let _ = writeln!(o, "scenario {} ({})", self.scenario, self.source);
+        let _ = writeln!(
+            o,
+            "  {} nodes, {} edges; state dimension {}, spectral radius {:.6}",
+            self.nodes, self.edges, self.state_dim, self.spectral_radius
+        );
+        let _ = writeln!(
+            o,
+            "  rule {}, f = {}, m = {}: MEDAG threshold m f + 1 = {}; channel {}",
+            self.rule, self.f, self.m, self.threshold, self.channel
+        );
+        let _ = writeln!(o, "modes");
+        for m in &self.modes {
+            match &m.medag {
+                None if m.kind == "stable" => {
+                    let _ = writeln!(o, "  mode {}: lambda = {:.6} (stable): every node estimates it locally", m.mode, m.lambda);
+                }
+                None => {
+                    let _ = writeln!(o, "  mode {}: lambda = {:.6} ({}): detected by every node", m.mode, m.lambda, m.kind);
+                }
+                Some(d) => {
+                    let _ = writeln!(
+                        o,
+                        "  mode {}: lambda = {:.6} ({}), sources S = {}",
+                        m.mode,
+                        m.lambda,
+                        m.kind,
+                        list(&m.sources)
+                    );
+                    if d.strongly_robust {
+                        let _ = writeln!(o, "    strongly {}-robust w.r.t. S: yes, MEDAG depth {}", d.threshold, d.levels.len() - 1);
+                    } else {
+                        let _ = writeln!(
+                            o,
+                            "    strongly {}-robust w.r.t. S: NO; witness (not {}-reachable): {}",
+                            d.threshold,
+                            d.threshold,
+                            list(&d.witness)
+                        );
+                    }
+                    for (q, l) in d.levels.iter().enumerate() {
+                        let _ = writeln!(o, "    level {q}: {}", list(l));
+                    }
+                }
+            }
+        }
+        let _ = writeln!(
+            o,
+            "observers: largest closed-loop spectral radius {:.4} (node {})",
+            self.observers.max_spectral_radius, self.observers.worst_node
+        );
+        if self.adversaries.nodes.is_empty() {
+            let _ = writeln!(o, "adversaries: none");
+        } else {
+            let _ = writeln!(o, "adversaries: {}", list(&self.adversaries.nodes));
+            for (n, s) in self.adversaries.nodes.iter().zip(&self.adversaries.strategies) {
+                let _ = writeln!(o, "  node {n}: {s}");
+            }
+            if self.adversaries.f_local {
+                let _ = writeln!(o, "  {}-local: yes", self.f);
+            } else {
+                let _ = writeln!(o, "  {}-local: NO", self.f);
+                for (n, a) in self.adversaries.violations.iter().take(10) {
+                    let _ = writeln!(o, "    node {n} hears {} of them: {}", a.len(), list(a));
+                }
+            }
+        }
+        if let Some(m) = &self.mss {
+            let _ = writeln!(
+                o,
+                "erasure criterion (Theorem 2): rho = {:.4}, p = {}, pbar = {:.6}, rho^2 pbar = {:.6} ({})",
+                m.rho,
+                m.p,
+                m.pbar,
+                m.rho2_pbar,
+                if m.criterion_holds { "< 1" } else { ">= 1" }
+            );
+            match m.max_tolerable_p {
+                Some(p) => {
+                    let _ = writeln!(o, "  largest tolerable erasure probability for this rho, f, m: {p:.4}");
+                }
+                None => {
+                    let _ = writeln!(o, "  no erasure probability is tolerable for this rho, f, m");
+                }
+            }
+        }
+        let _ = writeln!(o, "guarantee: {}", self.guarantee.claim);
+        for (c, ok) in &self.guarantee.conditions {
+            let _ = writeln!(o, "  [{}] {c}", if *ok { "ok" } else { "FAIL" });
+        }
+        let _ = writeln!(o, "  => {}", if self.guarantee.holds { "the guarantee holds" } else { "the guarantee does NOT hold" });
+        o
+    }
+}
