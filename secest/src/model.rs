@@ -4,7 +4,8 @@
 //! `z = V x` diagonalises the plant: `V A V^-1 = diag(lambda_1..lambda_n)`. The
 //! decomposition is deterministic, so every process that reads the same scenario computes
 //! the same bits:
-//! - eigenvalues are ordered by decreasing `|lambda|`, ties by decreasing `lambda`;
+//! - eigenvalues are ordered by decreasing `|lambda|` (compared to 1e-9 of `max(1, ||A||_F)`),
+//!   ties by decreasing `lambda`;
 //! - `V^-1 = U` has unit-norm eigenvectors as columns, each signed so that its entry of
 //!   largest magnitude (the first one, on a tie) is positive.
 
@@ -255,7 +256,10 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
             return Err(ModelError::RepeatedEigenvalue { a: w[0], b: w[1] });
         }
     }
-    lambdas.sort_by(|x, y| y.abs().total_cmp(&x.abs()).then(y.total_cmp(x)));
+    // |lambda| quantised to 1e-9 of the scale, so that a pair like (0.25, -0.25) computed
+    // with rounding noise still orders by value.
+    let key = |l: f64| (l.abs() / scale * 1e9).round() as i64;
+    lambdas.sort_by(|x, y| key(*y).cmp(&key(*x)).then(y.total_cmp(x)));
 
     let mut u = DMatrix::zeros(n, n);
     for (j, &l) in lambdas.iter().enumerate() {

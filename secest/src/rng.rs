@@ -114,10 +114,8 @@ mod tests {
     #[test]
     fn known_answer_is_stable() {
         // Pins the stream: a change of generator, key layout or word budget shows up here.
-        let w = CounterRng::new(0, Purpose::Channel, 0).at(0);
-        let again = CounterRng::new(0, Purpose::Channel, 0).at(0);
-        assert_eq!(w, again);
-        assert!(unit(w[0]) >= 0.0 && unit(w[0]) < 1.0);
+        let w = CounterRng::new(7, Purpose::Channel, link_stream(1, 2)).at(3);
+        assert_eq!(w, [0xa240147950f5187c, 0xac7d9b646ddc5714]);
     }
 
     #[test]
