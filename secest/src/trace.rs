@@ -71,9 +71,12 @@ pub struct ErrorTrace {
     pub nodes: usize,
     pub abs: Vec<f64>,
     pub rel: Vec<f64>,
-    /// `|z_j[k]|` per round and mode, and every node's modal error per round and mode.
+    /// Every node's modal error `|zhat_i^(j)[k] - z^(j)[k]|`, per round, node and mode.
     pub modal_abs: Vec<f64>,
+    /// `|x[k]|` per round.
     pub state_norm: Vec<f64>,
+    /// `z[k]` per round (`n` values each).
+    pub modal_state: Vec<f64>,
     pub digest: TraceDigest,
     pub rounds: u64,
 }
@@ -87,6 +90,7 @@ impl ErrorTrace {
             rel: Vec::new(),
             modal_abs: Vec::new(),
             state_norm: Vec::new(),
+            modal_state: Vec::new(),
             digest: TraceDigest::new(),
             rounds: 0,
         }
@@ -100,6 +104,11 @@ impl ErrorTrace {
     pub fn modal_error(&self, k: u64, node: usize, mode: usize) -> f64 {
         let n = self.modal.lambdas.len();
         self.modal_abs[(k as usize * self.nodes + node) * n + mode]
+    }
+    /// `z^(j)[k]`.
+    pub fn modal_state(&self, k: u64, mode: usize) -> f64 {
+        let n = self.modal.lambdas.len();
+        self.modal_state[k as usize * n + mode]
     }
     /// The last round's errors.
     pub fn final_errors(&self) -> (&[f64], &[f64]) {
@@ -123,6 +132,7 @@ impl Sink for ErrorTrace {
             }
         }
         self.state_norm.push(view.x.iter().map(|v| v * v).sum::<f64>().sqrt());
+        self.modal_state.extend_from_slice(view.z);
         self.digest.round(view);
         self.rounds += 1;
     }
