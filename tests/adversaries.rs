@@ -33,8 +33,9 @@ fn catalogue() -> Vec<Strategy> {
 #[test]
 fn every_strategy_fails_against_sw_lfse_and_median() {
     for rule in [Rule::SwLfse, Rule::Median] {
-        // Node 1 is a source of both unstable modes, node 7 a level-2 consensus node.
-        for node in [1usize, 7] {
+        // Node 1 is a source of both unstable modes, node 3 a source of one and a level-1
+        // consensus node of the other that many nodes listen to.
+        for node in [1usize, 3] {
             for strategy in catalogue() {
                 let mut sc = config("quickstart");
                 sc.rule = rule;
@@ -58,7 +59,7 @@ fn the_catalogue_really_attacks() {
         let mut sc = config("quickstart");
         sc.rule = Rule::Mean;
         sc.channel = secest::channel::ChannelModel::Perfect;
-        sc.adversaries = vec![(7, strategy.clone())];
+        sc.adversaries = vec![(3, strategy.clone())];
         if !run(sc).converged() {
             damaging += 1;
         }

@@ -11,6 +11,7 @@ fn assert_converges(name: &str) -> secest_tests::Run {
     assert!(r.converged(), "{name}: node {node} ends with relative error {err:e}");
     assert!(r.design.is_robust(), "{name}: the design should be robust");
     assert!(r.design.f_local_violations.is_empty());
+    secest_tests::assert_adversaries_reach_someone(&r);
     r
 }
 
@@ -181,7 +182,9 @@ fn remark_silent_m2_leaves_a_node_open_loop() {
 #[test]
 fn baseline_mean_is_pulled_away_where_sw_lfse_is_not() {
     let sc = config("baseline-mean");
-    assert_fails(&run(sc.clone()));
+    let r = run(sc.clone());
+    secest_tests::assert_adversaries_reach_someone(&r);
+    assert_fails(&r);
     let mut fixed = sc;
     fixed.rule = Rule::SwLfse;
     let r = run(fixed);

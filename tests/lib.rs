@@ -46,6 +46,17 @@ impl Run {
     }
 }
 
+/// Every compromised node is in some regular node's MEDAG neighbour set: otherwise an
+/// attack could not reach anyone and a "converges despite" test would prove nothing.
+pub fn assert_adversaries_reach_someone(run: &Run) {
+    for (a, strategy) in &run.scenario.adversaries {
+        let heard = run.design.plans.iter().enumerate().any(|(i, p)| {
+            run.design.regular[i] && p.consensus.iter().any(|c| c.neighbours.contains(a))
+        });
+        assert!(heard, "{}: adversary {a} ({strategy}) is no regular node's MEDAG neighbour", run.scenario.name);
+    }
+}
+
 pub fn run(scenario: Scenario) -> Run {
     let design = Design::new(&scenario).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     let mut trace = ErrorTrace::new(scenario.system.modal().clone(), scenario.graph.len());

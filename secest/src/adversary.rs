@@ -239,7 +239,7 @@ impl Adversary {
                 }),
                 Strategy::Random { scale: s } => {
                     let rng = &mut self.rngs[pos];
-                    let draws: Vec<f64> = (0..n).map(|j| symmetric(rng.at(k * n as u64 + j as u64)[0])).collect();
+                    let draws: Vec<f64> = (0..n).map(|j| symmetric(rng.at(k * n as u64 + j as u64))).collect();
                     Some(Forged::Estimate {
                         stamp: k,
                         values: shifted(&|j| s * draws[j]),

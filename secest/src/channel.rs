@@ -148,24 +148,49 @@ impl fmt::Display for ChannelModel {
 #[derive(Clone, Debug)]
 pub struct LinkChannel {
     model: ChannelModel,
+    /// Only the models that draw anything have streams (keeps a perfect link tiny).
+    streams: Option<Box<Streams>>,
+    phase: u64,
+    /// The random schedule's guaranteed slot of the last block asked for.
+    block_slot: Option<(u64, u64)>,
+}
+
+#[derive(Clone, Debug)]
+struct Streams {
     rounds: CounterRng,
     blocks: CounterRng,
-    phase: u64,
 }
 
 impl LinkChannel {
     pub fn new(model: ChannelModel, seed: u64, from: usize, to: usize) -> Self {
         let stream = link_stream(from, to);
-        let mut blocks = CounterRng::new(seed, Purpose::Schedule, stream);
-        let phase = match model {
-            ChannelModel::Schedule(Schedule::Periodic { t }) => below(blocks.at(u64::MAX)[0], t + 1),
-            _ => 0,
+        let (streams, phase) = match model {
+            ChannelModel::Perfect => (None, 0),
+            ChannelModel::Schedule(Schedule::Periodic { t }) => {
+                let phase = below(CounterRng::new(seed, Purpose::Schedule, stream).at(u64::MAX), t + 1);
+                (None, phase)
+            }
+            _ => (
+                Some(Box::new(Streams {
+                    rounds: CounterRng::new(seed, Purpose::Channel, stream),
+                    blocks: CounterRng::new(seed, Purpose::Schedule, stream),
+                })),
+                0,
+            ),
         };
         Self {
             model,
-            rounds: CounterRng::new(seed, Purpose::Channel, stream),
-            blocks,
+            streams,
             phase,
+            block_slot: None,
+        }
+    }
+
+    /// The `i`-th word of this link's per-round stream (`i = 2 round + which`).
+    fn draw(&mut self, i: u64) -> u64 {
+        match &mut self.streams {
+            Some(s) => s.rounds.at(i),
+            None => 0,
         }
     }
 
@@ -181,8 +206,17 @@ impl LinkChannel {
             }
             ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
                 let block = (t + 2) / 2;
-                let slot = below(self.blocks.at(round / block)[0], block);
-                let up = round % block == slot || unit(self.rounds.at(round)[0]) < up_probability;
+                let index = round / block;
+                let slot = match self.block_slot {
+                    Some((i, s)) if i == index => s,
+                    _ => {
+                        let w = self.streams.as_mut().map_or(0, |s| s.blocks.at(index));
+                        let s = below(w, block);
+                        self.block_slot = Some((index, s));
+                        s
+                    }
+                };
+                let up = round % block == slot || unit(self.draw(round)) < up_probability;
                 if up {
                     Decision::ON_TIME
                 } else {
@@ -190,18 +224,19 @@ impl LinkChannel {
                 }
             }
             ChannelModel::Erasure { p } => {
-                if unit(self.rounds.at(round)[0]) < p {
+                if unit(self.draw(round)) < p {
                     Decision::DROPPED
                 } else {
                     Decision::ON_TIME
                 }
             }
             ChannelModel::Delay { t } => Decision {
-                current: Fate::Arrives(below(self.rounds.at(round)[0], t + 1)),
+                current: Fate::Arrives(below(self.draw(round), t + 1)),
                 replay: None,
             },
             ChannelModel::ErasureDelay { e, t } => {
-                let [w0, w1] = self.rounds.at(round);
+                let w0 = self.draw(2 * round);
+                let w1 = self.draw(2 * round + 1);
                 if unit(w0) < e {
                     Decision {
                         current: Fate::Dropped,

@@ -159,7 +159,7 @@ impl Graph {
         let mut pick = CounterRng::new(seed, Purpose::Graph, 0);
         let mut idx = 0u64;
         let mut draw = |bound: u64| {
-            let w = pick.at(idx)[0];
+            let w = pick.at(idx);
             idx += 1;
             below(w, bound)
         };
@@ -176,7 +176,7 @@ impl Graph {
             let mut extra = CounterRng::new(seed, Purpose::Graph, 1);
             for to in 0..n {
                 for from in 0..n {
-                    if from != to && unit(extra.at((to * n + from) as u64)[0]) < extra_p {
+                    if from != to && unit(extra.at((to * n + from) as u64)) < extra_p {
                         adj[to][from] = true;
                     }
                 }
@@ -214,7 +214,7 @@ impl Graph {
                 if from == to || (undirected && from > to) {
                     continue;
                 }
-                if unit(rng.at((to * n + from) as u64)[0]) < p {
+                if unit(rng.at((to * n + from) as u64)) < p {
                     in_nbrs[to].push(from);
                     if undirected {
                         in_nbrs[from].push(to);

@@ -183,8 +183,11 @@ impl NodeState {
 
         // Intake.
         let n = self.plan.lambdas.len();
-        for row in &mut self.fresh {
-            row.iter_mut().for_each(|v| *v = None);
+        let track_fresh = matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse);
+        if track_fresh {
+            for row in &mut self.fresh {
+                row.iter_mut().for_each(|v| *v = None);
+            }
         }
         for msg in inbox {
             self.stats.messages += 1;
@@ -220,7 +223,7 @@ impl NodeState {
                         value: v,
                     };
                 }
-                if stamp == k && self.fresh[ci][pos].is_none() {
+                if track_fresh && stamp == k && self.fresh[ci][pos].is_none() {
                     self.fresh[ci][pos] = Some(v);
                 }
             }

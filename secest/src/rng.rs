@@ -4,7 +4,7 @@
 //! adversary's noise, a random graph) is a pure function of `(seed, purpose, stream, index)`:
 //! the ChaCha8 stream cipher keyed by `(seed, purpose)`, with the stream number `stream` (a
 //! link, an adversary/recipient pair, ...) and the block position `index` (usually the
-//! round). Each index owns exactly four 32-bit words (two `u64`), so a decision never depends
+//! round). Each index owns exactly two 32-bit words (one `u64`), so a decision never depends
 //! on how many other decisions were drawn before it, on arrival order, or on the clock.
 //! ChaCha8 output is specified bit for bit, so runs are reproducible across machines and
 //! `rand` releases (`StdRng` is not).
@@ -44,7 +44,7 @@ pub struct CounterRng {
 
 impl CounterRng {
     /// Words of the stream owned by one index.
-    const WORDS_PER_INDEX: u128 = 4;
+    const WORDS_PER_INDEX: u128 = 2;
 
     pub fn new(seed: u64, purpose: Purpose, stream: u64) -> Self {
         let mut key = [0u8; 32];
@@ -56,14 +56,14 @@ impl CounterRng {
         Self { rng, next: 0 }
     }
 
-    /// The two 64-bit words owned by `index`.
-    pub fn at(&mut self, index: u64) -> [u64; 2] {
+    /// The 64-bit word owned by `index`.
+    pub fn at(&mut self, index: u64) -> u64 {
         if index != self.next {
             self.rng
                 .set_word_pos(u128::from(index) * Self::WORDS_PER_INDEX);
         }
         self.next = index.wrapping_add(1);
-        [self.rng.next_u64(), self.rng.next_u64()]
+        self.rng.next_u64()
     }
 }
 
@@ -89,7 +89,7 @@ mod tests {
     #[test]
     fn random_access_equals_sequential() {
         let mut seq = CounterRng::new(42, Purpose::Channel, link_stream(3, 7));
-        let drawn: Vec<[u64; 2]> = (0..100).map(|k| seq.at(k)).collect();
+        let drawn: Vec<u64> = (0..100).map(|k| seq.at(k)).collect();
         for k in [0u64, 1, 17, 63, 64, 65, 99] {
             let mut fresh = CounterRng::new(42, Purpose::Channel, link_stream(3, 7));
             assert_eq!(fresh.at(k), drawn[k as usize], "index {k}");
@@ -115,7 +115,7 @@ mod tests {
     fn known_answer_is_stable() {
         // Pins the stream: a change of generator, key layout or word budget shows up here.
         let w = CounterRng::new(7, Purpose::Channel, link_stream(1, 2)).at(3);
-        assert_eq!(w, [0xa240147950f5187c, 0xac7d9b646ddc5714]);
+        assert_eq!(w, 0xc0dc8e5bdb2463a5);
     }
 
     #[test]

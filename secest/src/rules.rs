@@ -71,6 +71,9 @@ impl FromStr for Rule {
 /// `lambda^tau * value`, or 0 when that is not finite (an ancient stamp whose rescaling
 /// overflows counts as no value).
 pub fn rescale(lambda: f64, tau: u64, value: f64) -> f64 {
+    if tau == 0 {
+        return value;
+    }
     let p = match i32::try_from(tau) {
         Ok(t) => lambda.powi(t),
         Err(_) => lambda.powf(tau as f64),

@@ -306,13 +306,6 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
     }
 
     let edges: Vec<(usize, usize)> = sc.graph.edges().collect();
-    let mut edge_offset = vec![0usize; nodes + 1];
-    for i in 0..nodes {
-        edge_offset[i + 1] = edge_offset[i] + sc.graph.in_neighbours(i).len();
-    }
-    let edge_index = |from: usize, to: usize| -> usize {
-        edge_offset[to] + sc.graph.in_neighbours(to).binary_search(&from).unwrap_or(0)
-    };
     let mut links: Vec<LinkChannel> = edges
         .iter()
         .map(|&(from, to)| LinkChannel::new(sc.channel, sc.seed, from, to))
@@ -321,8 +314,12 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
 
     let mut hist = vec![vec![0.0; nodes * n]; window];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
-    let mut pending: Vec<Vec<(usize, usize, u64)>> = vec![Vec::new(); window];
-    let mut now: Vec<(usize, usize, u64)> = Vec::new();
+    // Deliveries as (to, from, send round, edge index): sorting them orders each inbox by
+    // (sender, send round).
+    let mut pending: Vec<Vec<(usize, usize, u64, usize)>> = vec![Vec::new(); window];
+    let mut now: Vec<(usize, usize, u64, usize)> = Vec::new();
+    let mut late: Vec<(usize, usize, u64, usize)> = Vec::new();
+    let mut merged: Vec<(usize, usize, u64, usize)> = Vec::new();
     let mut ranges = vec![(0usize, 0usize); nodes];
 
     let c: Vec<_> = (0..nodes).map(|i| sc.system.c(i).clone()).collect();
@@ -376,40 +373,54 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
 
         // The channel.
         now.clear();
-        now.append(&mut pending[slot]);
-        let had_pending = !now.is_empty();
+        std::mem::swap(&mut late, &mut pending[slot]);
         for (e, &(from, to)) in edges.iter().enumerate() {
             let d = links[e].decide(k);
             if sent(from, to, slot) {
                 counts[e].sent += 1;
                 match d.current {
                     Fate::Dropped => counts[e].dropped += 1,
-                    Fate::Arrives(0) => now.push((to, from, k)),
-                    Fate::Arrives(late) => pending[((k + late) % window as u64) as usize].push((to, from, k)),
+                    Fate::Arrives(0) => now.push((to, from, k, e)),
+                    Fate::Arrives(late) => pending[((k + late) % window as u64) as usize].push((to, from, k, e)),
                 }
             }
             if let Some(age) = d.replay {
                 if age <= k && (age as usize) < window {
                     let s = k - age;
                     if sent(from, to, (s % window as u64) as usize) {
-                        now.push((to, from, s));
+                        now.push((to, from, s, e));
                     }
                 }
             }
         }
-        if had_pending || window > 1 {
-            now.sort_unstable();
+        // The edge loop yields (to, from)-sorted entries, at most one per link; merge in the
+        // late arrivals scheduled in earlier rounds.
+        if !late.is_empty() {
+            // Runs from earlier rounds are each sorted already: the stable sort merges runs.
+            late.sort();
+            merged.clear();
+            let (mut a, mut b) = (0, 0);
+            while a < now.len() || b < late.len() {
+                if b == late.len() || (a < now.len() && now[a] <= late[b]) {
+                    merged.push(now[a]);
+                    a += 1;
+                } else {
+                    merged.push(late[b]);
+                    b += 1;
+                }
+            }
+            std::mem::swap(&mut now, &mut merged);
+            late.clear();
         }
 
         // Inboxes.
         let mut inbox: Vec<Incoming<'_>> = Vec::with_capacity(now.len());
         ranges.iter_mut().for_each(|r| *r = (0, 0));
         let mut start = 0;
-        for (idx, &(to, from, s)) in now.iter().enumerate() {
+        for (idx, &(to, from, s, e)) in now.iter().enumerate() {
             if idx > 0 && now[idx - 1].0 != to {
                 start = inbox.len();
             }
-            let e = edge_index(from, to);
             if s == k {
                 counts[e].on_time += 1;
             } else {
@@ -463,8 +474,8 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
     }
 
     for list in &pending {
-        for &(to, from, _) in list {
-            counts[edge_index(from, to)].in_flight += 1;
+        for &(_, _, _, e) in list {
+            counts[e].in_flight += 1;
         }
     }
     let node_stats = members
