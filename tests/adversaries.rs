@@ -22,11 +22,21 @@ fn catalogue() -> Vec<Strategy> {
         Strategy::FreshStale { age: 8 },
         Strategy::FutureStamp { ahead: 3 },
         Strategy::AncientStamp { offset: 5.0 },
-        Strategy::Garbage { kind: GarbageKind::Nan },
-        Strategy::Garbage { kind: GarbageKind::Inf },
-        Strategy::Garbage { kind: GarbageKind::Bytes },
-        Strategy::Garbage { kind: GarbageKind::Mixed },
-        Strategy::ConflictingSource { x0: vec![-5.0, 4.0, 1.0] },
+        Strategy::Garbage {
+            kind: GarbageKind::Nan,
+        },
+        Strategy::Garbage {
+            kind: GarbageKind::Inf,
+        },
+        Strategy::Garbage {
+            kind: GarbageKind::Bytes,
+        },
+        Strategy::Garbage {
+            kind: GarbageKind::Mixed,
+        },
+        Strategy::ConflictingSource {
+            x0: vec![-5.0, 4.0, 1.0],
+        },
     ]
 }
 
@@ -64,7 +74,10 @@ fn the_catalogue_really_attacks() {
             damaging += 1;
         }
     }
-    assert!(damaging >= 10, "only {damaging} strategies hurt the plain mean");
+    assert!(
+        damaging >= 10,
+        "only {damaging} strategies hurt the plain mean"
+    );
 }
 
 #[test]
@@ -79,6 +92,12 @@ fn a_set_that_is_not_f_local_is_refused_unless_asked_for() {
     let d = Design::new(&sc).unwrap();
     assert!(!d.f_local_violations.is_empty());
     // Two colluding sources out of three push their common neighbours away.
-    sc.adversaries = vec![(0, Strategy::Bias { offset: 5.0 }), (1, Strategy::Bias { offset: 5.0 })];
-    assert!(!run(sc).converged(), "more than f adversaries should be able to win");
+    sc.adversaries = vec![
+        (0, Strategy::Bias { offset: 5.0 }),
+        (1, Strategy::Bias { offset: 5.0 }),
+    ];
+    assert!(
+        !run(sc).converged(),
+        "more than f adversaries should be able to win"
+    );
 }

@@ -2,13 +2,16 @@
 
 use secest::channel::ChannelModel;
 use secest::rules::Rule;
-use secest::theory::{theorem1_bound, MssVerdict};
+use secest::theory::{MssVerdict, Theorem1};
 use secest_tests::{config, run};
 
 fn assert_converges(name: &str) -> secest_tests::Run {
     let r = run(config(name));
     let (node, err) = r.worst();
-    assert!(r.converged(), "{name}: node {node} ends with relative error {err:e}");
+    assert!(
+        r.converged(),
+        "{name}: node {node} ends with relative error {err:e}"
+    );
     assert!(r.design.is_robust(), "{name}: the design should be robust");
     assert!(r.design.f_local_violations.is_empty());
     secest_tests::assert_adversaries_reach_someone(&r);
@@ -17,7 +20,11 @@ fn assert_converges(name: &str) -> secest_tests::Run {
 
 fn assert_fails(r: &secest_tests::Run) {
     let (node, err) = r.worst();
-    assert!(!r.converged(), "{}: expected no convergence, yet the worst node {node} reaches {err:e}", r.scenario.name);
+    assert!(
+        !r.converged(),
+        "{}: expected no convergence, yet the worst node {node} reaches {err:e}",
+        r.scenario.name
+    );
 }
 
 #[test]
@@ -66,15 +73,27 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
         }
         assert!(beta > 0.0 && beta.is_finite());
         let width = (nodes - (2 * f + 1)) as f64;
+        let th = Theorem1 {
+            beta,
+            gamma,
+            lambda,
+            nodes,
+            f,
+            t,
+        };
         for i in 0..sc.graph.len() {
-            let Some(q) = medag.level[i] else { panic!("node {i} unplaced") };
+            let Some(q) = medag.level[i] else {
+                panic!("node {i} unplaced")
+            };
             if q == 0 || !r.design.regular[i] {
                 continue;
             }
             // Floor: rounding noise of the sources, amplified as the bound's own factor.
             let amp = (width * lambda.abs().powi((t + 1) as i32)).powi(q as i32);
             for k in 0..sc.rounds {
-                let Some(bound) = theorem1_bound(beta, gamma, lambda, nodes, f, t, q as u64, k) else { continue };
+                let Some(bound) = th.bound(q as u64, k) else {
+                    continue;
+                };
                 let slack = amp * 1e-14 * scale(k);
                 if bound < 1e3 * slack {
                     continue;
@@ -90,7 +109,10 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
         }
     }
     eprintln!("Theorem 1 bound checked at {checked} (node, round) pairs; tightest bound/error ratio {tightest:.3e}");
-    assert!(checked > 500, "the bound was checked at only {checked} (node, round) pairs");
+    assert!(
+        checked > 500,
+        "the bound was checked at only {checked} (node, round) pairs"
+    );
 }
 
 #[test]
@@ -120,8 +142,15 @@ fn proposition1_erasure_delay_converges() {
 #[test]
 fn theorem2_erasure_is_mean_square_stable() {
     let base = config("theorem2-erasure");
-    let ChannelModel::Erasure { p } = base.channel else { panic!() };
-    let v = MssVerdict::new(base.system.spectral_radius(), p, base.f as u64, base.m as u64);
+    let ChannelModel::Erasure { p } = base.channel else {
+        panic!()
+    };
+    let v = MssVerdict::new(
+        base.system.spectral_radius(),
+        p,
+        base.f as u64,
+        base.m as u64,
+    );
     assert!(v.holds(), "{v:?}");
     let checkpoints = [20u64, 60, 150, 299];
     let mut ms = vec![0.0; checkpoints.len()];
@@ -134,7 +163,10 @@ fn theorem2_erasure_is_mean_square_stable() {
         assert!(r.converged(), "seed {seed}: node {node} ends with {err:e}");
         for (c, &k) in checkpoints.iter().enumerate() {
             let (_, rel) = r.trace.round_errors(k);
-            let regular: Vec<f64> = (0..rel.len()).filter(|&i| r.design.regular[i]).map(|i| rel[i] * rel[i]).collect();
+            let regular: Vec<f64> = (0..rel.len())
+                .filter(|&i| r.design.regular[i])
+                .map(|i| rel[i] * rel[i])
+                .collect();
             ms[c] += regular.iter().sum::<f64>() / regular.len() as f64 / seeds as f64;
         }
         let t = r.outcome.channel_totals();
@@ -157,7 +189,10 @@ fn example1_is_impossible() {
     assert_fails(&r);
     for (i, e) in r.final_regular_errors() {
         if i >= 2 {
-            assert!(e > 0.5, "non-source node {i} should stay far off, got {e:e}");
+            assert!(
+                e > 0.5,
+                "non-source node {i} should stay far off, got {e:e}"
+            );
         } else {
             assert!(e < 1e-9, "the regular source {i} tracks the plant itself");
         }
@@ -170,9 +205,16 @@ fn remark_silent_m2_leaves_a_node_open_loop() {
     let r = run(config("remark-silent-m2"));
     assert_fails(&r);
     let stats = r.outcome.node_stats[4];
-    assert_eq!(stats.open_loop_updates, r.scenario.rounds, "node 4 never gets 2f+1 values");
+    assert_eq!(
+        stats.open_loop_updates, r.scenario.rounds,
+        "node 4 never gets 2f+1 values"
+    );
     let (_, rel) = r.trace.final_errors();
-    assert!(rel[4] > 0.5, "node 4 keeps its initial estimate 0 (times lambda^k): {}", rel[4]);
+    assert!(
+        rel[4] > 0.5,
+        "node 4 keeps its initial estimate 0 (times lambda^k): {}",
+        rel[4]
+    );
     let v = MssVerdict::new(r.scenario.system.spectral_radius(), 0.05, 1, 2);
     assert_eq!(v.pbar, 1.0);
     assert!(!v.holds());
@@ -188,7 +230,11 @@ fn baseline_mean_is_pulled_away_where_sw_lfse_is_not() {
     let mut fixed = sc;
     fixed.rule = Rule::SwLfse;
     let r = run(fixed);
-    assert!(r.converged(), "sw-lfse on the baseline-mean scenario: {:?}", r.worst());
+    assert!(
+        r.converged(),
+        "sw-lfse on the baseline-mean scenario: {:?}",
+        r.worst()
+    );
 }
 
 /// LFSE without memory fails on a schedule where SW-LFSE converges.
@@ -199,5 +245,9 @@ fn baseline_lfse_fails_on_a_schedule_where_sw_lfse_converges() {
     let mut fixed = sc;
     fixed.rule = Rule::SwLfse;
     let r = run(fixed);
-    assert!(r.converged(), "sw-lfse on the baseline-lfse-schedule scenario: {:?}", r.worst());
+    assert!(
+        r.converged(),
+        "sw-lfse on the baseline-lfse-schedule scenario: {:?}",
+        r.worst()
+    );
 }

@@ -16,12 +16,22 @@ fn same_seed_same_digest_for_every_config() {
 
 #[test]
 fn another_seed_another_digest_where_randomness_decides() {
-    for name in ["quickstart", "corollary1-delay", "proposition1-erasure-delay", "theorem2-erasure", "theorem1-schedule"] {
+    for name in [
+        "quickstart",
+        "corollary1-delay",
+        "proposition1-erasure-delay",
+        "theorem2-erasure",
+        "theorem1-schedule",
+    ] {
         let a = run(config(name));
         let mut sc = config(name);
         sc.seed += 1;
         let b = run(sc);
-        assert_ne!(a.digest(), b.digest(), "{name}: the seed drives the channel");
+        assert_ne!(
+            a.digest(),
+            b.digest(),
+            "{name}: the seed drives the channel"
+        );
     }
     // A perfect channel and deterministic adversaries: the seed decides nothing.
     let a = run(config("example1-impossible"));
@@ -35,5 +45,9 @@ fn the_digest_covers_every_estimate_bit() {
     let a = run(config("quickstart"));
     let mut sc = config("quickstart");
     sc.rounds -= 1;
-    assert_ne!(a.digest(), run(sc).digest(), "one round less, another digest");
+    assert_ne!(
+        a.digest(),
+        run(sc).digest(),
+        "one round less, another digest"
+    );
 }

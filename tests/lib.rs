@@ -7,7 +7,9 @@ use secest::trace::ErrorTrace;
 /// An embedded scenario from `configs/`.
 pub fn config(name: &str) -> Scenario {
     let text = scenario::embedded(name).unwrap_or_else(|| panic!("no embedded config {name}"));
-    scenario::parse(text, name).unwrap_or_else(|e| panic!("{e}")).scenario
+    scenario::parse(text, name)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .scenario
 }
 
 /// A finished in-process run.
@@ -38,7 +40,10 @@ impl Run {
     pub fn worst(&self) -> (usize, f64) {
         self.final_regular_errors()
             .into_iter()
-            .fold((usize::MAX, 0.0), |acc, (i, e)| if e >= acc.1 { (i, e) } else { acc })
+            .fold(
+                (usize::MAX, 0.0),
+                |acc, (i, e)| if e >= acc.1 { (i, e) } else { acc },
+            )
     }
 
     pub fn digest(&self) -> String {
@@ -53,14 +58,19 @@ pub fn assert_adversaries_reach_someone(run: &Run) {
         let heard = run.design.plans.iter().enumerate().any(|(i, p)| {
             run.design.regular[i] && p.consensus.iter().any(|c| c.neighbours.contains(a))
         });
-        assert!(heard, "{}: adversary {a} ({strategy}) is no regular node's MEDAG neighbour", run.scenario.name);
+        assert!(
+            heard,
+            "{}: adversary {a} ({strategy}) is no regular node's MEDAG neighbour",
+            run.scenario.name
+        );
     }
 }
 
 pub fn run(scenario: Scenario) -> Run {
     let design = Design::new(&scenario).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     let mut trace = ErrorTrace::new(scenario.system.modal().clone(), scenario.graph.len());
-    let outcome = simulate(&scenario, &design, &mut trace).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
+    let outcome = simulate(&scenario, &design, &mut trace)
+        .unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     Run {
         scenario,
         design,

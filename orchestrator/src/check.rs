@@ -132,12 +132,15 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             }
         })
         .collect();
-    let radii: Vec<f64> = design.plans.iter().map(|p| p.observer.spectral_radius).collect();
-    let (worst_node, max_rho) = radii
+    let radii: Vec<f64> = design
+        .plans
         .iter()
-        .copied()
-        .enumerate()
-        .fold((0, 0.0_f64), |acc, (i, r)| if r > acc.1 { (i, r) } else { acc });
+        .map(|p| p.observer.spectral_radius)
+        .collect();
+    let (worst_node, max_rho) = radii.iter().copied().enumerate().fold(
+        (0, 0.0_f64),
+        |acc, (i, r)| if r > acc.1 { (i, r) } else { acc },
+    );
     let violations: Vec<(usize, Vec<usize>)> = design
         .f_local_violations
         .iter()
@@ -171,7 +174,10 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
     let robust = design.is_robust();
     let f_local = adversaries.f_local;
     let thr = design.threshold;
-    let robust_cond = (format!("strongly {thr}-robust w.r.t. every S_j, j in Omega_U"), robust);
+    let robust_cond = (
+        format!("strongly {thr}-robust w.r.t. every S_j, j in Omega_U"),
+        robust,
+    );
     let flocal_cond = (format!("the adversary set is {}-local", sc.f), f_local);
     let window = sc.channel.window_guarantee();
     let (claim, conditions) = match sc.rule {
@@ -209,29 +215,53 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
                 (format!("m = {} >= 3 (Remark 6)", sc.m), sc.m >= 3),
                 robust_cond,
                 flocal_cond,
-                (format!("the channel ({}) is a Bernoulli erasure channel", sc.channel), chan_ok),
+                (
+                    format!(
+                        "the channel ({}) is a Bernoulli erasure channel",
+                        sc.channel
+                    ),
+                    chan_ok,
+                ),
             ];
             if let Some(m) = &mss {
-                c.push((format!("rho^2 pbar = {:.4} < 1", m.rho2_pbar), m.criterion_holds));
+                c.push((
+                    format!("rho^2 pbar = {:.4} < 1", m.rho2_pbar),
+                    m.criterion_holds,
+                ));
             }
-            ("Theorem 2 (erasure algorithm, mean-square stability)".to_string(), c)
+            (
+                "Theorem 2 (erasure algorithm, mean-square stability)".to_string(),
+                c,
+            )
         }
         Rule::Lfse => (
             "LFSE (CDC 2016): static network, no losses".to_string(),
             vec![
-                (format!("m = {} >= 2 (threshold at least 2f+1)", sc.m), sc.m >= 2),
+                (
+                    format!("m = {} >= 2 (threshold at least 2f+1)", sc.m),
+                    sc.m >= 2,
+                ),
                 robust_cond,
                 flocal_cond,
-                (format!("the channel ({}) is perfect", sc.channel), window == Some(0)),
+                (
+                    format!("the channel ({}) is perfect", sc.channel),
+                    window == Some(0),
+                ),
             ],
         ),
         Rule::Mean => (
             "plain average: no resilience guarantee, correct only without adversaries".to_string(),
             vec![
-                ("no node is compromised".to_string(), sc.adversaries.is_empty()),
+                (
+                    "no node is compromised".to_string(),
+                    sc.adversaries.is_empty(),
+                ),
                 robust_cond,
                 (
-                    format!("the channel ({}) keeps every link up in every window of T+1 rounds", sc.channel),
+                    format!(
+                        "the channel ({}) keeps every link up in every window of T+1 rounds",
+                        sc.channel
+                    ),
                     window.is_some(),
                 ),
             ],
@@ -258,7 +288,11 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         },
         adversaries,
         mss,
-        guarantee: Guarantee { claim, holds, conditions },
+        guarantee: Guarantee {
+            claim,
+            holds,
+            conditions,
+        },
     })
 }
 
@@ -289,10 +323,18 @@ impl Report {
         for m in &self.modes {
             match &m.medag {
                 None if m.kind == "stable" => {
-                    let _ = writeln!(o, "  mode {}: lambda = {:.6} (stable): every node estimates it locally", m.mode, m.lambda);
+                    let _ = writeln!(
+                        o,
+                        "  mode {}: lambda = {:.6} (stable): every node estimates it locally",
+                        m.mode, m.lambda
+                    );
                 }
                 None => {
-                    let _ = writeln!(o, "  mode {}: lambda = {:.6} ({}): detected by every node", m.mode, m.lambda, m.kind);
+                    let _ = writeln!(
+                        o,
+                        "  mode {}: lambda = {:.6} ({}): detected by every node",
+                        m.mode, m.lambda, m.kind
+                    );
                 }
                 Some(d) => {
                     let _ = writeln!(
@@ -304,7 +346,12 @@ impl Report {
                         list(&m.sources)
                     );
                     if d.strongly_robust {
-                        let _ = writeln!(o, "    strongly {}-robust w.r.t. S: yes, MEDAG depth {}", d.threshold, d.levels.len() - 1);
+                        let _ = writeln!(
+                            o,
+                            "    strongly {}-robust w.r.t. S: yes, MEDAG depth {}",
+                            d.threshold,
+                            d.levels.len() - 1
+                        );
                     } else {
                         let _ = writeln!(
                             o,
@@ -329,7 +376,12 @@ impl Report {
             let _ = writeln!(o, "adversaries: none");
         } else {
             let _ = writeln!(o, "adversaries: {}", list(&self.adversaries.nodes));
-            for (n, s) in self.adversaries.nodes.iter().zip(&self.adversaries.strategies) {
+            for (n, s) in self
+                .adversaries
+                .nodes
+                .iter()
+                .zip(&self.adversaries.strategies)
+            {
                 let _ = writeln!(o, "  node {n}: {s}");
             }
             if self.adversaries.f_local {
@@ -353,10 +405,16 @@ impl Report {
             );
             match m.max_tolerable_p {
                 Some(p) => {
-                    let _ = writeln!(o, "  largest tolerable erasure probability for this rho, f, m: {p:.4}");
+                    let _ = writeln!(
+                        o,
+                        "  largest tolerable erasure probability for this rho, f, m: {p:.4}"
+                    );
                 }
                 None => {
-                    let _ = writeln!(o, "  no erasure probability is tolerable for this rho, f, m");
+                    let _ = writeln!(
+                        o,
+                        "  no erasure probability is tolerable for this rho, f, m"
+                    );
                 }
             }
         }
@@ -364,7 +422,15 @@ impl Report {
         for (c, ok) in &self.guarantee.conditions {
             let _ = writeln!(o, "  [{}] {c}", if *ok { "ok" } else { "FAIL" });
         }
-        let _ = writeln!(o, "  => {}", if self.guarantee.holds { "the guarantee holds" } else { "the guarantee does NOT hold" });
+        let _ = writeln!(
+            o,
+            "  => {}",
+            if self.guarantee.holds {
+                "the guarantee holds"
+            } else {
+                "the guarantee does NOT hold"
+            }
+        );
         o
     }
 }

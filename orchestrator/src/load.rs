@@ -8,12 +8,14 @@ use std::path::Path;
 /// scenario of that name (with or without `.toml`, with or without `configs/`).
 pub fn load(config: Option<&str>) -> Result<Loaded> {
     let Some(arg) = config else {
-        let text = scenario::embedded("quickstart").context("the embedded quickstart is missing")?;
+        let text =
+            scenario::embedded("quickstart").context("the embedded quickstart is missing")?;
         return Ok(scenario::parse(text, "configs/quickstart.toml (embedded)")?);
     };
     let path = Path::new(arg);
     if path.exists() {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         return Ok(scenario::parse(&text, &path.display().to_string())?);
     }
     let stem = path
@@ -21,7 +23,10 @@ pub fn load(config: Option<&str>) -> Result<Loaded> {
         .map(|s| s.to_string_lossy().into_owned())
         .unwrap_or_default();
     match scenario::embedded(&stem) {
-        Some(text) => Ok(scenario::parse(text, &format!("configs/{stem}.toml (embedded)"))?),
+        Some(text) => Ok(scenario::parse(
+            text,
+            &format!("configs/{stem}.toml (embedded)"),
+        )?),
         None => {
             let names: Vec<&str> = scenario::EMBEDDED.iter().map(|(n, _)| *n).collect();
             anyhow::bail!(

@@ -19,7 +19,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "orchestrator", version, about = "Secure distributed state estimation experiments (Mitra & Sundaram)")]
+#[command(
+    name = "orchestrator",
+    version,
+    about = "Secure distributed state estimation experiments (Mitra & Sundaram)"
+)]
 struct Cli {
     #[command(subcommand)]
     command: Command,

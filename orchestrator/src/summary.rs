@@ -141,7 +141,8 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace).with_context(|| format!("{}: simulation", loaded.source))?;
+    let outcome = run_sim(sc, &design, &mut trace)
+        .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
 
     let (fabs, frel) = trace.final_errors();
@@ -162,7 +163,11 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
                 NodeMode {
                     mode: j,
                     lambda: lambdas[j],
-                    role: if consensus.is_some() { "consensus" } else { "source" },
+                    role: if consensus.is_some() {
+                        "consensus"
+                    } else {
+                        "source"
+                    },
                     level: match consensus {
                         Some(c) => c.level,
                         None => Some(0),
@@ -234,20 +239,27 @@ impl RunResult {
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         let summary_path = dir.join("summary.json");
         let json = serde_json::to_string_pretty(&self.summary)?;
-        std::fs::write(&summary_path, json + "\n").with_context(|| format!("writing {}", summary_path.display()))?;
+        std::fs::write(&summary_path, json + "\n")
+            .with_context(|| format!("writing {}", summary_path.display()))?;
 
         let traj_path = dir.join("trajectory.csv");
-        let file = std::fs::File::create(&traj_path).with_context(|| format!("creating {}", traj_path.display()))?;
+        let file = std::fs::File::create(&traj_path)
+            .with_context(|| format!("creating {}", traj_path.display()))?;
         let mut w = std::io::BufWriter::new(file);
         writeln!(w, "round,node,role,abs_error,rel_error")?;
         for k in 0..self.trace.rounds {
             let (abs, rel) = self.trace.round_errors(k);
             for i in 0..self.trace.nodes {
-                let role = if self.regular[i] { "regular" } else { "adversary" };
+                let role = if self.regular[i] {
+                    "regular"
+                } else {
+                    "adversary"
+                };
                 writeln!(w, "{k},{i},{role},{:e},{:e}", abs[i], rel[i])?;
             }
         }
-        w.flush().with_context(|| format!("writing {}", traj_path.display()))?;
+        w.flush()
+            .with_context(|| format!("writing {}", traj_path.display()))?;
         Ok(vec![summary_path, traj_path])
     }
 
@@ -297,7 +309,11 @@ impl RunResult {
             "  messages: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end",
             c.sent, c.delivered, c.delayed, c.dropped, c.in_flight
         );
-        let _ = writeln!(o, "  trace digest {}  ({:.3} s)", s.trace_digest, s.wall_seconds);
+        let _ = writeln!(
+            o,
+            "  trace digest {}  ({:.3} s)",
+            s.trace_digest, s.wall_seconds
+        );
         o
     }
 }

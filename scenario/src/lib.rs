@@ -19,14 +19,38 @@ use std::fmt;
 /// The scenarios of `configs/`, by file stem.
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("quickstart", include_str!("../../configs/quickstart.toml")),
-    ("theorem1-schedule", include_str!("../../configs/theorem1-schedule.toml")),
-    ("corollary1-delay", include_str!("../../configs/corollary1-delay.toml")),
-    ("proposition1-erasure-delay", include_str!("../../configs/proposition1-erasure-delay.toml")),
-    ("theorem2-erasure", include_str!("../../configs/theorem2-erasure.toml")),
-    ("example1-impossible", include_str!("../../configs/example1-impossible.toml")),
-    ("remark-silent-m2", include_str!("../../configs/remark-silent-m2.toml")),
-    ("baseline-mean", include_str!("../../configs/baseline-mean.toml")),
-    ("baseline-lfse-schedule", include_str!("../../configs/baseline-lfse-schedule.toml")),
+    (
+        "theorem1-schedule",
+        include_str!("../../configs/theorem1-schedule.toml"),
+    ),
+    (
+        "corollary1-delay",
+        include_str!("../../configs/corollary1-delay.toml"),
+    ),
+    (
+        "proposition1-erasure-delay",
+        include_str!("../../configs/proposition1-erasure-delay.toml"),
+    ),
+    (
+        "theorem2-erasure",
+        include_str!("../../configs/theorem2-erasure.toml"),
+    ),
+    (
+        "example1-impossible",
+        include_str!("../../configs/example1-impossible.toml"),
+    ),
+    (
+        "remark-silent-m2",
+        include_str!("../../configs/remark-silent-m2.toml"),
+    ),
+    (
+        "baseline-mean",
+        include_str!("../../configs/baseline-mean.toml"),
+    ),
+    (
+        "baseline-lfse-schedule",
+        include_str!("../../configs/baseline-lfse-schedule.toml"),
+    ),
 ];
 
 /// The text of an embedded scenario.
@@ -353,17 +377,33 @@ impl Ctx<'_> {
         }
     }
 
-    fn matrix(&self, field: &str, rows: &[Vec<f64>], cols: Option<usize>, what: &str) -> Result<DMatrix<f64>, ScenarioError> {
+    fn matrix(
+        &self,
+        field: &str,
+        rows: &[Vec<f64>],
+        cols: Option<usize>,
+        what: &str,
+    ) -> Result<DMatrix<f64>, ScenarioError> {
         let width = cols.unwrap_or_else(|| rows.first().map_or(0, Vec::len));
         for (r, row) in rows.iter().enumerate() {
             if row.len() != width {
-                return Err(self.err(field, format!("row {r} has {} entries, expected {width} ({what})", row.len())));
+                return Err(self.err(
+                    field,
+                    format!(
+                        "row {r} has {} entries, expected {width} ({what})",
+                        row.len()
+                    ),
+                ));
             }
             if let Some(c) = row.iter().position(|v| !v.is_finite()) {
                 return Err(self.err(field, format!("row {r}, column {c} is not a finite number")));
             }
         }
-        Ok(DMatrix::from_row_iterator(rows.len(), width, rows.iter().flatten().copied()))
+        Ok(DMatrix::from_row_iterator(
+            rows.len(),
+            width,
+            rows.iter().flatten().copied(),
+        ))
     }
 
     fn nodes(&self, field: &str, sel: &Nodes, n: usize) -> Result<Vec<usize>, ScenarioError> {
@@ -395,7 +435,10 @@ impl Ctx<'_> {
             }
         };
         if let Some(bad) = ids.iter().find(|&&i| i >= n) {
-            return Err(self.err(field, format!("node {bad} does not exist: the graph has nodes 0..{n}")));
+            return Err(self.err(
+                field,
+                format!("node {bad} does not exist: the graph has nodes 0..{n}"),
+            ));
         }
         let mut sorted = ids.clone();
         sorted.sort_unstable();
@@ -417,45 +460,79 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
 
     // System.
     let a = match (&file.system.a, &file.system.eigenvalues) {
-        (Some(_), Some(_)) => return Err(ctx.err("system", "give either `A` or `eigenvalues`, not both")),
-        (None, None) => return Err(ctx.err("system", "missing `A` (the system matrix) or `eigenvalues` (a diagonal A)")),
+        (Some(_), Some(_)) => {
+            return Err(ctx.err("system", "give either `A` or `eigenvalues`, not both"))
+        }
+        (None, None) => {
+            return Err(ctx.err(
+                "system",
+                "missing `A` (the system matrix) or `eigenvalues` (a diagonal A)",
+            ))
+        }
         (Some(rows), None) => {
             let n = rows.len();
             if n == 0 {
-                return Err(ctx.err("system.A", "is empty: the state needs at least one dimension"));
+                return Err(ctx.err(
+                    "system.A",
+                    "is empty: the state needs at least one dimension",
+                ));
             }
             ctx.matrix("system.A", rows, Some(n), "A must be square")?
         }
         (None, Some(eigs)) => {
             if eigs.is_empty() {
-                return Err(ctx.err("system.eigenvalues", "is empty: the state needs at least one dimension"));
+                return Err(ctx.err(
+                    "system.eigenvalues",
+                    "is empty: the state needs at least one dimension",
+                ));
             }
             if let Some(j) = eigs.iter().position(|v| !v.is_finite()) {
-                return Err(ctx.err("system.eigenvalues", format!("entry {j} is not a finite number")));
+                return Err(ctx.err(
+                    "system.eigenvalues",
+                    format!("entry {j} is not a finite number"),
+                ));
             }
             DMatrix::from_diagonal(&DVector::from_vec(eigs.clone()))
         }
     };
     let n = a.nrows();
-    let a_field = if file.system.a.is_some() { "system.A" } else { "system.eigenvalues" };
+    let a_field = if file.system.a.is_some() {
+        "system.A"
+    } else {
+        "system.eigenvalues"
+    };
     if file.system.x0.len() != n {
-        return Err(ctx.err("system.x0", format!("has {} entries, expected {n} (the state dimension)", file.system.x0.len())));
+        return Err(ctx.err(
+            "system.x0",
+            format!(
+                "has {} entries, expected {n} (the state dimension)",
+                file.system.x0.len()
+            ),
+        ));
     }
 
     // Graph.
     let gerr = |field: &str, e: secest::graph::GraphError| ctx.err(field, e.to_string());
     let graph = match &file.graph {
-        GraphSpec::Complete { nodes } => Graph::complete(*nodes).map_err(|e| gerr("graph.nodes", e))?,
-        GraphSpec::Ring { nodes } => Graph::circulant(*nodes, 1).map_err(|e| gerr("graph.nodes", e))?,
-        GraphSpec::Circulant { nodes, k } => Graph::circulant(*nodes, *k).map_err(|e| gerr("graph.k", e))?,
-        GraphSpec::Edges { nodes, edges, undirected } => {
-            if *undirected {
-                Graph::from_undirected(*nodes, edges)
-            } else {
-                Graph::from_edges(*nodes, edges)
-            }
-            .map_err(|e| gerr("graph.edges", e))?
+        GraphSpec::Complete { nodes } => {
+            Graph::complete(*nodes).map_err(|e| gerr("graph.nodes", e))?
         }
+        GraphSpec::Ring { nodes } => {
+            Graph::circulant(*nodes, 1).map_err(|e| gerr("graph.nodes", e))?
+        }
+        GraphSpec::Circulant { nodes, k } => {
+            Graph::circulant(*nodes, *k).map_err(|e| gerr("graph.k", e))?
+        }
+        GraphSpec::Edges {
+            nodes,
+            edges,
+            undirected,
+        } => if *undirected {
+            Graph::from_undirected(*nodes, edges)
+        } else {
+            Graph::from_edges(*nodes, edges)
+        }
+        .map_err(|e| gerr("graph.edges", e))?,
         GraphSpec::RandomRobust {
             nodes,
             r,
@@ -463,10 +540,21 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             extra_p,
             undirected,
             seed,
-        } => Graph::random_robust(*nodes, *r, roots.unwrap_or(*r), *extra_p, *undirected, *seed).map_err(|e| gerr("graph", e))?,
-        GraphSpec::ErdosRenyi { nodes, p, undirected, seed } => {
-            Graph::erdos_renyi(*nodes, *p, *undirected, *seed).map_err(|e| gerr("graph.p", e))?
-        }
+        } => Graph::random_robust(
+            *nodes,
+            *r,
+            roots.unwrap_or(*r),
+            *extra_p,
+            *undirected,
+            *seed,
+        )
+        .map_err(|e| gerr("graph", e))?,
+        GraphSpec::ErdosRenyi {
+            nodes,
+            p,
+            undirected,
+            seed,
+        } => Graph::erdos_renyi(*nodes, *p, *undirected, *seed).map_err(|e| gerr("graph.p", e))?,
     };
     let nodes = graph.len();
 
@@ -480,13 +568,18 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             if let Some((prev, _)) = &c[i] {
                 return Err(ctx.err(
                     format!("sensors[{s}].nodes"),
-                    format!("node {i} already has a sensor in sensors[{prev}]: list each node once"),
+                    format!(
+                        "node {i} already has a sensor in sensors[{prev}]: list each node once"
+                    ),
                 ));
             }
             c[i] = Some((s, m.clone()));
         }
     }
-    let c: Vec<DMatrix<f64>> = c.into_iter().map(|o| o.map_or_else(|| DMatrix::zeros(0, n), |(_, m)| m)).collect();
+    let c: Vec<DMatrix<f64>> = c
+        .into_iter()
+        .map(|o| o.map_or_else(|| DMatrix::zeros(0, n), |(_, m)| m))
+        .collect();
     let system = System::new(a, c, DVector::from_vec(file.system.x0.clone())).map_err(|e| {
         let field = match &e {
             secest::model::ModelError::X0Dimension { .. } => "system.x0".to_string(),
@@ -506,16 +599,26 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
     };
     let m = file.algorithm.m.unwrap_or(rule.default_m());
     if m == 0 {
-        return Err(ctx.err("algorithm.m", "must be at least 1 (MEDAGs are built for the threshold m f + 1)"));
+        return Err(ctx.err(
+            "algorithm.m",
+            "must be at least 1 (MEDAGs are built for the threshold m f + 1)",
+        ));
     }
 
     // Channel.
     let channel = match file.channel {
         ChannelSpec::Perfect => ChannelModel::Perfect,
-        ChannelSpec::Schedule { variant, t, up_probability } => ChannelModel::Schedule(match variant {
+        ChannelSpec::Schedule {
+            variant,
+            t,
+            up_probability,
+        } => ChannelModel::Schedule(match variant {
             Variant::Periodic => {
                 if up_probability != 0.0 {
-                    return Err(ctx.err("channel.up_probability", "only the random schedule has an up probability"));
+                    return Err(ctx.err(
+                        "channel.up_probability",
+                        "only the random schedule has an up probability",
+                    ));
                 }
                 Schedule::Periodic { t }
             }
@@ -527,7 +630,10 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
     };
     channel.validate().map_err(|e| ctx.err("channel", e))?;
     if channel.max_delay() > 10_000 {
-        return Err(ctx.err("channel.T", "must be at most 10000 (drivers keep T rounds of history)"));
+        return Err(ctx.err(
+            "channel.T",
+            "must be at most 10000 (drivers keep T rounds of history)",
+        ));
     }
 
     // Adversaries.
@@ -539,11 +645,15 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             AdversarySpec::Honest { nodes } => (nodes, Strategy::Honest),
             AdversarySpec::Silent { nodes } => (nodes, Strategy::Silent),
             AdversarySpec::Crash { nodes, at } => (nodes, Strategy::Crash { at: *at }),
-            AdversarySpec::Constant { nodes, value } => (nodes, Strategy::Constant { value: *value }),
+            AdversarySpec::Constant { nodes, value } => {
+                (nodes, Strategy::Constant { value: *value })
+            }
             AdversarySpec::Bias { nodes, offset } => (nodes, Strategy::Bias { offset: *offset }),
             AdversarySpec::Random { nodes, scale } => (nodes, Strategy::Random { scale: *scale }),
             AdversarySpec::Ramp { nodes, slope } => (nodes, Strategy::Ramp { slope: *slope }),
-            AdversarySpec::TwoFaced { nodes, offset } => (nodes, Strategy::TwoFaced { offset: *offset }),
+            AdversarySpec::TwoFaced { nodes, offset } => {
+                (nodes, Strategy::TwoFaced { offset: *offset })
+            }
             AdversarySpec::Stealthy { nodes, side } => (
                 nodes,
                 Strategy::Stealthy {
@@ -554,8 +664,12 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
                 },
             ),
             AdversarySpec::FreshStale { nodes, age } => (nodes, Strategy::FreshStale { age: *age }),
-            AdversarySpec::FutureStamp { nodes, ahead } => (nodes, Strategy::FutureStamp { ahead: *ahead }),
-            AdversarySpec::AncientStamp { nodes, offset } => (nodes, Strategy::AncientStamp { offset: *offset }),
+            AdversarySpec::FutureStamp { nodes, ahead } => {
+                (nodes, Strategy::FutureStamp { ahead: *ahead })
+            }
+            AdversarySpec::AncientStamp { nodes, offset } => {
+                (nodes, Strategy::AncientStamp { offset: *offset })
+            }
             AdversarySpec::Garbage { nodes, kind } => (
                 nodes,
                 Strategy::Garbage {
@@ -569,7 +683,13 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             ),
             AdversarySpec::ConflictingSource { nodes, x0 } => {
                 if x0.len() != n {
-                    return Err(ctx.err(format!("adversary[{g}].x0"), format!("has {} entries, expected {n} (the state dimension)", x0.len())));
+                    return Err(ctx.err(
+                        format!("adversary[{g}].x0"),
+                        format!(
+                            "has {} entries, expected {n} (the state dimension)",
+                            x0.len()
+                        ),
+                    ));
                 }
                 if x0.iter().any(|v| !v.is_finite()) {
                     return Err(ctx.err(format!("adversary[{g}].x0"), "has a non-finite entry"));
@@ -579,17 +699,25 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         };
         let finite = match &strategy {
             Strategy::Constant { value } => value.is_finite(),
-            Strategy::Bias { offset } | Strategy::TwoFaced { offset } | Strategy::AncientStamp { offset } => offset.is_finite(),
+            Strategy::Bias { offset }
+            | Strategy::TwoFaced { offset }
+            | Strategy::AncientStamp { offset } => offset.is_finite(),
             Strategy::Random { scale } => scale.is_finite(),
             Strategy::Ramp { slope } => slope.is_finite(),
             _ => true,
         };
         if !finite {
-            return Err(ctx.err(format!("adversary[{g}]"), "parameters must be finite numbers (use strategy = \"garbage\" to send NaN or inf)"));
+            return Err(ctx.err(
+                format!("adversary[{g}]"),
+                "parameters must be finite numbers (use strategy = \"garbage\" to send NaN or inf)",
+            ));
         }
         for i in ctx.nodes(&field, sel, nodes)? {
             if let Some(prev) = owner[i] {
-                return Err(ctx.err(field, format!("node {i} is already compromised by adversary[{prev}]")));
+                return Err(ctx.err(
+                    field,
+                    format!("node {i} is already compromised by adversary[{prev}]"),
+                ));
             }
             owner[i] = Some(g);
             adversaries.push((i, strategy.clone()));
@@ -604,7 +732,10 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         return Err(ctx.err("rounds", "must be at most 100000000"));
     }
     if !(file.options.tolerance > 0.0 && file.options.tolerance.is_finite()) {
-        return Err(ctx.err("options.tolerance", format!("must be a positive number, got {}", file.options.tolerance)));
+        return Err(ctx.err(
+            "options.tolerance",
+            format!("must be a positive number, got {}", file.options.tolerance),
+        ));
     }
     let name = file.name.clone().unwrap_or_else(|| {
         std::path::Path::new(source)

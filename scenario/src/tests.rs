@@ -25,7 +25,10 @@ fn err(text: &str) -> ScenarioError {
 fn every_embedded_config_parses() {
     for (name, text) in EMBEDDED {
         let l = parse(text, name).unwrap_or_else(|e| panic!("{e}"));
-        assert_eq!(&l.scenario.name, name, "the `name` field matches the file name");
+        assert_eq!(
+            &l.scenario.name, name,
+            "the `name` field matches the file name"
+        );
         assert!(l.description.is_some(), "{name} has a description");
     }
 }
@@ -47,7 +50,11 @@ fn minimal_file_and_defaults() {
 fn errors_name_the_file_and_the_field() {
     let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[2.0, 0.0], [0.0, 0.5, 1.0]]"));
     assert_eq!(e.field.as_deref(), Some("system.A"));
-    assert!(e.to_string().starts_with("bad.toml: field `system.A`: row 1 has 3 entries, expected 2"), "{e}");
+    assert!(
+        e.to_string()
+            .starts_with("bad.toml: field `system.A`: row 1 has 3 entries, expected 2"),
+        "{e}"
+    );
 
     let e = err(&MINIMAL.replace("C = [[1.0, 0.0]]", "C = [[1.0, 0.0, 3.0]]"));
     assert_eq!(e.field.as_deref(), Some("sensors[0].C"));
@@ -70,22 +77,34 @@ fn errors_name_the_file_and_the_field() {
     assert!(e.message.contains("rouns"), "unknown keys are named: {e}");
 
     let e = err(&MINIMAL.replace("kind = \"complete\"", "kind = \"hypercube\""));
-    assert!(e.message.contains("hypercube") && e.message.contains("random-robust"), "{e}");
+    assert!(
+        e.message.contains("hypercube") && e.message.contains("random-robust"),
+        "{e}"
+    );
 
-    let e = err(&format!("{MINIMAL}\n[channel]\nmodel = \"erasure\"\np = 1.5\n"));
+    let e = err(&format!(
+        "{MINIMAL}\n[channel]\nmodel = \"erasure\"\np = 1.5\n"
+    ));
     assert_eq!(e.field.as_deref(), Some("channel"));
     assert!(e.message.contains("probability"), "{e}");
 
-    let e = err(&format!("{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"bias\"\noffest = 2.0\n"));
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"bias\"\noffest = 2.0\n"
+    ));
     assert!(e.message.contains("offest"), "{e}");
 
     let e = err(&format!(
         "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"silent\"\n[[adversary]]\nnodes = [1, 2]\nstrategy = \"constant\"\nvalue = 1.0\n"
     ));
     assert_eq!(e.field.as_deref(), Some("adversary[1].nodes"));
-    assert!(e.message.contains("already compromised by adversary[0]"), "{e}");
+    assert!(
+        e.message.contains("already compromised by adversary[0]"),
+        "{e}"
+    );
 
-    let e = err(&format!("{MINIMAL}\n[[adversary]]\nnodes = \"0..x\"\nstrategy = \"silent\"\n"));
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = \"0..x\"\nstrategy = \"silent\"\n"
+    ));
     assert!(e.message.contains("not a node list"), "{e}");
 
     let e = err("this is not toml = = =");
@@ -112,6 +131,9 @@ fn eigenvalue_shorthand() {
     let t = MINIMAL.replace("A = [[2.0, 0.0], [0.0, 0.5]]", "eigenvalues = [2.0, 0.5]");
     let l = parse(&t, "x").unwrap();
     assert_eq!(l.scenario.system.lambdas(), &[2.0, 0.5]);
-    let both = MINIMAL.replace("A = [[2.0, 0.0], [0.0, 0.5]]", "A = [[1.0]]\neigenvalues = [2.0]");
+    let both = MINIMAL.replace(
+        "A = [[2.0, 0.0], [0.0, 0.5]]",
+        "A = [[1.0]]\neigenvalues = [2.0]",
+    );
     assert_eq!(err(&both).field.as_deref(), Some("system"));
 }

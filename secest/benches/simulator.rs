@@ -35,7 +35,10 @@ fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
         rule,
         m: rule.default_m().max(2),
         channel,
-        adversaries: vec![(500, Strategy::Random { scale: 1.0 }), (900, Strategy::TwoFaced { offset: 1.0 })],
+        adversaries: vec![
+            (500, Strategy::Random { scale: 1.0 }),
+            (900, Strategy::TwoFaced { offset: 1.0 }),
+        ],
         rounds: 1000,
         seed: 7,
         allow_non_f_local: false,
@@ -47,13 +50,36 @@ fn main() {
     let quick = std::env::args().any(|a| a == "--quick");
     let reps = if quick { 1 } else { 5 };
     let args: Vec<String> = std::env::args().collect();
-    let only = args.iter().position(|a| a == "--only").and_then(|i| args.get(i + 1)).cloned();
+    let only = args
+        .iter()
+        .position(|a| a == "--only")
+        .and_then(|i| args.get(i + 1))
+        .cloned();
     let cases = [
         ("perfect, sw-lfse", ChannelModel::Perfect, Rule::SwLfse),
-        ("erasure p=0.1, erasure-lfse", ChannelModel::Erasure { p: 0.1 }, Rule::ErasureLfse),
-        ("schedule random T=3, sw-lfse", ChannelModel::Schedule(Schedule::Random { t: 3, up_probability: 0.5 }), Rule::SwLfse),
-        ("delay T=3, sw-lfse", ChannelModel::Delay { t: 3 }, Rule::SwLfse),
-        ("erasure-delay e=0.3 T=3, sw-lfse", ChannelModel::ErasureDelay { e: 0.3, t: 3 }, Rule::SwLfse),
+        (
+            "erasure p=0.1, erasure-lfse",
+            ChannelModel::Erasure { p: 0.1 },
+            Rule::ErasureLfse,
+        ),
+        (
+            "schedule random T=3, sw-lfse",
+            ChannelModel::Schedule(Schedule::Random {
+                t: 3,
+                up_probability: 0.5,
+            }),
+            Rule::SwLfse,
+        ),
+        (
+            "delay T=3, sw-lfse",
+            ChannelModel::Delay { t: 3 },
+            Rule::SwLfse,
+        ),
+        (
+            "erasure-delay e=0.3 T=3, sw-lfse",
+            ChannelModel::ErasureDelay { e: 0.3, t: 3 },
+            Rule::SwLfse,
+        ),
     ];
     println!("simulator: 1000 nodes, in-degree 10, 2 consensus modes, 1000 rounds, best of {reps}");
     for (label, channel, rule) in cases {

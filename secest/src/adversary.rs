@@ -102,7 +102,11 @@ impl fmt::Display for Strategy {
             Strategy::Random { scale } => write!(f, "random, scale {scale}"),
             Strategy::Ramp { slope } => write!(f, "ramp, slope {slope}"),
             Strategy::TwoFaced { offset } => write!(f, "two-faced ±{offset}"),
-            Strategy::Stealthy { side } => write!(f, "stealthy ({})", if *side == Side::High { "high" } else { "low" }),
+            Strategy::Stealthy { side } => write!(
+                f,
+                "stealthy ({})",
+                if *side == Side::High { "high" } else { "low" }
+            ),
             Strategy::FreshStale { age } => write!(f, "fresh stamp on a value {age} rounds old"),
             Strategy::FutureStamp { ahead } => write!(f, "stamps {ahead} rounds in the future"),
             Strategy::AncientStamp { offset } => write!(f, "ancient stamps, offset {offset}"),
@@ -164,7 +168,9 @@ impl Adversary {
                     ));
                 }
                 if x0.iter().any(|v| !v.is_finite()) {
-                    return Err(format!("conflicting-source `x0` of node {id} has a non-finite entry"));
+                    return Err(format!(
+                        "conflicting-source `x0` of node {id} has a non-finite entry"
+                    ));
                 }
                 Some((DVector::from_vec(x0.clone()), system.clone()))
             }
@@ -224,11 +230,21 @@ impl Adversary {
         }
         for (pos, &to) in self.recipients.iter().enumerate() {
             let honest = || self.shadow.estimate().to_vec();
-            let shifted = |delta: &dyn Fn(usize) -> f64| (0..n).map(|j| z[j] + delta(j) * scale(j)).collect::<Vec<f64>>();
+            let shifted = |delta: &dyn Fn(usize) -> f64| {
+                (0..n)
+                    .map(|j| z[j] + delta(j) * scale(j))
+                    .collect::<Vec<f64>>()
+            };
             let msg = match &self.strategy {
-                Strategy::Honest | Strategy::ConflictingSource { .. } => Some(Forged::Estimate { stamp: k, values: honest() }),
+                Strategy::Honest | Strategy::ConflictingSource { .. } => Some(Forged::Estimate {
+                    stamp: k,
+                    values: honest(),
+                }),
                 Strategy::Silent => None,
-                Strategy::Crash { at } => (k < *at).then(|| Forged::Estimate { stamp: k, values: honest() }),
+                Strategy::Crash { at } => (k < *at).then(|| Forged::Estimate {
+                    stamp: k,
+                    values: honest(),
+                }),
                 Strategy::Constant { value } => Some(Forged::Estimate {
                     stamp: k,
                     values: vec![*value; n],
@@ -239,7 +255,9 @@ impl Adversary {
                 }),
                 Strategy::Random { scale: s } => {
                     let rng = &mut self.rngs[pos];
-                    let draws: Vec<f64> = (0..n).map(|j| symmetric(rng.at(k * n as u64 + j as u64))).collect();
+                    let draws: Vec<f64> = (0..n)
+                        .map(|j| symmetric(rng.at(k * n as u64 + j as u64)))
+                        .collect();
                     Some(Forged::Estimate {
                         stamp: k,
                         values: shifted(&|j| s * draws[j]),
@@ -278,7 +296,11 @@ impl Adversary {
                 }
                 Strategy::FreshStale { .. } => Some(Forged::Estimate {
                     stamp: k,
-                    values: self.history.front().cloned().unwrap_or_else(|| vec![0.0; n]),
+                    values: self
+                        .history
+                        .front()
+                        .cloned()
+                        .unwrap_or_else(|| vec![0.0; n]),
                 }),
                 Strategy::FutureStamp { ahead } => Some(Forged::Estimate {
                     stamp: k.saturating_add((*ahead).max(1)),
@@ -302,7 +324,10 @@ impl Adversary {
                 }
                 Strategy::Garbage { kind } => {
                     let kind = match kind {
-                        GarbageKind::Mixed => [GarbageKind::Nan, GarbageKind::Inf, GarbageKind::Bytes][(k % 3) as usize],
+                        GarbageKind::Mixed => {
+                            [GarbageKind::Nan, GarbageKind::Inf, GarbageKind::Bytes]
+                                [(k % 3) as usize]
+                        }
                         other => *other,
                     };
                     Some(match kind {
@@ -313,7 +338,13 @@ impl Adversary {
                         GarbageKind::Inf => Forged::Estimate {
                             stamp: k,
                             values: (0..n)
-                                .map(|j| if j % 2 == 0 { f64::INFINITY } else { f64::NEG_INFINITY })
+                                .map(|j| {
+                                    if j % 2 == 0 {
+                                        f64::INFINITY
+                                    } else {
+                                        f64::NEG_INFINITY
+                                    }
+                                })
                                 .collect(),
                         },
                         _ => Forged::Undecodable,

@@ -30,11 +30,18 @@ pub enum ChannelModel {
     Perfect,
     Schedule(Schedule),
     /// Bernoulli erasures, i.i.d. over links and rounds.
-    Erasure { p: f64 },
+    Erasure {
+        p: f64,
+    },
     /// Every message arrives `tau` rounds late, `tau` uniform in `[0, T]`.
-    Delay { t: u64 },
+    Delay {
+        t: u64,
+    },
     /// Section VI-B, eq. (channel).
-    ErasureDelay { e: f64, t: u64 },
+    ErasureDelay {
+        e: f64,
+        t: u64,
+    },
 }
 
 /// The fate of the message sent on a link in a round.
@@ -87,7 +94,9 @@ impl ChannelModel {
         match *self {
             ChannelModel::Perfect => Ok(()),
             ChannelModel::Schedule(Schedule::Periodic { .. }) => Ok(()),
-            ChannelModel::Schedule(Schedule::Random { up_probability, .. }) => prob("up_probability", up_probability),
+            ChannelModel::Schedule(Schedule::Random { up_probability, .. }) => {
+                prob("up_probability", up_probability)
+            }
             ChannelModel::Erasure { p } => prob("p", p),
             ChannelModel::Delay { .. } => Ok(()),
             ChannelModel::ErasureDelay { e, t } => {
@@ -115,10 +124,11 @@ impl ChannelModel {
     pub fn window_guarantee(&self) -> Option<u64> {
         match *self {
             ChannelModel::Perfect => Some(0),
-            ChannelModel::Schedule(Schedule::Periodic { t }) | ChannelModel::Schedule(Schedule::Random { t, .. }) => Some(t),
+            ChannelModel::Schedule(Schedule::Periodic { t })
+            | ChannelModel::Schedule(Schedule::Random { t, .. }) => Some(t),
             ChannelModel::Delay { t } => Some(t),
             ChannelModel::ErasureDelay { t, .. } => Some(t),
-            ChannelModel::Erasure { p } if p == 0.0 => Some(0),
+            ChannelModel::Erasure { p: 0.0 } => Some(0),
             ChannelModel::Erasure { .. } => None,
         }
     }
@@ -133,9 +143,14 @@ impl fmt::Display for ChannelModel {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match *self {
             ChannelModel::Perfect => write!(f, "perfect"),
-            ChannelModel::Schedule(Schedule::Periodic { t }) => write!(f, "schedule periodic, T = {t}"),
+            ChannelModel::Schedule(Schedule::Periodic { t }) => {
+                write!(f, "schedule periodic, T = {t}")
+            }
             ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
-                write!(f, "schedule random, T = {t}, up probability {up_probability}")
+                write!(
+                    f,
+                    "schedule random, T = {t}, up probability {up_probability}"
+                )
             }
             ChannelModel::Erasure { p } => write!(f, "erasure, p = {p}"),
             ChannelModel::Delay { t } => write!(f, "delay, T = {t}"),
@@ -167,7 +182,10 @@ impl LinkChannel {
         let (streams, phase) = match model {
             ChannelModel::Perfect => (None, 0),
             ChannelModel::Schedule(Schedule::Periodic { t }) => {
-                let phase = below(CounterRng::new(seed, Purpose::Schedule, stream).at(u64::MAX), t + 1);
+                let phase = below(
+                    CounterRng::new(seed, Purpose::Schedule, stream).at(u64::MAX),
+                    t + 1,
+                );
                 (None, phase)
             }
             _ => (
@@ -198,7 +216,7 @@ impl LinkChannel {
         match self.model {
             ChannelModel::Perfect => Decision::ON_TIME,
             ChannelModel::Schedule(Schedule::Periodic { t }) => {
-                if (round + self.phase) % (t + 1) == 0 {
+                if (round + self.phase).is_multiple_of(t + 1) {
                     Decision::ON_TIME
                 } else {
                     Decision::DROPPED
@@ -289,13 +307,20 @@ mod tests {
             ChannelModel::Erasure { p: 0.4 },
             ChannelModel::Delay { t: 3 },
             ChannelModel::ErasureDelay { e: 0.5, t: 4 },
-            ChannelModel::Schedule(Schedule::Random { t: 5, up_probability: 0.2 }),
+            ChannelModel::Schedule(Schedule::Random {
+                t: 5,
+                up_probability: 0.2,
+            }),
             ChannelModel::Schedule(Schedule::Periodic { t: 3 }),
         ] {
             let mut link = LinkChannel::new(model, 11, 2, 5);
             let seq: Vec<Decision> = (0..200).map(|k| link.decide(k)).collect();
             for k in [0u64, 7, 64, 133, 199] {
-                assert_eq!(model.decide(11, 2, 5, k), seq[k as usize], "{model} round {k}");
+                assert_eq!(
+                    model.decide(11, 2, 5, k),
+                    seq[k as usize],
+                    "{model} round {k}"
+                );
             }
             let other: Vec<Decision> = (0..200).map(|k| model.decide(12, 2, 5, k)).collect();
             if !matches!(model, ChannelModel::Schedule(Schedule::Periodic { .. })) {
@@ -313,14 +338,23 @@ mod tests {
         for t in 0..8u64 {
             for model in [
                 ChannelModel::Schedule(Schedule::Periodic { t }),
-                ChannelModel::Schedule(Schedule::Random { t, up_probability: 0.0 }),
-                ChannelModel::Schedule(Schedule::Random { t, up_probability: 0.3 }),
+                ChannelModel::Schedule(Schedule::Random {
+                    t,
+                    up_probability: 0.0,
+                }),
+                ChannelModel::Schedule(Schedule::Random {
+                    t,
+                    up_probability: 0.3,
+                }),
             ] {
                 for link in 0..20 {
                     let mut ch = LinkChannel::new(model, 3, link, link + 1);
                     let ups: Vec<bool> = (0..300).map(|k| up(ch.decide(k))).collect();
                     for k in t as usize..300 {
-                        assert!(ups[k - t as usize..=k].iter().any(|&u| u), "{model} link {link} window ending {k}");
+                        assert!(
+                            ups[k - t as usize..=k].iter().any(|&u| u),
+                            "{model} link {link} window ending {k}"
+                        );
                     }
                 }
             }

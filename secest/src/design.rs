@@ -98,14 +98,9 @@ impl Medag {
 /// Definition: `set` is `r`-reachable when some member has at least `r` in-neighbours
 /// outside it.
 pub fn is_r_reachable(graph: &Graph, set: &[bool], r: usize) -> bool {
-    (0..graph.len()).filter(|&i| set[i]).any(|i| {
-        graph
-            .in_neighbours(i)
-            .iter()
-            .filter(|&&l| !set[l])
-            .count()
-            >= r
-    })
+    (0..graph.len())
+        .filter(|&i| set[i])
+        .any(|i| graph.in_neighbours(i).iter().filter(|&&l| !set[l]).count() >= r)
 }
 
 /// A regular node with more than `f` compromised in-neighbours.

@@ -22,7 +22,11 @@ pub enum GraphError {
     #[error("edge {index} ({node} -> {node}) is a self-loop")]
     SelfLoop { index: usize, node: usize },
     #[error("edge {index} ({from} -> {to}) is listed twice")]
-    Duplicate { index: usize, from: usize, to: usize },
+    Duplicate {
+        index: usize,
+        from: usize,
+        to: usize,
+    },
     #[error("{0}")]
     Parameter(String),
 }
@@ -98,7 +102,9 @@ impl Graph {
             return Err(GraphError::Empty);
         }
         Ok(Self::from_in_lists(
-            (0..n).map(|i| (0..n).filter(|&j| j != i).collect()).collect(),
+            (0..n)
+                .map(|i| (0..n).filter(|&j| j != i).collect())
+                .collect(),
         ))
     }
 
@@ -205,7 +211,9 @@ impl Graph {
             return Err(GraphError::Empty);
         }
         if !(0.0..=1.0).contains(&p) {
-            return Err(GraphError::Parameter(format!("erdos-renyi needs 0 <= p <= 1 (got {p})")));
+            return Err(GraphError::Parameter(format!(
+                "erdos-renyi needs 0 <= p <= 1 (got {p})"
+            )));
         }
         let mut rng = CounterRng::new(seed, Purpose::Graph, 2);
         let mut in_nbrs = vec![Vec::new(); n];
@@ -260,11 +268,21 @@ mod tests {
 
     #[test]
     fn edge_list_validation() {
-        assert!(matches!(Graph::from_edges(2, &[(0, 2)]), Err(GraphError::NodeOutOfRange { bad: 2, .. })));
-        assert!(matches!(Graph::from_edges(2, &[(1, 1)]), Err(GraphError::SelfLoop { node: 1, .. })));
+        assert!(matches!(
+            Graph::from_edges(2, &[(0, 2)]),
+            Err(GraphError::NodeOutOfRange { bad: 2, .. })
+        ));
+        assert!(matches!(
+            Graph::from_edges(2, &[(1, 1)]),
+            Err(GraphError::SelfLoop { node: 1, .. })
+        ));
         assert!(matches!(
             Graph::from_edges(3, &[(0, 1), (2, 1), (0, 1)]),
-            Err(GraphError::Duplicate { index: 2, from: 0, to: 1 })
+            Err(GraphError::Duplicate {
+                index: 2,
+                from: 0,
+                to: 1
+            })
         ));
         let g = Graph::from_edges(3, &[(2, 0), (1, 0), (0, 1)]).unwrap();
         assert_eq!(g.in_neighbours(0), &[1, 2]);

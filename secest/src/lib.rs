@@ -17,6 +17,9 @@
 //! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
 //! - [`trace`]: errors and the trace digest.
 
+// Matrix code indexes several arrays with one loop variable; iterators would obscure it.
+#![allow(clippy::needless_range_loop)]
+
 pub mod adversary;
 pub mod channel;
 pub mod design;

@@ -88,7 +88,11 @@ fn check_finite(m: &DMatrix<f64>, field: &str) -> Result<(), ModelError> {
 
 impl System {
     /// Validates `A`, one `C_i` per node (`r_i x n`, `r_i` may be 0) and `x0`.
-    pub fn new(a: DMatrix<f64>, c: Vec<DMatrix<f64>>, x0: DVector<f64>) -> Result<Self, ModelError> {
+    pub fn new(
+        a: DMatrix<f64>,
+        c: Vec<DMatrix<f64>>,
+        x0: DVector<f64>,
+    ) -> Result<Self, ModelError> {
         if a.nrows() == 0 && a.ncols() == 0 {
             return Err(ModelError::Empty);
         }
@@ -128,7 +132,13 @@ impl System {
         // Normalise zero-row sensors to r_i x n.
         let c = c
             .into_iter()
-            .map(|ci| if ci.nrows() == 0 { DMatrix::zeros(0, n) } else { ci })
+            .map(|ci| {
+                if ci.nrows() == 0 {
+                    DMatrix::zeros(0, n)
+                } else {
+                    ci
+                }
+            })
             .collect();
         let modal = modal_decomposition(&a)?;
         Ok(Self { a, c, x0, modal })
@@ -237,7 +247,8 @@ impl Analysis {
 pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
     let n = a.nrows();
     let scale = a.norm().max(1.0);
-    let schur = Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
+    let schur =
+        Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
     let eig = schur.complex_eigenvalues();
     let mut lambdas = Vec::with_capacity(n);
     for e in eig.iter() {
@@ -295,11 +306,18 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
         smax = smax.max(*s);
         smin = smin.min(*s);
     }
-    let cond = if smin > 0.0 { smax / smin } else { f64::INFINITY };
-    if !(cond <= MAX_EIGVEC_COND) {
+    let cond = if smin > 0.0 {
+        smax / smin
+    } else {
+        f64::INFINITY
+    };
+    if cond.is_nan() || cond > MAX_EIGVEC_COND {
         return Err(ModelError::IllConditioned { cond });
     }
-    let v = u.clone().try_inverse().ok_or(ModelError::IllConditioned { cond })?;
+    let v = u
+        .clone()
+        .try_inverse()
+        .ok_or(ModelError::IllConditioned { cond })?;
     Ok(Modal {
         lambdas,
         v,
@@ -336,16 +354,31 @@ mod tests {
     #[test]
     fn rejects_what_assumption_1_excludes() {
         let rot = DMatrix::from_row_slice(2, 2, &[0.0, -1.0, 1.0, 0.0]);
-        assert!(matches!(sys(rot, vec![]), Err(ModelError::ComplexEigenvalue { .. })));
+        assert!(matches!(
+            sys(rot, vec![]),
+            Err(ModelError::ComplexEigenvalue { .. })
+        ));
         let jordan = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 2.0]);
-        assert!(matches!(sys(jordan, vec![]), Err(ModelError::RepeatedEigenvalue { .. })));
+        assert!(matches!(
+            sys(jordan, vec![]),
+            Err(ModelError::RepeatedEigenvalue { .. })
+        ));
         let rect = DMatrix::zeros(2, 3);
-        assert!(matches!(sys(rect, vec![]), Err(ModelError::NotSquare { .. })));
+        assert!(matches!(
+            sys(rect, vec![]),
+            Err(ModelError::NotSquare { .. })
+        ));
         let nan = DMatrix::from_row_slice(1, 1, &[f64::NAN]);
-        assert!(matches!(sys(nan, vec![]), Err(ModelError::NonFinite { .. })));
+        assert!(matches!(
+            sys(nan, vec![]),
+            Err(ModelError::NonFinite { .. })
+        ));
         let a = DMatrix::from_row_slice(2, 2, &[2.0, 0.0, 0.0, 0.5]);
         let bad_c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0])];
-        assert!(matches!(sys(a.clone(), bad_c), Err(ModelError::CDimension { node: 0, .. })));
+        assert!(matches!(
+            sys(a.clone(), bad_c),
+            Err(ModelError::CDimension { node: 0, .. })
+        ));
         let bad_x0 = System::new(a, vec![], DVector::from_element(3, 0.0));
         assert!(matches!(bad_x0, Err(ModelError::X0Dimension { .. })));
     }

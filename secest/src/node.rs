@@ -89,7 +89,11 @@ impl NodeStats {
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum StepError {
     #[error("node {node} got a measurement of {got} entries, expected {expected}")]
-    MeasurementLength { node: usize, got: usize, expected: usize },
+    MeasurementLength {
+        node: usize,
+        got: usize,
+        expected: usize,
+    },
 }
 
 #[derive(Clone, Copy, Debug, Default)]
@@ -279,7 +283,12 @@ mod tests {
     use super::*;
     use nalgebra::DMatrix;
 
-    pub(crate) fn consensus_node(neighbours: Vec<usize>, rule: Rule, f: usize, lambda: f64) -> NodeState {
+    pub(crate) fn consensus_node(
+        neighbours: Vec<usize>,
+        rule: Rule,
+        f: usize,
+        lambda: f64,
+    ) -> NodeState {
         let observer = Observer::design(99, vec![], vec![], DMatrix::zeros(0, 0)).unwrap();
         NodeState::new(NodePlan {
             id: 99,
@@ -306,8 +315,18 @@ mod tests {
     fn sw_lfse_rescales_stale_values_and_trims() {
         let mut node = consensus_node(vec![1, 2, 3, 4, 5], Rule::SwLfse, 1, 2.0);
         let (a, b, c, d, e) = ([1.0], [3.0], [100.0], [-50.0], [2.0]);
-        node.step(0, &[], &[est(1, 0, &a), est(2, 0, &b), est(3, 0, &c), est(4, 0, &d), est(5, 0, &e)])
-            .unwrap();
+        node.step(
+            0,
+            &[],
+            &[
+                est(1, 0, &a),
+                est(2, 0, &b),
+                est(3, 0, &c),
+                est(4, 0, &d),
+                est(5, 0, &e),
+            ],
+        )
+        .unwrap();
         // Trim 100 and -50: mean of 1, 3, 2 is 2, times lambda.
         assert_eq!(node.estimate(), &[4.0]);
         // Round 1: nothing new; all memories are one round old: rescaled by 2.
@@ -329,13 +348,24 @@ mod tests {
                 est(2, 4, &good),
                 est(3, 3, &nan),
                 est(3, 3, &wrong_len),
-                Incoming { from: 2, payload: Payload::Undecodable },
+                Incoming {
+                    from: 2,
+                    payload: Payload::Undecodable,
+                },
                 est(7, 3, &good),
             ],
         )
         .unwrap();
         let s = node.stats();
-        assert_eq!((s.future_stamps, s.non_finite_values, s.malformed, s.undecodable), (1, 1, 1, 1));
+        assert_eq!(
+            (
+                s.future_stamps,
+                s.non_finite_values,
+                s.malformed,
+                s.undecodable
+            ),
+            (1, 1, 1, 1)
+        );
         // Only node 1 delivered: values [5, 0, 0], median-ish trimmed mean = 0.
         assert_eq!(node.estimate(), &[0.0]);
     }
@@ -344,10 +374,12 @@ mod tests {
     fn erasure_lfse_runs_open_loop_without_enough_values() {
         let mut node = consensus_node(vec![1, 2, 3], Rule::ErasureLfse, 1, 2.0);
         let v = [1.0];
-        node.step(0, &[], &[est(1, 0, &v), est(2, 0, &v), est(3, 0, &v)]).unwrap();
+        node.step(0, &[], &[est(1, 0, &v), est(2, 0, &v), est(3, 0, &v)])
+            .unwrap();
         assert_eq!(node.estimate(), &[2.0]);
         // Stale stamps do not count for the erasure rule.
-        node.step(1, &[], &[est(1, 0, &v), est(2, 1, &v), est(3, 1, &v)]).unwrap();
+        node.step(1, &[], &[est(1, 0, &v), est(2, 1, &v), est(3, 1, &v)])
+            .unwrap();
         assert_eq!(node.estimate(), &[4.0]);
         assert_eq!(node.stats().open_loop_updates, 1);
     }
@@ -356,7 +388,8 @@ mod tests {
     fn lfse_uses_zero_for_missing_values() {
         let mut node = consensus_node(vec![1, 2, 3], Rule::Lfse, 1, 1.0);
         let v = [6.0];
-        node.step(0, &[], &[est(1, 0, &v), est(2, 0, &v), est(3, 0, &v)]).unwrap();
+        node.step(0, &[], &[est(1, 0, &v), est(2, 0, &v), est(3, 0, &v)])
+            .unwrap();
         assert_eq!(node.estimate(), &[6.0]);
         node.step(1, &[], &[est(1, 1, &v)]).unwrap();
         assert_eq!(node.estimate(), &[0.0]);

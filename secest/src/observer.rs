@@ -48,7 +48,12 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
 impl Observer {
     /// Designs the observer of `node` for the detected `modes` with eigenvalues `lambdas`
     /// and measurement matrix `cbar` (`r_i x |modes|`).
-    pub fn design(node: usize, modes: Vec<usize>, lambdas: Vec<f64>, cbar: DMatrix<f64>) -> Result<Self, ObserverError> {
+    pub fn design(
+        node: usize,
+        modes: Vec<usize>,
+        lambdas: Vec<f64>,
+        cbar: DMatrix<f64>,
+    ) -> Result<Self, ObserverError> {
         let d = modes.len();
         let r = cbar.nrows();
         let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(lambdas.clone()));
@@ -61,7 +66,9 @@ impl Observer {
             let mut converged = false;
             for _ in 0..MAX_ITER {
                 let s = &cbar * &p * cbar.transpose() + &rr;
-                let s_inv = s.try_inverse().ok_or(ObserverError::NoConvergence { node })?;
+                let s_inv = s
+                    .try_inverse()
+                    .ok_or(ObserverError::NoConvergence { node })?;
                 let k = &m * &p * cbar.transpose() * &s_inv;
                 let next = &m * &p * m.transpose() - &k * &cbar * &p * m.transpose() + &q;
                 let next = (&next + next.transpose()) * 0.5;
@@ -80,12 +87,14 @@ impl Observer {
                 return Err(ObserverError::NoConvergence { node });
             }
             let s = &cbar * &p * cbar.transpose() + &rr;
-            let s_inv = s.try_inverse().ok_or(ObserverError::NoConvergence { node })?;
+            let s_inv = s
+                .try_inverse()
+                .ok_or(ObserverError::NoConvergence { node })?;
             &m * &p * cbar.transpose() * s_inv
         };
         let closed = &m - &gain * &cbar;
         let rho = spectral_radius(&closed);
-        if !(rho < 1.0) {
+        if rho.is_nan() || rho >= 1.0 {
             return Err(ObserverError::NotStable { node, rho });
         }
         Ok(Self {

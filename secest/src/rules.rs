@@ -25,7 +25,13 @@ pub enum Rule {
 }
 
 impl Rule {
-    pub const ALL: [Rule; 5] = [Rule::SwLfse, Rule::ErasureLfse, Rule::Median, Rule::Lfse, Rule::Mean];
+    pub const ALL: [Rule; 5] = [
+        Rule::SwLfse,
+        Rule::ErasureLfse,
+        Rule::Median,
+        Rule::Lfse,
+        Rule::Mean,
+    ];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -126,7 +132,10 @@ mod tests {
 
     #[test]
     fn trimming() {
-        assert_eq!(trimmed_mean(&mut [5.0, -100.0, 1.0, 2.0, 100.0], 1), Some((5.0 + 1.0 + 2.0) / 3.0));
+        assert_eq!(
+            trimmed_mean(&mut [5.0, -100.0, 1.0, 2.0, 100.0], 1),
+            Some((5.0 + 1.0 + 2.0) / 3.0)
+        );
         assert_eq!(trimmed_mean(&mut [1.0, 2.0], 1), None);
         assert_eq!(trimmed_mean(&mut [3.0], 0), Some(3.0));
         assert_eq!(median(&mut [9.0, 1.0, 5.0], 1), Some(5.0));

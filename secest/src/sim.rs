@@ -61,7 +61,10 @@ pub enum DesignError {
     #[error("node {node} is listed as an adversary twice")]
     DuplicateAdversary { node: usize },
     #[error("the adversary set is not {f}-local: {}; set `allow_non_f_local = true` to run it anyway", describe_violations(.violations))]
-    NotFLocal { f: usize, violations: Vec<FLocalViolation> },
+    NotFLocal {
+        f: usize,
+        violations: Vec<FLocalViolation>,
+    },
     #[error(transparent)]
     Observer(#[from] ObserverError),
     #[error("{0}")]
@@ -78,9 +81,20 @@ fn describe_violations(v: &[FLocalViolation]) -> String {
     let shown: Vec<String> = v
         .iter()
         .take(5)
-        .map(|x| format!("node {} hears {} compromised nodes {:?}", x.node, x.compromised_neighbours.len(), x.compromised_neighbours))
+        .map(|x| {
+            format!(
+                "node {} hears {} compromised nodes {:?}",
+                x.node,
+                x.compromised_neighbours.len(),
+                x.compromised_neighbours
+            )
+        })
         .collect();
-    let more = if v.len() > 5 { format!(" and {} more", v.len() - 5) } else { String::new() };
+    let more = if v.len() > 5 {
+        format!(" and {} more", v.len() - 5)
+    } else {
+        String::new()
+    };
     format!("{}{more}", shown.join(", "))
 }
 
@@ -276,6 +290,8 @@ pub enum SimError {
     Adversary(String),
 }
 
+// Regular nodes are the common case; boxing them would add an indirection per step.
+#[allow(clippy::large_enum_variant)]
 enum Member {
     Regular(NodeState),
     Compromised(Box<Adversary>),
@@ -295,8 +311,14 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         let plan = design.plans[i].clone();
         match sc.adversaries.iter().find(|(a, _)| *a == i) {
             Some((_, strategy)) => {
-                let adv = Adversary::new(plan, strategy.clone(), sc.graph.out_neighbours(i).to_vec(), &sc.system, sc.seed)
-                    .map_err(SimError::Adversary)?;
+                let adv = Adversary::new(
+                    plan,
+                    strategy.clone(),
+                    sc.graph.out_neighbours(i).to_vec(),
+                    &sc.system,
+                    sc.seed,
+                )
+                .map_err(SimError::Adversary)?;
                 adv_index[i] = adv_count;
                 adv_count += 1;
                 members.push(Member::Compromised(Box::new(adv)));
@@ -367,7 +389,9 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         let sent = |from: usize, to: usize, s_slot: usize| -> bool {
             match adv_index[from] {
                 usize::MAX => true,
-                ai => adv_msgs[s_slot][ai].binary_search_by_key(&to, |(r, _)| *r).is_ok(),
+                ai => adv_msgs[s_slot][ai]
+                    .binary_search_by_key(&to, |(r, _)| *r)
+                    .is_ok(),
             }
         };
 
@@ -381,7 +405,9 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
                 match d.current {
                     Fate::Dropped => counts[e].dropped += 1,
                     Fate::Arrives(0) => now.push((to, from, k, e)),
-                    Fate::Arrives(late) => pending[((k + late) % window as u64) as usize].push((to, from, k, e)),
+                    Fate::Arrives(late) => {
+                        pending[((k + late) % window as u64) as usize].push((to, from, k, e))
+                    }
                 }
             }
             if let Some(age) = d.replay {
@@ -436,7 +462,10 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
                     let msgs = &adv_msgs[s_slot][ai];
                     match msgs.binary_search_by_key(&to, |(r, _)| *r) {
                         Ok(p) => match &msgs[p].1 {
-                            Forged::Estimate { stamp, values } => Payload::Estimate { stamp: *stamp, values },
+                            Forged::Estimate { stamp, values } => Payload::Estimate {
+                                stamp: *stamp,
+                                values,
+                            },
                             Forged::Undecodable => Payload::Undecodable,
                         },
                         Err(_) => continue,

@@ -105,17 +105,33 @@ impl MssVerdict {
     }
 }
 
-/// The right-hand side of eq. (conv_rate) of Theorem 1 for a node at level `q`, at round
-/// `k >= (T+1) q`:
-/// `beta [ (N - (2f+1)) (|lambda| / gamma)^(T+1) ]^q gamma^k`.
-/// `None` before round `(T+1) q`, where the theorem says nothing.
-pub fn theorem1_bound(beta: f64, gamma: f64, lambda: f64, nodes: u64, f: u64, t: u64, q: u64, k: u64) -> Option<f64> {
-    if k < (t + 1) * q {
-        return None;
+/// The constants of eq. (conv_rate) of Theorem 1 for one mode.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Theorem1 {
+    /// `beta`: `|e_l[k]| <= beta gamma^k` for every regular source `l`.
+    pub beta: f64,
+    /// `gamma` in `(0, 1)`.
+    pub gamma: f64,
+    pub lambda: f64,
+    /// `N`, the number of nodes.
+    pub nodes: u64,
+    pub f: u64,
+    /// The window (or delay bound) `T`.
+    pub t: u64,
+}
+
+impl Theorem1 {
+    /// The bound for a node at level `q`, at round `k >= (T+1) q`:
+    /// `beta [ (N - (2f+1)) (|lambda| / gamma)^(T+1) ]^q gamma^k`.
+    /// `None` before round `(T+1) q`, where the theorem says nothing.
+    pub fn bound(&self, q: u64, k: u64) -> Option<f64> {
+        if k < (self.t + 1) * q {
+            return None;
+        }
+        let width = self.nodes.saturating_sub(2 * self.f + 1).max(1) as f64;
+        let factor = width * (self.lambda.abs() / self.gamma).powi((self.t + 1) as i32);
+        Some(self.beta * factor.powi(q as i32) * self.gamma.powi(k as i32))
     }
-    let width = nodes.saturating_sub(2 * f + 1).max(1) as f64;
-    let factor = width * (lambda.abs() / gamma).powi((t + 1) as i32);
-    Some(beta * factor.powi(q as i32) * gamma.powi(k as i32))
 }
 
 #[cfg(test)]
@@ -124,7 +140,13 @@ mod tests {
 
     #[test]
     fn spec_values_for_rho_2_f_3() {
-        for (m, want) in [(3, 0.0403), (4, 0.2609), (5, 0.4090), (6, 0.5091), (8, 0.6340)] {
+        for (m, want) in [
+            (3, 0.0403),
+            (4, 0.2609),
+            (5, 0.4090),
+            (6, 0.5091),
+            (8, 0.6340),
+        ] {
             let got = max_tolerable_p(2.0, 3, m).unwrap();
             assert!((got - want).abs() < 5e-5, "m = {m}: {got} vs {want}");
         }
@@ -146,8 +168,16 @@ mod tests {
 
     #[test]
     fn theorem1_bound_shape() {
-        assert_eq!(theorem1_bound(1.0, 0.5, 2.0, 10, 1, 2, 1, 2), None);
-        let b = theorem1_bound(1.0, 0.5, 2.0, 10, 1, 2, 1, 3).unwrap();
+        let th = Theorem1 {
+            beta: 1.0,
+            gamma: 0.5,
+            lambda: 2.0,
+            nodes: 10,
+            f: 1,
+            t: 2,
+        };
+        assert_eq!(th.bound(1, 2), None);
+        let b = th.bound(1, 3).unwrap();
         assert!((b - 7.0 * 4f64.powi(3) * 0.125).abs() < 1e-9);
     }
 }

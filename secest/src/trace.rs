@@ -131,7 +131,8 @@ impl Sink for ErrorTrace {
                 self.modal_abs.push((zhat[j] - view.z[j]).abs());
             }
         }
-        self.state_norm.push(view.x.iter().map(|v| v * v).sum::<f64>().sqrt());
+        self.state_norm
+            .push(view.x.iter().map(|v| v * v).sum::<f64>().sqrt());
         self.modal_state.extend_from_slice(view.z);
         self.digest.round(view);
         self.rounds += 1;

@@ -37,14 +37,24 @@ fn hostile_value() -> impl Strategy<Value = f64> {
 
 #[derive(Clone, Debug)]
 enum Hostile {
-    Value { stamp_back: u64, future: bool, value: f64 },
+    Value {
+        stamp_back: u64,
+        future: bool,
+        value: f64,
+    },
     Garbage,
     Silent,
 }
 
 fn hostile() -> impl Strategy<Value = Hostile> {
     prop_oneof![
-        (0..50u64, any::<bool>(), hostile_value()).prop_map(|(stamp_back, future, value)| Hostile::Value { stamp_back, future, value }),
+        (0..50u64, any::<bool>(), hostile_value()).prop_map(|(stamp_back, future, value)| {
+            Hostile::Value {
+                stamp_back,
+                future,
+                value,
+            }
+        }),
         Just(Hostile::Garbage),
         Just(Hostile::Silent),
     ]
