@@ -11,7 +11,8 @@
 //! - [`observer`]: the local Luenberger observers of Lemma 1;
 //! - [`node`]: one node's step function ([`node::NodeState::step`]), shared by all drivers,
 //!   with the update [`rules`];
-//! - [`channel`]: the channel models, pure functions of `(seed, link, round)` ([`rng`]);
+//! - [`channel`]: the channel models, pure functions of `(seed, link, round)` ([`rng`]),
+//!   applied by the receiver-side [`shim`] in every driver;
 //! - [`adversary`]: the Byzantine strategies;
 //! - [`theory`]: `pbar`, the MSS criterion, the Theorem 1 bound;
 //! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
@@ -29,6 +30,7 @@ pub mod node;
 pub mod observer;
 pub mod rng;
 pub mod rules;
+pub mod shim;
 pub mod sim;
 pub mod theory;
 pub mod trace;

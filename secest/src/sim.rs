@@ -7,13 +7,14 @@
 //! Deliveries reach a node ordered by (sender, send round).
 
 use crate::adversary::{Adversary, Forged, Strategy, View};
-use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
+use crate::channel::{ChannelModel, LinkCounts};
 use crate::design::{f_local_violations, FLocalViolation, Medag};
 use crate::graph::Graph;
 use crate::model::{Analysis, System};
 use crate::node::{ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, StepError};
 use crate::observer::{Observer, ObserverError};
 use crate::rules::Rule;
+use crate::shim::{Delivery, ReceiverShim};
 use nalgebra::DVector;
 use thiserror::Error;
 
@@ -327,21 +328,12 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         }
     }
 
-    let edges: Vec<(usize, usize)> = sc.graph.edges().collect();
-    let mut links: Vec<LinkChannel> = edges
-        .iter()
-        .map(|&(from, to)| LinkChannel::new(sc.channel, sc.seed, from, to))
+    let mut shims: Vec<ReceiverShim<()>> = (0..nodes)
+        .map(|i| ReceiverShim::new(sc.channel, sc.seed, i, sc.graph.in_neighbours(i)))
         .collect();
-    let mut counts = vec![LinkCounts::default(); edges.len()];
-
     let mut hist = vec![vec![0.0; nodes * n]; window];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
-    // Deliveries as (to, from, send round, edge index): sorting them orders each inbox by
-    // (sender, send round).
-    let mut pending: Vec<Vec<(usize, usize, u64, usize)>> = vec![Vec::new(); window];
-    let mut now: Vec<(usize, usize, u64, usize)> = Vec::new();
-    let mut late: Vec<(usize, usize, u64, usize)> = Vec::new();
-    let mut merged: Vec<(usize, usize, u64, usize)> = Vec::new();
+    let mut deliveries: Vec<Delivery<()>> = Vec::new();
     let mut ranges = vec![(0usize, 0usize); nodes];
 
     let c: Vec<_> = (0..nodes).map(|i| sc.system.c(i).clone()).collect();
@@ -395,84 +387,33 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
             }
         };
 
-        // The channel.
-        now.clear();
-        std::mem::swap(&mut late, &mut pending[slot]);
-        for (e, &(from, to)) in edges.iter().enumerate() {
-            let d = links[e].decide(k);
-            if sent(from, to, slot) {
-                counts[e].sent += 1;
-                match d.current {
-                    Fate::Dropped => counts[e].dropped += 1,
-                    Fate::Arrives(0) => now.push((to, from, k, e)),
-                    Fate::Arrives(late) => {
-                        pending[((k + late) % window as u64) as usize].push((to, from, k, e))
-                    }
-                }
-            }
-            if let Some(age) = d.replay {
-                if age <= k && (age as usize) < window {
-                    let s = k - age;
-                    if sent(from, to, (s % window as u64) as usize) {
-                        now.push((to, from, s, e));
-                    }
-                }
-            }
-        }
-        // The edge loop yields (to, from)-sorted entries, at most one per link; merge in the
-        // late arrivals scheduled in earlier rounds.
-        if !late.is_empty() {
-            // Runs from earlier rounds are each sorted already: the stable sort merges runs.
-            late.sort();
-            merged.clear();
-            let (mut a, mut b) = (0, 0);
-            while a < now.len() || b < late.len() {
-                if b == late.len() || (a < now.len() && now[a] <= late[b]) {
-                    merged.push(now[a]);
-                    a += 1;
-                } else {
-                    merged.push(late[b]);
-                    b += 1;
-                }
-            }
-            std::mem::swap(&mut now, &mut merged);
-            late.clear();
-        }
-
-        // Inboxes.
-        let mut inbox: Vec<Incoming<'_>> = Vec::with_capacity(now.len());
-        ranges.iter_mut().for_each(|r| *r = (0, 0));
-        let mut start = 0;
-        for (idx, &(to, from, s, e)) in now.iter().enumerate() {
-            if idx > 0 && now[idx - 1].0 != to {
-                start = inbox.len();
-            }
-            if s == k {
-                counts[e].on_time += 1;
-            } else {
-                counts[e].delayed += 1;
-            }
-            let s_slot = (s % window as u64) as usize;
-            let payload = match adv_index[from] {
-                usize::MAX => Payload::Estimate {
-                    stamp: s,
-                    values: &hist[s_slot][from * n..(from + 1) * n],
-                },
-                ai => {
-                    let msgs = &adv_msgs[s_slot][ai];
-                    match msgs.binary_search_by_key(&to, |(r, _)| *r) {
-                        Ok(p) => match &msgs[p].1 {
-                            Forged::Estimate { stamp, values } => Payload::Estimate {
-                                stamp: *stamp,
-                                values,
+        // The channel, receiver by receiver; inboxes ordered by (sender, send round).
+        let mut inbox: Vec<Incoming<'_>> = Vec::new();
+        for (to, shim) in shims.iter_mut().enumerate() {
+            let senders = sc.graph.in_neighbours(to);
+            deliveries.clear();
+            shim.round(k, |idx| sent(senders[idx], to, slot).then_some(()), &mut deliveries);
+            let start = inbox.len();
+            for &(from, s, ()) in &deliveries {
+                let s_slot = (s % window as u64) as usize;
+                let payload = match adv_index[from] {
+                    usize::MAX => Payload::Estimate {
+                        stamp: s,
+                        values: &hist[s_slot][from * n..(from + 1) * n],
+                    },
+                    ai => {
+                        let msgs = &adv_msgs[s_slot][ai];
+                        match msgs.binary_search_by_key(&to, |(r, _)| *r) {
+                            Ok(p) => match &msgs[p].1 {
+                                Forged::Estimate { stamp, values } => Payload::Estimate { stamp: *stamp, values },
+                                Forged::Undecodable => Payload::Undecodable,
                             },
-                            Forged::Undecodable => Payload::Undecodable,
-                        },
-                        Err(_) => continue,
+                            Err(_) => continue,
+                        }
                     }
-                }
-            };
-            inbox.push(Incoming { from, payload });
+                };
+                inbox.push(Incoming { from, payload });
+            }
             ranges[to] = (start, inbox.len());
         }
 
@@ -502,11 +443,6 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         x = sc.system.a() * &x;
     }
 
-    for list in &pending {
-        for &(_, _, _, e) in list {
-            counts[e].in_flight += 1;
-        }
-    }
     let node_stats = members
         .iter()
         .map(|m| match m {
@@ -516,7 +452,11 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         .collect();
     Ok(Outcome {
         rounds: sc.rounds,
-        links: edges.into_iter().zip(counts).collect(),
+        links: shims
+            .iter()
+            .enumerate()
+            .flat_map(|(to, shim)| shim.counts().into_iter().map(move |(from, c)| ((from, to), c)))
+            .collect(),
         node_stats,
     })
 }

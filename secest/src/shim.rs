@@ -1,0 +1,194 @@
+//! The receiver side of the lossy channel: one implementation for every driver.
+//!
+//! A node's [`ReceiverShim`] holds one [`LinkChannel`] per in-link and applies the channel
+//! model to what each in-neighbour sent in a round: it drops, delays (holding the message
+//! until its arrival round) or replays (erasure-delay) exactly as
+//! [`ChannelModel::decide`](crate::channel::ChannelModel::decide) says for
+//! `(seed, from, to, round)`, and counts what it did. The in-process simulator and the
+//! `node` process both feed it, so the channel cannot differ between them.
+//!
+//! Memory is bounded: a link holds at most `T + 1` rounds of history and of messages in
+//! flight.
+
+use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
+use std::collections::VecDeque;
+
+struct Link<P> {
+    from: usize,
+    channel: LinkChannel,
+    counts: LinkCounts,
+    /// The last `T + 1` messages sent on the link, for erasure-delay replays.
+    history: VecDeque<(u64, P)>,
+    /// Late messages: `(arrival round, send round, message)`.
+    in_flight: Vec<(u64, u64, P)>,
+}
+
+/// The channel as seen by one receiver.
+pub struct ReceiverShim<P> {
+    links: Vec<Link<P>>,
+    max_delay: u64,
+    keep_history: bool,
+    scratch: Vec<(u64, P)>,
+}
+
+/// One reception: `(sender, send round, message)`.
+pub type Delivery<P> = (usize, u64, P);
+
+impl<P: Clone> ReceiverShim<P> {
+    /// `in_neighbours` sorted ascending.
+    pub fn new(model: ChannelModel, seed: u64, to: usize, in_neighbours: &[usize]) -> Self {
+        Self {
+            links: in_neighbours
+                .iter()
+                .map(|&from| Link {
+                    from,
+                    channel: LinkChannel::new(model, seed, from, to),
+                    counts: LinkCounts::default(),
+                    history: VecDeque::new(),
+                    in_flight: Vec::new(),
+                })
+                .collect(),
+            max_delay: model.max_delay(),
+            keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
+            scratch: Vec::new(),
+        }
+    }
+
+    /// The in-neighbours, in the order `round` asks about them.
+    pub fn senders(&self) -> impl Iterator<Item = usize> + '_ {
+        self.links.iter().map(|l| l.from)
+    }
+
+    /// Round `k`: `sent(i)` is what the `i`-th in-neighbour sent this round (`None`: nothing).
+    /// Appends to `out` what arrives at `k`, ordered by (sender, send round).
+    pub fn round(&mut self, k: u64, mut sent: impl FnMut(usize) -> Option<P>, out: &mut Vec<Delivery<P>>) {
+        for (idx, link) in self.links.iter_mut().enumerate() {
+            let msg = sent(idx);
+            let d = link.channel.decide(k);
+            self.scratch.clear();
+            // Late arrivals due now.
+            if !link.in_flight.is_empty() {
+                let mut i = 0;
+                while i < link.in_flight.len() {
+                    if link.in_flight[i].0 == k {
+                        let (_, s, m) = link.in_flight.swap_remove(i);
+                        self.scratch.push((s, m));
+                    } else {
+                        i += 1;
+                    }
+                }
+            }
+            if let Some(age) = d.replay {
+                if age <= k {
+                    let s = k - age;
+                    if let Some((_, m)) = link.history.iter().find(|(r, _)| *r == s) {
+                        self.scratch.push((s, m.clone()));
+                    }
+                }
+            }
+            if let Some(m) = msg {
+                link.counts.sent += 1;
+                if self.keep_history {
+                    link.history.push_back((k, m.clone()));
+                    while link.history.len() as u64 > self.max_delay + 1 {
+                        link.history.pop_front();
+                    }
+                }
+                match d.current {
+                    Fate::Dropped => link.counts.dropped += 1,
+                    Fate::Arrives(0) => self.scratch.push((k, m)),
+                    Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
+                }
+            } else if self.keep_history {
+                // Keep the history aligned to rounds: a silent round leaves nothing to replay.
+                while link.history.front().is_some_and(|(r, _)| r + self.max_delay < k) {
+                    link.history.pop_front();
+                }
+            }
+            if self.scratch.len() > 1 {
+                self.scratch.sort_by_key(|(s, _)| *s);
+            }
+            for (s, m) in self.scratch.drain(..) {
+                if s == k {
+                    link.counts.on_time += 1;
+                } else {
+                    link.counts.delayed += 1;
+                }
+                out.push((link.from, s, m));
+            }
+        }
+    }
+
+    /// Per in-link counts so far, `(from, counts)`, with the messages still in flight.
+    pub fn counts(&self) -> Vec<(usize, LinkCounts)> {
+        self.links
+            .iter()
+            .map(|l| {
+                let mut c = l.counts;
+                c.in_flight = l.in_flight.len() as u64;
+                (l.from, c)
+            })
+            .collect()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn perfect_delivers_everything_on_time() {
+        let mut shim = ReceiverShim::new(ChannelModel::Perfect, 1, 9, &[2, 5]);
+        let mut out = Vec::new();
+        shim.round(0, |i| Some(i * 10), &mut out);
+        assert_eq!(out, vec![(2, 0, 0), (5, 0, 10)]);
+        let c = shim.counts();
+        assert_eq!(c[0].1.on_time, 1);
+    }
+
+    #[test]
+    fn delay_holds_messages_until_their_round_and_keeps_order() {
+        let model = ChannelModel::Delay { t: 3 };
+        let mut shim = ReceiverShim::new(model, 4, 1, &[0]);
+        let mut got = Vec::new();
+        for k in 0..40 {
+            let mut out = Vec::new();
+            shim.round(k, |_| Some(k), &mut out);
+            for w in out.windows(2) {
+                assert!(w[0].1 < w[1].1, "ordered by send round");
+            }
+            for (_, s, m) in out {
+                assert_eq!(s, m);
+                let dec = model.decide(4, 0, 1, s);
+                assert_eq!(dec.current, Fate::Arrives(k - s), "arrives as decide() says");
+                got.push(s);
+            }
+        }
+        let c = shim.counts()[0].1;
+        assert_eq!(c.sent, 40);
+        assert_eq!(c.delivered() + c.in_flight, 40);
+        assert!(c.in_flight <= 3);
+    }
+
+    #[test]
+    fn erasure_delay_replays_an_old_message() {
+        let model = ChannelModel::ErasureDelay { e: 0.5, t: 2 };
+        let mut shim = ReceiverShim::new(model, 8, 1, &[0]);
+        for k in 0..60 {
+            let mut out = Vec::new();
+            shim.round(k, |_| Some(k), &mut out);
+            let d = model.decide(8, 0, 1, k);
+            match d.current {
+                Fate::Arrives(0) => assert_eq!(out, vec![(0, k, k)]),
+                _ => {
+                    let age = d.replay.unwrap();
+                    if age <= k {
+                        assert_eq!(out, vec![(0, k - age, k - age)]);
+                    } else {
+                        assert!(out.is_empty());
+                    }
+                }
+            }
+        }
+    }
+}
