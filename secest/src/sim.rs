@@ -298,12 +298,62 @@ enum Member {
     Compromised(Box<Adversary>),
 }
 
+/// The plant: `x[k+1] = A x[k]`, `y_i[k] = C_i x[k]`. The in-process simulator and the
+/// `plant` process both use it, so they compute the same bits.
+#[derive(Clone, Debug)]
+pub struct Plant {
+    system: System,
+    x: DVector<f64>,
+}
+
+impl Plant {
+    /// At `x[0] = x0`.
+    pub fn new(system: &System) -> Self {
+        Self {
+            system: system.clone(),
+            x: system.x0().clone(),
+        }
+    }
+    /// `x[k]`.
+    pub fn state(&self) -> &[f64] {
+        self.x.as_slice()
+    }
+    /// `z[k] = V x[k]` into `out`.
+    pub fn modal_state(&self, out: &mut Vec<f64>) {
+        let v = &self.system.modal().v;
+        let n = self.x.len();
+        out.clear();
+        for r in 0..n {
+            let mut s = 0.0;
+            for c in 0..n {
+                s += v[(r, c)] * self.x[c];
+            }
+            out.push(s);
+        }
+    }
+    /// `y_i[k]` into `out`.
+    pub fn measure(&self, node: usize, out: &mut Vec<f64>) {
+        let c = self.system.c(node);
+        out.clear();
+        for r in 0..c.nrows() {
+            let mut s = 0.0;
+            for col in 0..self.x.len() {
+                s += c[(r, col)] * self.x[col];
+            }
+            out.push(s);
+        }
+    }
+    /// `x[k+1] = A x[k]`.
+    pub fn advance(&mut self) {
+        self.x = self.system.a() * &self.x;
+    }
+}
+
 /// Runs the scenario in-process, round by round.
 pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
     let nodes = sc.graph.len();
     let n = sc.system.dim();
     let window = sc.channel.max_delay() as usize + 1;
-    let modal = sc.system.modal();
 
     let mut members: Vec<Member> = Vec::with_capacity(nodes);
     let mut adv_index = vec![usize::MAX; nodes];
@@ -336,15 +386,14 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
     let mut deliveries: Vec<Delivery<()>> = Vec::new();
     let mut ranges = vec![(0usize, 0usize); nodes];
 
-    let c: Vec<_> = (0..nodes).map(|i| sc.system.c(i).clone()).collect();
+    let mut plant = Plant::new(&sc.system);
     let mut y = vec![Vec::new(); nodes];
-    let mut x: DVector<f64> = sc.system.x0().clone();
-    let mut z: DVector<f64>;
+    let mut z: Vec<f64> = Vec::new();
     let mut scratch: Vec<(usize, Forged)> = Vec::new();
 
     for k in 0..sc.rounds {
         let slot = (k % window as u64) as usize;
-        z = &modal.v * &x;
+        plant.modal_state(&mut z);
         for (i, m) in members.iter().enumerate() {
             let e = match m {
                 Member::Regular(s) => s.estimate(),
@@ -354,8 +403,8 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         }
         sink.round(&RoundView {
             round: k,
-            x: x.as_slice(),
-            z: z.as_slice(),
+            x: plant.state(),
+            z: &z,
             estimates: &hist[slot],
             regular: &design.regular,
         });
@@ -364,7 +413,7 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         {
             let view = View {
                 round: k,
-                z: z.as_slice(),
+                z: &z,
                 estimates: &hist[slot],
                 regular: &design.regular,
                 plans: &design.plans,
@@ -419,16 +468,8 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
 
         // Updates.
         for (i, m) in members.iter_mut().enumerate() {
-            let ci = &c[i];
             let yi = &mut y[i];
-            yi.clear();
-            for r in 0..ci.nrows() {
-                let mut s = 0.0;
-                for col in 0..n {
-                    s += ci[(r, col)] * x[col];
-                }
-                yi.push(s);
-            }
+            plant.measure(i, yi);
             let (a, b) = ranges[i];
             let msgs = &inbox[a..b];
             match m {
@@ -440,7 +481,7 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
             }
         }
         drop(inbox);
-        x = sc.system.a() * &x;
+        plant.advance();
     }
 
     let node_stats = members
