@@ -1,0 +1,222 @@
+//! The iceoryx2 layer: one inbox (publish-subscribe of byte slices plus a wake-up event)
+//! per endpoint, and one publisher per (sender, recipient) pair.
+//!
+//! Every process of a run builds its config in code with the run's own prefix and root path
+//! (never the global config file), so two runs never see each other. Inbox capacities are
+//! computed by [`InboxCaps::for_endpoint`] from the scenario alone, so every opener asks for
+//! the same service. Buffers are sized for the worst lag the round protocol allows (the plant
+//! runs at most `window` rounds ahead), publishers discard instead of blocking, and a send
+//! that reaches fewer subscribers than are connected is reported as an IPC loss: the tests
+//! assert there is none.
+
+use crate::wire::Endpoint;
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory;
+use secest::graph::Graph;
+use std::time::{Duration, Instant};
+use thiserror::Error;
+
+#[derive(Debug, Error)]
+pub enum BusError {
+    #[error("iceoryx2: {0}")]
+    Ipc(String),
+    #[error("timed out after {secs} s waiting for {what}")]
+    Timeout { what: String, secs: u64 },
+}
+
+fn ipc<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> BusError + '_ {
+    move |e| BusError::Ipc(format!("{what}: {e:?}"))
+}
+
+/// The iceoryx2 config of one run.
+pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
+    let mut cfg = Config::default();
+    cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("prefix"))?;
+    cfg.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc("root path"))?);
+    Ok(cfg)
+}
+
+/// The QoS of one endpoint's inbox.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct InboxCaps {
+    pub publishers: usize,
+    pub buffer: usize,
+    pub nodes: usize,
+}
+
+impl InboxCaps {
+    /// One spare publisher slot everywhere (a test uses it to try forging messages).
+    pub fn for_endpoint(graph: &Graph, to: Endpoint, window: u64) -> Self {
+        let lag = window as usize + 4;
+        let n = graph.len();
+        let (publishers, buffer) = match to {
+            Endpoint::Node(i) => {
+                let d = graph.in_neighbours(i as usize).len();
+                (d + 3, (d + 3) * lag)
+            }
+            Endpoint::Orchestrator => (n + 2, (n + 2) * lag + n),
+            Endpoint::Plant => (2, 2 * lag + 8),
+        };
+        Self {
+            publishers,
+            buffer,
+            nodes: publishers + 2,
+        }
+    }
+}
+
+/// A process's attachment to the bus.
+pub struct Bus {
+    node: Node<ipc::Service>,
+}
+
+impl Bus {
+    pub fn new(cfg: &Config, name: &str) -> Result<Self, BusError> {
+        let node = NodeBuilder::new()
+            .name(&NodeName::new(name).map_err(ipc("node name"))?)
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .config(cfg)
+            .create::<ipc::Service>()
+            .map_err(ipc("creating the node"))?;
+        Ok(Self { node })
+    }
+
+    fn services(&self, to: Endpoint, caps: InboxCaps) -> Result<(PsFactory<ipc::Service, [u8], ()>, EventFactory<ipc::Service>), BusError> {
+        let ps = self
+            .node
+            .service_builder(&ServiceName::new(&to.inbox()).map_err(ipc("service name"))?)
+            .publish_subscribe::<[u8]>()
+            .max_publishers(caps.publishers)
+            .max_subscribers(2)
+            .max_nodes(caps.nodes)
+            .history_size(0)
+            .subscriber_max_buffer_size(caps.buffer)
+            .subscriber_max_borrowed_samples(4)
+            .enable_safe_overflow(false)
+            .open_or_create()
+            .map_err(ipc("opening an inbox"))?;
+        let ev = self
+            .node
+            .service_builder(&ServiceName::new(&to.wakeup()).map_err(ipc("service name"))?)
+            .event()
+            .max_notifiers(caps.publishers)
+            .max_listeners(2)
+            .max_nodes(caps.nodes)
+            .open_or_create()
+            .map_err(ipc("opening a wake-up event"))?;
+        Ok((ps, ev))
+    }
+
+    /// This endpoint's own inbox.
+    pub fn mailbox(&self, me: Endpoint, caps: InboxCaps) -> Result<Mailbox, BusError> {
+        let (ps, ev) = self.services(me, caps)?;
+        let sub = ps
+            .subscriber_builder()
+            .buffer_size(caps.buffer)
+            .create()
+            .map_err(ipc("creating the subscriber"))?;
+        let listener = ev.listener_builder().create().map_err(ipc("creating the listener"))?;
+        Ok(Mailbox {
+            sub,
+            listener,
+            _ps: ps,
+            _ev: ev,
+        })
+    }
+
+    /// A sender into `to`'s inbox.
+    pub fn outbox(&self, to: Endpoint, caps: InboxCaps) -> Result<Outbox, BusError> {
+        let (ps, ev) = self.services(to, caps)?;
+        let publisher = ps
+            .publisher_builder()
+            .initial_max_slice_len(512)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .backpressure_strategy(BackpressureStrategy::DiscardData)
+            .max_loaned_samples(2)
+            .create()
+            .map_err(ipc("creating a publisher"))?;
+        let notifier = ev.notifier_builder().create().map_err(ipc("creating a notifier"))?;
+        Ok(Outbox {
+            to,
+            publisher,
+            notifier,
+            ps,
+            _ev: ev,
+        })
+    }
+}
+
+/// An endpoint's inbox.
+pub struct Mailbox {
+    sub: Subscriber<ipc::Service, [u8], ()>,
+    listener: Listener<ipc::Service>,
+    _ps: PsFactory<ipc::Service, [u8], ()>,
+    _ev: EventFactory<ipc::Service>,
+}
+
+impl Mailbox {
+    /// Hands every waiting payload to `f`; returns how many there were.
+    pub fn drain(&self, mut f: impl FnMut(&[u8])) -> Result<usize, BusError> {
+        let mut count = 0;
+        while let Some(sample) = self.sub.receive().map_err(ipc("receiving"))? {
+            f(sample.payload());
+            count += 1;
+        }
+        Ok(count)
+    }
+
+    /// Sleeps until someone notifies this inbox or `timeout` passes.
+    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
+        self.listener.timed_wait(|_| {}, timeout).map_err(ipc("waiting"))?;
+        Ok(())
+    }
+}
+
+/// A sender into one inbox.
+pub struct Outbox {
+    pub to: Endpoint,
+    publisher: Publisher<ipc::Service, [u8], ()>,
+    notifier: Notifier<ipc::Service>,
+    ps: PsFactory<ipc::Service, [u8], ()>,
+    _ev: EventFactory<ipc::Service>,
+}
+
+impl Outbox {
+    /// Sends one payload and wakes the recipient; `Ok(false)` when it reached no subscriber
+    /// although one is connected (an IPC-layer loss).
+    pub fn send(&self, bytes: &[u8]) -> Result<bool, BusError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(ipc("loaning a sample"))?
+            .write_from_slice(bytes);
+        let reached = sample.send().map_err(ipc("sending"))?;
+        let _ = self.notifier.notify();
+        Ok(reached >= 1 || self.ps.dynamic_config().number_of_subscribers() == 0)
+    }
+
+    pub fn connected(&self) -> bool {
+        self.ps.dynamic_config().number_of_subscribers() >= 1
+    }
+
+    /// Waits until the recipient's subscriber exists (ports connect lazily: a message sent
+    /// before that would be lost).
+    pub fn wait_connected(&self, timeout: Duration) -> Result<(), BusError> {
+        let start = Instant::now();
+        while !self.connected() {
+            if start.elapsed() > timeout {
+                return Err(BusError::Timeout {
+                    what: format!("{} to open its inbox", self.to),
+                    secs: timeout.as_secs(),
+                });
+            }
+            std::thread::sleep(Duration::from_millis(1));
+        }
+        Ok(())
+    }
+}

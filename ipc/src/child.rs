@@ -1,0 +1,56 @@
+//! The start of every child process.
+
+use crate::wire::{decode, Endpoint, Key, Launch};
+use secest::sim::{Design, Scenario};
+use std::collections::BTreeMap;
+use std::io::Read;
+
+/// Reads the launch spec from standard input (bincode, until EOF).
+pub fn read_launch() -> Result<Launch, String> {
+    let mut buf = Vec::new();
+    std::io::stdin()
+        .read_to_end(&mut buf)
+        .map_err(|e| format!("reading the launch spec from stdin: {e}"))?;
+    decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"))
+}
+
+/// Asks the kernel to kill this process when its parent (the orchestrator) dies, and exits
+/// at once if that already happened.
+pub fn die_with_parent() {
+    // SAFETY: getppid and prctl(PR_SET_PDEATHSIG) have no memory effects.
+    unsafe {
+        let parent = libc::getppid();
+        libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL);
+        if libc::getppid() != parent || parent == 1 {
+            std::process::exit(3);
+        }
+    }
+}
+
+/// Whether the parent that launched us is still there.
+pub fn parent_alive(original_parent: i32) -> bool {
+    // SAFETY: getppid has no memory effects.
+    unsafe { libc::getppid() == original_parent }
+}
+
+pub fn parent_pid() -> i32 {
+    // SAFETY: getppid has no memory effects.
+    unsafe { libc::getppid() }
+}
+
+/// The scenario and its design, exactly as the orchestrator computed them.
+pub fn rebuild(launch: &Launch) -> Result<(Scenario, Design), String> {
+    let mut sc = scenario::parse(&launch.scenario_text, &launch.scenario_source)
+        .map_err(|e| e.to_string())?
+        .scenario;
+    sc.seed = launch.seed;
+    sc.rounds = launch.rounds;
+    sc.allow_non_f_local = launch.allow_non_f_local;
+    let design = Design::new(&sc).map_err(|e| e.to_string())?;
+    Ok((sc, design))
+}
+
+/// The keys of a launch, by `(sender, recipient)`.
+pub fn key_map(launch: &Launch) -> BTreeMap<(Endpoint, Endpoint), Key> {
+    launch.keys.iter().map(|(a, b, k)| ((*a, *b), *k)).collect()
+}

@@ -1,0 +1,110 @@
+//! Leaving nothing behind: per-run resources, and what crashed runs left.
+//!
+//! Each run lives under `<base>/<prefix>/` (iceoryx2's root path for the run) with an
+//! `owner.pid` file naming the orchestrator. After a run, [`remove_run`] removes dead nodes'
+//! resources, the run's global management segment and its directory, and any `/dev/shm`
+//! entry with the run's prefix. Before a run, [`sweep_stale`] does the same for every run
+//! whose orchestrator is gone.
+
+use crate::bus::run_config;
+use iceoryx2::node::NodeState;
+use iceoryx2::prelude::*;
+use std::path::{Path as FsPath, PathBuf};
+
+/// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
+pub fn base_dir() -> PathBuf {
+    std::env::var_os("SECEST_RUN_DIR").map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
+}
+
+/// The prefix of a run id.
+pub fn prefix_of(run: u64) -> String {
+    format!("sse{run:016x}_")
+}
+
+/// Whether a process with this pid exists.
+pub fn pid_alive(pid: i32) -> bool {
+    // SAFETY: kill with signal 0 only checks for existence and permission.
+    let r = unsafe { libc::kill(pid, 0) };
+    r == 0 || std::io::Error::last_os_error().raw_os_error() == Some(libc::EPERM)
+}
+
+/// What a cleanup removed.
+#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+pub struct Removed {
+    pub dead_nodes: usize,
+    pub alive_nodes: usize,
+    pub shm_files: usize,
+}
+
+fn shm_entries(prefix: &str) -> Vec<PathBuf> {
+    std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+                .map(|e| e.path())
+                .collect()
+        })
+        .unwrap_or_default()
+}
+
+/// The `/dev/shm` entries a run still holds.
+pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
+    shm_entries(prefix)
+}
+
+/// Removes what is left of a run whose processes have all exited (or died).
+pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
+    let mut removed = Removed::default();
+    if let Ok(cfg) = run_config(prefix, &format!("{}/", root.display())) {
+        let _ = Node::<ipc::Service>::list(&cfg, |state| {
+            match state {
+                NodeState::Dead(view) => {
+                    if view.try_remove_stale_resources().is_ok() {
+                        removed.dead_nodes += 1;
+                    }
+                }
+                NodeState::Alive(_) => removed.alive_nodes += 1,
+                _ => {}
+            }
+            CallbackProgression::Continue
+        });
+        if removed.alive_nodes == 0 {
+            // SAFETY: no process of this prefix is alive (checked just above); the segment
+            // is recreated by the next node of the prefix if there ever is one.
+            let _ = unsafe { iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&cfg) };
+        }
+    }
+    if removed.alive_nodes == 0 {
+        for f in shm_entries(prefix) {
+            if std::fs::remove_file(&f).is_ok() {
+                removed.shm_files += 1;
+            }
+        }
+        let _ = std::fs::remove_dir_all(root);
+    }
+    removed
+}
+
+/// Cleans up every run under `base` whose orchestrator is no longer alive; returns the
+/// prefixes it cleaned.
+pub fn sweep_stale(base: &FsPath) -> Vec<String> {
+    let mut cleaned = Vec::new();
+    let Ok(dir) = std::fs::read_dir(base) else {
+        return cleaned;
+    };
+    for entry in dir.filter_map(Result::ok) {
+        let name = entry.file_name().to_string_lossy().into_owned();
+        if !name.starts_with("sse") {
+            continue;
+        }
+        let owner = std::fs::read_to_string(entry.path().join("owner.pid"))
+            .ok()
+            .and_then(|s| s.trim().parse::<i32>().ok());
+        if owner.is_some_and(pid_alive) {
+            continue;
+        }
+        remove_run(&name, &entry.path());
+        cleaned.push(name);
+    }
+    cleaned
+}

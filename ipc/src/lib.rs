@@ -1,0 +1,13 @@
+//! The process runtime's shared layer. **Every iceoryx2 payload type lives here**: byte
+//! slices carrying bincode-encoded [`wire::Frame`]s.
+//!
+//! - [`wire`]: frames, bodies, the per-pair MAC, the launch spec a child reads on stdin;
+//! - [`bus`]: iceoryx2 inboxes (publish-subscribe + wake-up event) with isolated configs;
+//! - [`cleanup`]: removing a run's resources and what crashed runs left behind;
+//! - [`child`]: what every child process does first (read its launch, die with its parent,
+//!   rebuild the scenario and design exactly as the orchestrator did).
+
+pub mod bus;
+pub mod child;
+pub mod cleanup;
+pub mod wire;

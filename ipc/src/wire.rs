@@ -1,0 +1,245 @@
+//! What crosses process boundaries: serde types encoded with bincode, and their MACs.
+//!
+//! Every iceoryx2 payload is a byte slice holding one bincode-encoded [`Frame`]. A frame
+//! names its run, round, sender and recipient, carries a bincode-encoded [`Body`], and is
+//! authenticated with BLAKE3 in keyed mode under the key of its `(sender, recipient)` pair,
+//! over the run id, round, sender, recipient and body bytes. A frame that does not decode,
+//! belongs to another run, or fails its MAC counts as no message (and is counted).
+
+use serde::{Deserialize, Serialize};
+
+/// Who sends or receives.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord, Hash, Serialize, Deserialize)]
+pub enum Endpoint {
+    Node(u32),
+    Plant,
+    Orchestrator,
+}
+
+impl Endpoint {
+    /// The iceoryx2 service name of this endpoint's inbox.
+    pub fn inbox(self) -> String {
+        match self {
+            Endpoint::Node(i) => format!("secest/inbox/node-{i}"),
+            Endpoint::Plant => "secest/inbox/plant".into(),
+            Endpoint::Orchestrator => "secest/inbox/orchestrator".into(),
+        }
+    }
+    /// The event service that wakes this endpoint up.
+    pub fn wakeup(self) -> String {
+        format!("{}/wakeup", self.inbox())
+    }
+}
+
+impl std::fmt::Display for Endpoint {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Endpoint::Node(i) => write!(f, "node {i}"),
+            Endpoint::Plant => write!(f, "the plant"),
+            Endpoint::Orchestrator => write!(f, "the orchestrator"),
+        }
+    }
+}
+
+/// Per-node refusal counters, as reported at the end of a run.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WireStats {
+    pub messages: u64,
+    pub undecodable: u64,
+    pub malformed: u64,
+    pub future_stamps: u64,
+    pub non_finite_values: u64,
+    pub open_loop_updates: u64,
+    pub held_updates: u64,
+    /// Frames that failed authentication.
+    pub auth_failures: u64,
+    /// Frames that did not decode at all (sender unknown).
+    pub bad_frames: u64,
+    /// Sends that reached fewer subscribers than connected (an IPC-layer loss; must stay 0).
+    pub ipc_losses: u64,
+}
+
+/// One in-link's channel counts.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct WireLink {
+    pub from: u32,
+    pub sent: u64,
+    pub on_time: u64,
+    pub delayed: u64,
+    pub dropped: u64,
+    pub in_flight: u64,
+}
+
+/// What a frame carries.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub enum Body {
+    /// Node to node: a time-stamped estimate of every mode (what the strategy says).
+    Estimate { stamp: u64, values: Vec<f64> },
+    /// Node to node: bytes that are no estimate (the garbage strategy).
+    Garbage(Vec<u8>),
+    /// Node to node: nothing this round (a silent or crashed strategy); closes the round.
+    Nothing,
+    /// Plant to node: `y_i[k]`.
+    Measurement(Vec<f64>),
+    /// Plant to orchestrator: `x[k]`.
+    Truth(Vec<f64>),
+    /// Node to orchestrator: `zhat_i[k]` (a compromised node's shadow estimate).
+    Report(Vec<f64>),
+    /// Orchestrator to a compromised node: `x[k]` and every node's `zhat[k]`.
+    Omniscient { x: Vec<f64>, estimates: Vec<f64> },
+    /// Orchestrator to plant: every report of this round is in.
+    Progress,
+    /// Orchestrator to node: `node` died; its missing frames count as nothing.
+    Dead { node: u32 },
+    /// Node to orchestrator, after its last round.
+    Stats { stats: WireStats, links: Vec<WireLink> },
+    /// Orchestrator to everyone: exit now.
+    Stop,
+}
+
+/// The unit on the wire.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Frame {
+    pub run: u64,
+    pub round: u64,
+    pub from: Endpoint,
+    pub to: Endpoint,
+    /// bincode of a [`Body`] (or, from a garbage adversary, anything).
+    pub body: Vec<u8>,
+    pub mac: [u8; 32],
+}
+
+/// A 256-bit key of one `(sender, recipient)` pair.
+pub type Key = [u8; 32];
+
+fn config() -> bincode::config::Configuration {
+    bincode::config::standard()
+}
+
+/// bincode of any wire value.
+pub fn encode<T: Serialize>(v: &T) -> Vec<u8> {
+    // Encoding plain data into a Vec cannot fail.
+    bincode::serde::encode_to_vec(v, config()).unwrap_or_default()
+}
+
+/// Decodes a whole buffer; trailing bytes are an error.
+pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
+    let (v, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
+    if used != bytes.len() {
+        return Err(format!("{} trailing bytes", bytes.len() - used));
+    }
+    Ok(v)
+}
+
+fn mac_input(run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) -> Vec<u8> {
+    let mut m = Vec::with_capacity(body.len() + 64);
+    m.extend_from_slice(b"secest-frame-v1");
+    m.extend_from_slice(&run.to_le_bytes());
+    m.extend_from_slice(&round.to_le_bytes());
+    m.extend_from_slice(&encode(&from));
+    m.extend_from_slice(&encode(&to));
+    m.extend_from_slice(&(body.len() as u64).to_le_bytes());
+    m.extend_from_slice(body);
+    m
+}
+
+impl Frame {
+    /// A frame with `body` bytes as they are, authenticated under `key`.
+    pub fn seal_bytes(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: Vec<u8>) -> Self {
+        let mac = *blake3::keyed_hash(key, &mac_input(run, round, from, to, &body)).as_bytes();
+        Self {
+            run,
+            round,
+            from,
+            to,
+            body,
+            mac,
+        }
+    }
+
+    pub fn seal(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &Body) -> Self {
+        Self::seal_bytes(key, run, round, from, to, encode(body))
+    }
+
+    /// Whether the MAC is right for `key` (constant time).
+    pub fn verify(&self, key: &Key) -> bool {
+        let want = blake3::keyed_hash(key, &mac_input(self.run, self.round, self.from, self.to, &self.body));
+        want == blake3::Hash::from_bytes(self.mac)
+    }
+
+    /// The body, if it decodes.
+    pub fn open(&self) -> Result<Body, String> {
+        decode(&self.body)
+    }
+}
+
+/// What the orchestrator hands a child process on its standard input.
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Launch {
+    pub run: u64,
+    /// iceoryx2 prefix and root path of this run.
+    pub prefix: String,
+    pub root: String,
+    /// The scenario file's text and where it came from.
+    pub scenario_text: String,
+    pub scenario_source: String,
+    /// Overrides applied after parsing.
+    pub seed: u64,
+    pub rounds: u64,
+    pub allow_non_f_local: bool,
+    pub role: Endpoint,
+    /// How many rounds the plant may run ahead of the slowest report.
+    pub window: u64,
+    /// The keys of every pair this process is part of: `(sender, recipient, key)`.
+    pub keys: Vec<(Endpoint, Endpoint, Key)>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn frames_round_trip_and_authenticate() {
+        let key = [7u8; 32];
+        let body = Body::Estimate {
+            stamp: 3,
+            values: vec![1.0, f64::NAN, -0.0],
+        };
+        let f = Frame::seal(&key, 9, 3, Endpoint::Node(1), Endpoint::Node(2), &body);
+        let back: Frame = decode(&encode(&f)).unwrap();
+        assert!(back.verify(&key));
+        match back.open().unwrap() {
+            Body::Estimate { stamp, values } => {
+                assert_eq!(stamp, 3);
+                assert!(values[1].is_nan() && values[2].to_bits() == (-0.0f64).to_bits());
+            }
+            other => panic!("{other:?}"),
+        }
+        // Any change breaks the MAC: sender, recipient, round, run, body, key.
+        let mut forged = back.clone();
+        forged.from = Endpoint::Node(5);
+        assert!(!forged.verify(&key));
+        let mut forged = back.clone();
+        forged.round = 4;
+        assert!(!forged.verify(&key));
+        let mut forged = back.clone();
+        forged.run = 10;
+        assert!(!forged.verify(&key));
+        let mut forged = back.clone();
+        forged.body[0] ^= 1;
+        assert!(!forged.verify(&key));
+        assert!(!back.verify(&[8u8; 32]));
+    }
+
+    #[test]
+    fn garbage_does_not_decode_and_does_not_panic() {
+        assert!(decode::<Frame>(&[0xff; 7]).is_err());
+        assert!(decode::<Frame>(&[]).is_err());
+        let f = Frame::seal_bytes(&[1; 32], 1, 1, Endpoint::Node(0), Endpoint::Node(1), vec![0xde, 0xad, 0xbe, 0xef]);
+        assert!(f.verify(&[1; 32]));
+        assert!(f.open().is_err());
+        let mut bytes = encode(&f);
+        bytes.push(0);
+        assert!(decode::<Frame>(&bytes).is_err(), "trailing bytes are refused");
+    }
+}
