@@ -38,6 +38,9 @@ pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("prefix"))?;
     cfg.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc("root path"))?);
+    // Processes of a run exit together; racing each other's cleanup only produces warnings.
+    // The orchestrator cleans up dead processes itself (after a crash and at the end).
+    cfg.global.node.cleanup_dead_nodes_on_destruction = false;
     Ok(cfg)
 }
 
@@ -160,10 +163,12 @@ pub struct Mailbox {
 }
 
 impl Mailbox {
-    /// Hands every waiting payload to `f`; returns how many there were.
+    /// Hands every waiting payload to `f`; returns how many there were. A receive error
+    /// (a dead publisher's segment being cleaned up under us) ends this drain; the next one
+    /// goes on.
     pub fn drain(&self, mut f: impl FnMut(&[u8])) -> Result<usize, BusError> {
         let mut count = 0;
-        while let Some(sample) = self.sub.receive().map_err(ipc("receiving"))? {
+        while let Ok(Some(sample)) = self.sub.receive() {
             f(sample.payload());
             count += 1;
         }

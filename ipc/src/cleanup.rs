@@ -52,6 +52,21 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     shm_entries(prefix)
 }
 
+/// Removes the resources of the run's dead processes (after a `kill -9`), so the live ones
+/// stop delivering to them; returns how many were removed.
+pub fn remove_dead_nodes(cfg: &Config) -> usize {
+    let mut removed = 0;
+    let _ = Node::<ipc::Service>::list(cfg, |state| {
+        if let NodeState::Dead(view) = state {
+            if view.try_remove_stale_resources().is_ok() {
+                removed += 1;
+            }
+        }
+        CallbackProgression::Continue
+    });
+    removed
+}
+
 /// Removes what is left of a run whose processes have all exited (or died).
 pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
     let mut removed = Removed::default();

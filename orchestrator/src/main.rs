@@ -2,6 +2,8 @@
 //!
 //! - `simulate [CONFIG] --out DIR`: runs a scenario in-process, writes `summary.json` and
 //!   `trajectory.csv`, prints a short summary;
+//! - `run [CONFIG] --out DIR`: the same as real processes over iceoryx2 (same summary,
+//!   `mode: "processes"`, and the same `trace_digest`);
 //! - `check [CONFIG] [--json]`: the design-phase analysis and the verdict on the chosen
 //!   algorithm's guarantee (exit 0 when it holds, 1 when it does not);
 //! - `configs`: lists the embedded scenarios.
@@ -11,12 +13,16 @@
 
 mod check;
 mod load;
+mod run;
 mod summary;
 
 use anyhow::{Context, Result};
 use clap::{Parser, Subcommand};
 use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
 
 #[derive(Parser)]
 #[command(
@@ -54,6 +60,31 @@ enum Command {
         #[arg(long, short)]
         quiet: bool,
     },
+    /// Run a scenario as real processes (plant, one per node) over iceoryx2 shared memory.
+    Run {
+        /// Scenario file, or the name of an embedded scenario; default: quickstart.
+        config: Option<String>,
+        /// Output directory (created if missing).
+        #[arg(long, default_value = "out")]
+        out: PathBuf,
+        #[command(flatten)]
+        overrides: Overrides,
+        /// Rounds the plant may run ahead of the slowest node (bounds every buffer).
+        #[arg(long, default_value_t = 16)]
+        window: u64,
+        /// Fault injection: kill -9 node N once round R is recorded (N:R).
+        #[arg(long, value_name = "N:R", value_parser = parse_kill)]
+        kill_at: Option<(usize, u64)>,
+        /// Also start a process that sends frames in node N's name (they must be rejected).
+        #[arg(long, value_name = "N")]
+        forge_as: Option<usize>,
+        /// Give up when no round completes for this many seconds.
+        #[arg(long, default_value_t = 60)]
+        stall_timeout: u64,
+        /// Print only the output paths (and no progress bar).
+        #[arg(long, short)]
+        quiet: bool,
+    },
     /// Design-phase analysis; exit 0 when every condition of the algorithm's guarantee holds.
     Check {
         /// Scenario file, or the name of an embedded scenario; default: quickstart.
@@ -76,9 +107,77 @@ fn main() -> ExitCode {
     }
 }
 
+fn parse_kill(s: &str) -> std::result::Result<(usize, u64), String> {
+    let (n, r) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected NODE:ROUND"))?;
+    let n = n.trim().parse().map_err(|_| format!("`{n}` is not a node id"))?;
+    let r = r.trim().parse().map_err(|_| format!("`{r}` is not a round"))?;
+    Ok((n, r))
+}
+
+fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
+    if let Some(s) = o.seed {
+        loaded.scenario.seed = s;
+    }
+    if let Some(r) = o.rounds {
+        anyhow::ensure!(r >= 1, "--rounds must be at least 1");
+        loaded.scenario.rounds = r;
+    }
+    Ok(())
+}
+
+fn report(result: &summary::RunResult, out: &std::path::Path, quiet: bool) -> Result<()> {
+    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
+    let written = result.write(out)?;
+    if quiet {
+        for p in written {
+            println!("{}", p.display());
+        }
+    } else {
+        print!("{}", result.human());
+        for p in written {
+            println!("  wrote {}", p.display());
+        }
+    }
+    Ok(())
+}
+
 fn run() -> Result<ExitCode> {
     let cli = Cli::parse();
     match cli.command {
+        Command::Run {
+            config,
+            out,
+            overrides,
+            window,
+            kill_at,
+            forge_as,
+            stall_timeout,
+            quiet,
+        } => {
+            let mut loaded = load::load(config.as_deref())?;
+            apply(&mut loaded, &overrides)?;
+            let interrupt = Arc::new(AtomicBool::new(false));
+            {
+                let flag = interrupt.clone();
+                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+            }
+            let opts = run::RunOptions {
+                window,
+                kill_at,
+                forge_as,
+                stall_timeout: Duration::from_secs(stall_timeout),
+                progress_bar: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                bin_dir: None,
+            };
+            let result = run::run(&loaded, &opts, interrupt)?;
+            report(&result, &out, quiet)?;
+            let p = result.summary.processes.as_ref();
+            Ok(match p.and_then(|p| p.aborted.as_ref()) {
+                Some(_) if p.is_some_and(|p| p.interrupted) => ExitCode::from(130),
+                Some(_) => ExitCode::from(3),
+                None => ExitCode::SUCCESS,
+            })
+        }
         Command::Simulate {
             config,
             out,
@@ -86,26 +185,9 @@ fn run() -> Result<ExitCode> {
             quiet,
         } => {
             let mut loaded = load::load(config.as_deref())?;
-            if let Some(s) = overrides.seed {
-                loaded.scenario.seed = s;
-            }
-            if let Some(r) = overrides.rounds {
-                anyhow::ensure!(r >= 1, "--rounds must be at least 1");
-                loaded.scenario.rounds = r;
-            }
+            apply(&mut loaded, &overrides)?;
             let result = summary::simulate(&loaded)?;
-            std::fs::create_dir_all(&out).with_context(|| format!("creating {}", out.display()))?;
-            let written = result.write(&out)?;
-            if quiet {
-                for p in written {
-                    println!("{}", p.display());
-                }
-            } else {
-                print!("{}", result.human());
-                for p in written {
-                    println!("  wrote {}", p.display());
-                }
-            }
+            report(&result, &out, quiet)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Check { config, json } => {

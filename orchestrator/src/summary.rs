@@ -4,6 +4,7 @@
 use anyhow::{Context, Result};
 use scenario::Loaded;
 use secest::channel::LinkCounts;
+use secest::node::NodeStats;
 use secest::sim::{simulate as run_sim, Design};
 use secest::trace::ErrorTrace;
 use serde::Serialize;
@@ -36,12 +37,41 @@ pub struct Summary {
     pub wall_seconds: f64,
     /// BLAKE3 of every regular node's estimate bits over all rounds.
     pub trace_digest: String,
+    /// Only for `"processes"`: what the runtime saw.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub processes: Option<ProcessInfo>,
+}
+
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct ProcessInfo {
+    pub run_id: String,
+    /// Rounds fully recorded (less than `rounds` when the run was interrupted).
+    pub rounds_completed: u64,
+    pub interrupted: bool,
+    /// Why the run ended early, if it did.
+    pub aborted: Option<String>,
+    /// Nodes whose process died, with the first round they did not report.
+    pub crashed: Vec<Crash>,
+    /// Frames that failed authentication, summed over all nodes.
+    pub auth_failures: u64,
+    /// Frames that did not decode at all.
+    pub bad_frames: u64,
+    /// Sends that the IPC layer did not deliver to a live recipient (0 when all is well).
+    pub ipc_losses: u64,
+    /// Resources removed after the run, and what was left in /dev/shm (should be empty).
+    pub leftover_shm: Vec<String>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct Crash {
+    pub node: usize,
+    pub round: u64,
 }
 
 #[derive(Serialize)]
 pub struct NodeSummary {
     pub node: usize,
-    /// `"regular"` or `"adversary"`.
+    /// `"regular"`, `"adversary"` or `"crashed"`.
     pub role: &'static str,
     pub final_abs_error: f64,
     pub final_rel_error: f64,
@@ -105,7 +135,7 @@ pub struct LinkSummary {
 pub struct RunResult {
     pub summary: Summary,
     trace: ErrorTrace,
-    regular: Vec<bool>,
+    roles: Vec<&'static str>,
 }
 
 fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> ChannelSummary {
@@ -141,19 +171,51 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace)
-        .with_context(|| format!("{}: simulation", loaded.source))?;
+    let outcome = run_sim(sc, &design, &mut trace).with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
+    Ok(summarize(
+        loaded,
+        &design,
+        trace,
+        &outcome.links,
+        &outcome.node_stats,
+        "in-process",
+        wall_seconds,
+        None,
+    ))
+}
 
+/// The summary of a finished run, whichever driver ran it.
+#[allow(clippy::too_many_arguments)]
+pub fn summarize(
+    loaded: &Loaded,
+    design: &Design,
+    trace: ErrorTrace,
+    links: &[((usize, usize), LinkCounts)],
+    node_stats: &[NodeStats],
+    mode: &'static str,
+    wall_seconds: f64,
+    processes: Option<ProcessInfo>,
+) -> RunResult {
+    let sc = &loaded.scenario;
+    let crashed: Vec<usize> = processes
+        .as_ref()
+        .map(|p| p.crashed.iter().map(|c| c.node).collect())
+        .unwrap_or_default();
+    let regular: Vec<bool> = (0..sc.graph.len())
+        .map(|i| design.regular[i] && !crashed.contains(&i))
+        .collect();
     let (fabs, frel) = trace.final_errors();
+    let (fabs, frel) = (fabs.to_vec(), frel.to_vec());
     let lambdas = sc.system.lambdas();
     let mut per_node = Vec::new();
     let (mut max_rel, mut max_abs) = (0.0_f64, 0.0_f64);
     for i in 0..sc.graph.len() {
-        let regular = design.regular[i];
-        if regular {
-            max_rel = max_rel.max(frel[i]);
-            max_abs = max_abs.max(fabs[i]);
+        let fa = fabs.get(i).copied().unwrap_or(f64::NAN);
+        let fr = frel.get(i).copied().unwrap_or(f64::NAN);
+        if regular[i] {
+            max_rel = max_rel.max(fr);
+            max_abs = max_abs.max(fa);
         }
         let plan = &design.plans[i];
         let modes = (0..lambdas.len())
@@ -163,11 +225,7 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
                 NodeMode {
                     mode: j,
                     lambda: lambdas[j],
-                    role: if consensus.is_some() {
-                        "consensus"
-                    } else {
-                        "source"
-                    },
+                    role: if consensus.is_some() { "consensus" } else { "source" },
                     level: match consensus {
                         Some(c) => c.level,
                         None => Some(0),
@@ -175,12 +233,18 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
                 }
             })
             .collect();
-        let s = outcome.node_stats[i];
+        let s = node_stats.get(i).copied().unwrap_or_default();
         per_node.push(NodeSummary {
             node: i,
-            role: if regular { "regular" } else { "adversary" },
-            final_abs_error: fabs[i],
-            final_rel_error: frel[i],
+            role: if crashed.contains(&i) {
+                "crashed"
+            } else if design.regular[i] {
+                "regular"
+            } else {
+                "adversary"
+            },
+            final_abs_error: fa,
+            final_rel_error: fr,
             modes,
             observer_spectral_radius: plan.observer.spectral_radius,
             refused: Refused {
@@ -194,15 +258,17 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
             },
         });
     }
-    let converged = per_node
-        .iter()
-        .filter(|n| n.role == "regular")
-        .all(|n| n.final_rel_error < sc.tolerance);
+    let complete = processes.as_ref().is_none_or(|p| p.rounds_completed == sc.rounds);
+    let converged = complete
+        && per_node
+            .iter()
+            .filter(|n| n.role == "regular")
+            .all(|n| n.final_rel_error < sc.tolerance);
     let summary = Summary {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
         description: loaded.description.clone(),
-        mode: "in-process",
+        mode,
         rounds: sc.rounds,
         seed: sc.seed,
         f: sc.f,
@@ -223,15 +289,16 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
                 detail: s.to_string(),
             })
             .collect(),
-        channel: channel_summary(sc.channel.to_string(), &outcome.links),
+        channel: channel_summary(sc.channel.to_string(), links),
         wall_seconds,
         trace_digest: trace.digest.hex(),
+        processes,
     };
-    Ok(RunResult {
+    RunResult {
         summary,
         trace,
-        regular: design.regular.clone(),
-    })
+        roles: design.regular.iter().enumerate().map(|(i, r)| if crashed.contains(&i) { "crashed" } else if *r { "regular" } else { "adversary" }).collect(),
+    }
 }
 
 impl RunResult {
@@ -250,11 +317,7 @@ impl RunResult {
         for k in 0..self.trace.rounds {
             let (abs, rel) = self.trace.round_errors(k);
             for i in 0..self.trace.nodes {
-                let role = if self.regular[i] {
-                    "regular"
-                } else {
-                    "adversary"
-                };
+                let role = self.roles[i];
                 writeln!(w, "{k},{i},{role},{:e},{:e}", abs[i], rel[i])?;
             }
         }
@@ -309,11 +372,23 @@ impl RunResult {
             "  messages: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end",
             c.sent, c.delivered, c.delayed, c.dropped, c.in_flight
         );
-        let _ = writeln!(
-            o,
-            "  trace digest {}  ({:.3} s)",
-            s.trace_digest, s.wall_seconds
-        );
+        if let Some(p) = &s.processes {
+            for c in &p.crashed {
+                let _ = writeln!(o, "  node {} died: silent from round {}", c.node, c.round);
+            }
+            if let Some(why) = &p.aborted {
+                let _ = writeln!(o, "  run ended early after {} of {} rounds: {why}", p.rounds_completed, s.rounds);
+            }
+            let _ = writeln!(
+                o,
+                "  frames refused: {} failed authentication, {} undecodable; IPC losses {}; left in /dev/shm: {}",
+                p.auth_failures,
+                p.bad_frames,
+                p.ipc_losses,
+                p.leftover_shm.len()
+            );
+        }
+        let _ = writeln!(o, "  trace digest {}  ({:.3} s)", s.trace_digest, s.wall_seconds);
         o
     }
 }

@@ -85,6 +85,8 @@ pub struct Loaded {
     pub scenario: Scenario,
     pub description: Option<String>,
     pub source: String,
+    /// The text it was parsed from (handed on to the processes of a run).
+    pub text: String,
 }
 
 #[derive(Deserialize)]
@@ -759,6 +761,7 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         },
         description: file.description,
         source: source.to_string(),
+        text: text.to_string(),
     })
 }
 

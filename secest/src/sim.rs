@@ -320,16 +320,7 @@ impl Plant {
     }
     /// `z[k] = V x[k]` into `out`.
     pub fn modal_state(&self, out: &mut Vec<f64>) {
-        let v = &self.system.modal().v;
-        let n = self.x.len();
-        out.clear();
-        for r in 0..n {
-            let mut s = 0.0;
-            for c in 0..n {
-                s += v[(r, c)] * self.x[c];
-            }
-            out.push(s);
-        }
+        to_modal(&self.system, self.x.as_slice(), out);
     }
     /// `y_i[k]` into `out`.
     pub fn measure(&self, node: usize, out: &mut Vec<f64>) {
@@ -346,6 +337,20 @@ impl Plant {
     /// `x[k+1] = A x[k]`.
     pub fn advance(&mut self) {
         self.x = self.system.a() * &self.x;
+    }
+}
+
+/// `z = V x` into `out`, the one way every driver computes it.
+pub fn to_modal(system: &System, x: &[f64], out: &mut Vec<f64>) {
+    let v = &system.modal().v;
+    let n = x.len();
+    out.clear();
+    for r in 0..n {
+        let mut s = 0.0;
+        for c in 0..n {
+            s += v[(r, c)] * x[c];
+        }
+        out.push(s);
     }
 }
 
