@@ -10,7 +10,7 @@
 //! assert there is none.
 
 use crate::wire::Endpoint;
-use iceoryx2::port::listener::Listener;
+use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
@@ -176,9 +176,12 @@ impl Mailbox {
     }
 
     /// Sleeps until someone notifies this inbox or `timeout` passes.
+    /// A signal (Ctrl-C) ends the wait like a notification: the caller checks its flags.
     pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        self.listener.timed_wait(|_| {}, timeout).map_err(ipc("waiting"))?;
-        Ok(())
+        match self.listener.timed_wait(|_| {}, timeout) {
+            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
+            Err(e) => Err(BusError::Ipc(format!("waiting: {e:?}"))),
+        }
     }
 }
 

@@ -72,9 +72,9 @@ enum Command {
         /// Rounds the plant may run ahead of the slowest node (bounds every buffer).
         #[arg(long, default_value_t = 16)]
         window: u64,
-        /// Fault injection: kill -9 node N once round R is recorded (N:R).
+        /// Fault injection: kill -9 node N (or `plant`) once round R is recorded (N:R).
         #[arg(long, value_name = "N:R", value_parser = parse_kill)]
-        kill_at: Option<(usize, u64)>,
+        kill_at: Option<(run::Victim, u64)>,
         /// Also start a process that sends frames in node N's name (they must be rejected).
         #[arg(long, value_name = "N")]
         forge_as: Option<usize>,
@@ -107,11 +107,14 @@ fn main() -> ExitCode {
     }
 }
 
-fn parse_kill(s: &str) -> std::result::Result<(usize, u64), String> {
-    let (n, r) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected NODE:ROUND"))?;
-    let n = n.trim().parse().map_err(|_| format!("`{n}` is not a node id"))?;
+fn parse_kill(s: &str) -> std::result::Result<(run::Victim, u64), String> {
+    let (n, r) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected NODE:ROUND or plant:ROUND"))?;
+    let v = match n.trim() {
+        "plant" => run::Victim::Plant,
+        other => run::Victim::Node(other.parse().map_err(|_| format!("`{other}` is not a node id or `plant`"))?),
+    };
     let r = r.trim().parse().map_err(|_| format!("`{r}` is not a round"))?;
-    Ok((n, r))
+    Ok((v, r))
 }
 
 fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {

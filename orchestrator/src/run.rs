@@ -33,8 +33,8 @@ use std::time::{Duration, Instant};
 pub struct RunOptions {
     /// Rounds the plant may run ahead of the slowest report.
     pub window: u64,
-    /// Fault injection: `kill -9` this node once this round is recorded.
-    pub kill_at: Option<(usize, u64)>,
+    /// Fault injection: `kill -9` this process once this round is recorded.
+    pub kill_at: Option<(Victim, u64)>,
     /// Launch a forger process that sends frames in this node's name.
     pub forge_as: Option<usize>,
     /// Fail when nothing moves for this long (a watchdog, not a result).
@@ -42,6 +42,13 @@ pub struct RunOptions {
     pub progress_bar: bool,
     /// Where the child binaries are (default: next to this executable).
     pub bin_dir: Option<PathBuf>,
+}
+
+/// A process to kill for fault injection.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Victim {
+    Node(usize),
+    Plant,
 }
 
 /// Kills and reaps its children when dropped, whatever happened.
@@ -300,7 +307,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             // Fault injection.
             if let Some((victim, at)) = opts.kill_at {
                 if !killed && next >= at {
-                    if let Some((_, c)) = children.list.iter_mut().find(|(e, _)| *e == Endpoint::Node(victim as u32)) {
+                    let target = match victim {
+                        Victim::Node(i) => Endpoint::Node(i as u32),
+                        Victim::Plant => Endpoint::Plant,
+                    };
+                    if let Some((_, c)) = children.list.iter_mut().find(|(e, _)| *e == target) {
                         // SAFETY: kill on our own child's pid.
                         unsafe { libc::kill(c.id() as i32, libc::SIGKILL) };
                     }
