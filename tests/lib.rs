@@ -78,3 +78,165 @@ pub fn run(scenario: Scenario) -> Run {
         outcome,
     }
 }
+
+/// Driving the real binaries (`orchestrator run` and its processes).
+pub mod procs {
+    use std::path::{Path, PathBuf};
+    use std::process::{Child, Command, ExitStatus, Stdio};
+    use std::sync::Once;
+    use std::time::{Duration, Instant};
+
+    /// The directory of the binaries of this build profile (`target/<profile>`).
+    pub fn bin_dir() -> PathBuf {
+        let exe = std::env::current_exe().expect("test executable path");
+        // target/<profile>/deps/<test> -> target/<profile>
+        exe.parent()
+            .and_then(Path::parent)
+            .expect("target dir")
+            .to_path_buf()
+    }
+
+    /// The orchestrator binary, building the workspace's binaries once if they are missing.
+    pub fn orchestrator() -> PathBuf {
+        static BUILD: Once = Once::new();
+        let dir = bin_dir();
+        let needed = ["orchestrator", "secest-node", "secest-plant"];
+        BUILD.call_once(|| {
+            if needed.iter().any(|b| !dir.join(b).exists()) {
+                let release = dir.file_name().is_some_and(|n| n == "release");
+                let mut cmd = Command::new(env!("CARGO"));
+                cmd.args(["build", "--bins", "--workspace"]);
+                if release {
+                    cmd.arg("--release");
+                }
+                let st = cmd.status().expect("running cargo build");
+                assert!(st.success(), "building the binaries failed");
+            }
+        });
+        for b in needed {
+            assert!(dir.join(b).exists(), "{} is missing", dir.join(b).display());
+        }
+        dir.join("orchestrator")
+    }
+
+    /// A fresh directory for one test's outputs and runs. Short on purpose: iceoryx2 puts
+    /// Unix sockets under the run directory, and their paths are limited to 108 bytes.
+    pub fn scratch(name: &str) -> PathBuf {
+        static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+        let _ = name;
+        let d = PathBuf::from(format!("/tmp/sit{}-{n}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).expect("scratch dir");
+        d
+    }
+
+    /// `orchestrator run ...` with its own run directory, started.
+    pub fn start_run(args: &[&str], scratch: &Path) -> Child {
+        Command::new(orchestrator())
+            .arg("run")
+            .args(args)
+            .env("SECEST_RUN_DIR", scratch.join("runs"))
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .expect("starting the orchestrator")
+    }
+
+    /// Waits for a child with a watchdog: a hang fails the test with `what` in the message.
+    pub fn wait(mut child: Child, what: &str, limit: Duration) -> (ExitStatus, String, String) {
+        let start = Instant::now();
+        loop {
+            if let Some(_st) = child.try_wait().expect("waiting for the orchestrator") {
+                let out = child.wait_with_output().expect("collecting output");
+                return (
+                    out.status,
+                    String::from_utf8_lossy(&out.stdout).into_owned(),
+                    String::from_utf8_lossy(&out.stderr).into_owned(),
+                );
+            }
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                let out = child.wait_with_output().ok();
+                let err = out
+                    .map(|o| String::from_utf8_lossy(&o.stderr).into_owned())
+                    .unwrap_or_default();
+                panic!(
+                    "watchdog: `{what}` did not finish within {} s; stderr:\n{err}",
+                    limit.as_secs()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    /// Runs to the end and returns the parsed summary.json.
+    pub fn run(
+        args: &[&str],
+        scratch: &Path,
+        what: &str,
+    ) -> (ExitStatus, serde_json::Value, String) {
+        let out = scratch.join("out");
+        let mut all: Vec<&str> = args.to_vec();
+        let out_s = out.to_string_lossy().into_owned();
+        all.extend(["--out", &out_s, "--quiet"]);
+        let child = start_run(&all, scratch);
+        let (st, _, err) = wait(child, what, Duration::from_secs(300));
+        let text = std::fs::read_to_string(out.join("summary.json"))
+            .unwrap_or_else(|e| panic!("{what}: no summary.json ({e}); exit {st}; stderr:\n{err}"));
+        let v = serde_json::from_str(&text).expect("summary.json parses");
+        (st, v, err)
+    }
+
+    /// `(round, node) -> (abs, rel)` from a trajectory.csv.
+    pub fn trajectory(path: &Path) -> Vec<(u64, usize, f64, f64)> {
+        let text = std::fs::read_to_string(path).expect("trajectory.csv");
+        text.lines()
+            .skip(1)
+            .map(|l| {
+                let c: Vec<&str> = l.split(',').collect();
+                (
+                    c[0].parse().expect("round"),
+                    c[1].parse().expect("node"),
+                    c[3].parse().expect("abs"),
+                    c[4].parse().expect("rel"),
+                )
+            })
+            .collect()
+    }
+
+    /// The pids of a process's children (from /proc).
+    pub fn children_of(pid: u32) -> Vec<u32> {
+        let mut out = Vec::new();
+        if let Ok(dir) = std::fs::read_dir("/proc") {
+            for e in dir.flatten() {
+                let Ok(p) = e.file_name().to_string_lossy().parse::<u32>() else {
+                    continue;
+                };
+                if let Ok(stat) = std::fs::read_to_string(format!("/proc/{p}/stat")) {
+                    // pid (comm) state ppid ...
+                    if let Some(rest) = stat.rsplit(')').next() {
+                        let f: Vec<&str> = rest.split_whitespace().collect();
+                        if f.get(1).and_then(|s| s.parse::<u32>().ok()) == Some(pid) {
+                            out.push(p);
+                        }
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    /// Whether a pid is gone or a zombie (dead, waiting to be reaped).
+    pub fn is_dead(pid: u32) -> bool {
+        match std::fs::read_to_string(format!("/proc/{pid}/stat")) {
+            Err(_) => true,
+            Ok(stat) => {
+                stat.rsplit(')')
+                    .next()
+                    .and_then(|r| r.split_whitespace().next())
+                    == Some("Z")
+            }
+        }
+    }
+}

@@ -37,7 +37,8 @@ fn ipc<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> BusError + '_ {
 pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("prefix"))?;
-    cfg.global.set_root_path(&Path::new(root.as_bytes()).map_err(ipc("root path"))?);
+    cfg.global
+        .set_root_path(&Path::new(root.as_bytes()).map_err(ipc("root path"))?);
     // Processes of a run exit together; racing each other's cleanup only produces warnings.
     // The orchestrator cleans up dead processes itself (after a crash and at the end).
     cfg.global.node.cleanup_dead_nodes_on_destruction = false;
@@ -73,6 +74,11 @@ impl InboxCaps {
     }
 }
 
+type Factories = (
+    PsFactory<ipc::Service, [u8], ()>,
+    EventFactory<ipc::Service>,
+);
+
 /// A process's attachment to the bus.
 pub struct Bus {
     node: Node<ipc::Service>,
@@ -89,7 +95,7 @@ impl Bus {
         Ok(Self { node })
     }
 
-    fn services(&self, to: Endpoint, caps: InboxCaps) -> Result<(PsFactory<ipc::Service, [u8], ()>, EventFactory<ipc::Service>), BusError> {
+    fn services(&self, to: Endpoint, caps: InboxCaps) -> Result<Factories, BusError> {
         let ps = self
             .node
             .service_builder(&ServiceName::new(&to.inbox()).map_err(ipc("service name"))?)
@@ -123,7 +129,10 @@ impl Bus {
             .buffer_size(caps.buffer)
             .create()
             .map_err(ipc("creating the subscriber"))?;
-        let listener = ev.listener_builder().create().map_err(ipc("creating the listener"))?;
+        let listener = ev
+            .listener_builder()
+            .create()
+            .map_err(ipc("creating the listener"))?;
         Ok(Mailbox {
             sub,
             listener,
@@ -143,7 +152,10 @@ impl Bus {
             .max_loaned_samples(2)
             .create()
             .map_err(ipc("creating a publisher"))?;
-        let notifier = ev.notifier_builder().create().map_err(ipc("creating a notifier"))?;
+        let notifier = ev
+            .notifier_builder()
+            .create()
+            .map_err(ipc("creating a notifier"))?;
         Ok(Outbox {
             to,
             publisher,

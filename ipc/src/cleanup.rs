@@ -13,7 +13,8 @@ use std::path::{Path as FsPath, PathBuf};
 
 /// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
 pub fn base_dir() -> PathBuf {
-    std::env::var_os("SECEST_RUN_DIR").map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
+    std::env::var_os("SECEST_RUN_DIR")
+        .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
 }
 
 /// The prefix of a run id.
@@ -74,9 +75,7 @@ pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
         let _ = Node::<ipc::Service>::list(&cfg, |state| {
             match state {
                 NodeState::Dead(view) => {
-                    if view.try_remove_stale_resources().is_ok() {
-                        removed.dead_nodes += 1;
-                    }
+                    removed.dead_nodes += usize::from(view.try_remove_stale_resources().is_ok())
                 }
                 NodeState::Alive(_) => removed.alive_nodes += 1,
                 _ => {}

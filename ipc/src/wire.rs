@@ -92,7 +92,10 @@ pub enum Body {
     /// Orchestrator to node: `node` died; its missing frames count as nothing.
     Dead { node: u32 },
     /// Node to orchestrator, after its last round.
-    Stats { stats: WireStats, links: Vec<WireLink> },
+    Stats {
+        stats: WireStats,
+        links: Vec<WireLink>,
+    },
     /// Orchestrator to everyone: exit now.
     Stop,
 }
@@ -124,7 +127,8 @@ pub fn encode<T: Serialize>(v: &T) -> Vec<u8> {
 
 /// Decodes a whole buffer; trailing bytes are an error.
 pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
-    let (v, used): (T, usize) = bincode::serde::decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
+    let (v, used): (T, usize) =
+        bincode::serde::decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
     if used != bytes.len() {
         return Err(format!("{} trailing bytes", bytes.len() - used));
     }
@@ -145,7 +149,14 @@ fn mac_input(run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) ->
 
 impl Frame {
     /// A frame with `body` bytes as they are, authenticated under `key`.
-    pub fn seal_bytes(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: Vec<u8>) -> Self {
+    pub fn seal_bytes(
+        key: &Key,
+        run: u64,
+        round: u64,
+        from: Endpoint,
+        to: Endpoint,
+        body: Vec<u8>,
+    ) -> Self {
         let mac = *blake3::keyed_hash(key, &mac_input(run, round, from, to, &body)).as_bytes();
         Self {
             run,
@@ -157,13 +168,23 @@ impl Frame {
         }
     }
 
-    pub fn seal(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &Body) -> Self {
+    pub fn seal(
+        key: &Key,
+        run: u64,
+        round: u64,
+        from: Endpoint,
+        to: Endpoint,
+        body: &Body,
+    ) -> Self {
         Self::seal_bytes(key, run, round, from, to, encode(body))
     }
 
     /// Whether the MAC is right for `key` (constant time).
     pub fn verify(&self, key: &Key) -> bool {
-        let want = blake3::keyed_hash(key, &mac_input(self.run, self.round, self.from, self.to, &self.body));
+        let want = blake3::keyed_hash(
+            key,
+            &mac_input(self.run, self.round, self.from, self.to, &self.body),
+        );
         want == blake3::Hash::from_bytes(self.mac)
     }
 
@@ -235,11 +256,21 @@ mod tests {
     fn garbage_does_not_decode_and_does_not_panic() {
         assert!(decode::<Frame>(&[0xff; 7]).is_err());
         assert!(decode::<Frame>(&[]).is_err());
-        let f = Frame::seal_bytes(&[1; 32], 1, 1, Endpoint::Node(0), Endpoint::Node(1), vec![0xde, 0xad, 0xbe, 0xef]);
+        let f = Frame::seal_bytes(
+            &[1; 32],
+            1,
+            1,
+            Endpoint::Node(0),
+            Endpoint::Node(1),
+            vec![0xde, 0xad, 0xbe, 0xef],
+        );
         assert!(f.verify(&[1; 32]));
         assert!(f.open().is_err());
         let mut bytes = encode(&f);
         bytes.push(0);
-        assert!(decode::<Frame>(&bytes).is_err(), "trailing bytes are refused");
+        assert!(
+            decode::<Frame>(&bytes).is_err(),
+            "trailing bytes are refused"
+        );
     }
 }

@@ -40,6 +40,8 @@ enum Msg {
     Undecodable,
 }
 
+// One per process: the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
 enum Role {
     Regular(NodeState),
     Compromised(Box<Adversary>),
@@ -62,7 +64,9 @@ fn run() -> Result<(), String> {
     }
     let keys = child::key_map(&launch);
     let key = |a: Endpoint, b: Endpoint| -> Result<Key, String> {
-        keys.get(&(a, b)).copied().ok_or_else(|| format!("no key for {a} -> {b}"))
+        keys.get(&(a, b))
+            .copied()
+            .ok_or_else(|| format!("no key for {a} -> {b}"))
     };
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me}")).map_err(|e| e.to_string())?;
@@ -72,16 +76,22 @@ fn run() -> Result<(), String> {
     let mut outs: Vec<(usize, Outbox, Key)> = Vec::new();
     for &j in &recipients {
         let to = Endpoint::Node(j as u32);
-        outs.push((j, bus.outbox(to, caps(to)).map_err(|e| e.to_string())?, key(me_ep, to)?));
+        outs.push((
+            j,
+            bus.outbox(to, caps(to)).map_err(|e| e.to_string())?,
+            key(me_ep, to)?,
+        ));
     }
     let orch = bus
         .outbox(Endpoint::Orchestrator, caps(Endpoint::Orchestrator))
         .map_err(|e| e.to_string())?;
     let orch_key = key(me_ep, Endpoint::Orchestrator)?;
     for (_, o, _) in &outs {
-        o.wait_connected(Duration::from_secs(60)).map_err(|e| e.to_string())?;
+        o.wait_connected(Duration::from_secs(60))
+            .map_err(|e| e.to_string())?;
     }
-    orch.wait_connected(Duration::from_secs(60)).map_err(|e| e.to_string())?;
+    orch.wait_connected(Duration::from_secs(60))
+        .map_err(|e| e.to_string())?;
 
     let in_nbrs: Vec<usize> = sc.graph.in_neighbours(me).to_vec();
     let mut role = match sc.adversaries.iter().find(|(a, _)| *a == me) {
@@ -153,7 +163,9 @@ fn run() -> Result<(), String> {
                             return;
                         }
                         let msg = match body {
-                            Ok(Body::Estimate { stamp, values }) => Some(Msg::Estimate { stamp, values }),
+                            Ok(Body::Estimate { stamp, values }) => {
+                                Some(Msg::Estimate { stamp, values })
+                            }
                             Ok(Body::Nothing) => None,
                             _ => Some(Msg::Undecodable),
                         };
@@ -168,13 +180,22 @@ fn run() -> Result<(), String> {
 
         // Progress as far as the data allows.
         while k < sc.rounds {
-            let Some(y) = meas.get(&k).cloned() else { break };
+            let Some(y) = meas.get(&k).cloned() else {
+                break;
+            };
             let estimate: Vec<f64> = match &role {
                 Role::Regular(s) => s.estimate().to_vec(),
                 Role::Compromised(a) => a.shadow_estimate().to_vec(),
             };
             if reported != Some(k) {
-                let f = Frame::seal(&orch_key, launch.run, k, me_ep, Endpoint::Orchestrator, &Body::Report(estimate.clone()));
+                let f = Frame::seal(
+                    &orch_key,
+                    launch.run,
+                    k,
+                    me_ep,
+                    Endpoint::Orchestrator,
+                    &Body::Report(estimate.clone()),
+                );
                 send(&orch, &f, &mut losses, usize::MAX);
                 reported = Some(k);
             }
@@ -189,12 +210,21 @@ fn run() -> Result<(), String> {
                             if dead.contains(j) {
                                 continue;
                             }
-                            let f = Frame::seal_bytes(key, launch.run, k, me_ep, Endpoint::Node(*j as u32), body.clone());
+                            let f = Frame::seal_bytes(
+                                key,
+                                launch.run,
+                                k,
+                                me_ep,
+                                Endpoint::Node(*j as u32),
+                                body.clone(),
+                            );
                             send(o, &f, &mut losses, *j);
                         }
                     }
                     Role::Compromised(adv) => {
-                        let Some((x, estimates)) = omni.get(&k) else { break };
+                        let Some((x, estimates)) = omni.get(&k) else {
+                            break;
+                        };
                         to_modal(&sc.system, x, &mut z);
                         let view = View {
                             round: k,
@@ -210,10 +240,12 @@ fn run() -> Result<(), String> {
                             }
                             let to = Endpoint::Node(*j as u32);
                             let bytes = match forged.iter().find(|(r, _)| r == j).map(|(_, m)| m) {
-                                Some(Forged::Estimate { stamp, values }) => secest_ipc::wire::encode(&Body::Estimate {
-                                    stamp: *stamp,
-                                    values: values.clone(),
-                                }),
+                                Some(Forged::Estimate { stamp, values }) => {
+                                    secest_ipc::wire::encode(&Body::Estimate {
+                                        stamp: *stamp,
+                                        values: values.clone(),
+                                    })
+                                }
                                 // Bytes that do not decode as a body.
                                 Some(Forged::Undecodable) => vec![0xff, 0xfe, 0xfd, 0x00, 0x13],
                                 None => secest_ipc::wire::encode(&Body::Nothing),
@@ -245,7 +277,10 @@ fn run() -> Result<(), String> {
                 .map(|(from, _, m)| Incoming {
                     from: *from,
                     payload: match m {
-                        Msg::Estimate { stamp, values } => Payload::Estimate { stamp: *stamp, values },
+                        Msg::Estimate { stamp, values } => Payload::Estimate {
+                            stamp: *stamp,
+                            values,
+                        },
                         Msg::Undecodable => Payload::Undecodable,
                     },
                 })
@@ -292,14 +327,23 @@ fn run() -> Result<(), String> {
                     in_flight: c.in_flight,
                 })
                 .collect();
-            let f = Frame::seal(&orch_key, launch.run, k, me_ep, Endpoint::Orchestrator, &Body::Stats { stats, links });
+            let f = Frame::seal(
+                &orch_key,
+                launch.run,
+                k,
+                me_ep,
+                Endpoint::Orchestrator,
+                &Body::Stats { stats, links },
+            );
             send(&orch, &f, &mut losses, usize::MAX);
             stats_sent = true;
         }
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
-        mailbox.wait(Duration::from_millis(50)).map_err(|e| e.to_string())?;
+        mailbox
+            .wait(Duration::from_millis(50))
+            .map_err(|e| e.to_string())?;
     }
 }
 
@@ -322,7 +366,11 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
     let mut outs = Vec::new();
     for &j in sc.graph.out_neighbours(victim as usize) {
         let to = Endpoint::Node(j as u32);
-        outs.push((to, bus.outbox(to, InboxCaps::for_endpoint(&sc.graph, to, launch.window)).map_err(|e| e.to_string())?));
+        outs.push((
+            to,
+            bus.outbox(to, InboxCaps::for_endpoint(&sc.graph, to, launch.window))
+                .map_err(|e| e.to_string())?,
+        ));
     }
     let fake_key = [0x42u8; 32];
     let mut round = 0u64;
@@ -333,7 +381,14 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
                     stamp: round,
                     values: vec![1e9; sc.system.dim()],
                 };
-                let f = Frame::seal(&fake_key, launch.run, round, Endpoint::Node(victim), *to, &body);
+                let f = Frame::seal(
+                    &fake_key,
+                    launch.run,
+                    round,
+                    Endpoint::Node(victim),
+                    *to,
+                    &body,
+                );
                 let _ = o.send(&secest_ipc::wire::encode(&f));
             }
         }

@@ -108,12 +108,21 @@ fn main() -> ExitCode {
 }
 
 fn parse_kill(s: &str) -> std::result::Result<(run::Victim, u64), String> {
-    let (n, r) = s.split_once(':').ok_or_else(|| format!("`{s}`: expected NODE:ROUND or plant:ROUND"))?;
+    let (n, r) = s
+        .split_once(':')
+        .ok_or_else(|| format!("`{s}`: expected NODE:ROUND or plant:ROUND"))?;
     let v = match n.trim() {
         "plant" => run::Victim::Plant,
-        other => run::Victim::Node(other.parse().map_err(|_| format!("`{other}` is not a node id or `plant`"))?),
+        other => run::Victim::Node(
+            other
+                .parse()
+                .map_err(|_| format!("`{other}` is not a node id or `plant`"))?,
+        ),
     };
-    let r = r.trim().parse().map_err(|_| format!("`{r}` is not a round"))?;
+    let r = r
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{r}` is not a round"))?;
     Ok((v, r))
 }
 
@@ -162,7 +171,8 @@ fn run() -> Result<ExitCode> {
             let interrupt = Arc::new(AtomicBool::new(false));
             {
                 let flag = interrupt.clone();
-                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst)).context("installing the Ctrl-C handler")?;
+                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+                    .context("installing the Ctrl-C handler")?;
             }
             let opts = run::RunOptions {
                 window,

@@ -88,7 +88,9 @@ fn spawn(path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
         .spawn()
         .with_context(|| format!("starting {}", path.display()))?;
     let mut stdin = child.stdin.take().context("child stdin")?;
-    stdin.write_all(&encode(launch)).context("writing the launch spec")?;
+    stdin
+        .write_all(&encode(launch))
+        .context("writing the launch spec")?;
     drop(stdin);
     Ok(child)
 }
@@ -126,13 +128,21 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     std::fs::write(root.join("owner.pid"), std::process::id().to_string())?;
     let root_str = format!("{}/", root.display());
+    anyhow::ensure!(
+        root_str.len() <= 48,
+        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a shorter directory",
+        root_str.len()
+    );
     let cfg = run_config(&prefix, &root_str)?;
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
         let mut keys: BTreeMap<(Endpoint, Endpoint), Key> = BTreeMap::new();
         for (from, to) in sc.graph.edges() {
-            keys.insert((Endpoint::Node(from as u32), Endpoint::Node(to as u32)), random_key(&mut rng));
+            keys.insert(
+                (Endpoint::Node(from as u32), Endpoint::Node(to as u32)),
+                random_key(&mut rng),
+            );
         }
         for i in 0..nodes {
             let e = Endpoint::Node(i as u32);
@@ -140,8 +150,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             keys.insert((e, Endpoint::Orchestrator), random_key(&mut rng));
             keys.insert((Endpoint::Orchestrator, e), random_key(&mut rng));
         }
-        keys.insert((Endpoint::Plant, Endpoint::Orchestrator), random_key(&mut rng));
-        keys.insert((Endpoint::Orchestrator, Endpoint::Plant), random_key(&mut rng));
+        keys.insert(
+            (Endpoint::Plant, Endpoint::Orchestrator),
+            random_key(&mut rng),
+        );
+        keys.insert(
+            (Endpoint::Orchestrator, Endpoint::Plant),
+            random_key(&mut rng),
+        );
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
             prefix: prefix.clone(),
@@ -169,21 +185,32 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             let e = Endpoint::Node(i as u32);
             outs.insert(e, bus.outbox(e, caps(e))?);
         }
-        outs.insert(Endpoint::Plant, bus.outbox(Endpoint::Plant, caps(Endpoint::Plant))?);
+        outs.insert(
+            Endpoint::Plant,
+            bus.outbox(Endpoint::Plant, caps(Endpoint::Plant))?,
+        );
 
         let mut children = Children { list: Vec::new() };
-        children
-            .list
-            .push((Endpoint::Plant, spawn(&plant_bin, &[], &launch_for(Endpoint::Plant))?));
+        children.list.push((
+            Endpoint::Plant,
+            spawn(&plant_bin, &[], &launch_for(Endpoint::Plant))?,
+        ));
         for i in 0..nodes {
             let e = Endpoint::Node(i as u32);
-            children.list.push((e, spawn(&node_bin, &[], &launch_for(e))?));
+            children
+                .list
+                .push((e, spawn(&node_bin, &[], &launch_for(e))?));
         }
         if let Some(victim) = opts.forge_as {
-            anyhow::ensure!(victim < nodes, "--forge-as {victim}: the graph has nodes 0..{nodes}");
+            anyhow::ensure!(
+                victim < nodes,
+                "--forge-as {victim}: the graph has nodes 0..{nodes}"
+            );
             let mut l = launch_for(Endpoint::Node(victim as u32));
             l.keys.clear(); // the forger knows no key at all
-            children.list.push((Endpoint::Orchestrator, spawn(&node_bin, &["forger"], &l)?));
+            children
+                .list
+                .push((Endpoint::Orchestrator, spawn(&node_bin, &["forger"], &l)?));
         }
         let start = Instant::now();
         for o in outs.values() {
@@ -207,10 +234,23 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let bar = progress_bar(opts.progress_bar, sc.rounds);
 
         let seal = |to: Endpoint, round: u64, body: &Body| -> Result<Vec<u8>> {
-            let key = keys.get(&(Endpoint::Orchestrator, to)).context("orchestrator key")?;
-            Ok(encode(&Frame::seal(key, run_id, round, Endpoint::Orchestrator, to, body)))
+            let key = keys
+                .get(&(Endpoint::Orchestrator, to))
+                .context("orchestrator key")?;
+            Ok(encode(&Frame::seal(
+                key,
+                run_id,
+                round,
+                Endpoint::Orchestrator,
+                to,
+                body,
+            )))
         };
-        let notify_all = |outs: &BTreeMap<Endpoint, Outbox>, dead_at: &BTreeMap<usize, u64>, body: &Body, round: u64| -> Result<()> {
+        let notify_all = |outs: &BTreeMap<Endpoint, Outbox>,
+                          dead_at: &BTreeMap<usize, u64>,
+                          body: &Body,
+                          round: u64|
+         -> Result<()> {
             for (e, o) in outs {
                 if let Endpoint::Node(i) = e {
                     if dead_at.contains_key(&(*i as usize)) {
@@ -258,7 +298,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 let Some(x) = truth.get(&next) else { break };
                 let row = reports.get(&next);
                 let complete = (0..nodes).all(|i| {
-                    dead_at.get(&i).is_some_and(|&d| d <= next) || row.is_some_and(|r| r[i].is_some())
+                    dead_at.get(&i).is_some_and(|&d| d <= next)
+                        || row.is_some_and(|r| r[i].is_some())
                 });
                 if !complete {
                     break;
@@ -322,7 +363,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             // Children.
             let mut plant_died = None;
             for (e, c) in children.list.iter_mut() {
-                let Ok(Some(status)) = c.try_wait() else { continue };
+                let Ok(Some(status)) = c.try_wait() else {
+                    continue;
+                };
                 match *e {
                     Endpoint::Plant if next < sc.rounds => plant_died = Some(status),
                     Endpoint::Node(i) => {
@@ -334,9 +377,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                         dead_at.insert(i, round);
                         info.crashed.push(Crash { node: i, round });
                         if let Some(b) = &bar {
-                            b.println(format!("node {i} died ({status}) at round {round}: silent from then on"));
+                            b.println(format!(
+                                "node {i} died ({status}) at round {round}: silent from then on"
+                            ));
                         } else {
-                            eprintln!("node {i} died ({status}) at round {round}: silent from then on");
+                            eprintln!(
+                                "node {i} died ({status}) at round {round}: silent from then on"
+                            );
                         }
                         cleanup::remove_dead_nodes(&cfg);
                         notify_all(&outs, &dead_at, &Body::Dead { node: i as u32 }, next)?;
@@ -353,7 +400,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 info.aborted = Some(format!("interrupted at round {next}"));
                 break;
             }
-            let alive_without_stats = (0..nodes).filter(|i| !dead_at.contains_key(i) && !stats.contains_key(i)).count();
+            let alive_without_stats = (0..nodes)
+                .filter(|i| !dead_at.contains_key(i) && !stats.contains_key(i))
+                .count();
             if next == sc.rounds && alive_without_stats == 0 {
                 break;
             }
@@ -393,6 +442,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         info.rounds_completed = next;
         let mut links: Vec<((usize, usize), LinkCounts)> = Vec::new();
         let mut node_stats = vec![NodeStats::default(); nodes];
+        #[allow(clippy::needless_range_loop)]
         for to in 0..nodes {
             let in_links = stats.get(&to).map(|(_, l)| l.clone()).unwrap_or_default();
             for &from in sc.graph.in_neighbours(to) {
@@ -424,7 +474,16 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 info.ipc_losses += s.ipc_losses;
             }
         }
-        Ok(summarize(loaded, &design, trace, &links, &node_stats, "processes", wall, Some(info)))
+        Ok(summarize(
+            loaded,
+            &design,
+            trace,
+            &links,
+            &node_stats,
+            "processes",
+            wall,
+            Some(info),
+        ))
     })();
 
     cleanup::remove_run(&prefix, &root);
@@ -448,8 +507,10 @@ fn progress_bar(show: bool, rounds: u64) -> Option<indicatif::ProgressBar> {
     }
     let b = indicatif::ProgressBar::new(rounds);
     b.set_style(
-        indicatif::ProgressStyle::with_template("{spinner} round {pos}/{len} [{bar:40}] {per_sec} eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
+        indicatif::ProgressStyle::with_template(
+            "{spinner} round {pos}/{len} [{bar:40}] {per_sec} eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar()),
     );
     Some(b)
 }

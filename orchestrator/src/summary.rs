@@ -171,7 +171,8 @@ pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace).with_context(|| format!("{}: simulation", loaded.source))?;
+    let outcome = run_sim(sc, &design, &mut trace)
+        .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
     Ok(summarize(
         loaded,
@@ -210,6 +211,7 @@ pub fn summarize(
     let lambdas = sc.system.lambdas();
     let mut per_node = Vec::new();
     let (mut max_rel, mut max_abs) = (0.0_f64, 0.0_f64);
+    #[allow(clippy::needless_range_loop)]
     for i in 0..sc.graph.len() {
         let fa = fabs.get(i).copied().unwrap_or(f64::NAN);
         let fr = frel.get(i).copied().unwrap_or(f64::NAN);
@@ -225,7 +227,11 @@ pub fn summarize(
                 NodeMode {
                     mode: j,
                     lambda: lambdas[j],
-                    role: if consensus.is_some() { "consensus" } else { "source" },
+                    role: if consensus.is_some() {
+                        "consensus"
+                    } else {
+                        "source"
+                    },
                     level: match consensus {
                         Some(c) => c.level,
                         None => Some(0),
@@ -258,7 +264,9 @@ pub fn summarize(
             },
         });
     }
-    let complete = processes.as_ref().is_none_or(|p| p.rounds_completed == sc.rounds);
+    let complete = processes
+        .as_ref()
+        .is_none_or(|p| p.rounds_completed == sc.rounds);
     let converged = complete
         && per_node
             .iter()
@@ -297,7 +305,20 @@ pub fn summarize(
     RunResult {
         summary,
         trace,
-        roles: design.regular.iter().enumerate().map(|(i, r)| if crashed.contains(&i) { "crashed" } else if *r { "regular" } else { "adversary" }).collect(),
+        roles: design
+            .regular
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                if crashed.contains(&i) {
+                    "crashed"
+                } else if *r {
+                    "regular"
+                } else {
+                    "adversary"
+                }
+            })
+            .collect(),
     }
 }
 
@@ -377,7 +398,11 @@ impl RunResult {
                 let _ = writeln!(o, "  node {} died: silent from round {}", c.node, c.round);
             }
             if let Some(why) = &p.aborted {
-                let _ = writeln!(o, "  run ended early after {} of {} rounds: {why}", p.rounds_completed, s.rounds);
+                let _ = writeln!(
+                    o,
+                    "  run ended early after {} of {} rounds: {why}",
+                    p.rounds_completed, s.rounds
+                );
             }
             let _ = writeln!(
                 o,
@@ -388,7 +413,11 @@ impl RunResult {
                 p.leftover_shm.len()
             );
         }
-        let _ = writeln!(o, "  trace digest {}  ({:.3} s)", s.trace_digest, s.wall_seconds);
+        let _ = writeln!(
+            o,
+            "  trace digest {}  ({:.3} s)",
+            s.trace_digest, s.wall_seconds
+        );
         o
     }
 }

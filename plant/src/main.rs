@@ -33,25 +33,35 @@ fn run() -> Result<(), String> {
     let (sc, _) = child::rebuild(&launch)?;
     let keys = child::key_map(&launch);
     let key = |a: Endpoint, b: Endpoint| -> Result<Key, String> {
-        keys.get(&(a, b)).copied().ok_or_else(|| format!("no key for {a} -> {b}"))
+        keys.get(&(a, b))
+            .copied()
+            .ok_or_else(|| format!("no key for {a} -> {b}"))
     };
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, "plant").map_err(|e| e.to_string())?;
     let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, launch.window);
-    let mailbox = bus.mailbox(Endpoint::Plant, caps(Endpoint::Plant)).map_err(|e| e.to_string())?;
+    let mailbox = bus
+        .mailbox(Endpoint::Plant, caps(Endpoint::Plant))
+        .map_err(|e| e.to_string())?;
     let mut outs: Vec<(usize, Outbox, Key)> = Vec::new();
     for i in 0..sc.graph.len() {
         let to = Endpoint::Node(i as u32);
-        outs.push((i, bus.outbox(to, caps(to)).map_err(|e| e.to_string())?, key(Endpoint::Plant, to)?));
+        outs.push((
+            i,
+            bus.outbox(to, caps(to)).map_err(|e| e.to_string())?,
+            key(Endpoint::Plant, to)?,
+        ));
     }
     let orch = bus
         .outbox(Endpoint::Orchestrator, caps(Endpoint::Orchestrator))
         .map_err(|e| e.to_string())?;
     let orch_key = key(Endpoint::Plant, Endpoint::Orchestrator)?;
     for (_, o, _) in &outs {
-        o.wait_connected(Duration::from_secs(60)).map_err(|e| e.to_string())?;
+        o.wait_connected(Duration::from_secs(60))
+            .map_err(|e| e.to_string())?;
     }
-    orch.wait_connected(Duration::from_secs(60)).map_err(|e| e.to_string())?;
+    orch.wait_connected(Duration::from_secs(60))
+        .map_err(|e| e.to_string())?;
     let from_orch = key(Endpoint::Orchestrator, Endpoint::Plant)?;
 
     let mut plant = Plant::new(&sc.system);
@@ -63,8 +73,11 @@ fn run() -> Result<(), String> {
     loop {
         mailbox
             .drain(|bytes| {
-                let Ok(f) = decode::<Frame>(bytes) else { return };
-                if f.run != launch.run || f.from != Endpoint::Orchestrator || !f.verify(&from_orch) {
+                let Ok(f) = decode::<Frame>(bytes) else {
+                    return;
+                };
+                if f.run != launch.run || f.from != Endpoint::Orchestrator || !f.verify(&from_orch)
+                {
                     return;
                 }
                 match f.open() {
@@ -87,10 +100,24 @@ fn run() -> Result<(), String> {
                     continue;
                 }
                 plant.measure(*i, &mut y);
-                let f = Frame::seal(key, launch.run, k, Endpoint::Plant, Endpoint::Node(*i as u32), &Body::Measurement(y.clone()));
+                let f = Frame::seal(
+                    key,
+                    launch.run,
+                    k,
+                    Endpoint::Plant,
+                    Endpoint::Node(*i as u32),
+                    &Body::Measurement(y.clone()),
+                );
                 let _ = o.send(&encode(&f));
             }
-            let f = Frame::seal(&orch_key, launch.run, k, Endpoint::Plant, Endpoint::Orchestrator, &Body::Truth(plant.state().to_vec()));
+            let f = Frame::seal(
+                &orch_key,
+                launch.run,
+                k,
+                Endpoint::Plant,
+                Endpoint::Orchestrator,
+                &Body::Truth(plant.state().to_vec()),
+            );
             let _ = orch.send(&encode(&f));
             plant.advance();
             k += 1;
@@ -98,6 +125,8 @@ fn run() -> Result<(), String> {
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
-        mailbox.wait(Duration::from_millis(50)).map_err(|e| e.to_string())?;
+        mailbox
+            .wait(Duration::from_millis(50))
+            .map_err(|e| e.to_string())?;
     }
 }

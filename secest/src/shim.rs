@@ -61,7 +61,12 @@ impl<P: Clone> ReceiverShim<P> {
 
     /// Round `k`: `sent(i)` is what the `i`-th in-neighbour sent this round (`None`: nothing).
     /// Appends to `out` what arrives at `k`, ordered by (sender, send round).
-    pub fn round(&mut self, k: u64, mut sent: impl FnMut(usize) -> Option<P>, out: &mut Vec<Delivery<P>>) {
+    pub fn round(
+        &mut self,
+        k: u64,
+        mut sent: impl FnMut(usize) -> Option<P>,
+        out: &mut Vec<Delivery<P>>,
+    ) {
         for (idx, link) in self.links.iter_mut().enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
@@ -101,7 +106,11 @@ impl<P: Clone> ReceiverShim<P> {
                 }
             } else if self.keep_history {
                 // Keep the history aligned to rounds: a silent round leaves nothing to replay.
-                while link.history.front().is_some_and(|(r, _)| r + self.max_delay < k) {
+                while link
+                    .history
+                    .front()
+                    .is_some_and(|(r, _)| r + self.max_delay < k)
+                {
                     link.history.pop_front();
                 }
             }
@@ -160,7 +169,11 @@ mod tests {
             for (_, s, m) in out {
                 assert_eq!(s, m);
                 let dec = model.decide(4, 0, 1, s);
-                assert_eq!(dec.current, Fate::Arrives(k - s), "arrives as decide() says");
+                assert_eq!(
+                    dec.current,
+                    Fate::Arrives(k - s),
+                    "arrives as decide() says"
+                );
                 got.push(s);
             }
         }

@@ -446,7 +446,11 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         for (to, shim) in shims.iter_mut().enumerate() {
             let senders = sc.graph.in_neighbours(to);
             deliveries.clear();
-            shim.round(k, |idx| sent(senders[idx], to, slot).then_some(()), &mut deliveries);
+            shim.round(
+                k,
+                |idx| sent(senders[idx], to, slot).then_some(()),
+                &mut deliveries,
+            );
             let start = inbox.len();
             for &(from, s, ()) in &deliveries {
                 let s_slot = (s % window as u64) as usize;
@@ -459,7 +463,10 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
                         let msgs = &adv_msgs[s_slot][ai];
                         match msgs.binary_search_by_key(&to, |(r, _)| *r) {
                             Ok(p) => match &msgs[p].1 {
-                                Forged::Estimate { stamp, values } => Payload::Estimate { stamp: *stamp, values },
+                                Forged::Estimate { stamp, values } => Payload::Estimate {
+                                    stamp: *stamp,
+                                    values,
+                                },
                                 Forged::Undecodable => Payload::Undecodable,
                             },
                             Err(_) => continue,
@@ -501,7 +508,11 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         links: shims
             .iter()
             .enumerate()
-            .flat_map(|(to, shim)| shim.counts().into_iter().map(move |(from, c)| ((from, to), c)))
+            .flat_map(|(to, shim)| {
+                shim.counts()
+                    .into_iter()
+                    .map(move |(from, c)| ((from, to), c))
+            })
             .collect(),
         node_stats,
     })
