@@ -77,7 +77,13 @@ fn main() {
             let t = Instant::now();
             let out = dir.join("out");
             let st = std::process::Command::new(&orch)
-                .args(["run", file.to_str().unwrap(), "--quiet", "--out", out.to_str().unwrap()])
+                .args([
+                    "run",
+                    file.to_str().unwrap(),
+                    "--quiet",
+                    "--out",
+                    out.to_str().unwrap(),
+                ])
                 .env("SECEST_RUN_DIR", dir.join("runs"))
                 .stdout(std::process::Stdio::null())
                 .status()
@@ -85,7 +91,8 @@ fn main() {
             total_best = total_best.min(t.elapsed().as_secs_f64());
             assert!(st.success(), "orchestrator run failed");
             let s: serde_json::Value =
-                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+                serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap())
+                    .unwrap();
             proc_best = proc_best.min(s["wall_seconds"].as_f64().unwrap_or(f64::NAN));
         }
         println!(

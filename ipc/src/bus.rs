@@ -79,6 +79,22 @@ type Factories = (
     EventFactory<ipc::Service>,
 );
 
+/// The largest frame `from` ever sends to `to` in a run of `graph` with state dimension `n`
+/// (bincode is compact: 16 bytes per f64 and 64 per link counter leave a wide margin).
+/// Publishers use static segments of this size: a segment that grows (iceoryx2's dynamic
+/// allocation) can lose a sample when its publisher exits right after sending.
+pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: Endpoint) -> usize {
+    let base = 256;
+    match (from, to) {
+        (Endpoint::Node(i), Endpoint::Orchestrator) => {
+            base + 16 * n + 64 * graph.in_neighbours(i as usize).len()
+        }
+        (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
+        (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
+        _ => base + 16 * n,
+    }
+}
+
 /// A process's attachment to the bus.
 pub struct Bus {
     node: Node<ipc::Service>,
@@ -141,13 +157,18 @@ impl Bus {
         })
     }
 
-    /// A sender into `to`'s inbox.
-    pub fn outbox(&self, to: Endpoint, caps: InboxCaps) -> Result<Outbox, BusError> {
+    /// A sender into `to`'s inbox, for frames of at most `max_len` bytes.
+    pub fn outbox(
+        &self,
+        to: Endpoint,
+        caps: InboxCaps,
+        max_len: usize,
+    ) -> Result<Outbox, BusError> {
         let (ps, ev) = self.services(to, caps)?;
         let publisher = ps
             .publisher_builder()
-            .initial_max_slice_len(512)
-            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .initial_max_slice_len(max_len)
+            .allocation_strategy(AllocationStrategy::Static)
             .backpressure_strategy(BackpressureStrategy::DiscardData)
             .max_loaned_samples(2)
             .create()

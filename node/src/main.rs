@@ -15,7 +15,7 @@ use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
 use secest::sim::to_modal;
-use secest_ipc::bus::{run_config, Bus, InboxCaps, Outbox};
+use secest_ipc::bus::{max_frame_len, run_config, Bus, InboxCaps, Outbox};
 use secest_ipc::child;
 use secest_ipc::wire::{decode, Body, Endpoint, Frame, Key, WireLink, WireStats};
 use std::collections::{BTreeMap, BTreeSet};
@@ -71,6 +71,12 @@ fn run() -> Result<(), String> {
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me}")).map_err(|e| e.to_string())?;
     let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, launch.window);
+    let rows = (0..sc.graph.len())
+        .map(|i| sc.system.c(i).nrows())
+        .max()
+        .unwrap_or(0);
+    let frame_len =
+        |a: Endpoint, b: Endpoint| max_frame_len(&sc.graph, sc.system.dim(), rows, a, b);
     let mailbox = bus.mailbox(me_ep, caps(me_ep)).map_err(|e| e.to_string())?;
     let recipients: Vec<usize> = sc.graph.out_neighbours(me).to_vec();
     let mut outs: Vec<(usize, Outbox, Key)> = Vec::new();
@@ -78,12 +84,17 @@ fn run() -> Result<(), String> {
         let to = Endpoint::Node(j as u32);
         outs.push((
             j,
-            bus.outbox(to, caps(to)).map_err(|e| e.to_string())?,
+            bus.outbox(to, caps(to), frame_len(me_ep, to))
+                .map_err(|e| e.to_string())?,
             key(me_ep, to)?,
         ));
     }
     let orch = bus
-        .outbox(Endpoint::Orchestrator, caps(Endpoint::Orchestrator))
+        .outbox(
+            Endpoint::Orchestrator,
+            caps(Endpoint::Orchestrator),
+            frame_len(me_ep, Endpoint::Orchestrator),
+        )
         .map_err(|e| e.to_string())?;
     let orch_key = key(me_ep, Endpoint::Orchestrator)?;
     for (_, o, _) in &outs {
@@ -175,6 +186,19 @@ fn run() -> Result<(), String> {
             })
             .map_err(|e| e.to_string())?;
         if stop {
+            // An early stop (Ctrl-C, an aborted run) still reports what this node saw.
+            if !stats_sent {
+                let body = final_stats(&role, stats, &losses, &dead, &shim);
+                let f = Frame::seal(
+                    &orch_key,
+                    launch.run,
+                    k,
+                    me_ep,
+                    Endpoint::Orchestrator,
+                    &body,
+                );
+                send(&orch, &f, &mut losses, usize::MAX);
+            }
             return Ok(());
         }
 
@@ -299,41 +323,14 @@ fn run() -> Result<(), String> {
             k += 1;
         }
         if k == sc.rounds && !stats_sent {
-            let s = match &role {
-                Role::Regular(s) => *s.stats(),
-                Role::Compromised(_) => Default::default(),
-            };
-            stats.messages = s.messages;
-            stats.undecodable = s.undecodable;
-            stats.malformed = s.malformed;
-            stats.future_stamps = s.future_stamps;
-            stats.non_finite_values = s.non_finite_values;
-            stats.open_loop_updates = s.open_loop_updates;
-            stats.held_updates = s.held_updates;
-            stats.ipc_losses = losses
-                .iter()
-                .filter(|(j, _)| **j == usize::MAX || !dead.contains(j))
-                .map(|(_, c)| c)
-                .sum();
-            let links = shim
-                .counts()
-                .into_iter()
-                .map(|(from, c)| WireLink {
-                    from: from as u32,
-                    sent: c.sent,
-                    on_time: c.on_time,
-                    delayed: c.delayed,
-                    dropped: c.dropped,
-                    in_flight: c.in_flight,
-                })
-                .collect();
+            let body = final_stats(&role, stats, &losses, &dead, &shim);
             let f = Frame::seal(
                 &orch_key,
                 launch.run,
                 k,
                 me_ep,
                 Endpoint::Orchestrator,
-                &Body::Stats { stats, links },
+                &body,
             );
             send(&orch, &f, &mut losses, usize::MAX);
             stats_sent = true;
@@ -345,6 +342,45 @@ fn run() -> Result<(), String> {
             .wait(Duration::from_millis(50))
             .map_err(|e| e.to_string())?;
     }
+}
+
+/// The `Stats` frame body: refusal counters and per-in-link channel counts.
+fn final_stats(
+    role: &Role,
+    mut stats: WireStats,
+    losses: &BTreeMap<usize, u64>,
+    dead: &BTreeSet<usize>,
+    shim: &ReceiverShim<Msg>,
+) -> Body {
+    let s = match role {
+        Role::Regular(s) => *s.stats(),
+        Role::Compromised(_) => Default::default(),
+    };
+    stats.messages = s.messages;
+    stats.undecodable = s.undecodable;
+    stats.malformed = s.malformed;
+    stats.future_stamps = s.future_stamps;
+    stats.non_finite_values = s.non_finite_values;
+    stats.open_loop_updates = s.open_loop_updates;
+    stats.held_updates = s.held_updates;
+    stats.ipc_losses = losses
+        .iter()
+        .filter(|(j, _)| **j == usize::MAX || !dead.contains(j))
+        .map(|(_, c)| c)
+        .sum();
+    let links = shim
+        .counts()
+        .into_iter()
+        .map(|(from, c)| WireLink {
+            from: from as u32,
+            sent: c.sent,
+            on_time: c.on_time,
+            delayed: c.delayed,
+            dropped: c.dropped,
+            in_flight: c.in_flight,
+        })
+        .collect();
+    Body::Stats { stats, links }
 }
 
 fn send(o: &Outbox, f: &Frame, losses: &mut BTreeMap<usize, u64>, to: usize) {
@@ -368,8 +404,12 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
         let to = Endpoint::Node(j as u32);
         outs.push((
             to,
-            bus.outbox(to, InboxCaps::for_endpoint(&sc.graph, to, launch.window))
-                .map_err(|e| e.to_string())?,
+            bus.outbox(
+                to,
+                InboxCaps::for_endpoint(&sc.graph, to, launch.window),
+                max_frame_len(&sc.graph, sc.system.dim(), 0, Endpoint::Node(victim), to),
+            )
+            .map_err(|e| e.to_string())?,
         ));
     }
     let fake_key = [0x42u8; 32];

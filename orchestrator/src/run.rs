@@ -16,7 +16,7 @@ use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{Design, RoundView, Sink};
 use secest::trace::ErrorTrace;
-use secest_ipc::bus::{run_config, Bus, InboxCaps, Outbox};
+use secest_ipc::bus::{max_frame_len, run_config, Bus, InboxCaps, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::wire::{decode, encode, Body, Endpoint, Frame, Key, Launch, WireLink, WireStats};
 use std::collections::BTreeMap;
@@ -179,15 +179,28 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
         let bus = Bus::new(&cfg, "orchestrator")?;
         let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, window);
+        let rows = (0..nodes)
+            .map(|i| sc.system.c(i).nrows())
+            .max()
+            .unwrap_or(0);
+        let frame_len =
+            |a: Endpoint, b: Endpoint| max_frame_len(&sc.graph, sc.system.dim(), rows, a, b);
         let mailbox = bus.mailbox(Endpoint::Orchestrator, caps(Endpoint::Orchestrator))?;
         let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
         for i in 0..nodes {
             let e = Endpoint::Node(i as u32);
-            outs.insert(e, bus.outbox(e, caps(e))?);
+            outs.insert(
+                e,
+                bus.outbox(e, caps(e), frame_len(Endpoint::Orchestrator, e))?,
+            );
         }
         outs.insert(
             Endpoint::Plant,
-            bus.outbox(Endpoint::Plant, caps(Endpoint::Plant))?,
+            bus.outbox(
+                Endpoint::Plant,
+                caps(Endpoint::Plant),
+                frame_len(Endpoint::Orchestrator, Endpoint::Plant),
+            )?,
         );
 
         let mut children = Children { list: Vec::new() };
@@ -423,8 +436,30 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             b.finish_and_clear();
         }
 
-        // Stop everyone, give them a moment to leave cleanly, then make sure.
+        // Stop everyone; collect the counters of those that had not finished (an early
+        // stop), give them a moment to leave cleanly, then make sure.
         let _ = notify_all(&outs, &dead_at, &Body::Stop, next);
+        let grace = Instant::now() + Duration::from_secs(2);
+        while Instant::now() < grace
+            && (0..nodes).any(|i| !dead_at.contains_key(&i) && !stats.contains_key(&i))
+        {
+            mailbox.wait(Duration::from_millis(20))?;
+            mailbox.drain(|bytes| {
+                let Ok(f) = decode::<Frame>(bytes) else {
+                    return;
+                };
+                let Some(key) = keys.get(&(f.from, Endpoint::Orchestrator)) else {
+                    return;
+                };
+                if f.run != run_id || !f.verify(key) {
+                    return;
+                }
+                if let (Endpoint::Node(i), Ok(Body::Stats { stats: s, links })) = (f.from, f.open())
+                {
+                    stats.insert(i as usize, (s, links));
+                }
+            })?;
+        }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {
             while Instant::now() < deadline {

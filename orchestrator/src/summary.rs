@@ -369,11 +369,15 @@ impl RunResult {
             let _ = writeln!(o, "  adversary: node {} ({})", a.node, a.detail);
         }
         let verdict = if s.converged { "yes" } else { "NO" };
+        let last = s
+            .processes
+            .as_ref()
+            .map_or(s.rounds, |p| p.rounds_completed)
+            .saturating_sub(1);
         let _ = writeln!(
             o,
-            "  converged: {verdict} (every regular node's relative error below {:e} at round {})",
-            s.tolerance,
-            s.rounds - 1
+            "  converged: {verdict} (every regular node's relative error below {:e} at round {last} of {})",
+            s.tolerance, s.rounds
         );
         let worst = s
             .per_node
