@@ -45,42 +45,25 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
     };
     let nodes = sc.graph.len() as u64;
     let f = sc.f as u64;
-    let lambdas = sc.system.lambdas();
     let mut checked = 0usize;
     let mut tightest = f64::INFINITY;
+    let constants = r.trace.theorem1(&r.design, f, t);
+    assert_eq!(
+        constants.len(),
+        r.design.medags.len(),
+        "constants for every mode"
+    );
     for medag in &r.design.medags {
         let j = medag.mode;
-        let lambda = lambdas[j];
-        let sources: Vec<usize> = (0..sc.graph.len())
-            .filter(|&i| medag.level[i] == Some(0) && r.design.regular[i])
-            .collect();
-        let gamma = sources
+        let th = constants
             .iter()
-            .map(|&l| r.design.plans[l].observer.spectral_radius)
-            .fold(1e-3_f64, f64::max);
-        assert!(gamma < 1.0);
+            .find(|(m, _)| *m == j)
+            .map(|(_, th)| *th)
+            .unwrap();
+        assert!(th.gamma < 1.0 && th.beta > 0.0);
+        let lambda = th.lambda;
         let scale = |k: u64| r.trace.modal_state(k, j).abs().max(1.0);
-        // beta: the smallest constant with |e_l[k]| <= beta gamma^k over the sources'
-        // transient (rounds above the floating-point floor).
-        let mut beta = 0.0_f64;
-        for &l in &sources {
-            for k in 0..sc.rounds {
-                let e = r.trace.modal_error(k, l, j);
-                if e > 1e-13 * scale(k) {
-                    beta = beta.max(e / gamma.powi(k as i32));
-                }
-            }
-        }
-        assert!(beta > 0.0 && beta.is_finite());
         let width = (nodes - (2 * f + 1)) as f64;
-        let th = Theorem1 {
-            beta,
-            gamma,
-            lambda,
-            nodes,
-            f,
-            t,
-        };
         for i in 0..sc.graph.len() {
             let Some(q) = medag.level[i] else {
                 panic!("node {i} unplaced")

@@ -13,6 +13,8 @@
 
 mod check;
 mod load;
+mod plot;
+mod report;
 mod run;
 mod summary;
 

@@ -136,6 +136,10 @@ pub struct RunResult {
     pub summary: Summary,
     trace: ErrorTrace,
     roles: Vec<&'static str>,
+    design: Design,
+    scenario: secest::sim::Scenario,
+    /// `orchestrator check`'s text for this scenario, kept beside the results.
+    check_text: String,
 }
 
 fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> ChannelSummary {
@@ -302,9 +306,15 @@ pub fn summarize(
         trace_digest: trace.digest.hex(),
         processes,
     };
+    let check_text = crate::check::analyse(loaded)
+        .map(|r| r.human())
+        .unwrap_or_else(|e| format!("{e:#}"));
     RunResult {
         summary,
         trace,
+        design: design.clone(),
+        scenario: sc.clone(),
+        check_text,
         roles: design
             .regular
             .iter()
@@ -344,7 +354,129 @@ impl RunResult {
         }
         w.flush()
             .with_context(|| format!("writing {}", traj_path.display()))?;
-        Ok(vec![summary_path, traj_path])
+        let mut written = vec![summary_path, traj_path];
+        written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
+        let check_path = dir.join("check.txt");
+        std::fs::write(&check_path, &self.check_text)
+            .with_context(|| format!("writing {}", check_path.display()))?;
+        written.push(check_path);
+        written.push(crate::report::write_index(dir)?);
+        Ok(written)
+    }
+
+    /// Every regular node's relative error against the round (log scale), coloured by its
+    /// MEDAG level (the deepest over its consensus modes; sources are level 0), with the
+    /// Theorem 1 bound per level where the theorem applies.
+    pub fn error_figure(&self) -> crate::plot::Figure {
+        use crate::plot::{palette, Figure, Series};
+        let sc = &self.scenario;
+        let rounds = self.trace.rounds;
+        let stride = (rounds / 1000).max(1);
+        let level_of = |i: usize| -> Option<usize> {
+            let plan = &self.design.plans[i];
+            if plan.consensus.iter().any(|c| c.level.is_none()) {
+                return None;
+            }
+            Some(
+                plan.consensus
+                    .iter()
+                    .filter_map(|c| c.level)
+                    .max()
+                    .unwrap_or(0),
+            )
+        };
+        let mut series = Vec::new();
+        let mut labelled = std::collections::BTreeSet::new();
+        for i in 0..self.trace.nodes {
+            if self.roles[i] != "regular" {
+                continue;
+            }
+            let lvl = level_of(i);
+            let key = lvl.map_or(usize::MAX, |l| l);
+            let label = if labelled.insert(key) {
+                match lvl {
+                    Some(0) => "level 0 (sources)".to_string(),
+                    Some(q) => format!("level {q}"),
+                    None => "not placed by the design".to_string(),
+                }
+            } else {
+                String::new()
+            };
+            let points = (0..rounds)
+                .step_by(stride as usize)
+                .map(|k| (k as f64, self.trace.round_errors(k).1[i].max(1e-17)))
+                .collect();
+            series.push(Series {
+                label,
+                points,
+                color: palette(lvl.map_or(7, |l| l)),
+                dashed: false,
+                markers: false,
+            });
+        }
+        // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
+        // consensus-mode part of the error, in the plotted (relative) units.
+        let applies = matches!(
+            sc.rule,
+            secest::rules::Rule::SwLfse | secest::rules::Rule::Median
+        ) && self.design.is_robust();
+        if let (true, Some(t)) = (applies, sc.channel.window_guarantee()) {
+            let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
+            let v_inv = &sc.system.modal().v_inv;
+            let depth = self
+                .design
+                .medags
+                .iter()
+                .map(|m| m.depth())
+                .max()
+                .unwrap_or(0);
+            for q in 1..=depth as u64 {
+                let points: Vec<(f64, f64)> = (0..rounds)
+                    .step_by(stride as usize)
+                    .filter_map(|k| {
+                        let mut b = 0.0;
+                        for (j, th) in &constants {
+                            b += v_inv.column(*j).norm() * th.bound(q, k)?;
+                        }
+                        let x = self.trace.state_norm[k as usize].max(1.0);
+                        let v = b / x;
+                        // Above 1e6 the bound says nothing the plot can show.
+                        (v.is_finite() && v < 1e6).then_some((k as f64, v))
+                    })
+                    .collect();
+                if points.is_empty() {
+                    continue;
+                }
+                series.push(Series {
+                    label: format!("Theorem 1 bound, level {q}"),
+                    points,
+                    color: palette(q as usize),
+                    dashed: true,
+                    markers: false,
+                });
+            }
+        }
+        let mut notes = Vec::new();
+        for a in &self.summary.adversaries {
+            notes.push(format!("adversary: node {} ({})", a.node, a.detail));
+        }
+        if let Some(p) = &self.summary.processes {
+            for c in &p.crashed {
+                notes.push(format!("crashed: node {} at round {}", c.node, c.round));
+            }
+        }
+        Figure {
+            title: format!(
+                "{}: {} over {} (f = {})",
+                sc.name, sc.rule, sc.channel, sc.f
+            ),
+            x_label: "round k".into(),
+            y_label: "relative error |xhat_i - x| / max(|x|, 1)".into(),
+            log_y: true,
+            series,
+            notes,
+            hline: Some((sc.tolerance, format!("tolerance {:e}", sc.tolerance))),
+        }
     }
 
     /// The short human summary.

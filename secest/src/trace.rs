@@ -9,7 +9,8 @@
 //! digest computed the same estimates bit for bit.
 
 use crate::model::Modal;
-use crate::sim::{RoundView, Sink};
+use crate::sim::{Design, RoundView, Sink};
+use crate::theory::Theorem1;
 
 /// `(|e|, |e| / max(|x|, 1))` for one node.
 pub fn state_error(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
@@ -116,6 +117,54 @@ impl ErrorTrace {
             return (&[], &[]);
         }
         self.round_errors(self.rounds - 1)
+    }
+}
+
+impl ErrorTrace {
+    /// The constants of eq. (conv_rate) of Theorem 1 for every mode of `Omega_U`, estimated
+    /// from this run, for a window (or delay bound) `t`: `gamma` is the largest observer
+    /// spectral radius among the mode's regular sources (at least `1e-3`); `beta` the smallest
+    /// constant with `|e_l^(j)[k]| <= beta gamma^k` for every regular source `l`, over the
+    /// rounds where that error is above the floating-point floor (`1e-13 max(|z_j[k]|, 1)`).
+    /// A mode without a regular source is left out.
+    pub fn theorem1(&self, design: &Design, f: u64, t: u64) -> Vec<(usize, Theorem1)> {
+        let mut out = Vec::new();
+        for medag in &design.medags {
+            let j = medag.mode;
+            let sources: Vec<usize> = (0..self.nodes)
+                .filter(|&i| medag.level[i] == Some(0) && design.regular[i])
+                .collect();
+            if sources.is_empty() {
+                continue;
+            }
+            let gamma = sources
+                .iter()
+                .map(|&l| design.plans[l].observer.spectral_radius)
+                .fold(1e-3_f64, f64::max);
+            let mut beta = 0.0_f64;
+            for &l in &sources {
+                for k in 0..self.rounds {
+                    let e = self.modal_error(k, l, j);
+                    if e > 1e-13 * self.modal_state(k, j).abs().max(1.0) {
+                        beta = beta.max(e / gamma.powi(k as i32));
+                    }
+                }
+            }
+            if beta > 0.0 && beta.is_finite() {
+                out.push((
+                    j,
+                    Theorem1 {
+                        beta,
+                        gamma,
+                        lambda: self.modal.lambdas[j],
+                        nodes: self.nodes as u64,
+                        f,
+                        t,
+                    },
+                ));
+            }
+        }
+        out
     }
 }
 

@@ -1,0 +1,175 @@
+//! `index.html`: one self-contained page per output directory (summary, verdicts, figures),
+//! readable offline. Built from the files in the directory alone, so `orchestrator report
+//! DIR` can rebuild it at any time.
+
+use anyhow::{Context, Result};
+use serde_json::Value;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+fn esc(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+fn num(v: &Value) -> String {
+    match v {
+        Value::Number(n) => match n.as_f64() {
+            Some(f) if n.is_f64() => format!("{f:.3e}"),
+            _ => n.to_string(),
+        },
+        Value::Null => "—".into(),
+        Value::String(s) => esc(s),
+        other => esc(&other.to_string()),
+    }
+}
+
+/// Writes `dir/index.html` from what `dir` holds; returns its path.
+pub fn write_index(dir: &Path) -> Result<PathBuf> {
+    let mut h = String::new();
+    let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str(&t).ok());
+    let title = summary
+        .as_ref()
+        .and_then(|s| s["scenario"].as_str().map(str::to_string))
+        .unwrap_or_else(|| dir.display().to_string());
+    let _ = write!(
+        h,
+        "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title><style>\
+body{{font-family:sans-serif;margin:2em;max-width:1100px;color:#222}}table{{border-collapse:collapse;margin:1em 0}}\
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}th{{background:#eee}}td.l,th.l{{text-align:left}}\
+.ok{{color:#0a0;font-weight:bold}}.bad{{color:#c00;font-weight:bold}}pre{{background:#f6f6f6;padding:1em;overflow:auto}}\
+img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
+        t = esc(&title)
+    );
+    if let Some(s) = &summary {
+        let conv = s["converged"].as_bool().unwrap_or(false);
+        let _ = write!(
+            h,
+            "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
+(tolerance {}). Final max relative error {}, absolute {}. Trace digest <code>{}</code>.</p>",
+            esc(s["description"].as_str().unwrap_or("")),
+            num(&s["mode"]),
+            num(&s["rule"]),
+            num(&s["f"]),
+            num(&s["rounds"]),
+            num(&s["seed"]),
+            if conv { "ok" } else { "bad" },
+            if conv { "yes" } else { "no" },
+            num(&s["tolerance"]),
+            num(&s["final_max_rel_error"]),
+            num(&s["final_max_abs_error"]),
+            num(&s["trace_digest"]),
+        );
+        if let Some(adv) = s["adversaries"].as_array().filter(|a| !a.is_empty()) {
+            h.push_str("<p>Adversaries: ");
+            let list: Vec<String> = adv
+                .iter()
+                .map(|a| format!("node {} ({})", num(&a["node"]), num(&a["detail"])))
+                .collect();
+            h.push_str(&list.join(", "));
+            h.push_str("</p>");
+        }
+        if let Some(p) = s.get("processes").filter(|p| p.is_object()) {
+            let _ = write!(
+                h,
+                "<p>Processes: run {}, {} rounds completed; crashed: {}; frames failing authentication {}, undecodable {}, IPC losses {}.</p>",
+                num(&p["run_id"]),
+                num(&p["rounds_completed"]),
+                esc(&p["crashed"].to_string()),
+                num(&p["auth_failures"]),
+                num(&p["bad_frames"]),
+                num(&p["ipc_losses"])
+            );
+        }
+        let c = &s["channel"];
+        let _ = write!(
+            h,
+            "<p>Channel {}: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end.</p>",
+            num(&c["model"]),
+            num(&c["sent"]),
+            num(&c["delivered"]),
+            num(&c["delayed"]),
+            num(&c["dropped"]),
+            num(&c["in_flight"])
+        );
+    }
+    for (img, caption) in [
+        ("errors", "Relative error of every regular node, coloured by MEDAG level; dashed: the Theorem 1 bound per level"),
+        ("pbar", "Effective erasure probability rho^2 pbar against p"),
+        ("sweep", "Sweep: empirical against predicted"),
+        ("graph", "Communication graph"),
+    ] {
+        let svg = format!("{img}.svg");
+        let png = format!("{img}.png");
+        let file = if dir.join(&svg).exists() {
+            svg
+        } else if dir.join(&png).exists() {
+            png
+        } else {
+            continue;
+        };
+        let _ = write!(h, "<h2>{}</h2><p><img src=\"{file}\" alt=\"{}\"></p>", esc(caption), esc(caption));
+    }
+    if let Ok(check) = std::fs::read_to_string(dir.join("check.txt")) {
+        let _ = write!(h, "<h2>Design-phase check</h2><pre>{}</pre>", esc(&check));
+    }
+    for table in ["pbar-table.csv", "sweep.csv"] {
+        if let Ok(csv) = std::fs::read_to_string(dir.join(table)) {
+            let _ = write!(h, "<h2>{table}</h2><table>");
+            for (i, line) in csv.lines().enumerate() {
+                let tag = if i == 0 { "th" } else { "td" };
+                h.push_str("<tr>");
+                for cell in line.split(',') {
+                    let _ = write!(h, "<{tag}>{}</{tag}>", esc(cell));
+                }
+                h.push_str("</tr>");
+            }
+            h.push_str("</table>");
+        }
+    }
+    if let Some(s) = &summary {
+        if let Some(nodes) = s["per_node"].as_array() {
+            h.push_str("<h2>Nodes</h2><table><tr><th>node</th><th class=\"l\">role</th><th>final relative error</th><th>final absolute error</th><th class=\"l\">levels (mode: level)</th><th>observer radius</th><th>refused</th><th>open-loop updates</th></tr>");
+            for n in nodes {
+                let levels: Vec<String> = n["modes"]
+                    .as_array()
+                    .map(|m| {
+                        m.iter()
+                            .map(|x| format!("{}: {}", num(&x["mode"]), num(&x["level"])))
+                            .collect()
+                    })
+                    .unwrap_or_default();
+                let r = &n["refused"];
+                let refused = [
+                    "undecodable",
+                    "malformed",
+                    "future_stamps",
+                    "non_finite_values",
+                ]
+                .iter()
+                .map(|k| r[k].as_u64().unwrap_or(0))
+                .sum::<u64>();
+                let _ = write!(
+                    h,
+                    "<tr><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{refused}</td><td>{}</td></tr>",
+                    num(&n["node"]),
+                    num(&n["role"]),
+                    num(&n["final_rel_error"]),
+                    num(&n["final_abs_error"]),
+                    esc(&levels.join(", ")),
+                    num(&n["observer_spectral_radius"]),
+                    num(&r["open_loop_updates"]),
+                );
+            }
+            h.push_str("</table>");
+        }
+    }
+    h.push_str("<p>Files: summary.json, trajectory.csv and the figures beside this page.</p></body></html>\n");
+    let path = dir.join("index.html");
+    std::fs::write(&path, h).with_context(|| format!("writing {}", path.display()))?;
+    Ok(path)
+}
