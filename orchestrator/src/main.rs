@@ -12,6 +12,7 @@
 //! without it, the embedded `quickstart`. Exit status 2 means the input was wrong.
 
 mod check;
+mod experiment;
 mod load;
 mod plot;
 mod report;
@@ -45,6 +46,25 @@ struct Overrides {
     /// Override the scenario's number of rounds.
     #[arg(long)]
     rounds: Option<u64>,
+}
+
+#[derive(Subcommand)]
+enum FigureKind {
+    /// rho^2 pbar against p for several m, with the rho^2 pbar = 1 line, and the table of the
+    /// largest tolerable p per m.
+    Pbar {
+        #[arg(long, default_value_t = 2.0)]
+        rho: f64,
+        #[arg(long, default_value_t = 3)]
+        f: u64,
+        #[arg(long, value_delimiter = ',', default_value = "3,4,5,6,8")]
+        m: Vec<u64>,
+        /// A sweep.csv over channel.p (erasure algorithm) to draw beside the bound.
+        #[arg(long)]
+        sweep: Option<PathBuf>,
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Subcommand)]
@@ -97,6 +117,36 @@ enum Command {
     },
     /// List the embedded scenarios with their descriptions.
     Configs,
+    /// Monte Carlo sweep over a grid of scenario values, on all cores; resumes.
+    Sweep {
+        /// Scenario file, or the name of an embedded scenario.
+        config: String,
+        /// KEY=V1,V2,...: a scenario field as a TOML path (channel.p, algorithm.m, f,
+        /// channel.T, adversary[0].strategy, ...) and its values. Repeat for a grid.
+        #[arg(long = "vary", value_name = "KEY=V1,V2,...", value_parser = experiment::parse_vary, required = true)]
+        vary: Vec<experiment::Vary>,
+        /// Seeds per grid point (the scenario's seed, +1, +2, ...).
+        #[arg(long, default_value_t = 8)]
+        seeds: u64,
+        /// Rounds at which to report the mean-square error (default: K/4, K/2, K-1).
+        #[arg(long, value_delimiter = ',')]
+        at: Vec<u64>,
+        /// Output directory: sweep.csv, sweep.svg/png, index.html.
+        #[arg(long)]
+        out: PathBuf,
+        /// Worker threads (default: all cores).
+        #[arg(long)]
+        jobs: Option<usize>,
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Figures of the paper.
+    Figure {
+        #[command(subcommand)]
+        which: FigureKind,
+    },
+    /// Rebuild DIR/index.html from the files in DIR.
+    Report { dir: PathBuf },
 }
 
 fn main() -> ExitCode {
@@ -218,6 +268,82 @@ fn run() -> Result<ExitCode> {
             } else {
                 ExitCode::from(1)
             })
+        }
+        Command::Sweep {
+            config,
+            vary,
+            seeds,
+            at,
+            out,
+            jobs,
+            quiet,
+        } => {
+            let loaded = load::load(Some(&config))?;
+            if let Some(j) = jobs {
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(j.max(1))
+                    .build_global()
+                    .context("setting the number of jobs")?;
+            }
+            let interrupt = Arc::new(AtomicBool::new(false));
+            {
+                let flag = interrupt.clone();
+                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
+                    .context("installing the Ctrl-C handler")?;
+            }
+            let opts = experiment::SweepOptions {
+                vary,
+                seeds,
+                at,
+                out,
+                progress: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
+            };
+            let done = experiment::sweep(&loaded, &opts, interrupt)?;
+            if !quiet {
+                println!(
+                    "sweep of {}: {} new rows, {} already done{}",
+                    loaded.scenario.name,
+                    done.rows,
+                    done.skipped,
+                    if done.interrupted {
+                        " (interrupted: run it again to resume)"
+                    } else {
+                        ""
+                    }
+                );
+            }
+            for f in &done.files {
+                println!("  wrote {}", f.display());
+            }
+            let _ = &done.csv;
+            Ok(if done.interrupted {
+                ExitCode::from(130)
+            } else {
+                ExitCode::SUCCESS
+            })
+        }
+        Command::Figure {
+            which:
+                FigureKind::Pbar {
+                    rho,
+                    f,
+                    m,
+                    sweep,
+                    out,
+                },
+        } => {
+            let files = experiment::pbar_figure(rho, f, &m, sweep.as_deref(), &out)?;
+            for p in &files {
+                println!("  wrote {}", p.display());
+            }
+            let table = std::fs::read_to_string(out.join("pbar-table.csv"))?;
+            print!("largest tolerable erasure probability (rho = {rho}, f = {f}):\n{table}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Report { dir } => {
+            let p = report::write_index(&dir)?;
+            println!("{}", p.display());
+            Ok(ExitCode::SUCCESS)
         }
         Command::Configs => {
             for (name, text) in scenario::EMBEDDED {
