@@ -2,7 +2,7 @@
 
 use secest::channel::ChannelModel;
 use secest::rules::Rule;
-use secest::theory::{MssVerdict, Theorem1};
+use secest::theory::MssVerdict;
 use secest_tests::{config, run};
 
 fn assert_converges(name: &str) -> secest_tests::Run {

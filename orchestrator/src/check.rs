@@ -434,3 +434,98 @@ impl Report {
         o
     }
 }
+
+/// Graphviz DOT of the communication graph (`graph.dot`) and of each consensus mode's MEDAG
+/// (`medag-mode-J.dot`, nodes ranked by level), with roles; SVG beside each when `dot` is on
+/// the machine. Returns the files written.
+pub fn write_graphs(loaded: &Loaded, dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
+    let mut sc = loaded.scenario.clone();
+    sc.allow_non_f_local = true;
+    let design = Design::new(&sc).with_context(|| format!("{}: design phase", loaded.source))?;
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let n = sc.graph.len();
+    let source_of_any = |i: usize| design.medags.iter().any(|m| m.level[i] == Some(0));
+    let style = |i: usize, extra: &str| {
+        let (color, role) = if !design.regular[i] {
+            ("#e76f51", "adversary")
+        } else if source_of_any(i) {
+            ("#8ecae6", "source")
+        } else {
+            ("#e9ecef", "regular")
+        };
+        format!("  {i} [label=\"{i}\\n{role}{extra}\", fillcolor=\"{color}\"];\n")
+    };
+    let head = "  node [shape=circle, style=filled, fontname=\"sans-serif\", fontsize=10];\n";
+    let mut files = Vec::new();
+    let mut g = format!(
+        "digraph communication {{\n  label=\"{} ({} nodes, {} edges)\";\n{head}",
+        sc.name,
+        n,
+        sc.graph.edge_count()
+    );
+    for i in 0..n {
+        g.push_str(&style(i, ""));
+    }
+    for (from, to) in sc.graph.edges() {
+        g.push_str(&format!("  {from} -> {to};\n"));
+    }
+    g.push_str("}\n");
+    let path = dir.join("graph.dot");
+    std::fs::write(&path, g)?;
+    files.push(path);
+    for m in &design.medags {
+        let lambda = sc.system.lambdas()[m.mode];
+        let mut d = format!(
+            "digraph medag_mode_{} {{\n  rankdir=TB;\n  label=\"MEDAG of mode {} (lambda = {lambda}), threshold {}{}\";\n{head}",
+            m.mode,
+            m.mode,
+            m.threshold,
+            if m.is_robust() { "" } else { ", NOT strongly robust: unplaced nodes below" }
+        );
+        for (q, level) in m.levels().iter().enumerate() {
+            d.push_str("  { rank=same; ");
+            for i in level {
+                d.push_str(&format!("{i}; "));
+            }
+            d.push_str("}\n");
+            for &i in level {
+                d.push_str(&style(i, &format!("\\nL{q}")));
+            }
+        }
+        if !m.witness.is_empty() {
+            d.push_str(
+                "  subgraph cluster_witness { label=\"witness: not r-reachable\"; color=red;\n",
+            );
+            for &i in &m.witness {
+                d.push_str(&style(i, "\\nunplaced"));
+            }
+            d.push_str("  }\n");
+        }
+        for i in 0..n {
+            for &l in &m.neighbours[i] {
+                d.push_str(&format!("  {l} -> {i};\n"));
+            }
+        }
+        d.push_str("}\n");
+        let path = dir.join(format!("medag-mode-{}.dot", m.mode));
+        std::fs::write(&path, d)?;
+        files.push(path);
+    }
+    // SVG when Graphviz is there.
+    let dot_files: Vec<std::path::PathBuf> = files.clone();
+    for f in dot_files {
+        let svg = f.with_extension("svg");
+        if let Ok(st) = std::process::Command::new("dot")
+            .arg("-Tsvg")
+            .arg(&f)
+            .arg("-o")
+            .arg(&svg)
+            .status()
+        {
+            if st.success() {
+                files.push(svg);
+            }
+        }
+    }
+    Ok(files)
+}

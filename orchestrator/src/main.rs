@@ -114,6 +114,10 @@ enum Command {
         /// Print the analysis as JSON.
         #[arg(long)]
         json: bool,
+        /// Also write the communication graph and every MEDAG as Graphviz DOT (and SVG when
+        /// `dot` is installed) into this directory.
+        #[arg(long, value_name = "DIR")]
+        graph_out: Option<PathBuf>,
     },
     /// List the embedded scenarios with their descriptions.
     Configs,
@@ -255,9 +259,18 @@ fn run() -> Result<ExitCode> {
             report(&result, &out, quiet)?;
             Ok(ExitCode::SUCCESS)
         }
-        Command::Check { config, json } => {
+        Command::Check {
+            config,
+            json,
+            graph_out,
+        } => {
             let loaded = load::load(config.as_deref())?;
             let report = check::analyse(&loaded)?;
+            if let Some(dir) = &graph_out {
+                for f in check::write_graphs(&loaded, dir)? {
+                    eprintln!("wrote {}", f.display());
+                }
+            }
             if json {
                 println!("{}", serde_json::to_string_pretty(&report)?);
             } else {

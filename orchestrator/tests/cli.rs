@@ -171,3 +171,211 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         "{err}"
     );
 }
+
+fn is_png(path: &std::path::Path) -> bool {
+    std::fs::read(path).is_ok_and(|b| b.len() > 10_000 && b.starts_with(b"\x89PNG\r\n\x1a\n"))
+}
+
+fn is_svg(path: &std::path::Path) -> bool {
+    std::fs::read_to_string(path)
+        .is_ok_and(|t| t.len() > 5_000 && t.contains("<svg") && t.trim_end().ends_with("</svg>"))
+}
+
+#[test]
+fn every_simulation_writes_its_plot_check_and_page() {
+    let out = tmp("plots");
+    let o = orchestrator(&[
+        "simulate",
+        "theorem1-schedule",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(is_svg(&out.join("errors.svg")), "errors.svg is a real SVG");
+    assert!(is_png(&out.join("errors.png")), "errors.png is a real PNG");
+    let svg = std::fs::read_to_string(out.join("errors.svg")).unwrap();
+    assert!(
+        svg.contains("level 1") && svg.contains("Theorem 1 bound"),
+        "legend by level with the bound"
+    );
+    assert!(
+        svg.contains("adversary: node 1"),
+        "adversaries named in the legend"
+    );
+    let page = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(
+        page.contains("errors.svg")
+            && page.contains("Design-phase check")
+            && page.contains("theorem1-schedule")
+    );
+    assert!(std::fs::read_to_string(out.join("check.txt"))
+        .unwrap()
+        .contains("the guarantee holds"));
+}
+
+#[test]
+fn figure_pbar_reproduces_the_papers_numbers() {
+    let out = tmp("pbar");
+    let o = orchestrator(&[
+        "figure",
+        "pbar",
+        "--rho",
+        "2",
+        "--f",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let table = std::fs::read_to_string(out.join("pbar-table.csv")).unwrap();
+    let want = [
+        (3, 0.0403),
+        (4, 0.2609),
+        (5, 0.4090),
+        (6, 0.5091),
+        (8, 0.6340),
+    ];
+    let rows: Vec<(u64, f64)> = table
+        .lines()
+        .skip(1)
+        .map(|l| {
+            let (m, p) = l.split_once(',').unwrap();
+            (m.parse().unwrap(), p.parse().unwrap())
+        })
+        .collect();
+    assert_eq!(rows.len(), want.len());
+    for ((m, p), (wm, wp)) in rows.iter().zip(want) {
+        assert_eq!(*m, wm);
+        assert!((p - wp).abs() < 1e-4, "m = {m}: {p} vs {wp}");
+    }
+    assert!(is_svg(&out.join("pbar.svg")) && is_png(&out.join("pbar.png")));
+}
+
+fn sweep_rows(dir: &std::path::Path) -> Vec<std::collections::BTreeMap<String, String>> {
+    let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
+    let mut lines = text.lines();
+    let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
+    lines
+        .map(|l| {
+            head.iter()
+                .cloned()
+                .zip(l.split(',').map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+#[test]
+fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
+    let out = tmp("sweep");
+    let args = [
+        "sweep",
+        "theorem2-erasure",
+        "--vary",
+        "channel.p=0.1,0.45,0.6",
+        "--vary",
+        "algorithm.m=3,4",
+        "--seeds",
+        "3",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let o = orchestrator(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = sweep_rows(&out);
+    assert_eq!(rows.len(), 6, "one row per grid point");
+    for r in &rows {
+        let p: f64 = r["channel.p"].parse().unwrap();
+        let m: u64 = r["algorithm.m"].parse().unwrap();
+        let v = secest::theory::MssVerdict::new(1.2, p, 1, m);
+        assert_eq!(r["mss_predicted"], v.holds().to_string(), "{r:?}");
+        let got: f64 = r["rho2_pbar"].parse().unwrap();
+        assert!((got - v.effective).abs() < 1e-12);
+        assert_eq!(r["seeds"], "3");
+        let conv: f64 = r["converged_fraction"].parse().unwrap();
+        assert!((0.0..=1.0).contains(&conv));
+        assert_eq!(r["error"], "");
+    }
+    // Order follows the grid.
+    assert_eq!(rows[0]["point"], "channel.p=0.1;algorithm.m=3");
+    assert_eq!(rows[5]["point"], "channel.p=0.6;algorithm.m=4");
+    assert!(is_svg(&out.join("sweep.svg")) && is_png(&out.join("sweep.png")));
+
+    // Interrupted sweep: keep two rows only, as if Ctrl-C had stopped it there; rerun.
+    let text = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let kept: Vec<&str> = text.lines().take(3).collect();
+    std::fs::write(out.join("sweep.csv"), kept.join("\n") + "\n").unwrap();
+    let o = orchestrator(
+        &args[..args.len() - 3]
+            .iter()
+            .copied()
+            .chain(["--out", out.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(msg.contains("4 new rows, 2 already done"), "{msg}");
+    let again = sweep_rows(&out);
+    assert_eq!(again.len(), 6);
+    assert_eq!(again, rows, "resuming gives the very same rows");
+
+    // A finished sweep run again does nothing.
+    let o = orchestrator(
+        &args[..args.len() - 3]
+            .iter()
+            .copied()
+            .chain(["--out", out.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    assert!(String::from_utf8_lossy(&o.stdout).contains("0 new rows, 6 already done"));
+}
+
+#[test]
+fn a_sweep_point_that_cannot_run_says_why() {
+    let out = tmp("sweep-bad");
+    let o = orchestrator(&[
+        "sweep",
+        "quickstart",
+        "--vary",
+        "channel.up_probability=0.5,1.5",
+        "--seeds",
+        "1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let lines: Vec<&str> = text.lines().collect();
+    assert_eq!(lines.len(), 3, "{text}");
+    assert!(
+        lines[1].ends_with(','),
+        "the good point has no error: {}",
+        lines[1]
+    );
+    assert!(
+        lines[2].contains("up_probability") && lines[2].contains("probability in [0, 1]"),
+        "{}",
+        lines[2]
+    );
+}
+
+#[test]
+fn check_writes_the_graph_and_every_medag_as_dot() {
+    let out = tmp("dot");
+    let o = orchestrator(&["check", "quickstart", "--graph-out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(0));
+    let g = std::fs::read_to_string(out.join("graph.dot")).unwrap();
+    assert!(g.starts_with("digraph") && g.contains("3 [label=\"3\\nadversary\""), "{g}");
+    assert_eq!(g.matches(" -> ").count(), 80, "every edge of the quickstart graph");
+    for mode in [0, 1] {
+        let m = std::fs::read_to_string(out.join(format!("medag-mode-{mode}.dot"))).unwrap();
+        assert!(m.contains("rank=same") && m.contains("L1"), "{m}");
+    }
+    let o = orchestrator(&["check", "example1-impossible", "--graph-out", out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(1));
+    let m = std::fs::read_to_string(out.join("medag-mode-0.dot")).unwrap();
+    assert!(m.contains("cluster_witness") && m.contains("NOT strongly robust"));
+}
