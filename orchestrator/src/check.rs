@@ -438,10 +438,14 @@ impl Report {
 /// Graphviz DOT of the communication graph (`graph.dot`) and of each consensus mode's MEDAG
 /// (`medag-mode-J.dot`, nodes ranked by level), with roles; SVG beside each when `dot` is on
 /// the machine. Returns the files written.
-pub fn write_graphs(loaded: &Loaded, dir: &std::path::Path) -> Result<Vec<std::path::PathBuf>> {
-    let mut sc = loaded.scenario.clone();
+pub fn write_graphs(
+    scenario: &secest::sim::Scenario,
+    source: &str,
+    dir: &std::path::Path,
+) -> Result<Vec<std::path::PathBuf>> {
+    let mut sc = scenario.clone();
     sc.allow_non_f_local = true;
-    let design = Design::new(&sc).with_context(|| format!("{}: design phase", loaded.source))?;
+    let design = Design::new(&sc).with_context(|| format!("{source}: design phase"))?;
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let n = sc.graph.len();
     let source_of_any = |i: usize| design.medags.iter().any(|m| m.level[i] == Some(0));

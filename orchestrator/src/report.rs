@@ -114,6 +114,24 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         };
         let _ = write!(h, "<h2>{}</h2><p><img src=\"{file}\" alt=\"{}\"></p>", esc(caption), esc(caption));
     }
+    let mut medags: Vec<String> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n.starts_with("medag-mode-") && n.ends_with(".svg"))
+                .collect()
+        })
+        .unwrap_or_default();
+    medags.sort();
+    for m in medags {
+        let mode = m.trim_start_matches("medag-mode-").trim_end_matches(".svg");
+        let _ = write!(
+            h,
+            "<h2>MEDAG of mode {m2}</h2><p><img src=\"{f}\" alt=\"MEDAG of mode {m2}\"></p>",
+            m2 = esc(mode),
+            f = esc(&m)
+        );
+    }
     if let Ok(check) = std::fs::read_to_string(dir.join("check.txt")) {
         let _ = write!(h, "<h2>Design-phase check</h2><pre>{}</pre>", esc(&check));
     }

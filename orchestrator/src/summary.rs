@@ -360,6 +360,11 @@ impl RunResult {
         std::fs::write(&check_path, &self.check_text)
             .with_context(|| format!("writing {}", check_path.display()))?;
         written.push(check_path);
+        written.extend(crate::check::write_graphs(
+            &self.scenario,
+            &self.summary.source,
+            dir,
+        )?);
         written.push(crate::report::write_index(dir)?);
         Ok(written)
     }

@@ -368,13 +368,25 @@ fn check_writes_the_graph_and_every_medag_as_dot() {
     let o = orchestrator(&["check", "quickstart", "--graph-out", out.to_str().unwrap()]);
     assert_eq!(o.status.code(), Some(0));
     let g = std::fs::read_to_string(out.join("graph.dot")).unwrap();
-    assert!(g.starts_with("digraph") && g.contains("3 [label=\"3\\nadversary\""), "{g}");
-    assert_eq!(g.matches(" -> ").count(), 80, "every edge of the quickstart graph");
+    assert!(
+        g.starts_with("digraph") && g.contains("3 [label=\"3\\nadversary\""),
+        "{g}"
+    );
+    assert_eq!(
+        g.matches(" -> ").count(),
+        80,
+        "every edge of the quickstart graph"
+    );
     for mode in [0, 1] {
         let m = std::fs::read_to_string(out.join(format!("medag-mode-{mode}.dot"))).unwrap();
         assert!(m.contains("rank=same") && m.contains("L1"), "{m}");
     }
-    let o = orchestrator(&["check", "example1-impossible", "--graph-out", out.to_str().unwrap()]);
+    let o = orchestrator(&[
+        "check",
+        "example1-impossible",
+        "--graph-out",
+        out.to_str().unwrap(),
+    ]);
     assert_eq!(o.status.code(), Some(1));
     let m = std::fs::read_to_string(out.join("medag-mode-0.dot")).unwrap();
     assert!(m.contains("cluster_witness") && m.contains("NOT strongly robust"));
