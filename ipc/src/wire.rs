@@ -70,6 +70,56 @@ pub struct WireLink {
     pub in_flight: u64,
 }
 
+impl WireStats {
+    /// A node's own counters, with the runtime's left at 0.
+    pub fn from_node(s: &secest::node::NodeStats) -> Self {
+        Self {
+            messages: s.messages,
+            undecodable: s.undecodable,
+            malformed: s.malformed,
+            future_stamps: s.future_stamps,
+            non_finite_values: s.non_finite_values,
+            open_loop_updates: s.open_loop_updates,
+            held_updates: s.held_updates,
+            ..Self::default()
+        }
+    }
+    /// The node's own counters.
+    pub fn node(&self) -> secest::node::NodeStats {
+        secest::node::NodeStats {
+            messages: self.messages,
+            undecodable: self.undecodable,
+            malformed: self.malformed,
+            future_stamps: self.future_stamps,
+            non_finite_values: self.non_finite_values,
+            open_loop_updates: self.open_loop_updates,
+            held_updates: self.held_updates,
+        }
+    }
+}
+
+impl WireLink {
+    pub fn new(from: usize, c: &secest::channel::LinkCounts) -> Self {
+        Self {
+            from: from as u32,
+            sent: c.sent,
+            on_time: c.on_time,
+            delayed: c.delayed,
+            dropped: c.dropped,
+            in_flight: c.in_flight,
+        }
+    }
+    pub fn counts(&self) -> secest::channel::LinkCounts {
+        secest::channel::LinkCounts {
+            sent: self.sent,
+            on_time: self.on_time,
+            delayed: self.delayed,
+            dropped: self.dropped,
+            in_flight: self.in_flight,
+        }
+    }
+}
+
 /// What a frame carries.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub enum Body {

@@ -127,6 +127,17 @@ fn run() -> Result<(), String> {
     let mut reported: Option<u64> = None;
     let mut sent: Option<u64> = None;
     let mut stats_sent = false;
+    let send_stats = |body: &Body, losses: &mut BTreeMap<usize, u64>| {
+        let f = Frame::seal(
+            &orch_key,
+            launch.run,
+            sc.rounds,
+            me_ep,
+            Endpoint::Orchestrator,
+            body,
+        );
+        send(&orch, &f, losses, usize::MAX);
+    };
     let mut deliveries = Vec::new();
     let mut forged = Vec::new();
     let mut z = Vec::new();
@@ -189,15 +200,7 @@ fn run() -> Result<(), String> {
             // An early stop (Ctrl-C, an aborted run) still reports what this node saw.
             if !stats_sent {
                 let body = final_stats(&role, stats, &losses, &dead, &shim);
-                let f = Frame::seal(
-                    &orch_key,
-                    launch.run,
-                    k,
-                    me_ep,
-                    Endpoint::Orchestrator,
-                    &body,
-                );
-                send(&orch, &f, &mut losses, usize::MAX);
+                send_stats(&body, &mut losses);
             }
             return Ok(());
         }
@@ -324,15 +327,7 @@ fn run() -> Result<(), String> {
         }
         if k == sc.rounds && !stats_sent {
             let body = final_stats(&role, stats, &losses, &dead, &shim);
-            let f = Frame::seal(
-                &orch_key,
-                launch.run,
-                k,
-                me_ep,
-                Endpoint::Orchestrator,
-                &body,
-            );
-            send(&orch, &f, &mut losses, usize::MAX);
+            send_stats(&body, &mut losses);
             stats_sent = true;
         }
         if !child::parent_alive(parent) {
@@ -347,22 +342,17 @@ fn run() -> Result<(), String> {
 /// The `Stats` frame body: refusal counters and per-in-link channel counts.
 fn final_stats(
     role: &Role,
-    mut stats: WireStats,
+    runtime: WireStats,
     losses: &BTreeMap<usize, u64>,
     dead: &BTreeSet<usize>,
     shim: &ReceiverShim<Msg>,
 ) -> Body {
-    let s = match role {
-        Role::Regular(s) => *s.stats(),
-        Role::Compromised(_) => Default::default(),
+    let mut stats = match role {
+        Role::Regular(s) => WireStats::from_node(s.stats()),
+        Role::Compromised(_) => WireStats::default(),
     };
-    stats.messages = s.messages;
-    stats.undecodable = s.undecodable;
-    stats.malformed = s.malformed;
-    stats.future_stamps = s.future_stamps;
-    stats.non_finite_values = s.non_finite_values;
-    stats.open_loop_updates = s.open_loop_updates;
-    stats.held_updates = s.held_updates;
+    stats.auth_failures = runtime.auth_failures;
+    stats.bad_frames = runtime.bad_frames;
     stats.ipc_losses = losses
         .iter()
         .filter(|(j, _)| **j == usize::MAX || !dead.contains(j))
@@ -370,15 +360,8 @@ fn final_stats(
         .sum();
     let links = shim
         .counts()
-        .into_iter()
-        .map(|(from, c)| WireLink {
-            from: from as u32,
-            sent: c.sent,
-            on_time: c.on_time,
-            delayed: c.delayed,
-            dropped: c.dropped,
-            in_flight: c.in_flight,
-        })
+        .iter()
+        .map(|(from, c)| WireLink::new(*from, c))
         .collect();
     Body::Stats { stats, links }
 }

@@ -484,26 +484,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 let c = in_links
                     .iter()
                     .find(|l| l.from as usize == from)
-                    .map(|l| LinkCounts {
-                        sent: l.sent,
-                        on_time: l.on_time,
-                        delayed: l.delayed,
-                        dropped: l.dropped,
-                        in_flight: l.in_flight,
-                    })
+                    .map(WireLink::counts)
                     .unwrap_or_default();
                 links.push(((from, to), c));
             }
             if let Some((s, _)) = stats.get(&to) {
-                node_stats[to] = NodeStats {
-                    messages: s.messages,
-                    undecodable: s.undecodable,
-                    malformed: s.malformed,
-                    future_stamps: s.future_stamps,
-                    non_finite_values: s.non_finite_values,
-                    open_loop_updates: s.open_loop_updates,
-                    held_updates: s.held_updates,
-                };
+                node_stats[to] = s.node();
                 info.auth_failures += s.auth_failures;
                 info.bad_frames += s.bad_frames;
                 info.ipc_losses += s.ipc_losses;
