@@ -552,6 +552,10 @@ pub fn pbar_figure(
         "--rho must be a positive number"
     );
     anyhow::ensure!(!ms.is_empty(), "--m needs at least one value");
+    anyhow::ensure!(f <= 1000, "--f {f}: at most 1000");
+    if let Some(m) = ms.iter().find(|&&m| m == 0 || m > 1000) {
+        bail!("--m {m}: each m must be between 1 and 1000");
+    }
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut series = Vec::new();
     for (i, &m) in ms.iter().enumerate() {

@@ -514,6 +514,30 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
     }
 
     // Graph.
+    // Beyond these sizes the dense generators (an n x n table) or the complete graph's edges
+    // would not fit comfortably in memory.
+    const MAX_NODES: usize = 10_000;
+    const MAX_COMPLETE: usize = 3_000;
+    let declared = match &file.graph {
+        GraphSpec::Complete { nodes }
+        | GraphSpec::Ring { nodes }
+        | GraphSpec::Circulant { nodes, .. }
+        | GraphSpec::Edges { nodes, .. }
+        | GraphSpec::RandomRobust { nodes, .. }
+        | GraphSpec::ErdosRenyi { nodes, .. } => *nodes,
+    };
+    if declared > MAX_NODES {
+        return Err(ctx.err(
+            "graph.nodes",
+            format!("{declared} nodes: at most {MAX_NODES} are supported"),
+        ));
+    }
+    if matches!(file.graph, GraphSpec::Complete { .. }) && declared > MAX_COMPLETE {
+        return Err(ctx.err(
+            "graph.nodes",
+            format!("a complete graph of {declared} nodes: at most {MAX_COMPLETE} are supported"),
+        ));
+    }
     let gerr = |field: &str, e: secest::graph::GraphError| ctx.err(field, e.to_string());
     let graph = match &file.graph {
         GraphSpec::Complete { nodes } => {

@@ -137,3 +137,80 @@ fn eigenvalue_shorthand() {
     );
     assert_eq!(err(&both).field.as_deref(), Some("system"));
 }
+
+/// Every number of every embedded config replaced, one at a time, by hostile values: the
+/// parser, the design phase and a short simulation return errors or results, never panic.
+#[test]
+fn hostile_numbers_never_panic() {
+    let hostile = [
+        "0",
+        "-1",
+        "1e308",
+        "18446744073709551615",
+        "1e-300",
+        "nan",
+        "inf",
+        "3.5",
+        "100000",
+    ];
+    let mut cases = 0;
+    for (name, text) in EMBEDDED {
+        // Byte ranges of the numeric literals outside comments.
+        let mut spans = Vec::new();
+        for (line_start, line) in text.split_inclusive('\n').scan(0, |pos, l| {
+            let s = *pos;
+            *pos += l.len();
+            Some((s, l))
+        }) {
+            let code = line.split('#').next().unwrap_or("");
+            let b = code.as_bytes();
+            let mut i = 0;
+            while i < b.len() {
+                let starts = (b[i].is_ascii_digit() || b[i] == b'-')
+                    && (i == 0
+                        || !b[i - 1].is_ascii_alphanumeric()
+                            && b[i - 1] != b'_'
+                            && b[i - 1] != b'.');
+                if starts {
+                    let mut j = i + 1;
+                    while j < b.len()
+                        && (b[j].is_ascii_digit() || b[j] == b'.' || b[j] == b'e' || b[j] == b'-')
+                    {
+                        j += 1;
+                    }
+                    if j < b.len() && (b[j].is_ascii_alphabetic() || b[j] == b'_') {
+                        i = j;
+                        continue;
+                    }
+                    spans.push((line_start + i, line_start + j));
+                    i = j;
+                } else {
+                    i += 1;
+                }
+            }
+        }
+        for &(a, b) in &spans {
+            for h in hostile {
+                let mutated = format!("{}{h}{}", &text[..a], &text[b..]);
+                cases += 1;
+                let outcome = std::panic::catch_unwind(|| {
+                    if let Ok(l) = parse(&mutated, name) {
+                        let mut sc = l.scenario;
+                        sc.rounds = sc.rounds.min(12);
+                        if sc.graph.len() <= 200 {
+                            if let Ok(d) = secest::sim::Design::new(&sc) {
+                                let _ = secest::sim::simulate(&sc, &d, &mut ());
+                            }
+                        }
+                    }
+                });
+                assert!(
+                    outcome.is_ok(),
+                    "{name}: replacing `{}` by `{h}` panicked",
+                    &text[a..b]
+                );
+            }
+        }
+    }
+    assert!(cases > 1000, "only {cases} mutations");
+}

@@ -224,7 +224,7 @@ impl Adversary {
         let scale = |j: usize| z[j].abs().max(1.0);
         if let Strategy::FreshStale { age } = self.strategy {
             self.history.push_back(z.to_vec());
-            while self.history.len() as u64 > age + 1 {
+            while self.history.len() as u64 > age.saturating_add(1) {
                 self.history.pop_front();
             }
         }

@@ -114,7 +114,7 @@ impl Graph {
         if n == 0 {
             return Err(GraphError::Empty);
         }
-        if k == 0 || 2 * k >= n {
+        if k == 0 || k > (n - 1) / 2 {
             return Err(GraphError::Parameter(format!(
                 "circulant needs 1 <= k < n/2 (got k = {k}, n = {n}); use `complete` for k >= n/2"
             )));

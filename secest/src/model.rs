@@ -21,8 +21,19 @@ pub const DETECT_TOL: f64 = 1e-9;
 /// Largest condition number of the eigenvector matrix that is accepted.
 pub const MAX_EIGVEC_COND: f64 = 1e12;
 
+/// Largest magnitude accepted for an entry of `A`, `C_i` or `x0`: products of two such
+/// numbers stay finite.
+pub const MAX_ENTRY: f64 = 1e150;
+
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
+    #[error("`{field}` has the entry {value:e} at row {row}, column {col}: entries must be at most 1e150 in magnitude")]
+    TooLarge {
+        field: String,
+        row: usize,
+        col: usize,
+        value: f64,
+    },
     #[error("`A` is empty: the state needs at least one dimension")]
     Empty,
     #[error("`A` is {rows}x{cols}: it must be square")]
@@ -74,11 +85,20 @@ pub struct Modal {
 fn check_finite(m: &DMatrix<f64>, field: &str) -> Result<(), ModelError> {
     for r in 0..m.nrows() {
         for c in 0..m.ncols() {
-            if !m[(r, c)].is_finite() {
+            let value = m[(r, c)];
+            if !value.is_finite() {
                 return Err(ModelError::NonFinite {
                     field: field.to_string(),
                     row: r,
                     col: c,
+                });
+            }
+            if value.abs() > MAX_ENTRY {
+                return Err(ModelError::TooLarge {
+                    field: field.to_string(),
+                    row: r,
+                    col: c,
+                    value,
                 });
             }
         }
@@ -120,15 +140,7 @@ impl System {
                 expected: n,
             });
         }
-        for (r, v) in x0.iter().enumerate() {
-            if !v.is_finite() {
-                return Err(ModelError::NonFinite {
-                    field: "x0".into(),
-                    row: r,
-                    col: 0,
-                });
-            }
-        }
+        check_finite(&DMatrix::from_column_slice(n, 1, x0.as_slice()), "x0")?;
         // Normalise zero-row sensors to r_i x n.
         let c = c
             .into_iter()

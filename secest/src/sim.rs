@@ -43,7 +43,7 @@ pub struct Scenario {
 impl Scenario {
     /// `m f + 1`.
     pub fn threshold(&self) -> usize {
-        self.m * self.f + 1
+        self.m.saturating_mul(self.f).saturating_add(1)
     }
     pub fn is_adversary(&self, node: usize) -> bool {
         self.adversaries.iter().any(|(a, _)| *a == node)

@@ -29,8 +29,8 @@ pub fn binomial(n: u64, k: u64) -> f64 {
 /// the probability that fewer than `2f+1` of `(m-1)f+1` regular neighbours deliver.
 /// With `m <= 2` and `f >= 1` the sum is empty and `pbar = 1`.
 pub fn pbar(p: f64, f: u64, m: u64) -> f64 {
-    let trials = (m.saturating_sub(1)) * f + 1;
-    let need = 2 * f + 1;
+    let trials = m.saturating_sub(1).saturating_mul(f).saturating_add(1);
+    let need = f.saturating_mul(2).saturating_add(1);
     if need > trials {
         return 1.0;
     }
