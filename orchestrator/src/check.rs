@@ -437,11 +437,13 @@ impl Report {
 
 /// Graphviz DOT of the communication graph (`graph.dot`) and of each consensus mode's MEDAG
 /// (`medag-mode-J.dot`, nodes ranked by level), with roles; SVG beside each when `dot` is on
-/// the machine. Returns the files written.
+/// the machine and the graph has at most `max_svg_edges` edges (Graphviz's layout takes
+/// minutes for thousands). Returns the files written.
 pub fn write_graphs(
     scenario: &secest::sim::Scenario,
     source: &str,
     dir: &std::path::Path,
+    max_svg_edges: usize,
 ) -> Result<Vec<std::path::PathBuf>> {
     let mut sc = scenario.clone();
     sc.allow_non_f_local = true;
@@ -515,8 +517,12 @@ pub fn write_graphs(
         std::fs::write(&path, d)?;
         files.push(path);
     }
-    // SVG when Graphviz is there.
-    let dot_files: Vec<std::path::PathBuf> = files.clone();
+    // SVG when Graphviz is there, and the graph small enough to lay out quickly.
+    let dot_files: Vec<std::path::PathBuf> = if sc.graph.edge_count() <= max_svg_edges {
+        files.clone()
+    } else {
+        vec![]
+    };
     for f in dot_files {
         let svg = f.with_extension("svg");
         if let Ok(st) = std::process::Command::new("dot")

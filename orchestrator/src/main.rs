@@ -267,7 +267,7 @@ fn run() -> Result<ExitCode> {
             let loaded = load::load(config.as_deref())?;
             let report = check::analyse(&loaded)?;
             if let Some(dir) = &graph_out {
-                for f in check::write_graphs(&loaded.scenario, &loaded.source, dir)? {
+                for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 5000)? {
                     eprintln!("wrote {}", f.display());
                 }
             }

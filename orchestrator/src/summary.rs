@@ -360,10 +360,12 @@ impl RunResult {
         std::fs::write(&check_path, &self.check_text)
             .with_context(|| format!("writing {}", check_path.display()))?;
         written.push(check_path);
+        // Pictures of the graphs only where Graphviz lays them out in a moment.
         written.extend(crate::check::write_graphs(
             &self.scenario,
             &self.summary.source,
             dir,
+            300,
         )?);
         written.push(crate::report::write_index(dir)?);
         Ok(written)
@@ -391,33 +393,89 @@ impl RunResult {
             )
         };
         let mut series = Vec::new();
-        let mut labelled = std::collections::BTreeSet::new();
-        for i in 0..self.trace.nodes {
-            if self.roles[i] != "regular" {
-                continue;
+        let level_label = |lvl: Option<usize>| match lvl {
+            Some(0) => "level 0 (sources)".to_string(),
+            Some(q) => format!("level {q}"),
+            None => "not placed by the design".to_string(),
+        };
+        let regular: Vec<usize> = (0..self.trace.nodes)
+            .filter(|&i| self.roles[i] == "regular")
+            .collect();
+        if regular.len() <= 60 {
+            // Every node its own line.
+            let mut labelled = std::collections::BTreeSet::new();
+            for &i in &regular {
+                let lvl = level_of(i);
+                let label = if labelled.insert(lvl) {
+                    level_label(lvl)
+                } else {
+                    String::new()
+                };
+                let points = (0..rounds)
+                    .step_by(stride as usize)
+                    .map(|k| (k as f64, self.trace.round_errors(k).1[i].max(1e-17)))
+                    .collect();
+                series.push(Series {
+                    label,
+                    points,
+                    color: palette(lvl.unwrap_or(7)),
+                    dashed: false,
+                    markers: false,
+                });
             }
-            let lvl = level_of(i);
-            let key = lvl.map_or(usize::MAX, |l| l);
-            let label = if labelled.insert(key) {
-                match lvl {
-                    Some(0) => "level 0 (sources)".to_string(),
-                    Some(q) => format!("level {q}"),
-                    None => "not placed by the design".to_string(),
-                }
-            } else {
-                String::new()
-            };
-            let points = (0..rounds)
-                .step_by(stride as usize)
-                .map(|k| (k as f64, self.trace.round_errors(k).1[i].max(1e-17)))
-                .collect();
-            series.push(Series {
-                label,
-                points,
-                color: palette(lvl.map_or(7, |l| l)),
-                dashed: false,
-                markers: false,
-            });
+        } else {
+            // Too many nodes to tell apart: the worst node of each band of levels, per round
+            // (at most 8 bands, so the legend stays readable).
+            let depth = regular
+                .iter()
+                .filter_map(|&i| level_of(i))
+                .max()
+                .unwrap_or(0);
+            let bands = (depth + 1).min(8);
+            let band_of = |lvl: Option<usize>| lvl.map(|l| l * bands / (depth + 1));
+            let keys: std::collections::BTreeSet<Option<usize>> =
+                regular.iter().map(|&i| band_of(level_of(i))).collect();
+            for key in keys {
+                let members: Vec<usize> = regular
+                    .iter()
+                    .copied()
+                    .filter(|&i| band_of(level_of(i)) == key)
+                    .collect();
+                let label = match key {
+                    None => level_label(None),
+                    Some(b) => {
+                        let lo = (0..=depth)
+                            .find(|&l| l * bands / (depth + 1) == b)
+                            .unwrap_or(0);
+                        let hi = (0..=depth)
+                            .rev()
+                            .find(|&l| l * bands / (depth + 1) == b)
+                            .unwrap_or(lo);
+                        if lo == hi {
+                            level_label(Some(lo))
+                        } else {
+                            format!("levels {lo}-{hi}")
+                        }
+                    }
+                };
+                let points = (0..rounds)
+                    .step_by(stride as usize)
+                    .map(|k| {
+                        let rel = self.trace.round_errors(k).1;
+                        (
+                            k as f64,
+                            members.iter().map(|&i| rel[i]).fold(1e-17, f64::max),
+                        )
+                    })
+                    .collect();
+                series.push(Series {
+                    label: format!("{label} (worst of {} nodes)", members.len()),
+                    points,
+                    color: palette(key.unwrap_or(7)),
+                    dashed: false,
+                    markers: false,
+                });
+            }
         }
         // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
         // consensus-mode part of the error, in the plotted (relative) units.
@@ -434,8 +492,14 @@ impl RunResult {
                 .iter()
                 .map(|m| m.depth())
                 .max()
-                .unwrap_or(0);
-            for q in 1..=depth as u64 {
+                .unwrap_or(0) as u64;
+            // At most four levels' bounds: the first, the deepest and two between.
+            let mut qs: Vec<u64> = (0..4)
+                .map(|i| 1 + i * depth.saturating_sub(1) / 3)
+                .filter(|&q| q >= 1 && q <= depth)
+                .collect();
+            qs.dedup();
+            for q in qs {
                 let points: Vec<(f64, f64)> = (0..rounds)
                     .step_by(stride as usize)
                     .filter_map(|k| {
@@ -445,8 +509,9 @@ impl RunResult {
                         }
                         let x = self.trace.state_norm[k as usize].max(1.0);
                         let v = b / x;
-                        // Above 1e6 the bound says nothing the plot can show.
-                        (v.is_finite() && v < 1e6).then_some((k as f64, v))
+                        // Above 1e6, or below the floating-point floor, the bound says nothing
+                        // the plot can show.
+                        (v.is_finite() && v < 1e6 && v > 1e-17).then_some((k as f64, v))
                     })
                     .collect();
                 if points.is_empty() {
