@@ -244,6 +244,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let mut next = 0u64; // the next round to record
         let mut last_move = Instant::now();
         let mut killed = false;
+        // Sends of the orchestrator's own that reached no live subscriber.
+        let mut own_losses = 0u64;
         let bar = progress_bar(opts.progress_bar, sc.rounds);
 
         let seal = |to: Endpoint, round: u64, body: &Body| -> Result<Vec<u8>> {
@@ -263,16 +265,17 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                           dead_at: &BTreeMap<usize, u64>,
                           body: &Body,
                           round: u64|
-         -> Result<()> {
+         -> Result<u64> {
+            let mut lost = 0;
             for (e, o) in outs {
                 if let Endpoint::Node(i) = e {
                     if dead_at.contains_key(&(*i as usize)) {
                         continue;
                     }
                 }
-                o.send(&seal(*e, round, body)?)?;
+                lost += u64::from(!o.send(&seal(*e, round, body)?)?);
             }
-            Ok(())
+            Ok(lost)
         };
 
         loop {
@@ -346,9 +349,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                         x: x.clone(),
                         estimates: estimates.clone(),
                     };
-                    outs[&e].send(&seal(e, next, &body)?)?;
+                    own_losses += u64::from(!outs[&e].send(&seal(e, next, &body)?)?);
                 }
-                outs[&Endpoint::Plant].send(&seal(Endpoint::Plant, next, &Body::Progress)?)?;
+                own_losses += u64::from(!outs[&Endpoint::Plant].send(&seal(
+                    Endpoint::Plant,
+                    next,
+                    &Body::Progress,
+                )?)?);
                 truth.remove(&next);
                 reports.remove(&next);
                 next += 1;
@@ -399,7 +406,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                             );
                         }
                         cleanup::remove_dead_nodes(&cfg);
-                        notify_all(&outs, &dead_at, &Body::Dead { node: i as u32 }, next)?;
+                        own_losses +=
+                            notify_all(&outs, &dead_at, &Body::Dead { node: i as u32 }, next)?;
                     }
                     _ => {}
                 }
@@ -475,6 +483,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         drop(bus);
 
         info.rounds_completed = next;
+        info.ipc_losses += own_losses;
         let mut links: Vec<((usize, usize), LinkCounts)> = Vec::new();
         let mut node_stats = vec![NodeStats::default(); nodes];
         #[allow(clippy::needless_range_loop)]

@@ -391,3 +391,71 @@ fn check_writes_the_graph_and_every_medag_as_dot() {
     let m = std::fs::read_to_string(out.join("medag-mode-0.dot")).unwrap();
     assert!(m.contains("cluster_witness") && m.contains("NOT strongly robust"));
 }
+
+/// Ctrl-C during a sweep keeps the finished rows; the same command again runs only the rest.
+#[test]
+fn an_interrupted_sweep_resumes_where_it_stopped() {
+    let out = tmp("sweep-int");
+    let seeds: Vec<String> = (1..=600).map(|s| s.to_string()).collect();
+    let vary = format!("seed={}", seeds.join(","));
+    let args = [
+        "sweep",
+        "theorem1-schedule",
+        "--vary",
+        vary.as_str(),
+        "--seeds",
+        "2",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    let mut child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(args)
+        .spawn()
+        .unwrap();
+    let csv = out.join("sweep.csv");
+    let start = std::time::Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(&csv)
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if rows >= 3 {
+            break;
+        }
+        assert!(
+            start.elapsed().as_secs() < 120,
+            "watchdog: the sweep wrote no rows"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    // SAFETY: signalling our own child.
+    unsafe { libc::kill(child.id() as i32, libc::SIGINT) };
+    let st = child.wait().unwrap();
+    assert_eq!(st.code(), Some(130), "an interrupted sweep exits 130");
+    let before = sweep_rows(&out);
+    assert!(
+        !before.is_empty() && before.len() < 600,
+        "{} rows",
+        before.len()
+    );
+    let loud: Vec<&str> = args.iter().copied().filter(|a| *a != "--quiet").collect();
+    let o = orchestrator(&loud);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains(&format!(
+            "{} new rows, {} already done",
+            600 - before.len(),
+            before.len()
+        )),
+        "{msg}"
+    );
+    let after = sweep_rows(&out);
+    assert_eq!(after.len(), 600);
+    for r in &before {
+        assert!(
+            after.contains(r),
+            "a finished row was kept as it was: {r:?}"
+        );
+    }
+}
