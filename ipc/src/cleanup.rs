@@ -17,9 +17,21 @@ pub fn base_dir() -> PathBuf {
         .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
 }
 
-/// The prefix of a run id.
-pub fn prefix_of(run: u64) -> String {
-    format!("sse{run:016x}_")
+/// The prefix of a run: `sse`, the orchestrator's pid and 32 random bits, in hex. The pid
+/// lets any later run recognise what a dead orchestrator left in `/dev/shm`, wherever its
+/// run directory was.
+pub fn prefix_of(run: u64, pid: u32) -> String {
+    format!("sse{pid:08x}{:08x}_", run as u32)
+}
+
+/// The orchestrator pid encoded in a run prefix, if it is one.
+pub fn owner_of(prefix: &str) -> Option<i32> {
+    let hex = prefix.strip_prefix("sse")?.get(..8)?;
+    let rest = prefix.get(19..20)?;
+    if rest != "_" {
+        return None;
+    }
+    i32::from_str_radix(hex, 16).ok()
 }
 
 /// Whether a process with this pid exists.
@@ -99,10 +111,29 @@ pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
     removed
 }
 
-/// Cleans up every run under `base` whose orchestrator is no longer alive; returns the
-/// prefixes it cleaned.
+/// Cleans up every run under `base` whose orchestrator is no longer alive, and every run
+/// prefix in `/dev/shm` whose orchestrator is gone (its run directory may be elsewhere);
+/// returns the prefixes it cleaned.
 pub fn sweep_stale(base: &FsPath) -> Vec<String> {
     let mut cleaned = Vec::new();
+    let mut orphans: Vec<String> = std::fs::read_dir("/dev/shm")
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter_map(|e| {
+                    let name = e.file_name().to_string_lossy().into_owned();
+                    let prefix = name.get(..20)?.to_string();
+                    let owner = owner_of(&prefix)?;
+                    (!pid_alive(owner)).then_some(prefix)
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    orphans.sort();
+    orphans.dedup();
+    for prefix in orphans {
+        remove_run(&prefix, &base.join(&prefix));
+        cleaned.push(prefix);
+    }
     let Ok(dir) = std::fs::read_dir(base) else {
         return cleaned;
     };
@@ -114,11 +145,25 @@ pub fn sweep_stale(base: &FsPath) -> Vec<String> {
         let owner = std::fs::read_to_string(entry.path().join("owner.pid"))
             .ok()
             .and_then(|s| s.trim().parse::<i32>().ok());
-        if owner.is_some_and(pid_alive) {
+        if owner.is_some_and(pid_alive) || cleaned.contains(&name) {
             continue;
         }
         remove_run(&name, &entry.path());
         cleaned.push(name);
     }
     cleaned
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn prefixes_name_their_owner() {
+        let p = prefix_of(0xdead_beef_1234_5678, 4242);
+        assert_eq!(p.len(), 20);
+        assert_eq!(owner_of(&p), Some(4242));
+        assert_eq!(owner_of("iox2_something_long_"), None);
+        assert_eq!(owner_of("sse"), None);
+    }
 }

@@ -123,7 +123,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     cleanup::sweep_stale(&base);
     let mut rng = rand::rng();
     let run_id = rng.next_u64();
-    let prefix = cleanup::prefix_of(run_id);
+    let prefix = cleanup::prefix_of(run_id, std::process::id());
     let root = base.join(&prefix);
     std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
     std::fs::write(root.join("owner.pid"), std::process::id().to_string())?;
