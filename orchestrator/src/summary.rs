@@ -220,7 +220,12 @@ pub fn summarize(
         let fa = fabs.get(i).copied().unwrap_or(f64::NAN);
         let fr = frel.get(i).copied().unwrap_or(f64::NAN);
         if regular[i] {
-            max_rel = max_rel.max(fr);
+            // A NaN error must show, not vanish in max().
+            max_rel = if fr.is_nan() {
+                f64::NAN
+            } else {
+                max_rel.max(fr)
+            };
             max_abs = max_abs.max(fa);
         }
         let plan = &design.plans[i];

@@ -426,6 +426,14 @@ impl Ctx<'_> {
                         })
                     };
                     let (a, b) = (parse(a)?, parse(b)?);
+                    // Bounds first: a range is only built over existing nodes.
+                    let last = if inclusive { b } else { b.saturating_sub(1) };
+                    if (inclusive || b > a) && last >= n {
+                        return Err(self.err(
+                            field,
+                            format!("`{t}` names node {last}, but the graph has nodes 0..{n}"),
+                        ));
+                    }
                     if inclusive {
                         (a..=b).collect()
                     } else {
@@ -624,10 +632,24 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         RuleSpec::Mean => Rule::Mean,
     };
     let m = file.algorithm.m.unwrap_or(rule.default_m());
-    if m == 0 {
+    if m == 0 || m > 10_000 {
         return Err(ctx.err(
             "algorithm.m",
-            "must be at least 1 (MEDAGs are built for the threshold m f + 1)",
+            format!(
+                "must be between 1 and 10000 (MEDAGs are built for the threshold m f + 1), got {m}"
+            ),
+        ));
+    }
+    if file.f > nodes {
+        return Err(ctx.err(
+            "f",
+            format!("is {}, but the graph has only {nodes} nodes", file.f),
+        ));
+    }
+    if n > 64 {
+        return Err(ctx.err(
+            a_field,
+            format!("the state has {n} dimensions: at most 64 are supported"),
         ));
     }
 
@@ -655,10 +677,15 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         ChannelSpec::ErasureDelay { e, t } => ChannelModel::ErasureDelay { e, t },
     };
     channel.validate().map_err(|e| ctx.err("channel", e))?;
-    if channel.max_delay() > 10_000 {
+    let window = match channel {
+        ChannelModel::Schedule(Schedule::Periodic { t })
+        | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
+        other => other.max_delay(),
+    };
+    if window > 10_000 {
         return Err(ctx.err(
             "channel.T",
-            "must be at most 10000 (drivers keep T rounds of history)",
+            format!("must be at most 10000 (drivers keep T rounds of history), got {window}"),
         ));
     }
 

@@ -146,6 +146,7 @@ fn hostile_numbers_never_panic() {
         "0",
         "-1",
         "1e308",
+        "9223372036854775807",
         "18446744073709551615",
         "1e-300",
         "nan",
@@ -213,4 +214,25 @@ fn hostile_numbers_never_panic() {
         }
     }
     assert!(cases > 1000, "only {cases} mutations");
+}
+
+#[test]
+fn huge_node_selectors_are_errors() {
+    for sel in [
+        "\"0..=9223372036854775807\"",
+        "\"0..=4000000000\"",
+        "\"5..3\"",
+        "\"2..=1\"",
+        "\"0..99\"",
+    ] {
+        let t = MINIMAL.replace("nodes = [0]", &format!("nodes = {sel}"));
+        let r = std::panic::catch_unwind(|| parse(&t, "x"));
+        assert!(r.is_ok(), "{sel} panicked");
+    }
+    let t = MINIMAL.replace("nodes = [0]", "nodes = \"0..=4000000000\"");
+    assert!(err(&t).message.contains("names node 4000000000"));
+    let t = MINIMAL.replace("f = 0", "f = 200000");
+    assert_eq!(err(&t).field.as_deref(), Some("f"));
+    let t = format!("{MINIMAL}\n[algorithm]\nm = 100000\n");
+    assert_eq!(err(&t).field.as_deref(), Some("algorithm.m"));
 }

@@ -129,7 +129,9 @@ impl Design {
         }
         let rho = sc.system.spectral_radius();
         if rho > 1.0 {
-            let x0 = sc.system.x0().amax().max(1.0);
+            // |x[k]| <= ||V^-1|| ||V|| rho^k |x0|: the eigenvector basis can amplify.
+            let m = sc.system.modal();
+            let x0 = sc.system.x0().amax().max(1.0) * m.v.norm() * m.v_inv.norm();
             let limit = ((300.0 - x0.log10()) / rho.log10()).floor().max(0.0) as u64;
             if sc.rounds > limit {
                 return Err(DesignError::Overflow { rho, limit });

@@ -14,20 +14,34 @@ use crate::theory::Theorem1;
 
 /// `(|e|, |e| / max(|x|, 1))` for one node.
 pub fn state_error(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
-    let n = x.len();
-    let mut sq = 0.0;
-    let mut xs = 0.0;
+    let n = x.len().min(64);
+    let mut err = [0.0f64; 64];
     for r in 0..n {
         let mut xhat = 0.0;
         for (c, z) in zhat.iter().enumerate() {
             xhat += modal.v_inv[(r, c)] * z;
         }
-        let e = xhat - x[r];
-        sq += e * e;
-        xs += x[r] * x[r];
+        err[r] = xhat - x[r];
     }
-    let abs = sq.sqrt();
-    (abs, abs / xs.sqrt().max(1.0))
+    let abs = norm(&err[..n]);
+    (abs, abs / norm(x).max(1.0))
+}
+
+/// The 2-norm, scaled so that it neither overflows nor underflows for finite entries (NaN
+/// for a NaN entry).
+pub fn norm(v: &[f64]) -> f64 {
+    if v.iter().any(|x| x.is_nan()) {
+        return f64::NAN;
+    }
+    let scale = v.iter().fold(0.0_f64, |m, x| m.max(x.abs()));
+    if scale == 0.0 || !scale.is_finite() {
+        return scale;
+    }
+    scale
+        * v.iter()
+            .map(|x| (x / scale) * (x / scale))
+            .sum::<f64>()
+            .sqrt()
 }
 
 /// Hashes every regular node's estimate bits over all rounds.
@@ -180,8 +194,7 @@ impl Sink for ErrorTrace {
                 self.modal_abs.push((zhat[j] - view.z[j]).abs());
             }
         }
-        self.state_norm
-            .push(view.x.iter().map(|v| v * v).sum::<f64>().sqrt());
+        self.state_norm.push(norm(view.x));
         self.modal_state.extend_from_slice(view.z);
         self.digest.round(view);
         self.rounds += 1;
