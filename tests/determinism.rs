@@ -41,6 +41,29 @@ fn another_seed_another_digest_where_randomness_decides() {
 }
 
 #[test]
+fn one_flipped_bit_changes_the_digest() {
+    use secest::trace::TraceDigest;
+    let est = vec![1.0, 2.0, 3.0, 4.0, 5.0, 6.0];
+    let regular = vec![true, true, false];
+    let digest = |e: &[f64]| {
+        let mut d = TraceDigest::new();
+        d.feed(&est, &regular);
+        d.feed(e, &regular);
+        d.hex()
+    };
+    let base = digest(&est);
+    for i in 0..4 {
+        let mut e = est.clone();
+        e[i] = f64::from_bits(e[i].to_bits() ^ 1);
+        assert_ne!(digest(&e), base, "a flipped low bit of entry {i}");
+    }
+    // A compromised node's estimate is not part of the digest.
+    let mut e = est.clone();
+    e[5] = -1.0;
+    assert_eq!(digest(&e), base);
+}
+
+#[test]
 fn the_digest_covers_every_estimate_bit() {
     let a = run(config("quickstart"));
     let mut sc = config("quickstart");

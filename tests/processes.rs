@@ -257,24 +257,37 @@ fn forged_messages_are_rejected() {
 fn interrupt_writes_partial_results() {
     let dir = scratch("sigint");
     let out = dir.join("out");
+    let status = dir.join("status");
     let child = start_run(
         &[
             "theorem1-schedule",
             "--rounds",
             "14000",
             "--quiet",
+            "--status",
+            status.to_str().unwrap(),
             "--out",
             out.to_str().unwrap(),
         ],
         &dir,
     );
     let pid = child.id();
-    // Wait for the run to be under way (its processes exist), then interrupt it.
+    // Wait until at least 100 rounds are recorded, then interrupt.
     let start = Instant::now();
-    while children_of(pid).len() < 10 && start.elapsed() < Duration::from_secs(60) {
-        std::thread::sleep(Duration::from_millis(20));
+    loop {
+        let done: u64 = std::fs::read_to_string(&status)
+            .ok()
+            .and_then(|s| s.trim().parse().ok())
+            .unwrap_or(0);
+        if done >= 100 {
+            break;
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "watchdog: the run recorded no rounds"
+        );
+        std::thread::sleep(Duration::from_millis(10));
     }
-    std::thread::sleep(Duration::from_millis(300));
     // SAFETY: signalling our own child.
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
     let (st, _, err) = wait(child, "interrupted run", Duration::from_secs(120));
@@ -283,7 +296,7 @@ fn interrupt_writes_partial_results() {
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     assert_eq!(s["processes"]["interrupted"], Value::Bool(true));
     let done = u(&s["processes"]["rounds_completed"]);
-    assert!(done < 14000);
+    assert!((100..14000).contains(&done), "{done} rounds recorded");
     let rows = std::fs::read_to_string(out.join("trajectory.csv"))
         .unwrap()
         .lines()

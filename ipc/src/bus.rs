@@ -42,6 +42,8 @@ pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
     // Processes of a run exit together; racing each other's cleanup only produces warnings.
     // The orchestrator cleans up dead processes itself (after a crash and at the end).
     cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+    // Dozens of processes opening services at once on 2 cores: give creation time.
+    cfg.global.creation_timeout = Duration::from_secs(10);
     Ok(cfg)
 }
 
@@ -56,15 +58,15 @@ pub struct InboxCaps {
 impl InboxCaps {
     /// One spare publisher slot everywhere (a test uses it to try forging messages).
     pub fn for_endpoint(graph: &Graph, to: Endpoint, window: u64) -> Self {
+        // iceoryx2 gives every (publisher, subscriber) connection its own queue of this
+        // size, so it must hold what one sender can have outstanding: `window + 2` rounds of
+        // frames, plus, from the orchestrator, one `Dead` notice per node and a `Stop`.
         let lag = window as usize + 4;
         let n = graph.len();
         let (publishers, buffer) = match to {
-            Endpoint::Node(i) => {
-                let d = graph.in_neighbours(i as usize).len();
-                (d + 3, (d + 3) * lag)
-            }
-            Endpoint::Orchestrator => (n + 2, (n + 2) * lag + n),
-            Endpoint::Plant => (2, 2 * lag + 8),
+            Endpoint::Node(i) => (graph.in_neighbours(i as usize).len() + 3, lag + n + 2),
+            Endpoint::Orchestrator => (n + 2, lag + 2),
+            Endpoint::Plant => (2, lag + n + 2),
         };
         Self {
             publishers,
@@ -111,7 +113,24 @@ impl Bus {
         Ok(Self { node })
     }
 
+    /// Opens (or creates) the inbox services, retrying for a while: another process may be
+    /// creating the same service right now (`HangsInCreation`), which takes long on a loaded
+    /// machine.
     fn services(&self, to: Endpoint, caps: InboxCaps) -> Result<Factories, BusError> {
+        let start = Instant::now();
+        loop {
+            match self.try_services(to, caps) {
+                Ok(f) => return Ok(f),
+                Err(e) if start.elapsed() < Duration::from_secs(30) => {
+                    let _ = e;
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Err(e) => return Err(e),
+            }
+        }
+    }
+
+    fn try_services(&self, to: Endpoint, caps: InboxCaps) -> Result<Factories, BusError> {
         let ps = self
             .node
             .service_builder(&ServiceName::new(&to.inbox()).map_err(ipc("service name"))?)

@@ -42,11 +42,14 @@ pub fn pid_alive(pid: i32) -> bool {
 }
 
 /// What a cleanup removed.
-#[derive(Debug, Default, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Default, Clone, PartialEq, Eq)]
 pub struct Removed {
     pub dead_nodes: usize,
     pub alive_nodes: usize,
-    pub shm_files: usize,
+    /// `/dev/shm` entries that were still there after iceoryx2's own cleanup (dead nodes'
+    /// resources, the prefix's management segment) and had to be deleted by hand: empty when
+    /// every process released what it held.
+    pub forced: Vec<PathBuf>,
 }
 
 fn shm_entries(prefix: &str) -> Vec<PathBuf> {
@@ -103,7 +106,7 @@ pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
     if removed.alive_nodes == 0 {
         for f in shm_entries(prefix) {
             if std::fs::remove_file(&f).is_ok() {
-                removed.shm_files += 1;
+                removed.forced.push(f);
             }
         }
         let _ = std::fs::remove_dir_all(root);
@@ -146,6 +149,16 @@ pub fn sweep_stale(base: &FsPath) -> Vec<String> {
             .ok()
             .and_then(|s| s.trim().parse::<i32>().ok());
         if owner.is_some_and(pid_alive) || cleaned.contains(&name) {
+            continue;
+        }
+        // A directory without its owner yet may be a run being set up right now.
+        let young = entry
+            .metadata()
+            .and_then(|m| m.modified())
+            .ok()
+            .and_then(|t| t.elapsed().ok())
+            .is_some_and(|age| age.as_secs() < 60);
+        if owner.is_none() && young {
             continue;
         }
         remove_run(&name, &entry.path());

@@ -195,7 +195,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             (
                 claim,
                 vec![
-                    (format!("m = {} >= 2 (threshold at least 2f+1)", sc.m), sc.m >= 2),
+                    (format!("threshold m f + 1 = {} >= 2f + 1", thr), thr > 2 * sc.f),
                     robust_cond,
                     flocal_cond,
                     (
@@ -238,8 +238,8 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             "LFSE (CDC 2016): static network, no losses".to_string(),
             vec![
                 (
-                    format!("m = {} >= 2 (threshold at least 2f+1)", sc.m),
-                    sc.m >= 2,
+                    format!("threshold m f + 1 = {} >= 2f + 1", thr),
+                    thr > 2 * sc.f,
                 ),
                 robust_cond,
                 flocal_cond,

@@ -129,10 +129,13 @@ fn run_seed(loaded: &scenario::Loaded, seed: u64, at: &[u64]) -> Result<SeedResu
     let regular: Vec<usize> = (0..sc.graph.len()).filter(|&i| design.regular[i]).collect();
     let (_, rel) = trace.final_errors();
     let converged = regular.iter().all(|&i| rel[i] < sc.tolerance);
+    if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
+        bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
+    }
     let ms = at
         .iter()
         .map(|&k| {
-            let (_, r) = trace.round_errors(k.min(sc.rounds - 1));
+            let (_, r) = trace.round_errors(k);
             regular.iter().map(|&i| r[i] * r[i]).sum::<f64>() / regular.len().max(1) as f64
         })
         .collect();
@@ -377,7 +380,7 @@ pub fn sweep(
                 // A point that cannot run is a row that says why, not a lost sweep.
                 let width = head.len() - cells.len() - 1;
                 cells.extend(std::iter::repeat_n(String::new(), width));
-                cells.push(csv_cell(&format!("{e:#}")));
+                cells.push(csv_cell(&format!("{e:#}").replace(['\n', '\r'], " ")));
             }
         }
         let mut w = writer.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
@@ -457,7 +460,10 @@ fn sweep_figure(csv: &Path, vary: &[Vary]) -> Result<Figure> {
     let col = |name: &str| head.iter().position(|h| h == name);
     let xkey = vary.first().map(|v| v.key.clone()).unwrap_or_default();
     let xi = col(&xkey);
-    let numeric = xi.is_some_and(|i| rows.iter().all(|r| r[i].parse::<f64>().is_ok()));
+    let numeric = xi.is_some_and(|i| {
+        rows.iter()
+            .all(|r| r.get(i).is_some_and(|c| c.parse::<f64>().is_ok()))
+    });
     let mut series = Vec::new();
     // One group of lines per combination of the other varied keys.
     let others: Vec<usize> = vary.iter().skip(1).filter_map(|v| col(&v.key)).collect();
@@ -466,7 +472,7 @@ fn sweep_figure(csv: &Path, vary: &[Vary]) -> Result<Figure> {
         .map(|r| {
             others
                 .iter()
-                .map(|&i| format!("{}={}", head[i], r[i]))
+                .map(|&i| format!("{}={}", head[i], r.get(i).map_or("", String::as_str)))
                 .collect::<Vec<_>>()
                 .join(" ")
         })
@@ -482,18 +488,18 @@ fn sweep_figure(csv: &Path, vary: &[Vary]) -> Result<Figure> {
                 .filter(|(_, r)| {
                     others
                         .iter()
-                        .map(|&i| format!("{}={}", head[i], r[i]))
+                        .map(|&i| format!("{}={}", head[i], r.get(i).map_or("", String::as_str)))
                         .collect::<Vec<_>>()
                         .join(" ")
                         == *group
                 })
                 .filter_map(|(n, r)| {
                     let x = if numeric {
-                        r[xi?].parse().ok()?
+                        r.get(xi?)?.parse().ok()?
                     } else {
                         n as f64
                     };
-                    Some((x, r[ci].parse().ok()?))
+                    Some((x, r.get(ci)?.parse().ok()?))
                 })
                 .collect();
             v.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -583,11 +589,11 @@ pub fn pbar_figure(
         };
         let mut emp: Vec<(f64, f64)> = rows
             .iter()
-            .filter_map(|r| Some((r[pi].parse().ok()?, r[ei].parse().ok()?)))
+            .filter_map(|r| Some((r.get(pi)?.parse().ok()?, r.get(ei)?.parse().ok()?)))
             .collect();
         let mut th: Vec<(f64, f64)> = rows
             .iter()
-            .filter_map(|r| Some((r[pi].parse().ok()?, r[ti].parse().ok()?)))
+            .filter_map(|r| Some((r.get(pi)?.parse().ok()?, r.get(ti)?.parse().ok()?)))
             .collect();
         emp.sort_by(|a, b| a.0.total_cmp(&b.0));
         th.sort_by(|a, b| a.0.total_cmp(&b.0));

@@ -4,8 +4,9 @@ use anyhow::{Context, Result};
 use scenario::Loaded;
 use std::path::Path;
 
-/// `None`: the embedded quickstart. A path that exists: that file. Otherwise the embedded
-/// scenario of that name (with or without `.toml`, with or without `configs/`).
+/// `None`: the embedded quickstart. A path that exists: that file. Otherwise, for a bare
+/// name (`quickstart`, `quickstart.toml`, `configs/quickstart.toml`), the embedded scenario of
+/// that name.
 pub fn load(config: Option<&str>) -> Result<Loaded> {
     let Some(arg) = config else {
         let text =
@@ -13,7 +14,10 @@ pub fn load(config: Option<&str>) -> Result<Loaded> {
         return Ok(scenario::parse(text, "configs/quickstart.toml (embedded)")?);
     };
     let path = Path::new(arg);
-    if path.exists() {
+    // Only a bare name (or `configs/NAME.toml`) may fall back to an embedded scenario: a
+    // mistyped directory must not silently run another experiment.
+    let bare = !arg.contains('/') || (arg.starts_with("configs/") && arg.matches('/').count() == 1);
+    if path.exists() || !bare {
         let text =
             std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
         return Ok(scenario::parse(&text, &path.display().to_string())?);

@@ -92,7 +92,7 @@ enum Command {
         #[command(flatten)]
         overrides: Overrides,
         /// Rounds the plant may run ahead of the slowest node (bounds every buffer).
-        #[arg(long, default_value_t = 16)]
+        #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=4096))]
         window: u64,
         /// Fault injection: kill -9 node N (or `plant`) once round R is recorded (N:R).
         #[arg(long, value_name = "N:R", value_parser = parse_kill)]
@@ -100,6 +100,9 @@ enum Command {
         /// Also start a process that sends frames in node N's name (they must be rejected).
         #[arg(long, value_name = "N")]
         forge_as: Option<usize>,
+        /// Write the number of recorded rounds to this file every 50 rounds.
+        #[arg(long, value_name = "FILE")]
+        status: Option<PathBuf>,
         /// Give up when no round completes for this many seconds.
         #[arg(long, default_value_t = 60)]
         stall_timeout: u64,
@@ -187,7 +190,10 @@ fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
         loaded.scenario.seed = s;
     }
     if let Some(r) = o.rounds {
-        anyhow::ensure!(r >= 1, "--rounds must be at least 1");
+        anyhow::ensure!(
+            (1..=100_000_000).contains(&r),
+            "--rounds must be between 1 and 100000000"
+        );
         loaded.scenario.rounds = r;
     }
     Ok(())
@@ -220,6 +226,7 @@ fn run() -> Result<ExitCode> {
             kill_at,
             forge_as,
             stall_timeout,
+            status,
             quiet,
         } => {
             let mut loaded = load::load(config.as_deref())?;
@@ -237,6 +244,7 @@ fn run() -> Result<ExitCode> {
                 stall_timeout: Duration::from_secs(stall_timeout),
                 progress_bar: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
                 bin_dir: None,
+                status,
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;

@@ -40,6 +40,8 @@ pub struct RunOptions {
     /// Fail when nothing moves for this long (a watchdog, not a result).
     pub stall_timeout: Duration,
     pub progress_bar: bool,
+    /// A file that gets the number of recorded rounds every 50 rounds (for monitors).
+    pub status: Option<PathBuf>,
     /// Where the child binaries are (default: next to this executable).
     pub bin_dir: Option<PathBuf>,
 }
@@ -125,14 +127,25 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let run_id = rng.next_u64();
     let prefix = cleanup::prefix_of(run_id, std::process::id());
     let root = base.join(&prefix);
-    std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
-    std::fs::write(root.join("owner.pid"), std::process::id().to_string())?;
     let root_str = format!("{}/", root.display());
     anyhow::ensure!(
         root_str.len() <= 48,
-        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a shorter directory",
+        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a directory of at most 27 bytes",
         root_str.len()
     );
+    if let Some((Victim::Node(v), _)) = opts.kill_at {
+        anyhow::ensure!(
+            v < sc.graph.len(),
+            "--kill-at {v}: the graph has nodes 0..{}",
+            sc.graph.len()
+        );
+    }
+    // owner.pid is written under a temporary name and renamed, so a concurrent sweep never
+    // sees a run directory without its owner.
+    std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+    let tmp_pid = root.join(".owner.pid.tmp");
+    std::fs::write(&tmp_pid, std::process::id().to_string())?;
+    std::fs::rename(&tmp_pid, root.join("owner.pid"))?;
     let cfg = run_config(&prefix, &root_str)?;
 
     let result = (|| -> Result<RunResult> {
@@ -305,6 +318,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                     (Endpoint::Node(i), Ok(Body::Stats { stats: s, links })) => {
                         stats.insert(i as usize, (s, links));
                     }
+                    // A report of a round already recorded (a node declared dead, then its
+                    // last frames): authentic, just late.
+                    (Endpoint::Node(_), Ok(Body::Report(_))) => {}
                     _ => info.bad_frames += 1,
                 }
             })?;
@@ -362,6 +378,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 last_move = Instant::now();
                 if let Some(b) = &bar {
                     b.set_position(next);
+                }
+                if let Some(status) = opts.status.as_ref().filter(|_| next.is_multiple_of(50)) {
+                    let _ = std::fs::write(status, format!("{next}\n"));
                 }
             }
 
@@ -516,11 +535,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         ))
     })();
 
-    cleanup::remove_run(&prefix, &root);
+    let removed = cleanup::remove_run(&prefix, &root);
     let mut result = result?;
     if let Some(p) = result.summary.processes.as_mut() {
-        p.leftover_shm = cleanup::leftovers(&prefix)
+        // What iceoryx2's cleanup did not release (then deleted by hand), and anything still
+        // there after that.
+        p.leftover_shm = removed
+            .forced
             .iter()
+            .chain(cleanup::leftovers(&prefix).iter())
             .map(|f| f.display().to_string())
             .collect();
     }

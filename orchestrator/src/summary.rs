@@ -140,6 +140,8 @@ pub struct RunResult {
     scenario: secest::sim::Scenario,
     /// `orchestrator check`'s text for this scenario, kept beside the results.
     check_text: String,
+    /// Whether every condition of the algorithm's guarantee holds.
+    guarantee: bool,
 }
 
 fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> ChannelSummary {
@@ -311,15 +313,17 @@ pub fn summarize(
         trace_digest: trace.digest.hex(),
         processes,
     };
-    let check_text = crate::check::analyse(loaded)
-        .map(|r| r.human())
-        .unwrap_or_else(|e| format!("{e:#}"));
+    let (check_text, guarantee) = match crate::check::analyse(loaded) {
+        Ok(r) => (r.human(), r.guarantee.holds),
+        Err(e) => (format!("{e:#}"), false),
+    };
     RunResult {
         summary,
         trace,
         design: design.clone(),
         scenario: sc.clone(),
         check_text,
+        guarantee,
         roles: design
             .regular
             .iter()
@@ -487,7 +491,7 @@ impl RunResult {
         let applies = matches!(
             sc.rule,
             secest::rules::Rule::SwLfse | secest::rules::Rule::Median
-        ) && self.design.is_robust();
+        ) && self.guarantee;
         if let (true, Some(t)) = (applies, sc.channel.window_guarantee()) {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
             let v_inv = &sc.system.modal().v_inv;

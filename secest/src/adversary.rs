@@ -61,8 +61,10 @@ pub enum Strategy {
     FreshStale { age: u64 },
     /// A stamp `ahead` rounds in the future on a wrong value (regular nodes refuse it).
     FutureStamp { ahead: u64 },
-    /// Stamp 0 on a value that rescales to `z_j + offset s_j` at round `k` (or `f64::MAX`
-    /// when that cannot be expressed): tries to abuse the rescaling.
+    /// Stamp `k / 2` (ever older, yet newer every round, so it replaces the recipient's
+    /// memory) on a value that rescales to `z_j + offset s_j` at round `k`, or `f64::MAX` once
+    /// that cannot be expressed (then the rescaling overflows and the value counts as 0):
+    /// tries to abuse the rescaling.
     AncientStamp { offset: f64 },
     /// Non-finite values or undecodable bytes.
     Garbage { kind: GarbageKind },
@@ -311,7 +313,7 @@ impl Adversary {
                     let values = (0..n)
                         .map(|j| {
                             let target = z[j] + offset * scale(j);
-                            let p = crate::rules::rescale(lambdas[j], k, 1.0);
+                            let p = crate::rules::rescale(lambdas[j], k - k / 2, 1.0);
                             let v = target / p;
                             if p != 0.0 && v.is_finite() {
                                 v
@@ -320,7 +322,10 @@ impl Adversary {
                             }
                         })
                         .collect();
-                    Some(Forged::Estimate { stamp: 0, values })
+                    Some(Forged::Estimate {
+                        stamp: k / 2,
+                        values,
+                    })
                 }
                 Strategy::Garbage { kind } => {
                     let kind = match kind {
