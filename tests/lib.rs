@@ -86,6 +86,12 @@ pub mod procs {
     use std::sync::Once;
     use std::time::{Duration, Instant};
 
+    /// One process test at a time: each starts dozens of processes on a 2-core machine.
+    pub fn serial() -> std::sync::MutexGuard<'static, ()> {
+        static LOCK: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        LOCK.lock().unwrap_or_else(|e| e.into_inner())
+    }
+
     /// The directory of the binaries of this build profile (`target/<profile>`).
     pub fn bin_dir() -> PathBuf {
         let exe = std::env::current_exe().expect("test executable path");

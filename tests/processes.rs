@@ -68,6 +68,7 @@ fn assert_clean(name: &str, summary: &Value) {
 
 #[test]
 fn processes_and_simulate_give_the_same_bits_for_every_config() {
+    let _serial = procs::serial();
     for (name, text) in scenario::EMBEDDED {
         let dir = scratch(&format!("digest-{name}"));
         let (st, summary, err) = procs::run(&[name], &dir, &format!("orchestrator run {name}"));
@@ -81,6 +82,7 @@ fn processes_and_simulate_give_the_same_bits_for_every_config() {
 /// mode and a level-1 node of the other): SW-LFSE converges, bit for bit as in-process.
 #[test]
 fn adversary_injection_per_strategy_family() {
+    let _serial = procs::serial();
     let base = scenario::embedded("quickstart").unwrap();
     let cut = base.find("[[adversary]]").unwrap();
     let families = [
@@ -131,6 +133,7 @@ fn adversary_injection_per_strategy_family() {
 /// regular nodes converge since the dead node and the adversary stay f-local.
 #[test]
 fn a_killed_node_counts_as_silent_and_the_rest_converge() {
+    let _serial = procs::serial();
     let sc = config("theorem1-schedule");
     let d = secest::sim::Design::new(&sc).unwrap();
     let mut faulty = sc.adversary_ids();
@@ -174,6 +177,7 @@ fn a_killed_node_counts_as_silent_and_the_rest_converge() {
 /// The plant's death ends every process of the run, and the summary says why.
 #[test]
 fn the_plant_dying_ends_the_run_cleanly() {
+    let _serial = procs::serial();
     let dir = scratch("plant");
     let (st, summary, _) = procs::run(
         &["quickstart", "--kill-at", "plant:50"],
@@ -190,6 +194,7 @@ fn the_plant_dying_ends_the_run_cleanly() {
 
 #[test]
 fn two_runs_at_once_do_not_see_each_other() {
+    let _serial = procs::serial();
     let a = scratch("conc-a");
     let b = scratch("conc-b");
     let oa = a.join("out");
@@ -236,6 +241,7 @@ fn two_runs_at_once_do_not_see_each_other() {
 /// and counted, and the estimates are exactly those of the undisturbed run.
 #[test]
 fn forged_messages_are_rejected() {
+    let _serial = procs::serial();
     let dir = scratch("forge");
     let (st, summary, err) = procs::run(&["quickstart", "--forge-as", "0"], &dir, "forger run");
     assert!(st.success(), "exit {st}\n{err}");
@@ -255,6 +261,7 @@ fn forged_messages_are_rejected() {
 /// Ctrl-C (SIGINT) stops the run and still writes what it has.
 #[test]
 fn interrupt_writes_partial_results() {
+    let _serial = procs::serial();
     let dir = scratch("sigint");
     let out = dir.join("out");
     let status = dir.join("status");
@@ -314,6 +321,7 @@ fn interrupt_writes_partial_results() {
 /// removes what the dead run left in shared memory.
 #[test]
 fn the_orchestrator_dying_takes_its_processes_along() {
+    let _serial = procs::serial();
     let dir = scratch("orch-death");
     let out = dir.join("out");
     let child = start_run(
