@@ -8,9 +8,22 @@ fn binomial_cdf(trials: u64, q: f64, limit: i64) -> f64 {
     if limit as u64 >= trials {
         return 1.0;
     }
+    if q <= 0.0 {
+        return 1.0;
+    }
+    if q >= 1.0 {
+        return 0.0;
+    }
+    // Term by term in log space, O(limit): no overflow of C(n, l), no underflow of q^l.
+    let n = trials as f64;
+    let (lq, lp) = (q.ln(), (1.0 - q).ln());
+    let mut ln_c = 0.0;
     let mut sum = 0.0;
     for l in 0..=limit as u64 {
-        sum += binomial(trials, l) * q.powi(l as i32) * (1.0 - q).powi((trials - l) as i32);
+        if l > 0 {
+            ln_c += (n - (l - 1) as f64).ln() - (l as f64).ln();
+        }
+        sum += (ln_c + l as f64 * lq + (n - l as f64) * lp).exp();
     }
     sum.min(1.0)
 }
