@@ -76,6 +76,44 @@ impl InboxCaps {
     }
 }
 
+/// How big every inbox and every frame of a run are: computed from the scenario alone, so
+/// every process of the run opens the same services.
+#[derive(Clone, Debug)]
+pub struct Layout {
+    graph: Graph,
+    n: usize,
+    rows: usize,
+    window: u64,
+}
+
+impl Layout {
+    pub fn new(sc: &secest::sim::Scenario, window: u64) -> Self {
+        Self {
+            graph: sc.graph.clone(),
+            n: sc.system.dim(),
+            rows: (0..sc.graph.len())
+                .map(|i| sc.system.c(i).nrows())
+                .max()
+                .unwrap_or(0),
+            window,
+        }
+    }
+    pub fn caps(&self, to: Endpoint) -> InboxCaps {
+        InboxCaps::for_endpoint(&self.graph, to, self.window)
+    }
+    pub fn frame_len(&self, from: Endpoint, to: Endpoint) -> usize {
+        max_frame_len(&self.graph, self.n, self.rows, from, to)
+    }
+    /// `me`'s own inbox.
+    pub fn mailbox(&self, bus: &Bus, me: Endpoint) -> Result<Mailbox, BusError> {
+        bus.mailbox(me, self.caps(me))
+    }
+    /// A sender from `from` into `to`'s inbox.
+    pub fn outbox(&self, bus: &Bus, from: Endpoint, to: Endpoint) -> Result<Outbox, BusError> {
+        bus.outbox(to, self.caps(to), self.frame_len(from, to))
+    }
+}
+
 type Factories = (
     PsFactory<ipc::Service, [u8], ()>,
     EventFactory<ipc::Service>,

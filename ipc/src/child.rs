@@ -54,3 +54,14 @@ pub fn rebuild(launch: &Launch) -> Result<(Scenario, Design), String> {
 pub fn key_map(launch: &Launch) -> BTreeMap<(Endpoint, Endpoint), Key> {
     launch.keys.iter().map(|(a, b, k)| ((*a, *b), *k)).collect()
 }
+
+/// The key of `a -> b`, or an error naming the pair.
+pub fn key(
+    keys: &BTreeMap<(Endpoint, Endpoint), Key>,
+    a: Endpoint,
+    b: Endpoint,
+) -> Result<Key, String> {
+    keys.get(&(a, b))
+        .copied()
+        .ok_or_else(|| format!("no key for {a} -> {b}"))
+}

@@ -15,7 +15,7 @@ use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
 use secest::sim::to_modal;
-use secest_ipc::bus::{max_frame_len, run_config, Bus, InboxCaps, Outbox};
+use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::child;
 use secest_ipc::wire::{decode, Body, Endpoint, Frame, Key, WireLink, WireStats};
 use std::collections::{BTreeMap, BTreeSet};
@@ -63,38 +63,23 @@ fn run() -> Result<(), String> {
         return Err(format!("node {me} does not exist in the scenario"));
     }
     let keys = child::key_map(&launch);
-    let key = |a: Endpoint, b: Endpoint| -> Result<Key, String> {
-        keys.get(&(a, b))
-            .copied()
-            .ok_or_else(|| format!("no key for {a} -> {b}"))
-    };
+    let key = |a: Endpoint, b: Endpoint| child::key(&keys, a, b);
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me}")).map_err(|e| e.to_string())?;
-    let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, launch.window);
-    let rows = (0..sc.graph.len())
-        .map(|i| sc.system.c(i).nrows())
-        .max()
-        .unwrap_or(0);
-    let frame_len =
-        |a: Endpoint, b: Endpoint| max_frame_len(&sc.graph, sc.system.dim(), rows, a, b);
-    let mailbox = bus.mailbox(me_ep, caps(me_ep)).map_err(|e| e.to_string())?;
+    let layout = Layout::new(&sc, launch.window);
+    let mailbox = layout.mailbox(&bus, me_ep).map_err(|e| e.to_string())?;
     let recipients: Vec<usize> = sc.graph.out_neighbours(me).to_vec();
     let mut outs: Vec<(usize, Outbox, Key)> = Vec::new();
     for &j in &recipients {
         let to = Endpoint::Node(j as u32);
         outs.push((
             j,
-            bus.outbox(to, caps(to), frame_len(me_ep, to))
-                .map_err(|e| e.to_string())?,
+            layout.outbox(&bus, me_ep, to).map_err(|e| e.to_string())?,
             key(me_ep, to)?,
         ));
     }
-    let orch = bus
-        .outbox(
-            Endpoint::Orchestrator,
-            caps(Endpoint::Orchestrator),
-            frame_len(me_ep, Endpoint::Orchestrator),
-        )
+    let orch = layout
+        .outbox(&bus, me_ep, Endpoint::Orchestrator)
         .map_err(|e| e.to_string())?;
     let orch_key = key(me_ep, Endpoint::Orchestrator)?;
     for (_, o, _) in &outs {
@@ -387,12 +372,9 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
         let to = Endpoint::Node(j as u32);
         outs.push((
             to,
-            bus.outbox(
-                to,
-                InboxCaps::for_endpoint(&sc.graph, to, launch.window),
-                max_frame_len(&sc.graph, sc.system.dim(), 0, Endpoint::Node(victim), to),
-            )
-            .map_err(|e| e.to_string())?,
+            Layout::new(&sc, launch.window)
+                .outbox(&bus, Endpoint::Node(victim), to)
+                .map_err(|e| e.to_string())?,
         ));
     }
     let fake_key = [0x42u8; 32];

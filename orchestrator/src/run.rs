@@ -16,7 +16,7 @@ use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{Design, RoundView, Sink};
 use secest::trace::ErrorTrace;
-use secest_ipc::bus::{max_frame_len, run_config, Bus, InboxCaps, Outbox};
+use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::wire::{decode, encode, Body, Endpoint, Frame, Key, Launch, WireLink, WireStats};
 use std::collections::BTreeMap;
@@ -191,30 +191,16 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         };
 
         let bus = Bus::new(&cfg, "orchestrator")?;
-        let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, window);
-        let rows = (0..nodes)
-            .map(|i| sc.system.c(i).nrows())
-            .max()
-            .unwrap_or(0);
-        let frame_len =
-            |a: Endpoint, b: Endpoint| max_frame_len(&sc.graph, sc.system.dim(), rows, a, b);
-        let mailbox = bus.mailbox(Endpoint::Orchestrator, caps(Endpoint::Orchestrator))?;
+        let layout = Layout::new(sc, window);
+        let me = Endpoint::Orchestrator;
+        let mailbox = layout.mailbox(&bus, me)?;
         let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
-        for i in 0..nodes {
-            let e = Endpoint::Node(i as u32);
-            outs.insert(
-                e,
-                bus.outbox(e, caps(e), frame_len(Endpoint::Orchestrator, e))?,
-            );
+        for e in (0..nodes)
+            .map(|i| Endpoint::Node(i as u32))
+            .chain([Endpoint::Plant])
+        {
+            outs.insert(e, layout.outbox(&bus, me, e)?);
         }
-        outs.insert(
-            Endpoint::Plant,
-            bus.outbox(
-                Endpoint::Plant,
-                caps(Endpoint::Plant),
-                frame_len(Endpoint::Orchestrator, Endpoint::Plant),
-            )?,
-        );
 
         let mut children = Children { list: Vec::new() };
         children.list.push((

@@ -6,7 +6,7 @@
 //! last round the orchestrator has seen complete, which bounds every buffer of the run.
 
 use secest::sim::Plant;
-use secest_ipc::bus::{max_frame_len, run_config, Bus, InboxCaps, Outbox};
+use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::child;
 use secest_ipc::wire::{decode, encode, Body, Endpoint, Frame, Key};
 use std::collections::BTreeSet;
@@ -32,39 +32,26 @@ fn run() -> Result<(), String> {
     }
     let (sc, _) = child::rebuild(&launch)?;
     let keys = child::key_map(&launch);
-    let key = |a: Endpoint, b: Endpoint| -> Result<Key, String> {
-        keys.get(&(a, b))
-            .copied()
-            .ok_or_else(|| format!("no key for {a} -> {b}"))
-    };
+    let key = |a: Endpoint, b: Endpoint| child::key(&keys, a, b);
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, "plant").map_err(|e| e.to_string())?;
-    let caps = |e: Endpoint| InboxCaps::for_endpoint(&sc.graph, e, launch.window);
-    let rows = (0..sc.graph.len())
-        .map(|i| sc.system.c(i).nrows())
-        .max()
-        .unwrap_or(0);
-    let frame_len =
-        |a: Endpoint, b: Endpoint| max_frame_len(&sc.graph, sc.system.dim(), rows, a, b);
-    let mailbox = bus
-        .mailbox(Endpoint::Plant, caps(Endpoint::Plant))
+    let layout = Layout::new(&sc, launch.window);
+    let mailbox = layout
+        .mailbox(&bus, Endpoint::Plant)
         .map_err(|e| e.to_string())?;
     let mut outs: Vec<(usize, Outbox, Key)> = Vec::new();
     for i in 0..sc.graph.len() {
         let to = Endpoint::Node(i as u32);
         outs.push((
             i,
-            bus.outbox(to, caps(to), frame_len(Endpoint::Plant, to))
+            layout
+                .outbox(&bus, Endpoint::Plant, to)
                 .map_err(|e| e.to_string())?,
             key(Endpoint::Plant, to)?,
         ));
     }
-    let orch = bus
-        .outbox(
-            Endpoint::Orchestrator,
-            caps(Endpoint::Orchestrator),
-            frame_len(Endpoint::Plant, Endpoint::Orchestrator),
-        )
+    let orch = layout
+        .outbox(&bus, Endpoint::Plant, Endpoint::Orchestrator)
         .map_err(|e| e.to_string())?;
     let orch_key = key(Endpoint::Plant, Endpoint::Orchestrator)?;
     for (_, o, _) in &outs {
