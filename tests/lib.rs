@@ -129,6 +129,25 @@ pub mod procs {
     /// Unix sockets under the run directory, and their paths are limited to 108 bytes.
     pub fn scratch(name: &str) -> PathBuf {
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+        static SWEEP: Once = Once::new();
+        // Scratch directories of earlier test processes that are gone.
+        SWEEP.call_once(|| {
+            for e in std::fs::read_dir("/tmp").into_iter().flatten().flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                let Some(pid) = name
+                    .strip_prefix("sit")
+                    .and_then(|r| r.split('-').next())
+                    .and_then(|p| p.parse::<i32>().ok())
+                else {
+                    continue;
+                };
+                // SAFETY: kill with signal 0 only checks whether the process exists.
+                let alive = unsafe { libc::kill(pid, 0) } == 0;
+                if !alive && pid != std::process::id() as i32 {
+                    let _ = std::fs::remove_dir_all(e.path());
+                }
+            }
+        });
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
         let _ = name;
         let d = PathBuf::from(format!("/tmp/sit{}-{n}", std::process::id()));
