@@ -127,7 +127,7 @@ pub mod procs {
 
     /// A fresh directory for one test's outputs and runs. Short on purpose: iceoryx2 puts
     /// Unix sockets under the run directory, and their paths are limited to 108 bytes.
-    pub fn scratch(name: &str) -> PathBuf {
+    pub fn scratch(_what: &str) -> PathBuf {
         static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
         static SWEEP: Once = Once::new();
         // Scratch directories of earlier test processes that are gone.
@@ -149,7 +149,6 @@ pub mod procs {
             }
         });
         let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
-        let _ = name;
         let d = PathBuf::from(format!("/tmp/sit{}-{n}", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         std::fs::create_dir_all(&d).expect("scratch dir");

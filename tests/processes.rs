@@ -234,7 +234,6 @@ fn two_runs_at_once_do_not_see_each_other() {
         );
         assert_same_as_simulate(name, text, &s, &dir.join("trajectory.csv"));
     }
-    let _ = b;
 }
 
 /// A separate process sends frames in node 0's name without its key: every one is rejected

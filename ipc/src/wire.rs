@@ -41,16 +41,10 @@ impl std::fmt::Display for Endpoint {
     }
 }
 
-/// Per-node refusal counters, as reported at the end of a run.
+/// A node's counters as reported at the end of a run: its own, plus the runtime's.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WireStats {
-    pub messages: u64,
-    pub undecodable: u64,
-    pub malformed: u64,
-    pub future_stamps: u64,
-    pub non_finite_values: u64,
-    pub open_loop_updates: u64,
-    pub held_updates: u64,
+    pub node: secest::node::NodeStats,
     /// Frames that failed authentication.
     pub auth_failures: u64,
     /// Frames that did not decode at all (sender unknown).
@@ -63,61 +57,7 @@ pub struct WireStats {
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WireLink {
     pub from: u32,
-    pub sent: u64,
-    pub on_time: u64,
-    pub delayed: u64,
-    pub dropped: u64,
-    pub in_flight: u64,
-}
-
-impl WireStats {
-    /// A node's own counters, with the runtime's left at 0.
-    pub fn from_node(s: &secest::node::NodeStats) -> Self {
-        Self {
-            messages: s.messages,
-            undecodable: s.undecodable,
-            malformed: s.malformed,
-            future_stamps: s.future_stamps,
-            non_finite_values: s.non_finite_values,
-            open_loop_updates: s.open_loop_updates,
-            held_updates: s.held_updates,
-            ..Self::default()
-        }
-    }
-    /// The node's own counters.
-    pub fn node(&self) -> secest::node::NodeStats {
-        secest::node::NodeStats {
-            messages: self.messages,
-            undecodable: self.undecodable,
-            malformed: self.malformed,
-            future_stamps: self.future_stamps,
-            non_finite_values: self.non_finite_values,
-            open_loop_updates: self.open_loop_updates,
-            held_updates: self.held_updates,
-        }
-    }
-}
-
-impl WireLink {
-    pub fn new(from: usize, c: &secest::channel::LinkCounts) -> Self {
-        Self {
-            from: from as u32,
-            sent: c.sent,
-            on_time: c.on_time,
-            delayed: c.delayed,
-            dropped: c.dropped,
-            in_flight: c.in_flight,
-        }
-    }
-    pub fn counts(&self) -> secest::channel::LinkCounts {
-        secest::channel::LinkCounts {
-            sent: self.sent,
-            on_time: self.on_time,
-            delayed: self.delayed,
-            dropped: self.dropped,
-            in_flight: self.in_flight,
-        }
-    }
+    pub counts: secest::channel::LinkCounts,
 }
 
 /// What a frame carries.

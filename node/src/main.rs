@@ -332,12 +332,11 @@ fn final_stats(
     dead: &BTreeSet<usize>,
     shim: &ReceiverShim<Msg>,
 ) -> Body {
-    let mut stats = match role {
-        Role::Regular(s) => WireStats::from_node(s.stats()),
-        Role::Compromised(_) => WireStats::default(),
+    let mut stats = runtime;
+    stats.node = match role {
+        Role::Regular(s) => *s.stats(),
+        Role::Compromised(_) => Default::default(),
     };
-    stats.auth_failures = runtime.auth_failures;
-    stats.bad_frames = runtime.bad_frames;
     stats.ipc_losses = losses
         .iter()
         .filter(|(j, _)| **j == usize::MAX || !dead.contains(j))
@@ -346,7 +345,10 @@ fn final_stats(
     let links = shim
         .counts()
         .iter()
-        .map(|(from, c)| WireLink::new(*from, c))
+        .map(|(from, c)| WireLink {
+            from: *from as u32,
+            counts: *c,
+        })
         .collect();
     Body::Stats { stats, links }
 }

@@ -180,7 +180,6 @@ pub struct SweepOptions {
 
 /// The result of a sweep.
 pub struct SweepDone {
-    pub csv: PathBuf,
     pub rows: usize,
     pub skipped: usize,
     pub interrupted: bool,
@@ -419,7 +418,6 @@ pub fn sweep(
     )?);
     files.push(crate::report::write_index(&opts.out)?);
     Ok(SweepDone {
-        csv,
         rows,
         skipped,
         interrupted,

@@ -336,7 +336,6 @@ fn run() -> Result<ExitCode> {
             for f in &done.files {
                 println!("  wrote {}", f.display());
             }
-            let _ = &done.csv;
             Ok(if done.interrupted {
                 ExitCode::from(130)
             } else {

@@ -498,12 +498,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 let c = in_links
                     .iter()
                     .find(|l| l.from as usize == from)
-                    .map(WireLink::counts)
+                    .map(|l| l.counts)
                     .unwrap_or_default();
                 links.push(((from, to), c));
             }
             if let Some((s, _)) = stats.get(&to) {
-                node_stats[to] = s.node();
+                node_stats[to] = s.node;
                 info.auth_failures += s.auth_failures;
                 info.bad_frames += s.bad_frames;
                 info.ipc_losses += s.ipc_losses;

@@ -78,7 +78,8 @@ pub struct NodeSummary {
     /// One entry per unstable or marginal mode.
     pub modes: Vec<NodeMode>,
     pub observer_spectral_radius: f64,
-    pub refused: Refused,
+    /// What the node refused or could not do (the library's own counters).
+    pub refused: NodeStats,
 }
 
 #[derive(Serialize)]
@@ -89,17 +90,6 @@ pub struct NodeMode {
     pub role: &'static str,
     /// MEDAG level, null when the design phase could not place the node.
     pub level: Option<usize>,
-}
-
-#[derive(Serialize)]
-pub struct Refused {
-    pub messages: u64,
-    pub undecodable: u64,
-    pub malformed: u64,
-    pub future_stamps: u64,
-    pub non_finite_values: u64,
-    pub open_loop_updates: u64,
-    pub held_updates: u64,
 }
 
 #[derive(Serialize)]
@@ -264,15 +254,7 @@ pub fn summarize(
             final_rel_error: fr,
             modes,
             observer_spectral_radius: plan.observer.spectral_radius,
-            refused: Refused {
-                messages: s.messages,
-                undecodable: s.undecodable,
-                malformed: s.malformed,
-                future_stamps: s.future_stamps,
-                non_finite_values: s.non_finite_values,
-                open_loop_updates: s.open_loop_updates,
-                held_updates: s.held_updates,
-            },
+            refused: s,
         });
     }
     let complete = processes

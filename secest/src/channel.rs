@@ -270,6 +270,7 @@ impl LinkChannel {
 
 /// What one link did over a run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct LinkCounts {
     /// Messages the sender put on the link.
     pub sent: u64,

@@ -58,6 +58,7 @@ pub struct Incoming<'a> {
 
 /// Counters of what a node refused or could not do.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+#[cfg_attr(feature = "serde", derive(serde::Serialize, serde::Deserialize))]
 pub struct NodeStats {
     /// Messages handed to the node.
     pub messages: u64,
