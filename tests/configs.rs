@@ -203,6 +203,58 @@ fn remark_silent_m2_leaves_a_node_open_loop() {
     assert!(!v.holds());
 }
 
+/// Reproducer: Example 1 behind a faster mode. The whole-state relative error is dominated
+/// by the 1.3 mode and falls below the tolerance, yet nodes 2..7 know nothing of the 1.2
+/// mode: the per-mode verdict must say "not converged", on mode 1.
+#[test]
+fn a_slower_unestimated_mode_is_not_hidden_by_a_faster_one() {
+    let r = run(config("hidden-slow-mode"));
+    assert!(!r.design.is_robust());
+    let lambdas = r.scenario.system.lambdas();
+    assert_eq!(lambdas, &[1.3, 1.2]);
+    let k = r.trace.rounds - 1;
+    let tol = r.scenario.tolerance;
+    // The measure the verdict used to rest on says "converged" here.
+    let (_, whole) = r.trace.final_errors();
+    assert!(
+        (2..8).all(|i| whole[i] < tol),
+        "the whole-state relative error should be below {tol:e} (that is the trap): {whole:?}"
+    );
+    assert_fails(&r);
+    let v = r.verdict();
+    assert_eq!(v.worst.map(|w| w.1), Some(1), "{v:?}");
+    for i in 2..8 {
+        let e = r.trace.mode_rel_error(k, i, 1, tol);
+        assert!(e > 0.5, "node {i}, mode 1.2: relative modal error {e:e}");
+        let e0 = r.trace.mode_rel_error(k, i, 0, tol);
+        assert!(e0 < tol, "node {i}, mode 1.3 (measured): {e0:e}");
+    }
+}
+
+/// Reproducer: a marginal eigenvalue (1, computed as 0.9999999999999999 or so) is in
+/// Lambda_U; the nodes that do not see it get it by consensus and converge.
+#[test]
+fn a_marginal_mode_is_estimated_by_consensus() {
+    let r = run(config("marginal-mode"));
+    let modal = r.scenario.system.modal();
+    assert!(
+        (modal.lambdas[0] - 1.0).abs() < 1e-12,
+        "{:?}",
+        modal.lambdas
+    );
+    assert!(modal.in_lambda_u(0) && modal.is_marginal(0));
+    assert_eq!(r.design.analysis.omega_u, vec![0]);
+    assert_eq!(r.design.analysis.sources[0], vec![0]);
+    for i in [1, 2] {
+        assert!(
+            r.design.plans[i].consensus.iter().any(|c| c.mode == 0),
+            "node {i} must estimate the marginal mode by consensus"
+        );
+    }
+    let (node, err) = r.worst();
+    assert!(r.converged(), "node {node} ends at {err:e}");
+}
+
 /// The mean is pulled away by one adversary; SW-LFSE on the same scenario is not.
 #[test]
 fn baseline_mean_is_pulled_away_where_sw_lfse_is_not() {

@@ -21,29 +21,31 @@ pub struct Run {
 }
 
 impl Run {
-    /// Final relative errors of the regular nodes, as `(node, error)`.
+    /// Final errors of the regular nodes, as `(node, error)`: each node's largest relative
+    /// modal error (the measure of `secest::trace`, the one `converged` is judged on).
     pub fn final_regular_errors(&self) -> Vec<(usize, f64)> {
-        let (_, rel) = self.trace.final_errors();
-        (0..rel.len())
+        let k = self.trace.rounds - 1;
+        (0..self.trace.nodes)
             .filter(|&i| self.design.regular[i])
-            .map(|i| (i, rel[i]))
+            .map(|i| (i, self.trace.worst_mode(k, i, self.scenario.tolerance).1))
             .collect()
     }
 
-    /// Every regular node's final relative error is below the scenario's tolerance.
-    pub fn converged(&self) -> bool {
-        self.final_regular_errors()
-            .iter()
-            .all(|(_, e)| *e < self.scenario.tolerance)
+    /// The library's verdict on the last round.
+    pub fn verdict(&self) -> secest::trace::Verdict {
+        self.trace
+            .verdict(&self.design.regular, self.scenario.tolerance)
     }
 
+    /// Every regular node within tolerance on every mode.
+    pub fn converged(&self) -> bool {
+        self.verdict().converged
+    }
+
+    /// The regular node with the largest relative modal error, and that error.
     pub fn worst(&self) -> (usize, f64) {
-        self.final_regular_errors()
-            .into_iter()
-            .fold(
-                (usize::MAX, 0.0),
-                |acc, (i, e)| if e >= acc.1 { (i, e) } else { acc },
-            )
+        let v = self.verdict();
+        (v.worst.map_or(usize::MAX, |w| w.0), v.max_mode_error)
     }
 
     pub fn digest(&self) -> String {

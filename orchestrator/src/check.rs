@@ -101,12 +101,13 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
     let modes: Vec<ModeReport> = (0..lambdas.len())
         .map(|j| {
             let l = lambdas[j];
-            let kind = if l.abs() < 1.0 {
-                "stable"
-            } else if l.abs() == 1.0 {
+            let modal = sc.system.modal();
+            let kind = if modal.is_marginal(j) {
                 "marginal"
-            } else {
+            } else if modal.in_lambda_u(j) {
                 "unstable"
+            } else {
+                "stable"
             };
             let medag = design.medag(j).map(|m| MedagReport {
                 threshold: m.threshold,
@@ -122,7 +123,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
                 mode: j,
                 lambda: l,
                 kind,
-                sources: if l.abs() >= 1.0 {
+                sources: if modal.in_lambda_u(j) {
                     an.sources[j].clone()
                 } else {
                     (0..sc.graph.len()).collect()

@@ -46,6 +46,10 @@ struct Overrides {
     /// Override the scenario's number of rounds.
     #[arg(long)]
     rounds: Option<u64>,
+    /// Also write state.csv (x[k], z[k]) and estimates.csv (every node's xhat_i[k] and
+    /// zhat_i[k]), for analysis in other tools.
+    #[arg(long)]
+    estimates: bool,
 }
 
 #[derive(Subcommand)]
@@ -245,6 +249,7 @@ fn run() -> Result<ExitCode> {
                 progress_bar: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
                 bin_dir: None,
                 status,
+                keep_estimates: overrides.estimates,
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;
@@ -263,7 +268,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load(config.as_deref())?;
             apply(&mut loaded, &overrides)?;
-            let result = summary::simulate(&loaded)?;
+            let result = summary::simulate(&loaded, overrides.estimates)?;
             report(&result, &out, quiet)?;
             Ok(ExitCode::SUCCESS)
         }

@@ -44,6 +44,8 @@ pub struct RunOptions {
     pub status: Option<PathBuf>,
     /// Where the child binaries are (default: next to this executable).
     pub bin_dir: Option<PathBuf>,
+    /// Also record `x[k]` and every estimate (`state.csv`, `estimates.csv`).
+    pub keep_estimates: bool,
 }
 
 /// A process to kill for fault injection.
@@ -230,6 +232,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         }
 
         let mut trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
+        if opts.keep_estimates {
+            trace = trace.keep_estimates();
+        }
         let n = sc.system.dim();
         let mut reports: BTreeMap<u64, Vec<Option<Vec<f64>>>> = BTreeMap::new();
         let mut truth: BTreeMap<u64, Vec<f64>> = BTreeMap::new();

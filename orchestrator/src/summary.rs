@@ -26,10 +26,21 @@ pub struct Summary {
     pub rule: String,
     pub m: usize,
     pub threshold: usize,
-    /// Every regular node's relative error below `tolerance` at the last round.
+    /// Every regular node within `tolerance` on every mode at the last round (the relative
+    /// modal error of `secest::trace`), and every round recorded.
     pub converged: bool,
     pub tolerance: f64,
+    /// The largest relative modal error `|zhat_ij - z_j| / max(|z_j|, 1, floor)` over regular
+    /// nodes and modes at the last round: what `converged` is judged on.
+    pub final_max_mode_error: f64,
+    /// Where it is.
+    pub worst_mode: Option<WorstMode>,
+    /// The largest absolute modal error `|zhat_ij - z_j|` over regular nodes and modes.
+    pub final_max_mode_abs_error: f64,
+    /// Whole-state relative error `|xhat_i - x| / max(|x|, 1)`, largest over regular nodes
+    /// (not a verdict: the fastest mode dominates it).
     pub final_max_rel_error: f64,
+    /// Whole-state absolute error `|xhat_i - x|`, largest over regular nodes.
     pub final_max_abs_error: f64,
     pub per_node: Vec<NodeSummary>,
     pub adversaries: Vec<AdversarySummary>,
@@ -63,6 +74,13 @@ pub struct ProcessInfo {
 }
 
 #[derive(Serialize, Clone, Debug)]
+pub struct WorstMode {
+    pub node: usize,
+    pub mode: usize,
+    pub lambda: f64,
+}
+
+#[derive(Serialize, Clone, Debug)]
 pub struct Crash {
     pub node: usize,
     pub round: u64,
@@ -73,9 +91,13 @@ pub struct NodeSummary {
     pub node: usize,
     /// `"regular"`, `"adversary"` or `"crashed"`.
     pub role: &'static str,
+    /// The largest relative modal error of this node at the last round.
+    pub final_max_mode_error: f64,
+    /// Whole-state absolute error `|xhat_i - x|` at the last round.
     pub final_abs_error: f64,
+    /// Whole-state relative error `|xhat_i - x| / max(|x|, 1)` at the last round.
     pub final_rel_error: f64,
-    /// One entry per unstable or marginal mode.
+    /// One entry per mode, in the modal order of `check`.
     pub modes: Vec<NodeMode>,
     pub observer_spectral_radius: f64,
     /// What the node refused or could not do (the library's own counters).
@@ -86,10 +108,19 @@ pub struct NodeSummary {
 pub struct NodeMode {
     pub mode: usize,
     pub lambda: f64,
-    /// `"source"` (detects it locally) or `"consensus"`.
+    /// `"unstable"`, `"marginal"` or `"stable"` (the one classification rule of
+    /// `secest::model`).
+    pub kind: &'static str,
+    /// `"source"` (detects it locally, with its observer), `"consensus"` (estimates it from
+    /// its MEDAG neighbours) or `"local"` (a stable mode, estimated by its observer).
     pub role: &'static str,
-    /// MEDAG level, null when the design phase could not place the node.
+    /// MEDAG level (0 for a source), null when the design phase could not place the node
+    /// or the mode is stable.
     pub level: Option<usize>,
+    /// `|zhat_ij - z_j|` at the last round.
+    pub final_abs_error: f64,
+    /// `|zhat_ij - z_j| / max(|z_j|, 1, floor)` at the last round.
+    pub final_rel_error: f64,
 }
 
 #[derive(Serialize)]
@@ -162,10 +193,13 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
 }
 
 /// Runs the design phase and the simulator.
-pub fn simulate(loaded: &Loaded) -> Result<RunResult> {
+pub fn simulate(loaded: &Loaded, keep_estimates: bool) -> Result<RunResult> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    if keep_estimates {
+        trace = trace.keep_estimates();
+    }
     let start = Instant::now();
     let outcome = run_sim(sc, &design, &mut trace)
         .with_context(|| format!("{}: simulation", loaded.source))?;
@@ -205,6 +239,9 @@ pub fn summarize(
     let (fabs, frel) = trace.final_errors();
     let (fabs, frel) = (fabs.to_vec(), frel.to_vec());
     let lambdas = sc.system.lambdas();
+    let modal = sc.system.modal();
+    let tol = sc.tolerance;
+    let last = trace.rounds.checked_sub(1);
     let mut per_node = Vec::new();
     let (mut max_rel, mut max_abs) = (0.0_f64, 0.0_f64);
     #[allow(clippy::needless_range_loop)]
@@ -213,7 +250,7 @@ pub fn summarize(
         let fr = frel.get(i).copied().unwrap_or(f64::NAN);
         if regular[i] {
             // A NaN error must show, not vanish in max().
-            max_rel = if fr.is_nan() {
+            max_rel = if fr.is_nan() || max_rel.is_nan() {
                 f64::NAN
             } else {
                 max_rel.max(fr)
@@ -222,21 +259,31 @@ pub fn summarize(
         }
         let plan = &design.plans[i];
         let modes = (0..lambdas.len())
-            .filter(|&j| lambdas[j].abs() >= 1.0)
             .map(|j| {
                 let consensus = plan.consensus.iter().find(|c| c.mode == j);
+                let unstable = modal.in_lambda_u(j);
                 NodeMode {
                     mode: j,
                     lambda: lambdas[j],
-                    role: if consensus.is_some() {
-                        "consensus"
+                    kind: if modal.is_marginal(j) {
+                        "marginal"
+                    } else if unstable {
+                        "unstable"
                     } else {
-                        "source"
+                        "stable"
                     },
-                    level: match consensus {
-                        Some(c) => c.level,
-                        None => Some(0),
+                    role: match (consensus.is_some(), unstable) {
+                        (true, _) => "consensus",
+                        (false, true) => "source",
+                        (false, false) => "local",
                     },
+                    level: match (consensus, unstable) {
+                        (Some(c), _) => c.level,
+                        (None, true) => Some(0),
+                        (None, false) => None,
+                    },
+                    final_abs_error: last.map_or(f64::NAN, |k| trace.modal_error(k, i, j)),
+                    final_rel_error: last.map_or(f64::NAN, |k| trace.mode_rel_error(k, i, j, tol)),
                 }
             })
             .collect();
@@ -250,6 +297,7 @@ pub fn summarize(
             } else {
                 "adversary"
             },
+            final_max_mode_error: last.map_or(f64::NAN, |k| trace.worst_mode(k, i, tol).1),
             final_abs_error: fa,
             final_rel_error: fr,
             modes,
@@ -260,11 +308,8 @@ pub fn summarize(
     let complete = processes
         .as_ref()
         .is_none_or(|p| p.rounds_completed == sc.rounds);
-    let converged = complete
-        && per_node
-            .iter()
-            .filter(|n| n.role == "regular")
-            .all(|n| n.final_rel_error < sc.tolerance);
+    let verdict = trace.verdict(&regular, tol);
+    let converged = complete && verdict.converged;
     let summary = Summary {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
@@ -278,6 +323,13 @@ pub fn summarize(
         threshold: sc.threshold(),
         converged,
         tolerance: sc.tolerance,
+        final_max_mode_error: verdict.max_mode_error,
+        worst_mode: verdict.worst.map(|(node, mode)| WorstMode {
+            node,
+            mode,
+            lambda: lambdas[mode],
+        }),
+        final_max_mode_abs_error: verdict.max_mode_abs_error,
         final_max_rel_error: max_rel,
         final_max_abs_error: max_abs,
         per_node,
@@ -335,17 +387,42 @@ impl RunResult {
         let file = std::fs::File::create(&traj_path)
             .with_context(|| format!("creating {}", traj_path.display()))?;
         let mut w = std::io::BufWriter::new(file);
-        writeln!(w, "round,node,role,abs_error,rel_error")?;
+        let tol = self.scenario.tolerance;
+        writeln!(w, "round,node,role,abs_error,rel_error,max_mode_rel_error")?;
         for k in 0..self.trace.rounds {
             let (abs, rel) = self.trace.round_errors(k);
             for i in 0..self.trace.nodes {
                 let role = self.roles[i];
-                writeln!(w, "{k},{i},{role},{:e},{:e}", abs[i], rel[i])?;
+                let worst = self.trace.worst_mode(k, i, tol).1;
+                writeln!(w, "{k},{i},{role},{:e},{:e},{worst:e}", abs[i], rel[i])?;
             }
         }
         w.flush()
             .with_context(|| format!("writing {}", traj_path.display()))?;
+        let modes_path = dir.join("modes.csv");
+        let file = std::fs::File::create(&modes_path)
+            .with_context(|| format!("creating {}", modes_path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        writeln!(w, "round,node,role,mode,lambda,error,abs_error,rel_error")?;
+        let lambdas = self.scenario.system.lambdas();
+        for k in 0..self.trace.rounds {
+            for i in 0..self.trace.nodes {
+                let role = self.roles[i];
+                for (j, l) in lambdas.iter().enumerate() {
+                    let e = self.trace.signed_modal_error(k, i, j);
+                    let rel = self.trace.mode_rel_error(k, i, j, tol);
+                    writeln!(w, "{k},{i},{role},{j},{l},{e:e},{:e},{rel:e}", e.abs())?;
+                }
+            }
+        }
+        w.flush()
+            .with_context(|| format!("writing {}", modes_path.display()))?;
+        let mut extra = vec![modes_path];
+        if let Some((xs, zs)) = &self.trace.states {
+            extra.extend(self.write_estimates(dir, xs, zs)?);
+        }
         let mut written = vec![summary_path, traj_path];
+        written.extend(extra);
         written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
         let check_path = dir.join("check.txt");
         std::fs::write(&check_path, &self.check_text)
@@ -362,12 +439,68 @@ impl RunResult {
         Ok(written)
     }
 
-    /// Every regular node's relative error against the round (log scale), coloured by its
+    /// `state.csv` (`x[k]`, `z[k]`) and `estimates.csv` (every node's `xhat_i[k]`, `zhat_i[k]`),
+    /// full precision (`{:e}` prints the shortest representation that reads back exactly).
+    fn write_estimates(&self, dir: &Path, xs: &[f64], zs: &[f64]) -> Result<Vec<PathBuf>> {
+        let n = self.scenario.system.dim();
+        let nodes = self.trace.nodes;
+        let v_inv = &self.scenario.system.modal().v_inv;
+        let cols = |p: &str| {
+            (0..n)
+                .map(|c| format!("{p}{c}"))
+                .collect::<Vec<_>>()
+                .join(",")
+        };
+        let state_path = dir.join("state.csv");
+        let file = std::fs::File::create(&state_path)
+            .with_context(|| format!("creating {}", state_path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        writeln!(w, "round,{},{}", cols("x"), cols("z"))?;
+        for k in 0..self.trace.rounds {
+            let x = &xs[k as usize * n..(k as usize + 1) * n];
+            let mut line = format!("{k}");
+            for v in x {
+                let _ = write!(line, ",{v:e}");
+            }
+            for j in 0..n {
+                let _ = write!(line, ",{:e}", self.trace.modal_state(k, j));
+            }
+            writeln!(w, "{line}")?;
+        }
+        w.flush()
+            .with_context(|| format!("writing {}", state_path.display()))?;
+        let est_path = dir.join("estimates.csv");
+        let file = std::fs::File::create(&est_path)
+            .with_context(|| format!("creating {}", est_path.display()))?;
+        let mut w = std::io::BufWriter::new(file);
+        writeln!(w, "round,node,role,{},{}", cols("xhat"), cols("zhat"))?;
+        for k in 0..self.trace.rounds {
+            for i in 0..nodes {
+                let a = (k as usize * nodes + i) * n;
+                let z = &zs[a..a + n];
+                let mut line = format!("{k},{i},{}", self.roles[i]);
+                for r in 0..n {
+                    let xhat: f64 = (0..n).map(|c| v_inv[(r, c)] * z[c]).sum();
+                    let _ = write!(line, ",{xhat:e}");
+                }
+                for v in z {
+                    let _ = write!(line, ",{v:e}");
+                }
+                writeln!(w, "{line}")?;
+            }
+        }
+        w.flush()
+            .with_context(|| format!("writing {}", est_path.display()))?;
+        Ok(vec![state_path, est_path])
+    }
+
+    /// Every regular node's largest relative modal error against the round (log scale), coloured by its
     /// MEDAG level (the deepest over its consensus modes; sources are level 0), with the
     /// Theorem 1 bound per level where the theorem applies.
     pub fn error_figure(&self) -> crate::plot::Figure {
         use crate::plot::{palette, Figure, Series};
         let sc = &self.scenario;
+        let tol = sc.tolerance;
         let rounds = self.trace.rounds;
         let stride = (rounds / 1000).max(1);
         let level_of = |i: usize| -> Option<usize> {
@@ -404,7 +537,7 @@ impl RunResult {
                 };
                 let points = (0..rounds)
                     .step_by(stride as usize)
-                    .map(|k| (k as f64, self.trace.round_errors(k).1[i].max(1e-17)))
+                    .map(|k| (k as f64, self.trace.worst_mode(k, i, tol).1.max(1e-17)))
                     .collect();
                 series.push(Series {
                     label,
@@ -452,10 +585,12 @@ impl RunResult {
                 let points = (0..rounds)
                     .step_by(stride as usize)
                     .map(|k| {
-                        let rel = self.trace.round_errors(k).1;
                         (
                             k as f64,
-                            members.iter().map(|&i| rel[i]).fold(1e-17, f64::max),
+                            members
+                                .iter()
+                                .map(|&i| self.trace.worst_mode(k, i, tol).1)
+                                .fold(1e-17, f64::max),
                         )
                     })
                     .collect();
@@ -476,7 +611,6 @@ impl RunResult {
         ) && self.guarantee;
         if let (true, Some(t)) = (applies, sc.channel.window_guarantee()) {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
-            let v_inv = &sc.system.modal().v_inv;
             let depth = self
                 .design
                 .medags
@@ -494,12 +628,12 @@ impl RunResult {
                 let points: Vec<(f64, f64)> = (0..rounds)
                     .step_by(stride as usize)
                     .filter_map(|k| {
-                        let mut b = 0.0;
+                        // In the plotted units: the bound on |e_ij| over the mode's normaliser,
+                        // the largest over the modes of Omega_U.
+                        let mut v = 0.0_f64;
                         for (j, th) in &constants {
-                            b += v_inv.column(*j).norm() * th.bound(q, k)?;
+                            v = v.max(th.bound(q, k)? / self.trace.mode_scale(k, *j, tol));
                         }
-                        let x = self.trace.state_norm[k as usize].max(1.0);
-                        let v = b / x;
                         // Above 1e6, or below the floating-point floor, the bound says nothing
                         // the plot can show.
                         (v.is_finite() && v < 1e6 && v > 1e-17).then_some((k as f64, v))
@@ -532,7 +666,8 @@ impl RunResult {
                 sc.name, sc.rule, sc.channel, sc.f
             ),
             x_label: "round k".into(),
-            y_label: "relative error |xhat_i - x| / max(|x|, 1)".into(),
+            y_label: "largest relative modal error max_j |zhat_ij - z_j| / max(|z_j|, 1, floor)"
+                .into(),
             log_y: true,
             series,
             notes,
@@ -569,21 +704,21 @@ impl RunResult {
             .saturating_sub(1);
         let _ = writeln!(
             o,
-            "  converged: {verdict} (every regular node's relative error below {:e} at round {last} of {})",
+            "  converged: {verdict} (every regular node within {:e} on every mode at round {last} of {})",
             s.tolerance, s.rounds
         );
-        let worst = s
-            .per_node
-            .iter()
-            .filter(|n| n.role == "regular")
-            .max_by(|a, b| a.final_rel_error.total_cmp(&b.final_rel_error));
-        if let Some(w) = worst {
+        if let Some(w) = &s.worst_mode {
             let _ = writeln!(
                 o,
-                "  final max relative error {:.3e} (node {}), max absolute error {:.3e}",
-                s.final_max_rel_error, w.node, s.final_max_abs_error
+                "  final max modal error {:.3e} relative, {:.3e} absolute (node {}, mode {}, lambda = {:.6})",
+                s.final_max_mode_error, s.final_max_mode_abs_error, w.node, w.mode, w.lambda
             );
         }
+        let _ = writeln!(
+            o,
+            "  whole state: max relative error {:.3e}, max absolute error {:.3e} (not a verdict: the fastest mode dominates it)",
+            s.final_max_rel_error, s.final_max_abs_error
+        );
         let c = &s.channel;
         let _ = writeln!(
             o,

@@ -35,6 +35,9 @@ fn simulate_default_writes_summary_and_trajectory() {
         "rounds",
         "seed",
         "converged",
+        "final_max_mode_error",
+        "worst_mode",
+        "final_max_mode_abs_error",
         "final_max_rel_error",
         "final_max_abs_error",
         "per_node",
@@ -48,9 +51,30 @@ fn simulate_default_writes_summary_and_trajectory() {
     assert_eq!(summary["scenario"], "quickstart");
     assert_eq!(summary["converged"], true);
     let node = &summary["per_node"][0];
-    for key in ["final_abs_error", "final_rel_error", "role", "modes"] {
+    for key in [
+        "final_max_mode_error",
+        "final_abs_error",
+        "final_rel_error",
+        "role",
+        "modes",
+    ] {
         assert!(node.get(key).is_some(), "per_node lacks `{key}`");
     }
+    // Every mode of every node, with its final errors; the verdict is their maximum.
+    let mut max_mode = 0.0_f64;
+    for n in summary["per_node"].as_array().unwrap() {
+        let modes = n["modes"].as_array().unwrap();
+        assert_eq!(modes.len(), 3, "quickstart has 3 modes");
+        for m in modes {
+            for key in ["kind", "role", "final_abs_error", "final_rel_error"] {
+                assert!(m.get(key).is_some(), "modes lack `{key}`");
+            }
+            if n["role"] == "regular" {
+                max_mode = max_mode.max(m["final_rel_error"].as_f64().unwrap());
+            }
+        }
+    }
+    assert_eq!(summary["final_max_mode_error"].as_f64().unwrap(), max_mode);
     for key in ["sent", "delivered", "dropped", "delayed"] {
         assert!(
             summary["channel"].get(key).is_some(),
@@ -59,9 +83,23 @@ fn simulate_default_writes_summary_and_trajectory() {
     }
     let csv = std::fs::read_to_string(out.join("trajectory.csv")).unwrap();
     let mut lines = csv.lines();
-    assert_eq!(lines.next(), Some("round,node,role,abs_error,rel_error"));
+    assert_eq!(
+        lines.next(),
+        Some("round,node,role,abs_error,rel_error,max_mode_rel_error")
+    );
     let rows = lines.count();
     assert_eq!(rows as u64, summary["rounds"].as_u64().unwrap() * 12);
+    let modes = std::fs::read_to_string(out.join("modes.csv")).unwrap();
+    let mut lines = modes.lines();
+    assert_eq!(
+        lines.next(),
+        Some("round,node,role,mode,lambda,error,abs_error,rel_error")
+    );
+    assert_eq!(
+        lines.count() as u64,
+        summary["rounds"].as_u64().unwrap() * 12 * 3
+    );
+    assert!(!out.join("estimates.csv").exists(), "only with --estimates");
 }
 
 #[test]
@@ -95,6 +133,9 @@ fn check_exit_status_follows_the_guarantee() {
         ("corollary1-delay", true),
         ("proposition1-erasure-delay", true),
         ("theorem2-erasure", true),
+        ("theorem2-worst-case", true),
+        ("marginal-mode", true),
+        ("hidden-slow-mode", false),
         ("example1-impossible", false),
         ("remark-silent-m2", false),
         ("baseline-mean", false),
@@ -458,4 +499,51 @@ fn an_interrupted_sweep_resumes_where_it_stopped() {
             "a finished row was kept as it was: {r:?}"
         );
     }
+}
+
+/// `--estimates` writes the true state and every estimate; they agree with the per-mode
+/// errors of `modes.csv`. And the verdict is per mode: hidden-slow-mode does not converge on
+/// mode 1 although its whole-state relative error is tiny.
+#[test]
+fn estimates_and_per_mode_verdict() {
+    let out = tmp("estimates");
+    let o = orchestrator(&[
+        "simulate",
+        "hidden-slow-mode",
+        "--estimates",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(s["converged"], false);
+    assert_eq!(s["worst_mode"]["mode"], 1);
+    assert!(s["final_max_mode_error"].as_f64().unwrap() > 0.5);
+    assert!(s["final_max_rel_error"].as_f64().unwrap() < 1e-6);
+    let read = |name: &str| -> Vec<Vec<String>> {
+        std::fs::read_to_string(out.join(name))
+            .unwrap()
+            .lines()
+            .skip(1)
+            .map(|l| l.split(',').map(String::from).collect())
+            .collect()
+    };
+    let state = read("state.csv");
+    let est = read("estimates.csv");
+    let modes = read("modes.csv");
+    assert_eq!(state.len(), 200);
+    assert_eq!(est.len(), 200 * 8);
+    let f = |c: &str| c.parse::<f64>().unwrap();
+    // Round 150, node 3, mode 1: zhat - z from the two files equals modes.csv's error.
+    let (k, i, j) = (150usize, 3usize, 1usize);
+    let z = f(&state[k][1 + 2 + j]);
+    let zhat = f(&est[k * 8 + i][3 + 2 + j]);
+    let row = &modes[(k * 8 + i) * 2 + j];
+    assert_eq!(
+        (row[0].as_str(), row[1].as_str(), row[3].as_str()),
+        ("150", "3", "1")
+    );
+    assert_eq!(zhat - z, f(&row[5]));
 }

@@ -51,6 +51,18 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "baseline-lfse-schedule",
         include_str!("../../configs/baseline-lfse-schedule.toml"),
     ),
+    (
+        "marginal-mode",
+        include_str!("../../configs/marginal-mode.toml"),
+    ),
+    (
+        "hidden-slow-mode",
+        include_str!("../../configs/hidden-slow-mode.toml"),
+    ),
+    (
+        "theorem2-worst-case",
+        include_str!("../../configs/theorem2-worst-case.toml"),
+    ),
 ];
 
 /// The text of an embedded scenario.

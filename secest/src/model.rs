@@ -18,6 +18,11 @@ pub const EIGEN_TOL: f64 = 1e-8;
 /// Relative tolerance under which a column of `C_i V^-1` counts as zero (times
 /// `||C_i||_F ||V^-1||_F`).
 pub const DETECT_TOL: f64 = 1e-9;
+/// Relative tolerance of the one rule that classifies eigenvalues everywhere (model, observer
+/// design, `check`, theory): `lambda_j` is in `Lambda_U` (unstable or marginal) when
+/// `|lambda_j| >= 1 - MARGINAL_TOL max(1, ||A||_F)`. A computed `0.9999999999999999` is
+/// marginal, not stable: the rounding of the eigen-decomposition is far below this.
+pub const MARGINAL_TOL: f64 = 1e-8;
 /// Largest condition number of the eigenvector matrix that is accepted.
 pub const MAX_EIGVEC_COND: f64 = 1e12;
 
@@ -80,6 +85,31 @@ pub struct Modal {
     pub v: DMatrix<f64>,
     /// `V^-1`, the eigenvectors as columns: `x = V^-1 z`.
     pub v_inv: DMatrix<f64>,
+    /// `unstable[j]`: `lambda_j` is in `Lambda_U` by the rule of [`MARGINAL_TOL`].
+    pub unstable: Vec<bool>,
+    /// `||V||_F`: the rounding of `z = V x` is about `eps ||V||_F |x|`.
+    pub v_norm: f64,
+    /// `max(1, ||A||_F)`, the scale of every eigenvalue tolerance.
+    pub scale: f64,
+}
+
+impl Modal {
+    /// `lambda_j` is in `Lambda_U` (`|lambda_j| >= 1`, marginal included, with the one
+    /// tolerance of [`MARGINAL_TOL`]).
+    pub fn in_lambda_u(&self, j: usize) -> bool {
+        self.unstable.get(j).copied().unwrap_or(false)
+    }
+    /// `|lambda_j| = 1` within the tolerance of [`MARGINAL_TOL`] (on either side).
+    pub fn is_marginal(&self, j: usize) -> bool {
+        self.lambdas
+            .get(j)
+            .is_some_and(|l| (l.abs() - 1.0).abs() <= MARGINAL_TOL * self.scale)
+    }
+}
+
+/// The classification rule: `|lambda| >= 1 - MARGINAL_TOL max(1, ||A||_F)`.
+pub fn is_unstable_or_marginal(lambda: f64, a_norm: f64) -> bool {
+    lambda.abs() >= 1.0 - MARGINAL_TOL * a_norm.max(1.0)
 }
 
 fn check_finite(m: &DMatrix<f64>, field: &str) -> Result<(), ModelError> {
@@ -207,19 +237,19 @@ impl System {
             let cbar = self.cbar(i);
             let tol = DETECT_TOL * self.c[i].norm() * vinv_norm;
             for (j, d) in row.iter_mut().enumerate() {
-                let stable = self.modal.lambdas[j].abs() < 1.0;
+                let stable = !self.modal.in_lambda_u(j);
                 let seen = cbar.nrows() > 0 && cbar.column(j).norm() > tol;
                 *d = stable || seen;
             }
         }
         let mut sources = vec![Vec::new(); n];
         for (j, s) in sources.iter_mut().enumerate() {
-            if self.modal.lambdas[j].abs() >= 1.0 {
+            if self.modal.in_lambda_u(j) {
                 *s = (0..nodes).filter(|&i| detects[i][j]).collect();
             }
         }
         let omega_u = (0..n)
-            .filter(|&j| self.modal.lambdas[j].abs() >= 1.0 && sources[j].len() < nodes)
+            .filter(|&j| self.modal.in_lambda_u(j) && sources[j].len() < nodes)
             .collect();
         Analysis {
             detects,
@@ -330,10 +360,18 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
         .clone()
         .try_inverse()
         .ok_or(ModelError::IllConditioned { cond })?;
+    let unstable = lambdas
+        .iter()
+        .map(|&l| is_unstable_or_marginal(l, scale))
+        .collect();
+    let v_norm = v.norm();
     Ok(Modal {
         lambdas,
         v,
         v_inv: u,
+        unstable,
+        v_norm,
+        scale,
     })
 }
 

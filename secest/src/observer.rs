@@ -16,7 +16,7 @@ const REL_TOL: f64 = 1e-13;
 pub enum ObserverError {
     #[error("the Riccati iteration for node {node} did not converge (is a detected mode really observable?)")]
     NoConvergence { node: usize },
-    #[error("the observer of node {node} reaches spectral radius {rho}, not below 1")]
+    #[error("the observer of node {node} reaches spectral radius {rho}, not below 1 - 1e-8")]
     NotStable { node: usize, rho: f64 },
 }
 
@@ -94,7 +94,9 @@ impl Observer {
         };
         let closed = &m - &gain * &cbar;
         let rho = spectral_radius(&closed);
-        if rho.is_nan() || rho >= 1.0 {
+        // The same margin as the classification of eigenvalues: a closed loop whose radius
+        // is 1 to within rounding does not converge.
+        if rho.is_nan() || rho >= 1.0 - crate::model::MARGINAL_TOL {
             return Err(ObserverError::NotStable { node, rho });
         }
         Ok(Self {
