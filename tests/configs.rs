@@ -34,25 +34,26 @@ fn quickstart_converges() {
     assert!(c.dropped > 0, "the random schedule takes links down");
 }
 
-/// Theorem 1: convergence, and eq. (conv_rate) for every regular non-source node, at every
-/// round where the bound is well above the floating-point floor.
-#[test]
-fn theorem1_schedule_converges_within_the_rate_bound() {
-    let r = assert_converges("theorem1-schedule");
+/// Theorem 1 (and Corollary 1 / Proposition 1 with `T` the delay bound): eq. (conv_rate)
+/// for every regular non-source node, at every round where the bound is well above the
+/// rounding floor of `z = V x`; and the bound is not vacuous: on every mode its tightest
+/// ratio to the measured error is within a few orders of magnitude (the slack is printed).
+fn assert_rate_bound(name: &str) {
+    let r = assert_converges(name);
     let sc = &r.scenario;
-    let ChannelModel::Schedule(secest::channel::Schedule::Periodic { t }) = sc.channel else {
-        panic!("theorem1-schedule uses a periodic schedule");
-    };
+    let t = sc
+        .channel
+        .window_guarantee()
+        .unwrap_or_else(|| panic!("{name}: a windowed channel"));
     let nodes = sc.graph.len() as u64;
     let f = sc.f as u64;
-    let mut checked = 0usize;
-    let mut tightest = f64::INFINITY;
     let constants = r.trace.theorem1(&r.design, f, t);
     assert_eq!(
         constants.len(),
         r.design.medags.len(),
-        "constants for every mode"
+        "{name}: constants for every mode"
     );
+    let v_norm = r.trace.modal().v_norm;
     for medag in &r.design.medags {
         let j = medag.mode;
         let th = constants
@@ -61,41 +62,74 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
             .map(|(_, th)| *th)
             .unwrap();
         assert!(th.gamma < 1.0 && th.beta > 0.0);
-        let lambda = th.lambda;
-        let scale = |k: u64| r.trace.modal_state(k, j).abs().max(1.0);
+        // beta is fitted on the sources' observer errors: it is a modest constant, not a
+        // number inflated by rounding noise.
+        assert!(
+            th.beta < 1e3,
+            "{name}, mode {j}: beta = {:e} (rounding in the fit?)",
+            th.beta
+        );
         let width = (nodes - (2 * f + 1)) as f64;
+        let (mut checked, mut tightest) = (0usize, f64::INFINITY);
         for i in 0..sc.graph.len() {
             let Some(q) = medag.level[i] else {
-                panic!("node {i} unplaced")
+                panic!("{name}: node {i} unplaced")
             };
             if q == 0 || !r.design.regular[i] {
                 continue;
             }
-            // Floor: rounding noise of the sources, amplified as the bound's own factor.
-            let amp = (width * lambda.abs().powi((t + 1) as i32)).powi(q as i32);
+            // Floor: the rounding of z = V x, amplified as the bound's own factor.
+            let amp = (width * th.lambda.abs().powi((t + 1) as i32)).powi(q as i32);
             for k in 0..sc.rounds {
                 let Some(bound) = th.bound(q as u64, k) else {
                     continue;
                 };
-                let slack = amp * 1e-14 * scale(k);
+                let floor = secest::trace::ROUNDING_FLOOR
+                    * v_norm
+                    * r.trace.state_norm[k as usize].max(1.0);
+                let slack = amp * floor;
                 if bound < 1e3 * slack {
                     continue;
                 }
                 let e = r.trace.modal_error(k, i, j);
                 assert!(
                     e <= bound + slack,
-                    "mode {j}, node {i} at level {q}, round {k}: error {e:e} above the Theorem 1 bound {bound:e}"
+                    "{name}, mode {j}, node {i} at level {q}, round {k}: error {e:e} above the Theorem 1 bound {bound:e}"
                 );
                 checked += 1;
-                tightest = tightest.min(bound / e.max(1e-300));
+                if e > 1e3 * floor {
+                    tightest = tightest.min(bound / e);
+                }
             }
         }
+        eprintln!(
+            "{name}, mode {j} (lambda = {}): beta = {:.3}, gamma = {:.3}; bound checked at {checked} (node, round) pairs; tightest bound/error {tightest:.3e}",
+            th.lambda, th.beta, th.gamma
+        );
+        assert!(
+            checked > 100,
+            "{name}, mode {j}: the bound was checked at only {checked} (node, round) pairs"
+        );
+        assert!(
+            tightest < 1e4,
+            "{name}, mode {j}: the bound is {tightest:e} times the largest error: vacuous"
+        );
     }
-    eprintln!("Theorem 1 bound checked at {checked} (node, round) pairs; tightest bound/error ratio {tightest:.3e}");
-    assert!(
-        checked > 500,
-        "the bound was checked at only {checked} (node, round) pairs"
-    );
+}
+
+#[test]
+fn theorem1_schedule_converges_within_the_rate_bound() {
+    assert_rate_bound("theorem1-schedule");
+}
+
+#[test]
+fn quickstart_converges_within_the_rate_bound() {
+    assert_rate_bound("quickstart");
+}
+
+#[test]
+fn corollary1_delay_converges_within_the_rate_bound() {
+    assert_rate_bound("corollary1-delay");
 }
 
 #[test]

@@ -3,6 +3,7 @@
 
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
+use secest::channel::ChannelModel;
 use secest::design::{is_r_reachable, Medag};
 use secest::graph::Graph;
 use secest::model::{modal_decomposition, System};
@@ -10,7 +11,9 @@ use secest::nalgebra::{DMatrix, DVector};
 use secest::node::{ConsensusMode, Incoming, NodePlan, NodeState, Payload};
 use secest::observer::{spectral_radius, Observer};
 use secest::rules::Rule;
+use secest::sim::{simulate, Design, Scenario};
 use secest::theory::{binomial, pbar};
+use secest::trace::ErrorTrace;
 
 fn config(cases: u32) -> Config {
     Config {
@@ -251,5 +254,61 @@ proptest! {
         prop_assert_eq!(again.v.as_slice(), modal.v.as_slice());
         let sys = System::new(a, vec![], DVector::zeros(n)).unwrap();
         prop_assert_eq!(sys.lambdas(), &modal.lambdas[..]);
+    }
+
+    /// A marginal mode (lambda = +-1) of `A = T diag(...) T^-1`, with a random well-conditioned
+    /// `T`, is classified as marginal and in `Lambda_U` whatever rounding the decomposition
+    /// adds (it comes out as 0.9999999999999999 or 1.0000000000000002 as often as 1), and the
+    /// nodes that cannot see it estimate it by consensus and converge.
+    #[test]
+    fn marginal_modes_are_classified_and_estimated(
+        sign in prop_oneof![Just(1.0f64), Just(-1.0f64)],
+        others in proptest::collection::btree_set(
+            prop_oneof![Just(-12i32), Just(-6), Just(-3), Just(2), Just(4), Just(7), Just(10), Just(13)],
+            0..3,
+        ),
+        u in proptest::collection::vec(-1.0..1.0f64, 16),
+    ) {
+        let mut lambdas = vec![sign];
+        lambdas.extend(others.iter().map(|&e| e as f64 / 8.0));
+        let n = lambdas.len();
+        let mut t = DMatrix::from_fn(n, n, |r, c| u[r * 4 + c]);
+        t += DMatrix::identity(n, n) * 2.5;
+        let a = &t * DMatrix::from_diagonal(&DVector::from_vec(lambdas.clone()))
+            * t.clone().try_inverse().unwrap();
+        // Node 0 measures the whole state; nodes 1 and 2 measure nothing.
+        let c = vec![DMatrix::identity(n, n), DMatrix::zeros(0, n), DMatrix::zeros(0, n)];
+        let system = System::new(a, c, DVector::from_element(n, 1.0)).unwrap();
+        let modal = system.modal().clone();
+        for (j, l) in modal.lambdas.iter().enumerate() {
+            let truth = lambdas.iter().copied().min_by(|x, y| (x - l).abs().total_cmp(&(y - l).abs())).unwrap();
+            prop_assert!((truth - l).abs() < 1e-8, "{:?} vs {:?}", modal.lambdas, lambdas);
+            prop_assert_eq!(modal.in_lambda_u(j), truth.abs() >= 1.0, "mode {} = {}", j, l);
+            prop_assert_eq!(modal.is_marginal(j), truth.abs() == 1.0, "mode {} = {}", j, l);
+        }
+        let marginal = (0..n).find(|&j| modal.is_marginal(j)).unwrap();
+        let sc = Scenario {
+            name: "marginal".into(),
+            system,
+            graph: Graph::complete(3).unwrap(),
+            f: 0,
+            rule: Rule::SwLfse,
+            m: 2,
+            channel: ChannelModel::Perfect,
+            adversaries: vec![],
+            rounds: 120,
+            seed: 1,
+            allow_non_f_local: false,
+            tolerance: 1e-6,
+        };
+        let design = Design::new(&sc).unwrap();
+        prop_assert!(design.analysis.omega_u.contains(&marginal));
+        for i in [1, 2] {
+            prop_assert!(design.plans[i].consensus.iter().any(|c| c.mode == marginal));
+        }
+        let mut trace = ErrorTrace::new(modal, 3);
+        simulate(&sc, &design, &mut trace).unwrap();
+        let v = trace.verdict(&design.regular, sc.tolerance);
+        prop_assert!(v.converged, "{:?} with eigenvalues {:?}", v, lambdas);
     }
 }
