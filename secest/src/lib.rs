@@ -16,7 +16,8 @@
 //! - [`adversary`]: the Byzantine strategies;
 //! - [`theory`]: `pbar`, the MSS criterion, the Theorem 1 bound;
 //! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
-//! - [`trace`]: errors and the trace digest.
+//! - [`trace`]: errors (per mode: the verdict), the trace digest;
+//! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail.
 
 // Matrix code indexes several arrays with one loop variable; iterators would obscure it.
 #![allow(clippy::needless_range_loop)]
@@ -26,6 +27,7 @@ pub mod channel;
 pub mod design;
 pub mod graph;
 pub mod model;
+pub mod mss;
 pub mod node;
 pub mod observer;
 pub mod rng;

@@ -26,6 +26,8 @@ pub enum Purpose {
     Adversary = 3,
     /// Random graph generators.
     Graph = 4,
+    /// Bootstrap resampling of Monte Carlo results (`mss`).
+    Bootstrap = 5,
 }
 
 /// A stream id for the directed link `from -> to`.
