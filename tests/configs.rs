@@ -182,7 +182,7 @@ fn example1_is_impossible() {
     }
 }
 
-/// Remark 6: with m = 2, a silent adversary leaves node 4 running open loop forever.
+/// Remark 8: with m = 2, a silent adversary leaves node 4 running open loop forever.
 #[test]
 fn remark_silent_m2_leaves_a_node_open_loop() {
     let r = run(config("remark-silent-m2"));

@@ -79,6 +79,8 @@ pub struct MssReport {
     pub rho2_pbar: f64,
     pub max_tolerable_p: Option<f64>,
     pub m_at_least_3: bool,
+    /// `m >= 3`, or `f = 0` where Remark 8 does not need it.
+    pub m_ok: bool,
     pub criterion_holds: bool,
 }
 
@@ -166,7 +168,8 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             pbar: v.pbar,
             rho2_pbar: v.effective,
             max_tolerable_p: v.max_tolerable_p,
-            m_at_least_3: v.m_ok,
+            m_at_least_3: sc.m >= 3,
+            m_ok: v.m_ok,
             criterion_holds: v.criterion_ok,
         }
     });
@@ -212,7 +215,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         Rule::ErasureLfse => {
             let chan_ok = erasure_p.is_some();
             let mut c = vec![
-                (format!("m = {} >= 3 (Remark 6)", sc.m), sc.m >= 3),
+                m_condition(sc.m, sc.f),
                 robust_cond,
                 flocal_cond,
                 (
@@ -294,6 +297,19 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             conditions,
         },
     })
+}
+
+/// Theorem 2's `m >= 3`: Remark 8 needs it against silent adversaries, so with `f = 0`
+/// (where `pbar = p`, Remark 7) it is not a condition.
+fn m_condition(m: usize, f: usize) -> (String, bool) {
+    if f == 0 {
+        (
+            format!("m = {m}: m >= 3 is not needed with f = 0 (Remarks 7, 8)"),
+            true,
+        )
+    } else {
+        (format!("m = {m} >= 3 (Remark 8)"), m >= 3)
+    }
 }
 
 fn list(v: &[usize]) -> String {
@@ -538,4 +554,26 @@ pub fn write_graphs(
         }
     }
     Ok(files)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn m_at_least_3_is_a_condition_only_with_adversaries() {
+        assert!(m_condition(1, 0).1);
+        assert!(m_condition(2, 0).1);
+        assert!(!m_condition(2, 1).1);
+        assert!(m_condition(3, 1).1);
+        assert!(m_condition(2, 1).0.contains("Remark 8"));
+        // The verdict of the library agrees.
+        for (m, f) in [(1, 0), (2, 0), (2, 1), (3, 1), (3, 2)] {
+            assert_eq!(
+                m_condition(m, f).1,
+                MssVerdict::new(1.1, 0.1, f as u64, m as u64).m_ok,
+                "m = {m}, f = {f}"
+            );
+        }
+    }
 }

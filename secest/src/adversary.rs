@@ -57,7 +57,8 @@ pub enum Strategy {
     /// largest (`High`) or smallest (`Low`) current estimate among that recipient's regular
     /// MEDAG neighbours.
     Stealthy { side: Side },
-    /// A fresh stamp on a stale value: the true state of round `k - age`, stamped `k`.
+    /// A fresh stamp on a stale value: the true state of round `k - age`, stamped `k`; before
+    /// round `age`, the oldest state it has, `z[0]`, stamped `k`.
     FreshStale { age: u64 },
     /// A stamp `ahead` rounds in the future on a wrong value (regular nodes refuse it).
     FutureStamp { ahead: u64 },
@@ -296,13 +297,11 @@ impl Adversary {
                     }
                     Some(Forged::Estimate { stamp: k, values })
                 }
+                // The history holds z[max(k - age, 0)..=k]: its front is z[k - age], or z[0]
+                // before round `age` (it is never empty: this round's state was just pushed).
                 Strategy::FreshStale { .. } => Some(Forged::Estimate {
                     stamp: k,
-                    values: self
-                        .history
-                        .front()
-                        .cloned()
-                        .unwrap_or_else(|| vec![0.0; n]),
+                    values: self.history.front().cloned().unwrap_or_else(|| z.to_vec()),
                 }),
                 Strategy::FutureStamp { ahead } => Some(Forged::Estimate {
                     stamp: k.saturating_add((*ahead).max(1)),

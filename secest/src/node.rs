@@ -10,7 +10,8 @@
 //! ignored for mode `j` (the first stage of filtering). When two messages from one neighbour
 //! carry the same stamp, the first one in the inbox wins: drivers hand the inbox ordered by
 //! (sender, send round). A node never holds a non-finite estimate: an update that would
-//! produce one keeps the previous value (counted as `held_updates`).
+//! produce one runs open loop instead, `lambda zhat`, and keeps the previous value only when
+//! even that is not finite (counted as `held_updates`).
 
 use crate::observer::Observer;
 use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
@@ -71,7 +72,8 @@ pub struct NodeStats {
     pub non_finite_values: u64,
     /// Mode updates that ran open loop (too few values for the rule).
     pub open_loop_updates: u64,
-    /// Mode updates whose result was not finite and were held.
+    /// Mode updates whose result was not finite: replaced by the open loop `lambda zhat`
+    /// (or the previous value when that too is not finite).
     pub held_updates: u64,
 }
 
@@ -271,7 +273,10 @@ impl NodeState {
         for j in 0..n {
             if !self.next[j].is_finite() {
                 self.stats.held_updates += 1;
-                self.next[j] = self.zhat[j];
+                // The paper's open loop, `lambda zhat`; the previous value only when even
+                // that overflows.
+                let open = self.plan.lambdas[j] * self.zhat[j];
+                self.next[j] = if open.is_finite() { open } else { self.zhat[j] };
             }
         }
         std::mem::swap(&mut self.zhat, &mut self.next);
@@ -394,6 +399,25 @@ mod tests {
         assert_eq!(node.estimate(), &[6.0]);
         node.step(1, &[], &[est(1, 1, &v)]).unwrap();
         assert_eq!(node.estimate(), &[0.0]);
+    }
+
+    #[test]
+    fn an_overflowing_update_runs_open_loop_and_holds_only_when_that_overflows() {
+        // lambda = 2 times a finite value near f64::MAX overflows.
+        let (one, big) = ([1.0], [f64::MAX]);
+        let mut node = consensus_node(vec![1], Rule::SwLfse, 0, 2.0);
+        node.step(0, &[], &[est(1, 0, &one)]).unwrap();
+        assert_eq!(node.estimate(), &[2.0]);
+        node.step(1, &[], &[est(1, 1, &big)]).unwrap();
+        assert_eq!(node.estimate(), &[4.0], "lambda zhat, not the previous 2");
+        assert_eq!(node.stats().held_updates, 1);
+        // When even lambda zhat overflows, the previous value is kept.
+        let mut node = consensus_node(vec![1], Rule::SwLfse, 0, 2.0);
+        node.step(0, &[], &[est(1, 0, &[8e307])]).unwrap();
+        assert_eq!(node.estimate(), &[1.6e308]);
+        node.step(1, &[], &[est(1, 1, &big)]).unwrap();
+        assert_eq!(node.estimate(), &[1.6e308]);
+        assert_eq!(node.stats().held_updates, 1);
     }
 
     #[test]

@@ -90,7 +90,8 @@ pub struct MssVerdict {
     /// `rho^2 pbar`.
     pub effective: f64,
     pub max_tolerable_p: Option<f64>,
-    /// `m >= 3`.
+    /// `m >= 3`, or `f = 0`: Remark 8 needs `m >= 3` only against (silent) adversaries;
+    /// with `f = 0`, `pbar = p` and the criterion alone is `rho^2 p < 1` (Remark 7).
     pub m_ok: bool,
     /// `rho^2 pbar < 1`.
     pub criterion_ok: bool,
@@ -108,7 +109,7 @@ impl MssVerdict {
             pbar: pb,
             effective,
             max_tolerable_p: max_tolerable_p(rho, f, m),
-            m_ok: m >= 3,
+            m_ok: m >= 3 || f == 0,
             criterion_ok: effective < 1.0,
         }
     }
@@ -177,6 +178,24 @@ mod tests {
         assert_eq!(max_tolerable_p(2.0, 1, 2), None);
         assert_eq!(max_tolerable_p(0.5, 1, 2), Some(1.0));
         assert!((binomial(10, 3) - 120.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn m_at_least_3_is_needed_only_with_adversaries() {
+        // f = 0: no adversary to stay silent, pbar = p, the criterion is rho^2 p < 1.
+        for m in [1, 2] {
+            let v = MssVerdict::new(1.2, 0.5, 0, m);
+            assert!(v.m_ok, "f = 0, m = {m}");
+            assert!((v.pbar - 0.5).abs() < 1e-12);
+            assert!(v.holds(), "1.44 * 0.5 < 1 with f = 0, m = {m}");
+            assert!(!MssVerdict::new(1.2, 0.8, 0, m).holds(), "1.44 * 0.8 > 1");
+        }
+        // f >= 1: m >= 3 is required (Remark 8).
+        for m in [1, 2] {
+            assert!(!MssVerdict::new(0.5, 0.0, 1, m).m_ok, "f = 1, m = {m}");
+            assert!(!MssVerdict::new(0.5, 0.0, 1, m).holds());
+        }
+        assert!(MssVerdict::new(0.5, 0.0, 1, 3).m_ok);
     }
 
     #[test]
