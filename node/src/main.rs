@@ -6,7 +6,8 @@
 //! round `k` from every in-neighbour that is alive, applies the channel model
 //! ([`secest::shim::ReceiverShim`]), and calls the same [`secest::node::NodeState::step`] as
 //! the simulator. A compromised node runs the same harness with its adversary strategy,
-//! which needs the orchestrator's omniscient view of the round before it sends.
+//! which needs the orchestrator's omniscient view of the round before it sends (the channel's
+//! decisions it computes itself from the scenario's channel model and seed).
 //!
 //! With the role `forger` it is instead a test process that sends frames in another node's
 //! name (it has no key for that name) to show that they are rejected.
@@ -97,6 +98,7 @@ fn run() -> Result<(), String> {
             recipients.clone(),
             &sc.system,
             sc.seed,
+            sc.channel,
         )?)),
         None => Role::Regular(NodeState::new(design.plans[me].clone())),
     };

@@ -328,6 +328,18 @@ enum AdversarySpec {
         #[serde(default = "ahead_default")]
         ahead: u64,
     },
+    Opportunist {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        offset: f64,
+        /// Default `2f + 1`.
+        quorum: Option<usize>,
+    },
+    Freshest {
+        nodes: Nodes,
+        #[serde(default = "one")]
+        offset: f64,
+    },
     AncientStamp {
         nodes: Nodes,
         #[serde(default = "one")]
@@ -723,6 +735,20 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             AdversarySpec::AncientStamp { nodes, offset } => {
                 (nodes, Strategy::AncientStamp { offset: *offset })
             }
+            AdversarySpec::Opportunist {
+                nodes,
+                offset,
+                quorum,
+            } => (
+                nodes,
+                Strategy::Opportunist {
+                    offset: *offset,
+                    quorum: quorum.unwrap_or_else(|| file.f.saturating_mul(2).saturating_add(1)),
+                },
+            ),
+            AdversarySpec::Freshest { nodes, offset } => {
+                (nodes, Strategy::Freshest { offset: *offset })
+            }
             AdversarySpec::Garbage { nodes, kind } => (
                 nodes,
                 Strategy::Garbage {
@@ -754,7 +780,9 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             Strategy::Constant { value } => value.is_finite(),
             Strategy::Bias { offset }
             | Strategy::TwoFaced { offset }
-            | Strategy::AncientStamp { offset } => offset.is_finite(),
+            | Strategy::AncientStamp { offset }
+            | Strategy::Opportunist { offset, .. }
+            | Strategy::Freshest { offset } => offset.is_finite(),
             Strategy::Random { scale } => scale.is_finite(),
             Strategy::Ramp { slope } => slope.is_finite(),
             _ => true,

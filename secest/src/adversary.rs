@@ -4,15 +4,21 @@
 //! with its measurements and inbox, so it always has an honest-looking estimate), but sends
 //! what its [`Strategy`] says, possibly a different message to each out-neighbour. It is
 //! omniscient: it sees the true modal state, every node's estimate of the round and every
-//! node's plan. Deviations are scaled by `s_j = max(|z_j[k]|, 1)` so that an attack stays
-//! meaningful however fast an unstable plant grows. Randomised strategies draw from the
-//! counter-based stream `(seed, adversary, recipient)` at index `k n + j`.
+//! node's plan. It also knows the channel ("completely aware of the network topology and
+//! any variations to such topology due to communication drop-outs"): it is given the
+//! channel model and the seed at construction, and since every channel decision is a pure
+//! function of `(seed, from, to, round)` ([`ChannelModel::decide`]) it computes, for any link
+//! and round, exactly what the receiver-side shim will do, in every driver alike.
+//! Deviations are scaled by `s_j = max(|z_j[k]|, 1)` so that an attack stays meaningful
+//! however fast an unstable plant grows. Randomised strategies draw from the counter-based
+//! stream `(seed, adversary, recipient)` at index `k n + j`.
 
+use crate::channel::{ChannelModel, LinkChannel};
 use crate::model::System;
 use crate::node::{Incoming, NodePlan, NodeState, StepError};
 use crate::rng::{link_stream, symmetric, CounterRng, Purpose};
 use nalgebra::DVector;
-use std::collections::VecDeque;
+use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -72,6 +78,21 @@ pub enum Strategy {
     /// Example 1: a compromised source that runs the honest algorithm on the measurements of
     /// a plant started at `x0` instead of the real one.
     ConflictingSource { x0: Vec<f64> },
+    /// Uses the channel: for each recipient and each mode the recipient runs consensus on,
+    /// sends `z_j + offset s_j` (stamped `k`) exactly on the rounds when fewer than `quorum`
+    /// of that recipient's regular MEDAG neighbours (for that mode) get their round-`k`
+    /// estimate to it at `k` (the others' links are down: dropped or late), so the recipient
+    /// has few fresh regular values to compare it with; its honest estimate otherwise.
+    /// `quorum = 1`: only when every such link is down.
+    Opportunist { offset: f64, quorum: usize },
+    /// Uses the channel to always hold the freshest stamp: each message is stamped with the
+    /// round at which the recipient will first get it (its arrival round under the channel,
+    /// `k` on time, `k + d` when `d` rounds late, the replay round of an erasure-delay
+    /// round; `k` when it never arrives) and carries `z_j[a] + offset s_j[a]`, the true
+    /// state at that arrival round `a` (`lambda_j^(a-k) z_j[k]`) pushed by `offset`. So the
+    /// recipient never rescales it and never holds it stale, while the regular neighbours'
+    /// entries are as old as the channel makes them.
+    Freshest { offset: f64 },
 }
 
 impl Strategy {
@@ -92,6 +113,8 @@ impl Strategy {
             Strategy::AncientStamp { .. } => "ancient-stamp",
             Strategy::Garbage { .. } => "garbage",
             Strategy::ConflictingSource { .. } => "conflicting-source",
+            Strategy::Opportunist { .. } => "opportunist",
+            Strategy::Freshest { .. } => "freshest",
         }
     }
 }
@@ -115,6 +138,13 @@ impl fmt::Display for Strategy {
             Strategy::AncientStamp { offset } => write!(f, "ancient stamps, offset {offset}"),
             Strategy::Garbage { kind } => write!(f, "garbage ({kind:?})"),
             Strategy::ConflictingSource { x0 } => write!(f, "conflicting source, x0 = {x0:?}"),
+            Strategy::Opportunist { offset, quorum } => write!(
+                f,
+                "opportunist, offset {offset} when fewer than {quorum} regular links are up"
+            ),
+            Strategy::Freshest { offset } => {
+                write!(f, "freshest stamp (arrival round), offset {offset}")
+            }
             other => f.write_str(other.name()),
         }
     }
@@ -128,6 +158,10 @@ pub enum Forged {
 }
 
 /// What an omniscient adversary sees at round `k`, before anyone sends.
+///
+/// The channel's decisions of the round (and of any other round) are not carried here: the
+/// adversary was given the channel model and the seed by [`Adversary::new`] and computes
+/// them itself ([`Adversary::link`]), the same pure function the receivers' shims apply.
 #[derive(Clone, Copy, Debug)]
 pub struct View<'a> {
     pub round: u64,
@@ -149,16 +183,35 @@ pub struct Adversary {
     rngs: Vec<CounterRng>,
     fake: Option<(DVector<f64>, System)>,
     history: VecDeque<Vec<f64>>,
+    channel: ChannelModel,
+    seed: u64,
+    /// The links whose decisions this adversary has asked for, `(from, to)`.
+    links: BTreeMap<(usize, usize), LinkChannel>,
+}
+
+/// The decisions of the link `from -> to`, built on first use.
+fn link_of(
+    links: &mut BTreeMap<(usize, usize), LinkChannel>,
+    channel: ChannelModel,
+    seed: u64,
+    from: usize,
+    to: usize,
+) -> &mut LinkChannel {
+    links
+        .entry((from, to))
+        .or_insert_with(|| LinkChannel::new(channel, seed, from, to))
 }
 
 impl Adversary {
-    /// `recipients` are the node's out-neighbours; `system` is the real plant.
+    /// `recipients` are the node's out-neighbours; `system` is the real plant; `channel` and
+    /// `seed` are the scenario's, so the adversary knows every link's decisions.
     pub fn new(
         plan: NodePlan,
         strategy: Strategy,
         recipients: Vec<usize>,
         system: &System,
         seed: u64,
+        channel: ChannelModel,
     ) -> Result<Self, String> {
         let id = plan.id;
         let fake = match &strategy {
@@ -191,7 +244,16 @@ impl Adversary {
             rngs,
             fake,
             history: VecDeque::new(),
+            channel,
+            seed,
+            links: BTreeMap::new(),
         })
+    }
+
+    /// The channel's decisions on the link `from -> to` (any link of the network), exactly
+    /// as the receiver's shim applies them.
+    pub fn link(&mut self, from: usize, to: usize) -> &mut LinkChannel {
+        link_of(&mut self.links, self.channel, self.seed, from, to)
     }
 
     pub fn id(&self) -> usize {
@@ -324,6 +386,55 @@ impl Adversary {
                     Some(Forged::Estimate {
                         stamp: k / 2,
                         values,
+                    })
+                }
+                Strategy::Opportunist { offset, quorum } => {
+                    let mut values = honest();
+                    if let Some(plan) = view.plans.get(to) {
+                        for cm in &plan.consensus {
+                            if cm.mode >= n {
+                                continue;
+                            }
+                            let (links, channel, seed) = (&mut self.links, self.channel, self.seed);
+                            let up = cm
+                                .neighbours
+                                .iter()
+                                .filter(|&&l| view.regular.get(l).copied().unwrap_or(false))
+                                .filter(|&&l| {
+                                    link_of(links, channel, seed, l, to).decide(k).on_time()
+                                })
+                                .count();
+                            if up < *quorum {
+                                values[cm.mode] = z[cm.mode] + offset * scale(cm.mode);
+                            }
+                        }
+                    }
+                    Some(Forged::Estimate { stamp: k, values })
+                }
+                Strategy::Freshest { offset } => {
+                    let arrival = link_of(&mut self.links, self.channel, self.seed, self.id, to)
+                        .first_arrival(k)
+                        .unwrap_or(k);
+                    let lambdas = &self.shadow.plan().lambdas;
+                    // z[a] = lambda^(a - k) z[k] in modal coordinates.
+                    let ahead: Option<Vec<f64>> = i32::try_from(arrival - k).ok().and_then(|tau| {
+                        (0..n)
+                            .map(|j| {
+                                let zj = lambdas.get(j)?.powi(tau) * z[j];
+                                let v = zj + offset * zj.abs().max(1.0);
+                                v.is_finite().then_some(v)
+                            })
+                            .collect()
+                    });
+                    Some(match ahead {
+                        Some(values) => Forged::Estimate {
+                            stamp: arrival,
+                            values,
+                        },
+                        None => Forged::Estimate {
+                            stamp: k,
+                            values: shifted(&|_| *offset),
+                        },
                     })
                 }
                 Strategy::Garbage { kind } => {

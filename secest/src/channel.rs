@@ -60,6 +60,14 @@ pub struct Decision {
 }
 
 impl Decision {
+    /// Whether the receiver gets this round's message in this round (what the receiver-side
+    /// shim hands over as on time). Otherwise the link is *down* for the round: the message
+    /// is dropped (erasure, schedule, the erased message of an erasure-delay round) or late
+    /// (delay), and whatever else arrives is older.
+    pub fn on_time(&self) -> bool {
+        self.current == Fate::Arrives(0)
+    }
+
     const ON_TIME: Decision = Decision {
         current: Fate::Arrives(0),
         replay: None,
@@ -136,6 +144,12 @@ impl ChannelModel {
     /// The decision for the message sent on `from -> to` at `round`.
     pub fn decide(&self, seed: u64, from: usize, to: usize, round: u64) -> Decision {
         LinkChannel::new(*self, seed, from, to).decide(round)
+    }
+
+    /// The round at which the receiver first gets the message sent on `from -> to` at
+    /// `round` ([`LinkChannel::first_arrival`]).
+    pub fn first_arrival(&self, seed: u64, from: usize, to: usize, round: u64) -> Option<u64> {
+        LinkChannel::new(*self, seed, from, to).first_arrival(round)
     }
 }
 
@@ -264,6 +278,29 @@ impl LinkChannel {
                     Decision::ON_TIME
                 }
             }
+        }
+    }
+}
+
+impl LinkChannel {
+    /// The round at which the receiver first gets the message sent at `round`, as the
+    /// receiver-side shim applies the model: `round` when it is on time, `round + d` when
+    /// it is `d` rounds late (delay), for an erasure-delay round whose message is erased the
+    /// first later round `r <= round + T` that replays the message of `r - round` rounds ago,
+    /// and `None` when it never arrives (dropped; or never replayed). Replays come from the
+    /// sender's history, so this assumes the sender sends on the link every round (a
+    /// silent round leaves nothing to replay). A pure function of `(seed, from, to, round)`.
+    pub fn first_arrival(&mut self, round: u64) -> Option<u64> {
+        let d = self.decide(round);
+        match d.current {
+            Fate::Arrives(late) => round.checked_add(late),
+            Fate::Dropped => match self.model {
+                ChannelModel::ErasureDelay { t, .. } => (1..=t).find_map(|age| {
+                    let r = round.checked_add(age)?;
+                    (self.decide(r).replay == Some(age)).then_some(r)
+                }),
+                _ => None,
+            },
         }
     }
 }

@@ -183,6 +183,62 @@ mod tests {
         assert!(c.in_flight <= 3);
     }
 
+    /// What an adversary computes from the model (`Decision::on_time`, `first_arrival`) is
+    /// what the shim does, for every channel model.
+    #[test]
+    fn on_time_and_first_arrival_match_the_shim() {
+        use crate::channel::Schedule;
+        let rounds = 400u64;
+        for model in [
+            ChannelModel::Perfect,
+            ChannelModel::Schedule(Schedule::Periodic { t: 3 }),
+            ChannelModel::Schedule(Schedule::Random {
+                t: 3,
+                up_probability: 0.4,
+            }),
+            ChannelModel::Erasure { p: 0.3 },
+            ChannelModel::Delay { t: 3 },
+            ChannelModel::ErasureDelay { e: 0.5, t: 3 },
+        ] {
+            let (seed, from, to) = (6, 2, 7);
+            let mut shim = ReceiverShim::new(model, seed, to, &[from]);
+            let mut first: Vec<Option<u64>> = vec![None; rounds as usize];
+            let (mut downs, mut late) = (0, 0);
+            for k in 0..rounds {
+                let mut out = Vec::new();
+                shim.round(k, |_| Some(k), &mut out);
+                let on_time = out.iter().any(|&(_, s, _)| s == k);
+                assert_eq!(
+                    model.decide(seed, from, to, k).on_time(),
+                    on_time,
+                    "{model} round {k}"
+                );
+                downs += u64::from(!on_time);
+                for (_, s, _) in out {
+                    let f = &mut first[s as usize];
+                    if f.is_none() {
+                        *f = Some(k);
+                        late += u64::from(k > s);
+                    }
+                }
+            }
+            let t = model.max_delay();
+            for s in 0..rounds - t {
+                assert_eq!(
+                    model.first_arrival(seed, from, to, s),
+                    first[s as usize],
+                    "{model}: message of round {s}"
+                );
+            }
+            if model != ChannelModel::Perfect {
+                assert!(downs > 0, "{model} has down rounds");
+            }
+            if t > 0 {
+                assert!(late > 0, "{model} delivers some messages late");
+            }
+        }
+    }
+
     #[test]
     fn erasure_delay_replays_an_old_message() {
         let model = ChannelModel::ErasureDelay { e: 0.5, t: 2 };

@@ -375,6 +375,7 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
                     sc.graph.out_neighbours(i).to_vec(),
                     &sc.system,
                     sc.seed,
+                    sc.channel,
                 )
                 .map_err(SimError::Adversary)?;
                 adv_index[i] = adv_count;
