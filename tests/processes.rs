@@ -79,7 +79,9 @@ fn processes_and_simulate_give_the_same_bits_for_every_config() {
 }
 
 /// One quickstart variant per strategy family, with the adversary at node 3 (a source of one
-/// mode and a level-1 node of the other): SW-LFSE converges, bit for bit as in-process.
+/// mode and a level-1 node of the other): SW-LFSE converges, bit for bit as in-process. The
+/// channel-aware strategies also run on the delay and erasure-delay channels, where what they
+/// compute from the channel (late and replayed messages) differs from the schedule's.
 #[test]
 fn adversary_injection_per_strategy_family() {
     let _serial = procs::serial();
@@ -100,10 +102,36 @@ fn adversary_injection_per_strategy_family() {
         "strategy = \"ancient-stamp\"\noffset = 5.0",
         "strategy = \"garbage\"\nkind = \"mixed\"",
         "strategy = \"conflicting-source\"\nx0 = [-5.0, 4.0, 1.0]",
+        "strategy = \"opportunist\"\noffset = 100.0",
+        "strategy = \"freshest\"\noffset = 100.0",
     ];
-    for fam in families {
-        let text = format!("{}[[adversary]]\nnodes = [3]\n{fam}\n", &base[..cut]);
-        let label = fam.lines().next().unwrap_or(fam);
+    let chan = base.find("[channel]").unwrap();
+    let delay = "[channel]\nmodel = \"delay\"\nT = 3\n\n";
+    let erasure_delay = "[channel]\nmodel = \"erasure-delay\"\ne = 0.4\nT = 3\n\n";
+    let mut variants: Vec<(String, String)> = families
+        .iter()
+        .map(|fam| (fam.to_string(), base[..cut].to_string()))
+        .collect();
+    for fam in [
+        "strategy = \"opportunist\"\noffset = 100.0",
+        "strategy = \"freshest\"\noffset = 100.0",
+    ] {
+        for (name, channel) in [("delay", delay), ("erasure-delay", erasure_delay)] {
+            variants.push((
+                format!("{fam}\n# {name}"),
+                format!("{}{channel}", &base[..chan]),
+            ));
+        }
+    }
+    for (fam, head) in &variants {
+        let fam = fam.as_str();
+        let text = format!("{head}[[adversary]]\nnodes = [3]\n{fam}\n");
+        let first = fam.lines().next().unwrap_or(fam);
+        let label = match fam.rsplit_once("# ") {
+            Some((_, channel)) => format!("{first} {channel}"),
+            None => first.to_string(),
+        };
+        let label = label.as_str();
         let dir = scratch(&format!("adv-{}", label.replace(['"', ' ', '='], "")));
         let file = dir.join("scenario.toml");
         std::fs::write(&file, &text).unwrap();

@@ -236,3 +236,48 @@ fn huge_node_selectors_are_errors() {
     let t = format!("{MINIMAL}\n[algorithm]\nm = 100000\n");
     assert_eq!(err(&t).field.as_deref(), Some("algorithm.m"));
 }
+
+#[test]
+fn channel_aware_strategies_parse_with_their_defaults() {
+    let one = |strategy: &str| {
+        let text = format!("{MINIMAL}\n[[adversary]]\nnodes = [1]\n{strategy}\n");
+        let text = text.replace("f = 0", "f = 1");
+        parse(&text, "adv.toml")
+            .unwrap_or_else(|e| panic!("{e}"))
+            .scenario
+            .adversaries
+    };
+    assert_eq!(
+        one("strategy = \"opportunist\""),
+        vec![(
+            1,
+            Strategy::Opportunist {
+                offset: 1.0,
+                quorum: 3
+            }
+        )],
+        "quorum defaults to 2f + 1"
+    );
+    assert_eq!(
+        one("strategy = \"opportunist\"\noffset = 50.0\nquorum = 1"),
+        vec![(
+            1,
+            Strategy::Opportunist {
+                offset: 50.0,
+                quorum: 1
+            }
+        )]
+    );
+    assert_eq!(
+        one("strategy = \"freshest\"\noffset = -2.5"),
+        vec![(1, Strategy::Freshest { offset: -2.5 })]
+    );
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"freshest\"\nquorum = 2\n"
+    ));
+    assert!(e.message.contains("quorum"), "{e}");
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"opportunist\"\noffset = inf\n"
+    ));
+    assert!(e.message.contains("finite"), "{e}");
+}
