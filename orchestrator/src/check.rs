@@ -304,7 +304,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
 fn m_condition(m: usize, f: usize) -> (String, bool) {
     if f == 0 {
         (
-            format!("m = {m}: m >= 3 is not needed with f = 0 (Remarks 7, 8)"),
+            format!("f = 0: m >= 3 is not needed (Remarks 7, 8); m = {m}"),
             true,
         )
     } else {
