@@ -333,7 +333,7 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
         to
     } else {
         match (from..=to).find(|&k| !supported(k)) {
-            Some(bad) if bad <= from + MIN_WINDOW - 1 => {
+            Some(bad) if bad < from + MIN_WINDOW => {
                 out.note = format!(
                     "too few seeds ({seeds}): from round {bad} on, one seed carries {:.0} % of the mean (heavy tail); use more seeds",
                     100.0 * out.max_share[bad as usize]
