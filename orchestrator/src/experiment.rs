@@ -5,6 +5,7 @@ use crate::plot::{palette, Figure, Series};
 use anyhow::{bail, Context, Result};
 use rayon::prelude::*;
 use secest::channel::ChannelModel;
+use secest::mss;
 use secest::rules::Rule;
 use secest::sim::{simulate, Design};
 use secest::theory::{max_tolerable_p, pbar, MssVerdict};
@@ -113,31 +114,32 @@ fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String> {
 /// What one seed of one point measured.
 struct SeedResult {
     converged: bool,
-    /// Mean over regular nodes of the squared relative error, at each checkpoint.
-    ms: Vec<f64>,
+    /// Per group of `secest::mss::groups`: the squared modal error per round, averaged over
+    /// the group's nodes (0 at the rounding floor).
+    squared: Vec<Vec<f64>>,
     /// Per node: the fraction of its consensus-mode updates that ran open loop (NaN for
     /// nodes without consensus modes and compromised ones).
     open_loop: Vec<f64>,
 }
 
-fn run_seed(loaded: &scenario::Loaded, seed: u64, at: &[u64]) -> Result<SeedResult> {
+fn run_seed(
+    loaded: &scenario::Loaded,
+    seed: u64,
+    at: &[u64],
+) -> Result<(SeedResult, Vec<mss::Group>)> {
     let mut sc = loaded.scenario.clone();
     sc.seed = seed;
     let design = Design::new(&sc)?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
     let outcome = simulate(&sc, &design, &mut trace)?;
-    let regular: Vec<usize> = (0..sc.graph.len()).filter(|&i| design.regular[i]).collect();
-    let (_, rel) = trace.final_errors();
-    let converged = regular.iter().all(|&i| rel[i] < sc.tolerance);
+    let converged = trace.verdict(&design.regular, sc.tolerance).converged;
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
     }
-    let ms = at
+    let groups = mss::groups(&design);
+    let squared = groups
         .iter()
-        .map(|&k| {
-            let (_, r) = trace.round_errors(k);
-            regular.iter().map(|&i| r[i] * r[i]).sum::<f64>() / regular.len().max(1) as f64
-        })
+        .map(|g| mss::squared_errors(&trace, g))
         .collect();
     let open_loop = (0..sc.graph.len())
         .map(|i| {
@@ -149,24 +151,14 @@ fn run_seed(loaded: &scenario::Loaded, seed: u64, at: &[u64]) -> Result<SeedResu
             }
         })
         .collect();
-    Ok(SeedResult {
-        converged,
-        ms,
-        open_loop,
-    })
-}
-
-fn mean_ci(v: &[f64]) -> (f64, f64) {
-    let n = v.len() as f64;
-    if v.is_empty() {
-        return (f64::NAN, f64::NAN);
-    }
-    let m = v.iter().sum::<f64>() / n;
-    if v.len() < 2 {
-        return (m, f64::NAN);
-    }
-    let var = v.iter().map(|x| (x - m) * (x - m)).sum::<f64>() / (n - 1.0);
-    (m, 1.96 * (var / n).sqrt())
+    Ok((
+        SeedResult {
+            converged,
+            squared,
+            open_loop,
+        },
+        groups,
+    ))
 }
 
 /// Options of a sweep.
@@ -174,8 +166,32 @@ pub struct SweepOptions {
     pub vary: Vec<Vary>,
     pub seeds: u64,
     pub at: Vec<u64>,
+    /// The rounds over which the growth of `E|e|^2` is fitted; default: from round 1 as far
+    /// as the seeds support (`secest::mss::Window::Supported`).
+    pub mss_rounds: Option<(u64, u64)>,
     pub out: PathBuf,
     pub progress: bool,
+}
+
+/// `A..B` (inclusive) for `--mss-rounds`.
+pub fn parse_rounds(s: &str) -> std::result::Result<(u64, u64), String> {
+    let (a, b) = s
+        .split_once("..")
+        .ok_or_else(|| format!("`{s}`: expected FIRST..LAST, e.g. 2..10"))?;
+    let a: u64 = a
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{a}` is not a round"))?;
+    let b: u64 = b
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{b}` is not a round"))?;
+    if b < a + 2 {
+        return Err(format!(
+            "`{s}`: the window needs at least 3 rounds (FIRST..LAST, inclusive)"
+        ));
+    }
+    Ok((a, b))
 }
 
 /// The result of a sweep.
@@ -189,13 +205,21 @@ pub struct SweepDone {
 fn header(vary: &[Vary], at: &[u64]) -> Vec<String> {
     let mut h = vec!["point".to_string()];
     h.extend(vary.iter().map(|v| v.key.clone()));
-    h.extend(["seeds", "converged_fraction"].map(String::from));
+    h.extend(["seeds", "converged_fraction", "ms_group"].map(String::from));
     for k in at {
         h.push(format!("mse_at_{k}"));
-        h.push(format!("mse_at_{k}_ci95"));
+        h.push(format!("mse_at_{k}_lo"));
+        h.push(format!("mse_at_{k}_hi"));
+        h.push(format!("mse_at_{k}_top_share"));
     }
     h.extend(
         [
+            "ms_growth",
+            "ms_growth_lo",
+            "ms_growth_hi",
+            "ms_rounds",
+            "ms_trend",
+            "ms_note",
             "open_loop_fraction",
             "empirical_rho2_open_loop",
             "rho",
@@ -209,6 +233,10 @@ fn header(vary: &[Vary], at: &[u64]) -> Vec<String> {
     );
     h
 }
+
+/// The header of `mss.csv`: every group's estimate, one row per (point, group).
+const GROUPS_HEADER: &str =
+    "point,group,mode,lambda,level,nodes,seeds,rounds,growth,growth_lo,growth_hi,trend,note";
 
 fn csv_cell(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
@@ -298,6 +326,12 @@ pub fn sweep(
         .collect();
     let skipped = grid.len() - todo.len();
     let writer = Mutex::new(std::fs::OpenOptions::new().append(true).open(&csv)?);
+    let groups_csv = opts.out.join("mss.csv");
+    if !groups_csv.exists() || done.is_empty() {
+        std::fs::write(&groups_csv, format!("{GROUPS_HEADER}\n"))
+            .with_context(|| format!("writing {}", groups_csv.display()))?;
+    }
+    let groups_writer = Mutex::new(std::fs::OpenOptions::new().append(true).open(&groups_csv)?);
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(todo.len() as u64 * opts.seeds);
         b.set_style(
@@ -316,11 +350,18 @@ pub fn sweep(
         let key = key_of(point);
         let mut cells: Vec<String> = vec![csv_cell(&key)];
         cells.extend(point.iter().map(|(_, v)| csv_cell(v)));
-        let outcome = (|| -> Result<Vec<String>> {
+        let outcome = (|| -> Result<(Vec<String>, Vec<String>)> {
             let text = point_text(&base.text, point)?;
             let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
             let sc = &loaded.scenario;
-            let results: Vec<Result<SeedResult>> = (0..opts.seeds)
+            if let Some((_, b)) = opts.mss_rounds {
+                anyhow::ensure!(
+                    b < sc.rounds,
+                    "--mss-rounds ..{b}: this point has rounds 0..{}",
+                    sc.rounds
+                );
+            }
+            let results: Vec<Result<(SeedResult, Vec<mss::Group>)>> = (0..opts.seeds)
                 .into_par_iter()
                 .map(|s| {
                     if interrupt.load(Ordering::SeqCst) {
@@ -333,14 +374,123 @@ pub fn sweep(
                     r
                 })
                 .collect();
-            let results: Vec<SeedResult> = results.into_iter().collect::<Result<_>>()?;
+            let results: Vec<(SeedResult, Vec<mss::Group>)> =
+                results.into_iter().collect::<Result<_>>()?;
+            let groups = results.first().map(|r| r.1.clone()).unwrap_or_default();
+            let results: Vec<SeedResult> = results.into_iter().map(|r| r.0).collect();
             let n = results.len() as f64;
             let conv = results.iter().filter(|r| r.converged).count() as f64 / n;
+            let window = match opts.mss_rounds {
+                Some((from, to)) => mss::Window::Fixed { from, to },
+                None => mss::Window::Supported {
+                    from: 1,
+                    to: sc.rounds - 1,
+                },
+            };
+            // Every group's estimate; the sweep's row reports the non-source group of the
+            // mode whose E|e|^2 grows fastest (decided estimates first).
+            let lambdas = sc.system.lambdas();
+            let estimates: Vec<(usize, mss::MsEstimate)> = (0..groups.len())
+                .map(|g| {
+                    let samples: Vec<Vec<f64>> =
+                        results.iter().map(|r| r.squared[g].clone()).collect();
+                    (g, mss::estimate(&samples, window))
+                })
+                .collect();
+            let mut group_rows = Vec::new();
+            for (g, e) in &estimates {
+                let gr = &groups[*g];
+                let level = match gr.level {
+                    None => "non-source".to_string(),
+                    Some(Some(q)) => q.to_string(),
+                    Some(None) => "unplaced".to_string(),
+                };
+                let nodes = gr
+                    .nodes
+                    .iter()
+                    .map(|i| i.to_string())
+                    .collect::<Vec<_>>()
+                    .join(" ");
+                let rounds = e.window.map_or(String::new(), |(a, b)| format!("{a}..{b}"));
+                group_rows.push(
+                    [
+                        csv_cell(&key),
+                        csv_cell(&gr.label()),
+                        gr.mode.to_string(),
+                        lambdas[gr.mode].to_string(),
+                        level,
+                        nodes,
+                        e.seeds.to_string(),
+                        rounds,
+                        format!("{}", e.growth),
+                        format!("{}", e.growth_ci.0),
+                        format!("{}", e.growth_ci.1),
+                        e.trend.as_str().to_string(),
+                        csv_cell(&e.note),
+                    ]
+                    .join(","),
+                );
+            }
+            let rank = |e: &mss::MsEstimate| {
+                let decided = e.trend != mss::Trend::Undecided;
+                let g = if e.growth.is_nan() {
+                    f64::NEG_INFINITY
+                } else {
+                    e.growth
+                };
+                (decided, g)
+            };
+            let reported = estimates
+                .iter()
+                .filter(|(g, _)| groups[*g].level.is_none())
+                .max_by(|a, b| {
+                    let (ra, rb) = (rank(&a.1), rank(&b.1));
+                    ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+                });
             let mut c = vec![opts.seeds.to_string(), format!("{conv}")];
-            for i in 0..at.len() {
-                let (m, ci) = mean_ci(&results.iter().map(|r| r.ms[i]).collect::<Vec<_>>());
-                c.push(format!("{m:e}"));
-                c.push(format!("{ci:e}"));
+            match reported {
+                Some((g, _)) => c.push(csv_cell(&groups[*g].label())),
+                None => c.push(String::new()),
+            }
+            let mse = reported.map(|(g, _)| {
+                let samples: Vec<Vec<f64>> =
+                    results.iter().map(|r| r.squared[*g].clone()).collect();
+                mss::mean_with_ci(&samples, &at)
+            });
+            for (i, &k) in at.iter().enumerate() {
+                match (&mse, reported) {
+                    (Some(m), Some((_, e))) => {
+                        let (v, lo, hi) = m[i];
+                        // The share of the mean carried by the largest seed: near 1, the
+                        // mean rests on one seed (the heavy tail) and says little.
+                        let share = e.max_share.get(k as usize).copied().unwrap_or(f64::NAN);
+                        c.extend([
+                            format!("{v:e}"),
+                            format!("{lo:e}"),
+                            format!("{hi:e}"),
+                            format!("{share}"),
+                        ]);
+                    }
+                    _ => c.extend(["", "", "", ""].map(String::from)),
+                }
+            }
+            match reported {
+                Some((_, e)) => c.extend([
+                    format!("{}", e.growth),
+                    format!("{}", e.growth_ci.0),
+                    format!("{}", e.growth_ci.1),
+                    e.window.map_or(String::new(), |(a, b)| format!("{a}..{b}")),
+                    e.trend.as_str().to_string(),
+                    csv_cell(&e.note),
+                ]),
+                None => c.extend([
+                    String::new(),
+                    String::new(),
+                    String::new(),
+                    String::new(),
+                    String::new(),
+                    "no regular node estimates a mode by consensus".to_string(),
+                ]),
             }
             let rho = sc.system.spectral_radius();
             // The node that runs open loop most often, on average over the seeds: the
@@ -367,10 +517,13 @@ pub fn sweep(
                 .unwrap_or(false);
             c.push(holds.to_string());
             c.push(String::new());
-            Ok(c)
+            Ok((c, group_rows))
         })();
-        match outcome {
-            Ok(c) => cells.extend(c),
+        let group_rows = match outcome {
+            Ok((c, g)) => {
+                cells.extend(c);
+                g
+            }
             Err(e) if interrupt.load(Ordering::SeqCst) => {
                 let _ = e;
                 return Ok(());
@@ -380,7 +533,17 @@ pub fn sweep(
                 let width = head.len() - cells.len() - 1;
                 cells.extend(std::iter::repeat_n(String::new(), width));
                 cells.push(csv_cell(&format!("{e:#}").replace(['\n', '\r'], " ")));
+                Vec::new()
             }
+        };
+        {
+            let mut w = groups_writer
+                .lock()
+                .map_err(|_| anyhow::anyhow!("writer lock"))?;
+            for r in &group_rows {
+                writeln!(w, "{r}")?;
+            }
+            w.flush()?;
         }
         let mut w = writer.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
         writeln!(w, "{}", cells.join(","))?;
@@ -411,11 +574,10 @@ pub fn sweep(
     std::fs::write(&tmp, text)?;
     std::fs::rename(&tmp, &csv)?;
     let mut files = vec![csv.clone()];
-    files.extend(crate::plot::write(
-        &sweep_figure(&csv, &opts.vary)?,
-        &opts.out,
-        "sweep",
-    )?);
+    files.push(groups_csv);
+    for (fig, stem) in sweep_figures(&csv, &opts.vary, &at)? {
+        files.extend(crate::plot::write(&fig, &opts.out, stem)?);
+    }
     files.push(crate::report::write_index(&opts.out)?);
     Ok(SweepDone {
         rows,
@@ -453,7 +615,12 @@ pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
     Ok((head, lines.map(parse).collect()))
 }
 
-fn sweep_figure(csv: &Path, vary: &[Vary]) -> Result<Figure> {
+/// The sweep's figures: `sweep` (the measured growth factor of `E|e|^2` per round against
+/// the first varied key, with its interval, beside `rho^2 pbar` and `rho^2` times the
+/// measured open-loop fraction, and the line at 1), `sweep-growth` (the measured growth
+/// factor against `rho^2 pbar`, erasure algorithm only) and `sweep-mse` (the absolute
+/// mean-square modal error at the chosen rounds, log scale).
+fn sweep_figures(csv: &Path, vary: &[Vary], at: &[u64]) -> Result<Vec<(Figure, &'static str)>> {
     let (head, rows) = read_csv(csv)?;
     let col = |name: &str| head.iter().position(|h| h == name);
     let xkey = vary.first().map(|v| v.key.clone()).unwrap_or_default();
@@ -462,84 +629,200 @@ fn sweep_figure(csv: &Path, vary: &[Vary]) -> Result<Figure> {
         rows.iter()
             .all(|r| r.get(i).is_some_and(|c| c.parse::<f64>().is_ok()))
     });
-    let mut series = Vec::new();
-    // One group of lines per combination of the other varied keys.
     let others: Vec<usize> = vary.iter().skip(1).filter_map(|v| col(&v.key)).collect();
-    let mut groups: Vec<String> = rows
-        .iter()
-        .map(|r| {
-            others
-                .iter()
-                .map(|&i| format!("{}={}", head[i], r.get(i).map_or("", String::as_str)))
-                .collect::<Vec<_>>()
-                .join(" ")
-        })
-        .collect();
+    let group_of = |r: &Vec<String>| {
+        others
+            .iter()
+            .map(|&i| format!("{}={}", head[i], r.get(i).map_or("", String::as_str)))
+            .collect::<Vec<_>>()
+            .join(" ")
+    };
+    let mut groups: Vec<String> = rows.iter().map(group_of).collect();
     groups.sort();
     groups.dedup();
-    for (g, group) in groups.iter().enumerate() {
-        let pts = |name: &str| -> Vec<(f64, f64)> {
-            let Some(ci) = col(name) else { return vec![] };
-            let mut v: Vec<(f64, f64)> = rows
-                .iter()
-                .enumerate()
-                .filter(|(_, r)| {
-                    others
-                        .iter()
-                        .map(|&i| format!("{}={}", head[i], r.get(i).map_or("", String::as_str)))
-                        .collect::<Vec<_>>()
-                        .join(" ")
-                        == *group
-                })
-                .filter_map(|(n, r)| {
-                    let x = if numeric {
-                        r.get(xi?)?.parse().ok()?
-                    } else {
-                        n as f64
-                    };
-                    Some((x, r.get(ci)?.parse().ok()?))
-                })
-                .collect();
-            v.sort_by(|a, b| a.0.total_cmp(&b.0));
-            v
-        };
-        let suffix = if group.is_empty() {
+    let cell = |r: &Vec<String>, name: &str| -> Option<f64> { r.get(col(name)?)?.parse().ok() };
+    let decided = |r: &Vec<String>| {
+        col("ms_trend")
+            .and_then(|i| r.get(i))
+            .is_some_and(|t| t == "decays" || t == "grows")
+    };
+    let x_of = |n: usize, r: &Vec<String>| -> Option<f64> {
+        if numeric {
+            r.get(xi?)?.parse().ok()
+        } else {
+            Some(n as f64)
+        }
+    };
+    let pts = |group: &str,
+               x: &dyn Fn(usize, &Vec<String>) -> Option<f64>,
+               y: &str,
+               only: Option<bool>| {
+        let mut v: Vec<(f64, f64)> = rows
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| group_of(r) == group)
+            .filter(|(_, r)| only.is_none_or(|d| decided(r) == d))
+            .filter_map(|(n, r)| Some((x(n, r)?, cell(r, y)?)))
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        v
+    };
+    let suffix = |g: &str| {
+        if g.is_empty() {
             String::new()
         } else {
-            format!(" ({group})")
-        };
-        series.push(Series {
-            label: format!("theory: rho^2 pbar{suffix}"),
-            points: pts("rho2_pbar"),
-            color: palette(2 * g),
+            format!(" ({g})")
+        }
+    };
+    let x_label = if numeric {
+        xkey.clone()
+    } else {
+        let names: Vec<String> = rows
+            .iter()
+            .filter_map(|r| r.get(xi?).cloned())
+            .collect::<Vec<_>>();
+        format!("grid point: {}", names.join(", "))
+    };
+    let mut main = Vec::new();
+    let mut vs = Vec::new();
+    let mut mse = Vec::new();
+    for (g, group) in groups.iter().enumerate() {
+        let sfx = suffix(group);
+        main.push(Series {
+            label: format!("measured growth factor of E|e|^2 per round{sfx}"),
+            points: pts(group, &x_of, "ms_growth", Some(true)),
+            color: palette(3 * g),
+            dashed: false,
+            markers: true,
+        });
+        main.push(Series {
+            label: format!("95 % interval{sfx}"),
+            points: pts(group, &x_of, "ms_growth_lo", Some(true)),
+            color: palette(3 * g),
             dashed: true,
             markers: false,
         });
-        series.push(Series {
-            label: format!("empirical: rho^2 x open-loop fraction{suffix}"),
-            points: pts("empirical_rho2_open_loop"),
-            color: palette(2 * g),
+        main.push(Series {
+            label: String::new(),
+            points: pts(group, &x_of, "ms_growth_hi", Some(true)),
+            color: palette(3 * g),
+            dashed: true,
+            markers: false,
+        });
+        main.push(Series {
+            label: format!("no verdict: too few seeds or interval contains 1 (see ms_note){sfx}"),
+            points: pts(group, &x_of, "ms_growth", Some(false)),
+            color: RGB_GREY,
             dashed: false,
             markers: true,
         });
-        series.push(Series {
-            label: format!("fraction of seeds converged{suffix}"),
-            points: pts("converged_fraction"),
-            color: palette(2 * g + 1),
+        main.push(Series {
+            label: format!("theory: rho^2 pbar{sfx}"),
+            points: pts(group, &x_of, "rho2_pbar", None),
+            color: palette(3 * g + 1),
+            dashed: true,
+            markers: false,
+        });
+        main.push(Series {
+            label: format!("rho^2 x measured open-loop fraction{sfx}"),
+            points: pts(group, &x_of, "empirical_rho2_open_loop", None),
+            color: palette(3 * g + 2),
             dashed: false,
             markers: true,
         });
+        let by_theory = |_: usize, r: &Vec<String>| cell(r, "rho2_pbar");
+        vs.push(Series {
+            label: format!("measured growth factor{sfx}"),
+            points: pts(group, &by_theory, "ms_growth", Some(true)),
+            color: palette(3 * g),
+            dashed: false,
+            markers: true,
+        });
+        vs.push(Series {
+            label: format!("no verdict{sfx}"),
+            points: pts(group, &by_theory, "ms_growth", Some(false)),
+            color: RGB_GREY,
+            dashed: false,
+            markers: true,
+        });
+        for (a, k) in at.iter().enumerate() {
+            mse.push(Series {
+                label: format!("E|e|^2 at round {k}{sfx}"),
+                points: pts(group, &x_of, &format!("mse_at_{k}"), None)
+                    .into_iter()
+                    .filter(|p| p.1 > 0.0)
+                    .collect(),
+                color: palette(3 * g + a),
+                dashed: false,
+                markers: true,
+            });
+        }
     }
-    series.retain(|s| !s.points.is_empty());
-    Ok(Figure {
-        title: format!("sweep over {xkey}"),
-        x_label: if numeric { xkey } else { "grid point".into() },
-        y_label: "rho^2 pbar, empirical counterpart, converged fraction".into(),
-        log_y: false,
-        series,
-        notes: vec![],
-        hline: Some((1.0, "rho^2 pbar = 1".into())),
-    })
+    let mut figures = Vec::new();
+    main.retain(|s| !s.points.is_empty());
+    let group_label = col("ms_group")
+        .and_then(|i| rows.iter().find_map(|r| r.get(i).filter(|c| !c.is_empty())))
+        .cloned()
+        .unwrap_or_else(|| "non-source regular nodes".into());
+    figures.push((
+        Figure {
+            title: format!("mean-square error growth over {xkey}"),
+            x_label: x_label.clone(),
+            y_label: "per-round growth factor of the absolute E|zhat_ij - z_j|^2".into(),
+            log_y: false,
+            series: main,
+            notes: vec![format!(
+                "measured on: {group_label} (the fastest-growing mode)"
+            )],
+            hline: Some((1.0, "growth factor 1 (rho^2 pbar = 1)".into())),
+        },
+        "sweep",
+    ));
+    vs.retain(|s| !s.points.is_empty());
+    if !vs.is_empty() {
+        let (lo, hi) = vs
+            .iter()
+            .flat_map(|s| s.points.iter().map(|p| p.0))
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(a, b), x| {
+                (a.min(x), b.max(x))
+            });
+        vs.push(Series {
+            label: "growth factor = rho^2 pbar (a worst-case node)".into(),
+            points: vec![(lo, lo), (hi, hi)],
+            color: RGB_BLACK,
+            dashed: true,
+            markers: false,
+        });
+        figures.push((
+            Figure {
+                title: "measured growth of E|e|^2 against the Theorem 2 criterion".into(),
+                x_label: "rho^2 pbar (theory)".into(),
+                y_label: "measured per-round growth factor of E|e|^2".into(),
+                log_y: false,
+                series: vs,
+                notes: vec![format!("measured on: {group_label}")],
+                hline: Some((1.0, "growth factor 1".into())),
+            },
+            "sweep-growth",
+        ));
+    }
+    mse.retain(|s| !s.points.is_empty());
+    if !mse.is_empty() {
+        figures.push((
+            Figure {
+                title: format!("mean-square modal error over {xkey}"),
+                x_label,
+                y_label: "absolute mean-square modal error E|zhat_ij - z_j|^2".into(),
+                log_y: true,
+                series: mse,
+                notes: vec![format!("measured on: {group_label}")],
+                hline: None,
+            },
+            "sweep-mse",
+        ));
+    }
+    Ok(figures)
 }
 
 /// `figure pbar`: `rho^2 pbar` against `p` for each `m`, the line at 1, the table of the
@@ -638,6 +921,7 @@ pub fn pbar_figure(
 }
 
 const RGB_BLACK: plotters::style::RGBColor = plotters::style::RGBColor(0, 0, 0);
+const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 150);
 
 #[cfg(test)]
 mod tests {

@@ -142,7 +142,12 @@ enum Command {
         /// Rounds at which to report the mean-square error (default: K/4, K/2, K-1).
         #[arg(long, value_delimiter = ',')]
         at: Vec<u64>,
-        /// Output directory: sweep.csv, sweep.svg/png, index.html.
+        /// Rounds FIRST..LAST (inclusive) over which the growth factor of the mean-square
+        /// error is fitted; default: from round 1 as far as the seeds support (the heavy tail
+        /// of E|e|^2 needs more seeds for longer horizons).
+        #[arg(long, value_name = "FIRST..LAST", value_parser = experiment::parse_rounds)]
+        mss_rounds: Option<(u64, u64)>,
+        /// Output directory: sweep.csv, mss.csv, the figures, index.html.
         #[arg(long)]
         out: PathBuf,
         /// Worker threads (default: all cores).
@@ -300,6 +305,7 @@ fn run() -> Result<ExitCode> {
             vary,
             seeds,
             at,
+            mss_rounds,
             out,
             jobs,
             quiet,
@@ -321,6 +327,7 @@ fn run() -> Result<ExitCode> {
                 vary,
                 seeds,
                 at,
+                mss_rounds,
                 out,
                 progress: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
             };

@@ -312,18 +312,40 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
         );
         return out;
     }
-    // Every seed at the rounding floor: the mean-square error is 0 from there on.
+    // Every seed at the rounding floor from some round on: the mean-square error is 0 there,
+    // it has decayed. The growth factor is fitted on the rounds before, where possible.
+    let mut floor_from = None;
     if let Some(k0) = (from..=to).find(|&k| out.mean[k as usize] == 0.0) {
         if (k0..=to).all(|k| out.mean[k as usize] == 0.0) {
+            floor_from = Some(k0);
+        }
+    }
+    if let Some(k0) = floor_from {
+        let floor_note = format!(
+            "every seed's error is at the rounding floor from round {k0} on (E|e|^2 = 0 there)"
+        );
+        if k0 < from + MIN_WINDOW {
             out.trend = Trend::Decays;
             out.growth = 0.0;
             out.growth_ci = (0.0, 0.0);
             out.window = Some((from, to));
-            out.note = format!(
-                "every seed's error is at the rounding floor from round {k0} on (E|e|^2 = 0 there)"
-            );
+            out.note = floor_note;
             return out;
         }
+        let mut before = estimate(
+            samples,
+            match window {
+                Window::Fixed { .. } => Window::Fixed { from, to: k0 - 1 },
+                Window::Supported { .. } => Window::Supported { from, to: k0 - 1 },
+            },
+        );
+        before.trend = Trend::Decays;
+        before.note = if before.note.is_empty() {
+            floor_note
+        } else {
+            format!("{floor_note}; before: {}", before.note)
+        };
+        return before;
     }
     let supported = |k: u64| {
         let s = out.max_share[k as usize];
