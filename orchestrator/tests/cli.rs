@@ -298,13 +298,27 @@ fn sweep_rows(dir: &std::path::Path) -> Vec<std::collections::BTreeMap<String, S
     let mut lines = text.lines();
     let head: Vec<String> = lines.next().unwrap().split(',').map(String::from).collect();
     lines
-        .map(|l| {
-            head.iter()
-                .cloned()
-                .zip(l.split(',').map(String::from))
-                .collect()
-        })
+        .map(|l| head.iter().cloned().zip(csv_cells(l)).collect())
         .collect()
+}
+
+/// One CSV line's cells, with RFC 4180 quoting.
+fn csv_cells(line: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut cur)),
+            (c, _) => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
 }
 
 #[test]
@@ -338,6 +352,10 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
         let conv: f64 = r["converged_fraction"].parse().unwrap();
         assert!((0.0..=1.0).contains(&conv));
         assert_eq!(r["error"], "");
+        // Three seeds are too few for a mean-square verdict, and the row says so.
+        assert_eq!(r["ms_trend"], "undecided", "{r:?}");
+        assert!(r["ms_note"].contains("too few seeds"), "{r:?}");
+        assert_eq!(r["ms_group"], "mode 0, non-source regular nodes");
     }
     // Order follows the grid.
     assert_eq!(rows[0]["point"], "channel.p=0.1;algorithm.m=3");

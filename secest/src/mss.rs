@@ -147,7 +147,8 @@ pub enum Window {
 /// What the data say.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Trend {
-    /// The growth factor's interval lies below 1 (or every seed reached the rounding floor).
+    /// The growth factor's interval lies below 1 (or, with enough seeds, every seed reached
+    /// the rounding floor before a window could be fitted).
     Decays,
     /// The growth factor's interval lies above 1.
     Grows,
@@ -325,13 +326,21 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
             "every seed's error is at the rounding floor from round {k0} on (E|e|^2 = 0 there)"
         );
         if k0 < from + MIN_WINDOW {
-            out.trend = Trend::Decays;
+            // Nothing to fit; with enough seeds, a mean of 0 is a decay. (With few seeds it
+            // is not: every seed may converge while the mean, carried by rare streaks,
+            // grows.)
+            out.window = Some((from, to));
             out.growth = 0.0;
             out.growth_ci = (0.0, 0.0);
-            out.window = Some((from, to));
-            out.note = floor_note;
+            if seeds >= MIN_SEEDS {
+                out.trend = Trend::Decays;
+                out.note = floor_note;
+            } else {
+                out.note = format!("too few seeds ({seeds} < {MIN_SEEDS}): {floor_note}");
+            }
             return out;
         }
+        // Fitted on the rounds before the floor, and judged there.
         let mut before = estimate(
             samples,
             match window {
@@ -339,12 +348,7 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
                 Window::Supported { .. } => Window::Supported { from, to: k0 - 1 },
             },
         );
-        before.trend = Trend::Decays;
-        before.note = if before.note.is_empty() {
-            floor_note
-        } else {
-            format!("{floor_note}; before: {}", before.note)
-        };
+        before.note = format!("{floor_note}; before: {}", before.note);
         return before;
     }
     let supported = |k: u64| {
@@ -481,6 +485,17 @@ mod tests {
         let e = estimate(&zero, Window::Fixed { from: 1, to: 9 });
         assert_eq!(e.trend, Trend::Decays);
         assert_eq!(e.growth, 0.0);
+        // Three seeds that all converged say nothing of the mean.
+        let e = estimate(&zero[..3], Window::Fixed { from: 1, to: 9 });
+        assert_eq!(e.trend, Trend::Undecided);
+        // A growth that then reaches the floor is judged on the rounds before it.
+        let mut s = geometric(100, 20, 1.3);
+        for v in &mut s {
+            v[15..].iter_mut().for_each(|x| *x = 0.0);
+        }
+        let e = estimate(&s, Window::Supported { from: 0, to: 19 });
+        assert_eq!(e.trend, Trend::Grows, "{e:?}");
+        assert_eq!(e.window, Some((0, 14)));
         // Same samples, same interval, bit for bit.
         let s = geometric(60, 12, 1.1);
         let a = estimate(&s, Window::Fixed { from: 0, to: 11 });
