@@ -154,10 +154,14 @@ fn proposition1_erasure_delay_converges() {
     assert!(refused > 0);
 }
 
-/// Theorem 2: mean-square stability. Every seed converges, and the empirical mean-square
-/// relative error over seeds falls as the rounds go on.
+/// Theorem 2: mean-square stability, measured as the theorem states it: the absolute
+/// mean-square modal error over seeds of the non-source regular nodes (every MEDAG level)
+/// decays, with a growth factor whose 95 % interval lies below 1, over as many rounds as the
+/// seeds support. (The relative error, or the converged fraction, would show this at every
+/// `p < 1`.) The erasure rate is the scenario's `p`.
 #[test]
 fn theorem2_erasure_is_mean_square_stable() {
+    use secest::mss::{estimate, groups, squared_errors, Trend, Window};
     let base = config("theorem2-erasure");
     let ChannelModel::Erasure { p } = base.channel else {
         panic!()
@@ -169,29 +173,36 @@ fn theorem2_erasure_is_mean_square_stable() {
         base.m as u64,
     );
     assert!(v.holds(), "{v:?}");
-    let checkpoints = [20u64, 60, 150, 299];
-    let mut ms = vec![0.0; checkpoints.len()];
-    let seeds = 12;
+    let design = secest::sim::Design::new(&base).unwrap();
+    let groups = groups(&design);
+    assert!(groups.len() > 1, "non-sources and their levels: {groups:?}");
+    let seeds = 400;
+    let mut samples = vec![Vec::new(); groups.len()];
+    let mut sc = base.clone();
+    sc.rounds = 80;
     for seed in 0..seeds {
-        let mut sc = base.clone();
         sc.seed = 1000 + seed;
-        let r = run(sc);
-        let (node, err) = r.worst();
-        assert!(r.converged(), "seed {seed}: node {node} ends with {err:e}");
-        for (c, &k) in checkpoints.iter().enumerate() {
-            let (_, rel) = r.trace.round_errors(k);
-            let regular: Vec<f64> = (0..rel.len())
-                .filter(|&i| r.design.regular[i])
-                .map(|i| rel[i] * rel[i])
-                .collect();
-            ms[c] += regular.iter().sum::<f64>() / regular.len() as f64 / seeds as f64;
+        let r = run(sc.clone());
+        for (g, group) in groups.iter().enumerate() {
+            samples[g].push(squared_errors(&r.trace, group));
         }
         let t = r.outcome.channel_totals();
         let rate = t.dropped as f64 / t.sent as f64;
         assert!((rate - p).abs() < 0.03, "erasure rate {rate} vs p = {p}");
     }
-    for w in ms.windows(2) {
-        assert!(w[1] < w[0], "mean-square error should fall: {ms:?}");
+    for (g, group) in groups.iter().enumerate() {
+        let e = estimate(&samples[g], Window::Supported { from: 1, to: 79 });
+        eprintln!(
+            "{}: growth of E|e|^2 {:.4} [{:.4}, {:.4}] over {:?}; {} ({})",
+            group.label(),
+            e.growth,
+            e.growth_ci.0,
+            e.growth_ci.1,
+            e.window,
+            e.trend.as_str(),
+            e.note
+        );
+        assert_eq!(e.trend, Trend::Decays, "{}: {}", group.label(), e.note);
     }
 }
 

@@ -104,22 +104,22 @@ pub mod procs {
             .to_path_buf()
     }
 
-    /// The orchestrator binary, building the workspace's binaries once if they are missing.
+    /// The orchestrator binary, building the workspace's binaries once per test process.
     pub fn orchestrator() -> PathBuf {
         static BUILD: Once = Once::new();
         let dir = bin_dir();
         let needed = ["orchestrator", "secest-node", "secest-plant"];
+        // Always (a no-op when they are fresh): `cargo test` does not rebuild another
+        // package's binaries, and a stale `secest-node` would run against newer tests.
         BUILD.call_once(|| {
-            if needed.iter().any(|b| !dir.join(b).exists()) {
-                let release = dir.file_name().is_some_and(|n| n == "release");
-                let mut cmd = Command::new(env!("CARGO"));
-                cmd.args(["build", "--bins", "--workspace"]);
-                if release {
-                    cmd.arg("--release");
-                }
-                let st = cmd.status().expect("running cargo build");
-                assert!(st.success(), "building the binaries failed");
+            let release = dir.file_name().is_some_and(|n| n == "release");
+            let mut cmd = Command::new(env!("CARGO"));
+            cmd.args(["build", "--bins", "--workspace", "--quiet"]);
+            if release {
+                cmd.arg("--release");
             }
+            let st = cmd.status().expect("running cargo build");
+            assert!(st.success(), "building the binaries failed");
         });
         for b in needed {
             assert!(dir.join(b).exists(), "{} is missing", dir.join(b).display());
