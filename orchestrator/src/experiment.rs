@@ -591,25 +591,7 @@ pub fn sweep(
 pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
     let text =
         std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-    let parse = |line: &str| -> Vec<String> {
-        let mut out = Vec::new();
-        let mut cur = String::new();
-        let mut quoted = false;
-        let mut chars = line.chars().peekable();
-        while let Some(ch) = chars.next() {
-            match (ch, quoted) {
-                ('"', true) if chars.peek() == Some(&'"') => {
-                    cur.push('"');
-                    chars.next();
-                }
-                ('"', _) => quoted = !quoted,
-                (',', false) => out.push(std::mem::take(&mut cur)),
-                (c, _) => cur.push(c),
-            }
-        }
-        out.push(cur);
-        out
-    };
+    let parse = crate::report::csv_cells;
     let mut lines = text.lines();
     let head = lines.next().map(parse).unwrap_or_default();
     Ok((head, lines.map(parse).collect()))

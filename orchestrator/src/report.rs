@@ -50,7 +50,8 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         let _ = write!(
             h,
             "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
-(tolerance {}). Final max relative error {}, absolute {}. Trace digest <code>{}</code>.</p>",
+(every regular node within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
+whole state (no verdict: the fastest mode dominates it): relative {}, absolute {}. Trace digest <code>{}</code>.</p>",
             esc(s["description"].as_str().unwrap_or("")),
             num(&s["mode"]),
             num(&s["rule"]),
@@ -60,6 +61,10 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
             if conv { "ok" } else { "bad" },
             if conv { "yes" } else { "no" },
             num(&s["tolerance"]),
+            num(&s["final_max_mode_error"]),
+            num(&s["worst_mode"]["node"]),
+            num(&s["worst_mode"]["mode"]),
+            num(&s["final_max_mode_abs_error"]),
             num(&s["final_max_rel_error"]),
             num(&s["final_max_abs_error"]),
             num(&s["trace_digest"]),
@@ -98,9 +103,11 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         );
     }
     for (img, caption) in [
-        ("errors", "Relative error of every regular node, coloured by MEDAG level; dashed: the Theorem 1 bound per level"),
+        ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed: the Theorem 1 bound per level"),
         ("pbar", "Effective erasure probability rho^2 pbar against p"),
-        ("sweep", "Sweep: empirical against predicted"),
+        ("sweep", "Sweep: measured growth factor of the absolute mean-square modal error per round, beside rho^2 pbar"),
+        ("sweep-growth", "Sweep: measured growth factor against rho^2 pbar (Theorem 2 predicts decay left of 1)"),
+        ("sweep-mse", "Sweep: absolute mean-square modal error at the chosen rounds"),
         ("graph", "Communication graph"),
     ] {
         let svg = format!("{img}.svg");
@@ -135,14 +142,14 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
     if let Ok(check) = std::fs::read_to_string(dir.join("check.txt")) {
         let _ = write!(h, "<h2>Design-phase check</h2><pre>{}</pre>", esc(&check));
     }
-    for table in ["pbar-table.csv", "sweep.csv"] {
+    for table in ["pbar-table.csv", "sweep.csv", "mss.csv"] {
         if let Ok(csv) = std::fs::read_to_string(dir.join(table)) {
             let _ = write!(h, "<h2>{table}</h2><table>");
             for (i, line) in csv.lines().enumerate() {
                 let tag = if i == 0 { "th" } else { "td" };
                 h.push_str("<tr>");
-                for cell in line.split(',') {
-                    let _ = write!(h, "<{tag}>{}</{tag}>", esc(cell));
+                for cell in csv_cells(line) {
+                    let _ = write!(h, "<{tag}>{}</{tag}>", esc(&cell));
                 }
                 h.push_str("</tr>");
             }
@@ -151,7 +158,7 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
     }
     if let Some(s) = &summary {
         if let Some(nodes) = s["per_node"].as_array() {
-            h.push_str("<h2>Nodes</h2><table><tr><th>node</th><th class=\"l\">role</th><th>final relative error</th><th>final absolute error</th><th class=\"l\">levels (mode: level)</th><th>observer radius</th><th>refused</th><th>open-loop updates</th></tr>");
+            h.push_str("<h2>Nodes</h2><table><tr><th>node</th><th class=\"l\">role</th><th>final max relative modal error</th><th>final whole-state absolute error</th><th class=\"l\">levels (mode: level)</th><th>observer radius</th><th>refused</th><th>open-loop updates</th></tr>");
             for n in nodes {
                 let levels: Vec<String> = n["modes"]
                     .as_array()
@@ -176,7 +183,7 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
                     "<tr><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{refused}</td><td>{}</td></tr>",
                     num(&n["node"]),
                     num(&n["role"]),
-                    num(&n["final_rel_error"]),
+                    num(&n["final_max_mode_error"]),
                     num(&n["final_abs_error"]),
                     esc(&levels.join(", ")),
                     num(&n["observer_spectral_radius"]),
@@ -186,8 +193,27 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
             h.push_str("</table>");
         }
     }
-    h.push_str("<p>Files: summary.json, trajectory.csv and the figures beside this page.</p></body></html>\n");
+    h.push_str("<p>Files: summary.json, trajectory.csv, modes.csv (per-mode errors) and the figures beside this page.</p></body></html>\n");
     let path = dir.join("index.html");
     std::fs::write(&path, h).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
+}
+
+/// One CSV line's cells, with RFC 4180 quoting (sweep notes hold commas).
+pub(crate) fn csv_cells(line: &str) -> Vec<String> {
+    let (mut out, mut cur, mut quoted) = (Vec::new(), String::new(), false);
+    let mut chars = line.chars().peekable();
+    while let Some(c) = chars.next() {
+        match (c, quoted) {
+            ('"', true) if chars.peek() == Some(&'"') => {
+                cur.push('"');
+                chars.next();
+            }
+            ('"', _) => quoted = !quoted,
+            (',', false) => out.push(std::mem::take(&mut cur)),
+            (c, _) => cur.push(c),
+        }
+    }
+    out.push(cur);
+    out
 }
