@@ -23,6 +23,9 @@ pub struct Vary {
     pub values: Vec<String>,
 }
 
+/// `KEY=V1,V2,...`. Values are split at the commas outside brackets, braces and quotes, so
+/// TOML arrays and inline tables are single values: `system.x0=[1,2],[3,4]`,
+/// `adversary[0]={strategy="bias", offset=2},{strategy="silent"}`.
 pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
     let (k, v) = s
         .split_once('=')
@@ -31,8 +34,40 @@ pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
     if key.is_empty() {
         return Err(format!("`{s}`: empty key"));
     }
-    let values: Vec<String> = v
-        .split(',')
+    let mut values = Vec::new();
+    let (mut depth, mut quote, mut cur) = (0i32, None::<char>, String::new());
+    for c in v.chars() {
+        match (c, quote) {
+            ('"' | '\'', None) => {
+                quote = Some(c);
+                cur.push(c);
+            }
+            (q, Some(open)) if q == open => {
+                quote = None;
+                cur.push(c);
+            }
+            (_, Some(_)) => cur.push(c),
+            ('[' | '{', None) => {
+                depth += 1;
+                cur.push(c);
+            }
+            (']' | '}', None) => {
+                depth -= 1;
+                if depth < 0 {
+                    return Err(format!("`{s}`: unbalanced `{c}`"));
+                }
+                cur.push(c);
+            }
+            (',', None) if depth == 0 => values.push(std::mem::take(&mut cur)),
+            _ => cur.push(c),
+        }
+    }
+    if depth != 0 || quote.is_some() {
+        return Err(format!("`{s}`: an unclosed bracket, brace or quote"));
+    }
+    values.push(cur);
+    let values: Vec<String> = values
+        .into_iter()
         .map(|x| x.trim().to_string())
         .filter(|x| !x.is_empty())
         .collect();
@@ -91,9 +126,41 @@ fn set_in(v: &mut toml::Value, parts: &[&str], key: &str, value: toml::Value) ->
     set_in(target, rest, key, value)
 }
 
-/// Sets `key` (`a.b`, `adversary[0].strategy`) in a scenario document.
+/// The `[[adversary]]` entry a key names (`adversary[i]...`), if any.
+fn adversary_entry<'a>(doc: &'a mut toml::Table, part: &str) -> Option<&'a mut toml::Table> {
+    let idx: usize = part
+        .strip_prefix("adversary[")?
+        .strip_suffix(']')?
+        .parse()
+        .ok()?;
+    doc.get_mut("adversary")?
+        .as_array_mut()?
+        .get_mut(idx)?
+        .as_table_mut()
+}
+
+/// Sets `key` (`a.b`, `adversary[0].strategy`) in a scenario document. A strategy replaces
+/// the whole adversary entry but its `nodes`: `adversary[i].strategy = X` drops the old
+/// strategy's parameters (so X gets its defaults; vary X's parameters with later keys), and
+/// `adversary[i] = {...}` keeps the entry's `nodes` unless it gives its own.
 fn set(doc: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
     let parts: Vec<&str> = key.split('.').collect();
+    match (parts.as_slice(), &value) {
+        ([entry, "strategy"], _) => {
+            if let Some(t) = adversary_entry(doc, entry) {
+                t.retain(|k, _| k == "nodes");
+            }
+        }
+        ([entry], toml::Value::Table(new)) if !new.contains_key("nodes") => {
+            let nodes = adversary_entry(doc, entry).and_then(|t| t.get("nodes").cloned());
+            if let Some(nodes) = nodes {
+                let mut new = new.clone();
+                new.insert("nodes".into(), nodes);
+                return set(doc, key, toml::Value::Table(new));
+            }
+        }
+        _ => {}
+    }
     let mut root = toml::Value::Table(std::mem::take(doc));
     let r = set_in(&mut root, &parts, key, value);
     if let toml::Value::Table(t) = root {
@@ -170,6 +237,8 @@ pub struct SweepOptions {
     /// as the seeds support (`secest::mss::Window::Supported`).
     pub mss_rounds: Option<(u64, u64)>,
     pub out: PathBuf,
+    /// Take `out` even if it holds another scenario's results (`crate::outdir`).
+    pub force: bool,
     pub progress: bool,
 }
 
@@ -196,24 +265,37 @@ pub fn parse_rounds(s: &str) -> std::result::Result<(u64, u64), String> {
 
 /// The result of a sweep.
 pub struct SweepDone {
+    /// Points run now.
     pub rows: usize,
-    pub skipped: usize,
+    /// Points whose row was reused (same scenario text, seeds, options and tool version).
+    pub reused: usize,
+    /// Points run again because their identity changed since the row was written.
+    pub redone: usize,
+    /// Error rows of an earlier sweep run again.
+    pub retried: usize,
+    /// Rows of `sweep.csv` that belong to no point of this grid (kept out of it).
+    pub dropped: usize,
+    /// `(point, error)` of every point that failed.
+    pub failed: Vec<(String, String)>,
     pub interrupted: bool,
     pub files: Vec<PathBuf>,
 }
 
-fn header(vary: &[Vary], at: &[u64]) -> Vec<String> {
-    let mut h = vec!["point".to_string()];
+/// The columns of `sweep.csv`: the same for every sweep over the same keys, whatever its
+/// rounds (the mean-square error per round is in `mse.csv`, long format).
+fn header(vary: &[Vary]) -> Vec<String> {
+    let mut h = vec!["point".to_string(), "id".to_string()];
     h.extend(vary.iter().map(|v| v.key.clone()));
-    h.extend(["seeds", "converged_fraction", "ms_group"].map(String::from));
-    for k in at {
-        h.push(format!("mse_at_{k}"));
-        h.push(format!("mse_at_{k}_lo"));
-        h.push(format!("mse_at_{k}_hi"));
-        h.push(format!("mse_at_{k}_top_share"));
-    }
     h.extend(
         [
+            "seeds",
+            "converged_fraction",
+            "ms_group",
+            "mse_round",
+            "mse",
+            "mse_lo",
+            "mse_hi",
+            "mse_top_share",
             "ms_growth",
             "ms_growth_lo",
             "ms_growth_hi",
@@ -236,7 +318,10 @@ fn header(vary: &[Vary], at: &[u64]) -> Vec<String> {
 
 /// The header of `mss.csv`: every group's estimate, one row per (point, group).
 const GROUPS_HEADER: &str =
-    "point,group,mode,lambda,level,nodes,seeds,rounds,growth,growth_lo,growth_hi,trend,note";
+    "point,id,group,mode,lambda,level,nodes,seeds,rounds,growth,growth_lo,growth_hi,trend,note";
+/// The header of `mse.csv`: the absolute mean-square modal error of the reported group at
+/// every chosen round, one row per (point, round).
+const MSE_HEADER: &str = "point,id,round,mse,mse_lo,mse_hi,top_share";
 
 fn csv_cell(s: &str) -> String {
     if s.contains([',', '"', '\n']) {
@@ -246,7 +331,248 @@ fn csv_cell(s: &str) -> String {
     }
 }
 
-/// Runs the grid; rows already in `out/sweep.csv` are kept and not run again.
+fn csv_line(cells: &[String]) -> String {
+    cells
+        .iter()
+        .map(|c| csv_cell(c))
+        .collect::<Vec<_>>()
+        .join(",")
+}
+
+/// The tool's version as recorded in outputs: the package version and, when built from a
+/// git checkout, the commit (and whether the checkout had uncommitted changes).
+pub fn tool_version() -> String {
+    env!("SECEST_VERSION").to_string()
+}
+
+/// A point's identity: BLAKE3 of everything its row depends on (the scenario text after the
+/// edits, the seeds, the rounds measured and the tool version), 16 hex digits.
+fn point_id(text: &str, opts: &SweepOptions, at: &[u64]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(tool_version().as_bytes());
+    h.update(
+        format!(
+            "\nseeds {}\nat {at:?}\nmss {:?}\n",
+            opts.seeds, opts.mss_rounds
+        )
+        .as_bytes(),
+    );
+    h.update(text.as_bytes());
+    h.finalize().to_hex()[..16].to_string()
+}
+
+/// What one point produced.
+struct PointOut {
+    /// The cells after `point, id, <keys>`.
+    cells: Vec<String>,
+    group_rows: Vec<Vec<String>>,
+    mse_rows: Vec<Vec<String>>,
+}
+
+#[allow(clippy::too_many_arguments)]
+fn run_point(
+    loaded: &scenario::Loaded,
+    opts: &SweepOptions,
+    at: &[u64],
+    key: &str,
+    id: &str,
+    interrupt: &AtomicBool,
+    bar: Option<&indicatif::ProgressBar>,
+) -> Result<PointOut> {
+    let sc = &loaded.scenario;
+    if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
+        bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
+    }
+    if let Some((_, b)) = opts.mss_rounds {
+        anyhow::ensure!(
+            b < sc.rounds,
+            "--mss-rounds ..{b}: this point has rounds 0..{}",
+            sc.rounds
+        );
+    }
+    let results: Vec<Result<(SeedResult, Vec<mss::Group>)>> = (0..opts.seeds)
+        .into_par_iter()
+        .map(|s| {
+            if interrupt.load(Ordering::SeqCst) {
+                bail!("interrupted");
+            }
+            let r = run_seed(loaded, sc.seed.wrapping_add(s), at);
+            if let Some(b) = bar {
+                b.inc(1);
+            }
+            r
+        })
+        .collect();
+    let results: Vec<(SeedResult, Vec<mss::Group>)> = results.into_iter().collect::<Result<_>>()?;
+    let groups = results.first().map(|r| r.1.clone()).unwrap_or_default();
+    let results: Vec<SeedResult> = results.into_iter().map(|r| r.0).collect();
+    let n = results.len() as f64;
+    let conv = results.iter().filter(|r| r.converged).count() as f64 / n;
+    let window = match opts.mss_rounds {
+        Some((from, to)) => mss::Window::Fixed { from, to },
+        None => mss::Window::Supported {
+            from: 1,
+            to: sc.rounds - 1,
+        },
+    };
+    // Every group's estimate; the row reports the non-source group of the mode whose
+    // E|e|^2 grows fastest (decided estimates first).
+    let lambdas = sc.system.lambdas();
+    let samples_of =
+        |g: usize| -> Vec<Vec<f64>> { results.iter().map(|r| r.squared[g].clone()).collect() };
+    let estimates: Vec<(usize, mss::MsEstimate)> = (0..groups.len())
+        .map(|g| (g, mss::estimate(&samples_of(g), window)))
+        .collect();
+    let rounds_of =
+        |e: &mss::MsEstimate| e.window.map_or(String::new(), |(a, b)| format!("{a}..{b}"));
+    let group_rows = estimates
+        .iter()
+        .map(|(g, e)| {
+            let gr = &groups[*g];
+            let level = match gr.level {
+                None => "non-source".to_string(),
+                Some(Some(q)) => q.to_string(),
+                Some(None) => "unplaced".to_string(),
+            };
+            let nodes = gr
+                .nodes
+                .iter()
+                .map(|i| i.to_string())
+                .collect::<Vec<_>>()
+                .join(" ");
+            vec![
+                key.to_string(),
+                id.to_string(),
+                gr.label(),
+                gr.mode.to_string(),
+                lambdas[gr.mode].to_string(),
+                level,
+                nodes,
+                e.seeds.to_string(),
+                rounds_of(e),
+                format!("{}", e.growth),
+                format!("{}", e.growth_ci.0),
+                format!("{}", e.growth_ci.1),
+                e.trend.as_str().to_string(),
+                e.note.clone(),
+            ]
+        })
+        .collect();
+    let rank = |e: &mss::MsEstimate| {
+        let decided = e.trend != mss::Trend::Undecided;
+        let g = if e.growth.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            e.growth
+        };
+        (decided, g)
+    };
+    let reported = estimates
+        .iter()
+        .filter(|(g, _)| groups[*g].level.is_none())
+        .max_by(|a, b| {
+            let (ra, rb) = (rank(&a.1), rank(&b.1));
+            ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+        });
+    let mut c = vec![opts.seeds.to_string(), format!("{conv}")];
+    let mut mse_rows = Vec::new();
+    match reported {
+        Some((g, e)) => {
+            c.push(groups[*g].label());
+            let m = mss::mean_with_ci(&samples_of(*g), at);
+            for (&k, &(v, lo, hi)) in at.iter().zip(&m) {
+                // The share of the mean carried by the largest seed: near 1, the mean rests
+                // on one seed (the heavy tail) and says little.
+                let share = e.max_share.get(k as usize).copied().unwrap_or(f64::NAN);
+                mse_rows.push(vec![
+                    key.to_string(),
+                    id.to_string(),
+                    k.to_string(),
+                    format!("{v:e}"),
+                    format!("{lo:e}"),
+                    format!("{hi:e}"),
+                    format!("{share}"),
+                ]);
+            }
+            let last = mse_rows.last().cloned().unwrap_or_default();
+            c.extend(last.into_iter().skip(2));
+            c.extend([
+                format!("{}", e.growth),
+                format!("{}", e.growth_ci.0),
+                format!("{}", e.growth_ci.1),
+                rounds_of(e),
+                e.trend.as_str().to_string(),
+                e.note.clone(),
+            ]);
+        }
+        None => {
+            c.extend(std::iter::repeat_n(String::new(), 11));
+            c.push("no regular node estimates a mode by consensus".to_string());
+        }
+    }
+    let rho = sc.system.spectral_radius();
+    // The node that runs open loop most often, on average over the seeds: the empirical
+    // counterpart of pbar (which bounds that probability from above).
+    let nodes = results.first().map_or(0, |r| r.open_loop.len());
+    let worst = (0..nodes)
+        .map(|i| results.iter().map(|r| r.open_loop[i]).sum::<f64>() / n)
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    c.push(format!("{worst}"));
+    c.push(format!("{}", rho * rho * worst));
+    c.push(format!("{rho}"));
+    match (sc.rule, sc.channel) {
+        (Rule::ErasureLfse, ChannelModel::Erasure { p }) => {
+            let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
+            c.push(format!("{}", v.pbar));
+            c.push(format!("{}", v.effective));
+            c.push(v.holds().to_string());
+        }
+        _ => c.extend(["", "", ""].map(String::from)),
+    }
+    let holds = crate::check::analyse(loaded)
+        .map(|r| r.guarantee.holds)
+        .unwrap_or(false);
+    c.push(holds.to_string());
+    c.push(String::new());
+    Ok(PointOut {
+        cells: c,
+        group_rows,
+        mse_rows,
+    })
+}
+
+/// Keeps the rows of `path` (a CSV with `point,id,...`) whose `(point, id)` is in `keep`,
+/// then appends `new`; writes atomically.
+fn rewrite_long(
+    path: &Path,
+    head: &str,
+    keep: &BTreeSet<(String, String)>,
+    new: &[Vec<String>],
+) -> Result<()> {
+    let mut text = format!("{head}\n");
+    if path.exists() {
+        let (h, rows) = read_csv(path)?;
+        if h.join(",") == head {
+            for r in rows {
+                if r.len() >= 2 && keep.contains(&(r[0].clone(), r[1].clone())) {
+                    text.push_str(&(csv_line(&r) + "\n"));
+                }
+            }
+        }
+    }
+    for r in new {
+        text.push_str(&(csv_line(r) + "\n"));
+    }
+    let tmp = path.with_extension("csv.tmp");
+    std::fs::write(&tmp, text).with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, path).with_context(|| format!("writing {}", path.display()))?;
+    Ok(())
+}
+
+/// Runs the grid. A row of an earlier `out/sweep.csv` is reused only when its point has the
+/// same identity (scenario text after the edits, seeds, rounds measured, tool version) and
+/// no error; every other point runs.
 pub fn sweep(
     base: &scenario::Loaded,
     opts: &SweepOptions,
@@ -263,43 +589,17 @@ pub fn sweep(
         v.dedup();
         v
     } else {
-        opts.at.clone()
+        let mut v = opts.at.clone();
+        v.sort_unstable();
+        v.dedup();
+        v
     };
     if let Some(bad) = at.iter().find(|&&k| k >= rounds) {
         bail!("--at {bad}: the scenario has rounds 0..{rounds}");
     }
-    std::fs::create_dir_all(&opts.out)
-        .with_context(|| format!("creating {}", opts.out.display()))?;
-    let csv = opts.out.join("sweep.csv");
-    let head = header(&opts.vary, &at);
-    let mut done: BTreeSet<String> = BTreeSet::new();
-    if csv.exists() {
-        let text =
-            std::fs::read_to_string(&csv).with_context(|| format!("reading {}", csv.display()))?;
-        let mut lines = text.lines();
-        let first = lines.next().unwrap_or_default();
-        if first != head.join(",") {
-            bail!(
-                "{} exists with other columns (another sweep?): use another --out, or remove it",
-                csv.display()
-            );
-        }
-        for l in lines {
-            // The point key is the first cell, quoted when it holds commas.
-            let key = if let Some(rest) = l.strip_prefix('"') {
-                rest.split_once("\",").map(|(k, _)| k.replace("\"\"", "\""))
-            } else {
-                l.split_once(',').map(|(k, _)| k.to_string())
-            };
-            if let Some(k) = key {
-                done.insert(k);
-            }
-        }
-    } else {
-        std::fs::write(&csv, head.join(",") + "\n")?;
-    }
 
-    // The grid, in order.
+    // The grid, in order, each point's text parsed before anything runs: a key that fits
+    // the scenario nowhere fails here, not as a sweep of error rows.
     let mut grid: Vec<Vec<(String, String)>> = vec![vec![]];
     for v in &opts.vary {
         grid = grid
@@ -319,19 +619,90 @@ pub fn sweep(
             .collect::<Vec<_>>()
             .join(";")
     };
-    let todo: Vec<Vec<(String, String)>> = grid
-        .iter()
-        .filter(|p| !done.contains(&key_of(p)))
-        .cloned()
-        .collect();
-    let skipped = grid.len() - todo.len();
-    let writer = Mutex::new(std::fs::OpenOptions::new().append(true).open(&csv)?);
-    let groups_csv = opts.out.join("mss.csv");
-    if !groups_csv.exists() || done.is_empty() {
-        std::fs::write(&groups_csv, format!("{GROUPS_HEADER}\n"))
-            .with_context(|| format!("writing {}", groups_csv.display()))?;
+    struct Point {
+        assignments: Vec<(String, String)>,
+        key: String,
+        parsed: std::result::Result<(scenario::Loaded, String), String>,
     }
-    let groups_writer = Mutex::new(std::fs::OpenOptions::new().append(true).open(&groups_csv)?);
+    let points: Vec<Point> = grid
+        .iter()
+        .map(|p| {
+            let key = key_of(p);
+            let parsed = point_text(&base.text, p)
+                .and_then(|text| {
+                    let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
+                    let id = point_id(&text, opts, &at);
+                    Ok((loaded, id))
+                })
+                .map_err(|e| format!("{e:#}"));
+            Point {
+                assignments: p.clone(),
+                key,
+                parsed,
+            }
+        })
+        .collect();
+    if let Some(first) = points.first() {
+        if points.iter().all(|p| p.parsed.is_err()) {
+            let e = first.parsed.as_ref().err().cloned().unwrap_or_default();
+            bail!(
+                "no point of the grid is a valid scenario (a misspelt --vary key?); the first: {e}"
+            );
+        }
+    }
+
+    crate::outdir::claim(
+        &opts.out,
+        Some(&base.text),
+        crate::outdir::Kind::Sweep,
+        opts.force,
+    )?;
+    let csv = opts.out.join("sweep.csv");
+    let head = header(&opts.vary);
+    // Earlier rows: point -> (id, error, cells).
+    let mut earlier: std::collections::BTreeMap<String, (String, String, Vec<String>)> =
+        Default::default();
+    if csv.exists() {
+        let (h, rows) = read_csv(&csv)?;
+        if h != head {
+            bail!(
+                "{} exists with other columns (another sweep, or an older version of the tool): use another --out, or remove it",
+                csv.display()
+            );
+        }
+        for r in rows {
+            if r.len() == head.len() {
+                let err = r.last().cloned().unwrap_or_default();
+                earlier.insert(r[0].clone(), (r[1].clone(), err, r));
+            }
+        }
+    }
+    let (mut reused, mut redone, mut retried) = (0, 0, 0);
+    let mut keep_rows: Vec<Vec<String>> = Vec::new();
+    let mut todo: Vec<&Point> = Vec::new();
+    for p in &points {
+        let id = p.parsed.as_ref().map(|(_, id)| id.as_str()).unwrap_or("");
+        match earlier.get(&p.key) {
+            Some((old_id, err, row)) if old_id == id && err.is_empty() && !id.is_empty() => {
+                reused += 1;
+                keep_rows.push(row.clone());
+            }
+            Some((old_id, err, _)) => {
+                if !err.is_empty() {
+                    retried += 1;
+                } else if old_id != id {
+                    redone += 1;
+                }
+                todo.push(p);
+            }
+            None => todo.push(p),
+        }
+    }
+    let dropped = earlier
+        .keys()
+        .filter(|k| !points.iter().any(|p| &p.key == *k))
+        .count();
+
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(todo.len() as u64 * opts.seeds);
         b.set_style(
@@ -342,246 +713,117 @@ pub fn sweep(
         );
         b
     });
-    let rows = Mutex::new(0usize);
+    // Rows are written as points finish, so an interrupted sweep keeps them.
+    let keep_ids: BTreeSet<(String, String)> = keep_rows
+        .iter()
+        .map(|r| (r[0].clone(), r[1].clone()))
+        .collect();
+    {
+        let mut text = csv_line(&head) + "\n";
+        for r in &keep_rows {
+            text.push_str(&(csv_line(r) + "\n"));
+        }
+        let tmp = opts.out.join("sweep.csv.tmp");
+        std::fs::write(&tmp, text)?;
+        std::fs::rename(&tmp, &csv)?;
+    }
+    let groups_csv = opts.out.join("mss.csv");
+    let mse_csv = opts.out.join("mse.csv");
+    rewrite_long(&groups_csv, GROUPS_HEADER, &keep_ids, &[])?;
+    rewrite_long(&mse_csv, MSE_HEADER, &keep_ids, &[])?;
+    struct Writers {
+        rows: std::fs::File,
+        groups: std::fs::File,
+        mse: std::fs::File,
+        count: usize,
+        failed: Vec<(String, String)>,
+    }
+    let open = |p: &Path| std::fs::OpenOptions::new().append(true).open(p);
+    let writers = Mutex::new(Writers {
+        rows: open(&csv)?,
+        groups: open(&groups_csv)?,
+        mse: open(&mse_csv)?,
+        count: 0,
+        failed: Vec::new(),
+    });
     todo.par_iter().try_for_each(|point| -> Result<()> {
         if interrupt.load(Ordering::SeqCst) {
             return Ok(());
         }
-        let key = key_of(point);
-        let mut cells: Vec<String> = vec![csv_cell(&key)];
-        cells.extend(point.iter().map(|(_, v)| csv_cell(v)));
-        let outcome = (|| -> Result<(Vec<String>, Vec<String>)> {
-            let text = point_text(&base.text, point)?;
-            let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
-            let sc = &loaded.scenario;
-            if let Some((_, b)) = opts.mss_rounds {
-                anyhow::ensure!(
-                    b < sc.rounds,
-                    "--mss-rounds ..{b}: this point has rounds 0..{}",
-                    sc.rounds
-                );
-            }
-            let results: Vec<Result<(SeedResult, Vec<mss::Group>)>> = (0..opts.seeds)
-                .into_par_iter()
-                .map(|s| {
-                    if interrupt.load(Ordering::SeqCst) {
-                        bail!("interrupted");
-                    }
-                    let r = run_seed(&loaded, sc.seed.wrapping_add(s), &at);
-                    if let Some(b) = &bar {
-                        b.inc(1);
-                    }
-                    r
-                })
-                .collect();
-            let results: Vec<(SeedResult, Vec<mss::Group>)> =
-                results.into_iter().collect::<Result<_>>()?;
-            let groups = results.first().map(|r| r.1.clone()).unwrap_or_default();
-            let results: Vec<SeedResult> = results.into_iter().map(|r| r.0).collect();
-            let n = results.len() as f64;
-            let conv = results.iter().filter(|r| r.converged).count() as f64 / n;
-            let window = match opts.mss_rounds {
-                Some((from, to)) => mss::Window::Fixed { from, to },
-                None => mss::Window::Supported {
-                    from: 1,
-                    to: sc.rounds - 1,
-                },
-            };
-            // Every group's estimate; the sweep's row reports the non-source group of the
-            // mode whose E|e|^2 grows fastest (decided estimates first).
-            let lambdas = sc.system.lambdas();
-            let estimates: Vec<(usize, mss::MsEstimate)> = (0..groups.len())
-                .map(|g| {
-                    let samples: Vec<Vec<f64>> =
-                        results.iter().map(|r| r.squared[g].clone()).collect();
-                    (g, mss::estimate(&samples, window))
-                })
-                .collect();
-            let mut group_rows = Vec::new();
-            for (g, e) in &estimates {
-                let gr = &groups[*g];
-                let level = match gr.level {
-                    None => "non-source".to_string(),
-                    Some(Some(q)) => q.to_string(),
-                    Some(None) => "unplaced".to_string(),
-                };
-                let nodes = gr
-                    .nodes
-                    .iter()
-                    .map(|i| i.to_string())
-                    .collect::<Vec<_>>()
-                    .join(" ");
-                let rounds = e.window.map_or(String::new(), |(a, b)| format!("{a}..{b}"));
-                group_rows.push(
-                    [
-                        csv_cell(&key),
-                        csv_cell(&gr.label()),
-                        gr.mode.to_string(),
-                        lambdas[gr.mode].to_string(),
-                        level,
-                        nodes,
-                        e.seeds.to_string(),
-                        rounds,
-                        format!("{}", e.growth),
-                        format!("{}", e.growth_ci.0),
-                        format!("{}", e.growth_ci.1),
-                        e.trend.as_str().to_string(),
-                        csv_cell(&e.note),
-                    ]
-                    .join(","),
-                );
-            }
-            let rank = |e: &mss::MsEstimate| {
-                let decided = e.trend != mss::Trend::Undecided;
-                let g = if e.growth.is_nan() {
-                    f64::NEG_INFINITY
-                } else {
-                    e.growth
-                };
-                (decided, g)
-            };
-            let reported = estimates
-                .iter()
-                .filter(|(g, _)| groups[*g].level.is_none())
-                .max_by(|a, b| {
-                    let (ra, rb) = (rank(&a.1), rank(&b.1));
-                    ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
-                });
-            let mut c = vec![opts.seeds.to_string(), format!("{conv}")];
-            match reported {
-                Some((g, _)) => c.push(csv_cell(&groups[*g].label())),
-                None => c.push(String::new()),
-            }
-            let mse = reported.map(|(g, _)| {
-                let samples: Vec<Vec<f64>> =
-                    results.iter().map(|r| r.squared[*g].clone()).collect();
-                mss::mean_with_ci(&samples, &at)
-            });
-            for (i, &k) in at.iter().enumerate() {
-                match (&mse, reported) {
-                    (Some(m), Some((_, e))) => {
-                        let (v, lo, hi) = m[i];
-                        // The share of the mean carried by the largest seed: near 1, the
-                        // mean rests on one seed (the heavy tail) and says little.
-                        let share = e.max_share.get(k as usize).copied().unwrap_or(f64::NAN);
-                        c.extend([
-                            format!("{v:e}"),
-                            format!("{lo:e}"),
-                            format!("{hi:e}"),
-                            format!("{share}"),
-                        ]);
-                    }
-                    _ => c.extend(["", "", "", ""].map(String::from)),
+        let key = &point.key;
+        let id = point
+            .parsed
+            .as_ref()
+            .map(|(_, id)| id.clone())
+            .unwrap_or_default();
+        let mut cells: Vec<String> = vec![key.clone(), id.clone()];
+        cells.extend(point.assignments.iter().map(|(_, v)| v.clone()));
+        let outcome = match &point.parsed {
+            Ok((loaded, id)) => run_point(loaded, opts, &at, key, id, &interrupt, bar.as_ref())
+                .map_err(|e| format!("{e:#}").replace(['\n', '\r'], " ")),
+            Err(e) => Err(e.replace(['\n', '\r'], " ")),
+        };
+        let mut w = writers.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
+        match outcome {
+            Ok(out) => {
+                cells.extend(out.cells);
+                for r in &out.group_rows {
+                    writeln!(w.groups, "{}", csv_line(r))?;
+                }
+                for r in &out.mse_rows {
+                    writeln!(w.mse, "{}", csv_line(r))?;
                 }
             }
-            match reported {
-                Some((_, e)) => c.extend([
-                    format!("{}", e.growth),
-                    format!("{}", e.growth_ci.0),
-                    format!("{}", e.growth_ci.1),
-                    e.window.map_or(String::new(), |(a, b)| format!("{a}..{b}")),
-                    e.trend.as_str().to_string(),
-                    csv_cell(&e.note),
-                ]),
-                None => c.extend([
-                    String::new(),
-                    String::new(),
-                    String::new(),
-                    String::new(),
-                    String::new(),
-                    "no regular node estimates a mode by consensus".to_string(),
-                ]),
-            }
-            let rho = sc.system.spectral_radius();
-            // The node that runs open loop most often, on average over the seeds: the
-            // empirical counterpart of pbar (which bounds that probability from above).
-            let nodes = results.first().map_or(0, |r| r.open_loop.len());
-            let worst = (0..nodes)
-                .map(|i| results.iter().map(|r| r.open_loop[i]).sum::<f64>() / n)
-                .filter(|v| v.is_finite())
-                .fold(0.0, f64::max);
-            c.push(format!("{worst}"));
-            c.push(format!("{}", rho * rho * worst));
-            c.push(format!("{rho}"));
-            match (sc.rule, sc.channel) {
-                (Rule::ErasureLfse, ChannelModel::Erasure { p }) => {
-                    let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
-                    c.push(format!("{}", v.pbar));
-                    c.push(format!("{}", v.effective));
-                    c.push(v.holds().to_string());
-                }
-                _ => c.extend(["", "", ""].map(String::from)),
-            }
-            let holds = crate::check::analyse(&loaded)
-                .map(|r| r.guarantee.holds)
-                .unwrap_or(false);
-            c.push(holds.to_string());
-            c.push(String::new());
-            Ok((c, group_rows))
-        })();
-        let group_rows = match outcome {
-            Ok((c, g)) => {
-                cells.extend(c);
-                g
-            }
-            Err(e) if interrupt.load(Ordering::SeqCst) => {
-                let _ = e;
-                return Ok(());
-            }
+            Err(_) if interrupt.load(Ordering::SeqCst) => return Ok(()),
             Err(e) => {
                 // A point that cannot run is a row that says why, not a lost sweep.
                 let width = head.len() - cells.len() - 1;
                 cells.extend(std::iter::repeat_n(String::new(), width));
-                cells.push(csv_cell(&format!("{e:#}").replace(['\n', '\r'], " ")));
-                Vec::new()
+                cells.push(e.clone());
+                w.failed.push((key.clone(), e));
             }
-        };
-        {
-            let mut w = groups_writer
-                .lock()
-                .map_err(|_| anyhow::anyhow!("writer lock"))?;
-            for r in &group_rows {
-                writeln!(w, "{r}")?;
-            }
-            w.flush()?;
         }
-        let mut w = writer.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
-        writeln!(w, "{}", cells.join(","))?;
-        w.flush()?;
-        *rows.lock().map_err(|_| anyhow::anyhow!("rows lock"))? += 1;
+        writeln!(w.rows, "{}", csv_line(&cells))?;
+        w.rows.flush()?;
+        w.groups.flush()?;
+        w.mse.flush()?;
+        w.count += 1;
         Ok(())
     })?;
     if let Some(b) = &bar {
         b.finish_and_clear();
     }
     let interrupted = interrupt.load(Ordering::SeqCst);
-    let rows = *rows.lock().map_err(|_| anyhow::anyhow!("rows lock"))?;
-    drop(writer);
+    let w = writers
+        .into_inner()
+        .map_err(|_| anyhow::anyhow!("writer lock"))?;
+    let (rows, mut failed) = (w.count, w.failed);
+    drop((w.rows, w.groups, w.mse));
     // Rows were appended as points finished; put them in grid order.
-    let order: Vec<String> = grid.iter().map(|p| key_of(p)).collect();
+    let order: Vec<&str> = points.iter().map(|p| p.key.as_str()).collect();
+    let pos = |k: &str| order.iter().position(|o| *o == k).unwrap_or(usize::MAX);
+    failed.sort_by_key(|(k, _)| pos(k));
     let (h, mut all) = read_csv(&csv)?;
-    all.sort_by_key(|r| {
-        order
-            .iter()
-            .position(|k| Some(k) == r.first())
-            .unwrap_or(usize::MAX)
-    });
-    let mut text = h.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",") + "\n";
+    all.sort_by_key(|r| r.first().map_or(usize::MAX, |k| pos(k)));
+    let mut text = csv_line(&h) + "\n";
     for r in &all {
-        text.push_str(&(r.iter().map(|c| csv_cell(c)).collect::<Vec<_>>().join(",") + "\n"));
+        text.push_str(&(csv_line(r) + "\n"));
     }
     let tmp = opts.out.join("sweep.csv.tmp");
     std::fs::write(&tmp, text)?;
     std::fs::rename(&tmp, &csv)?;
-    let mut files = vec![csv.clone()];
-    files.push(groups_csv);
-    for (fig, stem) in sweep_figures(&csv, &opts.vary, &at)? {
+    let mut files = vec![csv.clone(), groups_csv, mse_csv.clone()];
+    for (fig, stem) in sweep_figures(&csv, &mse_csv, &opts.vary)? {
         files.extend(crate::plot::write(&fig, &opts.out, stem)?);
     }
     files.push(crate::report::write_index(&opts.out)?);
     Ok(SweepDone {
         rows,
-        skipped,
+        reused,
+        redone,
+        retried,
+        dropped,
+        failed,
         interrupted,
         files,
     })
@@ -602,8 +844,16 @@ pub fn read_csv(path: &Path) -> Result<(Vec<String>, Vec<Vec<String>>)> {
 /// measured open-loop fraction, and the line at 1), `sweep-growth` (the measured growth
 /// factor against `rho^2 pbar`, erasure algorithm only) and `sweep-mse` (the absolute
 /// mean-square modal error at the chosen rounds, log scale).
-fn sweep_figures(csv: &Path, vary: &[Vary], at: &[u64]) -> Result<Vec<(Figure, &'static str)>> {
+fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figure, &'static str)>> {
     let (head, rows) = read_csv(csv)?;
+    let (mse_head, mse_rows) = read_csv(mse_csv)?;
+    let mcol = |name: &str| mse_head.iter().position(|h| h == name);
+    let mut at: Vec<u64> = mse_rows
+        .iter()
+        .filter_map(|r| r.get(mcol("round")?)?.parse().ok())
+        .collect();
+    at.sort_unstable();
+    at.dedup();
     let col = |name: &str| head.iter().position(|h| h == name);
     let xkey = vary.first().map(|v| v.key.clone()).unwrap_or_default();
     let xi = col(&xkey);
@@ -729,12 +979,31 @@ fn sweep_figures(csv: &Path, vary: &[Vary], at: &[u64]) -> Result<Vec<(Figure, &
             markers: true,
         });
         for (a, k) in at.iter().enumerate() {
+            // x from the point's row of sweep.csv, y from its row of mse.csv at round k.
+            let mut points: Vec<(f64, f64)> = rows
+                .iter()
+                .enumerate()
+                .filter(|(_, r)| group_of(r) == *group)
+                .filter_map(|(n, r)| {
+                    let x = x_of(n, r)?;
+                    let (p, id) = (r.first()?, r.get(1)?);
+                    let y: f64 = mse_rows
+                        .iter()
+                        .find(|m| {
+                            m.first() == Some(p)
+                                && m.get(1) == Some(id)
+                                && m.get(2).and_then(|c| c.parse::<u64>().ok()) == Some(*k)
+                        })?
+                        .get(mcol("mse")?)?
+                        .parse()
+                        .ok()?;
+                    (y > 0.0 && y.is_finite()).then_some((x, y))
+                })
+                .collect();
+            points.sort_by(|a, b| a.0.total_cmp(&b.0));
             mse.push(Series {
                 label: format!("E|e|^2 at round {k}{sfx}"),
-                points: pts(group, &x_of, &format!("mse_at_{k}"), None)
-                    .into_iter()
-                    .filter(|p| p.1 > 0.0)
-                    .collect(),
+                points,
                 color: palette(3 * g + a),
                 dashed: false,
                 markers: true,
@@ -937,5 +1206,41 @@ mod tests {
         assert!(point_text(base, &[("adversary[5].strategy".into(), "x".into())]).is_err());
         assert!(parse_vary("channel.p").is_err());
         assert_eq!(parse_vary("f=1,2").unwrap().values, vec!["1", "2"]);
+        // Commas inside arrays, inline tables and strings do not split values.
+        assert_eq!(
+            parse_vary("system.x0=[1,2],[3,4]").unwrap().values,
+            vec!["[1,2]", "[3,4]"]
+        );
+        assert_eq!(
+            parse_vary(r#"adversary[0]={strategy="bias", offset=2},{strategy="silent"}"#)
+                .unwrap()
+                .values,
+            vec![r#"{strategy="bias", offset=2}"#, r#"{strategy="silent"}"#]
+        );
+        assert_eq!(
+            parse_vary(r#"name="a,b",c"#).unwrap().values,
+            vec![r#""a,b""#, "c"]
+        );
+        assert!(parse_vary("x=[1,2").is_err());
+        assert!(parse_vary("x=1]").is_err());
+        // A strategy replaces the old strategy's parameters but keeps the nodes.
+        let qs = scenario::embedded("quickstart").unwrap();
+        for v in ["\"stealthy\"", "stealthy"] {
+            let t = point_text(qs, &[("adversary[0].strategy".into(), v.into())]).unwrap();
+            let l = scenario::parse(&t, "x").unwrap();
+            assert_eq!(l.scenario.adversaries[0].0, 3);
+            assert_eq!(l.scenario.adversaries[0].1.name(), "stealthy");
+        }
+        let t = point_text(
+            qs,
+            &[(
+                "adversary[0]".into(),
+                r#"{strategy="bias", offset=2.5}"#.into(),
+            )],
+        )
+        .unwrap();
+        let l = scenario::parse(&t, "x").unwrap();
+        assert_eq!(l.scenario.adversaries[0].0, 3);
+        assert_eq!(l.scenario.adversaries[0].1.to_string(), "bias 2.5");
     }
 }

@@ -14,6 +14,7 @@
 mod check;
 mod experiment;
 mod load;
+mod outdir;
 mod plot;
 mod report;
 mod run;
@@ -30,7 +31,7 @@ use std::time::Duration;
 #[derive(Parser)]
 #[command(
     name = "orchestrator",
-    version,
+    version = env!("SECEST_VERSION"),
     about = "Secure distributed state estimation experiments (Mitra & Sundaram)"
 )]
 struct Cli {
@@ -50,6 +51,10 @@ struct Overrides {
     /// zhat_i[k]), for analysis in other tools.
     #[arg(long)]
     estimates: bool,
+    /// Write into --out even if it holds another scenario's or another command's results
+    /// (the tool's files there are removed first).
+    #[arg(long)]
+    force: bool,
 }
 
 #[derive(Subcommand)]
@@ -66,8 +71,13 @@ enum FigureKind {
         /// A sweep.csv over channel.p (erasure algorithm) to draw beside the bound.
         #[arg(long)]
         sweep: Option<PathBuf>,
+        /// Output directory: pbar.svg/png, pbar-table.csv, index.html.
         #[arg(long)]
         out: PathBuf,
+        /// Write into --out even if it holds a run's or a sweep's results (the tool's files
+        /// there are removed first).
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -153,6 +163,11 @@ enum Command {
         /// Worker threads (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
+        /// Write into --out even if it holds another scenario's or another command's results
+        /// (the tool's files there are removed first).
+        #[arg(long)]
+        force: bool,
+        /// Print only the files written (and no progress bar).
         #[arg(long, short)]
         quiet: bool,
     },
@@ -166,6 +181,12 @@ enum Command {
 }
 
 fn main() -> ExitCode {
+    // `orchestrator ... | head` ends quietly, as Unix tools do, instead of panicking on the
+    // broken pipe: the default action of SIGPIPE (Rust ignores it by default).
+    // SAFETY: setting a signal disposition to its default, before any thread starts.
+    unsafe {
+        libc::signal(libc::SIGPIPE, libc::SIG_DFL);
+    }
     match run() {
         Ok(code) => code,
         Err(e) => {
@@ -240,6 +261,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load(config.as_deref())?;
             apply(&mut loaded, &overrides)?;
+            outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
                 let flag = interrupt.clone();
@@ -273,6 +295,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load(config.as_deref())?;
             apply(&mut loaded, &overrides)?;
+            outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let result = summary::simulate(&loaded, overrides.estimates)?;
             report(&result, &out, quiet)?;
             Ok(ExitCode::SUCCESS)
@@ -308,6 +331,7 @@ fn run() -> Result<ExitCode> {
             mss_rounds,
             out,
             jobs,
+            force,
             quiet,
         } => {
             let loaded = load::load(Some(&config))?;
@@ -329,15 +353,32 @@ fn run() -> Result<ExitCode> {
                 at,
                 mss_rounds,
                 out,
+                force,
                 progress: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
             };
             let done = experiment::sweep(&loaded, &opts, interrupt)?;
             if !quiet {
+                let mut how = vec![format!("{} reused", done.reused)];
+                if done.redone > 0 {
+                    how.push(format!(
+                        "{} run again because the scenario, seeds, rounds or tool version changed",
+                        done.redone
+                    ));
+                }
+                if done.retried > 0 {
+                    how.push(format!("{} earlier errors retried", done.retried));
+                }
+                if done.dropped > 0 {
+                    how.push(format!(
+                        "{} rows of points not in this grid left out",
+                        done.dropped
+                    ));
+                }
                 println!(
-                    "sweep of {}: {} new rows, {} already done{}",
+                    "sweep of {}: {} points run, {}{}",
                     loaded.scenario.name,
                     done.rows,
-                    done.skipped,
+                    how.join(", "),
                     if done.interrupted {
                         " (interrupted: run it again to resume)"
                     } else {
@@ -348,8 +389,19 @@ fn run() -> Result<ExitCode> {
             for f in &done.files {
                 println!("  wrote {}", f.display());
             }
+            if !done.failed.is_empty() {
+                eprintln!(
+                    "error: {} of the grid's points failed (rows with the error in sweep.csv); the first:",
+                    done.failed.len()
+                );
+                for (k, e) in done.failed.iter().take(3) {
+                    eprintln!("  {k}: {e}");
+                }
+            }
             Ok(if done.interrupted {
                 ExitCode::from(130)
+            } else if !done.failed.is_empty() {
+                ExitCode::from(1)
             } else {
                 ExitCode::SUCCESS
             })
@@ -362,8 +414,10 @@ fn run() -> Result<ExitCode> {
                     m,
                     sweep,
                     out,
+                    force,
                 },
         } => {
+            outdir::claim(&out, None, outdir::Kind::Figure, force)?;
             let files = experiment::pbar_figure(rho, f, &m, sweep.as_deref(), &out)?;
             for p in &files {
                 println!("  wrote {}", p.display());

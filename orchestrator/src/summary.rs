@@ -17,6 +17,10 @@ use std::time::Instant;
 pub struct Summary {
     pub scenario: String,
     pub source: String,
+    /// The tool that wrote this (version, and the commit when built from git).
+    pub tool_version: String,
+    /// BLAKE3 of the scenario text; the text itself is `scenario.toml` beside this file.
+    pub scenario_blake3: String,
     pub description: Option<String>,
     /// `"in-process"` or `"processes"`.
     pub mode: &'static str,
@@ -163,6 +167,9 @@ pub struct RunResult {
     check_text: String,
     /// Whether every condition of the algorithm's guarantee holds.
     guarantee: bool,
+    /// The scenario text as run (before `--seed`/`--rounds` overrides, which summary.json
+    /// records).
+    scenario_text: String,
 }
 
 fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> ChannelSummary {
@@ -313,6 +320,8 @@ pub fn summarize(
     let summary = Summary {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
+        tool_version: crate::experiment::tool_version(),
+        scenario_blake3: blake3::hash(loaded.text.as_bytes()).to_hex().to_string(),
         description: loaded.description.clone(),
         mode,
         rounds: sc.rounds,
@@ -358,6 +367,7 @@ pub fn summarize(
         scenario: sc.clone(),
         check_text,
         guarantee,
+        scenario_text: loaded.text.clone(),
         roles: design
             .regular
             .iter()
@@ -421,7 +431,10 @@ impl RunResult {
         if let Some((xs, zs)) = &self.trace.states {
             extra.extend(self.write_estimates(dir, xs, zs)?);
         }
-        let mut written = vec![summary_path, traj_path];
+        let scenario_path = dir.join("scenario.toml");
+        std::fs::write(&scenario_path, &self.scenario_text)
+            .with_context(|| format!("writing {}", scenario_path.display()))?;
+        let mut written = vec![summary_path, scenario_path, traj_path];
         written.extend(extra);
         written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
         let check_path = dir.join("check.txt");

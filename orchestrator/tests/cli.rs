@@ -375,7 +375,7 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
     );
     let msg = String::from_utf8_lossy(&o.stdout);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    assert!(msg.contains("4 new rows, 2 already done"), "{msg}");
+    assert!(msg.contains("4 points run, 2 reused"), "{msg}");
     let again = sweep_rows(&out);
     assert_eq!(again.len(), 6);
     assert_eq!(again, rows, "resuming gives the very same rows");
@@ -388,7 +388,73 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
             .chain(["--out", out.to_str().unwrap()])
             .collect::<Vec<_>>(),
     );
-    assert!(String::from_utf8_lossy(&o.stdout).contains("0 new rows, 6 already done"));
+    assert!(String::from_utf8_lossy(&o.stdout).contains("0 points run, 6 reused"));
+
+    // More seeds: every row's identity changed, every point runs again, and the rows say so.
+    let more: Vec<&str> = args[..args.len() - 3]
+        .iter()
+        .map(|a| if *a == "3" { "4" } else { a })
+        .chain(["--out", out.to_str().unwrap()])
+        .collect();
+    let o = orchestrator(&more);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains("6 points run, 0 reused, 6 run again because"),
+        "{msg}"
+    );
+    let rows4 = sweep_rows(&out);
+    assert!(rows4.iter().all(|r| r["seeds"] == "4"), "{rows4:?}");
+    assert!(rows4.iter().zip(&rows).all(|(a, b)| a["id"] != b["id"]));
+    // The long-format files hold exactly the current points' rows.
+    let mse = std::fs::read_to_string(out.join("mse.csv")).unwrap();
+    let ids: std::collections::BTreeSet<&str> = rows4.iter().map(|r| r["id"].as_str()).collect();
+    for line in mse.lines().skip(1) {
+        let id = csv_cells(line)[1].clone();
+        assert!(ids.contains(id.as_str()), "stale row in mse.csv: {line}");
+    }
+}
+
+/// A `--vary` key that fits the scenario nowhere is an error before anything runs or is
+/// written; TOML values with commas are single values; a strategy sweep replaces the
+/// strategy's parameters.
+#[test]
+fn sweep_keys_and_values_are_checked_first() {
+    let out = tmp("sweep-keys");
+    let fresh = out.join("fresh");
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "chanel.p=0.1,0.2",
+        "--quiet",
+        "--out",
+        fresh.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("no point of the grid") && err.contains("chanel"),
+        "{err}"
+    );
+    assert!(!fresh.exists(), "nothing is written");
+    let o = orchestrator(&[
+        "sweep",
+        "quickstart",
+        "--vary",
+        "adversary[0].strategy=silent,stealthy,bias",
+        "--vary",
+        "system.x0=[1, -2, 0.5],[2, 1, 0]",
+        "--seeds",
+        "1",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = sweep_rows(&out);
+    assert_eq!(rows.len(), 6);
+    assert!(rows.iter().all(|r| r["error"].is_empty()), "{rows:?}");
+    assert_eq!(rows[0]["system.x0"], "[1, -2, 0.5]");
 }
 
 #[test]
@@ -405,7 +471,13 @@ fn a_sweep_point_that_cannot_run_says_why() {
         "--out",
         out.to_str().unwrap(),
     ]);
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "a sweep with a failed point fails"
+    );
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("1 of the grid's points failed"), "{err}");
     let text = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
     let lines: Vec<&str> = text.lines().collect();
     assert_eq!(lines.len(), 3, "{text}");
@@ -418,6 +490,23 @@ fn a_sweep_point_that_cannot_run_says_why() {
         lines[2].contains("up_probability") && lines[2].contains("probability in [0, 1]"),
         "{}",
         lines[2]
+    );
+    // Run again: the good row is reused, the error row is not a result and runs again.
+    let o = orchestrator(&[
+        "sweep",
+        "quickstart",
+        "--vary",
+        "channel.up_probability=0.5,1.5",
+        "--seeds",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains("1 points run, 1 reused, 1 earlier errors retried"),
+        "{msg}"
     );
 }
 
@@ -503,7 +592,7 @@ fn an_interrupted_sweep_resumes_where_it_stopped() {
     let msg = String::from_utf8_lossy(&o.stdout);
     assert!(
         msg.contains(&format!(
-            "{} new rows, {} already done",
+            "{} points run, {} reused",
             600 - before.len(),
             before.len()
         )),
@@ -564,4 +653,65 @@ fn estimates_and_per_mode_verdict() {
         ("150", "3", "1")
     );
     assert_eq!(zhat - z, f(&row[5]));
+}
+
+/// An output directory never mixes results: another scenario's (or another command's)
+/// directory is refused unless `--force`, and a rerun replaces every file of the earlier run.
+#[test]
+fn output_directories_hold_one_scenarios_results() {
+    let out = tmp("outdir");
+    let dir = out.to_str().unwrap();
+    let o = orchestrator(&[
+        "simulate",
+        "marginal-mode",
+        "--estimates",
+        "-q",
+        "--out",
+        dir,
+    ]);
+    assert!(o.status.success());
+    assert!(out.join("estimates.csv").exists() && out.join("scenario.toml").exists());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert!(s["tool_version"]
+        .as_str()
+        .unwrap()
+        .starts_with(env!("CARGO_PKG_VERSION")));
+    assert_eq!(s["scenario_blake3"].as_str().unwrap().len(), 64);
+    // The same scenario again, without --estimates: the old estimates.csv is gone.
+    let o = orchestrator(&["simulate", "marginal-mode", "-q", "--out", dir]);
+    assert!(o.status.success());
+    assert!(!out.join("estimates.csv").exists(), "a stale file stayed");
+    // Another scenario, or a sweep, is refused and writes nothing.
+    let o = orchestrator(&["simulate", "quickstart", "-q", "--out", dir]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another scenario"));
+    let o = orchestrator(&[
+        "sweep",
+        "marginal-mode",
+        "--vary",
+        "seed=1,2",
+        "--seeds",
+        "1",
+        "-q",
+        "--out",
+        dir,
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.join("sweep.csv").exists());
+    let page = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(page.contains("marginal-mode"));
+    // --force replaces the tool's files, and only those.
+    std::fs::write(out.join("notes.txt"), "mine").unwrap();
+    let o = orchestrator(&["simulate", "quickstart", "-q", "--force", "--out", dir]);
+    assert!(o.status.success());
+    assert!(out.join("notes.txt").exists());
+    assert!(
+        !out.join("medag-mode-1.dot").exists() || {
+            let t = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
+            t.contains("quickstart")
+        }
+    );
+    let t = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
+    assert!(t.contains("name = \"quickstart\""));
 }

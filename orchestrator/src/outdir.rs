@@ -1,0 +1,117 @@
+//! Output directories: a command never mixes its results with another scenario's, so no
+//! stale file is ever shown as this run's.
+//!
+//! A results directory records what it holds: `scenario.toml` (the scenario text) beside
+//! `summary.json` (a `simulate`/`run`), `sweep.csv` (a `sweep`) or `pbar-table.csv`
+//! (`figure pbar`). A command refuses a directory that holds results of another kind or of
+//! another scenario unless given `--force`, which first removes every file the tool writes
+//! (and nothing else). A `simulate`/`run` into its own earlier directory replaces all of its
+//! files; a `sweep` into its own directory resumes.
+
+use anyhow::{bail, Context, Result};
+use std::path::Path;
+
+/// What a command writes.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Kind {
+    Run,
+    Sweep,
+    Figure,
+}
+
+impl Kind {
+    fn marker(self) -> &'static str {
+        match self {
+            Kind::Run => "summary.json",
+            Kind::Sweep => "sweep.csv",
+            Kind::Figure => "pbar-table.csv",
+        }
+    }
+    fn describe(self) -> &'static str {
+        match self {
+            Kind::Run => "a run (summary.json)",
+            Kind::Sweep => "a sweep (sweep.csv)",
+            Kind::Figure => "a figure (pbar-table.csv)",
+        }
+    }
+}
+
+/// Files and prefixes the tool writes into an output directory.
+const OURS: &[&str] = &[
+    "summary.json",
+    "scenario.toml",
+    "trajectory.csv",
+    "modes.csv",
+    "state.csv",
+    "estimates.csv",
+    "errors.svg",
+    "errors.png",
+    "check.txt",
+    "graph.dot",
+    "graph.svg",
+    "index.html",
+    "sweep.csv",
+    "sweep.csv.tmp",
+    "mss.csv",
+    "mse.csv",
+    "pbar.svg",
+    "pbar.png",
+    "pbar-table.csv",
+];
+const OUR_PREFIXES: &[&str] = &["medag-mode-", "sweep"];
+
+fn ours(name: &str) -> bool {
+    OURS.contains(&name) || OUR_PREFIXES.iter().any(|p| name.starts_with(p))
+}
+
+fn clear(dir: &Path) -> Result<()> {
+    for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
+        let e = e?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        if e.file_type()?.is_file() && ours(&name) {
+            std::fs::remove_file(e.path())
+                .with_context(|| format!("removing {}", e.path().display()))?;
+        }
+    }
+    Ok(())
+}
+
+/// Makes `dir` ready for `kind`'s results of the scenario `text` (none for a figure).
+pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let held = [Kind::Sweep, Kind::Run, Kind::Figure]
+        .into_iter()
+        .find(|k| dir.join(k.marker()).exists());
+    let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();
+    let conflict = match held {
+        None => None,
+        Some(h) if h != kind => Some(format!("holds {}", h.describe())),
+        Some(_) if kind == Kind::Figure => None,
+        Some(h) => match (old_text.as_deref(), text) {
+            (Some(a), Some(b)) if a == b => None,
+            (Some(_), _) => Some(format!(
+                "holds {} of another scenario (its scenario.toml differs)",
+                h.describe()
+            )),
+            (None, _) => Some(format!(
+                "holds {} without the scenario.toml that says which scenario it is",
+                h.describe()
+            )),
+        },
+    };
+    match (conflict, force) {
+        (Some(why), false) => bail!(
+            "{} {why}: use another --out, or --force to replace the tool's files there",
+            dir.display()
+        ),
+        (Some(_), true) => clear(dir)?,
+        // A run replaces all its files (an earlier --estimates must not linger).
+        (None, _) if kind == Kind::Run => clear(dir)?,
+        (None, _) => {}
+    }
+    if let Some(t) = text {
+        std::fs::write(dir.join("scenario.toml"), t)
+            .with_context(|| format!("writing {}", dir.join("scenario.toml").display()))?;
+    }
+    Ok(())
+}
