@@ -170,7 +170,7 @@ fn set(doc: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
 }
 
 /// The scenario text of one grid point.
-fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String> {
+pub fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String> {
     let mut doc: toml::Table = base.parse().context("the scenario is not valid TOML")?;
     for (k, v) in assignments {
         set(&mut doc, k, literal(v))?;

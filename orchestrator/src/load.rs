@@ -4,6 +4,37 @@ use anyhow::{Context, Result};
 use scenario::Loaded;
 use std::path::Path;
 
+/// `KEY=VALUE` for `--set` (KEY a TOML path as in `sweep --vary`, VALUE one TOML value).
+pub fn parse_set(s: &str) -> std::result::Result<(String, String), String> {
+    let (k, v) = s
+        .split_once('=')
+        .ok_or_else(|| format!("`{s}`: expected KEY=VALUE (a TOML path and a TOML value)"))?;
+    let (k, v) = (k.trim(), v.trim());
+    if k.is_empty() || v.is_empty() {
+        return Err(format!("`{s}`: expected KEY=VALUE"));
+    }
+    Ok((k.to_string(), v.to_string()))
+}
+
+/// [`load`], then the `--set` edits, in order (the same TOML paths as `sweep --vary`). The
+/// edited text is the scenario's text from then on (`scenario.toml` records it).
+pub fn load_with(config: Option<&str>, sets: &[(String, String)]) -> Result<Loaded> {
+    let loaded = load(config)?;
+    if sets.is_empty() {
+        return Ok(loaded);
+    }
+    let text = crate::experiment::point_text(&loaded.text, sets)?;
+    let what = sets
+        .iter()
+        .map(|(k, v)| format!("{k}={v}"))
+        .collect::<Vec<_>>()
+        .join(", ");
+    Ok(scenario::parse(
+        &text,
+        &format!("{} [--set {what}]", loaded.source),
+    )?)
+}
+
 /// `None`: the embedded quickstart. A path that exists: that file. Otherwise, for a bare
 /// name (`quickstart`, `quickstart.toml`, `configs/quickstart.toml`), the embedded scenario of
 /// that name.

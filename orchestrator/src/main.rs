@@ -34,6 +34,14 @@ use std::time::Duration;
     version = env!("SECEST_VERSION"),
     about = "Secure distributed state estimation experiments (Mitra & Sundaram)"
 )]
+#[command(after_help = "\
+Exit status:
+  0    success (check: every condition of the guarantee holds)
+  1    check: a condition fails; sweep: some points failed; simulate/run with
+       --require-convergence: the run did not converge
+  2    bad input (scenario, options, an output directory holding other results)
+  3    run: the run ended early (the plant died, or no progress for --stall-timeout)
+  130  interrupted (Ctrl-C); what was finished is written")]
 struct Cli {
     #[command(subcommand)]
     command: Command,
@@ -55,6 +63,13 @@ struct Overrides {
     /// (the tool's files there are removed first).
     #[arg(long)]
     force: bool,
+    /// Edit the scenario before running: KEY is a TOML path as in `sweep --vary`
+    /// (channel.p, f, adversary[0].strategy, ...), VALUE one TOML value. Repeatable.
+    #[arg(long = "set", value_name = "KEY=VALUE", value_parser = load::parse_set)]
+    set: Vec<(String, String)>,
+    /// Exit with status 1 when the run does not converge (for scripts).
+    #[arg(long)]
+    require_convergence: bool,
 }
 
 #[derive(Subcommand)]
@@ -128,6 +143,10 @@ enum Command {
     Check {
         /// Scenario file, or the name of an embedded scenario; default: quickstart.
         config: Option<String>,
+        /// Edit the scenario first: KEY is a TOML path as in `sweep --vary`, VALUE one TOML
+        /// value. Repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = load::parse_set)]
+        set: Vec<(String, String)>,
         /// Print the analysis as JSON.
         #[arg(long)]
         json: bool,
@@ -136,8 +155,14 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         graph_out: Option<PathBuf>,
     },
-    /// List the embedded scenarios with their descriptions.
-    Configs,
+    /// List the embedded scenarios with their descriptions, or print one (to start a
+    /// scenario of your own from).
+    Configs {
+        /// The embedded scenario to print.
+        name: Option<String>,
+    },
+    /// Print a shell completion script (bash, zsh, fish, elvish, powershell) to stdout.
+    Completions { shell: clap_complete::Shell },
     /// Monte Carlo sweep over a grid of scenario values, on all cores; resumes.
     Sweep {
         /// Scenario file, or the name of an embedded scenario.
@@ -177,7 +202,10 @@ enum Command {
         which: FigureKind,
     },
     /// Rebuild DIR/index.html from the files in DIR.
-    Report { dir: PathBuf },
+    Report {
+        /// A directory written by simulate, run, sweep or figure.
+        dir: PathBuf,
+    },
 }
 
 fn main() -> ExitCode {
@@ -259,7 +287,7 @@ fn run() -> Result<ExitCode> {
             status,
             quiet,
         } => {
-            let mut loaded = load::load(config.as_deref())?;
+            let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let interrupt = Arc::new(AtomicBool::new(false));
@@ -284,6 +312,9 @@ fn run() -> Result<ExitCode> {
             Ok(match p.and_then(|p| p.aborted.as_ref()) {
                 Some(_) if p.is_some_and(|p| p.interrupted) => ExitCode::from(130),
                 Some(_) => ExitCode::from(3),
+                None if overrides.require_convergence && !result.summary.converged => {
+                    ExitCode::from(1)
+                }
                 None => ExitCode::SUCCESS,
             })
         }
@@ -293,19 +324,26 @@ fn run() -> Result<ExitCode> {
             overrides,
             quiet,
         } => {
-            let mut loaded = load::load(config.as_deref())?;
+            let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let result = summary::simulate(&loaded, overrides.estimates)?;
             report(&result, &out, quiet)?;
-            Ok(ExitCode::SUCCESS)
+            Ok(
+                if overrides.require_convergence && !result.summary.converged {
+                    ExitCode::from(1)
+                } else {
+                    ExitCode::SUCCESS
+                },
+            )
         }
         Command::Check {
             config,
+            set,
             json,
             graph_out,
         } => {
-            let loaded = load::load(config.as_deref())?;
+            let loaded = load::load_with(config.as_deref(), &set)?;
             let report = check::analyse(&loaded)?;
             if let Some(dir) = &graph_out {
                 for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 5000)? {
@@ -431,7 +469,33 @@ fn run() -> Result<ExitCode> {
             println!("{}", p.display());
             Ok(ExitCode::SUCCESS)
         }
-        Command::Configs => {
+        Command::Configs { name: Some(name) } => {
+            let stem = name.trim_end_matches(".toml");
+            match scenario::embedded(stem) {
+                Some(text) => {
+                    print!("{text}");
+                    Ok(ExitCode::SUCCESS)
+                }
+                None => {
+                    let names: Vec<&str> = scenario::EMBEDDED.iter().map(|(n, _)| *n).collect();
+                    anyhow::bail!(
+                        "no embedded scenario `{name}` (embedded: {})",
+                        names.join(", ")
+                    )
+                }
+            }
+        }
+        Command::Completions { shell } => {
+            use clap::CommandFactory;
+            clap_complete::generate(
+                shell,
+                &mut Cli::command(),
+                "orchestrator",
+                &mut std::io::stdout(),
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Configs { name: None } => {
             for (name, text) in scenario::EMBEDDED {
                 let d = scenario::parse(text, name)
                     .ok()

@@ -715,3 +715,76 @@ fn output_directories_hold_one_scenarios_results() {
     let t = std::fs::read_to_string(out.join("scenario.toml")).unwrap();
     assert!(t.contains("name = \"quickstart\""));
 }
+
+/// `--set` edits a scenario for check/simulate/run; `configs NAME` prints an embedded one;
+/// `completions` prints a script; `--require-convergence` makes a failed run exit 1; a
+/// closed pipe ends the output quietly.
+#[test]
+fn scripting_conveniences() {
+    let o = orchestrator(&["check", "theorem2-worst-case", "--set", "channel.p=0.5"]);
+    assert_eq!(
+        o.status.code(),
+        Some(1),
+        "rho^2 pbar = 1.26 fails the check"
+    );
+    let o = orchestrator(&["check", "theorem2-worst-case", "--set", "channel.p=0.2"]);
+    assert_eq!(o.status.code(), Some(0));
+    let o = orchestrator(&["check", "quickstart", "--set", "chanel.p=0.2"]);
+    assert_eq!(o.status.code(), Some(2));
+    let out = tmp("scripting");
+    let dir = out.to_str().unwrap();
+    let o = orchestrator(&[
+        "simulate",
+        "theorem2-worst-case",
+        "--set",
+        "rounds=17",
+        "--set",
+        "seed=4",
+        "-q",
+        "--out",
+        dir,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    assert_eq!(
+        (s["rounds"].as_u64(), s["seed"].as_u64()),
+        (Some(17), Some(4))
+    );
+    let o = orchestrator(&[
+        "simulate",
+        "hidden-slow-mode",
+        "--require-convergence",
+        "-q",
+        "--force",
+        "--out",
+        dir,
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    let o = orchestrator(&["configs", "marginal-mode"]);
+    assert!(o.status.success());
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert_eq!(text, scenario::embedded("marginal-mode").unwrap());
+    assert_eq!(orchestrator(&["configs", "nope"]).status.code(), Some(2));
+    let o = orchestrator(&["completions", "bash"]);
+    assert!(o.status.success() && String::from_utf8_lossy(&o.stdout).contains("orchestrator"));
+    let help = String::from_utf8_lossy(&orchestrator(&["--help"]).stdout).into_owned();
+    assert!(
+        help.contains("Exit status:") && help.contains("130"),
+        "{help}"
+    );
+    // A reader that goes away: no panic, no error message.
+    let mut child = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["check", "quickstart", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let o = child.wait_with_output().unwrap();
+    assert!(
+        o.stderr.is_empty(),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
