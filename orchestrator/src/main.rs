@@ -11,6 +11,10 @@
 //! CONFIG is a path to a TOML scenario, or the name of an embedded one (`configs/NAME.toml`);
 //! without it, the embedded `quickstart`. Exit status 2 means the input was wrong.
 
+// The doc comments of the CLI types are clap's help texts, written for a terminal: TOML
+// paths like `adversary[0]` in them are not links.
+#![allow(rustdoc::broken_intra_doc_links)]
+
 mod check;
 mod experiment;
 mod load;
@@ -55,8 +59,8 @@ struct Overrides {
     /// Override the scenario's number of rounds.
     #[arg(long)]
     rounds: Option<u64>,
-    /// Also write state.csv (x[k], z[k]) and estimates.csv (every node's xhat_i[k] and
-    /// zhat_i[k]), for analysis in other tools.
+    /// Also write state.csv (the true state x and z = V x, every round) and estimates.csv
+    /// (every node's xhat_i and zhat_i, every round), for analysis in other tools.
     #[arg(long)]
     estimates: bool,
     /// Write into --out even if it holds another scenario's or another command's results
@@ -64,7 +68,7 @@ struct Overrides {
     #[arg(long)]
     force: bool,
     /// Edit the scenario before running: KEY is a TOML path as in `sweep --vary`
-    /// (channel.p, f, adversary[0].strategy, ...), VALUE one TOML value. Repeatable.
+    /// (channel.p, f, "adversary[0].strategy", ...), VALUE one TOML value. Repeatable.
     #[arg(long = "set", value_name = "KEY=VALUE", value_parser = load::parse_set)]
     set: Vec<(String, String)>,
     /// Exit with status 1 when the run does not converge (for scripts).
@@ -168,7 +172,8 @@ enum Command {
         /// Scenario file, or the name of an embedded scenario.
         config: String,
         /// KEY=V1,V2,...: a scenario field as a TOML path (channel.p, algorithm.m, f,
-        /// channel.T, adversary[0].strategy, ...) and its values. Repeat for a grid.
+        /// channel.T, "adversary[0].strategy", ...) and its values, TOML, split at the commas
+        /// outside brackets, braces and quotes. Repeat for a grid.
         #[arg(long = "vary", value_name = "KEY=V1,V2,...", value_parser = experiment::parse_vary, required = true)]
         vary: Vec<experiment::Vary>,
         /// Seeds per grid point (the scenario's seed, +1, +2, ...).

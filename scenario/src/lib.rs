@@ -484,6 +484,29 @@ impl Ctx<'_> {
 }
 
 /// Parses and validates a scenario; `source` names the file in errors.
+///
+/// The library's whole path, from a scenario file to a verdict:
+///
+/// ```
+/// use secest::sim::{simulate, Design};
+/// use secest::trace::ErrorTrace;
+///
+/// let text = scenario::embedded("theorem1-schedule").unwrap();
+/// let sc = scenario::parse(text, "theorem1-schedule").unwrap().scenario;
+/// let design = Design::new(&sc).unwrap(); // the design phase: observers, MEDAGs
+/// assert!(design.is_robust());
+/// let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+/// simulate(&sc, &design, &mut trace).unwrap();
+/// let verdict = trace.verdict(&design.regular, sc.tolerance);
+/// assert!(verdict.converged, "{verdict:?}");
+/// ```
+///
+/// Errors name the source and the field:
+///
+/// ```
+/// let e = scenario::parse("rounds = 0", "mine.toml").unwrap_err();
+/// assert!(e.to_string().starts_with("mine.toml"));
+/// ```
 pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
     let ctx = Ctx { source };
     let file: File = toml::from_str(text).map_err(|e| ScenarioError {

@@ -93,6 +93,9 @@ pub enum Strategy {
     /// recipient never rescales it and never holds it stale, while the regular neighbours'
     /// entries are as old as the channel makes them.
     Freshest { offset: f64 },
+    /// A strategy written outside this crate ([`CustomStrategy`]); in-process only (a
+    /// scenario file cannot name it, so the process runtime never runs one).
+    Custom(Custom),
 }
 
 impl Strategy {
@@ -113,6 +116,7 @@ impl Strategy {
             Strategy::AncientStamp { .. } => "ancient-stamp",
             Strategy::Garbage { .. } => "garbage",
             Strategy::ConflictingSource { .. } => "conflicting-source",
+            Strategy::Custom(_) => "custom",
             Strategy::Opportunist { .. } => "opportunist",
             Strategy::Freshest { .. } => "freshest",
         }
@@ -145,8 +149,54 @@ impl fmt::Display for Strategy {
             Strategy::Freshest { offset } => {
                 write!(f, "freshest stamp (arrival round), offset {offset}")
             }
+            Strategy::Custom(c) => write!(f, "custom: {}", c.0.describe()),
             other => f.write_str(other.name()),
         }
+    }
+}
+
+/// What a [`CustomStrategy`] sees when it decides one message.
+#[derive(Debug)]
+pub struct CustomContext<'a> {
+    /// The round, the true state, every estimate and every plan.
+    pub view: &'a View<'a>,
+    /// This compromised node.
+    pub me: usize,
+    /// The recipient, and its position among this node's out-neighbours.
+    pub to: usize,
+    pub position: usize,
+    /// The shadow's honest-looking estimate `zhat_me[k]` (what an honest node would send).
+    pub honest: &'a [f64],
+    /// The channel and the seed: `channel.decide(seed, from, to, round)` is what every link
+    /// does, the same pure function the receivers apply.
+    pub channel: &'a ChannelModel,
+    pub seed: u64,
+}
+
+/// An adversary strategy of one's own, for in-process experiments: implement it and put it in
+/// a scenario as `Strategy::Custom(Custom::new(...))` (examples/custom_sink.rs does). It
+/// decides, per recipient and round, what to send; it must be a pure function of what it
+/// is given (and of its own fields) for runs to stay reproducible.
+pub trait CustomStrategy: Send + Sync + fmt::Debug {
+    /// A short description for summaries.
+    fn describe(&self) -> String;
+    /// The message for `ctx.to` at round `ctx.view.round`; `None` sends nothing.
+    fn message(&self, ctx: &CustomContext<'_>) -> Option<Forged>;
+}
+
+/// A shared [`CustomStrategy`] (compared by identity).
+#[derive(Clone, Debug)]
+pub struct Custom(pub std::sync::Arc<dyn CustomStrategy>);
+
+impl Custom {
+    pub fn new(s: impl CustomStrategy + 'static) -> Self {
+        Self(std::sync::Arc::new(s))
+    }
+}
+
+impl PartialEq for Custom {
+    fn eq(&self, other: &Self) -> bool {
+        std::sync::Arc::ptr_eq(&self.0, &other.0)
     }
 }
 
@@ -301,6 +351,18 @@ impl Adversary {
                     .collect::<Vec<f64>>()
             };
             let msg = match &self.strategy {
+                Strategy::Custom(c) => {
+                    let honest = self.shadow.estimate();
+                    c.0.message(&CustomContext {
+                        view,
+                        me: self.id,
+                        to,
+                        position: pos,
+                        honest,
+                        channel: &self.channel,
+                        seed: self.seed,
+                    })
+                }
                 Strategy::Honest | Strategy::ConflictingSource { .. } => Some(Forged::Estimate {
                     stamp: k,
                     values: honest(),

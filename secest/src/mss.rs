@@ -273,6 +273,20 @@ pub fn mean_with_ci(samples: &[Vec<f64>], rounds: &[u64]) -> Vec<(f64, f64, f64)
 
 /// Estimates the growth of `E|e|^2` from one series per seed (`samples[s][k]`, all of the
 /// same length) over `window`.
+///
+/// ```
+/// use secest::mss::{estimate, Trend, Window};
+/// // 100 seeds whose squared error decays like 0.7^k.
+/// let samples: Vec<Vec<f64>> = (0..100)
+///     .map(|s| (0..20).map(|k| (1.0 + s as f64 / 100.0) * 0.7f64.powi(k)).collect())
+///     .collect();
+/// let e = estimate(&samples, Window::Supported { from: 1, to: 19 });
+/// assert_eq!(e.trend, Trend::Decays);
+/// assert!((e.growth - 0.7).abs() < 1e-9);
+/// // Five seeds are too few for a verdict, whatever they show.
+/// let e = estimate(&samples[..5], Window::Supported { from: 1, to: 19 });
+/// assert_eq!(e.trend, Trend::Undecided);
+/// ```
 pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
     let seeds = samples.len();
     let rounds = samples.iter().map(Vec::len).min().unwrap_or(0);
