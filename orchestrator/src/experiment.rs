@@ -907,14 +907,23 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             format!(" ({g})")
         }
     };
-    let x_label = if numeric {
-        xkey.clone()
+    let x_label = xkey.clone();
+    let x_ticks = if !numeric {
+        crate::plot::XTicks::Categories(rows.iter().filter_map(|r| r.get(xi?).cloned()).collect())
+    } else if rows.iter().all(|r| {
+        xi.and_then(|i| r.get(i))
+            .and_then(|c| c.parse::<f64>().ok())
+            .is_some_and(|v| v.fract() == 0.0)
+    }) {
+        crate::plot::XTicks::Integer
     } else {
-        let names: Vec<String> = rows
-            .iter()
-            .filter_map(|r| r.get(xi?).cloned())
-            .collect::<Vec<_>>();
-        format!("grid point: {}", names.join(", "))
+        crate::plot::XTicks::Auto
+    };
+    let has_theory = rows.iter().any(|r| cell(r, "rho2_pbar").is_some());
+    let hline_label = if has_theory {
+        "growth factor 1 (rho^2 pbar = 1)".to_string()
+    } else {
+        "growth factor 1".to_string()
     };
     let mut main = Vec::new();
     let mut vs = Vec::new();
@@ -950,7 +959,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             markers: true,
         });
         main.push(Series {
-            label: format!("theory: rho^2 pbar{sfx}"),
+            label: format!("theory: rho^2 pbar, a worst-case level-1 node's rate{sfx}"),
             points: pts(group, &x_of, "rho2_pbar", None),
             color: palette(3 * g + 1),
             dashed: true,
@@ -1026,7 +1035,8 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             notes: vec![format!(
                 "measured on: {group_label} (the fastest-growing mode)"
             )],
-            hline: Some((1.0, "growth factor 1 (rho^2 pbar = 1)".into())),
+            hline: Some((1.0, hline_label.clone())),
+            x_ticks: x_ticks.clone(),
         },
         "sweep",
     ));
@@ -1054,6 +1064,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 series: vs,
                 notes: vec![format!("measured on: {group_label}")],
                 hline: Some((1.0, "growth factor 1".into())),
+                x_ticks: crate::plot::XTicks::Auto,
             },
             "sweep-growth",
         ));
@@ -1069,6 +1080,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 series: mse,
                 notes: vec![format!("measured on: {group_label}")],
                 hline: None,
+                x_ticks: x_ticks.clone(),
             },
             "sweep-mse",
         ));
@@ -1155,6 +1167,7 @@ pub fn pbar_figure(
         series,
         notes: vec![],
         hline: Some((1.0, "rho^2 pbar = 1".into())),
+        x_ticks: crate::plot::XTicks::Auto,
     };
     let mut files = crate::plot::write(&fig, out, "pbar")?;
     let table = out.join("pbar-table.csv");

@@ -5,6 +5,7 @@
 use anyhow::{anyhow, Result};
 use plotters::coord::Shift;
 use plotters::prelude::*;
+use plotters::style::text_anchor::{HPos, Pos, VPos};
 use std::path::Path;
 use std::sync::Once;
 
@@ -38,23 +39,98 @@ pub struct Figure {
     pub series: Vec<Series>,
     /// Extra lines of legend text (adversaries, crashed nodes).
     pub notes: Vec<String>,
-    /// A horizontal reference line `(y, label)`.
+    /// A horizontal reference line `(y, label)`, drawn on top of the data and labelled.
     pub hline: Option<(f64, String)>,
+    /// How the x axis is labelled.
+    pub x_ticks: XTicks,
 }
 
-/// Colours by index (levels, `m`): a fixed, colour-blind-friendly palette.
+/// The x axis' labels.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub enum XTicks {
+    /// Numbers, with decimals when the range is narrow.
+    #[default]
+    Auto,
+    /// Whole numbers only (rounds, `m`, `f`, seeds).
+    Integer,
+    /// The points `0, 1, ...` are categories with these names (strategies, models).
+    Categories(Vec<String>),
+}
+
+/// Colours by index (levels, `m`, groups): the colour-blind-friendly Okabe-Ito colours
+/// without black (black is for reference lines), then hues spread by the golden angle, so
+/// any number of indices stays distinct.
 pub fn palette(i: usize) -> RGBColor {
-    const P: [RGBColor; 8] = [
+    const P: [RGBColor; 7] = [
         RGBColor(0, 114, 178),
         RGBColor(230, 159, 0),
         RGBColor(0, 158, 115),
         RGBColor(204, 121, 167),
         RGBColor(86, 180, 233),
         RGBColor(213, 94, 0),
-        RGBColor(240, 228, 66),
-        RGBColor(0, 0, 0),
+        RGBColor(120, 94, 240),
     ];
-    P[i % P.len()]
+    if let Some(c) = P.get(i) {
+        return *c;
+    }
+    let h = ((i - P.len()) as f64 * 137.507_764) % 360.0;
+    let (s, l) = (0.65, if i.is_multiple_of(2) { 0.42 } else { 0.55 });
+    let c = (1.0 - (2.0 * l - 1.0_f64).abs()) * s;
+    let x = c * (1.0 - ((h / 60.0) % 2.0 - 1.0).abs());
+    let (r, g, b) = match (h / 60.0) as u32 {
+        0 => (c, x, 0.0),
+        1 => (x, c, 0.0),
+        2 => (0.0, c, x),
+        3 => (0.0, x, c),
+        4 => (x, 0.0, c),
+        _ => (c, 0.0, x),
+    };
+    let m = l - c / 2.0;
+    let to = |v: f64| ((v + m) * 255.0).round().clamp(0.0, 255.0) as u8;
+    RGBColor(to(r), to(g), to(b))
+}
+
+/// The corner of the plot with the fewest data points, for the legend.
+fn emptiest_corner(fig: &Figure, x0: f64, x1: f64, y0: f64, y1: f64) -> SeriesLabelPosition {
+    let norm_y = |y: f64| {
+        if fig.log_y {
+            (y.max(1e-300).ln() - y0.ln()) / (y1.ln() - y0.ln())
+        } else {
+            (y - y0) / (y1 - y0)
+        }
+    };
+    let mut counts = [0usize; 4]; // upper right, upper left, lower left, lower right
+    for s in &fig.series {
+        for &(x, y) in &s.points {
+            if !x.is_finite() || !y.is_finite() {
+                continue;
+            }
+            let (u, v) = ((x - x0) / (x1 - x0), norm_y(y));
+            let right = u > 0.55;
+            let upper = v > 0.6;
+            let left = u < 0.45;
+            let lower = v < 0.4;
+            if upper && right {
+                counts[0] += 1;
+            }
+            if upper && left {
+                counts[1] += 1;
+            }
+            if lower && left {
+                counts[2] += 1;
+            }
+            if lower && right {
+                counts[3] += 1;
+            }
+        }
+    }
+    let best = (0..4).min_by_key(|&i| (counts[i], i)).unwrap_or(0);
+    match best {
+        0 => SeriesLabelPosition::UpperRight,
+        1 => SeriesLabelPosition::UpperLeft,
+        2 => SeriesLabelPosition::LowerLeft,
+        _ => SeriesLabelPosition::LowerRight,
+    }
 }
 
 fn bounds(fig: &Figure) -> (f64, f64, f64, f64) {
@@ -80,6 +156,10 @@ fn bounds(fig: &Figure) -> (f64, f64, f64, f64) {
     if xs.1 <= xs.0 {
         xs.1 = xs.0 + 1.0;
     }
+    // Categories sit in the middle of their slots, names fully visible.
+    if let XTicks::Categories(names) = &fig.x_ticks {
+        xs = (-0.5, names.len().max(1) as f64 - 0.5);
+    }
     if fig.log_y {
         ys = (ys.0.max(1e-300) / 3.0, ys.1 * 3.0);
     } else {
@@ -96,22 +176,61 @@ where
     let err = |e: DrawingAreaErrorKind<DB::ErrorType>| anyhow!("drawing: {e:?}");
     root.fill(&WHITE).map_err(err)?;
     let (x0, x1, y0, y1) = bounds(fig);
-    let mut builder = ChartBuilder::on(&root);
+    // The title, then the notes in a band of their own: never over the data.
+    let notes_band = 18 * fig.notes.len() as u32;
+    let (width, _) = root.dim_in_pixel();
+    let (top, area) = root.split_vertically(40 + notes_band);
+    top.draw(&Text::new(
+        fig.title.as_str(),
+        (width as i32 / 2, 10),
+        ("sans-serif", 22)
+            .into_font()
+            .color(&BLACK)
+            .pos(Pos::new(HPos::Center, VPos::Top)),
+    ))
+    .map_err(err)?;
+    for (i, note) in fig.notes.iter().enumerate() {
+        top.draw(&Text::new(
+            note.as_str(),
+            (90, 38 + 18 * i as i32),
+            ("sans-serif", 13).into_font().color(&BLACK),
+        ))
+        .map_err(err)?;
+    }
+    let mut builder = ChartBuilder::on(&area);
     builder
-        .caption(&fig.title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(44)
         .y_label_area_size(72);
+    let legend_at = emptiest_corner(fig, x0, x1, y0, y1);
     macro_rules! body {
         ($chart:expr) => {{
             let mut chart = $chart;
             let wide = (x1 - x0) > 20.0;
-            let xfmt = move |x: &f64| {
-                if wide {
-                    format!("{x:.0}")
-                } else {
-                    format!("{x:.2}")
+            let ticks = fig.x_ticks.clone();
+            let xfmt = move |x: &f64| match &ticks {
+                XTicks::Categories(names) => {
+                    let i = x.round();
+                    if (x - i).abs() < 1e-6 && i >= 0.0 {
+                        names.get(i as usize).cloned().unwrap_or_default()
+                    } else {
+                        String::new()
+                    }
                 }
+                XTicks::Integer => {
+                    if (x - x.round()).abs() < 1e-6 {
+                        format!("{x:.0}")
+                    } else {
+                        String::new()
+                    }
+                }
+                XTicks::Auto if wide => format!("{x:.0}"),
+                XTicks::Auto => format!("{x:.2}"),
+            };
+            let x_labels = match &fig.x_ticks {
+                XTicks::Categories(names) => names.len().max(2),
+                XTicks::Integer => ((x1 - x0).round() as usize + 1).clamp(2, 12),
+                XTicks::Auto => 10,
             };
             let log = fig.log_y;
             let yfmt = move |y: &f64| {
@@ -123,6 +242,7 @@ where
             };
             chart
                 .configure_mesh()
+                .x_labels(x_labels)
                 .x_label_formatter(&xfmt)
                 .y_label_formatter(&yfmt)
                 .x_desc(fig.x_label.as_str())
@@ -130,18 +250,6 @@ where
                 .label_style(("sans-serif", 14))
                 .draw()
                 .map_err(err)?;
-            if let Some((y, label)) = &fig.hline {
-                chart
-                    .draw_series(LineSeries::new(
-                        vec![(x0, *y), (x1, *y)],
-                        BLACK.stroke_width(2),
-                    ))
-                    .map_err(err)?
-                    .label(label.as_str())
-                    .legend(|(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2))
-                    });
-            }
             for s in &fig.series {
                 let pts: Vec<(f64, f64)> = s
                     .points
@@ -165,8 +273,16 @@ where
                         .map_err(err)?
                 };
                 if !s.label.is_empty() {
+                    // The legend draws each entry as the plot does: dashed or solid, with
+                    // its marker.
+                    let (dashed, markers) = (s.dashed, s.markers);
                     anno.label(s.label.as_str()).legend(move |(x, y)| {
-                        PathElement::new(vec![(x, y), (x + 18, y)], color.stroke_width(2))
+                        let (a, b) = if dashed { (7, 11) } else { (9, 9) };
+                        let w = if dashed { 1 } else { 2 };
+                        EmptyElement::at((x, y))
+                            + PathElement::new(vec![(0, 0), (a, 0)], color.stroke_width(w))
+                            + PathElement::new(vec![(b, 0), (18, 0)], color.stroke_width(w))
+                            + Circle::new((9, 0), if markers { 3 } else { 0 }, color.filled())
                     });
                 }
                 if s.markers {
@@ -178,12 +294,43 @@ where
                         .map_err(err)?;
                 }
             }
+            // Reference lines on top of the data, labelled at their right end.
+            if let Some((y, label)) = &fig.hline {
+                chart
+                    .draw_series(LineSeries::new(
+                        vec![(x0, *y), (x1, *y)],
+                        BLACK.stroke_width(2),
+                    ))
+                    .map_err(err)?
+                    .label(label.as_str())
+                    .legend(|(x, y)| {
+                        PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(2))
+                    });
+                // At the end away from the legend.
+                let legend_right = matches!(
+                    legend_at,
+                    SeriesLabelPosition::UpperRight | SeriesLabelPosition::LowerRight
+                );
+                let at = if legend_right {
+                    let p = chart.backend_coord(&(x0, *y));
+                    (p.0 + 8, p.1 - 16)
+                } else {
+                    let p = chart.backend_coord(&(x1, *y));
+                    (p.0 - 8 - 7 * label.len() as i32, p.1 - 16)
+                };
+                root.draw(&Text::new(
+                    label.as_str(),
+                    at,
+                    ("sans-serif", 13).into_font().color(&BLACK),
+                ))
+                .map_err(err)?;
+            }
             chart
                 .configure_series_labels()
                 .background_style(WHITE.mix(0.85))
                 .border_style(BLACK)
                 .label_font(("sans-serif", 13))
-                .position(SeriesLabelPosition::UpperRight)
+                .position(legend_at)
                 .draw()
                 .map_err(err)?;
         }};
@@ -194,14 +341,6 @@ where
             .map_err(err)?);
     } else {
         body!(builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?);
-    }
-    for (i, note) in fig.notes.iter().enumerate() {
-        root.draw(&Text::new(
-            note.as_str(),
-            (90, 40 + 16 * i as i32),
-            ("sans-serif", 13).into_font().color(&BLACK),
-        ))
-        .map_err(err)?;
     }
     root.present().map_err(err)?;
     Ok(())
@@ -218,4 +357,23 @@ pub fn write(fig: &Figure, dir: &Path, stem: &str) -> Result<Vec<std::path::Path
         fig,
     )?;
     Ok(vec![svg, png])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_palette_stays_distinct_and_never_black() {
+        let colours: Vec<RGBColor> = (0..40).map(palette).collect();
+        for (i, a) in colours.iter().enumerate() {
+            assert_ne!((a.0, a.1, a.2), (0, 0, 0), "index {i} is black");
+            for (j, b) in colours.iter().enumerate().skip(i + 1) {
+                let d = (a.0 as i32 - b.0 as i32).abs()
+                    + (a.1 as i32 - b.1 as i32).abs()
+                    + (a.2 as i32 - b.2 as i32).abs();
+                assert!(d > 20, "indices {i} and {j} look alike: {a:?} {b:?}");
+            }
+        }
+    }
 }

@@ -665,6 +665,13 @@ impl RunResult {
             }
         }
         let mut notes = Vec::new();
+        let floor = series.iter().any(|s| s.points.iter().any(|p| p.1 <= 1e-17));
+        if floor {
+            notes.push(
+                "errors below 1e-17 (exact zeros: the estimate equals z_j to the last bit) are drawn at 1e-17"
+                    .to_string(),
+            );
+        }
         for a in &self.summary.adversaries {
             notes.push(format!("adversary: node {} ({})", a.node, a.detail));
         }
@@ -685,6 +692,7 @@ impl RunResult {
             series,
             notes,
             hline: Some((sc.tolerance, format!("tolerance {:e}", sc.tolerance))),
+            x_ticks: crate::plot::XTicks::Integer,
         }
     }
 
