@@ -32,15 +32,39 @@ pub fn write_index(dir: &Path) -> Result<PathBuf> {
     let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
         .and_then(|t| serde_json::from_str(&t).ok());
-    let title = summary
-        .as_ref()
-        .and_then(|s| s["scenario"].as_str().map(str::to_string))
-        .unwrap_or_else(|| dir.display().to_string());
+    // Rendering any DOT file that has no picture yet (Graphviz may have been installed
+    // since), within a time and size budget.
+    let graphviz = render_dot_files(dir);
+    let scenario_name = std::fs::read_to_string(dir.join("scenario.toml"))
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .and_then(|t| t.get("name").and_then(|n| n.as_str()).map(str::to_string));
+    let title = match (&summary, scenario_name) {
+        (Some(s), _) if s["scenario"].is_string() => format!(
+            "{}: {}",
+            s["scenario"].as_str().unwrap_or_default(),
+            if s["mode"] == "processes" {
+                "run as processes"
+            } else {
+                "simulation"
+            }
+        ),
+        (_, Some(name)) if dir.join("sweep.csv").exists() => format!("{name}: sweep"),
+        _ if dir.join("pbar-table.csv").exists() => {
+            "effective erasure probability (figure pbar)".into()
+        }
+        (_, Some(name)) => name,
+        _ => dir.file_name().map_or_else(
+            || dir.display().to_string(),
+            |n| n.to_string_lossy().into_owned(),
+        ),
+    };
     let _ = write!(
         h,
         "<!doctype html><html lang=\"en\"><head><meta charset=\"utf-8\"><title>{t}</title><style>\
 body{{font-family:sans-serif;margin:2em;max-width:1100px;color:#222}}table{{border-collapse:collapse;margin:1em 0}}\
-td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right}}th{{background:#eee}}td.l,th.l{{text-align:left}}\
+td,th{{border:1px solid #bbb;padding:3px 8px;text-align:right;white-space:nowrap}}th{{background:#eee}}td.l,th.l{{text-align:left}}\
+td.note{{white-space:normal;min-width:24em;text-align:left}}.scroll{{overflow-x:auto;max-width:100%}}.missing{{color:#a60}}\
 .ok{{color:#0a0;font-weight:bold}}.bad{{color:#c00;font-weight:bold}}pre{{background:#f6f6f6;padding:1em;overflow:auto}}\
 img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         t = esc(&title)
@@ -84,7 +108,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 "<p>Processes: run {}, {} rounds completed; crashed: {}; frames failing authentication {}, undecodable {}, IPC losses {}.</p>",
                 num(&p["run_id"]),
                 num(&p["rounds_completed"]),
-                esc(&p["crashed"].to_string()),
+                crashed_text(&p["crashed"]),
                 num(&p["auth_failures"]),
                 num(&p["bad_frames"]),
                 num(&p["ipc_losses"])
@@ -103,13 +127,21 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         );
     }
     for (img, caption) in [
-        ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed: the Theorem 1 bound per level"),
+        ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed lines, where drawn: the Theorem 1 bound per level (drawn for SW-LFSE and the median when check's guarantee holds on a windowed channel)"),
         ("pbar", "Effective erasure probability rho^2 pbar against p"),
         ("sweep", "Sweep: measured growth factor of the absolute mean-square modal error per round, beside rho^2 pbar"),
         ("sweep-growth", "Sweep: measured growth factor against rho^2 pbar (Theorem 2 predicts decay left of 1)"),
         ("sweep-mse", "Sweep: absolute mean-square modal error at the chosen rounds"),
         ("graph", "Communication graph"),
     ] {
+        if img == "graph" && !dir.join("graph.svg").exists() && dir.join("graph.dot").exists() {
+            let _ = write!(
+                h,
+                "<h2>Communication graph</h2><p class=\"missing\">{}</p>",
+                esc(&graphviz)
+            );
+            continue;
+        }
         let svg = format!("{img}.svg");
         let png = format!("{img}.png");
         let file = if dir.join(&svg).exists() {
@@ -144,16 +176,32 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
     }
     for table in ["pbar-table.csv", "sweep.csv", "mss.csv"] {
         if let Ok(csv) = std::fs::read_to_string(dir.join(table)) {
-            let _ = write!(h, "<h2>{table}</h2><table>");
+            let _ = write!(h, "<h2>{table}</h2><div class=\"scroll\"><table>");
+            let mut head: Vec<String> = Vec::new();
             for (i, line) in csv.lines().enumerate() {
-                let tag = if i == 0 { "th" } else { "td" };
+                let cells = csv_cells(line);
                 h.push_str("<tr>");
-                for cell in csv_cells(line) {
-                    let _ = write!(h, "<{tag}>{}</{tag}>", esc(&cell));
+                if i == 0 {
+                    for cell in &cells {
+                        let _ = write!(h, "<th>{}</th>", esc(cell));
+                    }
+                    head = cells;
+                } else {
+                    for (c, cell) in cells.iter().enumerate() {
+                        let name = head.get(c).map_or("", String::as_str);
+                        let class = if name.ends_with("note") || name == "error" {
+                            " class=\"note\""
+                        } else if cell.parse::<f64>().is_err() {
+                            " class=\"l\""
+                        } else {
+                            ""
+                        };
+                        let _ = write!(h, "<td{class}>{}</td>", esc(&short_number(cell)));
+                    }
                 }
                 h.push_str("</tr>");
             }
-            h.push_str("</table>");
+            h.push_str("</table></div>");
         }
     }
     if let Some(s) = &summary {
@@ -193,7 +241,26 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             h.push_str("</table>");
         }
     }
-    h.push_str("<p>Files: summary.json, trajectory.csv, modes.csv (per-mode errors) and the figures beside this page.</p></body></html>\n");
+    // The files that are really here, as links.
+    let mut files: Vec<String> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter(|n| n != "index.html")
+                .collect()
+        })
+        .unwrap_or_default();
+    files.sort();
+    let links: Vec<String> = files
+        .iter()
+        .map(|f| format!("<a href=\"{0}\">{0}</a>", esc(f)))
+        .collect();
+    let _ = write!(
+        h,
+        "<p>Files beside this page: {}.</p></body></html>\n",
+        links.join(", ")
+    );
     let path = dir.join("index.html");
     std::fs::write(&path, h).with_context(|| format!("writing {}", path.display()))?;
     Ok(path)
@@ -216,4 +283,102 @@ pub(crate) fn csv_cells(line: &str) -> Vec<String> {
     }
     out.push(cur);
     out
+}
+
+/// A number cell shortened to 4 significant digits (text cells as they are).
+fn short_number(cell: &str) -> String {
+    match cell.parse::<f64>() {
+        Ok(v) if cell.contains('.') || cell.contains('e') => {
+            if v == 0.0 || (1e-3..1e4).contains(&v.abs()) {
+                let s = format!("{v:.4}");
+                let s = s.trim_end_matches('0').trim_end_matches('.');
+                s.to_string()
+            } else {
+                format!("{v:.3e}")
+            }
+        }
+        _ => cell.to_string(),
+    }
+}
+
+/// `processes.crashed` as words.
+fn crashed_text(v: &Value) -> String {
+    match v.as_array() {
+        Some(a) if !a.is_empty() => a
+            .iter()
+            .map(|c| format!("node {} from round {}", num(&c["node"]), num(&c["round"])))
+            .collect::<Vec<_>>()
+            .join(", "),
+        _ => "none".into(),
+    }
+}
+
+/// Largest DOT file rendered to SVG, in bytes, and the time one may take.
+const DOT_MAX_BYTES: u64 = 400_000;
+const DOT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
+
+/// Renders every `*.dot` in `dir` without an `.svg` beside it, with Graphviz's `dot` when it
+/// is installed, each within [`DOT_TIMEOUT`] and at most [`DOT_MAX_BYTES`]; returns what to
+/// tell the reader about graphs that have no picture.
+pub fn render_dot_files(dir: &Path) -> String {
+    let dots: Vec<PathBuf> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.path())
+                .filter(|p| p.extension().is_some_and(|x| x == "dot"))
+                .filter(|p| !p.with_extension("svg").exists())
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut skipped = Vec::new();
+    for dot in dots {
+        let big = std::fs::metadata(&dot).map_or(true, |m| m.len() > DOT_MAX_BYTES);
+        let name = dot
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_default();
+        if big {
+            skipped.push(format!("{name} (too large to lay out quickly)"));
+            continue;
+        }
+        let svg = dot.with_extension("svg");
+        let child = std::process::Command::new("dot")
+            .arg("-Tsvg")
+            .arg(&dot)
+            .arg("-o")
+            .arg(&svg)
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::null())
+            .spawn();
+        let Ok(mut child) = child else {
+            return "Graphviz's `dot` is not installed: the graph is in the .dot files beside this page (apt-get install graphviz, then `orchestrator report DIR` draws it)".into();
+        };
+        let start = std::time::Instant::now();
+        loop {
+            match child.try_wait() {
+                Ok(Some(_)) => break,
+                Ok(None) if start.elapsed() < DOT_TIMEOUT => {
+                    std::thread::sleep(std::time::Duration::from_millis(20))
+                }
+                _ => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    let _ = std::fs::remove_file(&svg);
+                    skipped.push(format!(
+                        "{name} (Graphviz took longer than {} s)",
+                        DOT_TIMEOUT.as_secs()
+                    ));
+                    break;
+                }
+            }
+        }
+    }
+    if skipped.is_empty() {
+        "the graph has no picture: its .dot file is beside this page".into()
+    } else {
+        format!(
+            "not drawn: {}; the .dot files are beside this page",
+            skipped.join(", ")
+        )
+    }
 }
