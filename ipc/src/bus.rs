@@ -9,6 +9,7 @@
 //! that reaches fewer subscribers than are connected is reported as an IPC loss: the tests
 //! assert there is none.
 
+pub use crate::protocol::max_frame_len;
 use crate::wire::Endpoint;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
 use iceoryx2::port::notifier::Notifier;
@@ -118,22 +119,6 @@ type Factories = (
     PsFactory<ipc::Service, [u8], ()>,
     EventFactory<ipc::Service>,
 );
-
-/// The largest frame `from` ever sends to `to` in a run of `graph` with state dimension `n`
-/// (bincode is compact: 16 bytes per f64 and 64 per link counter leave a wide margin).
-/// Publishers use static segments of this size: a segment that grows (iceoryx2's dynamic
-/// allocation) can lose a sample when its publisher exits right after sending.
-pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: Endpoint) -> usize {
-    let base = 256;
-    match (from, to) {
-        (Endpoint::Node(i), Endpoint::Orchestrator) => {
-            base + 16 * n + 64 * graph.in_neighbours(i as usize).len()
-        }
-        (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
-        (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
-        _ => base + 16 * n,
-    }
-}
 
 /// A process's attachment to the bus.
 pub struct Bus {

@@ -1,6 +1,8 @@
 //! The process runtime's shared layer. **Every iceoryx2 payload type lives here**: byte
 //! slices carrying bincode-encoded [`wire::Frame`]s.
 //!
+//! - [`protocol`]: the round protocol as pure state machines (node, plant, recorder) and a
+//!   deterministic in-process harness; no iceoryx2, clock, threads or IO;
 //! - [`wire`]: frames, bodies, the per-pair MAC, the launch spec a child reads on stdin;
 //! - [`bus`]: iceoryx2 inboxes (publish-subscribe + wake-up event) with isolated configs;
 //! - [`cleanup`]: removing a run's resources and what crashed runs left behind;
@@ -10,4 +12,5 @@
 pub mod bus;
 pub mod child;
 pub mod cleanup;
+pub mod protocol;
 pub mod wire;

@@ -12,13 +12,12 @@ use crate::summary::{summarize, Crash, ProcessInfo, RunResult};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
-use secest::channel::LinkCounts;
-use secest::node::NodeStats;
-use secest::sim::{Design, RoundView, Sink};
+use secest::sim::Design;
 use secest::trace::ErrorTrace;
 use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::cleanup;
-use secest_ipc::wire::{decode, encode, Body, Endpoint, Frame, Key, Launch, WireLink, WireStats};
+use secest_ipc::protocol::{self, Recorder, RecorderEvent};
+use secest_ipc::wire::{encode, Endpoint, Key, Launch};
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::os::unix::process::CommandExt;
@@ -152,27 +151,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
-        let mut keys: BTreeMap<(Endpoint, Endpoint), Key> = BTreeMap::new();
-        for (from, to) in sc.graph.edges() {
-            keys.insert(
-                (Endpoint::Node(from as u32), Endpoint::Node(to as u32)),
-                random_key(&mut rng),
-            );
-        }
-        for i in 0..nodes {
-            let e = Endpoint::Node(i as u32);
-            keys.insert((Endpoint::Plant, e), random_key(&mut rng));
-            keys.insert((e, Endpoint::Orchestrator), random_key(&mut rng));
-            keys.insert((Endpoint::Orchestrator, e), random_key(&mut rng));
-        }
-        keys.insert(
-            (Endpoint::Plant, Endpoint::Orchestrator),
-            random_key(&mut rng),
-        );
-        keys.insert(
-            (Endpoint::Orchestrator, Endpoint::Plant),
-            random_key(&mut rng),
-        );
+        let keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
             prefix: prefix.clone(),
@@ -185,10 +164,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             role,
             window,
             // Only the pairs this process is part of: a compromised node gets its own keys.
-            keys: keys
-                .iter()
-                .filter(|((a, b), _)| *a == role || *b == role)
-                .map(|((a, b), k)| (*a, *b, *k))
+            keys: protocol::keys_for(&keys, role)
+                .into_iter()
+                .map(|((a, b), k)| (a, b, k))
                 .collect(),
         };
 
@@ -235,149 +213,63 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         if opts.keep_estimates {
             trace = trace.keep_estimates();
         }
-        let n = sc.system.dim();
-        let mut reports: BTreeMap<u64, Vec<Option<Vec<f64>>>> = BTreeMap::new();
-        let mut truth: BTreeMap<u64, Vec<f64>> = BTreeMap::new();
-        let mut stats: BTreeMap<usize, (WireStats, Vec<WireLink>)> = BTreeMap::new();
-        let mut dead_at: BTreeMap<usize, u64> = BTreeMap::new();
-        let mut reported_rounds = vec![0u64; nodes];
-        let mut info = ProcessInfo {
-            run_id: format!("{run_id:016x}"),
-            ..Default::default()
-        };
-        let mut next = 0u64; // the next round to record
-        let mut last_move = Instant::now();
+        let mut rec = Recorder::new(
+            Arc::new(sc.clone()),
+            &design,
+            run_id,
+            &protocol::keys_for(&keys, me),
+            trace,
+            opts.stall_timeout,
+            start.elapsed(),
+        )
+        .map_err(anyhow::Error::msg)?;
         let mut killed = false;
-        // Sends of the orchestrator's own that reached no live subscriber.
-        let mut own_losses = 0u64;
         let bar = progress_bar(opts.progress_bar, sc.rounds);
-
-        let seal = |to: Endpoint, round: u64, body: &Body| -> Result<Vec<u8>> {
-            let key = keys
-                .get(&(Endpoint::Orchestrator, to))
-                .context("orchestrator key")?;
-            Ok(encode(&Frame::seal(
-                key,
-                run_id,
-                round,
-                Endpoint::Orchestrator,
-                to,
-                body,
-            )))
+        let say = |msg: String| match &bar {
+            Some(b) => b.println(msg),
+            None => eprintln!("{msg}"),
         };
-        let notify_all = |outs: &BTreeMap<Endpoint, Outbox>,
-                          dead_at: &BTreeMap<usize, u64>,
-                          body: &Body,
-                          round: u64|
-         -> Result<u64> {
-            let mut lost = 0;
-            for (e, o) in outs {
-                if let Endpoint::Node(i) = e {
-                    if dead_at.contains_key(&(*i as usize)) {
-                        continue;
+        // Events first (a death's resources are removed before everyone is told), then sends.
+        let flush = |rec: &mut Recorder| {
+            while let Some(ev) = rec.poll_event() {
+                match ev {
+                    RecorderEvent::Recorded(k) => {
+                        if let Some(b) = &bar {
+                            b.set_position(k);
+                        }
+                        if let Some(status) = opts.status.as_ref().filter(|_| k.is_multiple_of(50))
+                        {
+                            let _ = std::fs::write(status, format!("{k}\n"));
+                        }
                     }
-                }
-                lost += u64::from(!o.send(&seal(*e, round, body)?)?);
-            }
-            Ok(lost)
-        };
-
-        loop {
-            // Intake.
-            mailbox.drain(|bytes| {
-                let Ok(f) = decode::<Frame>(bytes) else {
-                    info.bad_frames += 1;
-                    return;
-                };
-                let Some(key) = keys.get(&(f.from, Endpoint::Orchestrator)) else {
-                    info.auth_failures += 1;
-                    return;
-                };
-                if f.run != run_id || f.to != Endpoint::Orchestrator || !f.verify(key) {
-                    info.auth_failures += 1;
-                    return;
-                }
-                match (f.from, f.open()) {
-                    (Endpoint::Plant, Ok(Body::Truth(x))) if x.len() == n => {
-                        truth.insert(f.round, x);
+                    RecorderEvent::NodeDead {
+                        node,
+                        round,
+                        status,
+                    } => {
+                        say(format!(
+                            "node {node} died ({status}) at round {round}: silent from then on"
+                        ));
+                        cleanup::remove_dead_nodes(&cfg);
                     }
-                    (Endpoint::Node(i), Ok(Body::Report(z))) if z.len() == n && f.round >= next => {
-                        let i = i as usize;
-                        reports.entry(f.round).or_insert_with(|| vec![None; nodes])[i] = Some(z);
-                        reported_rounds[i] = reported_rounds[i].max(f.round + 1);
-                    }
-                    (Endpoint::Node(i), Ok(Body::Stats { stats: s, links })) => {
-                        stats.insert(i as usize, (s, links));
-                    }
-                    // A report of a round already recorded (a node declared dead, then its
-                    // last frames): authentic, just late.
-                    (Endpoint::Node(_), Ok(Body::Report(_))) => {}
-                    _ => info.bad_frames += 1,
-                }
-            })?;
-
-            // Record every complete round.
-            while next < sc.rounds {
-                let Some(x) = truth.get(&next) else { break };
-                let row = reports.get(&next);
-                let complete = (0..nodes).all(|i| {
-                    dead_at.get(&i).is_some_and(|&d| d <= next)
-                        || row.is_some_and(|r| r[i].is_some())
-                });
-                if !complete {
-                    break;
-                }
-                let mut estimates = vec![0.0; nodes * n];
-                let mut regular = design.regular.clone();
-                for i in 0..nodes {
-                    match row.and_then(|r| r[i].as_ref()) {
-                        Some(z) => estimates[i * n..(i + 1) * n].copy_from_slice(z),
-                        None => regular[i] = false,
-                    }
-                    if dead_at.contains_key(&i) && dead_at[&i] <= next {
-                        regular[i] = false;
-                    }
-                }
-                let mut z = Vec::new();
-                secest::sim::to_modal(&sc.system, x, &mut z);
-                trace.round(&RoundView {
-                    round: next,
-                    x,
-                    z: &z,
-                    estimates: &estimates,
-                    regular: &regular,
-                });
-                for (a, _) in &sc.adversaries {
-                    if dead_at.contains_key(a) {
-                        continue;
-                    }
-                    let e = Endpoint::Node(*a as u32);
-                    let body = Body::Omniscient {
-                        x: x.clone(),
-                        estimates: estimates.clone(),
-                    };
-                    own_losses += u64::from(!outs[&e].send(&seal(e, next, &body)?)?);
-                }
-                own_losses += u64::from(!outs[&Endpoint::Plant].send(&seal(
-                    Endpoint::Plant,
-                    next,
-                    &Body::Progress,
-                )?)?);
-                truth.remove(&next);
-                reports.remove(&next);
-                next += 1;
-                last_move = Instant::now();
-                if let Some(b) = &bar {
-                    b.set_position(next);
-                }
-                if let Some(status) = opts.status.as_ref().filter(|_| next.is_multiple_of(50)) {
-                    let _ = std::fs::write(status, format!("{next}\n"));
                 }
             }
+            while let Some((to, bytes)) = rec.poll_transmit() {
+                if !outs
+                    .get(&to)
+                    .is_some_and(|o| o.send(&bytes).unwrap_or(false))
+                {
+                    rec.lost(to);
+                }
+            }
+        };
 
+        while !rec.is_over() {
+            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            flush(&mut rec);
             // Fault injection.
             if let Some((victim, at)) = opts.kill_at {
-                if !killed && next >= at {
+                if !killed && rec.recorded() >= at {
                     let target = match victim {
                         Victim::Node(i) => Endpoint::Node(i as u32),
                         Victim::Plant => Endpoint::Plant,
@@ -389,65 +281,22 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                     killed = true;
                 }
             }
-
-            // Children.
-            let mut plant_died = None;
             for (e, c) in children.list.iter_mut() {
-                let Ok(Some(status)) = c.try_wait() else {
-                    continue;
-                };
-                match *e {
-                    Endpoint::Plant if next < sc.rounds => plant_died = Some(status),
-                    Endpoint::Node(i) => {
-                        let i = i as usize;
-                        if stats.contains_key(&i) || dead_at.contains_key(&i) {
-                            continue;
-                        }
-                        let round = reported_rounds[i].max(next);
-                        dead_at.insert(i, round);
-                        info.crashed.push(Crash { node: i, round });
-                        if let Some(b) = &bar {
-                            b.println(format!(
-                                "node {i} died ({status}) at round {round}: silent from then on"
-                            ));
-                        } else {
-                            eprintln!(
-                                "node {i} died ({status}) at round {round}: silent from then on"
-                            );
-                        }
-                        cleanup::remove_dead_nodes(&cfg);
-                        own_losses +=
-                            notify_all(&outs, &dead_at, &Body::Dead { node: i as u32 }, next)?;
-                    }
-                    _ => {}
+                if let Ok(Some(status)) = c.try_wait() {
+                    rec.child_exited(*e, &status.to_string(), start.elapsed());
                 }
             }
-            if let Some(status) = plant_died {
-                info.aborted = Some(format!("the plant process died ({status}) at round {next}"));
-                break;
-            }
             if interrupt.load(Ordering::SeqCst) {
-                info.interrupted = true;
-                info.aborted = Some(format!("interrupted at round {next}"));
-                break;
+                rec.interrupt();
             }
-            let alive_without_stats = (0..nodes)
-                .filter(|i| !dead_at.contains_key(i) && !stats.contains_key(i))
-                .count();
-            if next == sc.rounds && alive_without_stats == 0 {
-                break;
+            rec.handle_timeout(start.elapsed());
+            flush(&mut rec);
+            if !rec.is_over() {
+                let wake = rec
+                    .poll_timeout()
+                    .map_or(Duration::MAX, |d| d.saturating_sub(start.elapsed()));
+                mailbox.wait(wake.clamp(Duration::from_millis(1), Duration::from_millis(20)))?;
             }
-            if last_move.elapsed() > opts.stall_timeout {
-                let waiting: Vec<usize> = (0..nodes)
-                    .filter(|&i| !dead_at.contains_key(&i) && reported_rounds[i] <= next)
-                    .collect();
-                info.aborted = Some(format!(
-                    "no progress for {} s at round {next}; waiting for the reports of nodes {waiting:?}",
-                    opts.stall_timeout.as_secs()
-                ));
-                break;
-            }
-            mailbox.wait(Duration::from_millis(20))?;
         }
         let wall = start.elapsed().as_secs_f64();
         if let Some(b) = &bar {
@@ -456,27 +305,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
         // Stop everyone; collect the counters of those that had not finished (an early
         // stop), give them a moment to leave cleanly, then make sure.
-        let _ = notify_all(&outs, &dead_at, &Body::Stop, next);
+        rec.begin_stop();
+        flush(&mut rec);
         let grace = Instant::now() + Duration::from_secs(2);
-        while Instant::now() < grace
-            && (0..nodes).any(|i| !dead_at.contains_key(&i) && !stats.contains_key(&i))
-        {
+        while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(Duration::from_millis(20))?;
-            mailbox.drain(|bytes| {
-                let Ok(f) = decode::<Frame>(bytes) else {
-                    return;
-                };
-                let Some(key) = keys.get(&(f.from, Endpoint::Orchestrator)) else {
-                    return;
-                };
-                if f.run != run_id || !f.verify(key) {
-                    return;
-                }
-                if let (Endpoint::Node(i), Ok(Body::Stats { stats: s, links })) = (f.from, f.open())
-                {
-                    stats.insert(i as usize, (s, links));
-                }
-            })?;
+            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
         }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {
@@ -492,28 +326,23 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         drop(mailbox);
         drop(bus);
 
-        info.rounds_completed = next;
-        info.ipc_losses += own_losses;
-        let mut links: Vec<((usize, usize), LinkCounts)> = Vec::new();
-        let mut node_stats = vec![NodeStats::default(); nodes];
-        #[allow(clippy::needless_range_loop)]
-        for to in 0..nodes {
-            let in_links = stats.get(&to).map(|(_, l)| l.clone()).unwrap_or_default();
-            for &from in sc.graph.in_neighbours(to) {
-                let c = in_links
-                    .iter()
-                    .find(|l| l.from as usize == from)
-                    .map(|l| l.counts)
-                    .unwrap_or_default();
-                links.push(((from, to), c));
-            }
-            if let Some((s, _)) = stats.get(&to) {
-                node_stats[to] = s.node;
-                info.auth_failures += s.auth_failures;
-                info.bad_frames += s.bad_frames;
-                info.ipc_losses += s.ipc_losses;
-            }
-        }
+        let out = rec.finish();
+        let info = ProcessInfo {
+            run_id: format!("{run_id:016x}"),
+            rounds_completed: out.rounds_completed,
+            interrupted: out.interrupted,
+            aborted: out.aborted,
+            crashed: out
+                .crashed
+                .iter()
+                .map(|&(node, round)| Crash { node, round })
+                .collect(),
+            auth_failures: out.auth_failures,
+            bad_frames: out.bad_frames,
+            ipc_losses: out.ipc_losses,
+            leftover_shm: Vec::new(),
+        };
+        let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
         Ok(summarize(
             loaded,
             &design,

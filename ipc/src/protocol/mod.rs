@@ -1,0 +1,112 @@
+//! The round protocol as pure state machines, after quinn-proto: **no iceoryx2, no clock, no
+//! threads, no IO here.** A machine is fed the bytes that arrived (frames as the transport
+//! delivers them), the time as a plain [`Duration`] since the start of the run (injected,
+//! never read) and deaths; it hands back frames to send ([`NodeMachine::poll_transmit`] and
+//! its siblings: `(recipient, bytes)`), the next deadline it cares about
+//! ([`Recorder::poll_timeout`]) and events ([`RecorderEvent`]). Send failures are fed back
+//! (`lost`) so the IPC-loss counters stay the machine's.
+//!
+//! - [`NodeMachine`]: one node (regular or compromised): verification (MAC, run id,
+//!   addressee, size), buffering by round, the lockstep round rule, the adversary's actions,
+//!   `Dead`, `Stop`, the final `Stats`;
+//! - [`PlantMachine`]: the plant and its window (it runs at most `window` rounds ahead of
+//!   the last `Progress`);
+//! - [`Recorder`]: the orchestrator's supervisor: records rounds into an
+//!   [`ErrorTrace`](secest::trace::ErrorTrace), sends `Progress` and the omniscient views,
+//!   handles deaths, the stall deadline, `Stop` and the final counters;
+//! - [`harness`]: a third driver, in-process and deterministic, over a simulated transport
+//!   with a seeded delivery order and injectable faults.
+//!
+//! The drivers (`secest-node`, `secest-plant`, the orchestrator's `run`) open the transport
+//! (`crate::bus`), feed the machines and sleep; every decision is here, once.
+
+pub mod harness;
+mod node;
+mod plant;
+mod recorder;
+
+pub use node::NodeMachine;
+pub use plant::PlantMachine;
+pub use recorder::{RecordOutcome, Recorder, RecorderEvent};
+
+use crate::wire::{Endpoint, Key};
+use secest::graph::Graph;
+use std::collections::BTreeMap;
+#[allow(unused_imports)]
+use std::time::Duration;
+
+/// The keys a machine holds, by `(sender, recipient)`.
+pub type Keys = BTreeMap<(Endpoint, Endpoint), Key>;
+
+/// A frame to send: its recipient and its bytes (a bincode [`crate::wire::Frame`]).
+pub type Transmit = (Endpoint, Vec<u8>);
+
+/// The key of `a -> b`, or an error naming the pair.
+pub(crate) fn key_of(keys: &Keys, a: Endpoint, b: Endpoint) -> Result<Key, String> {
+    keys.get(&(a, b))
+        .copied()
+        .ok_or_else(|| format!("no key for {a} -> {b}"))
+}
+
+/// Every key of a run: one per link, and one per pair with the plant and the orchestrator,
+/// each drawn by `draw` in a fixed order.
+pub fn run_keys(graph: &Graph, mut draw: impl FnMut() -> Key) -> Keys {
+    let mut keys = Keys::new();
+    for (from, to) in graph.edges() {
+        keys.insert(
+            (Endpoint::Node(from as u32), Endpoint::Node(to as u32)),
+            draw(),
+        );
+    }
+    for i in 0..graph.len() {
+        let e = Endpoint::Node(i as u32);
+        keys.insert((Endpoint::Plant, e), draw());
+        keys.insert((e, Endpoint::Orchestrator), draw());
+        keys.insert((Endpoint::Orchestrator, e), draw());
+    }
+    keys.insert((Endpoint::Plant, Endpoint::Orchestrator), draw());
+    keys.insert((Endpoint::Orchestrator, Endpoint::Plant), draw());
+    keys
+}
+
+/// The keys of the pairs `role` is part of (a compromised node gets only its own).
+pub fn keys_for(keys: &Keys, role: Endpoint) -> Keys {
+    keys.iter()
+        .filter(|((a, b), _)| *a == role || *b == role)
+        .map(|(p, k)| (*p, *k))
+        .collect()
+}
+
+/// The largest frame `from` ever sends to `to` in a run of `graph` with state dimension `n`
+/// (bincode is compact: 16 bytes per f64 and 64 per link counter leave a wide margin).
+/// Publishers use static segments of this size: a segment that grows (iceoryx2's dynamic
+/// allocation) can lose a sample when its publisher exits right after sending.
+pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: Endpoint) -> usize {
+    let base = 256;
+    match (from, to) {
+        (Endpoint::Node(i), Endpoint::Orchestrator) => {
+            base + 16 * n + 64 * graph.in_neighbours(i as usize).len()
+        }
+        (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
+        (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
+        _ => base + 16 * n,
+    }
+}
+
+/// The largest frame any sender of a run can put into `to`'s inbox: a longer one cannot come
+/// from the transport of a run and is refused unread.
+pub fn max_inbound_len(sc: &secest::sim::Scenario, to: Endpoint) -> usize {
+    let g = &sc.graph;
+    let n = sc.system.dim();
+    let rows = (0..g.len())
+        .map(|i| sc.system.c(i).nrows())
+        .max()
+        .unwrap_or(0);
+    let senders = (0..g.len())
+        .map(|i| Endpoint::Node(i as u32))
+        .chain([Endpoint::Plant, Endpoint::Orchestrator]);
+    senders
+        .map(|from| max_frame_len(g, n, rows, from, to))
+        .max()
+        .unwrap_or(0)
+}

@@ -1,0 +1,427 @@
+//! One node's side of the round protocol.
+
+use super::{key_of, max_inbound_len, Keys, Transmit};
+use crate::wire::{decode, encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use secest::adversary::{Adversary, Forged, View};
+use secest::node::{Incoming, NodeState, Payload};
+use secest::shim::ReceiverShim;
+use secest::sim::{to_modal, Design, Scenario};
+use std::collections::{BTreeMap, BTreeSet, VecDeque};
+use std::sync::Arc;
+
+/// What arrived from an in-neighbour for one round.
+#[derive(Clone, Debug)]
+enum Msg {
+    Estimate { stamp: u64, values: Vec<f64> },
+    Undecodable,
+}
+
+// One per node: the size difference does not matter.
+#[allow(clippy::large_enum_variant)]
+enum Role {
+    Regular(NodeState),
+    Compromised(Box<Adversary>),
+}
+
+/// What waits to be sent: a sealed frame, or the `Stats` frame, built when it is polled so
+/// that it counts every send failure fed back before it.
+enum Pending {
+    Frame(Transmit),
+    Stats,
+}
+
+/// The bytes a garbage adversary sends: they do not decode as a body.
+const UNDECODABLE: [u8; 5] = [0xff, 0xfe, 0xfd, 0x00, 0x13];
+
+/// Node `i` at round `k`: wait for `y_i[k]`; report `zhat_i[k]`; send the round-`k` frame to
+/// every live out-neighbour (a compromised node first waits for the orchestrator's
+/// omniscient view of round `k`); wait until every live in-neighbour's round-`k` frame is in;
+/// hand them to the [`ReceiverShim`] and call [`NodeState::step`] (or the adversary's). After
+/// the last round, or on `Stop`, it sends its `Stats`.
+///
+/// Feed it with [`handle_frame`](Self::handle_frame), then [`drive`](Self::drive), and send
+/// what [`poll_transmit`](Self::poll_transmit) gives, reporting failed sends with
+/// [`lost`](Self::lost). Nothing an input frame holds can make it panic.
+pub struct NodeMachine {
+    run: u64,
+    me: Endpoint,
+    rounds: u64,
+    sc: Arc<Scenario>,
+    design: Arc<Design>,
+    /// Keys of the frames this node accepts, by sender.
+    inbound: BTreeMap<Endpoint, Key>,
+    outs: Vec<(usize, Key)>,
+    orch_key: Key,
+    in_nbrs: Vec<usize>,
+    max_len: usize,
+    role: Role,
+    shim: ReceiverShim<Msg>,
+    meas: BTreeMap<u64, Vec<f64>>,
+    frames: BTreeMap<(u64, usize), Option<Msg>>,
+    omni: BTreeMap<u64, (Vec<f64>, Vec<f64>)>,
+    dead: BTreeSet<usize>,
+    stats: WireStats,
+    /// Failed sends by recipient (`usize::MAX`: the orchestrator).
+    losses: BTreeMap<usize, u64>,
+    stop: bool,
+    done: bool,
+    k: u64,
+    reported: Option<u64>,
+    sent: Option<u64>,
+    stats_sent: bool,
+    out: VecDeque<Pending>,
+    forged: Vec<(usize, Forged)>,
+    z: Vec<f64>,
+}
+
+impl NodeMachine {
+    /// Node `me` of a run, holding the keys of the pairs it is part of.
+    pub fn new(
+        sc: Arc<Scenario>,
+        design: Arc<Design>,
+        run: u64,
+        me: usize,
+        keys: &Keys,
+    ) -> Result<Self, String> {
+        if me >= sc.graph.len() || me >= design.plans.len() {
+            return Err(format!("node {me} does not exist in the scenario"));
+        }
+        let me_ep = Endpoint::Node(me as u32);
+        let recipients: Vec<usize> = sc.graph.out_neighbours(me).to_vec();
+        let mut outs = Vec::with_capacity(recipients.len());
+        for &j in &recipients {
+            outs.push((j, key_of(keys, me_ep, Endpoint::Node(j as u32))?));
+        }
+        let orch_key = key_of(keys, me_ep, Endpoint::Orchestrator)?;
+        let inbound = keys
+            .iter()
+            .filter(|((_, b), _)| *b == me_ep)
+            .map(|((a, _), k)| (*a, *k))
+            .collect();
+        let in_nbrs: Vec<usize> = sc.graph.in_neighbours(me).to_vec();
+        let role = match sc.adversaries.iter().find(|(a, _)| *a == me) {
+            Some((_, strategy)) => Role::Compromised(Box::new(Adversary::new(
+                design.plans[me].clone(),
+                strategy.clone(),
+                recipients,
+                &sc.system,
+                sc.seed,
+                sc.channel,
+            )?)),
+            None => Role::Regular(NodeState::new(design.plans[me].clone())),
+        };
+        let shim = ReceiverShim::new(sc.channel, sc.seed, me, &in_nbrs);
+        Ok(Self {
+            run,
+            me: me_ep,
+            rounds: sc.rounds,
+            max_len: max_inbound_len(&sc, me_ep),
+            sc,
+            design,
+            inbound,
+            outs,
+            orch_key,
+            in_nbrs,
+            role,
+            shim,
+            meas: BTreeMap::new(),
+            frames: BTreeMap::new(),
+            omni: BTreeMap::new(),
+            dead: BTreeSet::new(),
+            stats: WireStats::default(),
+            losses: BTreeMap::new(),
+            stop: false,
+            done: false,
+            k: 0,
+            reported: None,
+            sent: None,
+            stats_sent: false,
+            out: VecDeque::new(),
+            forged: Vec::new(),
+            z: Vec::new(),
+        })
+    }
+
+    /// Takes one frame as the transport delivered it: verifies it (size, encoding, run,
+    /// addressee, MAC) and buffers what it carries by round. A refused frame is counted.
+    pub fn handle_frame(&mut self, bytes: &[u8]) {
+        if bytes.len() > self.max_len {
+            self.stats.bad_frames += 1;
+            return;
+        }
+        let Ok(frame) = decode::<Frame>(bytes) else {
+            self.stats.bad_frames += 1;
+            return;
+        };
+        if frame.run != self.run || frame.to != self.me {
+            self.stats.bad_frames += 1;
+            return;
+        }
+        let Some(key) = self.inbound.get(&frame.from) else {
+            self.stats.auth_failures += 1;
+            return;
+        };
+        if !frame.verify(key) {
+            self.stats.auth_failures += 1;
+            return;
+        }
+        let body = frame.open();
+        match frame.from {
+            Endpoint::Plant => {
+                if let Ok(Body::Measurement(y)) = body {
+                    if frame.round >= self.k {
+                        self.meas.entry(frame.round).or_insert(y);
+                    }
+                }
+            }
+            Endpoint::Orchestrator => match body {
+                Ok(Body::Omniscient { x, estimates }) if frame.round >= self.k => {
+                    self.omni.entry(frame.round).or_insert((x, estimates));
+                }
+                Ok(Body::Dead { node }) => {
+                    self.dead.insert(node as usize);
+                }
+                Ok(Body::Stop) => self.stop = true,
+                _ => {}
+            },
+            Endpoint::Node(j) => {
+                let j = j as usize;
+                if frame.round < self.k || self.in_nbrs.binary_search(&j).is_err() {
+                    return;
+                }
+                let msg = match body {
+                    Ok(Body::Estimate { stamp, values }) => Some(Msg::Estimate { stamp, values }),
+                    Ok(Body::Nothing) => None,
+                    _ => Some(Msg::Undecodable),
+                };
+                self.frames.entry((frame.round, j)).or_insert(msg);
+            }
+        }
+    }
+
+    /// Runs rounds as far as the buffered inputs allow (or, after `Stop`, sends the final
+    /// counters and ends). An error is a bug of the run (the plant's own measurement of the
+    /// wrong length), not something a frame can cause.
+    pub fn drive(&mut self) -> Result<(), String> {
+        if self.done {
+            return Ok(());
+        }
+        if self.stop {
+            // An early stop (Ctrl-C, an aborted run) still reports what this node saw.
+            if !self.stats_sent {
+                self.out.push_back(Pending::Stats);
+                self.stats_sent = true;
+            }
+            self.done = true;
+            return Ok(());
+        }
+        while self.k < self.rounds {
+            if !self.round()? {
+                break;
+            }
+        }
+        if self.k == self.rounds && !self.stats_sent {
+            self.out.push_back(Pending::Stats);
+            self.stats_sent = true;
+        }
+        Ok(())
+    }
+
+    /// One step of round `k` as far as it goes; whether round `k` was completed.
+    fn round(&mut self) -> Result<bool, String> {
+        let k = self.k;
+        let Some(y) = self.meas.get(&k).cloned() else {
+            return Ok(false);
+        };
+        let estimate: Vec<f64> = match &self.role {
+            Role::Regular(s) => s.estimate().to_vec(),
+            Role::Compromised(a) => a.shadow_estimate().to_vec(),
+        };
+        if self.reported != Some(k) {
+            let f = Frame::seal(
+                &self.orch_key,
+                self.run,
+                k,
+                self.me,
+                Endpoint::Orchestrator,
+                &Body::Report(estimate.clone()),
+            );
+            self.push(Endpoint::Orchestrator, &f);
+            self.reported = Some(k);
+        }
+        if self.sent != Some(k) {
+            if !self.send_round(k, estimate) {
+                return Ok(false);
+            }
+            self.sent = Some(k);
+        }
+        // Round k from every live in-neighbour?
+        let complete = self
+            .in_nbrs
+            .iter()
+            .all(|j| self.frames.contains_key(&(k, *j)) || self.dead.contains(j));
+        if !complete {
+            return Ok(false);
+        }
+        let mut deliveries = Vec::new();
+        let (frames, in_nbrs) = (&mut self.frames, &self.in_nbrs);
+        self.shim.round(
+            k,
+            |idx| {
+                in_nbrs
+                    .get(idx)
+                    .and_then(|j| frames.remove(&(k, *j)))
+                    .flatten()
+            },
+            &mut deliveries,
+        );
+        let inbox: Vec<Incoming<'_>> = deliveries
+            .iter()
+            .map(|(from, _, m)| Incoming {
+                from: *from,
+                payload: match m {
+                    Msg::Estimate { stamp, values } => Payload::Estimate {
+                        stamp: *stamp,
+                        values,
+                    },
+                    Msg::Undecodable => Payload::Undecodable,
+                },
+            })
+            .collect();
+        match &mut self.role {
+            Role::Regular(s) => s.step(k, &y, &inbox).map_err(|e| e.to_string())?,
+            Role::Compromised(adv) => {
+                let fake = adv.measurement(&y);
+                adv.step(k, &fake, &inbox).map_err(|e| e.to_string())?;
+            }
+        }
+        drop(inbox);
+        self.meas.remove(&k);
+        self.omni.remove(&k);
+        self.frames.retain(|(r, _), _| *r > k);
+        self.k += 1;
+        Ok(true)
+    }
+
+    /// Queues the round-`k` frame to every live out-neighbour; `false` when a compromised
+    /// node still waits for its omniscient view.
+    fn send_round(&mut self, k: u64, estimate: Vec<f64>) -> bool {
+        let mut bodies: Vec<(usize, Vec<u8>)> = Vec::with_capacity(self.outs.len());
+        match &mut self.role {
+            Role::Regular(_) => {
+                let body = encode(&Body::Estimate {
+                    stamp: k,
+                    values: estimate,
+                });
+                for (j, _) in &self.outs {
+                    bodies.push((*j, body.clone()));
+                }
+            }
+            Role::Compromised(adv) => {
+                let Some((x, estimates)) = self.omni.get(&k) else {
+                    return false;
+                };
+                to_modal(&self.sc.system, x, &mut self.z);
+                let view = View {
+                    round: k,
+                    z: &self.z,
+                    estimates,
+                    regular: &self.design.regular,
+                    plans: &self.design.plans,
+                };
+                adv.act(&view, &mut self.forged);
+                for (j, _) in &self.outs {
+                    let bytes = match self.forged.iter().find(|(r, _)| r == j).map(|(_, m)| m) {
+                        Some(Forged::Estimate { stamp, values }) => encode(&Body::Estimate {
+                            stamp: *stamp,
+                            values: values.clone(),
+                        }),
+                        Some(Forged::Undecodable) => UNDECODABLE.to_vec(),
+                        None => encode(&Body::Nothing),
+                    };
+                    bodies.push((*j, bytes));
+                }
+            }
+        }
+        for ((j, body), (_, key)) in bodies.into_iter().zip(&self.outs) {
+            if self.dead.contains(&j) {
+                continue;
+            }
+            let to = Endpoint::Node(j as u32);
+            let f = Frame::seal_bytes(key, self.run, k, self.me, to, body);
+            self.out.push_back(Pending::Frame((to, encode(&f))));
+        }
+        true
+    }
+
+    fn push(&mut self, to: Endpoint, f: &Frame) {
+        self.out.push_back(Pending::Frame((to, encode(f))));
+    }
+
+    /// The next frame to send.
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        match self.out.pop_front()? {
+            Pending::Frame(t) => Some(t),
+            Pending::Stats => {
+                let f = Frame::seal(
+                    &self.orch_key,
+                    self.run,
+                    self.rounds,
+                    self.me,
+                    Endpoint::Orchestrator,
+                    &self.final_stats(),
+                );
+                Some((Endpoint::Orchestrator, encode(&f)))
+            }
+        }
+    }
+
+    /// A frame to `to` that the transport did not deliver although `to` listens.
+    pub fn lost(&mut self, to: Endpoint) {
+        let j = match to {
+            Endpoint::Node(j) => j as usize,
+            _ => usize::MAX,
+        };
+        *self.losses.entry(j).or_insert(0) += 1;
+    }
+
+    /// The `Stats` frame body: refusal counters and per-in-link channel counts.
+    fn final_stats(&self) -> Body {
+        let mut stats = self.stats;
+        stats.node = match &self.role {
+            Role::Regular(s) => *s.stats(),
+            Role::Compromised(_) => Default::default(),
+        };
+        stats.ipc_losses = self
+            .losses
+            .iter()
+            .filter(|(j, _)| **j == usize::MAX || !self.dead.contains(j))
+            .map(|(_, c)| c)
+            .sum();
+        let links = self
+            .shim
+            .counts()
+            .iter()
+            .map(|(from, c)| WireLink {
+                from: *from as u32,
+                counts: *c,
+            })
+            .collect();
+        Body::Stats { stats, links }
+    }
+
+    /// Stopped (after `Stop`): the driver exits once the queue is empty.
+    pub fn is_done(&self) -> bool {
+        self.done
+    }
+
+    /// The next round this node will step.
+    pub fn round_now(&self) -> u64 {
+        self.k
+    }
+
+    /// The runtime's counters so far (refused frames; losses are added in `Stats`).
+    pub fn wire_stats(&self) -> WireStats {
+        self.stats
+    }
+}

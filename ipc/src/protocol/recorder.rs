@@ -1,0 +1,450 @@
+//! The orchestrator's side of the round protocol: the recorder and supervisor of a run.
+
+use super::{key_of, max_inbound_len, Keys, Transmit};
+use crate::wire::{decode, encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use secest::channel::LinkCounts;
+use secest::node::NodeStats;
+use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
+use secest::trace::ErrorTrace;
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+use std::time::Duration;
+
+/// What the recorder tells its driver.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum RecorderEvent {
+    /// Rounds `0..recorded` are recorded (progress bars, status files).
+    Recorded(u64),
+    /// A node process died; it is silent from `round` on and everyone has been told.
+    NodeDead {
+        node: usize,
+        round: u64,
+        status: String,
+    },
+}
+
+/// What a run produced, once it is over.
+pub struct RecordOutcome {
+    pub trace: ErrorTrace,
+    pub rounds_completed: u64,
+    pub interrupted: bool,
+    /// Why the run ended early, if it did.
+    pub aborted: Option<String>,
+    /// Nodes that died, with the first round they did not report.
+    pub crashed: Vec<(usize, u64)>,
+    /// The recorder's own refusals plus every node's.
+    pub auth_failures: u64,
+    pub bad_frames: u64,
+    pub ipc_losses: u64,
+    /// Per link `(from, to)`, in the order of each recipient's in-neighbours.
+    pub links: Vec<((usize, usize), LinkCounts)>,
+    pub node_stats: Vec<NodeStats>,
+}
+
+/// Records round `k` into the [`ErrorTrace`] when it has `x[k]` from the plant and the
+/// report of every live node, then sends the plant `Progress(k)` and each live compromised
+/// node its omniscient view of round `k`. A node's death (told by the driver, which sees its
+/// process exit) is recorded with the round it stopped at and announced to everyone; the
+/// plant's death before the last round, an interrupt, or no recorded round for
+/// `stall_timeout` (the deadline of [`poll_timeout`](Self::poll_timeout)) end the run. The
+/// run is over when every round is recorded and every live node has sent its `Stats`; then
+/// [`begin_stop`](Self::begin_stop) sends `Stop` and collects the stragglers' `Stats`.
+pub struct Recorder {
+    run: u64,
+    nodes: usize,
+    n: usize,
+    rounds: u64,
+    sc: Arc<Scenario>,
+    regular: Vec<bool>,
+    inbound: BTreeMap<Endpoint, Key>,
+    outbound: BTreeMap<Endpoint, Key>,
+    max_len: usize,
+    stall: Duration,
+    trace: ErrorTrace,
+    reports: BTreeMap<u64, Vec<Option<Vec<f64>>>>,
+    truth: BTreeMap<u64, Vec<f64>>,
+    stats: BTreeMap<usize, (WireStats, Vec<WireLink>)>,
+    dead_at: BTreeMap<usize, u64>,
+    reported_rounds: Vec<u64>,
+    crashed: Vec<(usize, u64)>,
+    next: u64,
+    last_move: Duration,
+    own_losses: u64,
+    auth_failures: u64,
+    bad_frames: u64,
+    interrupted: bool,
+    aborted: Option<String>,
+    finished: bool,
+    stopping: bool,
+    out: VecDeque<Transmit>,
+    events: VecDeque<RecorderEvent>,
+}
+
+impl Recorder {
+    /// The recorder of a run, started at `now`; `keys` are the orchestrator's pairs.
+    pub fn new(
+        sc: Arc<Scenario>,
+        design: &Design,
+        run: u64,
+        keys: &Keys,
+        trace: ErrorTrace,
+        stall_timeout: Duration,
+        now: Duration,
+    ) -> Result<Self, String> {
+        let nodes = sc.graph.len();
+        let me = Endpoint::Orchestrator;
+        let mut outbound = BTreeMap::new();
+        for e in (0..nodes)
+            .map(|i| Endpoint::Node(i as u32))
+            .chain([Endpoint::Plant])
+        {
+            outbound.insert(e, key_of(keys, me, e)?);
+        }
+        let inbound = keys
+            .iter()
+            .filter(|((_, b), _)| *b == me)
+            .map(|((a, _), k)| (*a, *k))
+            .collect();
+        Ok(Self {
+            run,
+            nodes,
+            n: sc.system.dim(),
+            rounds: sc.rounds,
+            max_len: max_inbound_len(&sc, me),
+            sc,
+            regular: design.regular.clone(),
+            inbound,
+            outbound,
+            stall: stall_timeout,
+            trace,
+            reports: BTreeMap::new(),
+            truth: BTreeMap::new(),
+            stats: BTreeMap::new(),
+            dead_at: BTreeMap::new(),
+            reported_rounds: vec![0; nodes],
+            crashed: Vec::new(),
+            next: 0,
+            last_move: now,
+            own_losses: 0,
+            auth_failures: 0,
+            bad_frames: 0,
+            interrupted: false,
+            aborted: None,
+            finished: false,
+            stopping: false,
+            out: VecDeque::new(),
+            events: VecDeque::new(),
+        })
+    }
+
+    /// Takes one frame as the transport delivered it at `now`.
+    pub fn handle_frame(&mut self, bytes: &[u8], now: Duration) {
+        if self.stopping {
+            self.handle_late(bytes);
+            return;
+        }
+        if bytes.len() > self.max_len {
+            self.bad_frames += 1;
+            return;
+        }
+        let Ok(f) = decode::<Frame>(bytes) else {
+            self.bad_frames += 1;
+            return;
+        };
+        let Some(key) = self.inbound.get(&f.from) else {
+            self.auth_failures += 1;
+            return;
+        };
+        if f.run != self.run || f.to != Endpoint::Orchestrator || !f.verify(key) {
+            self.auth_failures += 1;
+            return;
+        }
+        let n = self.n;
+        match (f.from, f.open()) {
+            (Endpoint::Plant, Ok(Body::Truth(x))) if x.len() == n => {
+                if f.round >= self.next {
+                    self.truth.insert(f.round, x);
+                }
+            }
+            (Endpoint::Node(i), Ok(Body::Report(z)))
+                if z.len() == n && f.round >= self.next && (i as usize) < self.nodes =>
+            {
+                let i = i as usize;
+                let nodes = self.nodes;
+                self.reports
+                    .entry(f.round)
+                    .or_insert_with(|| vec![None; nodes])[i] = Some(z);
+                self.reported_rounds[i] = self.reported_rounds[i].max(f.round.saturating_add(1));
+            }
+            (Endpoint::Node(i), Ok(Body::Stats { stats, links })) if (i as usize) < self.nodes => {
+                self.stats.insert(i as usize, (stats, links));
+            }
+            // A report of a round already recorded (a node declared dead, then its last
+            // frames): authentic, just late.
+            (Endpoint::Node(_), Ok(Body::Report(_))) => {}
+            _ => self.bad_frames += 1,
+        }
+        self.record(now);
+        self.check_finished();
+    }
+
+    /// After `Stop`: only the counters of nodes that had not finished are still wanted.
+    fn handle_late(&mut self, bytes: &[u8]) {
+        let Ok(f) = decode::<Frame>(bytes) else {
+            return;
+        };
+        let Some(key) = self.inbound.get(&f.from) else {
+            return;
+        };
+        if f.run != self.run || !f.verify(key) {
+            return;
+        }
+        if let (Endpoint::Node(i), Ok(Body::Stats { stats, links })) = (f.from, f.open()) {
+            if (i as usize) < self.nodes {
+                self.stats.insert(i as usize, (stats, links));
+            }
+        }
+    }
+
+    /// Records every complete round.
+    fn record(&mut self, now: Duration) {
+        let (nodes, n) = (self.nodes, self.n);
+        while self.next < self.rounds {
+            let next = self.next;
+            let Some(x) = self.truth.get(&next) else {
+                break;
+            };
+            let row = self.reports.get(&next);
+            let complete = (0..nodes).all(|i| {
+                self.dead_at.get(&i).is_some_and(|&d| d <= next)
+                    || row.is_some_and(|r| r[i].is_some())
+            });
+            if !complete {
+                break;
+            }
+            let mut estimates = vec![0.0; nodes * n];
+            let mut regular = self.regular.clone();
+            for i in 0..nodes {
+                match row.and_then(|r| r[i].as_ref()) {
+                    Some(z) => estimates[i * n..(i + 1) * n].copy_from_slice(z),
+                    None => regular[i] = false,
+                }
+                if self.dead_at.get(&i).is_some_and(|&d| d <= next) {
+                    regular[i] = false;
+                }
+            }
+            let mut z = Vec::new();
+            to_modal(&self.sc.system, x, &mut z);
+            self.trace.round(&RoundView {
+                round: next,
+                x,
+                z: &z,
+                estimates: &estimates,
+                regular: &regular,
+            });
+            let x = x.clone();
+            for (a, _) in &self.sc.adversaries {
+                if self.dead_at.contains_key(a) {
+                    continue;
+                }
+                let e = Endpoint::Node(*a as u32);
+                let body = Body::Omniscient {
+                    x: x.clone(),
+                    estimates: estimates.clone(),
+                };
+                if let Some(t) = self.seal(e, next, &body) {
+                    self.out.push_back(t);
+                }
+            }
+            if let Some(t) = self.seal(Endpoint::Plant, next, &Body::Progress) {
+                self.out.push_back(t);
+            }
+            self.truth.remove(&next);
+            self.reports.remove(&next);
+            self.next += 1;
+            self.last_move = now;
+            self.events.push_back(RecorderEvent::Recorded(self.next));
+        }
+    }
+
+    fn seal(&self, to: Endpoint, round: u64, body: &Body) -> Option<Transmit> {
+        let key = self.outbound.get(&to)?;
+        let f = Frame::seal(key, self.run, round, Endpoint::Orchestrator, to, body);
+        Some((to, encode(&f)))
+    }
+
+    /// `body` to every live node and the plant.
+    fn notify_all(&mut self, body: &Body, round: u64) {
+        let targets: Vec<Endpoint> = self
+            .outbound
+            .keys()
+            .copied()
+            .filter(
+                |e| !matches!(e, Endpoint::Node(i) if self.dead_at.contains_key(&(*i as usize))),
+            )
+            .collect();
+        for e in targets {
+            if let Some(t) = self.seal(e, round, body) {
+                self.out.push_back(t);
+            }
+        }
+    }
+
+    fn check_finished(&mut self) {
+        if self.is_over() || self.next < self.rounds {
+            return;
+        }
+        let alive_without_stats = (0..self.nodes)
+            .filter(|i| !self.dead_at.contains_key(i) && !self.stats.contains_key(i))
+            .count();
+        if alive_without_stats == 0 {
+            self.finished = true;
+        }
+    }
+
+    /// The process of `who` exited (`status`: how, for the messages) at `now`.
+    pub fn child_exited(&mut self, who: Endpoint, status: &str, now: Duration) {
+        if self.is_over() {
+            return;
+        }
+        match who {
+            Endpoint::Plant if self.next < self.rounds => {
+                self.aborted = Some(format!(
+                    "the plant process died ({status}) at round {}",
+                    self.next
+                ));
+            }
+            Endpoint::Node(i) => {
+                let i = i as usize;
+                if i >= self.nodes || self.stats.contains_key(&i) || self.dead_at.contains_key(&i) {
+                    return;
+                }
+                let round = self.reported_rounds[i].max(self.next);
+                self.dead_at.insert(i, round);
+                self.crashed.push((i, round));
+                self.events.push_back(RecorderEvent::NodeDead {
+                    node: i,
+                    round,
+                    status: status.to_string(),
+                });
+                self.notify_all(&Body::Dead { node: i as u32 }, self.next);
+                self.record(now);
+                self.check_finished();
+            }
+            _ => {}
+        }
+    }
+
+    /// Ctrl-C: the run ends with what it has.
+    pub fn interrupt(&mut self) {
+        if !self.is_over() {
+            self.interrupted = true;
+            self.aborted = Some(format!("interrupted at round {}", self.next));
+        }
+    }
+
+    /// When the stall watchdog fires, unless a round is recorded before.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        (!self.is_over()).then(|| self.last_move.saturating_add(self.stall))
+    }
+
+    /// The time is `now`: a run that has not moved for longer than the stall timeout ends.
+    pub fn handle_timeout(&mut self, now: Duration) {
+        if self.is_over() || now.saturating_sub(self.last_move) <= self.stall {
+            return;
+        }
+        let waiting: Vec<usize> = (0..self.nodes)
+            .filter(|&i| !self.dead_at.contains_key(&i) && self.reported_rounds[i] <= self.next)
+            .collect();
+        self.aborted = Some(format!(
+            "no progress for {} s at round {}; waiting for the reports of nodes {waiting:?}",
+            self.stall.as_secs(),
+            self.next
+        ));
+    }
+
+    /// Finished, aborted or interrupted: time to [`begin_stop`](Self::begin_stop).
+    pub fn is_over(&self) -> bool {
+        self.finished || self.aborted.is_some()
+    }
+
+    /// Sends `Stop` to everyone alive; from now on only `Stats` frames are taken.
+    pub fn begin_stop(&mut self) {
+        if !self.stopping {
+            self.stopping = true;
+            self.notify_all(&Body::Stop, self.next);
+        }
+    }
+
+    /// Some live node has not sent its counters yet.
+    pub fn awaiting_stats(&self) -> bool {
+        (0..self.nodes).any(|i| !self.dead_at.contains_key(&i) && !self.stats.contains_key(&i))
+    }
+
+    pub fn poll_transmit(&mut self) -> Option<Transmit> {
+        self.out.pop_front()
+    }
+
+    pub fn poll_event(&mut self) -> Option<RecorderEvent> {
+        self.events.pop_front()
+    }
+
+    /// A frame to `to` that the transport did not deliver although `to` listens (sends of
+    /// `Stop` are not counted: the run is over).
+    pub fn lost(&mut self, _to: Endpoint) {
+        if !self.stopping {
+            self.own_losses += 1;
+        }
+    }
+
+    /// Rounds recorded so far.
+    pub fn recorded(&self) -> u64 {
+        self.next
+    }
+
+    /// The recorder's own refusals so far: `(auth_failures, bad_frames)`.
+    pub fn refusals(&self) -> (u64, u64) {
+        (self.auth_failures, self.bad_frames)
+    }
+
+    /// The trace and the counters of the run.
+    pub fn finish(self) -> RecordOutcome {
+        let mut links = Vec::new();
+        let mut node_stats = vec![NodeStats::default(); self.nodes];
+        let (mut auth, mut bad, mut losses) =
+            (self.auth_failures, self.bad_frames, self.own_losses);
+        for (to, slot) in node_stats.iter_mut().enumerate() {
+            let in_links = self
+                .stats
+                .get(&to)
+                .map(|(_, l)| l.as_slice())
+                .unwrap_or(&[]);
+            for &from in self.sc.graph.in_neighbours(to) {
+                let c = in_links
+                    .iter()
+                    .find(|l| l.from as usize == from)
+                    .map(|l| l.counts)
+                    .unwrap_or_default();
+                links.push(((from, to), c));
+            }
+            if let Some((s, _)) = self.stats.get(&to) {
+                *slot = s.node;
+                auth += s.auth_failures;
+                bad += s.bad_frames;
+                losses += s.ipc_losses;
+            }
+        }
+        RecordOutcome {
+            trace: self.trace,
+            rounds_completed: self.next,
+            interrupted: self.interrupted,
+            aborted: self.aborted,
+            crashed: self.crashed,
+            auth_failures: auth,
+            bad_frames: bad,
+            ipc_losses: losses,
+            links,
+            node_stats,
+        }
+    }
+}
