@@ -110,3 +110,6 @@ pub fn max_inbound_len(sc: &secest::sim::Scenario, to: Endpoint) -> usize {
         .max()
         .unwrap_or(0)
 }
+
+#[cfg(test)]
+mod tests;

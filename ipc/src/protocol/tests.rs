@@ -1,0 +1,338 @@
+//! Unit tests of the machines, one input at a time.
+
+use super::harness::harness_keys;
+use super::*;
+use crate::wire::{decode, encode, Body, Frame};
+use secest::sim::{Design, Scenario};
+use secest::trace::ErrorTrace;
+use std::sync::Arc;
+use std::time::Duration;
+
+const RUN: u64 = 77;
+
+fn quickstart() -> (Arc<Scenario>, Arc<Design>, Keys) {
+    let text = scenario::embedded("quickstart").unwrap_or_default();
+    let sc = scenario::parse(text, "quickstart").map(|l| l.scenario);
+    let sc = sc.unwrap_or_else(|e| panic!("{e}"));
+    let design = Design::new(&sc).unwrap_or_else(|e| panic!("{e}"));
+    let keys = harness_keys(&sc.graph, 5);
+    (Arc::new(sc), Arc::new(design), keys)
+}
+
+fn seal(keys: &Keys, from: Endpoint, to: Endpoint, round: u64, body: &Body) -> Vec<u8> {
+    let key = keys.get(&(from, to)).copied().unwrap_or([0; 32]);
+    encode(&Frame::seal(&key, RUN, round, from, to, body))
+}
+
+fn drain_node(m: &mut NodeMachine) -> Vec<(Endpoint, Frame)> {
+    std::iter::from_fn(|| m.poll_transmit())
+        .map(|(to, b)| (to, decode::<Frame>(&b).unwrap_or_else(|e| panic!("{e}"))))
+        .collect()
+}
+
+/// A regular node with at least one in-neighbour, its machine and the keys.
+fn regular_node() -> (Arc<Scenario>, usize, NodeMachine, Keys) {
+    let (sc, design, keys) = quickstart();
+    let me = (0..sc.graph.len())
+        .find(|&i| !sc.is_adversary(i) && !sc.graph.in_neighbours(i).is_empty())
+        .unwrap_or(0);
+    let own = keys_for(&keys, Endpoint::Node(me as u32));
+    let m = NodeMachine::new(sc.clone(), design, RUN, me, &own).unwrap_or_else(|e| panic!("{e}"));
+    (sc, me, m, keys)
+}
+
+#[test]
+fn a_node_refuses_and_counts_what_it_cannot_trust() {
+    let (sc, me, mut m, keys) = regular_node();
+    let me_ep = Endpoint::Node(me as u32);
+    let j = Endpoint::Node(sc.graph.in_neighbours(me)[0] as u32);
+    let est = Body::Estimate {
+        stamp: 0,
+        values: vec![1.0; sc.system.dim()],
+    };
+    m.handle_frame(&[0xff; 9]); // does not decode
+    m.handle_frame(&[]); // empty
+    m.handle_frame(&vec![0; max_inbound_len(&sc, me_ep) + 1]); // oversized
+    let mut other_run = Frame::seal(&[0; 32], RUN + 1, 0, j, me_ep, &est);
+    other_run.run = RUN + 1;
+    m.handle_frame(&encode(&other_run)); // another run
+    m.handle_frame(&seal(&keys, j, Endpoint::Node(99), 0, &est)); // another addressee
+    assert_eq!(m.wire_stats().bad_frames, 5);
+    m.handle_frame(&encode(&Frame::seal(&[0x42; 32], RUN, 0, j, me_ep, &est))); // wrong key
+    m.handle_frame(&encode(&Frame::seal(
+        &[0x42; 32],
+        RUN,
+        0,
+        Endpoint::Node(99),
+        me_ep,
+        &est,
+    ))); // no such pair
+    assert_eq!(m.wire_stats().auth_failures, 2);
+    assert!(m.drive().is_ok());
+    assert!(
+        drain_node(&mut m).is_empty(),
+        "nothing to do without a measurement"
+    );
+    assert_eq!(m.round_now(), 0);
+}
+
+#[test]
+fn a_node_steps_when_it_has_the_measurement_and_every_live_in_neighbour() {
+    let (sc, me, mut m, keys) = regular_node();
+    let me_ep = Endpoint::Node(me as u32);
+    let rows = sc.system.c(me).nrows();
+    m.handle_frame(&seal(
+        &keys,
+        Endpoint::Plant,
+        me_ep,
+        0,
+        &Body::Measurement(vec![0.5; rows]),
+    ));
+    assert!(m.drive().is_ok());
+    let sent = drain_node(&mut m);
+    // The report, then the estimate to every out-neighbour, all stamped round 0.
+    assert_eq!(sent[0].0, Endpoint::Orchestrator);
+    assert_eq!(sent.len(), 1 + sc.graph.out_neighbours(me).len());
+    assert!(sent
+        .iter()
+        .all(|(to, f)| f.round == 0 && f.to == *to && f.from == me_ep));
+    assert_eq!(m.round_now(), 0, "waits for its in-neighbours");
+    let nbrs = sc.graph.in_neighbours(me).to_vec();
+    let (last, rest) = nbrs.split_last().unwrap_or((&0, &[]));
+    for &j in rest {
+        let body = Body::Estimate {
+            stamp: 0,
+            values: vec![0.0; sc.system.dim()],
+        };
+        m.handle_frame(&seal(&keys, Endpoint::Node(j as u32), me_ep, 0, &body));
+        assert!(m.drive().is_ok());
+        assert_eq!(m.round_now(), 0);
+    }
+    // The last one dies instead of sending: the Dead notice closes the round.
+    let dead = Body::Dead { node: *last as u32 };
+    m.handle_frame(&seal(&keys, Endpoint::Orchestrator, me_ep, 0, &dead));
+    assert!(m.drive().is_ok());
+    assert_eq!(m.round_now(), 1);
+    // Stop: the counters go to the orchestrator and the machine is done.
+    m.handle_frame(&seal(&keys, Endpoint::Orchestrator, me_ep, 0, &Body::Stop));
+    assert!(m.drive().is_ok());
+    assert!(m.is_done());
+    let sent = drain_node(&mut m);
+    assert_eq!(sent.len(), 1);
+    assert!(matches!(sent[0].1.open(), Ok(Body::Stats { .. })));
+}
+
+#[test]
+fn a_node_counts_lost_sends_except_to_the_dead() {
+    let (sc, me, mut m, keys) = regular_node();
+    let me_ep = Endpoint::Node(me as u32);
+    let out = sc.graph.out_neighbours(me).to_vec();
+    m.lost(Endpoint::Orchestrator);
+    m.lost(Endpoint::Node(out[0] as u32));
+    m.lost(Endpoint::Node(out[0] as u32));
+    let dead = Body::Dead {
+        node: out[0] as u32,
+    };
+    m.handle_frame(&seal(&keys, Endpoint::Orchestrator, me_ep, 0, &dead));
+    m.handle_frame(&seal(&keys, Endpoint::Orchestrator, me_ep, 0, &Body::Stop));
+    assert!(m.drive().is_ok());
+    let sent = drain_node(&mut m);
+    match sent.last().map(|(_, f)| f.open()) {
+        Some(Ok(Body::Stats { stats, .. })) => assert_eq!(stats.ipc_losses, 1),
+        other => panic!("{other:?}"),
+    }
+}
+
+#[test]
+fn the_plant_keeps_within_its_window() {
+    let (sc, _, keys) = quickstart();
+    let own = keys_for(&keys, Endpoint::Plant);
+    let mut p = PlantMachine::new(&sc, RUN, 3, &own).unwrap_or_else(|e| panic!("{e}"));
+    p.drive();
+    assert_eq!(p.produced(), 3);
+    let frames: Vec<_> = std::iter::from_fn(|| p.poll_transmit()).collect();
+    assert_eq!(frames.len(), 3 * (sc.graph.len() + 1));
+    // A forged Progress does nothing; an authentic one lets it run one round further.
+    p.handle_frame(&encode(&Frame::seal(
+        &[0x42; 32],
+        RUN,
+        5,
+        Endpoint::Orchestrator,
+        Endpoint::Plant,
+        &Body::Progress,
+    )));
+    p.handle_frame(&[1, 2, 3]);
+    p.drive();
+    assert_eq!(p.produced(), 3);
+    p.handle_frame(&seal(
+        &keys,
+        Endpoint::Orchestrator,
+        Endpoint::Plant,
+        0,
+        &Body::Progress,
+    ));
+    p.handle_frame(&seal(
+        &keys,
+        Endpoint::Orchestrator,
+        Endpoint::Plant,
+        0,
+        &Body::Dead { node: 0 },
+    ));
+    p.drive();
+    assert_eq!(p.produced(), 4);
+    let frames: Vec<_> = std::iter::from_fn(|| p.poll_transmit()).collect();
+    assert_eq!(
+        frames.len(),
+        sc.graph.len(),
+        "no measurement for the dead node 0"
+    );
+    assert!(frames.iter().all(|(to, _)| *to != Endpoint::Node(0)));
+    p.handle_frame(&seal(
+        &keys,
+        Endpoint::Orchestrator,
+        Endpoint::Plant,
+        0,
+        &Body::Stop,
+    ));
+    assert!(p.is_stopped());
+}
+
+fn recorder(stall: Duration) -> (Arc<Scenario>, Recorder, Keys) {
+    let (sc, design, keys) = quickstart();
+    let trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    let own = keys_for(&keys, Endpoint::Orchestrator);
+    let r = Recorder::new(sc.clone(), &design, RUN, &own, trace, stall, Duration::ZERO)
+        .unwrap_or_else(|e| panic!("{e}"));
+    (sc, r, keys)
+}
+
+#[test]
+fn the_recorder_records_a_round_when_truth_and_every_report_are_in() {
+    let (sc, mut r, keys) = recorder(Duration::from_secs(60));
+    let n = sc.system.dim();
+    let now = Duration::from_secs(1);
+    r.handle_frame(
+        &seal(
+            &keys,
+            Endpoint::Plant,
+            Endpoint::Orchestrator,
+            0,
+            &Body::Truth(vec![1.0; n]),
+        ),
+        now,
+    );
+    for i in 0..sc.graph.len() - 1 {
+        let e = Endpoint::Node(i as u32);
+        r.handle_frame(
+            &seal(
+                &keys,
+                e,
+                Endpoint::Orchestrator,
+                0,
+                &Body::Report(vec![0.0; n]),
+            ),
+            now,
+        );
+    }
+    assert_eq!(r.recorded(), 0);
+    // A report of the wrong length (taken for a late one, as before) or a forged one (counted)
+    // does not count as the report.
+    let last = Endpoint::Node(sc.graph.len() as u32 - 1);
+    r.handle_frame(
+        &seal(
+            &keys,
+            last,
+            Endpoint::Orchestrator,
+            0,
+            &Body::Report(vec![0.0; n + 1]),
+        ),
+        now,
+    );
+    r.handle_frame(
+        &encode(&Frame::seal(
+            &[0x42; 32],
+            RUN,
+            0,
+            last,
+            Endpoint::Orchestrator,
+            &Body::Report(vec![0.0; n]),
+        )),
+        now,
+    );
+    assert_eq!(r.refusals(), (1, 0));
+    assert_eq!(r.recorded(), 0);
+    r.handle_frame(
+        &seal(
+            &keys,
+            last,
+            Endpoint::Orchestrator,
+            0,
+            &Body::Report(vec![0.0; n]),
+        ),
+        now,
+    );
+    assert_eq!(r.recorded(), 1);
+    assert_eq!(r.poll_event(), Some(RecorderEvent::Recorded(1)));
+    let sent: Vec<Endpoint> = std::iter::from_fn(|| r.poll_transmit())
+        .map(|(to, _)| to)
+        .collect();
+    let mut want: Vec<Endpoint> = sc
+        .adversaries
+        .iter()
+        .map(|(a, _)| Endpoint::Node(*a as u32))
+        .collect();
+    want.push(Endpoint::Plant);
+    assert_eq!(sent, want, "the omniscient views, then Progress");
+    assert_eq!(r.poll_timeout(), Some(Duration::from_secs(61)));
+}
+
+#[test]
+fn the_recorder_handles_deaths_stalls_and_interrupts() {
+    let (sc, mut r, _) = recorder(Duration::from_secs(10));
+    r.child_exited(Endpoint::Node(2), "signal: 9", Duration::from_secs(1));
+    assert_eq!(
+        r.poll_event(),
+        Some(RecorderEvent::NodeDead {
+            node: 2,
+            round: 0,
+            status: "signal: 9".into()
+        })
+    );
+    let told: Vec<Endpoint> = std::iter::from_fn(|| r.poll_transmit())
+        .map(|(to, _)| to)
+        .collect();
+    assert_eq!(told.len(), sc.graph.len(), "every other node and the plant");
+    assert!(!told.contains(&Endpoint::Node(2)));
+    r.child_exited(Endpoint::Node(2), "signal: 9", Duration::from_secs(1));
+    assert_eq!(r.poll_event(), None, "a death is reported once");
+    r.handle_timeout(Duration::from_secs(10));
+    assert!(
+        !r.is_over(),
+        "the watchdog fires after the timeout, not at it"
+    );
+    r.handle_timeout(Duration::from_millis(10_001));
+    assert!(r.is_over());
+    r.interrupt();
+    let out = r.finish();
+    assert!(!out.interrupted, "the first reason to end wins");
+    assert_eq!(out.crashed, vec![(2, 0)]);
+    let msg = out.aborted.unwrap_or_default();
+    assert!(
+        msg.starts_with(
+            "no progress for 10 s at round 0; waiting for the reports of nodes [0, 1, 3"
+        ),
+        "{msg}"
+    );
+
+    let (_, mut r, _) = recorder(Duration::from_secs(10));
+    r.child_exited(Endpoint::Plant, "exit status: 1", Duration::ZERO);
+    assert_eq!(
+        r.finish().aborted.as_deref(),
+        Some("the plant process died (exit status: 1) at round 0")
+    );
+    let (_, mut r, _) = recorder(Duration::from_secs(10));
+    r.interrupt();
+    let out = r.finish();
+    assert!(out.interrupted);
+    assert_eq!(out.aborted.as_deref(), Some("interrupted at round 0"));
+}
