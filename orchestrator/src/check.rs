@@ -2,10 +2,7 @@
 
 use anyhow::{Context, Result};
 use scenario::Loaded;
-use secest::channel::ChannelModel;
-use secest::rules::Rule;
 use secest::sim::Design;
-use secest::theory::MssVerdict;
 use serde::Serialize;
 use std::fmt::Write as _;
 
@@ -84,14 +81,8 @@ pub struct MssReport {
     pub criterion_holds: bool,
 }
 
-#[derive(Serialize)]
-pub struct Guarantee {
-    /// The result the verdict is about.
-    pub claim: String,
-    pub holds: bool,
-    /// Every condition, with whether it holds.
-    pub conditions: Vec<(String, bool)>,
-}
+/// The verdict lives beside the theory, so a library user gets the same one as the CLI.
+pub use secest::verdict::Guarantee;
 
 pub fn analyse(loaded: &Loaded) -> Result<Report> {
     let mut sc = loaded.scenario.clone();
@@ -156,14 +147,9 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         violations,
     };
     let rho = sc.system.spectral_radius();
-    let erasure_p = match sc.channel {
-        ChannelModel::Erasure { p } => Some(p),
-        ChannelModel::Perfect if sc.rule == Rule::ErasureLfse => Some(0.0),
-        _ => None,
-    };
-    let mss = erasure_p.map(|p| {
-        let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
-        MssReport {
+    let mss = secest::verdict::erasure_p(&sc)
+        .zip(secest::verdict::mss(&sc))
+        .map(|(p, v)| MssReport {
             rho,
             p,
             pbar: v.pbar,
@@ -172,106 +158,8 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             m_at_least_3: sc.m >= 3,
             m_ok: v.m_ok,
             criterion_holds: v.criterion_ok,
-        }
-    });
-
-    let robust = design.is_robust();
-    let f_local = adversaries.f_local;
-    let thr = design.threshold;
-    let robust_cond = (
-        format!("strongly {thr}-robust w.r.t. every S_j, j in Omega_U"),
-        robust,
-    );
-    let flocal_cond = (format!("the adversary set is {}-local", sc.f), f_local);
-    let window = sc.channel.window_guarantee();
-    let (claim, conditions) = match sc.rule {
-        Rule::SwLfse | Rule::Median => {
-            let claim = match sc.channel {
-                ChannelModel::Delay { .. } => "Corollary 1 (SW-LFSE, bounded delays)",
-                ChannelModel::ErasureDelay { .. } => "Proposition 1 (SW-LFSE, erasure and delay)",
-                _ => "Theorem 1 (SW-LFSE, time-varying networks)",
-            };
-            let claim = if sc.rule == Rule::Median {
-                format!("{claim}, with the median (Remark 3)")
-            } else {
-                claim.to_string()
-            };
-            (
-                claim,
-                vec![
-                    (format!("threshold m f + 1 = {} >= 2f + 1", thr), thr > 2 * sc.f),
-                    robust_cond,
-                    flocal_cond,
-                    (
-                        match window {
-                            Some(0) => format!("the channel ({}) delivers every message on time", sc.channel),
-                            Some(t) => format!("the channel keeps every link up in every window of T+1 = {} rounds", t + 1),
-                            None => format!("the channel ({}) keeps every link up in every window of T+1 rounds", sc.channel),
-                        },
-                        window.is_some(),
-                    ),
-                ],
-            )
-        }
-        Rule::ErasureLfse => {
-            let chan_ok = erasure_p.is_some();
-            let mut c = vec![
-                m_condition(sc.m, sc.f),
-                robust_cond,
-                flocal_cond,
-                (
-                    format!(
-                        "the channel ({}) is a Bernoulli erasure channel",
-                        sc.channel
-                    ),
-                    chan_ok,
-                ),
-            ];
-            if let Some(m) = &mss {
-                c.push((
-                    format!("rho^2 pbar = {:.4} < 1", m.rho2_pbar),
-                    m.criterion_holds,
-                ));
-            }
-            (
-                "Theorem 2 (erasure algorithm, mean-square stability)".to_string(),
-                c,
-            )
-        }
-        Rule::Lfse => (
-            "LFSE (CDC 2016): static network, no losses".to_string(),
-            vec![
-                (
-                    format!("threshold m f + 1 = {} >= 2f + 1", thr),
-                    thr > 2 * sc.f,
-                ),
-                robust_cond,
-                flocal_cond,
-                (
-                    format!("the channel ({}) is perfect", sc.channel),
-                    window == Some(0),
-                ),
-            ],
-        ),
-        Rule::Mean => (
-            "plain average: no resilience guarantee, correct only without adversaries".to_string(),
-            vec![
-                (
-                    "no node is compromised".to_string(),
-                    sc.adversaries.is_empty(),
-                ),
-                robust_cond,
-                (
-                    format!(
-                        "the channel ({}) keeps every link up in every window of T+1 rounds",
-                        sc.channel
-                    ),
-                    window.is_some(),
-                ),
-            ],
-        ),
-    };
-    let holds = conditions.iter().all(|(_, ok)| *ok);
+        });
+    let guarantee = secest::verdict::guarantee(&sc, &design);
     Ok(Report {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
@@ -282,7 +170,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         f: sc.f,
         rule: sc.rule.to_string(),
         m: sc.m,
-        threshold: thr,
+        threshold: design.threshold,
         channel: sc.channel.to_string(),
         modes,
         observers: ObserverReport {
@@ -292,25 +180,8 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         },
         adversaries,
         mss,
-        guarantee: Guarantee {
-            claim,
-            holds,
-            conditions,
-        },
+        guarantee,
     })
-}
-
-/// Theorem 2's `m >= 3`: Remark 8 needs it against silent adversaries, so with `f = 0`
-/// (where `pbar = p`, Remark 7) it is not a condition.
-fn m_condition(m: usize, f: usize) -> (String, bool) {
-    if f == 0 {
-        (
-            format!("f = 0: m >= 3 is not needed (Remarks 7, 8); m = {m}"),
-            true,
-        )
-    } else {
-        (format!("m = {m} >= 3 (Remark 8)"), m >= 3)
-    }
 }
 
 fn list(v: &[usize]) -> String {
@@ -555,26 +426,4 @@ pub fn write_graphs(
         }
     }
     Ok(files)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn m_at_least_3_is_a_condition_only_with_adversaries() {
-        assert!(m_condition(1, 0).1);
-        assert!(m_condition(2, 0).1);
-        assert!(!m_condition(2, 1).1);
-        assert!(m_condition(3, 1).1);
-        assert!(m_condition(2, 1).0.contains("Remark 8"));
-        // The verdict of the library agrees.
-        for (m, f) in [(1, 0), (2, 0), (2, 1), (3, 1), (3, 2)] {
-            assert_eq!(
-                m_condition(m, f).1,
-                MssVerdict::new(1.1, 0.1, f as u64, m as u64).m_ok,
-                "m = {m}, f = {f}"
-            );
-        }
-    }
 }

@@ -15,6 +15,8 @@
 //!   applied by the receiver-side [`shim`] in every driver;
 //! - [`adversary`]: the Byzantine strategies;
 //! - [`theory`]: `pbar`, the MSS criterion, the Theorem 1 bound;
+//! - [`verdict`]: which theorem applies to a scenario and whether its conditions hold
+//!   (what `orchestrator check` prints);
 //! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
 //! - [`trace`]: errors (per mode: the verdict), the trace digest;
 //! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail.
@@ -36,5 +38,6 @@ pub mod shim;
 pub mod sim;
 pub mod theory;
 pub mod trace;
+pub mod verdict;
 
 pub use nalgebra;
