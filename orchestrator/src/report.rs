@@ -256,9 +256,9 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         .iter()
         .map(|f| format!("<a href=\"{0}\">{0}</a>", esc(f)))
         .collect();
-    let _ = write!(
+    let _ = writeln!(
         h,
-        "<p>Files beside this page: {}.</p></body></html>\n",
+        "<p>Files beside this page: {}.</p></body></html>",
         links.join(", ")
     );
     let path = dir.join("index.html");
