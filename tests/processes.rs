@@ -150,7 +150,7 @@ fn adversary_injection_per_strategy_family() {
                 .as_array()
                 .unwrap()
                 .iter()
-                .map(|n| u(&n["refused"]["undecodable"]) + u(&n["refused"]["non_finite_values"]))
+                .map(|n| u(&n["counters"]["undecodable"]) + u(&n["counters"]["non_finite_values"]))
                 .sum();
             assert!(refused > 0, "the garbage reached the nodes and was refused");
         }

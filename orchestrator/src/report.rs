@@ -216,7 +216,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                             .collect()
                     })
                     .unwrap_or_default();
-                let r = &n["refused"];
+                let r = &n["counters"];
                 let refused = [
                     "undecodable",
                     "malformed",

@@ -104,8 +104,10 @@ pub struct NodeSummary {
     /// One entry per mode, in the modal order of `check`.
     pub modes: Vec<NodeMode>,
     pub observer_spectral_radius: f64,
-    /// What the node refused or could not do (the library's own counters).
-    pub refused: NodeStats,
+    /// The library's own counters: messages handed to the node, and what it refused or
+    /// could not do (undecodable, malformed, future stamps, non-finite values, open-loop and
+    /// held updates).
+    pub counters: NodeStats,
 }
 
 #[derive(Serialize)]
@@ -309,7 +311,7 @@ pub fn summarize(
             final_rel_error: fr,
             modes,
             observer_spectral_radius: plan.observer.spectral_radius,
-            refused: s,
+            counters: s,
         });
     }
     let complete = processes

@@ -74,7 +74,10 @@ pub fn guarantee(sc: &Scenario, design: &Design) -> Guarantee {
             (
                 claim,
                 vec![
-                    (format!("threshold m f + 1 = {} >= 2f + 1", thr), thr > 2 * sc.f),
+                    (
+                        format!("threshold m f + 1 = {thr}, needs at least 2f + 1 = {}", 2 * sc.f + 1),
+                        thr > 2 * sc.f,
+                    ),
                     robust_cond,
                     flocal_cond,
                     (
@@ -103,7 +106,7 @@ pub fn guarantee(sc: &Scenario, design: &Design) -> Guarantee {
             ];
             if let Some(v) = mss(sc) {
                 c.push((
-                    format!("rho^2 pbar = {:.4} < 1", v.effective),
+                    format!("rho^2 pbar = {:.4}, needs < 1", v.effective),
                     v.criterion_ok,
                 ));
             }
@@ -116,7 +119,10 @@ pub fn guarantee(sc: &Scenario, design: &Design) -> Guarantee {
             "LFSE (CDC 2016): static network, no losses".to_string(),
             vec![
                 (
-                    format!("threshold m f + 1 = {} >= 2f + 1", thr),
+                    format!(
+                        "threshold m f + 1 = {thr}, needs at least 2f + 1 = {}",
+                        2 * sc.f + 1
+                    ),
                     thr > 2 * sc.f,
                 ),
                 robust_cond,
@@ -162,7 +168,7 @@ fn m_condition(m: usize, f: usize) -> (String, bool) {
             true,
         )
     } else {
-        (format!("m = {m} >= 3 (Remark 8)"), m >= 3)
+        (format!("m = {m}, needs at least 3 (Remark 8)"), m >= 3)
     }
 }
 
