@@ -412,17 +412,11 @@ pub fn write_graphs(
         vec![]
     };
     for f in dot_files {
-        let svg = f.with_extension("svg");
-        if let Ok(st) = std::process::Command::new("dot")
-            .arg("-Tsvg")
-            .arg(&f)
-            .arg("-o")
-            .arg(&svg)
-            .status()
-        {
-            if st.success() {
-                files.push(svg);
-            }
+        match crate::report::render_dot(&f) {
+            crate::report::Dot::Rendered => files.push(f.with_extension("svg")),
+            // Without Graphviz no file will render: do not try the others.
+            crate::report::Dot::NoGraphviz => break,
+            _ => {}
         }
     }
     Ok(files)

@@ -351,7 +351,7 @@ fn run() -> Result<ExitCode> {
             let loaded = load::load_with(config.as_deref(), &set)?;
             let report = check::analyse(&loaded)?;
             if let Some(dir) = &graph_out {
-                for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 5000)? {
+                for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 1500)? {
                     eprintln!("wrote {}", f.display());
                 }
             }

@@ -317,11 +317,59 @@ fn crashed_text(v: &Value) -> String {
 const DOT_MAX_BYTES: u64 = 400_000;
 const DOT_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(20);
 
-/// Renders every `*.dot` in `dir` without an `.svg` beside it, with Graphviz's `dot` when it
-/// is installed, each within [`DOT_TIMEOUT`] and at most [`DOT_MAX_BYTES`]; returns what to
-/// tell the reader about graphs that have no picture.
+/// What became of one DOT file.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Dot {
+    Rendered,
+    NoGraphviz,
+    TooLarge,
+    TimedOut,
+    Failed,
+}
+
+/// Renders `dot` to the `.svg` beside it with Graphviz, within [`DOT_TIMEOUT`] and for
+/// files of at most [`DOT_MAX_BYTES`]: a large graph never hangs a command.
+pub fn render_dot(dot: &Path) -> Dot {
+    if std::fs::metadata(dot).map_or(true, |m| m.len() > DOT_MAX_BYTES) {
+        return Dot::TooLarge;
+    }
+    let svg = dot.with_extension("svg");
+    let Ok(mut child) = std::process::Command::new("dot")
+        .arg("-Tsvg")
+        .arg(dot)
+        .arg("-o")
+        .arg(&svg)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+    else {
+        return Dot::NoGraphviz;
+    };
+    let start = std::time::Instant::now();
+    loop {
+        match child.try_wait() {
+            Ok(Some(st)) if st.success() => return Dot::Rendered,
+            Ok(Some(_)) => {
+                let _ = std::fs::remove_file(&svg);
+                return Dot::Failed;
+            }
+            Ok(None) if start.elapsed() < DOT_TIMEOUT => {
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            _ => {
+                let _ = child.kill();
+                let _ = child.wait();
+                let _ = std::fs::remove_file(&svg);
+                return Dot::TimedOut;
+            }
+        }
+    }
+}
+
+/// Renders every `*.dot` in `dir` without an `.svg` beside it ([`render_dot`]); returns what
+/// to tell the reader about graphs that have no picture.
 pub fn render_dot_files(dir: &Path) -> String {
-    let dots: Vec<PathBuf> = std::fs::read_dir(dir)
+    let mut dots: Vec<PathBuf> = std::fs::read_dir(dir)
         .map(|d| {
             d.filter_map(Result::ok)
                 .map(|e| e.path())
@@ -330,47 +378,24 @@ pub fn render_dot_files(dir: &Path) -> String {
                 .collect()
         })
         .unwrap_or_default();
+    dots.sort();
     let mut skipped = Vec::new();
     for dot in dots {
-        let big = std::fs::metadata(&dot).map_or(true, |m| m.len() > DOT_MAX_BYTES);
         let name = dot
             .file_name()
             .map(|n| n.to_string_lossy().into_owned())
             .unwrap_or_default();
-        if big {
-            skipped.push(format!("{name} (too large to lay out quickly)"));
-            continue;
-        }
-        let svg = dot.with_extension("svg");
-        let child = std::process::Command::new("dot")
-            .arg("-Tsvg")
-            .arg(&dot)
-            .arg("-o")
-            .arg(&svg)
-            .stdout(std::process::Stdio::null())
-            .stderr(std::process::Stdio::null())
-            .spawn();
-        let Ok(mut child) = child else {
-            return "Graphviz's `dot` is not installed: the graph is in the .dot files beside this page (apt-get install graphviz, then `orchestrator report DIR` draws it)".into();
-        };
-        let start = std::time::Instant::now();
-        loop {
-            match child.try_wait() {
-                Ok(Some(_)) => break,
-                Ok(None) if start.elapsed() < DOT_TIMEOUT => {
-                    std::thread::sleep(std::time::Duration::from_millis(20))
-                }
-                _ => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    let _ = std::fs::remove_file(&svg);
-                    skipped.push(format!(
-                        "{name} (Graphviz took longer than {} s)",
-                        DOT_TIMEOUT.as_secs()
-                    ));
-                    break;
-                }
+        match render_dot(&dot) {
+            Dot::Rendered => {}
+            Dot::NoGraphviz => {
+                return "Graphviz's `dot` is not installed: the graph is in the .dot files beside this page (apt-get install graphviz, then `orchestrator report DIR` draws it)".into();
             }
+            Dot::TooLarge => skipped.push(format!("{name} (too large to lay out quickly)")),
+            Dot::TimedOut => skipped.push(format!(
+                "{name} (Graphviz took longer than {} s)",
+                DOT_TIMEOUT.as_secs()
+            )),
+            Dot::Failed => skipped.push(format!("{name} (Graphviz failed)")),
         }
     }
     if skipped.is_empty() {
