@@ -179,6 +179,7 @@ pub fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String
 }
 
 /// What one seed of one point measured.
+#[derive(Clone, Debug, PartialEq)]
 struct SeedResult {
     converged: bool,
     /// Per group of `secest::mss::groups`: the squared modal error per round, averaged over
@@ -240,6 +241,8 @@ pub struct SweepOptions {
     /// Take `out` even if it holds another scenario's results (`crate::outdir`).
     pub force: bool,
     pub progress: bool,
+    /// `(I, N)`: run only the I-th of N slices of the (point, seed) units.
+    pub shard: Option<(u64, u64)>,
 }
 
 /// `A..B` (inclusive) for `--mss-rounds`.
@@ -369,16 +372,8 @@ struct PointOut {
     mse_rows: Vec<Vec<String>>,
 }
 
-#[allow(clippy::too_many_arguments)]
-fn run_point(
-    loaded: &scenario::Loaded,
-    opts: &SweepOptions,
-    at: &[u64],
-    key: &str,
-    id: &str,
-    interrupt: &AtomicBool,
-    bar: Option<&indicatif::ProgressBar>,
-) -> Result<PointOut> {
+/// The point's bounds on `--at` and `--mss-rounds`.
+fn check_point_rounds(loaded: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> Result<()> {
     let sc = &loaded.scenario;
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
@@ -390,22 +385,63 @@ fn run_point(
             sc.rounds
         );
     }
-    let results: Vec<Result<(SeedResult, Vec<mss::Group>)>> = (0..opts.seeds)
-        .into_par_iter()
-        .map(|s| {
+    Ok(())
+}
+
+/// Runs the seeds `offsets` (the scenario's seed plus each) of one point, in parallel; the
+/// results come back in the order of `offsets`.
+fn seed_runs(
+    loaded: &scenario::Loaded,
+    offsets: &[u64],
+    at: &[u64],
+    interrupt: &AtomicBool,
+    bar: Option<&indicatif::ProgressBar>,
+) -> Result<Vec<SeedResult>> {
+    let sc = &loaded.scenario;
+    let results: Vec<Result<SeedResult>> = offsets
+        .par_iter()
+        .map(|&s| {
             if interrupt.load(Ordering::SeqCst) {
                 bail!("interrupted");
             }
-            let r = run_seed(loaded, sc.seed.wrapping_add(s), at);
+            let r = run_seed(loaded, sc.seed.wrapping_add(s), at).map(|r| r.0);
             if let Some(b) = bar {
                 b.inc(1);
             }
             r
         })
         .collect();
-    let results: Vec<(SeedResult, Vec<mss::Group>)> = results.into_iter().collect::<Result<_>>()?;
-    let groups = results.first().map(|r| r.1.clone()).unwrap_or_default();
-    let results: Vec<SeedResult> = results.into_iter().map(|r| r.0).collect();
+    results.into_iter().collect()
+}
+
+fn run_point(
+    loaded: &scenario::Loaded,
+    opts: &SweepOptions,
+    at: &[u64],
+    key: &str,
+    id: &str,
+    interrupt: &AtomicBool,
+    bar: Option<&indicatif::ProgressBar>,
+) -> Result<PointOut> {
+    check_point_rounds(loaded, opts, at)?;
+    let offsets: Vec<u64> = (0..opts.seeds).collect();
+    let results = seed_runs(loaded, &offsets, at, interrupt, bar)?;
+    point_row(loaded, opts, at, key, id, &results)
+}
+
+/// A point's row from its seeds' results (in seed order): the same computation whether the
+/// seeds ran here or in shards.
+fn point_row(
+    loaded: &scenario::Loaded,
+    opts: &SweepOptions,
+    at: &[u64],
+    key: &str,
+    id: &str,
+    results: &[SeedResult],
+) -> Result<PointOut> {
+    let sc = &loaded.scenario;
+    anyhow::ensure!(!results.is_empty(), "no seed results");
+    let groups = mss::groups(&Design::new(sc)?);
     let n = results.len() as f64;
     let conv = results.iter().filter(|r| r.converged).count() as f64 / n;
     let window = match opts.mss_rounds {
@@ -570,19 +606,16 @@ fn rewrite_long(
     Ok(())
 }
 
-/// Runs the grid. A row of an earlier `out/sweep.csv` is reused only when its point has the
-/// same identity (scenario text after the edits, seeds, rounds measured, tool version) and
-/// no error; every other point runs.
-pub fn sweep(
-    base: &scenario::Loaded,
-    opts: &SweepOptions,
-    interrupt: Arc<AtomicBool>,
-) -> Result<SweepDone> {
-    anyhow::ensure!(opts.seeds >= 1, "--seeds must be at least 1");
-    anyhow::ensure!(
-        !opts.vary.is_empty(),
-        "give at least one --vary KEY=V1,V2,..."
-    );
+/// One point of the grid: its assignments, its key, and its scenario parsed with its
+/// identity (or why it does not parse).
+struct Point {
+    assignments: Vec<(String, String)>,
+    key: String,
+    parsed: std::result::Result<(scenario::Loaded, String), String>,
+}
+
+/// The rounds at which `mse.csv` reports `E|e|^2`.
+fn rounds_at(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<u64>> {
     let rounds = base.scenario.rounds;
     let at: Vec<u64> = if opts.at.is_empty() {
         let mut v = vec![rounds / 4, rounds / 2, rounds - 1];
@@ -597,9 +630,17 @@ pub fn sweep(
     if let Some(bad) = at.iter().find(|&&k| k >= rounds) {
         bail!("--at {bad}: the scenario has rounds 0..{rounds}");
     }
+    Ok(at)
+}
 
-    // The grid, in order, each point's text parsed before anything runs: a key that fits
-    // the scenario nowhere fails here, not as a sweep of error rows.
+/// The grid, in order, each point's text parsed before anything runs: a key that fits the
+/// scenario nowhere fails here, not as a sweep of error rows.
+fn build_points(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> Result<Vec<Point>> {
+    anyhow::ensure!(opts.seeds >= 1, "--seeds must be at least 1");
+    anyhow::ensure!(
+        !opts.vary.is_empty(),
+        "give at least one --vary KEY=V1,V2,..."
+    );
     let mut grid: Vec<Vec<(String, String)>> = vec![vec![]];
     for v in &opts.vary {
         grid = grid
@@ -613,25 +654,18 @@ pub fn sweep(
             })
             .collect();
     }
-    let key_of = |p: &[(String, String)]| {
-        p.iter()
-            .map(|(k, v)| format!("{k}={v}"))
-            .collect::<Vec<_>>()
-            .join(";")
-    };
-    struct Point {
-        assignments: Vec<(String, String)>,
-        key: String,
-        parsed: std::result::Result<(scenario::Loaded, String), String>,
-    }
     let points: Vec<Point> = grid
         .iter()
         .map(|p| {
-            let key = key_of(p);
+            let key = p
+                .iter()
+                .map(|(k, v)| format!("{k}={v}"))
+                .collect::<Vec<_>>()
+                .join(";");
             let parsed = point_text(&base.text, p)
                 .and_then(|text| {
                     let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
-                    let id = point_id(&text, opts, &at);
+                    let id = point_id(&text, opts, at);
                     Ok((loaded, id))
                 })
                 .map_err(|e| format!("{e:#}"));
@@ -650,7 +684,88 @@ pub fn sweep(
             );
         }
     }
+    Ok(points)
+}
 
+/// A finished point as the cells of its row (after `point, id, <values>`), or its error.
+fn row_of(
+    point: &Point,
+    outcome: std::result::Result<PointOut, String>,
+    width: usize,
+) -> (Vec<String>, Option<PointOut>, Option<String>) {
+    let id = point
+        .parsed
+        .as_ref()
+        .map(|(_, id)| id.clone())
+        .unwrap_or_default();
+    let mut cells: Vec<String> = vec![point.key.clone(), id];
+    cells.extend(point.assignments.iter().map(|(_, v)| v.clone()));
+    match outcome {
+        Ok(mut out) => {
+            cells.append(&mut out.cells);
+            (cells, Some(out), None)
+        }
+        Err(e) => {
+            // A point that cannot run is a row that says why, not a lost sweep.
+            let e = e.replace(['\n', '\r'], " ");
+            let pad = width.saturating_sub(cells.len() + 1);
+            cells.extend(std::iter::repeat_n(String::new(), pad));
+            cells.push(e.clone());
+            (cells, None, Some(e))
+        }
+    }
+}
+
+/// The end of every sweep: rows in grid order, the figures, the page.
+fn finish(opts: &SweepOptions, points: &[Point]) -> Result<Vec<PathBuf>> {
+    let csv = opts.out.join("sweep.csv");
+    let groups_csv = opts.out.join("mss.csv");
+    let mse_csv = opts.out.join("mse.csv");
+    let order: Vec<&str> = points.iter().map(|p| p.key.as_str()).collect();
+    let pos = |k: &str| order.iter().position(|o| *o == k).unwrap_or(usize::MAX);
+    let (h, mut all) = read_csv(&csv)?;
+    all.sort_by_key(|r| r.first().map_or(usize::MAX, |k| pos(k)));
+    let mut text = csv_line(&h) + "\n";
+    for r in &all {
+        text.push_str(&(csv_line(r) + "\n"));
+    }
+    let tmp = opts.out.join("sweep.csv.tmp");
+    std::fs::write(&tmp, text)?;
+    std::fs::rename(&tmp, &csv)?;
+    // The long files too (a stable sort: within a point, rows keep their order).
+    for long in [&groups_csv, &mse_csv] {
+        let (h, mut all) = read_csv(long)?;
+        all.sort_by_key(|r| r.first().map_or(usize::MAX, |k| pos(k)));
+        let mut text = csv_line(&h) + "\n";
+        for r in &all {
+            text.push_str(&(csv_line(r) + "\n"));
+        }
+        let tmp = long.with_extension("csv.tmp");
+        std::fs::write(&tmp, text)?;
+        std::fs::rename(&tmp, long)?;
+    }
+    let mut files = vec![csv.clone(), groups_csv, mse_csv.clone()];
+    for (fig, stem) in sweep_figures(&csv, &mse_csv, &opts.vary)? {
+        files.extend(crate::plot::write(&fig, &opts.out, stem)?);
+    }
+    files.push(crate::report::write_index(&opts.out)?);
+    Ok(files)
+}
+
+/// Runs the grid. A row of an earlier `out/sweep.csv` is reused only when its point has the
+/// same identity (scenario text after the edits, seeds, rounds measured, tool version) and
+/// no error; every other point runs. With `opts.shard`, runs one slice of the grid's
+/// (point, seed) units instead ([`merge`] makes the sweep of the shards).
+pub fn sweep(
+    base: &scenario::Loaded,
+    opts: &SweepOptions,
+    interrupt: Arc<AtomicBool>,
+) -> Result<SweepDone> {
+    let at = rounds_at(base, opts)?;
+    let points = build_points(base, opts, &at)?;
+    if let Some(shard) = opts.shard {
+        return sweep_shard(base, opts, &at, &points, shard, &interrupt);
+    }
     crate::outdir::claim(
         &opts.out,
         Some(&base.text),
@@ -750,38 +865,28 @@ pub fn sweep(
         if interrupt.load(Ordering::SeqCst) {
             return Ok(());
         }
-        let key = &point.key;
-        let id = point
-            .parsed
-            .as_ref()
-            .map(|(_, id)| id.clone())
-            .unwrap_or_default();
-        let mut cells: Vec<String> = vec![key.clone(), id.clone()];
-        cells.extend(point.assignments.iter().map(|(_, v)| v.clone()));
         let outcome = match &point.parsed {
-            Ok((loaded, id)) => run_point(loaded, opts, &at, key, id, &interrupt, bar.as_ref())
-                .map_err(|e| format!("{e:#}").replace(['\n', '\r'], " ")),
-            Err(e) => Err(e.replace(['\n', '\r'], " ")),
+            Ok((loaded, id)) => {
+                run_point(loaded, opts, &at, &point.key, id, &interrupt, bar.as_ref())
+                    .map_err(|e| format!("{e:#}"))
+            }
+            Err(e) => Err(e.clone()),
         };
+        if outcome.is_err() && interrupt.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        let (cells, out, err) = row_of(point, outcome, head.len());
         let mut w = writers.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
-        match outcome {
-            Ok(out) => {
-                cells.extend(out.cells);
-                for r in &out.group_rows {
-                    writeln!(w.groups, "{}", csv_line(r))?;
-                }
-                for r in &out.mse_rows {
-                    writeln!(w.mse, "{}", csv_line(r))?;
-                }
+        if let Some(out) = out {
+            for r in &out.group_rows {
+                writeln!(w.groups, "{}", csv_line(r))?;
             }
-            Err(_) if interrupt.load(Ordering::SeqCst) => return Ok(()),
-            Err(e) => {
-                // A point that cannot run is a row that says why, not a lost sweep.
-                let width = head.len() - cells.len() - 1;
-                cells.extend(std::iter::repeat_n(String::new(), width));
-                cells.push(e.clone());
-                w.failed.push((key.clone(), e));
+            for r in &out.mse_rows {
+                writeln!(w.mse, "{}", csv_line(r))?;
             }
+        }
+        if let Some(e) = err {
+            w.failed.push((point.key.clone(), e));
         }
         writeln!(w.rows, "{}", csv_line(&cells))?;
         w.rows.flush()?;
@@ -799,24 +904,9 @@ pub fn sweep(
         .map_err(|_| anyhow::anyhow!("writer lock"))?;
     let (rows, mut failed) = (w.count, w.failed);
     drop((w.rows, w.groups, w.mse));
-    // Rows were appended as points finished; put them in grid order.
     let order: Vec<&str> = points.iter().map(|p| p.key.as_str()).collect();
-    let pos = |k: &str| order.iter().position(|o| *o == k).unwrap_or(usize::MAX);
-    failed.sort_by_key(|(k, _)| pos(k));
-    let (h, mut all) = read_csv(&csv)?;
-    all.sort_by_key(|r| r.first().map_or(usize::MAX, |k| pos(k)));
-    let mut text = csv_line(&h) + "\n";
-    for r in &all {
-        text.push_str(&(csv_line(r) + "\n"));
-    }
-    let tmp = opts.out.join("sweep.csv.tmp");
-    std::fs::write(&tmp, text)?;
-    std::fs::rename(&tmp, &csv)?;
-    let mut files = vec![csv.clone(), groups_csv, mse_csv.clone()];
-    for (fig, stem) in sweep_figures(&csv, &mse_csv, &opts.vary)? {
-        files.extend(crate::plot::write(&fig, &opts.out, stem)?);
-    }
-    files.push(crate::report::write_index(&opts.out)?);
+    failed.sort_by_key(|(k, _)| order.iter().position(|o| o == k).unwrap_or(usize::MAX));
+    let files = finish(opts, &points)?;
     Ok(SweepDone {
         rows,
         reused,
@@ -1256,4 +1346,349 @@ mod tests {
         assert_eq!(l.scenario.adversaries[0].0, 3);
         assert_eq!(l.scenario.adversaries[0].1.to_string(), "bias 2.5");
     }
+}
+
+/// `I/N` for `--shard`: the I-th (1-based) of N disjoint slices.
+pub fn parse_shard(s: &str) -> std::result::Result<(u64, u64), String> {
+    let (i, n) = s
+        .split_once('/')
+        .ok_or_else(|| format!("`{s}`: expected I/N, e.g. 2/8 (the 2nd of 8 slices)"))?;
+    let i: u64 = i
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{i}` is not a number"))?;
+    let n: u64 = n
+        .trim()
+        .parse()
+        .map_err(|_| format!("`{n}` is not a number"))?;
+    if n == 0 || i == 0 || i > n {
+        return Err(format!("`{s}`: I must be between 1 and N"));
+    }
+    Ok((i, n))
+}
+
+/// What a shard directory records about its sweep (`shard.json`): enough to rebuild every
+/// point, and the identity that merging checks.
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug, PartialEq)]
+struct ShardInfo {
+    /// BLAKE3 of everything the sweep's rows depend on.
+    sweep: String,
+    shard: u64,
+    of: u64,
+    tool_version: String,
+    source: String,
+    vary: Vec<(String, Vec<String>)>,
+    seeds: u64,
+    at: Vec<u64>,
+    mss_rounds: Option<(u64, u64)>,
+}
+
+/// One (point, seed) unit of a shard, floats as their bits (exact, NaN included).
+#[derive(serde::Serialize, serde::Deserialize, Clone, Debug)]
+struct StoredSeed {
+    point: String,
+    /// The seed's offset from the point's seed.
+    seed: u64,
+    /// Why the unit could not run (then the point's merged row is an error row).
+    error: Option<String>,
+    converged: bool,
+    squared: Vec<Vec<u64>>,
+    open_loop: Vec<u64>,
+}
+
+fn sweep_identity(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> String {
+    let mut h = blake3::Hasher::new();
+    h.update(tool_version().as_bytes());
+    h.update(base.text.as_bytes());
+    for v in &opts.vary {
+        h.update(format!("\nvary {} = {:?}", v.key, v.values).as_bytes());
+    }
+    h.update(
+        format!(
+            "\nseeds {}\nat {at:?}\nmss {:?}\n",
+            opts.seeds, opts.mss_rounds
+        )
+        .as_bytes(),
+    );
+    h.finalize().to_hex()[..16].to_string()
+}
+
+/// `sweep --shard I/N`: runs the units `u` (point `u / seeds`, seed `u % seeds`) with
+/// `u % N == I - 1` and appends each one's raw results to `samples.jsonl`; `sweep merge`
+/// turns the shards into the sweep. A shard that is run again does only its missing units.
+fn sweep_shard(
+    base: &scenario::Loaded,
+    opts: &SweepOptions,
+    at: &[u64],
+    points: &[Point],
+    (i, n): (u64, u64),
+    interrupt: &AtomicBool,
+) -> Result<SweepDone> {
+    crate::outdir::claim(
+        &opts.out,
+        Some(&base.text),
+        crate::outdir::Kind::Shard,
+        opts.force,
+    )?;
+    let info = ShardInfo {
+        sweep: sweep_identity(base, opts, at),
+        shard: i,
+        of: n,
+        tool_version: tool_version(),
+        source: base.source.clone(),
+        vary: opts
+            .vary
+            .iter()
+            .map(|v| (v.key.clone(), v.values.clone()))
+            .collect(),
+        seeds: opts.seeds,
+        at: at.to_vec(),
+        mss_rounds: opts.mss_rounds,
+    };
+    let info_path = opts.out.join("shard.json");
+    let samples_path = opts.out.join("samples.jsonl");
+    let mut done: BTreeSet<(String, u64)> = BTreeSet::new();
+    let same = std::fs::read_to_string(&info_path)
+        .ok()
+        .and_then(|t| serde_json::from_str::<ShardInfo>(&t).ok())
+        .is_some_and(|old| old == info);
+    if same {
+        if let Ok(text) = std::fs::read_to_string(&samples_path) {
+            for line in text.lines() {
+                if let Ok(s) = serde_json::from_str::<StoredSeed>(line) {
+                    done.insert((s.point, s.seed));
+                }
+            }
+        }
+    } else {
+        std::fs::write(&samples_path, "")
+            .with_context(|| format!("writing {}", samples_path.display()))?;
+    }
+    std::fs::write(&info_path, serde_json::to_string_pretty(&info)? + "\n")
+        .with_context(|| format!("writing {}", info_path.display()))?;
+    let writer = Mutex::new(
+        std::fs::OpenOptions::new()
+            .append(true)
+            .open(&samples_path)?,
+    );
+    let (mut units, mut reused) = (0usize, 0usize);
+    for (p, point) in points.iter().enumerate() {
+        let (key, parsed) = (&point.key, &point.parsed);
+        let mine: Vec<u64> = (0..opts.seeds)
+            .filter(|s| (p as u64 * opts.seeds + s) % n == i - 1)
+            .filter(|s| {
+                let d = done.contains(&(key.clone(), *s));
+                reused += usize::from(d);
+                !d
+            })
+            .collect();
+        if mine.is_empty() || interrupt.load(Ordering::SeqCst) {
+            continue;
+        }
+        let outcome = match parsed {
+            Ok((loaded, _)) => check_point_rounds(loaded, opts, at)
+                .and_then(|()| seed_runs(loaded, &mine, at, interrupt, None))
+                .map_err(|e| format!("{e:#}").replace(['\n', '\r'], " ")),
+            Err(e) => Err(e.replace(['\n', '\r'], " ")),
+        };
+        if interrupt.load(Ordering::SeqCst) {
+            break;
+        }
+        let stored: Vec<StoredSeed> = match outcome {
+            Ok(results) => mine
+                .iter()
+                .zip(results)
+                .map(|(&seed, r)| StoredSeed {
+                    point: key.clone(),
+                    seed,
+                    error: None,
+                    converged: r.converged,
+                    squared: r
+                        .squared
+                        .iter()
+                        .map(|g| g.iter().map(|v| v.to_bits()).collect())
+                        .collect(),
+                    open_loop: r.open_loop.iter().map(|v| v.to_bits()).collect(),
+                })
+                .collect(),
+            Err(e) => mine
+                .iter()
+                .map(|&seed| StoredSeed {
+                    point: key.clone(),
+                    seed,
+                    error: Some(e.clone()),
+                    converged: false,
+                    squared: vec![],
+                    open_loop: vec![],
+                })
+                .collect(),
+        };
+        let mut w = writer.lock().map_err(|_| anyhow::anyhow!("writer lock"))?;
+        for st in &stored {
+            writeln!(w, "{}", serde_json::to_string(st)?)?;
+        }
+        w.flush()?;
+        units += stored.len();
+    }
+    Ok(SweepDone {
+        rows: units,
+        reused,
+        redone: 0,
+        retried: 0,
+        dropped: 0,
+        failed: vec![],
+        interrupted: interrupt.load(Ordering::SeqCst),
+        files: vec![info_path, samples_path],
+    })
+}
+
+/// `sweep merge DIR... --out OUT`: the sweep of shards `1/N .. N/N` of one sweep, row for row
+/// what the unsharded sweep writes. Shards of different sweeps (another scenario, grid,
+/// seed count, rounds or tool version) are refused, and so is a missing or repeated shard.
+pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
+    anyhow::ensure!(!dirs.is_empty(), "give the shard directories to merge");
+    let mut infos: Vec<ShardInfo> = Vec::new();
+    let mut text: Option<String> = None;
+    for d in dirs {
+        let p = d.join("shard.json");
+        let i: ShardInfo = serde_json::from_str(
+            &std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?,
+        )
+        .with_context(|| format!("{}: not a shard of a sweep", p.display()))?;
+        let t = std::fs::read_to_string(d.join("scenario.toml"))
+            .with_context(|| format!("reading {}", d.join("scenario.toml").display()))?;
+        if let Some(first) = infos.first() {
+            if first.sweep != i.sweep {
+                bail!(
+                    "{} is a shard of another sweep (identity {} vs {}: the scenario, grid, seeds, rounds or tool version differ)",
+                    d.display(),
+                    i.sweep,
+                    first.sweep
+                );
+            }
+        }
+        text.get_or_insert(t);
+        infos.push(i);
+    }
+    let first = infos[0].clone();
+    let mut have: Vec<u64> = infos.iter().map(|i| i.shard).collect();
+    have.sort_unstable();
+    let want: Vec<u64> = (1..=first.of).collect();
+    if have != want {
+        bail!(
+            "the shards given are {have:?} of {}; merging needs each of 1..={} exactly once",
+            first.of,
+            first.of
+        );
+    }
+    let text = text.unwrap_or_default();
+    let base = scenario::parse(&text, &first.source)?;
+    let opts = SweepOptions {
+        vary: first
+            .vary
+            .iter()
+            .map(|(k, v)| Vary {
+                key: k.clone(),
+                values: v.clone(),
+            })
+            .collect(),
+        seeds: first.seeds,
+        at: first.at.clone(),
+        mss_rounds: first.mss_rounds,
+        out: out.to_path_buf(),
+        force,
+        progress: false,
+        shard: None,
+    };
+    anyhow::ensure!(
+        sweep_identity(&base, &opts, &first.at) == first.sweep,
+        "the shards were written by another version of the tool ({}); merge with that version",
+        first.tool_version
+    );
+    // Every unit, by point, in seed order.
+    let mut by_point: std::collections::BTreeMap<String, Vec<StoredSeed>> = Default::default();
+    for d in dirs {
+        let p = d.join("samples.jsonl");
+        let t = std::fs::read_to_string(&p).with_context(|| format!("reading {}", p.display()))?;
+        for (n, line) in t.lines().enumerate() {
+            let s: StoredSeed = serde_json::from_str(line)
+                .with_context(|| format!("{}: line {}", p.display(), n + 1))?;
+            by_point.entry(s.point.clone()).or_default().push(s);
+        }
+    }
+    for v in by_point.values_mut() {
+        v.sort_by_key(|s| s.seed);
+        v.dedup_by_key(|s| s.seed);
+    }
+    let mut seeds_of = |key: &str| -> std::result::Result<Vec<SeedResult>, String> {
+        let v = by_point.remove(key).unwrap_or_default();
+        if let Some(e) = v.iter().find_map(|s| s.error.clone()) {
+            return Err(e);
+        }
+        if v.len() as u64 != first.seeds {
+            return Err(format!(
+                "the shards hold {} of the {} seeds of this point (an interrupted shard? run it again)",
+                v.len(),
+                first.seeds
+            ));
+        }
+        Ok(v.into_iter()
+            .map(|s| SeedResult {
+                converged: s.converged,
+                squared: s
+                    .squared
+                    .iter()
+                    .map(|g| g.iter().map(|b| f64::from_bits(*b)).collect())
+                    .collect(),
+                open_loop: s.open_loop.iter().map(|b| f64::from_bits(*b)).collect(),
+            })
+            .collect())
+    };
+    let at = first.at.clone();
+    let points = build_points(&base, &opts, &at)?;
+    crate::outdir::claim(out, Some(&base.text), crate::outdir::Kind::Sweep, force)?;
+    let head = header(&opts.vary);
+    let (mut rows, mut groups, mut mses) = (vec![head.clone()], Vec::new(), Vec::new());
+    let mut failed = Vec::new();
+    for point in &points {
+        let outcome = match &point.parsed {
+            Ok((loaded, id)) => seeds_of(&point.key).and_then(|results| {
+                check_point_rounds(loaded, &opts, &at)
+                    .and_then(|()| point_row(loaded, &opts, &at, &point.key, id, &results))
+                    .map_err(|e| format!("{e:#}"))
+            }),
+            Err(e) => Err(e.clone()),
+        };
+        let (cells, o, err) = row_of(point, outcome, head.len());
+        if let Some(o) = o {
+            groups.extend(o.group_rows);
+            mses.extend(o.mse_rows);
+        }
+        if let Some(e) = err {
+            failed.push((point.key.clone(), e));
+        }
+        rows.push(cells);
+    }
+    let write = |name: &str, header: Option<&str>, rows: &[Vec<String>]| -> Result<()> {
+        let mut t = header.map(|h| format!("{h}\n")).unwrap_or_default();
+        for r in rows {
+            t.push_str(&(csv_line(r) + "\n"));
+        }
+        let p = out.join(name);
+        std::fs::write(&p, t).with_context(|| format!("writing {}", p.display()))
+    };
+    write("sweep.csv", None, &rows)?;
+    write("mss.csv", Some(GROUPS_HEADER), &groups)?;
+    write("mse.csv", Some(MSE_HEADER), &mses)?;
+    let files = finish(&opts, &points)?;
+    Ok(SweepDone {
+        rows: points.len(),
+        reused: 0,
+        redone: 0,
+        retried: 0,
+        dropped: 0,
+        failed,
+        interrupted: false,
+        files,
+    })
 }

@@ -101,6 +101,22 @@ enum FigureKind {
 }
 
 #[derive(Subcommand)]
+enum SweepAction {
+    /// Combine the shards 1/N..N/N of one sweep (their directories) into one sweep.
+    Merge {
+        /// The shard directories, every one of 1/N..N/N once.
+        #[arg(required = true)]
+        dirs: Vec<PathBuf>,
+        /// Output directory of the merged sweep.
+        #[arg(long)]
+        out: PathBuf,
+        /// Write into --out even if it holds other results.
+        #[arg(long)]
+        force: bool,
+    },
+}
+
+#[derive(Subcommand)]
 enum Command {
     /// Run a scenario in-process (deterministic) and write summary.json and trajectory.csv.
     Simulate {
@@ -167,10 +183,15 @@ enum Command {
     },
     /// Print a shell completion script (bash, zsh, fish, elvish, powershell) to stdout.
     Completions { shell: clap_complete::Shell },
-    /// Monte Carlo sweep over a grid of scenario values, on all cores; resumes.
+    /// Monte Carlo sweep over a grid of scenario values, on all cores; resumes. `sweep
+    /// merge DIR... --out OUT` makes one sweep of the shards written with --shard.
+    #[command(args_conflicts_with_subcommands = true, subcommand_negates_reqs = true)]
     Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
         /// Scenario file, or the name of an embedded scenario.
-        config: String,
+        #[arg(required = true)]
+        config: Option<String>,
         /// KEY=V1,V2,...: a scenario field as a TOML path (channel.p, algorithm.m, f,
         /// channel.T, "adversary[0].strategy", ...) and its values, TOML, split at the commas
         /// outside brackets, braces and quotes. Repeat for a grid.
@@ -187,9 +208,15 @@ enum Command {
         /// of E|e|^2 needs more seeds for longer horizons).
         #[arg(long, value_name = "FIRST..LAST", value_parser = experiment::parse_rounds)]
         mss_rounds: Option<(u64, u64)>,
-        /// Output directory: sweep.csv, mss.csv, the figures, index.html.
-        #[arg(long)]
-        out: PathBuf,
+        /// Output directory: sweep.csv, mss.csv, mse.csv, the figures, index.html (with
+        /// --shard: shard.json and samples.jsonl).
+        #[arg(long, required = true)]
+        out: Option<PathBuf>,
+        /// Run only the I-th of N disjoint slices of the grid's (point, seed) units, for
+        /// batch systems (a Slurm job array, GNU parallel); `sweep merge` combines the N
+        /// shard directories into the sweep, row for row what one machine would write.
+        #[arg(long, value_name = "I/N", value_parser = experiment::parse_shard)]
+        shard: Option<(u64, u64)>,
         /// Worker threads (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
@@ -367,16 +394,41 @@ fn run() -> Result<ExitCode> {
             })
         }
         Command::Sweep {
+            action: Some(SweepAction::Merge { dirs, out, force }),
+            ..
+        } => {
+            let done = experiment::merge(&dirs, &out, force)?;
+            for f in &done.files {
+                println!("  wrote {}", f.display());
+            }
+            if !done.failed.is_empty() {
+                eprintln!(
+                    "error: {} of the grid's points failed (rows with the error in sweep.csv); the first:",
+                    done.failed.len()
+                );
+                for (k, e) in done.failed.iter().take(3) {
+                    eprintln!("  {k}: {e}");
+                }
+                return Ok(ExitCode::from(1));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Sweep {
+            action: None,
             config,
             vary,
             seeds,
             at,
             mss_rounds,
             out,
+            shard,
             jobs,
             force,
             quiet,
         } => {
+            let (Some(config), Some(out)) = (config, out) else {
+                anyhow::bail!("sweep needs CONFIG and --out");
+            };
             let loaded = load::load(Some(&config))?;
             if let Some(j) = jobs {
                 rayon::ThreadPoolBuilder::new()
@@ -397,9 +449,26 @@ fn run() -> Result<ExitCode> {
                 mss_rounds,
                 out,
                 force,
+                shard,
                 progress: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
             };
             let done = experiment::sweep(&loaded, &opts, interrupt)?;
+            if let Some((i, n)) = shard {
+                if !quiet {
+                    println!(
+                        "shard {i}/{n} of the sweep of {}: {} (point, seed) units run, {} already done",
+                        loaded.scenario.name, done.rows, done.reused
+                    );
+                }
+                for f in &done.files {
+                    println!("  wrote {}", f.display());
+                }
+                return Ok(if done.interrupted {
+                    ExitCode::from(130)
+                } else {
+                    ExitCode::SUCCESS
+                });
+            }
             if !quiet {
                 let mut how = vec![format!("{} reused", done.reused)];
                 if done.redone > 0 {

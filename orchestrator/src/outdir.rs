@@ -16,6 +16,8 @@ use std::path::Path;
 pub enum Kind {
     Run,
     Sweep,
+    /// One shard of a sweep (`sweep --shard`).
+    Shard,
     Figure,
 }
 
@@ -24,6 +26,7 @@ impl Kind {
         match self {
             Kind::Run => "summary.json",
             Kind::Sweep => "sweep.csv",
+            Kind::Shard => "shard.json",
             Kind::Figure => "pbar-table.csv",
         }
     }
@@ -31,6 +34,7 @@ impl Kind {
         match self {
             Kind::Run => "a run (summary.json)",
             Kind::Sweep => "a sweep (sweep.csv)",
+            Kind::Shard => "a shard of a sweep (shard.json)",
             Kind::Figure => "a figure (pbar-table.csv)",
         }
     }
@@ -57,6 +61,8 @@ const OURS: &[&str] = &[
     "pbar.svg",
     "pbar.png",
     "pbar-table.csv",
+    "shard.json",
+    "samples.jsonl",
 ];
 const OUR_PREFIXES: &[&str] = &["medag-mode-", "sweep"];
 
@@ -79,7 +85,7 @@ fn clear(dir: &Path) -> Result<()> {
 /// Makes `dir` ready for `kind`'s results of the scenario `text` (none for a figure).
 pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<()> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let held = [Kind::Sweep, Kind::Run, Kind::Figure]
+    let held = [Kind::Sweep, Kind::Shard, Kind::Run, Kind::Figure]
         .into_iter()
         .find(|k| dir.join(k.marker()).exists());
     let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();

@@ -788,3 +788,92 @@ fn scripting_conveniences() {
         String::from_utf8_lossy(&o.stderr)
     );
 }
+
+/// `sweep --shard I/N` runs disjoint slices of the (point, seed) units; `sweep merge` of the
+/// three shards writes exactly the files of the unsharded sweep, and refuses a missing
+/// shard or a shard of another sweep.
+#[test]
+fn three_shards_merge_into_the_unsharded_sweep() {
+    let out = tmp("shards");
+    let d = |n: &str| out.join(n).to_str().unwrap().to_string();
+    let base = [
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "channel.p=0.1,0.3,0.5",
+        "--vary",
+        "algorithm.m=3,4",
+        "--seeds",
+        "40",
+        "-q",
+    ];
+    let run = |extra: &[&str]| {
+        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
+        let o = orchestrator(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--out", &d("full")]);
+    for i in 1..=3 {
+        run(&["--shard", &format!("{i}/3"), "--out", &d(&format!("s{i}"))]);
+    }
+    let o = orchestrator(&[
+        "sweep",
+        "merge",
+        &d("s2"),
+        &d("s3"),
+        &d("s1"),
+        "--out",
+        &d("merged"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["sweep.csv", "mss.csv", "mse.csv"] {
+        let a = std::fs::read_to_string(out.join("full").join(f)).unwrap();
+        let b = std::fs::read_to_string(out.join("merged").join(f)).unwrap();
+        assert_eq!(a, b, "{f} differs");
+    }
+    assert!(out.join("merged").join("sweep.png").exists());
+    // Missing shard; shard of another sweep.
+    let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("m2")]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("exactly once"));
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "channel.p=0.1",
+        "--seeds",
+        "40",
+        "-q",
+        "--shard",
+        "3/3",
+        "--out",
+        &d("other"),
+    ]);
+    assert!(o.status.success());
+    let o = orchestrator(&[
+        "sweep",
+        "merge",
+        &d("s1"),
+        &d("s2"),
+        &d("other"),
+        "--out",
+        &d("m3"),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("another sweep"));
+    assert!(
+        orchestrator(&[
+            "sweep",
+            "x",
+            "--vary",
+            "f=1",
+            "--shard",
+            "4/3",
+            "--out",
+            &d("bad")
+        ])
+        .status
+        .code()
+            == Some(2)
+    );
+}
