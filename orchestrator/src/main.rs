@@ -81,10 +81,13 @@ enum FigureKind {
     /// rho^2 pbar against p for several m, with the rho^2 pbar = 1 line, and the table of the
     /// largest tolerable p per m.
     Pbar {
+        /// The spectral radius rho of A (the paper's figure: 2).
         #[arg(long, default_value_t = 2.0)]
         rho: f64,
+        /// The adversary bound f (the paper's figure: 3).
         #[arg(long, default_value_t = 3)]
         f: u64,
+        /// The robustness multipliers m, one curve each (strong (m f + 1)-robustness).
         #[arg(long, value_delimiter = ',', default_value = "3,4,5,6,8")]
         m: Vec<u64>,
         /// A sweep.csv over channel.p (erasure algorithm) to draw beside the bound.
