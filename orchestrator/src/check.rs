@@ -360,8 +360,18 @@ pub fn write_graphs(
     for i in 0..n {
         g.push_str(&style(i, ""));
     }
-    for (from, to) in sc.graph.edges() {
-        g.push_str(&format!("  {from} -> {to};\n"));
+    // A pair of opposite edges is one line with arrows at both ends.
+    let edges: std::collections::BTreeSet<(usize, usize)> = sc.graph.edges().collect();
+    for &(from, to) in &edges {
+        let both = edges.contains(&(to, from));
+        if both && from > to {
+            continue;
+        }
+        if both {
+            g.push_str(&format!("  {from} -> {to} [dir=both];\n"));
+        } else {
+            g.push_str(&format!("  {from} -> {to};\n"));
+        }
     }
     g.push_str("}\n");
     let path = dir.join("graph.dot");

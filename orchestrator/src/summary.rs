@@ -537,9 +537,11 @@ impl RunResult {
             Some(q) => format!("level {q}"),
             None => "not placed by the design".to_string(),
         };
-        let regular: Vec<usize> = (0..self.trace.nodes)
+        let mut regular: Vec<usize> = (0..self.trace.nodes)
             .filter(|&i| self.roles[i] == "regular")
             .collect();
+        // The legend lists the levels in order (unplaced nodes last).
+        regular.sort_by_key(|&i| (level_of(i).map_or(usize::MAX, |l| l), i));
         if regular.len() <= 60 {
             // Every node its own line.
             let mut labelled = std::collections::BTreeSet::new();

@@ -520,11 +520,11 @@ fn check_writes_the_graph_and_every_medag_as_dot() {
         g.starts_with("digraph") && g.contains("3 [label=\"3\\nadversary\""),
         "{g}"
     );
-    assert_eq!(
-        g.matches(" -> ").count(),
-        80,
-        "every edge of the quickstart graph"
-    );
+    // Every edge of the quickstart graph, an undirected pair drawn as one double arrow.
+    let lines = g.matches(" -> ").count();
+    let both = g.matches("[dir=both]").count();
+    assert_eq!(lines + both, 80, "every edge of the quickstart graph");
+    assert_eq!(both, 40, "quickstart's graph is undirected");
     for mode in [0, 1] {
         let m = std::fs::read_to_string(out.join(format!("medag-mode-{mode}.dot"))).unwrap();
         assert!(m.contains("rank=same") && m.contains("L1"), "{m}");
