@@ -16,7 +16,7 @@
 use crate::channel::{ChannelModel, LinkChannel};
 use crate::model::System;
 use crate::node::{Incoming, NodePlan, NodeState, StepError};
-use crate::rng::{link_stream, symmetric, CounterRng, Purpose};
+use crate::rng::{link_stream, symmetric, KeyedHash, Purpose};
 use nalgebra::DVector;
 use std::collections::{BTreeMap, VecDeque};
 use std::fmt;
@@ -230,7 +230,7 @@ pub struct Adversary {
     strategy: Strategy,
     shadow: NodeState,
     recipients: Vec<usize>,
-    rngs: Vec<CounterRng>,
+    rngs: Vec<KeyedHash>,
     fake: Option<(DVector<f64>, System)>,
     history: VecDeque<Vec<f64>>,
     channel: ChannelModel,
@@ -284,7 +284,7 @@ impl Adversary {
         };
         let rngs = recipients
             .iter()
-            .map(|&r| CounterRng::new(seed, Purpose::Adversary, link_stream(id, r)))
+            .map(|&r| KeyedHash::new(seed, Purpose::Adversary, link_stream(id, r)))
             .collect();
         Ok(Self {
             id,

@@ -10,7 +10,7 @@
 //! place of this round's message, the message of round `k - tau` (`tau` uniform in
 //! `[1, T]`); that is a `replay`, and this round's message is then counted as dropped.
 
-use crate::rng::{below, link_stream, unit, CounterRng, Purpose};
+use crate::rng::{below, link_stream, unit, KeyedHash, Purpose};
 use std::fmt;
 
 /// The time-varying graph of Assumption 2.
@@ -177,17 +177,17 @@ impl fmt::Display for ChannelModel {
 #[derive(Clone, Debug)]
 pub struct LinkChannel {
     model: ChannelModel,
-    /// Only the models that draw anything have streams (keeps a perfect link tiny).
-    streams: Option<Box<Streams>>,
+    /// Only the models that draw anything have streams (16 bytes, in place).
+    streams: Option<Streams>,
     phase: u64,
     /// The random schedule's guaranteed slot of the last block asked for.
     block_slot: Option<(u64, u64)>,
 }
 
-#[derive(Clone, Debug)]
+#[derive(Clone, Copy, Debug)]
 struct Streams {
-    rounds: CounterRng,
-    blocks: CounterRng,
+    rounds: KeyedHash,
+    blocks: KeyedHash,
 }
 
 impl LinkChannel {
@@ -197,16 +197,16 @@ impl LinkChannel {
             ChannelModel::Perfect => (None, 0),
             ChannelModel::Schedule(Schedule::Periodic { t }) => {
                 let phase = below(
-                    CounterRng::new(seed, Purpose::Schedule, stream).at(u64::MAX),
+                    KeyedHash::new(seed, Purpose::Schedule, stream).at(u64::MAX),
                     t + 1,
                 );
                 (None, phase)
             }
             _ => (
-                Some(Box::new(Streams {
-                    rounds: CounterRng::new(seed, Purpose::Channel, stream),
-                    blocks: CounterRng::new(seed, Purpose::Schedule, stream),
-                })),
+                Some(Streams {
+                    rounds: KeyedHash::new(seed, Purpose::Channel, stream),
+                    blocks: KeyedHash::new(seed, Purpose::Schedule, stream),
+                }),
                 0,
             ),
         };

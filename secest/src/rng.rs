@@ -69,6 +69,50 @@ impl CounterRng {
     }
 }
 
+/// The SplitMix64 output function (Stafford's "Mix13" finalizer): a bijection of `u64`
+/// with full avalanche.
+#[inline]
+fn mix64(mut z: u64) -> u64 {
+    z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
+    z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
+    z ^ (z >> 31)
+}
+
+/// The golden-ratio increment of SplitMix64's Weyl sequence.
+const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
+
+/// A keyed hash for per-decision randomness: `at(index)` is SplitMix64's output at position
+/// `index` of a sequence whose start is the key `(seed, purpose, stream)` hashed, so a
+/// decision costs a multiplication-and-xor chain (a few nanoseconds) and reads no state, in
+/// any order. SplitMix64 passes BigCrush as a sequential generator; different streams start
+/// at hashed, effectively independent points of the 2^64-periodic sequence (two streams
+/// overlap within `N` indices with probability about `N^2 / 2^64`). `secest` uses it for
+/// every decision taken per link, round or recipient (channels, schedules, adversaries);
+/// ChaCha8 ([`CounterRng`]) stays for what is drawn once (random graphs, bootstrap resampling).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct KeyedHash {
+    start: u64,
+}
+
+impl KeyedHash {
+    pub fn new(seed: u64, purpose: Purpose, stream: u64) -> Self {
+        let k = mix64(seed ^ 0x7365_6365_7374_0002); // "secest", key layout 2
+        let k = mix64(k ^ (purpose as u64).wrapping_mul(GOLDEN));
+        Self {
+            start: mix64(k ^ stream),
+        }
+    }
+
+    /// The 64-bit word owned by `index`.
+    #[inline]
+    pub fn at(&self, index: u64) -> u64 {
+        mix64(
+            self.start
+                .wrapping_add(index.wrapping_add(1).wrapping_mul(GOLDEN)),
+        )
+    }
+}
+
 /// A uniform number in `[0, 1)` from the top 53 bits of `word`.
 pub fn unit(word: u64) -> f64 {
     (word >> 11) as f64 * (1.0 / (1u64 << 53) as f64)
@@ -118,6 +162,91 @@ mod tests {
         // Pins the stream: a change of generator, key layout or word budget shows up here.
         let w = CounterRng::new(7, Purpose::Channel, link_stream(1, 2)).at(3);
         assert_eq!(w, 0xc0dc8e5bdb2463a5);
+    }
+
+    #[test]
+    fn keyed_hash_is_pure_keyed_and_pinned() {
+        let h = KeyedHash::new(7, Purpose::Channel, link_stream(1, 2));
+        assert_eq!(
+            h.at(3),
+            KeyedHash::new(7, Purpose::Channel, link_stream(1, 2)).at(3)
+        );
+        assert_ne!(h.at(3), h.at(4));
+        assert_ne!(
+            h.at(3),
+            KeyedHash::new(8, Purpose::Channel, link_stream(1, 2)).at(3)
+        );
+        assert_ne!(
+            h.at(3),
+            KeyedHash::new(7, Purpose::Schedule, link_stream(1, 2)).at(3)
+        );
+        assert_ne!(
+            h.at(3),
+            KeyedHash::new(7, Purpose::Channel, link_stream(2, 1)).at(3)
+        );
+        // Pins the generator: a change of mixer or key layout shows up here (and changes
+        // every trace digest of a random channel).
+        assert_eq!(h.at(3), 0x94a9_0f1c_f6f8_a2cc);
+    }
+
+    /// The statistics decisions rest on: the frequency of `unit(w) < p` per link and over
+    /// all links within its 99.99 % interval, no correlation between consecutive rounds or
+    /// neighbouring links, and `below` uniform (chi-square).
+    #[test]
+    fn keyed_hash_decisions_have_the_right_statistics() {
+        let (links, rounds, p) = (200u64, 5_000u64, 0.3);
+        let z = 3.9; // 99.99 % two-sided
+        let mut total = 0u64;
+        let (mut same_round, mut same_link, mut pairs) = (0u64, 0u64, 0u64);
+        for l in 0..links {
+            let h = KeyedHash::new(11, Purpose::Channel, link_stream(l as usize, 0));
+            let next = KeyedHash::new(11, Purpose::Channel, link_stream(l as usize + 1, 0));
+            let mut hits = 0u64;
+            let mut prev = false;
+            for k in 0..rounds {
+                let d = unit(h.at(k)) < p;
+                hits += u64::from(d);
+                if k > 0 && d && prev {
+                    same_round += 1;
+                }
+                if d && unit(next.at(k)) < p {
+                    same_link += 1;
+                }
+                pairs += 1;
+                prev = d;
+            }
+            let sd = (rounds as f64 * p * (1.0 - p)).sqrt();
+            let dev = (hits as f64 - rounds as f64 * p).abs();
+            assert!(dev < z * sd, "link {l}: {hits} drops of {rounds} (p = {p})");
+            total += hits;
+        }
+        let n = (links * rounds) as f64;
+        assert!((total as f64 - n * p).abs() < z * (n * p * (1.0 - p)).sqrt());
+        // Both joint frequencies should be p^2.
+        for (what, c) in [
+            ("consecutive rounds", same_round),
+            ("neighbouring links", same_link),
+        ] {
+            let want = pairs as f64 * p * p;
+            let sd = (pairs as f64 * p * p * (1.0 - p * p)).sqrt();
+            assert!(
+                (c as f64 - want).abs() < z * sd,
+                "{what}: {c} joint drops, want {want:.0}"
+            );
+        }
+        // below(w, 7) is uniform.
+        let h = KeyedHash::new(3, Purpose::Adversary, 9);
+        let mut bins = [0u64; 7];
+        let draws = 70_000u64;
+        for i in 0..draws {
+            bins[below(h.at(i), 7) as usize] += 1;
+        }
+        let e = draws as f64 / 7.0;
+        let chi2: f64 = bins.iter().map(|&b| (b as f64 - e).powi(2) / e).sum();
+        assert!(
+            chi2 < 27.9,
+            "chi-square {chi2} with 6 degrees of freedom (99.99 %: 27.9)"
+        );
     }
 
     #[test]
