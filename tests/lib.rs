@@ -159,9 +159,15 @@ pub mod procs {
 
     /// `orchestrator run ...` with its own run directory, started.
     pub fn start_run(args: &[&str], scratch: &Path) -> Child {
+        start_run_env(args, scratch, &[])
+    }
+
+    /// [`start_run`] with extra environment variables (inherited by every child).
+    pub fn start_run_env(args: &[&str], scratch: &Path, env: &[(&str, &str)]) -> Child {
         Command::new(orchestrator())
             .arg("run")
             .args(args)
+            .envs(env.iter().copied())
             .env("SECEST_RUN_DIR", scratch.join("runs"))
             .stdout(Stdio::piped())
             .stderr(Stdio::piped())
@@ -202,11 +208,21 @@ pub mod procs {
         scratch: &Path,
         what: &str,
     ) -> (ExitStatus, serde_json::Value, String) {
+        run_env(args, scratch, what, &[])
+    }
+
+    /// [`run`] with extra environment variables.
+    pub fn run_env(
+        args: &[&str],
+        scratch: &Path,
+        what: &str,
+        env: &[(&str, &str)],
+    ) -> (ExitStatus, serde_json::Value, String) {
         let out = scratch.join("out");
         let mut all: Vec<&str> = args.to_vec();
         let out_s = out.to_string_lossy().into_owned();
         all.extend(["--out", &out_s, "--quiet"]);
-        let child = start_run(&all, scratch);
+        let child = start_run_env(&all, scratch, env);
         let (st, _, err) = wait(child, what, Duration::from_secs(300));
         let text = std::fs::read_to_string(out.join("summary.json"))
             .unwrap_or_else(|e| panic!("{what}: no summary.json ({e}); exit {st}; stderr:\n{err}"));

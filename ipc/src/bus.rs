@@ -19,6 +19,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory;
 use secest::graph::Graph;
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -34,8 +35,16 @@ fn ipc<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> BusError + '_ {
     move |e| BusError::Ipc(format!("{what}: {e:?}"))
 }
 
-/// The iceoryx2 config of one run.
+/// iceoryx2 logs at warning level by default, and its warnings (a dead peer's resources being
+/// cleaned up, a service being created) print whole config dumps: only errors are shown, unless
+/// `IOX2_LOG_LEVEL` says otherwise (e.g. `IOX2_LOG_LEVEL=debug` when investigating).
+pub fn quiet() {
+    set_log_level_from_env_or(LogLevel::Error);
+}
+
+/// The iceoryx2 config of one run (every process builds it first: it also quiets iceoryx2).
 pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
+    quiet();
     let mut cfg = Config::default();
     cfg.global.prefix = FileName::new(prefix.as_bytes()).map_err(ipc("prefix"))?;
     cfg.global
@@ -225,6 +234,8 @@ impl Bus {
             notifier,
             ps,
             _ev: ev,
+            held: VecDeque::new(),
+            open: false,
         })
     }
 }
@@ -261,15 +272,61 @@ impl Mailbox {
 }
 
 /// A sender into one inbox.
+///
+/// Ports connect lazily: a sample sent before the recipient has opened its inbox would be
+/// lost. Instead of blocking until it does (the recipient may be dead, or die before it
+/// opens it), an outbox holds what is sent before the recipient's subscriber exists and sends
+/// it, in order, as soon as it does ([`post`](Self::post), [`flush`](Self::flush)); when the
+/// recipient is known to be dead, [`forget`](Self::forget) drops it. What is held is bounded
+/// by the round protocol (the plant runs at most `window` rounds ahead).
 pub struct Outbox {
     pub to: Endpoint,
     publisher: Publisher<ipc::Service, [u8], ()>,
     notifier: Notifier<ipc::Service>,
     ps: PsFactory<ipc::Service, [u8], ()>,
     _ev: EventFactory<ipc::Service>,
+    held: VecDeque<Vec<u8>>,
+    /// The recipient's subscriber has been seen: from now on sends go out at once.
+    open: bool,
 }
 
 impl Outbox {
+    /// Sends `bytes` now if the recipient's inbox is open (after whatever is held), else
+    /// holds them. Returns how many sends reached no subscriber although one was connected
+    /// (IPC-layer losses).
+    pub fn post(&mut self, bytes: Vec<u8>) -> u64 {
+        self.held.push_back(bytes);
+        self.flush()
+    }
+
+    /// Sends what is held if the recipient's inbox is open now; returns the losses.
+    pub fn flush(&mut self) -> u64 {
+        if !self.open {
+            if !self.connected() {
+                return 0;
+            }
+            self.open = true;
+        }
+        let mut lost = 0;
+        while let Some(b) = self.held.pop_front() {
+            if !self.send(&b).unwrap_or(false) {
+                lost += 1;
+            }
+        }
+        lost
+    }
+
+    /// The recipient is dead: drop what is held and hold nothing more.
+    pub fn forget(&mut self) {
+        self.held.clear();
+        self.open = true;
+    }
+
+    /// Frames held until the recipient opens its inbox.
+    pub fn held(&self) -> usize {
+        self.held.len()
+    }
+
     /// Sends one payload and wakes the recipient; `Ok(false)` when it reached no subscriber
     /// although one is connected (an IPC-layer loss).
     pub fn send(&self, bytes: &[u8]) -> Result<bool, BusError> {

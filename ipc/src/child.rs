@@ -65,3 +65,29 @@ pub fn key(
         .copied()
         .ok_or_else(|| format!("no key for {a} -> {b}"))
 }
+
+/// Test-only fault injection: `SECEST_FAULT_EXIT=WHO:PHASE` (`WHO` a node number or
+/// `plant`) makes that process `kill -9` itself when it reaches `phase` of its start-up
+/// (`launch`: launch spec read; `inbox`: inbox open, no outbox yet; `handshake`: outboxes
+/// created, nothing sent; `round0`: its first frames sent). Every process of the run inherits
+/// the variable from the orchestrator; only the one named acts on it.
+pub fn fault_point(me: Endpoint, phase: &str) {
+    let Some(v) = std::env::var_os("SECEST_FAULT_EXIT") else {
+        return;
+    };
+    let v = v.to_string_lossy();
+    let Some((who, at)) = v.split_once(':') else {
+        return;
+    };
+    let named = match me {
+        Endpoint::Node(i) => who.parse::<u32>().ok() == Some(i),
+        Endpoint::Plant => who == "plant",
+        Endpoint::Orchestrator => false,
+    };
+    if named && at == phase {
+        // SAFETY: kill on our own pid.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
+        }
+    }
+}

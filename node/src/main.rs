@@ -40,6 +40,7 @@ fn run() -> Result<(), String> {
         return Err(format!("launched as {}, expected a node", launch.role));
     };
     let me_ep = Endpoint::Node(me32);
+    child::fault_point(me_ep, "launch");
     let (sc, design) = child::rebuild(&launch)?;
     let mut machine = NodeMachine::new(
         Arc::new(sc.clone()),
@@ -52,6 +53,7 @@ fn run() -> Result<(), String> {
     let bus = Bus::new(&cfg, &format!("node-{me32}")).map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
     let mailbox = layout.mailbox(&bus, me_ep).map_err(|e| e.to_string())?;
+    child::fault_point(me_ep, "inbox");
     let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
     for to in sc
         .graph
@@ -63,23 +65,36 @@ fn run() -> Result<(), String> {
         let o = layout.outbox(&bus, me_ep, to).map_err(|e| e.to_string())?;
         outs.insert(to, o);
     }
-    for o in outs.values() {
-        o.wait_connected(Duration::from_secs(60))
-            .map_err(|e| e.to_string())?;
-    }
+    child::fault_point(me_ep, "handshake");
 
+    // No waiting for the recipients to open their inboxes (one may be dead, or die before
+    // it does): each outbox holds what is sent before that and sends it once they have.
+    let mut sent_any = false;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
             .map_err(|e| e.to_string())?;
         machine.drive()?;
         while let Some((to, bytes)) = machine.poll_transmit() {
-            let sent = outs
-                .get(&to)
-                .is_some_and(|o| o.send(&bytes).unwrap_or(false));
-            if !sent {
+            let lost = match outs.get_mut(&to) {
+                Some(o) => o.post(bytes),
+                None => 1,
+            };
+            for _ in 0..lost {
                 machine.lost(to);
             }
+            sent_any = true;
+        }
+        for (to, o) in outs.iter_mut() {
+            if machine.is_dead(*to) {
+                o.forget();
+            }
+            for _ in 0..o.flush() {
+                machine.lost(*to);
+            }
+        }
+        if sent_any {
+            child::fault_point(me_ep, "round0");
         }
         if machine.is_done() {
             return Ok(());
@@ -87,8 +102,9 @@ fn run() -> Result<(), String> {
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
+        let held = outs.values().any(|o| o.held() > 0);
         mailbox
-            .wait(Duration::from_millis(50))
+            .wait(Duration::from_millis(if held { 2 } else { 50 }))
             .map_err(|e| e.to_string())?;
     }
 }

@@ -204,10 +204,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .list
                 .push((Endpoint::Orchestrator, spawn(&node_bin, &["forger"], &l)?));
         }
+        // No waiting for the children to open their inboxes: a child may die before it does.
+        // Each outbox holds what is sent until its recipient's inbox is open; child exits
+        // are watched from the first moment, so a death during start-up is a death like any.
         let start = Instant::now();
-        for o in outs.values() {
-            o.wait_connected(Duration::from_secs(60))?;
-        }
 
         let mut trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
         if opts.keep_estimates {
@@ -230,7 +230,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             None => eprintln!("{msg}"),
         };
         // Events first (a death's resources are removed before everyone is told), then sends.
-        let flush = |rec: &mut Recorder| {
+        let flush = |rec: &mut Recorder, outs: &mut BTreeMap<Endpoint, Outbox>| {
             while let Some(ev) = rec.poll_event() {
                 match ev {
                     RecorderEvent::Recorded(k) => {
@@ -255,18 +255,24 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 }
             }
             while let Some((to, bytes)) = rec.poll_transmit() {
-                if !outs
-                    .get(&to)
-                    .is_some_and(|o| o.send(&bytes).unwrap_or(false))
-                {
+                let lost = outs.get_mut(&to).map_or(1, |o| o.post(bytes));
+                for _ in 0..lost {
                     rec.lost(to);
+                }
+            }
+            for (to, o) in outs.iter_mut() {
+                if rec.is_dead(*to) {
+                    o.forget();
+                }
+                for _ in 0..o.flush() {
+                    rec.lost(*to);
                 }
             }
         };
 
         while !rec.is_over() {
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
-            flush(&mut rec);
+            flush(&mut rec, &mut outs);
             // Fault injection.
             if let Some((victim, at)) = opts.kill_at {
                 if !killed && rec.recorded() >= at {
@@ -290,12 +296,17 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 rec.interrupt();
             }
             rec.handle_timeout(start.elapsed());
-            flush(&mut rec);
+            flush(&mut rec, &mut outs);
             if !rec.is_over() {
                 let wake = rec
                     .poll_timeout()
                     .map_or(Duration::MAX, |d| d.saturating_sub(start.elapsed()));
-                mailbox.wait(wake.clamp(Duration::from_millis(1), Duration::from_millis(20)))?;
+                let most = if outs.values().any(|o| o.held() > 0) {
+                    Duration::from_millis(2)
+                } else {
+                    Duration::from_millis(20)
+                };
+                mailbox.wait(wake.clamp(Duration::from_millis(1), most))?;
             }
         }
         let wall = start.elapsed().as_secs_f64();
@@ -306,11 +317,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // Stop everyone; collect the counters of those that had not finished (an early
         // stop), give them a moment to leave cleanly, then make sure.
         rec.begin_stop();
-        flush(&mut rec);
+        flush(&mut rec, &mut outs);
         let grace = Instant::now() + Duration::from_secs(2);
         while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(Duration::from_millis(20))?;
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            flush(&mut rec, &mut outs);
         }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {

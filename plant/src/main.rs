@@ -33,6 +33,7 @@ fn run() -> Result<(), String> {
     if launch.role != Endpoint::Plant {
         return Err(format!("launched as {}, expected the plant", launch.role));
     }
+    child::fault_point(Endpoint::Plant, "launch");
     let (sc, _) = child::rebuild(&launch)?;
     let mut machine = PlantMachine::new(&sc, launch.run, launch.window, &child::key_map(&launch))?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
@@ -41,6 +42,7 @@ fn run() -> Result<(), String> {
     let mailbox = layout
         .mailbox(&bus, Endpoint::Plant)
         .map_err(|e| e.to_string())?;
+    child::fault_point(Endpoint::Plant, "inbox");
     let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
     for to in (0..sc.graph.len())
         .map(|i| Endpoint::Node(i as u32))
@@ -51,10 +53,10 @@ fn run() -> Result<(), String> {
             .map_err(|e| e.to_string())?;
         outs.insert(to, o);
     }
-    for o in outs.values() {
-        o.wait_connected(Duration::from_secs(60))
-            .map_err(|e| e.to_string())?;
-    }
+    child::fault_point(Endpoint::Plant, "handshake");
+    // No waiting for the nodes to open their inboxes: each outbox holds what is sent before
+    // that (at most `window` rounds) and sends it once they have; a dead node's is dropped.
+    let mut sent_any = false;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
@@ -64,15 +66,26 @@ fn run() -> Result<(), String> {
         }
         machine.drive();
         while let Some((to, bytes)) = machine.poll_transmit() {
-            if let Some(o) = outs.get(&to) {
-                let _ = o.send(&bytes);
+            if let Some(o) = outs.get_mut(&to) {
+                let _ = o.post(bytes);
             }
+            sent_any = true;
+        }
+        for (to, o) in outs.iter_mut() {
+            if machine.is_dead(*to) {
+                o.forget();
+            }
+            let _ = o.flush();
+        }
+        if sent_any {
+            child::fault_point(Endpoint::Plant, "round0");
         }
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
+        let held = outs.values().any(|o| o.held() > 0);
         mailbox
-            .wait(Duration::from_millis(50))
+            .wait(Duration::from_millis(if held { 2 } else { 50 }))
             .map_err(|e| e.to_string())?;
     }
 }

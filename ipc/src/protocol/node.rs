@@ -415,6 +415,12 @@ impl NodeMachine {
         self.done
     }
 
+    /// Whether `to` is a node this node has been told is dead (the driver then drops what
+    /// it holds for it).
+    pub fn is_dead(&self, to: Endpoint) -> bool {
+        matches!(to, Endpoint::Node(j) if self.dead.contains(&(j as usize)))
+    }
+
     /// The next round this node will step.
     pub fn round_now(&self) -> u64 {
         self.k

@@ -113,6 +113,11 @@ impl PlantMachine {
         self.out.pop_front()
     }
 
+    /// Whether `to` is a node the plant has been told is dead.
+    pub fn is_dead(&self, to: Endpoint) -> bool {
+        matches!(to, Endpoint::Node(j) if self.dead.contains(&(j as usize)))
+    }
+
     /// Told to stop: the driver exits.
     pub fn is_stopped(&self) -> bool {
         self.stop

@@ -397,6 +397,11 @@ impl Recorder {
         }
     }
 
+    /// Whether `who` is a node whose death has been recorded.
+    pub fn is_dead(&self, who: Endpoint) -> bool {
+        matches!(who, Endpoint::Node(i) if self.dead_at.contains_key(&(i as usize)))
+    }
+
     /// Rounds recorded so far.
     pub fn recorded(&self) -> u64 {
         self.next
