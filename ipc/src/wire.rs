@@ -41,14 +41,52 @@ impl std::fmt::Display for Endpoint {
     }
 }
 
+/// The frames a receiver refused, by cause, counted where they arrived.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Refusals {
+    /// Bytes that are no frame (or an authentic frame whose body does not decode as what its
+    /// sender sends).
+    pub undecodable: u64,
+    /// Frames of another run, or addressed to another endpoint.
+    pub wrong_run: u64,
+    /// Frames whose MAC fails, or from a sender that shares no key with the receiver.
+    pub bad_mac: u64,
+    /// Payloads longer than anything their sender can send to this receiver, refused before
+    /// they are decoded.
+    pub oversized: u64,
+    /// Authentic frames for a round already closed, or already received from that sender (a
+    /// replay; also the last frames of a dead node arriving after its death was announced).
+    pub replayed: u64,
+}
+
+impl Refusals {
+    pub fn total(&self) -> u64 {
+        self.undecodable + self.wrong_run + self.bad_mac + self.oversized + self.replayed
+    }
+    /// What `auth_failures` counts: frames that failed authentication.
+    pub fn auth_failures(&self) -> u64 {
+        self.bad_mac
+    }
+    /// What `bad_frames` counts: frames refused before authentication for what they are
+    /// (undecodable, another run's or addressee's, oversized).
+    pub fn bad_frames(&self) -> u64 {
+        self.undecodable + self.wrong_run + self.oversized
+    }
+    pub fn add(&mut self, o: &Refusals) {
+        self.undecodable += o.undecodable;
+        self.wrong_run += o.wrong_run;
+        self.bad_mac += o.bad_mac;
+        self.oversized += o.oversized;
+        self.replayed += o.replayed;
+    }
+}
+
 /// A node's counters as reported at the end of a run: its own, plus the runtime's.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
 pub struct WireStats {
     pub node: secest::node::NodeStats,
-    /// Frames that failed authentication.
-    pub auth_failures: u64,
-    /// Frames that did not decode at all (sender unknown).
-    pub bad_frames: u64,
+    /// The frames it refused, by cause.
+    pub refused: Refusals,
     /// Sends that reached fewer subscribers than connected (an IPC-layer loss; must stay 0).
     pub ipc_losses: u64,
 }
@@ -88,6 +126,8 @@ pub enum Body {
     },
     /// Orchestrator to everyone: exit now.
     Stop,
+    /// Plant to orchestrator, on `Stop`: the frames the plant refused.
+    Refused(Refusals),
 }
 
 /// The unit on the wire.
@@ -100,6 +140,24 @@ pub struct Frame {
     /// bincode of a [`Body`] (or, from a garbage adversary, anything).
     pub body: Vec<u8>,
     pub mac: [u8; 32],
+}
+
+/// The first fields of a [`Frame`], read without touching (or allocating for) the body.
+#[derive(Deserialize)]
+struct Head {
+    _run: u64,
+    _round: u64,
+    from: Endpoint,
+    to: Endpoint,
+}
+
+/// The claimed sender and recipient of an encoded frame, read from its first bytes only
+/// (nothing is allocated): a receiver checks the payload's length against what that sender
+/// can send before decoding the rest.
+pub fn peek_route(bytes: &[u8]) -> Option<(Endpoint, Endpoint)> {
+    let head = bytes.get(..bytes.len().min(64))?;
+    let (h, _): (Head, usize) = bincode::serde::decode_from_slice(head, config()).ok()?;
+    Some((h.from, h.to))
 }
 
 /// A 256-bit key of one `(sender, recipient)` pair.
@@ -240,6 +298,25 @@ mod tests {
         forged.body[0] ^= 1;
         assert!(!forged.verify(&key));
         assert!(!back.verify(&[8u8; 32]));
+    }
+
+    #[test]
+    fn the_route_is_read_from_the_head_alone() {
+        let f = Frame::seal(
+            &[1; 32],
+            u64::MAX,
+            u64::MAX,
+            Endpoint::Node(u32::MAX),
+            Endpoint::Plant,
+            &Body::Stop,
+        );
+        let bytes = encode(&f);
+        assert_eq!(
+            peek_route(&bytes),
+            Some((Endpoint::Node(u32::MAX), Endpoint::Plant))
+        );
+        assert_eq!(peek_route(&bytes[..5]), None);
+        assert_eq!(peek_route(&[]), None);
     }
 
     #[test]

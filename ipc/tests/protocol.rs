@@ -110,6 +110,9 @@ proptest! {
         let run = harness::run(&sc, &design, seed, &faults)
             .unwrap_or_else(|e| panic!("{name}: {e}"));
         assert_clean_and_equal(name, &sc, &design, seed, &run);
+        // Every replay that reached a live recipient was counted there as refused.
+        prop_assert_eq!(run.replays_refused, run.replays_delivered, "{}: a replay was taken", name);
+        prop_assert!(run.outcome.refused.replayed <= run.replays_delivered + run.delivered);
     }
 
     /// Garbage, forged and oversized frames are each counted as refused, never panic, and
@@ -201,4 +204,29 @@ proptest! {
             }
         }
     }
+}
+
+/// Replays are counted as `replayed`, by the process that got them, and reach the outcome
+/// (neither `auth_failures` nor `bad_frames` counts them).
+#[test]
+fn replays_are_counted_as_replayed() {
+    let (name, sc, design) = short(0, 30);
+    let faults = Faults {
+        replay_per_mille: 200,
+        ..Faults::default()
+    };
+    let run = harness::run(&sc, &design, 7, &faults).unwrap_or_else(|e| panic!("{name}: {e}"));
+    assert_clean_and_equal(name, &sc, &design, 7, &run);
+    assert!(run.replays_delivered > 0, "{name}: no replay was delivered");
+    assert_eq!(run.replays_refused, run.replays_delivered, "{name}");
+    let o = &run.outcome;
+    assert!(o.refused.replayed > 0, "{name}: {:?}", o.refused);
+    let by: u64 = o.refused_by.iter().map(|(_, r)| r.replayed).sum();
+    assert_eq!(by, o.refused.replayed);
+    assert!(
+        o.refused_by
+            .iter()
+            .any(|(e, _)| *e == secest_ipc::wire::Endpoint::Plant),
+        "{name}: the plant's counts reach the outcome"
+    );
 }

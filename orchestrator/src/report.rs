@@ -113,6 +113,30 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 num(&p["bad_frames"]),
                 num(&p["ipc_losses"])
             );
+            if let Some(r) = p.get("refused").filter(|r| r.is_object()) {
+                let causes = [
+                    "undecodable",
+                    "wrong_run",
+                    "bad_mac",
+                    "oversized",
+                    "replayed",
+                ];
+                h.push_str("<table><tr><th>refused by</th>");
+                for c in causes {
+                    let _ = write!(h, "<th>{}</th>", c.replace('_', " "));
+                }
+                h.push_str("</tr>");
+                let by = p["refused_by"].as_array().cloned().unwrap_or_default();
+                for row in by.iter().chain([r]) {
+                    let who = row["process"].as_str().unwrap_or("all processes");
+                    let _ = write!(h, "<tr><td>{}</td>", esc(who));
+                    for c in causes {
+                        let _ = write!(h, "<td>{}</td>", num(&row[c]));
+                    }
+                    h.push_str("</tr>");
+                }
+                h.push_str("</table>");
+            }
         }
         let c = &s["channel"];
         let _ = write!(

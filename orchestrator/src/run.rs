@@ -8,7 +8,7 @@
 //! as silent from then on; the death of the plant ends the run; Ctrl-C stops it and still
 //! writes what it has. Afterwards nothing of the run is left in shared memory.
 
-use crate::summary::{summarize, Crash, ProcessInfo, RunResult};
+use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
@@ -351,6 +351,20 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
             auth_failures: out.auth_failures,
             bad_frames: out.bad_frames,
+            refused: out.refused,
+            refused_by: out
+                .refused_by
+                .iter()
+                .filter(|(_, r)| r.total() > 0)
+                .map(|(e, r)| ProcessRefusals {
+                    process: match e {
+                        Endpoint::Node(i) => format!("node {i}"),
+                        Endpoint::Plant => "plant".into(),
+                        Endpoint::Orchestrator => "orchestrator".into(),
+                    },
+                    refused: *r,
+                })
+                .collect(),
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
         };

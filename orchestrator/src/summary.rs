@@ -7,6 +7,7 @@ use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{simulate as run_sim, Design};
 use secest::trace::ErrorTrace;
+pub use secest_ipc::wire::Refusals;
 use serde::Serialize;
 use std::fmt::Write as _;
 use std::io::Write as _;
@@ -67,10 +68,18 @@ pub struct ProcessInfo {
     pub aborted: Option<String>,
     /// Nodes whose process died, with the first round they did not report.
     pub crashed: Vec<Crash>,
-    /// Frames that failed authentication, summed over all nodes.
+    /// Frames that failed authentication (`refused.bad_mac`), summed over every process
+    /// (the orchestrator, the plant and the nodes).
     pub auth_failures: u64,
-    /// Frames that did not decode at all.
+    /// Frames refused for what they are, before authentication: undecodable, another run's
+    /// or addressee's, oversized (`refused.undecodable + wrong_run + oversized`), summed over
+    /// every process.
     pub bad_frames: u64,
+    /// Every refused frame by cause, summed over every process (replays included, which
+    /// neither of the two counters above holds).
+    pub refused: Refusals,
+    /// The same per process that refused anything (`"orchestrator"`, `"plant"`, `"node 3"`).
+    pub refused_by: Vec<ProcessRefusals>,
     /// Sends that the IPC layer did not deliver to a live recipient (0 when all is well).
     pub ipc_losses: u64,
     /// Resources removed after the run, and what was left in /dev/shm (should be empty).
@@ -82,6 +91,14 @@ pub struct WorstMode {
     pub node: usize,
     pub mode: usize,
     pub lambda: f64,
+}
+
+/// One process's refusals.
+#[derive(Serialize, Clone, Debug)]
+pub struct ProcessRefusals {
+    pub process: String,
+    #[serde(flatten)]
+    pub refused: Refusals,
 }
 
 #[derive(Serialize, Clone, Debug)]
@@ -761,9 +778,12 @@ impl RunResult {
             }
             let _ = writeln!(
                 o,
-                "  frames refused: {} failed authentication, {} undecodable; IPC losses {}; left in /dev/shm: {}",
-                p.auth_failures,
-                p.bad_frames,
+                "  frames refused: {} failed authentication, {} undecodable, {} of another run, {} oversized, {} replayed; IPC losses {}; left in /dev/shm: {}",
+                p.refused.bad_mac,
+                p.refused.undecodable,
+                p.refused.wrong_run,
+                p.refused.oversized,
+                p.refused.replayed,
                 p.ipc_losses,
                 p.leftover_shm.len()
             );

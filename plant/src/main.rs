@@ -62,6 +62,12 @@ fn run() -> Result<(), String> {
             .drain(|bytes| machine.handle_frame(bytes))
             .map_err(|e| e.to_string())?;
         if machine.is_stopped() {
+            // Its refusal counters, then exit.
+            while let Some((to, bytes)) = machine.poll_transmit() {
+                if let Some(o) = outs.get_mut(&to) {
+                    let _ = o.post(bytes);
+                }
+            }
             return Ok(());
         }
         machine.drive();

@@ -49,6 +49,10 @@ pub struct HarnessRun {
     /// while it was counting, and how many of those it counted as refused.
     pub hostile_delivered: u64,
     pub hostile_refused: u64,
+    /// Replays (authentic frames delivered before, delivered again) that reached a live
+    /// recipient while it was counting, and how many of those it counted as refused.
+    pub replays_delivered: u64,
+    pub replays_refused: u64,
     /// The round the recorder had reached when the death was applied.
     pub killed_at: Option<u64>,
 }
@@ -58,6 +62,7 @@ struct Flight {
     to: Endpoint,
     bytes: Vec<u8>,
     hostile: bool,
+    replay: bool,
 }
 
 /// The stall timeout of a harness run (logical time).
@@ -120,6 +125,7 @@ impl Sim {
                 to,
                 bytes,
                 hostile: false,
+                replay: false,
             });
         }
         true
@@ -165,21 +171,15 @@ impl Sim {
         }
     }
 
-    /// The refusal counter of `to`, where it has one.
+    /// The refusal counter of `to` (every cause), while it counts.
     fn refusals(&self, to: Endpoint) -> Option<u64> {
         match to {
             Endpoint::Node(i) => match self.nodes.get(i as usize) {
-                Some(Some(m)) => {
-                    let s = m.wire_stats();
-                    Some(s.auth_failures + s.bad_frames)
-                }
+                Some(Some(m)) => Some(m.wire_stats().refused.total()),
                 _ => None,
             },
-            Endpoint::Orchestrator => {
-                let (a, b) = self.rec.refusals();
-                Some(a + b)
-            }
-            Endpoint::Plant => None,
+            Endpoint::Orchestrator => Some(self.rec.refusals().total()),
+            Endpoint::Plant => Some(self.plant.refusals().total()),
         }
     }
 
@@ -271,6 +271,7 @@ pub fn run(
     }
 
     let (mut delivered, mut dropped, mut hostile_delivered, mut hostile_refused) = (0, 0, 0, 0);
+    let (mut replays_delivered, mut replays_refused) = (0, 0);
     let mut killed_at = None;
     let mut step = 0u64;
     let mut death = faults.death;
@@ -311,6 +312,7 @@ pub fn run(
                 to: f.to,
                 bytes: f.bytes.clone(),
                 hostile: false,
+                replay: false,
             });
         }
         if !sim.history.is_empty() && sim.chance(faults.replay_per_mille) {
@@ -322,6 +324,7 @@ pub fn run(
                     to,
                     bytes,
                     hostile: false,
+                    replay: true,
                 });
             }
         }
@@ -331,6 +334,11 @@ pub fn run(
             if let Some(r) = refused {
                 hostile_delivered += 1;
                 hostile_refused += u64::from(r);
+            }
+        } else if f.replay {
+            if let Some(r) = refused {
+                replays_delivered += 1;
+                replays_refused += u64::from(r);
             }
         } else if faults.replay_per_mille > 0 {
             if sim.history.len() >= HISTORY {
@@ -358,6 +366,8 @@ pub fn run(
         dropped,
         hostile_delivered,
         hostile_refused,
+        replays_delivered,
+        replays_refused,
         killed_at,
     })
 }
@@ -409,5 +419,6 @@ fn push_hostile(sim: &mut Sim, to: Endpoint, bytes: Vec<u8>) {
         to,
         bytes,
         hostile: true,
+        replay: false,
     });
 }

@@ -29,7 +29,7 @@ pub use node::NodeMachine;
 pub use plant::PlantMachine;
 pub use recorder::{RecordOutcome, Recorder, RecorderEvent};
 
-use crate::wire::{Endpoint, Key};
+use crate::wire::{decode, peek_route, Endpoint, Frame, Key, Refusals};
 use secest::graph::Graph;
 use std::collections::BTreeMap;
 #[allow(unused_imports)]
@@ -90,6 +90,77 @@ pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: E
         (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
         (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
         _ => base + 16 * n,
+    }
+}
+
+/// What every receiver checks before it takes a frame, in this order: the payload's length
+/// against the largest frame any sender of the run can put into its inbox, then (from the
+/// frame's first bytes, nothing allocated) against the largest its claimed sender can send
+/// it (`oversized`); that it decodes (`undecodable`); run and addressee (`wrong_run`); the
+/// MAC under the key of the claimed pair (`bad_mac`). Each refusal is counted by cause.
+pub(crate) struct Gate {
+    me: Endpoint,
+    run: u64,
+    keys: BTreeMap<Endpoint, Key>,
+    max_any: usize,
+    max_from: BTreeMap<Endpoint, usize>,
+}
+
+impl Gate {
+    /// The gate of `me`, accepting frames from the senders of `keys` (the pairs `me` is the
+    /// recipient of).
+    pub(crate) fn new(sc: &secest::sim::Scenario, run: u64, me: Endpoint, keys: &Keys) -> Self {
+        let g = &sc.graph;
+        let n = sc.system.dim();
+        let rows = (0..g.len())
+            .map(|i| sc.system.c(i).nrows())
+            .max()
+            .unwrap_or(0);
+        let keys: BTreeMap<Endpoint, Key> = keys
+            .iter()
+            .filter(|((_, b), _)| *b == me)
+            .map(|((a, _), k)| (*a, *k))
+            .collect();
+        let max_from = keys
+            .keys()
+            .map(|&from| (from, max_frame_len(g, n, rows, from, me)))
+            .collect();
+        Self {
+            me,
+            run,
+            keys,
+            max_any: max_inbound_len(sc, me),
+            max_from,
+        }
+    }
+
+    /// The frame, if `bytes` pass every check; else the refusal is counted in `refused`.
+    pub(crate) fn admit(&self, bytes: &[u8], refused: &mut Refusals) -> Option<Frame> {
+        if bytes.len() > self.max_any {
+            refused.oversized += 1;
+            return None;
+        }
+        if let Some((from, _)) = peek_route(bytes) {
+            if self.max_from.get(&from).is_some_and(|&m| bytes.len() > m) {
+                refused.oversized += 1;
+                return None;
+            }
+        }
+        let Ok(f) = decode::<Frame>(bytes) else {
+            refused.undecodable += 1;
+            return None;
+        };
+        if f.run != self.run || f.to != self.me {
+            refused.wrong_run += 1;
+            return None;
+        }
+        match self.keys.get(&f.from) {
+            Some(k) if f.verify(k) => Some(f),
+            _ => {
+                refused.bad_mac += 1;
+                None
+            }
+        }
     }
 }
 

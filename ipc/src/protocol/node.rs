@@ -1,7 +1,7 @@
 //! One node's side of the round protocol.
 
-use super::{key_of, max_inbound_len, Keys, Transmit};
-use crate::wire::{decode, encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use super::{key_of, Gate, Keys, Transmit};
+use crate::wire::{encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
@@ -30,6 +30,17 @@ enum Pending {
     Stats,
 }
 
+/// Inserts `v` at `k` unless something is there already; whether it was inserted.
+pub(crate) fn insert_new<K: Ord, V>(map: &mut BTreeMap<K, V>, k: K, v: V) -> bool {
+    match map.entry(k) {
+        std::collections::btree_map::Entry::Vacant(e) => {
+            e.insert(v);
+            true
+        }
+        std::collections::btree_map::Entry::Occupied(_) => false,
+    }
+}
+
 /// The bytes a garbage adversary sends: they do not decode as a body.
 const UNDECODABLE: [u8; 5] = [0xff, 0xfe, 0xfd, 0x00, 0x13];
 
@@ -48,12 +59,11 @@ pub struct NodeMachine {
     rounds: u64,
     sc: Arc<Scenario>,
     design: Arc<Design>,
-    /// Keys of the frames this node accepts, by sender.
-    inbound: BTreeMap<Endpoint, Key>,
+    /// The checks of every frame that arrives (size, encoding, run, MAC).
+    gate: Gate,
     outs: Vec<(usize, Key)>,
     orch_key: Key,
     in_nbrs: Vec<usize>,
-    max_len: usize,
     role: Role,
     shim: ReceiverShim<Msg>,
     meas: BTreeMap<u64, Vec<f64>>,
@@ -93,11 +103,7 @@ impl NodeMachine {
             outs.push((j, key_of(keys, me_ep, Endpoint::Node(j as u32))?));
         }
         let orch_key = key_of(keys, me_ep, Endpoint::Orchestrator)?;
-        let inbound = keys
-            .iter()
-            .filter(|((_, b), _)| *b == me_ep)
-            .map(|((a, _), k)| (*a, *k))
-            .collect();
+        let gate = Gate::new(&sc, run, me_ep, keys);
         let in_nbrs: Vec<usize> = sc.graph.in_neighbours(me).to_vec();
         let role = match sc.adversaries.iter().find(|(a, _)| *a == me) {
             Some((_, strategy)) => Role::Compromised(Box::new(Adversary::new(
@@ -115,10 +121,9 @@ impl NodeMachine {
             run,
             me: me_ep,
             rounds: sc.rounds,
-            max_len: max_inbound_len(&sc, me_ep),
             sc,
             design,
-            inbound,
+            gate,
             outs,
             orch_key,
             in_nbrs,
@@ -143,50 +148,38 @@ impl NodeMachine {
     }
 
     /// Takes one frame as the transport delivered it: verifies it (size, encoding, run,
-    /// addressee, MAC) and buffers what it carries by round. A refused frame is counted.
+    /// addressee, MAC: [`Gate`]) and buffers what it carries by round. A refused frame is
+    /// counted by cause, a replayed one too (an authentic frame for a round already closed,
+    /// or already received from that sender).
     pub fn handle_frame(&mut self, bytes: &[u8]) {
-        if bytes.len() > self.max_len {
-            self.stats.bad_frames += 1;
-            return;
-        }
-        let Ok(frame) = decode::<Frame>(bytes) else {
-            self.stats.bad_frames += 1;
+        let Some(frame) = self.gate.admit(bytes, &mut self.stats.refused) else {
             return;
         };
-        if frame.run != self.run || frame.to != self.me {
-            self.stats.bad_frames += 1;
-            return;
-        }
-        let Some(key) = self.inbound.get(&frame.from) else {
-            self.stats.auth_failures += 1;
-            return;
-        };
-        if !frame.verify(key) {
-            self.stats.auth_failures += 1;
-            return;
-        }
         let body = frame.open();
-        match frame.from {
-            Endpoint::Plant => {
-                if let Ok(Body::Measurement(y)) = body {
-                    if frame.round >= self.k {
-                        self.meas.entry(frame.round).or_insert(y);
-                    }
+        let fresh = match frame.from {
+            Endpoint::Plant => match body {
+                Ok(Body::Measurement(y)) => {
+                    frame.round >= self.k && insert_new(&mut self.meas, frame.round, y)
                 }
-            }
+                _ => {
+                    self.stats.refused.undecodable += 1;
+                    true
+                }
+            },
             Endpoint::Orchestrator => match body {
-                Ok(Body::Omniscient { x, estimates }) if frame.round >= self.k => {
-                    self.omni.entry(frame.round).or_insert((x, estimates));
+                Ok(Body::Omniscient { x, estimates }) => {
+                    frame.round >= self.k && insert_new(&mut self.omni, frame.round, (x, estimates))
                 }
-                Ok(Body::Dead { node }) => {
-                    self.dead.insert(node as usize);
+                Ok(Body::Dead { node }) => self.dead.insert(node as usize),
+                Ok(Body::Stop) => !std::mem::replace(&mut self.stop, true),
+                _ => {
+                    self.stats.refused.undecodable += 1;
+                    true
                 }
-                Ok(Body::Stop) => self.stop = true,
-                _ => {}
             },
             Endpoint::Node(j) => {
                 let j = j as usize;
-                if frame.round < self.k || self.in_nbrs.binary_search(&j).is_err() {
+                if self.in_nbrs.binary_search(&j).is_err() {
                     return;
                 }
                 let msg = match body {
@@ -194,8 +187,11 @@ impl NodeMachine {
                     Ok(Body::Nothing) => None,
                     _ => Some(Msg::Undecodable),
                 };
-                self.frames.entry((frame.round, j)).or_insert(msg);
+                frame.round >= self.k && insert_new(&mut self.frames, (frame.round, j), msg)
             }
+        };
+        if !fresh {
+            self.stats.refused.replayed += 1;
         }
     }
 

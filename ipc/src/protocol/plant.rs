@@ -1,15 +1,15 @@
 //! The plant's side of the round protocol.
 
-use super::{key_of, Keys, Transmit};
-use crate::wire::{decode, encode, Body, Endpoint, Frame, Key};
+use super::{key_of, Gate, Keys, Transmit};
+use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals};
 use secest::sim::{Plant, Scenario};
 use std::collections::{BTreeSet, VecDeque};
 
 /// Runs `x[k+1] = A x[k]` ([`Plant`], the simulator's code): each round it sends every live
 /// node its own `y_i[k]` and the orchestrator `x[k]`, at most `window` rounds ahead of the
 /// last round the orchestrator reported recorded (`Progress`). It accepts only authentic
-/// frames of its run from the orchestrator; anything else is ignored (the plant reports no
-/// counters).
+/// frames of its run from the orchestrator; anything else is refused and counted, and the
+/// counts go to the orchestrator on `Stop`.
 pub struct PlantMachine {
     run: u64,
     rounds: u64,
@@ -18,7 +18,8 @@ pub struct PlantMachine {
     plant: Plant,
     node_keys: Vec<Key>,
     orch_key: Key,
-    from_orch: Key,
+    gate: Gate,
+    refused: Refusals,
     done: Option<u64>,
     dead: BTreeSet<usize>,
     stop: bool,
@@ -41,7 +42,11 @@ impl PlantMachine {
             plant: Plant::new(&sc.system),
             node_keys,
             orch_key: key_of(keys, Endpoint::Plant, Endpoint::Orchestrator)?,
-            from_orch: key_of(keys, Endpoint::Orchestrator, Endpoint::Plant)?,
+            gate: {
+                key_of(keys, Endpoint::Orchestrator, Endpoint::Plant)?;
+                Gate::new(sc, run, Endpoint::Plant, keys)
+            },
+            refused: Refusals::default(),
             done: None,
             dead: BTreeSet::new(),
             stop: false,
@@ -50,22 +55,50 @@ impl PlantMachine {
         })
     }
 
-    /// Takes one frame as the transport delivered it.
+    /// Takes one frame as the transport delivered it. Refused frames are counted by cause
+    /// (replays too: a `Progress` it already had, a second `Dead` or `Stop`), and sent to the
+    /// orchestrator on `Stop`.
     pub fn handle_frame(&mut self, bytes: &[u8]) {
-        let Ok(f) = decode::<Frame>(bytes) else {
+        let Some(f) = self.gate.admit(bytes, &mut self.refused) else {
             return;
         };
-        if f.run != self.run || f.from != Endpoint::Orchestrator || !f.verify(&self.from_orch) {
-            return;
-        }
-        match f.open() {
-            Ok(Body::Progress) => self.done = Some(self.done.map_or(f.round, |d| d.max(f.round))),
-            Ok(Body::Dead { node }) => {
-                self.dead.insert(node as usize);
+        let fresh = match f.open() {
+            Ok(Body::Progress) => {
+                let fresh = self.done.is_none_or(|d| f.round > d);
+                self.done = Some(self.done.map_or(f.round, |d| d.max(f.round)));
+                fresh
             }
-            Ok(Body::Stop) => self.stop = true,
-            _ => {}
+            Ok(Body::Dead { node }) => self.dead.insert(node as usize),
+            Ok(Body::Stop) => {
+                if self.stop {
+                    false
+                } else {
+                    self.stop = true;
+                    let f = Frame::seal(
+                        &self.orch_key,
+                        self.run,
+                        self.k,
+                        Endpoint::Plant,
+                        Endpoint::Orchestrator,
+                        &Body::Refused(self.refused),
+                    );
+                    self.out.push_back((Endpoint::Orchestrator, encode(&f)));
+                    true
+                }
+            }
+            _ => {
+                self.refused.undecodable += 1;
+                true
+            }
+        };
+        if !fresh {
+            self.refused.replayed += 1;
         }
+    }
+
+    /// The frames refused so far.
+    pub fn refusals(&self) -> Refusals {
+        self.refused
     }
 
     /// Produces every round the window allows.

@@ -1,7 +1,8 @@
 //! The orchestrator's side of the round protocol: the recorder and supervisor of a run.
 
-use super::{key_of, max_inbound_len, Keys, Transmit};
-use crate::wire::{decode, encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use super::node::insert_new;
+use super::{key_of, Gate, Keys, Transmit};
+use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals, WireLink, WireStats};
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
@@ -32,9 +33,16 @@ pub struct RecordOutcome {
     pub aborted: Option<String>,
     /// Nodes that died, with the first round they did not report.
     pub crashed: Vec<(usize, u64)>,
-    /// The recorder's own refusals plus every node's.
+    /// Every process's refusals (the recorder's, the plant's, every node's that reported):
+    /// frames that failed authentication ([`Refusals::auth_failures`]) and frames refused
+    /// for what they are ([`Refusals::bad_frames`]).
     pub auth_failures: u64,
     pub bad_frames: u64,
+    /// The same, by cause, summed over every process.
+    pub refused: Refusals,
+    /// Each process's refusals: the orchestrator's, the plant's (when it reported them) and
+    /// every node's that sent its `Stats`.
+    pub refused_by: Vec<(Endpoint, Refusals)>,
     pub ipc_losses: u64,
     /// Per link `(from, to)`, in the order of each recipient's in-neighbours.
     pub links: Vec<((usize, usize), LinkCounts)>,
@@ -56,9 +64,8 @@ pub struct Recorder {
     rounds: u64,
     sc: Arc<Scenario>,
     regular: Vec<bool>,
-    inbound: BTreeMap<Endpoint, Key>,
+    gate: Gate,
     outbound: BTreeMap<Endpoint, Key>,
-    max_len: usize,
     stall: Duration,
     trace: ErrorTrace,
     reports: BTreeMap<u64, Vec<Option<Vec<f64>>>>,
@@ -70,8 +77,10 @@ pub struct Recorder {
     next: u64,
     last_move: Duration,
     own_losses: u64,
-    auth_failures: u64,
-    bad_frames: u64,
+    refused: Refusals,
+    /// The plant's refusals, sent on `Stop`.
+    plant_refused: Option<Refusals>,
+    plant_dead: bool,
     interrupted: bool,
     aborted: Option<String>,
     finished: bool,
@@ -100,20 +109,15 @@ impl Recorder {
         {
             outbound.insert(e, key_of(keys, me, e)?);
         }
-        let inbound = keys
-            .iter()
-            .filter(|((_, b), _)| *b == me)
-            .map(|((a, _), k)| (*a, *k))
-            .collect();
+        let gate = Gate::new(&sc, run, me, keys);
         Ok(Self {
             run,
             nodes,
             n: sc.system.dim(),
             rounds: sc.rounds,
-            max_len: max_inbound_len(&sc, me),
             sc,
             regular: design.regular.clone(),
-            inbound,
+            gate,
             outbound,
             stall: stall_timeout,
             trace,
@@ -126,8 +130,9 @@ impl Recorder {
             next: 0,
             last_move: now,
             own_losses: 0,
-            auth_failures: 0,
-            bad_frames: 0,
+            refused: Refusals::default(),
+            plant_refused: None,
+            plant_dead: false,
             interrupted: false,
             aborted: None,
             finished: false,
@@ -137,72 +142,72 @@ impl Recorder {
         })
     }
 
-    /// Takes one frame as the transport delivered it at `now`.
+    /// Takes one frame as the transport delivered it at `now`. A refused frame is counted by
+    /// cause ([`Gate`]), a replayed one too (an authentic frame for a round already recorded,
+    /// or already received from that sender).
     pub fn handle_frame(&mut self, bytes: &[u8], now: Duration) {
         if self.stopping {
             self.handle_late(bytes);
             return;
         }
-        if bytes.len() > self.max_len {
-            self.bad_frames += 1;
-            return;
-        }
-        let Ok(f) = decode::<Frame>(bytes) else {
-            self.bad_frames += 1;
+        let Some(f) = self.gate.admit(bytes, &mut self.refused) else {
             return;
         };
-        let Some(key) = self.inbound.get(&f.from) else {
-            self.auth_failures += 1;
-            return;
-        };
-        if f.run != self.run || f.to != Endpoint::Orchestrator || !f.verify(key) {
-            self.auth_failures += 1;
-            return;
-        }
         let n = self.n;
         match (f.from, f.open()) {
             (Endpoint::Plant, Ok(Body::Truth(x))) if x.len() == n => {
-                if f.round >= self.next {
-                    self.truth.insert(f.round, x);
+                if f.round < self.next || !insert_new(&mut self.truth, f.round, x) {
+                    self.refused.replayed += 1;
                 }
             }
             (Endpoint::Node(i), Ok(Body::Report(z)))
-                if z.len() == n && f.round >= self.next && (i as usize) < self.nodes =>
+                if z.len() == n && (i as usize) < self.nodes =>
             {
                 let i = i as usize;
                 let nodes = self.nodes;
-                self.reports
+                // A report of a round already recorded is a replay (or the last frames of a
+                // node declared dead): authentic, but too late.
+                if f.round < self.next {
+                    self.refused.replayed += 1;
+                    return;
+                }
+                let slot = &mut self
+                    .reports
                     .entry(f.round)
-                    .or_insert_with(|| vec![None; nodes])[i] = Some(z);
+                    .or_insert_with(|| vec![None; nodes])[i];
+                if slot.is_some() {
+                    self.refused.replayed += 1;
+                    return;
+                }
+                *slot = Some(z);
                 self.reported_rounds[i] = self.reported_rounds[i].max(f.round.saturating_add(1));
             }
             (Endpoint::Node(i), Ok(Body::Stats { stats, links })) if (i as usize) < self.nodes => {
-                self.stats.insert(i as usize, (stats, links));
+                if !insert_new(&mut self.stats, i as usize, (stats, links)) {
+                    self.refused.replayed += 1;
+                }
             }
-            // A report of a round already recorded (a node declared dead, then its last
-            // frames): authentic, just late.
-            (Endpoint::Node(_), Ok(Body::Report(_))) => {}
-            _ => self.bad_frames += 1,
+            _ => self.refused.undecodable += 1,
         }
         self.record(now);
         self.check_finished();
     }
 
-    /// After `Stop`: only the counters of nodes that had not finished are still wanted.
+    /// After `Stop`: only the counters of nodes that had not finished, and the plant's, are
+    /// still wanted.
     fn handle_late(&mut self, bytes: &[u8]) {
-        let Ok(f) = decode::<Frame>(bytes) else {
+        let mut ignored = Refusals::default();
+        let Some(f) = self.gate.admit(bytes, &mut ignored) else {
             return;
         };
-        let Some(key) = self.inbound.get(&f.from) else {
-            return;
-        };
-        if f.run != self.run || !f.verify(key) {
-            return;
-        }
-        if let (Endpoint::Node(i), Ok(Body::Stats { stats, links })) = (f.from, f.open()) {
-            if (i as usize) < self.nodes {
-                self.stats.insert(i as usize, (stats, links));
+        match (f.from, f.open()) {
+            (Endpoint::Node(i), Ok(Body::Stats { stats, links })) if (i as usize) < self.nodes => {
+                self.stats.entry(i as usize).or_insert((stats, links));
             }
+            (Endpoint::Plant, Ok(Body::Refused(r))) => {
+                self.plant_refused.get_or_insert(r);
+            }
+            _ => {}
         }
     }
 
@@ -304,6 +309,9 @@ impl Recorder {
 
     /// The process of `who` exited (`status`: how, for the messages) at `now`.
     pub fn child_exited(&mut self, who: Endpoint, status: &str, now: Duration) {
+        if who == Endpoint::Plant {
+            self.plant_dead = true;
+        }
         if self.is_over() {
             return;
         }
@@ -376,9 +384,10 @@ impl Recorder {
         }
     }
 
-    /// Some live node has not sent its counters yet.
+    /// Some live node, or the live plant, has not sent its counters yet.
     pub fn awaiting_stats(&self) -> bool {
         (0..self.nodes).any(|i| !self.dead_at.contains_key(&i) && !self.stats.contains_key(&i))
+            || (self.stopping && !self.plant_dead && self.plant_refused.is_none())
     }
 
     pub fn poll_transmit(&mut self) -> Option<Transmit> {
@@ -407,17 +416,20 @@ impl Recorder {
         self.next
     }
 
-    /// The recorder's own refusals so far: `(auth_failures, bad_frames)`.
-    pub fn refusals(&self) -> (u64, u64) {
-        (self.auth_failures, self.bad_frames)
+    /// The recorder's own refusals so far.
+    pub fn refusals(&self) -> Refusals {
+        self.refused
     }
 
     /// The trace and the counters of the run.
     pub fn finish(self) -> RecordOutcome {
         let mut links = Vec::new();
         let mut node_stats = vec![NodeStats::default(); self.nodes];
-        let (mut auth, mut bad, mut losses) =
-            (self.auth_failures, self.bad_frames, self.own_losses);
+        let mut losses = self.own_losses;
+        let mut refused_by = vec![(Endpoint::Orchestrator, self.refused)];
+        if let Some(r) = self.plant_refused {
+            refused_by.push((Endpoint::Plant, r));
+        }
         for (to, slot) in node_stats.iter_mut().enumerate() {
             let in_links = self
                 .stats
@@ -434,10 +446,13 @@ impl Recorder {
             }
             if let Some((s, _)) = self.stats.get(&to) {
                 *slot = s.node;
-                auth += s.auth_failures;
-                bad += s.bad_frames;
+                refused_by.push((Endpoint::Node(to as u32), s.refused));
                 losses += s.ipc_losses;
             }
+        }
+        let mut refused = Refusals::default();
+        for (_, r) in &refused_by {
+            refused.add(r);
         }
         RecordOutcome {
             trace: self.trace,
@@ -445,8 +460,10 @@ impl Recorder {
             interrupted: self.interrupted,
             aborted: self.aborted,
             crashed: self.crashed,
-            auth_failures: auth,
-            bad_frames: bad,
+            auth_failures: refused.auth_failures(),
+            bad_frames: refused.bad_frames(),
+            refused,
+            refused_by,
             ipc_losses: losses,
             links,
             node_stats,

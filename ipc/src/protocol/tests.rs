@@ -57,7 +57,7 @@ fn a_node_refuses_and_counts_what_it_cannot_trust() {
     other_run.run = RUN + 1;
     m.handle_frame(&encode(&other_run)); // another run
     m.handle_frame(&seal(&keys, j, Endpoint::Node(99), 0, &est)); // another addressee
-    assert_eq!(m.wire_stats().bad_frames, 5);
+    assert_eq!(m.wire_stats().refused.bad_frames(), 5);
     m.handle_frame(&encode(&Frame::seal(&[0x42; 32], RUN, 0, j, me_ep, &est))); // wrong key
     m.handle_frame(&encode(&Frame::seal(
         &[0x42; 32],
@@ -67,7 +67,7 @@ fn a_node_refuses_and_counts_what_it_cannot_trust() {
         me_ep,
         &est,
     ))); // no such pair
-    assert_eq!(m.wire_stats().auth_failures, 2);
+    assert_eq!(m.wire_stats().refused.auth_failures(), 2);
     assert!(m.drive().is_ok());
     assert!(
         drain_node(&mut m).is_empty(),
@@ -259,7 +259,8 @@ fn the_recorder_records_a_round_when_truth_and_every_report_are_in() {
         )),
         now,
     );
-    assert_eq!(r.refusals(), (1, 0));
+    let refused = r.refusals();
+    assert_eq!((refused.auth_failures(), refused.bad_frames()), (1, 1));
     assert_eq!(r.recorded(), 0);
     r.handle_frame(
         &seal(
