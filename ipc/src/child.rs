@@ -11,7 +11,9 @@ pub fn read_launch() -> Result<Launch, String> {
     std::io::stdin()
         .read_to_end(&mut buf)
         .map_err(|e| format!("reading the launch spec from stdin: {e}"))?;
-    decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"))
+    let launch = decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"));
+    wipe(&mut buf);
+    launch
 }
 
 /// Asks the kernel to kill this process when its parent (the orchestrator) dies, and exits
@@ -91,3 +93,23 @@ pub fn fault_point(me: Endpoint, phase: &str) {
         }
     }
 }
+
+/// Renames this thread (`/proc/PID/comm`; at most 15 bytes are kept): test processes use it
+/// to say how far they got.
+pub fn set_name(name: &std::ffi::CStr) {
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string (the kernel copies at most 16 bytes).
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, name.as_ptr());
+    }
+}
+
+/// Makes this process non-dumpable (`PR_SET_DUMPABLE` 0) before it holds any key: another
+/// process of the same uid can then neither `ptrace` it nor read `/proc/PID/mem` (unless it
+/// has `CAP_SYS_PTRACE`, as root normally has), and no core dump is written. Returns whether
+/// the kernel took it.
+pub fn not_dumpable() -> bool {
+    // SAFETY: prctl(PR_SET_DUMPABLE) has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0, 0, 0, 0) == 0 }
+}
+
+pub use crate::wire::wipe;

@@ -163,6 +163,24 @@ pub fn peek_route(bytes: &[u8]) -> Option<(Endpoint, Endpoint)> {
 /// A 256-bit key of one `(sender, recipient)` pair.
 pub type Key = [u8; 32];
 
+/// Overwrites `bytes` with zeros in a way the compiler does not remove (keys when their holder
+/// is dropped, the launch spec's buffer once decoded).
+pub fn wipe(bytes: &mut [u8]) {
+    for b in bytes.iter_mut() {
+        // SAFETY: `b` is a valid, aligned, exclusive reference.
+        unsafe { std::ptr::write_volatile(b, 0) };
+    }
+    std::sync::atomic::compiler_fence(std::sync::atomic::Ordering::SeqCst);
+}
+
+impl Drop for Launch {
+    fn drop(&mut self) {
+        for (_, _, k) in &mut self.keys {
+            wipe(k);
+        }
+    }
+}
+
 fn config() -> bincode::config::Configuration {
     bincode::config::standard()
 }

@@ -21,6 +21,8 @@ use std::time::Duration;
 
 fn main() -> ExitCode {
     child::die_with_parent();
+    // Before any key arrives: no same-uid process may read this one's memory.
+    child::not_dumpable();
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -118,6 +120,12 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
     let (sc, _) = child::rebuild(launch)?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("forger-{victim}")).map_err(|e| e.to_string())?;
+    if let Some(len) = std::env::var("SECEST_FORGE_BYTES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        return oversized(launch, parent, &sc, &bus, victim, len, &[0x42u8; 32]);
+    }
     let mut outs = Vec::new();
     for &j in sc.graph.out_neighbours(victim as usize) {
         let to = Endpoint::Node(j as u32);
@@ -150,6 +158,62 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
         }
         round = (round + 1) % sc.rounds.max(1);
         std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
+}
+
+/// The forger's other mode (`SECEST_FORGE_BYTES=LEN`): one well-formed frame of about `LEN`
+/// bytes (its body that long) in `victim`'s name to its first out-neighbour, the plant and
+/// the orchestrator, over publishers of its own whose slices are that large (iceoryx2 lets a
+/// publisher choose its own maximum), then it idles until stopped. A receiver that decoded it
+/// would allocate `LEN` bytes.
+fn oversized(
+    launch: &secest_ipc::wire::Launch,
+    parent: i32,
+    sc: &secest::sim::Scenario,
+    bus: &Bus,
+    victim: u32,
+    len: usize,
+    key: &secest_ipc::wire::Key,
+) -> Result<(), String> {
+    let layout = Layout::new(sc, launch.window);
+    let targets: Vec<Endpoint> = sc
+        .graph
+        .out_neighbours(victim as usize)
+        .iter()
+        .take(1)
+        .map(|&j| Endpoint::Node(j as u32))
+        .chain([Endpoint::Plant, Endpoint::Orchestrator])
+        .collect();
+    let mut outs = Vec::new();
+    for to in targets {
+        let o = bus
+            .outbox(to, layout.caps(to), len + 128)
+            .map_err(|e| format!("an outbox to {to}: {e}"))?;
+        outs.push((to, o, false));
+    }
+    while child::parent_alive(parent) {
+        for (to, o, sent) in &mut outs {
+            if !*sent && o.connected() {
+                let f = Frame::seal_bytes(
+                    key,
+                    launch.run,
+                    0,
+                    Endpoint::Node(victim),
+                    *to,
+                    vec![0; len],
+                );
+                match o.send(&secest_ipc::wire::encode(&f)) {
+                    Ok(_) => *sent = true,
+                    Err(e) => eprintln!("secest-node forger: to {to}: {e}"),
+                }
+            }
+        }
+        if outs.iter().all(|(_, _, sent)| *sent) {
+            // Tells a watching test that everything is sent (its name in /proc/PID/comm).
+            child::set_name(c"forger-done");
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
     Ok(())
 }

@@ -106,6 +106,8 @@ fn random_key(rng: &mut impl RngCore) -> Key {
 
 /// Runs `loaded` as processes; `interrupt` is set by Ctrl-C.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Result<RunResult> {
+    // Before any key is drawn: no same-uid process may read this one's memory.
+    secest_ipc::child::not_dumpable();
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let nodes = sc.graph.len();
@@ -151,7 +153,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
-        let keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
+        let mut keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
             prefix: prefix.clone(),
@@ -223,6 +225,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             start.elapsed(),
         )
         .map_err(anyhow::Error::msg)?;
+        // Every process has its keys now: the orchestrator's are in the recorder.
+        for k in keys.values_mut() {
+            secest_ipc::wire::wipe(k);
+        }
         let mut killed = false;
         let bar = progress_bar(opts.progress_bar, sc.rounds);
         let say = |msg: String| match &bar {

@@ -18,6 +18,8 @@ use std::time::Duration;
 
 fn main() -> ExitCode {
     child::die_with_parent();
+    // Before any key arrives: no same-uid process may read this one's memory.
+    child::not_dumpable();
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

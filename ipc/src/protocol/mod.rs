@@ -164,6 +164,21 @@ impl Gate {
     }
 }
 
+impl Drop for Gate {
+    fn drop(&mut self) {
+        for k in self.keys.values_mut() {
+            crate::wire::wipe(k);
+        }
+    }
+}
+
+/// Wipes every key of a map (the machines' outbound keys, when they are dropped).
+pub(crate) fn wipe_keys<'a>(keys: impl IntoIterator<Item = &'a mut Key>) {
+    for k in keys {
+        crate::wire::wipe(k);
+    }
+}
+
 /// The largest frame any sender of a run can put into `to`'s inbox: a longer one cannot come
 /// from the transport of a run and is refused unread.
 pub fn max_inbound_len(sc: &secest::sim::Scenario, to: Endpoint) -> usize {

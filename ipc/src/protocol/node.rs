@@ -84,6 +84,13 @@ pub struct NodeMachine {
     z: Vec<f64>,
 }
 
+impl Drop for NodeMachine {
+    fn drop(&mut self) {
+        super::wipe_keys(self.outs.iter_mut().map(|(_, k)| k));
+        crate::wire::wipe(&mut self.orch_key);
+    }
+}
+
 impl NodeMachine {
     /// Node `me` of a run, holding the keys of the pairs it is part of.
     pub fn new(

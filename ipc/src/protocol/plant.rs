@@ -27,6 +27,13 @@ pub struct PlantMachine {
     out: VecDeque<Transmit>,
 }
 
+impl Drop for PlantMachine {
+    fn drop(&mut self) {
+        super::wipe_keys(self.node_keys.iter_mut());
+        crate::wire::wipe(&mut self.orch_key);
+    }
+}
+
 impl PlantMachine {
     pub fn new(sc: &Scenario, run: u64, window: u64, keys: &Keys) -> Result<Self, String> {
         let nodes = sc.graph.len();

@@ -422,7 +422,8 @@ impl Recorder {
     }
 
     /// The trace and the counters of the run.
-    pub fn finish(self) -> RecordOutcome {
+    pub fn finish(mut self) -> RecordOutcome {
+        super::wipe_keys(self.outbound.values_mut());
         let mut links = Vec::new();
         let mut node_stats = vec![NodeStats::default(); self.nodes];
         let mut losses = self.own_losses;
