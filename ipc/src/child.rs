@@ -11,7 +11,9 @@ pub fn read_launch() -> Result<Launch, String> {
     std::io::stdin()
         .read_to_end(&mut buf)
         .map_err(|e| format!("reading the launch spec from stdin: {e}"))?;
-    decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"))
+    let launch = decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"));
+    wipe(&mut buf);
+    launch
 }
 
 /// Asks the kernel to kill this process when its parent (the orchestrator) dies, and exits
@@ -65,3 +67,49 @@ pub fn key(
         .copied()
         .ok_or_else(|| format!("no key for {a} -> {b}"))
 }
+
+/// Test-only fault injection: `SECEST_FAULT_EXIT=WHO:PHASE` (`WHO` a node number or
+/// `plant`) makes that process `kill -9` itself when it reaches `phase` of its start-up
+/// (`launch`: launch spec read; `inbox`: inbox open, no outbox yet; `handshake`: outboxes
+/// created, nothing sent; `round0`: its first frames sent). Every process of the run inherits
+/// the variable from the orchestrator; only the one named acts on it.
+pub fn fault_point(me: Endpoint, phase: &str) {
+    let Some(v) = std::env::var_os("SECEST_FAULT_EXIT") else {
+        return;
+    };
+    let v = v.to_string_lossy();
+    let Some((who, at)) = v.split_once(':') else {
+        return;
+    };
+    let named = match me {
+        Endpoint::Node(i) => who.parse::<u32>().ok() == Some(i),
+        Endpoint::Plant => who == "plant",
+        Endpoint::Orchestrator => false,
+    };
+    if named && at == phase {
+        // SAFETY: kill on our own pid.
+        unsafe {
+            libc::kill(libc::getpid(), libc::SIGKILL);
+        }
+    }
+}
+
+/// Renames this thread (`/proc/PID/comm`; at most 15 bytes are kept): test processes use it
+/// to say how far they got.
+pub fn set_name(name: &std::ffi::CStr) {
+    // SAFETY: PR_SET_NAME reads a NUL-terminated string (the kernel copies at most 16 bytes).
+    unsafe {
+        libc::prctl(libc::PR_SET_NAME, name.as_ptr());
+    }
+}
+
+/// Makes this process non-dumpable (`PR_SET_DUMPABLE` 0) before it holds any key: another
+/// process of the same uid can then neither `ptrace` it nor read `/proc/PID/mem` (unless it
+/// has `CAP_SYS_PTRACE`, as root normally has), and no core dump is written. Returns whether
+/// the kernel took it.
+pub fn not_dumpable() -> bool {
+    // SAFETY: prctl(PR_SET_DUMPABLE) has no memory effects.
+    unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0, 0, 0, 0) == 0 }
+}
+
+pub use crate::wire::wipe;

@@ -21,6 +21,8 @@ use std::time::Duration;
 
 fn main() -> ExitCode {
     child::die_with_parent();
+    // Before any key arrives: no same-uid process may read this one's memory.
+    child::not_dumpable();
     match run() {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
@@ -40,6 +42,7 @@ fn run() -> Result<(), String> {
         return Err(format!("launched as {}, expected a node", launch.role));
     };
     let me_ep = Endpoint::Node(me32);
+    child::fault_point(me_ep, "launch");
     let (sc, design) = child::rebuild(&launch)?;
     let mut machine = NodeMachine::new(
         Arc::new(sc.clone()),
@@ -52,6 +55,7 @@ fn run() -> Result<(), String> {
     let bus = Bus::new(&cfg, &format!("node-{me32}")).map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
     let mailbox = layout.mailbox(&bus, me_ep).map_err(|e| e.to_string())?;
+    child::fault_point(me_ep, "inbox");
     let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
     for to in sc
         .graph
@@ -63,23 +67,36 @@ fn run() -> Result<(), String> {
         let o = layout.outbox(&bus, me_ep, to).map_err(|e| e.to_string())?;
         outs.insert(to, o);
     }
-    for o in outs.values() {
-        o.wait_connected(Duration::from_secs(60))
-            .map_err(|e| e.to_string())?;
-    }
+    child::fault_point(me_ep, "handshake");
 
+    // No waiting for the recipients to open their inboxes (one may be dead, or die before
+    // it does): each outbox holds what is sent before that and sends it once they have.
+    let mut sent_any = false;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
             .map_err(|e| e.to_string())?;
         machine.drive()?;
         while let Some((to, bytes)) = machine.poll_transmit() {
-            let sent = outs
-                .get(&to)
-                .is_some_and(|o| o.send(&bytes).unwrap_or(false));
-            if !sent {
+            let lost = match outs.get_mut(&to) {
+                Some(o) => o.post(bytes),
+                None => 1,
+            };
+            for _ in 0..lost {
                 machine.lost(to);
             }
+            sent_any = true;
+        }
+        for (to, o) in outs.iter_mut() {
+            if machine.is_dead(*to) {
+                o.forget();
+            }
+            for _ in 0..o.flush() {
+                machine.lost(*to);
+            }
+        }
+        if sent_any {
+            child::fault_point(me_ep, "round0");
         }
         if machine.is_done() {
             return Ok(());
@@ -87,8 +104,9 @@ fn run() -> Result<(), String> {
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
+        let held = outs.values().any(|o| o.held() > 0);
         mailbox
-            .wait(Duration::from_millis(50))
+            .wait(Duration::from_millis(if held { 2 } else { 50 }))
             .map_err(|e| e.to_string())?;
     }
 }
@@ -102,6 +120,12 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
     let (sc, _) = child::rebuild(launch)?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("forger-{victim}")).map_err(|e| e.to_string())?;
+    if let Some(len) = std::env::var("SECEST_FORGE_BYTES")
+        .ok()
+        .and_then(|v| v.parse::<usize>().ok())
+    {
+        return oversized(launch, parent, &sc, &bus, victim, len, &[0x42u8; 32]);
+    }
     let mut outs = Vec::new();
     for &j in sc.graph.out_neighbours(victim as usize) {
         let to = Endpoint::Node(j as u32);
@@ -134,6 +158,62 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
         }
         round = (round + 1) % sc.rounds.max(1);
         std::thread::sleep(Duration::from_millis(2));
+    }
+    Ok(())
+}
+
+/// The forger's other mode (`SECEST_FORGE_BYTES=LEN`): one well-formed frame of about `LEN`
+/// bytes (its body that long) in `victim`'s name to its first out-neighbour, the plant and
+/// the orchestrator, over publishers of its own whose slices are that large (iceoryx2 lets a
+/// publisher choose its own maximum), then it idles until stopped. A receiver that decoded it
+/// would allocate `LEN` bytes.
+fn oversized(
+    launch: &secest_ipc::wire::Launch,
+    parent: i32,
+    sc: &secest::sim::Scenario,
+    bus: &Bus,
+    victim: u32,
+    len: usize,
+    key: &secest_ipc::wire::Key,
+) -> Result<(), String> {
+    let layout = Layout::new(sc, launch.window);
+    let targets: Vec<Endpoint> = sc
+        .graph
+        .out_neighbours(victim as usize)
+        .iter()
+        .take(1)
+        .map(|&j| Endpoint::Node(j as u32))
+        .chain([Endpoint::Plant, Endpoint::Orchestrator])
+        .collect();
+    let mut outs = Vec::new();
+    for to in targets {
+        let o = bus
+            .outbox(to, layout.caps(to), len + 128)
+            .map_err(|e| format!("an outbox to {to}: {e}"))?;
+        outs.push((to, o, false));
+    }
+    while child::parent_alive(parent) {
+        for (to, o, sent) in &mut outs {
+            if !*sent && o.connected() {
+                let f = Frame::seal_bytes(
+                    key,
+                    launch.run,
+                    0,
+                    Endpoint::Node(victim),
+                    *to,
+                    vec![0; len],
+                );
+                match o.send(&secest_ipc::wire::encode(&f)) {
+                    Ok(_) => *sent = true,
+                    Err(e) => eprintln!("secest-node forger: to {to}: {e}"),
+                }
+            }
+        }
+        if outs.iter().all(|(_, _, sent)| *sent) {
+            // Tells a watching test that everything is sent (its name in /proc/PID/comm).
+            child::set_name(c"forger-done");
+        }
+        std::thread::sleep(Duration::from_millis(50));
     }
     Ok(())
 }

@@ -8,7 +8,7 @@
 //! as silent from then on; the death of the plant ends the run; Ctrl-C stops it and still
 //! writes what it has. Afterwards nothing of the run is left in shared memory.
 
-use crate::summary::{summarize, Crash, ProcessInfo, RunResult};
+use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
@@ -106,6 +106,8 @@ fn random_key(rng: &mut impl RngCore) -> Key {
 
 /// Runs `loaded` as processes; `interrupt` is set by Ctrl-C.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Result<RunResult> {
+    // Before any key is drawn: no same-uid process may read this one's memory.
+    secest_ipc::child::not_dumpable();
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let nodes = sc.graph.len();
@@ -151,7 +153,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
-        let keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
+        let mut keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
             prefix: prefix.clone(),
@@ -204,10 +206,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .list
                 .push((Endpoint::Orchestrator, spawn(&node_bin, &["forger"], &l)?));
         }
+        // No waiting for the children to open their inboxes: a child may die before it does.
+        // Each outbox holds what is sent until its recipient's inbox is open; child exits
+        // are watched from the first moment, so a death during start-up is a death like any.
         let start = Instant::now();
-        for o in outs.values() {
-            o.wait_connected(Duration::from_secs(60))?;
-        }
 
         let mut trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
         if opts.keep_estimates {
@@ -223,6 +225,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             start.elapsed(),
         )
         .map_err(anyhow::Error::msg)?;
+        // Every process has its keys now: the orchestrator's are in the recorder.
+        for k in keys.values_mut() {
+            secest_ipc::wire::wipe(k);
+        }
         let mut killed = false;
         let bar = progress_bar(opts.progress_bar, sc.rounds);
         let say = |msg: String| match &bar {
@@ -230,7 +236,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             None => eprintln!("{msg}"),
         };
         // Events first (a death's resources are removed before everyone is told), then sends.
-        let flush = |rec: &mut Recorder| {
+        let flush = |rec: &mut Recorder, outs: &mut BTreeMap<Endpoint, Outbox>| {
             while let Some(ev) = rec.poll_event() {
                 match ev {
                     RecorderEvent::Recorded(k) => {
@@ -255,18 +261,24 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 }
             }
             while let Some((to, bytes)) = rec.poll_transmit() {
-                if !outs
-                    .get(&to)
-                    .is_some_and(|o| o.send(&bytes).unwrap_or(false))
-                {
+                let lost = outs.get_mut(&to).map_or(1, |o| o.post(bytes));
+                for _ in 0..lost {
                     rec.lost(to);
+                }
+            }
+            for (to, o) in outs.iter_mut() {
+                if rec.is_dead(*to) {
+                    o.forget();
+                }
+                for _ in 0..o.flush() {
+                    rec.lost(*to);
                 }
             }
         };
 
         while !rec.is_over() {
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
-            flush(&mut rec);
+            flush(&mut rec, &mut outs);
             // Fault injection.
             if let Some((victim, at)) = opts.kill_at {
                 if !killed && rec.recorded() >= at {
@@ -290,12 +302,17 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 rec.interrupt();
             }
             rec.handle_timeout(start.elapsed());
-            flush(&mut rec);
+            flush(&mut rec, &mut outs);
             if !rec.is_over() {
                 let wake = rec
                     .poll_timeout()
                     .map_or(Duration::MAX, |d| d.saturating_sub(start.elapsed()));
-                mailbox.wait(wake.clamp(Duration::from_millis(1), Duration::from_millis(20)))?;
+                let most = if outs.values().any(|o| o.held() > 0) {
+                    Duration::from_millis(2)
+                } else {
+                    Duration::from_millis(20)
+                };
+                mailbox.wait(wake.clamp(Duration::from_millis(1), most))?;
             }
         }
         let wall = start.elapsed().as_secs_f64();
@@ -306,11 +323,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // Stop everyone; collect the counters of those that had not finished (an early
         // stop), give them a moment to leave cleanly, then make sure.
         rec.begin_stop();
-        flush(&mut rec);
+        flush(&mut rec, &mut outs);
         let grace = Instant::now() + Duration::from_secs(2);
         while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(Duration::from_millis(20))?;
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            flush(&mut rec, &mut outs);
         }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {
@@ -339,6 +357,20 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
             auth_failures: out.auth_failures,
             bad_frames: out.bad_frames,
+            refused: out.refused,
+            refused_by: out
+                .refused_by
+                .iter()
+                .filter(|(_, r)| r.total() > 0)
+                .map(|(e, r)| ProcessRefusals {
+                    process: match e {
+                        Endpoint::Node(i) => format!("node {i}"),
+                        Endpoint::Plant => "plant".into(),
+                        Endpoint::Orchestrator => "orchestrator".into(),
+                    },
+                    refused: *r,
+                })
+                .collect(),
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
         };
