@@ -102,3 +102,44 @@ fn the_plant_dying_during_start_up_ends_the_run_with_a_summary() {
         clean(&what, &s);
     }
 }
+
+/// The run directory's length limit is checked before anything is created, and the message
+/// gives the real limit; an empty `SECEST_RUN_DIR` means the default, not the current
+/// directory.
+#[test]
+fn the_run_directory_is_checked_first() {
+    let _serial = procs::serial();
+    let orch = procs::orchestrator();
+    let out = scratch("rundir");
+    let long = format!("/tmp/{}", "d".repeat(22)); // 27 bytes: one too many
+    let _ = std::fs::remove_dir_all(&long);
+    let o = std::process::Command::new(&orch)
+        .args(["run", "marginal-mode", "-q", "--out"])
+        .arg(out.join("long"))
+        .env("SECEST_RUN_DIR", &long)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("at most 26 bytes") && err.contains("it is 27"),
+        "{err}"
+    );
+    assert!(
+        !std::path::Path::new(&long).exists(),
+        "a refused run directory was created"
+    );
+    let here = std::env::current_dir().unwrap();
+    let o = std::process::Command::new(&orch)
+        .args(["run", "marginal-mode", "-q", "--out"])
+        .arg(out.join("empty"))
+        .env("SECEST_RUN_DIR", "")
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let stray = std::fs::read_dir(&here)
+        .unwrap()
+        .filter_map(Result::ok)
+        .any(|e| e.file_name().to_string_lossy().starts_with("sse"));
+    assert!(!stray, "the run went into the current directory");
+}

@@ -13,7 +13,10 @@ use std::path::{Path as FsPath, PathBuf};
 
 /// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
 pub fn base_dir() -> PathBuf {
+    // Set but empty counts as unset: an empty path would put the run in the current
+    // directory.
     std::env::var_os("SECEST_RUN_DIR")
+        .filter(|v| !v.is_empty())
         .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
 }
 

@@ -124,18 +124,21 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
     // Isolation: a fresh prefix and root per run; first clean what crashed runs left.
     let base = cleanup::base_dir();
-    std::fs::create_dir_all(&base).with_context(|| format!("creating {}", base.display()))?;
-    cleanup::sweep_stale(&base);
     let mut rng = rand::rng();
     let run_id = rng.next_u64();
     let prefix = cleanup::prefix_of(run_id, std::process::id());
     let root = base.join(&prefix);
     let root_str = format!("{}/", root.display());
+    // Checked before anything is created, so a refused directory leaves nothing behind.
+    let max_base = 48 - (prefix.len() + 2);
     anyhow::ensure!(
         root_str.len() <= 48,
-        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a directory of at most 27 bytes",
-        root_str.len()
+        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a directory of at most {max_base} bytes (it is {})",
+        root_str.len(),
+        base.display().to_string().len()
     );
+    std::fs::create_dir_all(&base).with_context(|| format!("creating {}", base.display()))?;
+    cleanup::sweep_stale(&base);
     if let Some((Victim::Node(v), _)) = opts.kill_at {
         anyhow::ensure!(
             v < sc.graph.len(),
@@ -245,7 +248,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                         }
                         if let Some(status) = opts.status.as_ref().filter(|_| k.is_multiple_of(50))
                         {
-                            let _ = std::fs::write(status, format!("{k}\n"));
+                            // Written aside and renamed: a reader never sees it empty.
+                            let tmp = status.with_extension("tmp");
+                            if std::fs::write(&tmp, format!("{k}\n")).is_ok() {
+                                let _ = std::fs::rename(&tmp, status);
+                            }
                         }
                     }
                     RecorderEvent::NodeDead {
