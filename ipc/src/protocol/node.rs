@@ -155,7 +155,7 @@ impl NodeMachine {
     }
 
     /// Takes one frame as the transport delivered it: verifies it (size, encoding, run,
-    /// addressee, MAC: [`Gate`]) and buffers what it carries by round. A refused frame is
+    /// addressee, MAC: the protocol's `Gate`) and buffers what it carries by round. A refused frame is
     /// counted by cause, a replayed one too (an authentic frame for a round already closed,
     /// or already received from that sender).
     pub fn handle_frame(&mut self, bytes: &[u8]) {

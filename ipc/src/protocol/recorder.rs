@@ -143,7 +143,7 @@ impl Recorder {
     }
 
     /// Takes one frame as the transport delivered it at `now`. A refused frame is counted by
-    /// cause ([`Gate`]), a replayed one too (an authentic frame for a round already recorded,
+    /// cause (the protocol's `Gate`), a replayed one too (an authentic frame for a round already recorded,
     /// or already received from that sender).
     pub fn handle_frame(&mut self, bytes: &[u8], now: Duration) {
         if self.stopping {
