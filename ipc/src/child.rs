@@ -5,11 +5,34 @@ use secest::sim::{Design, Scenario};
 use std::collections::BTreeMap;
 use std::io::Read;
 
-/// Reads the launch spec from standard input (bincode, until EOF).
+/// How long a child waits for its launch spec, and its largest size.
+const LAUNCH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
+const LAUNCH_MAX_BYTES: u64 = 256 << 20;
+
+/// Reads the launch spec from standard input (bincode, until EOF), within
+/// [`LAUNCH_TIMEOUT`]: a child started by hand, or whose stdin is never closed, says so and
+/// ends instead of blocking forever.
 pub fn read_launch() -> Result<Launch, String> {
-    let mut buf = Vec::new();
-    std::io::stdin()
-        .read_to_end(&mut buf)
+    if std::io::IsTerminal::is_terminal(&std::io::stdin()) {
+        return Err("this process is started by `orchestrator run`, which hands it its launch spec on stdin; it is not meant to be run by hand".into());
+    }
+    let (tx, rx) = std::sync::mpsc::channel();
+    std::thread::spawn(move || {
+        let mut buf = Vec::new();
+        let r = std::io::stdin()
+            .take(LAUNCH_MAX_BYTES)
+            .read_to_end(&mut buf)
+            .map(|_| buf);
+        let _ = tx.send(r);
+    });
+    let mut buf = rx
+        .recv_timeout(LAUNCH_TIMEOUT)
+        .map_err(|_| {
+            format!(
+                "no launch spec on stdin within {} s (stdin was never closed)",
+                LAUNCH_TIMEOUT.as_secs()
+            )
+        })?
         .map_err(|e| format!("reading the launch spec from stdin: {e}"))?;
     let launch = decode(&buf).map_err(|e| format!("the launch spec on stdin does not decode: {e}"));
     wipe(&mut buf);

@@ -364,8 +364,18 @@ impl Recorder {
         let waiting: Vec<usize> = (0..self.nodes)
             .filter(|&i| !self.dead_at.contains_key(&i) && self.reported_rounds[i] <= self.next)
             .collect();
+        // Without the plant's state of the round nobody can go on: say so first (the nodes
+        // are then waiting for their measurements, not at fault).
+        let what = if !self.truth.contains_key(&self.next) {
+            format!(
+                "waiting for the plant's state of round {} (the nodes wait for their measurements)",
+                self.next
+            )
+        } else {
+            format!("waiting for the reports of nodes {waiting:?}")
+        };
         self.aborted = Some(format!(
-            "no progress for {} s at round {}; waiting for the reports of nodes {waiting:?}",
+            "no progress for {} s at round {}; {what}",
             self.stall.as_secs(),
             self.next
         ));

@@ -289,7 +289,18 @@ fn the_recorder_records_a_round_when_truth_and_every_report_are_in() {
 
 #[test]
 fn the_recorder_handles_deaths_stalls_and_interrupts() {
-    let (sc, mut r, _) = recorder(Duration::from_secs(10));
+    let (sc, mut r, keys) = recorder(Duration::from_secs(10));
+    // The plant's state of round 0 is in: a stall is then the nodes' (below).
+    r.handle_frame(
+        &seal(
+            &keys,
+            Endpoint::Plant,
+            Endpoint::Orchestrator,
+            0,
+            &Body::Truth(vec![1.0; sc.system.dim()]),
+        ),
+        Duration::ZERO,
+    );
     r.child_exited(Endpoint::Node(2), "signal: 9", Duration::from_secs(1));
     assert_eq!(
         r.poll_event(),
@@ -322,6 +333,16 @@ fn the_recorder_handles_deaths_stalls_and_interrupts() {
         msg.starts_with(
             "no progress for 10 s at round 0; waiting for the reports of nodes [0, 1, 3"
         ),
+        "{msg}"
+    );
+
+    // Without the plant's state nobody can go on: the stall message says so, and does not
+    // blame the nodes.
+    let (_, mut r, _) = recorder(Duration::from_secs(10));
+    r.handle_timeout(Duration::from_secs(11));
+    let msg = r.finish().aborted.unwrap_or_default();
+    assert!(
+        msg.contains("waiting for the plant's state of round 0") && !msg.contains("nodes ["),
         "{msg}"
     );
 
