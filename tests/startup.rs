@@ -104,8 +104,9 @@ fn the_plant_dying_during_start_up_ends_the_run_with_a_summary() {
 }
 
 /// The run directory's length limit is checked before anything is created, and the message
-/// gives the real limit; an empty `SECEST_RUN_DIR` means the default, not the current
-/// directory.
+/// gives the real limit. (An empty `SECEST_RUN_DIR` meaning the default is a unit test of
+/// `secest_ipc::cleanup`: a run leaves no directory behind either way, so a process test
+/// could not tell.)
 #[test]
 fn the_run_directory_is_checked_first() {
     let _serial = procs::serial();
@@ -129,17 +130,4 @@ fn the_run_directory_is_checked_first() {
         !std::path::Path::new(&long).exists(),
         "a refused run directory was created"
     );
-    let here = std::env::current_dir().unwrap();
-    let o = std::process::Command::new(&orch)
-        .args(["run", "marginal-mode", "-q", "--out"])
-        .arg(out.join("empty"))
-        .env("SECEST_RUN_DIR", "")
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let stray = std::fs::read_dir(&here)
-        .unwrap()
-        .filter_map(Result::ok)
-        .any(|e| e.file_name().to_string_lossy().starts_with("sse"));
-    assert!(!stray, "the run went into the current directory");
 }

@@ -13,10 +13,13 @@ use std::path::{Path as FsPath, PathBuf};
 
 /// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
 pub fn base_dir() -> PathBuf {
-    // Set but empty counts as unset: an empty path would put the run in the current
-    // directory.
-    std::env::var_os("SECEST_RUN_DIR")
-        .filter(|v| !v.is_empty())
+    base_dir_from(std::env::var_os("SECEST_RUN_DIR"))
+}
+
+/// [`base_dir`] for a given value of `SECEST_RUN_DIR`. Set but empty counts as unset: an
+/// empty path would put the run in the current directory.
+fn base_dir_from(var: Option<std::ffi::OsString>) -> PathBuf {
+    var.filter(|v| !v.is_empty())
         .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
 }
 
@@ -173,6 +176,14 @@ pub fn sweep_stale(base: &FsPath) -> Vec<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_empty_run_dir_variable_means_the_default() {
+        let default = PathBuf::from("/tmp/secest-runs");
+        assert_eq!(base_dir_from(None), default);
+        assert_eq!(base_dir_from(Some("".into())), default);
+        assert_eq!(base_dir_from(Some("/r".into())), PathBuf::from("/r"));
+    }
 
     #[test]
     fn prefixes_name_their_owner() {

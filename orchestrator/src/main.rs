@@ -292,6 +292,21 @@ fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
     Ok(())
 }
 
+/// Prints a sweep's failed points (the first three); true when there are any.
+fn report_failed(failed: &[(String, String)]) -> bool {
+    if failed.is_empty() {
+        return false;
+    }
+    eprintln!(
+        "error: {} of the grid's points failed (rows with the error in sweep.csv); the first:",
+        failed.len()
+    );
+    for (k, e) in failed.iter().take(3) {
+        eprintln!("  {k}: {e}");
+    }
+    true
+}
+
 fn report(result: &summary::RunResult, out: &std::path::Path, quiet: bool) -> Result<()> {
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let written = result.write(out)?;
@@ -404,14 +419,7 @@ fn run() -> Result<ExitCode> {
             for f in &done.files {
                 println!("  wrote {}", f.display());
             }
-            if !done.failed.is_empty() {
-                eprintln!(
-                    "error: {} of the grid's points failed (rows with the error in sweep.csv); the first:",
-                    done.failed.len()
-                );
-                for (k, e) in done.failed.iter().take(3) {
-                    eprintln!("  {k}: {e}");
-                }
+            if report_failed(&done.failed) {
                 return Ok(ExitCode::from(1));
             }
             Ok(ExitCode::SUCCESS)
@@ -504,18 +512,10 @@ fn run() -> Result<ExitCode> {
             for f in &done.files {
                 println!("  wrote {}", f.display());
             }
-            if !done.failed.is_empty() {
-                eprintln!(
-                    "error: {} of the grid's points failed (rows with the error in sweep.csv); the first:",
-                    done.failed.len()
-                );
-                for (k, e) in done.failed.iter().take(3) {
-                    eprintln!("  {k}: {e}");
-                }
-            }
+            let failed = report_failed(&done.failed);
             Ok(if done.interrupted {
                 ExitCode::from(130)
-            } else if !done.failed.is_empty() {
+            } else if failed {
                 ExitCode::from(1)
             } else {
                 ExitCode::SUCCESS

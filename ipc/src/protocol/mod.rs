@@ -110,12 +110,7 @@ impl Gate {
     /// The gate of `me`, accepting frames from the senders of `keys` (the pairs `me` is the
     /// recipient of).
     pub(crate) fn new(sc: &secest::sim::Scenario, run: u64, me: Endpoint, keys: &Keys) -> Self {
-        let g = &sc.graph;
-        let n = sc.system.dim();
-        let rows = (0..g.len())
-            .map(|i| sc.system.c(i).nrows())
-            .max()
-            .unwrap_or(0);
+        let (g, n, rows) = (&sc.graph, sc.system.dim(), max_rows(sc));
         let keys: BTreeMap<Endpoint, Key> = keys
             .iter()
             .filter(|((_, b), _)| *b == me)
@@ -179,15 +174,18 @@ pub(crate) fn wipe_keys<'a>(keys: impl IntoIterator<Item = &'a mut Key>) {
     }
 }
 
+/// The most measurement rows of any node (the plant's largest `Measurement`).
+fn max_rows(sc: &secest::sim::Scenario) -> usize {
+    (0..sc.graph.len())
+        .map(|i| sc.system.c(i).nrows())
+        .max()
+        .unwrap_or(0)
+}
+
 /// The largest frame any sender of a run can put into `to`'s inbox: a longer one cannot come
 /// from the transport of a run and is refused unread.
 pub fn max_inbound_len(sc: &secest::sim::Scenario, to: Endpoint) -> usize {
-    let g = &sc.graph;
-    let n = sc.system.dim();
-    let rows = (0..g.len())
-        .map(|i| sc.system.c(i).nrows())
-        .max()
-        .unwrap_or(0);
+    let (g, n, rows) = (&sc.graph, sc.system.dim(), max_rows(sc));
     let senders = (0..g.len())
         .map(|i| Endpoint::Node(i as u32))
         .chain([Endpoint::Plant, Endpoint::Orchestrator]);
