@@ -224,3 +224,40 @@ fn key_holders_memory_is_closed_to_same_uid_processes() {
         );
     }
 }
+
+/// The default run directory is one per user, private (0700): a first user's runs do not
+/// lock another user out of the default (before: one `/tmp/secest-runs`, made 0755 by
+/// whoever ran first, and "Permission denied" for everyone else).
+#[test]
+fn the_default_run_directory_is_per_user_and_private() {
+    use std::os::unix::fs::MetadataExt;
+    let _serial = procs::serial();
+    // SAFETY: geteuid has no memory effects.
+    if unsafe { libc::geteuid() } != 0 {
+        eprintln!("skipped: switching to another uid needs root");
+        return;
+    }
+    let dir = scratch("peruser");
+    let cdir = std::ffi::CString::new(dir.to_str().unwrap()).unwrap();
+    // SAFETY: chmod on a path we made.
+    assert_eq!(unsafe { libc::chmod(cdir.as_ptr(), 0o777) }, 0);
+    for (who, uid) in [("root", 0u32), ("nobody", NOBODY)] {
+        let mut cmd = std::process::Command::new(procs::orchestrator());
+        cmd.args(["run", "marginal-mode", "--rounds", "30", "-q", "--out"])
+            .arg(dir.join(who))
+            .env_remove("SECEST_RUN_DIR");
+        if uid == NOBODY {
+            as_nobody(&mut cmd);
+        }
+        let o = cmd.output().expect("orchestrator");
+        assert!(
+            o.status.success(),
+            "{who}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+        let base = std::fs::symlink_metadata(format!("/tmp/secest-{uid}")).expect("the default");
+        assert!(base.is_dir());
+        assert_eq!(base.uid(), uid, "{who}'s run directory's owner");
+        assert_eq!(base.mode() & 0o777, 0o700, "{who}'s run directory's mode");
+    }
+}

@@ -11,16 +11,63 @@ use iceoryx2::node::NodeState;
 use iceoryx2::prelude::*;
 use std::path::{Path as FsPath, PathBuf};
 
-/// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
+/// Where runs live: `$SECEST_RUN_DIR`, or `/tmp/secest-<uid>` (one directory per user, so
+/// that the first user's runs never lock the others out of the default).
 pub fn base_dir() -> PathBuf {
-    base_dir_from(std::env::var_os("SECEST_RUN_DIR"))
+    base_dir_from(std::env::var_os("SECEST_RUN_DIR"), current_uid())
 }
 
-/// [`base_dir`] for a given value of `SECEST_RUN_DIR`. Set but empty counts as unset: an
-/// empty path would put the run in the current directory.
-fn base_dir_from(var: Option<std::ffi::OsString>) -> PathBuf {
+fn current_uid() -> u32 {
+    // SAFETY: geteuid has no memory effects and cannot fail.
+    unsafe { libc::geteuid() }
+}
+
+/// [`base_dir`] for a given value of `SECEST_RUN_DIR` and uid. Set but empty counts as
+/// unset: an empty path would put the run in the current directory.
+fn base_dir_from(var: Option<std::ffi::OsString>, uid: u32) -> PathBuf {
     var.filter(|v| !v.is_empty())
-        .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
+        .map_or_else(|| default_base(uid), PathBuf::from)
+}
+
+/// The default run directory of a uid: at most 22 bytes, within the 26 the socket paths allow.
+fn default_base(uid: u32) -> PathBuf {
+    PathBuf::from(format!("/tmp/secest-{uid}"))
+}
+
+/// Creates `dir` (and missing parents) private to this user: mode 0700 for every directory
+/// it creates. An existing directory must be a directory of this uid, not a symlink (a
+/// directory in `/tmp` that someone else made first could hold the run's sockets and
+/// segments); the default one is also closed to group and others if it is not already.
+pub fn prepare_private_dir(dir: &FsPath) -> Result<(), String> {
+    prepare_private_dir_as(dir, current_uid(), *dir == default_base(current_uid()))
+}
+
+fn prepare_private_dir_as(dir: &FsPath, uid: u32, tighten: bool) -> Result<(), String> {
+    use std::os::unix::fs::{DirBuilderExt, MetadataExt, PermissionsExt};
+    let shown = dir.display();
+    match std::fs::symlink_metadata(dir) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => std::fs::DirBuilder::new()
+            .recursive(true)
+            .mode(0o700)
+            .create(dir)
+            .map_err(|e| format!("creating {shown}: {e}")),
+        Err(e) => Err(format!("{shown}: {e}")),
+        Ok(m) if m.file_type().is_symlink() => Err(format!(
+            "{shown} is a symbolic link: the run directory must be a real directory of this user (remove it, or set SECEST_RUN_DIR to another directory)"
+        )),
+        Ok(m) if !m.is_dir() => Err(format!("{shown} exists and is not a directory")),
+        Ok(m) if m.uid() != uid => Err(format!(
+            "{shown} belongs to uid {}, not to this user (uid {uid}): the run's sockets and shared-memory names would be in another user's hands; remove it, or set SECEST_RUN_DIR to a directory of your own",
+            m.uid()
+        )),
+        Ok(m) => {
+            if tighten && m.mode() & 0o077 != 0 {
+                std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+                    .map_err(|e| format!("making {shown} private (mode 0700): {e}"))?;
+            }
+            Ok(())
+        }
+    }
 }
 
 /// The prefix of a run: `sse`, the orchestrator's pid and 32 random bits, in hex. The pid
@@ -179,10 +226,64 @@ mod tests {
 
     #[test]
     fn an_empty_run_dir_variable_means_the_default() {
-        let default = PathBuf::from("/tmp/secest-runs");
-        assert_eq!(base_dir_from(None), default);
-        assert_eq!(base_dir_from(Some("".into())), default);
-        assert_eq!(base_dir_from(Some("/r".into())), PathBuf::from("/r"));
+        let default = PathBuf::from("/tmp/secest-1000");
+        assert_eq!(base_dir_from(None, 1000), default);
+        assert_eq!(base_dir_from(Some("".into()), 1000), default);
+        assert_eq!(base_dir_from(Some("/r".into()), 1000), PathBuf::from("/r"));
+        // The longest default fits the 26 bytes the socket paths leave for it.
+        assert!(default_base(u32::MAX).as_os_str().len() <= 26);
+    }
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("secest-cleanup-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    fn mode(p: &FsPath) -> u32 {
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::metadata(p).unwrap().permissions().mode() & 0o777
+    }
+
+    #[test]
+    fn run_directories_are_made_private() {
+        let d = scratch("private");
+        let nested = d.join("a/b");
+        prepare_private_dir_as(&nested, current_uid(), false).unwrap();
+        assert_eq!(mode(&d), 0o700);
+        assert_eq!(mode(&nested), 0o700);
+        // An existing directory of ours is accepted; the default one is tightened.
+        use std::os::unix::fs::PermissionsExt;
+        std::fs::set_permissions(&nested, std::fs::Permissions::from_mode(0o755)).unwrap();
+        prepare_private_dir_as(&nested, current_uid(), false).unwrap();
+        assert_eq!(
+            mode(&nested),
+            0o755,
+            "a directory the user chose is left as it is"
+        );
+        prepare_private_dir_as(&nested, current_uid(), true).unwrap();
+        assert_eq!(mode(&nested), 0o700);
+        std::fs::remove_dir_all(&d).unwrap();
+    }
+
+    #[test]
+    fn someone_elses_or_a_linked_run_directory_is_refused() {
+        let d = scratch("foreign");
+        prepare_private_dir_as(&d, current_uid(), false).unwrap();
+        // Another uid's directory: as seen by a user it does not belong to.
+        let e = prepare_private_dir_as(&d, current_uid().wrapping_add(1), true).unwrap_err();
+        assert!(e.contains("belongs to uid"), "{e}");
+        let link = d.with_extension("link");
+        let _ = std::fs::remove_file(&link);
+        std::os::unix::fs::symlink(&d, &link).unwrap();
+        let e = prepare_private_dir_as(&link, current_uid(), true).unwrap_err();
+        assert!(e.contains("symbolic link"), "{e}");
+        let file = d.join("file");
+        std::fs::write(&file, "").unwrap();
+        let e = prepare_private_dir_as(&file, current_uid(), true).unwrap_err();
+        assert!(e.contains("not a directory"), "{e}");
+        std::fs::remove_file(&link).unwrap();
+        std::fs::remove_dir_all(&d).unwrap();
     }
 
     #[test]

@@ -137,7 +137,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         root_str.len(),
         base.display().to_string().len()
     );
-    std::fs::create_dir_all(&base).with_context(|| format!("creating {}", base.display()))?;
+    cleanup::prepare_private_dir(&base).map_err(anyhow::Error::msg)?;
     cleanup::sweep_stale(&base);
     if let Some((Victim::Node(v), _)) = opts.kill_at {
         anyhow::ensure!(
@@ -148,7 +148,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     }
     // owner.pid is written under a temporary name and renamed, so a concurrent sweep never
     // sees a run directory without its owner.
-    std::fs::create_dir_all(&root).with_context(|| format!("creating {}", root.display()))?;
+    cleanup::prepare_private_dir(&root).map_err(anyhow::Error::msg)?;
     let tmp_pid = root.join(".owner.pid.tmp");
     std::fs::write(&tmp_pid, std::process::id().to_string())?;
     std::fs::rename(&tmp_pid, root.join("owner.pid"))?;
