@@ -25,6 +25,17 @@ pub struct Report {
     /// The Theorem 2 numbers, for the erasure algorithm or an erasure channel.
     pub mss: Option<MssReport>,
     pub guarantee: Guarantee,
+    /// What recording the scenario's rounds keeps in memory (`simulate`, `run`).
+    pub memory: MemoryReport,
+}
+
+#[derive(Serialize)]
+pub struct MemoryReport {
+    pub rounds: u64,
+    pub bytes_per_round: u64,
+    pub bytes: u64,
+    /// With `--estimates`.
+    pub bytes_with_estimates: u64,
 }
 
 #[derive(Serialize)]
@@ -181,6 +192,15 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         adversaries,
         mss,
         guarantee,
+        memory: {
+            let plain = crate::memory::Need::of(&sc, false);
+            MemoryReport {
+                rounds: plain.rounds,
+                bytes_per_round: plain.per_round,
+                bytes: plain.bytes,
+                bytes_with_estimates: crate::memory::Need::of(&sc, true).bytes,
+            }
+        },
     })
 }
 
@@ -306,6 +326,14 @@ impl Report {
                 }
             }
         }
+        let _ = writeln!(
+            o,
+            "memory: recording {} rounds keeps about {} ({} a round; {} with --estimates)",
+            self.memory.rounds,
+            crate::memory::human(self.memory.bytes),
+            crate::memory::human(self.memory.bytes_per_round),
+            crate::memory::human(self.memory.bytes_with_estimates)
+        );
         let _ = writeln!(o, "guarantee: {}", self.guarantee.claim);
         for (c, ok) in &self.guarantee.conditions {
             let _ = writeln!(o, "  [{}] {c}", if *ok { "ok" } else { "FAIL" });

@@ -18,6 +18,7 @@
 mod check;
 mod experiment;
 mod load;
+mod memory;
 mod outdir;
 mod plot;
 mod report;
@@ -339,6 +340,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
+            memory::preflight(&loaded.scenario, overrides.estimates)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
@@ -376,6 +378,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
+            memory::preflight(&loaded.scenario, overrides.estimates)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let result = summary::simulate(&loaded, overrides.estimates)?;
             report(&result, &out, quiet)?;

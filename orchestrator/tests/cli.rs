@@ -877,3 +877,42 @@ fn three_shards_merge_into_the_unsharded_sweep() {
             == Some(2)
     );
 }
+
+/// The up-front memory check: a run whose recorded rounds would not fit in the memory
+/// available is refused before anything is created (exit 2, with the rounds that fit); one
+/// that takes a large share is told on stderr and runs. (`SECEST_MEM_AVAILABLE` plays a
+/// small machine; marginal-mode keeps 120 bytes a round, so 100,000 rounds are 12 MB.)
+#[test]
+fn a_run_too_long_for_the_memory_is_refused_up_front() {
+    let dir = tmp("memory");
+    let with_mem = |mem: &str, out: &str| {
+        Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+            .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
+            .arg("--out")
+            .arg(dir.join(out))
+            .env("SECEST_MEM_AVAILABLE", mem)
+            .output()
+            .unwrap()
+    };
+    let o = with_mem("8000000", "small");
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("recording 100000 rounds keeps about 11.4 MiB")
+            && err.contains("use at most 50000 rounds"),
+        "{err}"
+    );
+    assert!(
+        !dir.join("small").exists(),
+        "a refused run created its outputs"
+    );
+
+    let o = with_mem("40000000", "tight");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("note: recording 100000 rounds"), "{err}");
+
+    let o = with_mem("24000000000", "roomy");
+    assert!(o.status.success());
+    assert!(!String::from_utf8_lossy(&o.stderr).contains("note:"));
+}

@@ -158,6 +158,28 @@ impl ErrorTrace {
             rounds: 0,
         }
     }
+    /// The bytes a trace keeps per round: what the memory of a run (in `simulate` and in
+    /// `run`'s orchestrator) grows by with every round, `nodes (n + 2) + n + 1` numbers, and
+    /// `n (nodes + 1)` more with [`ErrorTrace::keep_estimates`].
+    pub fn bytes_per_round(nodes: usize, modes: usize, keep_estimates: bool) -> u64 {
+        let (nodes, n) = (nodes as u64, modes as u64);
+        let numbers = nodes * (n + 2) + n + 1 + if keep_estimates { n * (nodes + 1) } else { 0 };
+        numbers * std::mem::size_of::<f64>() as u64
+    }
+    /// The bytes of the per-round records kept so far (their lengths, not capacities).
+    pub fn recorded_bytes(&self) -> u64 {
+        let states = self
+            .states
+            .as_ref()
+            .map_or(0, |(xs, zs)| xs.len() + zs.len());
+        let numbers = self.abs.len()
+            + self.rel.len()
+            + self.modal_err.len()
+            + self.state_norm.len()
+            + self.modal_state.len()
+            + states;
+        (numbers * std::mem::size_of::<f64>()) as u64
+    }
     /// Errors of round `k`: `(abs, rel)` slices with one entry per node.
     pub fn round_errors(&self, k: u64) -> (&[f64], &[f64]) {
         let a = k as usize * self.nodes;

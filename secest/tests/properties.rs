@@ -312,3 +312,44 @@ proptest! {
         prop_assert!(v.converged, "{:?} with eigenvalues {:?}", v, lambdas);
     }
 }
+
+/// The memory a trace keeps grows by exactly `bytes_per_round` a round (what the
+/// orchestrator's up-front memory check relies on), with and without the estimates.
+#[test]
+fn a_trace_keeps_bytes_per_round_a_round() {
+    let a = DMatrix::from_row_slice(2, 2, &[1.1, 0.2, 0.0, 0.5]);
+    let c = vec![
+        DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+        DMatrix::zeros(0, 2),
+        DMatrix::zeros(0, 2),
+        DMatrix::zeros(0, 2),
+    ];
+    let system = System::new(a, c, DVector::from_vec(vec![1.0, -1.0])).unwrap();
+    let sc = Scenario {
+        name: "memory".into(),
+        system,
+        graph: Graph::complete(4).unwrap(),
+        f: 0,
+        rule: Rule::SwLfse,
+        m: 2,
+        channel: ChannelModel::Perfect,
+        adversaries: vec![],
+        rounds: 37,
+        seed: 1,
+        allow_non_f_local: false,
+        tolerance: 1e-6,
+    };
+    let design = Design::new(&sc).unwrap();
+    for estimates in [false, true] {
+        let mut trace = ErrorTrace::new(sc.system.modal().clone(), 4);
+        if estimates {
+            trace = trace.keep_estimates();
+        }
+        simulate(&sc, &design, &mut trace).unwrap();
+        assert_eq!(
+            trace.recorded_bytes(),
+            37 * ErrorTrace::bytes_per_round(4, 2, estimates),
+            "estimates: {estimates}"
+        );
+    }
+}
