@@ -19,7 +19,9 @@
 //!   (what `orchestrator check` prints);
 //! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
 //! - [`trace`]: errors (per mode: the verdict), the trace digest;
-//! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail.
+//! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail;
+//! - [`noise`], [`kalman`]: process and measurement noise, and the centralized Kalman
+//!   filter that is the yardstick for noisy runs (beyond the paper).
 
 // Matrix code indexes several arrays with one loop variable; iterators would obscure it.
 #![allow(clippy::needless_range_loop)]
@@ -28,9 +30,11 @@ pub mod adversary;
 pub mod channel;
 pub mod design;
 pub mod graph;
+pub mod kalman;
 pub mod model;
 pub mod mss;
 pub mod node;
+pub mod noise;
 pub mod observer;
 pub mod rng;
 pub mod rules;

@@ -28,6 +28,8 @@ pub enum Purpose {
     Graph = 4,
     /// Bootstrap resampling of Monte Carlo results (`mss`).
     Bootstrap = 5,
+    /// Process and measurement noise (`noise`).
+    Noise = 6,
 }
 
 /// A stream id for the directed link `from -> to`.
