@@ -74,3 +74,80 @@ fn the_digest_covers_every_estimate_bit() {
         "one round less, another digest"
     );
 }
+
+/// The trace digest of every embedded config, pinned. The other tests compare drivers with
+/// each other (`simulate`, the harness, the processes); this one notices when all of them
+/// change together: an optimisation that reorders a sum, a new rounding, a generator change.
+/// The issue on speed allows digests to change once, and that change was made (the keyed
+/// hash); a deliberate change since must update this table and say why in its note.
+/// (Pinned on x86-64 Linux, where CI runs.)
+#[test]
+fn the_digests_of_the_configs_are_pinned() {
+    const PINNED: &[(&str, &str)] = &[
+        (
+            "baseline-lfse-schedule",
+            "365ae4fdb62ea957aeae338ad87ba42c7ee9d13336fecb18f2a7a81863664e94",
+        ),
+        (
+            "baseline-mean",
+            "4e2c3f3fb27a46a6dbd4ab5349b13b1da7519f45b800cb84f0694170c7e58d6b",
+        ),
+        (
+            "corollary1-delay",
+            "352ae4f444d30fd0022f3718bd149941a446dcb250e64ee80241a731cb995834",
+        ),
+        (
+            "example1-impossible",
+            "df4cf2a3b1f1d7db9d39f5972b9a6016e091ca862edc90ce9e3ce9354ce5cd89",
+        ),
+        (
+            "hidden-slow-mode",
+            "265a5ce3f214d15bed56d08c480a8d6add074187eec4d726418ce074702e08a1",
+        ),
+        (
+            "marginal-mode",
+            "585fba30e99417b1881415c338210f71d29961fc99d773071af81cecaa1a7361",
+        ),
+        (
+            "proposition1-erasure-delay",
+            "e689adf72489d794a834cf327e718800fb7f4a732dfd6390cca78b58f6825a74",
+        ),
+        (
+            "quickstart",
+            "81fafd5a01cd485961f285c415280c30fe68334dfe6612dc768cbce0dcf8ede7",
+        ),
+        (
+            "remark-silent-m2",
+            "a8801938b96c57a5fb3d052c6c34f49e5254d747c1d463bb7335b5576a699187",
+        ),
+        (
+            "theorem1-schedule",
+            "71bd0ad6b1339afccb72345be4aa0a71ac5427f86dab256705fec25d03e92bb3",
+        ),
+        (
+            "theorem2-erasure",
+            "f9a20b0c39b473abee4e37690e4d99356facfb478281400884426ad71c3b992f",
+        ),
+        (
+            "theorem2-worst-case",
+            "1a8f6c5f8b4f2e2cb78e087aaa264f1c8fe7745a20e533746f362d3660424bb9",
+        ),
+    ];
+    let mut names: Vec<&str> = scenario::EMBEDDED.iter().map(|(n, _)| *n).collect();
+    names.sort_unstable();
+    let mut pinned: Vec<&str> = PINNED.iter().map(|(n, _)| *n).collect();
+    pinned.sort_unstable();
+    assert_eq!(names, pinned, "every embedded config has a pinned digest");
+    let changed: Vec<String> = PINNED
+        .iter()
+        .filter_map(|(name, want)| {
+            let got = run(config(name)).digest();
+            (got != *want).then(|| format!("{name}: {got} (pinned {want})"))
+        })
+        .collect();
+    assert!(
+        changed.is_empty(),
+        "the simulator's bits changed:\n  {}",
+        changed.join("\n  ")
+    );
+}

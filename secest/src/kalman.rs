@@ -38,7 +38,9 @@ pub struct Riccati {
 }
 
 /// Solves the filter Riccati equation of `(a, c, q, r)` by iterating its difference
-/// equation from `P = Q + I` until it stops moving.
+/// equation from `P = I` until it stops moving (relative change below `1e-13`; at most
+/// 200,000 steps). The local observers' design ([`crate::observer`]) is this with `Q = I`,
+/// `R = I` by default.
 pub fn filter_riccati(
     a: &DMatrix<f64>,
     c: &DMatrix<f64>,
@@ -54,7 +56,7 @@ pub fn filter_riccati(
         let s_inv = s.try_inverse().ok_or(KalmanError::Singular)?;
         Ok(a * p * c.transpose() * s_inv)
     };
-    let mut p = q + DMatrix::<f64>::identity(n, n);
+    let mut p = DMatrix::<f64>::identity(n, n);
     for _ in 0..MAX_ITER {
         let k = gain_of(&p)?;
         let next = a * &p * a.transpose() - &k * c * &p * a.transpose() + q;

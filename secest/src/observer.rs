@@ -2,15 +2,12 @@
 //!
 //! Node `i` estimates its detected modes `O_i` alone:
 //! `zO[k+1] = M_O zO[k] + L_i (y_i[k] - Cbar_iO zO[k])`. The gain is the steady-state
-//! Kalman (filter Riccati) gain for `Q = I`, `R = I`, found by iterating the Riccati
-//! difference equation from `P = I` until it stops moving; for a detectable pair it makes
+//! Kalman (filter Riccati) gain for `Q = I`, `R = I` by default (any `Q`, `R` with
+//! [`Observer::design_weighted`]), found by [`crate::kalman::filter_riccati`]; for a detectable pair it makes
 //! `M_O - L_i Cbar_iO` Schur stable, and the spectral radius reached is reported.
 
 use nalgebra::DMatrix;
 use thiserror::Error;
-
-const MAX_ITER: usize = 200_000;
-const REL_TOL: f64 = 1e-13;
 
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ObserverError {
@@ -47,50 +44,45 @@ pub fn spectral_radius(m: &DMatrix<f64>) -> f64 {
 
 impl Observer {
     /// Designs the observer of `node` for the detected `modes` with eigenvalues `lambdas`
-    /// and measurement matrix `cbar` (`r_i x |modes|`).
+    /// and measurement matrix `cbar` (`r_i x |modes|`): the steady-state gain for `Q = I`,
+    /// `R = I`.
     pub fn design(
         node: usize,
         modes: Vec<usize>,
         lambdas: Vec<f64>,
         cbar: DMatrix<f64>,
     ) -> Result<Self, ObserverError> {
+        let (d, r) = (modes.len(), cbar.nrows());
+        Self::design_weighted(
+            node,
+            modes,
+            lambdas,
+            cbar,
+            &DMatrix::identity(d, d),
+            &DMatrix::identity(r, r),
+        )
+    }
+
+    /// [`Observer::design`] with the steady-state Kalman gain for process noise covariance
+    /// `q` (`|modes| x |modes|`, in modal coordinates) and measurement noise covariance `r`
+    /// (`r_i x r_i`).
+    pub fn design_weighted(
+        node: usize,
+        modes: Vec<usize>,
+        lambdas: Vec<f64>,
+        cbar: DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+    ) -> Result<Self, ObserverError> {
         let d = modes.len();
-        let r = cbar.nrows();
+        let rows = cbar.nrows();
         let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(lambdas.clone()));
-        let gain = if r == 0 || d == 0 {
-            DMatrix::zeros(d, r)
+        let gain = if rows == 0 || d == 0 {
+            DMatrix::zeros(d, rows)
         } else {
-            let q = DMatrix::<f64>::identity(d, d);
-            let rr = DMatrix::<f64>::identity(r, r);
-            let mut p = DMatrix::<f64>::identity(d, d);
-            let mut converged = false;
-            for _ in 0..MAX_ITER {
-                let s = &cbar * &p * cbar.transpose() + &rr;
-                let s_inv = s
-                    .try_inverse()
-                    .ok_or(ObserverError::NoConvergence { node })?;
-                let k = &m * &p * cbar.transpose() * &s_inv;
-                let next = &m * &p * m.transpose() - &k * &cbar * &p * m.transpose() + &q;
-                let next = (&next + next.transpose()) * 0.5;
-                let delta = (&next - &p).norm();
-                let scale = next.norm();
-                p = next;
-                if !scale.is_finite() {
-                    return Err(ObserverError::NoConvergence { node });
-                }
-                if delta <= REL_TOL * scale {
-                    converged = true;
-                    break;
-                }
-            }
-            if !converged {
-                return Err(ObserverError::NoConvergence { node });
-            }
-            let s = &cbar * &p * cbar.transpose() + &rr;
-            let s_inv = s
-                .try_inverse()
-                .ok_or(ObserverError::NoConvergence { node })?;
-            &m * &p * cbar.transpose() * s_inv
+            crate::kalman::filter_riccati(&m, &cbar, q, r)
+                .map_err(|_| ObserverError::NoConvergence { node })?
+                .gain
         };
         let closed = &m - &gain * &cbar;
         let rho = spectral_radius(&closed);
