@@ -282,3 +282,167 @@ pub mod procs {
         }
     }
 }
+
+/// Simulated hosts for the several-hosts tests: network namespaces joined by veth pairs on
+/// a bridge (in a namespace of its own), made with `ip` from iproute2 and removed when the
+/// value is dropped (also when a test panics). Names carry the test process's pid, so a
+/// later test process removes what a killed one left. Addresses are `10.213.0.(i + 1)/24`,
+/// only ever inside these namespaces. Namespaces do not separate `/dev/shm` or Unix socket
+/// paths: give every simulated host its own iceoryx2 prefix and root.
+pub mod netns {
+    use std::os::unix::process::CommandExt;
+    use std::path::PathBuf;
+    use std::process::Command;
+
+    /// Why the namespace tests cannot run here, if they cannot (not root, no `ip`).
+    pub fn unavailable() -> Option<String> {
+        // SAFETY: geteuid has no memory effects.
+        if unsafe { libc::geteuid() } != 0 {
+            return Some("network namespaces need root".into());
+        }
+        match Command::new("ip").arg("-V").output() {
+            Ok(o) if o.status.success() => None,
+            _ => Some("no `ip` command (Debian's iproute2)".into()),
+        }
+    }
+
+    fn ip(args: &[&str]) -> Result<(), String> {
+        let o = Command::new("ip")
+            .args(args)
+            .output()
+            .map_err(|e| format!("ip {}: {e}", args.join(" ")))?;
+        if o.status.success() {
+            Ok(())
+        } else {
+            Err(format!(
+                "ip {}: {}",
+                args.join(" "),
+                String::from_utf8_lossy(&o.stderr).trim()
+            ))
+        }
+    }
+
+    fn prefix(pid: u32) -> String {
+        format!("sn{pid}-")
+    }
+
+    /// Removes the namespaces of test processes that are gone.
+    fn sweep_stale() {
+        for e in std::fs::read_dir("/run/netns")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(pid) = name
+                .strip_prefix("sn")
+                .and_then(|r| r.split('-').next())
+                .and_then(|p| p.parse::<i32>().ok())
+            else {
+                continue;
+            };
+            // SAFETY: kill with signal 0 only checks whether the process exists.
+            if unsafe { libc::kill(pid, 0) } != 0 {
+                let _ = ip(&["netns", "del", &name]);
+            }
+        }
+    }
+
+    /// `hosts` namespaces on one bridge.
+    pub struct Hosts {
+        pub names: Vec<String>,
+        bridge: String,
+    }
+
+    impl Hosts {
+        pub fn new(hosts: usize) -> Result<Self, String> {
+            static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+            sweep_stale();
+            let pid = std::process::id();
+            let set = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
+            let base = format!("{}{set}", prefix(pid));
+            let mut me = Self {
+                names: Vec::new(),
+                bridge: format!("{base}-br"),
+            };
+            ip(&["netns", "add", &me.bridge])?;
+            ip(&["-n", &me.bridge, "link", "set", "lo", "up"])?;
+            ip(&["-n", &me.bridge, "link", "add", "br0", "type", "bridge"])?;
+            ip(&["-n", &me.bridge, "link", "set", "br0", "up"])?;
+            for i in 0..hosts {
+                let name = format!("{base}-h{i}");
+                ip(&["netns", "add", &name])?;
+                me.names.push(name.clone());
+                // veth names live in the root namespace until moved: unique per process,
+                // set and host, and within the 15 bytes Linux allows.
+                let (a, b) = (format!("v{pid:x}{set}{i}a"), format!("v{pid:x}{set}{i}b"));
+                ip(&["link", "add", &a, "type", "veth", "peer", "name", &b])?;
+                ip(&["link", "set", &a, "netns", &name])?;
+                ip(&["link", "set", &b, "netns", &me.bridge])?;
+                ip(&["-n", &name, "link", "set", &a, "name", "eth0"])?;
+                let addr = format!("{}/24", Self::addr_of(i));
+                ip(&["-n", &name, "addr", "add", &addr, "dev", "eth0"])?;
+                ip(&["-n", &name, "link", "set", "eth0", "up"])?;
+                ip(&["-n", &name, "link", "set", "lo", "up"])?;
+                ip(&["-n", &me.bridge, "link", "set", &b, "master", "br0"])?;
+                ip(&["-n", &me.bridge, "link", "set", &b, "up"])?;
+            }
+            Ok(me)
+        }
+
+        /// Host `i`'s address.
+        pub fn addr_of(i: usize) -> String {
+            format!("10.213.0.{}", i + 1)
+        }
+
+        fn path(&self, i: usize) -> PathBuf {
+            PathBuf::from("/run/netns").join(&self.names[i])
+        }
+
+        /// `cmd`, to be run in host `i`'s network namespace.
+        pub fn command<'a>(&self, i: usize, cmd: &'a mut Command) -> &'a mut Command {
+            let path = std::ffi::CString::new(self.path(i).to_string_lossy().into_owned())
+                .expect("a namespace path");
+            // SAFETY: the closure runs in the forked child and only makes system calls on
+            // memory prepared before the fork.
+            unsafe {
+                cmd.pre_exec(move || {
+                    let fd = libc::open(path.as_ptr(), libc::O_RDONLY | libc::O_CLOEXEC);
+                    if fd < 0 || libc::setns(fd, libc::CLONE_NEWNET) != 0 {
+                        return Err(std::io::Error::last_os_error());
+                    }
+                    libc::close(fd);
+                    Ok(())
+                })
+            }
+        }
+
+        /// Runs `f` on a thread of its own in host `i`'s network namespace.
+        pub fn run_in<T: Send + 'static>(
+            &self,
+            i: usize,
+            f: impl FnOnce() -> T + Send + 'static,
+        ) -> std::thread::JoinHandle<Result<T, String>> {
+            let path = self.path(i);
+            std::thread::spawn(move || {
+                let file = std::fs::File::open(&path).map_err(|e| format!("{path:?}: {e}"))?;
+                // SAFETY: setns on a valid descriptor changes only this thread's namespace.
+                let r = unsafe {
+                    libc::setns(std::os::fd::AsRawFd::as_raw_fd(&file), libc::CLONE_NEWNET)
+                };
+                if r != 0 {
+                    return Err(format!("setns: {}", std::io::Error::last_os_error()));
+                }
+                Ok(f())
+            })
+        }
+    }
+
+    impl Drop for Hosts {
+        fn drop(&mut self) {
+            for n in self.names.iter().chain([&self.bridge]) {
+                let _ = ip(&["netns", "del", n]);
+            }
+        }
+    }
+}
