@@ -23,6 +23,7 @@ mod outdir;
 mod plot;
 mod report;
 mod run;
+mod stream;
 mod summary;
 
 use anyhow::{Context, Result};
@@ -357,6 +358,7 @@ fn run() -> Result<ExitCode> {
                 bin_dir: None,
                 status,
                 keep_estimates: overrides.estimates,
+                out: out.clone(),
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;
@@ -380,7 +382,7 @@ fn run() -> Result<ExitCode> {
             apply(&mut loaded, &overrides)?;
             memory::preflight(&loaded.scenario, overrides.estimates)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
-            let result = summary::simulate(&loaded, overrides.estimates)?;
+            let result = summary::simulate(&loaded, overrides.estimates, &out)?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

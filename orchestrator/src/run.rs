@@ -13,7 +13,6 @@ use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
 use secest::sim::Design;
-use secest::trace::ErrorTrace;
 use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::protocol::{self, Recorder, RecorderEvent};
@@ -45,6 +44,8 @@ pub struct RunOptions {
     pub bin_dir: Option<PathBuf>,
     /// Also record `x[k]` and every estimate (`state.csv`, `estimates.csv`).
     pub keep_estimates: bool,
+    /// Where the rows are streamed during the run ([`crate::stream`]).
+    pub out: PathBuf,
 }
 
 /// A process to kill for fault injection.
@@ -214,10 +215,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // are watched from the first moment, so a death during start-up is a death like any.
         let start = Instant::now();
 
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
-        if opts.keep_estimates {
-            trace = trace.keep_estimates();
-        }
+        let rows = crate::stream::Rows::create(&opts.out, sc, &design, opts.keep_estimates)?;
+        let trace = crate::stream::trace(sc, &design, &rows, opts.keep_estimates);
         let mut rec = Recorder::new(
             Arc::new(sc.clone()),
             &design,
@@ -382,7 +381,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             leftover_shm: Vec::new(),
         };
         let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
-        Ok(summarize(
+        let streamed = rows.finish()?;
+        let mut result = summarize(
             loaded,
             &design,
             trace,
@@ -391,7 +391,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             "processes",
             wall,
             Some(info),
-        ))
+        );
+        result.streamed = streamed;
+        Ok(result)
     })();
 
     let removed = cleanup::remove_run(&prefix, &root);

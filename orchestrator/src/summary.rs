@@ -10,7 +10,6 @@ use secest::trace::ErrorTrace;
 pub use secest_ipc::wire::Refusals;
 use serde::Serialize;
 use std::fmt::Write as _;
-use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -189,6 +188,8 @@ pub struct RunResult {
     /// The scenario text as run (before `--seed`/`--rounds` overrides, which summary.json
     /// records).
     scenario_text: String,
+    /// The files the rows were streamed to during the run ([`crate::stream`]).
+    pub streamed: Vec<PathBuf>,
 }
 
 fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> ChannelSummary {
@@ -218,19 +219,18 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
     }
 }
 
-/// Runs the design phase and the simulator.
-pub fn simulate(loaded: &Loaded, keep_estimates: bool) -> Result<RunResult> {
+/// Runs the design phase and the simulator, streaming the rows into `out`.
+pub fn simulate(loaded: &Loaded, keep_estimates: bool, out: &Path) -> Result<RunResult> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
-    let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
-    if keep_estimates {
-        trace = trace.keep_estimates();
-    }
+    let rows = crate::stream::Rows::create(out, sc, &design, keep_estimates)?;
+    let mut trace = crate::stream::trace(sc, &design, &rows, keep_estimates);
     let start = Instant::now();
     let outcome = run_sim(sc, &design, &mut trace)
         .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
-    Ok(summarize(
+    let streamed = rows.finish()?;
+    let mut result = summarize(
         loaded,
         &design,
         trace,
@@ -239,7 +239,9 @@ pub fn simulate(loaded: &Loaded, keep_estimates: bool) -> Result<RunResult> {
         "in-process",
         wall_seconds,
         None,
-    ))
+    );
+    result.streamed = streamed;
+    Ok(result)
 }
 
 /// The summary of a finished run, whichever driver ran it.
@@ -387,6 +389,7 @@ pub fn summarize(
         check_text,
         guarantee,
         scenario_text: loaded.text.clone(),
+        streamed: Vec::new(),
         roles: design
             .regular
             .iter()
@@ -412,49 +415,13 @@ impl RunResult {
         std::fs::write(&summary_path, json + "\n")
             .with_context(|| format!("writing {}", summary_path.display()))?;
 
-        let traj_path = dir.join("trajectory.csv");
-        let file = std::fs::File::create(&traj_path)
-            .with_context(|| format!("creating {}", traj_path.display()))?;
-        let mut w = std::io::BufWriter::new(file);
-        let tol = self.scenario.tolerance;
-        writeln!(w, "round,node,role,abs_error,rel_error,max_mode_rel_error")?;
-        for k in 0..self.trace.rounds {
-            let (abs, rel) = self.trace.round_errors(k);
-            for i in 0..self.trace.nodes {
-                let role = self.roles[i];
-                let worst = self.trace.worst_mode(k, i, tol).1;
-                writeln!(w, "{k},{i},{role},{:e},{:e},{worst:e}", abs[i], rel[i])?;
-            }
-        }
-        w.flush()
-            .with_context(|| format!("writing {}", traj_path.display()))?;
-        let modes_path = dir.join("modes.csv");
-        let file = std::fs::File::create(&modes_path)
-            .with_context(|| format!("creating {}", modes_path.display()))?;
-        let mut w = std::io::BufWriter::new(file);
-        writeln!(w, "round,node,role,mode,lambda,error,abs_error,rel_error")?;
-        let lambdas = self.scenario.system.lambdas();
-        for k in 0..self.trace.rounds {
-            for i in 0..self.trace.nodes {
-                let role = self.roles[i];
-                for (j, l) in lambdas.iter().enumerate() {
-                    let e = self.trace.signed_modal_error(k, i, j);
-                    let rel = self.trace.mode_rel_error(k, i, j, tol);
-                    writeln!(w, "{k},{i},{role},{j},{l},{e:e},{:e},{rel:e}", e.abs())?;
-                }
-            }
-        }
-        w.flush()
-            .with_context(|| format!("writing {}", modes_path.display()))?;
-        let mut extra = vec![modes_path];
-        if let Some((xs, zs)) = &self.trace.states {
-            extra.extend(self.write_estimates(dir, xs, zs)?);
-        }
+        // trajectory.csv, modes.csv (and state.csv, estimates.csv) were streamed during the
+        // run: crate::stream.
         let scenario_path = dir.join("scenario.toml");
         std::fs::write(&scenario_path, &self.scenario_text)
             .with_context(|| format!("writing {}", scenario_path.display()))?;
-        let mut written = vec![summary_path, scenario_path, traj_path];
-        written.extend(extra);
+        let mut written = vec![summary_path, scenario_path];
+        written.extend(self.streamed.iter().cloned());
         written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
         let check_path = dir.join("check.txt");
         std::fs::write(&check_path, &self.check_text)
@@ -471,61 +438,6 @@ impl RunResult {
         Ok(written)
     }
 
-    /// `state.csv` (`x[k]`, `z[k]`) and `estimates.csv` (every node's `xhat_i[k]`, `zhat_i[k]`),
-    /// full precision (`{:e}` prints the shortest representation that reads back exactly).
-    fn write_estimates(&self, dir: &Path, xs: &[f64], zs: &[f64]) -> Result<Vec<PathBuf>> {
-        let n = self.scenario.system.dim();
-        let nodes = self.trace.nodes;
-        let v_inv = &self.scenario.system.modal().v_inv;
-        let cols = |p: &str| {
-            (0..n)
-                .map(|c| format!("{p}{c}"))
-                .collect::<Vec<_>>()
-                .join(",")
-        };
-        let state_path = dir.join("state.csv");
-        let file = std::fs::File::create(&state_path)
-            .with_context(|| format!("creating {}", state_path.display()))?;
-        let mut w = std::io::BufWriter::new(file);
-        writeln!(w, "round,{},{}", cols("x"), cols("z"))?;
-        for k in 0..self.trace.rounds {
-            let x = &xs[k as usize * n..(k as usize + 1) * n];
-            let mut line = format!("{k}");
-            for v in x {
-                let _ = write!(line, ",{v:e}");
-            }
-            for j in 0..n {
-                let _ = write!(line, ",{:e}", self.trace.modal_state(k, j));
-            }
-            writeln!(w, "{line}")?;
-        }
-        w.flush()
-            .with_context(|| format!("writing {}", state_path.display()))?;
-        let est_path = dir.join("estimates.csv");
-        let file = std::fs::File::create(&est_path)
-            .with_context(|| format!("creating {}", est_path.display()))?;
-        let mut w = std::io::BufWriter::new(file);
-        writeln!(w, "round,node,role,{},{}", cols("xhat"), cols("zhat"))?;
-        for k in 0..self.trace.rounds {
-            for i in 0..nodes {
-                let a = (k as usize * nodes + i) * n;
-                let z = &zs[a..a + n];
-                let mut line = format!("{k},{i},{}", self.roles[i]);
-                for r in 0..n {
-                    let xhat: f64 = (0..n).map(|c| v_inv[(r, c)] * z[c]).sum();
-                    let _ = write!(line, ",{xhat:e}");
-                }
-                for v in z {
-                    let _ = write!(line, ",{v:e}");
-                }
-                writeln!(w, "{line}")?;
-            }
-        }
-        w.flush()
-            .with_context(|| format!("writing {}", est_path.display()))?;
-        Ok(vec![state_path, est_path])
-    }
-
     /// Every regular node's largest relative modal error against the round (log scale), coloured by its
     /// MEDAG level (the deepest over its consensus modes; sources are level 0), with the
     /// Theorem 1 bound per level where the theorem applies.
@@ -533,8 +445,11 @@ impl RunResult {
         use crate::plot::{palette, Figure, Series};
         let sc = &self.scenario;
         let tol = sc.tolerance;
-        let rounds = self.trace.rounds;
-        let stride = (rounds / 1000).max(1);
+        // The kept rounds (about crate::stream::PLOT_POINTS of them; every round of a trace
+        // that keeps them all, thinned to as many).
+        let kept = self.trace.kept_rounds();
+        let stride = (kept.len() / crate::stream::PLOT_POINTS as usize).max(1);
+        let ks: Vec<u64> = kept.into_iter().step_by(stride).collect();
         let level_of = |i: usize| -> Option<usize> {
             let plan = &self.design.plans[i];
             if plan.consensus.iter().any(|c| c.level.is_none()) {
@@ -569,9 +484,9 @@ impl RunResult {
                 } else {
                     String::new()
                 };
-                let points = (0..rounds)
-                    .step_by(stride as usize)
-                    .map(|k| (k as f64, self.trace.worst_mode(k, i, tol).1.max(1e-17)))
+                let points = ks
+                    .iter()
+                    .map(|&k| (k as f64, self.trace.worst_mode(k, i, tol).1.max(1e-17)))
                     .collect();
                 series.push(Series {
                     label,
@@ -616,9 +531,9 @@ impl RunResult {
                         }
                     }
                 };
-                let points = (0..rounds)
-                    .step_by(stride as usize)
-                    .map(|k| {
+                let points = ks
+                    .iter()
+                    .map(|&k| {
                         (
                             k as f64,
                             members
@@ -659,9 +574,9 @@ impl RunResult {
                 .collect();
             qs.dedup();
             for q in qs {
-                let points: Vec<(f64, f64)> = (0..rounds)
-                    .step_by(stride as usize)
-                    .filter_map(|k| {
+                let points: Vec<(f64, f64)> = ks
+                    .iter()
+                    .filter_map(|&k| {
                         // In the plotted units: the bound on |e_ij| over the mode's normaliser,
                         // the largest over the modes of Omega_U.
                         let mut v = 0.0_f64;

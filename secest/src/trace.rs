@@ -123,24 +123,70 @@ impl Sink for TraceDigest {
     }
 }
 
-/// Records every node's errors in every round (flat, `nodes` per round), and the digest.
+/// Which rounds a trace keeps in memory.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Retain {
+    /// Every round (the default: a library user's or a test's trace).
+    All,
+    /// Every `stride`-th round and the latest one, so that memory is bounded by
+    /// `rounds / stride` whatever the run's length: what the verdict (the last round) and the
+    /// plots (a sample of rounds) need, while a [`RoundHook`] streams every round to disk.
+    Every(u64),
+}
+
+/// Called after every recorded round with the trace, whose latest round is that round: a
+/// driver streams each round's rows to disk from here, so that a trace that keeps only some
+/// rounds ([`Retain::Every`]) loses nothing. (The hook does the IO; the trace stays pure.)
+pub trait RoundHook: Send {
+    fn recorded(&mut self, trace: &ErrorTrace, view: &RoundView<'_>);
+}
+
+/// Theorem 1's `beta` of one mode, accumulated round by round ([`ErrorTrace::with_theorem1`]).
 #[derive(Clone, Debug)]
+struct BetaAcc {
+    mode: usize,
+    sources: Vec<usize>,
+    gamma: f64,
+    beta: f64,
+}
+
+/// Records every node's errors in the rounds it keeps ([`Retain`]; flat, `nodes` per kept
+/// round, indexed by *slot*: with [`Retain::All`] the slot of round `k` is `k`), and the
+/// digest of every round.
 pub struct ErrorTrace {
     modal: Modal,
     pub nodes: usize,
     pub abs: Vec<f64>,
     pub rel: Vec<f64>,
-    /// Every node's modal error `zhat_i^(j)[k] - z^(j)[k]` (signed), per round, node and mode.
+    /// Every node's modal error `zhat_i^(j)[k] - z^(j)[k]` (signed), per slot, node and mode.
     pub modal_err: Vec<f64>,
-    /// `|x[k]|` per round.
+    /// `|x[k]|` per slot.
     pub state_norm: Vec<f64>,
-    /// `z[k]` per round (`n` values each).
+    /// `z[k]` per slot (`n` values each).
     pub modal_state: Vec<f64>,
-    /// `x[k]` and every node's `zhat_i[k]` per round, only when asked for
+    /// `x[k]` and every node's `zhat_i[k]` per slot, only when asked for
     /// ([`ErrorTrace::keep_estimates`]).
     pub states: Option<(Vec<f64>, Vec<f64>)>,
     pub digest: TraceDigest,
+    /// Rounds recorded (kept or not).
     pub rounds: u64,
+    retain: Retain,
+    /// The round of every slot, with [`Retain::Every`].
+    kept: Vec<u64>,
+    betas: Option<Vec<BetaAcc>>,
+    hook: Option<Box<dyn RoundHook>>,
+}
+
+impl std::fmt::Debug for ErrorTrace {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ErrorTrace")
+            .field("nodes", &self.nodes)
+            .field("rounds", &self.rounds)
+            .field("retain", &self.retain)
+            .field("kept_rounds", &self.slots())
+            .field("hook", &self.hook.is_some())
+            .finish_non_exhaustive()
+    }
 }
 
 impl ErrorTrace {
@@ -156,6 +202,66 @@ impl ErrorTrace {
             states: None,
             digest: TraceDigest::new(),
             rounds: 0,
+            retain: Retain::All,
+            kept: Vec::new(),
+            betas: None,
+            hook: None,
+        }
+    }
+    /// Keeps only the rounds `retain` says (the digest still covers every round).
+    pub fn retain(mut self, retain: Retain) -> Self {
+        self.retain = match retain {
+            Retain::Every(0) => Retain::Every(1),
+            r => r,
+        };
+        self
+    }
+    /// Calls `hook` after every recorded round.
+    pub fn with_hook(mut self, hook: Box<dyn RoundHook>) -> Self {
+        self.hook = Some(hook);
+        self
+    }
+    /// Accumulates Theorem 1's `beta` of every mode of `design` round by round, so that
+    /// [`ErrorTrace::theorem1`] covers every round even when only some are kept.
+    pub fn with_theorem1(mut self, design: &Design) -> Self {
+        self.betas = Some(
+            design
+                .medags
+                .iter()
+                .filter_map(|medag| {
+                    let sources: Vec<usize> = (0..self.nodes)
+                        .filter(|&i| medag.level[i] == Some(0) && design.regular[i])
+                        .collect();
+                    (!sources.is_empty()).then(|| BetaAcc {
+                        mode: medag.mode,
+                        gamma: sources
+                            .iter()
+                            .map(|&l| design.plans[l].observer.spectral_radius)
+                            .fold(1e-3_f64, f64::max),
+                        sources,
+                        beta: 0.0,
+                    })
+                })
+                .collect(),
+        );
+        self
+    }
+    /// The number of kept rounds.
+    pub fn slots(&self) -> usize {
+        self.state_norm.len()
+    }
+    /// The slot of round `k`, if it is kept.
+    pub fn slot(&self, k: u64) -> Option<usize> {
+        match self.retain {
+            Retain::All => (k < self.rounds).then_some(k as usize),
+            Retain::Every(_) => self.kept.binary_search(&k).ok(),
+        }
+    }
+    /// The rounds kept, in order.
+    pub fn kept_rounds(&self) -> Vec<u64> {
+        match self.retain {
+            Retain::All => (0..self.rounds).collect(),
+            Retain::Every(_) => self.kept.clone(),
         }
     }
     /// The bytes a trace keeps per round: what the memory of a run (in `simulate` and in
@@ -181,8 +287,12 @@ impl ErrorTrace {
         (numbers * std::mem::size_of::<f64>()) as u64
     }
     /// Errors of round `k`: `(abs, rel)` slices with one entry per node.
+    /// Empty when round `k` is not kept.
     pub fn round_errors(&self, k: u64) -> (&[f64], &[f64]) {
-        let a = k as usize * self.nodes;
+        let Some(s) = self.slot(k) else {
+            return (&[], &[]);
+        };
+        let a = s * self.nodes;
         (&self.abs[a..a + self.nodes], &self.rel[a..a + self.nodes])
     }
     /// Also records `x[k]` and every `zhat_i[k]` (for `estimates.csv`).
@@ -202,16 +312,20 @@ impl ErrorTrace {
     pub fn modal_error(&self, k: u64, node: usize, mode: usize) -> f64 {
         self.signed_modal_error(k, node, mode).abs()
     }
-    /// `zhat_i^(j)[k] - z^(j)[k]`.
+    /// `zhat_i^(j)[k] - z^(j)[k]` (NaN when round `k` is not kept).
     pub fn signed_modal_error(&self, k: u64, node: usize, mode: usize) -> f64 {
         let n = self.modal.lambdas.len();
-        self.modal_err[(k as usize * self.nodes + node) * n + mode]
+        self.slot(k)
+            .map_or(f64::NAN, |s| self.modal_err[(s * self.nodes + node) * n + mode])
     }
     /// The normaliser `d_j[k]` of the module doc.
     pub fn mode_scale(&self, k: u64, mode: usize, tol: f64) -> f64 {
+        let Some(s) = self.slot(k) else {
+            return f64::NAN;
+        };
         mode_scale(
             self.modal_state(k, mode),
-            self.state_norm[k as usize],
+            self.state_norm[s],
             self.modal.v_norm,
             tol,
         )
@@ -281,7 +395,22 @@ impl ErrorTrace {
     /// `z^(j)[k]`.
     pub fn modal_state(&self, k: u64, mode: usize) -> f64 {
         let n = self.modal.lambdas.len();
-        self.modal_state[k as usize * n + mode]
+        self.slot(k)
+            .map_or(f64::NAN, |s| self.modal_state[s * n + mode])
+    }
+    /// `|x[k]|` (NaN when round `k` is not kept).
+    pub fn state_norm_at(&self, k: u64) -> f64 {
+        self.slot(k).map_or(f64::NAN, |s| self.state_norm[s])
+    }
+    /// `x[k]` and every node's `zhat_i[k]` (`n` values each), when kept.
+    pub fn estimates_at(&self, k: u64) -> Option<(&[f64], &[f64])> {
+        let (xs, zs) = self.states.as_ref()?;
+        let s = self.slot(k)?;
+        let n = self.modal.lambdas.len();
+        Some((
+            &xs[s * n..(s + 1) * n],
+            &zs[s * self.nodes * n..(s + 1) * self.nodes * n],
+        ))
     }
     /// The last round's errors.
     pub fn final_errors(&self) -> (&[f64], &[f64]) {
@@ -302,52 +431,76 @@ impl ErrorTrace {
     /// with `z_j`, so a floor of `1e-13 |z_j|` let rounding noise inflate `beta` by up to 15
     /// orders of magnitude when another mode dominates).
     /// A mode without a regular source is left out.
+    /// With [`ErrorTrace::with_theorem1`], `beta` was accumulated over every round as it was
+    /// recorded; otherwise it is computed from the kept rounds (every round with
+    /// [`Retain::All`]). The two agree (a test).
     pub fn theorem1(&self, design: &Design, f: u64, t: u64) -> Vec<(usize, Theorem1)> {
-        let mut out = Vec::new();
-        for medag in &design.medags {
-            let j = medag.mode;
-            let sources: Vec<usize> = (0..self.nodes)
-                .filter(|&i| medag.level[i] == Some(0) && design.regular[i])
-                .collect();
-            if sources.is_empty() {
-                continue;
-            }
-            let gamma = sources
-                .iter()
-                .map(|&l| design.plans[l].observer.spectral_radius)
-                .fold(1e-3_f64, f64::max);
-            let mut beta = 0.0_f64;
-            for &l in &sources {
-                for k in 0..self.rounds {
-                    let e = self.modal_error(k, l, j);
-                    let floor =
-                        ROUNDING_FLOOR * self.modal.v_norm * self.state_norm[k as usize].max(1.0);
-                    if e > floor {
-                        beta = beta.max(e / gamma.powi(k as i32));
-                    }
+        let accs = match &self.betas {
+            Some(a) => a.clone(),
+            None => {
+                let mut accs = self.clone_betas_of(design);
+                for k in self.kept_rounds() {
+                    self.accumulate(&mut accs, k);
                 }
+                accs
             }
-            if beta > 0.0 && beta.is_finite() {
-                out.push((
-                    j,
+        };
+        accs.into_iter()
+            .filter(|a| a.beta > 0.0 && a.beta.is_finite())
+            .map(|a| {
+                (
+                    a.mode,
                     Theorem1 {
-                        beta,
-                        gamma,
-                        lambda: self.modal.lambdas[j],
+                        beta: a.beta,
+                        gamma: a.gamma,
+                        lambda: self.modal.lambdas[a.mode],
                         nodes: self.nodes as u64,
                         f,
                         t,
                     },
-                ));
+                )
+            })
+            .collect()
+    }
+
+    fn clone_betas_of(&self, design: &Design) -> Vec<BetaAcc> {
+        let probe = ErrorTrace::new(self.modal.clone(), self.nodes).with_theorem1(design);
+        probe.betas.unwrap_or_default()
+    }
+
+    /// Folds kept round `k` into the `beta` accumulators.
+    fn accumulate(&self, accs: &mut [BetaAcc], k: u64) {
+        let floor = ROUNDING_FLOOR * self.modal.v_norm * self.state_norm_at(k).max(1.0);
+        for a in accs.iter_mut() {
+            for &l in &a.sources {
+                let e = self.modal_error(k, l, a.mode);
+                if e > floor {
+                    a.beta = a.beta.max(e / a.gamma.powi(k as i32));
+                }
             }
         }
-        out
     }
 }
 
 impl Sink for ErrorTrace {
     fn round(&mut self, view: &RoundView<'_>) {
         let n = view.x.len();
+        // With Retain::Every, a latest round kept only for being the latest gives way.
+        if let (Retain::Every(stride), Some(&last)) = (self.retain, self.kept.last()) {
+            if !last.is_multiple_of(stride) {
+                self.kept.pop();
+                let slots = self.kept.len();
+                self.abs.truncate(slots * self.nodes);
+                self.rel.truncate(slots * self.nodes);
+                self.modal_err.truncate(slots * self.nodes * n);
+                self.state_norm.truncate(slots);
+                self.modal_state.truncate(slots * n);
+                if let Some((xs, zs)) = &mut self.states {
+                    xs.truncate(slots * n);
+                    zs.truncate(slots * self.nodes * n);
+                }
+            }
+        }
         for i in 0..self.nodes {
             let zhat = &view.estimates[i * n..(i + 1) * n];
             let (a, r) = state_error(&self.modal, view.x, zhat);
@@ -364,6 +517,17 @@ impl Sink for ErrorTrace {
         self.state_norm.push(norm(view.x));
         self.modal_state.extend_from_slice(view.z);
         self.digest.round(view);
+        if matches!(self.retain, Retain::Every(_)) {
+            self.kept.push(view.round);
+        }
         self.rounds += 1;
+        if let Some(mut accs) = self.betas.take() {
+            self.accumulate(&mut accs, view.round);
+            self.betas = Some(accs);
+        }
+        if let Some(mut hook) = self.hook.take() {
+            hook.recorded(self, view);
+            self.hook = Some(hook);
+        }
     }
 }
