@@ -51,7 +51,10 @@ fn a_bounded_trace_agrees_with_the_full_one() {
         }
         assert_eq!(part.round_errors(k), full.round_errors(k));
     }
-    assert!(part.signed_modal_error(1, 0, 0).is_nan(), "round 1 is not kept");
+    assert!(
+        part.signed_modal_error(1, 0, 0).is_nan(),
+        "round 1 is not kept"
+    );
     assert_eq!(
         part.verdict(&design.regular, sc.tolerance),
         full.verdict(&design.regular, sc.tolerance)
@@ -64,6 +67,10 @@ fn a_bounded_trace_agrees_with_the_full_one() {
     let seen = seen.lock().unwrap();
     assert_eq!(seen.len() as u64, rounds, "the hook sees every round");
     for &(k, e) in seen.iter() {
-        assert_eq!(e.to_bits(), full.modal_error(k, 2, 0).to_bits(), "round {k}");
+        assert_eq!(
+            e.to_bits(),
+            full.modal_error(k, 2, 0).to_bits(),
+            "round {k}"
+        );
     }
 }

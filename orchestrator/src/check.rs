@@ -32,10 +32,12 @@ pub struct Report {
 #[derive(Serialize)]
 pub struct MemoryReport {
     pub rounds: u64,
-    pub bytes_per_round: u64,
+    /// The trace's memory (bounded: about 1000 kept rounds whatever the length).
     pub bytes: u64,
-    /// With `--estimates`.
-    pub bytes_with_estimates: u64,
+    /// The rows written to disk, about (`trajectory.csv`, `modes.csv`).
+    pub disk_bytes: u64,
+    /// With `--estimates` (`state.csv`, `estimates.csv` too).
+    pub disk_bytes_with_estimates: u64,
 }
 
 #[derive(Serialize)]
@@ -196,9 +198,9 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             let plain = crate::memory::Need::of(&sc, false);
             MemoryReport {
                 rounds: plain.rounds,
-                bytes_per_round: plain.per_round,
                 bytes: plain.bytes,
-                bytes_with_estimates: crate::memory::Need::of(&sc, true).bytes,
+                disk_bytes: plain.disk,
+                disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk,
             }
         },
     })
@@ -328,11 +330,11 @@ impl Report {
         }
         let _ = writeln!(
             o,
-            "memory: recording {} rounds keeps about {} ({} a round; {} with --estimates)",
+            "outputs: {} rounds write about {} of rows ({} with --estimates); the trace keeps about {} in memory, whatever the length",
             self.memory.rounds,
-            crate::memory::human(self.memory.bytes),
-            crate::memory::human(self.memory.bytes_per_round),
-            crate::memory::human(self.memory.bytes_with_estimates)
+            crate::memory::human(self.memory.disk_bytes),
+            crate::memory::human(self.memory.disk_bytes_with_estimates),
+            crate::memory::human(self.memory.bytes)
         );
         let _ = writeln!(o, "guarantee: {}", self.guarantee.claim);
         for (c, ok) in &self.guarantee.conditions {

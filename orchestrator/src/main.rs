@@ -341,7 +341,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
-            memory::preflight(&loaded.scenario, overrides.estimates)?;
+            memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
@@ -380,7 +380,7 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
-            memory::preflight(&loaded.scenario, overrides.estimates)?;
+            memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let result = summary::simulate(&loaded, overrides.estimates, &out)?;
             report(&result, &out, quiet)?;

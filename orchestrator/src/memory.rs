@@ -1,30 +1,52 @@
-//! The up-front memory check. `simulate` and `run` record every round's errors in memory
-//! (`secest::trace::ErrorTrace`) until the outputs are written, so a run's memory grows with
-//! its length: the check says how much the chosen rounds will take before the first round,
-//! warns when it is a large share of the machine, and refuses a run that would not fit
-//! instead of letting the kernel kill it hours in.
+//! The up-front check of what a run will take. Memory is flat in the number of rounds (the
+//! trace keeps about [`crate::stream::PLOT_POINTS`] rounds and the latest, every round's
+//! rows are streamed to disk as they are recorded: [`crate::stream`]), so what grows with a
+//! run's length is its files: `simulate` and `run` estimate them before the first round,
+//! say so when they take much of the disk, and refuse a run whose files would not fit
+//! instead of failing hours in. The memory figure is checked the same way.
 
 use anyhow::Result;
 use secest::sim::Scenario;
 use secest::trace::ErrorTrace;
+use std::path::Path;
 
-/// What recording a scenario's rounds keeps in memory.
+/// Bytes of a `trajectory.csv` row and a `modes.csv` row, about (measured: 84 and 106 for
+/// a million rounds of marginal-mode; rounded up).
+const TRAJECTORY_ROW: u64 = 90;
+const MODES_ROW: u64 = 115;
+/// Bytes of one number in `state.csv` and `estimates.csv` (`{:e}`, about 22, and a comma).
+const NUMBER: u64 = 24;
+
+/// What a run keeps in memory and writes to disk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Need {
     pub rounds: u64,
+    /// Trace bytes per kept round.
     pub per_round: u64,
+    /// The trace's memory: its kept rounds.
     pub bytes: u64,
+    /// Bytes of the rows written per round, about.
+    pub disk_per_round: u64,
+    pub disk: u64,
 }
 
 impl Need {
     pub fn of(sc: &Scenario, keep_estimates: bool) -> Self {
+        let (nodes, n) = (sc.graph.len() as u64, sc.system.dim() as u64);
         let per_round =
             ErrorTrace::bytes_per_round(sc.graph.len(), sc.system.dim(), keep_estimates);
         let rounds = sc.rounds;
+        let kept = rounds.min(rounds / crate::stream::stride(rounds) + 2);
+        let mut disk_per_round = nodes * TRAJECTORY_ROW + nodes * n * MODES_ROW;
+        if keep_estimates {
+            disk_per_round += (2 * n + 1) * NUMBER + nodes * (2 * n + 3) * NUMBER;
+        }
         Self {
             rounds,
             per_round,
-            bytes: per_round.saturating_mul(rounds),
+            bytes: per_round.saturating_mul(kept),
+            disk_per_round,
+            disk: disk_per_round.saturating_mul(rounds),
         }
     }
 }
@@ -47,6 +69,33 @@ fn parse_available(meminfo: &str) -> Option<u64> {
     kib.checked_mul(1024)
 }
 
+/// The space free to this user on the file system that will hold `dir` (its nearest
+/// existing ancestor), in bytes. The hidden `SECEST_DISK_AVAILABLE` (bytes) replaces it.
+pub fn disk_available(dir: &Path) -> Option<u64> {
+    if let Some(v) = std::env::var("SECEST_DISK_AVAILABLE")
+        .ok()
+        .and_then(|v| v.parse().ok())
+    {
+        return Some(v);
+    }
+    let mut at = if dir.as_os_str().is_empty() {
+        Path::new(".")
+    } else {
+        dir
+    };
+    while !at.exists() {
+        at = at.parent().filter(|p| !p.as_os_str().is_empty())?;
+    }
+    let c = std::ffi::CString::new(at.as_os_str().as_encoded_bytes()).ok()?;
+    // SAFETY: an all-zero statvfs is a valid value; statvfs fills it from a valid C string.
+    let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+    // SAFETY: as above.
+    if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+        return None;
+    }
+    (st.f_bavail as u64).checked_mul(st.f_frsize as u64)
+}
+
 /// Bytes as a person reads them.
 pub fn human(bytes: u64) -> String {
     const UNITS: [&str; 5] = ["B", "KiB", "MiB", "GiB", "TiB"];
@@ -63,7 +112,7 @@ pub fn human(bytes: u64) -> String {
     }
 }
 
-/// What to do about a need, given the memory available.
+/// What to do about a need, given what is available.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub enum Verdict {
     Fine,
@@ -73,36 +122,63 @@ pub enum Verdict {
     Refuse(String),
 }
 
-/// A run may use up to 3/4 of the available memory; above 1/4 (or 1 GiB) it is told.
-pub fn judge(need: Need, available: Option<u64>) -> Verdict {
-    let what = format!(
-        "recording {} rounds keeps about {} in memory ({} a round) until the outputs are written",
-        need.rounds,
+/// A run may use up to 3/4 of the available memory; above 1/4 (or 1 GiB) it is told. Its
+/// files may take up to 9/10 of the free space; above 1/4 (or 10 GiB) it is told.
+pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
+    let mem_what = format!(
+        "the run keeps about {} in memory ({} for each of its kept rounds)",
         human(need.bytes),
         human(need.per_round)
     );
-    match available {
+    let disk_what = format!(
+        "{} rounds write about {} of rows ({} a round; --rounds sets the length)",
+        need.rounds,
+        human(need.disk),
+        human(need.disk_per_round)
+    );
+    let mut warn = Vec::new();
+    match memory {
         Some(avail) if need.bytes > avail / 4 * 3 => {
-            let fit = (avail / 4 * 3) / need.per_round.max(1);
-            Verdict::Refuse(format!(
-                "{what}, and this machine has {} available: use at most {} rounds (--rounds), or fewer nodes",
-                human(avail),
-                fit
+            return Verdict::Refuse(format!(
+                "{mem_what}, and this machine has {} available",
+                human(avail)
             ))
         }
-        Some(avail) if need.bytes > avail / 4 || need.bytes > 1 << 30 => Verdict::Warn(format!(
-            "{what}; this machine has {} available",
-            human(avail)
-        )),
-        None if need.bytes > 1 << 30 => Verdict::Warn(what),
-        _ => Verdict::Fine,
+        Some(avail) if need.bytes > avail / 4 || need.bytes > 1 << 30 => {
+            warn.push(format!("{mem_what}; {} available", human(avail)))
+        }
+        None if need.bytes > 1 << 30 => warn.push(mem_what),
+        _ => {}
+    }
+    match disk {
+        Some(free) if need.disk > free / 10 * 9 => {
+            let fit = (free / 10 * 9) / need.disk_per_round.max(1);
+            return Verdict::Refuse(format!(
+                "{disk_what}, and the output directory's file system has {} free: use at most {fit} rounds, or another --out",
+                human(free)
+            ));
+        }
+        Some(free) if need.disk > free / 4 || need.disk > 10 << 30 => {
+            warn.push(format!("{disk_what}; {} free", human(free)))
+        }
+        None if need.disk > 10 << 30 => warn.push(disk_what),
+        _ => {}
+    }
+    if warn.is_empty() {
+        Verdict::Fine
+    } else {
+        Verdict::Warn(warn.join("; "))
     }
 }
 
-/// The check before `simulate` or `run`: an error when the run would not fit, a note on
-/// stderr when it takes much of the machine.
-pub fn preflight(sc: &Scenario, keep_estimates: bool) -> Result<()> {
-    match judge(Need::of(sc, keep_estimates), available()) {
+/// The check before `simulate` or `run` writes into `out`: an error when the run would not
+/// fit, a note on stderr when it takes much of the machine.
+pub fn preflight(sc: &Scenario, keep_estimates: bool, out: &Path) -> Result<()> {
+    match judge(
+        Need::of(sc, keep_estimates),
+        available(),
+        disk_available(out),
+    ) {
         Verdict::Fine => Ok(()),
         Verdict::Warn(w) => {
             eprintln!("note: {w}");
@@ -116,11 +192,13 @@ pub fn preflight(sc: &Scenario, keep_estimates: bool) -> Result<()> {
 mod tests {
     use super::*;
 
-    fn need(per_round: u64, rounds: u64) -> Need {
+    fn need(per_round: u64, disk_per_round: u64, rounds: u64) -> Need {
         Need {
             rounds,
             per_round,
-            bytes: per_round * rounds,
+            bytes: per_round * 1000,
+            disk_per_round,
+            disk: disk_per_round * rounds,
         }
     }
 
@@ -133,28 +211,35 @@ mod tests {
     }
 
     #[test]
+    fn the_disk_is_measured_where_the_outputs_will_be() {
+        let free = disk_available(Path::new("/tmp/no/such/dir/yet")).expect("statvfs of /tmp");
+        assert!(free > 0);
+    }
+
+    #[test]
     fn small_runs_pass_large_ones_are_told_and_impossible_ones_refused() {
         let gib = 1u64 << 30;
-        assert_eq!(judge(need(120, 10_000), Some(16 * gib)), Verdict::Fine);
+        let (m, d) = (Some(16 * gib), Some(100 * gib));
+        assert_eq!(judge(need(120, 1000, 10_000), m, d), Verdict::Fine);
+        // 30 GB of rows: a quarter of the disk is told.
         assert!(matches!(
-            judge(need(120, 50_000_000), Some(16 * gib)),
+            judge(need(120, 1000, 30_000_000), m, d),
             Verdict::Warn(_)
         ));
-        assert!(matches!(
-            judge(need(1000, 5_000_000), Some(16 * gib)),
-            Verdict::Warn(_)
-        ));
-        let Verdict::Refuse(r) = judge(need(1000, 20_000_000), Some(16 * gib)) else {
-            panic!("20 GB on 16 GiB")
+        let Verdict::Refuse(r) = judge(need(120, 1000, 200_000_000), m, d) else {
+            panic!("200 GB of rows on 100 GiB")
         };
-        // The advice fits: 3/4 of 16 GiB at 1000 B a round.
-        assert!(r.contains("use at most 12884901 rounds"), "{r}");
-        assert!(r.contains("18.6 GiB"), "{r}");
-        assert_eq!(judge(need(120, 10_000), None), Verdict::Fine);
+        assert!(r.contains("use at most 96636764 rounds"), "{r}");
+        // Memory: 1000 kept rounds of 10 MB a round.
         assert!(matches!(
-            judge(need(1000, 5_000_000), None),
+            judge(need(10_000_000, 1, 10), Some(12 * gib), d),
+            Verdict::Refuse(_)
+        ));
+        assert!(matches!(
+            judge(need(2_000_000, 1, 10), Some(12 * gib), d),
             Verdict::Warn(_)
         ));
+        assert_eq!(judge(need(120, 1000, 10_000), None, None), Verdict::Fine);
     }
 
     #[test]

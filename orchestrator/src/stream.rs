@@ -60,7 +60,12 @@ fn create(path: &Path) -> Result<BufWriter<File>> {
 
 impl Rows {
     /// Creates the files in `dir` and writes their headers.
-    pub fn create(dir: &Path, sc: &Scenario, design: &Design, keep_estimates: bool) -> Result<Self> {
+    pub fn create(
+        dir: &Path,
+        sc: &Scenario,
+        design: &Design,
+        keep_estimates: bool,
+    ) -> Result<Self> {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let n = sc.system.dim();
         let tp = dir.join("trajectory.csv");
@@ -71,7 +76,10 @@ impl Rows {
             "round,node,role,abs_error,rel_error,max_mode_rel_error"
         )?;
         let mut modes = create(&mp)?;
-        writeln!(modes, "round,node,role,mode,lambda,error,abs_error,rel_error")?;
+        writeln!(
+            modes,
+            "round,node,role,mode,lambda,error,abs_error,rel_error"
+        )?;
         let mut paths = vec![tp, mp];
         let estimates = if keep_estimates {
             let cols = |p: &str| {
@@ -130,7 +138,10 @@ impl Files {
     /// The role of node `i` in a round: a regular node the round does not count is one that
     /// has died (the process runtime's crashed nodes).
     fn role(&self, i: usize, view: &RoundView<'_>) -> &'static str {
-        match (self.design_regular[i], view.regular.get(i).copied().unwrap_or(false)) {
+        match (
+            self.design_regular[i],
+            view.regular.get(i).copied().unwrap_or(false),
+        ) {
             (true, true) => "regular",
             (true, false) => "crashed",
             (false, _) => "adversary",

@@ -878,28 +878,29 @@ fn three_shards_merge_into_the_unsharded_sweep() {
     );
 }
 
-/// The up-front memory check: a run whose recorded rounds would not fit in the memory
-/// available is refused before anything is created (exit 2, with the rounds that fit); one
-/// that takes a large share is told on stderr and runs. (`SECEST_MEM_AVAILABLE` plays a
-/// small machine; marginal-mode keeps 120 bytes a round, so 100,000 rounds are 12 MB.)
+/// The up-front check of what a run takes: memory is flat in the rounds, so the rows its
+/// files take grow with the length; a run whose rows would not fit on the output's file
+/// system is refused before anything is created (exit 2, with the rounds that fit), one that
+/// takes a large share is told on stderr and runs. (`SECEST_DISK_AVAILABLE` plays a small
+/// disk; marginal-mode writes about 960 bytes of rows a round, so 100,000 rounds are 96 MB.)
 #[test]
-fn a_run_too_long_for_the_memory_is_refused_up_front() {
-    let dir = tmp("memory");
-    let with_mem = |mem: &str, out: &str| {
+fn a_run_too_long_for_the_disk_is_refused_up_front() {
+    let dir = tmp("disk");
+    let with_disk = |free: &str, out: &str| {
         Command::new(env!("CARGO_BIN_EXE_orchestrator"))
             .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
             .arg("--out")
             .arg(dir.join(out))
-            .env("SECEST_MEM_AVAILABLE", mem)
+            .env("SECEST_DISK_AVAILABLE", free)
             .output()
             .unwrap()
     };
-    let o = with_mem("8000000", "small");
+    let o = with_disk("50000000", "small");
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("recording 100000 rounds keeps about 11.4 MiB")
-            && err.contains("use at most 50000 rounds"),
+        err.contains("100000 rounds write about 91.6 MiB of rows")
+            && err.contains("use at most 46875 rounds"),
         "{err}"
     );
     assert!(
@@ -907,12 +908,21 @@ fn a_run_too_long_for_the_memory_is_refused_up_front() {
         "a refused run created its outputs"
     );
 
-    let o = with_mem("40000000", "tight");
+    let o = with_disk("200000000", "tight");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("note: recording 100000 rounds"), "{err}");
+    assert!(err.contains("note: 100000 rounds write about"), "{err}");
+    // What the estimate says is what was written, within a quarter.
+    let written: u64 = ["trajectory.csv", "modes.csv"]
+        .iter()
+        .map(|f| std::fs::metadata(dir.join("tight").join(f)).unwrap().len())
+        .sum();
+    assert!(
+        (72_000_000..=96_000_000).contains(&written),
+        "{written} bytes of rows against 96 MB estimated"
+    );
 
-    let o = with_mem("24000000000", "roomy");
+    let o = with_disk("24000000000", "roomy");
     assert!(o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("note:"));
 }

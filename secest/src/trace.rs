@@ -315,8 +315,9 @@ impl ErrorTrace {
     /// `zhat_i^(j)[k] - z^(j)[k]` (NaN when round `k` is not kept).
     pub fn signed_modal_error(&self, k: u64, node: usize, mode: usize) -> f64 {
         let n = self.modal.lambdas.len();
-        self.slot(k)
-            .map_or(f64::NAN, |s| self.modal_err[(s * self.nodes + node) * n + mode])
+        self.slot(k).map_or(f64::NAN, |s| {
+            self.modal_err[(s * self.nodes + node) * n + mode]
+        })
     }
     /// The normaliser `d_j[k]` of the module doc.
     pub fn mode_scale(&self, k: u64, mode: usize, tol: f64) -> f64 {
