@@ -35,7 +35,7 @@ fn a_bounded_trace_agrees_with_the_full_one() {
     let rounds = sc.rounds;
     assert_eq!(part.rounds, rounds);
     let mut want: Vec<u64> = (0..rounds).step_by(stride as usize).collect();
-    if (rounds - 1) % stride != 0 {
+    if !(rounds - 1).is_multiple_of(stride) {
         want.push(rounds - 1);
     }
     assert_eq!(part.kept_rounds(), want);
