@@ -11,6 +11,7 @@ use secest::channel::{ChannelModel, Schedule};
 use secest::graph::Graph;
 use secest::model::System;
 use secest::nalgebra::{DMatrix, DVector};
+use secest::noise::Covariance;
 use secest::rules::Rule;
 use secest::sim::Scenario;
 use serde::Deserialize;
@@ -123,6 +124,24 @@ struct File {
     adversary: Vec<AdversarySpec>,
     #[serde(default)]
     options: OptionsSpec,
+    noise: Option<NoiseSpec>,
+}
+
+/// A covariance: a number `s` (`s I`) or a matrix.
+#[derive(Deserialize, Clone)]
+#[serde(untagged)]
+enum CovSpec {
+    Scalar(f64),
+    Matrix(Vec<Vec<f64>>),
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct NoiseSpec {
+    /// `Q`, the covariance of `w[k]`.
+    process: Option<CovSpec>,
+    /// `R_i` of every node with sensors, unless its sensor group gives its own.
+    measurement: Option<CovSpec>,
 }
 
 #[derive(Deserialize)]
@@ -147,6 +166,8 @@ struct SensorSpec {
     nodes: Nodes,
     #[serde(rename = "C")]
     c: Vec<Vec<f64>>,
+    /// The measurement noise covariance of these nodes (overrides `noise.measurement`).
+    noise: Option<CovSpec>,
 }
 
 #[derive(Deserialize)]
@@ -483,6 +504,72 @@ impl Ctx<'_> {
     }
 }
 
+/// The `[noise]` table and the sensor groups' `noise`, onto `system`.
+fn noise(
+    ctx: &Ctx<'_>,
+    file: &File,
+    system: System,
+    group_of: &[Option<usize>],
+) -> Result<System, ScenarioError> {
+    let spec = file.noise.as_ref();
+    let any_group = file.sensors.iter().any(|s| s.noise.is_some());
+    if spec.is_none() && !any_group {
+        return Ok(system);
+    }
+    let cov = |field: &str, c: &CovSpec, dim: usize| -> Result<Covariance, ScenarioError> {
+        let m = match c {
+            CovSpec::Scalar(v) => {
+                if !v.is_finite() || *v < 0.0 {
+                    return Err(ctx.err(
+                        field,
+                        format!("a variance must be a finite number >= 0, got {v}"),
+                    ));
+                }
+                DMatrix::identity(dim, dim) * *v
+            }
+            CovSpec::Matrix(rows) => {
+                if rows.len() != dim {
+                    return Err(ctx.err(
+                        field,
+                        format!(
+                            "expected a {dim}x{dim} covariance (or one number), got {} rows",
+                            rows.len()
+                        ),
+                    ));
+                }
+                ctx.matrix(field, rows, Some(dim), "a square covariance")?
+            }
+        };
+        Covariance::new(field, m).map_err(|e| ctx.err(field, e.to_string()))
+    };
+    let n = system.dim();
+    let process = match spec.and_then(|s| s.process.as_ref()) {
+        Some(c) => cov("noise.process", c, n)?,
+        None => Covariance::scalar("noise.process", n, 0.0)
+            .map_err(|e| ctx.err("noise.process", e.to_string()))?,
+    };
+    let mut measurement = Vec::with_capacity(system.nodes());
+    for i in 0..system.nodes() {
+        let r = system.c(i).nrows();
+        let (field, c) =
+            match group_of[i].and_then(|g| file.sensors[g].noise.as_ref().map(|c| (g, c))) {
+                Some((g, c)) => (format!("sensors[{g}].noise"), Some(c)),
+                None => (
+                    "noise.measurement".to_string(),
+                    spec.and_then(|s| s.measurement.as_ref()),
+                ),
+            };
+        measurement.push(match c {
+            Some(c) if r > 0 => cov(&field, c, r)?,
+            _ => Covariance::scalar(&field, r, 0.0)
+                .map_err(|e| ctx.err(field.clone(), e.to_string()))?,
+        });
+    }
+    system
+        .with_noise(process, measurement)
+        .map_err(|e| ctx.err("noise", e.to_string()))
+}
+
 /// Parses and validates a scenario; `source` names the file in errors.
 ///
 /// The library's whole path, from a scenario file to a verdict:
@@ -657,6 +744,7 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             c[i] = Some((s, m.clone()));
         }
     }
+    let group_of: Vec<Option<usize>> = c.iter().map(|o| o.as_ref().map(|(s, _)| *s)).collect();
     let c: Vec<DMatrix<f64>> = c
         .into_iter()
         .map(|o| o.map_or_else(|| DMatrix::zeros(0, n), |(_, m)| m))
@@ -669,6 +757,7 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         };
         ctx.err(field, e.to_string())
     })?;
+    let system = noise(&ctx, &file, system, &group_of)?;
 
     // Algorithm.
     let rule = match file.algorithm.rule {

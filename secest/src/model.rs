@@ -74,6 +74,8 @@ pub struct System {
     c: Vec<DMatrix<f64>>,
     x0: DVector<f64>,
     modal: Modal,
+    /// Process and measurement noise, beyond the paper ([`crate::noise`]).
+    noise: Option<crate::noise::Noise>,
 }
 
 /// The modal decomposition of `A`.
@@ -183,7 +185,31 @@ impl System {
             })
             .collect();
         let modal = modal_decomposition(&a)?;
-        Ok(Self { a, c, x0, modal })
+        Ok(Self {
+            a,
+            c,
+            x0,
+            modal,
+            noise: None,
+        })
+    }
+
+    /// The same plant with process noise of covariance `process` (`n x n`) and, at every
+    /// node, measurement noise of covariance `measurement[i]` (`r_i x r_i`).
+    pub fn with_noise(
+        mut self,
+        process: crate::noise::Covariance,
+        measurement: Vec<crate::noise::Covariance>,
+    ) -> Result<Self, crate::noise::NoiseError> {
+        let rows: Vec<usize> = self.c.iter().map(|c| c.nrows()).collect();
+        let noise = crate::noise::Noise::new(process, measurement, self.dim(), &rows)?;
+        self.noise = Some(noise);
+        Ok(self)
+    }
+
+    /// The noise, if the plant has any.
+    pub fn noise(&self) -> Option<&crate::noise::Noise> {
+        self.noise.as_ref()
     }
 
     pub fn dim(&self) -> usize {
@@ -222,7 +248,8 @@ impl System {
     }
 
     /// Replaces the sensors (used to give every node a row count, or to rebuild with
-    /// another node count); revalidates.
+    /// another node count); revalidates. The noise is not carried over (its measurement
+    /// covariances are per sensor): give it again with [`System::with_noise`].
     pub fn with_sensors(&self, c: Vec<DMatrix<f64>>) -> Result<Self, ModelError> {
         Self::new(self.a.clone(), c, self.x0.clone())
     }

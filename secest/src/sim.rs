@@ -178,7 +178,25 @@ impl Design {
             let cbar_full = sc.system.cbar(i);
             let cbar = cbar_full.select_columns(modes.iter());
             let lo: Vec<f64> = modes.iter().map(|&j| lambdas[j]).collect();
-            let observer = Observer::design(i, modes, lo, cbar)?;
+            let observer = match sc.system.noise() {
+                None => Observer::design(i, modes, lo, cbar)?,
+                Some(noise) => {
+                    // The steady-state Kalman gain for the node's own modes: the modal
+                    // process noise V Q V^T on them, with a small floor (a mode the noise
+                    // does not drive would otherwise get a gain tending to 0: an observer
+                    // that never forgets its initial error), and the node's R_i.
+                    let v = &sc.system.modal().v;
+                    let qz = v * &noise.process.sigma * v.transpose();
+                    let mut q = qz.select_rows(modes.iter()).select_columns(modes.iter());
+                    let r = noise.measurement[i].sigma.clone();
+                    let floor =
+                        OBSERVER_Q_FLOOR * r.diagonal().iter().fold(1.0_f64, |m, d| m.max(*d));
+                    for d in 0..q.nrows() {
+                        q[(d, d)] += floor;
+                    }
+                    Observer::design_weighted(i, modes, lo, cbar, &q, &r)?
+                }
+            };
             let consensus = analysis
                 .undetected(i)
                 .into_iter()
@@ -306,14 +324,24 @@ enum Member {
 pub struct Plant {
     system: System,
     x: DVector<f64>,
+    /// The seed of the noise draws, and the current round.
+    seed: u64,
+    k: u64,
 }
 
 impl Plant {
-    /// At `x[0] = x0`.
+    /// At `x[0] = x0`; a noisy plant draws its noise with seed 0 ([`Plant::seeded`]).
     pub fn new(system: &System) -> Self {
+        Self::seeded(system, 0)
+    }
+    /// At `x[0] = x0`, drawing its noise (if it has any) with the scenario's `seed`: `w[k]`
+    /// and `v_i[k]` are pure functions of `(seed, component, k)` ([`crate::noise`]).
+    pub fn seeded(system: &System, seed: u64) -> Self {
         Self {
             system: system.clone(),
             x: system.x0().clone(),
+            seed,
+            k: 0,
         }
     }
     /// `x[k]`.
@@ -324,7 +352,7 @@ impl Plant {
     pub fn modal_state(&self, out: &mut Vec<f64>) {
         to_modal(&self.system, self.x.as_slice(), out);
     }
-    /// `y_i[k]` into `out`.
+    /// `y_i[k] = C_i x[k] (+ v_i[k])` into `out`.
     pub fn measure(&self, node: usize, out: &mut Vec<f64>) {
         let c = self.system.c(node);
         out.clear();
@@ -335,10 +363,24 @@ impl Plant {
             }
             out.push(s);
         }
+        if let Some(noise) = self.system.noise() {
+            if !noise.measurement[node].is_zero() {
+                let v = noise.measurement_at(self.seed, node, self.k);
+                for (o, v) in out.iter_mut().zip(v.iter()) {
+                    *o += v;
+                }
+            }
+        }
     }
-    /// `x[k+1] = A x[k]`.
+    /// `x[k+1] = A x[k] (+ w[k])`.
     pub fn advance(&mut self) {
         self.x = self.system.a() * &self.x;
+        if let Some(noise) = self.system.noise() {
+            if !noise.process.is_zero() {
+                self.x += noise.process_at(self.seed, self.k);
+            }
+        }
+        self.k += 1;
     }
 }
 
@@ -355,6 +397,10 @@ pub fn to_modal(system: &System, x: &[f64], out: &mut Vec<f64>) {
         out.push(s);
     }
 }
+
+/// The floor added to the diagonal of a noisy plant's observer design `Q`, relative to the
+/// largest measurement variance (at least 1).
+pub const OBSERVER_Q_FLOOR: f64 = 1e-6;
 
 /// Runs the scenario in-process, round by round.
 pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
@@ -394,7 +440,7 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
     let mut deliveries: Vec<Delivery<()>> = Vec::new();
     let mut ranges = vec![(0usize, 0usize); nodes];
 
-    let mut plant = Plant::new(&sc.system);
+    let mut plant = Plant::seeded(&sc.system, sc.seed);
     let mut y = vec![Vec::new(); nodes];
     let mut z: Vec<f64> = Vec::new();
     let mut scratch: Vec<(usize, Forged)> = Vec::new();

@@ -46,7 +46,7 @@ impl PlantMachine {
             rounds: sc.rounds,
             window,
             nodes,
-            plant: Plant::new(&sc.system),
+            plant: Plant::seeded(&sc.system, sc.seed),
             node_keys,
             orch_key: key_of(keys, Endpoint::Plant, Endpoint::Orchestrator)?,
             gate: {
