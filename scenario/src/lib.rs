@@ -549,16 +549,15 @@ fn noise(
             .map_err(|e| ctx.err("noise.process", e.to_string()))?,
     };
     let mut measurement = Vec::with_capacity(system.nodes());
-    for i in 0..system.nodes() {
+    for (i, group) in group_of.iter().enumerate() {
         let r = system.c(i).nrows();
-        let (field, c) =
-            match group_of[i].and_then(|g| file.sensors[g].noise.as_ref().map(|c| (g, c))) {
-                Some((g, c)) => (format!("sensors[{g}].noise"), Some(c)),
-                None => (
-                    "noise.measurement".to_string(),
-                    spec.and_then(|s| s.measurement.as_ref()),
-                ),
-            };
+        let (field, c) = match group.and_then(|g| file.sensors[g].noise.as_ref().map(|c| (g, c))) {
+            Some((g, c)) => (format!("sensors[{g}].noise"), Some(c)),
+            None => (
+                "noise.measurement".to_string(),
+                spec.and_then(|s| s.measurement.as_ref()),
+            ),
+        };
         measurement.push(match c {
             Some(c) if r > 0 => cov(&field, c, r)?,
             _ => Covariance::scalar(&field, r, 0.0)
