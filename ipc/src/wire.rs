@@ -47,7 +47,8 @@ pub struct Refusals {
     /// Bytes that are no frame (or an authentic frame whose body does not decode as what its
     /// sender sends).
     pub undecodable: u64,
-    /// Frames of another run, or addressed to another endpoint.
+    /// Frames of another run, or addressed to another endpoint, or (authentic) of a round
+    /// after the run's last where the receiver would buffer them.
     pub wrong_run: u64,
     /// Frames whose MAC fails, or from a sender that shares no key with the receiver.
     pub bad_mac: u64,
@@ -61,7 +62,9 @@ pub struct Refusals {
 
 impl Refusals {
     pub fn total(&self) -> u64 {
-        self.undecodable + self.wrong_run + self.bad_mac + self.oversized + self.replayed
+        [self.wrong_run, self.bad_mac, self.oversized, self.replayed]
+            .iter()
+            .fold(self.undecodable, |t, c| t.saturating_add(*c))
     }
     /// What `auth_failures` counts: frames that failed authentication.
     pub fn auth_failures(&self) -> u64 {
@@ -70,14 +73,17 @@ impl Refusals {
     /// What `bad_frames` counts: frames refused before authentication for what they are
     /// (undecodable, another run's or addressee's, oversized).
     pub fn bad_frames(&self) -> u64 {
-        self.undecodable + self.wrong_run + self.oversized
+        self.undecodable
+            .saturating_add(self.wrong_run)
+            .saturating_add(self.oversized)
     }
+    /// Saturating: the counts come from other processes (two of `u64::MAX` overflowed).
     pub fn add(&mut self, o: &Refusals) {
-        self.undecodable += o.undecodable;
-        self.wrong_run += o.wrong_run;
-        self.bad_mac += o.bad_mac;
-        self.oversized += o.oversized;
-        self.replayed += o.replayed;
+        self.undecodable = self.undecodable.saturating_add(o.undecodable);
+        self.wrong_run = self.wrong_run.saturating_add(o.wrong_run);
+        self.bad_mac = self.bad_mac.saturating_add(o.bad_mac);
+        self.oversized = self.oversized.saturating_add(o.oversized);
+        self.replayed = self.replayed.saturating_add(o.replayed);
     }
 }
 
@@ -260,15 +266,42 @@ impl Frame {
     }
 }
 
+/// A string read in place from the input, then copied. bincode's `String` decoding allocates
+/// the length the input claims before it reads a byte (2^40 claimed in a 20-byte launch spec
+/// aborted the child: "memory allocation of 1099511627776 bytes failed"); a borrowed `&str`
+/// is checked against the bytes actually there, so a claim longer than the input is an error
+/// and nothing larger than the input is allocated.
+fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+    struct InPlace;
+    impl serde::de::Visitor<'_> for InPlace {
+        type Value = String;
+        fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+            f.write_str("a string")
+        }
+        fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<String, E> {
+            Ok(s.to_owned())
+        }
+    }
+    d.deserialize_str(InPlace)
+}
+
 /// What the orchestrator hands a child process on its standard input.
+///
+/// Its strings are decoded in place (`string_in_place`): a new `String` field needs the same
+/// attribute, or a claimed length is allocated before it is checked (`ipc/tests/fuzz.rs`
+/// finds that at once).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Launch {
     pub run: u64,
     /// iceoryx2 prefix and root path of this run.
+    #[serde(deserialize_with = "string_in_place")]
     pub prefix: String,
+    #[serde(deserialize_with = "string_in_place")]
     pub root: String,
     /// The scenario file's text and where it came from.
+    #[serde(deserialize_with = "string_in_place")]
     pub scenario_text: String,
+    #[serde(deserialize_with = "string_in_place")]
     pub scenario_source: String,
     /// Overrides applied after parsing.
     pub seed: u64,

@@ -64,6 +64,8 @@ pub struct NodeMachine {
     outs: Vec<(usize, Key)>,
     orch_key: Key,
     in_nbrs: Vec<usize>,
+    /// Rows of this node's measurement.
+    rows: usize,
     role: Role,
     shim: ReceiverShim<Msg>,
     meas: BTreeMap<u64, Vec<f64>>,
@@ -124,6 +126,7 @@ impl NodeMachine {
             None => Role::Regular(NodeState::new(design.plans[me].clone())),
         };
         let shim = ReceiverShim::new(sc.channel, sc.seed, me, &in_nbrs);
+        let rows = sc.system.c(me).nrows();
         Ok(Self {
             run,
             me: me_ep,
@@ -134,6 +137,7 @@ impl NodeMachine {
             outs,
             orch_key,
             in_nbrs,
+            rows,
             role,
             shim,
             meas: BTreeMap::new(),
@@ -163,9 +167,26 @@ impl NodeMachine {
             return;
         };
         let body = frame.open();
+        // What is buffered by round must be of a round the run has: an authentic sender (a
+        // Byzantine in-neighbour holds its key) could otherwise make this node keep a frame
+        // for every round up to 2^64 (counted with the frames of another run).
+        let (n, nodes) = (self.sc.system.dim(), self.sc.graph.len());
+        let buffered = matches!(
+            (frame.from, &body),
+            (Endpoint::Node(_), _)
+                | (_, Ok(Body::Measurement(_)))
+                | (_, Ok(Body::Omniscient { .. }))
+        );
+        if buffered && frame.round >= self.rounds {
+            self.stats.refused.wrong_run += 1;
+            return;
+        }
         let fresh = match frame.from {
+            // Bodies of the wrong shape are refused here, not when the round is stepped:
+            // `x` of the wrong length made `to_modal` index out of bounds (a panic), a
+            // measurement of the wrong length made `drive` fail.
             Endpoint::Plant => match body {
-                Ok(Body::Measurement(y)) => {
+                Ok(Body::Measurement(y)) if y.len() == self.rows => {
                     frame.round >= self.k && insert_new(&mut self.meas, frame.round, y)
                 }
                 _ => {
@@ -174,10 +195,14 @@ impl NodeMachine {
                 }
             },
             Endpoint::Orchestrator => match body {
-                Ok(Body::Omniscient { x, estimates }) => {
+                Ok(Body::Omniscient { x, estimates })
+                    if x.len() == n && estimates.len() == n * nodes =>
+                {
                     frame.round >= self.k && insert_new(&mut self.omni, frame.round, (x, estimates))
                 }
-                Ok(Body::Dead { node }) => self.dead.insert(node as usize),
+                Ok(Body::Dead { node }) if (node as usize) < nodes => {
+                    self.dead.insert(node as usize)
+                }
                 Ok(Body::Stop) => !std::mem::replace(&mut self.stop, true),
                 _ => {
                     self.stats.refused.undecodable += 1;
@@ -203,8 +228,8 @@ impl NodeMachine {
     }
 
     /// Runs rounds as far as the buffered inputs allow (or, after `Stop`, sends the final
-    /// counters and ends). An error is a bug of the run (the plant's own measurement of the
-    /// wrong length), not something a frame can cause.
+    /// counters and ends). An error is a bug of the run, not something a frame can cause
+    /// (a measurement of the wrong length is refused when it arrives).
     pub fn drive(&mut self) -> Result<(), String> {
         if self.done {
             return Ok(());

@@ -75,7 +75,9 @@ impl PlantMachine {
                 self.done = Some(self.done.map_or(f.round, |d| d.max(f.round)));
                 fresh
             }
-            Ok(Body::Dead { node }) => self.dead.insert(node as usize),
+            Ok(Body::Dead { node }) if (node as usize) < self.nodes => {
+                self.dead.insert(node as usize)
+            }
             Ok(Body::Stop) => {
                 if self.stop {
                     false

@@ -154,7 +154,14 @@ impl Recorder {
             return;
         };
         let n = self.n;
-        match (f.from, f.open()) {
+        // Truth and reports are buffered by round: one of a round the run does not have
+        // would be kept forever (a compromised node holds its key to the orchestrator).
+        let body = f.open();
+        if matches!(body, Ok(Body::Truth(_)) | Ok(Body::Report(_))) && f.round >= self.rounds {
+            self.refused.wrong_run += 1;
+            return;
+        }
+        match (f.from, body) {
             (Endpoint::Plant, Ok(Body::Truth(x))) if x.len() == n => {
                 if f.round < self.next || !insert_new(&mut self.truth, f.round, x) {
                     self.refused.replayed += 1;
@@ -458,7 +465,8 @@ impl Recorder {
             if let Some((s, _)) = self.stats.get(&to) {
                 *slot = s.node;
                 refused_by.push((Endpoint::Node(to as u32), s.refused));
-                losses += s.ipc_losses;
+                // Saturating: the counts are another process's (u64::MAX overflowed).
+                losses = losses.saturating_add(s.ipc_losses);
             }
         }
         let mut refused = Refusals::default();
