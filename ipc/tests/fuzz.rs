@@ -855,7 +855,7 @@ fn at_least(reach: &Reach, part: &str, cases: &str, per_mille: u64) {
 fn fuzz_arbitrary_bytes() {
     let r = fuzz(
         "fuzz_arbitrary_bytes",
-        4000,
+        10000,
         prop_oneof![
             prop::collection::vec(any::<u8>(), 0..12),
             prop::collection::vec(any::<u8>(), 0..300),
@@ -889,7 +889,7 @@ fn fuzz_arbitrary_bytes() {
 fn fuzz_mutated_frames() {
     let r = fuzz(
         "fuzz_mutated_frames",
-        4000,
+        10000,
         (0u8..4, any::<Index>(), mutations()),
         |(which, pick, ms), r| {
             r.hit("cases");
@@ -922,7 +922,7 @@ fn fuzz_mutated_frames() {
 #[test]
 fn fuzz_launch_spec() {
     let original = encode(&launch());
-    let r = fuzz("fuzz_launch_spec", 300, mutations(), |ms, r| {
+    let r = fuzz("fuzz_launch_spec", 1000, mutations(), |ms, r| {
         r.hit("cases");
         let bytes = mutate(original.clone(), &ms);
         decode_everything(&bytes);
@@ -989,7 +989,7 @@ fn edit() -> impl Strategy<Value = Edit> {
 fn fuzz_authentic_adversarial_frames() {
     let r = fuzz(
         "fuzz_authentic_adversarial_frames",
-        800,
+        3000,
         (
             0u8..4,
             prop::collection::vec((any::<Index>(), edit()), 1..12),
@@ -1105,7 +1105,7 @@ fn fuzz_authentic_adversarial_frames() {
 fn fuzz_refused_frames_change_nothing() {
     let r = fuzz(
         "fuzz_refused_frames_change_nothing",
-        500,
+        1500,
         (
             0u8..4,
             prop::collection::vec((any::<Index>(), hostile()), 1..12),
@@ -1152,7 +1152,7 @@ fn fuzz_refused_frames_change_nothing() {
                 }
             }
             prop_assert_eq!(&got, &want, "a refused frame changed what {} sends", me);
-            if progress(&dirty) >= ROUNDS.min(2) {
+            if progress(&dirty) >= 2 {
                 r.hit("made progress");
             }
             Ok(())

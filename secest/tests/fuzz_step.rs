@@ -457,7 +457,7 @@ fn run(case: &Case, reach: &Reach) -> Result<(), TestCaseError> {
 
 #[test]
 fn fuzz_step_with_arbitrary_payloads() {
-    let mut runner = proptest::test_runner::TestRunner::new(config(3000));
+    let mut runner = proptest::test_runner::TestRunner::new(config(10000));
     let reach = Reach::default();
     if let Err(e) = runner.run(&case(), |c| run(&c, &reach)) {
         panic!("{e}");
