@@ -267,10 +267,10 @@ impl Frame {
 }
 
 /// A string read in place from the input, then copied. bincode's `String` decoding allocates
-/// the length the input claims before it reads a byte (2^40 claimed in a 20-byte launch spec
-/// aborted the child: "memory allocation of 1099511627776 bytes failed"); a borrowed `&str`
-/// is checked against the bytes actually there, so a claim longer than the input is an error
-/// and nothing larger than the input is allocated.
+/// the length the input claims before it reads a byte (a launch spec claiming 2^40 bytes for
+/// a string aborted the child: "memory allocation of 1099511627776 bytes failed"); a `&str`
+/// borrowed from the input is checked against the bytes actually there, so a claim longer
+/// than the input is an error and nothing larger than the input is allocated.
 fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
     struct InPlace;
     impl serde::de::Visitor<'_> for InPlace {
