@@ -30,6 +30,7 @@ pub mod design;
 pub mod graph;
 pub mod model;
 pub mod mss;
+mod networks;
 pub mod node;
 pub mod observer;
 pub mod rng;

@@ -106,16 +106,34 @@ struct Slot {
     value: f64,
 }
 
+/// Where an entry of the position table says "not a neighbour for this mode".
+const NOT_A_NEIGHBOUR: u32 = u32::MAX;
+
+/// The largest rescaling age whose `lambda^tau` is tabulated per mode.
+const POW_TABLE: usize = 16;
+
 /// A node's evolving state.
 #[derive(Clone, Debug)]
 pub struct NodeState {
     plan: NodePlan,
     zhat: Vec<f64>,
     next: Vec<f64>,
+    /// Every node that is a neighbour for some consensus mode, ascending (the union of the
+    /// `N_i^(j)`).
+    senders: Vec<usize>,
+    /// `positions[u * modes + ci]`: the position of `senders[u]` in the neighbour list of
+    /// consensus mode `ci`, or `NOT_A_NEIGHBOUR`.
+    positions: Vec<u32>,
+    /// Where each consensus mode's entries start in `memory` and `fresh` (`modes + 1`
+    /// offsets).
+    offsets: Vec<usize>,
     /// Per consensus mode, per neighbour position: the latest value.
-    memory: Vec<Vec<Slot>>,
+    memory: Vec<Slot>,
     /// Per consensus mode, per neighbour position: this round's value.
-    fresh: Vec<Vec<Option<f64>>>,
+    fresh: Vec<Option<f64>>,
+    /// Per consensus mode: `lambda.powi(tau)` for `tau` in `0..POW_TABLE` (the same call
+    /// [`rescale`] makes, so the same bits).
+    powers: Vec<[f64; POW_TABLE]>,
     innovation: Vec<f64>,
     scratch: Vec<f64>,
     stats: NodeStats,
@@ -125,23 +143,52 @@ impl NodeState {
     /// A node with all estimates 0.
     pub fn new(plan: NodePlan) -> Self {
         let n = plan.lambdas.len();
-        let memory = plan
+        let modes = plan.consensus.len();
+        let mut senders: Vec<usize> = plan
             .consensus
             .iter()
-            .map(|c| vec![Slot::default(); c.neighbours.len()])
+            .flat_map(|c| c.neighbours.iter().copied())
             .collect();
-        let fresh = plan
+        senders.sort_unstable();
+        senders.dedup();
+        let mut positions = vec![NOT_A_NEIGHBOUR; senders.len() * modes];
+        for (u, from) in senders.iter().enumerate() {
+            for (ci, cm) in plan.consensus.iter().enumerate() {
+                // The first stage of filtering, as a binary search would find it.
+                if let Ok(pos) = cm.neighbours.binary_search(from) {
+                    positions[u * modes + ci] = u32::try_from(pos).unwrap_or(NOT_A_NEIGHBOUR);
+                }
+            }
+        }
+        let mut offsets = Vec::with_capacity(modes + 1);
+        offsets.push(0);
+        for c in &plan.consensus {
+            offsets.push(offsets[offsets.len() - 1] + c.neighbours.len());
+        }
+        let total = offsets[modes];
+        let powers = plan
             .consensus
             .iter()
-            .map(|c| vec![None; c.neighbours.len()])
+            .map(|c| {
+                let lambda = plan.lambdas.get(c.mode).copied().unwrap_or(0.0);
+                let mut p = [1.0; POW_TABLE];
+                for (tau, v) in p.iter_mut().enumerate().skip(1) {
+                    *v = lambda.powi(tau as i32);
+                }
+                p
+            })
             .collect();
         let rows = plan.observer.cbar.nrows();
         Self {
             plan,
             zhat: vec![0.0; n],
             next: vec![0.0; n],
-            memory,
-            fresh,
+            senders,
+            positions,
+            offsets,
+            memory: vec![Slot::default(); total],
+            fresh: vec![None; total],
+            powers,
             innovation: vec![0.0; rows],
             scratch: Vec::new(),
             stats: NodeStats::default(),
@@ -192,10 +239,13 @@ impl NodeState {
         let n = self.plan.lambdas.len();
         let track_fresh = matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse);
         if track_fresh {
-            for row in &mut self.fresh {
-                row.iter_mut().for_each(|v| *v = None);
-            }
+            self.fresh.iter_mut().for_each(|v| *v = None);
         }
+        let modes = self.plan.consensus.len();
+        // Drivers hand the inbox ordered by sender: a cursor into `senders` that only moves
+        // forward finds each one in a step or two; a sender out of order is searched for.
+        let mut cursor = 0usize;
+        let mut last_from = 0usize;
         for msg in inbox {
             self.stats.messages += 1;
             let (stamp, values) = match msg.payload {
@@ -213,16 +263,30 @@ impl NodeState {
                 self.stats.future_stamps += 1;
                 continue;
             }
-            for (ci, cm) in self.plan.consensus.iter().enumerate() {
-                let Ok(pos) = cm.neighbours.binary_search(&msg.from) else {
+            let from = msg.from;
+            if from < last_from {
+                cursor = self.senders.partition_point(|&s| s < from);
+            } else {
+                while cursor < self.senders.len() && self.senders[cursor] < from {
+                    cursor += 1;
+                }
+            }
+            last_from = from;
+            if self.senders.get(cursor) != Some(&from) {
+                continue;
+            }
+            let row = &self.positions[cursor * modes..(cursor + 1) * modes];
+            for (ci, (cm, &pos)) in self.plan.consensus.iter().zip(row).enumerate() {
+                if pos == NOT_A_NEIGHBOUR {
                     continue;
-                };
+                }
                 let v = values[cm.mode];
                 if !v.is_finite() {
                     self.stats.non_finite_values += 1;
                     continue;
                 }
-                let slot = &mut self.memory[ci][pos];
+                let at = self.offsets[ci] + pos as usize;
+                let slot = &mut self.memory[at];
                 if !slot.filled || stamp > slot.stamp {
                     *slot = Slot {
                         filled: true,
@@ -230,8 +294,8 @@ impl NodeState {
                         value: v,
                     };
                 }
-                if track_fresh && stamp == k && self.fresh[ci][pos].is_none() {
-                    self.fresh[ci][pos] = Some(v);
+                if track_fresh && stamp == k && self.fresh[at].is_none() {
+                    self.fresh[at] = Some(v);
                 }
             }
         }
@@ -240,12 +304,27 @@ impl NodeState {
         let f = self.plan.f;
         for (ci, cm) in self.plan.consensus.iter().enumerate() {
             let lambda = self.plan.lambdas[cm.mode];
+            let range = self.offsets[ci]..self.offsets[ci + 1];
             self.scratch.clear();
             match self.plan.rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
-                    self.scratch.extend(self.memory[ci].iter().map(|s| {
+                    let powers = &self.powers[ci];
+                    self.scratch.extend(self.memory[range].iter().map(|s| {
                         if s.filled {
-                            rescale(lambda, k - s.stamp, s.value)
+                            let tau = k - s.stamp;
+                            match powers.get(tau as usize) {
+                                // `rescale` with the power looked up.
+                                Some(_) if tau == 0 => s.value,
+                                Some(p) => {
+                                    let r = p * s.value;
+                                    if r.is_finite() {
+                                        r
+                                    } else {
+                                        0.0
+                                    }
+                                }
+                                None => rescale(lambda, tau, s.value),
+                            }
                         } else {
                             0.0
                         }
@@ -253,8 +332,8 @@ impl NodeState {
                 }
                 Rule::Lfse => self
                     .scratch
-                    .extend(self.fresh[ci].iter().map(|v| v.unwrap_or(0.0))),
-                Rule::ErasureLfse => self.scratch.extend(self.fresh[ci].iter().flatten()),
+                    .extend(self.fresh[range].iter().map(|v| v.unwrap_or(0.0))),
+                Rule::ErasureLfse => self.scratch.extend(self.fresh[range].iter().flatten()),
             }
             let agg = match self.plan.rule {
                 Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(&mut self.scratch, f),

@@ -92,6 +92,16 @@ pub fn rescale(lambda: f64, tau: u64, value: f64) -> f64 {
     }
 }
 
+/// Sorts `values` by `f64::total_cmp`. Equal under the total order means the same bits, so
+/// every correct sort gives the same result, bit for bit, as `sort_unstable_by(f64::total_cmp)`;
+/// small slices (up to 32 values: a node's neighbours for one mode) go through an unrolled,
+/// branch-free sorting network on integer keys ([`crate::networks`]).
+pub fn sort_total(values: &mut [f64]) {
+    if !crate::networks::sort_small(values) {
+        values.sort_unstable_by(f64::total_cmp);
+    }
+}
+
 /// Sorts `values` and averages all but the `f` largest and `f` smallest; `None` with fewer
 /// than `2f+1` values.
 pub fn trimmed_mean(values: &mut [f64], f: usize) -> Option<f64> {
@@ -99,7 +109,7 @@ pub fn trimmed_mean(values: &mut [f64], f: usize) -> Option<f64> {
     if n < 2 * f + 1 {
         return None;
     }
-    values.sort_unstable_by(f64::total_cmp);
+    sort_total(values);
     let kept = &values[f..n - f];
     Some(kept.iter().sum::<f64>() / kept.len() as f64)
 }
@@ -110,7 +120,7 @@ pub fn median(values: &mut [f64], f: usize) -> Option<f64> {
     if n < 2 * f + 1 || n == 0 {
         return None;
     }
-    values.sort_unstable_by(f64::total_cmp);
+    sort_total(values);
     Some(if n % 2 == 1 {
         values[n / 2]
     } else {
@@ -143,6 +153,67 @@ mod tests {
         assert_eq!(median(&mut [4.0, 1.0], 1), None);
         assert_eq!(mean(&[1.0, 3.0]), Some(2.0));
         assert_eq!(mean(&[]), None);
+    }
+
+    /// Every network sorts every input of 0s and 1s (the 0-1 principle: then it sorts
+    /// everything), and `sort_total` gives the bits of `sort_unstable_by(total_cmp)` on
+    /// values with signed zeros, infinities, NaNs and ties.
+    #[test]
+    fn sorting_networks_sort() {
+        for n in 0..=20usize {
+            for bits in 0u32..(1 << n) {
+                let mut k: Vec<f64> = (0..n).map(|i| f64::from((bits >> i) & 1)).collect();
+                assert!(crate::networks::sort_small(&mut k));
+                assert!(k.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
+            }
+        }
+        // Larger networks: 20,000 pseudo-random 0-1 inputs each.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for n in 21..=32usize {
+            for _ in 0..20_000 {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let bits = state >> 32;
+                let mut k: Vec<f64> = (0..n).map(|i| ((bits >> i) & 1) as f64).collect();
+                assert!(crate::networks::sort_small(&mut k));
+                assert!(k.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
+            }
+        }
+        assert!(!crate::networks::sort_small(&mut [0.0; 33]));
+        let pool = [
+            0.0,
+            -0.0,
+            1.0,
+            -1.0,
+            1.5,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+            -f64::NAN,
+            f64::MIN_POSITIVE,
+            -5e-324,
+            1e300,
+        ];
+        let mut state = 0x1234_5678_9abc_def0u64;
+        for n in 0..=40usize {
+            for _ in 0..200 {
+                let v: Vec<f64> = (0..n)
+                    .map(|_| {
+                        state = state
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        pool[(state >> 33) as usize % pool.len()]
+                    })
+                    .collect();
+                let mut a = v.clone();
+                let mut b = v.clone();
+                sort_total(&mut a);
+                b.sort_unstable_by(f64::total_cmp);
+                let bits = |x: &[f64]| x.iter().map(|v| v.to_bits()).collect::<Vec<u64>>();
+                assert_eq!(bits(&a), bits(&b), "{v:?}");
+            }
+        }
     }
 
     #[test]

@@ -28,6 +28,8 @@ pub struct ReceiverShim<P> {
     links: Vec<Link<P>>,
     max_delay: u64,
     keep_history: bool,
+    /// The channel delivers every message on time (nothing to decide or hold).
+    perfect: bool,
     scratch: Vec<(u64, P)>,
 }
 
@@ -50,6 +52,7 @@ impl<P: Clone> ReceiverShim<P> {
                 .collect(),
             max_delay: model.max_delay(),
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
+            perfect: model == ChannelModel::Perfect,
             scratch: Vec::new(),
         }
     }
@@ -64,12 +67,60 @@ impl<P: Clone> ReceiverShim<P> {
     pub fn round(
         &mut self,
         k: u64,
-        mut sent: impl FnMut(usize) -> Option<P>,
+        sent: impl FnMut(usize) -> Option<P>,
         out: &mut Vec<Delivery<P>>,
+    ) {
+        self.round_each(k, sent, |from, s, m| out.push((from, s, m)));
+    }
+
+    /// [`ReceiverShim::round`], handing each reception `(sender, send round, message)` to
+    /// `deliver` in the same order instead of collecting them.
+    #[inline]
+    pub fn round_each(
+        &mut self,
+        k: u64,
+        mut sent: impl FnMut(usize) -> Option<P>,
+        mut deliver: impl FnMut(usize, u64, P),
+    ) {
+        if self.perfect {
+            // Every message arrives on time: nothing to decide, hold or replay.
+            for (idx, link) in self.links.iter_mut().enumerate() {
+                if let Some(m) = sent(idx) {
+                    link.counts.sent += 1;
+                    link.counts.on_time += 1;
+                    deliver(link.from, k, m);
+                }
+            }
+        } else {
+            self.round_lossy(k, &mut sent, &mut deliver);
+        }
+    }
+
+    /// [`ReceiverShim::round_each`] for every channel but the perfect one.
+    fn round_lossy(
+        &mut self,
+        k: u64,
+        sent: &mut impl FnMut(usize) -> Option<P>,
+        deliver: &mut impl FnMut(usize, u64, P),
     ) {
         for (idx, link) in self.links.iter_mut().enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
+            if link.in_flight.is_empty() && d.replay.is_none() && !self.keep_history {
+                // Nothing older can arrive: at most this round's message, on time.
+                if let Some(m) = msg {
+                    link.counts.sent += 1;
+                    match d.current {
+                        Fate::Dropped => link.counts.dropped += 1,
+                        Fate::Arrives(0) => {
+                            link.counts.on_time += 1;
+                            deliver(link.from, k, m);
+                        }
+                        Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
+                    }
+                }
+                continue;
+            }
             self.scratch.clear();
             // Late arrivals due now.
             if !link.in_flight.is_empty() {
@@ -123,7 +174,7 @@ impl<P: Clone> ReceiverShim<P> {
                 } else {
                     link.counts.delayed += 1;
                 }
-                out.push((link.from, s, m));
+                deliver(link.from, s, m);
             }
         }
     }

@@ -14,7 +14,7 @@ use crate::model::{Analysis, System};
 use crate::node::{ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, StepError};
 use crate::observer::{Observer, ObserverError};
 use crate::rules::Rule;
-use crate::shim::{Delivery, ReceiverShim};
+use crate::shim::ReceiverShim;
 use nalgebra::DVector;
 use thiserror::Error;
 
@@ -291,6 +291,8 @@ pub enum SimError {
     Step(#[from] StepError),
     #[error("{0}")]
     Adversary(String),
+    #[error("could not start the simulator's threads: {0}")]
+    Threads(String),
 }
 
 // Regular nodes are the common case; boxing them would add an indirection per step.
@@ -356,8 +358,127 @@ pub fn to_modal(system: &System, x: &[f64], out: &mut Vec<f64>) {
     }
 }
 
-/// Runs the scenario in-process, round by round.
+/// Runs the scenario in-process, round by round, on the calling thread.
 pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
+    simulate_threads(sc, design, sink, 1)
+}
+
+/// What every node's step of round `k` reads: the round's and the window's estimates, the
+/// adversaries' messages, the plant. Nothing in it changes while the nodes step.
+struct RoundInput<'a> {
+    k: u64,
+    slot: usize,
+    window: u64,
+    n: usize,
+    graph: &'a Graph,
+    hist: &'a [Vec<f64>],
+    adv_index: &'a [usize],
+    adv_msgs: &'a [Vec<Vec<(usize, Forged)>>],
+    plant: &'a Plant,
+}
+
+impl RoundInput<'_> {
+    /// Whether `from` sends to `to` in the round whose window slot is `slot`.
+    fn sends(&self, from: usize, to: usize, slot: usize) -> bool {
+        match self.adv_index[from] {
+            usize::MAX => true,
+            ai => self.adv_msgs[slot][ai]
+                .binary_search_by_key(&to, |(r, _)| *r)
+                .is_ok(),
+        }
+    }
+}
+
+/// Round `k` for the nodes `first..first + members.len()`: the channel (each receiver's
+/// shim), then the step. A node's step reads only the round's input and its own state, so
+/// any split of the nodes over threads computes the same bits.
+fn step_nodes(
+    input: &RoundInput<'_>,
+    first: usize,
+    members: &mut [Member],
+    shims: &mut [ReceiverShim<()>],
+) -> Result<(), SimError> {
+    let (k, n) = (input.k, input.n);
+    let mut inbox: Vec<Incoming<'_>> = Vec::new();
+    let mut y: Vec<f64> = Vec::new();
+    for (off, (m, shim)) in members.iter_mut().zip(shims.iter_mut()).enumerate() {
+        let to = first + off;
+        let senders = input.graph.in_neighbours(to);
+        // The channel; the inbox ordered by (sender, send round).
+        inbox.clear();
+        shim.round_each(
+            k,
+            |idx| input.sends(senders[idx], to, input.slot).then_some(()),
+            |from, s, ()| {
+                let s_slot = if s == k {
+                    input.slot
+                } else {
+                    (s % input.window) as usize
+                };
+                let payload = match input.adv_index[from] {
+                    usize::MAX => Payload::Estimate {
+                        stamp: s,
+                        values: &input.hist[s_slot][from * n..(from + 1) * n],
+                    },
+                    ai => {
+                        let msgs = &input.adv_msgs[s_slot][ai];
+                        match msgs.binary_search_by_key(&to, |(r, _)| *r) {
+                            Ok(p) => match &msgs[p].1 {
+                                Forged::Estimate { stamp, values } => Payload::Estimate {
+                                    stamp: *stamp,
+                                    values,
+                                },
+                                Forged::Undecodable => Payload::Undecodable,
+                            },
+                            Err(_) => return,
+                        }
+                    }
+                };
+                inbox.push(Incoming { from, payload });
+            },
+        );
+        input.plant.measure(to, &mut y);
+        match m {
+            Member::Regular(s) => s.step(k, &y, &inbox)?,
+            Member::Compromised(adv) => {
+                let fake = adv.measurement(&y);
+                adv.step(k, &fake, &inbox)?;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// [`simulate`] with a round's node steps spread over `threads` threads (0: as many as the
+/// machine has cores). The outcome and everything the sink sees are the same bits for any
+/// number of threads: each node's step depends only on the previous rounds, never on the
+/// order in which the nodes of a round run. The sink and the adversaries' decisions run on
+/// the calling thread.
+pub fn simulate_threads(
+    sc: &Scenario,
+    design: &Design,
+    sink: &mut impl Sink,
+    threads: usize,
+) -> Result<Outcome, SimError> {
+    if threads == 1 {
+        return run(sc, design, sink, None);
+    }
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads)
+        .build()
+        .map_err(|e| SimError::Threads(e.to_string()))?;
+    if pool.current_num_threads() <= 1 {
+        return run(sc, design, sink, None);
+    }
+    run(sc, design, sink, Some(&pool))
+}
+
+fn run(
+    sc: &Scenario,
+    design: &Design,
+    sink: &mut impl Sink,
+    parallel: Option<&rayon::ThreadPool>,
+) -> Result<Outcome, SimError> {
     let nodes = sc.graph.len();
     let n = sc.system.dim();
     let window = sc.channel.max_delay() as usize + 1;
@@ -391,11 +512,13 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
         .collect();
     let mut hist = vec![vec![0.0; nodes * n]; window];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
-    let mut deliveries: Vec<Delivery<()>> = Vec::new();
-    let mut ranges = vec![(0usize, 0usize); nodes];
+    // Nodes per parallel task: a few tasks per thread, so that the costlier nodes (sources,
+    // adversaries) balance out.
+    let chunk = parallel.map_or(nodes.max(1), |p| {
+        nodes.div_ceil(4 * p.current_num_threads()).max(1)
+    });
 
     let mut plant = Plant::new(&sc.system);
-    let mut y = vec![Vec::new(); nodes];
     let mut z: Vec<f64> = Vec::new();
     let mut scratch: Vec<(usize, Forged)> = Vec::new();
 
@@ -435,67 +558,34 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
             }
         }
 
-        let sent = |from: usize, to: usize, s_slot: usize| -> bool {
-            match adv_index[from] {
-                usize::MAX => true,
-                ai => adv_msgs[s_slot][ai]
-                    .binary_search_by_key(&to, |(r, _)| *r)
-                    .is_ok(),
-            }
+        // The channel and the updates, receiver by receiver.
+        let input = RoundInput {
+            k,
+            slot,
+            window: window as u64,
+            n,
+            graph: &sc.graph,
+            hist: &hist,
+            adv_index: &adv_index,
+            adv_msgs: &adv_msgs,
+            plant: &plant,
         };
-
-        // The channel, receiver by receiver; inboxes ordered by (sender, send round).
-        let mut inbox: Vec<Incoming<'_>> = Vec::new();
-        for (to, shim) in shims.iter_mut().enumerate() {
-            let senders = sc.graph.in_neighbours(to);
-            deliveries.clear();
-            shim.round(
-                k,
-                |idx| sent(senders[idx], to, slot).then_some(()),
-                &mut deliveries,
-            );
-            let start = inbox.len();
-            for &(from, s, ()) in &deliveries {
-                let s_slot = (s % window as u64) as usize;
-                let payload = match adv_index[from] {
-                    usize::MAX => Payload::Estimate {
-                        stamp: s,
-                        values: &hist[s_slot][from * n..(from + 1) * n],
-                    },
-                    ai => {
-                        let msgs = &adv_msgs[s_slot][ai];
-                        match msgs.binary_search_by_key(&to, |(r, _)| *r) {
-                            Ok(p) => match &msgs[p].1 {
-                                Forged::Estimate { stamp, values } => Payload::Estimate {
-                                    stamp: *stamp,
-                                    values,
-                                },
-                                Forged::Undecodable => Payload::Undecodable,
-                            },
-                            Err(_) => continue,
-                        }
-                    }
-                };
-                inbox.push(Incoming { from, payload });
-            }
-            ranges[to] = (start, inbox.len());
-        }
-
-        // Updates.
-        for (i, m) in members.iter_mut().enumerate() {
-            let yi = &mut y[i];
-            plant.measure(i, yi);
-            let (a, b) = ranges[i];
-            let msgs = &inbox[a..b];
-            match m {
-                Member::Regular(s) => s.step(k, yi, msgs)?,
-                Member::Compromised(adv) => {
-                    let fake = adv.measurement(yi);
-                    adv.step(k, &fake, msgs)?;
-                }
+        match parallel {
+            None => step_nodes(&input, 0, &mut members, &mut shims)?,
+            Some(pool) => {
+                use rayon::prelude::*;
+                let results: Vec<Result<(), SimError>> = pool.install(|| {
+                    members
+                        .par_chunks_mut(chunk)
+                        .zip(shims.par_chunks_mut(chunk))
+                        .enumerate()
+                        .map(|(c, (m, s))| step_nodes(&input, c * chunk, m, s))
+                        .collect()
+                });
+                // The first failing node in node order, as one thread would report it.
+                results.into_iter().collect::<Result<(), SimError>>()?;
             }
         }
-        drop(inbox);
         plant.advance();
     }
 
