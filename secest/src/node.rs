@@ -121,8 +121,11 @@ pub struct NodeState {
     /// Every node that is a neighbour for some consensus mode, ascending (the union of the
     /// `N_i^(j)`).
     senders: Vec<usize>,
-    /// `positions[u * modes + ci]`: the position of `senders[u]` in the neighbour list of
-    /// consensus mode `ci`, or `NOT_A_NEIGHBOUR`.
+    /// The consensus modes, in the order of `plan.consensus`.
+    modes: Vec<usize>,
+    /// `positions[u * modes + ci]`: where `senders[u]`'s entry for consensus mode `ci` is in
+    /// `memory` and `fresh` (`offsets[ci]` plus its position in that mode's neighbour
+    /// list), or `NOT_A_NEIGHBOUR`.
     positions: Vec<u32>,
     /// Where each consensus mode's entries start in `memory` and `fresh` (`modes + 1`
     /// offsets).
@@ -134,6 +137,9 @@ pub struct NodeState {
     /// Per consensus mode: `lambda.powi(tau)` for `tau` in `0..POW_TABLE` (the same call
     /// [`rescale`] makes, so the same bits).
     powers: Vec<[f64; POW_TABLE]>,
+    /// The intake's position in `senders` and the last sender seen (this round).
+    cursor: usize,
+    last_from: usize,
     innovation: Vec<f64>,
     scratch: Vec<f64>,
     stats: NodeStats,
@@ -151,19 +157,20 @@ impl NodeState {
             .collect();
         senders.sort_unstable();
         senders.dedup();
+        let mut offsets = Vec::with_capacity(modes + 1);
+        offsets.push(0);
+        for c in &plan.consensus {
+            offsets.push(offsets[offsets.len() - 1] + c.neighbours.len());
+        }
         let mut positions = vec![NOT_A_NEIGHBOUR; senders.len() * modes];
         for (u, from) in senders.iter().enumerate() {
             for (ci, cm) in plan.consensus.iter().enumerate() {
                 // The first stage of filtering, as a binary search would find it.
                 if let Ok(pos) = cm.neighbours.binary_search(from) {
-                    positions[u * modes + ci] = u32::try_from(pos).unwrap_or(NOT_A_NEIGHBOUR);
+                    positions[u * modes + ci] =
+                        u32::try_from(offsets[ci] + pos).unwrap_or(NOT_A_NEIGHBOUR);
                 }
             }
-        }
-        let mut offsets = Vec::with_capacity(modes + 1);
-        offsets.push(0);
-        for c in &plan.consensus {
-            offsets.push(offsets[offsets.len() - 1] + c.neighbours.len());
         }
         let total = offsets[modes];
         let powers = plan
@@ -179,16 +186,20 @@ impl NodeState {
             })
             .collect();
         let rows = plan.observer.cbar.nrows();
+        let consensus_modes = plan.consensus.iter().map(|c| c.mode).collect();
         Self {
             plan,
             zhat: vec![0.0; n],
             next: vec![0.0; n],
+            modes: consensus_modes,
             senders,
             positions,
             offsets,
             memory: vec![Slot::default(); total],
             fresh: vec![None; total],
             powers,
+            cursor: 0,
+            last_from: 0,
             innovation: vec![0.0; rows],
             scratch: Vec::new(),
             stats: NodeStats::default(),
@@ -211,14 +222,108 @@ impl NodeState {
     /// Round `k`: takes `y_i[k]` and the messages delivered at `k`, and moves to
     /// `zhat_i[k+1]`.
     pub fn step(&mut self, k: u64, y: &[f64], inbox: &[Incoming<'_>]) -> Result<(), StepError> {
-        let obs = &self.plan.observer;
-        if y.len() != obs.cbar.nrows() {
+        self.check_measurement(y)?;
+        self.begin(k);
+        for msg in inbox {
+            self.receive(k, msg.from, msg.payload);
+        }
+        self.finish(k, y)
+    }
+
+    /// The measurement must have one entry per row of `C_i`.
+    pub(crate) fn check_measurement(&self, y: &[f64]) -> Result<(), StepError> {
+        let rows = self.plan.observer.cbar.nrows();
+        if y.len() != rows {
             return Err(StepError::MeasurementLength {
                 node: self.plan.id,
                 got: y.len(),
-                expected: obs.cbar.nrows(),
+                expected: rows,
             });
         }
+        Ok(())
+    }
+
+    /// The start of round `k`'s intake. [`NodeState::step`] is `begin`, then
+    /// [`NodeState::receive`] for every message of the inbox in order, then
+    /// [`NodeState::finish`]; the simulator calls them itself to hand messages over as the
+    /// channel delivers them, without collecting an inbox.
+    #[inline]
+    pub(crate) fn begin(&mut self, _k: u64) {
+        if matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse) {
+            self.fresh.iter_mut().for_each(|v| *v = None);
+        }
+        self.cursor = 0;
+        self.last_from = 0;
+    }
+
+    /// One message of round `k`'s inbox (see [`NodeState::begin`]).
+    #[inline]
+    pub(crate) fn receive(&mut self, k: u64, from: usize, payload: Payload<'_>) {
+        self.stats.messages += 1;
+        let (stamp, values) = match payload {
+            Payload::Undecodable => {
+                self.stats.undecodable += 1;
+                return;
+            }
+            Payload::Estimate { stamp, values } => (stamp, values),
+        };
+        if values.len() != self.zhat.len() {
+            self.stats.malformed += 1;
+            return;
+        }
+        if stamp > k {
+            self.stats.future_stamps += 1;
+            return;
+        }
+        // Drivers hand the inbox ordered by sender: a cursor into `senders` that only moves
+        // forward finds each one in a step or two; a sender out of order is searched for.
+        let mut cursor = self.cursor;
+        if from < self.last_from {
+            cursor = self.senders.partition_point(|&s| s < from);
+        } else {
+            while cursor < self.senders.len() && self.senders[cursor] < from {
+                cursor += 1;
+            }
+        }
+        self.cursor = cursor;
+        self.last_from = from;
+        if self.senders.get(cursor) != Some(&from) {
+            return;
+        }
+        let track_fresh = matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse);
+        let modes = self.modes.len();
+        let row = &self.positions[cursor * modes..(cursor + 1) * modes];
+        for (&mode, &at) in self.modes.iter().zip(row) {
+            if at == NOT_A_NEIGHBOUR {
+                continue;
+            }
+            let v = values[mode];
+            if !v.is_finite() {
+                self.stats.non_finite_values += 1;
+                continue;
+            }
+            let at = at as usize;
+            let slot = &mut self.memory[at];
+            if !slot.filled || stamp > slot.stamp {
+                *slot = Slot {
+                    filled: true,
+                    stamp,
+                    value: v,
+                };
+            }
+            if track_fresh && stamp == k && self.fresh[at].is_none() {
+                self.fresh[at] = Some(v);
+            }
+        }
+    }
+
+    /// The end of round `k`: the local observer on `y_i[k]` and the consensus on what was
+    /// received (see [`NodeState::begin`]). `y` has been checked
+    /// ([`NodeState::check_measurement`]).
+    pub(crate) fn finish(&mut self, k: u64, y: &[f64]) -> Result<(), StepError> {
+        self.check_measurement(y)?;
+        let obs = &self.plan.observer;
+        let n = self.plan.lambdas.len();
         // Local observer on O_i.
         for (r, inn) in self.innovation.iter_mut().enumerate() {
             let mut s = y[r];
@@ -235,71 +340,6 @@ impl NodeState {
             self.next[j] = v;
         }
 
-        // Intake.
-        let n = self.plan.lambdas.len();
-        let track_fresh = matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse);
-        if track_fresh {
-            self.fresh.iter_mut().for_each(|v| *v = None);
-        }
-        let modes = self.plan.consensus.len();
-        // Drivers hand the inbox ordered by sender: a cursor into `senders` that only moves
-        // forward finds each one in a step or two; a sender out of order is searched for.
-        let mut cursor = 0usize;
-        let mut last_from = 0usize;
-        for msg in inbox {
-            self.stats.messages += 1;
-            let (stamp, values) = match msg.payload {
-                Payload::Undecodable => {
-                    self.stats.undecodable += 1;
-                    continue;
-                }
-                Payload::Estimate { stamp, values } => (stamp, values),
-            };
-            if values.len() != n {
-                self.stats.malformed += 1;
-                continue;
-            }
-            if stamp > k {
-                self.stats.future_stamps += 1;
-                continue;
-            }
-            let from = msg.from;
-            if from < last_from {
-                cursor = self.senders.partition_point(|&s| s < from);
-            } else {
-                while cursor < self.senders.len() && self.senders[cursor] < from {
-                    cursor += 1;
-                }
-            }
-            last_from = from;
-            if self.senders.get(cursor) != Some(&from) {
-                continue;
-            }
-            let row = &self.positions[cursor * modes..(cursor + 1) * modes];
-            for (ci, (cm, &pos)) in self.plan.consensus.iter().zip(row).enumerate() {
-                if pos == NOT_A_NEIGHBOUR {
-                    continue;
-                }
-                let v = values[cm.mode];
-                if !v.is_finite() {
-                    self.stats.non_finite_values += 1;
-                    continue;
-                }
-                let at = self.offsets[ci] + pos as usize;
-                let slot = &mut self.memory[at];
-                if !slot.filled || stamp > slot.stamp {
-                    *slot = Slot {
-                        filled: true,
-                        stamp,
-                        value: v,
-                    };
-                }
-                if track_fresh && stamp == k && self.fresh[at].is_none() {
-                    self.fresh[at] = Some(v);
-                }
-            }
-        }
-
         // Consensus on UO_i.
         let f = self.plan.f;
         for (ci, cm) in self.plan.consensus.iter().enumerate() {
@@ -309,26 +349,28 @@ impl NodeState {
             match self.plan.rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
                     let powers = &self.powers[ci];
-                    self.scratch.extend(self.memory[range].iter().map(|s| {
-                        if s.filled {
-                            let tau = k - s.stamp;
-                            match powers.get(tau as usize) {
-                                // `rescale` with the power looked up.
-                                Some(_) if tau == 0 => s.value,
-                                Some(p) => {
-                                    let r = p * s.value;
-                                    if r.is_finite() {
-                                        r
-                                    } else {
-                                        0.0
-                                    }
-                                }
-                                None => rescale(lambda, tau, s.value),
-                            }
-                        } else {
+                    let memory = &self.memory[range];
+                    self.scratch.resize(memory.len(), 0.0);
+                    for (out, s) in self.scratch.iter_mut().zip(memory) {
+                        *out = if !s.filled {
                             0.0
-                        }
-                    }));
+                        } else {
+                            let tau = k - s.stamp;
+                            if tau == 0 {
+                                s.value
+                            } else if let Some(p) = powers.get(tau as usize) {
+                                // `rescale` with the power looked up.
+                                let r = p * s.value;
+                                if r.is_finite() {
+                                    r
+                                } else {
+                                    0.0
+                                }
+                            } else {
+                                rescale(lambda, tau, s.value)
+                            }
+                        };
+                    }
                 }
                 Rule::Lfse => self
                     .scratch

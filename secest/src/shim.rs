@@ -106,41 +106,40 @@ impl<P: Clone> ReceiverShim<P> {
         for (idx, link) in self.links.iter_mut().enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
-            if link.in_flight.is_empty() && d.replay.is_none() && !self.keep_history {
-                // Nothing older can arrive: at most this round's message, on time.
-                if let Some(m) = msg {
-                    link.counts.sent += 1;
-                    match d.current {
-                        Fate::Dropped => link.counts.dropped += 1,
-                        Fate::Arrives(0) => {
-                            link.counts.on_time += 1;
-                            deliver(link.from, k, m);
-                        }
-                        Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
-                    }
-                }
-                continue;
-            }
-            self.scratch.clear();
-            // Late arrivals due now.
+            // A replay (erasure-delay): the message of `age` rounds ago, from the history.
+            let replay = d.replay.filter(|&age| age <= k).and_then(|age| {
+                let s = k - age;
+                link.history
+                    .iter()
+                    .find(|(r, _)| *r == s)
+                    .map(|(_, m)| (s, m.clone()))
+            });
+            // Late arrivals due now. `in_flight` is in send order (one push per round, removals
+            // keep the order), so they come out ordered by send round, all before this round's.
             if !link.in_flight.is_empty() {
-                let mut i = 0;
-                while i < link.in_flight.len() {
-                    if link.in_flight[i].0 == k {
-                        let (_, s, m) = link.in_flight.swap_remove(i);
-                        self.scratch.push((s, m));
-                    } else {
-                        i += 1;
+                if replay.is_none() {
+                    for (_, s, m) in link.in_flight.extract_if(.., |e| e.0 == k) {
+                        link.counts.delayed += 1;
+                        deliver(link.from, s, m);
+                    }
+                } else {
+                    // Both (no channel model does this today): merge them by send round.
+                    self.scratch.clear();
+                    self.scratch.extend(
+                        link.in_flight
+                            .extract_if(.., |e| e.0 == k)
+                            .map(|(_, s, m)| (s, m)),
+                    );
+                    self.scratch.extend(replay);
+                    self.scratch.sort_by_key(|(s, _)| *s);
+                    for (s, m) in self.scratch.drain(..) {
+                        link.counts.delayed += 1;
+                        deliver(link.from, s, m);
                     }
                 }
-            }
-            if let Some(age) = d.replay {
-                if age <= k {
-                    let s = k - age;
-                    if let Some((_, m)) = link.history.iter().find(|(r, _)| *r == s) {
-                        self.scratch.push((s, m.clone()));
-                    }
-                }
+            } else if let Some((s, m)) = replay {
+                link.counts.delayed += 1;
+                deliver(link.from, s, m);
             }
             if let Some(m) = msg {
                 link.counts.sent += 1;
@@ -152,7 +151,10 @@ impl<P: Clone> ReceiverShim<P> {
                 }
                 match d.current {
                     Fate::Dropped => link.counts.dropped += 1,
-                    Fate::Arrives(0) => self.scratch.push((k, m)),
+                    Fate::Arrives(0) => {
+                        link.counts.on_time += 1;
+                        deliver(link.from, k, m);
+                    }
                     Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
                 }
             } else if self.keep_history {
@@ -164,17 +166,6 @@ impl<P: Clone> ReceiverShim<P> {
                 {
                     link.history.pop_front();
                 }
-            }
-            if self.scratch.len() > 1 {
-                self.scratch.sort_by_key(|(s, _)| *s);
-            }
-            for (s, m) in self.scratch.drain(..) {
-                if s == k {
-                    link.counts.on_time += 1;
-                } else {
-                    link.counts.delayed += 1;
-                }
-                deliver(link.from, s, m);
             }
         }
     }

@@ -379,6 +379,7 @@ struct RoundInput<'a> {
 
 impl RoundInput<'_> {
     /// Whether `from` sends to `to` in the round whose window slot is `slot`.
+    #[inline]
     fn sends(&self, from: usize, to: usize, slot: usize) -> bool {
         match self.adv_index[from] {
             usize::MAX => true,
@@ -389,58 +390,85 @@ impl RoundInput<'_> {
     }
 }
 
+/// The payload of the message that `from` (adversary number `ai`, or `usize::MAX` for a
+/// regular node) sent to `to` in the round with window slot `slot`, stamped `s` when regular;
+/// `None` when an adversary sent nothing to `to`.
+#[inline(always)]
+fn payload<'a>(
+    input: &RoundInput<'a>,
+    from: usize,
+    ai: usize,
+    to: usize,
+    s: u64,
+) -> Option<Payload<'a>> {
+    let n = input.n;
+    let slot = if s == input.k {
+        input.slot
+    } else {
+        (s % input.window) as usize
+    };
+    if ai == usize::MAX {
+        return Some(Payload::Estimate {
+            stamp: s,
+            values: &input.hist[slot][from * n..(from + 1) * n],
+        });
+    }
+    let msgs = &input.adv_msgs[slot][ai];
+    let p = msgs.binary_search_by_key(&to, |(r, _)| *r).ok()?;
+    Some(match &msgs[p].1 {
+        Forged::Estimate { stamp, values } => Payload::Estimate {
+            stamp: *stamp,
+            values,
+        },
+        Forged::Undecodable => Payload::Undecodable,
+    })
+}
+
 /// Round `k` for the nodes `first..first + members.len()`: the channel (each receiver's
 /// shim), then the step. A node's step reads only the round's input and its own state, so
-/// any split of the nodes over threads computes the same bits.
+/// any split of the nodes over threads computes the same bits. A regular node takes each
+/// message as the shim delivers it ([`NodeState::receive`], the pieces of
+/// [`NodeState::step`]); an adversary's shadow gets the collected inbox.
 fn step_nodes(
     input: &RoundInput<'_>,
     first: usize,
     members: &mut [Member],
-    shims: &mut [ReceiverShim<()>],
+    shims: &mut [ReceiverShim<usize>],
 ) -> Result<(), SimError> {
-    let (k, n) = (input.k, input.n);
+    let k = input.k;
     let mut inbox: Vec<Incoming<'_>> = Vec::new();
     let mut y: Vec<f64> = Vec::new();
     for (off, (m, shim)) in members.iter_mut().zip(shims.iter_mut()).enumerate() {
         let to = first + off;
         let senders = input.graph.in_neighbours(to);
-        // The channel; the inbox ordered by (sender, send round).
-        inbox.clear();
-        shim.round_each(
-            k,
-            |idx| input.sends(senders[idx], to, input.slot).then_some(()),
-            |from, s, ()| {
-                let s_slot = if s == k {
-                    input.slot
-                } else {
-                    (s % input.window) as usize
-                };
-                let payload = match input.adv_index[from] {
-                    usize::MAX => Payload::Estimate {
-                        stamp: s,
-                        values: &input.hist[s_slot][from * n..(from + 1) * n],
-                    },
-                    ai => {
-                        let msgs = &input.adv_msgs[s_slot][ai];
-                        match msgs.binary_search_by_key(&to, |(r, _)| *r) {
-                            Ok(p) => match &msgs[p].1 {
-                                Forged::Estimate { stamp, values } => Payload::Estimate {
-                                    stamp: *stamp,
-                                    values,
-                                },
-                                Forged::Undecodable => Payload::Undecodable,
-                            },
-                            Err(_) => return,
-                        }
-                    }
-                };
-                inbox.push(Incoming { from, payload });
-            },
-        );
+        // What each in-neighbour sent: the message's source is the sender's adversary
+        // number (`usize::MAX`: regular).
+        let sent = |idx: usize| {
+            let from = senders[idx];
+            input
+                .sends(from, to, input.slot)
+                .then(|| input.adv_index[from])
+        };
         input.plant.measure(to, &mut y);
         match m {
-            Member::Regular(s) => s.step(k, &y, &inbox)?,
+            Member::Regular(node) => {
+                node.check_measurement(&y)?;
+                node.begin(k);
+                // The channel; deliveries come ordered by (sender, send round).
+                shim.round_each(k, sent, |from, s, ai| {
+                    if let Some(p) = payload(input, from, ai, to, s) {
+                        node.receive(k, from, p);
+                    }
+                });
+                node.finish(k, &y)?;
+            }
             Member::Compromised(adv) => {
+                inbox.clear();
+                shim.round_each(k, sent, |from, s, ai| {
+                    if let Some(payload) = payload(input, from, ai, to, s) {
+                        inbox.push(Incoming { from, payload });
+                    }
+                });
                 let fake = adv.measurement(&y);
                 adv.step(k, &fake, &inbox)?;
             }
@@ -507,7 +535,7 @@ fn run(
         }
     }
 
-    let mut shims: Vec<ReceiverShim<()>> = (0..nodes)
+    let mut shims: Vec<ReceiverShim<usize>> = (0..nodes)
         .map(|i| ReceiverShim::new(sc.channel, sc.seed, i, sc.graph.in_neighbours(i)))
         .collect();
     let mut hist = vec![vec![0.0; nodes * n]; window];
