@@ -130,6 +130,10 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         overrides: Overrides,
+        /// Threads for a round's node steps (default: all cores); any number gives the same
+        /// bits.
+        #[arg(long)]
+        threads: Option<usize>,
         /// Print only the output paths.
         #[arg(long, short)]
         quiet: bool,
@@ -372,12 +376,13 @@ fn run() -> Result<ExitCode> {
             config,
             out,
             overrides,
+            threads,
             quiet,
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
-            let result = summary::simulate(&loaded, overrides.estimates)?;
+            let result = summary::simulate(&loaded, overrides.estimates, threads.unwrap_or(0))?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use scenario::Loaded;
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
-use secest::sim::{simulate as run_sim, Design};
+use secest::sim::{simulate_threads as run_sim, Design};
 use secest::trace::ErrorTrace;
 pub use secest_ipc::wire::Refusals;
 use serde::Serialize;
@@ -218,8 +218,9 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
     }
 }
 
-/// Runs the design phase and the simulator.
-pub fn simulate(loaded: &Loaded, keep_estimates: bool) -> Result<RunResult> {
+/// Runs the design phase and the simulator, a round's node steps on `threads` threads (0:
+/// all cores; the same bits for any number).
+pub fn simulate(loaded: &Loaded, keep_estimates: bool, threads: usize) -> Result<RunResult> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
@@ -227,7 +228,7 @@ pub fn simulate(loaded: &Loaded, keep_estimates: bool) -> Result<RunResult> {
         trace = trace.keep_estimates();
     }
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace)
+    let outcome = run_sim(sc, &design, &mut trace, threads)
         .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
     Ok(summarize(

@@ -1,7 +1,12 @@
-//! Simulator throughput: 1,000 nodes, in-degree about 10, two consensus modes, 1,000 rounds.
+//! Simulator throughput: 1,000 nodes, in-degree about 10, two consensus modes, 1,000 rounds,
+//! one thread; then the scaling curve (100 to 10,000 nodes, in-degree 20, 1 and 2 threads).
 //!
-//! `cargo bench -p secest --bench simulator` (add `-- --quick` for one repetition). Prints
-//! the best of five wall-clock runs per channel model; one core is used.
+//! `cargo bench -p secest --bench simulator` (add `-- --quick` for one repetition,
+//! `-- --only TEXT` for the cases whose label contains TEXT, `scaling` for the curve alone).
+//! Prints the best of five wall-clock runs per channel model (three per point of the curve).
+//! Every run feeds the trace digest (BLAKE3 over every round's estimates), as `simulate` and
+//! `run` do, and prints its first 12 hex digits; the curve checks that 1 and 2 threads give
+//! the same digest.
 
 use secest::adversary::Strategy;
 use secest::channel::{ChannelModel, Schedule};
@@ -9,16 +14,21 @@ use secest::graph::Graph;
 use secest::model::System;
 use secest::nalgebra::{DMatrix, DVector};
 use secest::rules::Rule;
-use secest::sim::{simulate, Design, Scenario};
+use secest::sim::{simulate, simulate_threads, Design, Scenario};
 use secest::trace::TraceDigest;
 use std::time::Instant;
 
 fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
-    let nodes = 1000;
+    sized(1000, 10, 12, channel, rule)
+}
+
+/// `nodes` nodes, in-degree `degree` (a random strongly `degree`-robust graph), the first
+/// `roots` nodes measure, two adversaries.
+fn sized(nodes: usize, degree: usize, roots: usize, channel: ChannelModel, rule: Rule) -> Scenario {
     let a = DMatrix::from_row_slice(3, 3, &[1.02, 0.1, 0.0, 0.0, -1.01, 0.1, 0.0, 0.0, 0.5]);
     let c = (0..nodes)
         .map(|i| {
-            if i < 12 {
+            if i < roots {
                 DMatrix::from_row_slice(1, 3, &[1.0, 1.0, 1.0])
             } else {
                 DMatrix::zeros(0, 3)
@@ -26,7 +36,7 @@ fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
         })
         .collect();
     let system = System::new(a, c, DVector::from_vec(vec![1.0, -1.0, 0.5])).expect("valid system");
-    let graph = Graph::random_robust(nodes, 10, 12, 0.0, false, 1).expect("valid graph");
+    let graph = Graph::random_robust(nodes, degree, roots, 0.0, false, 1).expect("valid graph");
     Scenario {
         name: "bench".into(),
         system,
@@ -36,8 +46,8 @@ fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
         m: rule.default_m().max(2),
         channel,
         adversaries: vec![
-            (500, Strategy::Random { scale: 1.0 }),
-            (900, Strategy::TwoFaced { offset: 1.0 }),
+            (nodes / 2, Strategy::Random { scale: 1.0 }),
+            (nodes * 9 / 10, Strategy::TwoFaced { offset: 1.0 }),
         ],
         rounds: 1000,
         seed: 7,
@@ -81,7 +91,7 @@ fn main() {
             Rule::SwLfse,
         ),
     ];
-    println!("simulator: 1000 nodes, in-degree 10, 2 consensus modes, 1000 rounds, best of {reps}");
+    println!("simulator: 1000 nodes, in-degree 10, 2 consensus modes, 1000 rounds, one thread, best of {reps}");
     for (label, channel, rule) in cases {
         if only.as_ref().is_some_and(|o| !label.contains(o.as_str())) {
             continue;
@@ -103,6 +113,60 @@ fn main() {
             sc.rounds as f64 / best,
             sc.rounds as f64 * 1000.0 / best / 1e6,
             &digest[..12]
+        );
+    }
+    if only
+        .as_ref()
+        .is_some_and(|o| !"scaling".contains(o.as_str()))
+    {
+        return;
+    }
+    let reps = if quick { 1 } else { 3 };
+    println!(
+        "scaling: in-degree 20, 2 consensus modes, perfect channel, sw-lfse, 1000 rounds, best of {reps}"
+    );
+    println!(
+        "  {:>6}  {:>9} {:>11}  {:>9} {:>11}  {:>7}",
+        "nodes", "1 thread", "M n-r/s", "2 threads", "M n-r/s", "speedup"
+    );
+    // `--nodes N`: that point of the curve alone.
+    let sizes: Vec<usize> = match args
+        .iter()
+        .position(|a| a == "--nodes")
+        .and_then(|i| args.get(i + 1))
+    {
+        Some(v) => vec![v.parse().expect("--nodes N")],
+        None => vec![100, 300, 1000, 3000, 10_000],
+    };
+    for nodes in sizes {
+        let sc = sized(nodes, 20, 24, ChannelModel::Perfect, Rule::SwLfse);
+        let design = Design::new(&sc).expect("design");
+        let mut row = Vec::new();
+        let mut digests = Vec::new();
+        for threads in [1, 2] {
+            let mut best = f64::INFINITY;
+            for _ in 0..reps {
+                let mut d = TraceDigest::new();
+                let t = Instant::now();
+                simulate_threads(&sc, &design, &mut d, threads).expect("simulate");
+                best = best.min(t.elapsed().as_secs_f64());
+                digests.push(d.hex());
+            }
+            row.push(best);
+        }
+        assert!(
+            digests.windows(2).all(|w| w[0] == w[1]),
+            "1 and 2 threads give the same digest"
+        );
+        let node_rounds = (nodes as u64 * sc.rounds) as f64;
+        println!(
+            "  {nodes:>6}  {:>7.3} s {:>11.2}  {:>7.3} s {:>11.2}  {:>6.2}x  digest {}",
+            row[0],
+            node_rounds / row[0] / 1e6,
+            row[1],
+            node_rounds / row[1] / 1e6,
+            row[0] / row[1],
+            &digests[0][..12]
         );
     }
 }

@@ -13,10 +13,9 @@
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
 use std::collections::VecDeque;
 
+/// What a lossy link keeps besides its sender and counts.
 struct Link<P> {
-    from: usize,
     channel: LinkChannel,
-    counts: LinkCounts,
     /// The last `T + 1` messages sent on the link, for erasure-delay replays.
     history: VecDeque<(u64, P)>,
     /// Late messages: `(arrival round, send round, message)`.
@@ -24,12 +23,17 @@ struct Link<P> {
 }
 
 /// The channel as seen by one receiver.
+///
+/// Per in-link state is kept in parallel arrays, so that a round of the perfect channel
+/// touches only the senders and the counts (a large network's shims do not fit in cache).
 pub struct ReceiverShim<P> {
+    /// The in-neighbours, ascending.
+    from: Vec<usize>,
+    counts: Vec<LinkCounts>,
+    /// Per in-link decisions and messages held; empty for the perfect channel.
     links: Vec<Link<P>>,
     max_delay: u64,
     keep_history: bool,
-    /// The channel delivers every message on time (nothing to decide or hold).
-    perfect: bool,
     scratch: Vec<(u64, P)>,
 }
 
@@ -39,27 +43,31 @@ pub type Delivery<P> = (usize, u64, P);
 impl<P: Clone> ReceiverShim<P> {
     /// `in_neighbours` sorted ascending.
     pub fn new(model: ChannelModel, seed: u64, to: usize, in_neighbours: &[usize]) -> Self {
-        Self {
-            links: in_neighbours
+        let links = if model == ChannelModel::Perfect {
+            Vec::new()
+        } else {
+            in_neighbours
                 .iter()
                 .map(|&from| Link {
-                    from,
                     channel: LinkChannel::new(model, seed, from, to),
-                    counts: LinkCounts::default(),
                     history: VecDeque::new(),
                     in_flight: Vec::new(),
                 })
-                .collect(),
+                .collect()
+        };
+        Self {
+            from: in_neighbours.to_vec(),
+            counts: vec![LinkCounts::default(); in_neighbours.len()],
+            links,
             max_delay: model.max_delay(),
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
-            perfect: model == ChannelModel::Perfect,
             scratch: Vec::new(),
         }
     }
 
     /// The in-neighbours, in the order `round` asks about them.
     pub fn senders(&self) -> impl Iterator<Item = usize> + '_ {
-        self.links.iter().map(|l| l.from)
+        self.from.iter().copied()
     }
 
     /// Round `k`: `sent(i)` is what the `i`-th in-neighbour sent this round (`None`: nothing).
@@ -82,13 +90,14 @@ impl<P: Clone> ReceiverShim<P> {
         mut sent: impl FnMut(usize) -> Option<P>,
         mut deliver: impl FnMut(usize, u64, P),
     ) {
-        if self.perfect {
-            // Every message arrives on time: nothing to decide, hold or replay.
-            for (idx, link) in self.links.iter_mut().enumerate() {
+        if self.links.is_empty() {
+            // The perfect channel: every message arrives on time; nothing to decide, hold or
+            // replay.
+            for (idx, (&from, counts)) in self.from.iter().zip(&mut self.counts).enumerate() {
                 if let Some(m) = sent(idx) {
-                    link.counts.sent += 1;
-                    link.counts.on_time += 1;
-                    deliver(link.from, k, m);
+                    counts.sent += 1;
+                    counts.on_time += 1;
+                    deliver(from, k, m);
                 }
             }
         } else {
@@ -103,7 +112,8 @@ impl<P: Clone> ReceiverShim<P> {
         sent: &mut impl FnMut(usize) -> Option<P>,
         deliver: &mut impl FnMut(usize, u64, P),
     ) {
-        for (idx, link) in self.links.iter_mut().enumerate() {
+        let links = self.links.iter_mut().zip(&mut self.counts).zip(&self.from);
+        for (idx, ((link, counts), &from)) in links.enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
             // A replay (erasure-delay): the message of `age` rounds ago, from the history.
@@ -119,8 +129,8 @@ impl<P: Clone> ReceiverShim<P> {
             if !link.in_flight.is_empty() {
                 if replay.is_none() {
                     for (_, s, m) in link.in_flight.extract_if(.., |e| e.0 == k) {
-                        link.counts.delayed += 1;
-                        deliver(link.from, s, m);
+                        counts.delayed += 1;
+                        deliver(from, s, m);
                     }
                 } else {
                     // Both (no channel model does this today): merge them by send round.
@@ -133,16 +143,16 @@ impl<P: Clone> ReceiverShim<P> {
                     self.scratch.extend(replay);
                     self.scratch.sort_by_key(|(s, _)| *s);
                     for (s, m) in self.scratch.drain(..) {
-                        link.counts.delayed += 1;
-                        deliver(link.from, s, m);
+                        counts.delayed += 1;
+                        deliver(from, s, m);
                     }
                 }
             } else if let Some((s, m)) = replay {
-                link.counts.delayed += 1;
-                deliver(link.from, s, m);
+                counts.delayed += 1;
+                deliver(from, s, m);
             }
             if let Some(m) = msg {
-                link.counts.sent += 1;
+                counts.sent += 1;
                 if self.keep_history {
                     link.history.push_back((k, m.clone()));
                     while link.history.len() as u64 > self.max_delay + 1 {
@@ -150,10 +160,10 @@ impl<P: Clone> ReceiverShim<P> {
                     }
                 }
                 match d.current {
-                    Fate::Dropped => link.counts.dropped += 1,
+                    Fate::Dropped => counts.dropped += 1,
                     Fate::Arrives(0) => {
-                        link.counts.on_time += 1;
-                        deliver(link.from, k, m);
+                        counts.on_time += 1;
+                        deliver(from, k, m);
                     }
                     Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
                 }
@@ -172,12 +182,14 @@ impl<P: Clone> ReceiverShim<P> {
 
     /// Per in-link counts so far, `(from, counts)`, with the messages still in flight.
     pub fn counts(&self) -> Vec<(usize, LinkCounts)> {
-        self.links
+        self.from
             .iter()
-            .map(|l| {
-                let mut c = l.counts;
-                c.in_flight = l.in_flight.len() as u64;
-                (l.from, c)
+            .zip(&self.counts)
+            .enumerate()
+            .map(|(i, (&from, c))| {
+                let mut c = *c;
+                c.in_flight = self.links.get(i).map_or(0, |l| l.in_flight.len() as u64);
+                (from, c)
             })
             .collect()
     }
