@@ -130,8 +130,9 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         overrides: Overrides,
-        /// Threads for a round's node steps (default: all cores); any number gives the same
-        /// bits.
+        /// Threads for a round's node steps (default: all cores from 1,000 nodes up, one
+        /// below, where handing a round to other threads costs more than it saves); any
+        /// number gives the same bits.
         #[arg(long)]
         threads: Option<usize>,
         /// Print only the output paths.
@@ -382,7 +383,12 @@ fn run() -> Result<ExitCode> {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
-            let result = summary::simulate(&loaded, overrides.estimates, threads.unwrap_or(0))?;
+            let threads = threads.unwrap_or(if loaded.scenario.graph.len() >= 1000 {
+                0
+            } else {
+                1
+            });
+            let result = summary::simulate(&loaded, overrides.estimates, threads)?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

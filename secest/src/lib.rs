@@ -2,7 +2,8 @@
 //! analog erasure channels (Mitra and Sundaram): the mathematics and a deterministic
 //! in-process simulator.
 //!
-//! **This crate does no IO, reads no clock and spawns nothing.** The processes (`plant`,
+//! **This crate does no IO and reads no clock**; the only threads it starts are
+//! [`sim::simulate_threads`]'s (the same bits for any number). The processes (`plant`,
 //! `node`, `orchestrator`) are drivers around it.
 //!
 //! Where to start reading:
