@@ -95,7 +95,7 @@ pub fn rescale(lambda: f64, tau: u64, value: f64) -> f64 {
 /// Sorts `values` by `f64::total_cmp`. Equal under the total order means the same bits, so
 /// every correct sort gives the same result, bit for bit, as `sort_unstable_by(f64::total_cmp)`;
 /// small slices (up to 32 values: a node's neighbours for one mode) go through an unrolled,
-/// branch-free sorting network on integer keys ([`crate::networks`]).
+/// branch-free sorting network on integer keys (the private `networks` module).
 pub fn sort_total(values: &mut [f64]) {
     if !crate::networks::sort_small(values) {
         values.sort_unstable_by(f64::total_cmp);
