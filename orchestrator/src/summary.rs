@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use scenario::Loaded;
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
-use secest::sim::{simulate as run_sim, Design};
+use secest::sim::{simulate_threads as run_sim, Design};
 use secest::trace::ErrorTrace;
 pub use secest_ipc::wire::Refusals;
 use serde::Serialize;
@@ -219,14 +219,20 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
     }
 }
 
-/// Runs the design phase and the simulator, streaming the rows into `out`.
-pub fn simulate(loaded: &Loaded, keep_estimates: bool, out: &Path) -> Result<RunResult> {
+/// Runs the design phase and the simulator, a round's node steps on `threads` threads (0:
+/// all cores; the same bits for any number), streaming the rows into `out`.
+pub fn simulate(
+    loaded: &Loaded,
+    keep_estimates: bool,
+    threads: usize,
+    out: &Path,
+) -> Result<RunResult> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let rows = crate::stream::Rows::create(out, sc, &design, keep_estimates)?;
     let mut trace = crate::stream::trace(sc, &design, &rows, keep_estimates);
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace)
+    let outcome = run_sim(sc, &design, &mut trace, threads)
         .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
     let streamed = rows.finish()?;

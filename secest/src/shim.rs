@@ -13,10 +13,9 @@
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
 use std::collections::VecDeque;
 
+/// What a lossy link keeps besides its sender and counts.
 struct Link<P> {
-    from: usize,
     channel: LinkChannel,
-    counts: LinkCounts,
     /// The last `T + 1` messages sent on the link, for erasure-delay replays.
     history: VecDeque<(u64, P)>,
     /// Late messages: `(arrival round, send round, message)`.
@@ -24,7 +23,14 @@ struct Link<P> {
 }
 
 /// The channel as seen by one receiver.
+///
+/// Per in-link state is kept in parallel arrays, so that a round of the perfect channel
+/// touches only the senders and the counts (a large network's shims do not fit in cache).
 pub struct ReceiverShim<P> {
+    /// The in-neighbours, ascending.
+    from: Vec<usize>,
+    counts: Vec<LinkCounts>,
+    /// Per in-link decisions and messages held; empty for the perfect channel.
     links: Vec<Link<P>>,
     max_delay: u64,
     keep_history: bool,
@@ -37,17 +43,22 @@ pub type Delivery<P> = (usize, u64, P);
 impl<P: Clone> ReceiverShim<P> {
     /// `in_neighbours` sorted ascending.
     pub fn new(model: ChannelModel, seed: u64, to: usize, in_neighbours: &[usize]) -> Self {
-        Self {
-            links: in_neighbours
+        let links = if model == ChannelModel::Perfect {
+            Vec::new()
+        } else {
+            in_neighbours
                 .iter()
                 .map(|&from| Link {
-                    from,
                     channel: LinkChannel::new(model, seed, from, to),
-                    counts: LinkCounts::default(),
                     history: VecDeque::new(),
                     in_flight: Vec::new(),
                 })
-                .collect(),
+                .collect()
+        };
+        Self {
+            from: in_neighbours.to_vec(),
+            counts: vec![LinkCounts::default(); in_neighbours.len()],
+            links,
             max_delay: model.max_delay(),
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
             scratch: Vec::new(),
@@ -56,7 +67,7 @@ impl<P: Clone> ReceiverShim<P> {
 
     /// The in-neighbours, in the order `round` asks about them.
     pub fn senders(&self) -> impl Iterator<Item = usize> + '_ {
-        self.links.iter().map(|l| l.from)
+        self.from.iter().copied()
     }
 
     /// Round `k`: `sent(i)` is what the `i`-th in-neighbour sent this round (`None`: nothing).
@@ -64,35 +75,84 @@ impl<P: Clone> ReceiverShim<P> {
     pub fn round(
         &mut self,
         k: u64,
-        mut sent: impl FnMut(usize) -> Option<P>,
+        sent: impl FnMut(usize) -> Option<P>,
         out: &mut Vec<Delivery<P>>,
     ) {
-        for (idx, link) in self.links.iter_mut().enumerate() {
+        self.round_each(k, sent, |from, s, m| out.push((from, s, m)));
+    }
+
+    /// [`ReceiverShim::round`], handing each reception `(sender, send round, message)` to
+    /// `deliver` in the same order instead of collecting them.
+    #[inline]
+    pub fn round_each(
+        &mut self,
+        k: u64,
+        mut sent: impl FnMut(usize) -> Option<P>,
+        mut deliver: impl FnMut(usize, u64, P),
+    ) {
+        if self.links.is_empty() {
+            // The perfect channel: every message arrives on time; nothing to decide, hold or
+            // replay.
+            for (idx, (&from, counts)) in self.from.iter().zip(&mut self.counts).enumerate() {
+                if let Some(m) = sent(idx) {
+                    counts.sent += 1;
+                    counts.on_time += 1;
+                    deliver(from, k, m);
+                }
+            }
+        } else {
+            self.round_lossy(k, &mut sent, &mut deliver);
+        }
+    }
+
+    /// [`ReceiverShim::round_each`] for every channel but the perfect one.
+    fn round_lossy(
+        &mut self,
+        k: u64,
+        sent: &mut impl FnMut(usize) -> Option<P>,
+        deliver: &mut impl FnMut(usize, u64, P),
+    ) {
+        let links = self.links.iter_mut().zip(&mut self.counts).zip(&self.from);
+        for (idx, ((link, counts), &from)) in links.enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
-            self.scratch.clear();
-            // Late arrivals due now.
+            // A replay (erasure-delay): the message of `age` rounds ago, from the history.
+            let replay = d.replay.filter(|&age| age <= k).and_then(|age| {
+                let s = k - age;
+                link.history
+                    .iter()
+                    .find(|(r, _)| *r == s)
+                    .map(|(_, m)| (s, m.clone()))
+            });
+            // Late arrivals due now. `in_flight` is in send order (one push per round, removals
+            // keep the order), so they come out ordered by send round, all before this round's.
             if !link.in_flight.is_empty() {
-                let mut i = 0;
-                while i < link.in_flight.len() {
-                    if link.in_flight[i].0 == k {
-                        let (_, s, m) = link.in_flight.swap_remove(i);
-                        self.scratch.push((s, m));
-                    } else {
-                        i += 1;
+                if replay.is_none() {
+                    for (_, s, m) in link.in_flight.extract_if(.., |e| e.0 == k) {
+                        counts.delayed += 1;
+                        deliver(from, s, m);
+                    }
+                } else {
+                    // Both (no channel model does this today): merge them by send round.
+                    self.scratch.clear();
+                    self.scratch.extend(
+                        link.in_flight
+                            .extract_if(.., |e| e.0 == k)
+                            .map(|(_, s, m)| (s, m)),
+                    );
+                    self.scratch.extend(replay);
+                    self.scratch.sort_by_key(|(s, _)| *s);
+                    for (s, m) in self.scratch.drain(..) {
+                        counts.delayed += 1;
+                        deliver(from, s, m);
                     }
                 }
-            }
-            if let Some(age) = d.replay {
-                if age <= k {
-                    let s = k - age;
-                    if let Some((_, m)) = link.history.iter().find(|(r, _)| *r == s) {
-                        self.scratch.push((s, m.clone()));
-                    }
-                }
+            } else if let Some((s, m)) = replay {
+                counts.delayed += 1;
+                deliver(from, s, m);
             }
             if let Some(m) = msg {
-                link.counts.sent += 1;
+                counts.sent += 1;
                 if self.keep_history {
                     link.history.push_back((k, m.clone()));
                     while link.history.len() as u64 > self.max_delay + 1 {
@@ -100,8 +160,11 @@ impl<P: Clone> ReceiverShim<P> {
                     }
                 }
                 match d.current {
-                    Fate::Dropped => link.counts.dropped += 1,
-                    Fate::Arrives(0) => self.scratch.push((k, m)),
+                    Fate::Dropped => counts.dropped += 1,
+                    Fate::Arrives(0) => {
+                        counts.on_time += 1;
+                        deliver(from, k, m);
+                    }
                     Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
                 }
             } else if self.keep_history {
@@ -114,28 +177,19 @@ impl<P: Clone> ReceiverShim<P> {
                     link.history.pop_front();
                 }
             }
-            if self.scratch.len() > 1 {
-                self.scratch.sort_by_key(|(s, _)| *s);
-            }
-            for (s, m) in self.scratch.drain(..) {
-                if s == k {
-                    link.counts.on_time += 1;
-                } else {
-                    link.counts.delayed += 1;
-                }
-                out.push((link.from, s, m));
-            }
         }
     }
 
     /// Per in-link counts so far, `(from, counts)`, with the messages still in flight.
     pub fn counts(&self) -> Vec<(usize, LinkCounts)> {
-        self.links
+        self.from
             .iter()
-            .map(|l| {
-                let mut c = l.counts;
-                c.in_flight = l.in_flight.len() as u64;
-                (l.from, c)
+            .zip(&self.counts)
+            .enumerate()
+            .map(|(i, (&from, c))| {
+                let mut c = *c;
+                c.in_flight = self.links.get(i).map_or(0, |l| l.in_flight.len() as u64);
+                (from, c)
             })
             .collect()
     }
