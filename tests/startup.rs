@@ -6,16 +6,17 @@
 //! The phases come from the hidden fault injection `SECEST_FAULT_EXIT=WHO:PHASE`
 //! (`secest_ipc::child::fault_point`: the named child `kill -9`s itself at that point).
 //!
-//! Timing: every run here has `--stall-timeout 60`; a run that waited for the dead process
-//! would end only after 60 s (before this was fixed: 63 s, or exit 2 after a 60 s handshake
-//! timeout). The bound asserted, 30 s, is half of that: generous for a loaded 2-core machine
-//! (these runs take about a second), and still impossible for a run that waited.
+//! Timing: every run here has `--stall-timeout 300`; a run that waited for the dead process
+//! would end only after 300 s (before this was fixed: after the stall timeout, or exit 2 after
+//! a 60 s handshake timeout, which the asserted outcome catches). The bound asserted, 120 s,
+//! is far below that and far above what these runs take (about a second; 80 s was seen once
+//! on a machine at load 15, which the earlier 30 s bound did not survive).
 
 use secest_tests::procs::{self, scratch};
 use serde_json::Value;
 use std::time::{Duration, Instant};
 
-const BOUND: Duration = Duration::from_secs(30);
+const BOUND: Duration = Duration::from_secs(120);
 const PHASES: [&str; 4] = ["launch", "inbox", "handshake", "round0"];
 
 fn u(v: &Value) -> u64 {
@@ -52,7 +53,7 @@ fn a_node_dying_during_start_up_is_a_death_like_any() {
     ));
     for (what, extra, fault) in &cases {
         let dir = scratch("startup-node");
-        let mut args = vec!["theorem1-schedule", "--stall-timeout", "60"];
+        let mut args = vec!["theorem1-schedule", "--stall-timeout", "300"];
         args.extend(extra.iter().map(String::as_str));
         let env: Vec<(&str, &str)> = fault
             .iter()
@@ -87,7 +88,7 @@ fn the_plant_dying_during_start_up_ends_the_run_with_a_summary() {
         let fault = format!("plant:{ph}");
         let t = Instant::now();
         let (st, s, err) = procs::run_env(
-            &["quickstart", "--stall-timeout", "60"],
+            &["quickstart", "--stall-timeout", "300"],
             &dir,
             &what,
             &[("SECEST_FAULT_EXIT", fault.as_str())],

@@ -249,7 +249,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 ]
                 .iter()
                 .map(|k| r[k].as_u64().unwrap_or(0))
-                .sum::<u64>();
+                .fold(0u64, u64::saturating_add);
                 let _ = write!(
                     h,
                     "<tr><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{}</td><td class=\"l\">{}</td><td>{}</td><td>{refused}</td><td>{}</td></tr>",

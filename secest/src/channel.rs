@@ -326,18 +326,34 @@ impl LinkCounts {
     pub fn delivered(&self) -> u64 {
         self.on_time + self.delayed
     }
+    /// Adds `o`, saturating: counts can come from other processes (a node's `Stats`), and
+    /// two huge ones must not wrap.
     pub fn add(&mut self, o: &LinkCounts) {
-        self.sent += o.sent;
-        self.on_time += o.on_time;
-        self.delayed += o.delayed;
-        self.dropped += o.dropped;
-        self.in_flight += o.in_flight;
+        self.sent = self.sent.saturating_add(o.sent);
+        self.on_time = self.on_time.saturating_add(o.on_time);
+        self.delayed = self.delayed.saturating_add(o.delayed);
+        self.dropped = self.dropped.saturating_add(o.dropped);
+        self.in_flight = self.in_flight.saturating_add(o.in_flight);
     }
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn link_counts_add_saturating() {
+        let big = LinkCounts {
+            sent: u64::MAX,
+            on_time: u64::MAX,
+            delayed: u64::MAX,
+            dropped: u64::MAX,
+            in_flight: u64::MAX,
+        };
+        let mut t = big;
+        t.add(&big);
+        assert_eq!(t, big);
+    }
 
     #[test]
     fn decisions_are_pure_functions_of_seed_link_round() {
