@@ -34,7 +34,9 @@ pub struct MemoryReport {
     pub rounds: u64,
     /// The trace's memory (bounded: about 1000 kept rounds whatever the length).
     pub bytes: u64,
-    /// The rows written to disk, about (`trajectory.csv`, `modes.csv`).
+    /// The rows written to disk, at least and at most about (`trajectory.csv`, `modes.csv`;
+    /// row lengths vary with the numbers).
+    pub disk_bytes_low: u64,
     pub disk_bytes: u64,
     /// With `--estimates` (`state.csv`, `estimates.csv` too).
     pub disk_bytes_with_estimates: u64,
@@ -199,6 +201,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             MemoryReport {
                 rounds: plain.rounds,
                 bytes: plain.bytes,
+                disk_bytes_low: plain.disk_low,
                 disk_bytes: plain.disk,
                 disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk,
             }
@@ -330,8 +333,9 @@ impl Report {
         }
         let _ = writeln!(
             o,
-            "outputs: {} rounds write about {} of rows ({} with --estimates); the trace keeps about {} in memory, whatever the length",
+            "outputs: {} rounds write {} to {} of rows (at most {} with --estimates); the trace keeps about {} in memory, whatever the length",
             self.memory.rounds,
+            crate::memory::human(self.memory.disk_bytes_low),
             crate::memory::human(self.memory.disk_bytes),
             crate::memory::human(self.memory.disk_bytes_with_estimates),
             crate::memory::human(self.memory.bytes)

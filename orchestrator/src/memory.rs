@@ -10,10 +10,14 @@ use secest::sim::Scenario;
 use secest::trace::ErrorTrace;
 use std::path::Path;
 
-/// Bytes of a `trajectory.csv` row and a `modes.csv` row, about (measured: 84 and 106 for
-/// a million rounds of marginal-mode; rounded up).
+/// Bytes of a `trajectory.csv` row and a `modes.csv` row, at most about (measured: 84 and
+/// 106 for a million rounds of marginal-mode, whose errors are long numbers; rounded up), and
+/// at least about (measured: 29.5 and 34.5 for the 20-node scenario of the memory bench,
+/// whose converged errors are often exact zeros; rounded down).
 const TRAJECTORY_ROW: u64 = 90;
 const MODES_ROW: u64 = 115;
+const TRAJECTORY_ROW_MIN: u64 = 28;
+const MODES_ROW_MIN: u64 = 32;
 /// Bytes of one number in `state.csv` and `estimates.csv` (`{:e}`, about 22, and a comma).
 const NUMBER: u64 = 24;
 
@@ -25,9 +29,11 @@ pub struct Need {
     pub per_round: u64,
     /// The trace's memory: its kept rounds.
     pub bytes: u64,
-    /// Bytes of the rows written per round, about.
+    /// Bytes of the rows written per round, at most about.
     pub disk_per_round: u64,
     pub disk: u64,
+    /// Bytes of the rows the run writes at least, about.
+    pub disk_low: u64,
 }
 
 impl Need {
@@ -38,6 +44,7 @@ impl Need {
         let rounds = sc.rounds;
         let kept = rounds.min(rounds / crate::stream::stride(rounds) + 2);
         let mut disk_per_round = nodes * TRAJECTORY_ROW + nodes * n * MODES_ROW;
+        let low_per_round = nodes * TRAJECTORY_ROW_MIN + nodes * n * MODES_ROW_MIN;
         if keep_estimates {
             disk_per_round += (2 * n + 1) * NUMBER + nodes * (2 * n + 3) * NUMBER;
         }
@@ -47,6 +54,7 @@ impl Need {
             bytes: per_round.saturating_mul(kept),
             disk_per_round,
             disk: disk_per_round.saturating_mul(rounds),
+            disk_low: low_per_round.saturating_mul(rounds),
         }
     }
 }
@@ -123,7 +131,9 @@ pub enum Verdict {
 }
 
 /// A run may use up to 3/4 of the available memory; above 1/4 (or 1 GiB) it is told. Its
-/// files may take up to 9/10 of the free space; above 1/4 (or 10 GiB) it is told.
+/// files are estimated between `disk_low` and `disk` (row lengths vary with the numbers): a
+/// run is refused only when even the low estimate exceeds 9/10 of the free space, and told
+/// when the high one exceeds 1/4 of it (or 10 GiB).
 pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
     let mem_what = format!(
         "the run keeps about {} in memory ({} for each of its kept rounds)",
@@ -131,10 +141,10 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
         human(need.per_round)
     );
     let disk_what = format!(
-        "{} rounds write about {} of rows ({} a round; --rounds sets the length)",
+        "{} rounds write {} to {} of rows (--rounds sets the length)",
         need.rounds,
-        human(need.disk),
-        human(need.disk_per_round)
+        human(need.disk_low),
+        human(need.disk)
     );
     let mut warn = Vec::new();
     match memory {
@@ -151,7 +161,7 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
         _ => {}
     }
     match disk {
-        Some(free) if need.disk > free / 10 * 9 => {
+        Some(free) if need.disk_low > free / 10 * 9 => {
             let fit = (free / 10 * 9) / need.disk_per_round.max(1);
             return Verdict::Refuse(format!(
                 "{disk_what}, and the output directory's file system has {} free: use at most {fit} rounds, or another --out",
@@ -199,6 +209,7 @@ mod tests {
             bytes: per_round * 1000,
             disk_per_round,
             disk: disk_per_round * rounds,
+            disk_low: disk_per_round * rounds / 3,
         }
     }
 
@@ -226,8 +237,13 @@ mod tests {
             judge(need(120, 1000, 30_000_000), m, d),
             Verdict::Warn(_)
         ));
-        let Verdict::Refuse(r) = judge(need(120, 1000, 200_000_000), m, d) else {
-            panic!("200 GB of rows on 100 GiB")
+        // 200 GB at most, 67 GB at least, on 100 GiB: told, not refused.
+        assert!(matches!(
+            judge(need(120, 1000, 200_000_000), m, d),
+            Verdict::Warn(_)
+        ));
+        let Verdict::Refuse(r) = judge(need(120, 1000, 400_000_000), m, d) else {
+            panic!("133 GB of rows at least on 100 GiB")
         };
         assert!(r.contains("use at most 96636764 rounds"), "{r}");
         // Memory: 1000 kept rounds of 10 MB a round.

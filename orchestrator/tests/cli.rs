@@ -882,7 +882,8 @@ fn three_shards_merge_into_the_unsharded_sweep() {
 /// files take grow with the length; a run whose rows would not fit on the output's file
 /// system is refused before anything is created (exit 2, with the rounds that fit), one that
 /// takes a large share is told on stderr and runs. (`SECEST_DISK_AVAILABLE` plays a small
-/// disk; marginal-mode writes about 960 bytes of rows a round, so 100,000 rounds are 96 MB.)
+/// disk; marginal-mode is estimated at 276 to 960 bytes of rows a round, so 100,000 rounds
+/// write 27.6 to 96 MB, and write about 85 MB.)
 #[test]
 fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let dir = tmp("disk");
@@ -895,12 +896,12 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
             .output()
             .unwrap()
     };
-    let o = with_disk("50000000", "small");
+    let o = with_disk("25000000", "small");
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
-        err.contains("100000 rounds write about 91.6 MiB of rows")
-            && err.contains("use at most 46875 rounds"),
+        err.contains("100000 rounds write 26.3 MiB to 91.6 MiB of rows")
+            && err.contains("use at most 23437 rounds"),
         "{err}"
     );
     assert!(
@@ -911,7 +912,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let o = with_disk("200000000", "tight");
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let err = String::from_utf8_lossy(&o.stderr);
-    assert!(err.contains("note: 100000 rounds write about"), "{err}");
+    assert!(err.contains("note: 100000 rounds write"), "{err}");
     // What the estimate says is what was written, within a quarter.
     let written: u64 = ["trajectory.csv", "modes.csv"]
         .iter()
