@@ -30,6 +30,9 @@ pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) 
     if keep_estimates {
         t = t.keep_estimates();
     }
+    if sc.system.noise().is_some() {
+        t = t.with_steady_mse(sc, design, sc.rounds / 2);
+    }
     t
 }
 

@@ -55,6 +55,46 @@ pub struct Summary {
     /// Only for `"processes"`: what the runtime saw.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub processes: Option<ProcessInfo>,
+    /// Only for a noisy plant: the steady-state mean-square errors and the yardstick.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseSummary>,
+}
+
+/// A noisy run's measure: with process and measurement noise the errors do not go to 0
+/// (`converged` is then expected to be false); what is reported instead is each node's
+/// mean-square modal error over the second half of the rounds, beside that of the
+/// centralized Kalman filter over every regular node's measurements (no network, no
+/// adversary) and its Riccati prediction. The paper gives no bound for noisy plants.
+#[derive(Serialize)]
+pub struct NoiseSummary {
+    /// The rounds the mean is over: `from_round..rounds`.
+    pub from_round: u64,
+    pub rounds_counted: u64,
+    /// Per mode: the centralized filter's measured and predicted MSE (absent when the filter
+    /// cannot be designed: an unstable mode no regular node detects).
+    pub centralized: Option<Vec<CentralizedMode>>,
+    /// The largest ratio of a regular node's MSE to the centralized prediction, over nodes
+    /// and modes: the price of the network and of resilience.
+    pub max_mse_ratio: Option<f64>,
+    pub per_node: Vec<NodeMse>,
+}
+
+#[derive(Serialize)]
+pub struct CentralizedMode {
+    pub mode: usize,
+    pub measured_mse: f64,
+    pub predicted_mse: f64,
+}
+
+#[derive(Serialize)]
+pub struct NodeMse {
+    pub node: usize,
+    pub role: &'static str,
+    /// Per mode.
+    pub mse: Vec<f64>,
+    /// Per mode, `mse / predicted_mse` of the centralized filter.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub ratio: Option<Vec<f64>>,
 }
 
 #[derive(Serialize, Clone, Debug, Default)]
@@ -250,6 +290,60 @@ pub fn simulate(
     Ok(result)
 }
 
+fn noise_summary(
+    trace: &ErrorTrace,
+    regular: &[bool],
+    design_regular: &[bool],
+) -> Option<NoiseSummary> {
+    let m = trace.steady_mse()?;
+    let n = trace.modes();
+    let centralized: Option<Vec<CentralizedMode>> = (0..n)
+        .map(|j| {
+            m.centralized(j)
+                .map(|(measured, predicted)| CentralizedMode {
+                    mode: j,
+                    measured_mse: measured,
+                    predicted_mse: predicted,
+                })
+        })
+        .collect();
+    let per_node: Vec<NodeMse> = (0..trace.nodes)
+        .map(|i| {
+            let mse: Vec<f64> = (0..n).map(|j| m.node(i, j, n)).collect();
+            let ratio = centralized.as_ref().map(|c| {
+                mse.iter()
+                    .zip(c)
+                    .map(|(e, c)| e / c.predicted_mse)
+                    .collect()
+            });
+            NodeMse {
+                node: i,
+                role: match (design_regular[i], regular[i]) {
+                    (true, true) => "regular",
+                    (true, false) => "crashed",
+                    (false, _) => "adversary",
+                },
+                mse,
+                ratio,
+            }
+        })
+        .collect();
+    let max_mse_ratio = centralized.as_ref().map(|_| {
+        per_node
+            .iter()
+            .filter(|p| p.role == "regular")
+            .flat_map(|p| p.ratio.iter().flatten().copied())
+            .fold(0.0_f64, f64::max)
+    });
+    Some(NoiseSummary {
+        from_round: m.from,
+        rounds_counted: m.rounds,
+        centralized,
+        max_mse_ratio,
+        per_node,
+    })
+}
+
 /// The summary of a finished run, whichever driver ran it.
 #[allow(clippy::too_many_arguments)]
 pub fn summarize(
@@ -382,6 +476,7 @@ pub fn summarize(
         wall_seconds,
         trace_digest: trace.digest.hex(),
         processes,
+        noise: noise_summary(&trace, &regular, &design.regular),
     };
     let (check_text, guarantee) = match crate::check::analyse(loaded) {
         Ok(r) => (r.human(), r.guarantee.holds),
@@ -670,6 +765,28 @@ impl RunResult {
             "  converged: {verdict} (every regular node within {:e} on every mode at round {last} of {})",
             s.tolerance, s.rounds
         );
+        if let Some(nz) = &s.noise {
+            let _ = writeln!(
+                o,
+                "  noisy plant: errors do not go to 0; mean-square modal errors over rounds {}..{}:",
+                nz.from_round, s.rounds
+            );
+            if let Some(c) = &nz.centralized {
+                for m in c {
+                    let _ = writeln!(
+                        o,
+                        "    mode {}: centralized Kalman filter {:.4e} (its Riccati prediction {:.4e})",
+                        m.mode, m.measured_mse, m.predicted_mse
+                    );
+                }
+            }
+            if let Some(r) = nz.max_mse_ratio {
+                let _ = writeln!(
+                    o,
+                    "    largest regular node MSE / centralized prediction: {r:.3} (the price of the network and of resilience)"
+                );
+            }
+        }
         if let Some(w) = &s.worst_mode {
             let _ = writeln!(
                 o,

@@ -174,7 +174,46 @@ pub struct ErrorTrace {
     /// The round of every slot, with [`Retain::Every`].
     kept: Vec<u64>,
     betas: Option<Vec<BetaAcc>>,
+    mse: Option<SteadyMse>,
     hook: Option<Box<dyn RoundHook>>,
+}
+
+/// The mean-square modal error per node and mode over the rounds from `from` on, and the
+/// centralized Kalman filter's beside it, accumulated round by round
+/// ([`ErrorTrace::with_steady_mse`]): the measure of a noisy run, where errors do not go to 0.
+#[derive(Clone, Debug)]
+pub struct SteadyMse {
+    /// The first round counted.
+    pub from: u64,
+    /// Rounds counted.
+    pub rounds: u64,
+    /// `sum e_ij^2` per node and mode (`nodes x n`, flat).
+    sums: Vec<f64>,
+    /// The centralized filter over the regular nodes' measurements, and its `sum e_j^2`.
+    yardstick: Option<Yardstick>,
+}
+
+#[derive(Clone, Debug)]
+struct Yardstick {
+    filter: crate::kalman::Centralized,
+    c: Vec<nalgebra::DMatrix<f64>>,
+    noise: crate::noise::Noise,
+    seed: u64,
+    sums: Vec<f64>,
+    y: Vec<Vec<f64>>,
+}
+
+impl SteadyMse {
+    /// Node `i`'s mean-square error of mode `j` (NaN before `from`).
+    pub fn node(&self, i: usize, j: usize, n: usize) -> f64 {
+        self.sums[i * n + j] / self.rounds as f64
+    }
+    /// The centralized filter's mean-square error of mode `j`, measured, and its Riccati
+    /// prediction (`None` without a filter).
+    pub fn centralized(&self, j: usize) -> Option<(f64, f64)> {
+        let y = self.yardstick.as_ref()?;
+        Some((y.sums[j] / self.rounds as f64, y.filter.predicted_mse()[j]))
+    }
 }
 
 impl std::fmt::Debug for ErrorTrace {
@@ -205,6 +244,7 @@ impl ErrorTrace {
             retain: Retain::All,
             kept: Vec::new(),
             betas: None,
+            mse: None,
             hook: None,
         }
     }
@@ -245,6 +285,44 @@ impl ErrorTrace {
                 .collect(),
         );
         self
+    }
+    /// Accumulates the mean-square modal error of every node and mode from round `from` on
+    /// and, for a noisy plant, runs the centralized Kalman filter over the measurements of
+    /// the nodes `design` marks regular beside it, with the same noise draws (`seed`) as the
+    /// plant ([`SteadyMse`]). The filter is left out when it cannot be designed (an unstable
+    /// mode no regular node detects).
+    pub fn with_steady_mse(
+        mut self,
+        sc: &crate::sim::Scenario,
+        design: &Design,
+        from: u64,
+    ) -> Self {
+        let n = self.modal.lambdas.len();
+        let yardstick = sc.system.noise().and_then(|noise| {
+            let c: Vec<nalgebra::DMatrix<f64>> =
+                (0..self.nodes).map(|i| sc.system.c(i).clone()).collect();
+            let regular: Vec<usize> = (0..self.nodes).filter(|&i| design.regular[i]).collect();
+            let filter = crate::kalman::Centralized::new(&self.modal, &c, noise, regular).ok()?;
+            Some(Yardstick {
+                filter,
+                y: c.iter().map(|ci| vec![0.0; ci.nrows()]).collect(),
+                c,
+                noise: noise.clone(),
+                seed: sc.seed,
+                sums: vec![0.0; n],
+            })
+        });
+        self.mse = Some(SteadyMse {
+            from,
+            rounds: 0,
+            sums: vec![0.0; self.nodes * n],
+            yardstick,
+        });
+        self
+    }
+    /// The steady-state mean-square errors, if asked for.
+    pub fn steady_mse(&self) -> Option<&SteadyMse> {
+        self.mse.as_ref()
     }
     /// The number of kept rounds.
     pub fn slots(&self) -> usize {
@@ -522,6 +600,44 @@ impl Sink for ErrorTrace {
             self.kept.push(view.round);
         }
         self.rounds += 1;
+        if let Some(m) = &mut self.mse {
+            let k = view.round;
+            if let Some(y) = &mut m.yardstick {
+                // The filter's estimate of round k, from the measurements up to k - 1.
+                if k >= m.from {
+                    for j in 0..n {
+                        y.sums[j] += (y.filter.zhat[j] - view.z[j]).powi(2);
+                    }
+                }
+                for &i in &y.filter.nodes {
+                    let ci = &y.c[i];
+                    for r in 0..ci.nrows() {
+                        let mut s = 0.0;
+                        for col in 0..n {
+                            s += ci[(r, col)] * view.x[col];
+                        }
+                        y.y[i][r] = s;
+                    }
+                    if !y.noise.measurement[i].is_zero() {
+                        let v = y.noise.measurement_at(y.seed, i, k);
+                        for (o, v) in y.y[i].iter_mut().zip(v.iter()) {
+                            *o += v;
+                        }
+                    }
+                }
+                let views: Vec<&[f64]> = y.y.iter().map(|v| v.as_slice()).collect();
+                y.filter.step(&views);
+            }
+            if k >= m.from {
+                for i in 0..self.nodes {
+                    for j in 0..n {
+                        let e = view.estimates[i * n + j] - view.z[j];
+                        m.sums[i * n + j] += e * e;
+                    }
+                }
+                m.rounds += 1;
+            }
+        }
         if let Some(mut accs) = self.betas.take() {
             self.accumulate(&mut accs, view.round);
             self.betas = Some(accs);
