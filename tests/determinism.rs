@@ -85,6 +85,10 @@ fn the_digest_covers_every_estimate_bit() {
 fn the_digests_of_the_configs_are_pinned() {
     const PINNED: &[(&str, &str)] = &[
         (
+            "noisy-plant",
+            "da6a673dfbbf8200f25496ae47c65d252266c1635fc730ff98c8375eeac3f6b3",
+        ),
+        (
             "baseline-lfse-schedule",
             "365ae4fdb62ea957aeae338ad87ba42c7ee9d13336fecb18f2a7a81863664e94",
         ),

@@ -21,6 +21,10 @@ use std::fmt;
 pub const EMBEDDED: &[(&str, &str)] = &[
     ("quickstart", include_str!("../../configs/quickstart.toml")),
     (
+        "noisy-plant",
+        include_str!("../../configs/noisy-plant.toml"),
+    ),
+    (
         "theorem1-schedule",
         include_str!("../../configs/theorem1-schedule.toml"),
     ),
