@@ -1,5 +1,6 @@
-//! The iceoryx2 layer: one inbox (publish-subscribe of byte slices plus a wake-up event)
-//! per endpoint, and one publisher per (sender, recipient) pair.
+//! The transport: one inbox (an iceoryx2 publish-subscribe service of byte slices) per
+//! endpoint, one publisher per (sender, recipient) pair, and the run's doorbells (a futex per
+//! endpoint in a small shared file) to sleep on and wake each other with.
 //!
 //! Every process of a run builds its config in code with the run's own prefix and root path
 //! (never the global config file), so two runs never see each other. Inbox capacities are
@@ -10,16 +11,18 @@
 //! assert there is none.
 
 pub use crate::protocol::max_frame_len;
+pub use crate::protocol::Wanted;
 use crate::wire::Endpoint;
-use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory;
 use secest::graph::Graph;
+use std::cell::Cell;
 use std::collections::VecDeque;
+use std::sync::atomic::Ordering::SeqCst;
+use std::sync::atomic::{AtomicU32, AtomicU64};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 use thiserror::Error;
 
@@ -118,53 +121,55 @@ impl Layout {
     pub fn mailbox(&self, bus: &Bus, me: Endpoint) -> Result<Mailbox, BusError> {
         bus.mailbox(me, self.caps(me))
     }
-    /// A sender from `from` into `to`'s inbox.
+    /// A sender from `from` into `to`'s inbox, ringing as [`Ring::between`] says.
     pub fn outbox(&self, bus: &Bus, from: Endpoint, to: Endpoint) -> Result<Outbox, BusError> {
-        bus.outbox(to, self.caps(to), self.frame_len(from, to))
+        bus.outbox(
+            to,
+            self.caps(to),
+            self.frame_len(from, to),
+            Ring::between(from, to),
+        )
     }
 }
 
-type Factories = (
-    PsFactory<ipc::Service, [u8], ()>,
-    EventFactory<ipc::Service>,
-);
+type PsService = PsFactory<ipc::Service, [u8], ()>;
 
-/// A process's attachment to the bus.
+/// A process's attachment to the bus: its iceoryx2 node and the run's doorbells.
 pub struct Bus {
     node: Node<ipc::Service>,
+    bells: Arc<Doorbells>,
 }
 
 impl Bus {
-    pub fn new(cfg: &Config, name: &str) -> Result<Self, BusError> {
+    pub fn new(cfg: &Config, name: &str, bells: Arc<Doorbells>) -> Result<Self, BusError> {
         let node = NodeBuilder::new()
             .name(&NodeName::new(name).map_err(ipc("node name"))?)
             .signal_handling_mode(SignalHandlingMode::Disabled)
             .config(cfg)
             .create::<ipc::Service>()
             .map_err(ipc("creating the node"))?;
-        Ok(Self { node })
+        Ok(Self { node, bells })
     }
 
-    /// Opens (or creates) the inbox services, retrying for a while: another process may be
+    /// Opens (or creates) the inbox service, retrying for a while: another process may be
     /// creating the same service right now (`HangsInCreation`), which takes long on a loaded
     /// machine.
-    fn services(&self, to: Endpoint, caps: InboxCaps) -> Result<Factories, BusError> {
+    fn service(&self, to: Endpoint, caps: InboxCaps) -> Result<PsService, BusError> {
         let start = Instant::now();
         loop {
-            match self.try_services(to, caps) {
+            match self.try_service(to, caps) {
                 Ok(f) => return Ok(f),
                 Err(e) if start.elapsed() < Duration::from_secs(30) => {
                     let _ = e;
-                    std::thread::sleep(Duration::from_millis(20));
+                    std::thread::sleep(Duration::from_millis(2));
                 }
                 Err(e) => return Err(e),
             }
         }
     }
 
-    fn try_services(&self, to: Endpoint, caps: InboxCaps) -> Result<Factories, BusError> {
-        let ps = self
-            .node
+    fn try_service(&self, to: Endpoint, caps: InboxCaps) -> Result<PsService, BusError> {
+        self.node
             .service_builder(&ServiceName::new(&to.inbox()).map_err(ipc("service name"))?)
             .publish_subscribe::<[u8]>()
             .max_publishers(caps.publishers)
@@ -175,47 +180,38 @@ impl Bus {
             .subscriber_max_borrowed_samples(4)
             .enable_safe_overflow(false)
             .open_or_create()
-            .map_err(ipc("opening an inbox"))?;
-        let ev = self
-            .node
-            .service_builder(&ServiceName::new(&to.wakeup()).map_err(ipc("service name"))?)
-            .event()
-            .max_notifiers(caps.publishers)
-            .max_listeners(2)
-            .max_nodes(caps.nodes)
-            .open_or_create()
-            .map_err(ipc("opening a wake-up event"))?;
-        Ok((ps, ev))
+            .map_err(ipc("opening an inbox"))
     }
 
     /// This endpoint's own inbox.
     pub fn mailbox(&self, me: Endpoint, caps: InboxCaps) -> Result<Mailbox, BusError> {
-        let (ps, ev) = self.services(me, caps)?;
+        let slot = self.bells.index(me)?;
+        let ps = self.service(me, caps)?;
         let sub = ps
             .subscriber_builder()
             .buffer_size(caps.buffer)
             .create()
             .map_err(ipc("creating the subscriber"))?;
-        let listener = ev
-            .listener_builder()
-            .create()
-            .map_err(ipc("creating the listener"))?;
         Ok(Mailbox {
             sub,
-            listener,
             _ps: ps,
-            _ev: ev,
+            bells: self.bells.clone(),
+            slot,
+            seen: Cell::new(0),
         })
     }
 
-    /// A sender into `to`'s inbox, for frames of at most `max_len` bytes.
+    /// A sender into `to`'s inbox, for frames of at most `max_len` bytes, that rings `to`'s
+    /// doorbell as `ring` says.
     pub fn outbox(
         &self,
         to: Endpoint,
         caps: InboxCaps,
         max_len: usize,
+        ring: Ring,
     ) -> Result<Outbox, BusError> {
-        let (ps, ev) = self.services(to, caps)?;
+        let slot = self.bells.index(to)?;
+        let ps = self.service(to, caps)?;
         let publisher = ps
             .publisher_builder()
             .initial_max_slice_len(max_len)
@@ -224,16 +220,13 @@ impl Bus {
             .max_loaned_samples(2)
             .create()
             .map_err(ipc("creating a publisher"))?;
-        let notifier = ev
-            .notifier_builder()
-            .create()
-            .map_err(ipc("creating a notifier"))?;
         Ok(Outbox {
             to,
             publisher,
-            notifier,
             ps,
-            _ev: ev,
+            bells: self.bells.clone(),
+            slot,
+            ring,
             held: VecDeque::new(),
             open: false,
         })
@@ -243,16 +236,21 @@ impl Bus {
 /// An endpoint's inbox.
 pub struct Mailbox {
     sub: Subscriber<ipc::Service, [u8], ()>,
-    listener: Listener<ipc::Service>,
-    _ps: PsFactory<ipc::Service, [u8], ()>,
-    _ev: EventFactory<ipc::Service>,
+    _ps: PsService,
+    bells: Arc<Doorbells>,
+    slot: usize,
+    /// The doorbell's counters when the last drain began.
+    seen: Cell<u64>,
 }
 
 impl Mailbox {
     /// Hands every waiting payload to `f`; returns how many there were. A receive error
     /// (a dead publisher's segment being cleaned up under us) ends this drain; the next one
-    /// goes on.
+    /// goes on. The doorbell's counters are read first: [`wait`](Self::wait) counts what
+    /// arrived since.
     pub fn drain(&self, mut f: impl FnMut(&[u8])) -> Result<usize, BusError> {
+        self.seen
+            .set(self.bells.slot(self.slot).counts.load(SeqCst));
         let mut count = 0;
         while let Ok(Some(sample)) = self.sub.receive() {
             f(sample.payload());
@@ -261,13 +259,15 @@ impl Mailbox {
         Ok(count)
     }
 
-    /// Sleeps until someone notifies this inbox or `timeout` passes.
-    /// A signal (Ctrl-C) ends the wait like a notification: the caller checks its flags.
-    pub fn wait(&self, timeout: Duration) -> Result<(), BusError> {
-        match self.listener.timed_wait(|_| {}, timeout) {
-            Ok(_) | Err(ListenerWaitError::InterruptSignal) => Ok(()),
-            Err(e) => Err(BusError::Ipc(format!("waiting: {e:?}"))),
-        }
+    /// Sleeps until what `want` describes has arrived since the last drain began (or
+    /// `timeout` passes): `want.frames` frames rung as [`Ring::Count`], one rung as
+    /// [`Ring::Soft`] when `want.plant`, or one rung as [`Ring::Always`]. A signal ends the wait early like a
+    /// wake-up: the caller checks its flags.
+    pub fn wait(&self, want: Wanted, timeout: Duration) -> Result<(), BusError> {
+        self.bells
+            .slot(self.slot)
+            .sleep(self.seen.get(), want, timeout);
+        Ok(())
     }
 }
 
@@ -282,9 +282,10 @@ impl Mailbox {
 pub struct Outbox {
     pub to: Endpoint,
     publisher: Publisher<ipc::Service, [u8], ()>,
-    notifier: Notifier<ipc::Service>,
-    ps: PsFactory<ipc::Service, [u8], ()>,
-    _ev: EventFactory<ipc::Service>,
+    ps: PsService,
+    bells: Arc<Doorbells>,
+    slot: usize,
+    ring: Ring,
     held: VecDeque<Vec<u8>>,
     /// The recipient's subscriber has been seen: from now on sends go out at once.
     open: bool,
@@ -327,7 +328,7 @@ impl Outbox {
         self.held.len()
     }
 
-    /// Sends one payload and wakes the recipient; `Ok(false)` when it reached no subscriber
+    /// Sends one payload and rings the recipient's doorbell; `Ok(false)` when it reached no subscriber
     /// although one is connected (an IPC-layer loss).
     pub fn send(&self, bytes: &[u8]) -> Result<bool, BusError> {
         let sample = self
@@ -336,7 +337,7 @@ impl Outbox {
             .map_err(ipc("loaning a sample"))?
             .write_from_slice(bytes);
         let reached = sample.send().map_err(ipc("sending"))?;
-        let _ = self.notifier.notify();
+        self.bells.slot(self.slot).ring(self.ring);
         Ok(reached >= 1 || self.ps.dynamic_config().number_of_subscribers() == 0)
     }
 
@@ -358,5 +359,254 @@ impl Outbox {
             std::thread::sleep(Duration::from_millis(1));
         }
         Ok(())
+    }
+}
+
+/// How a send rings its recipient's doorbell (what the recipient's [`Wanted`] is measured
+/// against).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Ring {
+    /// Counts towards `Wanted::frames`: frames between nodes, and to the orchestrator (what
+    /// a node or the recorder waits for, one by one).
+    Count,
+    /// Wakes the recipient only when it waits for the plant (`Wanted::plant`): the plant's
+    /// measurements, which a node mostly has in advance (the plant runs ahead).
+    Soft,
+    /// Always wakes the recipient: the orchestrator's frames (`Dead`, `Stop`, omniscient
+    /// views, `Progress`) and anything a test process sends.
+    Always,
+}
+
+impl Ring {
+    /// How the run's own senders ring.
+    pub fn between(from: Endpoint, to: Endpoint) -> Self {
+        match (from, to) {
+            (Endpoint::Orchestrator, _) => Ring::Always,
+            (Endpoint::Plant, Endpoint::Node(_)) => Ring::Soft,
+            _ => Ring::Count,
+        }
+    }
+    /// What one ring adds to a doorbell's counters.
+    fn increment(self) -> u64 {
+        match self {
+            Ring::Count => 1,
+            Ring::Soft => 1 << FIELD,
+            Ring::Always => 1 << (2 * FIELD),
+        }
+    }
+}
+
+/// Bits per counter of a doorbell (three counters share one `u64`: counted, soft, always).
+const FIELD: u32 = 21;
+const MASK: u64 = (1 << FIELD) - 1;
+/// The waiter is asleep (or about to be).
+const SLEEPING: u64 = 1 << 63;
+/// The waiter waits for a soft ring (the plant's).
+const PLANT: u64 = 1 << 62;
+
+fn field(v: u64, i: u32) -> u64 {
+    (v >> (i * FIELD)) & MASK
+}
+
+/// One endpoint's doorbell: what has been rung, what its owner waits for, and the futex it
+/// sleeps on. Senders ring with one atomic add and one load, and make a system call only when
+/// the owner sleeps and what it waits for has come, so a node that waits for three frames is
+/// woken once, by the third.
+#[repr(C, align(64))]
+struct Slot {
+    /// Three counters of [`FIELD`] bits (counted, soft, always rings): they wrap, and only
+    /// differences are used.
+    counts: AtomicU64,
+    /// `SLEEPING | PLANT | frames << 32 | counted base`, or 0 when awake.
+    wait: AtomicU64,
+    /// The futex word: bumped by the waker before it wakes the owner.
+    gen: AtomicU32,
+}
+
+impl Slot {
+    /// Whether what `want` waits for has come between `seen` and `now`.
+    fn ready(seen: u64, now: u64, frames: u64, plant: bool) -> bool {
+        field(now, 2) != field(seen, 2)
+            || (plant && field(now, 1) != field(seen, 1))
+            || field(now.wrapping_sub(seen), 0) >= frames
+    }
+
+    fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) {
+        let frames = want.frames.clamp(1, 0xffff) as u64;
+        let plant = if want.plant { PLANT } else { 0 };
+        self.wait
+            .store(SLEEPING | plant | frames << 32 | (seen & MASK), SeqCst);
+        let gen = self.gen.load(SeqCst);
+        // Anything rung between the drain and now was missed by its sender (it saw no
+        // sleeper): check before sleeping.
+        if !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
+            futex_wait(&self.gen, gen, timeout);
+        }
+        self.wait.store(0, SeqCst);
+    }
+
+    fn ring(&self, how: Ring) {
+        let inc = how.increment();
+        let now = self.counts.fetch_add(inc, SeqCst).wrapping_add(inc);
+        let w = self.wait.load(SeqCst);
+        if w & SLEEPING == 0 {
+            return;
+        }
+        let wake = match how {
+            Ring::Always => true,
+            Ring::Soft => w & PLANT != 0,
+            Ring::Count => field(now.wrapping_sub(w), 0) >= (w >> 32) & 0xffff,
+        };
+        // One waker per sleep: whoever clears the word makes the system call.
+        if wake && self.wait.compare_exchange(w, 0, SeqCst, SeqCst).is_ok() {
+            self.gen.fetch_add(1, SeqCst);
+            futex_wake(&self.gen);
+        }
+    }
+}
+
+fn futex_wait(word: &AtomicU32, expected: u32, timeout: Duration) {
+    let ts = libc::timespec {
+        tv_sec: timeout.as_secs().min(3600) as libc::time_t,
+        tv_nsec: timeout.subsec_nanos() as libc::c_long,
+    };
+    // SAFETY: `word` is a valid, aligned u32 in a shared mapping that outlives the call; the
+    // kernel only reads it and the timespec. A shared (not private) futex: the waker is
+    // another process.
+    unsafe {
+        libc::syscall(
+            libc::SYS_futex,
+            word.as_ptr(),
+            libc::FUTEX_WAIT,
+            expected,
+            &ts as *const libc::timespec,
+        );
+    }
+}
+
+fn futex_wake(word: &AtomicU32) {
+    // SAFETY: as in `futex_wait`; FUTEX_WAKE only reads the address.
+    unsafe {
+        libc::syscall(libc::SYS_futex, word.as_ptr(), libc::FUTEX_WAKE, 1);
+    }
+}
+
+/// The run's doorbells: one [`Slot`] per endpoint (nodes `0..n`, the plant, the
+/// orchestrator) in a file of the run directory (`doorbells`, mode 0600) that every process
+/// of the run maps shared. The orchestrator creates it before it starts anyone; a process of
+/// the same uid that scribbles on it can cause spurious or missed wake-ups, which the
+/// drivers' wait timeouts bound (it can stall a run, as it can through iceoryx2's own
+/// segments, never forge a frame).
+pub struct Doorbells {
+    base: *mut Slot,
+    slots: usize,
+}
+
+// SAFETY: the mapping is only accessed through atomics.
+unsafe impl Send for Doorbells {}
+// SAFETY: as above.
+unsafe impl Sync for Doorbells {}
+
+impl Doorbells {
+    /// The file's name in the run directory.
+    pub const FILE: &'static str = "doorbells";
+
+    fn len(slots: usize) -> usize {
+        slots * std::mem::size_of::<Slot>()
+    }
+
+    /// Creates the doorbells of a run of `nodes` nodes (the orchestrator, before it starts
+    /// anyone).
+    pub fn create(path: &std::path::Path, nodes: usize) -> Result<Arc<Self>, BusError> {
+        use std::os::unix::fs::OpenOptionsExt;
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .mode(0o600)
+            .open(path)
+            .map_err(|e| BusError::Ipc(format!("creating {}: {e}", path.display())))?;
+        file.set_len(Self::len(nodes + 2) as u64)
+            .map_err(|e| BusError::Ipc(format!("sizing {}: {e}", path.display())))?;
+        Self::map(&file, nodes + 2, path)
+    }
+
+    /// Opens the doorbells of a run of `nodes` nodes (every child).
+    pub fn open(path: &std::path::Path, nodes: usize) -> Result<Arc<Self>, BusError> {
+        let file = std::fs::OpenOptions::new()
+            .read(true)
+            .write(true)
+            .open(path)
+            .map_err(|e| BusError::Ipc(format!("opening {}: {e}", path.display())))?;
+        let len = file
+            .metadata()
+            .map_err(|e| BusError::Ipc(format!("{}: {e}", path.display())))?
+            .len();
+        if len != Self::len(nodes + 2) as u64 {
+            return Err(BusError::Ipc(format!(
+                "{} has {len} bytes, not {}",
+                path.display(),
+                Self::len(nodes + 2)
+            )));
+        }
+        Self::map(&file, nodes + 2, path)
+    }
+
+    fn map(
+        file: &std::fs::File,
+        slots: usize,
+        path: &std::path::Path,
+    ) -> Result<Arc<Self>, BusError> {
+        use std::os::fd::AsRawFd;
+        // SAFETY: a fresh shared mapping of the whole file; it stays valid until `Drop`
+        // unmaps it, and is only accessed through the atomics of `Slot` (all-zero bytes are
+        // a valid `Slot`).
+        let p = unsafe {
+            libc::mmap(
+                std::ptr::null_mut(),
+                Self::len(slots),
+                libc::PROT_READ | libc::PROT_WRITE,
+                libc::MAP_SHARED,
+                file.as_raw_fd(),
+                0,
+            )
+        };
+        if p == libc::MAP_FAILED {
+            return Err(BusError::Ipc(format!(
+                "mapping {}: {}",
+                path.display(),
+                std::io::Error::last_os_error()
+            )));
+        }
+        Ok(Arc::new(Self {
+            base: p.cast(),
+            slots,
+        }))
+    }
+
+    /// The slot of `e`.
+    fn index(&self, e: Endpoint) -> Result<usize, BusError> {
+        let nodes = self.slots - 2;
+        match e {
+            Endpoint::Node(i) if (i as usize) < nodes => Ok(i as usize),
+            Endpoint::Node(i) => Err(BusError::Ipc(format!("no doorbell for node {i}"))),
+            Endpoint::Plant => Ok(nodes),
+            Endpoint::Orchestrator => Ok(nodes + 1),
+        }
+    }
+
+    fn slot(&self, i: usize) -> &Slot {
+        assert!(i < self.slots);
+        // SAFETY: `i` is in range and the mapping lives as long as `self`.
+        unsafe { &*self.base.add(i) }
+    }
+}
+
+impl Drop for Doorbells {
+    fn drop(&mut self) {
+        // SAFETY: the mapping made in `map`, unmapped once.
+        unsafe {
+            libc::munmap(self.base.cast(), Self::len(self.slots));
+        }
     }
 }

@@ -187,8 +187,13 @@ fn config() -> bincode::config::Configuration {
 
 /// bincode of any wire value.
 pub fn encode<T: Serialize>(v: &T) -> Vec<u8> {
+    // Room for a typical frame at once (growing from nothing reallocates five times).
+    let mut out = Vec::with_capacity(128);
     // Encoding plain data into a Vec cannot fail.
-    bincode::serde::encode_to_vec(v, config()).unwrap_or_default()
+    match bincode::serde::encode_into_std_write(v, &mut out, config()) {
+        Ok(_) => out,
+        Err(_) => Vec::new(),
+    }
 }
 
 /// Decodes a whole buffer; trailing bytes are an error.
@@ -201,16 +206,22 @@ pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
     Ok(v)
 }
 
-fn mac_input(run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) -> Vec<u8> {
-    let mut m = Vec::with_capacity(body.len() + 64);
-    m.extend_from_slice(b"secest-frame-v1");
-    m.extend_from_slice(&run.to_le_bytes());
-    m.extend_from_slice(&round.to_le_bytes());
-    m.extend_from_slice(&encode(&from));
-    m.extend_from_slice(&encode(&to));
-    m.extend_from_slice(&(body.len() as u64).to_le_bytes());
-    m.extend_from_slice(body);
-    m
+/// The MAC of a frame: BLAKE3 keyed with the pair's key over a domain tag, the run id,
+/// round, sender, recipient (bincode), the body's length and the body. Hashed piece by piece,
+/// nothing is allocated.
+fn mac(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) -> blake3::Hash {
+    let mut h = blake3::Hasher::new_keyed(key);
+    h.update(b"secest-frame-v1");
+    h.update(&run.to_le_bytes());
+    h.update(&round.to_le_bytes());
+    let mut buf = [0u8; 16];
+    for e in [from, to] {
+        let len = bincode::serde::encode_into_slice(e, &mut buf, config()).unwrap_or(0);
+        h.update(&buf[..len]);
+    }
+    h.update(&(body.len() as u64).to_le_bytes());
+    h.update(body);
+    h.finalize()
 }
 
 impl Frame {
@@ -223,7 +234,7 @@ impl Frame {
         to: Endpoint,
         body: Vec<u8>,
     ) -> Self {
-        let mac = *blake3::keyed_hash(key, &mac_input(run, round, from, to, &body)).as_bytes();
+        let mac = *mac(key, run, round, from, to, &body).as_bytes();
         Self {
             run,
             round,
@@ -247,11 +258,8 @@ impl Frame {
 
     /// Whether the MAC is right for `key` (constant time).
     pub fn verify(&self, key: &Key) -> bool {
-        let want = blake3::keyed_hash(
-            key,
-            &mac_input(self.run, self.round, self.from, self.to, &self.body),
-        );
-        want == blake3::Hash::from_bytes(self.mac)
+        mac(key, self.run, self.round, self.from, self.to, &self.body)
+            == blake3::Hash::from_bytes(self.mac)
     }
 
     /// The body, if it decodes.

@@ -10,7 +10,7 @@
 //! With the role `forger` it is instead a test process that sends frames in another node's
 //! name (it has no key for that name) to show that they are rejected.
 
-use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
+use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox, Ring};
 use secest_ipc::child;
 use secest_ipc::protocol::NodeMachine;
 use secest_ipc::wire::{Body, Endpoint, Frame};
@@ -52,7 +52,8 @@ fn run() -> Result<(), String> {
         &child::key_map(&launch),
     )?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
-    let bus = Bus::new(&cfg, &format!("node-{me32}")).map_err(|e| e.to_string())?;
+    let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
+        .map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
     let mailbox = layout.mailbox(&bus, me_ep).map_err(|e| e.to_string())?;
     child::fault_point(me_ep, "inbox");
@@ -72,6 +73,7 @@ fn run() -> Result<(), String> {
     // No waiting for the recipients to open their inboxes (one may be dead, or die before
     // it does): each outbox holds what is sent before that and sends it once they have.
     let mut sent_any = false;
+    let mut past_round0 = false;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
@@ -95,8 +97,9 @@ fn run() -> Result<(), String> {
                 machine.lost(*to);
             }
         }
-        if sent_any {
+        if sent_any && !past_round0 {
             child::fault_point(me_ep, "round0");
+            past_round0 = true;
         }
         if machine.is_done() {
             return Ok(());
@@ -106,9 +109,24 @@ fn run() -> Result<(), String> {
         }
         let held = outs.values().any(|o| o.held() > 0);
         mailbox
-            .wait(Duration::from_millis(if held { 2 } else { 50 }))
+            .wait(
+                machine.wanted(),
+                Duration::from_millis(if held { 2 } else { 50 }),
+            )
             .map_err(|e| e.to_string())?;
     }
+}
+
+/// The run's doorbells, which the orchestrator created in the run directory.
+fn doorbells(
+    launch: &secest_ipc::wire::Launch,
+    sc: &secest::sim::Scenario,
+) -> Result<std::sync::Arc<Doorbells>, String> {
+    Doorbells::open(
+        &std::path::Path::new(&launch.root).join(Doorbells::FILE),
+        sc.graph.len(),
+    )
+    .map_err(|e| e.to_string())
 }
 
 /// A test process: sends, every few milliseconds until stopped, frames that claim to come
@@ -119,7 +137,8 @@ fn forger(launch: &secest_ipc::wire::Launch, parent: i32) -> Result<(), String> 
     };
     let (sc, _) = child::rebuild(launch)?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
-    let bus = Bus::new(&cfg, &format!("forger-{victim}")).map_err(|e| e.to_string())?;
+    let bus = Bus::new(&cfg, &format!("forger-{victim}"), doorbells(launch, &sc)?)
+        .map_err(|e| e.to_string())?;
     if let Some(len) = std::env::var("SECEST_FORGE_BYTES")
         .ok()
         .and_then(|v| v.parse::<usize>().ok())
@@ -188,7 +207,7 @@ fn oversized(
     let mut outs = Vec::new();
     for to in targets {
         let o = bus
-            .outbox(to, layout.caps(to), len + 128)
+            .outbox(to, layout.caps(to), len + 128, Ring::Always)
             .map_err(|e| format!("an outbox to {to}: {e}"))?;
         outs.push((to, o, false));
     }

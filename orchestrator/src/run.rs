@@ -14,7 +14,7 @@ use rand::RngCore;
 use scenario::Loaded;
 use secest::sim::Design;
 use secest::trace::ErrorTrace;
-use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
+use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::protocol::{self, Recorder, RecorderEvent};
 use secest_ipc::wire::{encode, Endpoint, Key, Launch};
@@ -175,7 +175,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
         };
 
-        let bus = Bus::new(&cfg, "orchestrator")?;
+        // Created before anyone starts: every child maps it at once.
+        let bells = Doorbells::create(&root.join(Doorbells::FILE), nodes)?;
+        let bus = Bus::new(&cfg, "orchestrator", bells)?;
         let layout = Layout::new(sc, window);
         let me = Endpoint::Orchestrator;
         let mailbox = layout.mailbox(&bus, me)?;
@@ -319,7 +321,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 } else {
                     Duration::from_millis(20)
                 };
-                mailbox.wait(wake.clamp(Duration::from_millis(1), most))?;
+                mailbox.wait(
+                    rec.wanted(window / 4),
+                    wake.clamp(Duration::from_millis(1), most),
+                )?;
             }
         }
         let wall = start.elapsed().as_secs_f64();
@@ -333,7 +338,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         flush(&mut rec, &mut outs);
         let grace = Instant::now() + Duration::from_secs(2);
         while Instant::now() < grace && rec.awaiting_stats() {
-            mailbox.wait(Duration::from_millis(20))?;
+            mailbox.wait(rec.wanted(1), Duration::from_millis(20))?;
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
             flush(&mut rec, &mut outs);
         }

@@ -8,7 +8,7 @@
 //! are not counted as losses: a lost measurement would stall its node, which the
 //! orchestrator's stall watchdog reports.
 
-use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
+use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
 use secest_ipc::child;
 use secest_ipc::protocol::PlantMachine;
 use secest_ipc::wire::Endpoint;
@@ -39,7 +39,12 @@ fn run() -> Result<(), String> {
     let (sc, _) = child::rebuild(&launch)?;
     let mut machine = PlantMachine::new(&sc, launch.run, launch.window, &child::key_map(&launch))?;
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
-    let bus = Bus::new(&cfg, "plant").map_err(|e| e.to_string())?;
+    let bells = Doorbells::open(
+        &std::path::Path::new(&launch.root).join(Doorbells::FILE),
+        sc.graph.len(),
+    )
+    .map_err(|e| e.to_string())?;
+    let bus = Bus::new(&cfg, "plant", bells).map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
     let mailbox = layout
         .mailbox(&bus, Endpoint::Plant)
@@ -59,6 +64,7 @@ fn run() -> Result<(), String> {
     // No waiting for the nodes to open their inboxes: each outbox holds what is sent before
     // that (at most `window` rounds) and sends it once they have; a dead node's is dropped.
     let mut sent_any = false;
+    let mut past_round0 = false;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
@@ -85,15 +91,19 @@ fn run() -> Result<(), String> {
             }
             let _ = o.flush();
         }
-        if sent_any {
+        if sent_any && !past_round0 {
             child::fault_point(Endpoint::Plant, "round0");
+            past_round0 = true;
         }
         if !child::parent_alive(parent) {
             return Err("the orchestrator is gone".into());
         }
         let held = outs.values().any(|o| o.held() > 0);
         mailbox
-            .wait(Duration::from_millis(if held { 2 } else { 50 }))
+            .wait(
+                machine.wanted(),
+                Duration::from_millis(if held { 2 } else { 50 }),
+            )
             .map_err(|e| e.to_string())?;
     }
 }

@@ -35,6 +35,54 @@ use std::collections::BTreeMap;
 #[allow(unused_imports)]
 use std::time::Duration;
 
+/// What a machine waits for before it can make progress; its driver sleeps until that has
+/// come (or a deadline passes). Frames from the orchestrator (`Dead`, `Stop`, omniscient
+/// views, `Progress`) always wake it, whatever it waits for.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Wanted {
+    /// This many more frames from its peers (for a node: from other nodes; for the
+    /// recorder: reports, the plant's state, `Stats`); `usize::MAX`: none of theirs helps.
+    pub frames: usize,
+    /// A frame of the plant (a node that waits for its measurement).
+    pub plant: bool,
+}
+
+impl Wanted {
+    /// Only a frame of the orchestrator helps.
+    pub const ORCHESTRATOR: Wanted = Wanted {
+        frames: usize::MAX,
+        plant: false,
+    };
+}
+
+/// Whether a compromised node with this strategy reads the other nodes' estimates: it then
+/// waits every round for the orchestrator's omniscient view (`x[k]` and every `zhat[k]`).
+/// Every other strategy needs only the true state, which the node computes with its own
+/// copy of the plant (the simulator's [`Plant`](secest::sim::Plant): the same bits as the
+/// plant process), so the orchestrator stays off the round's critical path. No wildcard: a
+/// new strategy must be classified here.
+pub fn reads_estimates(s: &secest::adversary::Strategy) -> bool {
+    use secest::adversary::Strategy as S;
+    match s {
+        S::Stealthy { .. } | S::Custom(_) => true,
+        S::Honest
+        | S::Silent
+        | S::Crash { .. }
+        | S::Constant { .. }
+        | S::Bias { .. }
+        | S::Random { .. }
+        | S::Ramp { .. }
+        | S::TwoFaced { .. }
+        | S::FreshStale { .. }
+        | S::FutureStamp { .. }
+        | S::AncientStamp { .. }
+        | S::Garbage { .. }
+        | S::ConflictingSource { .. }
+        | S::Opportunist { .. }
+        | S::Freshest { .. } => false,
+    }
+}
+
 /// The keys a machine holds, by `(sender, recipient)`.
 pub type Keys = BTreeMap<(Endpoint, Endpoint), Key>;
 

@@ -1,11 +1,11 @@
 //! One node's side of the round protocol.
 
-use super::{key_of, Gate, Keys, Transmit};
+use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
 use crate::wire::{encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
-use secest::sim::{to_modal, Design, Scenario};
+use secest::sim::{to_modal, Design, Plant, Scenario};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 
@@ -45,14 +45,17 @@ pub(crate) fn insert_new<K: Ord, V>(map: &mut BTreeMap<K, V>, k: K, v: V) -> boo
 const UNDECODABLE: [u8; 5] = [0xff, 0xfe, 0xfd, 0x00, 0x13];
 
 /// Node `i` at round `k`: wait for `y_i[k]`; report `zhat_i[k]`; send the round-`k` frame to
-/// every live out-neighbour (a compromised node first waits for the orchestrator's
-/// omniscient view of round `k`); wait until every live in-neighbour's round-`k` frame is in;
-/// hand them to the [`ReceiverShim`] and call [`NodeState::step`] (or the adversary's). After
-/// the last round, or on `Stop`, it sends its `Stats`.
+/// every live out-neighbour (a compromised node whose strategy reads the other nodes'
+/// estimates first waits for the orchestrator's omniscient view of round `k`; any other
+/// compromised node takes the true state from its own copy of the plant); wait until every
+/// live in-neighbour's round-`k` frame is in; hand them to the [`ReceiverShim`] and call
+/// [`NodeState::step`] (or the adversary's). After the last round, or on `Stop`, it sends its
+/// `Stats`.
 ///
 /// Feed it with [`handle_frame`](Self::handle_frame), then [`drive`](Self::drive), and send
 /// what [`poll_transmit`](Self::poll_transmit) gives, reporting failed sends with
-/// [`lost`](Self::lost). Nothing an input frame holds can make it panic.
+/// [`lost`](Self::lost); [`wanted`](Self::wanted) says what to sleep for. Nothing an input
+/// frame holds can make it panic.
 pub struct NodeMachine {
     run: u64,
     me: Endpoint,
@@ -65,6 +68,9 @@ pub struct NodeMachine {
     orch_key: Key,
     in_nbrs: Vec<usize>,
     role: Role,
+    /// A compromised node whose strategy does not read the other nodes' estimates: its own
+    /// copy of the plant, at round `k` (the true state without the orchestrator's view).
+    own_plant: Option<Plant>,
     shim: ReceiverShim<Msg>,
     meas: BTreeMap<u64, Vec<f64>>,
     frames: BTreeMap<(u64, usize), Option<Msg>>,
@@ -112,6 +118,14 @@ impl NodeMachine {
         let orch_key = key_of(keys, me_ep, Endpoint::Orchestrator)?;
         let gate = Gate::new(&sc, run, me_ep, keys);
         let in_nbrs: Vec<usize> = sc.graph.in_neighbours(me).to_vec();
+        let strategy = sc
+            .adversaries
+            .iter()
+            .find(|(a, _)| *a == me)
+            .map(|(_, s)| s);
+        let own_plant = strategy
+            .filter(|s| !reads_estimates(s))
+            .map(|_| Plant::new(&sc.system));
         let role = match sc.adversaries.iter().find(|(a, _)| *a == me) {
             Some((_, strategy)) => Role::Compromised(Box::new(Adversary::new(
                 design.plans[me].clone(),
@@ -135,6 +149,7 @@ impl NodeMachine {
             orch_key,
             in_nbrs,
             role,
+            own_plant,
             shim,
             meas: BTreeMap::new(),
             frames: BTreeMap::new(),
@@ -302,8 +317,43 @@ impl NodeMachine {
         self.meas.remove(&k);
         self.omni.remove(&k);
         self.frames.retain(|(r, _), _| *r > k);
+        if let Some(p) = &mut self.own_plant {
+            p.advance();
+        }
         self.k += 1;
         Ok(true)
+    }
+
+    /// What this node waits for before [`drive`](Self::drive) can do anything new: its
+    /// measurement of the round, the orchestrator's view (a compromised node whose strategy
+    /// reads estimates), or the round's frames of its live in-neighbours that are not in.
+    pub fn wanted(&self) -> Wanted {
+        let k = self.k;
+        if self.done || self.stop || k >= self.rounds {
+            return Wanted::ORCHESTRATOR;
+        }
+        if !self.meas.contains_key(&k) {
+            // Frames of other nodes cannot help before it.
+            return Wanted {
+                frames: usize::MAX,
+                plant: true,
+            };
+        }
+        if matches!(self.role, Role::Compromised(_))
+            && self.own_plant.is_none()
+            && !self.omni.contains_key(&k)
+        {
+            return Wanted::ORCHESTRATOR;
+        }
+        let missing = self
+            .in_nbrs
+            .iter()
+            .filter(|j| !self.frames.contains_key(&(k, **j)) && !self.dead.contains(j))
+            .count();
+        Wanted {
+            frames: missing.max(1),
+            plant: false,
+        }
     }
 
     /// Queues the round-`k` frame to every live out-neighbour; `false` when a compromised
@@ -321,8 +371,11 @@ impl NodeMachine {
                 }
             }
             Role::Compromised(adv) => {
-                let Some((x, estimates)) = self.omni.get(&k) else {
-                    return false;
+                let (x, estimates): (&[f64], &[f64]) = match (&self.own_plant, self.omni.get(&k)) {
+                    // The strategy reads no estimate: the view's are left empty.
+                    (Some(p), _) => (p.state(), &[]),
+                    (None, Some((x, e))) => (x, e),
+                    (None, None) => return false,
                 };
                 to_modal(&self.sc.system, x, &mut self.z);
                 let view = View {

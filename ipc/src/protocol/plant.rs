@@ -1,6 +1,6 @@
 //! The plant's side of the round protocol.
 
-use super::{key_of, Gate, Keys, Transmit};
+use super::{key_of, Gate, Keys, Transmit, Wanted};
 use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals};
 use secest::sim::{Plant, Scenario};
 use std::collections::{BTreeSet, VecDeque};
@@ -147,6 +147,11 @@ impl PlantMachine {
             self.plant.advance();
             self.k += 1;
         }
+    }
+
+    /// What the plant waits for: the orchestrator's `Progress` (or `Dead`, `Stop`).
+    pub fn wanted(&self) -> Wanted {
+        Wanted::ORCHESTRATOR
     }
 
     pub fn poll_transmit(&mut self) -> Option<Transmit> {

@@ -1,7 +1,7 @@
 //! The orchestrator's side of the round protocol: the recorder and supervisor of a run.
 
 use super::node::insert_new;
-use super::{key_of, Gate, Keys, Transmit};
+use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
 use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals, WireLink, WireStats};
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
@@ -50,8 +50,10 @@ pub struct RecordOutcome {
 }
 
 /// Records round `k` into the [`ErrorTrace`] when it has `x[k]` from the plant and the
-/// report of every live node, then sends the plant `Progress(k)` and each live compromised
-/// node its omniscient view of round `k`. A node's death (told by the driver, which sees its
+/// report of every live node, then sends each live compromised node whose strategy reads
+/// estimates ([`reads_estimates`](super::reads_estimates)) its omniscient view of round `k`,
+/// and the plant one `Progress` for the last round recorded (one per batch of rounds
+/// recorded together). A node's death (told by the driver, which sees its
 /// process exit) is recorded with the round it stopped at and announced to everyone; the
 /// plant's death before the last round, an interrupt, or no recorded round for
 /// `stall_timeout` (the deadline of [`poll_timeout`](Self::poll_timeout)) end the run. The
@@ -64,6 +66,8 @@ pub struct Recorder {
     rounds: u64,
     sc: Arc<Scenario>,
     regular: Vec<bool>,
+    /// The compromised nodes that get the omniscient view (their strategy reads estimates).
+    viewers: Vec<usize>,
     gate: Gate,
     outbound: BTreeMap<Endpoint, Key>,
     stall: Duration,
@@ -110,6 +114,12 @@ impl Recorder {
             outbound.insert(e, key_of(keys, me, e)?);
         }
         let gate = Gate::new(&sc, run, me, keys);
+        let viewers = sc
+            .adversaries
+            .iter()
+            .filter(|(_, s)| reads_estimates(s))
+            .map(|(a, _)| *a)
+            .collect();
         Ok(Self {
             run,
             nodes,
@@ -117,6 +127,7 @@ impl Recorder {
             rounds: sc.rounds,
             sc,
             regular: design.regular.clone(),
+            viewers,
             gate,
             outbound,
             stall: stall_timeout,
@@ -214,6 +225,7 @@ impl Recorder {
     /// Records every complete round.
     fn record(&mut self, now: Duration) {
         let (nodes, n) = (self.nodes, self.n);
+        let first = self.next;
         while self.next < self.rounds {
             let next = self.next;
             let Some(x) = self.truth.get(&next) else {
@@ -247,28 +259,67 @@ impl Recorder {
                 estimates: &estimates,
                 regular: &regular,
             });
-            let x = x.clone();
-            for (a, _) in &self.sc.adversaries {
-                if self.dead_at.contains_key(a) {
-                    continue;
+            if !self.viewers.is_empty() {
+                let x = x.clone();
+                for a in &self.viewers {
+                    if self.dead_at.contains_key(a) {
+                        continue;
+                    }
+                    let e = Endpoint::Node(*a as u32);
+                    let body = Body::Omniscient {
+                        x: x.clone(),
+                        estimates: estimates.clone(),
+                    };
+                    if let Some(t) = self.seal(e, next, &body) {
+                        self.out.push_back(t);
+                    }
                 }
-                let e = Endpoint::Node(*a as u32);
-                let body = Body::Omniscient {
-                    x: x.clone(),
-                    estimates: estimates.clone(),
-                };
-                if let Some(t) = self.seal(e, next, &body) {
-                    self.out.push_back(t);
-                }
-            }
-            if let Some(t) = self.seal(Endpoint::Plant, next, &Body::Progress) {
-                self.out.push_back(t);
             }
             self.truth.remove(&next);
             self.reports.remove(&next);
             self.next += 1;
             self.last_move = now;
             self.events.push_back(RecorderEvent::Recorded(self.next));
+        }
+        // One `Progress` for every round recorded now (the plant keeps the latest).
+        if self.next > first {
+            if let Some(t) = self.seal(Endpoint::Plant, self.next - 1, &Body::Progress) {
+                self.out.push_back(t);
+            }
+        }
+    }
+
+    /// What the recorder waits for: the reports and the plant's states still missing from
+    /// the next `ahead` rounds (at least one; one round when a compromised node waits for its
+    /// omniscient view every round), or, once the rounds are recorded, the live nodes'
+    /// `Stats`. Nodes can always deliver up to the plant's window ahead, so with `ahead` at
+    /// most the window the recorder is woken once per `ahead` rounds, not once per report.
+    pub fn wanted(&self, ahead: u64) -> Wanted {
+        if self.next >= self.rounds || self.is_over() {
+            let missing = (0..self.nodes)
+                .filter(|i| !self.dead_at.contains_key(i) && !self.stats.contains_key(i))
+                .count();
+            return Wanted {
+                frames: missing.max(1),
+                plant: false,
+            };
+        }
+        let ahead = if self.viewers.is_empty() { ahead } else { 1 };
+        let end = self.next.saturating_add(ahead.max(1)).min(self.rounds);
+        let mut missing = 0;
+        for r in self.next..end {
+            missing += usize::from(!self.truth.contains_key(&r));
+            let row = self.reports.get(&r);
+            missing += (0..self.nodes)
+                .filter(|&i| {
+                    self.dead_at.get(&i).is_none_or(|&d| d > r)
+                        && row.is_none_or(|row| row[i].is_none())
+                })
+                .count();
+        }
+        Wanted {
+            frames: missing.max(1),
+            plant: false,
         }
     }
 

@@ -262,6 +262,9 @@ fn the_recorder_records_a_round_when_truth_and_every_report_are_in() {
     let refused = r.refusals();
     assert_eq!((refused.auth_failures(), refused.bad_frames()), (1, 1));
     assert_eq!(r.recorded(), 0);
+    // It waits for that one report (in round 0), or for everything of rounds 0 and 1.
+    assert_eq!(r.wanted(1).frames, 1);
+    assert_eq!(r.wanted(2).frames, 1 + 1 + sc.graph.len());
     r.handle_frame(
         &seal(
             &keys,
@@ -277,9 +280,12 @@ fn the_recorder_records_a_round_when_truth_and_every_report_are_in() {
     let sent: Vec<Endpoint> = std::iter::from_fn(|| r.poll_transmit())
         .map(|(to, _)| to)
         .collect();
+    // Only a strategy that reads the other nodes' estimates gets the omniscient view; the
+    // others take the true state from their own copy of the plant.
     let mut want: Vec<Endpoint> = sc
         .adversaries
         .iter()
+        .filter(|(_, s)| super::reads_estimates(s))
         .map(|(a, _)| Endpoint::Node(*a as u32))
         .collect();
     want.push(Endpoint::Plant);
