@@ -11,16 +11,26 @@ use iceoryx2::node::NodeState;
 use iceoryx2::prelude::*;
 use std::path::{Path as FsPath, PathBuf};
 
-/// Where runs live: `$SECEST_RUN_DIR` or `/tmp/secest-runs`.
+/// Where runs live: `$SECEST_RUN_DIR`, else `/dev/shm/secest-runs` when `/dev/shm` exists
+/// (a tmpfs: iceoryx2 creates a few hundred files per run, which on a disk file system such
+/// as ext4 takes about a second), else `/tmp/secest-runs`.
 pub fn base_dir() -> PathBuf {
-    base_dir_from(std::env::var_os("SECEST_RUN_DIR"))
+    base_dir_from(
+        std::env::var_os("SECEST_RUN_DIR"),
+        FsPath::new("/dev/shm").is_dir(),
+    )
 }
 
-/// [`base_dir`] for a given value of `SECEST_RUN_DIR`. Set but empty counts as unset: an
-/// empty path would put the run in the current directory.
-fn base_dir_from(var: Option<std::ffi::OsString>) -> PathBuf {
+/// [`base_dir`] for a given value of `SECEST_RUN_DIR`, and whether `/dev/shm` exists. Set
+/// but empty counts as unset: an empty path would put the run in the current directory.
+fn base_dir_from(var: Option<std::ffi::OsString>, shm: bool) -> PathBuf {
+    let default = if shm {
+        "/dev/shm/secest-runs"
+    } else {
+        "/tmp/secest-runs"
+    };
     var.filter(|v| !v.is_empty())
-        .map_or_else(|| PathBuf::from("/tmp/secest-runs"), PathBuf::from)
+        .map_or_else(|| PathBuf::from(default), PathBuf::from)
 }
 
 /// The prefix of a run: `sse`, the orchestrator's pid and 32 random bits, in hex. The pid
@@ -179,10 +189,15 @@ mod tests {
 
     #[test]
     fn an_empty_run_dir_variable_means_the_default() {
-        let default = PathBuf::from("/tmp/secest-runs");
-        assert_eq!(base_dir_from(None), default);
-        assert_eq!(base_dir_from(Some("".into())), default);
-        assert_eq!(base_dir_from(Some("/r".into())), PathBuf::from("/r"));
+        let (shm, tmp) = (
+            PathBuf::from("/dev/shm/secest-runs"),
+            PathBuf::from("/tmp/secest-runs"),
+        );
+        assert_eq!(base_dir_from(None, true), shm);
+        assert_eq!(base_dir_from(Some("".into()), true), shm);
+        assert_eq!(base_dir_from(None, false), tmp);
+        assert_eq!(base_dir_from(Some("".into()), false), tmp);
+        assert_eq!(base_dir_from(Some("/r".into()), true), PathBuf::from("/r"));
     }
 
     #[test]

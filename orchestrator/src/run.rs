@@ -8,7 +8,7 @@
 //! as silent from then on; the death of the plant ends the run; Ctrl-C stops it and still
 //! writes what it has. Afterwards nothing of the run is left in shared memory.
 
-use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult};
+use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult, RunTiming};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
@@ -18,6 +18,7 @@ use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::protocol::{self, Recorder, RecorderEvent};
 use secest_ipc::wire::{encode, Endpoint, Key, Launch};
+use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::os::unix::process::CommandExt;
@@ -106,6 +107,7 @@ fn random_key(rng: &mut impl RngCore) -> Key {
 
 /// Runs `loaded` as processes; `interrupt` is set by Ctrl-C.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Result<RunResult> {
+    let began = Instant::now();
     // Before any key is drawn: no same-uid process may read this one's memory.
     secest_ipc::child::not_dumpable();
     let sc = &loaded.scenario;
@@ -240,11 +242,26 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             Some(b) => b.println(msg),
             None => eprintln!("{msg}"),
         };
+        // Timing: when the first and the last round were recorded, and the CPU time of every
+        // process of the run then.
+        let pids: Vec<u32> = children.list.iter().map(|(_, c)| c.id()).collect();
+        let first_round: Cell<Option<(Instant, f64)>> = Cell::new(None);
+        let last_round: Cell<Option<(Instant, f64)>> = Cell::new(None);
+        let rounds = sc.rounds;
         // Events first (a death's resources are removed before everyone is told), then sends.
         let flush = |rec: &mut Recorder, outs: &mut BTreeMap<Endpoint, Outbox>| {
             while let Some(ev) = rec.poll_event() {
                 match ev {
                     RecorderEvent::Recorded(k) => {
+                        if k == 1 || k == rounds {
+                            let mark = Some((Instant::now(), cpu_seconds(&pids)));
+                            if k == 1 {
+                                first_round.set(mark);
+                            }
+                            if k == rounds {
+                                last_round.set(mark);
+                            }
+                        }
                         if let Some(b) = &bar {
                             b.set_position(k);
                         }
@@ -328,6 +345,17 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
         }
         let wall = start.elapsed().as_secs_f64();
+        let end = last_round
+            .get()
+            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids)));
+        let timing = match first_round.get() {
+            Some((t0, c0)) => RunTiming {
+                launch_seconds: t0.duration_since(began).as_secs_f64(),
+                rounds_seconds: end.0.duration_since(t0).as_secs_f64(),
+                rounds_cpu_seconds: (end.1 - c0).max(0.0),
+            },
+            None => RunTiming::default(),
+        };
         if let Some(b) = &bar {
             b.finish_and_clear();
         }
@@ -385,6 +413,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
+            timing,
         };
         let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
         Ok(summarize(
@@ -412,6 +441,29 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             .collect();
     }
     Ok(result)
+}
+
+/// CPU seconds used so far by this process and by `pids` (every thread: the first field of
+/// `/proc/PID/task/TID/schedstat` is its time on a CPU in nanoseconds). A process that is gone
+/// counts as nothing.
+fn cpu_seconds(pids: &[u32]) -> f64 {
+    let own = std::process::id();
+    let mut ns: u64 = 0;
+    for pid in std::iter::once(&own).chain(pids) {
+        let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+            continue;
+        };
+        for t in tasks.flatten() {
+            if let Ok(text) = std::fs::read_to_string(t.path().join("schedstat")) {
+                ns += text
+                    .split_whitespace()
+                    .next()
+                    .and_then(|v| v.parse::<u64>().ok())
+                    .unwrap_or(0);
+            }
+        }
+    }
+    ns as f64 * 1e-9
 }
 
 fn loaded_text(loaded: &Loaded) -> String {

@@ -84,6 +84,22 @@ pub struct ProcessInfo {
     pub ipc_losses: u64,
     /// Resources removed after the run, and what was left in /dev/shm (should be empty).
     pub leftover_shm: Vec<String>,
+    /// Where the time went (measurements of this machine at that moment, not results).
+    pub timing: RunTiming,
+}
+
+/// The timing of a process run, beside `wall_seconds` (which starts once the processes are
+/// started and ends with the last round).
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct RunTiming {
+    /// From the start of `run` (design phase, processes started, inboxes opened, round 0)
+    /// to the first recorded round.
+    pub launch_seconds: f64,
+    /// From the first recorded round to the last (`rounds_completed - 1` rounds).
+    pub rounds_seconds: f64,
+    /// CPU seconds (user and system) that every process of the run (the orchestrator, the
+    /// plant, the nodes) used in that interval, from each thread's `/proc/.../schedstat`.
+    pub rounds_cpu_seconds: f64,
 }
 
 #[derive(Serialize, Clone, Debug)]
