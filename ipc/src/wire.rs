@@ -142,6 +142,93 @@ pub struct Frame {
     pub mac: [u8; 32],
 }
 
+/// A decoded [`Frame`] that borrows its body from the bytes it was decoded from (the same
+/// encoding: bincode writes a `Vec<u8>` and a `&[u8]` alike). Receivers decode this, so
+/// checking a frame allocates nothing.
+#[derive(Clone, Copy, Debug, PartialEq, Deserialize)]
+pub struct FrameView<'a> {
+    pub run: u64,
+    pub round: u64,
+    pub from: Endpoint,
+    pub to: Endpoint,
+    #[serde(borrow)]
+    pub body: &'a [u8],
+    pub mac: [u8; 32],
+}
+
+impl<'a> FrameView<'a> {
+    /// Decodes a whole buffer (trailing bytes are an error), borrowing the body from it.
+    pub fn decode(bytes: &'a [u8]) -> Result<Self, String> {
+        let (v, used): (Self, usize) =
+            bincode::serde::borrow_decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
+        if used != bytes.len() {
+            return Err(format!("{} trailing bytes", bytes.len() - used));
+        }
+        Ok(v)
+    }
+
+    /// Whether the MAC is right for `key` (constant time).
+    pub fn verify(&self, key: &Key) -> bool {
+        mac(key, self.run, self.round, self.from, self.to, self.body)
+            == blake3::Hash::from_bytes(self.mac)
+    }
+
+    /// The body, if it decodes.
+    pub fn open(&self) -> Result<Body, String> {
+        decode(self.body)
+    }
+}
+
+/// What a [`Frame`] encodes to, with a borrowed body (for sealing without building one).
+#[derive(Serialize)]
+struct FrameRef<'a> {
+    run: u64,
+    round: u64,
+    from: Endpoint,
+    to: Endpoint,
+    body: &'a [u8],
+    mac: [u8; 32],
+}
+
+/// The bytes of `Frame::seal_bytes(key, run, round, from, to, body)`, encoded, without
+/// building the frame (one allocation: the result).
+pub fn seal_encoded(
+    key: &Key,
+    run: u64,
+    round: u64,
+    from: Endpoint,
+    to: Endpoint,
+    body: &[u8],
+) -> Vec<u8> {
+    let mac = *mac(key, run, round, from, to, body).as_bytes();
+    let mut out = Vec::with_capacity(body.len() + 64);
+    let f = FrameRef {
+        run,
+        round,
+        from,
+        to,
+        body,
+        mac,
+    };
+    // Encoding plain data into a Vec cannot fail.
+    match bincode::serde::encode_into_std_write(&f, &mut out, config()) {
+        Ok(_) => out,
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The bodies the hot path sends, borrowing their values: encoded exactly as the [`Body`]
+/// of the same variant (same variant index; a test compares them).
+#[derive(Serialize)]
+pub enum BodyRef<'a> {
+    Estimate { stamp: u64, values: &'a [f64] },
+    Garbage(&'a [u8]),
+    Nothing,
+    Measurement(&'a [f64]),
+    Truth(&'a [f64]),
+    Report(&'a [f64]),
+}
+
 /// The first fields of a [`Frame`], read without touching (or allocating for) the body.
 #[derive(Deserialize)]
 struct Head {
@@ -324,6 +411,48 @@ mod tests {
         forged.body[0] ^= 1;
         assert!(!forged.verify(&key));
         assert!(!back.verify(&[8u8; 32]));
+    }
+
+    #[test]
+    fn borrowed_frames_and_bodies_encode_as_the_owned_ones() {
+        let key = [3u8; 32];
+        let v = [1.5, -0.0, f64::MAX];
+        let pairs: Vec<(Body, BodyRef<'_>)> = vec![
+            (
+                Body::Estimate {
+                    stamp: 7,
+                    values: v.to_vec(),
+                },
+                BodyRef::Estimate {
+                    stamp: 7,
+                    values: &v,
+                },
+            ),
+            (Body::Garbage(vec![1, 2]), BodyRef::Garbage(&[1, 2])),
+            (Body::Nothing, BodyRef::Nothing),
+            (Body::Measurement(v.to_vec()), BodyRef::Measurement(&v)),
+            (Body::Truth(v.to_vec()), BodyRef::Truth(&v)),
+            (Body::Report(v.to_vec()), BodyRef::Report(&v)),
+        ];
+        for (owned, borrowed) in pairs {
+            let body = encode(&owned);
+            assert_eq!(body, encode(&borrowed), "{owned:?}");
+            let (from, to) = (Endpoint::Node(300), Endpoint::Orchestrator);
+            let bytes = seal_encoded(&key, u64::MAX, 1 << 40, from, to, &body);
+            let f = Frame::seal_bytes(&key, u64::MAX, 1 << 40, from, to, body.clone());
+            assert_eq!(bytes, encode(&f));
+            let view = FrameView::decode(&bytes).unwrap();
+            assert_eq!(
+                (view.run, view.round, view.from, view.to, view.body, view.mac),
+                (f.run, f.round, f.from, f.to, &f.body[..], f.mac)
+            );
+            assert!(view.verify(&key) && !view.verify(&[4u8; 32]));
+            assert_eq!(view.open().unwrap(), owned);
+            let mut longer = bytes.clone();
+            longer.push(0);
+            assert!(FrameView::decode(&longer).is_err(), "trailing bytes");
+            assert!(FrameView::decode(&bytes[..bytes.len() - 1]).is_err());
+        }
     }
 
     #[test]

@@ -12,7 +12,7 @@
 
 use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox, Ring};
 use secest_ipc::child;
-use secest_ipc::protocol::NodeMachine;
+use secest_ipc::protocol::{self, NodeMachine};
 use secest_ipc::wire::{Body, Endpoint, Frame};
 use std::collections::BTreeMap;
 use std::process::ExitCode;
@@ -51,6 +51,7 @@ fn run() -> Result<(), String> {
         me32 as usize,
         &child::key_map(&launch),
     )?;
+    machine.set_report_batch(protocol::report_batch(&sc, launch.window));
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
         .map_err(|e| e.to_string())?;

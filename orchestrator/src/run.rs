@@ -232,6 +232,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             start.elapsed(),
         )
         .map_err(anyhow::Error::msg)?;
+        let batch = protocol::report_batch(sc, window);
+        rec.set_report_batch(batch);
         // Every process has its keys now: the orchestrator's are in the recorder.
         for k in keys.values_mut() {
             secest_ipc::wire::wipe(k);
@@ -339,7 +341,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                     Duration::from_millis(20)
                 };
                 mailbox.wait(
-                    rec.wanted(window / 4),
+                    // Woken once per block of reports (when the rounds allow it).
+                    rec.wanted(batch),
                     wake.clamp(Duration::from_millis(1), most),
                 )?;
             }

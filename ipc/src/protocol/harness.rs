@@ -230,29 +230,28 @@ pub fn run(
     let keys = harness_keys(&sc.graph, seed);
     let window = 16;
     let trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
+    let batch = super::report_batch(&sc, window);
     let mut machines = Vec::with_capacity(nodes);
     for i in 0..nodes {
         let k = keys_for(&keys, Endpoint::Node(i as u32));
-        machines.push(Some(NodeMachine::new(
-            sc.clone(),
-            design.clone(),
-            run_id,
-            i,
-            &k,
-        )?));
+        let mut m = NodeMachine::new(sc.clone(), design.clone(), run_id, i, &k)?;
+        m.set_report_batch(batch);
+        machines.push(Some(m));
     }
+    let mut rec = Recorder::new(
+        sc.clone(),
+        &design,
+        run_id,
+        &keys_for(&keys, Endpoint::Orchestrator),
+        trace,
+        STALL,
+        Duration::ZERO,
+    )?;
+    rec.set_report_batch(batch);
     let mut sim = Sim {
         plant: PlantMachine::new(&sc, run_id, window, &keys_for(&keys, Endpoint::Plant))?,
         nodes: machines,
-        rec: Recorder::new(
-            sc.clone(),
-            &design,
-            run_id,
-            &keys_for(&keys, Endpoint::Orchestrator),
-            trace,
-            STALL,
-            Duration::ZERO,
-        )?,
+        rec,
         queue: Vec::new(),
         history: Vec::new(),
         rng: CounterRng::new(seed, Purpose::Adversary, u64::MAX - 1),

@@ -29,7 +29,7 @@ pub use node::NodeMachine;
 pub use plant::PlantMachine;
 pub use recorder::{RecordOutcome, Recorder, RecorderEvent};
 
-use crate::wire::{decode, peek_route, Endpoint, Frame, Key, Refusals};
+use crate::wire::{peek_route, Endpoint, FrameView, Key, Refusals};
 use secest::graph::Graph;
 use std::collections::BTreeMap;
 #[allow(unused_imports)]
@@ -53,6 +53,23 @@ impl Wanted {
         frames: usize::MAX,
         plant: false,
     };
+}
+
+/// The most rounds of reports a node packs into one `Report` frame.
+pub const REPORT_BATCH: u64 = 4;
+
+/// How many rounds of reports a node packs into one `Report` frame in a run of `sc` whose
+/// plant runs at most `window` rounds ahead: blocks of [`REPORT_BATCH`] aligned rounds
+/// (`[0, 4)`, `[4, 8)`, ...; the last one shorter), sent when their last round is reported.
+/// One round when a compromised node waits for the omniscient view every round (it needs
+/// every report of the round at once), and never more than the window (the reports of the
+/// slowest node's block must be able to reach the recorder before the plant stops).
+pub fn report_batch(sc: &secest::sim::Scenario, window: u64) -> u64 {
+    if sc.adversaries.iter().any(|(_, s)| reads_estimates(s)) {
+        1
+    } else {
+        REPORT_BATCH.min(window).max(1)
+    }
 }
 
 /// Whether a compromised node with this strategy reads the other nodes' estimates: it then
@@ -132,8 +149,9 @@ pub fn keys_for(keys: &Keys, role: Endpoint) -> Keys {
 pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: Endpoint) -> usize {
     let base = 256;
     match (from, to) {
+        // A batch of reports, or the final `Stats`.
         (Endpoint::Node(i), Endpoint::Orchestrator) => {
-            base + 16 * n + 64 * graph.in_neighbours(i as usize).len()
+            base + 16 * n * REPORT_BATCH as usize + 64 * graph.in_neighbours(i as usize).len()
         }
         (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
         (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
@@ -178,7 +196,11 @@ impl Gate {
     }
 
     /// The frame, if `bytes` pass every check; else the refusal is counted in `refused`.
-    pub(crate) fn admit(&self, bytes: &[u8], refused: &mut Refusals) -> Option<Frame> {
+    pub(crate) fn admit<'a>(
+        &self,
+        bytes: &'a [u8],
+        refused: &mut Refusals,
+    ) -> Option<FrameView<'a>> {
         if bytes.len() > self.max_any {
             refused.oversized += 1;
             return None;
@@ -189,7 +211,7 @@ impl Gate {
                 return None;
             }
         }
-        let Ok(f) = decode::<Frame>(bytes) else {
+        let Ok(f) = FrameView::decode(bytes) else {
             refused.undecodable += 1;
             return None;
         };

@@ -1,7 +1,7 @@
 //! One node's side of the round protocol.
 
 use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
-use crate::wire::{encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, WireLink, WireStats};
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
@@ -83,6 +83,11 @@ pub struct NodeMachine {
     done: bool,
     k: u64,
     reported: Option<u64>,
+    /// Rounds of reports per `Report` frame, and the reports not sent yet (from
+    /// `pending_from` on).
+    report_batch: u64,
+    pending: Vec<f64>,
+    pending_from: u64,
     sent: Option<u64>,
     stats_sent: bool,
     out: VecDeque<Pending>,
@@ -161,6 +166,9 @@ impl NodeMachine {
             done: false,
             k: 0,
             reported: None,
+            report_batch: 1,
+            pending: Vec::new(),
+            pending_from: 0,
             sent: None,
             stats_sent: false,
             out: VecDeque::new(),
@@ -248,27 +256,36 @@ impl NodeMachine {
     /// One step of round `k` as far as it goes; whether round `k` was completed.
     fn round(&mut self) -> Result<bool, String> {
         let k = self.k;
-        let Some(y) = self.meas.get(&k).cloned() else {
+        if !self.meas.contains_key(&k) {
             return Ok(false);
-        };
-        let estimate: Vec<f64> = match &self.role {
-            Role::Regular(s) => s.estimate().to_vec(),
-            Role::Compromised(a) => a.shadow_estimate().to_vec(),
-        };
+        }
         if self.reported != Some(k) {
-            let f = Frame::seal(
-                &self.orch_key,
-                self.run,
-                k,
-                self.me,
-                Endpoint::Orchestrator,
-                &Body::Report(estimate.clone()),
-            );
-            self.push(Endpoint::Orchestrator, &f);
+            let estimate = match &self.role {
+                Role::Regular(s) => s.estimate(),
+                Role::Compromised(a) => a.shadow_estimate(),
+            };
+            if self.pending.is_empty() {
+                self.pending_from = k;
+            }
+            self.pending.extend_from_slice(estimate);
             self.reported = Some(k);
+            // The block of rounds is complete (or the run is).
+            if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.rounds {
+                let bytes = seal_encoded(
+                    &self.orch_key,
+                    self.run,
+                    self.pending_from,
+                    self.me,
+                    Endpoint::Orchestrator,
+                    &encode(&BodyRef::Report(&self.pending)),
+                );
+                self.pending.clear();
+                self.out
+                    .push_back(Pending::Frame((Endpoint::Orchestrator, bytes)));
+            }
         }
         if self.sent != Some(k) {
-            if !self.send_round(k, estimate) {
+            if !self.send_round(k) {
                 return Ok(false);
             }
             self.sent = Some(k);
@@ -306,6 +323,8 @@ impl NodeMachine {
                 },
             })
             .collect();
+        // Checked above; a missing one would be refused by the step as of the wrong length.
+        let y = self.meas.remove(&k).unwrap_or_default();
         match &mut self.role {
             Role::Regular(s) => s.step(k, &y, &inbox).map_err(|e| e.to_string())?,
             Role::Compromised(adv) => {
@@ -314,7 +333,6 @@ impl NodeMachine {
             }
         }
         drop(inbox);
-        self.meas.remove(&k);
         self.omni.remove(&k);
         self.frames.retain(|(r, _), _| *r > k);
         if let Some(p) = &mut self.own_plant {
@@ -322,6 +340,14 @@ impl NodeMachine {
         }
         self.k += 1;
         Ok(true)
+    }
+
+    /// Packs the reports of `rounds` aligned rounds into one `Report` frame (default 1; every
+    /// process of a run uses [`report_batch`](super::report_batch), and so must the
+    /// recorder's [`Recorder::set_report_batch`](super::Recorder::set_report_batch)). Call it
+    /// before the first [`drive`](Self::drive).
+    pub fn set_report_batch(&mut self, rounds: u64) {
+        self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
     }
 
     /// What this node waits for before [`drive`](Self::drive) can do anything new: its
@@ -358,17 +384,24 @@ impl NodeMachine {
 
     /// Queues the round-`k` frame to every live out-neighbour; `false` when a compromised
     /// node still waits for its omniscient view.
-    fn send_round(&mut self, k: u64, estimate: Vec<f64>) -> bool {
-        let mut bodies: Vec<(usize, Vec<u8>)> = Vec::with_capacity(self.outs.len());
+    fn send_round(&mut self, k: u64) -> bool {
+        let mut bodies: Vec<(usize, Vec<u8>)> = Vec::new();
         match &mut self.role {
-            Role::Regular(_) => {
-                let body = encode(&Body::Estimate {
+            Role::Regular(s) => {
+                // One body for every recipient.
+                let body = encode(&BodyRef::Estimate {
                     stamp: k,
-                    values: estimate,
+                    values: s.estimate(),
                 });
-                for (j, _) in &self.outs {
-                    bodies.push((*j, body.clone()));
+                for (j, key) in &self.outs {
+                    if self.dead.contains(j) {
+                        continue;
+                    }
+                    let to = Endpoint::Node(*j as u32);
+                    let bytes = seal_encoded(key, self.run, k, self.me, to, &body);
+                    self.out.push_back(Pending::Frame((to, bytes)));
                 }
+                return true;
             }
             Role::Compromised(adv) => {
                 let (x, estimates): (&[f64], &[f64]) = match (&self.own_plant, self.omni.get(&k)) {
@@ -388,9 +421,9 @@ impl NodeMachine {
                 adv.act(&view, &mut self.forged);
                 for (j, _) in &self.outs {
                     let bytes = match self.forged.iter().find(|(r, _)| r == j).map(|(_, m)| m) {
-                        Some(Forged::Estimate { stamp, values }) => encode(&Body::Estimate {
+                        Some(Forged::Estimate { stamp, values }) => encode(&BodyRef::Estimate {
                             stamp: *stamp,
-                            values: values.clone(),
+                            values,
                         }),
                         Some(Forged::Undecodable) => UNDECODABLE.to_vec(),
                         None => encode(&Body::Nothing),
@@ -404,14 +437,10 @@ impl NodeMachine {
                 continue;
             }
             let to = Endpoint::Node(j as u32);
-            let f = Frame::seal_bytes(key, self.run, k, self.me, to, body);
-            self.out.push_back(Pending::Frame((to, encode(&f))));
+            let bytes = seal_encoded(key, self.run, k, self.me, to, &body);
+            self.out.push_back(Pending::Frame((to, bytes)));
         }
         true
-    }
-
-    fn push(&mut self, to: Endpoint, f: &Frame) {
-        self.out.push_back(Pending::Frame((to, encode(f))));
     }
 
     /// The next frame to send.
@@ -419,15 +448,15 @@ impl NodeMachine {
         match self.out.pop_front()? {
             Pending::Frame(t) => Some(t),
             Pending::Stats => {
-                let f = Frame::seal(
+                let bytes = seal_encoded(
                     &self.orch_key,
                     self.run,
                     self.rounds,
                     self.me,
                     Endpoint::Orchestrator,
-                    &self.final_stats(),
+                    &encode(&self.final_stats()),
                 );
-                Some((Endpoint::Orchestrator, encode(&f)))
+                Some((Endpoint::Orchestrator, bytes))
             }
         }
     }

@@ -1,7 +1,7 @@
 //! The plant's side of the round protocol.
 
 use super::{key_of, Gate, Keys, Transmit, Wanted};
-use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals};
+use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, Refusals};
 use secest::sim::{Plant, Scenario};
 use std::collections::{BTreeSet, VecDeque};
 
@@ -81,15 +81,15 @@ impl PlantMachine {
                     false
                 } else {
                     self.stop = true;
-                    let f = Frame::seal(
+                    let bytes = seal_encoded(
                         &self.orch_key,
                         self.run,
                         self.k,
                         Endpoint::Plant,
                         Endpoint::Orchestrator,
-                        &Body::Refused(self.refused),
+                        &encode(&Body::Refused(self.refused)),
                     );
-                    self.out.push_back((Endpoint::Orchestrator, encode(&f)));
+                    self.out.push_back((Endpoint::Orchestrator, bytes));
                     true
                 }
             }
@@ -125,25 +125,25 @@ impl PlantMachine {
                 }
                 self.plant.measure(i, &mut y);
                 let to = Endpoint::Node(i as u32);
-                let f = Frame::seal(
+                let bytes = seal_encoded(
                     &self.node_keys[i],
                     self.run,
                     self.k,
                     Endpoint::Plant,
                     to,
-                    &Body::Measurement(y.clone()),
+                    &encode(&BodyRef::Measurement(&y)),
                 );
-                self.out.push_back((to, encode(&f)));
+                self.out.push_back((to, bytes));
             }
-            let f = Frame::seal(
+            let bytes = seal_encoded(
                 &self.orch_key,
                 self.run,
                 self.k,
                 Endpoint::Plant,
                 Endpoint::Orchestrator,
-                &Body::Truth(self.plant.state().to_vec()),
+                &encode(&BodyRef::Truth(self.plant.state())),
             );
-            self.out.push_back((Endpoint::Orchestrator, encode(&f)));
+            self.out.push_back((Endpoint::Orchestrator, bytes));
             self.plant.advance();
             self.k += 1;
         }

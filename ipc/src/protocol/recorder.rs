@@ -2,7 +2,7 @@
 
 use super::node::insert_new;
 use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
-use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals, WireLink, WireStats};
+use crate::wire::{encode, seal_encoded, Body, Endpoint, Key, Refusals, WireLink, WireStats};
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
@@ -72,7 +72,10 @@ pub struct Recorder {
     outbound: BTreeMap<Endpoint, Key>,
     stall: Duration,
     trace: ErrorTrace,
-    reports: BTreeMap<u64, Vec<Option<Vec<f64>>>>,
+    /// Per round: every node's report (`nodes x n`, zeros where missing) and which are in.
+    reports: BTreeMap<u64, (Vec<f64>, Vec<bool>)>,
+    /// Rounds per `Report` frame (see [`set_report_batch`](Self::set_report_batch)).
+    report_batch: u64,
     truth: BTreeMap<u64, Vec<f64>>,
     stats: BTreeMap<usize, (WireStats, Vec<WireLink>)>,
     dead_at: BTreeMap<usize, u64>,
@@ -133,6 +136,7 @@ impl Recorder {
             stall: stall_timeout,
             trace,
             reports: BTreeMap::new(),
+            report_batch: 1,
             truth: BTreeMap::new(),
             stats: BTreeMap::new(),
             dead_at: BTreeMap::new(),
@@ -171,27 +175,33 @@ impl Recorder {
                     self.refused.replayed += 1;
                 }
             }
+            // The reports of `count` consecutive rounds from `f.round` on.
             (Endpoint::Node(i), Ok(Body::Report(z)))
-                if z.len() == n && (i as usize) < self.nodes =>
+                if n > 0
+                    && z.len().is_multiple_of(n)
+                    && (1..=super::REPORT_BATCH as usize).contains(&(z.len() / n))
+                    && f.round.saturating_add((z.len() / n) as u64) <= self.rounds
+                    && (i as usize) < self.nodes =>
             {
-                let i = i as usize;
-                let nodes = self.nodes;
-                // A report of a round already recorded is a replay (or the last frames of a
-                // node declared dead): authentic, but too late.
-                if f.round < self.next {
+                let (i, nodes) = (i as usize, self.nodes);
+                let count = (z.len() / n) as u64;
+                // A report of a round already recorded or already in is a replay (or the
+                // last frames of a node declared dead): authentic, but too late.
+                let seen = (f.round..f.round + count)
+                    .any(|r| self.reports.get(&r).is_some_and(|(_, have)| have[i]));
+                if f.round < self.next || seen {
                     self.refused.replayed += 1;
                     return;
                 }
-                let slot = &mut self
-                    .reports
-                    .entry(f.round)
-                    .or_insert_with(|| vec![None; nodes])[i];
-                if slot.is_some() {
-                    self.refused.replayed += 1;
-                    return;
+                for (r, zr) in (f.round..).zip(z.chunks_exact(n)) {
+                    let (values, have) = self
+                        .reports
+                        .entry(r)
+                        .or_insert_with(|| (vec![0.0; nodes * n], vec![false; nodes]));
+                    values[i * n..(i + 1) * n].copy_from_slice(zr);
+                    have[i] = true;
                 }
-                *slot = Some(z);
-                self.reported_rounds[i] = self.reported_rounds[i].max(f.round.saturating_add(1));
+                self.reported_rounds[i] = self.reported_rounds[i].max(f.round + count);
             }
             (Endpoint::Node(i), Ok(Body::Stats { stats, links })) if (i as usize) < self.nodes => {
                 if !insert_new(&mut self.stats, i as usize, (stats, links)) {
@@ -231,25 +241,27 @@ impl Recorder {
             let Some(x) = self.truth.get(&next) else {
                 break;
             };
-            let row = self.reports.get(&next);
-            let complete = (0..nodes).all(|i| {
-                self.dead_at.get(&i).is_some_and(|&d| d <= next)
-                    || row.is_some_and(|r| r[i].is_some())
-            });
+            let have = |i: usize| {
+                self.reports
+                    .get(&next)
+                    .is_some_and(|(_, have)| have.get(i).copied().unwrap_or(false))
+            };
+            let complete =
+                (0..nodes).all(|i| self.dead_at.get(&i).is_some_and(|&d| d <= next) || have(i));
             if !complete {
                 break;
             }
-            let mut estimates = vec![0.0; nodes * n];
             let mut regular = self.regular.clone();
-            for i in 0..nodes {
-                match row.and_then(|r| r[i].as_ref()) {
-                    Some(z) => estimates[i * n..(i + 1) * n].copy_from_slice(z),
-                    None => regular[i] = false,
-                }
-                if self.dead_at.get(&i).is_some_and(|&d| d <= next) {
-                    regular[i] = false;
+            for (i, reg) in regular.iter_mut().enumerate() {
+                if !have(i) || self.dead_at.get(&i).is_some_and(|&d| d <= next) {
+                    *reg = false;
                 }
             }
+            // Only dead nodes can be missing (zeros in their place).
+            let estimates = match self.reports.remove(&next) {
+                Some((values, _)) => values,
+                None => vec![0.0; nodes * n],
+            };
             let mut z = Vec::new();
             to_modal(&self.sc.system, x, &mut z);
             self.trace.round(&RoundView {
@@ -276,7 +288,6 @@ impl Recorder {
                 }
             }
             self.truth.remove(&next);
-            self.reports.remove(&next);
             self.next += 1;
             self.last_move = now;
             self.events.push_back(RecorderEvent::Recorded(self.next));
@@ -287,6 +298,13 @@ impl Recorder {
                 self.out.push_back(t);
             }
         }
+    }
+
+    /// Takes reports in frames of `rounds` aligned rounds, as the nodes send them
+    /// ([`report_batch`](super::report_batch)); only [`wanted`](Self::wanted) depends on it
+    /// (frames of any length up to [`REPORT_BATCH`](super::REPORT_BATCH) are taken).
+    pub fn set_report_batch(&mut self, rounds: u64) {
+        self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
     }
 
     /// What the recorder waits for: the reports and the plant's states still missing from
@@ -306,16 +324,22 @@ impl Recorder {
         }
         let ahead = if self.viewers.is_empty() { ahead } else { 1 };
         let end = self.next.saturating_add(ahead.max(1)).min(self.rounds);
+        let b = self.report_batch.max(1);
         let mut missing = 0;
+        // Each missing report is in some frame; a node's frame never spans two aligned
+        // blocks of `report_batch` rounds: count the blocks, not the rounds.
+        let mut last_block = vec![u64::MAX; self.nodes];
         for r in self.next..end {
             missing += usize::from(!self.truth.contains_key(&r));
             let row = self.reports.get(&r);
-            missing += (0..self.nodes)
-                .filter(|&i| {
-                    self.dead_at.get(&i).is_none_or(|&d| d > r)
-                        && row.is_none_or(|row| row[i].is_none())
-                })
-                .count();
+            for (i, last) in last_block.iter_mut().enumerate() {
+                let absent = self.dead_at.get(&i).is_none_or(|&d| d > r)
+                    && row.is_none_or(|(_, have)| !have[i]);
+                if absent && *last != r / b {
+                    *last = r / b;
+                    missing += 1;
+                }
+            }
         }
         Wanted {
             frames: missing.max(1),
@@ -325,8 +349,15 @@ impl Recorder {
 
     fn seal(&self, to: Endpoint, round: u64, body: &Body) -> Option<Transmit> {
         let key = self.outbound.get(&to)?;
-        let f = Frame::seal(key, self.run, round, Endpoint::Orchestrator, to, body);
-        Some((to, encode(&f)))
+        let bytes = seal_encoded(
+            key,
+            self.run,
+            round,
+            Endpoint::Orchestrator,
+            to,
+            &encode(body),
+        );
+        Some((to, bytes))
     }
 
     /// `body` to every live node and the plant.
