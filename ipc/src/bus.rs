@@ -53,8 +53,13 @@ pub fn run_config(prefix: &str, root: &str) -> Result<Config, BusError> {
     cfg.global
         .set_root_path(&Path::new(root.as_bytes()).map_err(ipc("root path"))?);
     // Processes of a run exit together; racing each other's cleanup only produces warnings.
-    // The orchestrator cleans up dead processes itself (after a crash and at the end).
+    // The orchestrator cleans up dead processes itself (when it sees one die, before anyone
+    // is told, and at the end), so no process scans for dead ones when it creates its node
+    // or opens a service: those scans read every node's and every service's files, and made
+    // up a third of a 40-node run's launch.
     cfg.global.node.cleanup_dead_nodes_on_destruction = false;
+    cfg.global.node.cleanup_dead_nodes_on_creation = false;
+    cfg.global.service.cleanup_dead_nodes_on_open = false;
     // Dozens of processes opening services at once on 2 cores: give creation time.
     cfg.global.creation_timeout = Duration::from_secs(10);
     Ok(cfg)
