@@ -20,7 +20,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PsFactory
 use secest::graph::Graph;
 use std::cell::Cell;
 use std::collections::VecDeque;
-use std::sync::atomic::Ordering::SeqCst;
+use std::sync::atomic::Ordering::{Relaxed, SeqCst};
 use std::sync::atomic::{AtomicU32, AtomicU64};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -426,6 +426,8 @@ struct Slot {
     wait: AtomicU64,
     /// The futex word: bumped by the waker before it wakes the owner.
     gen: AtomicU32,
+    /// How many times the owner went to sleep (a diagnostic: wake-ups per round).
+    sleeps: AtomicU64,
 }
 
 impl Slot {
@@ -445,6 +447,7 @@ impl Slot {
         // Anything rung between the drain and now was missed by its sender (it saw no
         // sleeper): check before sleeping.
         if !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
+            self.sleeps.fetch_add(1, Relaxed);
             futex_wait(&self.gen, gen, timeout);
         }
         self.wait.store(0, SeqCst);
@@ -598,6 +601,18 @@ impl Doorbells {
             Endpoint::Plant => Ok(nodes),
             Endpoint::Orchestrator => Ok(nodes + 1),
         }
+    }
+
+    /// How many times the nodes (all together), the plant and the orchestrator have gone
+    /// to sleep so far (a diagnostic; a process of the same uid could write anything there).
+    pub fn sleeps(&self) -> [u64; 3] {
+        let nodes = self.slots - 2;
+        let of = |i: usize| self.slot(i).sleeps.load(Relaxed);
+        [
+            (0..nodes).map(of).fold(0, u64::wrapping_add),
+            of(nodes),
+            of(nodes + 1),
+        ]
     }
 
     fn slot(&self, i: usize) -> &Slot {

@@ -179,7 +179,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 
         // Created before anyone starts: every child maps it at once.
         let bells = Doorbells::create(&root.join(Doorbells::FILE), nodes)?;
-        let bus = Bus::new(&cfg, "orchestrator", bells)?;
+        let bus = Bus::new(&cfg, "orchestrator", bells.clone())?;
         let layout = Layout::new(sc, window);
         let me = Endpoint::Orchestrator;
         let mailbox = layout.mailbox(&bus, me)?;
@@ -247,8 +247,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // Timing: when the first and the last round were recorded, and the CPU time of every
         // process of the run then.
         let pids: Vec<u32> = children.list.iter().map(|(_, c)| c.id()).collect();
-        let first_round: Cell<Option<(Instant, f64)>> = Cell::new(None);
-        let last_round: Cell<Option<(Instant, f64)>> = Cell::new(None);
+        let first_round: Cell<Option<(Instant, f64, [u64; 3])>> = Cell::new(None);
+        let last_round: Cell<Option<(Instant, f64, [u64; 3])>> = Cell::new(None);
         let rounds = sc.rounds;
         // Events first (a death's resources are removed before everyone is told), then sends.
         let flush = |rec: &mut Recorder, outs: &mut BTreeMap<Endpoint, Outbox>| {
@@ -256,7 +256,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 match ev {
                     RecorderEvent::Recorded(k) => {
                         if k == 1 || k == rounds {
-                            let mark = Some((Instant::now(), cpu_seconds(&pids)));
+                            let mark = Some((Instant::now(), cpu_seconds(&pids), bells.sleeps()));
                             if k == 1 {
                                 first_round.set(mark);
                             }
@@ -350,12 +350,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let wall = start.elapsed().as_secs_f64();
         let end = last_round
             .get()
-            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids)));
+            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids), bells.sleeps()));
         let timing = match first_round.get() {
-            Some((t0, c0)) => RunTiming {
+            Some((t0, c0, s0)) => RunTiming {
                 launch_seconds: t0.duration_since(began).as_secs_f64(),
                 rounds_seconds: end.0.duration_since(t0).as_secs_f64(),
                 rounds_cpu_seconds: (end.1 - c0).max(0.0),
+                rounds_sleeps: [0, 1, 2].map(|i| end.2[i].wrapping_sub(s0[i])),
             },
             None => RunTiming::default(),
         };

@@ -100,6 +100,9 @@ pub struct RunTiming {
     /// CPU seconds (user and system) that every process of the run (the orchestrator, the
     /// plant, the nodes) used in that interval, from each thread's `/proc/.../schedstat`.
     pub rounds_cpu_seconds: f64,
+    /// How many times the node processes (all together), the plant and the orchestrator
+    /// went to sleep on their doorbells in that interval: each sleep is a wake-up later.
+    pub rounds_sleeps: [u64; 3],
 }
 
 #[derive(Serialize, Clone, Debug)]
