@@ -401,6 +401,12 @@ impl Ring {
     }
 }
 
+/// How many times a waiter yields its core (looking for what it waits for each time)
+/// before it sleeps. Measured on 2 cores with 22 to 42 processes: 3 yields cut the sleeps
+/// from one per node and round to a few per round in all, and the CPU time per round by
+/// 10-40 %; spinning without yielding starves the processes being waited for.
+const SPIN_YIELDS: u32 = 3;
+
 /// Bits per counter of a doorbell (three counters share one `u64`: counted, soft, always).
 const FIELD: u32 = 21;
 const MASK: u64 = (1 << FIELD) - 1;
@@ -440,6 +446,18 @@ impl Slot {
 
     fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) {
         let frames = want.frames.clamp(1, 0xffff) as u64;
+        // A bounded spin first: give the core to whoever is runnable (most often a process
+        // of the run about to send what this one waits for), and look again when it comes
+        // back. A sleep and a wake-up cost both sides a system call and a context switch; a
+        // yield that finds what was waited for costs one switch, and a yield with nobody else
+        // to run returns at once.
+        for _ in 0..SPIN_YIELDS {
+            if Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
+                return;
+            }
+            // SAFETY: sched_yield has no memory effects.
+            unsafe { libc::sched_yield() };
+        }
         let plant = if want.plant { PLANT } else { 0 };
         self.wait
             .store(SLEEPING | plant | frames << 32 | (seen & MASK), SeqCst);
