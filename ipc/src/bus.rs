@@ -517,7 +517,7 @@ fn futex_wake(word: &AtomicU32) {
     }
 }
 
-/// The run's doorbells: one [`Slot`] per endpoint (nodes `0..n`, the plant, the
+/// The run's doorbells: one `Slot` per endpoint (nodes `0..n`, the plant, the
 /// orchestrator) in a file of the run directory (`doorbells`, mode 0600) that every process
 /// of the run maps shared. The orchestrator creates it before it starts anyone; a process of
 /// the same uid that scribbles on it can cause spurious or missed wake-ups, which the

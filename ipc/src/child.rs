@@ -10,7 +10,7 @@ const LAUNCH_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(30);
 const LAUNCH_MAX_BYTES: u64 = 256 << 20;
 
 /// Reads the launch spec from standard input (bincode, until EOF), within
-/// [`LAUNCH_TIMEOUT`]: a child started by hand, or whose stdin is never closed, says so and
+/// `LAUNCH_TIMEOUT` (30 s): a child started by hand, or whose stdin is never closed, says so and
 /// ends instead of blocking forever.
 pub fn read_launch() -> Result<Launch, String> {
     if std::io::IsTerminal::is_terminal(&std::io::stdin()) {

@@ -25,10 +25,6 @@ impl Endpoint {
             Endpoint::Orchestrator => "secest/inbox/orchestrator".into(),
         }
     }
-    /// The event service that wakes this endpoint up.
-    pub fn wakeup(self) -> String {
-        format!("{}/wakeup", self.inbox())
-    }
 }
 
 impl std::fmt::Display for Endpoint {

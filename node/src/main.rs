@@ -5,7 +5,7 @@
 //! It reads its launch spec on stdin, rebuilds the scenario and the design exactly as the
 //! orchestrator did, opens its inbox and one outbox per recipient, then loops: drain the
 //! inbox into the machine, let it run the rounds it can, send what it gives (reporting failed
-//! sends back to it), sleep on the inbox's wake-up event.
+//! sends back to it), sleep on its doorbell until what the machine waits for has come.
 //!
 //! With the role `forger` it is instead a test process that sends frames in another node's
 //! name (it has no key for that name) to show that they are rejected.

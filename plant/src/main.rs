@@ -4,7 +4,7 @@
 //! `window` rounds ahead of the last round the orchestrator has recorded).
 //!
 //! It opens its inbox and one outbox per node and to the orchestrator, then loops: drain the
-//! inbox into the machine, send what it produces, sleep on the inbox's wake-up event. Its sends
+//! inbox into the machine, send what it produces, sleep on its doorbell. Its sends
 //! are not counted as losses: a lost measurement would stall its node, which the
 //! orchestrator's stall watchdog reports.
 
