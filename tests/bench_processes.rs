@@ -102,7 +102,8 @@ fn main() {
         let text = scenario(nodes, rounds);
         std::fs::write(&file, &text).expect("write scenario");
         let runs = if shm.is_dir() {
-            shm.join(format!("secest-bench-{}", std::process::id()))
+            // Short: the run directory is limited to 26 bytes.
+            shm.join(format!("sb{}", std::process::id()))
         } else {
             dir.join("runs")
         };
