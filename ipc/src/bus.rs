@@ -458,9 +458,8 @@ impl Slot {
             // SAFETY: sched_yield has no memory effects.
             unsafe { libc::sched_yield() };
         }
-        let plant = if want.plant { PLANT } else { 0 };
         self.wait
-            .store(SLEEPING | plant | frames << 32 | (seen & MASK), SeqCst);
+            .store(Self::sleeping(seen, frames, want.plant), SeqCst);
         let gen = self.gen.load(SeqCst);
         // Anything rung between the drain and now was missed by its sender (it saw no
         // sleeper): check before sleeping.
@@ -469,6 +468,12 @@ impl Slot {
             futex_wait(&self.gen, gen, timeout);
         }
         self.wait.store(0, SeqCst);
+    }
+
+    /// The wait word of an owner that sleeps for `frames` counted rings since `seen` (and a
+    /// soft one if `plant`).
+    fn sleeping(seen: u64, frames: u64, plant: bool) -> u64 {
+        SLEEPING | if plant { PLANT } else { 0 } | frames << 32 | (seen & MASK)
     }
 
     fn ring(&self, how: Ring) {
@@ -646,5 +651,119 @@ impl Drop for Doorbells {
         unsafe {
             libc::munmap(self.base.cast(), Self::len(self.slots));
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn slot() -> Slot {
+        Slot {
+            counts: AtomicU64::new(0),
+            wait: AtomicU64::new(0),
+            gen: AtomicU32::new(0),
+            sleeps: AtomicU64::new(0),
+        }
+    }
+
+    /// Whether the last ring woke the sleeper: it bumped the futex and cleared the word (a
+    /// sleeper not woken keeps its word).
+    fn woke(s: &Slot, gen: &mut u32) -> bool {
+        let now = s.gen.load(SeqCst);
+        let w = now != *gen;
+        if w {
+            assert_eq!(s.wait.load(SeqCst), 0);
+        }
+        *gen = now;
+        w
+    }
+
+    #[test]
+    fn a_sleeper_is_woken_by_the_ring_that_brings_what_it_waits_for() {
+        let s = slot();
+        let mut gen = 0;
+        // Some rings before the owner's drain: they do not count.
+        s.ring(Ring::Count);
+        s.ring(Ring::Soft);
+        let seen = s.counts.load(SeqCst);
+        s.wait.store(Slot::sleeping(seen, 3, false), SeqCst);
+        s.ring(Ring::Count);
+        assert!(!woke(&s, &mut gen));
+        assert_ne!(s.wait.load(SeqCst), 0, "still asleep");
+        s.ring(Ring::Soft);
+        assert!(!woke(&s, &mut gen), "it does not wait for the plant");
+        s.ring(Ring::Count);
+        assert!(!woke(&s, &mut gen));
+        s.ring(Ring::Count);
+        assert!(woke(&s, &mut gen), "the third counted ring");
+        assert!(Slot::ready(seen, s.counts.load(SeqCst), 3, false));
+        // Awake: rings make no system call and change nothing but the counts.
+        s.ring(Ring::Always);
+        assert!(!woke(&s, &mut gen));
+
+        // Waiting for the plant: a soft ring wakes, counted ones short of `frames` do not.
+        let seen = s.counts.load(SeqCst);
+        s.wait.store(Slot::sleeping(seen, 0xffff, true), SeqCst);
+        s.ring(Ring::Count);
+        assert!(!woke(&s, &mut gen));
+        assert!(!Slot::ready(seen, s.counts.load(SeqCst), 0xffff, true));
+        s.ring(Ring::Soft);
+        assert!(woke(&s, &mut gen));
+        assert!(Slot::ready(seen, s.counts.load(SeqCst), 0xffff, true));
+
+        // The orchestrator's rings always wake.
+        let seen = s.counts.load(SeqCst);
+        s.wait.store(Slot::sleeping(seen, 5, false), SeqCst);
+        s.ring(Ring::Always);
+        assert!(woke(&s, &mut gen));
+        assert!(Slot::ready(seen, s.counts.load(SeqCst), 5, false));
+        assert!(!Slot::ready(seen, seen, 1, true));
+    }
+
+    #[test]
+    fn counts_wrap_without_losing_a_wake_up() {
+        let s = slot();
+        let mut gen = 0;
+        // The counted field just below its wrap, and a sleeper that wants two more.
+        s.counts.store(MASK - 1, SeqCst);
+        let seen = s.counts.load(SeqCst);
+        s.wait.store(Slot::sleeping(seen, 2, false), SeqCst);
+        s.ring(Ring::Count);
+        assert!(!woke(&s, &mut gen));
+        s.ring(Ring::Count);
+        assert!(woke(&s, &mut gen));
+    }
+
+    #[test]
+    fn doorbells_are_a_file_of_slots_every_process_maps() {
+        let dir = std::env::temp_dir().join(format!("secest-bells-{}", std::process::id()));
+        let _ = std::fs::create_dir_all(&dir);
+        let path = dir.join(Doorbells::FILE);
+        let _ = std::fs::remove_file(&path);
+        let a = Doorbells::create(&path, 3).unwrap_or_else(|e| panic!("{e}"));
+        assert!(Doorbells::create(&path, 3).is_err(), "created once");
+        assert!(
+            Doorbells::open(&path, 4).is_err(),
+            "the size says how many nodes"
+        );
+        let b = Doorbells::open(&path, 3).unwrap_or_else(|e| panic!("{e}"));
+        // A ring through one mapping is seen through the other.
+        let i = b.index(Endpoint::Plant).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(i, 3);
+        b.slot(i).ring(Ring::Count);
+        assert_eq!(a.slot(i).counts.load(SeqCst), 1);
+        assert!(a.index(Endpoint::Node(3)).is_err());
+        assert_eq!(a.index(Endpoint::Orchestrator).ok(), Some(4));
+        // Sleeping with what it waits for already rung returns at once.
+        a.slot(i).sleep(
+            0,
+            Wanted {
+                frames: 1,
+                plant: false,
+            },
+            Duration::from_secs(3600),
+        );
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -364,3 +364,164 @@ fn the_recorder_handles_deaths_stalls_and_interrupts() {
     assert!(out.interrupted);
     assert_eq!(out.aborted.as_deref(), Some("interrupted at round 0"));
 }
+
+#[test]
+fn a_node_waits_for_its_measurement_then_for_the_missing_in_neighbours() {
+    let (sc, design, keys) = quickstart();
+    // A regular node with in-neighbours.
+    let me = (0..sc.graph.len())
+        .find(|&i| {
+            !sc.adversaries.iter().any(|(a, _)| *a == i) && !sc.graph.in_neighbours(i).is_empty()
+        })
+        .unwrap_or_else(|| panic!("no regular node"));
+    let me_ep = Endpoint::Node(me as u32);
+    let mut m = NodeMachine::new(sc.clone(), design, RUN, me, &keys_for(&keys, me_ep))
+        .unwrap_or_else(|e| panic!("{e}"));
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(
+        m.wanted(),
+        Wanted {
+            frames: usize::MAX,
+            plant: true
+        },
+        "only the plant's measurement helps"
+    );
+    let rows = sc.system.c(me).nrows();
+    m.handle_frame(&seal(
+        &keys,
+        Endpoint::Plant,
+        me_ep,
+        0,
+        &Body::Measurement(vec![0.0; rows]),
+    ));
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    let ins = sc.graph.in_neighbours(me).to_vec();
+    assert_eq!(
+        m.wanted(),
+        Wanted {
+            frames: ins.len(),
+            plant: false
+        }
+    );
+    // One in-neighbour's frame in, one dead: two fewer to wait for (at least one).
+    let n = sc.system.dim();
+    m.handle_frame(&seal(
+        &keys,
+        Endpoint::Node(ins[0] as u32),
+        me_ep,
+        0,
+        &Body::Estimate {
+            stamp: 0,
+            values: vec![0.0; n],
+        },
+    ));
+    if let Some(&d) = ins.get(1) {
+        m.handle_frame(&seal(
+            &keys,
+            Endpoint::Orchestrator,
+            me_ep,
+            0,
+            &Body::Dead { node: d as u32 },
+        ));
+    }
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    if ins.len() > 2 {
+        assert_eq!(m.wanted().frames, ins.len() - 2);
+    }
+}
+
+#[test]
+fn reports_go_out_in_aligned_blocks_and_the_recorder_takes_them() {
+    let (sc, design, keys) = quickstart();
+    let window = 16;
+    let batch = report_batch(&sc, window);
+    let stealthy = sc.adversaries.iter().any(|(_, s)| reads_estimates(s));
+    assert_eq!(batch, if stealthy { 1 } else { REPORT_BATCH });
+    // A node reports rounds 0..=4 (measurements only: its in-neighbours are dead).
+    let me = 0usize;
+    let me_ep = Endpoint::Node(me as u32);
+    let mut m = NodeMachine::new(sc.clone(), design.clone(), RUN, me, &keys_for(&keys, me_ep))
+        .unwrap_or_else(|e| panic!("{e}"));
+    m.set_report_batch(4);
+    for &j in sc.graph.in_neighbours(me) {
+        m.handle_frame(&seal(
+            &keys,
+            Endpoint::Orchestrator,
+            me_ep,
+            0,
+            &Body::Dead { node: j as u32 },
+        ));
+    }
+    let rows = sc.system.c(me).nrows();
+    for k in 0..5 {
+        m.handle_frame(&seal(
+            &keys,
+            Endpoint::Plant,
+            me_ep,
+            k,
+            &Body::Measurement(vec![0.0; rows]),
+        ));
+    }
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    let reports: Vec<(u64, usize)> = std::iter::from_fn(|| m.poll_transmit())
+        .filter(|(to, _)| *to == Endpoint::Orchestrator)
+        .map(|(_, bytes)| {
+            let f: Frame = decode(&bytes).unwrap_or_else(|e| panic!("{e}"));
+            match f.open() {
+                Ok(Body::Report(z)) => (f.round, z.len() / sc.system.dim()),
+                other => panic!("{other:?}"),
+            }
+        })
+        .collect();
+    // Rounds 0-3 in one frame; round 4 waits for its block to end (round 7).
+    assert_eq!(reports, vec![(0, 4)]);
+
+    // The recorder takes a block, refuses it again as a replay, and waits for one frame per
+    // node and block.
+    let trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    let own = keys_for(&keys, Endpoint::Orchestrator);
+    let mut r = Recorder::new(
+        sc.clone(),
+        &design,
+        RUN,
+        &own,
+        trace,
+        STALL_T,
+        Duration::ZERO,
+    )
+    .unwrap_or_else(|e| panic!("{e}"));
+    r.set_report_batch(4);
+    let nodes = sc.graph.len();
+    assert_eq!(
+        r.wanted(4).frames,
+        nodes + 4,
+        "a frame per node, four states"
+    );
+    assert_eq!(r.wanted(8).frames, 2 * (nodes + 4));
+    let n = sc.system.dim();
+    let block = seal(
+        &keys,
+        me_ep,
+        Endpoint::Orchestrator,
+        0,
+        &Body::Report(vec![0.5; 4 * n]),
+    );
+    r.handle_frame(&block, Duration::ZERO);
+    assert_eq!(r.wanted(4).frames, nodes - 1 + 4);
+    r.handle_frame(&block, Duration::ZERO);
+    assert_eq!(r.refusals().replayed, 1);
+    // Five rounds in one frame is more than a block can hold.
+    r.handle_frame(
+        &seal(
+            &keys,
+            Endpoint::Node(1),
+            Endpoint::Orchestrator,
+            0,
+            &Body::Report(vec![0.5; 5 * n]),
+        ),
+        Duration::ZERO,
+    );
+    assert_eq!(r.refusals().undecodable, 1);
+}
+
+const STALL_T: Duration = Duration::from_secs(60);
