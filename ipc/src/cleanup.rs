@@ -11,10 +11,16 @@ use iceoryx2::node::NodeState;
 use iceoryx2::prelude::*;
 use std::path::{Path as FsPath, PathBuf};
 
-/// Where runs live: `$SECEST_RUN_DIR`, or `/tmp/secest-<uid>` (one directory per user, so
-/// that the first user's runs never lock the others out of the default).
+/// Where runs live: `$SECEST_RUN_DIR`, else `/dev/shm/secest-<uid>` when `/dev/shm` exists
+/// (a tmpfs: iceoryx2 creates a few hundred files per run, which on a disk file system such
+/// as ext4 takes about a second), else `/tmp/secest-<uid>`: one directory per user, so that
+/// the first user's runs never lock the others out of the default.
 pub fn base_dir() -> PathBuf {
-    base_dir_from(std::env::var_os("SECEST_RUN_DIR"), current_uid())
+    base_dir_from(std::env::var_os("SECEST_RUN_DIR"), current_uid(), has_shm())
+}
+
+fn has_shm() -> bool {
+    FsPath::new("/dev/shm").is_dir()
 }
 
 fn current_uid() -> u32 {
@@ -22,16 +28,20 @@ fn current_uid() -> u32 {
     unsafe { libc::geteuid() }
 }
 
-/// [`base_dir`] for a given value of `SECEST_RUN_DIR` and uid. Set but empty counts as
-/// unset: an empty path would put the run in the current directory.
-fn base_dir_from(var: Option<std::ffi::OsString>, uid: u32) -> PathBuf {
+/// [`base_dir`] for a given value of `SECEST_RUN_DIR`, uid, and whether `/dev/shm` exists.
+/// Set but empty counts as unset: an empty path would put the run in the current directory.
+fn base_dir_from(var: Option<std::ffi::OsString>, uid: u32, shm: bool) -> PathBuf {
     var.filter(|v| !v.is_empty())
-        .map_or_else(|| default_base(uid), PathBuf::from)
+        .map_or_else(|| default_base(uid, shm), PathBuf::from)
 }
 
-/// The default run directory of a uid: at most 22 bytes, within the 26 the socket paths allow.
-fn default_base(uid: u32) -> PathBuf {
-    PathBuf::from(format!("/tmp/secest-{uid}"))
+/// The default run directory of a uid: at most 26 bytes, what the socket paths allow.
+fn default_base(uid: u32, shm: bool) -> PathBuf {
+    if shm {
+        PathBuf::from(format!("/dev/shm/secest-{uid}"))
+    } else {
+        PathBuf::from(format!("/tmp/secest-{uid}"))
+    }
 }
 
 /// Creates `dir` (and missing parents) private to this user: mode 0700 for every directory
@@ -39,7 +49,11 @@ fn default_base(uid: u32) -> PathBuf {
 /// directory in `/tmp` that someone else made first could hold the run's sockets and
 /// segments); the default one is also closed to group and others if it is not already.
 pub fn prepare_private_dir(dir: &FsPath) -> Result<(), String> {
-    prepare_private_dir_as(dir, current_uid(), *dir == default_base(current_uid()))
+    prepare_private_dir_as(
+        dir,
+        current_uid(),
+        *dir == default_base(current_uid(), has_shm()),
+    )
 }
 
 fn prepare_private_dir_as(dir: &FsPath, uid: u32, tighten: bool) -> Result<(), String> {
@@ -226,12 +240,20 @@ mod tests {
 
     #[test]
     fn an_empty_run_dir_variable_means_the_default() {
-        let default = PathBuf::from("/tmp/secest-1000");
-        assert_eq!(base_dir_from(None, 1000), default);
-        assert_eq!(base_dir_from(Some("".into()), 1000), default);
-        assert_eq!(base_dir_from(Some("/r".into()), 1000), PathBuf::from("/r"));
+        let (shm, tmp) = (
+            PathBuf::from("/dev/shm/secest-1000"),
+            PathBuf::from("/tmp/secest-1000"),
+        );
+        assert_eq!(base_dir_from(None, 1000, true), shm);
+        assert_eq!(base_dir_from(Some("".into()), 1000, true), shm);
+        assert_eq!(base_dir_from(None, 1000, false), tmp);
+        assert_eq!(base_dir_from(Some("".into()), 1000, false), tmp);
+        assert_eq!(
+            base_dir_from(Some("/r".into()), 1000, true),
+            PathBuf::from("/r")
+        );
         // The longest default fits the 26 bytes the socket paths leave for it.
-        assert!(default_base(u32::MAX).as_os_str().len() <= 26);
+        assert!(default_base(u32::MAX, true).as_os_str().len() <= 26);
     }
 
     fn scratch(name: &str) -> PathBuf {

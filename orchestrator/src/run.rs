@@ -8,15 +8,16 @@
 //! as silent from then on; the death of the plant ends the run; Ctrl-C stops it and still
 //! writes what it has. Afterwards nothing of the run is left in shared memory.
 
-use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult};
+use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult, RunTiming};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
 use secest::sim::Design;
-use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
+use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::protocol::{self, Recorder, RecorderEvent};
 use secest_ipc::wire::{encode, Endpoint, Key, Launch};
+use std::cell::Cell;
 use std::collections::BTreeMap;
 use std::io::Write;
 use std::os::unix::process::CommandExt;
@@ -107,6 +108,7 @@ fn random_key(rng: &mut impl RngCore) -> Key {
 
 /// Runs `loaded` as processes; `interrupt` is set by Ctrl-C.
 pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Result<RunResult> {
+    let began = Instant::now();
     // Before any key is drawn: no same-uid process may read this one's memory.
     secest_ipc::child::not_dumpable();
     let sc = &loaded.scenario;
@@ -176,7 +178,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
         };
 
-        let bus = Bus::new(&cfg, "orchestrator")?;
+        // Created before anyone starts: every child maps it at once.
+        let bells = Doorbells::create(&root.join(Doorbells::FILE), nodes)?;
+        let bus = Bus::new(&cfg, "orchestrator", bells.clone())?;
         let layout = Layout::new(sc, window);
         let me = Endpoint::Orchestrator;
         let mailbox = layout.mailbox(&bus, me)?;
@@ -227,6 +231,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             start.elapsed(),
         )
         .map_err(anyhow::Error::msg)?;
+        let batch = protocol::report_batch(sc, window);
+        rec.set_report_batch(batch);
         // Every process has its keys now: the orchestrator's are in the recorder.
         for k in keys.values_mut() {
             secest_ipc::wire::wipe(k);
@@ -237,11 +243,26 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             Some(b) => b.println(msg),
             None => eprintln!("{msg}"),
         };
+        // Timing: when the first and the last round were recorded, and the CPU time of every
+        // process of the run then.
+        let pids: Vec<u32> = children.list.iter().map(|(_, c)| c.id()).collect();
+        let first_round: Cell<Option<(Instant, f64, [u64; 3])>> = Cell::new(None);
+        let last_round: Cell<Option<(Instant, f64, [u64; 3])>> = Cell::new(None);
+        let rounds = sc.rounds;
         // Events first (a death's resources are removed before everyone is told), then sends.
         let flush = |rec: &mut Recorder, outs: &mut BTreeMap<Endpoint, Outbox>| {
             while let Some(ev) = rec.poll_event() {
                 match ev {
                     RecorderEvent::Recorded(k) => {
+                        if k == 1 || k == rounds {
+                            let mark = Some((Instant::now(), cpu_seconds(&pids), bells.sleeps()));
+                            if k == 1 {
+                                first_round.set(mark);
+                            }
+                            if k == rounds {
+                                last_round.set(mark);
+                            }
+                        }
                         if let Some(b) = &bar {
                             b.set_position(k);
                         }
@@ -318,10 +339,26 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 } else {
                     Duration::from_millis(20)
                 };
-                mailbox.wait(wake.clamp(Duration::from_millis(1), most))?;
+                mailbox.wait(
+                    // Woken once per block of reports (when the rounds allow it).
+                    rec.wanted(batch),
+                    wake.clamp(Duration::from_millis(1), most),
+                )?;
             }
         }
         let wall = start.elapsed().as_secs_f64();
+        let end = last_round
+            .get()
+            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids), bells.sleeps()));
+        let timing = match first_round.get() {
+            Some((t0, c0, s0)) => RunTiming {
+                launch_seconds: t0.duration_since(began).as_secs_f64(),
+                rounds_seconds: end.0.duration_since(t0).as_secs_f64(),
+                rounds_cpu_seconds: (end.1 - c0).max(0.0),
+                rounds_sleeps: [0, 1, 2].map(|i| end.2[i].wrapping_sub(s0[i])),
+            },
+            None => RunTiming::default(),
+        };
         if let Some(b) = &bar {
             b.finish_and_clear();
         }
@@ -332,7 +369,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         flush(&mut rec, &mut outs);
         let grace = Instant::now() + Duration::from_secs(2);
         while Instant::now() < grace && rec.awaiting_stats() {
-            mailbox.wait(Duration::from_millis(20))?;
+            mailbox.wait(rec.wanted(1), Duration::from_millis(20))?;
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
             flush(&mut rec, &mut outs);
         }
@@ -379,6 +416,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .collect(),
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
+            timing,
         };
         let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
         let streamed = rows.finish()?;
@@ -409,6 +447,29 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             .collect();
     }
     Ok(result)
+}
+
+/// CPU seconds used so far by this process and by `pids` (every thread: the first field of
+/// `/proc/PID/task/TID/schedstat` is its time on a CPU in nanoseconds). A process that is gone
+/// counts as nothing.
+fn cpu_seconds(pids: &[u32]) -> f64 {
+    let own = std::process::id();
+    let mut ns: u64 = 0;
+    for pid in std::iter::once(&own).chain(pids) {
+        let Ok(tasks) = std::fs::read_dir(format!("/proc/{pid}/task")) else {
+            continue;
+        };
+        for t in tasks.flatten() {
+            if let Ok(text) = std::fs::read_to_string(t.path().join("schedstat")) {
+                ns += text
+                    .split_whitespace()
+                    .next()
+                    .and_then(|v| v.parse::<u64>().ok())
+                    .unwrap_or(0);
+            }
+        }
+    }
+    ns as f64 * 1e-9
 }
 
 fn loaded_text(loaded: &Loaded) -> String {

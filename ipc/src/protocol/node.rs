@@ -1,11 +1,11 @@
 //! One node's side of the round protocol.
 
-use super::{key_of, Gate, Keys, Transmit};
-use crate::wire::{encode, Body, Endpoint, Frame, Key, WireLink, WireStats};
+use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
+use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, WireLink, WireStats};
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
-use secest::sim::{to_modal, Design, Scenario};
+use secest::sim::{to_modal, Design, Plant, Scenario};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
 
@@ -45,14 +45,17 @@ pub(crate) fn insert_new<K: Ord, V>(map: &mut BTreeMap<K, V>, k: K, v: V) -> boo
 const UNDECODABLE: [u8; 5] = [0xff, 0xfe, 0xfd, 0x00, 0x13];
 
 /// Node `i` at round `k`: wait for `y_i[k]`; report `zhat_i[k]`; send the round-`k` frame to
-/// every live out-neighbour (a compromised node first waits for the orchestrator's
-/// omniscient view of round `k`); wait until every live in-neighbour's round-`k` frame is in;
-/// hand them to the [`ReceiverShim`] and call [`NodeState::step`] (or the adversary's). After
-/// the last round, or on `Stop`, it sends its `Stats`.
+/// every live out-neighbour (a compromised node whose strategy reads the other nodes'
+/// estimates first waits for the orchestrator's omniscient view of round `k`; any other
+/// compromised node takes the true state from its own copy of the plant); wait until every
+/// live in-neighbour's round-`k` frame is in; hand them to the [`ReceiverShim`] and call
+/// [`NodeState::step`] (or the adversary's). After the last round, or on `Stop`, it sends its
+/// `Stats`.
 ///
 /// Feed it with [`handle_frame`](Self::handle_frame), then [`drive`](Self::drive), and send
 /// what [`poll_transmit`](Self::poll_transmit) gives, reporting failed sends with
-/// [`lost`](Self::lost). Nothing an input frame holds can make it panic.
+/// [`lost`](Self::lost); [`wanted`](Self::wanted) says what to sleep for. Nothing an input
+/// frame holds can make it panic.
 pub struct NodeMachine {
     run: u64,
     me: Endpoint,
@@ -67,6 +70,9 @@ pub struct NodeMachine {
     /// Rows of this node's measurement.
     rows: usize,
     role: Role,
+    /// A compromised node whose strategy does not read the other nodes' estimates: its own
+    /// copy of the plant, at round `k` (the true state without the orchestrator's view).
+    own_plant: Option<Plant>,
     shim: ReceiverShim<Msg>,
     meas: BTreeMap<u64, Vec<f64>>,
     frames: BTreeMap<(u64, usize), Option<Msg>>,
@@ -79,6 +85,11 @@ pub struct NodeMachine {
     done: bool,
     k: u64,
     reported: Option<u64>,
+    /// Rounds of reports per `Report` frame, and the reports not sent yet (from
+    /// `pending_from` on).
+    report_batch: u64,
+    pending: Vec<f64>,
+    pending_from: u64,
     sent: Option<u64>,
     stats_sent: bool,
     out: VecDeque<Pending>,
@@ -114,6 +125,14 @@ impl NodeMachine {
         let orch_key = key_of(keys, me_ep, Endpoint::Orchestrator)?;
         let gate = Gate::new(&sc, run, me_ep, keys);
         let in_nbrs: Vec<usize> = sc.graph.in_neighbours(me).to_vec();
+        let strategy = sc
+            .adversaries
+            .iter()
+            .find(|(a, _)| *a == me)
+            .map(|(_, s)| s);
+        let own_plant = strategy
+            .filter(|s| !reads_estimates(s))
+            .map(|_| Plant::seeded(&sc.system, sc.seed));
         let role = match sc.adversaries.iter().find(|(a, _)| *a == me) {
             Some((_, strategy)) => Role::Compromised(Box::new(Adversary::new(
                 design.plans[me].clone(),
@@ -139,6 +158,7 @@ impl NodeMachine {
             in_nbrs,
             rows,
             role,
+            own_plant,
             shim,
             meas: BTreeMap::new(),
             frames: BTreeMap::new(),
@@ -150,6 +170,9 @@ impl NodeMachine {
             done: false,
             k: 0,
             reported: None,
+            report_batch: 1,
+            pending: Vec::new(),
+            pending_from: 0,
             sent: None,
             stats_sent: false,
             out: VecDeque::new(),
@@ -258,27 +281,36 @@ impl NodeMachine {
     /// One step of round `k` as far as it goes; whether round `k` was completed.
     fn round(&mut self) -> Result<bool, String> {
         let k = self.k;
-        let Some(y) = self.meas.get(&k).cloned() else {
+        if !self.meas.contains_key(&k) {
             return Ok(false);
-        };
-        let estimate: Vec<f64> = match &self.role {
-            Role::Regular(s) => s.estimate().to_vec(),
-            Role::Compromised(a) => a.shadow_estimate().to_vec(),
-        };
+        }
         if self.reported != Some(k) {
-            let f = Frame::seal(
-                &self.orch_key,
-                self.run,
-                k,
-                self.me,
-                Endpoint::Orchestrator,
-                &Body::Report(estimate.clone()),
-            );
-            self.push(Endpoint::Orchestrator, &f);
+            let estimate = match &self.role {
+                Role::Regular(s) => s.estimate(),
+                Role::Compromised(a) => a.shadow_estimate(),
+            };
+            if self.pending.is_empty() {
+                self.pending_from = k;
+            }
+            self.pending.extend_from_slice(estimate);
             self.reported = Some(k);
+            // The block of rounds is complete (or the run is).
+            if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.rounds {
+                let bytes = seal_encoded(
+                    &self.orch_key,
+                    self.run,
+                    self.pending_from,
+                    self.me,
+                    Endpoint::Orchestrator,
+                    &encode(&BodyRef::Report(&self.pending)),
+                );
+                self.pending.clear();
+                self.out
+                    .push_back(Pending::Frame((Endpoint::Orchestrator, bytes)));
+            }
         }
         if self.sent != Some(k) {
-            if !self.send_round(k, estimate) {
+            if !self.send_round(k) {
                 return Ok(false);
             }
             self.sent = Some(k);
@@ -316,6 +348,8 @@ impl NodeMachine {
                 },
             })
             .collect();
+        // Checked above; a missing one would be refused by the step as of the wrong length.
+        let y = self.meas.remove(&k).unwrap_or_default();
         match &mut self.role {
             Role::Regular(s) => s.step(k, &y, &inbox).map_err(|e| e.to_string())?,
             Role::Compromised(adv) => {
@@ -324,30 +358,82 @@ impl NodeMachine {
             }
         }
         drop(inbox);
-        self.meas.remove(&k);
         self.omni.remove(&k);
         self.frames.retain(|(r, _), _| *r > k);
+        if let Some(p) = &mut self.own_plant {
+            p.advance();
+        }
         self.k += 1;
         Ok(true)
     }
 
+    /// Packs the reports of `rounds` aligned rounds into one `Report` frame (default 1; every
+    /// process of a run uses [`report_batch`](super::report_batch), and so must the
+    /// recorder's [`Recorder::set_report_batch`](super::Recorder::set_report_batch)). Call it
+    /// before the first [`drive`](Self::drive).
+    pub fn set_report_batch(&mut self, rounds: u64) {
+        self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
+    }
+
+    /// What this node waits for before [`drive`](Self::drive) can do anything new: its
+    /// measurement of the round, the orchestrator's view (a compromised node whose strategy
+    /// reads estimates), or the round's frames of its live in-neighbours that are not in.
+    pub fn wanted(&self) -> Wanted {
+        let k = self.k;
+        if self.done || self.stop || k >= self.rounds {
+            return Wanted::ORCHESTRATOR;
+        }
+        if !self.meas.contains_key(&k) {
+            // Frames of other nodes cannot help before it.
+            return Wanted {
+                frames: usize::MAX,
+                plant: true,
+            };
+        }
+        if matches!(self.role, Role::Compromised(_))
+            && self.own_plant.is_none()
+            && !self.omni.contains_key(&k)
+        {
+            return Wanted::ORCHESTRATOR;
+        }
+        let missing = self
+            .in_nbrs
+            .iter()
+            .filter(|j| !self.frames.contains_key(&(k, **j)) && !self.dead.contains(j))
+            .count();
+        Wanted {
+            frames: missing.max(1),
+            plant: false,
+        }
+    }
+
     /// Queues the round-`k` frame to every live out-neighbour; `false` when a compromised
     /// node still waits for its omniscient view.
-    fn send_round(&mut self, k: u64, estimate: Vec<f64>) -> bool {
-        let mut bodies: Vec<(usize, Vec<u8>)> = Vec::with_capacity(self.outs.len());
+    fn send_round(&mut self, k: u64) -> bool {
+        let mut bodies: Vec<(usize, Vec<u8>)> = Vec::new();
         match &mut self.role {
-            Role::Regular(_) => {
-                let body = encode(&Body::Estimate {
+            Role::Regular(s) => {
+                // One body for every recipient.
+                let body = encode(&BodyRef::Estimate {
                     stamp: k,
-                    values: estimate,
+                    values: s.estimate(),
                 });
-                for (j, _) in &self.outs {
-                    bodies.push((*j, body.clone()));
+                for (j, key) in &self.outs {
+                    if self.dead.contains(j) {
+                        continue;
+                    }
+                    let to = Endpoint::Node(*j as u32);
+                    let bytes = seal_encoded(key, self.run, k, self.me, to, &body);
+                    self.out.push_back(Pending::Frame((to, bytes)));
                 }
+                return true;
             }
             Role::Compromised(adv) => {
-                let Some((x, estimates)) = self.omni.get(&k) else {
-                    return false;
+                let (x, estimates): (&[f64], &[f64]) = match (&self.own_plant, self.omni.get(&k)) {
+                    // The strategy reads no estimate: the view's are left empty.
+                    (Some(p), _) => (p.state(), &[]),
+                    (None, Some((x, e))) => (x, e),
+                    (None, None) => return false,
                 };
                 to_modal(&self.sc.system, x, &mut self.z);
                 let view = View {
@@ -360,9 +446,9 @@ impl NodeMachine {
                 adv.act(&view, &mut self.forged);
                 for (j, _) in &self.outs {
                     let bytes = match self.forged.iter().find(|(r, _)| r == j).map(|(_, m)| m) {
-                        Some(Forged::Estimate { stamp, values }) => encode(&Body::Estimate {
+                        Some(Forged::Estimate { stamp, values }) => encode(&BodyRef::Estimate {
                             stamp: *stamp,
-                            values: values.clone(),
+                            values,
                         }),
                         Some(Forged::Undecodable) => UNDECODABLE.to_vec(),
                         None => encode(&Body::Nothing),
@@ -376,14 +462,10 @@ impl NodeMachine {
                 continue;
             }
             let to = Endpoint::Node(j as u32);
-            let f = Frame::seal_bytes(key, self.run, k, self.me, to, body);
-            self.out.push_back(Pending::Frame((to, encode(&f))));
+            let bytes = seal_encoded(key, self.run, k, self.me, to, &body);
+            self.out.push_back(Pending::Frame((to, bytes)));
         }
         true
-    }
-
-    fn push(&mut self, to: Endpoint, f: &Frame) {
-        self.out.push_back(Pending::Frame((to, encode(f))));
     }
 
     /// The next frame to send.
@@ -391,15 +473,15 @@ impl NodeMachine {
         match self.out.pop_front()? {
             Pending::Frame(t) => Some(t),
             Pending::Stats => {
-                let f = Frame::seal(
+                let bytes = seal_encoded(
                     &self.orch_key,
                     self.run,
                     self.rounds,
                     self.me,
                     Endpoint::Orchestrator,
-                    &self.final_stats(),
+                    &encode(&self.final_stats()),
                 );
-                Some((Endpoint::Orchestrator, encode(&f)))
+                Some((Endpoint::Orchestrator, bytes))
             }
         }
     }

@@ -1,8 +1,8 @@
 //! The orchestrator's side of the round protocol: the recorder and supervisor of a run.
 
 use super::node::insert_new;
-use super::{key_of, Gate, Keys, Transmit};
-use crate::wire::{encode, Body, Endpoint, Frame, Key, Refusals, WireLink, WireStats};
+use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
+use crate::wire::{encode, seal_encoded, Body, Endpoint, Key, Refusals, WireLink, WireStats};
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
@@ -50,8 +50,10 @@ pub struct RecordOutcome {
 }
 
 /// Records round `k` into the [`ErrorTrace`] when it has `x[k]` from the plant and the
-/// report of every live node, then sends the plant `Progress(k)` and each live compromised
-/// node its omniscient view of round `k`. A node's death (told by the driver, which sees its
+/// report of every live node, then sends each live compromised node whose strategy reads
+/// estimates ([`reads_estimates`](super::reads_estimates)) its omniscient view of round `k`,
+/// and the plant one `Progress` for the last round recorded (one per batch of rounds
+/// recorded together). A node's death (told by the driver, which sees its
 /// process exit) is recorded with the round it stopped at and announced to everyone; the
 /// plant's death before the last round, an interrupt, or no recorded round for
 /// `stall_timeout` (the deadline of [`poll_timeout`](Self::poll_timeout)) end the run. The
@@ -64,11 +66,16 @@ pub struct Recorder {
     rounds: u64,
     sc: Arc<Scenario>,
     regular: Vec<bool>,
+    /// The compromised nodes that get the omniscient view (their strategy reads estimates).
+    viewers: Vec<usize>,
     gate: Gate,
     outbound: BTreeMap<Endpoint, Key>,
     stall: Duration,
     trace: ErrorTrace,
-    reports: BTreeMap<u64, Vec<Option<Vec<f64>>>>,
+    /// Per round: every node's report (`nodes x n`, zeros where missing) and which are in.
+    reports: BTreeMap<u64, (Vec<f64>, Vec<bool>)>,
+    /// Rounds per `Report` frame (see [`set_report_batch`](Self::set_report_batch)).
+    report_batch: u64,
     truth: BTreeMap<u64, Vec<f64>>,
     stats: BTreeMap<usize, (WireStats, Vec<WireLink>)>,
     dead_at: BTreeMap<usize, u64>,
@@ -110,6 +117,12 @@ impl Recorder {
             outbound.insert(e, key_of(keys, me, e)?);
         }
         let gate = Gate::new(&sc, run, me, keys);
+        let viewers = sc
+            .adversaries
+            .iter()
+            .filter(|(_, s)| reads_estimates(s))
+            .map(|(a, _)| *a)
+            .collect();
         Ok(Self {
             run,
             nodes,
@@ -117,11 +130,13 @@ impl Recorder {
             rounds: sc.rounds,
             sc,
             regular: design.regular.clone(),
+            viewers,
             gate,
             outbound,
             stall: stall_timeout,
             trace,
             reports: BTreeMap::new(),
+            report_batch: 1,
             truth: BTreeMap::new(),
             stats: BTreeMap::new(),
             dead_at: BTreeMap::new(),
@@ -167,27 +182,33 @@ impl Recorder {
                     self.refused.replayed += 1;
                 }
             }
+            // The reports of `count` consecutive rounds from `f.round` on.
             (Endpoint::Node(i), Ok(Body::Report(z)))
-                if z.len() == n && (i as usize) < self.nodes =>
+                if n > 0
+                    && z.len().is_multiple_of(n)
+                    && (1..=super::REPORT_BATCH as usize).contains(&(z.len() / n))
+                    && f.round.saturating_add((z.len() / n) as u64) <= self.rounds
+                    && (i as usize) < self.nodes =>
             {
-                let i = i as usize;
-                let nodes = self.nodes;
-                // A report of a round already recorded is a replay (or the last frames of a
-                // node declared dead): authentic, but too late.
-                if f.round < self.next {
+                let (i, nodes) = (i as usize, self.nodes);
+                let count = (z.len() / n) as u64;
+                // A report of a round already recorded or already in is a replay (or the
+                // last frames of a node declared dead): authentic, but too late.
+                let seen = (f.round..f.round + count)
+                    .any(|r| self.reports.get(&r).is_some_and(|(_, have)| have[i]));
+                if f.round < self.next || seen {
                     self.refused.replayed += 1;
                     return;
                 }
-                let slot = &mut self
-                    .reports
-                    .entry(f.round)
-                    .or_insert_with(|| vec![None; nodes])[i];
-                if slot.is_some() {
-                    self.refused.replayed += 1;
-                    return;
+                for (r, zr) in (f.round..).zip(z.chunks_exact(n)) {
+                    let (values, have) = self
+                        .reports
+                        .entry(r)
+                        .or_insert_with(|| (vec![0.0; nodes * n], vec![false; nodes]));
+                    values[i * n..(i + 1) * n].copy_from_slice(zr);
+                    have[i] = true;
                 }
-                *slot = Some(z);
-                self.reported_rounds[i] = self.reported_rounds[i].max(f.round.saturating_add(1));
+                self.reported_rounds[i] = self.reported_rounds[i].max(f.round + count);
             }
             (Endpoint::Node(i), Ok(Body::Stats { stats, links })) if (i as usize) < self.nodes => {
                 if !insert_new(&mut self.stats, i as usize, (stats, links)) {
@@ -221,30 +242,33 @@ impl Recorder {
     /// Records every complete round.
     fn record(&mut self, now: Duration) {
         let (nodes, n) = (self.nodes, self.n);
+        let first = self.next;
         while self.next < self.rounds {
             let next = self.next;
             let Some(x) = self.truth.get(&next) else {
                 break;
             };
-            let row = self.reports.get(&next);
-            let complete = (0..nodes).all(|i| {
-                self.dead_at.get(&i).is_some_and(|&d| d <= next)
-                    || row.is_some_and(|r| r[i].is_some())
-            });
+            let have = |i: usize| {
+                self.reports
+                    .get(&next)
+                    .is_some_and(|(_, have)| have.get(i).copied().unwrap_or(false))
+            };
+            let complete =
+                (0..nodes).all(|i| self.dead_at.get(&i).is_some_and(|&d| d <= next) || have(i));
             if !complete {
                 break;
             }
-            let mut estimates = vec![0.0; nodes * n];
             let mut regular = self.regular.clone();
-            for i in 0..nodes {
-                match row.and_then(|r| r[i].as_ref()) {
-                    Some(z) => estimates[i * n..(i + 1) * n].copy_from_slice(z),
-                    None => regular[i] = false,
-                }
-                if self.dead_at.get(&i).is_some_and(|&d| d <= next) {
-                    regular[i] = false;
+            for (i, reg) in regular.iter_mut().enumerate() {
+                if !have(i) || self.dead_at.get(&i).is_some_and(|&d| d <= next) {
+                    *reg = false;
                 }
             }
+            // Only dead nodes can be missing (zeros in their place).
+            let estimates = match self.reports.remove(&next) {
+                Some((values, _)) => values,
+                None => vec![0.0; nodes * n],
+            };
             let mut z = Vec::new();
             to_modal(&self.sc.system, x, &mut z);
             self.trace.round(&RoundView {
@@ -254,35 +278,93 @@ impl Recorder {
                 estimates: &estimates,
                 regular: &regular,
             });
-            let x = x.clone();
-            for (a, _) in &self.sc.adversaries {
-                if self.dead_at.contains_key(a) {
-                    continue;
+            if !self.viewers.is_empty() {
+                let x = x.clone();
+                for a in &self.viewers {
+                    if self.dead_at.contains_key(a) {
+                        continue;
+                    }
+                    let e = Endpoint::Node(*a as u32);
+                    let body = Body::Omniscient {
+                        x: x.clone(),
+                        estimates: estimates.clone(),
+                    };
+                    if let Some(t) = self.seal(e, next, &body) {
+                        self.out.push_back(t);
+                    }
                 }
-                let e = Endpoint::Node(*a as u32);
-                let body = Body::Omniscient {
-                    x: x.clone(),
-                    estimates: estimates.clone(),
-                };
-                if let Some(t) = self.seal(e, next, &body) {
-                    self.out.push_back(t);
-                }
-            }
-            if let Some(t) = self.seal(Endpoint::Plant, next, &Body::Progress) {
-                self.out.push_back(t);
             }
             self.truth.remove(&next);
-            self.reports.remove(&next);
             self.next += 1;
             self.last_move = now;
             self.events.push_back(RecorderEvent::Recorded(self.next));
+        }
+        // One `Progress` for every round recorded now (the plant keeps the latest).
+        if self.next > first {
+            if let Some(t) = self.seal(Endpoint::Plant, self.next - 1, &Body::Progress) {
+                self.out.push_back(t);
+            }
+        }
+    }
+
+    /// Takes reports in frames of `rounds` aligned rounds, as the nodes send them
+    /// ([`report_batch`](super::report_batch)); only [`wanted`](Self::wanted) depends on it
+    /// (frames of any length up to [`REPORT_BATCH`](super::REPORT_BATCH) are taken).
+    pub fn set_report_batch(&mut self, rounds: u64) {
+        self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
+    }
+
+    /// What the recorder waits for: the reports and the plant's states still missing from
+    /// the next `ahead` rounds (at least one; one round when a compromised node waits for its
+    /// omniscient view every round), or, once the rounds are recorded, the live nodes'
+    /// `Stats`. Nodes can always deliver up to the plant's window ahead, so with `ahead` at
+    /// most the window the recorder is woken once per `ahead` rounds, not once per report.
+    pub fn wanted(&self, ahead: u64) -> Wanted {
+        if self.next >= self.rounds || self.is_over() {
+            let missing = (0..self.nodes)
+                .filter(|i| !self.dead_at.contains_key(i) && !self.stats.contains_key(i))
+                .count();
+            return Wanted {
+                frames: missing.max(1),
+                plant: false,
+            };
+        }
+        let ahead = if self.viewers.is_empty() { ahead } else { 1 };
+        let end = self.next.saturating_add(ahead.max(1)).min(self.rounds);
+        let b = self.report_batch.max(1);
+        let mut missing = 0;
+        // Each missing report is in some frame; a node's frame never spans two aligned
+        // blocks of `report_batch` rounds: count the blocks, not the rounds.
+        let mut last_block = vec![u64::MAX; self.nodes];
+        for r in self.next..end {
+            missing += usize::from(!self.truth.contains_key(&r));
+            let row = self.reports.get(&r);
+            for (i, last) in last_block.iter_mut().enumerate() {
+                let absent = self.dead_at.get(&i).is_none_or(|&d| d > r)
+                    && row.is_none_or(|(_, have)| !have[i]);
+                if absent && *last != r / b {
+                    *last = r / b;
+                    missing += 1;
+                }
+            }
+        }
+        Wanted {
+            frames: missing.max(1),
+            plant: false,
         }
     }
 
     fn seal(&self, to: Endpoint, round: u64, body: &Body) -> Option<Transmit> {
         let key = self.outbound.get(&to)?;
-        let f = Frame::seal(key, self.run, round, Endpoint::Orchestrator, to, body);
-        Some((to, encode(&f)))
+        let bytes = seal_encoded(
+            key,
+            self.run,
+            round,
+            Endpoint::Orchestrator,
+            to,
+            &encode(body),
+        );
+        Some((to, bytes))
     }
 
     /// `body` to every live node and the plant.
