@@ -86,7 +86,7 @@ fn the_digests_of_the_configs_are_pinned() {
     const PINNED: &[(&str, &str)] = &[
         (
             "noisy-plant",
-            "da6a673dfbbf8200f25496ae47c65d252266c1635fc730ff98c8375eeac3f6b3",
+            "2e2211d04391ef0ffb7277969f3dfbb17b22d408a98e8467e89ee1981bfaacf4",
         ),
         (
             "baseline-lfse-schedule",

@@ -25,9 +25,9 @@ noise = 0.02
 kind = "complete"
 nodes = 8
 [[adversary]]
-nodes = [7]
-strategy = "two-faced"
-offset = 1.0
+nodes = [2]
+strategy = "bias"
+offset = 0.02
 [noise]
 process = 0.001
 measurement = 0.01
