@@ -102,6 +102,48 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             h.push_str(&list.join(", "));
             h.push_str("</p>");
         }
+        if let Some(nz) = s.get("noise").filter(|n| n.is_object()) {
+            let _ = write!(
+                h,
+                "<p>Noisy plant: the errors do not go to 0. Mean-square modal errors over rounds {}..{} ({} rounds), beside the centralized Kalman filter over every regular node's measurements (no network, no adversary); largest regular node MSE / centralized prediction: <b>{}</b>.</p>",
+                num(&nz["from_round"]),
+                num(&s["rounds"]),
+                num(&nz["rounds_counted"]),
+                num(&nz["max_mse_ratio"])
+            );
+            if let Some(c) = nz["centralized"].as_array() {
+                h.push_str("<table><tr><th>mode</th><th>centralized MSE, measured</th><th>Riccati prediction</th></tr>");
+                for m in c {
+                    let _ = write!(
+                        h,
+                        "<tr><td>{}</td><td>{}</td><td>{}</td></tr>",
+                        num(&m["mode"]),
+                        num(&m["measured_mse"]),
+                        num(&m["predicted_mse"])
+                    );
+                }
+                h.push_str("</table>");
+            }
+            if let Some(nodes) = nz["per_node"].as_array() {
+                h.push_str("<div class=\"scroll\"><table><tr><th>node</th><th class=\"l\">role</th><th class=\"l\">MSE per mode</th><th class=\"l\">ratio to the centralized prediction</th></tr>");
+                let list = |v: &Value| {
+                    v.as_array()
+                        .map(|a| a.iter().map(num).collect::<Vec<_>>().join(", "))
+                        .unwrap_or_default()
+                };
+                for n in nodes {
+                    let _ = write!(
+                        h,
+                        "<tr><td>{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td></tr>",
+                        num(&n["node"]),
+                        num(&n["role"]),
+                        list(&n["mse"]),
+                        list(&n["ratio"])
+                    );
+                }
+                h.push_str("</table></div>");
+            }
+        }
         if let Some(p) = s.get("processes").filter(|p| p.is_object()) {
             let _ = write!(
                 h,

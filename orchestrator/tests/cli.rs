@@ -927,3 +927,48 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     assert!(o.status.success());
     assert!(!String::from_utf8_lossy(&o.stderr).contains("note:"));
 }
+
+/// A noisy plant's outputs carry its measure: the steady-state MSE per node and mode beside
+/// the centralized Kalman filter's, in summary.json, the printed summary and the run page.
+#[test]
+fn a_noisy_run_reports_its_mse_against_the_centralized_filter() {
+    let dir = tmp("noisy");
+    let o = orchestrator(&["simulate", "noisy-plant", "--out", dir.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        out.contains("noisy plant: errors do not go to 0")
+            && out.contains("centralized Kalman filter"),
+        "{out}"
+    );
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap()).unwrap();
+    let nz = &s["noise"];
+    assert_eq!(nz["from_round"], 150);
+    let c = nz["centralized"]
+        .as_array()
+        .expect("the centralized filter");
+    assert_eq!(c.len(), 3);
+    for m in c {
+        let (meas, pred) = (
+            m["measured_mse"].as_f64().unwrap(),
+            m["predicted_mse"].as_f64().unwrap(),
+        );
+        assert!(pred > 0.0 && meas > 0.0 && meas < 10.0 * pred, "{m}");
+    }
+    let ratio = nz["max_mse_ratio"].as_f64().unwrap();
+    assert!((1.0..100.0).contains(&ratio), "{ratio}");
+    assert_eq!(nz["per_node"].as_array().unwrap().len(), 8);
+    let page = std::fs::read_to_string(dir.join("index.html")).unwrap();
+    assert!(
+        page.contains("Noisy plant") && page.contains("ratio to the centralized prediction"),
+        "the run page has no noise section"
+    );
+    // A noise-free run has no noise section.
+    let dir2 = tmp("noise-free");
+    let o = orchestrator(&["simulate", "quickstart", "--out", dir2.to_str().unwrap()]);
+    assert!(o.status.success());
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir2.join("summary.json")).unwrap()).unwrap();
+    assert!(s.get("noise").is_none());
+}
