@@ -331,3 +331,40 @@ fn baseline_lfse_fails_on_a_schedule_where_sw_lfse_converges() {
         r.worst()
     );
 }
+
+/// `[observer] q, r` sets the local observers' design weights: `q = r = 1` is the default
+/// design (the same bits), other weights another gain (another observer radius, another
+/// digest) that still converges; a weight that is not positive is refused with its field.
+#[test]
+fn observer_weights_are_configurable() {
+    let text = scenario::embedded("quickstart").unwrap();
+    let with = |extra: &str| scenario::parse(&format!("{text}\n{extra}"), "quickstart");
+    let base = secest_tests::run(config("quickstart"));
+    let same = secest_tests::run(with("[observer]\nq = 1.0\nr = 1.0\n").unwrap().scenario);
+    assert_eq!(same.digest(), base.digest());
+    let other = secest_tests::run(with("[observer]\nq = 10.0\nr = 0.1\n").unwrap().scenario);
+    assert_ne!(other.digest(), base.digest());
+    let radius = |r: &secest_tests::Run| {
+        r.design
+            .plans
+            .iter()
+            .map(|p| p.observer.spectral_radius)
+            .fold(0.0, f64::max)
+    };
+    assert!(
+        radius(&other) < radius(&base),
+        "a heavier Q and lighter R give a faster observer"
+    );
+    assert!(other.converged());
+    for bad in ["q = 0.0", "r = -1.0", "q = nan"] {
+        let e = with(&format!("[observer]\n{bad}\n"))
+            .unwrap_err()
+            .to_string();
+        let field = if bad.starts_with('q') {
+            "observer.q"
+        } else {
+            "observer.r"
+        };
+        assert!(e.contains(field) && e.contains("> 0"), "{bad}: {e}");
+    }
+}

@@ -13,7 +13,7 @@ use secest::model::System;
 use secest::nalgebra::{DMatrix, DVector};
 use secest::noise::Covariance;
 use secest::rules::Rule;
-use secest::sim::Scenario;
+use secest::sim::{ObserverWeights, Scenario};
 use serde::Deserialize;
 use std::fmt;
 
@@ -129,6 +129,18 @@ struct File {
     #[serde(default)]
     options: OptionsSpec,
     noise: Option<NoiseSpec>,
+    observer: Option<ObserverSpec>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ObserverSpec {
+    /// `Q = q I` on a node's modes.
+    #[serde(default = "one")]
+    q: f64,
+    /// `R = r I`.
+    #[serde(default = "one")]
+    r: f64,
 }
 
 /// A covariance: a number `s` (`s I`) or a matrix.
@@ -762,6 +774,24 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
     })?;
     let system = noise(&ctx, &file, system, &group_of)?;
 
+    // Observer weights.
+    let observer = match &file.observer {
+        None => ObserverWeights::Auto,
+        Some(o) => {
+            for (field, v) in [("observer.q", o.q), ("observer.r", o.r)] {
+                if !(v.is_finite() && v > 0.0) {
+                    return Err(ctx.err(
+                        field,
+                        format!(
+                            "must be a finite number > 0 (the observers' design weight), got {v}"
+                        ),
+                    ));
+                }
+            }
+            ObserverWeights::Scalar { q: o.q, r: o.r }
+        }
+    };
+
     // Algorithm.
     let rule = match file.algorithm.rule {
         RuleSpec::SwLfse => Rule::SwLfse,
@@ -964,6 +994,7 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             seed: file.seed,
             allow_non_f_local: file.options.allow_non_f_local,
             tolerance: file.options.tolerance,
+            observer,
         },
         description: file.description,
         source: source.to_string(),

@@ -53,6 +53,7 @@ fn sized(nodes: usize, degree: usize, roots: usize, channel: ChannelModel, rule:
         seed: 7,
         allow_non_f_local: false,
         tolerance: 1e-6,
+        observer: Default::default(),
     }
 }
 

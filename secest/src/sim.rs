@@ -15,7 +15,7 @@ use crate::node::{ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Paylo
 use crate::observer::{Observer, ObserverError};
 use crate::rules::Rule;
 use crate::shim::ReceiverShim;
-use nalgebra::DVector;
+use nalgebra::{DMatrix, DVector};
 use thiserror::Error;
 
 /// A complete experiment, validated by the `scenario` crate.
@@ -38,6 +38,21 @@ pub struct Scenario {
     pub allow_non_f_local: bool,
     /// A run has converged when every regular node's final relative error is below this.
     pub tolerance: f64,
+    /// The weights of the local observers' design.
+    pub observer: ObserverWeights,
+}
+
+/// The weights `Q`, `R` the local observers' steady-state gains are designed for
+/// ([`crate::observer`]).
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum ObserverWeights {
+    /// `Q = I`, `R = I` for a noise-free plant; for a noisy one, its own covariances (with a
+    /// floor: [`OBSERVER_Q_FLOOR`]).
+    #[default]
+    Auto,
+    /// `Q = q I` on the node's detected modes (modal coordinates) and `R = r I`, both
+    /// positive, whatever the noise.
+    Scalar { q: f64, r: f64 },
 }
 
 impl Scenario {
@@ -178,9 +193,20 @@ impl Design {
             let cbar_full = sc.system.cbar(i);
             let cbar = cbar_full.select_columns(modes.iter());
             let lo: Vec<f64> = modes.iter().map(|&j| lambdas[j]).collect();
-            let observer = match sc.system.noise() {
-                None => Observer::design(i, modes, lo, cbar)?,
-                Some(noise) => {
+            let observer = match (sc.observer, sc.system.noise()) {
+                (ObserverWeights::Scalar { q, r }, _) => {
+                    let (d, rows) = (modes.len(), cbar.nrows());
+                    Observer::design_weighted(
+                        i,
+                        modes,
+                        lo,
+                        cbar,
+                        &(DMatrix::identity(d, d) * q),
+                        &(DMatrix::identity(rows, rows) * r),
+                    )?
+                }
+                (ObserverWeights::Auto, None) => Observer::design(i, modes, lo, cbar)?,
+                (ObserverWeights::Auto, Some(noise)) => {
                     // The steady-state Kalman gain for the node's own modes: the modal
                     // process noise V Q V^T on them, with a small floor (a mode the noise
                     // does not drive would otherwise get a gain tending to 0: an observer

@@ -300,6 +300,7 @@ proptest! {
             seed: 1,
             allow_non_f_local: false,
             tolerance: 1e-6,
+            observer: Default::default(),
         };
         let design = Design::new(&sc).unwrap();
         prop_assert!(design.analysis.omega_u.contains(&marginal));
@@ -338,6 +339,7 @@ fn a_trace_keeps_bytes_per_round_a_round() {
         seed: 1,
         allow_non_f_local: false,
         tolerance: 1e-6,
+        observer: Default::default(),
     };
     let design = Design::new(&sc).unwrap();
     for estimates in [false, true] {

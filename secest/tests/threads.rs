@@ -53,6 +53,7 @@ fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
         seed: 11,
         allow_non_f_local: true,
         tolerance: 1e-6,
+        observer: Default::default(),
     }
 }
 
