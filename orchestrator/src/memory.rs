@@ -59,15 +59,8 @@ impl Need {
     }
 }
 
-/// `MemAvailable` of `/proc/meminfo`, in bytes, when it can be read. The hidden
-/// `SECEST_MEM_AVAILABLE` (bytes) replaces it, so that a test can play a small machine.
+/// `MemAvailable` of `/proc/meminfo`, in bytes, when it can be read.
 pub fn available() -> Option<u64> {
-    if let Some(v) = std::env::var("SECEST_MEM_AVAILABLE")
-        .ok()
-        .and_then(|v| v.parse().ok())
-    {
-        return Some(v);
-    }
     parse_available(&std::fs::read_to_string("/proc/meminfo").ok()?)
 }
 

@@ -141,14 +141,8 @@ impl Files {
     /// The role of node `i` in a round: a regular node the round does not count is one that
     /// has died (the process runtime's crashed nodes).
     fn role(&self, i: usize, view: &RoundView<'_>) -> &'static str {
-        match (
-            self.design_regular[i],
-            view.regular.get(i).copied().unwrap_or(false),
-        ) {
-            (true, true) => "regular",
-            (true, false) => "crashed",
-            (false, _) => "adversary",
-        }
+        let counted = view.regular.get(i).copied().unwrap_or(false);
+        crate::summary::role(self.design_regular[i] && !counted, self.design_regular[i])
     }
 
     fn write(&mut self, trace: &ErrorTrace, view: &RoundView<'_>) -> std::io::Result<()> {

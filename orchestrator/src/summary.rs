@@ -309,11 +309,17 @@ pub fn simulate(
     Ok(result)
 }
 
-fn noise_summary(
-    trace: &ErrorTrace,
-    regular: &[bool],
-    design_regular: &[bool],
-) -> Option<NoiseSummary> {
+/// A node's role in the outputs: `"crashed"` (a process that died), `"regular"` or
+/// `"adversary"` (as the design says).
+pub fn role(crashed: bool, design_regular: bool) -> &'static str {
+    match (crashed, design_regular) {
+        (true, _) => "crashed",
+        (false, true) => "regular",
+        (false, false) => "adversary",
+    }
+}
+
+fn noise_summary(trace: &ErrorTrace, roles: &[&'static str]) -> Option<NoiseSummary> {
     let m = trace.steady_mse()?;
     let n = trace.modes();
     let centralized: Option<Vec<CentralizedMode>> = (0..n)
@@ -337,11 +343,7 @@ fn noise_summary(
             });
             NodeMse {
                 node: i,
-                role: match (design_regular[i], regular[i]) {
-                    (true, true) => "regular",
-                    (true, false) => "crashed",
-                    (false, _) => "adversary",
-                },
+                role: roles[i],
                 mse,
                 ratio,
             }
@@ -382,6 +384,9 @@ pub fn summarize(
         .unwrap_or_default();
     let regular: Vec<bool> = (0..sc.graph.len())
         .map(|i| design.regular[i] && !crashed.contains(&i))
+        .collect();
+    let roles: Vec<&'static str> = (0..sc.graph.len())
+        .map(|i| role(crashed.contains(&i), design.regular[i]))
         .collect();
     let (fabs, frel) = trace.final_errors();
     let (fabs, frel) = (fabs.to_vec(), frel.to_vec());
@@ -437,13 +442,7 @@ pub fn summarize(
         let s = node_stats.get(i).copied().unwrap_or_default();
         per_node.push(NodeSummary {
             node: i,
-            role: if crashed.contains(&i) {
-                "crashed"
-            } else if design.regular[i] {
-                "regular"
-            } else {
-                "adversary"
-            },
+            role: roles[i],
             final_max_mode_error: last.map_or(f64::NAN, |k| trace.worst_mode(k, i, tol).1),
             final_abs_error: fa,
             final_rel_error: fr,
@@ -495,7 +494,7 @@ pub fn summarize(
         wall_seconds,
         trace_digest: trace.digest.hex(),
         processes,
-        noise: noise_summary(&trace, &regular, &design.regular),
+        noise: noise_summary(&trace, &roles),
     };
     let (check_text, guarantee) = match crate::check::analyse(loaded) {
         Ok(r) => (r.human(), r.guarantee.holds),
@@ -510,20 +509,7 @@ pub fn summarize(
         guarantee,
         scenario_text: loaded.text.clone(),
         streamed: Vec::new(),
-        roles: design
-            .regular
-            .iter()
-            .enumerate()
-            .map(|(i, r)| {
-                if crashed.contains(&i) {
-                    "crashed"
-                } else if *r {
-                    "regular"
-                } else {
-                    "adversary"
-                }
-            })
-            .collect(),
+        roles,
     }
 }
 

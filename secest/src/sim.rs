@@ -382,23 +382,14 @@ impl Plant {
     }
     /// `y_i[k] = C_i x[k] (+ v_i[k])` into `out`.
     pub fn measure(&self, node: usize, out: &mut Vec<f64>) {
-        let c = self.system.c(node);
-        out.clear();
-        for r in 0..c.nrows() {
-            let mut s = 0.0;
-            for col in 0..self.x.len() {
-                s += c[(r, col)] * self.x[col];
-            }
-            out.push(s);
-        }
-        if let Some(noise) = self.system.noise() {
-            if !noise.measurement[node].is_zero() {
-                let v = noise.measurement_at(self.seed, node, self.k);
-                for (o, v) in out.iter_mut().zip(v.iter()) {
-                    *o += v;
-                }
-            }
-        }
+        measure(
+            &self.system,
+            self.seed,
+            self.k,
+            node,
+            self.x.as_slice(),
+            out,
+        );
     }
     /// `x[k+1] = A x[k] (+ w[k])`.
     pub fn advance(&mut self) {
@@ -409,6 +400,29 @@ impl Plant {
             }
         }
         self.k += 1;
+    }
+}
+
+/// `y_i[k] = C_i x (+ v_i[k], drawn with `seed`)` into `out`: the one way the plant, and the
+/// centralized filter beside a noisy run ([`crate::trace::ErrorTrace::with_steady_mse`]),
+/// measure.
+pub fn measure(system: &System, seed: u64, k: u64, node: usize, x: &[f64], out: &mut Vec<f64>) {
+    let c = system.c(node);
+    out.clear();
+    for r in 0..c.nrows() {
+        let mut s = 0.0;
+        for col in 0..x.len() {
+            s += c[(r, col)] * x[col];
+        }
+        out.push(s);
+    }
+    if let Some(noise) = system.noise() {
+        if !noise.measurement[node].is_zero() {
+            let v = noise.measurement_at(seed, node, k);
+            for (o, v) in out.iter_mut().zip(v.iter()) {
+                *o += v;
+            }
+        }
     }
 }
 

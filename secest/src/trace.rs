@@ -150,6 +150,31 @@ struct BetaAcc {
     beta: f64,
 }
 
+impl BetaAcc {
+    /// One per mode of `design` with a regular source: `gamma` is the largest observer
+    /// spectral radius among those sources (at least `1e-3`), `beta` starts at 0.
+    fn of(design: &Design, nodes: usize) -> Vec<Self> {
+        design
+            .medags
+            .iter()
+            .filter_map(|medag| {
+                let sources: Vec<usize> = (0..nodes)
+                    .filter(|&i| medag.level[i] == Some(0) && design.regular[i])
+                    .collect();
+                (!sources.is_empty()).then(|| BetaAcc {
+                    mode: medag.mode,
+                    gamma: sources
+                        .iter()
+                        .map(|&l| design.plans[l].observer.spectral_radius)
+                        .fold(1e-3_f64, f64::max),
+                    sources,
+                    beta: 0.0,
+                })
+            })
+            .collect()
+    }
+}
+
 /// Records every node's errors in the rounds it keeps ([`Retain`]; flat, `nodes` per kept
 /// round, indexed by *slot*: with [`Retain::All`] the slot of round `k` is `k`), and the
 /// digest of every round.
@@ -196,8 +221,7 @@ pub struct SteadyMse {
 #[derive(Clone, Debug)]
 struct Yardstick {
     filter: crate::kalman::Centralized,
-    c: Vec<nalgebra::DMatrix<f64>>,
-    noise: crate::noise::Noise,
+    system: crate::model::System,
     seed: u64,
     sums: Vec<f64>,
     y: Vec<Vec<f64>>,
@@ -264,26 +288,7 @@ impl ErrorTrace {
     /// Accumulates Theorem 1's `beta` of every mode of `design` round by round, so that
     /// [`ErrorTrace::theorem1`] covers every round even when only some are kept.
     pub fn with_theorem1(mut self, design: &Design) -> Self {
-        self.betas = Some(
-            design
-                .medags
-                .iter()
-                .filter_map(|medag| {
-                    let sources: Vec<usize> = (0..self.nodes)
-                        .filter(|&i| medag.level[i] == Some(0) && design.regular[i])
-                        .collect();
-                    (!sources.is_empty()).then(|| BetaAcc {
-                        mode: medag.mode,
-                        gamma: sources
-                            .iter()
-                            .map(|&l| design.plans[l].observer.spectral_radius)
-                            .fold(1e-3_f64, f64::max),
-                        sources,
-                        beta: 0.0,
-                    })
-                })
-                .collect(),
-        );
+        self.betas = Some(BetaAcc::of(design, self.nodes));
         self
     }
     /// Accumulates the mean-square modal error of every node and mode from round `from` on
@@ -305,9 +310,8 @@ impl ErrorTrace {
             let filter = crate::kalman::Centralized::new(&self.modal, &c, noise, regular).ok()?;
             Some(Yardstick {
                 filter,
-                y: c.iter().map(|ci| vec![0.0; ci.nrows()]).collect(),
-                c,
-                noise: noise.clone(),
+                y: c.iter().map(|ci| Vec::with_capacity(ci.nrows())).collect(),
+                system: sc.system.clone(),
                 seed: sc.seed,
                 sums: vec![0.0; n],
             })
@@ -517,7 +521,7 @@ impl ErrorTrace {
         let accs = match &self.betas {
             Some(a) => a.clone(),
             None => {
-                let mut accs = self.clone_betas_of(design);
+                let mut accs = BetaAcc::of(design, self.nodes);
                 for k in self.kept_rounds() {
                     self.accumulate(&mut accs, k);
                 }
@@ -540,11 +544,6 @@ impl ErrorTrace {
                 )
             })
             .collect()
-    }
-
-    fn clone_betas_of(&self, design: &Design) -> Vec<BetaAcc> {
-        let probe = ErrorTrace::new(self.modal.clone(), self.nodes).with_theorem1(design);
-        probe.betas.unwrap_or_default()
     }
 
     /// Folds kept round `k` into the `beta` accumulators.
@@ -610,20 +609,7 @@ impl Sink for ErrorTrace {
                     }
                 }
                 for &i in &y.filter.nodes {
-                    let ci = &y.c[i];
-                    for r in 0..ci.nrows() {
-                        let mut s = 0.0;
-                        for col in 0..n {
-                            s += ci[(r, col)] * view.x[col];
-                        }
-                        y.y[i][r] = s;
-                    }
-                    if !y.noise.measurement[i].is_zero() {
-                        let v = y.noise.measurement_at(y.seed, i, k);
-                        for (o, v) in y.y[i].iter_mut().zip(v.iter()) {
-                            *o += v;
-                        }
-                    }
+                    crate::sim::measure(&y.system, y.seed, k, i, view.x, &mut y.y[i]);
                 }
                 let views: Vec<&[f64]> = y.y.iter().map(|v| v.as_slice()).collect();
                 y.filter.step(&views);

@@ -83,15 +83,8 @@ impl PlantMachine {
                     false
                 } else {
                     self.stop = true;
-                    let bytes = seal_encoded(
-                        &self.orch_key,
-                        self.run,
-                        self.k,
-                        Endpoint::Plant,
-                        Endpoint::Orchestrator,
-                        &encode(&Body::Refused(self.refused)),
-                    );
-                    self.out.push_back((Endpoint::Orchestrator, bytes));
+                    let body = encode(&Body::Refused(self.refused));
+                    self.seal_to(Endpoint::Orchestrator, &body);
                     true
                 }
             }
@@ -106,6 +99,16 @@ impl PlantMachine {
     }
 
     /// The frames refused so far.
+    /// Seals `body` for `to` (a node or the orchestrator) with round `k` and queues it.
+    fn seal_to(&mut self, to: Endpoint, body: &[u8]) {
+        let key = match to {
+            Endpoint::Node(i) => &self.node_keys[i as usize],
+            _ => &self.orch_key,
+        };
+        let bytes = seal_encoded(key, self.run, self.k, Endpoint::Plant, to, body);
+        self.out.push_back((to, bytes));
+    }
+
     pub fn refusals(&self) -> Refusals {
         self.refused
     }
@@ -126,26 +129,11 @@ impl PlantMachine {
                     continue;
                 }
                 self.plant.measure(i, &mut y);
-                let to = Endpoint::Node(i as u32);
-                let bytes = seal_encoded(
-                    &self.node_keys[i],
-                    self.run,
-                    self.k,
-                    Endpoint::Plant,
-                    to,
-                    &encode(&BodyRef::Measurement(&y)),
-                );
-                self.out.push_back((to, bytes));
+                let body = encode(&BodyRef::Measurement(&y));
+                self.seal_to(Endpoint::Node(i as u32), &body);
             }
-            let bytes = seal_encoded(
-                &self.orch_key,
-                self.run,
-                self.k,
-                Endpoint::Plant,
-                Endpoint::Orchestrator,
-                &encode(&BodyRef::Truth(self.plant.state())),
-            );
-            self.out.push_back((Endpoint::Orchestrator, bytes));
+            let body = encode(&BodyRef::Truth(self.plant.state()));
+            self.seal_to(Endpoint::Orchestrator, &body);
             self.plant.advance();
             self.k += 1;
         }
