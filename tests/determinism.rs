@@ -89,6 +89,10 @@ fn the_digests_of_the_configs_are_pinned() {
             "2e2211d04391ef0ffb7277969f3dfbb17b22d408a98e8467e89ee1981bfaacf4",
         ),
         (
+            "price-of-resilience",
+            "cf8f6a930ed70529de2078dd2fa519bc47e484b2a27fa6497aaaf80095317e9a",
+        ),
+        (
             "baseline-lfse-schedule",
             "365ae4fdb62ea957aeae338ad87ba42c7ee9d13336fecb18f2a7a81863664e94",
         ),

@@ -188,6 +188,58 @@ struct SeedResult {
     /// Per node: the fraction of its consensus-mode updates that ran open loop (NaN for
     /// nodes without consensus modes and compromised ones).
     open_loop: Vec<f64>,
+    /// Only for a noisy plant: the steady-state mean-square errors of this seed.
+    noise: Option<SeedNoise>,
+}
+
+/// A noisy seed's steady-state mean-square errors: `sum_j` of the per-mode MSE over the
+/// second half of the rounds (the modal error vector's MSE), for the regular nodes and for
+/// the centralized Kalman filter over their measurements.
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct SeedNoise {
+    /// The mean over regular nodes.
+    mean: f64,
+    /// The largest over regular nodes.
+    worst: f64,
+    /// The centralized filter's, measured on this seed (NaN without a filter).
+    kf_measured: f64,
+    /// The centralized filter's Riccati prediction (the same for every seed; NaN without).
+    kf_predicted: f64,
+}
+
+impl SeedNoise {
+    fn of(trace: &ErrorTrace, regular: &[bool]) -> Option<Self> {
+        let m = trace.steady_mse()?;
+        let n = trace.modes();
+        let per_node: Vec<f64> = (0..trace.nodes)
+            .filter(|&i| regular[i])
+            .map(|i| (0..n).map(|j| m.node(i, j, n)).sum::<f64>())
+            .collect();
+        let (kf_measured, kf_predicted) = (0..n)
+            .map(|j| m.centralized(j).unwrap_or((f64::NAN, f64::NAN)))
+            .fold((0.0, 0.0), |(a, b), (c, d)| (a + c, b + d));
+        // A non-finite node MSE (a diverged rule) makes the mean and the worst infinite,
+        // never NaN, so that the figure and the row say "diverged" rather than nothing.
+        let clean = |v: f64| if v.is_nan() { f64::INFINITY } else { v };
+        Some(Self {
+            mean: clean(per_node.iter().sum::<f64>() / per_node.len().max(1) as f64),
+            worst: clean(per_node.iter().copied().fold(0.0, f64::max)),
+            kf_measured,
+            kf_predicted,
+        })
+    }
+    fn bits(&self) -> [u64; 4] {
+        [self.mean, self.worst, self.kf_measured, self.kf_predicted].map(f64::to_bits)
+    }
+    fn from_bits(b: [u64; 4]) -> Self {
+        let [mean, worst, kf_measured, kf_predicted] = b.map(f64::from_bits);
+        Self {
+            mean,
+            worst,
+            kf_measured,
+            kf_predicted,
+        }
+    }
 }
 
 fn run_seed(
@@ -199,7 +251,12 @@ fn run_seed(
     sc.seed = seed;
     let design = Design::new(&sc)?;
     let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    if sc.system.noise().is_some() {
+        // The same window as a run's summary: the second half of the rounds.
+        trace = trace.with_steady_mse(&sc, &design, sc.rounds / 2);
+    }
     let outcome = simulate(&sc, &design, &mut trace)?;
+    let noise = SeedNoise::of(&trace, &design.regular);
     let converged = trace.verdict(&design.regular, sc.tolerance).converged;
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
@@ -224,6 +281,7 @@ fn run_seed(
             converged,
             squared,
             open_loop,
+            noise,
         },
         groups,
     ))
@@ -312,6 +370,17 @@ fn header(vary: &[Vary]) -> Vec<String> {
             "rho2_pbar",
             "mss_predicted",
             "guarantee_holds",
+            "steady_mse",
+            "steady_mse_lo",
+            "steady_mse_hi",
+            "steady_mse_worst",
+            "kf_mse",
+            "kf_mse_predicted",
+            "mse_ratio",
+            "mse_ratio_lo",
+            "mse_ratio_hi",
+            "mse_steady",
+            "noise_note",
             "error",
         ]
         .map(String::from),
@@ -570,6 +639,7 @@ fn point_row(
         .map(|r| r.guarantee.holds)
         .unwrap_or(false);
     c.push(holds.to_string());
+    c.extend(noise_cells(results, &groups, sc.rounds));
     c.push(String::new());
     Ok(PointOut {
         cells: c,
@@ -577,6 +647,97 @@ fn point_row(
         mse_rows,
     })
 }
+
+/// The noise columns of a point's row: the regular nodes' steady-state MSE (mean over
+/// seeds, its 95 % bootstrap interval, the worst node's mean), the centralized filter's
+/// (measured mean, Riccati prediction) and their ratio, the price of the network and of
+/// resilience; empty for a noise-free plant. Says so where the seeds cannot decide.
+fn noise_cells(results: &[SeedResult], groups: &[mss::Group], rounds: u64) -> Vec<String> {
+    let noisy: Vec<SeedNoise> = results.iter().filter_map(|r| r.noise).collect();
+    if noisy.is_empty() || noisy.len() != results.len() {
+        return vec![String::new(); NOISE_COLUMNS];
+    }
+    let n = noisy.len() as f64;
+    let samples: Vec<Vec<f64>> = noisy.iter().map(|s| vec![s.mean]).collect();
+    let (mean, lo, hi) = mss::mean_with_ci(&samples, &[0])
+        .first()
+        .copied()
+        .unwrap_or((f64::NAN, f64::NAN, f64::NAN));
+    let worst = noisy.iter().map(|s| s.worst).sum::<f64>() / n;
+    let kf = noisy.iter().map(|s| s.kf_measured).sum::<f64>() / n;
+    let predicted = noisy[0].kf_predicted;
+    let ratio = |v: f64| {
+        if predicted.is_finite() && predicted > 0.0 {
+            format!("{}", v / predicted)
+        } else {
+            String::new()
+        }
+    };
+    let mut note = Vec::new();
+    // Steady means steady: a rule whose error still grows within the window (the mean
+    // baseline under attack on an unstable mode) has no steady-state MSE, and its ratio is
+    // only how far it had diverged by the end. Compared per group, summed over seeds: the
+    // second half of the window against the first.
+    let (from, mid) = ((rounds / 2) as usize, (rounds / 2 + rounds / 4) as usize);
+    let growth = groups
+        .iter()
+        .enumerate()
+        .filter_map(|(g, gr)| {
+            let part = |a: usize, b: usize| -> f64 {
+                results
+                    .iter()
+                    .map(|r| {
+                        r.squared[g]
+                            .get(a..b)
+                            .map_or(0.0, |v| v.iter().sum::<f64>())
+                    })
+                    .sum()
+            };
+            let (first, second) = (part(from, mid), part(mid, rounds as usize));
+            let ratio = second / first;
+            (first > 0.0 && !(ratio <= STEADY_GROWTH)).then(|| (gr.label(), ratio))
+        })
+        .max_by(|a, b| a.1.total_cmp(&b.1));
+    let steady = growth.is_none() && mean.is_finite();
+    if let Some((label, ratio)) = &growth {
+        note.push(format!(
+            "not steady: E|e|^2 of {label} grows {ratio:.3e}x from the first half of the window to the second (the rule diverges; the ratio only says how far by the last round)"
+        ));
+    }
+    if noisy.len() < MIN_NOISE_SEEDS {
+        note.push(format!(
+            "{} seeds: too few for the interval to mean much (use --seeds {MIN_NOISE_SEEDS} or more)",
+            noisy.len()
+        ));
+    }
+    if !mean.is_finite() {
+        note.push("a regular node's error diverged on some seed".to_string());
+    }
+    if !predicted.is_finite() {
+        note.push("no centralized filter: an unstable mode no regular node detects".to_string());
+    }
+    vec![
+        format!("{mean:e}"),
+        format!("{lo:e}"),
+        format!("{hi:e}"),
+        format!("{worst:e}"),
+        format!("{kf:e}"),
+        format!("{predicted:e}"),
+        ratio(mean),
+        ratio(lo),
+        ratio(hi),
+        steady.to_string(),
+        note.join("; "),
+    ]
+}
+
+/// The number of noise columns in a row ([`noise_cells`]).
+const NOISE_COLUMNS: usize = 11;
+/// A window's second half with more than this times the first half's squared error is not a
+/// steady state (noise alone moves the ratio by a few per cent over 20 seeds).
+const STEADY_GROWTH: f64 = 2.0;
+/// Fewer seeds than this and a noise row says its interval means little.
+const MIN_NOISE_SEEDS: usize = 10;
 
 /// Keeps the rows of `path` (a CSV with `point,id,...`) whose `(point, id)` is in `keep`,
 /// then appends `new`; writes atomically.
@@ -1109,6 +1270,98 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             });
         }
     }
+    // A noisy plant: the regular nodes' steady-state MSE as a ratio to the centralized
+    // Kalman filter's prediction, the price of the network and of resilience, per group
+    // (say one line per rule when the second --vary is the rule). A diverged point is drawn
+    // at the top of the figure's range, marked, rather than left out.
+    let unsteady = |r: &Vec<String>| {
+        col("mse_steady")
+            .and_then(|i| r.get(i))
+            .is_some_and(|c| c == "false")
+    };
+    let steady_pts = |group: &str, y: &str| -> Vec<(f64, f64)> {
+        let mut v: Vec<(f64, f64)> = rows
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| group_of(r) == group && !unsteady(r))
+            .filter_map(|(n, r)| Some((x_of(n, r)?, cell(r, y)?)))
+            .filter(|(x, y)| x.is_finite() && y.is_finite())
+            .collect();
+        v.sort_by(|a, b| a.0.total_cmp(&b.0));
+        v
+    };
+    let mut ratio = Vec::new();
+    let mut diverged = Vec::new();
+    for (g, group) in groups.iter().enumerate() {
+        let sfx = suffix(group);
+        for (label, y, dashed) in [
+            (
+                format!("regular nodes' MSE / centralized Kalman filter's{sfx}"),
+                "mse_ratio",
+                false,
+            ),
+            (
+                format!("95 % interval over seeds{sfx}"),
+                "mse_ratio_lo",
+                true,
+            ),
+            (String::new(), "mse_ratio_hi", true),
+        ] {
+            ratio.push(Series {
+                label,
+                points: steady_pts(group, y),
+                color: palette(g),
+                dashed,
+                markers: !dashed,
+            });
+        }
+        let mine: Vec<&Vec<String>> = rows.iter().filter(|r| group_of(r) == *group).collect();
+        let bad: Vec<String> = mine
+            .iter()
+            .filter(|r| unsteady(r))
+            .map(|r| xi.and_then(|i| r.get(i)).cloned().unwrap_or_default())
+            .collect();
+        if !bad.is_empty() {
+            let at = if bad.len() == mine.len() {
+                format!("at every {xkey}")
+            } else {
+                format!("at {xkey} = {}", bad.join(", "))
+            };
+            let who = if group.is_empty() {
+                String::new()
+            } else {
+                format!("{group} ")
+            };
+            diverged.push(format!("{who}{at}"));
+        }
+    }
+    let mut ratio_figure = None;
+    ratio.retain(|s| !s.points.is_empty());
+    if !ratio.is_empty() || !diverged.is_empty() {
+        let mut notes = vec![
+            "1 = as good as one filter that sees every regular node's measurements (no network, no adversary)".to_string(),
+        ];
+        if !diverged.is_empty() {
+            notes.push(format!(
+                "not drawn, no steady state (the error still grows: see noise_note): {}",
+                diverged.join("; ")
+            ));
+        }
+        ratio_figure = Some((
+            Figure {
+                title: format!("price of resilience: steady-state MSE ratio over {xkey}"),
+                x_label: x_label.clone(),
+                y_label: "regular nodes' mean MSE / centralized Kalman filter's predicted MSE"
+                    .into(),
+                log_y: true,
+                series: ratio,
+                notes,
+                hline: Some((1.0, "centralized Kalman filter".into())),
+                x_ticks: x_ticks.clone(),
+            },
+            "sweep-mse-ratio",
+        ));
+    }
     let mut figures = Vec::new();
     main.retain(|s| !s.points.is_empty());
     let group_label = col("ms_group")
@@ -1175,6 +1428,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             "sweep-mse",
         ));
     }
+    figures.extend(ratio_figure);
     Ok(figures)
 }
 
@@ -1394,6 +1648,9 @@ struct StoredSeed {
     converged: bool,
     squared: Vec<Vec<u64>>,
     open_loop: Vec<u64>,
+    /// [`SeedNoise`] as bits, for a noisy plant.
+    #[serde(default)]
+    noise: Option<[u64; 4]>,
 }
 
 fn sweep_identity(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> String {
@@ -1509,6 +1766,7 @@ fn sweep_shard(
                         .map(|g| g.iter().map(|v| v.to_bits()).collect())
                         .collect(),
                     open_loop: r.open_loop.iter().map(|v| v.to_bits()).collect(),
+                    noise: r.noise.map(|n| n.bits()),
                 })
                 .collect(),
             Err(e) => mine
@@ -1520,6 +1778,7 @@ fn sweep_shard(
                     converged: false,
                     squared: vec![],
                     open_loop: vec![],
+                    noise: None,
                 })
                 .collect(),
         };
@@ -1641,6 +1900,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
                     .map(|g| g.iter().map(|b| f64::from_bits(*b)).collect())
                     .collect(),
                 open_loop: s.open_loop.iter().map(|b| f64::from_bits(*b)).collect(),
+                noise: s.noise.map(SeedNoise::from_bits),
             })
             .collect())
     };

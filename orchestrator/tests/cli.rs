@@ -789,6 +789,77 @@ fn scripting_conveniences() {
     );
 }
 
+/// A sweep of a noisy plant reports the regular nodes' steady-state MSE over seeds beside the
+/// centralized Kalman filter's, and their ratio (issue 12's price of resilience); a rule whose
+/// error still grows (the mean baseline under attack) is marked as having no steady state
+/// instead of getting a ratio that reads as one; shards carry the noise measures exactly.
+#[test]
+fn a_noisy_sweep_reports_the_price_of_resilience() {
+    let out = tmp("price");
+    let d = |n: &str| out.join(n).to_str().unwrap().to_string();
+    let base = [
+        "sweep",
+        "price-of-resilience",
+        "--vary",
+        "algorithm.rule=\"sw-lfse\",\"mean\"",
+        "-q",
+    ];
+    let run = |extra: &[&str]| {
+        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
+        let o = orchestrator(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--seeds", "12", "--out", &d("full")]);
+    let rows = sweep_rows(&out.join("full"));
+    let num = |r: &std::collections::BTreeMap<String, String>, k: &str| -> f64 {
+        r[k].parse().unwrap_or_else(|_| panic!("{k} = {:?}", r[k]))
+    };
+    let lfse = &rows[0];
+    assert_eq!(lfse["mse_steady"], "true", "{lfse:?}");
+    assert_eq!(lfse["noise_note"], "", "{lfse:?}");
+    let (ratio, lo, hi) = (
+        num(lfse, "mse_ratio"),
+        num(lfse, "mse_ratio_lo"),
+        num(lfse, "mse_ratio_hi"),
+    );
+    assert!(lo <= ratio && ratio <= hi, "{lo} {ratio} {hi}");
+    // The network and the trimming cost accuracy, but not orders of magnitude.
+    assert!(lo > 1.0 && hi < 5.0, "ratio {ratio} in [{lo}, {hi}]");
+    assert!(
+        (num(lfse, "mse_ratio") - num(lfse, "steady_mse") / num(lfse, "kf_mse_predicted")).abs()
+            < 1e-9
+    );
+    // The centralized filter, measured over the seeds, is near its Riccati prediction.
+    let kf = num(lfse, "kf_mse") / num(lfse, "kf_mse_predicted");
+    assert!((0.8..1.25).contains(&kf), "measured / predicted {kf}");
+    assert!(num(lfse, "steady_mse_worst") >= num(lfse, "steady_mse"));
+    let mean = &rows[1];
+    assert_eq!(mean["mse_steady"], "false", "{mean:?}");
+    assert!(mean["noise_note"].contains("not steady"), "{mean:?}");
+    assert!(out.join("full").join("sweep-mse-ratio.svg").exists());
+    // Shards carry the measures bit for bit.
+    for i in 1..=2 {
+        run(&[
+            "--seeds",
+            "12",
+            "--shard",
+            &format!("{i}/2"),
+            "--out",
+            &d(&format!("s{i}")),
+        ]);
+    }
+    let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("merged")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(out.join("full").join("sweep.csv")).unwrap(),
+        std::fs::read_to_string(out.join("merged").join("sweep.csv")).unwrap()
+    );
+    // Too few seeds: the row says so.
+    run(&["--seeds", "4", "--out", &d("few")]);
+    let few = sweep_rows(&out.join("few"));
+    assert!(few[0]["noise_note"].contains("too few"), "{:?}", few[0]);
+}
+
 /// `sweep --shard I/N` runs disjoint slices of the (point, seed) units; `sweep merge` of the
 /// three shards writes exactly the files of the unsharded sweep, and refuses a missing
 /// shard or a shard of another sweep.

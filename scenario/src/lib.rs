@@ -25,6 +25,10 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         include_str!("../../configs/noisy-plant.toml"),
     ),
     (
+        "price-of-resilience",
+        include_str!("../../configs/price-of-resilience.toml"),
+    ),
+    (
         "theorem1-schedule",
         include_str!("../../configs/theorem1-schedule.toml"),
     ),
