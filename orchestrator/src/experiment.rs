@@ -695,7 +695,8 @@ fn noise_cells(results: &[SeedResult], groups: &[mss::Group], rounds: u64) -> Ve
             };
             let (first, second) = (part(from, mid), part(mid, rounds as usize));
             let ratio = second / first;
-            (first > 0.0 && !(ratio <= STEADY_GROWTH)).then(|| (gr.label(), ratio))
+            // NaN (an infinite error) counts as growing.
+            (first > 0.0 && (ratio > STEADY_GROWTH || ratio.is_nan())).then(|| (gr.label(), ratio))
         })
         .max_by(|a, b| a.1.total_cmp(&b.1));
     let steady = growth.is_none() && mean.is_finite();
