@@ -57,9 +57,9 @@ pub enum ModelError {
     },
     #[error("`x0` has {len} entries, expected {expected} (the state dimension)")]
     X0Dimension { len: usize, expected: usize },
-    #[error("`A` has the complex eigenvalues {re} ± {im}i: Assumption 1 needs real, distinct eigenvalues")]
+    #[error("`A` has the complex eigenvalues {re} ± {im}i (|lambda| = {abs}): Assumption 1 needs real, distinct eigenvalues; complex pairs (one real 2x2 block per pair) are not supported yet (issue 12)", abs = re.hypot(*im))]
     ComplexEigenvalue { re: f64, im: f64 },
-    #[error("`A` has the repeated eigenvalue {a} (and {b}): Assumption 1 needs real, distinct eigenvalues")]
+    #[error("`A` has the repeated eigenvalue {a} (and {b}): Assumption 1 needs distinct eigenvalues. With a repeated eigenvalue the modes are not defined one by one: its eigenspace (or Jordan block) can be split into modes in many ways, and which nodes detect \"a mode\" then depends on the split, so the sources, the MEDAGs and the paper's convergence argument have nothing to stand on. Instead: if the repeated modes are physically distinct (two identical, uncoupled subsystems), separate their eigenvalues by a small amount (say 1e-6 of the scale, beyond the tolerance, 1e-8 of the scale) so that each is a mode of its own; a true Jordan block (A - lambda I not diagonalisable) has no such fix within this algorithm")]
     RepeatedEigenvalue { a: f64, b: f64 },
     #[error("the eigen-decomposition of `A` did not converge")]
     NoConvergence,
