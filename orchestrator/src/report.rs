@@ -198,6 +198,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         ("sweep", "Sweep: measured growth factor of the absolute mean-square modal error per round, beside rho^2 pbar"),
         ("sweep-growth", "Sweep: measured growth factor against rho^2 pbar (Theorem 2 predicts decay left of 1)"),
         ("sweep-mse", "Sweep: absolute mean-square modal error at the chosen rounds"),
+        ("sweep-mse-ratio", "Sweep, noisy plant: the regular nodes' steady-state MSE as a ratio to the centralized Kalman filter's prediction (the price of the network and of resilience); points without a steady state are listed above the plot, not drawn"),
         ("graph", "Communication graph"),
     ] {
         if img == "graph" && !dir.join("graph.svg").exists() && dir.join("graph.dot").exists() {

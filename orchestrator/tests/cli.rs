@@ -837,6 +837,11 @@ fn a_noisy_sweep_reports_the_price_of_resilience() {
     assert_eq!(mean["mse_steady"], "false", "{mean:?}");
     assert!(mean["noise_note"].contains("not steady"), "{mean:?}");
     assert!(out.join("full").join("sweep-mse-ratio.svg").exists());
+    let page = std::fs::read_to_string(out.join("full").join("index.html")).unwrap();
+    assert!(
+        page.contains("sweep-mse-ratio.svg"),
+        "the page shows the figure"
+    );
     // Shards carry the measures bit for bit.
     for i in 1..=2 {
         run(&[
