@@ -105,3 +105,98 @@ fn the_yardstick_meets_its_prediction_and_the_nodes_are_stable_across_seed_sets(
         );
     }
 }
+
+/// Per seed, every (node, mode) steady-state MSE of `text` (with `rule` and `offset` for the
+/// adversary's bias), and what `secest::msetheory` says for the SW-LFSE design of `text`.
+fn per_pair(
+    text: &str,
+    seeds: std::ops::Range<u64>,
+    edit: impl Fn(&mut secest::sim::Scenario),
+) -> (Vec<Vec<f64>>, Vec<secest::msetheory::MseTheory>, Vec<bool>) {
+    let base = scenario::parse(text, "noisy").unwrap().scenario;
+    let theory = secest::msetheory::steady_mse_theory(&base, &Design::new(&base).unwrap())
+        .expect("a noisy plant");
+    let n = base.system.dim();
+    let regular: Vec<bool> = Design::new(&base).unwrap().regular;
+    let mut rows = Vec::new();
+    for seed in seeds {
+        let mut sc = base.clone();
+        sc.seed = seed;
+        edit(&mut sc);
+        let design = Design::new(&sc).unwrap();
+        let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_steady_mse(
+            &sc,
+            &design,
+            sc.rounds / 2,
+        );
+        simulate(&sc, &design, &mut trace).unwrap();
+        let m = trace.steady_mse().unwrap();
+        rows.push(
+            (0..sc.graph.len() * n)
+                .map(|p| m.node(p / n, p % n, n))
+                .collect(),
+        );
+    }
+    let flat = theory.into_iter().flatten().collect();
+    let regular = regular
+        .iter()
+        .flat_map(|&r| std::iter::repeat_n(r, n))
+        .collect();
+    (rows, flat, regular)
+}
+
+/// What the theory says with noise (docs/model.md, "What the theory gives with noise"): the
+/// local observers' steady-state MSE is their Lyapunov prediction (within 4 standard errors
+/// over 40 seeds), and a consensus node's stays below the hull-argument bound, on a perfect
+/// channel and on one that delays by up to 2 rounds (the bound's `lambda^(2 tau)` terms).
+/// The bound is not vacuous: the mean rule under a large bias breaks it.
+#[test]
+fn local_observers_meet_their_lyapunov_prediction_and_consensus_its_bound() {
+    let delayed = TEXT.replace("[noise]", "[channel]\nmodel = \"delay\"\nT = 2\n[noise]");
+    for text in [TEXT, delayed.as_str()] {
+        let (rows, theory, regular) = per_pair(text, 0..40, |_| {});
+        let (mut exact, mut bounds) = (0, 0);
+        for (p, t) in theory.iter().enumerate() {
+            let (m, se) = mean_se(&rows, p);
+            match t {
+                secest::msetheory::MseTheory::Exact(v) => {
+                    exact += 1;
+                    assert!(
+                        (m - v).abs() < 4.0 * se,
+                        "pair {p}: measured {m:.4e} +- {se:.1e}, Lyapunov {v:.4e}"
+                    );
+                }
+                secest::msetheory::MseTheory::Bound(b) => {
+                    bounds += 1;
+                    assert!(
+                        m <= b + 4.0 * se,
+                        "pair {p}: measured {m:.4e} +- {se:.1e}, bound {b:.4e}"
+                    );
+                }
+                secest::msetheory::MseTheory::None(why) => {
+                    assert!(!regular[p], "pair {p} is regular, yet no statement: {why}")
+                }
+            }
+        }
+        // Node 2 is the adversary. 0, 1 see mode 0 and 4-6 mode 1, each with the stable mode
+        // 2, which 3 and 7 estimate open loop: 2 + 2 + 3 x 2 + 2 exact predictions; the
+        // consensus pairs are mode 0 at 3-7 and mode 1 at 0, 1, 3, 7: 9 bounds. Every
+        // regular pair has a statement.
+        assert_eq!((exact, bounds), (12, 9));
+    }
+    // The mean rule with a bias far outside the honest spread: some node beyond its bound.
+    let (rows, theory, _) = per_pair(TEXT, 0..10, |sc| {
+        sc.rule = secest::rules::Rule::Mean;
+        for (_, s) in sc.adversaries.iter_mut() {
+            *s = secest::adversary::Strategy::Bias { offset: 1.0 };
+        }
+    });
+    let broken = theory.iter().enumerate().any(|(p, t)| match t {
+        secest::msetheory::MseTheory::Bound(b) => mean_se(&rows, p).0 > 10.0 * b,
+        _ => false,
+    });
+    assert!(
+        broken,
+        "the mean under attack stays within the SW-LFSE bounds: the bound says nothing"
+    );
+}

@@ -76,7 +76,29 @@ pub struct NoiseSummary {
     /// The largest ratio of a regular node's MSE to the centralized prediction, over nodes
     /// and modes: the price of the network and of resilience.
     pub max_mse_ratio: Option<f64>,
+    /// What the theory says about these MSEs (`secest::msetheory`) and how this run compares.
+    pub theory: TheoryCheck,
     pub per_node: Vec<NodeMse>,
+}
+
+/// How a noisy run's measured MSEs compare with what the theory says (`secest::msetheory`):
+/// the local observers' exact Lyapunov predictions, and the hull-argument bounds for
+/// consensus. One run's time average over the second half of the rounds: a fluctuation of
+/// some per cent around an exact value is expected; a bound should hold with room.
+#[derive(Serialize, Default)]
+pub struct TheoryCheck {
+    /// (node, mode) pairs with an exact prediction, and the range of measured / predicted.
+    pub exact: usize,
+    pub exact_ratio_min: Option<f64>,
+    pub exact_ratio_max: Option<f64>,
+    /// (node, mode) pairs with a bound, how many hold (measured <= bound), and the largest
+    /// measured / bound.
+    pub bounds: usize,
+    pub bounds_hold: usize,
+    pub bound_ratio_max: Option<f64>,
+    /// Regular (node, mode) pairs the theory says nothing about, and the reasons.
+    pub no_statement: usize,
+    pub reasons: Vec<String>,
 }
 
 #[derive(Serialize)]
@@ -95,6 +117,10 @@ pub struct NodeMse {
     /// Per mode, `mse / predicted_mse` of the centralized filter.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub ratio: Option<Vec<f64>>,
+    /// Per mode: `"exact"` (the local observer's prediction), `"bound"` (an upper bound) or
+    /// `"none"`, with the value in `theory_mse` (null for none).
+    pub theory: Vec<&'static str>,
+    pub theory_mse: Vec<Option<f64>>,
 }
 
 #[derive(Serialize, Clone, Debug, Default)]
@@ -319,9 +345,45 @@ pub fn role(crashed: bool, design_regular: bool) -> &'static str {
     }
 }
 
-fn noise_summary(trace: &ErrorTrace, roles: &[&'static str]) -> Option<NoiseSummary> {
+fn noise_summary(
+    sc: &secest::sim::Scenario,
+    design: &Design,
+    trace: &ErrorTrace,
+    roles: &[&'static str],
+) -> Option<NoiseSummary> {
     let m = trace.steady_mse()?;
     let n = trace.modes();
+    let theory = secest::msetheory::steady_mse_theory(sc, design);
+    let theory_of = |i: usize, j: usize| theory.as_ref().map(|t| &t[i][j]);
+    let mut check = TheoryCheck::default();
+    for i in (0..trace.nodes).filter(|&i| roles[i] == "regular") {
+        for j in 0..n {
+            let measured = m.node(i, j, n);
+            match theory_of(i, j) {
+                Some(secest::msetheory::MseTheory::Exact(p)) => {
+                    let r = measured / p;
+                    check.exact += 1;
+                    check.exact_ratio_min = Some(check.exact_ratio_min.map_or(r, |a| a.min(r)));
+                    check.exact_ratio_max = Some(check.exact_ratio_max.map_or(r, |a| a.max(r)));
+                }
+                Some(secest::msetheory::MseTheory::Bound(b)) => {
+                    let r = measured / b;
+                    check.bounds += 1;
+                    if measured <= *b {
+                        check.bounds_hold += 1;
+                    }
+                    check.bound_ratio_max = Some(check.bound_ratio_max.map_or(r, |a| a.max(r)));
+                }
+                Some(secest::msetheory::MseTheory::None(why)) => {
+                    check.no_statement += 1;
+                    if !check.reasons.contains(why) {
+                        check.reasons.push(why.clone());
+                    }
+                }
+                None => check.no_statement += 1,
+            }
+        }
+    }
     let centralized: Option<Vec<CentralizedMode>> = (0..n)
         .map(|j| {
             m.centralized(j)
@@ -346,6 +408,12 @@ fn noise_summary(trace: &ErrorTrace, roles: &[&'static str]) -> Option<NoiseSumm
                 role: roles[i],
                 mse,
                 ratio,
+                theory: (0..n)
+                    .map(|j| theory_of(i, j).map_or("none", |t| t.kind()))
+                    .collect(),
+                theory_mse: (0..n)
+                    .map(|j| theory_of(i, j).and_then(|t| t.value()))
+                    .collect(),
             }
         })
         .collect();
@@ -361,6 +429,7 @@ fn noise_summary(trace: &ErrorTrace, roles: &[&'static str]) -> Option<NoiseSumm
         rounds_counted: m.rounds,
         centralized,
         max_mse_ratio,
+        theory: check,
         per_node,
     })
 }
@@ -494,7 +563,7 @@ pub fn summarize(
         wall_seconds,
         trace_digest: trace.digest.hex(),
         processes,
-        noise: noise_summary(&trace, &roles),
+        noise: noise_summary(sc, design, &trace, &roles),
     };
     let (check_text, guarantee) = match crate::check::analyse(loaded) {
         Ok(r) => (r.human(), r.guarantee.holds),
@@ -789,6 +858,29 @@ impl RunResult {
                 let _ = writeln!(
                     o,
                     "    largest regular node MSE / centralized prediction: {r:.3} (the price of the network and of resilience)"
+                );
+            }
+            let t = &nz.theory;
+            if let (Some(a), Some(b)) = (t.exact_ratio_min, t.exact_ratio_max) {
+                let _ = writeln!(
+                    o,
+                    "    theory, local observers: {} (node, mode) pairs predicted exactly (Lyapunov); measured / predicted {a:.3} to {b:.3} (one run's time average)",
+                    t.exact
+                );
+            }
+            if let Some(r) = t.bound_ratio_max {
+                let _ = writeln!(
+                    o,
+                    "    theory, consensus: {} of {} (node, mode) bounds hold (hull argument); largest measured / bound {r:.3}",
+                    t.bounds_hold, t.bounds
+                );
+            }
+            if t.no_statement > 0 {
+                let _ = writeln!(
+                    o,
+                    "    theory says nothing about {} (node, mode) pairs: {}",
+                    t.no_statement,
+                    t.reasons.join("; ")
                 );
             }
         }

@@ -22,7 +22,9 @@
 //! - [`trace`]: errors (per mode: the verdict), the trace digest;
 //! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail;
 //! - [`noise`], [`kalman`]: process and measurement noise, and the centralized Kalman
-//!   filter that is the yardstick for noisy runs (beyond the paper).
+//!   filter that is the yardstick for noisy runs (beyond the paper);
+//! - [`msetheory`]: what the theory says about a noisy run's steady-state errors (exact for
+//!   the local observers, a hull-argument bound for consensus).
 
 // Matrix code indexes several arrays with one loop variable; iterators would obscure it.
 #![allow(clippy::needless_range_loop)]
@@ -33,6 +35,7 @@ pub mod design;
 pub mod graph;
 pub mod kalman;
 pub mod model;
+pub mod msetheory;
 pub mod mss;
 mod networks;
 pub mod node;
