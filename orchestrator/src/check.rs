@@ -27,6 +27,69 @@ pub struct Report {
     pub guarantee: Guarantee,
     /// What recording the scenario's rounds keeps in memory (`simulate`, `run`).
     pub memory: MemoryReport,
+    /// A noisy plant: what the theory says about the steady-state MSE (`secest::msetheory`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub noise: Option<NoiseTheoryReport>,
+}
+
+/// Per mode, what the theory says about a noisy plant's steady-state MSE: the range of the
+/// local observers' exact predictions, and of the consensus bounds, over regular nodes.
+#[derive(Serialize)]
+pub struct NoiseTheoryReport {
+    pub modes: Vec<NoiseModeTheory>,
+    /// Why the theory says nothing for some regular (node, mode) pairs.
+    pub reasons: Vec<String>,
+}
+
+#[derive(Serialize)]
+pub struct NoiseModeTheory {
+    pub mode: usize,
+    /// (nodes, smallest, largest) of the exact predictions.
+    pub exact: Option<(usize, f64, f64)>,
+    /// (nodes, smallest, largest) of the bounds.
+    pub bound: Option<(usize, f64, f64)>,
+    /// Regular nodes without a statement.
+    pub none: usize,
+}
+
+fn noise_theory(sc: &secest::sim::Scenario, design: &Design) -> Option<NoiseTheoryReport> {
+    use secest::msetheory::MseTheory;
+    let t = secest::msetheory::steady_mse_theory(sc, design)?;
+    let n = sc.system.dim();
+    let mut reasons: Vec<String> = Vec::new();
+    let range = |v: &[f64]| -> Option<(usize, f64, f64)> {
+        (!v.is_empty()).then(|| {
+            (
+                v.len(),
+                v.iter().copied().fold(f64::INFINITY, f64::min),
+                v.iter().copied().fold(0.0, f64::max),
+            )
+        })
+    };
+    let modes = (0..n)
+        .map(|j| {
+            let (mut exact, mut bound, mut none) = (Vec::new(), Vec::new(), 0);
+            for i in (0..sc.graph.len()).filter(|&i| design.regular[i]) {
+                match &t[i][j] {
+                    MseTheory::Exact(v) => exact.push(*v),
+                    MseTheory::Bound(v) => bound.push(*v),
+                    MseTheory::None(why) => {
+                        none += 1;
+                        if !reasons.contains(why) {
+                            reasons.push(why.clone());
+                        }
+                    }
+                }
+            }
+            NoiseModeTheory {
+                mode: j,
+                exact: range(&exact),
+                bound: range(&bound),
+                none,
+            }
+        })
+        .collect();
+    Some(NoiseTheoryReport { modes, reasons })
 }
 
 #[derive(Serialize)]
@@ -206,6 +269,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
                 disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk,
             }
         },
+        noise: noise_theory(&sc, &design),
     })
 }
 
@@ -329,6 +393,32 @@ impl Report {
                         "  no erasure probability is tolerable for this rho, f, m"
                     );
                 }
+            }
+        }
+        if let Some(nz) = &self.noise {
+            let _ = writeln!(
+                o,
+                "noise: steady-state mean-square modal error per regular node (beyond the paper; docs/model.md, \"What the theory gives with noise\"):"
+            );
+            for m in &nz.modes {
+                let mut parts = Vec::new();
+                if let Some((c, a, b)) = m.exact {
+                    parts.push(format!(
+                        "{c} node(s) by their local observer, exactly {a:.3e} to {b:.3e}"
+                    ));
+                }
+                if let Some((c, a, b)) = m.bound {
+                    parts.push(format!(
+                        "{c} node(s) by consensus, at most {a:.3e} to {b:.3e} (hull-argument bound)"
+                    ));
+                }
+                if m.none > 0 {
+                    parts.push(format!("{} node(s) without a statement", m.none));
+                }
+                let _ = writeln!(o, "  mode {}: {}", m.mode, parts.join("; "));
+            }
+            for r in &nz.reasons {
+                let _ = writeln!(o, "  no statement: {r}");
             }
         }
         let _ = writeln!(

@@ -124,21 +124,59 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 }
                 h.push_str("</table>");
             }
+            let t = &nz["theory"];
+            if t.is_object() {
+                let _ = write!(
+                    h,
+                    "<p>Theory (docs/model.md, \"What the theory gives with noise\"): {} (node, mode) pairs predicted exactly by their local observer's Lyapunov equation, measured / predicted {} to {} (one run's time average); {} of {} consensus bounds (hull argument) hold, largest measured / bound {}; no statement for {} pairs{}.</p>",
+                    num(&t["exact"]),
+                    num(&t["exact_ratio_min"]),
+                    num(&t["exact_ratio_max"]),
+                    num(&t["bounds_hold"]),
+                    num(&t["bounds"]),
+                    num(&t["bound_ratio_max"]),
+                    num(&t["no_statement"]),
+                    t["reasons"]
+                        .as_array()
+                        .filter(|r| !r.is_empty())
+                        .map(|r| format!(
+                            " ({})",
+                            esc(&r.iter().map(num).collect::<Vec<_>>().join("; "))
+                        ))
+                        .unwrap_or_default()
+                );
+            }
             if let Some(nodes) = nz["per_node"].as_array() {
-                h.push_str("<div class=\"scroll\"><table><tr><th>node</th><th class=\"l\">role</th><th class=\"l\">MSE per mode</th><th class=\"l\">ratio to the centralized prediction</th></tr>");
+                h.push_str("<div class=\"scroll\"><table><tr><th>node</th><th class=\"l\">role</th><th class=\"l\">MSE per mode</th><th class=\"l\">ratio to the centralized prediction</th><th class=\"l\">theory per mode</th></tr>");
                 let list = |v: &Value| {
                     v.as_array()
                         .map(|a| a.iter().map(num).collect::<Vec<_>>().join(", "))
                         .unwrap_or_default()
                 };
                 for n in nodes {
+                    let theory = n["theory"]
+                        .as_array()
+                        .zip(n["theory_mse"].as_array())
+                        .map(|(k, v)| {
+                            k.iter()
+                                .zip(v)
+                                .map(|(k, v)| match k.as_str() {
+                                    Some("exact") => format!("= {}", num(v)),
+                                    Some("bound") => format!("&le; {}", num(v)),
+                                    _ => "-".to_string(),
+                                })
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        })
+                        .unwrap_or_default();
                     let _ = write!(
                         h,
-                        "<tr><td>{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td></tr>",
+                        "<tr><td>{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td><td class=\"l\">{}</td></tr>",
                         num(&n["node"]),
                         num(&n["role"]),
                         list(&n["mse"]),
-                        list(&n["ratio"])
+                        list(&n["ratio"]),
+                        theory
                     );
                 }
                 h.push_str("</table></div>");
