@@ -79,6 +79,7 @@ pub struct Client {
     next: u32,
     pending: VecDeque<Event>,
     lost: Option<String>,
+    pids: std::collections::BTreeMap<ChildId, u32>,
 }
 
 fn parse_addr(host: &str) -> Result<SocketAddr, String> {
@@ -131,6 +132,7 @@ impl Client {
             next: 0,
             pending: VecDeque::new(),
             lost: None,
+            pids: Default::default(),
         };
         let ours = Hello::ours();
         me.send(&ToAgent::Hello(ours.clone()))?;
@@ -289,14 +291,21 @@ impl Client {
         })?;
         let deadline = Instant::now() + Duration::from_secs(60);
         let host = self.host.clone();
-        self.wait_for(deadline, "reply to spawn", |m| match m {
-            FromAgent::Started { id: got, .. } if got == id => Ok(Ok(ChildId(id))),
+        let (id, pid) = self.wait_for(deadline, "reply to spawn", |m| match m {
+            FromAgent::Started { id: got, pid } if got == id => Ok(Ok((ChildId(id), pid))),
             FromAgent::SpawnFailed { id: got, error } if got == id => Ok(Err(AgentError::Other {
                 host: host.clone(),
                 detail: format!("starting {}: {error}", program.file_name()),
             })),
             other => Err(other),
-        })?
+        })??;
+        self.pids.insert(id, pid);
+        Ok(id)
+    }
+
+    /// The pid of a child on the agent's host (for messages; it means nothing here).
+    pub fn pid(&self, id: ChildId) -> Option<u32> {
+        self.pids.get(&id).copied()
     }
 
     /// `kill -9` of one child (fault injection); its exit comes as an event.
