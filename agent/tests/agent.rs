@@ -25,14 +25,52 @@ fn skip() -> bool {
     false
 }
 
-fn scratch() -> PathBuf {
+/// A test's directory (its secrets, its agent's log and run directory), removed when dropped.
+struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_dir_all(&self.0);
+    }
+}
+
+fn scratch() -> Scratch {
     static NEXT: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+    static SWEEP: std::sync::Once = std::sync::Once::new();
+    // What earlier test processes that are gone left (a failed test may leave its directory).
+    SWEEP.call_once(|| {
+        for e in std::fs::read_dir("/dev/shm")
+            .into_iter()
+            .flatten()
+            .flatten()
+        {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let Some(pid) = name
+                .strip_prefix("sat")
+                .and_then(|r| r.split('-').next())
+                .and_then(|p| p.parse::<i32>().ok())
+            else {
+                continue;
+            };
+            // SAFETY: kill with signal 0 only checks whether the process exists.
+            if unsafe { libc::kill(pid, 0) } != 0 {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    });
     let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::SeqCst);
     // Short: the agent's runs live under it, and iceoryx2's socket paths are limited.
     let d = PathBuf::from(format!("/dev/shm/sat{}-{n}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 fn secret_in(dir: &Path, name: &str) -> PathBuf {
@@ -453,4 +491,38 @@ fn a_network_that_goes_away_ends_the_run_on_both_sides() {
         "{}",
         agent.log()
     );
+}
+
+#[test]
+fn two_sessions_at_once_are_two_runs_that_do_not_touch_each_other() {
+    if skip() {
+        return;
+    }
+    let dir = scratch();
+    let secret = secret_in(&dir, "secret");
+    let hosts = Hosts::new(2).expect("namespaces");
+    let agent = Agent::start(&hosts, 0, &dir, &secret, &[]);
+    let addr = agent.addr.clone();
+    hosts
+        .run_in(1, move || {
+            let key = || Secret::load(&secret).unwrap();
+            let mut a = Client::connect(&addr, &key(), BOUND).unwrap();
+            let mut b = Client::connect(&addr, &key(), BOUND).unwrap();
+            let (pa, ra, ka) = sleeper(&mut a);
+            let (pb, rb, kb) = sleeper(&mut b);
+            assert_ne!(pa, pb, "each run has its own prefix");
+            a.stop(BOUND).expect("stop a");
+            assert!(gone(ka) && shm_entries(&pa).is_empty() && !Path::new(&ra).exists());
+            assert!(!gone(kb), "b's child lives on");
+            assert!(!shm_entries(&pb).is_empty() && Path::new(&rb).exists());
+            assert!(
+                b.poll_event(Duration::from_millis(500)).is_ok(),
+                "b's link lives on"
+            );
+            b.stop(BOUND).expect("stop b");
+            assert!(gone(kb) && shm_entries(&pb).is_empty() && !Path::new(&rb).exists());
+        })
+        .join()
+        .unwrap()
+        .unwrap();
 }
