@@ -132,7 +132,7 @@ fn session(mut stream: TcpStream, peer: SocketAddr, opts: &Options, stop: &Atomi
     let noise = match handshake(&mut stream, &opts.secret, Role::Responder) {
         Ok(n) => n,
         Err(e) => {
-            log(format!("{peer}: dropped: handshake failed: {e:?}"));
+            log(format!("{peer}: dropped: handshake failed: {e}"));
             return;
         }
     };

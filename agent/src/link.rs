@@ -84,6 +84,15 @@ pub enum HandshakeError {
     Io(String),
 }
 
+impl std::fmt::Display for HandshakeError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            HandshakeError::Closed(d) => write!(f, "the peer closed the connection ({d})"),
+            HandshakeError::Refused(d) | HandshakeError::Io(d) => f.write_str(d),
+        }
+    }
+}
+
 /// Runs the handshake on `stream`; on success the link's transport state.
 pub fn handshake(
     stream: &mut TcpStream,

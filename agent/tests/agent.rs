@@ -526,3 +526,40 @@ fn two_sessions_at_once_are_two_runs_that_do_not_touch_each_other() {
         .unwrap()
         .unwrap();
 }
+
+#[test]
+fn a_terminated_agent_ends_its_runs_and_cleans_up_before_it_exits() {
+    if skip() {
+        return;
+    }
+    let dir = scratch();
+    let secret = secret_in(&dir, "secret");
+    let hosts = Hosts::new(2).expect("namespaces");
+    let mut agent = Agent::start(&hosts, 0, &dir, &secret, &[]);
+    let addr = agent.addr.clone();
+    let (tx, rx) = std::sync::mpsc::channel();
+    let client = hosts.run_in(1, move || {
+        let mut c = Client::connect(&addr, &Secret::load(&secret).unwrap(), BOUND).unwrap();
+        tx.send(sleeper(&mut c)).unwrap();
+        let deadline = Instant::now() + BOUND;
+        while Instant::now() < deadline {
+            if let Err(e) = c.poll_event(Duration::from_millis(200)) {
+                return Some(e);
+            }
+        }
+        None
+    });
+    let (prefix, root, pid) = rx.recv_timeout(BOUND).expect("the run is up");
+    // SAFETY: kill on our own child's pid.
+    unsafe { libc::kill(agent.pid() as i32, libc::SIGTERM) };
+    let e = client
+        .join()
+        .unwrap()
+        .unwrap()
+        .expect("the client was told");
+    assert!(e.to_string().contains("shutting down"), "{e}");
+    let st = agent.child.wait().unwrap();
+    assert!(st.success(), "{st}");
+    // Cleaned by the agent itself before it exited.
+    assert!(gone(pid) && shm_entries(&prefix).is_empty() && !Path::new(&root).exists());
+}
