@@ -359,3 +359,23 @@ impl Client {
         Ok(self.pending.drain(..).collect())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    #[test]
+    fn a_client_can_move_to_another_thread() {
+        fn send<T: Send>() {}
+        send::<super::Client>();
+    }
+
+    #[test]
+    fn addresses_are_parsed_with_or_without_the_transport() {
+        assert_eq!(
+            super::parse_addr("tcp/127.0.0.1:7450").unwrap().port(),
+            7450
+        );
+        assert!(super::parse_addr("127.0.0.1:1").is_ok());
+        let e = super::parse_addr("tcp/nowhere").unwrap_err();
+        assert!(e.contains("tcp/ADDR:PORT"), "{e}");
+    }
+}
