@@ -563,3 +563,28 @@ fn a_terminated_agent_ends_its_runs_and_cleans_up_before_it_exits() {
     // Cleaned by the agent itself before it exited.
     assert!(gone(pid) && shm_entries(&prefix).is_empty() && !Path::new(&root).exists());
 }
+
+#[test]
+fn an_agent_that_is_not_there_is_reported_as_not_reachable() {
+    if skip() {
+        return;
+    }
+    let dir = scratch();
+    let secret = secret_in(&dir, "secret");
+    let hosts = Hosts::new(2).expect("namespaces");
+    // Host 0 exists but runs no agent.
+    let addr = format!("tcp/{}:{PORT}", Hosts::addr_of(0));
+    let shown = addr.clone();
+    let e = hosts
+        .run_in(1, move || {
+            Client::connect(&addr, &Secret::load(&secret).unwrap(), BOUND)
+                .err()
+                .expect("nothing there")
+        })
+        .join()
+        .unwrap()
+        .unwrap();
+    assert!(matches!(e, AgentError::Unreachable { .. }), "{e}");
+    let e = e.to_string();
+    assert!(e.contains(&shown) && e.contains("not reachable"), "{e}");
+}
