@@ -395,6 +395,13 @@ pub mod netns {
             format!("10.213.0.{}", i + 1)
         }
 
+        /// The launcher prefix that starts a command in host `i` (a hosts file's `exec`).
+        pub fn exec(&self, i: usize) -> Vec<String> {
+            ["ip", "netns", "exec", &self.names[i]]
+                .map(String::from)
+                .to_vec()
+        }
+
         fn path(&self, i: usize) -> PathBuf {
             PathBuf::from("/run/netns").join(&self.names[i])
         }

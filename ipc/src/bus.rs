@@ -1,6 +1,22 @@
-//! The transport: one inbox (an iceoryx2 publish-subscribe service of byte slices) per
-//! endpoint, one publisher per (sender, recipient) pair, and the run's doorbells (a futex per
-//! endpoint in a small shared file) to sleep on and wake each other with.
+//! The transport: one inbox per endpoint, one outbox per (sender, recipient) pair, and the
+//! run's doorbells (a futex per endpoint in a small shared file) to sleep on and wake each
+//! other with.
+//!
+//! The interface the processes use is small: [`Bus`] (a process's attachment, from
+//! [`Bus::new`] and, in a run that spans hosts, [`Layout::attach_net`]); [`Layout::mailbox`]
+//! (its inbox: [`Mailbox::drain`], [`Mailbox::wait`], [`Mailbox::lost`]) and
+//! [`Layout::outbox`] (a sender: [`Outbox::post`], [`Outbox::flush`], [`Outbox::send`],
+//! [`Outbox::connected`], [`Outbox::wait_connected`], [`Outbox::forget`]). It has two
+//! implementations behind the same types, chosen per link by where the two endpoints run:
+//!
+//! - on one host (the default, and every link of a one-host run): an iceoryx2
+//!   publish-subscribe service of byte slices per inbox, one publisher per sender, and the
+//!   sender rings the recipient's doorbell;
+//! - across hosts: Zenoh ([`crate::net`]); the recipient's subscriber callback queues the
+//!   frame in its mailbox and rings its own doorbell, so [`Mailbox::wait`] is one code path.
+//!
+//! Frames, MACs and the round protocol are the same over both. A mailbox of a run that
+//! spans hosts has both halves (local senders over iceoryx2, remote ones over Zenoh).
 //!
 //! Every process of a run builds its config in code with the run's own prefix and root path
 //! (never the global config file), so two runs never see each other. Inbox capacities are
@@ -10,6 +26,7 @@
 //! that reaches fewer subscribers than are connected is reported as an IPC loss: the tests
 //! assert there is none.
 
+use crate::net::{endpoint_of, Net, NetInbox, NetOut, NetPlan};
 pub use crate::protocol::max_frame_len;
 pub use crate::protocol::Wanted;
 use crate::wire::Endpoint;
@@ -30,6 +47,8 @@ use thiserror::Error;
 pub enum BusError {
     #[error("iceoryx2: {0}")]
     Ipc(String),
+    #[error("zenoh: {0}")]
+    Net(String),
     #[error("timed out after {secs} s waiting for {what}")]
     Timeout { what: String, secs: u64 },
 }
@@ -122,12 +141,36 @@ impl Layout {
     pub fn frame_len(&self, from: Endpoint, to: Endpoint) -> usize {
         max_frame_len(&self.graph, self.n, self.rows, from, to)
     }
-    /// `me`'s own inbox.
+    /// `me`'s own inbox (and, when the bus has a Zenoh session, its Zenoh half).
     pub fn mailbox(&self, bus: &Bus, me: Endpoint) -> Result<Mailbox, BusError> {
-        bus.mailbox(me, self.caps(me))
+        let caps = self.caps(me);
+        let mut mb = bus.mailbox(me, caps)?;
+        if let Some(net) = &bus.net {
+            let nodes = self.graph.len();
+            let longest = (0..nodes + 2)
+                .map(|s| self.frame_len(endpoint_of(s, nodes), me))
+                .max()
+                .unwrap_or(0);
+            mb.net = Some(net.inbox(
+                me,
+                bus.bells.clone(),
+                caps.publishers.saturating_mul(caps.buffer),
+                longest,
+            )?);
+        }
+        Ok(mb)
     }
-    /// A sender from `from` into `to`'s inbox, ringing as [`Ring::between`] says.
+    /// A sender from `from` into `to`'s inbox: over Zenoh when the bus has a session and
+    /// `to` runs on another host, else over iceoryx2, ringing as [`Ring::between`] says.
     pub fn outbox(&self, bus: &Bus, from: Endpoint, to: Endpoint) -> Result<Outbox, BusError> {
+        if let Some(net) = bus.net.as_ref().filter(|n| !n.plan().same_host(from, to)) {
+            return Ok(Outbox {
+                to,
+                link: Link::Net(net.outbox(from, to)?),
+                held: VecDeque::new(),
+                open: false,
+            });
+        }
         bus.outbox(
             to,
             self.caps(to),
@@ -135,14 +178,63 @@ impl Layout {
             Ring::between(from, to),
         )
     }
+
+    /// Everyone `me` exchanges frames with in a run: a node its in- and out-neighbours, the
+    /// plant and the orchestrator; the plant and the orchestrator everyone.
+    pub fn peers(&self, me: Endpoint) -> Vec<Endpoint> {
+        let n = self.graph.len();
+        let all = || (0..n).map(|i| Endpoint::Node(i as u32));
+        let mut v: Vec<Endpoint> = match me {
+            Endpoint::Node(i) => {
+                let i = i as usize;
+                let mut v: Vec<Endpoint> = self
+                    .graph
+                    .in_neighbours(i)
+                    .iter()
+                    .chain(self.graph.out_neighbours(i))
+                    .map(|&j| Endpoint::Node(j as u32))
+                    .collect();
+                v.extend([Endpoint::Plant, Endpoint::Orchestrator]);
+                v
+            }
+            Endpoint::Plant => all().chain([Endpoint::Orchestrator]).collect(),
+            Endpoint::Orchestrator => all().chain([Endpoint::Plant]).collect(),
+        };
+        v.sort();
+        v.dedup();
+        v
+    }
+
+    /// In a run that spans hosts (`plan`), gives `me`'s bus a Zenoh session when it has a
+    /// peer on another host; otherwise (or without a plan) the bus stays iceoryx2 only.
+    pub fn attach_net(
+        &self,
+        mut bus: Bus,
+        plan: Option<&NetPlan>,
+        me: Endpoint,
+    ) -> Result<Bus, BusError> {
+        if let Some(plan) = plan {
+            if plan.nodes() != self.graph.len() {
+                return Err(BusError::Ipc(format!(
+                    "the launch's host plan is for {} nodes, the scenario has {}",
+                    plan.nodes(),
+                    self.graph.len()
+                )));
+            }
+            bus.net = Net::open(plan, me, &self.peers(me))?;
+        }
+        Ok(bus)
+    }
 }
 
 type PsService = PsFactory<ipc::Service, [u8], ()>;
 
-/// A process's attachment to the bus: its iceoryx2 node and the run's doorbells.
+/// A process's attachment to the bus: its iceoryx2 node, the run's doorbells on its host
+/// and, in a run that spans hosts, its Zenoh session.
 pub struct Bus {
     node: Node<ipc::Service>,
     bells: Arc<Doorbells>,
+    net: Option<Net>,
 }
 
 impl Bus {
@@ -153,7 +245,11 @@ impl Bus {
             .config(cfg)
             .create::<ipc::Service>()
             .map_err(ipc("creating the node"))?;
-        Ok(Self { node, bells })
+        Ok(Self {
+            node,
+            bells,
+            net: None,
+        })
     }
 
     /// Opens (or creates) the inbox service, retrying for a while: another process may be
@@ -203,11 +299,12 @@ impl Bus {
             bells: self.bells.clone(),
             slot,
             seen: Cell::new(0),
+            net: None,
         })
     }
 
-    /// A sender into `to`'s inbox, for frames of at most `max_len` bytes, that rings `to`'s
-    /// doorbell as `ring` says.
+    /// A sender into `to`'s inbox over iceoryx2, for frames of at most `max_len` bytes, that
+    /// rings `to`'s doorbell as `ring` says.
     pub fn outbox(
         &self,
         to: Endpoint,
@@ -227,11 +324,13 @@ impl Bus {
             .map_err(ipc("creating a publisher"))?;
         Ok(Outbox {
             to,
-            publisher,
-            ps,
-            bells: self.bells.clone(),
-            slot,
-            ring,
+            link: Link::Shm(ShmOut {
+                publisher,
+                ps,
+                bells: self.bells.clone(),
+                slot,
+                ring,
+            }),
             held: VecDeque::new(),
             open: false,
         })
@@ -246,6 +345,8 @@ pub struct Mailbox {
     slot: usize,
     /// The doorbell's counters when the last drain began.
     seen: Cell<u64>,
+    /// The Zenoh half, in a run that spans hosts.
+    net: Option<NetInbox>,
 }
 
 impl Mailbox {
@@ -261,7 +362,17 @@ impl Mailbox {
             f(sample.payload());
             count += 1;
         }
+        if let Some(net) = &self.net {
+            count += net.drain(&mut f);
+        }
         Ok(count)
+    }
+
+    /// Frames the transport lost on the way here so far, as the receiver sees them: over
+    /// Zenoh, gaps in the per-link sequence numbers and frames this inbox dropped (full, or
+    /// oversized); over iceoryx2 the sender counts its losses itself, so 0.
+    pub fn lost(&self) -> u64 {
+        self.net.as_ref().map_or(0, NetInbox::lost)
     }
 
     /// Sleeps until what `want` describes has arrived since the last drain began (or
@@ -286,11 +397,7 @@ impl Mailbox {
 /// by the round protocol (the plant runs at most `window` rounds ahead).
 pub struct Outbox {
     pub to: Endpoint,
-    publisher: Publisher<ipc::Service, [u8], ()>,
-    ps: PsService,
-    bells: Arc<Doorbells>,
-    slot: usize,
-    ring: Ring,
+    link: Link,
     held: VecDeque<Vec<u8>>,
     /// The recipient's subscriber has been seen: from now on sends go out at once.
     open: bool,
@@ -334,20 +441,21 @@ impl Outbox {
     }
 
     /// Sends one payload and rings the recipient's doorbell; `Ok(false)` when it reached no subscriber
-    /// although one is connected (an IPC-layer loss).
+    /// although one is connected (an IPC-layer loss). Over Zenoh the sender cannot know
+    /// (`Ok(true)`): the receiver counts gaps ([`Mailbox::lost`]).
     pub fn send(&self, bytes: &[u8]) -> Result<bool, BusError> {
-        let sample = self
-            .publisher
-            .loan_slice_uninit(bytes.len())
-            .map_err(ipc("loaning a sample"))?
-            .write_from_slice(bytes);
-        let reached = sample.send().map_err(ipc("sending"))?;
-        self.bells.slot(self.slot).ring(self.ring);
-        Ok(reached >= 1 || self.ps.dynamic_config().number_of_subscribers() == 0)
+        match &self.link {
+            Link::Shm(s) => s.send(bytes),
+            Link::Net(n) => n.send(bytes).map(|()| true),
+        }
     }
 
+    /// Whether the recipient's inbox is open (over Zenoh: its subscriber is known here).
     pub fn connected(&self) -> bool {
-        self.ps.dynamic_config().number_of_subscribers() >= 1
+        match &self.link {
+            Link::Shm(s) => s.ps.dynamic_config().number_of_subscribers() >= 1,
+            Link::Net(n) => n.connected(),
+        }
     }
 
     /// Waits until the recipient's subscriber exists (ports connect lazily: a message sent
@@ -364,6 +472,36 @@ impl Outbox {
             std::thread::sleep(Duration::from_millis(1));
         }
         Ok(())
+    }
+}
+
+/// The link behind an outbox.
+enum Link {
+    /// iceoryx2, on one host.
+    Shm(ShmOut),
+    /// Zenoh, to another host.
+    Net(NetOut),
+}
+
+/// An iceoryx2 publisher into one inbox, and the recipient's doorbell.
+struct ShmOut {
+    publisher: Publisher<ipc::Service, [u8], ()>,
+    ps: PsService,
+    bells: Arc<Doorbells>,
+    slot: usize,
+    ring: Ring,
+}
+
+impl ShmOut {
+    fn send(&self, bytes: &[u8]) -> Result<bool, BusError> {
+        let sample = self
+            .publisher
+            .loan_slice_uninit(bytes.len())
+            .map_err(ipc("loaning a sample"))?
+            .write_from_slice(bytes);
+        let reached = sample.send().map_err(ipc("sending"))?;
+        self.bells.slot(self.slot).ring(self.ring);
+        Ok(reached >= 1 || self.ps.dynamic_config().number_of_subscribers() == 0)
     }
 }
 
@@ -613,6 +751,13 @@ impl Doorbells {
             base: p.cast(),
             slots,
         }))
+    }
+
+    /// Rings `e`'s doorbell (a Zenoh subscriber rings its own endpoint's).
+    pub(crate) fn ring(&self, e: Endpoint, how: Ring) {
+        if let Ok(i) = self.index(e) {
+            self.slot(i).ring(how);
+        }
     }
 
     /// The slot of `e`.

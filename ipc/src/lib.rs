@@ -4,8 +4,11 @@
 //! - [`protocol`]: the round protocol as pure state machines (node, plant, recorder) and a
 //!   deterministic in-process harness; no iceoryx2, clock, threads or IO;
 //! - [`wire`]: frames, bodies, the per-pair MAC, the launch spec a child reads on stdin;
-//! - [`bus`]: iceoryx2 inboxes (publish-subscribe) with isolated configs, and the run's
-//!   doorbells (a futex per endpoint) to sleep on;
+//! - [`bus`]: the transport interface (inboxes, outboxes) over iceoryx2 on one host and
+//!   Zenoh across hosts, with isolated configs, and the run's doorbells (a futex per
+//!   endpoint) to sleep on;
+//! - [`net`]: the Zenoh side of the transport, for runs that span hosts;
+//! - [`hosts`]: the hosts file, placement on hosts, and one host's set-up of a run;
 //! - [`cleanup`]: removing a run's resources and what crashed runs left behind;
 //! - [`child`]: what every child process does first (read its launch, die with its parent,
 //!   rebuild the scenario and design exactly as the orchestrator did).
@@ -13,5 +16,7 @@
 pub mod bus;
 pub mod child;
 pub mod cleanup;
+pub mod hosts;
+pub mod net;
 pub mod protocol;
 pub mod wire;

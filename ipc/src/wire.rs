@@ -403,6 +403,9 @@ pub struct Launch {
     pub window: u64,
     /// The keys of every pair this process is part of: `(sender, recipient, key)`.
     pub keys: Vec<(Endpoint, Endpoint, Key)>,
+    /// In a run that spans hosts: where everyone runs and listens (`prefix` and `root` are
+    /// then this process's host's).
+    pub net: Option<crate::net::NetPlan>,
 }
 
 #[cfg(test)]

@@ -776,6 +776,7 @@ fn launch() -> Launch {
         allow_non_f_local: false,
         role: me,
         window: 4,
+        net: None,
         keys: keys_for(&w.keys, me)
             .into_iter()
             .map(|((a, b), k)| (a, b, k))

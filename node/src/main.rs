@@ -56,6 +56,10 @@ fn run() -> Result<(), String> {
     let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
         .map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
+    // In a run that spans hosts: Zenoh to the peers on other hosts.
+    let bus = layout
+        .attach_net(bus, launch.net.as_ref(), me_ep)
+        .map_err(|e| e.to_string())?;
     let mailbox = layout.mailbox(&bus, me_ep).map_err(|e| e.to_string())?;
     child::fault_point(me_ep, "inbox");
     let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
@@ -75,10 +79,16 @@ fn run() -> Result<(), String> {
     // it does): each outbox holds what is sent before that and sends it once they have.
     let mut sent_any = false;
     let mut past_round0 = false;
+    // What the transport lost on the way here (over Zenoh; reported with the IPC losses).
+    let mut lost_in = 0;
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
             .map_err(|e| e.to_string())?;
+        for _ in lost_in..mailbox.lost() {
+            machine.lost(Endpoint::Orchestrator);
+        }
+        lost_in = lost_in.max(mailbox.lost());
         machine.drive()?;
         while let Some((to, bytes)) = machine.poll_transmit() {
             let lost = match outs.get_mut(&to) {

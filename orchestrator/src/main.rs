@@ -165,6 +165,10 @@ enum Command {
         /// Give up when no round completes for this many seconds.
         #[arg(long, default_value_t = 60)]
         stall_timeout: u64,
+        /// Place the plant and the nodes on several hosts (a TOML file: docs/runtime.md,
+        /// "Several hosts"): iceoryx2 within a host, Zenoh across hosts.
+        #[arg(long, value_name = "HOSTS.toml")]
+        hosts: Option<PathBuf>,
         /// Print only the output paths (and no progress bar).
         #[arg(long, short)]
         quiet: bool,
@@ -342,6 +346,7 @@ fn run() -> Result<ExitCode> {
             forge_as,
             stall_timeout,
             status,
+            hosts,
             quiet,
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
@@ -364,6 +369,7 @@ fn run() -> Result<ExitCode> {
                 status,
                 keep_estimates: overrides.estimates,
                 out: out.clone(),
+                hosts,
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;

@@ -7,14 +7,23 @@
 //! compromised nodes their omniscient view. A node process that dies is reported and counts
 //! as silent from then on; the death of the plant ends the run; Ctrl-C stops it and still
 //! writes what it has. Afterwards nothing of the run is left in shared memory.
+//!
+//! With `--hosts HOSTS.toml` ([`secest_ipc::hosts`]) the plant and the nodes are placed on
+//! several hosts: each host gets its own iceoryx2 prefix, run directory and doorbells,
+//! processes on one host talk over iceoryx2 and across hosts over Zenoh, and a host's
+//! processes are started through its `exec` prefix (e.g. `ip netns exec NAME`). Until hosts
+//! run an agent, the orchestrator prepares every host's run directory itself
+//! ([`hosts::prepare_host`]), which is only valid where the hosts share a file system
+//! (network namespaces on one machine).
 
 use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult, RunTiming};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
 use secest::sim::Design;
-use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
+use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::cleanup;
+use secest_ipc::hosts::{self, HostRun, HostsFile};
 use secest_ipc::protocol::{self, Recorder, RecorderEvent};
 use secest_ipc::wire::{encode, Endpoint, Key, Launch};
 use std::cell::Cell;
@@ -47,6 +56,8 @@ pub struct RunOptions {
     pub keep_estimates: bool,
     /// Where the rows are streamed during the run ([`crate::stream`]).
     pub out: PathBuf,
+    /// A hosts file: place the plant and the nodes on several hosts.
+    pub hosts: Option<PathBuf>,
 }
 
 /// A process to kill for fault injection.
@@ -81,8 +92,23 @@ fn bin(dir: &Path, name: &str) -> Result<PathBuf> {
     Ok(p)
 }
 
-fn spawn(path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
-    let mut child = Command::new(path)
+/// Starts `path args` (through the launcher prefix `exec` when it is not empty) with
+/// `launch` on its stdin.
+fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
+    let mut cmd = match exec.split_first() {
+        Some((first, rest)) => {
+            let mut c = Command::new(first);
+            c.args(rest).arg(path);
+            c
+        }
+        None => Command::new(path),
+    };
+    let shown = if exec.is_empty() {
+        path.display().to_string()
+    } else {
+        format!("{} {}", exec.join(" "), path.display())
+    };
+    let mut child = cmd
         .args(args)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
@@ -91,7 +117,7 @@ fn spawn(path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
         // which then stops the run in order.
         .process_group(0)
         .spawn()
-        .with_context(|| format!("starting {}", path.display()))?;
+        .with_context(|| format!("starting {shown}"))?;
     let mut stdin = child.stdin.take().context("child stdin")?;
     stdin
         .write_all(&encode(launch))
@@ -125,23 +151,6 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let node_bin = bin(&bin_dir, "secest-node")?;
     let plant_bin = bin(&bin_dir, "secest-plant")?;
 
-    // Isolation: a fresh prefix and root per run; first clean what crashed runs left.
-    let base = cleanup::base_dir();
-    let mut rng = rand::rng();
-    let run_id = rng.next_u64();
-    let prefix = cleanup::prefix_of(run_id, std::process::id());
-    let root = base.join(&prefix);
-    let root_str = format!("{}/", root.display());
-    // Checked before anything is created, so a refused directory leaves nothing behind.
-    let max_base = 48 - (prefix.len() + 2);
-    anyhow::ensure!(
-        root_str.len() <= 48,
-        "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a directory of at most {max_base} bytes (it is {})",
-        root_str.len(),
-        base.display().to_string().len()
-    );
-    cleanup::prepare_private_dir(&base).map_err(anyhow::Error::msg)?;
-    cleanup::sweep_stale(&base);
     if let Some((Victim::Node(v), _)) = opts.kill_at {
         anyhow::ensure!(
             v < sc.graph.len(),
@@ -149,21 +158,65 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             sc.graph.len()
         );
     }
-    // owner.pid is written under a temporary name and renamed, so a concurrent sweep never
-    // sees a run directory without its owner.
-    cleanup::prepare_private_dir(&root).map_err(anyhow::Error::msg)?;
-    let tmp_pid = root.join(".owner.pid.tmp");
-    std::fs::write(&tmp_pid, std::process::id().to_string())?;
-    std::fs::rename(&tmp_pid, root.join("owner.pid"))?;
-    let cfg = run_config(&prefix, &root_str)?;
+    // Where everyone runs: one host, or the hosts file's placement (checked before anything
+    // is created).
+    let hosts_file = match &opts.hosts {
+        Some(p) => {
+            anyhow::ensure!(
+                opts.forge_as.is_none(),
+                "--forge-as cannot be combined with --hosts (the forger speaks iceoryx2 only)"
+            );
+            Some(HostsFile::load(p).map_err(anyhow::Error::msg)?)
+        }
+        None => None,
+    };
+    let host_of = match &hosts_file {
+        Some(h) => Some(h.place(nodes).map_err(anyhow::Error::msg)?),
+        None => None,
+    };
+    let host_count = hosts_file.as_ref().map_or(1, |h| h.hosts.len());
+
+    // Isolation: a fresh prefix and root per run and host; first clean what crashed runs left.
+    let base = cleanup::base_dir();
+    let mut rng = rand::rng();
+    let run_id = rng.next_u64();
+    let pid = std::process::id();
+    let prefixes: Vec<String> = (0..host_count as u64)
+        .map(|h| cleanup::prefix_of(run_id.wrapping_add(h), pid))
+        .collect();
+    let plan = match (&hosts_file, host_of) {
+        (Some(h), Some(of)) => Some(h.plan(of, format!("secest/{run_id:016x}"))),
+        _ => None,
+    };
+    let mut setups: Vec<HostRun> = Vec::new();
+    for p in &prefixes {
+        match hosts::prepare_host(&base, p, nodes, pid) {
+            Ok(s) => setups.push(s),
+            Err(e) => {
+                for s in &setups {
+                    cleanup::remove_run(&s.prefix, &s.root);
+                }
+                bail!("{e}");
+            }
+        }
+    }
+    let cfgs = setups
+        .iter()
+        .map(|s| run_config(&s.prefix, &s.root_str))
+        .collect::<Result<Vec<_>, _>>()?;
+    let execs: Vec<Vec<String>> = match &hosts_file {
+        Some(h) => h.hosts.iter().map(|h| h.exec.clone()).collect(),
+        None => vec![Vec::new()],
+    };
+    let host = |e: Endpoint| plan.as_ref().map_or(0, |p| p.host(e));
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
         let mut keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
-            prefix: prefix.clone(),
-            root: root_str.clone(),
+            prefix: setups[host(role)].prefix.clone(),
+            root: setups[host(role)].root_str.clone(),
             scenario_text: loaded_text(loaded),
             scenario_source: loaded.source.clone(),
             seed: sc.seed,
@@ -176,13 +229,22 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .into_iter()
                 .map(|((a, b), k)| (a, b, k))
                 .collect(),
+            net: plan.clone(),
         };
 
-        // Created before anyone starts: every child maps it at once.
-        let bells = Doorbells::create(&root.join(Doorbells::FILE), nodes)?;
-        let bus = Bus::new(&cfg, "orchestrator", bells.clone())?;
-        let layout = Layout::new(sc, window);
+        // The doorbells were created before anyone starts: every child maps them at once.
+        // The orchestrator is on the first host; with peers on other hosts it listens before
+        // any of them starts (they dial it).
         let me = Endpoint::Orchestrator;
+        let bus = Bus::new(&cfgs[0], "orchestrator", setups[0].bells.clone())?;
+        let layout = Layout::new(sc, window);
+        let bus = layout.attach_net(bus, plan.as_ref(), me)?;
+        let sleeps = || {
+            setups.iter().fold([0u64; 3], |t, s| {
+                let v = s.bells.sleeps();
+                [0, 1, 2].map(|i| t[i].wrapping_add(v[i]))
+            })
+        };
         let mailbox = layout.mailbox(&bus, me)?;
         let mut outs: BTreeMap<Endpoint, Outbox> = BTreeMap::new();
         for e in (0..nodes)
@@ -193,15 +255,16 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         }
 
         let mut children = Children { list: Vec::new() };
+        let plant = Endpoint::Plant;
         children.list.push((
-            Endpoint::Plant,
-            spawn(&plant_bin, &[], &launch_for(Endpoint::Plant))?,
+            plant,
+            spawn(&execs[host(plant)], &plant_bin, &[], &launch_for(plant))?,
         ));
         for i in 0..nodes {
             let e = Endpoint::Node(i as u32);
             children
                 .list
-                .push((e, spawn(&node_bin, &[], &launch_for(e))?));
+                .push((e, spawn(&execs[host(e)], &node_bin, &[], &launch_for(e))?));
         }
         if let Some(victim) = opts.forge_as {
             anyhow::ensure!(
@@ -210,9 +273,10 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             );
             let mut l = launch_for(Endpoint::Node(victim as u32));
             l.keys.clear(); // the forger knows no key at all
-            children
-                .list
-                .push((Endpoint::Orchestrator, spawn(&node_bin, &["forger"], &l)?));
+            children.list.push((
+                Endpoint::Orchestrator,
+                spawn(&[], &node_bin, &["forger"], &l)?,
+            ));
         }
         // No waiting for the children to open their inboxes: a child may die before it does.
         // Each outbox holds what is sent until its recipient's inbox is open; child exits
@@ -255,7 +319,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 match ev {
                     RecorderEvent::Recorded(k) => {
                         if k == 1 || k == rounds {
-                            let mark = Some((Instant::now(), cpu_seconds(&pids), bells.sleeps()));
+                            let mark = Some((Instant::now(), cpu_seconds(&pids), sleeps()));
                             if k == 1 {
                                 first_round.set(mark);
                             }
@@ -283,7 +347,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                         say(format!(
                             "node {node} died ({status}) at round {round}: silent from then on"
                         ));
-                        cleanup::remove_dead_nodes(&cfg);
+                        for cfg in &cfgs {
+                            cleanup::remove_dead_nodes(cfg);
+                        }
                     }
                 }
             }
@@ -303,8 +369,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
         };
 
+        // What the transport lost on the way here (over Zenoh; counted with the IPC losses).
+        let mut lost_in = 0;
         while !rec.is_over() {
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            for _ in lost_in..mailbox.lost() {
+                rec.lost(me);
+            }
+            lost_in = lost_in.max(mailbox.lost());
             flush(&mut rec, &mut outs);
             // Fault injection.
             if let Some((victim, at)) = opts.kill_at {
@@ -349,7 +421,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let wall = start.elapsed().as_secs_f64();
         let end = last_round
             .get()
-            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids), bells.sleeps()));
+            .unwrap_or_else(|| (Instant::now(), cpu_seconds(&pids), sleeps()));
         let timing = match first_round.get() {
             Some((t0, c0, s0)) => RunTiming {
                 launch_seconds: t0.duration_since(began).as_secs_f64(),
@@ -434,15 +506,18 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         Ok(result)
     })();
 
-    let removed = cleanup::remove_run(&prefix, &root);
+    let removed: Vec<_> = setups
+        .iter()
+        .map(|s| cleanup::remove_run(&s.prefix, &s.root))
+        .collect();
     let mut result = result?;
     if let Some(p) = result.summary.processes.as_mut() {
         // What iceoryx2's cleanup did not release (then deleted by hand), and anything still
-        // there after that.
+        // there after that, on every host.
         p.leftover_shm = removed
-            .forced
             .iter()
-            .chain(cleanup::leftovers(&prefix).iter())
+            .flat_map(|r| r.forced.iter().cloned())
+            .chain(prefixes.iter().flat_map(|p| cleanup::leftovers(p)))
             .map(|f| f.display().to_string())
             .collect();
     }

@@ -46,6 +46,11 @@ fn run() -> Result<(), String> {
     .map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, "plant", bells).map_err(|e| e.to_string())?;
     let layout = Layout::new(&sc, launch.window);
+    // In a run that spans hosts: Zenoh to the endpoints on other hosts. (What the network
+    // loses on the way to the plant, `Progress`, would stall it: the stall watchdog reports it.)
+    let bus = layout
+        .attach_net(bus, launch.net.as_ref(), Endpoint::Plant)
+        .map_err(|e| e.to_string())?;
     let mailbox = layout
         .mailbox(&bus, Endpoint::Plant)
         .map_err(|e| e.to_string())?;

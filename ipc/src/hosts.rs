@@ -1,0 +1,389 @@
+//! Runs that span hosts: the hosts file (`orchestrator run --hosts HOSTS.toml`), the
+//! placement of the plant and the nodes on hosts, and the per-host set-up of a run (its
+//! directory and doorbells), which the orchestrator does itself where hosts share a file
+//! system and which a host's agent will do on its own host.
+//!
+//! ```toml
+//! plant = "b"                         # optional: the plant's host (default: the first)
+//!
+//! [[host]]
+//! name = "a"                          # the first host also runs the orchestrator
+//! listen = "tcp/10.213.0.1:17400"     # address and base port: slot s listens on base + s
+//!
+//! [[host]]
+//! name = "b"
+//! listen = "tcp/10.213.0.2:17400"
+//! nodes = [1, 4]                      # optional: nodes placed here
+//! exec = ["ip", "netns", "exec", "b"] # optional: how to start a process on this host
+//! ```
+//!
+//! A node no host names runs on host `i mod H` (round-robin by node number). Slots: node `i`
+//! is `i`, the plant `n`, the orchestrator `n + 1`; so a host listens on ports
+//! `base ..= base + n + 1` (one per process placed there; the others stay unused), and two
+//! hosts on one address need disjoint ranges.
+
+use crate::bus::Doorbells;
+use crate::cleanup;
+use crate::net::{slot, NetPlan};
+use crate::wire::Endpoint;
+use serde::Deserialize;
+use std::net::IpAddr;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FileDto {
+    plant: Option<String>,
+    #[serde(default)]
+    host: Vec<HostDto>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct HostDto {
+    name: String,
+    listen: String,
+    #[serde(default)]
+    nodes: Vec<i64>,
+    exec: Option<Vec<String>>,
+}
+
+/// One host of a hosts file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Host {
+    pub name: String,
+    pub addr: IpAddr,
+    pub base_port: u16,
+    /// The nodes the file places here.
+    pub nodes: Vec<usize>,
+    /// The launcher prefix of this host's processes (empty: started directly).
+    pub exec: Vec<String>,
+}
+
+/// A validated hosts file.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct HostsFile {
+    pub hosts: Vec<Host>,
+    /// The plant's host, by index.
+    pub plant: usize,
+    source: String,
+}
+
+/// `tcp/ADDR:PORT` (ADDR an IP address, IPv6 in brackets).
+fn parse_listen(s: &str) -> Result<(IpAddr, u16), String> {
+    let rest = s
+        .strip_prefix("tcp/")
+        .ok_or("expected tcp/ADDRESS:PORT (only the TCP transport is built in)")?;
+    let (addr, port) = rest
+        .rsplit_once(':')
+        .ok_or("expected tcp/ADDRESS:PORT: no port")?;
+    let addr = addr
+        .strip_prefix('[')
+        .and_then(|a| a.strip_suffix(']'))
+        .unwrap_or(addr);
+    let addr: IpAddr = addr
+        .parse()
+        .map_err(|_| format!("{addr:?} is not an IP address (host names are not resolved)"))?;
+    if addr.is_unspecified() {
+        return Err(format!(
+            "{addr} is no address the other hosts can connect to: give this host's own"
+        ));
+    }
+    let port: u16 = port
+        .parse()
+        .ok()
+        .filter(|&p| p > 0)
+        .ok_or_else(|| format!("port {port:?} is not a number in 1..=65535"))?;
+    Ok((addr, port))
+}
+
+impl HostsFile {
+    /// Parses and checks a hosts file (`source` names it in errors). What depends on the
+    /// scenario (node numbers, port ranges) is checked by [`place`](Self::place).
+    pub fn parse(text: &str, source: &str) -> Result<Self, String> {
+        let dto: FileDto = toml::from_str(text).map_err(|e| format!("{source}: {e}"))?;
+        if dto.host.is_empty() {
+            return Err(format!(
+                "{source}: no [[host]]: a hosts file names at least one host"
+            ));
+        }
+        let mut hosts: Vec<Host> = Vec::new();
+        for (i, h) in dto.host.into_iter().enumerate() {
+            let at = format!("{source}: host[{i}] ({:?})", h.name);
+            if h.name.is_empty()
+                || !h
+                    .name
+                    .chars()
+                    .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+            {
+                return Err(format!(
+                    "{at}: name: expected letters, digits, '-' or '_' (at least one)"
+                ));
+            }
+            if hosts.iter().any(|o| o.name == h.name) {
+                return Err(format!("{at}: name: host {:?} is named twice", h.name));
+            }
+            let (addr, base_port) = parse_listen(&h.listen)
+                .map_err(|e| format!("{at}: listen = {:?}: {e}", h.listen))?;
+            let exec = match h.exec {
+                None => Vec::new(),
+                Some(v) if v.first().is_some_and(|p| !p.is_empty()) => v,
+                Some(_) => {
+                    return Err(format!(
+                        "{at}: exec: expected a command and its arguments, e.g. [\"ip\", \"netns\", \"exec\", \"NAME\"]"
+                    ))
+                }
+            };
+            let mut nodes = Vec::new();
+            for &n in &h.nodes {
+                let n = usize::try_from(n)
+                    .map_err(|_| format!("{at}: nodes: {n} is not a node number"))?;
+                nodes.push(n);
+            }
+            hosts.push(Host {
+                name: h.name,
+                addr,
+                base_port,
+                nodes,
+                exec,
+            });
+        }
+        let plant = match dto.plant {
+            None => 0,
+            Some(p) => hosts.iter().position(|h| h.name == p).ok_or_else(|| {
+                format!(
+                    "{source}: plant = {p:?}: unknown host (the hosts are {})",
+                    hosts
+                        .iter()
+                        .map(|h| format!("{:?}", h.name))
+                        .collect::<Vec<_>>()
+                        .join(", ")
+                )
+            })?,
+        };
+        Ok(Self {
+            hosts,
+            plant,
+            source: source.into(),
+        })
+    }
+
+    /// Reads and parses a hosts file.
+    pub fn load(path: &Path) -> Result<Self, String> {
+        let text = std::fs::read_to_string(path)
+            .map_err(|e| format!("reading the hosts file {}: {e}", path.display()))?;
+        Self::parse(&text, &path.display().to_string())
+    }
+
+    /// The host of every endpoint of a run of `nodes` nodes, by [`slot`], checked against the
+    /// scenario: node numbers in range and placed once, ports in range and not shared.
+    pub fn place(&self, nodes: usize) -> Result<Vec<u16>, String> {
+        let src = &self.source;
+        let mut host_of: Vec<Option<u16>> = vec![None; nodes + 2];
+        for (h, host) in self.hosts.iter().enumerate() {
+            for &i in &host.nodes {
+                let at = format!("{src}: host {:?}: nodes", host.name);
+                let place = host_of.get_mut(i).filter(|_| i < nodes).ok_or_else(|| {
+                    format!("{at}: node {i} does not exist (the scenario has nodes 0..{nodes})")
+                })?;
+                if let Some(other) = *place {
+                    return Err(format!(
+                        "{at}: node {i} is placed twice (also on host {:?})",
+                        self.hosts[other as usize].name
+                    ));
+                }
+                *place = Some(h as u16);
+            }
+        }
+        let count = self.hosts.len();
+        for (i, p) in host_of.iter_mut().enumerate().take(nodes) {
+            p.get_or_insert((i % count) as u16);
+        }
+        host_of[slot(Endpoint::Plant, nodes)] = Some(self.plant as u16);
+        host_of[slot(Endpoint::Orchestrator, nodes)] = Some(0);
+        let last = nodes + 1;
+        for (i, a) in self.hosts.iter().enumerate() {
+            if a.base_port as usize + last > u16::MAX as usize {
+                return Err(format!(
+                    "{src}: host {:?}: listen: ports {}..={} do not fit below 65536 ({} processes' slots)",
+                    a.name,
+                    a.base_port,
+                    a.base_port as usize + last,
+                    nodes + 2
+                ));
+            }
+            for b in &self.hosts[..i] {
+                let (a0, b0) = (a.base_port as usize, b.base_port as usize);
+                if a.addr == b.addr && a0 <= b0 + last && b0 <= a0 + last {
+                    return Err(format!(
+                        "{src}: hosts {:?} and {:?} listen on one address ({}) with overlapping ports ({}..={} and {}..={}): give them base ports at least {} apart",
+                        b.name, a.name, a.addr, b0, b0 + last, a0, a0 + last, nodes + 2
+                    ));
+                }
+            }
+        }
+        Ok(host_of.into_iter().map(|h| h.unwrap_or(0)).collect())
+    }
+
+    /// The plan every process of the run gets (`namespace`: the run's Zenoh namespace).
+    pub fn plan(&self, host_of: Vec<u16>, namespace: String) -> NetPlan {
+        NetPlan {
+            namespace,
+            host_of,
+            hosts: self
+                .hosts
+                .iter()
+                .map(|h| (h.addr.to_string(), h.base_port))
+                .collect(),
+        }
+    }
+}
+
+/// One host's part of a run, once prepared.
+pub struct HostRun {
+    /// The iceoryx2 prefix of this host's processes.
+    pub prefix: String,
+    /// The run directory (iceoryx2's root path), and the same with a trailing `/`, as the
+    /// launch spec carries it.
+    pub root: PathBuf,
+    pub root_str: String,
+    /// The doorbells of the run on this host (every endpoint has a slot; the processes of
+    /// this host use theirs).
+    pub bells: Arc<Doorbells>,
+}
+
+/// Prepares one host's part of a run of `nodes` nodes under `base` (the host's run
+/// directory base, [`cleanup::base_dir`]): makes `base` private, sweeps what crashed runs
+/// left, creates the run directory `base/prefix/` with `owner.pid` (`owner`: the process whose
+/// death makes the run stale) and the doorbells. Refuses a run directory too long for
+/// iceoryx2's socket paths before creating anything. The orchestrator calls it for every host
+/// when hosts share a file system; a host's agent calls it on its own host.
+pub fn prepare_host(
+    base: &Path,
+    prefix: &str,
+    nodes: usize,
+    owner: u32,
+) -> Result<HostRun, String> {
+    let root = base.join(prefix);
+    let root_str = format!("{}/", root.display());
+    // Checked before anything is created, so a refused directory leaves nothing behind.
+    if root_str.len() > 48 {
+        let max_base = 48usize.saturating_sub(prefix.len() + 2);
+        return Err(format!(
+            "the run directory {root_str} is too long ({} bytes): iceoryx2 keeps Unix sockets there, whose paths are limited to 108 bytes; set SECEST_RUN_DIR to a directory of at most {max_base} bytes (it is {})",
+            root_str.len(),
+            base.display().to_string().len()
+        ));
+    }
+    cleanup::prepare_private_dir(base)?;
+    cleanup::sweep_stale(base);
+    // owner.pid is written under a temporary name and renamed, so a concurrent sweep never
+    // sees a run directory without its owner.
+    cleanup::prepare_private_dir(&root)?;
+    let tmp_pid = root.join(".owner.pid.tmp");
+    std::fs::write(&tmp_pid, owner.to_string())
+        .map_err(|e| format!("writing {}: {e}", tmp_pid.display()))?;
+    std::fs::rename(&tmp_pid, root.join("owner.pid"))
+        .map_err(|e| format!("renaming {}: {e}", tmp_pid.display()))?;
+    let bells = Doorbells::create(&root.join(Doorbells::FILE), nodes).map_err(|e| e.to_string())?;
+    Ok(HostRun {
+        prefix: prefix.into(),
+        root,
+        root_str,
+        bells,
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    const TWO: &str = r#"
+plant = "b"
+[[host]]
+name = "a"
+listen = "tcp/10.0.0.1:7000"
+[[host]]
+name = "b"
+listen = "tcp/[fd00::2]:7000"
+nodes = [1, 4]
+exec = ["ip", "netns", "exec", "b"]
+"#;
+
+    fn err(text: &str, nodes: usize) -> String {
+        match HostsFile::parse(text, "H").and_then(|h| h.place(nodes)) {
+            Ok(p) => panic!("accepted: {p:?}"),
+            Err(e) => e,
+        }
+    }
+
+    #[test]
+    fn placement_is_explicit_or_round_robin() {
+        let h = HostsFile::parse(TWO, "H").unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(h.hosts[1].exec.len(), 4);
+        let p = h.place(5).unwrap_or_else(|e| panic!("{e}"));
+        // nodes 0 2 3 round-robin (0, 0, 1), 1 and 4 on b, the plant on b, orchestrator a.
+        assert_eq!(p, vec![0, 1, 0, 1, 1, 1, 0]);
+        let plan = h.plan(p, "secest/x".into());
+        assert_eq!(
+            plan.locator(Endpoint::Node(4)).ok().as_deref(),
+            Some("tcp/[fd00::2]:7004")
+        );
+    }
+
+    #[test]
+    fn what_is_wrong_is_named() {
+        let one = |extra: &str| {
+            format!("[[host]]\nname = \"a\"\nlisten = \"tcp/127.0.0.1:7000\"\n{extra}")
+        };
+        assert!(err("", 3).contains("no [[host]]"));
+        assert!(err(&one("nodes = [3]"), 3).contains("node 3 does not exist"));
+        assert!(err(&one("nodes = [-1]"), 3).contains("-1 is not a node number"));
+        assert!(err(&one("nodes = [1, 1]"), 3).contains("node 1 is placed twice"));
+        assert!(err(&one("exec = []"), 3).contains("exec"));
+        assert!(err(&one("colour = 1"), 3).contains("unknown field"));
+        assert!(
+            err(&format!("plant = \"z\"\n{}", one("")), 3).contains("plant = \"z\": unknown host")
+        );
+        for (bad, why) in [
+            ("udp/1.2.3.4:5", "only the TCP transport"),
+            ("tcp/1.2.3.4", "no port"),
+            ("tcp/example.org:80", "not an IP address"),
+            (
+                "tcp/0.0.0.0:80",
+                "no address the other hosts can connect to",
+            ),
+            ("tcp/1.2.3.4:0", "not a number in 1..=65535"),
+            ("tcp/1.2.3.4:99999", "not a number"),
+        ] {
+            let e = err(&format!("[[host]]\nname = \"a\"\nlisten = \"{bad}\"\n"), 3);
+            assert!(
+                e.contains("host[0] (\"a\"): listen") && e.contains(why),
+                "{bad}: {e}"
+            );
+        }
+        let two = format!(
+            "{}[[host]]\nname = \"a\"\nlisten = \"tcp/127.0.0.1:9000\"\n",
+            one("")
+        );
+        assert!(err(&two, 3).contains("named twice"));
+        let near = format!(
+            "{}[[host]]\nname = \"b\"\nlisten = \"tcp/127.0.0.1:7004\"\n",
+            one("")
+        );
+        assert!(err(&near, 3).contains("overlapping ports"));
+        assert!(
+            HostsFile::parse(&near, "H")
+                .and_then(|h| h.place(2))
+                .is_ok(),
+            "4 slots fit"
+        );
+        assert!(err(&one("").replace("7000", "65534"), 3).contains("do not fit"));
+        let placed = format!(
+            "{}[[host]]\nname = \"b\"\nlisten = \"tcp/10.0.0.2:7000\"\nnodes = [0]\n",
+            one("nodes = [0]")
+        );
+        assert!(err(&placed, 3).contains("also on host \"a\""));
+    }
+}

@@ -1,0 +1,241 @@
+//! Runs that span hosts (issue 11): `orchestrator run --hosts HOSTS.toml` places the plant
+//! and the nodes on hosts; processes on one host talk over iceoryx2, across hosts over Zenoh.
+//! The bits must be `simulate`'s whatever the placement.
+//!
+//! - virtual hosts on loopback (no namespaces, no root): three "hosts" on 127.0.0.1 with
+//!   disjoint port ranges, each with its own iceoryx2 prefix, root and doorbells;
+//! - three network namespaces on a bridge (needs root and `ip`; skipped, saying so,
+//!   elsewhere): the orchestrator runs in the first, the other hosts' processes are started
+//!   through `ip netns exec`.
+//!
+//! Every wait has a watchdog; no test asserts a duration.
+
+use secest_tests::netns::{unavailable, Hosts};
+use secest_tests::procs::{self, scratch, wait};
+use secest_tests::run;
+use serde_json::Value;
+use std::path::Path;
+use std::process::{Command, Stdio};
+use std::time::Duration;
+
+fn u(v: &Value) -> u64 {
+    v.as_u64().unwrap_or(u64::MAX)
+}
+
+/// The quickstart scenario with fewer rounds, and with its channel or adversary replaced.
+fn quickstart(rounds: u64, channel: Option<&str>, adversary: Option<&str>) -> String {
+    let base = scenario::embedded("quickstart").unwrap_or_default();
+    let mut text = base.replace("rounds = 300", &format!("rounds = {rounds}"));
+    assert_ne!(text, base, "quickstart's rounds moved");
+    if let Some(c) = channel {
+        let at = text.find("[channel]").expect("a [channel]");
+        let end = text[at..].find("\n\n").map_or(text.len(), |e| at + e);
+        text.replace_range(at..end, c);
+    }
+    if let Some(a) = adversary {
+        let at = text.find("[[adversary]]").expect("an [[adversary]]");
+        text.truncate(at);
+        text.push_str(&format!("[[adversary]]\nnodes = [3]\n{a}\n"));
+    }
+    text
+}
+
+/// One `[[host]]`: name, address, base port, launcher prefix, nodes.
+struct HostSpec {
+    name: String,
+    addr: String,
+    base: u16,
+    exec: Vec<String>,
+}
+
+fn hosts_file(hosts: &[HostSpec], plant: &str) -> String {
+    let mut s = format!("plant = \"{plant}\"\n");
+    for h in hosts {
+        s.push_str(&format!(
+            "\n[[host]]\nname = \"{}\"\nlisten = \"tcp/{}:{}\"\n",
+            h.name, h.addr, h.base
+        ));
+        if !h.exec.is_empty() {
+            let q: Vec<String> = h.exec.iter().map(|a| format!("\"{a}\"")).collect();
+            s.push_str(&format!("exec = [{}]\n", q.join(", ")));
+        }
+    }
+    s
+}
+
+/// The run's summary against the in-process run of the same text: digest, channel counts,
+/// verdict; and nothing lost, nothing left.
+fn assert_same_as_simulate(what: &str, text: &str, summary: &Value) {
+    let sc = scenario::parse(text, what)
+        .unwrap_or_else(|e| panic!("{e}"))
+        .scenario;
+    let sim = run(sc);
+    assert_eq!(
+        summary["trace_digest"].as_str().unwrap_or_default(),
+        sim.digest(),
+        "{what}: the trace digest differs from simulate's"
+    );
+    let c = sim.outcome.channel_totals();
+    let ch = &summary["channel"];
+    assert_eq!(
+        (
+            u(&ch["sent"]),
+            u(&ch["delivered"]),
+            u(&ch["delayed"]),
+            u(&ch["dropped"])
+        ),
+        (c.sent, c.delivered(), c.delayed, c.dropped),
+        "{what}: channel counts differ"
+    );
+    assert_eq!(summary["converged"], Value::Bool(sim.converged()), "{what}");
+    let p = &summary["processes"];
+    assert_eq!(u(&p["rounds_completed"]), sim.trace.rounds as u64, "{what}");
+    assert_eq!(u(&p["ipc_losses"]), 0, "{what}: the transport lost frames");
+    assert_eq!(
+        p["leftover_shm"],
+        Value::Array(vec![]),
+        "{what}: shared memory left behind"
+    );
+}
+
+/// Ports for this test process: a range of 1,000 from its pid, so that concurrent test
+/// processes (other worktrees on one machine) rarely collide.
+fn base_port() -> u16 {
+    20_000 + (std::process::id() % 40) as u16 * 1_000
+}
+
+/// Writes the scenario and the hosts file into `dir` and runs `orchestrator run` there
+/// through `cmd` (the orchestrator binary, perhaps inside a namespace).
+fn run_hosts(
+    mut cmd: Command,
+    dir: &Path,
+    what: &str,
+    text: &str,
+    hosts: &str,
+) -> (std::process::ExitStatus, Value, String) {
+    let (sc, hf, out) = (dir.join("sc.toml"), dir.join("hosts.toml"), dir.join("out"));
+    std::fs::write(&sc, text).expect("writing the scenario");
+    std::fs::write(&hf, hosts).expect("writing the hosts file");
+    let child = cmd
+        .arg("run")
+        .arg(&sc)
+        .arg("--hosts")
+        .arg(&hf)
+        .arg("--out")
+        .arg(&out)
+        .args(["--quiet", "--stall-timeout", "30"])
+        .env("SECEST_RUN_DIR", dir.join("runs"))
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting the orchestrator");
+    let (st, _, err) = wait(child, what, Duration::from_secs(180));
+    let summary = std::fs::read_to_string(out.join("summary.json"))
+        .unwrap_or_else(|e| panic!("{what}: no summary.json ({e}); exit {st}; stderr:\n{err}"));
+    (
+        st,
+        serde_json::from_str(&summary).expect("summary.json parses"),
+        err,
+    )
+}
+
+/// Three virtual hosts on loopback: the nodes round-robin, the plant on the second host, the
+/// orchestrator on the first; every link between hosts goes over Zenoh.
+#[test]
+fn virtual_hosts_on_loopback_give_simulates_bits() {
+    let _serial = procs::serial();
+    let text = quickstart(120, None, None);
+    let base = base_port();
+    let hosts: Vec<HostSpec> = (0..3)
+        .map(|i| HostSpec {
+            name: format!("v{i}"),
+            addr: "127.0.0.1".into(),
+            base: base + 20 * i as u16,
+            exec: Vec::new(),
+        })
+        .collect();
+    let dir = scratch("loopback");
+    let what = "quickstart on three loopback hosts";
+    let (st, summary, err) = run_hosts(
+        Command::new(procs::orchestrator()),
+        &dir,
+        what,
+        &text,
+        &hosts_file(&hosts, "v1"),
+    );
+    assert!(st.success(), "{what}: exit {st}\n{err}");
+    assert_same_as_simulate(what, &text, &summary);
+}
+
+/// A bad hosts file is refused before anything starts, naming what is wrong.
+#[test]
+fn a_bad_hosts_file_is_refused_with_the_reason() {
+    let dir = scratch("badhosts");
+    let text = quickstart(10, None, None);
+    let hosts = "[[host]]\nname = \"a\"\nlisten = \"tcp/127.0.0.1:20000\"\nnodes = [2, 12]\n";
+    let (sc, hf) = (dir.join("sc.toml"), dir.join("hosts.toml"));
+    std::fs::write(&sc, &text).expect("scenario");
+    std::fs::write(&hf, hosts).expect("hosts");
+    let out = Command::new(procs::orchestrator())
+        .arg("run")
+        .arg(&sc)
+        .arg("--hosts")
+        .arg(&hf)
+        .arg("--out")
+        .arg(dir.join("out"))
+        .env("SECEST_RUN_DIR", dir.join("runs"))
+        .output()
+        .expect("running the orchestrator");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("node 12 does not exist"), "{err}");
+    assert!(!dir.join("out/summary.json").exists());
+}
+
+/// Lockstep across three network namespaces on a bridge, for the quickstart, an
+/// erasure-delay channel and an adversary family: `simulate`'s bits each time. Needs root
+/// and `ip` (CI has both); elsewhere it says so and passes.
+#[test]
+fn lockstep_across_three_namespaces_gives_simulates_bits() {
+    if let Some(why) = unavailable() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let _serial = procs::serial();
+    let ns = Hosts::new(3).expect("namespaces");
+    let hosts: Vec<HostSpec> = (0..3)
+        .map(|i| HostSpec {
+            name: format!("h{i}"),
+            addr: Hosts::addr_of(i),
+            base: 17_400,
+            // The first host runs the orchestrator itself (started in it below).
+            exec: if i == 0 { Vec::new() } else { ns.exec(i) },
+        })
+        .collect();
+    let cases = [
+        ("quickstart", quickstart(100, None, None), "h2"),
+        (
+            "erasure-delay",
+            quickstart(
+                100,
+                Some("[channel]\nmodel = \"erasure-delay\"\ne = 0.4\nT = 3"),
+                None,
+            ),
+            "h1",
+        ),
+        (
+            "fresh-stale adversary",
+            quickstart(100, None, Some("strategy = \"fresh-stale\"\nage = 8")),
+            "h0",
+        ),
+    ];
+    for (what, text, plant) in &cases {
+        let dir = scratch("netns");
+        let mut cmd = Command::new(procs::orchestrator());
+        ns.command(0, &mut cmd);
+        let what = format!("{what} across three namespaces");
+        let (st, summary, err) = run_hosts(cmd, &dir, &what, text, &hosts_file(&hosts, plant));
+        assert!(st.success(), "{what}: exit {st}\n{err}");
+        assert_same_as_simulate(&what, text, &summary);
+    }
+}
