@@ -335,7 +335,7 @@ exec = ["ip", "netns", "exec", "b"]
     #[test]
     fn what_is_wrong_is_named() {
         let one = |extra: &str| {
-            format!("[[host]]\nname = \"a\"\nlisten = \"tcp/127.0.0.1:7000\"\n{extra}")
+            format!("[[host]]\nname = \"a\"\nlisten = \"tcp/127.0.0.1:7000\"\n{extra}\n")
         };
         assert!(err("", 3).contains("no [[host]]"));
         assert!(err(&one("nodes = [3]"), 3).contains("node 3 does not exist"));
