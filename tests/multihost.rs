@@ -167,6 +167,50 @@ fn virtual_hosts_on_loopback_give_simulates_bits() {
     assert_same_as_simulate(what, &text, &summary);
 }
 
+/// Two runs that span hosts at the same time, on the same loopback "hosts" (other base
+/// ports): each gets `simulate`'s bits, nothing lost. (That their keys are apart even when
+/// their sessions are connected is `secest_ipc::net`'s unit test.)
+#[test]
+fn two_concurrent_multihost_runs_do_not_disturb_each_other() {
+    let _serial = procs::serial();
+    let texts = [
+        quickstart(80, None, None),
+        quickstart(80, None, Some("strategy = \"bias\"\noffset = 3.0")),
+    ];
+    let mut running = Vec::new();
+    for (r, text) in texts.iter().enumerate() {
+        let base = base_port() + 100 + 100 * r as u16;
+        let hosts: Vec<HostSpec> = (0..2)
+            .map(|i| HostSpec {
+                name: format!("v{i}"),
+                addr: "127.0.0.1".into(),
+                base: base + 20 * i as u16,
+                exec: Vec::new(),
+            })
+            .collect();
+        let dir = scratch("concurrent");
+        let hosts = hosts_file(&hosts, "v1");
+        let text = text.clone();
+        running.push(std::thread::spawn(move || {
+            let what = format!("concurrent run {r}");
+            let (st, summary, err) = run_hosts(
+                Command::new(procs::orchestrator()),
+                &dir,
+                &what,
+                &text,
+                &hosts,
+            );
+            assert!(st.success(), "{what}: exit {st}\n{err}");
+            assert_same_as_simulate(&what, &text, &summary);
+        }));
+    }
+    for t in running {
+        if let Err(e) = t.join() {
+            std::panic::resume_unwind(e);
+        }
+    }
+}
+
 /// A bad hosts file is refused before anything starts, naming what is wrong.
 #[test]
 fn a_bad_hosts_file_is_refused_with_the_reason() {

@@ -407,6 +407,78 @@ mod tests {
         assert!(!plan.same_host(Endpoint::Node(1), Endpoint::Orchestrator));
     }
 
+    /// Two runs whose sessions are connected (a process of run B dials run A's) still never
+    /// see each other: every key is under the run's namespace. The control: a process of
+    /// run A itself, connected the same way, reaches the same inbox.
+    #[test]
+    fn runs_never_see_each_other_even_when_connected() {
+        let base = 30_000 + (std::process::id() % 500) as u16 * 60;
+        let dir = std::env::temp_dir().join(format!("secest-ns-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let bells =
+            Doorbells::create(&dir.join(Doorbells::FILE), 2).unwrap_or_else(|e| panic!("{e}"));
+        // Two nodes, node 0 on host 0 and node 1 on host 1, both on loopback.
+        let plan = |ns: &str, base0: u16| NetPlan {
+            namespace: ns.into(),
+            host_of: vec![0, 1, 0, 0],
+            hosts: vec![("127.0.0.1".into(), base0), ("127.0.0.1".into(), base + 10)],
+        };
+        let open = |p: &NetPlan, me: Endpoint| {
+            Net::open(p, me, &[Endpoint::Node(0), Endpoint::Node(1)])
+                .unwrap_or_else(|e| panic!("{e}"))
+                .unwrap_or_else(|| panic!("a remote peer"))
+        };
+        // Run A's node 1 (listens on base + 11, dials no one: node 0's slot is lower).
+        let a1 = open(&plan("secest/a", base), Endpoint::Node(1));
+        let inbox = a1
+            .inbox(Endpoint::Node(1), bells.clone(), 8, 64)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let wait_for = |what: &str, f: &dyn Fn() -> bool| {
+            let start = std::time::Instant::now();
+            while !f() {
+                assert!(start.elapsed().as_secs() < 20, "watchdog: {what}");
+                std::thread::sleep(std::time::Duration::from_millis(5));
+            }
+        };
+        // The control: run A's node 0 dials it and reaches its inbox.
+        let a0 = open(&plan("secest/a", base), Endpoint::Node(0));
+        let same = a0
+            .outbox(Endpoint::Node(0), Endpoint::Node(1))
+            .unwrap_or_else(|e| panic!("{e}"));
+        wait_for("the same run's outbox connects", &|| same.connected());
+        // Run B's node 0 (listening elsewhere) dials run A's node 1 too.
+        let b0 = open(&plan("secest/b", base + 5), Endpoint::Node(0));
+        let other = b0
+            .outbox(Endpoint::Node(0), Endpoint::Node(1))
+            .unwrap_or_else(|e| panic!("{e}"));
+        // Not vacuous: the two runs' sessions are connected.
+        let a1_id = a1.session.zid();
+        wait_for("run B's session connects to run A's", &|| {
+            b0.session.info().peers_zid().wait().any(|z| z == a1_id)
+        });
+        let got = std::cell::RefCell::new(Vec::new());
+        let drained = || {
+            inbox.drain(&mut |b: &[u8]| got.borrow_mut().push(b.to_vec()));
+            got.borrow().len()
+        };
+        for round in 0..20u8 {
+            other.send(&[b'b', round]).unwrap_or_else(|e| panic!("{e}"));
+            same.send(&[b'a', round]).unwrap_or_else(|e| panic!("{e}"));
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        }
+        wait_for("run A's 20 frames arrive", &|| drained() >= 20);
+        std::thread::sleep(std::time::Duration::from_millis(100));
+        drained();
+        assert!(!other.connected(), "run B sees run A's subscriber");
+        let got = got.into_inner();
+        assert_eq!(got.len(), 20, "run B's frames reached run A");
+        assert!(got.iter().all(|b| b[0] == b'a'));
+        assert_eq!(inbox.lost(), 0);
+        drop((inbox, same, other, a0, a1, b0));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
     #[test]
     fn the_receiver_counts_gaps_and_bounds_its_queue() {
         let q = Queue {

@@ -1,0 +1,141 @@
+//! Throughput of lockstep runs that span hosts: 10 and 20 node processes on one host, and
+//! spread over 2 and 3 network namespaces on a bridge (`secest_tests::netns::Hosts`),
+//! iceoryx2 within a namespace and Zenoh across. Needs root and `ip` (it says so and does
+//! nothing elsewhere).
+//!
+//! `cargo bench -p secest-tests --bench multihost` (`-- --rounds N`, `-- --reps N`, `-- --nodes
+//! 10`). The scenario is `bench_processes.rs`'s (a random robust graph, erasure-delay channel,
+//! one two-faced adversary). The orchestrator runs in the first namespace in every case (the
+//! one-host case too, without `--hosts`); the nodes go round-robin over the hosts and the plant
+//! is on the first. Figures come from the run's `summary.json` (`processes.timing`), as in
+//! the processes benchmark: rounds/s from the first recorded round to the last, and the CPU
+//! time of every process of the run over the same interval per round.
+
+use secest_tests::netns::{unavailable, Hosts};
+use secest_tests::procs;
+use std::process::{Command, Stdio};
+
+/// The scenario of `bench_processes.rs`.
+fn scenario(nodes: usize, rounds: u64) -> String {
+    format!(
+        r#"
+name = "bench-{nodes}"
+description = "process benchmark"
+seed = 1
+rounds = {rounds}
+f = 1
+
+[system]
+A = [[1.02, 0.2, 0.0], [0.0, -1.01, 0.1], [0.0, 0.0, 0.5]]
+x0 = [1.0, -2.0, 0.5]
+
+[[sensors]]
+nodes = [0, 1, 2, 3]
+C = [[1.0, 1.0, 1.0]]
+
+[graph]
+kind = "random-robust"
+nodes = {nodes}
+r = 3
+roots = 4
+seed = 3
+
+[channel]
+model = "erasure-delay"
+e = 0.2
+T = 2
+
+[[adversary]]
+nodes = [5]
+strategy = "two-faced"
+offset = 5.0
+"#
+    )
+}
+
+fn hosts_file(ns: &Hosts, hosts: usize) -> String {
+    let mut s = String::new();
+    for i in 0..hosts {
+        s.push_str(&format!(
+            "[[host]]\nname = \"h{i}\"\nlisten = \"tcp/{}:17400\"\n",
+            Hosts::addr_of(i)
+        ));
+        if i > 0 {
+            let q: Vec<String> = ns.exec(i).iter().map(|a| format!("\"{a}\"")).collect();
+            s.push_str(&format!("exec = [{}]\n", q.join(", ")));
+        }
+    }
+    s
+}
+
+fn main() {
+    if let Some(why) = unavailable() {
+        println!("skipped: {why}");
+        return;
+    }
+    let args: Vec<String> = std::env::args().collect();
+    let value = |name: &str| {
+        args.iter()
+            .position(|a| a == name)
+            .and_then(|i| args.get(i + 1))
+            .and_then(|s| s.parse::<u64>().ok())
+    };
+    let rounds = value("--rounds").unwrap_or(1000).max(2);
+    let reps = value("--reps").unwrap_or(1).max(1);
+    let only = value("--nodes");
+    let orch = procs::orchestrator();
+    let ns = Hosts::new(3).expect("namespaces");
+    println!("lockstep over hosts: {rounds} rounds, erasure-delay channel, one adversary; best of {reps}");
+    println!("  nodes  hosts   rounds/s   CPU/round    launch");
+    for nodes in [10usize, 20] {
+        if only.is_some_and(|o| o != nodes as u64) {
+            continue;
+        }
+        for hosts in [1usize, 2, 3] {
+            let dir = procs::scratch(&format!("bmh{nodes}-{hosts}"));
+            let file = dir.join("bench.toml");
+            std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
+            let hf = dir.join("hosts.toml");
+            std::fs::write(&hf, hosts_file(&ns, hosts)).expect("write hosts");
+            let mut best: Option<(f64, f64, f64)> = None;
+            for _ in 0..reps {
+                let out = dir.join("out");
+                let mut cmd = Command::new(&orch);
+                ns.command(0, &mut cmd);
+                cmd.arg("run")
+                    .arg(&file)
+                    .args(["--quiet", "--force", "--out"])
+                    .arg(&out)
+                    .env("SECEST_RUN_DIR", dir.join("runs"))
+                    .stdout(Stdio::null());
+                if hosts > 1 {
+                    cmd.arg("--hosts").arg(&hf);
+                }
+                let st = cmd.status().expect("orchestrator run");
+                assert!(
+                    st.success(),
+                    "orchestrator run failed ({nodes} nodes, {hosts} hosts)"
+                );
+                let s: serde_json::Value = serde_json::from_str(
+                    &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
+                )
+                .expect("summary.json parses");
+                let t = &s["processes"]["timing"];
+                let num = |v: &serde_json::Value| v.as_f64().unwrap_or(f64::NAN);
+                let steps = (rounds - 1) as f64;
+                let rep = (
+                    steps / num(&t["rounds_seconds"]),
+                    num(&t["rounds_cpu_seconds"]) / steps * 1e6,
+                    num(&t["launch_seconds"]),
+                );
+                if best.is_none_or(|b| rep.0 > b.0) {
+                    best = Some(rep);
+                }
+            }
+            if let Some((r, cpu, launch)) = best {
+                println!("  {nodes:5}  {hosts:5}  {r:9.0}  {cpu:7.0} us  {launch:.3} s");
+            }
+            let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+}
