@@ -432,7 +432,7 @@ mod tests {
         // Run A's node 1 (listens on base + 11, dials no one: node 0's slot is lower).
         let a1 = open(&plan("secest/a", base), Endpoint::Node(1));
         let inbox = a1
-            .inbox(Endpoint::Node(1), bells.clone(), 8, 64)
+            .inbox(Endpoint::Node(1), bells.clone(), 64, 64)
             .unwrap_or_else(|e| panic!("{e}"));
         let wait_for = |what: &str, f: &dyn Fn() -> bool| {
             let start = std::time::Instant::now();
