@@ -92,6 +92,9 @@ fn bin(dir: &Path, name: &str) -> Result<PathBuf> {
     Ok(p)
 }
 
+/// Zenoh's runtime configuration for the children (its `ZENOH_RUNTIME` syntax).
+const ZENOH_RUNTIME: &str = "(rx: (worker_threads: 1), net: (worker_threads: 1))";
+
 /// Starts `path args` (through the launcher prefix `exec` when it is not empty) with
 /// `launch` on its stdin.
 fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
@@ -108,6 +111,12 @@ fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result
     } else {
         format!("{} {}", exec.join(" "), path.display())
     };
+    // Zenoh's receive and network runtimes with one worker each (its default is two and
+    // one): on 2 cores this measured about 20 % less CPU per round in runs that span hosts
+    // (BENCHMARKS.md). A value the user set is left alone; one-host runs open no session.
+    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+        cmd.env("ZENOH_RUNTIME", ZENOH_RUNTIME);
+    }
     let mut child = cmd
         .args(args)
         .stdin(Stdio::piped())
