@@ -24,7 +24,7 @@
 
 use crate::bus::Doorbells;
 use crate::cleanup;
-use crate::net::{slot, NetPlan};
+use crate::net::{slot, HostAddr, NetPlan};
 use crate::wire::Endpoint;
 use serde::Deserialize;
 use std::net::IpAddr;
@@ -234,7 +234,10 @@ impl HostsFile {
             hosts: self
                 .hosts
                 .iter()
-                .map(|h| (h.addr.to_string(), h.base_port))
+                .map(|h| HostAddr {
+                    addr: h.addr.to_string(),
+                    base_port: h.base_port,
+                })
                 .collect(),
         }
     }

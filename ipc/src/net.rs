@@ -41,16 +41,26 @@ fn zerr<E: std::fmt::Display>(what: &str) -> impl FnOnce(E) -> BusError + '_ {
 }
 
 /// Where every process of a run spanning hosts is, and where each host's processes listen:
-/// part of every launch spec of such a run.
+/// part of every launch spec of such a run. Its strings are decoded in place, as the launch
+/// spec's (`wire::string_in_place`: a claimed length is never allocated before it is checked).
 #[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NetPlan {
     /// The run's Zenoh namespace: every key of the run is under it.
+    #[serde(deserialize_with = "crate::wire::string_in_place")]
     pub namespace: String,
     /// The host (an index into `hosts`) of every endpoint, by [`slot`].
     pub host_of: Vec<u16>,
-    /// Per host: the IP address its processes listen on, and the base port (the process of
-    /// slot `s` listens on `base + s`).
-    pub hosts: Vec<(String, u16)>,
+    /// Per host: where its processes listen.
+    pub hosts: Vec<HostAddr>,
+}
+
+/// The IP address a host's processes listen on, and the base port (the process of slot `s`
+/// listens on `base_port + s`).
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HostAddr {
+    #[serde(deserialize_with = "crate::wire::string_in_place")]
+    pub addr: String,
+    pub base_port: u16,
 }
 
 /// The slot of an endpoint in a run of `nodes` nodes: node `i` is `i`, the plant `nodes`, the
@@ -115,7 +125,10 @@ impl NetPlan {
     /// The Zenoh endpoint `e` listens on.
     pub fn locator(&self, e: Endpoint) -> Result<String, BusError> {
         let s = slot(e, self.nodes());
-        let (addr, base) = self
+        let HostAddr {
+            addr,
+            base_port: base,
+        } = self
             .hosts
             .get(self.host(e))
             .ok_or_else(|| BusError::Net(format!("the plan has no host for {e}")))?;
@@ -368,6 +381,13 @@ impl NetOut {
 mod tests {
     use super::*;
 
+    fn host(addr: &str, base_port: u16) -> HostAddr {
+        HostAddr {
+            addr: addr.into(),
+            base_port,
+        }
+    }
+
     #[test]
     fn slots_and_keys_round_trip() {
         for e in [
@@ -388,7 +408,7 @@ mod tests {
         let plan = NetPlan {
             namespace: "secest/1".into(),
             host_of: vec![0, 1, 1, 0, 0],
-            hosts: vec![("10.0.0.1".into(), 7000), ("::1".into(), 8000)],
+            hosts: vec![host("10.0.0.1", 7000), host("::1", 8000)],
         };
         assert_eq!(plan.nodes(), 3);
         assert_eq!(
@@ -422,7 +442,7 @@ mod tests {
         let plan = |ns: &str, base0: u16| NetPlan {
             namespace: ns.into(),
             host_of: vec![0, 1, 0, 0],
-            hosts: vec![("127.0.0.1".into(), base0), ("127.0.0.1".into(), base + 10)],
+            hosts: vec![host("127.0.0.1", base0), host("127.0.0.1", base + 10)],
         };
         let open = |p: &NetPlan, me: Endpoint| {
             Net::open(p, me, &[Endpoint::Node(0), Endpoint::Node(1)])

@@ -362,7 +362,7 @@ impl Frame {
 /// a string aborted the child: "memory allocation of 1099511627776 bytes failed"); a `&str`
 /// borrowed from the input is checked against the bytes actually there, so a claim longer
 /// than the input is an error and nothing larger than the input is allocated.
-fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+pub(crate) fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
     struct InPlace;
     impl serde::de::Visitor<'_> for InPlace {
         type Value = String;

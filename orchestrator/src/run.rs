@@ -209,10 +209,19 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
         }
     }
-    let cfgs = setups
+    let cfgs = match setups
         .iter()
         .map(|s| run_config(&s.prefix, &s.root_str))
-        .collect::<Result<Vec<_>, _>>()?;
+        .collect::<Result<Vec<_>, _>>()
+    {
+        Ok(c) => c,
+        Err(e) => {
+            for s in &setups {
+                cleanup::remove_run(&s.prefix, &s.root);
+            }
+            return Err(e.into());
+        }
+    };
     let execs: Vec<Vec<String>> = match &hosts_file {
         Some(h) => h.hosts.iter().map(|h| h.exec.clone()).collect(),
         None => vec![Vec::new()],
