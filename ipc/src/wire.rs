@@ -362,7 +362,7 @@ impl Frame {
 /// a string aborted the child: "memory allocation of 1099511627776 bytes failed"); a `&str`
 /// borrowed from the input is checked against the bytes actually there, so a claim longer
 /// than the input is an error and nothing larger than the input is allocated.
-fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
+pub(crate) fn string_in_place<'de, D: serde::Deserializer<'de>>(d: D) -> Result<String, D::Error> {
     struct InPlace;
     impl serde::de::Visitor<'_> for InPlace {
         type Value = String;
@@ -403,6 +403,9 @@ pub struct Launch {
     pub window: u64,
     /// The keys of every pair this process is part of: `(sender, recipient, key)`.
     pub keys: Vec<(Endpoint, Endpoint, Key)>,
+    /// In a run that spans hosts: where everyone runs and listens (`prefix` and `root` are
+    /// then this process's host's).
+    pub net: Option<crate::net::NetPlan>,
 }
 
 #[cfg(test)]
