@@ -99,20 +99,32 @@ pub enum StepError {
     },
 }
 
-#[derive(Clone, Copy, Debug, Default)]
-struct Slot {
-    filled: bool,
-    stamp: u64,
-    value: f64,
-}
-
-/// Where an entry of the position table says "not a neighbour for this mode".
-const NOT_A_NEIGHBOUR: u32 = u32::MAX;
+/// Where a sender's entry for a mode it is not a neighbour for points: the sink slot past
+/// the end of the memory, which receives writes and is never read.
+const SINK: u32 = u32::MAX;
 
 /// The largest rescaling age whose `lambda^tau` is tabulated per mode.
 const POW_TABLE: usize = 16;
 
+/// A sender's row in a node's sender table ([`NodeState::sender_row`]): what
+/// [`NodeState::receive`] looks up for each message. A driver that knows its senders in
+/// advance can look them up once and hand messages over with [`NodeState::receive_row`].
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) struct SenderRow(u32);
+
+impl SenderRow {
+    /// Not a neighbour for any consensus mode: the message is counted and ignored.
+    pub const NONE: SenderRow = SenderRow(u32::MAX);
+}
+
 /// A node's evolving state.
+///
+/// The MEDAG memory is kept as two parallel arrays, per consensus mode and neighbour
+/// position: `stamps` (the latest value's stamp plus one, 0 before anything arrived) and
+/// `values`. This round's values (the memoryless rules) are the entries whose stamp is this
+/// round: a node refuses stamps after the current round, so a value stamped `k` can only
+/// have arrived in round `k`, and the first one wins in the memory as it would in a separate
+/// "fresh" array.
 #[derive(Clone, Debug)]
 pub struct NodeState {
     plan: NodePlan,
@@ -124,26 +136,26 @@ pub struct NodeState {
     /// The consensus modes, in the order of `plan.consensus`.
     modes: Vec<usize>,
     /// `positions[u * modes + ci]`: where `senders[u]`'s entry for consensus mode `ci` is in
-    /// `memory` and `fresh` (`offsets[ci]` plus its position in that mode's neighbour
-    /// list), or `NOT_A_NEIGHBOUR`.
+    /// the memory (`offsets[ci]` plus its position in that mode's neighbour list), or the
+    /// sink slot (the last one) when it is not a neighbour for that mode.
     positions: Vec<u32>,
-    /// Where each consensus mode's entries start in `memory` and `fresh` (`modes + 1`
-    /// offsets).
+    /// Where each consensus mode's entries start in the memory (`modes + 1` offsets).
     offsets: Vec<usize>,
-    /// Per consensus mode, per neighbour position: the latest value.
-    memory: Vec<Slot>,
-    /// Per consensus mode, per neighbour position: this round's value.
-    fresh: Vec<Option<f64>>,
+    /// Per memory slot, and the sink slot last: the latest value's stamp plus one (0: none).
+    stamps: Vec<u64>,
+    /// Per memory slot, and the sink slot last: the latest value.
+    values: Vec<f64>,
     /// Per consensus mode: `lambda.powi(tau)` for `tau` in `0..POW_TABLE` (the same call
-    /// [`rescale`] makes, so the same bits).
+    /// [`rescale`] makes, so the same bits; `lambda^0 = 1` and `1 x = x`).
     powers: Vec<[f64; POW_TABLE]>,
-    /// The intake's position in `senders` and the last sender seen (this round).
-    cursor: usize,
-    last_from: usize,
     innovation: Vec<f64>,
+    /// The values of a mode with more than `STACK_VALUES` neighbours.
     scratch: Vec<f64>,
     stats: NodeStats,
 }
+
+/// The most values a consensus mode aggregates on the stack; more go through a vector.
+const STACK_VALUES: usize = 32;
 
 impl NodeState {
     /// A node with all estimates 0.
@@ -162,17 +174,17 @@ impl NodeState {
         for c in &plan.consensus {
             offsets.push(offsets[offsets.len() - 1] + c.neighbours.len());
         }
-        let mut positions = vec![NOT_A_NEIGHBOUR; senders.len() * modes];
+        let total = offsets[modes];
+        let sink = u32::try_from(total).unwrap_or(SINK);
+        let mut positions = vec![sink; senders.len() * modes];
         for (u, from) in senders.iter().enumerate() {
             for (ci, cm) in plan.consensus.iter().enumerate() {
                 // The first stage of filtering, as a binary search would find it.
                 if let Ok(pos) = cm.neighbours.binary_search(from) {
-                    positions[u * modes + ci] =
-                        u32::try_from(offsets[ci] + pos).unwrap_or(NOT_A_NEIGHBOUR);
+                    positions[u * modes + ci] = u32::try_from(offsets[ci] + pos).unwrap_or(sink);
                 }
             }
         }
-        let total = offsets[modes];
         let powers = plan
             .consensus
             .iter()
@@ -195,11 +207,9 @@ impl NodeState {
             senders,
             positions,
             offsets,
-            memory: vec![Slot::default(); total],
-            fresh: vec![None; total],
+            stamps: vec![0; total + 1],
+            values: vec![0.0; total + 1],
             powers,
-            cursor: 0,
-            last_from: 0,
             innovation: vec![0.0; rows],
             scratch: Vec::new(),
             stats: NodeStats::default(),
@@ -223,11 +233,12 @@ impl NodeState {
     /// `zhat_i[k+1]`.
     pub fn step(&mut self, k: u64, y: &[f64], inbox: &[Incoming<'_>]) -> Result<(), StepError> {
         self.check_measurement(y)?;
-        self.begin(k);
+        let mut intake = self.intake(k);
         for msg in inbox {
-            self.receive(k, msg.from, msg.payload);
+            intake.receive(msg.from, msg.payload);
         }
-        self.finish(k, y)
+        let counts = intake.close();
+        self.finish(k, y, &counts)
     }
 
     /// The measurement must have one entry per row of `C_i`.
@@ -243,85 +254,47 @@ impl NodeState {
         Ok(())
     }
 
-    /// The start of round `k`'s intake. [`NodeState::step`] is `begin`, then
-    /// [`NodeState::receive`] for every message of the inbox in order, then
-    /// [`NodeState::finish`]; the simulator calls them itself to hand messages over as the
-    /// channel delivers them, without collecting an inbox.
-    #[inline]
-    pub(crate) fn begin(&mut self, _k: u64) {
-        if matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse) {
-            self.fresh.iter_mut().for_each(|v| *v = None);
+    /// The start of round `k`'s intake. [`NodeState::step`] is `intake`, then
+    /// [`Intake::receive`] for every message of the inbox in order, then [`Intake::close`]
+    /// and [`NodeState::finish`]; the simulator calls them itself to hand messages over as
+    /// the channel delivers them, without collecting an inbox.
+    #[inline(always)]
+    pub(crate) fn intake(&mut self, k: u64) -> Intake<'_> {
+        Intake {
+            k,
+            width: self.zhat.len(),
+            senders: &self.senders,
+            modes: &self.modes,
+            positions: &self.positions,
+            sink: self.stamps.len() - 1,
+            stamps: &mut self.stamps,
+            values: &mut self.values,
+            cursor: 0,
+            last_from: 0,
+            counts: NodeStats::default(),
         }
-        self.cursor = 0;
-        self.last_from = 0;
     }
 
-    /// One message of round `k`'s inbox (see [`NodeState::begin`]).
-    #[inline]
-    pub(crate) fn receive(&mut self, k: u64, from: usize, payload: Payload<'_>) {
-        self.stats.messages += 1;
-        let (stamp, values) = match payload {
-            Payload::Undecodable => {
-                self.stats.undecodable += 1;
-                return;
-            }
-            Payload::Estimate { stamp, values } => (stamp, values),
-        };
-        if values.len() != self.zhat.len() {
-            self.stats.malformed += 1;
-            return;
-        }
-        if stamp > k {
-            self.stats.future_stamps += 1;
-            return;
-        }
-        // Drivers hand the inbox ordered by sender: a cursor into `senders` that only moves
-        // forward finds each one in a step or two; a sender out of order is searched for.
-        let mut cursor = self.cursor;
-        if from < self.last_from {
-            cursor = self.senders.partition_point(|&s| s < from);
-        } else {
-            while cursor < self.senders.len() && self.senders[cursor] < from {
-                cursor += 1;
-            }
-        }
-        self.cursor = cursor;
-        self.last_from = from;
-        if self.senders.get(cursor) != Some(&from) {
-            return;
-        }
-        let track_fresh = matches!(self.plan.rule, Rule::Lfse | Rule::ErasureLfse);
-        let modes = self.modes.len();
-        let row = &self.positions[cursor * modes..(cursor + 1) * modes];
-        for (&mode, &at) in self.modes.iter().zip(row) {
-            if at == NOT_A_NEIGHBOUR {
-                continue;
-            }
-            let v = values[mode];
-            if !v.is_finite() {
-                self.stats.non_finite_values += 1;
-                continue;
-            }
-            let at = at as usize;
-            let slot = &mut self.memory[at];
-            if !slot.filled || stamp > slot.stamp {
-                *slot = Slot {
-                    filled: true,
-                    stamp,
-                    value: v,
-                };
-            }
-            if track_fresh && stamp == k && self.fresh[at].is_none() {
-                self.fresh[at] = Some(v);
-            }
+    /// `from`'s row in the sender table, [`SenderRow::NONE`] when it is a neighbour for no
+    /// consensus mode.
+    pub(crate) fn sender_row(&self, from: usize) -> SenderRow {
+        match self.senders.binary_search(&from) {
+            Ok(u) => u32::try_from(u).map_or(SenderRow::NONE, SenderRow),
+            Err(_) => SenderRow::NONE,
         }
     }
 
     /// The end of round `k`: the local observer on `y_i[k]` and the consensus on what was
     /// received (see [`NodeState::begin`]). `y` has been checked
     /// ([`NodeState::check_measurement`]).
-    pub(crate) fn finish(&mut self, k: u64, y: &[f64]) -> Result<(), StepError> {
+    pub(crate) fn finish(
+        &mut self,
+        k: u64,
+        y: &[f64],
+        intake: &NodeStats,
+    ) -> Result<(), StepError> {
         self.check_measurement(y)?;
+        self.stats.add(intake);
         let obs = &self.plan.observer;
         let n = self.plan.lambdas.len();
         // Local observer on O_i.
@@ -342,52 +315,72 @@ impl NodeState {
 
         // Consensus on UO_i.
         let f = self.plan.f;
-        for (ci, cm) in self.plan.consensus.iter().enumerate() {
-            let lambda = self.plan.lambdas[cm.mode];
+        let rule = self.plan.rule;
+        let now = k.saturating_add(1);
+        let mut stack = [0.0f64; STACK_VALUES];
+        for (ci, &mode) in self.modes.iter().enumerate() {
+            let lambda = self.plan.lambdas[mode];
             let range = self.offsets[ci]..self.offsets[ci + 1];
-            self.scratch.clear();
-            match self.plan.rule {
+            let stamps = &self.stamps[range.clone()];
+            let values = &self.values[range];
+            let buf: &mut [f64] = if stamps.len() <= STACK_VALUES {
+                &mut stack[..stamps.len()]
+            } else {
+                self.scratch.clear();
+                self.scratch.resize(stamps.len(), 0.0);
+                &mut self.scratch
+            };
+            let used = match rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
                     let powers = &self.powers[ci];
-                    let memory = &self.memory[range];
-                    self.scratch.resize(memory.len(), 0.0);
-                    for (out, s) in self.scratch.iter_mut().zip(memory) {
-                        *out = if !s.filled {
+                    for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
+                        *out = if s1 == 0 {
                             0.0
                         } else {
-                            let tau = k - s.stamp;
-                            if tau == 0 {
-                                s.value
-                            } else if let Some(p) = powers.get(tau as usize) {
-                                // `rescale` with the power looked up.
-                                let r = p * s.value;
+                            let tau = now.saturating_sub(s1);
+                            if let Some(p) = powers.get(tau as usize) {
+                                // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
+                                let r = p * v;
                                 if r.is_finite() {
                                     r
                                 } else {
                                     0.0
                                 }
                             } else {
-                                rescale(lambda, tau, s.value)
+                                rescale(lambda, tau, v)
                             }
                         };
                     }
+                    buf.len()
                 }
-                Rule::Lfse => self
-                    .scratch
-                    .extend(self.fresh[range].iter().map(|v| v.unwrap_or(0.0))),
-                Rule::ErasureLfse => self.scratch.extend(self.fresh[range].iter().flatten()),
-            }
-            let agg = match self.plan.rule {
-                Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(&mut self.scratch, f),
-                Rule::Median => median(&mut self.scratch, f),
-                Rule::Mean => mean(&self.scratch),
+                Rule::Lfse => {
+                    for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
+                        *out = if s1 == now { v } else { 0.0 };
+                    }
+                    buf.len()
+                }
+                Rule::ErasureLfse => {
+                    let mut used = 0;
+                    for (&s1, &v) in stamps.iter().zip(values) {
+                        if s1 == now {
+                            buf[used] = v;
+                            used += 1;
+                        }
+                    }
+                    used
+                }
             };
-            let open = lambda * self.zhat[cm.mode];
-            self.next[cm.mode] = match agg {
+            let buf = &mut buf[..used];
+            let agg = match rule {
+                Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(buf, f),
+                Rule::Median => median(buf, f),
+                Rule::Mean => mean(buf),
+            };
+            self.next[mode] = match agg {
                 Some(a) => lambda * a,
                 None => {
                     self.stats.open_loop_updates += 1;
-                    open
+                    lambda * self.zhat[mode]
                 }
             };
         }
@@ -402,6 +395,107 @@ impl NodeState {
         }
         std::mem::swap(&mut self.zhat, &mut self.next);
         Ok(())
+    }
+}
+
+/// Round `k`'s intake: a node's memory, borrowed while the round's messages arrive
+/// ([`NodeState::intake`]), with the counts kept apart until [`Intake::close`].
+pub(crate) struct Intake<'a> {
+    k: u64,
+    /// `n`: the length of a well-formed value vector.
+    width: usize,
+    senders: &'a [usize],
+    modes: &'a [usize],
+    positions: &'a [u32],
+    /// The sink slot (the last one).
+    sink: usize,
+    stamps: &'a mut [u64],
+    values: &'a mut [f64],
+    /// The position in `senders` and the last sender seen.
+    cursor: usize,
+    last_from: usize,
+    counts: NodeStats,
+}
+
+impl Intake<'_> {
+    /// One message of round `k`'s inbox.
+    #[inline]
+    pub(crate) fn receive(&mut self, from: usize, payload: Payload<'_>) {
+        // Drivers hand the inbox ordered by sender: a cursor into `senders` that only moves
+        // forward finds each one in a step or two; a sender out of order is searched for.
+        // (The cursor only speeds the search up: the row found is the same from anywhere.)
+        let mut cursor = self.cursor;
+        if from < self.last_from {
+            cursor = self.senders.partition_point(|&s| s < from);
+        } else {
+            while cursor < self.senders.len() && self.senders[cursor] < from {
+                cursor += 1;
+            }
+        }
+        self.cursor = cursor;
+        self.last_from = from;
+        let row = if self.senders.get(cursor) == Some(&from) {
+            u32::try_from(cursor).map_or(SenderRow::NONE, SenderRow)
+        } else {
+            SenderRow::NONE
+        };
+        self.receive_row(row, payload);
+    }
+
+    /// One message of round `k`'s inbox from the sender whose row is `row`
+    /// ([`NodeState::sender_row`]): what [`Intake::receive`] does once it has found the row.
+    #[inline(always)]
+    pub(crate) fn receive_row(&mut self, row: SenderRow, payload: Payload<'_>) {
+        self.counts.messages += 1;
+        let (stamp, values) = match payload {
+            Payload::Undecodable => {
+                self.counts.undecodable += 1;
+                return;
+            }
+            Payload::Estimate { stamp, values } => (stamp, values),
+        };
+        if values.len() != self.width {
+            self.counts.malformed += 1;
+            return;
+        }
+        if stamp > self.k {
+            self.counts.future_stamps += 1;
+            return;
+        }
+        if row == SenderRow::NONE {
+            return;
+        }
+        let modes = self.modes.len();
+        let start = row.0 as usize * modes;
+        let Some(row) = self.positions.get(start..start + modes) else {
+            return;
+        };
+        // `stamp <= k < u64::MAX` (rounds are counted in a `u64`), so `stamp + 1` is exact.
+        let stamp1 = stamp.saturating_add(1);
+        for (&mode, &at) in self.modes.iter().zip(row) {
+            let Some(&v) = values.get(mode) else { continue };
+            let at = at as usize;
+            if !v.is_finite() {
+                if at < self.sink {
+                    self.counts.non_finite_values += 1;
+                }
+                continue;
+            }
+            let (Some(old), Some(slot)) = (self.stamps.get_mut(at), self.values.get_mut(at)) else {
+                continue;
+            };
+            // The latest stamp wins; of equal stamps, the first one. A mask rather than a
+            // branch: under a random channel the outcome is a coin toss.
+            let take = 0u64.wrapping_sub(u64::from(stamp1 > *old));
+            *old ^= (*old ^ stamp1) & take;
+            *slot = f64::from_bits(slot.to_bits() ^ ((slot.to_bits() ^ v.to_bits()) & take));
+        }
+    }
+
+    /// The end of the intake: what it counted.
+    #[inline(always)]
+    pub(crate) fn close(self) -> NodeStats {
+        self.counts
     }
 }
 

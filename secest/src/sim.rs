@@ -11,7 +11,9 @@ use crate::channel::{ChannelModel, LinkCounts};
 use crate::design::{f_local_violations, FLocalViolation, Medag};
 use crate::graph::Graph;
 use crate::model::{Analysis, System};
-use crate::node::{ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, StepError};
+use crate::node::{
+    ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, SenderRow, StepError,
+};
 use crate::observer::{Observer, ObserverError};
 use crate::rules::Rule;
 use crate::shim::ReceiverShim;
@@ -456,50 +458,43 @@ struct RoundInput<'a> {
     slot: usize,
     window: u64,
     n: usize,
-    graph: &'a Graph,
-    hist: &'a [Vec<f64>],
-    adv_index: &'a [usize],
+    /// The window's estimates, `window` slots of `nodes * n` values.
+    hist: &'a [f64],
+    /// `nodes * n`.
+    stride: usize,
     adv_msgs: &'a [Vec<Vec<(usize, Forged)>>],
     plant: &'a Plant,
 }
 
-impl RoundInput<'_> {
-    /// Whether `from` sends to `to` in the round whose window slot is `slot`.
-    #[inline]
-    fn sends(&self, from: usize, to: usize, slot: usize) -> bool {
-        match self.adv_index[from] {
-            usize::MAX => true,
-            ai => self.adv_msgs[slot][ai]
-                .binary_search_by_key(&to, |(r, _)| *r)
-                .is_ok(),
-        }
-    }
+/// One in-link as the simulator hands it to the receiver's shim (the shim's message type):
+/// the sender, its adversary number (`REGULAR`: a regular node) and its row in the
+/// receiver's sender table, looked up once before the first round.
+#[derive(Clone, Copy, Debug)]
+struct InLink {
+    from: usize,
+    adversary: usize,
+    row: SenderRow,
 }
 
-/// The payload of the message that `from` (adversary number `ai`, or `usize::MAX` for a
-/// regular node) sent to `to` in the round with window slot `slot`, stamped `s` when regular;
-/// `None` when an adversary sent nothing to `to`.
+const REGULAR: usize = usize::MAX;
+
+/// The payload of the message that `link`'s sender sent to `to` in the round `s`, stamped `s`
+/// when regular; `None` when an adversary sent nothing to `to`.
 #[inline(always)]
-fn payload<'a>(
-    input: &RoundInput<'a>,
-    from: usize,
-    ai: usize,
-    to: usize,
-    s: u64,
-) -> Option<Payload<'a>> {
-    let n = input.n;
+fn payload<'a>(input: &RoundInput<'a>, link: &InLink, to: usize, s: u64) -> Option<Payload<'a>> {
     let slot = if s == input.k {
         input.slot
     } else {
         (s % input.window) as usize
     };
-    if ai == usize::MAX {
+    if link.adversary == REGULAR {
+        let at = slot * input.stride + link.from * input.n;
         return Some(Payload::Estimate {
             stamp: s,
-            values: &input.hist[slot][from * n..(from + 1) * n],
+            values: &input.hist[at..at + input.n],
         });
     }
-    let msgs = &input.adv_msgs[slot][ai];
+    let msgs = &input.adv_msgs[slot][link.adversary];
     let p = msgs.binary_search_by_key(&to, |(r, _)| *r).ok()?;
     Some(match &msgs[p].1 {
         Forged::Estimate { stamp, values } => Payload::Estimate {
@@ -510,48 +505,61 @@ fn payload<'a>(
     })
 }
 
+/// A receiver: its channel shim and its in-links, in the shim's order.
+struct Receiver {
+    shim: ReceiverShim<InLink>,
+    links: Vec<InLink>,
+}
+
 /// Round `k` for the nodes `first..first + members.len()`: the channel (each receiver's
 /// shim), then the step. A node's step reads only the round's input and its own state, so
 /// any split of the nodes over threads computes the same bits. A regular node takes each
-/// message as the shim delivers it ([`NodeState::receive`], the pieces of
+/// message as the shim delivers it ([`Intake::receive_row`](crate::node::Intake), the pieces of
 /// [`NodeState::step`]); an adversary's shadow gets the collected inbox.
 fn step_nodes(
     input: &RoundInput<'_>,
     first: usize,
     members: &mut [Member],
-    shims: &mut [ReceiverShim<usize>],
+    receivers: &mut [Receiver],
 ) -> Result<(), SimError> {
     let k = input.k;
     let mut inbox: Vec<Incoming<'_>> = Vec::new();
     let mut y: Vec<f64> = Vec::new();
-    for (off, (m, shim)) in members.iter_mut().zip(shims.iter_mut()).enumerate() {
+    for (off, (m, rx)) in members.iter_mut().zip(receivers.iter_mut()).enumerate() {
         let to = first + off;
-        let senders = input.graph.in_neighbours(to);
-        // What each in-neighbour sent: the message's source is the sender's adversary
-        // number (`usize::MAX`: regular).
+        let links = &rx.links;
+        // What each in-neighbour sent: an adversary may send nothing to `to`.
         let sent = |idx: usize| {
-            let from = senders[idx];
-            input
-                .sends(from, to, input.slot)
-                .then(|| input.adv_index[from])
+            let link = links[idx];
+            let sends = link.adversary == REGULAR
+                || input.adv_msgs[input.slot][link.adversary]
+                    .binary_search_by_key(&to, |(r, _)| *r)
+                    .is_ok();
+            sends.then_some(link)
         };
         input.plant.measure(to, &mut y);
         match m {
             Member::Regular(node) => {
                 node.check_measurement(&y)?;
-                node.begin(k);
+                let mut intake = node.intake(k);
                 // The channel; deliveries come ordered by (sender, send round).
-                shim.round_each(k, sent, |from, s, ai| {
-                    if let Some(p) = payload(input, from, ai, to, s) {
-                        node.receive(k, from, p);
-                    }
-                });
-                node.finish(k, &y)?;
+                rx.shim.round_each(
+                    k,
+                    sent,
+                    #[inline(always)]
+                    |_, s, link| {
+                        if let Some(p) = payload(input, &link, to, s) {
+                            intake.receive_row(link.row, p);
+                        }
+                    },
+                );
+                let counts = intake.close();
+                node.finish(k, &y, &counts)?;
             }
             Member::Compromised(adv) => {
                 inbox.clear();
-                shim.round_each(k, sent, |from, s, ai| {
-                    if let Some(payload) = payload(input, from, ai, to, s) {
+                rx.shim.round_each(k, sent, |from, s, link| {
+                    if let Some(payload) = payload(input, &link, to, s) {
                         inbox.push(Incoming { from, payload });
                     }
                 });
@@ -621,10 +629,31 @@ fn run(
         }
     }
 
-    let mut shims: Vec<ReceiverShim<usize>> = (0..nodes)
-        .map(|i| ReceiverShim::new(sc.channel, sc.seed, i, sc.graph.in_neighbours(i)))
+    let mut receivers: Vec<Receiver> = (0..nodes)
+        .map(|i| {
+            let senders = sc.graph.in_neighbours(i);
+            let links = senders
+                .iter()
+                .map(|&from| InLink {
+                    from,
+                    adversary: match adv_index[from] {
+                        usize::MAX => REGULAR,
+                        ai => ai,
+                    },
+                    row: match &members[i] {
+                        Member::Regular(node) => node.sender_row(from),
+                        Member::Compromised(_) => SenderRow::NONE,
+                    },
+                })
+                .collect();
+            Receiver {
+                shim: ReceiverShim::new(sc.channel, sc.seed, i, senders),
+                links,
+            }
+        })
         .collect();
-    let mut hist = vec![vec![0.0; nodes * n]; window];
+    let stride = nodes * n;
+    let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
     // Nodes per parallel task: a few tasks per thread, so that the costlier nodes (sources,
     // adversaries) balance out.
@@ -644,13 +673,14 @@ fn run(
                 Member::Regular(s) => s.estimate(),
                 Member::Compromised(a) => a.shadow_estimate(),
             };
-            hist[slot][i * n..(i + 1) * n].copy_from_slice(e);
+            let at = slot * stride + i * n;
+            hist[at..at + n].copy_from_slice(e);
         }
         sink.round(&RoundView {
             round: k,
             x: plant.state(),
             z: &z,
-            estimates: &hist[slot],
+            estimates: &hist[slot * stride..(slot + 1) * stride],
             regular: &design.regular,
         });
 
@@ -659,7 +689,7 @@ fn run(
             let view = View {
                 round: k,
                 z: &z,
-                estimates: &hist[slot],
+                estimates: &hist[slot * stride..(slot + 1) * stride],
                 regular: &design.regular,
                 plans: &design.plans,
             };
@@ -678,20 +708,19 @@ fn run(
             slot,
             window: window as u64,
             n,
-            graph: &sc.graph,
             hist: &hist,
-            adv_index: &adv_index,
+            stride,
             adv_msgs: &adv_msgs,
             plant: &plant,
         };
         match parallel {
-            None => step_nodes(&input, 0, &mut members, &mut shims)?,
+            None => step_nodes(&input, 0, &mut members, &mut receivers)?,
             Some(pool) => {
                 use rayon::prelude::*;
                 let results: Vec<Result<(), SimError>> = pool.install(|| {
                     members
                         .par_chunks_mut(chunk)
-                        .zip(shims.par_chunks_mut(chunk))
+                        .zip(receivers.par_chunks_mut(chunk))
                         .enumerate()
                         .map(|(c, (m, s))| step_nodes(&input, c * chunk, m, s))
                         .collect()
@@ -712,11 +741,12 @@ fn run(
         .collect();
     Ok(Outcome {
         rounds: sc.rounds,
-        links: shims
+        links: receivers
             .iter()
             .enumerate()
-            .flat_map(|(to, shim)| {
-                shim.counts()
+            .flat_map(|(to, rx)| {
+                rx.shim
+                    .counts()
                     .into_iter()
                     .map(move |(from, c)| ((from, to), c))
             })
