@@ -11,30 +11,41 @@
 //! flight.
 
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
-use std::collections::VecDeque;
+
+/// A message the link holds: sent at `round`, due at `arrives` (`NEVER`: not in flight; kept
+/// only for an erasure-delay replay).
+struct Held<P> {
+    round: u64,
+    arrives: u64,
+    msg: P,
+}
+
+const NEVER: u64 = u64::MAX;
 
 /// What a lossy link keeps besides its sender and counts.
 struct Link<P> {
     channel: LinkChannel,
-    /// The last `T + 1` messages sent on the link, for erasure-delay replays.
-    history: VecDeque<(u64, P)>,
-    /// Late messages: `(arrival round, send round, message)`.
-    in_flight: Vec<(u64, u64, P)>,
+    /// The messages of the last `T + 1` rounds, at `round % (T + 1)`: late ones until they
+    /// arrive, and (erasure-delay) every one for a replay. Empty when `T = 0`.
+    held: Vec<Option<Held<P>>>,
+    counts: LinkCounts,
 }
 
 /// The channel as seen by one receiver.
 ///
 /// Per in-link state is kept in parallel arrays, so that a round of the perfect channel
-/// touches only the senders and the counts (a large network's shims do not fit in cache).
+/// touches only the senders and one counter per link (a large network's shims do not fit in
+/// cache).
 pub struct ReceiverShim<P> {
     /// The in-neighbours, ascending.
     from: Vec<usize>,
-    counts: Vec<LinkCounts>,
-    /// Per in-link decisions and messages held; empty for the perfect channel.
+    /// The perfect channel: messages sent (all on time) per in-link. Empty otherwise.
+    sent: Vec<u64>,
+    /// Per in-link decisions, counts and messages held; empty for the perfect channel.
     links: Vec<Link<P>>,
-    max_delay: u64,
     keep_history: bool,
-    scratch: Vec<(u64, P)>,
+    /// The last round handed over (late messages due after it are in flight).
+    last: Option<u64>,
 }
 
 /// One reception: `(sender, send round, message)`.
@@ -43,25 +54,32 @@ pub type Delivery<P> = (usize, u64, P);
 impl<P: Clone> ReceiverShim<P> {
     /// `in_neighbours` sorted ascending.
     pub fn new(model: ChannelModel, seed: u64, to: usize, in_neighbours: &[usize]) -> Self {
-        let links = if model == ChannelModel::Perfect {
-            Vec::new()
+        let window = usize::try_from(model.max_delay())
+            .unwrap_or(usize::MAX)
+            .saturating_add(1);
+        let (sent, links) = if model == ChannelModel::Perfect {
+            (vec![0; in_neighbours.len()], Vec::new())
         } else {
-            in_neighbours
+            let links = in_neighbours
                 .iter()
                 .map(|&from| Link {
                     channel: LinkChannel::new(model, seed, from, to),
-                    history: VecDeque::new(),
-                    in_flight: Vec::new(),
+                    held: if window > 1 {
+                        (0..window).map(|_| None).collect()
+                    } else {
+                        Vec::new()
+                    },
+                    counts: LinkCounts::default(),
                 })
-                .collect()
+                .collect();
+            (Vec::new(), links)
         };
         Self {
             from: in_neighbours.to_vec(),
-            counts: vec![LinkCounts::default(); in_neighbours.len()],
+            sent,
             links,
-            max_delay: model.max_delay(),
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
-            scratch: Vec::new(),
+            last: None,
         }
     }
 
@@ -71,7 +89,8 @@ impl<P: Clone> ReceiverShim<P> {
     }
 
     /// Round `k`: `sent(i)` is what the `i`-th in-neighbour sent this round (`None`: nothing).
-    /// Appends to `out` what arrives at `k`, ordered by (sender, send round).
+    /// Appends to `out` what arrives at `k`, ordered by (sender, send round). Rounds are
+    /// handed over in order, one after the other.
     pub fn round(
         &mut self,
         k: u64,
@@ -90,13 +109,13 @@ impl<P: Clone> ReceiverShim<P> {
         mut sent: impl FnMut(usize) -> Option<P>,
         mut deliver: impl FnMut(usize, u64, P),
     ) {
+        self.last = Some(k);
         if self.links.is_empty() {
             // The perfect channel: every message arrives on time; nothing to decide, hold or
             // replay.
-            for (idx, (&from, counts)) in self.from.iter().zip(&mut self.counts).enumerate() {
+            for (idx, (&from, count)) in self.from.iter().zip(&mut self.sent).enumerate() {
                 if let Some(m) = sent(idx) {
-                    counts.sent += 1;
-                    counts.on_time += 1;
+                    *count += 1;
                     deliver(from, k, m);
                 }
             }
@@ -112,69 +131,89 @@ impl<P: Clone> ReceiverShim<P> {
         sent: &mut impl FnMut(usize) -> Option<P>,
         deliver: &mut impl FnMut(usize, u64, P),
     ) {
-        let links = self.links.iter_mut().zip(&mut self.counts).zip(&self.from);
-        for (idx, ((link, counts), &from)) in links.enumerate() {
+        let keep_history = self.keep_history;
+        // Every link holds the same window: `k % w` once per round, not per held message.
+        let w = self.links.first().map_or(0, |l| l.held.len()) as u64;
+        let here = if w > 1 { k % w } else { 0 };
+        for (idx, (link, &from)) in self.links.iter_mut().zip(&self.from).enumerate() {
             let msg = sent(idx);
             let d = link.channel.decide(k);
-            // A replay (erasure-delay): the message of `age` rounds ago, from the history.
-            let replay = d.replay.filter(|&age| age <= k).and_then(|age| {
-                let s = k - age;
-                link.history
-                    .iter()
-                    .find(|(r, _)| *r == s)
-                    .map(|(_, m)| (s, m.clone()))
-            });
-            // Late arrivals due now. `in_flight` is in send order (one push per round, removals
-            // keep the order), so they come out ordered by send round, all before this round's.
-            if !link.in_flight.is_empty() {
-                if replay.is_none() {
-                    for (_, s, m) in link.in_flight.extract_if(.., |e| e.0 == k) {
-                        counts.delayed += 1;
-                        deliver(from, s, m);
-                    }
+            let counts = &mut link.counts;
+            // Late arrivals due now and a replay (erasure-delay: the message of `age` rounds
+            // ago), oldest first: ordered by send round, all before this round's message.
+            for age in (1..w).rev() {
+                let Some(s) = k.checked_sub(age) else {
+                    continue;
+                };
+                // `s % w`, as `age < w`.
+                let at = (if here >= age {
+                    here - age
                 } else {
-                    // Both (no channel model does this today): merge them by send round.
-                    self.scratch.clear();
-                    self.scratch.extend(
-                        link.in_flight
-                            .extract_if(.., |e| e.0 == k)
-                            .map(|(_, s, m)| (s, m)),
-                    );
-                    self.scratch.extend(replay);
-                    self.scratch.sort_by_key(|(s, _)| *s);
-                    for (s, m) in self.scratch.drain(..) {
+                    here + w - age
+                }) as usize;
+                let Some(held) = link.held[at].as_ref().filter(|h| h.round == s) else {
+                    continue;
+                };
+                let replay = d.replay == Some(age);
+                if held.arrives == k {
+                    counts.delayed += 1;
+                    let m = if keep_history || replay {
+                        held.msg.clone()
+                    } else {
+                        match link.held[at].take() {
+                            Some(h) => h.msg,
+                            None => continue,
+                        }
+                    };
+                    deliver(from, s, m);
+                    if !replay {
+                        continue;
+                    }
+                }
+                if replay {
+                    if let Some(h) = &link.held[at] {
                         counts.delayed += 1;
-                        deliver(from, s, m);
+                        deliver(from, s, h.msg.clone());
                     }
                 }
-            } else if let Some((s, m)) = replay {
-                counts.delayed += 1;
-                deliver(from, s, m);
             }
-            if let Some(m) = msg {
-                counts.sent += 1;
-                if self.keep_history {
-                    link.history.push_back((k, m.clone()));
-                    while link.history.len() as u64 > self.max_delay + 1 {
-                        link.history.pop_front();
+            let at = here as usize;
+            match msg {
+                Some(m) => {
+                    counts.sent += 1;
+                    let keep = |arrives: u64, msg: P| {
+                        Some(Held {
+                            round: k,
+                            arrives,
+                            msg,
+                        })
+                    };
+                    match d.current {
+                        Fate::Dropped => {
+                            counts.dropped += 1;
+                            if keep_history {
+                                link.held[at] = keep(NEVER, m);
+                            }
+                        }
+                        Fate::Arrives(0) => {
+                            counts.on_time += 1;
+                            if keep_history {
+                                link.held[at] = keep(NEVER, m.clone());
+                            }
+                            deliver(from, k, m);
+                        }
+                        Fate::Arrives(late) => match link.held.get_mut(at) {
+                            Some(slot) => *slot = keep(k.saturating_add(late), m),
+                            // A model whose delays exceed its `max_delay`: none does.
+                            None => counts.dropped += 1,
+                        },
                     }
                 }
-                match d.current {
-                    Fate::Dropped => counts.dropped += 1,
-                    Fate::Arrives(0) => {
-                        counts.on_time += 1;
-                        deliver(from, k, m);
+                // A silent round leaves nothing to replay.
+                None => {
+                    if let Some(slot) = link.held.get_mut(at) {
+                        *slot = None;
                     }
-                    Fate::Arrives(late) => link.in_flight.push((k + late, k, m)),
-                }
-            } else if self.keep_history {
-                // Keep the history aligned to rounds: a silent round leaves nothing to replay.
-                while link
-                    .history
-                    .front()
-                    .is_some_and(|(r, _)| r + self.max_delay < k)
-                {
-                    link.history.pop_front();
                 }
             }
         }
@@ -182,13 +221,31 @@ impl<P: Clone> ReceiverShim<P> {
 
     /// Per in-link counts so far, `(from, counts)`, with the messages still in flight.
     pub fn counts(&self) -> Vec<(usize, LinkCounts)> {
+        let last = self.last;
         self.from
             .iter()
-            .zip(&self.counts)
             .enumerate()
-            .map(|(i, (&from, c))| {
-                let mut c = *c;
-                c.in_flight = self.links.get(i).map_or(0, |l| l.in_flight.len() as u64);
+            .map(|(i, &from)| {
+                let c = match self.links.get(i) {
+                    Some(l) => {
+                        let mut c = l.counts;
+                        c.in_flight = l
+                            .held
+                            .iter()
+                            .flatten()
+                            .filter(|h| h.arrives != NEVER && last.is_none_or(|r| h.arrives > r))
+                            .count() as u64;
+                        c
+                    }
+                    None => {
+                        let sent = self.sent.get(i).copied().unwrap_or(0);
+                        LinkCounts {
+                            sent,
+                            on_time: sent,
+                            ..LinkCounts::default()
+                        }
+                    }
+                };
                 (from, c)
             })
             .collect()

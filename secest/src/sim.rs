@@ -472,18 +472,24 @@ struct RoundInput<'a> {
 #[derive(Clone, Copy, Debug)]
 struct InLink {
     from: usize,
-    adversary: usize,
+    adversary: u32,
     row: SenderRow,
 }
 
-const REGULAR: usize = usize::MAX;
+const REGULAR: u32 = u32::MAX;
 
 /// The payload of the message that `link`'s sender sent to `to` in the round `s`, stamped `s`
 /// when regular; `None` when an adversary sent nothing to `to`.
 #[inline(always)]
 fn payload<'a>(input: &RoundInput<'a>, link: &InLink, to: usize, s: u64) -> Option<Payload<'a>> {
-    let slot = if s == input.k {
+    // `s % window`: a message is at most `window - 1` rounds old (else the modulo).
+    let age = input.k.wrapping_sub(s);
+    let slot = if age == 0 {
         input.slot
+    } else if age <= input.slot as u64 {
+        input.slot - age as usize
+    } else if age < input.window {
+        input.slot + (input.window - age) as usize
     } else {
         (s % input.window) as usize
     };
@@ -494,7 +500,7 @@ fn payload<'a>(input: &RoundInput<'a>, link: &InLink, to: usize, s: u64) -> Opti
             values: &input.hist[at..at + input.n],
         });
     }
-    let msgs = &input.adv_msgs[slot][link.adversary];
+    let msgs = &input.adv_msgs[slot][link.adversary as usize];
     let p = msgs.binary_search_by_key(&to, |(r, _)| *r).ok()?;
     Some(match &msgs[p].1 {
         Forged::Estimate { stamp, values } => Payload::Estimate {
@@ -532,7 +538,7 @@ fn step_nodes(
         let sent = |idx: usize| {
             let link = links[idx];
             let sends = link.adversary == REGULAR
-                || input.adv_msgs[input.slot][link.adversary]
+                || input.adv_msgs[input.slot][link.adversary as usize]
                     .binary_search_by_key(&to, |(r, _)| *r)
                     .is_ok();
             sends.then_some(link)
@@ -629,29 +635,33 @@ fn run(
         }
     }
 
-    let mut receivers: Vec<Receiver> = (0..nodes)
-        .map(|i| {
-            let senders = sc.graph.in_neighbours(i);
-            let links = senders
-                .iter()
-                .map(|&from| InLink {
-                    from,
-                    adversary: match adv_index[from] {
-                        usize::MAX => REGULAR,
-                        ai => ai,
-                    },
-                    row: match &members[i] {
-                        Member::Regular(node) => node.sender_row(from),
-                        Member::Compromised(_) => SenderRow::NONE,
-                    },
-                })
-                .collect();
-            Receiver {
-                shim: ReceiverShim::new(sc.channel, sc.seed, i, senders),
-                links,
-            }
-        })
-        .collect();
+    let mut receivers: Vec<Receiver> = Vec::with_capacity(nodes);
+    for (i, member) in members.iter().enumerate() {
+        let senders = sc.graph.in_neighbours(i);
+        let mut links = Vec::with_capacity(senders.len());
+        for &from in senders {
+            let adversary = match adv_index[from] {
+                usize::MAX => REGULAR,
+                ai => u32::try_from(ai)
+                    .ok()
+                    .filter(|&a| a != REGULAR)
+                    .ok_or_else(|| SimError::Adversary(format!("too many adversaries ({ai})")))?,
+            };
+            let row = match member {
+                Member::Regular(node) => node.sender_row(from),
+                Member::Compromised(_) => SenderRow::NONE,
+            };
+            links.push(InLink {
+                from,
+                adversary,
+                row,
+            });
+        }
+        receivers.push(Receiver {
+            shim: ReceiverShim::new(sc.channel, sc.seed, i, senders),
+            links,
+        });
+    }
     let stride = nodes * n;
     let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
