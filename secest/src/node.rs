@@ -316,56 +316,58 @@ impl NodeState {
         // Consensus on UO_i.
         let f = self.plan.f;
         let rule = self.plan.rule;
-        let now = k.saturating_add(1);
+        let now = k.wrapping_add(1);
         let mut stack = [0.0f64; STACK_VALUES];
         for (ci, &mode) in self.modes.iter().enumerate() {
             let lambda = self.plan.lambdas[mode];
-            let range = self.offsets[ci]..self.offsets[ci + 1];
-            let stamps = &self.stamps[range.clone()];
-            let values = &self.values[range];
-            let buf: &mut [f64] = if stamps.len() <= STACK_VALUES {
-                &mut stack[..stamps.len()]
+            let (lo, hi) = (self.offsets[ci], self.offsets[ci + 1]);
+            let m = hi - lo;
+            let stamps = &self.stamps[lo..hi];
+            let values = &self.values[lo..hi];
+            let buf: &mut [f64] = if m <= STACK_VALUES {
+                &mut stack[..m]
             } else {
                 self.scratch.clear();
-                self.scratch.resize(stamps.len(), 0.0);
+                self.scratch.resize(m, 0.0);
                 &mut self.scratch
             };
             let used = match rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
                     let powers = &self.powers[ci];
                     for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
+                        // `k - stamp` (a stamp is at most the round).
+                        let tau = now.wrapping_sub(s1);
                         *out = if s1 == 0 {
                             0.0
-                        } else {
-                            let tau = now.saturating_sub(s1);
-                            if let Some(p) = powers.get(tau as usize) {
-                                // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
-                                let r = p * v;
-                                if r.is_finite() {
-                                    r
-                                } else {
-                                    0.0
-                                }
+                        } else if tau < POW_TABLE as u64 {
+                            // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
+                            let r = powers[tau as usize] * v;
+                            if r.is_finite() {
+                                r
                             } else {
-                                rescale(lambda, tau, v)
+                                0.0
                             }
+                        } else {
+                            rescale(lambda, tau, v)
                         };
                     }
-                    buf.len()
+                    m
                 }
                 Rule::Lfse => {
                     for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
                         *out = if s1 == now { v } else { 0.0 };
                     }
-                    buf.len()
+                    m
                 }
                 Rule::ErasureLfse => {
+                    // Compacted without a branch (under erasures freshness is a coin toss):
+                    // every value is written at `used`, which moves on only past a fresh one.
                     let mut used = 0;
                     for (&s1, &v) in stamps.iter().zip(values) {
-                        if s1 == now {
-                            buf[used] = v;
-                            used += 1;
+                        if let Some(out) = buf.get_mut(used) {
+                            *out = v;
                         }
+                        used += usize::from(s1 == now);
                     }
                     used
                 }
