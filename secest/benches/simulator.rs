@@ -2,7 +2,8 @@
 //! one thread; then the scaling curve (100 to 10,000 nodes, in-degree 20, 1 and 2 threads).
 //!
 //! `cargo bench -p secest --bench simulator` (add `-- --quick` for one repetition,
-//! `-- --only TEXT` for the cases whose label contains TEXT, `scaling` for the curve alone).
+//! `-- --only TEXT` for the cases whose label contains TEXT, `scaling` for the curve alone,
+//! `--nodes N` for one point of the curve, `--rounds R` for shorter runs under a profiler).
 //! Prints the best of five wall-clock runs per channel model (three per point of the curve).
 //! Every run feeds the trace digest (BLAKE3 over every round's estimates), as `simulate` and
 //! `run` do, and prints its first 12 hex digits; the curve checks that 1 and 2 threads give
@@ -20,6 +21,15 @@ use std::time::Instant;
 
 fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
     sized(1000, 10, 12, channel, rule)
+}
+
+/// `--rounds R` (default 1,000).
+fn rounds() -> u64 {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == "--rounds")
+        .and_then(|i| args.get(i + 1))
+        .map_or(1000, |v| v.parse().expect("--rounds R"))
 }
 
 /// `nodes` nodes, in-degree `degree` (a random strongly `degree`-robust graph), the first
@@ -49,7 +59,7 @@ fn sized(nodes: usize, degree: usize, roots: usize, channel: ChannelModel, rule:
             (nodes / 2, Strategy::Random { scale: 1.0 }),
             (nodes * 9 / 10, Strategy::TwoFaced { offset: 1.0 }),
         ],
-        rounds: 1000,
+        rounds: rounds(),
         seed: 7,
         allow_non_f_local: false,
         tolerance: 1e-6,
@@ -92,7 +102,10 @@ fn main() {
             Rule::SwLfse,
         ),
     ];
-    println!("simulator: 1000 nodes, in-degree 10, 2 consensus modes, 1000 rounds, one thread, best of {reps}");
+    println!(
+        "simulator: 1000 nodes, in-degree 10, 2 consensus modes, {} rounds, one thread, best of {reps}",
+        rounds()
+    );
     for (label, channel, rule) in cases {
         if only.as_ref().is_some_and(|o| !label.contains(o.as_str())) {
             continue;
@@ -112,7 +125,7 @@ fn main() {
         println!(
             "  {label:34} {best:7.3} s  {:9.0} rounds/s  {:6.1} M node-rounds/s  digest {}",
             sc.rounds as f64 / best,
-            sc.rounds as f64 * 1000.0 / best / 1e6,
+            sc.rounds as f64 * sc.graph.len() as f64 / best / 1e6,
             &digest[..12]
         );
     }
@@ -124,7 +137,8 @@ fn main() {
     }
     let reps = if quick { 1 } else { 3 };
     println!(
-        "scaling: in-degree 20, 2 consensus modes, perfect channel, sw-lfse, 1000 rounds, best of {reps}"
+        "scaling: in-degree 20, 2 consensus modes, perfect channel, sw-lfse, {} rounds, best of {reps}",
+        rounds()
     );
     println!(
         "  {:>6}  {:>9} {:>11}  {:>9} {:>11}  {:>7}",

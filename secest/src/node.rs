@@ -119,9 +119,9 @@ impl SenderRow {
 
 /// A node's evolving state.
 ///
-/// The MEDAG memory is kept as two parallel arrays, per consensus mode and neighbour
-/// position: `stamps` (the latest value's stamp plus one, 0 before anything arrived) and
-/// `values`. This round's values (the memoryless rules) are the entries whose stamp is this
+/// The MEDAG memory is one array of 16-byte slots, per consensus mode and neighbour
+/// position: the latest value's stamp plus one (0 before anything arrived) and the value, side
+/// by side (an update touches one cache line). This round's values (the memoryless rules) are the entries whose stamp is this
 /// round: a node refuses stamps after the current round, so a value stamped `k` can only
 /// have arrived in round `k`, and the first one wins in the memory as it would in a separate
 /// "fresh" array.
@@ -141,17 +141,23 @@ pub struct NodeState {
     positions: Vec<u32>,
     /// Where each consensus mode's entries start in the memory (`modes + 1` offsets).
     offsets: Vec<usize>,
-    /// Per memory slot, and the sink slot last: the latest value's stamp plus one (0: none).
-    stamps: Vec<u64>,
     /// Per memory slot, and the sink slot last: the latest value.
-    values: Vec<f64>,
-    /// Per consensus mode: `lambda.powi(tau)` for `tau` in `0..POW_TABLE` (the same call
-    /// [`rescale`] makes, so the same bits; `lambda^0 = 1` and `1 x = x`).
-    powers: Vec<[f64; POW_TABLE]>,
+    memory: Vec<Slot>,
+    /// `powers[tau * modes + ci]`: `lambda.powi(tau)` of consensus mode `ci` for `tau` in
+    /// `0..POW_TABLE` (the same call [`rescale`] makes, so the same bits; `lambda^0 = 1` and
+    /// `1 x = x`), small ages of every mode side by side.
+    powers: Vec<f64>,
     innovation: Vec<f64>,
     /// The values of a mode with more than `STACK_VALUES` neighbours.
     scratch: Vec<f64>,
     stats: NodeStats,
+}
+
+/// A memory slot: the latest value's stamp plus one (0: nothing yet) and the value.
+#[derive(Clone, Copy, Debug, Default)]
+struct Slot {
+    stamp1: u64,
+    value: f64,
 }
 
 /// The most values a consensus mode aggregates on the stack; more go through a vector.
@@ -185,18 +191,13 @@ impl NodeState {
                 }
             }
         }
-        let powers = plan
-            .consensus
-            .iter()
-            .map(|c| {
-                let lambda = plan.lambdas.get(c.mode).copied().unwrap_or(0.0);
-                let mut p = [1.0; POW_TABLE];
-                for (tau, v) in p.iter_mut().enumerate().skip(1) {
-                    *v = lambda.powi(tau as i32);
-                }
-                p
-            })
-            .collect();
+        let mut powers = vec![1.0; POW_TABLE * modes];
+        for (ci, c) in plan.consensus.iter().enumerate() {
+            let lambda = plan.lambdas.get(c.mode).copied().unwrap_or(0.0);
+            for tau in 1..POW_TABLE {
+                powers[tau * modes + ci] = lambda.powi(tau as i32);
+            }
+        }
         let rows = plan.observer.cbar.nrows();
         let consensus_modes = plan.consensus.iter().map(|c| c.mode).collect();
         Self {
@@ -207,8 +208,7 @@ impl NodeState {
             senders,
             positions,
             offsets,
-            stamps: vec![0; total + 1],
-            values: vec![0.0; total + 1],
+            memory: vec![Slot::default(); total + 1],
             powers,
             innovation: vec![0.0; rows],
             scratch: Vec::new(),
@@ -266,9 +266,8 @@ impl NodeState {
             senders: &self.senders,
             modes: &self.modes,
             positions: &self.positions,
-            sink: self.stamps.len() - 1,
-            stamps: &mut self.stamps,
-            values: &mut self.values,
+            sink: self.memory.len() - 1,
+            memory: &mut self.memory,
             cursor: 0,
             last_from: 0,
             counts: NodeStats::default(),
@@ -322,8 +321,7 @@ impl NodeState {
             let lambda = self.plan.lambdas[mode];
             let (lo, hi) = (self.offsets[ci], self.offsets[ci + 1]);
             let m = hi - lo;
-            let stamps = &self.stamps[lo..hi];
-            let values = &self.values[lo..hi];
+            let memory = &self.memory[lo..hi];
             let buf: &mut [f64] = if m <= STACK_VALUES {
                 &mut stack[..m]
             } else {
@@ -333,15 +331,22 @@ impl NodeState {
             };
             let used = match rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
-                    let powers = &self.powers[ci];
-                    for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
+                    let modes = self.modes.len();
+                    for (
+                        out,
+                        &Slot {
+                            stamp1: s1,
+                            value: v,
+                        },
+                    ) in buf.iter_mut().zip(memory)
+                    {
                         // `k - stamp` (a stamp is at most the round).
                         let tau = now.wrapping_sub(s1);
                         *out = if s1 == 0 {
                             0.0
                         } else if tau < POW_TABLE as u64 {
                             // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
-                            let r = powers[tau as usize] * v;
+                            let r = self.powers[tau as usize * modes + ci] * v;
                             if r.is_finite() {
                                 r
                             } else {
@@ -354,7 +359,14 @@ impl NodeState {
                     m
                 }
                 Rule::Lfse => {
-                    for ((out, &s1), &v) in buf.iter_mut().zip(stamps).zip(values) {
+                    for (
+                        out,
+                        &Slot {
+                            stamp1: s1,
+                            value: v,
+                        },
+                    ) in buf.iter_mut().zip(memory)
+                    {
                         *out = if s1 == now { v } else { 0.0 };
                     }
                     m
@@ -363,7 +375,11 @@ impl NodeState {
                     // Compacted without a branch (under erasures freshness is a coin toss):
                     // every value is written at `used`, which moves on only past a fresh one.
                     let mut used = 0;
-                    for (&s1, &v) in stamps.iter().zip(values) {
+                    for &Slot {
+                        stamp1: s1,
+                        value: v,
+                    } in memory
+                    {
                         if let Some(out) = buf.get_mut(used) {
                             *out = v;
                         }
@@ -411,8 +427,7 @@ pub(crate) struct Intake<'a> {
     positions: &'a [u32],
     /// The sink slot (the last one).
     sink: usize,
-    stamps: &'a mut [u64],
-    values: &'a mut [f64],
+    memory: &'a mut [Slot],
     /// The position in `senders` and the last sender seen.
     cursor: usize,
     last_from: usize,
@@ -483,14 +498,15 @@ impl Intake<'_> {
                 }
                 continue;
             }
-            let (Some(old), Some(slot)) = (self.stamps.get_mut(at), self.values.get_mut(at)) else {
+            let Some(slot) = self.memory.get_mut(at) else {
                 continue;
             };
             // The latest stamp wins; of equal stamps, the first one. A mask rather than a
             // branch: under a random channel the outcome is a coin toss.
-            let take = 0u64.wrapping_sub(u64::from(stamp1 > *old));
-            *old ^= (*old ^ stamp1) & take;
-            *slot = f64::from_bits(slot.to_bits() ^ ((slot.to_bits() ^ v.to_bits()) & take));
+            let take = 0u64.wrapping_sub(u64::from(stamp1 > slot.stamp1));
+            slot.stamp1 ^= (slot.stamp1 ^ stamp1) & take;
+            let bits = slot.value.to_bits();
+            slot.value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
         }
     }
 

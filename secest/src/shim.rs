@@ -34,13 +34,16 @@ struct Link<P> {
 /// The channel as seen by one receiver.
 ///
 /// Per in-link state is kept in parallel arrays, so that a round of the perfect channel
-/// touches only the senders and one counter per link (a large network's shims do not fit in
-/// cache).
+/// touches only the senders (and a counter per link that sent nothing: a large network's
+/// shims do not fit in cache).
 pub struct ReceiverShim<P> {
     /// The in-neighbours, ascending.
     from: Vec<usize>,
-    /// The perfect channel: messages sent (all on time) per in-link. Empty otherwise.
-    sent: Vec<u64>,
+    /// The perfect channel: rounds in which each in-link sent nothing (its messages, all on
+    /// time, are the rounds handed over less these). Empty otherwise.
+    silent: Vec<u64>,
+    /// Rounds handed over.
+    rounds: u64,
     /// Per in-link decisions, counts and messages held; empty for the perfect channel.
     links: Vec<Link<P>>,
     keep_history: bool,
@@ -57,7 +60,7 @@ impl<P: Clone> ReceiverShim<P> {
         let window = usize::try_from(model.max_delay())
             .unwrap_or(usize::MAX)
             .saturating_add(1);
-        let (sent, links) = if model == ChannelModel::Perfect {
+        let (silent, links) = if model == ChannelModel::Perfect {
             (vec![0; in_neighbours.len()], Vec::new())
         } else {
             let links = in_neighbours
@@ -76,7 +79,8 @@ impl<P: Clone> ReceiverShim<P> {
         };
         Self {
             from: in_neighbours.to_vec(),
-            sent,
+            silent,
+            rounds: 0,
             links,
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
             last: None,
@@ -110,13 +114,14 @@ impl<P: Clone> ReceiverShim<P> {
         mut deliver: impl FnMut(usize, u64, P),
     ) {
         self.last = Some(k);
+        self.rounds += 1;
         if self.links.is_empty() {
             // The perfect channel: every message arrives on time; nothing to decide, hold or
-            // replay.
-            for (idx, (&from, count)) in self.from.iter().zip(&mut self.sent).enumerate() {
-                if let Some(m) = sent(idx) {
-                    *count += 1;
-                    deliver(from, k, m);
+            // replay, and nothing to count but silence.
+            for (idx, (&from, silent)) in self.from.iter().zip(&mut self.silent).enumerate() {
+                match sent(idx) {
+                    Some(m) => deliver(from, k, m),
+                    None => *silent += 1,
                 }
             }
         } else {
@@ -238,7 +243,8 @@ impl<P: Clone> ReceiverShim<P> {
                         c
                     }
                     None => {
-                        let sent = self.sent.get(i).copied().unwrap_or(0);
+                        let silent = self.silent.get(i).copied().unwrap_or(0);
+                        let sent = self.rounds.saturating_sub(silent);
                         LinkCounts {
                             sent,
                             on_time: sent,

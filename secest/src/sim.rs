@@ -339,6 +339,8 @@ pub enum SimError {
     Adversary(String),
     #[error("could not start the simulator's threads: {0}")]
     Threads(String),
+    #[error("the simulator numbers nodes and adversaries in 32 bits: {0}")]
+    TooLarge(String),
 }
 
 // Regular nodes are the common case; boxing them would add an indirection per step.
@@ -471,7 +473,7 @@ struct RoundInput<'a> {
 /// receiver's sender table, looked up once before the first round.
 #[derive(Clone, Copy, Debug)]
 struct InLink {
-    from: usize,
+    from: u32,
     adversary: u32,
     row: SenderRow,
 }
@@ -494,7 +496,7 @@ fn payload<'a>(input: &RoundInput<'a>, link: &InLink, to: usize, s: u64) -> Opti
         (s % input.window) as usize
     };
     if link.adversary == REGULAR {
-        let at = slot * input.stride + link.from * input.n;
+        let at = slot * input.stride + link.from as usize * input.n;
         return Some(Payload::Estimate {
             stamp: s,
             values: &input.hist[at..at + input.n],
@@ -645,12 +647,14 @@ fn run(
                 ai => u32::try_from(ai)
                     .ok()
                     .filter(|&a| a != REGULAR)
-                    .ok_or_else(|| SimError::Adversary(format!("too many adversaries ({ai})")))?,
+                    .ok_or_else(|| SimError::TooLarge(format!("adversary number {ai}")))?,
             };
             let row = match member {
                 Member::Regular(node) => node.sender_row(from),
                 Member::Compromised(_) => SenderRow::NONE,
             };
+            let from =
+                u32::try_from(from).map_err(|_| SimError::TooLarge(format!("node {from}")))?;
             links.push(InLink {
                 from,
                 adversary,
