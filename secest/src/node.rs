@@ -143,10 +143,9 @@ pub struct NodeState {
     offsets: Vec<usize>,
     /// Per memory slot, and the sink slot last: the latest value.
     memory: Vec<Slot>,
-    /// `powers[tau * modes + ci]`: `lambda.powi(tau)` of consensus mode `ci` for `tau` in
-    /// `0..POW_TABLE` (the same call [`rescale`] makes, so the same bits; `lambda^0 = 1` and
-    /// `1 x = x`), small ages of every mode side by side.
-    powers: Vec<f64>,
+    /// Per consensus mode: `lambda.powi(tau)` for `tau` in `0..POW_TABLE` (the same call
+    /// [`rescale`] makes, so the same bits; `lambda^0 = 1` and `1 x = x`).
+    powers: Vec<[f64; POW_TABLE]>,
     innovation: Vec<f64>,
     /// The values of a mode with more than `STACK_VALUES` neighbours.
     scratch: Vec<f64>,
@@ -191,13 +190,18 @@ impl NodeState {
                 }
             }
         }
-        let mut powers = vec![1.0; POW_TABLE * modes];
-        for (ci, c) in plan.consensus.iter().enumerate() {
-            let lambda = plan.lambdas.get(c.mode).copied().unwrap_or(0.0);
-            for tau in 1..POW_TABLE {
-                powers[tau * modes + ci] = lambda.powi(tau as i32);
-            }
-        }
+        let powers = plan
+            .consensus
+            .iter()
+            .map(|c| {
+                let lambda = plan.lambdas.get(c.mode).copied().unwrap_or(0.0);
+                let mut p = [1.0; POW_TABLE];
+                for (tau, v) in p.iter_mut().enumerate().skip(1) {
+                    *v = lambda.powi(tau as i32);
+                }
+                p
+            })
+            .collect();
         let rows = plan.observer.cbar.nrows();
         let consensus_modes = plan.consensus.iter().map(|c| c.mode).collect();
         Self {
@@ -331,7 +335,7 @@ impl NodeState {
             };
             let used = match rule {
                 Rule::SwLfse | Rule::Median | Rule::Mean => {
-                    let modes = self.modes.len();
+                    let powers = &self.powers[ci];
                     for (
                         out,
                         &Slot {
@@ -346,7 +350,7 @@ impl NodeState {
                             0.0
                         } else if tau < POW_TABLE as u64 {
                             // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
-                            let r = self.powers[tau as usize * modes + ci] * v;
+                            let r = powers[tau as usize] * v;
                             if r.is_finite() {
                                 r
                             } else {
