@@ -420,6 +420,39 @@ impl NodeState {
     }
 }
 
+/// One message's values into the memory slots `at` of the consensus modes `modes` (the sink
+/// slot for a mode the sender is not a neighbour for): the latest stamp wins; of equal
+/// stamps, the first one.
+#[inline(always)]
+fn update<const M: usize>(
+    modes: [usize; M],
+    at: [u32; M],
+    stamp1: u64,
+    values: &[f64],
+    memory: &mut [Slot],
+    counts: &mut NodeStats,
+    sink: usize,
+) {
+    for (mode, at) in modes.into_iter().zip(at) {
+        let Some(&v) = values.get(mode) else { continue };
+        let at = at as usize;
+        if !v.is_finite() {
+            if at < sink {
+                counts.non_finite_values += 1;
+            }
+            continue;
+        }
+        let Some(slot) = memory.get_mut(at) else {
+            continue;
+        };
+        // A mask rather than a branch: under a random channel the outcome is a coin toss.
+        let take = 0u64.wrapping_sub(u64::from(stamp1 > slot.stamp1));
+        slot.stamp1 ^= (slot.stamp1 ^ stamp1) & take;
+        let bits = slot.value.to_bits();
+        slot.value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
+    }
+}
+
 /// Round `k`'s intake: a node's memory, borrowed while the round's messages arrive
 /// ([`NodeState::intake`]), with the counts kept apart until [`Intake::close`].
 pub(crate) struct Intake<'a> {
@@ -493,24 +526,18 @@ impl Intake<'_> {
         };
         // `stamp <= k < u64::MAX` (rounds are counted in a `u64`), so `stamp + 1` is exact.
         let stamp1 = stamp.saturating_add(1);
-        for (&mode, &at) in self.modes.iter().zip(row) {
-            let Some(&v) = values.get(mode) else { continue };
-            let at = at as usize;
-            if !v.is_finite() {
-                if at < self.sink {
-                    self.counts.non_finite_values += 1;
-                }
-                continue;
+        let (memory, counts, sink) = (&mut *self.memory, &mut self.counts, self.sink);
+        // One or two consensus modes are the common case: unrolled (the same updates).
+        match (self.modes, row) {
+            (&[m0], &[a0]) => update([m0], [a0], stamp1, values, memory, counts, sink),
+            (&[m0, m1], &[a0, a1]) => {
+                update([m0, m1], [a0, a1], stamp1, values, memory, counts, sink);
             }
-            let Some(slot) = self.memory.get_mut(at) else {
-                continue;
-            };
-            // The latest stamp wins; of equal stamps, the first one. A mask rather than a
-            // branch: under a random channel the outcome is a coin toss.
-            let take = 0u64.wrapping_sub(u64::from(stamp1 > slot.stamp1));
-            slot.stamp1 ^= (slot.stamp1 ^ stamp1) & take;
-            let bits = slot.value.to_bits();
-            slot.value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
+            (modes, row) => {
+                for (&mode, &at) in modes.iter().zip(row) {
+                    update([mode], [at], stamp1, values, memory, counts, sink);
+                }
+            }
         }
     }
 
