@@ -47,6 +47,9 @@ pub struct ReceiverShim<P> {
     /// Per in-link decisions, counts and messages held; empty for the perfect channel.
     links: Vec<Link<P>>,
     keep_history: bool,
+    /// Whether the model delivers messages late (else the held messages are only for
+    /// replays).
+    late_arrivals: bool,
     /// The last round handed over (late messages due after it are in flight).
     last: Option<u64>,
 }
@@ -83,6 +86,10 @@ impl<P: Clone> ReceiverShim<P> {
             rounds: 0,
             links,
             keep_history: matches!(model, ChannelModel::ErasureDelay { .. }),
+            late_arrivals: !matches!(
+                model,
+                ChannelModel::Perfect | ChannelModel::ErasureDelay { .. }
+            ) && model.max_delay() > 0,
             last: None,
         }
     }
@@ -136,7 +143,7 @@ impl<P: Clone> ReceiverShim<P> {
         sent: &mut impl FnMut(usize) -> Option<P>,
         deliver: &mut impl FnMut(usize, u64, P),
     ) {
-        let keep_history = self.keep_history;
+        let (keep_history, late_arrivals) = (self.keep_history, self.late_arrivals);
         // Every link holds the same window: `k % w` once per round, not per held message.
         let w = self.links.first().map_or(0, |l| l.held.len()) as u64;
         let here = if w > 1 { k % w } else { 0 };
@@ -144,41 +151,56 @@ impl<P: Clone> ReceiverShim<P> {
             let msg = sent(idx);
             let d = link.channel.decide(k);
             let counts = &mut link.counts;
-            // Late arrivals due now and a replay (erasure-delay: the message of `age` rounds
-            // ago), oldest first: ordered by send round, all before this round's message.
-            for age in (1..w).rev() {
-                let Some(s) = k.checked_sub(age) else {
-                    continue;
-                };
-                // `s % w`, as `age < w`.
-                let at = (if here >= age {
-                    here - age
-                } else {
-                    here + w - age
-                }) as usize;
-                let Some(held) = link.held[at].as_ref().filter(|h| h.round == s) else {
-                    continue;
-                };
-                let replay = d.replay == Some(age);
-                if held.arrives == k {
-                    counts.delayed += 1;
-                    let m = if keep_history || replay {
-                        held.msg.clone()
+            // A replay alone (erasure-delay, which delivers nothing late): one look-up.
+            if !late_arrivals {
+                if let Some(age) = d.replay.filter(|&a| a >= 1 && a < w && a <= k) {
+                    let at = (if here >= age {
+                        here - age
                     } else {
-                        match link.held[at].take() {
-                            Some(h) => h.msg,
-                            None => continue,
-                        }
-                    };
-                    deliver(from, s, m);
-                    if !replay {
-                        continue;
+                        here + w - age
+                    }) as usize;
+                    if let Some(h) = link.held[at].as_ref().filter(|h| h.round == k - age) {
+                        counts.delayed += 1;
+                        deliver(from, k - age, h.msg.clone());
                     }
                 }
-                if replay {
-                    if let Some(h) = &link.held[at] {
+            } else {
+                // Late arrivals due now (and a replay, were there a model with both), oldest
+                // first: ordered by send round, all before this round's message.
+                for age in (1..w).rev() {
+                    let Some(s) = k.checked_sub(age) else {
+                        continue;
+                    };
+                    // `s % w`, as `age < w`.
+                    let at = (if here >= age {
+                        here - age
+                    } else {
+                        here + w - age
+                    }) as usize;
+                    let Some(held) = link.held[at].as_ref().filter(|h| h.round == s) else {
+                        continue;
+                    };
+                    let replay = d.replay == Some(age);
+                    if held.arrives == k {
                         counts.delayed += 1;
-                        deliver(from, s, h.msg.clone());
+                        let m = if keep_history || replay {
+                            held.msg.clone()
+                        } else {
+                            match link.held[at].take() {
+                                Some(h) => h.msg,
+                                None => continue,
+                            }
+                        };
+                        deliver(from, s, m);
+                        if !replay {
+                            continue;
+                        }
+                    }
+                    if replay {
+                        if let Some(h) = &link.held[at] {
+                            counts.delayed += 1;
+                            deliver(from, s, h.msg.clone());
+                        }
                     }
                 }
             }
