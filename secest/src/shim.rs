@@ -28,6 +28,10 @@ struct Link<P> {
     /// The messages of the last `T + 1` rounds, at `round % (T + 1)`: late ones until they
     /// arrive, and (erasure-delay) every one for a replay. Empty when `T = 0`.
     held: Vec<Option<Held<P>>>,
+    /// The delay channel with `T < 64`: `due[r % (T + 1)]` has bit `p` set when the message
+    /// held at `p` arrives at round `r`, so a round finds its arrivals without testing every
+    /// held message (a coin toss each, under random delays). Empty otherwise.
+    due: Vec<u64>,
     counts: LinkCounts,
 }
 
@@ -72,6 +76,13 @@ impl<P: Clone> ReceiverShim<P> {
                     channel: LinkChannel::new(model, seed, from, to),
                     held: if window > 1 {
                         (0..window).map(|_| None).collect()
+                    } else {
+                        Vec::new()
+                    },
+                    due: if matches!(model, ChannelModel::Delay { .. })
+                        && (2..=64).contains(&window)
+                    {
+                        vec![0; window]
                     } else {
                         Vec::new()
                     },
@@ -164,6 +175,34 @@ impl<P: Clone> ReceiverShim<P> {
                         deliver(from, k - age, h.msg.clone());
                     }
                 }
+            } else if !link.due.is_empty() {
+                // The delay channel: this round's arrivals from the bit mask, oldest first.
+                // Bit `p` is the message held at `p`; rotated so that bit 0 is the oldest
+                // (sent `w - 1` rounds ago, at `here + 1`).
+                let mask = std::mem::take(&mut link.due[here as usize]);
+                let up = here + 1;
+                let low = if w == 64 { u64::MAX } else { (1u64 << w) - 1 };
+                let mut rot = (mask.checked_shr(up as u32).unwrap_or(0)
+                    | mask.checked_shl((w - up) as u32).unwrap_or(0))
+                    & low;
+                while rot != 0 {
+                    let r = u64::from(rot.trailing_zeros());
+                    rot &= rot - 1;
+                    let age = w - 1 - r;
+                    let Some(s) = k.checked_sub(age) else {
+                        continue;
+                    };
+                    let at = ((r + up) % w) as usize;
+                    let due_now = link.held[at]
+                        .as_ref()
+                        .is_some_and(|h| h.round == s && h.arrives == k);
+                    if due_now {
+                        if let Some(h) = link.held[at].take() {
+                            counts.delayed += 1;
+                            deliver(from, s, h.msg);
+                        }
+                    }
+                }
             } else {
                 // Late arrivals due now (and a replay, were there a model with both), oldest
                 // first: ordered by send round, all before this round's message.
@@ -230,7 +269,17 @@ impl<P: Clone> ReceiverShim<P> {
                             deliver(from, k, m);
                         }
                         Fate::Arrives(late) => match link.held.get_mut(at) {
-                            Some(slot) => *slot = keep(k.saturating_add(late), m),
+                            Some(slot) => {
+                                *slot = keep(k.saturating_add(late), m);
+                                if late < w {
+                                    // The arrival's slot, `(k + late) % w`.
+                                    let a = here + late;
+                                    let a = if a >= w { a - w } else { a };
+                                    if let Some(d) = link.due.get_mut(a as usize) {
+                                        *d |= 1 << here;
+                                    }
+                                }
+                            }
                             // A model whose delays exceed its `max_delay`: none does.
                             None => counts.dropped += 1,
                         },
