@@ -343,32 +343,46 @@ mod tests {
         assert_eq!(c[0].1.on_time, 1);
     }
 
+    /// Both ways of finding a round's late arrivals (the bit mask for `T < 64`, the scan of
+    /// the window above) deliver every message at the round `decide` says, in send order.
     #[test]
     fn delay_holds_messages_until_their_round_and_keeps_order() {
-        let model = ChannelModel::Delay { t: 3 };
-        let mut shim = ReceiverShim::new(model, 4, 1, &[0]);
-        let mut got = Vec::new();
-        for k in 0..40 {
-            let mut out = Vec::new();
-            shim.round(k, |_| Some(k), &mut out);
-            for w in out.windows(2) {
-                assert!(w[0].1 < w[1].1, "ordered by send round");
+        for t in [1, 3, 62, 63, 64, 100] {
+            let model = ChannelModel::Delay { t };
+            let mut shim = ReceiverShim::new(model, 4, 1, &[0]);
+            let rounds = 3 * t + 40;
+            let mut got = Vec::new();
+            for k in 0..rounds {
+                let mut out = Vec::new();
+                shim.round(k, |_| Some(k), &mut out);
+                for w in out.windows(2) {
+                    assert!(w[0].1 < w[1].1, "T = {t}: ordered by send round");
+                }
+                for (_, s, m) in out {
+                    assert_eq!(s, m);
+                    let dec = model.decide(4, 0, 1, s);
+                    assert_eq!(
+                        dec.current,
+                        Fate::Arrives(k - s),
+                        "T = {t}: arrives as decide() says"
+                    );
+                    got.push(s);
+                }
             }
-            for (_, s, m) in out {
-                assert_eq!(s, m);
-                let dec = model.decide(4, 0, 1, s);
-                assert_eq!(
-                    dec.current,
-                    Fate::Arrives(k - s),
-                    "arrives as decide() says"
-                );
-                got.push(s);
-            }
+            // Every message sent early enough has arrived, exactly once.
+            got.sort_unstable();
+            let due: Vec<u64> = (0..rounds)
+                .filter(|&s| match model.decide(4, 0, 1, s).current {
+                    Fate::Arrives(d) => s + d < rounds,
+                    Fate::Dropped => false,
+                })
+                .collect();
+            assert_eq!(got, due, "T = {t}");
+            let c = shim.counts()[0].1;
+            assert_eq!(c.sent, rounds);
+            assert_eq!(c.delivered() + c.in_flight, rounds, "T = {t}");
+            assert!(c.in_flight <= t);
         }
-        let c = shim.counts()[0].1;
-        assert_eq!(c.sent, 40);
-        assert_eq!(c.delivered() + c.in_flight, 40);
-        assert!(c.in_flight <= 3);
     }
 
     /// What an adversary computes from the model (`Decision::on_time`, `first_arrival`) is
