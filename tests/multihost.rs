@@ -156,13 +156,10 @@ fn virtual_hosts_on_loopback_give_simulates_bits() {
         .collect();
     let dir = scratch("loopback");
     let what = "quickstart on three loopback hosts";
-    let (st, summary, err) = run_hosts(
-        Command::new(procs::orchestrator()),
-        &dir,
-        what,
-        &text,
-        &hosts_file(&hosts, "v1"),
-    );
+    // Set but empty counts as unset (Zenoh itself panics on an empty one).
+    let mut cmd = Command::new(procs::orchestrator());
+    cmd.env("ZENOH_RUNTIME", "");
+    let (st, summary, err) = run_hosts(cmd, &dir, what, &text, &hosts_file(&hosts, "v1"));
     assert!(st.success(), "{what}: exit {st}\n{err}");
     assert_same_as_simulate(what, &text, &summary);
 }

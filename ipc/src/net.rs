@@ -203,8 +203,17 @@ impl Net {
             cfg.insert_json5(k, v)
                 .map_err(zerr(&format!("config {k} = {v}")))?;
         }
-        let session = zenoh::open(cfg)
-            .wait()
+        // Zenoh starts its runtime from `ZENOH_RUNTIME` on first use and panics on a value
+        // it cannot parse: that is user input, so it becomes an error naming the variable.
+        let session = std::panic::catch_unwind(std::panic::AssertUnwindSafe(move || {
+            zenoh::open(cfg).wait()
+        }))
+            .map_err(|_| {
+                BusError::Net(format!(
+                    "Zenoh could not start its runtime: is ZENOH_RUNTIME ({:?}) valid? (unset it for the default)",
+                    std::env::var("ZENOH_RUNTIME").unwrap_or_default()
+                ))
+            })?
             .map_err(zerr(&format!("opening a session listening on {listen}")))?;
         Ok(Some(Self {
             session,

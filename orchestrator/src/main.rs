@@ -261,6 +261,11 @@ fn main() -> ExitCode {
     unsafe {
         libc::signal(libc::SIGPIPE, libc::SIG_DFL);
     }
+    // Zenoh panics on an empty `ZENOH_RUNTIME`; set but empty counts as unset here, as it
+    // does for the children (run.rs). Before any thread starts.
+    if std::env::var_os("ZENOH_RUNTIME").is_some_and(|v| v.is_empty()) {
+        std::env::remove_var("ZENOH_RUNTIME");
+    }
     match run() {
         Ok(code) => code,
         Err(e) => {

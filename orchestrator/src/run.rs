@@ -114,7 +114,9 @@ fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result
     // Zenoh's receive and network runtimes with one worker each (its default is two and
     // one): on 2 cores this measured about 20 % less CPU per round in runs that span hosts
     // (BENCHMARKS.md). A value the user set is left alone; one-host runs open no session.
-    if std::env::var_os("ZENOH_RUNTIME").is_none() {
+    // Set but empty counts as unset (Zenoh refuses to start with an empty one), as for
+    // SECEST_RUN_DIR.
+    if std::env::var_os("ZENOH_RUNTIME").is_none_or(|v| v.is_empty()) {
         cmd.env("ZENOH_RUNTIME", ZENOH_RUNTIME);
     }
     let mut child = cmd
