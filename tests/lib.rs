@@ -68,6 +68,29 @@ pub fn assert_adversaries_reach_someone(run: &Run) {
     }
 }
 
+/// A process run's `summary.json` against the in-process run of the same scenario: the
+/// channel counts (sent, delivered, delayed, dropped) and the verdict.
+pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &Run) {
+    let u = |v: &serde_json::Value| v.as_u64().unwrap_or(u64::MAX);
+    let c = sim.outcome.channel_totals();
+    let ch = &summary["channel"];
+    assert_eq!(
+        (
+            u(&ch["sent"]),
+            u(&ch["delivered"]),
+            u(&ch["delayed"]),
+            u(&ch["dropped"])
+        ),
+        (c.sent, c.delivered(), c.delayed, c.dropped),
+        "{what}: channel counts differ"
+    );
+    assert_eq!(
+        summary["converged"],
+        serde_json::Value::Bool(sim.converged()),
+        "{what}"
+    );
+}
+
 pub fn run(scenario: Scenario) -> Run {
     let design = Design::new(&scenario).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     let mut trace = ErrorTrace::new(scenario.system.modal().clone(), scenario.graph.len());

@@ -75,19 +75,7 @@ fn assert_same_as_simulate(what: &str, text: &str, summary: &Value) {
         sim.digest(),
         "{what}: the trace digest differs from simulate's"
     );
-    let c = sim.outcome.channel_totals();
-    let ch = &summary["channel"];
-    assert_eq!(
-        (
-            u(&ch["sent"]),
-            u(&ch["delivered"]),
-            u(&ch["delayed"]),
-            u(&ch["dropped"])
-        ),
-        (c.sent, c.delivered(), c.delayed, c.dropped),
-        "{what}: channel counts differ"
-    );
-    assert_eq!(summary["converged"], Value::Bool(sim.converged()), "{what}");
+    secest_tests::assert_counts_and_verdict(what, summary, &sim);
     let p = &summary["processes"];
     assert_eq!(u(&p["rounds_completed"]), sim.trace.rounds as u64, "{what}");
     assert_eq!(u(&p["ipc_losses"]), 0, "{what}: the transport lost frames");

@@ -36,19 +36,7 @@ fn assert_same_as_simulate(name: &str, text: &str, summary: &Value, traj: &std::
         }
         panic!("{name}: digests differ ({got} vs {want}) although every error matches");
     }
-    let c = sim.outcome.channel_totals();
-    let ch = &summary["channel"];
-    assert_eq!(
-        (
-            u(&ch["sent"]),
-            u(&ch["delivered"]),
-            u(&ch["delayed"]),
-            u(&ch["dropped"])
-        ),
-        (c.sent, c.delivered(), c.delayed, c.dropped),
-        "{name}: channel counts differ"
-    );
-    assert_eq!(summary["converged"], Value::Bool(sim.converged()), "{name}");
+    secest_tests::assert_counts_and_verdict(name, summary, &sim);
 }
 
 fn assert_clean(name: &str, summary: &Value) {

@@ -839,8 +839,8 @@ fn a_noisy_sweep_reports_the_price_of_resilience() {
     assert!(out.join("full").join("sweep-mse-ratio.svg").exists());
     let page = std::fs::read_to_string(out.join("full").join("index.html")).unwrap();
     assert!(
-        page.contains("sweep-mse-ratio.svg"),
-        "the page shows the figure"
+        page.contains("<img src=\"sweep-mse-ratio.svg\""),
+        "the page shows the figure (not only lists the file)"
     );
     // Shards carry the measures bit for bit.
     for i in 1..=2 {

@@ -112,7 +112,7 @@ impl Centralized {
             at += ri;
         }
         let a = DMatrix::from_diagonal(&DVector::from_vec(modal.lambdas.clone()));
-        let qz = &modal.v * &noise.process.sigma * modal.v.transpose();
+        let qz = noise.modal_process(&modal.v);
         let riccati = filter_riccati(&a, &cbar, &qz, &r)?;
         Ok(Self {
             nodes,

@@ -91,7 +91,7 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
     let modal = sc.system.modal();
     let n = modal.lambdas.len();
     let nodes = sc.graph.len();
-    let qz = &modal.v * &noise.process.sigma * modal.v.transpose();
+    let qz = noise.modal_process(&modal.v);
     let none = |why: &str| MseTheory::None(why.to_string());
     let mut out: Vec<Vec<MseTheory>> = (0..nodes)
         .map(|i| {
@@ -105,16 +105,12 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
     // Local observers: exact.
     for i in (0..nodes).filter(|&i| design.regular[i]) {
         let obs = &design.plans[i].observer;
-        let d = obs.modes.len();
-        if d == 0 {
+        if obs.modes.is_empty() {
             continue;
         }
-        let mut w = DMatrix::zeros(d, d);
-        for (a, &ja) in obs.modes.iter().enumerate() {
-            for (b, &jb) in obs.modes.iter().enumerate() {
-                w[(a, b)] = qz[(ja, jb)];
-            }
-        }
+        let mut w = qz
+            .select_rows(obs.modes.iter())
+            .select_columns(obs.modes.iter());
         if obs.gain.ncols() > 0 {
             w += &obs.gain * &noise.measurement[i].sigma * obs.gain.transpose();
         }

@@ -174,6 +174,11 @@ impl Noise {
         })
     }
 
+    /// The process noise in modal coordinates, `Q_z = V Q V^T` (`z = V x`): what the local
+    /// observers, the centralized filter and the theory of noisy runs all use.
+    pub fn modal_process(&self, v: &DMatrix<f64>) -> DMatrix<f64> {
+        v * &self.process.sigma * v.transpose()
+    }
     /// `w[k]`.
     pub fn process_at(&self, seed: u64, k: u64) -> DVector<f64> {
         let xi = DVector::from_iterator(

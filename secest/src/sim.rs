@@ -213,8 +213,7 @@ impl Design {
                     // process noise V Q V^T on them, with a small floor (a mode the noise
                     // does not drive would otherwise get a gain tending to 0: an observer
                     // that never forgets its initial error), and the node's R_i.
-                    let v = &sc.system.modal().v;
-                    let qz = v * &noise.process.sigma * v.transpose();
+                    let qz = noise.modal_process(&sc.system.modal().v);
                     let mut q = qz.select_rows(modes.iter()).select_columns(modes.iter());
                     let r = noise.measurement[i].sigma.clone();
                     let floor =
