@@ -185,7 +185,8 @@ fn session(mut stream: TcpStream, peer: SocketAddr, opts: &Options, stop: &Atomi
         kids: Vec::new(),
     };
     let end = s.serve(&rx, stop);
-    let leftovers = s.finish();
+    // Why the session ends is logged before the clean-up it starts, so that whoever sees the
+    // run's resources gone also finds the reason in the log (a test read the log in between).
     match &end {
         End::Stop => log(format!("{peer}: run stopped")),
         End::Lost(why) => log(format!(
@@ -194,6 +195,7 @@ fn session(mut stream: TcpStream, peer: SocketAddr, opts: &Options, stop: &Atomi
         End::Refused(why) => log(format!("{peer}: refused: {why}")),
         End::Shutdown => log(format!("{peer}: the agent is shutting down")),
     }
+    let leftovers = s.finish();
     if !leftovers.is_empty() {
         log(format!("{peer}: left behind: {}", leftovers.join(", ")));
     }
