@@ -41,6 +41,7 @@ mod networks;
 pub mod node;
 pub mod noise;
 pub mod observer;
+pub mod realform;
 pub mod rng;
 pub mod rules;
 pub mod shim;
