@@ -343,32 +343,59 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
 
     let mut u = DMatrix::zeros(n, n);
     for (j, &l) in lambdas.iter().enumerate() {
-        let shifted = a - DMatrix::identity(n, n) * l;
-        let svd = shifted.svd(false, true);
-        let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
-        let mut best = 0;
-        for s in 1..n {
-            if svd.singular_values[s] < svd.singular_values[best] {
-                best = s;
-            }
-        }
-        let mut vec: DVector<f64> = vt.row(best).transpose();
-        let norm = vec.norm();
-        if norm == 0.0 || !norm.is_finite() {
-            return Err(ModelError::NoConvergence);
-        }
-        vec /= norm;
-        let mut arg = 0;
-        for r in 1..n {
-            if vec[r].abs() > vec[arg].abs() {
-                arg = r;
-            }
-        }
-        if vec[arg] < 0.0 {
-            vec = -vec;
-        }
-        u.set_column(j, &vec);
+        u.set_column(j, &real_eigenvector(a, l)?);
     }
+    let v = inverse_of_eigenvectors(&u)?;
+    let unstable = lambdas
+        .iter()
+        .map(|&l| is_unstable_or_marginal(l, scale))
+        .collect();
+    let v_norm = v.norm();
+    Ok(Modal {
+        lambdas,
+        v,
+        v_inv: u,
+        unstable,
+        v_norm,
+        scale,
+    })
+}
+
+/// The unit eigenvector of the real eigenvalue `l`: the right singular vector of `A - l I`
+/// for its smallest singular value, signed so that its entry of largest magnitude (the
+/// first one, on a tie) is positive.
+pub(crate) fn real_eigenvector(a: &DMatrix<f64>, l: f64) -> Result<DVector<f64>, ModelError> {
+    let n = a.nrows();
+    let shifted = a - DMatrix::identity(n, n) * l;
+    let svd = shifted.svd(false, true);
+    let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
+    let mut best = 0;
+    for s in 1..n {
+        if svd.singular_values[s] < svd.singular_values[best] {
+            best = s;
+        }
+    }
+    let mut vec: DVector<f64> = vt.row(best).transpose();
+    let norm = vec.norm();
+    if norm == 0.0 || !norm.is_finite() {
+        return Err(ModelError::NoConvergence);
+    }
+    vec /= norm;
+    let mut arg = 0;
+    for r in 1..n {
+        if vec[r].abs() > vec[arg].abs() {
+            arg = r;
+        }
+    }
+    if vec[arg] < 0.0 {
+        vec = -vec;
+    }
+    Ok(vec)
+}
+
+/// `V = U^-1` for the eigenvector matrix `U`, refused when `U`'s condition number is above
+/// [`MAX_EIGVEC_COND`].
+pub(crate) fn inverse_of_eigenvectors(u: &DMatrix<f64>) -> Result<DMatrix<f64>, ModelError> {
     let sv = u.clone().svd(false, false).singular_values;
     let (mut smax, mut smin) = (0.0_f64, f64::INFINITY);
     for s in sv.iter() {
@@ -383,23 +410,9 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
     if cond.is_nan() || cond > MAX_EIGVEC_COND {
         return Err(ModelError::IllConditioned { cond });
     }
-    let v = u
-        .clone()
+    u.clone()
         .try_inverse()
-        .ok_or(ModelError::IllConditioned { cond })?;
-    let unstable = lambdas
-        .iter()
-        .map(|&l| is_unstable_or_marginal(l, scale))
-        .collect();
-    let v_norm = v.norm();
-    Ok(Modal {
-        lambdas,
-        v,
-        v_inv: u,
-        unstable,
-        v_norm,
-        scale,
-    })
+        .ok_or(ModelError::IllConditioned { cond })
 }
 
 #[cfg(test)]

@@ -35,7 +35,9 @@
 //! Not yet used by the simulator: [`crate::model::System::new`] still refuses complex
 //! eigenvalues until the consensus step handles 2x2 blocks (issue 12).
 
-use crate::model::{is_unstable_or_marginal, ModelError, EIGEN_TOL, MAX_EIGVEC_COND};
+use crate::model::{
+    inverse_of_eigenvectors, is_unstable_or_marginal, real_eigenvector, ModelError, EIGEN_TOL,
+};
 use nalgebra::{Complex, DMatrix, DVector, Schur};
 
 /// One diagonal block of the real modal form.
@@ -208,24 +210,7 @@ pub fn real_modal_form(a: &DMatrix<f64>) -> Result<RealModalForm, ModelError> {
     if at != n {
         return Err(ModelError::NoConvergence);
     }
-    let sv = u.clone().svd(false, false).singular_values;
-    let (mut smax, mut smin) = (0.0_f64, f64::INFINITY);
-    for s in sv.iter() {
-        smax = smax.max(*s);
-        smin = smin.min(*s);
-    }
-    let cond = if smin > 0.0 {
-        smax / smin
-    } else {
-        f64::INFINITY
-    };
-    if cond.is_nan() || cond > MAX_EIGVEC_COND {
-        return Err(ModelError::IllConditioned { cond });
-    }
-    let v = u
-        .clone()
-        .try_inverse()
-        .ok_or(ModelError::IllConditioned { cond })?;
+    let v = inverse_of_eigenvectors(&u)?;
     let unstable = blocks
         .iter()
         .map(|b| is_unstable_or_marginal(b.modulus(), scale))
@@ -237,37 +222,6 @@ pub fn real_modal_form(a: &DMatrix<f64>) -> Result<RealModalForm, ModelError> {
         unstable,
         scale,
     })
-}
-
-/// The unit eigenvector of a real eigenvalue, as [`crate::model::modal_decomposition`]
-/// computes it (the same operations, so the same bits).
-fn real_eigenvector(a: &DMatrix<f64>, l: f64) -> Result<DVector<f64>, ModelError> {
-    let n = a.nrows();
-    let shifted = a - DMatrix::identity(n, n) * l;
-    let svd = shifted.svd(false, true);
-    let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
-    let mut best = 0;
-    for s in 1..n {
-        if svd.singular_values[s] < svd.singular_values[best] {
-            best = s;
-        }
-    }
-    let mut vec: DVector<f64> = vt.row(best).transpose();
-    let norm = vec.norm();
-    if norm == 0.0 || !norm.is_finite() {
-        return Err(ModelError::NoConvergence);
-    }
-    vec /= norm;
-    let mut arg = 0;
-    for r in 1..n {
-        if vec[r].abs() > vec[arg].abs() {
-            arg = r;
-        }
-    }
-    if vec[arg] < 0.0 {
-        vec = -vec;
-    }
-    Ok(vec)
 }
 
 /// The unit eigenvector of a complex eigenvalue, turned so that its entry of largest
