@@ -30,6 +30,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod adversary;
+pub mod blockrules;
 pub mod channel;
 pub mod design;
 pub mod graph;

@@ -122,3 +122,109 @@ proptest! {
         prop_assert!((det.sqrt() - m.powi(tau as i32)).abs() <= tol * 4.0);
     }
 }
+
+/// An adversary's 2-vector or scalar: anything finite (the node refuses non-finite ones
+/// before any rule sees them).
+fn hostile_value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        Just(1e300),
+        Just(-1e300),
+        Just(0.0),
+        -1e6..1e6f64,
+        -10.0..10.0f64
+    ]
+}
+
+fn hostile_variance() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        Just(f64::NAN),
+        Just(f64::INFINITY),
+        Just(-1.0),
+        Just(0.0),
+        Just(f64::MIN_POSITIVE),
+        Just(f64::MAX),
+        0.0..10.0f64,
+    ]
+}
+
+proptest! {
+    #![proptest_config(config(400))]
+
+    /// The per-coordinate hull argument of docs/model.md: with at most `f` adversarial
+    /// vectors among at least `2f + 1`, each coordinate of the trimmed mean lies between the
+    /// regular values' extremes, and one SW-LFSE update of a pair has error at most
+    /// `sqrt(2) |lambda| max_l |lambda|^tau_l ||e_l||` (without the `sqrt(2)` it fails: the
+    /// factor is needed).
+    #[test]
+    fn a_pairs_update_stays_within_sqrt2_of_its_regular_neighbours(
+        m in 0.5..1.3f64,
+        theta in 0.05..3.1f64,
+        f in 0usize..3,
+        extra in 0usize..3,
+        t_max in 0u32..6,
+        z0 in (-5.0..5.0f64, -5.0..5.0f64),
+        regular in prop::collection::vec((0u32..6, -1.0..1.0f64, -1.0..1.0f64), 9),
+        bad in prop::collection::vec((hostile_value(), hostile_value()), 2),
+    ) {
+        use secest::blockrules::{pair_trimmed_mean, pair_update, rotate};
+        let l = Complex::from_polar(m, theta);
+        let block = Block::Pair { at: 0, re: l.re, im: l.im };
+        let adversaries = f.min(bad.len());
+        let n_regular = 2 * f + 1 + extra - adversaries;
+        let mut stored = Vec::new();
+        let mut rescaled_regular = Vec::new();
+        let mut bound = 0.0_f64;
+        for &(s, e0, e1) in regular.iter().take(n_regular) {
+            let s = s.min(t_max);
+            // truth at the stamp, plus the neighbour's error
+            let zs = rotate(l.powu(s), [z0.0, z0.1]);
+            let v = [zs[0] + e0, zs[1] + e1];
+            let p = block.power(t_max - s);
+            let p = Complex::new(p[(0, 0)], p[(0, 1)]);
+            stored.push((v, p));
+            rescaled_regular.push(rotate(p, v));
+            bound = bound.max(m.powi((t_max - s) as i32) * e0.hypot(e1));
+        }
+        for &(a, b) in bad.iter().take(adversaries) {
+            stored.push(([a, b], Complex::new(1.0, 0.0)));
+        }
+        let (mut scratch, mut buf) = (Vec::new(), Vec::new());
+        let rescaled: Vec<[f64; 2]> = stored.iter().map(|&(v, p)| rotate(p, v)).collect();
+        let mean = pair_trimmed_mean(&rescaled, f, &mut scratch).expect("2f+1 values");
+        for c in 0..2 {
+            let lo = rescaled_regular.iter().map(|v| v[c]).fold(f64::INFINITY, f64::min);
+            let hi = rescaled_regular.iter().map(|v| v[c]).fold(f64::NEG_INFINITY, f64::max);
+            let slack = 1e-12 * lo.abs().max(hi.abs()).max(1.0);
+            prop_assert!(mean[c] >= lo - slack && mean[c] <= hi + slack,
+                "coordinate {} = {} outside [{}, {}]", c, mean[c], lo, hi);
+        }
+        let out = pair_update(&stored, l, f, &mut scratch, &mut buf).expect("finite");
+        let truth = rotate(l.powu(t_max + 1), [z0.0, z0.1]);
+        let err = (out[0] - truth[0]).hypot(out[1] - truth[1]);
+        let scale = 1e-10 * (1.0 + z0.0.hypot(z0.1)) * m.max(1.0).powi(t_max as i32 + 1);
+        prop_assert!(err <= 2f64.sqrt() * m * bound * (1.0 + 1e-9) + scale,
+            "error {} above sqrt(2) |lambda| max = {}", err, 2f64.sqrt() * m * bound);
+    }
+
+    /// Inverse-variance weights keep the trimmed average in the regular hull whatever the
+    /// adversaries claim as values or as variances; equal variances give the uniform mean.
+    #[test]
+    fn inverse_variance_weights_stay_in_the_regular_hull(
+        f in 0usize..3,
+        extra in 0usize..3,
+        regular in prop::collection::vec((-10.0..10.0f64, 0.01..5.0f64), 9),
+        bad in prop::collection::vec((hostile_value(), hostile_variance()), 2),
+    ) {
+        use secest::blockrules::inverse_variance_trimmed_mean;
+        let adversaries = f.min(bad.len());
+        let n_regular = 2 * f + 1 + extra - adversaries;
+        let mut values: Vec<(f64, f64)> = regular.iter().take(n_regular).copied().collect();
+        let lo = values.iter().map(|v| v.0).fold(f64::INFINITY, f64::min);
+        let hi = values.iter().map(|v| v.0).fold(f64::NEG_INFINITY, f64::max);
+        values.extend(bad.iter().take(adversaries).copied());
+        let (m, var) = inverse_variance_trimmed_mean(&mut values, f).expect("2f+1 values");
+        let slack = 1e-12 * lo.abs().max(hi.abs()).max(1.0);
+        prop_assert!(m >= lo - slack && m <= hi + slack, "{} outside [{}, {}]", m, lo, hi);
+        prop_assert!(var.is_finite() && var >= 0.0, "variance {}", var);
+    }
+}
