@@ -1,10 +1,12 @@
 //! Runs that span hosts: the hosts file (`orchestrator run --hosts HOSTS.toml`), the
 //! placement of the plant and the nodes on hosts, and the per-host set-up of a run (its
-//! directory and doorbells), which the orchestrator does itself where hosts share a file
-//! system and which a host's agent will do on its own host.
+//! directory and doorbells), which the orchestrator does itself for the hosts it starts
+//! processes on (its own, and `exec` hosts that share its file system) and which a host's
+//! agent (`secest-agent`) does on its own host.
 //!
 //! ```toml
 //! plant = "b"                         # optional: the plant's host (default: the first)
+//! secret = "deploy.secret"            # optional: the agents' secret (relative: to this file)
 //!
 //! [[host]]
 //! name = "a"                          # the first host also runs the orchestrator
@@ -14,8 +16,18 @@
 //! name = "b"
 //! listen = "tcp/10.213.0.2:17400"
 //! nodes = [1, 4]                      # optional: nodes placed here
-//! exec = ["ip", "netns", "exec", "b"] # optional: how to start a process on this host
+//! agent = "tcp/10.213.0.2:7450"       # optional: started by the agent there
+//! secret = "b.secret"                 # optional: this agent's secret (else the top one)
+//!
+//! [[host]]
+//! name = "c"
+//! listen = "tcp/10.213.0.3:17400"
+//! exec = ["ip", "netns", "exec", "c"] # optional: how to start a process on this host
 //! ```
+//!
+//! `exec` and `agent` exclude each other. When the first host runs an agent, the orchestrator
+//! is a host of its own in the plan ([`HostsFile::plan`]): on the first host's address and its
+//! slot's port, with its own iceoryx2 prefix, so every process reaches it over Zenoh.
 //!
 //! A node no host names runs on host `i mod H` (round-robin by node number). Slots: node `i`
 //! is `i`, the plant `n`, the orchestrator `n + 1`; so a host listens on ports
@@ -35,6 +47,7 @@ use std::sync::Arc;
 #[serde(deny_unknown_fields)]
 struct FileDto {
     plant: Option<String>,
+    secret: Option<String>,
     #[serde(default)]
     host: Vec<HostDto>,
 }
@@ -47,6 +60,19 @@ struct HostDto {
     #[serde(default)]
     nodes: Vec<i64>,
     exec: Option<Vec<String>>,
+    agent: Option<String>,
+    secret: Option<String>,
+}
+
+/// The agent that starts a host's processes.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct AgentAt {
+    /// Where it listens, `tcp/IP:PORT`.
+    pub addr: String,
+    /// The secret file (made absolute against the hosts file's directory).
+    pub secret: PathBuf,
+    /// Where the secret was given, for messages: `FILE: host "b": secret` or `FILE: secret`.
+    pub secret_field: String,
 }
 
 /// One host of a hosts file.
@@ -59,6 +85,8 @@ pub struct Host {
     pub nodes: Vec<usize>,
     /// The launcher prefix of this host's processes (empty: started directly).
     pub exec: Vec<String>,
+    /// The agent that starts this host's processes (then `exec` is empty).
+    pub agent: Option<AgentAt>,
 }
 
 /// A validated hosts file.
@@ -99,10 +127,29 @@ fn parse_listen(s: &str) -> Result<(IpAddr, u16), String> {
 }
 
 impl HostsFile {
-    /// Parses and checks a hosts file (`source` names it in errors). What depends on the
-    /// scenario (node numbers, port ranges) is checked by [`place`](Self::place).
+    /// Parses and checks a hosts file (`source` names it in errors; relative secret paths
+    /// are taken as they are). What depends on the scenario (node numbers, port ranges) is
+    /// checked by [`place`](Self::place).
     pub fn parse(text: &str, source: &str) -> Result<Self, String> {
+        Self::parse_in(text, source, Path::new(""))
+    }
+
+    /// [`parse`](Self::parse), with relative secret paths taken relative to `dir` (the hosts
+    /// file's directory).
+    pub fn parse_in(text: &str, source: &str, dir: &Path) -> Result<Self, String> {
         let dto: FileDto = toml::from_str(text).map_err(|e| format!("{source}: {e}"))?;
+        let path_of = |p: &str| {
+            let p = Path::new(p);
+            if p.is_absolute() {
+                p.to_path_buf()
+            } else {
+                dir.join(p)
+            }
+        };
+        if dto.secret.as_deref() == Some("") {
+            return Err(format!("{source}: secret: expected a file name"));
+        }
+        let mut any_agent = false;
         if dto.host.is_empty() {
             return Err(format!(
                 "{source}: no [[host]]: a hosts file names at least one host"
@@ -135,6 +182,40 @@ impl HostsFile {
                     ))
                 }
             };
+            if h.secret.is_some() && h.agent.is_none() {
+                return Err(format!(
+                    "{at}: secret: only a host with an `agent` has a secret (this host's processes are started by the orchestrator)"
+                ));
+            }
+            let agent = match h.agent {
+                None => None,
+                Some(_) if !exec.is_empty() => {
+                    return Err(format!(
+                        "{at}: exec and agent exclude each other: a host's processes are started either through a launcher prefix (exec, on a file system shared with the orchestrator) or by the agent on that host"
+                    ))
+                }
+                Some(a) => {
+                    parse_listen(&a).map_err(|e| format!("{at}: agent = {a:?}: {e}"))?;
+                    let (secret, secret_field) = match (&h.secret, &dto.secret) {
+                        (Some(s), _) if s.is_empty() => {
+                            return Err(format!("{at}: secret: expected a file name"))
+                        }
+                        (Some(s), _) => (path_of(s), format!("{source}: host {:?}: secret", h.name)),
+                        (None, Some(s)) => (path_of(s), format!("{source}: secret")),
+                        (None, None) => {
+                            return Err(format!(
+                                "{at}: agent: no secret: give `secret = \"FILE\"` on this host or at the top of the file (the file every agent was started with, --secret)"
+                            ))
+                        }
+                    };
+                    any_agent = true;
+                    Some(AgentAt {
+                        addr: a,
+                        secret,
+                        secret_field,
+                    })
+                }
+            };
             let mut nodes = Vec::new();
             for &n in &h.nodes {
                 let n = usize::try_from(n)
@@ -147,7 +228,13 @@ impl HostsFile {
                 base_port,
                 nodes,
                 exec,
+                agent,
             });
+        }
+        if dto.secret.is_some() && !any_agent {
+            return Err(format!(
+                "{source}: secret: no host has an `agent`, so no secret is used"
+            ));
         }
         let plant = match dto.plant {
             None => 0,
@@ -169,11 +256,25 @@ impl HostsFile {
         })
     }
 
-    /// Reads and parses a hosts file.
+    /// Reads and parses a hosts file (relative secret paths: relative to its directory).
     pub fn load(path: &Path) -> Result<Self, String> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| format!("reading the hosts file {}: {e}", path.display()))?;
-        Self::parse(&text, &path.display().to_string())
+        let dir = path.parent().unwrap_or(Path::new(""));
+        Self::parse_in(&text, &path.display().to_string(), dir)
+    }
+
+    /// The file's name, as errors give it.
+    pub fn source(&self) -> &str {
+        &self.source
+    }
+
+    /// Whether the orchestrator is a host of its own in the plan: when the first host's
+    /// processes are started by its agent (they use the agent's iceoryx2 prefix, which the
+    /// orchestrator does not share), the orchestrator is an extra host, index `hosts.len()`,
+    /// on the first host's address; everything reaches it over Zenoh.
+    pub fn orchestrator_apart(&self) -> bool {
+        self.hosts.first().is_some_and(|h| h.agent.is_some())
     }
 
     /// The host of every endpoint of a run of `nodes` nodes, by [`slot`], checked against the
@@ -226,19 +327,30 @@ impl HostsFile {
         Ok(host_of.into_iter().map(|h| h.unwrap_or(0)).collect())
     }
 
-    /// The plan every process of the run gets (`namespace`: the run's Zenoh namespace).
-    pub fn plan(&self, host_of: Vec<u16>, namespace: String) -> NetPlan {
+    /// The plan every process of the run gets (`namespace`: the run's Zenoh namespace). With
+    /// [`orchestrator_apart`](Self::orchestrator_apart), the orchestrator's slot is on an
+    /// extra host (index `hosts.len()`) with the first host's address and base port: its port
+    /// is its slot's there, which no process of the first host uses.
+    pub fn plan(&self, mut host_of: Vec<u16>, namespace: String) -> NetPlan {
+        let mut hosts: Vec<HostAddr> = self
+            .hosts
+            .iter()
+            .map(|h| HostAddr {
+                addr: h.addr.to_string(),
+                base_port: h.base_port,
+            })
+            .collect();
+        if self.orchestrator_apart() {
+            let nodes = host_of.len().saturating_sub(2);
+            if let Some(o) = host_of.get_mut(slot(Endpoint::Orchestrator, nodes)) {
+                *o = hosts.len() as u16;
+            }
+            hosts.push(hosts[0].clone());
+        }
         NetPlan {
             namespace,
             host_of,
-            hosts: self
-                .hosts
-                .iter()
-                .map(|h| HostAddr {
-                    addr: h.addr.to_string(),
-                    base_port: h.base_port,
-                })
-                .collect(),
+            hosts,
         }
     }
 }
@@ -388,5 +500,78 @@ exec = ["ip", "netns", "exec", "b"]
             one("nodes = [0]")
         );
         assert!(err(&placed, 3).contains("also on host \"a\""));
+    }
+
+    #[test]
+    fn agents_and_their_secrets_are_checked() {
+        let host = |name: &str, extra: &str| {
+            format!("[[host]]\nname = \"{name}\"\nlisten = \"tcp/10.0.0.1:7000\"\n{extra}\n")
+        };
+        let agent = "agent = \"tcp/10.0.0.2:7450\"";
+        let text = format!(
+            "secret = \"all.secret\"\n{}{}",
+            host("a", ""),
+            host("b", &format!("{agent}\nsecret = \"/etc/b.secret\""))
+        )
+        .replace("10.0.0.1:7000\"\nagent", "10.0.0.2:7000\"\nagent");
+        let h =
+            HostsFile::parse_in(&text, "H", Path::new("/cfg")).unwrap_or_else(|e| panic!("{e}"));
+        assert!(h.hosts[0].agent.is_none());
+        let b = h.hosts[1]
+            .agent
+            .clone()
+            .unwrap_or_else(|| panic!("b has an agent"));
+        assert_eq!(b.secret, PathBuf::from("/etc/b.secret"));
+        assert_eq!(b.secret_field, "H: host \"b\": secret");
+        assert!(!h.orchestrator_apart());
+        // The top-level secret, relative to the hosts file's directory.
+        let text = format!("secret = \"all.secret\"\n{}", host("a", agent));
+        let h =
+            HostsFile::parse_in(&text, "H", Path::new("/cfg")).unwrap_or_else(|e| panic!("{e}"));
+        let a = h.hosts[0]
+            .agent
+            .clone()
+            .unwrap_or_else(|| panic!("a has an agent"));
+        assert_eq!(a.secret, PathBuf::from("/cfg/all.secret"));
+        // The first host runs an agent: the orchestrator is a host of its own on its address.
+        assert!(h.orchestrator_apart());
+        let p = h.place(2).unwrap_or_else(|e| panic!("{e}"));
+        let plan = h.plan(p, "secest/x".into());
+        assert_eq!(plan.host_of, vec![0, 0, 0, 1]);
+        assert!(!plan.same_host(Endpoint::Orchestrator, Endpoint::Node(0)));
+        assert_eq!(
+            plan.locator(Endpoint::Orchestrator).ok().as_deref(),
+            Some("tcp/10.0.0.1:7003")
+        );
+        for (text, why) in [
+            (
+                host("a", &format!("{agent}\nexec = [\"ip\"]")),
+                "exec and agent exclude each other",
+            ),
+            (host("a", agent), "agent: no secret"),
+            (
+                host("a", "secret = \"s\""),
+                "host[0] (\"a\"): secret: only a host with an `agent`",
+            ),
+            (
+                format!("secret = \"s\"\n{}", host("a", "")),
+                "H: secret: no host has an `agent`",
+            ),
+            (
+                host("a", "agent = \"tcp/10.0.0.2\"\nsecret = \"s\""),
+                "host[0] (\"a\"): agent = \"tcp/10.0.0.2\": expected tcp/ADDRESS:PORT: no port",
+            ),
+            (
+                host("a", "agent = \"10.0.0.2:1\"\nsecret = \"s\""),
+                "agent = \"10.0.0.2:1\": expected tcp/",
+            ),
+            (
+                host("a", &format!("{agent}\nsecret = \"\"")),
+                "secret: expected a file name",
+            ),
+        ] {
+            let e = err(&text, 3);
+            assert!(e.contains(why), "{text}: {e}");
+        }
     }
 }
