@@ -252,11 +252,20 @@ impl Session<'_> {
         }
     }
 
-    /// Reports the children that have exited.
+    /// Reports the children that have exited. A dead node's iceoryx2 resources on this host
+    /// are removed before its exit is reported (as the orchestrator does for its own
+    /// children), so that its live neighbours here stop delivering to it before they hear of
+    /// the death.
     fn reap(&mut self) {
+        let run = self.run.as_ref();
         for k in self.kids.iter_mut().filter(|k| !k.exited) {
             if let Ok(Some(st)) = k.child.try_wait() {
                 k.exited = true;
+                if let Some(cfg) = run.and_then(|r| {
+                    secest_ipc::bus::run_config(&r.prefix, &root_string(&r.root)).ok()
+                }) {
+                    cleanup::remove_dead_nodes(&cfg);
+                }
                 let status = ChildStatus {
                     code: st.code(),
                     signal: st.signal(),

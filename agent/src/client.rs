@@ -37,6 +37,11 @@ pub enum AgentError {
     Lost { host: String, detail: String },
     #[error("agent {host}: refused: {detail}")]
     Refused { host: String, detail: String },
+    #[error("agent {host}: the run's resources could not all be removed: {}", leftovers.join(", "))]
+    Leftovers {
+        host: String,
+        leftovers: Vec<String>,
+    },
     #[error("agent {host}: {detail}")]
     Other { host: String, detail: String },
 }
@@ -348,12 +353,9 @@ impl Client {
             other => Err(other),
         })?;
         if !leftovers.is_empty() {
-            return Err(AgentError::Other {
+            return Err(AgentError::Leftovers {
                 host: self.host.clone(),
-                detail: format!(
-                    "the run's resources could not all be removed: {}",
-                    leftovers.join(", ")
-                ),
+                leftovers,
             });
         }
         Ok(self.pending.drain(..).collect())

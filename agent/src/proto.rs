@@ -20,8 +20,10 @@ pub const MAX_ENV: usize = 8;
 pub const MAX_ENV_LEN: usize = 1024;
 
 /// What a child may get in its environment (everything else is cleared): the runtime's
-/// test hooks and Rust's backtrace switches.
+/// test hooks, Zenoh's runtime threads (the orchestrator's setting for its children) and
+/// Rust's backtrace switches.
 pub const ALLOWED_ENV: &[&str] = &[
+    "ZENOH_RUNTIME",
     "SECEST_FAULT_EXIT",
     "SECEST_FORGE_BYTES",
     "RUST_BACKTRACE",

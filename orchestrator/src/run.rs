@@ -10,17 +10,21 @@
 //!
 //! With `--hosts HOSTS.toml` ([`secest_ipc::hosts`]) the plant and the nodes are placed on
 //! several hosts: each host gets its own iceoryx2 prefix, run directory and doorbells,
-//! processes on one host talk over iceoryx2 and across hosts over Zenoh, and a host's
-//! processes are started through its `exec` prefix (e.g. `ip netns exec NAME`). Until hosts
-//! run an agent, the orchestrator prepares every host's run directory itself
-//! ([`hosts::prepare_host`]), which is only valid where the hosts share a file system
-//! (network namespaces on one machine).
+//! processes on one host talk over iceoryx2 and across hosts over Zenoh. A host with an
+//! `agent` has its run prepared and its processes started by the agent there
+//! ([`secest_agent::Client`]: the launch specs, keys included, cross only its encrypted
+//! link), which reports their exits and stderr; the agents are connected before anything is
+//! created anywhere, and one that is lost mid-run ends the run. The orchestrator prepares the
+//! other hosts' run directories itself ([`hosts::prepare_host`]) and starts their processes
+//! directly or through their `exec` prefix (e.g. `ip netns exec NAME`), which is only valid
+//! where such hosts share its file system.
 
 use crate::summary::{summarize, Crash, ProcessInfo, ProcessRefusals, RunResult, RunTiming};
 use anyhow::{bail, Context, Result};
 use rand::RngCore;
 use scenario::Loaded;
 use secest::sim::Design;
+use secest_agent::{AgentError, ChildId, Client, Event, Program, Secret};
 use secest_ipc::bus::{run_config, Bus, Layout, Outbox};
 use secest_ipc::cleanup;
 use secest_ipc::hosts::{self, HostRun, HostsFile};
@@ -95,6 +99,232 @@ fn bin(dir: &Path, name: &str) -> Result<PathBuf> {
 /// Zenoh's runtime configuration for the children (its `ZENOH_RUNTIME` syntax).
 const ZENOH_RUNTIME: &str = "(rx: (worker_threads: 1), net: (worker_threads: 1))";
 
+/// The `ZENOH_RUNTIME` the children get: the user's, when set and not empty, else ours.
+fn zenoh_runtime() -> String {
+    std::env::var("ZENOH_RUNTIME")
+        .ok()
+        .filter(|v| !v.is_empty())
+        .unwrap_or_else(|| ZENOH_RUNTIME.to_string())
+}
+
+/// How long connecting to an agent may take (each of TCP, handshake, hellos).
+const AGENT_CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+/// How long an agent may take to end a run on its host (it retries the removal for 20 s).
+const AGENT_STOP_TIMEOUT: Duration = Duration::from_secs(40);
+
+/// One host whose processes its agent starts: the session with the agent and the children
+/// started through it.
+struct Remote {
+    /// The host's index in the plan.
+    host: usize,
+    name: String,
+    client: Option<Client>,
+    children: BTreeMap<ChildId, (Endpoint, bool)>,
+    /// The link failed: the agent, its host or the network died.
+    lost: bool,
+}
+
+/// The agents of a run, one session each. Dropping it ends every session (the agents then
+/// kill the run's children and remove its resources on their hosts).
+#[derive(Default)]
+struct Agents {
+    list: Vec<Remote>,
+}
+
+impl Agents {
+    /// Loads the secrets and connects to every agent of the hosts file, in parallel, each
+    /// within [`AGENT_CONNECT_TIMEOUT`]: an agent that is not reachable, refuses the secret
+    /// or runs another version is an error naming the file, the host and the cause.
+    fn connect(hf: &HostsFile) -> Result<Self> {
+        let mut pending = Vec::new();
+        for (h, host) in hf.hosts.iter().enumerate() {
+            let Some(a) = &host.agent else { continue };
+            let secret =
+                Secret::load(&a.secret).map_err(|e| anyhow::anyhow!("{}: {e}", a.secret_field))?;
+            let addr = a.addr.clone();
+            let t =
+                std::thread::spawn(move || Client::connect(&addr, &secret, AGENT_CONNECT_TIMEOUT));
+            pending.push((h, host.name.clone(), t));
+        }
+        let mut me = Self::default();
+        let mut first_err = None;
+        for (host, name, t) in pending {
+            match t.join() {
+                Ok(Ok(c)) => me.list.push(Remote {
+                    host,
+                    name,
+                    client: Some(c),
+                    children: BTreeMap::new(),
+                    lost: false,
+                }),
+                Ok(Err(e)) => {
+                    first_err.get_or_insert_with(|| format!("{}: host {name:?}: {e}", hf.source()));
+                }
+                Err(_) => {
+                    first_err.get_or_insert_with(|| {
+                        format!(
+                            "{}: host {name:?}: connecting to its agent failed",
+                            hf.source()
+                        )
+                    });
+                }
+            }
+        }
+        match first_err {
+            Some(e) => bail!("{e}"),
+            None => Ok(me),
+        }
+    }
+
+    fn at(&mut self, host: usize) -> Option<&mut Remote> {
+        self.list.iter_mut().find(|r| r.host == host)
+    }
+
+    /// Tells the recorder about the exits the agents reported and forwards their children's
+    /// stderr; returns why the run must end when an agent's link failed.
+    fn poll(&mut self, rec: &mut Recorder, now: Duration, say: &dyn Fn(String)) -> Option<String> {
+        let mut failure = None;
+        for r in self.list.iter_mut().filter(|r| !r.lost) {
+            let Some(c) = r.client.as_mut() else { continue };
+            loop {
+                match c.poll_event(Duration::ZERO) {
+                    Ok(None) => break,
+                    Ok(Some(Event::Exited { id, status })) => {
+                        if let Some((who, exited)) = r.children.get_mut(&id) {
+                            *exited = true;
+                            rec.child_exited(*who, &format!("{status}, on host {:?}", r.name), now);
+                        }
+                    }
+                    Ok(Some(Event::Stderr { id, line })) => {
+                        let who = r
+                            .children
+                            .get(&id)
+                            .map_or("?".to_string(), |(e, _)| e.to_string());
+                        say(format!("[{} {who}] {line}", r.name));
+                    }
+                    Err(e) => {
+                        r.lost = true;
+                        failure.get_or_insert(format!("host {:?}: {e}", r.name));
+                        break;
+                    }
+                }
+            }
+        }
+        failure
+    }
+
+    /// Whether every child started through an agent has exited (or its agent is lost).
+    fn all_exited(&self) -> bool {
+        self.list
+            .iter()
+            .all(|r| r.lost || r.children.values().all(|(_, exited)| *exited))
+    }
+
+    /// `kill -9` of `who` if an agent started it; whether one did.
+    fn kill(&mut self, who: Endpoint) -> bool {
+        for r in &mut self.list {
+            let id = r
+                .children
+                .iter()
+                .find(|(_, (e, _))| *e == who)
+                .map(|(id, _)| *id);
+            if let (Some(id), Some(c)) = (id, r.client.as_mut()) {
+                // A failure shows as a lost link at the next poll.
+                let _ = c.kill(id);
+                return true;
+            }
+        }
+        false
+    }
+
+    /// Ends the run on every agent's host, in parallel: the agents kill what is left, wait
+    /// for it and remove the run's resources. Returns what an agent could not remove (as
+    /// `host NAME: PATH`); other failures are printed.
+    fn stop_all(&mut self) -> Vec<String> {
+        let stopping: Vec<_> = self
+            .list
+            .iter_mut()
+            .filter_map(|r| {
+                let c = r.client.take()?;
+                // A lost link: the agent ends the run itself (or its keeper does).
+                (!r.lost).then(|| {
+                    let name = r.name.clone();
+                    (name, std::thread::spawn(move || c.stop(AGENT_STOP_TIMEOUT)))
+                })
+            })
+            .collect();
+        let mut left = Vec::new();
+        for (name, t) in stopping {
+            match t.join() {
+                Ok(Ok(events)) => {
+                    for e in events {
+                        if let Event::Stderr { line, .. } = e {
+                            eprintln!("[{name}] {line}");
+                        }
+                    }
+                }
+                Ok(Err(AgentError::Leftovers { leftovers, .. })) => {
+                    left.extend(leftovers.into_iter().map(|l| format!("host {name}: {l}")))
+                }
+                Ok(Err(e)) => eprintln!("warning: ending the run on host {name:?}: {e}"),
+                Err(_) => eprintln!("warning: ending the run on host {name:?} failed"),
+            }
+        }
+        left
+    }
+}
+
+impl Drop for Agents {
+    fn drop(&mut self) {
+        self.stop_all();
+    }
+}
+
+impl Remote {
+    fn prepare(&mut self, run: u64, nodes: usize) -> Result<secest_agent::Prepared> {
+        let name = &self.name;
+        let c = self
+            .client
+            .as_mut()
+            .with_context(|| format!("host {name:?}: no session with its agent"))?;
+        c.prepare(run, nodes)
+            .map_err(|e| anyhow::anyhow!("host {name:?}: preparing the run: {e}"))
+    }
+
+    /// Starts `who` through the agent; the launch spec (with the keys) crosses only the
+    /// agent's encrypted link.
+    fn spawn(
+        &mut self,
+        who: Endpoint,
+        program: Program,
+        env: &[(&str, &str)],
+        launch: &Launch,
+    ) -> Result<()> {
+        let name = &self.name;
+        let c = self
+            .client
+            .as_mut()
+            .with_context(|| format!("host {name:?}: no session with its agent"))?;
+        let mut bytes = encode(launch);
+        let r = c.spawn(program, &[], env, &bytes);
+        secest_ipc::wire::wipe(&mut bytes);
+        let id = r.map_err(|e| anyhow::anyhow!("host {name:?}: starting {who}: {e}"))?;
+        self.children.insert(id, (who, false));
+        Ok(())
+    }
+}
+
+/// The environment a child started by an agent gets (the agent clears the rest).
+fn agent_env() -> Vec<(String, String)> {
+    let mut env = vec![("ZENOH_RUNTIME".to_string(), zenoh_runtime())];
+    for k in ["SECEST_FAULT_EXIT", "RUST_BACKTRACE", "RUST_LIB_BACKTRACE"] {
+        if let Ok(v) = std::env::var(k) {
+            env.push((k.to_string(), v));
+        }
+    }
+    env
+}
+
 /// Starts `path args` (through the launcher prefix `exec` when it is not empty) with
 /// `launch` on its stdin.
 fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result<Child> {
@@ -116,9 +346,7 @@ fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result
     // (BENCHMARKS.md). A value the user set is left alone; one-host runs open no session.
     // Set but empty counts as unset (Zenoh refuses to start with an empty one), as for
     // SECEST_RUN_DIR.
-    if std::env::var_os("ZENOH_RUNTIME").is_none_or(|v| v.is_empty()) {
-        cmd.env("ZENOH_RUNTIME", ZENOH_RUNTIME);
-    }
+    cmd.env("ZENOH_RUNTIME", zenoh_runtime());
     let mut child = cmd
         .args(args)
         .stdin(Stdio::piped())
@@ -185,32 +413,53 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         Some(h) => Some(h.place(nodes).map_err(anyhow::Error::msg)?),
         None => None,
     };
-    let host_count = hosts_file.as_ref().map_or(1, |h| h.hosts.len());
 
     // Isolation: a fresh prefix and root per run and host; first clean what crashed runs left.
     let base = cleanup::base_dir();
     let mut rng = rand::rng();
     let run_id = rng.next_u64();
     let pid = std::process::id();
-    let prefixes: Vec<String> = (0..host_count as u64)
-        .map(|h| cleanup::prefix_of(run_id.wrapping_add(h), pid))
-        .collect();
     let plan = match (&hosts_file, host_of) {
         (Some(h), Some(of)) => Some(h.plan(of, format!("secest/{run_id:016x}"))),
         _ => None,
     };
+    // Hosts of the plan: the file's, and the orchestrator's own when the first host runs an
+    // agent (`HostsFile::orchestrator_apart`).
+    let host_count = plan.as_ref().map_or(1, |p| p.hosts.len());
+    // The agents first: one that is not there, refuses our secret or runs another version
+    // ends the run before anything is created or started on any host.
+    let mut agents = match &hosts_file {
+        Some(h) => Agents::connect(h)?,
+        None => Agents::default(),
+    };
+    // Every host's prefix and root: prepared here for the hosts whose processes this
+    // orchestrator starts, by the agent (its choice) for the others.
     let mut setups: Vec<HostRun> = Vec::new();
-    for p in &prefixes {
-        match hosts::prepare_host(&base, p, nodes, pid) {
-            Ok(s) => setups.push(s),
-            Err(e) => {
-                for s in &setups {
-                    cleanup::remove_run(&s.prefix, &s.root);
-                }
-                bail!("{e}");
+    let mut local_of: Vec<Option<usize>> = vec![None; host_count];
+    let mut homes: Vec<(String, String)> = Vec::with_capacity(host_count);
+    let prepared = (|| -> Result<()> {
+        for h in 0..host_count {
+            if let Some(r) = agents.at(h) {
+                let p = r.prepare(run_id, nodes)?;
+                homes.push((p.prefix, p.root));
+            } else {
+                let prefix = cleanup::prefix_of(run_id.wrapping_add(h as u64), pid);
+                let s =
+                    hosts::prepare_host(&base, &prefix, nodes, pid).map_err(anyhow::Error::msg)?;
+                homes.push((s.prefix.clone(), s.root_str.clone()));
+                local_of[h] = Some(setups.len());
+                setups.push(s);
             }
         }
+        Ok(())
+    })();
+    if let Err(e) = prepared {
+        for s in &setups {
+            cleanup::remove_run(&s.prefix, &s.root);
+        }
+        return Err(e);
     }
+    let prefixes: Vec<String> = setups.iter().map(|s| s.prefix.clone()).collect();
     let cfgs = match setups
         .iter()
         .map(|s| run_config(&s.prefix, &s.root_str))
@@ -224,19 +473,26 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             return Err(e.into());
         }
     };
-    let execs: Vec<Vec<String>> = match &hosts_file {
-        Some(h) => h.hosts.iter().map(|h| h.exec.clone()).collect(),
-        None => vec![Vec::new()],
-    };
+    // The launcher prefix of the hosts this orchestrator starts processes on.
+    let execs: Vec<Vec<String>> = (0..host_count)
+        .map(|h| {
+            hosts_file
+                .as_ref()
+                .and_then(|f| f.hosts.get(h))
+                .map_or(Vec::new(), |h| h.exec.clone())
+        })
+        .collect();
     let host = |e: Endpoint| plan.as_ref().map_or(0, |p| p.host(e));
+    // Why the run ended early on an agent's account, if it did.
+    let mut host_failure: Option<String> = None;
 
     let result = (|| -> Result<RunResult> {
         // Keys: one per link, and one per pair with the plant and the orchestrator.
         let mut keys = protocol::run_keys(&sc.graph, || random_key(&mut rng));
         let launch_for = |role: Endpoint| Launch {
             run: run_id,
-            prefix: setups[host(role)].prefix.clone(),
-            root: setups[host(role)].root_str.clone(),
+            prefix: homes[host(role)].0.clone(),
+            root: homes[host(role)].1.clone(),
             scenario_text: loaded_text(loaded),
             scenario_source: loaded.source.clone(),
             seed: sc.seed,
@@ -256,7 +512,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // The orchestrator is on the first host; with peers on other hosts it listens before
         // any of them starts (they dial it).
         let me = Endpoint::Orchestrator;
-        let bus = Bus::new(&cfgs[0], "orchestrator", setups[0].bells.clone())?;
+        let mine = local_of[host(me)].context("the orchestrator's host has no run directory")?;
+        let bus = Bus::new(&cfgs[mine], "orchestrator", setups[mine].bells.clone())?;
         let layout = Layout::new(sc, window);
         let bus = layout.attach_net(bus, plan.as_ref(), me)?;
         let sleeps = || {
@@ -275,16 +532,21 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         }
 
         let mut children = Children { list: Vec::new() };
-        let plant = Endpoint::Plant;
-        children.list.push((
-            plant,
-            spawn(&execs[host(plant)], &plant_bin, &[], &launch_for(plant))?,
-        ));
-        for i in 0..nodes {
-            let e = Endpoint::Node(i as u32);
-            children
-                .list
-                .push((e, spawn(&execs[host(e)], &node_bin, &[], &launch_for(e))?));
+        let env = agent_env();
+        let env: Vec<(&str, &str)> = env.iter().map(|(k, v)| (k.as_str(), v.as_str())).collect();
+        for e in
+            std::iter::once(Endpoint::Plant).chain((0..nodes).map(|i| Endpoint::Node(i as u32)))
+        {
+            let (program, path) = match e {
+                Endpoint::Plant => (Program::Plant, &plant_bin),
+                _ => (Program::Node, &node_bin),
+            };
+            match agents.at(host(e)) {
+                Some(r) => r.spawn(e, program, &env, &launch_for(e))?,
+                None => children
+                    .list
+                    .push((e, spawn(&execs[host(e)], path, &[], &launch_for(e))?)),
+            }
         }
         if let Some(victim) = opts.forge_as {
             anyhow::ensure!(
@@ -408,6 +670,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                     if let Some((_, c)) = children.list.iter_mut().find(|(e, _)| *e == target) {
                         // SAFETY: kill on our own child's pid.
                         unsafe { libc::kill(c.id() as i32, libc::SIGKILL) };
+                    } else {
+                        agents.kill(target);
                     }
                     killed = true;
                 }
@@ -416,6 +680,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 if let Ok(Some(status)) = c.try_wait() {
                     rec.child_exited(*e, &status.to_string(), start.elapsed());
                 }
+            }
+            // The children on the agents' hosts; a lost agent ends the run.
+            if let Some(why) = agents.poll(&mut rec, start.elapsed(), &say) {
+                say(format!("error: {why}: ending the run"));
+                host_failure = Some(why);
+                break;
             }
             if interrupt.load(Ordering::SeqCst) {
                 rec.interrupt();
@@ -460,10 +730,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         rec.begin_stop();
         flush(&mut rec, &mut outs);
         let grace = Instant::now() + Duration::from_secs(2);
+        let print = |m: String| eprintln!("{m}");
         while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(rec.wanted(1), Duration::from_millis(20))?;
             mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
             flush(&mut rec, &mut outs);
+            if let Some(why) = agents.poll(&mut rec, start.elapsed(), &print) {
+                eprintln!("warning: {why}");
+            }
         }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {
@@ -473,6 +747,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 }
                 std::thread::sleep(Duration::from_millis(5));
             }
+        }
+        while Instant::now() < deadline && !agents.all_exited() {
+            if let Some(why) = agents.poll(&mut rec, start.elapsed(), &print) {
+                eprintln!("warning: {why}");
+            }
+            std::thread::sleep(Duration::from_millis(5));
         }
         drop(children);
         drop(outs);
@@ -484,7 +764,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             run_id: format!("{run_id:016x}"),
             rounds_completed: out.rounds_completed,
             interrupted: out.interrupted,
-            aborted: out.aborted,
+            // An agent lost mid-run ended it (the recorder itself saw nothing wrong then).
+            aborted: host_failure.clone().or(out.aborted),
             crashed: out
                 .crashed
                 .iter()
@@ -526,6 +807,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         Ok(result)
     })();
 
+    // The agents' hosts first (their children are killed and waited for there), then ours.
+    let agents_left = agents.stop_all();
     let removed: Vec<_> = setups
         .iter()
         .map(|s| cleanup::remove_run(&s.prefix, &s.root))
@@ -539,6 +822,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             .flat_map(|r| r.forced.iter().cloned())
             .chain(prefixes.iter().flat_map(|p| cleanup::leftovers(p)))
             .map(|f| f.display().to_string())
+            .chain(agents_left)
             .collect();
     }
     Ok(result)
