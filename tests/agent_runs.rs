@@ -357,6 +357,12 @@ fn killing_a_remote_agent_ends_the_run_naming_its_host() {
         assert!(why.contains("h2"), "{why}");
     }
     s.assert_nothing_left(&pids);
+    // Ended by the orchestrator, not only by its going away.
+    assert!(
+        s.agents[1].log().contains("run stopped"),
+        "the orchestrator stopped the run on h1: {}",
+        s.agents[1].log()
+    );
 }
 
 /// `kill -9` of a node on an agent's host: its death is reported like a local child's, the
