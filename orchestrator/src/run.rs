@@ -438,7 +438,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let mut local_of: Vec<Option<usize>> = vec![None; host_count];
     let mut homes: Vec<(String, String)> = Vec::with_capacity(host_count);
     let prepared = (|| -> Result<()> {
-        for h in 0..host_count {
+        for (h, local) in local_of.iter_mut().enumerate() {
             if let Some(r) = agents.at(h) {
                 let p = r.prepare(run_id, nodes)?;
                 homes.push((p.prefix, p.root));
@@ -447,7 +447,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 let s =
                     hosts::prepare_host(&base, &prefix, nodes, pid).map_err(anyhow::Error::msg)?;
                 homes.push((s.prefix.clone(), s.root_str.clone()));
-                local_of[h] = Some(setups.len());
+                *local = Some(setups.len());
                 setups.push(s);
             }
         }
