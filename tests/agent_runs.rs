@@ -77,8 +77,18 @@ struct Agent {
 
 impl Agent {
     fn start(ns: &Hosts, host: usize, dir: &Path) -> Self {
+        Self::start_with(ns, host, dir, AGENT_PORT, &[])
+    }
+
+    /// An agent on `port` of host `host`, with `env` (e.g. a fake version).
+    fn start_with(ns: &Hosts, host: usize, dir: &Path, port: u16, env: &[(&str, &str)]) -> Self {
         let bin = procs::bin_dir().join("secest-agent");
-        let secret = dir.join(format!("s{host}"));
+        let tag = if port == AGENT_PORT {
+            format!("{host}")
+        } else {
+            format!("{host}p{port}")
+        };
+        let secret = dir.join(format!("s{tag}"));
         let st = Command::new(&bin)
             .arg("keygen")
             .arg(&secret)
@@ -87,13 +97,14 @@ impl Agent {
             .expect("secest-agent keygen");
         assert!(st.success(), "keygen");
         // Short: iceoryx2 keeps Unix sockets under the run directory.
-        let run_dir = dir.join(format!("a{host}"));
-        let log = dir.join(format!("agent{host}.log"));
-        let addr = format!("tcp/{}:{AGENT_PORT}", Hosts::addr_of(host));
+        let run_dir = dir.join(format!("a{tag}"));
+        let log = dir.join(format!("agent{tag}.log"));
+        let addr = format!("tcp/{}:{port}", Hosts::addr_of(host));
         let mut cmd = Command::new(&bin);
         cmd.args(["--listen", &addr, "--secret"])
             .arg(&secret)
             .env("SECEST_RUN_DIR", &run_dir)
+            .envs(env.iter().copied())
             .stdin(Stdio::null())
             .stdout(Stdio::piped())
             .stderr(std::fs::File::create(&log).expect("agent log"));
@@ -446,8 +457,9 @@ fn killing_the_orchestrator_makes_every_agent_clean_up() {
     }
 }
 
-/// An agent address where nothing listens, and an agent that does not share our secret:
-/// each a clear error naming the host, exit 2, nothing started or left on any host.
+/// An agent address where nothing listens, an agent that does not share our secret, a
+/// secret file that is not there, an agent of another version: each a clear error naming
+/// the host, exit 2, nothing started or left on any host.
 #[test]
 fn an_unreachable_agent_and_a_wrong_secret_are_refused_before_anything_starts() {
     if skip() {
@@ -498,4 +510,34 @@ fn an_unreachable_agent_and_a_wrong_secret_are_refused_before_anything_starts() 
         "{err}"
     );
     s.assert_nothing_left(&[]);
+    // Host h2's agent runs another version of secest: refused, naming both versions.
+    let other = Agent::start_with(
+        &s.ns,
+        2,
+        &s.dir,
+        AGENT_PORT + 2,
+        &[("SECEST_AGENT_FAKE_VERSION", "9.9.9")],
+    );
+    let hosts = s
+        .hosts_file("h1", [true; 3])
+        .replace(
+            &format!("agent = \"tcp/{}:{AGENT_PORT}\"", Hosts::addr_of(2)),
+            &format!("agent = \"tcp/{}:{}\"", Hosts::addr_of(2), AGENT_PORT + 2),
+        )
+        .replace(
+            "secret = \"s2\"",
+            &format!("secret = \"s2p{}\"", AGENT_PORT + 2),
+        );
+    let child = s.start(&text, &hosts, &[]);
+    let (st, _, err) = wait(child, "a run with another version on h2", BOUND);
+    assert_eq!(st.code(), Some(2), "{err}");
+    assert!(
+        err.contains("host \"h2\"")
+            && err.contains("version mismatch")
+            && err.contains("9.9.9")
+            && err.contains(env!("CARGO_PKG_VERSION")),
+        "{err}"
+    );
+    s.assert_nothing_left(&[]);
+    assert!(other.runs().is_empty());
 }
