@@ -574,4 +574,22 @@ exec = ["ip", "netns", "exec", "b"]
             assert!(e.contains(why), "{text}: {e}");
         }
     }
+
+    #[test]
+    fn the_example_hosts_file_is_valid() {
+        let text = include_str!("../../configs/hosts/agents.toml");
+        let h = HostsFile::parse_in(text, "configs/hosts/agents.toml", Path::new("/d"))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(h.hosts.iter().all(|h| h.agent.is_some()));
+        let secrets: Vec<_> = h
+            .hosts
+            .iter()
+            .filter_map(|h| h.agent.as_ref().map(|a| a.secret.clone()))
+            .collect();
+        assert_eq!(
+            secrets,
+            ["/d/deploy.secret", "/d/deploy.secret", "/d/c.secret"].map(PathBuf::from)
+        );
+        h.place(12).unwrap_or_else(|e| panic!("{e}"));
+    }
 }
