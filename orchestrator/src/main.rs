@@ -45,8 +45,10 @@ Exit status:
   0    success (check: every condition of the guarantee holds)
   1    check: a condition fails; sweep: some points failed; simulate/run with
        --require-convergence: the run did not converge
-  2    bad input (scenario, options, an output directory holding other results)
-  3    run: the run ended early (the plant died, or no progress for --stall-timeout)
+  2    bad input (scenario, options, hosts file, an agent not reachable or refusing
+       the link, an output directory holding other results)
+  3    run: the run ended early (the plant died, a host's agent was lost, or no
+       progress for --stall-timeout)
   130  interrupted (Ctrl-C); what was finished is written")]
 struct Cli {
     #[command(subcommand)]
