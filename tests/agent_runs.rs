@@ -442,7 +442,8 @@ fn killing_the_orchestrator_makes_every_agent_clean_up() {
         &["--status", &status],
     );
     s.wait_rounds(&mut child);
-    let pids = s.run_processes(child.id(), 16);
+    let orch = child.id();
+    let pids = s.run_processes(orch, 16);
     child.kill().expect("kill -9 of the orchestrator");
     let _ = child.wait();
     s.assert_nothing_left(&pids);
@@ -455,6 +456,21 @@ fn killing_the_orchestrator_makes_every_agent_clean_up() {
             a.log().contains("link lost")
         });
     }
+    // The orchestrator's own part of the run (its host's iceoryx2 segments) is left, as in a
+    // one-host run, until the next run on its host sweeps it; that run goes through the same
+    // agents.
+    assert!(
+        !shm_of(&[orch]).is_empty(),
+        "a killed orchestrator leaves its own segments"
+    );
+    let child = s.start(&quickstart(20), &s.hosts_file("h2", [true; 3]), &[]);
+    let (st, _, err) = wait(child, "the run after the orchestrator's death", BOUND);
+    assert!(st.success(), "exit {st}\n{err}");
+    assert!(
+        shm_of(&[orch]).is_empty(),
+        "the next run swept the killed orchestrator's /dev/shm"
+    );
+    s.assert_nothing_left(&[]);
 }
 
 /// An agent address where nothing listens, an agent that does not share our secret, a
