@@ -6,7 +6,8 @@
 //!
 //! - the quickstart through the agents gives `simulate`'s digest, counts and verdict;
 //! - `kill -9` of a remote agent mid-run ends the run, naming that host;
-//! - `kill -9` of a node on a remote host is recorded as a crash, and the others finish;
+//! - `kill -9` of a node on a remote host is recorded as a crash, and the others finish; a
+//!   node that fails there has its stderr and exit reported like a local child's;
 //! - `kill -9` of the orchestrator makes every agent kill the run's children and clean up;
 //! - an agent that is not there, and a wrong secret, are refused before anything starts.
 //!
@@ -423,6 +424,50 @@ fn a_node_killed_on_a_remote_host_is_recorded_as_crashed() {
         "{err}"
     );
     s.assert_nothing_left(&pids);
+}
+
+/// A node that fails on an agent's host (its Zenoh port there is taken): its stderr reaches
+/// the orchestrator's, prefixed with the host and the process, and its exit the recorder.
+#[test]
+fn a_remote_nodes_stderr_and_exit_reach_the_orchestrator() {
+    if skip() {
+        return;
+    }
+    let _serial = procs::serial();
+    let s = Setup::new();
+    // Node 1 is on h1 (round-robin) and listens on BASE_PORT + 1 there.
+    let addr = format!("{}:{}", Hosts::addr_of(1), BASE_PORT + 1);
+    let (held_tx, held_rx) = std::sync::mpsc::channel();
+    let (done_tx, done_rx) = std::sync::mpsc::channel::<()>();
+    let holder = s.ns.run_in(1, move || {
+        let l = std::net::TcpListener::bind(&addr).expect("taking node 1's port on h1");
+        held_tx.send(()).expect("holder");
+        let _ = done_rx.recv_timeout(BOUND);
+        drop(l);
+    });
+    held_rx.recv_timeout(BOUND).expect("the port is taken");
+    let child = s.start(&quickstart(60), &s.hosts_file("h0", [true; 3]), &[]);
+    let (st, _, err) = wait(child, "a run whose node 1 fails on h1", BOUND);
+    let _ = done_tx.send(());
+    let _ = holder.join();
+    assert!(st.success(), "exit {st}\n{err}");
+    assert!(
+        err.contains("[h1 node 1] secest-node: zenoh") && err.contains("17401"),
+        "node 1's stderr, prefixed:\n{err}"
+    );
+    assert!(
+        err.contains("node 1 died (exit status: 1, on host \"h1\")"),
+        "{err}"
+    );
+    let summary = s.summary().expect("summary.json");
+    let crashed = summary["processes"]["crashed"]
+        .as_array()
+        .cloned()
+        .unwrap_or_default();
+    assert_eq!(crashed.len(), 1, "{crashed:?}");
+    assert_eq!(u(&crashed[0]["node"]), 1);
+    assert_eq!(u(&summary["processes"]["rounds_completed"]), 60);
+    s.assert_nothing_left(&[]);
 }
 
 /// `kill -9` of the orchestrator: each agent sees its session end, kills the run's children
