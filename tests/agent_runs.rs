@@ -5,7 +5,8 @@
 //! says "skipped" and passes.
 //!
 //! - the quickstart through the agents gives `simulate`'s digest, counts and verdict;
-//! - `kill -9` of a remote agent mid-run ends the run, naming that host;
+//! - `kill -9` of a remote agent mid-run ends the run, naming that host, and so does a host
+//!   that drops off the network;
 //! - `kill -9` of a node on a remote host is recorded as a crash, and the others finish; a
 //!   node that fails there has its stderr and exit reported like a local child's;
 //! - `kill -9` of the orchestrator makes every agent kill the run's children and clean up;
@@ -361,19 +362,63 @@ fn killing_a_remote_agent_ends_the_run_naming_its_host() {
         "a run that lost a host exits non-zero\n{err}"
     );
     assert!(
-        err.contains("host \"h2\"") && err.contains("lost"),
+        err.contains("error: host \"h2\"")
+            && err.contains("the link is lost")
+            && err.contains("ending the run"),
         "the message names the host and the cause:\n{err}"
     );
-    if let Some(summary) = s.summary() {
-        let why = summary["processes"]["aborted"].as_str().unwrap_or_default();
-        assert!(why.contains("h2"), "{why}");
-    }
+    let summary = s.summary().expect("summary.json");
+    let why = summary["processes"]["aborted"].as_str().unwrap_or_default();
+    assert!(why.contains("h2") && why.contains("lost"), "{why}");
     s.assert_nothing_left(&pids);
     // Ended by the orchestrator, not only by its going away.
     assert!(
         s.agents[1].log().contains("run stopped"),
         "the orchestrator stopped the run on h1: {}",
         s.agents[1].log()
+    );
+}
+
+/// A host that drops off the network mid-run (its interface set down: no FIN, no RST, only
+/// silence): after the link's 10 s of silence the orchestrator ends the run naming that host,
+/// and the agent there, cut off, ends the run on its host by itself.
+#[test]
+fn a_host_that_drops_off_the_network_ends_the_run_naming_it() {
+    if skip() {
+        return;
+    }
+    let _serial = procs::serial();
+    let s = Setup::new();
+    let status = s.dir.join("status");
+    let status = status.to_str().unwrap().to_string();
+    let mut child = s.start(
+        &long_quickstart(1_000_000),
+        &s.hosts_file("h1", [true; 3]),
+        &["--status", &status],
+    );
+    s.wait_rounds(&mut child);
+    let pids = s.run_processes(child.id(), 16);
+    let st = Command::new("ip")
+        .args(["-n", &s.ns.names[2], "link", "set", "eth0", "down"])
+        .status()
+        .expect("ip link set down");
+    assert!(st.success());
+    let (st, _, err) = wait(child, "the run whose host h2 went away", BOUND);
+    assert!(!st.success(), "exit {st}\n{err}");
+    assert!(
+        err.contains("error: host \"h2\"")
+            && err.contains("no word from the peer")
+            && err.contains("ending the run"),
+        "the message names the host and the cause:\n{err}"
+    );
+    let summary = s.summary().expect("summary.json");
+    let why = summary["processes"]["aborted"].as_str().unwrap_or_default();
+    assert!(why.contains("h2") && why.contains("no word"), "{why}");
+    s.assert_nothing_left(&pids);
+    assert!(
+        s.agents[2].log().contains("link lost"),
+        "{}",
+        s.agents[2].log()
     );
 }
 
