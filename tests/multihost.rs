@@ -87,9 +87,12 @@ fn assert_same_as_simulate(what: &str, text: &str, summary: &Value) {
 }
 
 /// Ports for this test process: a range of 1,000 from its pid, so that concurrent test
-/// processes (other worktrees on one machine) rarely collide.
+/// processes (other worktrees on one machine) rarely collide; all below 32,768, where the
+/// kernel's ephemeral ports begin (`/proc/sys/net/ipv4/ip_local_port_range`): a listening
+/// port inside that range can already be held by some outgoing connection (seen: "Address
+/// already in use", a node dead at round 0).
 fn base_port() -> u16 {
-    20_000 + (std::process::id() % 40) as u16 * 1_000
+    20_000 + (std::process::id() % 12) as u16 * 1_000
 }
 
 /// Writes the scenario and the hosts file into `dir` and runs `orchestrator run` there
