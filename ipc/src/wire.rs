@@ -130,6 +130,56 @@ pub enum Body {
     Stop,
     /// Plant to orchestrator, on `Stop`: the frames the plant refused.
     Refused(Refusals),
+    /// Node to orchestrator in deadline timing, before its `Stats`: what the network did on
+    /// each in-link (appended last: every lockstep frame keeps its bytes).
+    NetStats(Vec<NetLink>),
+}
+
+/// The most lateness classes of [`NetLink::late`]: late by `1, 2, ..` rounds, the last class
+/// holding every lateness from `LATE_CLASSES` on.
+pub const LATE_CLASSES: usize = 16;
+
+/// What the network itself did on one in-link in deadline timing, as its receiver saw it
+/// (before the scenario's modelled channel): every round the receiver closed counts once, as
+/// on time, late or lost.
+#[derive(Clone, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NetLink {
+    pub from: u32,
+    /// Frames of round `s` in before the receiver closed round `s`.
+    pub on_time: u64,
+    /// `late[d - 1]`: frames that arrived `d` rounds late (in the receiver's round `s + d`,
+    /// `1 <= d <= window`); the last class holds `d >= LATE_CLASSES`.
+    pub late: Vec<u64>,
+    /// Rounds whose frame had not arrived when the late window closed (or the run ended).
+    pub lost: u64,
+    /// Frames that arrived after their round's late window had closed (already counted in
+    /// `lost`: too late for the memory, an erasure).
+    pub expired: u64,
+}
+
+impl NetLink {
+    /// Frames that arrived late but in the window.
+    pub fn late_total(&self) -> u64 {
+        self.late.iter().fold(0u64, |t, c| t.saturating_add(*c))
+    }
+    /// Rounds counted: on time + late + lost.
+    pub fn rounds(&self) -> u64 {
+        self.on_time
+            .saturating_add(self.late_total())
+            .saturating_add(self.lost)
+    }
+    /// Saturating (the counts come from another process).
+    pub fn add(&mut self, o: &NetLink) {
+        self.on_time = self.on_time.saturating_add(o.on_time);
+        self.lost = self.lost.saturating_add(o.lost);
+        self.expired = self.expired.saturating_add(o.expired);
+        if self.late.len() < o.late.len() {
+            self.late.resize(o.late.len(), 0);
+        }
+        for (a, b) in self.late.iter_mut().zip(&o.late) {
+            *a = a.saturating_add(*b);
+        }
+    }
 }
 
 /// The unit on the wire.
@@ -406,6 +456,8 @@ pub struct Launch {
     /// In a run that spans hosts: where everyone runs and listens (`prefix` and `root` are
     /// then this process's host's).
     pub net: Option<crate::net::NetPlan>,
+    /// Lockstep rounds, or rounds that close on the clock (`--timing deadline`).
+    pub timing: crate::protocol::Timing,
 }
 
 #[cfg(test)]

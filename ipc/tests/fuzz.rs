@@ -777,6 +777,7 @@ fn launch() -> Launch {
         role: me,
         window: 4,
         net: None,
+        timing: Default::default(),
         keys: keys_for(&w.keys, me)
             .into_iter()
             .map(|((a, b), k)| (a, b, k))

@@ -10,9 +10,9 @@
 //! With the role `forger` it is instead a test process that sends frames in another node's
 //! name (it has no key for that name) to show that they are rejected.
 
-use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox, Ring};
+use secest_ipc::bus::{run_config, since_epoch, until, Bus, Doorbells, Layout, Outbox, Ring};
 use secest_ipc::child;
-use secest_ipc::protocol::{self, NodeMachine};
+use secest_ipc::protocol::{self, NodeMachine, Timing};
 use secest_ipc::wire::{Body, Endpoint, Frame};
 use std::collections::BTreeMap;
 use std::process::ExitCode;
@@ -52,6 +52,12 @@ fn run() -> Result<(), String> {
         &child::key_map(&launch),
     )?;
     machine.set_report_batch(protocol::report_batch(&sc, launch.window));
+    // Deadline timing: rounds close on the clock (the late window is `--window`).
+    machine.set_timing(launch.timing, launch.window);
+    let epoch = match launch.timing {
+        Timing::Deadline { epoch_unix_ns, .. } => Some(epoch_unix_ns),
+        Timing::Lockstep => None,
+    };
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
         .map_err(|e| e.to_string())?;
@@ -89,6 +95,9 @@ fn run() -> Result<(), String> {
             machine.lost(Endpoint::Orchestrator);
         }
         lost_in = lost_in.max(mailbox.lost());
+        if let Some(e) = epoch {
+            machine.handle_timeout(since_epoch(e))?;
+        }
         machine.drive()?;
         while let Some((to, bytes)) = machine.poll_transmit() {
             let lost = match outs.get_mut(&to) {
@@ -119,11 +128,13 @@ fn run() -> Result<(), String> {
             return Err("the orchestrator is gone".into());
         }
         let held = outs.values().any(|o| o.held() > 0);
+        let most = Duration::from_millis(if held { 2 } else { 50 });
+        let sleep = match epoch {
+            Some(e) => until(machine.poll_timeout(), e, most),
+            None => most,
+        };
         mailbox
-            .wait(
-                machine.wanted(),
-                Duration::from_millis(if held { 2 } else { 50 }),
-            )
+            .wait(machine.wanted(), sleep)
             .map_err(|e| e.to_string())?;
     }
 }

@@ -169,6 +169,15 @@ enum Command {
         /// "Several hosts"): iceoryx2 within a host, Zenoh across hosts.
         #[arg(long, value_name = "HOSTS.toml")]
         hosts: Option<PathBuf>,
+        /// How rounds are paced: `lockstep` (a node waits for every live in-neighbour's
+        /// frame; `simulate`'s bits) or `deadline` (rounds close on the clock every
+        /// `--period` ms; late frames are delayed messages within `--window` rounds, the rest
+        /// erasures: docs/runtime.md, "Deadline timing").
+        #[arg(long, value_enum, default_value_t = TimingArg::Lockstep)]
+        timing: TimingArg,
+        /// The round period of `--timing deadline`, in milliseconds (at least 1).
+        #[arg(long, value_name = "MS", value_parser = parse_period)]
+        period: Option<f64>,
         /// Print only the output paths (and no progress bar).
         #[arg(long, short)]
         quiet: bool,
@@ -352,8 +361,22 @@ fn run() -> Result<ExitCode> {
             stall_timeout,
             status,
             hosts,
+            timing,
+            period,
             quiet,
         } => {
+            let timing = match (timing, period) {
+                (TimingArg::Lockstep, None) => run::TimingOption::Lockstep,
+                (TimingArg::Lockstep, Some(_)) => {
+                    anyhow::bail!("--period is for --timing deadline")
+                }
+                (TimingArg::Deadline, Some(ms)) => run::TimingOption::Deadline {
+                    period: Duration::from_secs_f64(ms / 1e3),
+                },
+                (TimingArg::Deadline, None) => {
+                    anyhow::bail!("--timing deadline needs --period MS")
+                }
+            };
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
@@ -375,6 +398,7 @@ fn run() -> Result<ExitCode> {
                 keep_estimates: overrides.estimates,
                 out: out.clone(),
                 hosts,
+                timing,
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;
@@ -609,5 +633,21 @@ fn run() -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// `--timing`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum TimingArg {
+    Lockstep,
+    Deadline,
+}
+
+/// `--period MS`: a finite number of milliseconds, at least 1.
+fn parse_period(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (1.0..=3.6e6).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("{s}: the period must be 1 to 3600000 ms")),
+        Err(_) => Err(format!("{s}: expected a number of milliseconds")),
     }
 }

@@ -58,6 +58,39 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// A hosts file: place the plant and the nodes on several hosts.
     pub hosts: Option<PathBuf>,
+    /// `--timing`: lockstep (default) or deadline rounds.
+    pub timing: TimingOption,
+}
+
+/// `--timing lockstep` or `--timing deadline --period MS`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum TimingOption {
+    #[default]
+    Lockstep,
+    Deadline { period: Duration },
+}
+
+/// Deadline timing: round 0 begins this long after the launch, so that every process is up
+/// by then (a process that is not simply starts late and catches up).
+pub const DEADLINE_START: Duration = Duration::from_millis(1500);
+
+impl TimingOption {
+    /// The protocol's timing for a run launched now.
+    fn protocol(self) -> protocol::Timing {
+        match self {
+            TimingOption::Lockstep => protocol::Timing::Lockstep,
+            TimingOption::Deadline { period } => {
+                let epoch = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .unwrap_or_default()
+                    + DEADLINE_START;
+                protocol::Timing::Deadline {
+                    period_ns: u64::try_from(period.as_nanos()).unwrap_or(u64::MAX),
+                    epoch_unix_ns: u64::try_from(epoch.as_nanos()).unwrap_or(u64::MAX),
+                }
+            }
+        }
+    }
 }
 
 /// A process to kill for fault injection.
@@ -159,6 +192,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             .context("the orchestrator's directory")?
             .to_path_buf(),
     };
+    let timing = opts.timing.protocol();
+    protocol::check_timing(sc, timing).map_err(anyhow::Error::msg)?;
     let node_bin = bin(&bin_dir, "secest-node")?;
     let plant_bin = bin(&bin_dir, "secest-plant")?;
 
@@ -250,6 +285,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .map(|((a, b), k)| (a, b, k))
                 .collect(),
             net: plan.clone(),
+            timing,
         };
 
         // The doorbells were created before anyone starts: every child maps them at once.
@@ -317,6 +353,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         .map_err(anyhow::Error::msg)?;
         let batch = protocol::report_batch(sc, window);
         rec.set_report_batch(batch);
+        rec.set_timing(timing, window);
+        // Deadline timing: the recorder's clock is the run's (since the epoch), else the
+        // time since the processes started.
+        let now = || match timing {
+            protocol::Timing::Deadline { epoch_unix_ns, .. } => {
+                secest_ipc::bus::since_epoch(epoch_unix_ns)
+            }
+            protocol::Timing::Lockstep => start.elapsed(),
+        };
         // Every process has its keys now: the orchestrator's are in the recorder.
         for k in keys.values_mut() {
             secest_ipc::wire::wipe(k);
@@ -392,7 +437,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // What the transport lost on the way here (over Zenoh; counted with the IPC losses).
         let mut lost_in = 0;
         while !rec.is_over() {
-            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            mailbox.drain(|bytes| rec.handle_frame(bytes, now()))?;
             for _ in lost_in..mailbox.lost() {
                 rec.lost(me);
             }
@@ -414,18 +459,18 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
             for (e, c) in children.list.iter_mut() {
                 if let Ok(Some(status)) = c.try_wait() {
-                    rec.child_exited(*e, &status.to_string(), start.elapsed());
+                    rec.child_exited(*e, &status.to_string(), now());
                 }
             }
             if interrupt.load(Ordering::SeqCst) {
                 rec.interrupt();
             }
-            rec.handle_timeout(start.elapsed());
+            rec.handle_timeout(now());
             flush(&mut rec, &mut outs);
             if !rec.is_over() {
                 let wake = rec
                     .poll_timeout()
-                    .map_or(Duration::MAX, |d| d.saturating_sub(start.elapsed()));
+                    .map_or(Duration::MAX, |d| d.saturating_sub(now()));
                 let most = if outs.values().any(|o| o.held() > 0) {
                     Duration::from_millis(2)
                 } else {
@@ -462,7 +507,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let grace = Instant::now() + Duration::from_secs(2);
         while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(rec.wanted(1), Duration::from_millis(20))?;
-            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            mailbox.drain(|bytes| rec.handle_frame(bytes, now()))?;
             flush(&mut rec, &mut outs);
         }
         let deadline = Instant::now() + Duration::from_secs(5);

@@ -8,9 +8,9 @@
 //! are not counted as losses: a lost measurement would stall its node, which the
 //! orchestrator's stall watchdog reports.
 
-use secest_ipc::bus::{run_config, Bus, Doorbells, Layout, Outbox};
+use secest_ipc::bus::{run_config, since_epoch, until, Bus, Doorbells, Layout, Outbox};
 use secest_ipc::child;
-use secest_ipc::protocol::PlantMachine;
+use secest_ipc::protocol::{PlantMachine, Timing};
 use secest_ipc::wire::Endpoint;
 use std::collections::BTreeMap;
 use std::process::ExitCode;
@@ -38,6 +38,12 @@ fn run() -> Result<(), String> {
     child::fault_point(Endpoint::Plant, "launch");
     let (sc, _) = child::rebuild(&launch)?;
     let mut machine = PlantMachine::new(&sc, launch.run, launch.window, &child::key_map(&launch))?;
+    // Deadline timing: round `k` is published at `k period` after the epoch.
+    machine.set_timing(launch.timing);
+    let epoch = match launch.timing {
+        Timing::Deadline { epoch_unix_ns, .. } => Some(epoch_unix_ns),
+        Timing::Lockstep => None,
+    };
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bells = Doorbells::open(
         &std::path::Path::new(&launch.root).join(Doorbells::FILE),
@@ -83,6 +89,9 @@ fn run() -> Result<(), String> {
             }
             return Ok(());
         }
+        if let Some(e) = epoch {
+            machine.handle_timeout(since_epoch(e));
+        }
         machine.drive();
         while let Some((to, bytes)) = machine.poll_transmit() {
             if let Some(o) = outs.get_mut(&to) {
@@ -104,11 +113,13 @@ fn run() -> Result<(), String> {
             return Err("the orchestrator is gone".into());
         }
         let held = outs.values().any(|o| o.held() > 0);
+        let most = Duration::from_millis(if held { 2 } else { 50 });
+        let sleep = match epoch {
+            Some(e) => until(machine.poll_timeout(), e, most),
+            None => most,
+        };
         mailbox
-            .wait(
-                machine.wanted(),
-                Duration::from_millis(if held { 2 } else { 50 }),
-            )
+            .wait(machine.wanted(), sleep)
             .map_err(|e| e.to_string())?;
     }
 }

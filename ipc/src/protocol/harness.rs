@@ -421,3 +421,313 @@ fn push_hostile(sim: &mut Sim, to: Endpoint, bytes: Vec<u8>) {
         replay: false,
     });
 }
+
+/// What the network does in a deadline-timed harness run ([`run_deadline`]). Time is
+/// logical; every frame takes a seeded latency in `[0, period / 4)`, plus what is set here.
+#[derive(Clone, Debug)]
+pub struct DeadlineNet {
+    /// The round period (logical time).
+    pub period: Duration,
+    /// The late window in rounds (the runtime's `--window`).
+    pub window: u64,
+    /// Links `(from, to)` whose frames arrive this many periods late.
+    pub late_links: Vec<((usize, usize), u64)>,
+    /// Frames between nodes lost by the network, per mille (keyed by the seeded draws).
+    pub loss_per_mille: u32,
+    /// Nodes stopped (SIGSTOP) from the start of round `from` until round `until` (`None`:
+    /// to the end): they read nothing, send nothing, and what is sent to them waits in their
+    /// inbox, which holds at most `inbox` frames (the rest is lost).
+    pub stopped: Vec<(usize, u64, Option<u64>)>,
+    pub inbox: usize,
+}
+
+impl DeadlineNet {
+    /// A network without faults.
+    pub fn clean(period: Duration, window: u64) -> Self {
+        Self {
+            period,
+            window,
+            late_links: Vec::new(),
+            loss_per_mille: 0,
+            stopped: Vec::new(),
+            inbox: 64,
+        }
+    }
+}
+
+/// How a deadline-timed harness run went.
+pub struct DeadlineRun {
+    pub outcome: RecordOutcome,
+    pub events: Vec<RecorderEvent>,
+    /// Frames between nodes the network dropped (loss and full inboxes).
+    pub net_dropped: u64,
+    /// Frames between nodes put on the network.
+    pub net_sent: u64,
+    /// The logical time at which the run was over.
+    pub ended_at: Duration,
+}
+
+struct Timed {
+    at: Duration,
+    seq: u64,
+    from: Endpoint,
+    to: Endpoint,
+    bytes: Vec<u8>,
+}
+
+/// Runs `sc` in deadline timing with every machine in this process, over a simulated network
+/// with logical time (`net`); `seed` draws latencies, losses and the order of simultaneous
+/// deliveries. Nothing here waits for a machine: a stopped node simply does not run.
+pub fn run_deadline(
+    sc: &Scenario,
+    design: &Design,
+    seed: u64,
+    net: &DeadlineNet,
+) -> Result<DeadlineRun, String> {
+    let timing = super::Timing::Deadline {
+        period_ns: u64::try_from(net.period.as_nanos()).unwrap_or(u64::MAX),
+        epoch_unix_ns: 0,
+    };
+    super::check_timing(sc, timing)?;
+    let sc = Arc::new(sc.clone());
+    let design = Arc::new(design.clone());
+    let nodes = sc.graph.len();
+    let run_id = seed.rotate_left(17) ^ 0x5ec0_e57a;
+    let keys = harness_keys(&sc.graph, seed);
+    let window = net.window.max(1);
+    let trace = ErrorTrace::new(sc.system.modal().clone(), nodes);
+    let mut machines = Vec::with_capacity(nodes);
+    for i in 0..nodes {
+        let k = keys_for(&keys, Endpoint::Node(i as u32));
+        let mut m = NodeMachine::new(sc.clone(), design.clone(), run_id, i, &k)?;
+        m.set_timing(timing, window);
+        machines.push(m);
+    }
+    let mut rec = Recorder::new(
+        sc.clone(),
+        &design,
+        run_id,
+        &keys_for(&keys, Endpoint::Orchestrator),
+        trace,
+        STALL,
+        Duration::ZERO,
+    )?;
+    rec.set_timing(timing, window);
+    let mut plant = PlantMachine::new(&sc, run_id, window, &keys_for(&keys, Endpoint::Plant))?;
+    plant.set_timing(timing);
+    let period_ns = u64::try_from(net.period.as_nanos()).unwrap_or(u64::MAX).max(4);
+    let stopped_at = |i: usize, now: Duration| {
+        let r = u64::try_from(now.as_nanos() / u128::from(period_ns)).unwrap_or(u64::MAX);
+        net.stopped
+            .iter()
+            .any(|&(v, from, until)| v == i && r >= from && until.is_none_or(|u| r < u))
+    };
+    let mut w = Wire {
+        net,
+        period_ns,
+        rng: CounterRng::new(seed, Purpose::Adversary, u64::MAX - 2),
+        draws: 0,
+        flights: Vec::new(),
+        seq: 0,
+        dropped: 0,
+        sent: 0,
+    };
+    let mut waiting: Vec<Vec<Timed>> = (0..nodes).map(|_| Vec::new()).collect();
+    let mut events = Vec::new();
+    let mut now = Duration::ZERO;
+    let mut steps = 0u64;
+    // Start: everyone drives once at time 0.
+    plant.handle_timeout(now);
+    while let Some(t) = plant.poll_transmit() {
+        w.send(Endpoint::Plant, t, now);
+    }
+    for (i, m) in machines.iter_mut().enumerate() {
+        m.drive()?;
+        m.handle_timeout(now)?;
+        while let Some(t) = m.poll_transmit() {
+            w.send(Endpoint::Node(i as u32), t, now);
+        }
+    }
+    while !rec.is_over() {
+        steps += 1;
+        if steps > MAX_DELIVERIES {
+            return Err("the deadline harness run does not end".into());
+        }
+        // The next moment anything happens.
+        let mut next = w.flights.iter().map(|f| f.at).min();
+        let mut consider = |t: Option<Duration>| {
+            if let Some(t) = t {
+                next = Some(next.map_or(t, |n: Duration| n.min(t)));
+            }
+        };
+        consider(plant.poll_timeout());
+        consider(rec.poll_timeout());
+        for (i, m) in machines.iter().enumerate() {
+            if !stopped_at(i, now) {
+                consider(m.poll_timeout());
+            }
+        }
+        for s in &net.stopped {
+            if let Some(u) = s.2 {
+                let t = Duration::from_nanos(u.saturating_mul(period_ns));
+                if t > now {
+                    consider(Some(t));
+                }
+            }
+        }
+        let Some(t) = next else {
+            return Err("nothing left to happen but the run is not over".into());
+        };
+        now = now.max(t);
+        // Deliveries due now, in a seeded order.
+        let mut due: Vec<Timed> = Vec::new();
+        let mut k = 0;
+        while k < w.flights.len() {
+            if w.flights[k].at <= now {
+                due.push(w.flights.swap_remove(k));
+            } else {
+                k += 1;
+            }
+        }
+        due.sort_by_key(|f| (f.at, f.seq));
+        // Resumed nodes read what waited in their inbox first.
+        for (i, w) in waiting.iter_mut().enumerate() {
+            if !w.is_empty() && !stopped_at(i, now) {
+                let mut first = std::mem::take(w);
+                first.append(&mut due);
+                due = first;
+            }
+        }
+        for f in due {
+            match f.to {
+                Endpoint::Plant => plant.handle_frame(&f.bytes),
+                Endpoint::Orchestrator => rec.handle_frame(&f.bytes, now),
+                Endpoint::Node(i) => {
+                    let i = i as usize;
+                    if stopped_at(i, now) {
+                        if waiting[i].len() < net.inbox {
+                            waiting[i].push(f);
+                        } else if matches!(f.from, Endpoint::Node(_)) {
+                            w.dropped += 1;
+                        }
+                        continue;
+                    }
+                    if let Some(m) = machines.get_mut(i) {
+                        m.handle_frame(&f.bytes);
+                        m.drive()?;
+                    }
+                }
+            }
+        }
+        plant.handle_timeout(now);
+        while let Some(t) = plant.poll_transmit() {
+            w.send(Endpoint::Plant, t, now);
+        }
+        for (i, m) in machines.iter_mut().enumerate() {
+            if stopped_at(i, now) {
+                continue;
+            }
+            m.drive()?;
+            m.handle_timeout(now)?;
+            while let Some(t) = m.poll_transmit() {
+                w.send(Endpoint::Node(i as u32), t, now);
+            }
+        }
+        rec.handle_timeout(now);
+        while let Some(t) = rec.poll_transmit() {
+            w.send(Endpoint::Orchestrator, t, now);
+        }
+        while let Some(e) = rec.poll_event() {
+            events.push(e);
+        }
+    }
+    let ended_at = now;
+    rec.begin_stop();
+    while let Some(t) = rec.poll_transmit() {
+        w.send(Endpoint::Orchestrator, t, now);
+    }
+    // The stragglers' counters, as the orchestrator collects them (a stopped node has none).
+    w.flights.sort_by_key(|f| (f.at, f.seq));
+    let mut rounds = 0;
+    while !w.flights.is_empty() && rec.awaiting_stats() && rounds < 16 {
+        rounds += 1;
+        for f in std::mem::take(&mut w.flights) {
+            match f.to {
+                Endpoint::Orchestrator => rec.handle_frame(&f.bytes, now),
+                Endpoint::Plant => plant.handle_frame(&f.bytes),
+                Endpoint::Node(i) => {
+                    let i = i as usize;
+                    if stopped_at(i, now) {
+                        continue;
+                    }
+                    if let Some(m) = machines.get_mut(i) {
+                        m.handle_frame(&f.bytes);
+                        m.drive()?;
+                        while let Some(t) = m.poll_transmit() {
+                            w.send(Endpoint::Node(i as u32), t, now);
+                        }
+                    }
+                }
+            }
+        }
+        while let Some(t) = plant.poll_transmit() {
+            w.send(Endpoint::Plant, t, now);
+        }
+    }
+    Ok(DeadlineRun {
+        outcome: rec.finish(),
+        events,
+        net_dropped: w.dropped,
+        net_sent: w.sent,
+        ended_at,
+    })
+}
+
+/// The simulated network of [`run_deadline`].
+struct Wire<'a> {
+    net: &'a DeadlineNet,
+    period_ns: u64,
+    rng: CounterRng,
+    draws: u64,
+    flights: Vec<Timed>,
+    seq: u64,
+    dropped: u64,
+    sent: u64,
+}
+
+impl Wire<'_> {
+    fn draw(&mut self) -> u64 {
+        self.draws += 1;
+        self.rng.at(self.draws)
+    }
+
+    /// Puts a frame sent at `now` in flight (or loses it).
+    fn send(&mut self, from: Endpoint, t: Transmit, now: Duration) {
+        let (to, bytes) = t;
+        let mut at = now + Duration::from_nanos(self.draw() % (self.period_ns / 4));
+        if let (Endpoint::Node(a), Endpoint::Node(b)) = (from, to) {
+            self.sent += 1;
+            let loss = self.net.loss_per_mille;
+            if loss > 0 && self.draw() % 1000 < u64::from(loss) {
+                self.dropped += 1;
+                return;
+            }
+            let late = self
+                .net
+                .late_links
+                .iter()
+                .find(|((x, y), _)| *x == a as usize && *y == b as usize);
+            if let Some((_, d)) = late {
+                at += Duration::from_nanos(d.saturating_mul(self.period_ns));
+            }
+        }
+        self.seq += 1;
+        self.flights.push(Timed {
+            at,
+            seq: self.seq,
+            from,
+            to,
+            bytes,
+        });
+    }
+}

@@ -27,12 +27,11 @@ mod recorder;
 
 pub use node::NodeMachine;
 pub use plant::PlantMachine;
-pub use recorder::{RecordOutcome, Recorder, RecorderEvent};
+pub use recorder::{DeadlineOutcome, RecordOutcome, Recorder, RecorderEvent};
 
 use crate::wire::{peek_route, Endpoint, FrameView, Key, Refusals};
 use secest::graph::Graph;
 use std::collections::BTreeMap;
-#[allow(unused_imports)]
 use std::time::Duration;
 
 /// What a machine waits for before it can make progress; its driver sleeps until that has
@@ -100,6 +99,71 @@ pub fn reads_estimates(s: &secest::adversary::Strategy) -> bool {
     }
 }
 
+/// How rounds are paced.
+///
+/// - `Lockstep` (the default): a node closes round `k` when every live in-neighbour's frame
+///   of round `k` is in, the plant runs at most `window` rounds ahead of the last recorded
+///   round; a run computes `simulate`'s bits.
+/// - `Deadline`: rounds close on the clock. Round `k` runs from `k period` to
+///   `(k + 1) period` after the run's epoch (a UNIX time in nanoseconds, the same for every
+///   process of the run; the machines get the time as a [`Duration`] since it, never read
+///   it). The plant publishes `y[k]` at `k period`; a node sends its round-`k` frame when round
+///   `k` begins (right after closing `k - 1`) and closes round `k` at `(k + 1) period` with
+///   what has arrived; a frame of round `s` that arrives in the receiver's round `s + d`,
+///   `1 <= d <= window`, is a delayed message (handed over with its stamp), a later one or
+///   none an erasure. Nobody waits for anyone but a node for its own measurement. Not
+///   bit-reproducible by nature. See docs/runtime.md, "Deadline timing".
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum Timing {
+    #[default]
+    Lockstep,
+    Deadline {
+        /// The round period in nanoseconds (at least 1 ms).
+        period_ns: u64,
+        /// Round 0 begins at this UNIX time (ns).
+        epoch_unix_ns: u64,
+    },
+}
+
+impl Timing {
+    /// The round period of deadline timing.
+    pub fn period(&self) -> Option<Duration> {
+        match *self {
+            Timing::Lockstep => None,
+            Timing::Deadline { period_ns, .. } => Some(Duration::from_nanos(period_ns.max(1))),
+        }
+    }
+}
+
+/// The shortest round period deadline timing accepts.
+pub const MIN_PERIOD: Duration = Duration::from_millis(1);
+
+/// Whether `sc` can run under `timing`: deadline timing refuses strategies that read the
+/// other nodes' estimates (they would wait every round for the orchestrator's view, and a
+/// round that waits for a process is what deadline timing exists to avoid), and periods
+/// under [`MIN_PERIOD`].
+pub fn check_timing(sc: &secest::sim::Scenario, timing: Timing) -> Result<(), String> {
+    let Some(p) = timing.period() else {
+        return Ok(());
+    };
+    if p < MIN_PERIOD {
+        return Err(format!(
+            "--period {} ms: deadline timing needs a period of at least {} ms",
+            p.as_secs_f64() * 1e3,
+            MIN_PERIOD.as_millis()
+        ));
+    }
+    if let Some((a, s)) = sc.adversaries.iter().find(|(_, s)| reads_estimates(s)) {
+        return Err(format!(
+            "node {a}'s strategy ({}) reads the other nodes' estimates every round, which \
+             deadline timing cannot give it without waiting for the orchestrator: use \
+             --timing lockstep",
+            s.name()
+        ));
+    }
+    Ok(())
+}
+
 /// The keys a machine holds, by `(sender, recipient)`.
 pub type Keys = BTreeMap<(Endpoint, Endpoint), Key>;
 
@@ -149,9 +213,10 @@ pub fn keys_for(keys: &Keys, role: Endpoint) -> Keys {
 pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: Endpoint) -> usize {
     let base = 256;
     match (from, to) {
-        // A batch of reports, or the final `Stats`.
+        // A batch of reports, or the final `Stats` (64 bytes per link), or in deadline
+        // timing the `NetStats` (at most 4 + 19 varints of 10 bytes per link).
         (Endpoint::Node(i), Endpoint::Orchestrator) => {
-            base + 16 * n * REPORT_BATCH as usize + 64 * graph.in_neighbours(i as usize).len()
+            base + 16 * n * REPORT_BATCH as usize + 256 * graph.in_neighbours(i as usize).len()
         }
         (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
         (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
@@ -267,3 +332,6 @@ pub fn max_inbound_len(sc: &secest::sim::Scenario, to: Endpoint) -> usize {
 
 #[cfg(test)]
 mod tests;
+
+#[cfg(test)]
+mod deadline_tests;

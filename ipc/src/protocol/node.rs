@@ -1,13 +1,17 @@
 //! One node's side of the round protocol.
 
-use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
-use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, WireLink, WireStats};
+use super::{key_of, reads_estimates, Gate, Keys, Timing, Transmit, Wanted};
+use crate::wire::{
+    encode, seal_encoded, Body, BodyRef, Endpoint, Key, NetLink, WireLink, WireStats,
+    LATE_CLASSES,
+};
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
 use secest::shim::ReceiverShim;
 use secest::sim::{to_modal, Design, Plant, Scenario};
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use std::sync::Arc;
+use std::time::Duration;
 
 /// What arrived from an in-neighbour for one round.
 #[derive(Clone, Debug)]
@@ -28,6 +32,31 @@ enum Role {
 enum Pending {
     Frame(Transmit),
     Stats,
+    /// Deadline timing: what the network did on every in-link (before `Stats`).
+    NetStats,
+}
+
+/// A node's state in deadline timing.
+struct Deadline {
+    period_ns: u64,
+    /// The late window in rounds (at least 1): a frame of round `s` is used until the node
+    /// closes round `s + window`.
+    window: u64,
+    /// Per in-link (the position in `in_nbrs`): what the network did.
+    net: Vec<NetLink>,
+    /// Per in-link: the rounds whose frame has arrived, from `k + 1 - window` on (at most
+    /// `2 window + 1`: frames more than `window` rounds ahead are not kept).
+    seen: Vec<BTreeSet<u64>>,
+    /// Per in-link: the freshest frame that arrived late (after its round closed), handed
+    /// over at the close of the current round unless that round's own frame is in.
+    late: Vec<Option<(u64, Option<Msg>)>>,
+}
+
+impl Deadline {
+    /// When round `k` closes: `(k + 1) period` after the epoch.
+    fn close_at(&self, k: u64) -> Duration {
+        Duration::from_nanos(k.saturating_add(1).saturating_mul(self.period_ns))
+    }
 }
 
 /// Inserts `v` at `k` unless something is there already; whether it was inserted.
@@ -95,6 +124,8 @@ pub struct NodeMachine {
     out: VecDeque<Pending>,
     forged: Vec<(usize, Forged)>,
     z: Vec<f64>,
+    /// Deadline timing (`None`: lockstep).
+    deadline: Option<Deadline>,
 }
 
 impl Drop for NodeMachine {
@@ -178,6 +209,7 @@ impl NodeMachine {
             out: VecDeque::new(),
             forged: Vec::new(),
             z: Vec::new(),
+            deadline: None,
         })
     }
 
@@ -234,14 +266,18 @@ impl NodeMachine {
             },
             Endpoint::Node(j) => {
                 let j = j as usize;
-                if self.in_nbrs.binary_search(&j).is_err() {
+                let Ok(idx) = self.in_nbrs.binary_search(&j) else {
                     return;
-                }
+                };
                 let msg = match body {
                     Ok(Body::Estimate { stamp, values }) => Some(Msg::Estimate { stamp, values }),
                     Ok(Body::Nothing) => None,
                     _ => Some(Msg::Undecodable),
                 };
+                if self.deadline.is_some() {
+                    self.deadline_frame(idx, j, frame.round, msg);
+                    return;
+                }
                 frame.round >= self.k && insert_new(&mut self.frames, (frame.round, j), msg)
             }
         };
@@ -259,11 +295,16 @@ impl NodeMachine {
         }
         if self.stop {
             // An early stop (Ctrl-C, an aborted run) still reports what this node saw.
-            if !self.stats_sent {
-                self.out.push_back(Pending::Stats);
-                self.stats_sent = true;
-            }
+            self.queue_stats();
             self.done = true;
+            return Ok(());
+        }
+        if self.deadline.is_some() {
+            // Rounds close on the clock (`handle_timeout`); here only round `k` begins.
+            self.begin_round();
+            if self.k == self.rounds {
+                self.queue_stats();
+            }
             return Ok(());
         }
         while self.k < self.rounds {
@@ -271,10 +312,271 @@ impl NodeMachine {
                 break;
             }
         }
-        if self.k == self.rounds && !self.stats_sent {
+        if self.k == self.rounds {
+            self.queue_stats();
+        }
+        Ok(())
+    }
+
+    /// Queues the final counters once (in deadline timing the network's counts first).
+    fn queue_stats(&mut self) {
+        if !self.stats_sent {
+            if self.deadline.is_some() {
+                self.out.push_back(Pending::NetStats);
+            }
             self.out.push_back(Pending::Stats);
             self.stats_sent = true;
         }
+    }
+
+    /// Queues `zhat_i[k]` for the orchestrator (sent when its block of rounds is complete).
+    fn report(&mut self, k: u64) {
+        if self.reported == Some(k) {
+            return;
+        }
+        let estimate = match &self.role {
+            Role::Regular(s) => s.estimate(),
+            Role::Compromised(a) => a.shadow_estimate(),
+        };
+        if self.pending.is_empty() {
+            self.pending_from = k;
+        }
+        self.pending.extend_from_slice(estimate);
+        self.reported = Some(k);
+        // The block of rounds is complete (or the run is).
+        if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.rounds {
+            let bytes = seal_encoded(
+                &self.orch_key,
+                self.run,
+                self.pending_from,
+                self.me,
+                Endpoint::Orchestrator,
+                &encode(&BodyRef::Report(&self.pending)),
+            );
+            self.pending.clear();
+            self.out
+                .push_back(Pending::Frame((Endpoint::Orchestrator, bytes)));
+        }
+    }
+
+    /// Runs rounds with deadline timing (`timing` not lockstep) and the late window `window`
+    /// (rounds, at least 1; the driver passes its `--window`): see [`Timing`]. Reports then
+    /// go out every round. Call it before the first [`drive`](Self::drive).
+    pub fn set_timing(&mut self, timing: Timing, window: u64) {
+        let Timing::Deadline { period_ns, .. } = timing else {
+            self.deadline = None;
+            return;
+        };
+        let window = window.max(1);
+        let links = self.in_nbrs.len();
+        let classes = usize::try_from(window).unwrap_or(LATE_CLASSES).min(LATE_CLASSES);
+        self.report_batch = 1;
+        self.deadline = Some(Deadline {
+            period_ns: period_ns.max(1),
+            window,
+            net: self
+                .in_nbrs
+                .iter()
+                .map(|&j| NetLink {
+                    from: j as u32,
+                    late: vec![0; classes],
+                    ..NetLink::default()
+                })
+                .collect(),
+            seen: vec![BTreeSet::new(); links],
+            late: (0..links).map(|_| None).collect(),
+        });
+    }
+
+    /// Deadline timing: a frame of round `s` from the in-neighbour at `idx` (`j`), as it is
+    /// read (its arrival is judged against the round this node is in). Frames of rounds more
+    /// than `window` ahead are not kept (a receiver that fell behind, or a flood): counted
+    /// as expired, like frames after their round's late window; a second frame of a round
+    /// is a replay.
+    fn deadline_frame(&mut self, idx: usize, j: usize, s: u64, msg: Option<Msg>) {
+        let k = self.k;
+        let Some(d) = self.deadline.as_mut() else {
+            return;
+        };
+        let (Some(net), Some(seen), Some(late)) =
+            (d.net.get_mut(idx), d.seen.get_mut(idx), d.late.get_mut(idx))
+        else {
+            return;
+        };
+        if s.saturating_add(d.window) < k || s > k.saturating_add(d.window) {
+            net.expired = net.expired.saturating_add(1);
+            return;
+        }
+        if !seen.insert(s) {
+            self.stats.refused.replayed += 1;
+            return;
+        }
+        if s >= k {
+            self.frames.insert((s, j), msg);
+            return;
+        }
+        let class = usize::try_from(k - s).unwrap_or(usize::MAX).min(net.late.len());
+        if let Some(c) = class.checked_sub(1).and_then(|c| net.late.get_mut(c)) {
+            *c = c.saturating_add(1);
+        }
+        if late.as_ref().is_none_or(|(r, _)| *r < s) {
+            *late = Some((s, msg));
+        }
+    }
+
+    /// Deadline timing: round `k` begins (its report and frames go out), once.
+    fn begin_round(&mut self) {
+        let k = self.k;
+        if k >= self.rounds || self.sent == Some(k) {
+            return;
+        }
+        self.report(k);
+        // A strategy that would wait for the orchestrator's view is refused before the run
+        // (`check_timing`); were one here, it would be silent.
+        let _ = self.send_round(k);
+        self.sent = Some(k);
+    }
+
+    /// Deadline timing: the time is `now` (since the run's epoch). Closes every round whose
+    /// deadline has passed and whose measurement is in (a node waits for its own sensor,
+    /// never for another process), each with what has arrived, and begins the next. No-op in
+    /// lockstep.
+    pub fn handle_timeout(&mut self, now: Duration) -> Result<(), String> {
+        if self.done || self.stop || self.deadline.is_none() {
+            return Ok(());
+        }
+        self.begin_round();
+        while self.k < self.rounds
+            && self.measured(self.k)
+            && self.deadline.as_ref().is_some_and(|d| now >= d.close_at(self.k))
+        {
+            self.close_deadline_round()?;
+            self.begin_round();
+        }
+        if self.k == self.rounds {
+            self.queue_stats();
+        }
+        Ok(())
+    }
+
+    /// Deadline timing: when [`handle_timeout`](Self::handle_timeout) has something to do
+    /// next (the current round's deadline), unless the node waits for its measurement (the
+    /// plant's frame wakes it) or is done.
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let d = self.deadline.as_ref()?;
+        (!self.done && !self.stop && self.k < self.rounds && self.measured(self.k))
+            .then(|| d.close_at(self.k))
+    }
+
+    /// Deadline timing: the measurement of round `k` is in, or known lost (a later one is in:
+    /// the plant's frames to a node come in order, so a gap is a frame its full inbox
+    /// dropped while it was stopped or slow). The round then closes with the observer's
+    /// prediction in its place (no innovation), not never.
+    fn measured(&self, k: u64) -> bool {
+        self.meas.range(k..).next().is_some()
+    }
+
+    /// The measurement of round `k`, or (deadline timing, where it was lost) the local
+    /// observer's prediction `Cbar zhat` (the innovation is then 0 up to rounding: the
+    /// observer runs open loop for that round).
+    fn measurement(&mut self, k: u64) -> Vec<f64> {
+        if let Some(y) = self.meas.remove(&k) {
+            return y;
+        }
+        let Endpoint::Node(me) = self.me else {
+            return Vec::new();
+        };
+        let Some(plan) = self.design.plans.get(me as usize) else {
+            return Vec::new();
+        };
+        let zhat = match &self.role {
+            Role::Regular(s) => s.estimate(),
+            Role::Compromised(a) => a.shadow_estimate(),
+        };
+        let obs = &plan.observer;
+        (0..obs.cbar.nrows())
+            .map(|r| {
+                obs.modes
+                    .iter()
+                    .enumerate()
+                    .map(|(c, &j)| obs.cbar[(r, c)] * zhat.get(j).copied().unwrap_or(0.0))
+                    .sum()
+            })
+            .collect()
+    }
+
+    /// Deadline timing: closes round `k` with what has arrived. Per in-link the round's own
+    /// frame if it is in, else the freshest late one (a delayed message, with its stamp);
+    /// then the scenario's channel (the shim) on top, and the step.
+    fn close_deadline_round(&mut self) -> Result<(), String> {
+        let k = self.k;
+        let Some(d) = self.deadline.as_mut() else {
+            return Ok(());
+        };
+        let mut handed: Vec<Option<Msg>> = Vec::with_capacity(self.in_nbrs.len());
+        for (idx, j) in self.in_nbrs.iter().enumerate() {
+            let late = d.late.get_mut(idx).and_then(Option::take);
+            let on_time = self.frames.remove(&(k, *j));
+            let (Some(net), Some(seen)) = (d.net.get_mut(idx), d.seen.get_mut(idx)) else {
+                handed.push(None);
+                continue;
+            };
+            match on_time {
+                Some(m) => {
+                    net.on_time = net.on_time.saturating_add(1);
+                    handed.push(m);
+                }
+                None => handed.push(late.and_then(|(_, m)| m)),
+            }
+            // The late window of round `k - window` closes now.
+            if let Some(s) = k.checked_sub(d.window) {
+                if !seen.contains(&s) {
+                    net.lost = net.lost.saturating_add(1);
+                }
+            }
+            let keep = (k + 1).saturating_sub(d.window);
+            *seen = seen.split_off(&keep);
+        }
+        let mut deliveries = Vec::new();
+        self.shim.round(
+            k,
+            |idx| handed.get_mut(idx).and_then(Option::take),
+            &mut deliveries,
+        );
+        self.step(k, &deliveries)
+    }
+
+    /// Hands what arrived at round `k` to the node's step (or the adversary's shadow step)
+    /// and moves to round `k + 1`.
+    fn step(&mut self, k: u64, deliveries: &[(usize, u64, Msg)]) -> Result<(), String> {
+        let inbox: Vec<Incoming<'_>> = deliveries
+            .iter()
+            .map(|(from, _, m)| Incoming {
+                from: *from,
+                payload: match m {
+                    Msg::Estimate { stamp, values } => Payload::Estimate {
+                        stamp: *stamp,
+                        values,
+                    },
+                    Msg::Undecodable => Payload::Undecodable,
+                },
+            })
+            .collect();
+        let y = self.measurement(k);
+        match &mut self.role {
+            Role::Regular(s) => s.step(k, &y, &inbox).map_err(|e| e.to_string())?,
+            Role::Compromised(adv) => {
+                let fake = adv.measurement(&y);
+                adv.step(k, &fake, &inbox).map_err(|e| e.to_string())?;
+            }
+        }
+        drop(inbox);
+        self.omni.remove(&k);
+        self.frames.retain(|(r, _), _| *r > k);
+        if let Some(p) = &mut self.own_plant {
+            p.advance();
+        }
+        self.k += 1;
         Ok(())
     }
 
@@ -284,31 +586,7 @@ impl NodeMachine {
         if !self.meas.contains_key(&k) {
             return Ok(false);
         }
-        if self.reported != Some(k) {
-            let estimate = match &self.role {
-                Role::Regular(s) => s.estimate(),
-                Role::Compromised(a) => a.shadow_estimate(),
-            };
-            if self.pending.is_empty() {
-                self.pending_from = k;
-            }
-            self.pending.extend_from_slice(estimate);
-            self.reported = Some(k);
-            // The block of rounds is complete (or the run is).
-            if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.rounds {
-                let bytes = seal_encoded(
-                    &self.orch_key,
-                    self.run,
-                    self.pending_from,
-                    self.me,
-                    Endpoint::Orchestrator,
-                    &encode(&BodyRef::Report(&self.pending)),
-                );
-                self.pending.clear();
-                self.out
-                    .push_back(Pending::Frame((Endpoint::Orchestrator, bytes)));
-            }
-        }
+        self.report(k);
         if self.sent != Some(k) {
             if !self.send_round(k) {
                 return Ok(false);
@@ -335,35 +613,8 @@ impl NodeMachine {
             },
             &mut deliveries,
         );
-        let inbox: Vec<Incoming<'_>> = deliveries
-            .iter()
-            .map(|(from, _, m)| Incoming {
-                from: *from,
-                payload: match m {
-                    Msg::Estimate { stamp, values } => Payload::Estimate {
-                        stamp: *stamp,
-                        values,
-                    },
-                    Msg::Undecodable => Payload::Undecodable,
-                },
-            })
-            .collect();
-        // Checked above; a missing one would be refused by the step as of the wrong length.
-        let y = self.meas.remove(&k).unwrap_or_default();
-        match &mut self.role {
-            Role::Regular(s) => s.step(k, &y, &inbox).map_err(|e| e.to_string())?,
-            Role::Compromised(adv) => {
-                let fake = adv.measurement(&y);
-                adv.step(k, &fake, &inbox).map_err(|e| e.to_string())?;
-            }
-        }
-        drop(inbox);
-        self.omni.remove(&k);
-        self.frames.retain(|(r, _), _| *r > k);
-        if let Some(p) = &mut self.own_plant {
-            p.advance();
-        }
-        self.k += 1;
+        // The measurement was checked above.
+        self.step(k, &deliveries)?;
         Ok(true)
     }
 
@@ -372,7 +623,10 @@ impl NodeMachine {
     /// recorder's [`Recorder::set_report_batch`](super::Recorder::set_report_batch)). Call it
     /// before the first [`drive`](Self::drive).
     pub fn set_report_batch(&mut self, rounds: u64) {
-        self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
+        // Deadline timing reports every round.
+        if self.deadline.is_none() {
+            self.report_batch = rounds.clamp(1, super::REPORT_BATCH);
+        }
     }
 
     /// What this node waits for before [`drive`](Self::drive) can do anything new: its
@@ -383,12 +637,21 @@ impl NodeMachine {
         if self.done || self.stop || k >= self.rounds {
             return Wanted::ORCHESTRATOR;
         }
-        if !self.meas.contains_key(&k) {
+        let measured = if self.deadline.is_some() {
+            self.measured(k)
+        } else {
+            self.meas.contains_key(&k)
+        };
+        if !measured {
             // Frames of other nodes cannot help before it.
             return Wanted {
                 frames: usize::MAX,
                 plant: true,
             };
+        }
+        if self.deadline.is_some() {
+            // Only the clock closes the round: frames are read when it does.
+            return Wanted::ORCHESTRATOR;
         }
         if matches!(self.role, Role::Compromised(_))
             && self.own_plant.is_none()
@@ -483,7 +746,39 @@ impl NodeMachine {
                 );
                 Some((Endpoint::Orchestrator, bytes))
             }
+            Pending::NetStats => {
+                let bytes = seal_encoded(
+                    &self.orch_key,
+                    self.run,
+                    self.rounds,
+                    self.me,
+                    Endpoint::Orchestrator,
+                    &encode(&Body::NetStats(self.net_links())),
+                );
+                Some((Endpoint::Orchestrator, bytes))
+            }
         }
+    }
+
+    /// Deadline timing: what the network did on every in-link so far; the rounds closed
+    /// whose late window is still open count as lost when their frame is not in (the run
+    /// ended before it came). Empty in lockstep.
+    pub fn net_links(&self) -> Vec<NetLink> {
+        let Some(d) = &self.deadline else {
+            return Vec::new();
+        };
+        let k = self.k;
+        d.net
+            .iter()
+            .zip(&d.seen)
+            .map(|(n, seen)| {
+                let mut n = n.clone();
+                let open = k.saturating_sub(d.window)..k;
+                let missing = open.filter(|s| !seen.contains(s)).count() as u64;
+                n.lost = n.lost.saturating_add(missing);
+                n
+            })
+            .collect()
     }
 
     /// A frame to `to` that the transport did not deliver although `to` listens.
@@ -529,6 +824,12 @@ impl NodeMachine {
     /// it holds for it).
     pub fn is_dead(&self, to: Endpoint) -> bool {
         matches!(to, Endpoint::Node(j) if self.dead.contains(&(j as usize)))
+    }
+
+    /// Frames of in-neighbours held for rounds not closed yet (bounded by `window + 1` per
+    /// in-link in deadline timing).
+    pub fn buffered_frames(&self) -> usize {
+        self.frames.len()
     }
 
     /// The next round this node will step.

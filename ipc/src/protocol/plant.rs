@@ -1,9 +1,10 @@
 //! The plant's side of the round protocol.
 
-use super::{key_of, Gate, Keys, Transmit, Wanted};
+use super::{key_of, Gate, Keys, Timing, Transmit, Wanted};
 use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, Refusals};
 use secest::sim::{Plant, Scenario};
 use std::collections::{BTreeSet, VecDeque};
+use std::time::Duration;
 
 /// Runs `x[k+1] = A x[k]` ([`Plant`], the simulator's code): each round it sends every live
 /// node its own `y_i[k]` and the orchestrator `x[k]`, at most `window` rounds ahead of the
@@ -25,6 +26,9 @@ pub struct PlantMachine {
     stop: bool,
     k: u64,
     out: VecDeque<Transmit>,
+    /// Deadline timing: the round period (ns); the plant then publishes round `k` at
+    /// `k period`, whatever the orchestrator has recorded.
+    period_ns: Option<u64>,
 }
 
 impl Drop for PlantMachine {
@@ -59,6 +63,7 @@ impl PlantMachine {
             stop: false,
             k: 0,
             out: VecDeque::new(),
+            period_ns: None,
         })
     }
 
@@ -113,15 +118,52 @@ impl PlantMachine {
         self.refused
     }
 
-    /// Produces every round the window allows.
+    /// Publishes on the clock (deadline timing, see [`Timing`]) instead of within the window
+    /// of the last recorded round. Call it before the first [`drive`](Self::drive).
+    pub fn set_timing(&mut self, timing: Timing) {
+        self.period_ns = match timing {
+            Timing::Lockstep => None,
+            Timing::Deadline { period_ns, .. } => Some(period_ns.max(1)),
+        };
+    }
+
+    /// Deadline timing: the time is `now` (since the run's epoch): publishes every round
+    /// that has begun. No-op in lockstep.
+    pub fn handle_timeout(&mut self, now: Duration) {
+        let Some(p) = self.period_ns else {
+            return;
+        };
+        let begun = u64::try_from(now.as_nanos() / u128::from(p))
+            .unwrap_or(u64::MAX)
+            .saturating_add(1);
+        self.produce(begun);
+    }
+
+    /// Deadline timing: when the next round begins (`None` in lockstep, or when done).
+    pub fn poll_timeout(&self) -> Option<Duration> {
+        let p = self.period_ns?;
+        (!self.stop && self.k < self.rounds)
+            .then(|| Duration::from_nanos(self.k.saturating_mul(p)))
+    }
+
+    /// Produces every round the window allows (lockstep; in deadline timing the clock
+    /// decides, [`handle_timeout`](Self::handle_timeout)).
     pub fn drive(&mut self) {
-        if self.stop {
+        if self.period_ns.is_some() {
             return;
         }
         let limit = self
             .done
             .map_or(0, |d| d.saturating_add(1))
             .saturating_add(self.window);
+        self.produce(limit);
+    }
+
+    /// Produces rounds up to (not including) `limit`.
+    fn produce(&mut self, limit: u64) {
+        if self.stop {
+            return;
+        }
         let mut y = Vec::new();
         while self.k < self.rounds && self.k < limit {
             for i in 0..self.nodes {

@@ -1,8 +1,10 @@
 //! The orchestrator's side of the round protocol: the recorder and supervisor of a run.
 
 use super::node::insert_new;
-use super::{key_of, reads_estimates, Gate, Keys, Transmit, Wanted};
-use crate::wire::{encode, seal_encoded, Body, Endpoint, Key, Refusals, WireLink, WireStats};
+use super::{key_of, reads_estimates, Gate, Keys, Timing, Transmit, Wanted};
+use crate::wire::{
+    encode, seal_encoded, Body, Endpoint, Key, NetLink, Refusals, WireLink, WireStats,
+};
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
 use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
@@ -47,6 +49,55 @@ pub struct RecordOutcome {
     /// Per link `(from, to)`, in the order of each recipient's in-neighbours.
     pub links: Vec<((usize, usize), LinkCounts)>,
     pub node_stats: Vec<NodeStats>,
+    /// Deadline timing only: what the network did, and the reports that missed their round.
+    pub deadline: Option<DeadlineOutcome>,
+}
+
+/// What a deadline-timed run measured (see [`Timing`]).
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct DeadlineOutcome {
+    pub period: Duration,
+    /// The late window in rounds.
+    pub window: u64,
+    /// Per link `(from, to)` whose receiver sent its counts, in the order of each
+    /// recipient's in-neighbours: on time, late by how many rounds, lost.
+    pub links: Vec<((usize, usize), NetLink)>,
+    /// Nodes that sent no network counts (stopped, or dead).
+    pub unreported_links: Vec<usize>,
+    /// Per node: rounds recorded without its report (it was not in by the round's recording
+    /// deadline).
+    pub missing_reports: Vec<u64>,
+    /// Per node: whether its report of the last recorded round was missing.
+    pub missing_at_end: Vec<bool>,
+    /// Reports that came after their round was recorded.
+    pub late_reports: u64,
+}
+
+/// The recorder's state in deadline timing.
+struct RecDeadline {
+    period_ns: u64,
+    window: u64,
+    net: BTreeMap<usize, Vec<NetLink>>,
+    missing: Vec<u64>,
+    missing_at_end: Vec<bool>,
+    late_reports: u64,
+}
+
+impl RecDeadline {
+    /// When round `r` is recorded with what is in: once every node's late window for it has
+    /// closed, `(r + 1 + window) period` after the epoch.
+    fn record_at(&self, r: u64) -> Duration {
+        Duration::from_nanos(
+            r.saturating_add(1)
+                .saturating_add(self.window)
+                .saturating_mul(self.period_ns),
+        )
+    }
+    /// After the last round is recorded, how long the live nodes' counters are waited for.
+    fn stats_grace(&self) -> Duration {
+        Duration::from_nanos(self.window.saturating_add(1).saturating_mul(self.period_ns) * 2)
+            .max(Duration::from_millis(500))
+    }
 }
 
 /// Records round `k` into the [`ErrorTrace`] when it has `x[k]` from the plant and the
@@ -94,6 +145,10 @@ pub struct Recorder {
     stopping: bool,
     out: VecDeque<Transmit>,
     events: VecDeque<RecorderEvent>,
+    /// Deadline timing (`None`: lockstep).
+    deadline: Option<RecDeadline>,
+    /// When the last round was recorded.
+    last_recorded_at: Option<Duration>,
 }
 
 impl Recorder {
@@ -154,7 +209,34 @@ impl Recorder {
             stopping: false,
             out: VecDeque::new(),
             events: VecDeque::new(),
+            deadline: None,
+            last_recorded_at: None,
         })
+    }
+
+    /// Records in deadline timing ([`Timing`]) with the nodes' late window `window`: round
+    /// `r` is recorded when every live report is in, or at `(r + 1 + window) period` with
+    /// what is in (a missing report is recorded as missing: that node counts as not
+    /// regular in that round, and `missing_reports` says how often); a report that comes
+    /// after its round was recorded is counted (`late_reports`), not refused. Once the last
+    /// round is recorded the live nodes' counters are waited for at most
+    /// `max(2 (window + 1) period, 0.5 s)`. Reports then come every round. Call it before
+    /// the first frame.
+    pub fn set_timing(&mut self, timing: Timing, window: u64) {
+        self.deadline = match timing {
+            Timing::Lockstep => None,
+            Timing::Deadline { period_ns, .. } => {
+                self.report_batch = 1;
+                Some(RecDeadline {
+                    period_ns: period_ns.max(1),
+                    window: window.max(1),
+                    net: BTreeMap::new(),
+                    missing: vec![0; self.nodes],
+                    missing_at_end: vec![false; self.nodes],
+                    late_reports: 0,
+                })
+            }
+        };
     }
 
     /// Takes one frame as the transport delivered it at `now`. A refused frame is counted by
@@ -196,6 +278,14 @@ impl Recorder {
                 // last frames of a node declared dead): authentic, but too late.
                 let seen = (f.round..f.round + count)
                     .any(|r| self.reports.get(&r).is_some_and(|(_, have)| have[i]));
+                if f.round < self.next && !seen && f.round >= self.reported_rounds[i] {
+                    if let Some(d) = self.deadline.as_mut() {
+                        // Deadline timing: the round was recorded without it.
+                        d.late_reports += 1;
+                        self.reported_rounds[i] = f.round + count;
+                        return;
+                    }
+                }
                 if f.round < self.next || seen {
                     self.refused.replayed += 1;
                     return;
@@ -215,10 +305,19 @@ impl Recorder {
                     self.refused.replayed += 1;
                 }
             }
+            (Endpoint::Node(i), Ok(Body::NetStats(links)))
+                if (i as usize) < self.nodes && self.deadline.is_some() =>
+            {
+                if let Some(d) = self.deadline.as_mut() {
+                    if !insert_new(&mut d.net, i as usize, links) {
+                        self.refused.replayed += 1;
+                    }
+                }
+            }
             _ => self.refused.undecodable += 1,
         }
         self.record(now);
-        self.check_finished();
+        self.check_finished(now);
     }
 
     /// After `Stop`: only the counters of nodes that had not finished, and the plant's, are
@@ -234,6 +333,11 @@ impl Recorder {
             }
             (Endpoint::Plant, Ok(Body::Refused(r))) => {
                 self.plant_refused.get_or_insert(r);
+            }
+            (Endpoint::Node(i), Ok(Body::NetStats(links))) if (i as usize) < self.nodes => {
+                if let Some(d) = self.deadline.as_mut() {
+                    d.net.entry(i as usize).or_insert(links);
+                }
             }
             _ => {}
         }
@@ -255,8 +359,21 @@ impl Recorder {
             };
             let complete =
                 (0..nodes).all(|i| self.dead_at.get(&i).is_some_and(|&d| d <= next) || have(i));
-            if !complete {
+            let due = self
+                .deadline
+                .as_ref()
+                .is_some_and(|d| now >= d.record_at(next));
+            if !complete && !due {
                 break;
+            }
+            if let Some(d) = self.deadline.as_mut() {
+                for i in 0..nodes {
+                    let missing = !have(i) && self.dead_at.get(&i).is_none_or(|&r| r > next);
+                    if missing {
+                        d.missing[i] += 1;
+                    }
+                    d.missing_at_end[i] = missing;
+                }
             }
             let mut regular = self.regular.clone();
             for (i, reg) in regular.iter_mut().enumerate() {
@@ -297,6 +414,7 @@ impl Recorder {
             self.truth.remove(&next);
             self.next += 1;
             self.last_move = now;
+            self.last_recorded_at = Some(now);
             self.events.push_back(RecorderEvent::Recorded(self.next));
         }
         // One `Progress` for every round recorded now (the plant keeps the latest).
@@ -384,14 +502,19 @@ impl Recorder {
         }
     }
 
-    fn check_finished(&mut self) {
+    fn check_finished(&mut self, now: Duration) {
         if self.is_over() || self.next < self.rounds {
             return;
         }
         let alive_without_stats = (0..self.nodes)
             .filter(|i| !self.dead_at.contains_key(i) && !self.stats.contains_key(i))
             .count();
-        if alive_without_stats == 0 {
+        // Deadline timing waits for no process: a node that is stopped never sends them.
+        let waited = match (&self.deadline, self.last_recorded_at) {
+            (Some(d), Some(at)) => now >= at.saturating_add(d.stats_grace()),
+            _ => false,
+        };
+        if alive_without_stats == 0 || waited {
             self.finished = true;
         }
     }
@@ -426,7 +549,7 @@ impl Recorder {
                 });
                 self.notify_all(&Body::Dead { node: i as u32 }, self.next);
                 self.record(now);
-                self.check_finished();
+                self.check_finished(now);
             }
             _ => {}
         }
@@ -442,11 +565,31 @@ impl Recorder {
 
     /// When the stall watchdog fires, unless a round is recorded before.
     pub fn poll_timeout(&self) -> Option<Duration> {
-        (!self.is_over()).then(|| self.last_move.saturating_add(self.stall))
+        if self.is_over() {
+            return None;
+        }
+        let stall = self.last_move.saturating_add(self.stall);
+        let Some(d) = &self.deadline else {
+            return Some(stall);
+        };
+        // Deadline timing: the next round's recording deadline (once its state is in), or
+        // the end of the wait for the counters.
+        let next = if self.next >= self.rounds {
+            self.last_recorded_at.map(|t| t.saturating_add(d.stats_grace()))
+        } else {
+            self.truth
+                .contains_key(&self.next)
+                .then(|| d.record_at(self.next))
+        };
+        Some(next.map_or(stall, |t| t.min(stall)))
     }
 
     /// The time is `now`: a run that has not moved for longer than the stall timeout ends.
     pub fn handle_timeout(&mut self, now: Duration) {
+        if self.deadline.is_some() && !self.is_over() {
+            self.record(now);
+            self.check_finished(now);
+        }
         if self.is_over() || now.saturating_sub(self.last_move) <= self.stall {
             return;
         }
@@ -555,7 +698,32 @@ impl Recorder {
         for (_, r) in &refused_by {
             refused.add(r);
         }
+        let deadline = self.deadline.take().map(|d| {
+            let mut links = Vec::new();
+            let mut unreported = Vec::new();
+            for to in 0..self.nodes {
+                let Some(in_links) = d.net.get(&to) else {
+                    unreported.push(to);
+                    continue;
+                };
+                for &from in self.sc.graph.in_neighbours(to) {
+                    if let Some(l) = in_links.iter().find(|l| l.from as usize == from) {
+                        links.push(((from, to), l.clone()));
+                    }
+                }
+            }
+            DeadlineOutcome {
+                period: Duration::from_nanos(d.period_ns),
+                window: d.window,
+                links,
+                unreported_links: unreported,
+                missing_reports: d.missing,
+                missing_at_end: d.missing_at_end,
+                late_reports: d.late_reports,
+            }
+        });
         RecordOutcome {
+            deadline,
             trace: self.trace,
             rounds_completed: self.next,
             interrupted: self.interrupted,

@@ -1,0 +1,327 @@
+//! Deadline timing: the machines one input at a time, and whole runs over the logical-time
+//! harness ([`super::harness::run_deadline`]).
+
+use super::harness::{harness_keys, run_deadline, DeadlineNet, DeadlineRun};
+use super::*;
+use crate::wire::{decode, encode, Body, Frame, NetLink};
+use secest::node::{Incoming, NodeState, Payload};
+use secest::sim::{Design, Scenario};
+use std::sync::Arc;
+use std::time::Duration;
+
+const RUN: u64 = 91;
+const P: Duration = Duration::from_millis(10);
+const TIMING: Timing = Timing::Deadline {
+    period_ns: 10_000_000,
+    epoch_unix_ns: 0,
+};
+
+fn load(name: &str, edit: impl FnOnce(&mut Scenario)) -> (Scenario, Design) {
+    let text = scenario::embedded(name).unwrap_or_default();
+    let mut sc = scenario::parse(text, name)
+        .map(|l| l.scenario)
+        .unwrap_or_else(|e| panic!("{e}"));
+    edit(&mut sc);
+    let design = Design::new(&sc).unwrap_or_else(|e| panic!("{e}"));
+    (sc, design)
+}
+
+/// The nodes the design calls regular, less `also`.
+fn regular_but(design: &Design, also: &[usize]) -> Vec<bool> {
+    (0..design.regular.len())
+        .map(|i| design.regular[i] && !also.contains(&i))
+        .collect()
+}
+
+fn run(sc: &Scenario, design: &Design, net: &DeadlineNet) -> DeadlineRun {
+    run_deadline(sc, design, 7, net).unwrap_or_else(|e| panic!("{e}"))
+}
+
+fn link(r: &DeadlineRun, from: usize, to: usize) -> NetLink {
+    let d = r.outcome.deadline.as_ref().expect("deadline outcome");
+    d.links
+        .iter()
+        .find(|((a, b), _)| *a == from && *b == to)
+        .map(|(_, l)| l.clone())
+        .unwrap_or_else(|| panic!("no counts for link {from} -> {to}"))
+}
+
+#[test]
+fn a_clean_network_delivers_every_frame_on_time_and_the_run_converges() {
+    let (sc, design) = load("quickstart", |_| {});
+    let r = run(&sc, &design, &DeadlineNet::clean(P, 4));
+    let o = &r.outcome;
+    assert_eq!(o.rounds_completed, sc.rounds, "{:?}", o.aborted);
+    assert!(o.aborted.is_none() && o.crashed.is_empty());
+    let d = o.deadline.as_ref().expect("deadline outcome");
+    assert_eq!(d.links.len(), sc.graph.edges().count(), "every link reported");
+    for ((a, b), l) in &d.links {
+        assert_eq!(
+            (l.on_time, l.late_total(), l.lost, l.expired),
+            (sc.rounds, 0, 0, 0),
+            "link {a} -> {b}"
+        );
+    }
+    assert!(d.missing_reports.iter().all(|&m| m == 0));
+    let v = o.trace.verdict(&design.regular, sc.tolerance);
+    assert!(v.converged, "max error {}", v.max_mode_error);
+}
+
+#[test]
+fn frames_d_rounds_late_are_used_with_delay_d_and_the_run_still_converges() {
+    let (sc, design) = load("quickstart", |_| {});
+    // Every in-link of one regular node is two rounds late (window 4).
+    let me = (0..sc.graph.len())
+        .find(|&i| design.regular[i] && sc.graph.in_neighbours(i).len() >= 3)
+        .unwrap_or(0);
+    let mut net = DeadlineNet::clean(P, 4);
+    net.late_links = sc
+        .graph
+        .in_neighbours(me)
+        .iter()
+        .map(|&j| ((j, me), 2))
+        .collect();
+    let r = run(&sc, &design, &net);
+    assert_eq!(r.outcome.rounds_completed, sc.rounds);
+    for &j in sc.graph.in_neighbours(me) {
+        let l = link(&r, j, me);
+        assert_eq!(l.on_time, 0, "{j} -> {me}: {l:?}");
+        // Rounds 0..R-2 arrive two rounds late; the last two after the node's last round.
+        assert_eq!(l.late[1], sc.rounds - 2, "{j} -> {me}: {l:?}");
+        assert_eq!(l.late_total(), l.late[1]);
+        assert_eq!(l.lost, 2);
+    }
+    let v = r.outcome.trace.verdict(&design.regular, sc.tolerance);
+    assert!(v.converged, "max error {}", v.max_mode_error);
+}
+
+#[test]
+fn frames_later_than_the_window_are_erasures() {
+    let (sc, design) = load("quickstart", |_| {});
+    let me = (0..sc.graph.len())
+        .find(|&i| design.regular[i] && !sc.graph.in_neighbours(i).is_empty())
+        .unwrap_or(0);
+    let j = sc.graph.in_neighbours(me)[0];
+    let mut net = DeadlineNet::clean(P, 3);
+    net.late_links = vec![((j, me), 5)];
+    let r = run(&sc, &design, &net);
+    let l = link(&r, j, me);
+    assert_eq!((l.on_time, l.late_total()), (0, 0), "{l:?}");
+    assert_eq!(l.lost, sc.rounds, "{l:?}");
+    assert_eq!(l.expired, sc.rounds - 5, "every frame that came, came too late: {l:?}");
+}
+
+#[test]
+fn a_stopped_node_stalls_no_one() {
+    let (sc, design) = load("quickstart", |_| {});
+    // The Byzantine node, stopped from round 20 to the end: with f = 1 a stopped process is
+    // the one fault the theorems allow (a stopped regular node beside it would be a second:
+    // its last value, rescaled by lambda^tau with tau growing, is a fault like any).
+    let v = sc.adversaries.first().map_or(0, |(a, _)| *a);
+    let mut net = DeadlineNet::clean(P, 4);
+    net.stopped = vec![(v, 20, None)];
+    let r = run(&sc, &design, &net);
+    let o = &r.outcome;
+    assert_eq!(o.rounds_completed, sc.rounds, "{:?}", o.aborted);
+    assert!(o.aborted.is_none());
+    assert!(o.crashed.is_empty(), "a stopped node is not a dead one");
+    let d = o.deadline.as_ref().expect("deadline outcome");
+    assert_eq!(d.missing_reports[v], sc.rounds - 20);
+    assert!(d.missing_at_end[v]);
+    assert_eq!(d.unreported_links, vec![v]);
+    // Its out-neighbours lost its frames from round 20 on and went on.
+    for &o2 in sc.graph.out_neighbours(v) {
+        let l = link(&r, v, o2);
+        assert_eq!((l.on_time, l.lost), (20, sc.rounds - 20), "{v} -> {o2}");
+    }
+    // The run ended by the clock: the last round's recording deadline and the wait for the
+    // counters, not a stall timeout.
+    let end = P * (sc.rounds as u32 + 1 + 4) + Duration::from_millis(500) + P;
+    assert!(r.ended_at <= end, "ended at {:?}", r.ended_at);
+    let verdict = o.trace.verdict(&regular_but(&design, &[v]), sc.tolerance);
+    assert!(verdict.converged, "max error {}", verdict.max_mode_error);
+}
+
+#[test]
+fn a_node_that_resumes_catches_up_and_everyone_converges() {
+    let (sc, design) = load("quickstart", |sc| sc.adversaries.clear());
+    let v = (0..sc.graph.len()).find(|&i| design.regular[i]).unwrap_or(0);
+    let mut net = DeadlineNet::clean(P, 4);
+    net.stopped = vec![(v, 30, Some(60))];
+    let r = run(&sc, &design, &net);
+    let o = &r.outcome;
+    assert_eq!(o.rounds_completed, sc.rounds);
+    let d = o.deadline.as_ref().expect("deadline outcome");
+    assert!(d.missing_reports[v] > 0 && !d.missing_at_end[v], "{d:?}");
+    let verdict = o.trace.verdict(&design.regular, sc.tolerance);
+    assert!(verdict.converged, "max error {}", verdict.max_mode_error);
+}
+
+#[test]
+fn random_network_loss_is_measured_per_link() {
+    let (sc, design) = load("quickstart", |sc| sc.rounds = 400);
+    let mut net = DeadlineNet::clean(P, 4);
+    net.loss_per_mille = 100;
+    let r = run(&sc, &design, &net);
+    let d = r.outcome.deadline.as_ref().expect("deadline outcome");
+    let (lost, all) = d.links.iter().fold((0, 0), |(l, a), (_, n)| {
+        assert_eq!(n.rounds(), sc.rounds, "every round counted once: {n:?}");
+        (l + n.lost, a + n.rounds())
+    });
+    assert_eq!(lost, r.net_dropped, "every frame the network dropped is lost");
+    let rate = lost as f64 / all as f64;
+    assert!((rate - 0.1).abs() < 0.02, "measured {rate}");
+    let v = r.outcome.trace.verdict(&design.regular, sc.tolerance);
+    assert!(v.converged, "max error {}", v.max_mode_error);
+}
+
+// ---- one node, one input at a time ----
+
+fn seal(keys: &Keys, from: Endpoint, to: Endpoint, round: u64, body: &Body) -> Vec<u8> {
+    let key = keys.get(&(from, to)).copied().unwrap_or([0; 32]);
+    encode(&Frame::seal(&key, RUN, round, from, to, body))
+}
+
+/// A regular node of a perfect-channel quickstart in deadline timing, and its reference
+/// `NodeState`.
+fn one_node(window: u64) -> (Arc<Scenario>, usize, NodeMachine, NodeState, Keys) {
+    let (sc, design) = load("quickstart", |sc| {
+        sc.channel = secest::channel::ChannelModel::Perfect
+    });
+    let me = (0..sc.graph.len())
+        .find(|&i| design.regular[i] && !design.plans[i].consensus.is_empty())
+        .unwrap_or(0);
+    let keys = harness_keys(&sc.graph, 3);
+    let reference = NodeState::new(design.plans[me].clone());
+    let sc = Arc::new(sc);
+    let own = keys_for(&keys, Endpoint::Node(me as u32));
+    let mut m = NodeMachine::new(sc.clone(), Arc::new(design), RUN, me, &own)
+        .unwrap_or_else(|e| panic!("{e}"));
+    m.set_timing(TIMING, window);
+    (sc, me, m, reference, keys)
+}
+
+/// The node's estimate as its report of round `k` carries it.
+fn reported(m: &mut NodeMachine, k: u64) -> Vec<f64> {
+    let mut last = None;
+    while let Some((to, b)) = m.poll_transmit() {
+        let f: Frame = decode(&b).unwrap_or_else(|e| panic!("{e}"));
+        if to == Endpoint::Orchestrator && f.round == k {
+            if let Ok(Body::Report(z)) = f.open() {
+                last = Some(z);
+            }
+        }
+    }
+    last.unwrap_or_else(|| panic!("no report of round {k}"))
+}
+
+/// Runs the node through rounds `0..rounds`, one in-neighbour `j` sending its round-`s`
+/// frame (value `s + 1` in every mode) while the node is in round `s + delay`; returns
+/// the node's estimates and the reference's, stepped with the messages it should have got.
+fn delayed_run(delay: u64, window: u64, rounds: u64) -> (Vec<Vec<f64>>, Vec<Vec<f64>>, NetLink) {
+    let (sc, me, mut m, mut reference, keys) = one_node(window);
+    let me_ep = Endpoint::Node(me as u32);
+    let senders = sc.graph.in_neighbours(me).to_vec();
+    let j = senders[0];
+    let (n, rows) = (sc.system.dim(), sc.system.c(me).nrows());
+    let (mut got, mut want) = (Vec::new(), Vec::new());
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    for k in 0..rounds {
+        got.push(reported(&mut m, k));
+        want.push(reference.estimate().to_vec());
+        let y = vec![0.25 * k as f64; rows];
+        m.handle_frame(&seal(&keys, Endpoint::Plant, me_ep, k, &Body::Measurement(y.clone())));
+        let mut inbox_values = Vec::new();
+        if let Some(s) = k.checked_sub(delay) {
+            // Every in-neighbour sends (enough values for the trimmed mean), each its own.
+            for &from in &senders {
+                let values = vec![s as f64 + 1.0 + from as f64; n];
+                let body = Body::Estimate { stamp: s, values: values.clone() };
+                m.handle_frame(&seal(&keys, Endpoint::Node(from as u32), me_ep, s, &body));
+                if delay <= window {
+                    inbox_values.push((from, s, values));
+                }
+            }
+        }
+        m.handle_timeout(P * (k as u32 + 1)).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(m.round_now(), k + 1, "round {k} closed at its deadline");
+        let inbox: Vec<Incoming<'_>> = inbox_values
+            .iter()
+            .map(|(from, s, v)| Incoming {
+                from: *from,
+                payload: Payload::Estimate { stamp: *s, values: v },
+            })
+            .collect();
+        reference.step(k, &y, &inbox).unwrap_or_else(|e| panic!("{e}"));
+    }
+    let l = m.net_links().into_iter().find(|l| l.from as usize == j).unwrap_or_default();
+    (got, want, l)
+}
+
+#[test]
+fn a_frame_d_rounds_late_enters_the_memory_with_its_stamp() {
+    for d in [1, 2, 3] {
+        let (got, want, l) = delayed_run(d, 3, 12);
+        assert_eq!(got, want, "delay {d}");
+        assert_eq!(l.late[d as usize - 1], 12 - d, "delay {d}: {l:?}");
+    }
+    // The same with the stamp ignored (delivered as if on time) differs: the test sees it.
+    let (got, _, _) = delayed_run(2, 3, 12);
+    let (on_time, _, _) = delayed_run(0, 3, 12);
+    assert_ne!(got, on_time);
+}
+
+#[test]
+fn a_frame_later_than_the_window_is_an_erasure() {
+    let (got, want, l) = delayed_run(4, 3, 12);
+    assert_eq!(got, want);
+    assert_eq!((l.late_total(), l.expired), (0, 8), "{l:?}");
+    assert_eq!(l.lost, 12, "{l:?}");
+}
+
+#[test]
+fn a_node_closes_its_round_without_a_silent_in_neighbour() {
+    // Nobody sends at all: every round closes at its deadline (open loop where it must).
+    let (_, got, l) = delayed_run(u64::MAX, 3, 6);
+    assert_eq!(got.len(), 6);
+    assert_eq!((l.on_time, l.lost), (0, 6));
+}
+
+#[test]
+fn a_node_waits_for_its_measurement_but_for_no_one_else() {
+    let (_, me, mut m, _, keys) = one_node(2);
+    let me_ep = Endpoint::Node(me as u32);
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.poll_timeout(), None, "no measurement: the plant's frame wakes it");
+    m.handle_timeout(P * 5).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.round_now(), 0);
+    for k in 0..3 {
+        let y = Body::Measurement(vec![0.0; 1]);
+        m.handle_frame(&seal(&keys, Endpoint::Plant, me_ep, k, &y));
+    }
+    assert_eq!(m.poll_timeout(), Some(P));
+    m.handle_timeout(P * 5).unwrap_or_else(|e| panic!("{e}"));
+    assert_eq!(m.round_now(), 3, "every round past its deadline closes at once");
+}
+
+#[test]
+fn replays_and_floods_of_an_in_neighbour_are_bounded() {
+    let (sc, me, mut m, _, keys) = one_node(3);
+    let me_ep = Endpoint::Node(me as u32);
+    let j = Endpoint::Node(sc.graph.in_neighbours(me)[0] as u32);
+    let n = sc.system.dim();
+    let body = |s| Body::Estimate { stamp: s, values: vec![1.0; n] };
+    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    // The same frame 100 times, and frames of every round of the run.
+    for _ in 0..100 {
+        m.handle_frame(&seal(&keys, j, me_ep, 0, &body(0)));
+    }
+    assert_eq!(m.wire_stats().refused.replayed, 99);
+    for s in 0..sc.rounds {
+        m.handle_frame(&seal(&keys, j, me_ep, s, &body(s)));
+    }
+    let l = m.net_links().into_iter().find(|l| Endpoint::Node(l.from) == j).unwrap_or_default();
+    // Kept: rounds 0..=3 (the window ahead); the rest is not held.
+    assert_eq!(l.expired, sc.rounds - 4, "{l:?}");
+    assert!(m.buffered_frames() <= 4, "{}", m.buffered_frames());
+}
