@@ -926,5 +926,7 @@ pub fn since_epoch(epoch_unix_ns: u64) -> Duration {
 /// Deadline timing: how long a driver may sleep before its machine's next deadline `next`
 /// (since the epoch), at most `most`.
 pub fn until(next: Option<Duration>, epoch_unix_ns: u64, most: Duration) -> Duration {
-    next.map_or(most, |t| t.saturating_sub(since_epoch(epoch_unix_ns)).min(most))
+    next.map_or(most, |t| {
+        t.saturating_sub(since_epoch(epoch_unix_ns)).min(most)
+    })
 }

@@ -217,6 +217,9 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 }
                 h.push_str("</table>");
             }
+            if let Some(d) = p.get("deadline").filter(|d| d.is_object()) {
+                deadline_section(&mut h, d);
+            }
         }
         let c = &s["channel"];
         let _ = write!(
@@ -404,6 +407,77 @@ fn short_number(cell: &str) -> String {
         }
         _ => cell.to_string(),
     }
+}
+
+/// `processes.deadline`: the real network as the paper's erasure-and-delay channel.
+fn deadline_section(h: &mut String, d: &Value) {
+    let t = &d["network"];
+    let ci = t["loss_ci95"].as_array().cloned().unwrap_or_default();
+    let _ = write!(
+        h,
+        "<h3>Deadline rounds: what the network did</h3><p>Rounds of {} ms, late window {} rounds. Over every link that reported: {} frames, {} on time, {} late (delayed messages), {} lost ({} of them came after the window); loss rate {} (95 % interval {} to {}). Reports recorded late: {}; nodes without network counts: {}.</p>",
+        num(&d["period_ms"]),
+        num(&d["window"]),
+        num(&t["frames"]),
+        num(&t["on_time"]),
+        num(&t["late"]),
+        num(&t["lost"]),
+        num(&t["expired"]),
+        num(&t["loss_rate"]),
+        ci.first().map(num).unwrap_or_default(),
+        ci.get(1).map(num).unwrap_or_default(),
+        num(&d["late_reports"]),
+        esc(&d["unreported_links"].to_string()),
+    );
+    h.push_str("<table><tr><th>node</th><th>reports missing</th><th>loss rate of its in-links</th><th>open-loop fraction (measured)</th><th>pbar (Theorem 2, from the measured loss)</th></tr>");
+    for n in d["per_node"].as_array().cloned().unwrap_or_default() {
+        let _ = write!(
+            h,
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(&n["node"]),
+            num(&n["missing_reports"]),
+            num(&n["in_loss_rate"]),
+            num(&n["open_loop_fraction"]),
+            num(&n["pbar_predicted"])
+        );
+    }
+    h.push_str("</table>");
+    let links = d["per_link"].as_array().cloned().unwrap_or_default();
+    // Large graphs: the links that were not perfect only.
+    let shown: Vec<&Value> = links
+        .iter()
+        .filter(|l| {
+            links.len() <= 200
+                || l["lost"].as_u64().unwrap_or(0) > 0
+                || l["late_mean_rounds"].as_f64().unwrap_or(0.0) > 0.0
+        })
+        .collect();
+    let _ = write!(
+        h,
+        "<div class=\"scroll\"><table><tr><th>link</th><th>on time</th><th>late by 1, 2, .. rounds</th><th>mean lateness</th><th>lost</th><th>after the window</th><th>loss rate</th></tr>"
+    );
+    for l in shown {
+        let late: Vec<String> = l["late"]
+            .as_array()
+            .cloned()
+            .unwrap_or_default()
+            .iter()
+            .map(num)
+            .collect();
+        let _ = write!(
+            h,
+            "<tr><td>{} &rarr; {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            num(&l["from"]),
+            num(&l["to"]),
+            num(&l["on_time"]),
+            esc(&late.join(", ")),
+            num(&l["late_mean_rounds"]),
+            num(&l["lost"]),
+            num(&l["expired"]),
+            num(&l["loss_rate"])
+        );
+    }
+    h.push_str("</table></div>");
 }
 
 /// `processes.crashed` as words.

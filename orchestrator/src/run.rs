@@ -67,7 +67,9 @@ pub struct RunOptions {
 pub enum TimingOption {
     #[default]
     Lockstep,
-    Deadline { period: Duration },
+    Deadline {
+        period: Duration,
+    },
 }
 
 /// Deadline timing: round 0 begins this long after the launch, so that every process is up
@@ -554,6 +556,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
             timing,
+            deadline: out.deadline.as_ref().map(|d| {
+                crate::summary::deadline_summary(
+                    sc,
+                    &design,
+                    d,
+                    &out.node_stats,
+                    out.rounds_completed,
+                )
+            }),
         };
         let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
         let streamed = rows.finish()?;

@@ -151,6 +151,186 @@ pub struct ProcessInfo {
     pub leftover_shm: Vec<String>,
     /// Where the time went (measurements of this machine at that moment, not results).
     pub timing: RunTiming,
+    /// `--timing deadline` only (absent in lockstep): what the network itself did.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub deadline: Option<DeadlineSummary>,
+}
+
+/// A deadline-timed run (`--timing deadline`): the paper's erasure-and-delay channel as the
+/// real network made it, measured by every receiver before the scenario's modelled channel.
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct DeadlineSummary {
+    pub period_ms: f64,
+    /// The late window in rounds (`--window`): a frame up to this many rounds late is a
+    /// delayed message, a later one an erasure.
+    pub window: u64,
+    /// Over every link that reported.
+    pub network: NetTotals,
+    pub per_link: Vec<NetLinkSummary>,
+    /// Nodes that sent no network counts (stopped, or dead): their in-links are missing.
+    pub unreported_links: Vec<usize>,
+    pub per_node: Vec<DeadlineNode>,
+    /// Reports that came after their round had been recorded without them.
+    pub late_reports: u64,
+}
+
+/// What the network did on a set of links.
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct NetTotals {
+    /// Rounds counted (on time + late + lost).
+    pub frames: u64,
+    pub on_time: u64,
+    pub late: u64,
+    pub lost: u64,
+    /// Arrived after the late window (counted in `lost`).
+    pub expired: u64,
+    /// `lost / frames`, and its 95 % Wilson score interval.
+    pub loss_rate: f64,
+    pub loss_ci95: [f64; 2],
+}
+
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct NetLinkSummary {
+    pub from: usize,
+    pub to: usize,
+    pub on_time: u64,
+    /// `late[d - 1]`: frames `d` rounds late (the last class: that many or more).
+    pub late: Vec<u64>,
+    /// Mean lateness of the late frames, in rounds (the last class counted at its lower end).
+    pub late_mean_rounds: f64,
+    pub lost: u64,
+    pub expired: u64,
+    pub loss_rate: f64,
+}
+
+/// One node in a deadline-timed run.
+#[derive(Serialize, Clone, Debug, Default)]
+pub struct DeadlineNode {
+    pub node: usize,
+    /// Rounds recorded without its report.
+    pub missing_reports: u64,
+    /// Its report of the last recorded round was missing: the node is then left out of the
+    /// verdict (role `"unreported"`), as a crashed one is.
+    pub missing_at_end: bool,
+    /// The loss rate over its in-links, as it measured it (null when it sent no counts).
+    pub in_loss_rate: Option<f64>,
+    /// Its consensus-mode updates that ran open loop (too few values), as a fraction of
+    /// rounds x consensus modes (null for a node without consensus modes).
+    pub open_loop_fraction: Option<f64>,
+    /// What Theorem 2 predicts for that fraction from the measured loss rate: `pbar(p, f, m)`
+    /// (the probability that fewer than `2f+1` of `(m-1)f+1` neighbours deliver in a round;
+    /// the paper's number for erasure-LFSE, which uses this round's values only; SW-LFSE's
+    /// memory runs open loop far less often).
+    pub pbar_predicted: Option<f64>,
+}
+
+/// The 95 % Wilson score interval of `k` successes in `n` trials.
+pub fn wilson95(k: u64, n: u64) -> [f64; 2] {
+    if n == 0 {
+        return [0.0, 1.0];
+    }
+    let (z, n, p) = (1.959_963_984_540_054, n as f64, k as f64 / n as f64);
+    let z2 = z * z;
+    let centre = (p + z2 / (2.0 * n)) / (1.0 + z2 / n);
+    let half = z * (p * (1.0 - p) / n + z2 / (4.0 * n * n)).sqrt() / (1.0 + z2 / n);
+    [(centre - half).max(0.0), (centre + half).min(1.0)]
+}
+
+fn net_totals<'a>(links: impl IntoIterator<Item = &'a secest_ipc::wire::NetLink>) -> NetTotals {
+    let mut t = secest_ipc::wire::NetLink::default();
+    for l in links {
+        t.add(l);
+    }
+    let frames = t.rounds();
+    NetTotals {
+        frames,
+        on_time: t.on_time,
+        late: t.late_total(),
+        lost: t.lost,
+        expired: t.expired,
+        loss_rate: if frames > 0 {
+            t.lost as f64 / frames as f64
+        } else {
+            0.0
+        },
+        loss_ci95: wilson95(t.lost, frames),
+    }
+}
+
+/// The summary of a deadline-timed run's network counts.
+pub fn deadline_summary(
+    sc: &secest::sim::Scenario,
+    design: &Design,
+    d: &secest_ipc::protocol::DeadlineOutcome,
+    node_stats: &[NodeStats],
+    rounds_completed: u64,
+) -> DeadlineSummary {
+    let per_link = d
+        .links
+        .iter()
+        .map(|&((from, to), ref l)| {
+            let late = l.late_total();
+            let weighted: f64 = l
+                .late
+                .iter()
+                .enumerate()
+                .map(|(c, n)| (c + 1) as f64 * *n as f64)
+                .sum();
+            let frames = l.rounds();
+            NetLinkSummary {
+                from,
+                to,
+                on_time: l.on_time,
+                late: l.late.clone(),
+                late_mean_rounds: if late > 0 {
+                    weighted / late as f64
+                } else {
+                    0.0
+                },
+                lost: l.lost,
+                expired: l.expired,
+                loss_rate: if frames > 0 {
+                    l.lost as f64 / frames as f64
+                } else {
+                    0.0
+                },
+            }
+        })
+        .collect();
+    let per_node = (0..sc.graph.len())
+        .map(|i| {
+            let reported = !d.unreported_links.contains(&i);
+            let t = net_totals(
+                d.links
+                    .iter()
+                    .filter(|((_, to), _)| *to == i)
+                    .map(|(_, l)| l),
+            );
+            let modes = design.plans[i].consensus.len() as u64;
+            let open = node_stats.get(i).map_or(0, |s| s.open_loop_updates);
+            let steps = modes.saturating_mul(rounds_completed);
+            let p = (reported && t.frames > 0).then_some(t.loss_rate);
+            DeadlineNode {
+                node: i,
+                missing_reports: d.missing_reports.get(i).copied().unwrap_or(0),
+                missing_at_end: d.missing_at_end.get(i).copied().unwrap_or(false),
+                in_loss_rate: p,
+                open_loop_fraction: (reported && steps > 0).then(|| open as f64 / steps as f64),
+                pbar_predicted: p
+                    .filter(|_| modes > 0)
+                    .map(|p| secest::theory::pbar(p, sc.f as u64, sc.m as u64)),
+            }
+        })
+        .collect();
+    DeadlineSummary {
+        period_ms: d.period.as_secs_f64() * 1e3,
+        window: d.window,
+        network: net_totals(d.links.iter().map(|(_, l)| l)),
+        per_link,
+        unreported_links: d.unreported_links.clone(),
+        per_node,
+        late_reports: d.late_reports,
+    }
 }
 
 /// The timing of a process run, beside `wall_seconds` (which starts once the processes are
@@ -451,11 +631,27 @@ pub fn summarize(
         .as_ref()
         .map(|p| p.crashed.iter().map(|c| c.node).collect())
         .unwrap_or_default();
+    // Deadline timing: a live node whose report of the last round was not in by its
+    // recording deadline (stopped, or too slow) cannot be judged at that round.
+    let unreported: Vec<usize> = processes
+        .as_ref()
+        .and_then(|p| p.deadline.as_ref())
+        .map(|d| {
+            d.per_node
+                .iter()
+                .filter(|n| n.missing_at_end)
+                .map(|n| n.node)
+                .collect()
+        })
+        .unwrap_or_default();
     let regular: Vec<bool> = (0..sc.graph.len())
-        .map(|i| design.regular[i] && !crashed.contains(&i))
+        .map(|i| design.regular[i] && !crashed.contains(&i) && !unreported.contains(&i))
         .collect();
     let roles: Vec<&'static str> = (0..sc.graph.len())
-        .map(|i| role(crashed.contains(&i), design.regular[i]))
+        .map(|i| match role(crashed.contains(&i), design.regular[i]) {
+            "regular" if unreported.contains(&i) => "unreported",
+            r => r,
+        })
         .collect();
     let (fabs, frel) = trace.final_errors();
     let (fabs, frel) = (fabs.to_vec(), frel.to_vec());

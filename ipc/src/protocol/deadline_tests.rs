@@ -54,7 +54,11 @@ fn a_clean_network_delivers_every_frame_on_time_and_the_run_converges() {
     assert_eq!(o.rounds_completed, sc.rounds, "{:?}", o.aborted);
     assert!(o.aborted.is_none() && o.crashed.is_empty());
     let d = o.deadline.as_ref().expect("deadline outcome");
-    assert_eq!(d.links.len(), sc.graph.edges().count(), "every link reported");
+    assert_eq!(
+        d.links.len(),
+        sc.graph.edges().count(),
+        "every link reported"
+    );
     for ((a, b), l) in &d.links {
         assert_eq!(
             (l.on_time, l.late_total(), l.lost, l.expired),
@@ -108,7 +112,11 @@ fn frames_later_than_the_window_are_erasures() {
     let l = link(&r, j, me);
     assert_eq!((l.on_time, l.late_total()), (0, 0), "{l:?}");
     assert_eq!(l.lost, sc.rounds, "{l:?}");
-    assert_eq!(l.expired, sc.rounds - 5, "every frame that came, came too late: {l:?}");
+    assert_eq!(
+        l.expired,
+        sc.rounds - 5,
+        "every frame that came, came too late: {l:?}"
+    );
 }
 
 #[test]
@@ -145,7 +153,9 @@ fn a_stopped_node_stalls_no_one() {
 #[test]
 fn a_node_that_resumes_catches_up_and_everyone_converges() {
     let (sc, design) = load("quickstart", |sc| sc.adversaries.clear());
-    let v = (0..sc.graph.len()).find(|&i| design.regular[i]).unwrap_or(0);
+    let v = (0..sc.graph.len())
+        .find(|&i| design.regular[i])
+        .unwrap_or(0);
     let mut net = DeadlineNet::clean(P, 4);
     net.stopped = vec![(v, 30, Some(60))];
     let r = run(&sc, &design, &net);
@@ -168,7 +178,10 @@ fn random_network_loss_is_measured_per_link() {
         assert_eq!(n.rounds(), sc.rounds, "every round counted once: {n:?}");
         (l + n.lost, a + n.rounds())
     });
-    assert_eq!(lost, r.net_dropped, "every frame the network dropped is lost");
+    assert_eq!(
+        lost, r.net_dropped,
+        "every frame the network dropped is lost"
+    );
     let rate = lost as f64 / all as f64;
     assert!((rate - 0.1).abs() < 0.02, "measured {rate}");
     let v = r.outcome.trace.verdict(&design.regular, sc.tolerance);
@@ -230,31 +243,50 @@ fn delayed_run(delay: u64, window: u64, rounds: u64) -> (Vec<Vec<f64>>, Vec<Vec<
         got.push(reported(&mut m, k));
         want.push(reference.estimate().to_vec());
         let y = vec![0.25 * k as f64; rows];
-        m.handle_frame(&seal(&keys, Endpoint::Plant, me_ep, k, &Body::Measurement(y.clone())));
+        m.handle_frame(&seal(
+            &keys,
+            Endpoint::Plant,
+            me_ep,
+            k,
+            &Body::Measurement(y.clone()),
+        ));
         let mut inbox_values = Vec::new();
         if let Some(s) = k.checked_sub(delay) {
             // Every in-neighbour sends (enough values for the trimmed mean), each its own.
             for &from in &senders {
                 let values = vec![s as f64 + 1.0 + from as f64; n];
-                let body = Body::Estimate { stamp: s, values: values.clone() };
+                let body = Body::Estimate {
+                    stamp: s,
+                    values: values.clone(),
+                };
                 m.handle_frame(&seal(&keys, Endpoint::Node(from as u32), me_ep, s, &body));
                 if delay <= window {
                     inbox_values.push((from, s, values));
                 }
             }
         }
-        m.handle_timeout(P * (k as u32 + 1)).unwrap_or_else(|e| panic!("{e}"));
+        m.handle_timeout(P * (k as u32 + 1))
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(m.round_now(), k + 1, "round {k} closed at its deadline");
         let inbox: Vec<Incoming<'_>> = inbox_values
             .iter()
             .map(|(from, s, v)| Incoming {
                 from: *from,
-                payload: Payload::Estimate { stamp: *s, values: v },
+                payload: Payload::Estimate {
+                    stamp: *s,
+                    values: v,
+                },
             })
             .collect();
-        reference.step(k, &y, &inbox).unwrap_or_else(|e| panic!("{e}"));
+        reference
+            .step(k, &y, &inbox)
+            .unwrap_or_else(|e| panic!("{e}"));
     }
-    let l = m.net_links().into_iter().find(|l| l.from as usize == j).unwrap_or_default();
+    let l = m
+        .net_links()
+        .into_iter()
+        .find(|l| l.from as usize == j)
+        .unwrap_or_default();
     (got, want, l)
 }
 
@@ -292,7 +324,11 @@ fn a_node_waits_for_its_measurement_but_for_no_one_else() {
     let (_, me, mut m, _, keys) = one_node(2);
     let me_ep = Endpoint::Node(me as u32);
     m.drive().unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(m.poll_timeout(), None, "no measurement: the plant's frame wakes it");
+    assert_eq!(
+        m.poll_timeout(),
+        None,
+        "no measurement: the plant's frame wakes it"
+    );
     m.handle_timeout(P * 5).unwrap_or_else(|e| panic!("{e}"));
     assert_eq!(m.round_now(), 0);
     for k in 0..3 {
@@ -301,7 +337,11 @@ fn a_node_waits_for_its_measurement_but_for_no_one_else() {
     }
     assert_eq!(m.poll_timeout(), Some(P));
     m.handle_timeout(P * 5).unwrap_or_else(|e| panic!("{e}"));
-    assert_eq!(m.round_now(), 3, "every round past its deadline closes at once");
+    assert_eq!(
+        m.round_now(),
+        3,
+        "every round past its deadline closes at once"
+    );
 }
 
 #[test]
@@ -310,7 +350,10 @@ fn replays_and_floods_of_an_in_neighbour_are_bounded() {
     let me_ep = Endpoint::Node(me as u32);
     let j = Endpoint::Node(sc.graph.in_neighbours(me)[0] as u32);
     let n = sc.system.dim();
-    let body = |s| Body::Estimate { stamp: s, values: vec![1.0; n] };
+    let body = |s| Body::Estimate {
+        stamp: s,
+        values: vec![1.0; n],
+    };
     m.drive().unwrap_or_else(|e| panic!("{e}"));
     // The same frame 100 times, and frames of every round of the run.
     for _ in 0..100 {
@@ -320,7 +363,11 @@ fn replays_and_floods_of_an_in_neighbour_are_bounded() {
     for s in 0..sc.rounds {
         m.handle_frame(&seal(&keys, j, me_ep, s, &body(s)));
     }
-    let l = m.net_links().into_iter().find(|l| Endpoint::Node(l.from) == j).unwrap_or_default();
+    let l = m
+        .net_links()
+        .into_iter()
+        .find(|l| Endpoint::Node(l.from) == j)
+        .unwrap_or_default();
     // Kept: rounds 0..=3 (the window ahead); the rest is not held.
     assert_eq!(l.expired, sc.rounds - 4, "{l:?}");
     assert!(m.buffered_frames() <= 4, "{}", m.buffered_frames());

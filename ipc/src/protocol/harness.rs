@@ -515,7 +515,9 @@ pub fn run_deadline(
     rec.set_timing(timing, window);
     let mut plant = PlantMachine::new(&sc, run_id, window, &keys_for(&keys, Endpoint::Plant))?;
     plant.set_timing(timing);
-    let period_ns = u64::try_from(net.period.as_nanos()).unwrap_or(u64::MAX).max(4);
+    let period_ns = u64::try_from(net.period.as_nanos())
+        .unwrap_or(u64::MAX)
+        .max(4);
     let stopped_at = |i: usize, now: Duration| {
         let r = u64::try_from(now.as_nanos() / u128::from(period_ns)).unwrap_or(u64::MAX);
         net.stopped

@@ -2,8 +2,7 @@
 
 use super::{key_of, reads_estimates, Gate, Keys, Timing, Transmit, Wanted};
 use crate::wire::{
-    encode, seal_encoded, Body, BodyRef, Endpoint, Key, NetLink, WireLink, WireStats,
-    LATE_CLASSES,
+    encode, seal_encoded, Body, BodyRef, Endpoint, Key, NetLink, WireLink, WireStats, LATE_CLASSES,
 };
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
@@ -369,7 +368,9 @@ impl NodeMachine {
         };
         let window = window.max(1);
         let links = self.in_nbrs.len();
-        let classes = usize::try_from(window).unwrap_or(LATE_CLASSES).min(LATE_CLASSES);
+        let classes = usize::try_from(window)
+            .unwrap_or(LATE_CLASSES)
+            .min(LATE_CLASSES);
         self.report_batch = 1;
         self.deadline = Some(Deadline {
             period_ns: period_ns.max(1),
@@ -415,7 +416,9 @@ impl NodeMachine {
             self.frames.insert((s, j), msg);
             return;
         }
-        let class = usize::try_from(k - s).unwrap_or(usize::MAX).min(net.late.len());
+        let class = usize::try_from(k - s)
+            .unwrap_or(usize::MAX)
+            .min(net.late.len());
         if let Some(c) = class.checked_sub(1).and_then(|c| net.late.get_mut(c)) {
             *c = c.saturating_add(1);
         }
@@ -448,7 +451,10 @@ impl NodeMachine {
         self.begin_round();
         while self.k < self.rounds
             && self.measured(self.k)
-            && self.deadline.as_ref().is_some_and(|d| now >= d.close_at(self.k))
+            && self
+                .deadline
+                .as_ref()
+                .is_some_and(|d| now >= d.close_at(self.k))
         {
             self.close_deadline_round()?;
             self.begin_round();

@@ -142,8 +142,7 @@ impl PlantMachine {
     /// Deadline timing: when the next round begins (`None` in lockstep, or when done).
     pub fn poll_timeout(&self) -> Option<Duration> {
         let p = self.period_ns?;
-        (!self.stop && self.k < self.rounds)
-            .then(|| Duration::from_nanos(self.k.saturating_mul(p)))
+        (!self.stop && self.k < self.rounds).then(|| Duration::from_nanos(self.k.saturating_mul(p)))
     }
 
     /// Produces every round the window allows (lockstep; in deadline timing the clock

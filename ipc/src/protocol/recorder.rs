@@ -575,7 +575,8 @@ impl Recorder {
         // Deadline timing: the next round's recording deadline (once its state is in), or
         // the end of the wait for the counters.
         let next = if self.next >= self.rounds {
-            self.last_recorded_at.map(|t| t.saturating_add(d.stats_grace()))
+            self.last_recorded_at
+                .map(|t| t.saturating_add(d.stats_grace()))
         } else {
             self.truth
                 .contains_key(&self.next)
