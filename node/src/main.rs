@@ -58,6 +58,26 @@ fn run() -> Result<(), String> {
         Timing::Deadline { epoch_unix_ns, .. } => Some(epoch_unix_ns),
         Timing::Lockstep => None,
     };
+    // Transport-level adversaries (deadline timing, compromised nodes only):
+    // `SECEST_TRANSPORT_ADVERSARY=NODE:KIND[,NODE:KIND...]`, KIND as `TransportFault::parse`.
+    if let Some(v) = std::env::var_os("SECEST_TRANSPORT_ADVERSARY") {
+        let v = v.to_string_lossy();
+        for item in v.split(',').filter(|s| !s.is_empty()) {
+            let (who, kind) = item
+                .split_once(':')
+                .ok_or_else(|| format!("SECEST_TRANSPORT_ADVERSARY: {item}: expected NODE:KIND"))?;
+            let who: u32 = who
+                .parse()
+                .map_err(|_| format!("SECEST_TRANSPORT_ADVERSARY: {item}: {who} is no node"))?;
+            if who == me32 {
+                let fault = protocol::TransportFault::parse(kind)
+                    .map_err(|e| format!("SECEST_TRANSPORT_ADVERSARY: {e}"))?;
+                machine
+                    .set_transport_fault(fault)
+                    .map_err(|e| format!("SECEST_TRANSPORT_ADVERSARY: {e}"))?;
+            }
+        }
+    }
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
         .map_err(|e| e.to_string())?;

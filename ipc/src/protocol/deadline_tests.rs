@@ -188,6 +188,90 @@ fn random_network_loss_is_measured_per_link() {
     assert!(v.converged, "max error {}", v.max_mode_error);
 }
 
+#[test]
+fn transport_adversaries_do_not_stop_the_regular_nodes() {
+    use super::TransportFault as T;
+    let (sc, design) = load("quickstart", |_| {});
+    let a = sc.adversaries.first().map_or(0, |(a, _)| *a);
+    let window = 4;
+    for fault in [
+        T::Silent,
+        T::Flood { copies: 50 },
+        T::Replay { age: 2 },
+        T::Replay { age: 9 },
+        T::Late { rounds: window },
+    ] {
+        let mut net = DeadlineNet::clean(P, window);
+        net.transport = vec![(a, fault)];
+        let r = run(&sc, &design, &net);
+        let o = &r.outcome;
+        assert_eq!(o.rounds_completed, sc.rounds, "{fault:?}: {:?}", o.aborted);
+        let v = o.trace.verdict(&design.regular, sc.tolerance);
+        assert!(v.converged, "{fault:?}: max error {}", v.max_mode_error);
+        let outs = sc.graph.out_neighbours(a);
+        let replayed: u64 = o
+            .refused_by
+            .iter()
+            .filter(|(e, _)| matches!(e, Endpoint::Node(i) if outs.contains(&(*i as usize))))
+            .map(|(_, r)| r.replayed)
+            .sum();
+        for &to in outs {
+            let l = link(&r, a, to);
+            match fault {
+                T::Silent => assert_eq!((l.on_time, l.lost), (0, sc.rounds), "{l:?}"),
+                T::Flood { .. } | T::Replay { age: 2 } => {
+                    assert_eq!(l.on_time, sc.rounds, "{fault:?}: {l:?}")
+                }
+                T::Replay { .. } => {
+                    assert_eq!(l.on_time, sc.rounds, "{fault:?}: {l:?}");
+                    assert_eq!(l.expired, sc.rounds - 9, "{fault:?}: {l:?}");
+                }
+                T::Late { rounds } => {
+                    assert_eq!(l.on_time, 0, "{l:?}");
+                    assert_eq!(l.late[rounds as usize - 1], sc.rounds - rounds, "{l:?}");
+                }
+            }
+        }
+        match fault {
+            // Every extra copy is refused where it arrives, once each.
+            T::Flood { copies } => {
+                assert_eq!(
+                    replayed,
+                    outs.len() as u64 * sc.rounds * u64::from(copies - 1)
+                )
+            }
+            T::Replay { age: 2 } => {
+                assert_eq!(replayed, outs.len() as u64 * (sc.rounds - 2))
+            }
+            _ => assert_eq!(replayed, 0, "{fault:?}"),
+        }
+    }
+}
+
+#[test]
+fn transport_faults_are_for_compromised_nodes_in_deadline_timing() {
+    let (sc, me, mut m, _, _) = one_node(2);
+    assert!(m
+        .set_transport_fault(super::TransportFault::Silent)
+        .is_err());
+    let _ = (sc, me);
+    for bad in [
+        "",
+        "silent:3",
+        "flood",
+        "flood:0",
+        "late:x",
+        "replay:5000",
+        "loud",
+    ] {
+        assert!(super::TransportFault::parse(bad).is_err(), "{bad}");
+    }
+    assert_eq!(
+        super::TransportFault::parse("late:3"),
+        Ok(super::TransportFault::Late { rounds: 3 })
+    );
+}
+
 // ---- one node, one input at a time ----
 
 fn seal(keys: &Keys, from: Endpoint, to: Endpoint, round: u64, body: &Body) -> Vec<u8> {

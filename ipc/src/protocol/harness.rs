@@ -439,6 +439,8 @@ pub struct DeadlineNet {
     /// inbox, which holds at most `inbox` frames (the rest is lost).
     pub stopped: Vec<(usize, u64, Option<u64>)>,
     pub inbox: usize,
+    /// Compromised nodes that misbehave on the transport.
+    pub transport: Vec<(usize, super::TransportFault)>,
 }
 
 impl DeadlineNet {
@@ -451,6 +453,7 @@ impl DeadlineNet {
             loss_per_mille: 0,
             stopped: Vec::new(),
             inbox: 64,
+            transport: Vec::new(),
         }
     }
 }
@@ -501,6 +504,9 @@ pub fn run_deadline(
         let k = keys_for(&keys, Endpoint::Node(i as u32));
         let mut m = NodeMachine::new(sc.clone(), design.clone(), run_id, i, &k)?;
         m.set_timing(timing, window);
+        if let Some((_, f)) = net.transport.iter().find(|(v, _)| *v == i) {
+            m.set_transport_fault(*f)?;
+        }
         machines.push(m);
     }
     let mut rec = Recorder::new(

@@ -25,7 +25,7 @@ mod node;
 mod plant;
 mod recorder;
 
-pub use node::NodeMachine;
+pub use node::{NodeMachine, TransportFault};
 pub use plant::PlantMachine;
 pub use recorder::{DeadlineOutcome, RecordOutcome, Recorder, RecorderEvent};
 

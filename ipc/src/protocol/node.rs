@@ -35,6 +35,51 @@ enum Pending {
     NetStats,
 }
 
+/// How a compromised node misbehaves on the transport in deadline timing (on top of its
+/// strategy, which decides what its frames say): the adversaries a lockstep run cannot have,
+/// because they would stall it or be indistinguishable from a slow network.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum TransportFault {
+    /// Alive, reporting to the orchestrator, but sends its out-neighbours nothing at all.
+    Silent,
+    /// Sends every frame `copies` times (each extra copy is a replay its receivers refuse).
+    Flood { copies: u32 },
+    /// Sends its frame of every round, and again its own frame of `age` rounds ago
+    /// (authentic, old: a late frame within the window, else an expired one).
+    Replay { age: u64 },
+    /// Sends its frame of round `k` only `rounds` rounds later (on purpose inside the
+    /// memory window: stale values that the memory takes as delayed messages).
+    Late { rounds: u64 },
+}
+
+impl TransportFault {
+    /// `silent`, `flood:COPIES`, `replay:AGE`, `late:ROUNDS`.
+    pub fn parse(s: &str) -> Result<Self, String> {
+        let (kind, arg) = s.split_once(':').unwrap_or((s, ""));
+        let num = |what: &str| -> Result<u64, String> {
+            arg.parse::<u64>()
+                .ok()
+                .filter(|v| (1..=4096).contains(v))
+                .ok_or_else(|| format!("{s}: {kind} needs {what} from 1 to 4096 ({kind}:N)"))
+        };
+        match kind {
+            "silent" if arg.is_empty() => Ok(Self::Silent),
+            "flood" => Ok(Self::Flood {
+                copies: num("a number of copies")? as u32,
+            }),
+            "replay" => Ok(Self::Replay {
+                age: num("an age in rounds")?,
+            }),
+            "late" => Ok(Self::Late {
+                rounds: num("a lateness in rounds")?,
+            }),
+            _ => Err(format!(
+                "{s}: expected silent, flood:COPIES, replay:AGE or late:ROUNDS"
+            )),
+        }
+    }
+}
+
 /// A node's state in deadline timing.
 struct Deadline {
     period_ns: u64,
@@ -49,6 +94,10 @@ struct Deadline {
     /// Per in-link: the freshest frame that arrived late (after its round closed), handed
     /// over at the close of the current round unless that round's own frame is in.
     late: Vec<Option<(u64, Option<Msg>)>>,
+    /// A compromised node's transport misbehaviour, and the frames it holds for it (at most
+    /// `age + 1` or `rounds + 1` rounds of them).
+    fault: Option<TransportFault>,
+    held: VecDeque<(u64, Vec<Transmit>)>,
 }
 
 impl Deadline {
@@ -386,7 +435,31 @@ impl NodeMachine {
                 .collect(),
             seen: vec![BTreeSet::new(); links],
             late: (0..links).map(|_| None).collect(),
+            fault: None,
+            held: VecDeque::new(),
         });
+    }
+
+    /// Deadline timing: this compromised node misbehaves on the transport as `fault` says.
+    /// Refused for a regular node, and in lockstep (where such a node would only stall its
+    /// out-neighbours until the stall timeout).
+    pub fn set_transport_fault(&mut self, fault: TransportFault) -> Result<(), String> {
+        if !matches!(self.role, Role::Compromised(_)) {
+            return Err(format!(
+                "{}: a transport adversary must be a compromised node of the scenario",
+                self.me
+            ));
+        }
+        match self.deadline.as_mut() {
+            Some(d) => {
+                d.fault = Some(fault);
+                Ok(())
+            }
+            None => Err(format!(
+                "{}: transport adversaries need --timing deadline",
+                self.me
+            )),
+        }
     }
 
     /// Deadline timing: a frame of round `s` from the in-neighbour at `idx` (`j`), as it is
@@ -436,8 +509,60 @@ impl NodeMachine {
         self.report(k);
         // A strategy that would wait for the orchestrator's view is refused before the run
         // (`check_timing`); were one here, it would be silent.
+        let before = self.out.len();
         let _ = self.send_round(k);
         self.sent = Some(k);
+        let Some(fault) = self.deadline.as_ref().and_then(|d| d.fault) else {
+            return;
+        };
+        // This round's frames to nodes (the report stays).
+        let mut mine = Vec::new();
+        let mut keep = VecDeque::new();
+        for (i, p) in std::mem::take(&mut self.out).into_iter().enumerate() {
+            match p {
+                Pending::Frame((to @ Endpoint::Node(_), b)) if i >= before => mine.push((to, b)),
+                other => keep.push_back(other),
+            }
+        }
+        self.out = keep;
+        let Some(d) = self.deadline.as_mut() else {
+            return;
+        };
+        match fault {
+            TransportFault::Silent => {}
+            TransportFault::Flood { copies } => {
+                for t in &mine {
+                    for _ in 0..copies.max(1) {
+                        self.out.push_back(Pending::Frame(t.clone()));
+                    }
+                }
+            }
+            TransportFault::Replay { age } => {
+                for t in &mine {
+                    self.out.push_back(Pending::Frame(t.clone()));
+                }
+                d.held.push_back((k, mine));
+                while let Some((r, old)) = d.held.pop_front() {
+                    if r + age > k {
+                        d.held.push_front((r, old));
+                        break;
+                    }
+                    if r + age == k {
+                        self.out.extend(old.into_iter().map(Pending::Frame));
+                    }
+                }
+            }
+            TransportFault::Late { rounds } => {
+                d.held.push_back((k, mine));
+                while let Some((r, old)) = d.held.pop_front() {
+                    if r + rounds > k {
+                        d.held.push_front((r, old));
+                        break;
+                    }
+                    self.out.extend(old.into_iter().map(Pending::Frame));
+                }
+            }
+        }
     }
 
     /// Deadline timing: the time is `now` (since the run's epoch). Closes every round whose
