@@ -42,6 +42,10 @@ fn run() -> Result<(), String> {
         return Err(format!("launched as {}, expected a node", launch.role));
     };
     let me_ep = Endpoint::Node(me32);
+    // `secest-node-I` in `ps` and /proc/PID/comm (what a test looks for to stop node I).
+    if let Ok(name) = std::ffi::CString::new(format!("secest-node-{me32}")) {
+        child::set_name(&name);
+    }
     child::fault_point(me_ep, "launch");
     let (sc, design) = child::rebuild(&launch)?;
     let mut machine = NodeMachine::new(

@@ -172,6 +172,9 @@ pub struct DeadlineSummary {
     pub per_node: Vec<DeadlineNode>,
     /// Reports that came after their round had been recorded without them.
     pub late_reports: u64,
+    /// Rounds whose plant state frame missed its recording deadline (recorded with the
+    /// orchestrator's own copy of the plant: the same bits).
+    pub truth_missing: u64,
 }
 
 /// What the network did on a set of links.
@@ -330,6 +333,7 @@ pub fn deadline_summary(
         unreported_links: d.unreported_links.clone(),
         per_node,
         late_reports: d.late_reports,
+        truth_missing: d.truth_missing,
     }
 }
 

@@ -168,6 +168,21 @@ fn a_node_that_resumes_catches_up_and_everyone_converges() {
 }
 
 #[test]
+fn the_plant_state_frames_lost_on_the_way_to_the_recorder_stall_nothing() {
+    let (sc, design) = load("quickstart", |_| {});
+    let mut net = DeadlineNet::clean(P, 4);
+    net.truth_loss_per_mille = 300;
+    let r = run(&sc, &design, &net);
+    let o = &r.outcome;
+    assert_eq!(o.rounds_completed, sc.rounds, "{:?}", o.aborted);
+    let d = o.deadline.as_ref().expect("deadline outcome");
+    assert!(d.truth_missing > 50, "{}", d.truth_missing);
+    // The recorder's own copy of the plant gives the same states: the verdict is the same.
+    let clean = run(&sc, &design, &DeadlineNet::clean(P, 4));
+    assert_eq!(o.trace.digest.hex(), clean.outcome.trace.digest.hex());
+}
+
+#[test]
 fn random_network_loss_is_measured_per_link() {
     let (sc, design) = load("quickstart", |sc| sc.rounds = 400);
     let mut net = DeadlineNet::clean(P, 4);

@@ -441,6 +441,9 @@ pub struct DeadlineNet {
     pub inbox: usize,
     /// Compromised nodes that misbehave on the transport.
     pub transport: Vec<(usize, super::TransportFault)>,
+    /// The plant's frames to the orchestrator lost, per mille (a slow orchestrator's full
+    /// inbox).
+    pub truth_loss_per_mille: u32,
 }
 
 impl DeadlineNet {
@@ -454,6 +457,7 @@ impl DeadlineNet {
             stopped: Vec::new(),
             inbox: 64,
             transport: Vec::new(),
+            truth_loss_per_mille: 0,
         }
     }
 }
@@ -713,6 +717,13 @@ impl Wire<'_> {
     fn send(&mut self, from: Endpoint, t: Transmit, now: Duration) {
         let (to, bytes) = t;
         let mut at = now + Duration::from_nanos(self.draw() % (self.period_ns / 4));
+        let truth_loss = self.net.truth_loss_per_mille;
+        if (from, to) == (Endpoint::Plant, Endpoint::Orchestrator)
+            && truth_loss > 0
+            && self.draw() % 1000 < u64::from(truth_loss)
+        {
+            return;
+        }
         if let (Endpoint::Node(a), Endpoint::Node(b)) = (from, to) {
             self.sent += 1;
             let loss = self.net.loss_per_mille;

@@ -7,7 +7,7 @@ use crate::wire::{
 };
 use secest::channel::LinkCounts;
 use secest::node::NodeStats;
-use secest::sim::{to_modal, Design, RoundView, Scenario, Sink};
+use secest::sim::{to_modal, Design, Plant, RoundView, Scenario, Sink};
 use secest::trace::ErrorTrace;
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -71,6 +71,9 @@ pub struct DeadlineOutcome {
     pub missing_at_end: Vec<bool>,
     /// Reports that came after their round was recorded.
     pub late_reports: u64,
+    /// Rounds whose plant state frame was not in by the recording deadline (recorded with
+    /// the recorder's own copy of the plant, the same bits).
+    pub truth_missing: u64,
 }
 
 /// The recorder's state in deadline timing.
@@ -81,6 +84,7 @@ struct RecDeadline {
     missing: Vec<u64>,
     missing_at_end: Vec<bool>,
     late_reports: u64,
+    truth_missing: u64,
 }
 
 impl RecDeadline {
@@ -149,6 +153,8 @@ pub struct Recorder {
     deadline: Option<RecDeadline>,
     /// When the last round was recorded.
     last_recorded_at: Option<Duration>,
+    /// Deadline timing: a copy of the plant at round `next`, for a state whose frame was lost.
+    own_plant: Option<Plant>,
 }
 
 impl Recorder {
@@ -211,6 +217,7 @@ impl Recorder {
             events: VecDeque::new(),
             deadline: None,
             last_recorded_at: None,
+            own_plant: None,
         })
     }
 
@@ -223,6 +230,10 @@ impl Recorder {
     /// `max(2 (window + 1) period, 0.5 s)`. Reports then come every round. Call it before
     /// the first frame.
     pub fn set_timing(&mut self, timing: Timing, window: u64) {
+        self.own_plant = match timing {
+            Timing::Lockstep => None,
+            Timing::Deadline { .. } => Some(Plant::seeded(&self.sc.system, self.sc.seed)),
+        };
         self.deadline = match timing {
             Timing::Lockstep => None,
             Timing::Deadline { period_ns, .. } => {
@@ -234,6 +245,7 @@ impl Recorder {
                     missing: vec![0; self.nodes],
                     missing_at_end: vec![false; self.nodes],
                     late_reports: 0,
+                    truth_missing: 0,
                 })
             }
         };
@@ -349,9 +361,20 @@ impl Recorder {
         let first = self.next;
         while self.next < self.rounds {
             let next = self.next;
-            let Some(x) = self.truth.get(&next) else {
-                break;
+            let x: Vec<f64> = match self.truth.get(&next) {
+                Some(x) => x.clone(),
+                None => match (&mut self.deadline, &self.own_plant) {
+                    // Deadline timing: the plant's frame of the round was lost (a full inbox
+                    // while this process was slow): the recorder's own copy of the plant
+                    // (the simulator's `Plant`, the same bits) has `x[k]`.
+                    (Some(d), Some(p)) if now >= d.record_at(next) => {
+                        d.truth_missing += 1;
+                        p.state().to_vec()
+                    }
+                    _ => break,
+                },
             };
+            let x = &x;
             let have = |i: usize| {
                 self.reports
                     .get(&next)
@@ -412,6 +435,9 @@ impl Recorder {
                 }
             }
             self.truth.remove(&next);
+            if let Some(p) = &mut self.own_plant {
+                p.advance();
+            }
             self.next += 1;
             self.last_move = now;
             self.last_recorded_at = Some(now);
@@ -578,9 +604,7 @@ impl Recorder {
             self.last_recorded_at
                 .map(|t| t.saturating_add(d.stats_grace()))
         } else {
-            self.truth
-                .contains_key(&self.next)
-                .then(|| d.record_at(self.next))
+            Some(d.record_at(self.next))
         };
         Some(next.map_or(stall, |t| t.min(stall)))
     }
@@ -721,6 +745,7 @@ impl Recorder {
                 missing_reports: d.missing,
                 missing_at_end: d.missing_at_end,
                 late_reports: d.late_reports,
+                truth_missing: d.truth_missing,
             }
         });
         RecordOutcome {

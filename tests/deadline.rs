@@ -1,0 +1,202 @@
+//! `orchestrator run --timing deadline`: rounds that close on the clock, over real processes
+//! on one host. What the theorems promise must hold (regular nodes converge), and no process
+//! can stall another: a SIGSTOPped node, a node that is alive and silent. These runs are not
+//! bit-reproducible (timing decides what arrives); what is asserted does not depend on it.
+
+use secest_tests::procs::{self, children_of, scratch, start_run_env, wait};
+use std::time::{Duration, Instant};
+
+/// The pid of node `i`'s process among the orchestrator's children (`secest-node-I`).
+fn node_pid(orchestrator: u32, i: usize) -> Option<u32> {
+    let want = format!("secest-node-{i}");
+    children_of(orchestrator).into_iter().find(|p| {
+        std::fs::read_to_string(format!("/proc/{p}/comm")).is_ok_and(|c| c.trim() == want)
+    })
+}
+
+fn recorded(status: &std::path::Path) -> u64 {
+    std::fs::read_to_string(status)
+        .ok()
+        .and_then(|t| t.trim().parse().ok())
+        .unwrap_or(0)
+}
+
+/// The summary's per-link counts are consistent: every round of every reporting link counted
+/// once, as on time, late or lost.
+fn assert_link_counts(s: &serde_json::Value, rounds: u64) -> &serde_json::Value {
+    let d = &s["processes"]["deadline"];
+    assert!(d.is_object(), "no processes.deadline in {s}");
+    let links = d["per_link"].as_array().expect("per_link");
+    assert!(!links.is_empty());
+    for l in links {
+        let late: u64 = l["late"]
+            .as_array()
+            .expect("late")
+            .iter()
+            .map(|v| v.as_u64().unwrap_or(0))
+            .sum();
+        let total = l["on_time"].as_u64().unwrap_or(0) + late + l["lost"].as_u64().unwrap_or(0);
+        assert_eq!(total, rounds, "link {l}");
+    }
+    d
+}
+
+#[test]
+fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
+    let _guard = procs::serial();
+    let dir = scratch("dl-converge");
+    let (st, s, err) = procs::run(
+        &["quickstart", "--timing", "deadline", "--period", "10"],
+        &dir,
+        "deadline quickstart",
+    );
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    assert_eq!(s["processes"]["rounds_completed"], 300);
+    assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    let d = assert_link_counts(&s, 300);
+    assert_eq!(d["period_ms"], 10.0);
+    let page = std::fs::read_to_string(dir.join("out/index.html")).expect("index.html");
+    assert!(page.contains("Deadline rounds: what the network did"));
+    // The deadline section is for deadline runs only.
+    let dir = scratch("dl-lockstep");
+    let (st, s, err) = procs::run(&["quickstart", "--rounds", "40"], &dir, "lockstep");
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    assert!(
+        s["processes"].get("deadline").is_none(),
+        "{}",
+        s["processes"]
+    );
+    // --period needs deadline timing, and deadline timing a period.
+    for args in [
+        &["quickstart", "--period", "10"][..],
+        &["quickstart", "--timing", "deadline"][..],
+        &["quickstart", "--timing", "deadline", "--period", "0.1"][..],
+    ] {
+        let (st, _, err) = wait(
+            start_run_env(args, &dir, &[]),
+            "bad flags",
+            Duration::from_secs(30),
+        );
+        assert_eq!(st.code(), Some(2), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn a_sigstopped_node_stalls_no_one() {
+    let _guard = procs::serial();
+    let dir = scratch("dl-sigstop");
+    let status = dir.join("status");
+    let out = dir.join("out");
+    let rounds = 400u64;
+    // Node 3 is quickstart's Byzantine node: stopping it leaves the one fault f = 1 allows.
+    let victim = 3;
+    let child = start_run_env(
+        &[
+            "quickstart",
+            "--rounds",
+            &rounds.to_string(),
+            "--timing",
+            "deadline",
+            "--period",
+            "10",
+            "--stall-timeout",
+            "20",
+            "--status",
+            status.to_str().expect("path"),
+            "--out",
+            out.to_str().expect("path"),
+            "--quiet",
+        ],
+        &dir,
+        &[],
+    );
+    let orch = child.id();
+    let start = Instant::now();
+    let mut stopped = None;
+    while start.elapsed() < Duration::from_secs(60) {
+        if stopped.is_none() && recorded(&status) >= 50 {
+            if let Some(p) = node_pid(orch, victim) {
+                // SAFETY: a signal to a process of this test's own run.
+                unsafe { libc::kill(p as i32, libc::SIGSTOP) };
+                stopped = Some(p);
+            }
+        }
+        if recorded(&status) >= rounds {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    // Every round was recorded with the node stopped; let it go so that it can leave.
+    if let Some(p) = stopped {
+        // SAFETY: as above.
+        unsafe { libc::kill(p as i32, libc::SIGCONT) };
+    }
+    let (st, _, err) = wait(
+        child,
+        "deadline run with a stopped node",
+        Duration::from_secs(60),
+    );
+    assert!(stopped.is_some(), "node {victim}'s process was not found");
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
+    )
+    .expect("summary parses");
+    let p = &s["processes"];
+    assert_eq!(p["rounds_completed"], rounds, "{}", p["aborted"]);
+    assert_eq!(
+        p["crashed"].as_array().map(Vec::len),
+        Some(0),
+        "stopped is not dead"
+    );
+    let d = &p["deadline"];
+    let missing = d["per_node"][victim]["missing_reports"]
+        .as_u64()
+        .unwrap_or(0);
+    assert!(
+        missing >= 100,
+        "node {victim} missed {missing} reports: {d}"
+    );
+    assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+}
+
+#[test]
+fn a_silent_node_that_stays_alive_stalls_no_one() {
+    let _guard = procs::serial();
+    let dir = scratch("dl-silent");
+    let out = dir.join("out");
+    let victim = 3;
+    let (st, s, err) = procs::run_env(
+        &["quickstart", "--timing", "deadline", "--period", "10"],
+        &dir,
+        "deadline run with a silent node",
+        &[("SECEST_TRANSPORT_ADVERSARY", "3:silent")],
+    );
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    assert_eq!(s["processes"]["rounds_completed"], 300);
+    assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    let d = assert_link_counts(&s, 300);
+    for l in d["per_link"].as_array().expect("links") {
+        if l["from"] == victim {
+            assert_eq!(l["on_time"], 0, "{l}");
+            assert_eq!(l["lost"], 300, "{l}");
+        }
+    }
+    let _ = out;
+    // A regular node cannot be made a transport adversary.
+    let (st, _, err) = procs::run_env(
+        &[
+            "quickstart",
+            "--timing",
+            "deadline",
+            "--period",
+            "10",
+            "--rounds",
+            "20",
+        ],
+        &scratch("dl-silent-regular"),
+        "a regular node as transport adversary",
+        &[("SECEST_TRANSPORT_ADVERSARY", "0:silent")],
+    );
+    assert!(!st.success() || err.contains("compromised"), "{err}");
+}
