@@ -70,7 +70,7 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
     for args in [
         &["quickstart", "--period", "10"][..],
         &["quickstart", "--timing", "deadline"][..],
-        &["quickstart", "--timing", "deadline", "--period", "0.1"][..],
+        &["quickstart", "--timing", "deadline", "--period", "0.05"][..],
     ] {
         let (st, _, err) = wait(
             start_run_env(args, &dir, &[]),

@@ -175,7 +175,7 @@ enum Command {
         /// erasures: docs/runtime.md, "Deadline timing").
         #[arg(long, value_enum, default_value_t = TimingArg::Lockstep)]
         timing: TimingArg,
-        /// The round period of `--timing deadline`, in milliseconds (at least 1).
+        /// The round period of `--timing deadline`, in milliseconds (at least 0.1).
         #[arg(long, value_name = "MS", value_parser = parse_period)]
         period: Option<f64>,
         /// Print only the output paths (and no progress bar).
@@ -646,8 +646,8 @@ enum TimingArg {
 /// `--period MS`: a finite number of milliseconds, at least 1.
 fn parse_period(s: &str) -> Result<f64, String> {
     match s.parse::<f64>() {
-        Ok(v) if v.is_finite() && (1.0..=3.6e6).contains(&v) => Ok(v),
-        Ok(_) => Err(format!("{s}: the period must be 1 to 3600000 ms")),
+        Ok(v) if v.is_finite() && (0.1..=3.6e6).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("{s}: the period must be 0.1 to 3600000 ms")),
         Err(_) => Err(format!("{s}: expected a number of milliseconds")),
     }
 }

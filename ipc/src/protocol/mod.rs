@@ -118,7 +118,7 @@ pub enum Timing {
     #[default]
     Lockstep,
     Deadline {
-        /// The round period in nanoseconds (at least 1 ms).
+        /// The round period in nanoseconds (at least 0.1 ms).
         period_ns: u64,
         /// Round 0 begins at this UNIX time (ns).
         epoch_unix_ns: u64,
@@ -136,7 +136,7 @@ impl Timing {
 }
 
 /// The shortest round period deadline timing accepts.
-pub const MIN_PERIOD: Duration = Duration::from_millis(1);
+pub const MIN_PERIOD: Duration = Duration::from_micros(100);
 
 /// Whether `sc` can run under `timing`: deadline timing refuses strategies that read the
 /// other nodes' estimates (they would wait every round for the orchestrator's view, and a
@@ -150,7 +150,7 @@ pub fn check_timing(sc: &secest::sim::Scenario, timing: Timing) -> Result<(), St
         return Err(format!(
             "--period {} ms: deadline timing needs a period of at least {} ms",
             p.as_secs_f64() * 1e3,
-            MIN_PERIOD.as_millis()
+            MIN_PERIOD.as_secs_f64() * 1e3
         ));
     }
     if let Some((a, s)) = sc.adversaries.iter().find(|(_, s)| reads_estimates(s)) {
