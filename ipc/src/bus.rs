@@ -799,6 +799,24 @@ impl Drop for Doorbells {
     }
 }
 
+/// Deadline timing: the time since the run's epoch (a UNIX time in nanoseconds, the same for
+/// every process of the run), 0 before it. The one clock reading of the drivers' deadline
+/// timing; the machines get its value.
+pub fn since_epoch(epoch_unix_ns: u64) -> Duration {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    now.saturating_sub(Duration::from_nanos(epoch_unix_ns))
+}
+
+/// Deadline timing: how long a driver may sleep before its machine's next deadline `next`
+/// (since the epoch), at most `most`.
+pub fn until(next: Option<Duration>, epoch_unix_ns: u64, most: Duration) -> Duration {
+    next.map_or(most, |t| {
+        t.saturating_sub(since_epoch(epoch_unix_ns)).min(most)
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -911,22 +929,4 @@ mod tests {
         );
         let _ = std::fs::remove_dir_all(&dir);
     }
-}
-
-/// Deadline timing: the time since the run's epoch (a UNIX time in nanoseconds, the same for
-/// every process of the run), 0 before it. The one clock reading of the drivers' deadline
-/// timing; the machines get its value.
-pub fn since_epoch(epoch_unix_ns: u64) -> Duration {
-    let now = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .unwrap_or_default();
-    now.saturating_sub(Duration::from_nanos(epoch_unix_ns))
-}
-
-/// Deadline timing: how long a driver may sleep before its machine's next deadline `next`
-/// (since the epoch), at most `most`.
-pub fn until(next: Option<Duration>, epoch_unix_ns: u64, most: Duration) -> Duration {
-    next.map_or(most, |t| {
-        t.saturating_sub(since_epoch(epoch_unix_ns)).min(most)
-    })
 }
