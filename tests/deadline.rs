@@ -200,3 +200,74 @@ fn a_silent_node_that_stays_alive_stalls_no_one() {
     );
     assert!(!st.success() || err.contains("compromised"), "{err}");
 }
+
+/// Deadline timing across three network namespaces (Zenoh over TCP between them, iceoryx2
+/// within each): the regular nodes converge, every link's rounds are counted once, and the
+/// silent live node 3 (on another host than its out-neighbours' orchestrator) stalls no one.
+/// Needs root and `ip`; skipped with the reason elsewhere.
+#[test]
+fn deadline_rounds_across_three_namespaces() {
+    use secest_tests::netns::{unavailable, Hosts};
+    if let Some(why) = unavailable() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let _guard = procs::serial();
+    let ns = Hosts::new(3).expect("namespaces");
+    let dir = scratch("dl-netns");
+    let mut hosts = String::from("plant = \"h1\"\n");
+    for i in 0..3 {
+        hosts.push_str(&format!(
+            "\n[[host]]\nname = \"h{i}\"\nlisten = \"tcp/{}:17400\"\n",
+            Hosts::addr_of(i)
+        ));
+        let exec = ns.exec(i);
+        if i > 0 && !exec.is_empty() {
+            let q: Vec<String> = exec.iter().map(|a| format!("\"{a}\"")).collect();
+            hosts.push_str(&format!("exec = [{}]\n", q.join(", ")));
+        }
+    }
+    let hf = dir.join("hosts.toml");
+    std::fs::write(&hf, hosts).expect("writing the hosts file");
+    let out = dir.join("out");
+    let mut cmd = std::process::Command::new(procs::orchestrator());
+    ns.command(0, &mut cmd);
+    let child = cmd
+        .args([
+            "run",
+            "quickstart",
+            "--timing",
+            "deadline",
+            "--period",
+            "10",
+        ])
+        .arg("--hosts")
+        .arg(&hf)
+        .arg("--out")
+        .arg(&out)
+        .args(["--quiet", "--stall-timeout", "30"])
+        .env("SECEST_RUN_DIR", dir.join("runs"))
+        .env("SECEST_TRANSPORT_ADVERSARY", "3:silent")
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starting the orchestrator");
+    let (st, _, err) = wait(
+        child,
+        "deadline across namespaces",
+        Duration::from_secs(120),
+    );
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
+    )
+    .expect("summary parses");
+    assert_eq!(s["processes"]["rounds_completed"], 300);
+    assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    let d = assert_link_counts(&s, 300);
+    for l in d["per_link"].as_array().expect("links") {
+        if l["from"] == 3 {
+            assert_eq!(l["lost"], 300, "{l}");
+        }
+    }
+}
