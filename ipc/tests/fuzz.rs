@@ -777,6 +777,8 @@ fn launch() -> Launch {
         role: me,
         window: 4,
         net: None,
+        timing: Default::default(),
+        transport_fault: None,
         keys: keys_for(&w.keys, me)
             .into_iter()
             .map(|((a, b), k)| (a, b, k))

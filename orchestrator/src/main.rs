@@ -171,6 +171,21 @@ enum Command {
         /// "Several hosts"): iceoryx2 within a host, Zenoh across hosts.
         #[arg(long, value_name = "HOSTS.toml")]
         hosts: Option<PathBuf>,
+        /// How rounds are paced: `lockstep` (a node waits for every live in-neighbour's
+        /// frame; `simulate`'s bits) or `deadline` (rounds close on the clock every
+        /// `--period` ms; late frames are delayed messages within `--window` rounds, the rest
+        /// erasures: docs/runtime.md, "Deadline timing").
+        #[arg(long, value_enum, default_value_t = TimingArg::Lockstep)]
+        timing: TimingArg,
+        /// The round period of `--timing deadline`, in milliseconds (at least 0.1).
+        #[arg(long, value_name = "MS", value_parser = parse_period)]
+        period: Option<f64>,
+        /// With `--timing deadline`: compromised node NODE also misbehaves at the transport
+        /// level, KIND one of `silent` (alive, sends nothing), `flood:C` (every frame C
+        /// times), `replay:A` (also its own frame of A rounds ago), `late:R` (every frame R
+        /// rounds late). Repeatable, once per node.
+        #[arg(long, value_name = "NODE:KIND", value_parser = parse_transport_fault)]
+        transport_adversary: Vec<(usize, secest_ipc::protocol::TransportFault)>,
         /// Print only the output paths (and no progress bar).
         #[arg(long, short)]
         quiet: bool,
@@ -354,8 +369,23 @@ fn run() -> Result<ExitCode> {
             stall_timeout,
             status,
             hosts,
+            timing,
+            period,
+            transport_adversary,
             quiet,
         } => {
+            let timing = match (timing, period) {
+                (TimingArg::Lockstep, None) => run::TimingOption::Lockstep,
+                (TimingArg::Lockstep, Some(_)) => {
+                    anyhow::bail!("--period is for --timing deadline")
+                }
+                (TimingArg::Deadline, Some(ms)) => run::TimingOption::Deadline {
+                    period: Duration::from_secs_f64(ms / 1e3),
+                },
+                (TimingArg::Deadline, None) => {
+                    anyhow::bail!("--timing deadline needs --period MS")
+                }
+            };
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
             memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
@@ -377,6 +407,8 @@ fn run() -> Result<ExitCode> {
                 keep_estimates: overrides.estimates,
                 out: out.clone(),
                 hosts,
+                timing,
+                transport_faults: transport_adversary,
             };
             let result = run::run(&loaded, &opts, interrupt)?;
             report(&result, &out, quiet)?;
@@ -611,5 +643,33 @@ fn run() -> Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// `--timing`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+enum TimingArg {
+    Lockstep,
+    Deadline,
+}
+
+/// `--period MS`: a finite number of milliseconds, at least 1.
+/// `NODE:KIND` of `--transport-adversary`.
+fn parse_transport_fault(s: &str) -> Result<(usize, secest_ipc::protocol::TransportFault), String> {
+    let (node, kind) = s
+        .split_once(':')
+        .ok_or_else(|| format!("{s}: expected NODE:KIND, e.g. 3:silent or 2:late:4"))?;
+    let node = node
+        .parse::<usize>()
+        .map_err(|_| format!("{s}: `{node}` is not a node number"))?;
+    let fault = secest_ipc::protocol::TransportFault::parse(kind)?;
+    Ok((node, fault))
+}
+
+fn parse_period(s: &str) -> Result<f64, String> {
+    match s.parse::<f64>() {
+        Ok(v) if v.is_finite() && (0.1..=3.6e6).contains(&v) => Ok(v),
+        Ok(_) => Err(format!("{s}: the period must be 0.1 to 3600000 ms")),
+        Err(_) => Err(format!("{s}: expected a number of milliseconds")),
     }
 }

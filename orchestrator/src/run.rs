@@ -62,6 +62,82 @@ pub struct RunOptions {
     pub out: PathBuf,
     /// A hosts file: place the plant and the nodes on several hosts.
     pub hosts: Option<PathBuf>,
+    /// `--timing`: lockstep (default) or deadline rounds.
+    pub timing: TimingOption,
+    /// `--transport-adversary NODE:KIND`: compromised nodes that also misbehave at the
+    /// transport level (deadline timing only).
+    pub transport_faults: Vec<(usize, protocol::TransportFault)>,
+}
+
+/// `--timing lockstep` or `--timing deadline --period MS`.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub enum TimingOption {
+    #[default]
+    Lockstep,
+    Deadline {
+        period: Duration,
+    },
+}
+
+/// `--transport-adversary`: only compromised nodes of the scenario, once each, and only in
+/// deadline timing (in lockstep a silent or late process would only stall the run).
+fn check_transport_faults(
+    sc: &secest::sim::Scenario,
+    timing: protocol::Timing,
+    faults: &[(usize, protocol::TransportFault)],
+) -> Result<()> {
+    if faults.is_empty() {
+        return Ok(());
+    }
+    if timing.period().is_none() {
+        anyhow::bail!(
+            "--transport-adversary needs --timing deadline: in lockstep a node that is silent \
+             or late while alive only stalls its out-neighbours until --stall-timeout"
+        );
+    }
+    let mut seen = std::collections::BTreeSet::new();
+    for &(node, _) in faults {
+        if node >= sc.graph.len() {
+            anyhow::bail!(
+                "--transport-adversary {node}:...: the scenario has nodes 0 to {}",
+                sc.graph.len().saturating_sub(1)
+            );
+        }
+        if !sc.adversaries.iter().any(|(a, _)| *a == node) {
+            anyhow::bail!(
+                "--transport-adversary {node}:...: node {node} is regular in this scenario; \
+                 only a compromised node (the scenario's [[adversary]] entries, or --set) can \
+                 misbehave at the transport level"
+            );
+        }
+        if !seen.insert(node) {
+            anyhow::bail!("--transport-adversary names node {node} twice");
+        }
+    }
+    Ok(())
+}
+
+/// Deadline timing: round 0 begins this long after the launch, so that every process is up
+/// by then (a process that is not simply starts late and catches up).
+pub const DEADLINE_START: Duration = Duration::from_millis(1500);
+
+impl TimingOption {
+    /// The protocol's timing for a run launched now.
+    fn protocol(self) -> protocol::Timing {
+        match self {
+            TimingOption::Lockstep => protocol::Timing::Lockstep,
+            TimingOption::Deadline { period } => {
+                let epoch = std::time::SystemTime::now()
+                    .duration_since(std::time::UNIX_EPOCH)
+                    .unwrap_or_default()
+                    + DEADLINE_START;
+                protocol::Timing::Deadline {
+                    period_ns: u64::try_from(period.as_nanos()).unwrap_or(u64::MAX),
+                    epoch_unix_ns: u64::try_from(epoch.as_nanos()).unwrap_or(u64::MAX),
+                }
+            }
+        }
+    }
 }
 
 /// A process to kill for fault injection.
@@ -387,6 +463,9 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             .context("the orchestrator's directory")?
             .to_path_buf(),
     };
+    let timing = opts.timing.protocol();
+    protocol::check_timing(sc, timing).map_err(anyhow::Error::msg)?;
+    check_transport_faults(sc, timing, &opts.transport_faults)?;
     let node_bin = bin(&bin_dir, "secest-node")?;
     let plant_bin = bin(&bin_dir, "secest-plant")?;
 
@@ -506,6 +585,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 .map(|((a, b), k)| (a, b, k))
                 .collect(),
             net: plan.clone(),
+            timing,
+            transport_fault: match role {
+                Endpoint::Node(i) => opts
+                    .transport_faults
+                    .iter()
+                    .find(|(n, _)| *n == i as usize)
+                    .map(|&(_, f)| f),
+                _ => None,
+            },
         };
 
         // The doorbells were created before anyone starts: every child maps them at once.
@@ -579,6 +667,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         .map_err(anyhow::Error::msg)?;
         let batch = protocol::report_batch(sc, window);
         rec.set_report_batch(batch);
+        rec.set_timing(timing, window);
+        // Deadline timing: the recorder's clock is the run's (since the epoch), else the
+        // time since the processes started.
+        let now = || match timing {
+            protocol::Timing::Deadline { epoch_unix_ns, .. } => {
+                secest_ipc::bus::since_epoch(epoch_unix_ns)
+            }
+            protocol::Timing::Lockstep => start.elapsed(),
+        };
         // Every process has its keys now: the orchestrator's are in the recorder.
         for k in keys.values_mut() {
             secest_ipc::wire::wipe(k);
@@ -654,7 +751,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // What the transport lost on the way here (over Zenoh; counted with the IPC losses).
         let mut lost_in = 0;
         while !rec.is_over() {
-            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            mailbox.drain(|bytes| rec.handle_frame(bytes, now()))?;
             for _ in lost_in..mailbox.lost() {
                 rec.lost(me);
             }
@@ -678,7 +775,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
             for (e, c) in children.list.iter_mut() {
                 if let Ok(Some(status)) = c.try_wait() {
-                    rec.child_exited(*e, &status.to_string(), start.elapsed());
+                    rec.child_exited(*e, &status.to_string(), now());
                 }
             }
             // The children on the agents' hosts; a lost agent ends the run.
@@ -690,12 +787,12 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             if interrupt.load(Ordering::SeqCst) {
                 rec.interrupt();
             }
-            rec.handle_timeout(start.elapsed());
+            rec.handle_timeout(now());
             flush(&mut rec, &mut outs);
             if !rec.is_over() {
                 let wake = rec
                     .poll_timeout()
-                    .map_or(Duration::MAX, |d| d.saturating_sub(start.elapsed()));
+                    .map_or(Duration::MAX, |d| d.saturating_sub(now()));
                 let most = if outs.values().any(|o| o.held() > 0) {
                     Duration::from_millis(2)
                 } else {
@@ -733,7 +830,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         let print = |m: String| eprintln!("{m}");
         while Instant::now() < grace && rec.awaiting_stats() {
             mailbox.wait(rec.wanted(1), Duration::from_millis(20))?;
-            mailbox.drain(|bytes| rec.handle_frame(bytes, start.elapsed()))?;
+            mailbox.drain(|bytes| rec.handle_frame(bytes, now()))?;
             flush(&mut rec, &mut outs);
             if let Some(why) = agents.poll(&mut rec, start.elapsed(), &print) {
                 eprintln!("warning: {why}");
@@ -790,6 +887,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             ipc_losses: out.ipc_losses,
             leftover_shm: Vec::new(),
             timing,
+            deadline: out.deadline.as_ref().map(|d| {
+                crate::summary::deadline_summary(
+                    sc,
+                    &design,
+                    d,
+                    &out.node_stats,
+                    out.rounds_completed,
+                )
+            }),
         };
         let (trace, links, node_stats) = (out.trace, out.links, out.node_stats);
         let streamed = rows.finish()?;
