@@ -10,6 +10,12 @@
 //! is on the first. Figures come from the run's `summary.json` (`processes.timing`), as in
 //! the processes benchmark: rounds/s from the first recorded round to the last, and the CPU
 //! time of every process of the run over the same interval per round.
+//!
+//! `-- --periods 2,1,0.5` instead measures deadline timing (`--timing deadline --period MS`)
+//! at those periods: what the network did (frames on time, late, lost, the loss rate with its
+//! 95 % Wilson interval, from `processes.deadline.network`) and the reports the orchestrator
+//! recorded without, for 1, 2 and 3 hosts; the smallest period with less than 1 % loss is the
+//! figure BENCHMARKS.md asks for.
 
 use secest_tests::netns::{unavailable, Hosts};
 use secest_tests::procs;
@@ -85,6 +91,19 @@ fn main() {
     let only = value("--nodes");
     let orch = procs::orchestrator();
     let ns = Hosts::new(3).expect("namespaces");
+    let periods: Option<Vec<f64>> = args
+        .iter()
+        .position(|a| a == "--periods")
+        .and_then(|i| args.get(i + 1))
+        .map(|s| {
+            s.split(',')
+                .map(|p| p.parse::<f64>().expect("--periods MS,MS,..."))
+                .collect()
+        });
+    if let Some(periods) = periods {
+        deadline(&ns, &orch, rounds, only, &periods);
+        return;
+    }
     println!("lockstep over hosts: {rounds} rounds, erasure-delay channel, one adversary; best of {reps}");
     println!("  nodes  hosts   rounds/s   CPU/round    launch");
     for nodes in [10usize, 20] {
@@ -136,6 +155,65 @@ fn main() {
                 println!("  {nodes:5}  {hosts:5}  {r:9.0}  {cpu:7.0} us  {launch:.3} s");
             }
             let _ = std::fs::remove_dir_all(&dir);
+        }
+    }
+}
+
+/// `--periods`: deadline timing over 1, 2 and 3 hosts at each period.
+fn deadline(ns: &Hosts, orch: &std::path::Path, rounds: u64, only: Option<u64>, periods: &[f64]) {
+    println!("deadline timing over hosts: {rounds} rounds, erasure-delay channel modelled on top, one adversary, --window 16");
+    println!("  nodes  hosts  period     frames     late     lost  loss rate (95 %)        reports missing");
+    for nodes in [10usize, 20] {
+        if only.is_some_and(|o| o != nodes as u64) {
+            continue;
+        }
+        for hosts in [1usize, 2, 3] {
+            for &period in periods {
+                let dir = procs::scratch(&format!("bmhd{nodes}-{hosts}"));
+                let file = dir.join("bench.toml");
+                std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
+                let hf = dir.join("hosts.toml");
+                std::fs::write(&hf, hosts_file(ns, hosts)).expect("write hosts");
+                let out = dir.join("out");
+                let mut cmd = Command::new(orch);
+                ns.command(0, &mut cmd);
+                cmd.arg("run")
+                    .arg(&file)
+                    .args(["--quiet", "--force", "--timing", "deadline", "--period"])
+                    .arg(period.to_string())
+                    .arg("--out")
+                    .arg(&out)
+                    .env("SECEST_RUN_DIR", dir.join("runs"))
+                    .stdout(Stdio::null());
+                if hosts > 1 {
+                    cmd.arg("--hosts").arg(&hf);
+                }
+                let st = cmd.status().expect("orchestrator run");
+                let text = std::fs::read_to_string(out.join("summary.json"));
+                let Ok(text) = text else {
+                    println!("  {nodes:5}  {hosts:5}  {period:4} ms  no summary (exit {st})");
+                    continue;
+                };
+                let s: serde_json::Value =
+                    serde_json::from_str(&text).expect("summary.json parses");
+                let d = &s["processes"]["deadline"];
+                let n = &d["network"];
+                let u = |v: &serde_json::Value| v.as_u64().unwrap_or(0);
+                let missing: u64 = d["per_node"]
+                    .as_array()
+                    .map_or(0, |a| a.iter().map(|x| u(&x["missing_reports"])).sum());
+                println!(
+                    "  {nodes:5}  {hosts:5}  {period:4} ms  {:9}  {:7}  {:7}  {:.4} ({:.4} - {:.4})  {missing:9}{}",
+                    u(&n["frames"]),
+                    u(&n["late"]),
+                    u(&n["lost"]),
+                    n["loss_rate"].as_f64().unwrap_or(f64::NAN),
+                    n["loss_ci95"][0].as_f64().unwrap_or(f64::NAN),
+                    n["loss_ci95"][1].as_f64().unwrap_or(f64::NAN),
+                    if st.success() { "" } else { "  (run ended early)" },
+                );
+                let _ = std::fs::remove_dir_all(&dir);
+            }
         }
     }
 }
