@@ -131,8 +131,12 @@ pub enum Body {
     /// Plant to orchestrator, on `Stop`: the frames the plant refused.
     Refused(Refusals),
     /// Node to orchestrator in deadline timing, before its `Stats`: what the network did on
-    /// each in-link (appended last: every lockstep frame keeps its bytes).
-    NetStats(Vec<NetLink>),
+    /// each in-link, and the rounds it closed with the observer's prediction for a
+    /// measurement that never came (appended last: every lockstep frame keeps its bytes).
+    NetStats {
+        links: Vec<NetLink>,
+        predicted_measurements: u64,
+    },
 }
 
 /// The most lateness classes of [`NetLink::late`]: late by `1, 2, ..` rounds, the last class

@@ -429,16 +429,17 @@ fn deadline_section(h: &mut String, d: &Value) {
         num(&d["late_reports"]),
         esc(&d["unreported_links"].to_string()),
     );
-    h.push_str("<table><tr><th>node</th><th>reports missing</th><th>loss rate of its in-links</th><th>open-loop fraction (measured)</th><th>pbar (Theorem 2, from the measured loss)</th></tr>");
+    h.push_str("<table><tr><th>node</th><th>reports missing</th><th>loss rate of its in-links</th><th>open-loop fraction (measured)</th><th>pbar (Theorem 2, from the measured loss)</th><th>measurements lost (predicted instead)</th></tr>");
     for n in d["per_node"].as_array().cloned().unwrap_or_default() {
         let _ = write!(
             h,
-            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             num(&n["node"]),
             num(&n["missing_reports"]),
             num(&n["in_loss_rate"]),
             num(&n["open_loop_fraction"]),
-            num(&n["pbar_predicted"])
+            num(&n["pbar_predicted"]),
+            num(&n["measurements_predicted"])
         );
     }
     h.push_str("</table>");

@@ -225,6 +225,9 @@ pub struct DeadlineNode {
     /// the paper's number for erasure-LFSE, which uses this round's values only; SW-LFSE's
     /// memory runs open loop far less often).
     pub pbar_predicted: Option<f64>,
+    /// Rounds it closed with its observer's prediction for a measurement that never came
+    /// (null when it sent no counts).
+    pub measurements_predicted: Option<u64>,
 }
 
 /// The 95 % Wilson score interval of `k` successes in `n` trials.
@@ -322,6 +325,7 @@ pub fn deadline_summary(
                 pbar_predicted: p
                     .filter(|_| modes > 0)
                     .map(|p| secest::theory::pbar(p, sc.f as u64, sc.m as u64)),
+                measurements_predicted: d.predicted_measurements.get(i).copied().flatten(),
             }
         })
         .collect();

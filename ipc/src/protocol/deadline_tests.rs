@@ -163,6 +163,16 @@ fn a_node_that_resumes_catches_up_and_everyone_converges() {
     assert_eq!(o.rounds_completed, sc.rounds);
     let d = o.deadline.as_ref().expect("deadline outcome");
     assert!(d.missing_reports[v] > 0 && !d.missing_at_end[v], "{d:?}");
+    // Its inbox overflowed while it was stopped: the measurements it lost were replaced by
+    // its observer's prediction, and counted; nobody else lost one on a clean network.
+    for (i, p) in d.predicted_measurements.iter().enumerate() {
+        let p = p.unwrap_or_else(|| panic!("node {i} sent its counts"));
+        if i == v {
+            assert!(p > 0, "the stopped node lost measurements: {p}");
+        } else {
+            assert_eq!(p, 0, "node {i} lost no measurement");
+        }
+    }
     let verdict = o.trace.verdict(&design.regular, sc.tolerance);
     assert!(verdict.converged, "max error {}", verdict.max_mode_error);
 }

@@ -98,6 +98,8 @@ struct Deadline {
     /// `age + 1` or `rounds + 1` rounds of them).
     fault: Option<TransportFault>,
     held: VecDeque<(u64, Vec<Transmit>)>,
+    /// Rounds closed with the observer's prediction for a lost measurement.
+    predicted: u64,
 }
 
 impl Deadline {
@@ -437,6 +439,7 @@ impl NodeMachine {
             late: (0..links).map(|_| None).collect(),
             fault: None,
             held: VecDeque::new(),
+            predicted: 0,
         });
     }
 
@@ -613,6 +616,9 @@ impl NodeMachine {
     fn measurement(&mut self, k: u64) -> Vec<f64> {
         if let Some(y) = self.meas.remove(&k) {
             return y;
+        }
+        if let Some(d) = self.deadline.as_mut() {
+            d.predicted += 1;
         }
         let Endpoint::Node(me) = self.me else {
             return Vec::new();
@@ -884,7 +890,10 @@ impl NodeMachine {
                     self.rounds,
                     self.me,
                     Endpoint::Orchestrator,
-                    &encode(&Body::NetStats(self.net_links())),
+                    &encode(&Body::NetStats {
+                        links: self.net_links(),
+                        predicted_measurements: self.predicted_measurements(),
+                    }),
                 );
                 Some((Endpoint::Orchestrator, bytes))
             }
@@ -910,6 +919,12 @@ impl NodeMachine {
                 n
             })
             .collect()
+    }
+
+    /// Deadline timing: the rounds closed with the observer's prediction in place of a
+    /// measurement that never came (0 in lockstep).
+    pub fn predicted_measurements(&self) -> u64 {
+        self.deadline.as_ref().map_or(0, |d| d.predicted)
     }
 
     /// A frame to `to` that the transport did not deliver although `to` listens.

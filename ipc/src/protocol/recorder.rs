@@ -74,13 +74,17 @@ pub struct DeadlineOutcome {
     /// Rounds whose plant state frame was not in by the recording deadline (recorded with
     /// the recorder's own copy of the plant, the same bits).
     pub truth_missing: u64,
+    /// Per node: the rounds it closed with its observer's prediction for a measurement that
+    /// never came (its frame dropped by a full inbox while it was stopped or slow); `None`
+    /// for a node that sent no counts.
+    pub predicted_measurements: Vec<Option<u64>>,
 }
 
 /// The recorder's state in deadline timing.
 struct RecDeadline {
     period_ns: u64,
     window: u64,
-    net: BTreeMap<usize, Vec<NetLink>>,
+    net: BTreeMap<usize, (Vec<NetLink>, u64)>,
     missing: Vec<u64>,
     missing_at_end: Vec<bool>,
     late_reports: u64,
@@ -317,11 +321,15 @@ impl Recorder {
                     self.refused.replayed += 1;
                 }
             }
-            (Endpoint::Node(i), Ok(Body::NetStats(links)))
-                if (i as usize) < self.nodes && self.deadline.is_some() =>
-            {
+            (
+                Endpoint::Node(i),
+                Ok(Body::NetStats {
+                    links,
+                    predicted_measurements,
+                }),
+            ) if (i as usize) < self.nodes && self.deadline.is_some() => {
                 if let Some(d) = self.deadline.as_mut() {
-                    if !insert_new(&mut d.net, i as usize, links) {
+                    if !insert_new(&mut d.net, i as usize, (links, predicted_measurements)) {
                         self.refused.replayed += 1;
                     }
                 }
@@ -346,9 +354,17 @@ impl Recorder {
             (Endpoint::Plant, Ok(Body::Refused(r))) => {
                 self.plant_refused.get_or_insert(r);
             }
-            (Endpoint::Node(i), Ok(Body::NetStats(links))) if (i as usize) < self.nodes => {
+            (
+                Endpoint::Node(i),
+                Ok(Body::NetStats {
+                    links,
+                    predicted_measurements,
+                }),
+            ) if (i as usize) < self.nodes => {
                 if let Some(d) = self.deadline.as_mut() {
-                    d.net.entry(i as usize).or_insert(links);
+                    d.net
+                        .entry(i as usize)
+                        .or_insert((links, predicted_measurements));
                 }
             }
             _ => {}
@@ -727,7 +743,7 @@ impl Recorder {
             let mut links = Vec::new();
             let mut unreported = Vec::new();
             for to in 0..self.nodes {
-                let Some(in_links) = d.net.get(&to) else {
+                let Some((in_links, _)) = d.net.get(&to) else {
                     unreported.push(to);
                     continue;
                 };
@@ -746,6 +762,9 @@ impl Recorder {
                 missing_at_end: d.missing_at_end,
                 late_reports: d.late_reports,
                 truth_missing: d.truth_missing,
+                predicted_measurements: (0..self.nodes)
+                    .map(|i| d.net.get(&i).map(|(_, p)| *p))
+                    .collect(),
             }
         });
         RecordOutcome {
