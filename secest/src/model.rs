@@ -93,9 +93,76 @@ pub struct Modal {
     pub v_norm: f64,
     /// `max(1, ||A||_F)`, the scale of every eigenvalue tolerance.
     pub scale: f64,
+    /// The blocks of the real modal form ([`crate::realform`]): one 1x1 block per real
+    /// eigenvalue today (complex pairs are refused by [`System::new`] until the consensus
+    /// step handles them; their 2x2 blocks then tile the coordinates as `realform` says).
+    pub blocks: Vec<crate::realform::Block>,
 }
 
 impl Modal {
+    /// `M_O`: `diag(B_1, ..)` restricted to the coordinates `modes` (ascending, whole blocks;
+    /// a coordinate whose block partner is not in `modes` keeps only its diagonal entry).
+    /// For real modes this is `diag(lambda_j)`, bit for bit.
+    pub fn dynamics(&self, modes: &[usize]) -> DMatrix<f64> {
+        let d = modes.len();
+        let mut m = DMatrix::zeros(d, d);
+        for (r, &j) in modes.iter().enumerate() {
+            for (c, &l) in modes.iter().enumerate() {
+                m[(r, c)] = self.entry(j, l);
+            }
+        }
+        m
+    }
+
+    /// The modal data of a real modal form, complex pairs included: `lambdas[j]` is then the
+    /// block's diagonal entry (`re` for both coordinates of a pair) and `unstable[j]` its
+    /// block's classification. Not yet reachable through [`System::new`].
+    pub fn from_real_form(f: crate::realform::RealModalForm) -> Self {
+        let n = f.v.nrows();
+        let (mut lambdas, mut unstable) = (vec![0.0; n], vec![false; n]);
+        for (b, &u) in f.blocks.iter().zip(&f.unstable) {
+            let diag = match *b {
+                crate::realform::Block::Real { lambda, .. } => lambda,
+                crate::realform::Block::Pair { re, .. } => re,
+            };
+            for j in b.at()..b.at() + b.size() {
+                lambdas[j] = diag;
+                unstable[j] = u;
+            }
+        }
+        let v_norm = f.v.norm();
+        Modal {
+            lambdas,
+            v: f.v,
+            v_inv: f.v_inv,
+            unstable,
+            v_norm,
+            scale: f.scale,
+            blocks: f.blocks,
+        }
+    }
+
+    /// Entry `(j, l)` of `diag(B_1, ..)`.
+    fn entry(&self, j: usize, l: usize) -> f64 {
+        use crate::realform::Block;
+        for b in &self.blocks {
+            let at = b.at();
+            if (at..at + b.size()).contains(&j) {
+                return match *b {
+                    Block::Real { lambda, .. } if l == j => lambda,
+                    Block::Real { .. } => 0.0,
+                    Block::Pair { re, im, .. } => match (j - at, l.wrapping_sub(at)) {
+                        (0, 0) | (1, 1) => re,
+                        (0, 1) => im,
+                        (1, 0) => -im,
+                        _ => 0.0,
+                    },
+                };
+            }
+        }
+        0.0
+    }
+
     /// `lambda_j` is in `Lambda_U` (`|lambda_j| >= 1`, marginal included, with the one
     /// tolerance of [`MARGINAL_TOL`]).
     pub fn in_lambda_u(&self, j: usize) -> bool {
@@ -263,10 +330,16 @@ impl System {
         for (i, row) in detects.iter_mut().enumerate() {
             let cbar = self.cbar(i);
             let tol = DETECT_TOL * self.c[i].norm() * vinv_norm;
-            for (j, d) in row.iter_mut().enumerate() {
-                let stable = !self.modal.in_lambda_u(j);
-                let seen = cbar.nrows() > 0 && cbar.column(j).norm() > tol;
-                *d = stable || seen;
+            // Per block: a node sees a complex pair's block as a whole or not at all (a
+            // scaled rotation has no real invariant line), so both of its coordinates share
+            // the column pair's norm. For a real block this is column `j`'s norm, as before.
+            for b in &self.modal.blocks {
+                let (at, size) = (b.at(), b.size());
+                let seen = cbar.nrows() > 0 && cbar.columns(at, size).norm() > tol;
+                for (j, d) in row.iter_mut().enumerate().skip(at).take(size) {
+                    let stable = !self.modal.in_lambda_u(j);
+                    *d = stable || seen;
+                }
             }
         }
         let mut sources = vec![Vec::new(); n];
@@ -351,7 +424,13 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
         .map(|&l| is_unstable_or_marginal(l, scale))
         .collect();
     let v_norm = v.norm();
+    let blocks = lambdas
+        .iter()
+        .enumerate()
+        .map(|(at, &lambda)| crate::realform::Block::Real { at, lambda })
+        .collect();
     Ok(Modal {
+        blocks,
         lambdas,
         v,
         v_inv: u,
@@ -492,5 +571,35 @@ mod tests {
         assert_eq!(an.detected(2), vec![2]);
         assert_eq!(an.undetected(2), vec![0, 1]);
         assert_eq!(an.undetected(1), Vec::<usize>::new());
+    }
+
+    #[test]
+    fn the_dynamics_of_a_pair_is_its_block_and_of_real_modes_the_diagonal() {
+        let (c, s) = (0.5_f64, 3f64.sqrt() / 2.0);
+        let a = DMatrix::from_row_slice(
+            3,
+            3,
+            &[
+                1.05 * c,
+                -1.05 * s,
+                0.0,
+                1.05 * s,
+                1.05 * c,
+                0.0,
+                0.0,
+                0.0,
+                0.9,
+            ],
+        );
+        let m = Modal::from_real_form(crate::realform::real_modal_form(&a).unwrap());
+        let d = m.dynamics(&[0, 1, 2]);
+        let back = &m.v_inv * &d * &m.v;
+        assert!((back - &a).norm() < 1e-12);
+        assert_eq!(m.unstable, vec![true, true, false]);
+        assert_eq!(m.dynamics(&[2]), DMatrix::from_element(1, 1, 0.9));
+        let real =
+            modal_decomposition(&DMatrix::from_row_slice(2, 2, &[1.5, 0.2, 0.1, 0.7])).unwrap();
+        let diag = DMatrix::from_diagonal(&DVector::from_vec(real.lambdas.clone()));
+        assert_eq!(real.dynamics(&[0, 1]), diag);
     }
 }

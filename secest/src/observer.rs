@@ -30,6 +30,9 @@ pub struct Observer {
     pub gain: DMatrix<f64>,
     /// Spectral radius of `M_O - L_i Cbar_iO`.
     pub spectral_radius: f64,
+    /// `M_O`: `diag(lambdas)` for real modes (the block-diagonal of the detected blocks once
+    /// complex pairs are accepted: [`crate::model::Modal::dynamics`]).
+    pub dynamics: DMatrix<f64>,
 }
 
 /// Spectral radius of a square matrix (0 for an empty one).
@@ -74,9 +77,23 @@ impl Observer {
         q: &DMatrix<f64>,
         r: &DMatrix<f64>,
     ) -> Result<Self, ObserverError> {
+        let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(lambdas.clone()));
+        Self::design_dynamics(node, modes, lambdas, m, cbar, q, r)
+    }
+
+    /// [`Observer::design_weighted`] for the detected modes' dynamics `m` (`M_O`, square of
+    /// `|modes|`; block-diagonal with complex pairs); `lambdas` are the diagonal entries.
+    pub fn design_dynamics(
+        node: usize,
+        modes: Vec<usize>,
+        lambdas: Vec<f64>,
+        m: DMatrix<f64>,
+        cbar: DMatrix<f64>,
+        q: &DMatrix<f64>,
+        r: &DMatrix<f64>,
+    ) -> Result<Self, ObserverError> {
         let d = modes.len();
         let rows = cbar.nrows();
-        let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(lambdas.clone()));
         let gain = if rows == 0 || d == 0 {
             DMatrix::zeros(d, rows)
         } else {
@@ -97,13 +114,13 @@ impl Observer {
             cbar,
             gain,
             spectral_radius: rho,
+            dynamics: m,
         })
     }
 
     /// `M_O - L_i Cbar_iO`.
     pub fn closed_loop(&self) -> DMatrix<f64> {
-        let m = DMatrix::from_diagonal(&nalgebra::DVector::from_vec(self.lambdas.clone()));
-        m - &self.gain * &self.cbar
+        &self.dynamics - &self.gain * &self.cbar
     }
 }
 
