@@ -18,46 +18,8 @@
 //! figure BENCHMARKS.md asks for.
 
 use secest_tests::netns::{unavailable, Hosts};
-use secest_tests::procs;
+use secest_tests::procs::{self, bench_scenario as scenario};
 use std::process::{Command, Stdio};
-
-/// The scenario of `bench_processes.rs`.
-fn scenario(nodes: usize, rounds: u64) -> String {
-    format!(
-        r#"
-name = "bench-{nodes}"
-description = "process benchmark"
-seed = 1
-rounds = {rounds}
-f = 1
-
-[system]
-A = [[1.02, 0.2, 0.0], [0.0, -1.01, 0.1], [0.0, 0.0, 0.5]]
-x0 = [1.0, -2.0, 0.5]
-
-[[sensors]]
-nodes = [0, 1, 2, 3]
-C = [[1.0, 1.0, 1.0]]
-
-[graph]
-kind = "random-robust"
-nodes = {nodes}
-r = 3
-roots = 4
-seed = 3
-
-[channel]
-model = "erasure-delay"
-e = 0.2
-T = 2
-
-[[adversary]]
-nodes = [5]
-strategy = "two-faced"
-offset = 5.0
-"#
-    )
-}
 
 fn hosts_file(ns: &Hosts, hosts: usize) -> String {
     let mut s = String::new();

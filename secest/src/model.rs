@@ -448,12 +448,7 @@ pub(crate) fn real_eigenvector(a: &DMatrix<f64>, l: f64) -> Result<DVector<f64>,
     let shifted = a - DMatrix::identity(n, n) * l;
     let svd = shifted.svd(false, true);
     let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
-    let mut best = 0;
-    for s in 1..n {
-        if svd.singular_values[s] < svd.singular_values[best] {
-            best = s;
-        }
-    }
+    let best = smallest(svd.singular_values.as_slice());
     let mut vec: DVector<f64> = vt.row(best).transpose();
     let norm = vec.norm();
     if norm == 0.0 || !norm.is_finite() {
@@ -470,6 +465,18 @@ pub(crate) fn real_eigenvector(a: &DMatrix<f64>, l: f64) -> Result<DVector<f64>,
         vec = -vec;
     }
     Ok(vec)
+}
+
+/// The index of the smallest singular value (the first, on a tie): whose right singular
+/// vector spans the null space of `A - lambda I`.
+pub(crate) fn smallest(singular_values: &[f64]) -> usize {
+    let mut best = 0;
+    for (s, v) in singular_values.iter().enumerate().skip(1) {
+        if *v < singular_values[best] {
+            best = s;
+        }
+    }
+    best
 }
 
 /// `V = U^-1` for the eigenvector matrix `U`, refused when `U`'s condition number is above

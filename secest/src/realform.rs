@@ -36,7 +36,8 @@
 //! eigenvalues until the consensus step handles 2x2 blocks (issue 12).
 
 use crate::model::{
-    inverse_of_eigenvectors, is_unstable_or_marginal, real_eigenvector, ModelError, EIGEN_TOL,
+    inverse_of_eigenvectors, is_unstable_or_marginal, real_eigenvector, smallest, ModelError,
+    EIGEN_TOL,
 };
 use nalgebra::{Complex, DMatrix, DVector, Schur};
 
@@ -235,12 +236,7 @@ fn complex_eigenvector(
         a.map(|x| Complex::new(x, 0.0)) - DMatrix::<Complex<f64>>::identity(n, n) * l;
     let svd = shifted.svd(false, true);
     let vt = svd.v_t.ok_or(ModelError::NoConvergence)?;
-    let mut best = 0;
-    for s in 1..n {
-        if svd.singular_values[s] < svd.singular_values[best] {
-            best = s;
-        }
-    }
+    let best = smallest(svd.singular_values.as_slice());
     // A = U S V^H: the null vector is the conjugate of V^H's row.
     let mut vec: DVector<Complex<f64>> = vt.row(best).transpose().map(|c| c.conj());
     let norm = vec.iter().map(|c| c.norm_sqr()).sum::<f64>().sqrt();

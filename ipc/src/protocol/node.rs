@@ -870,34 +870,23 @@ impl NodeMachine {
 
     /// The next frame to send.
     pub fn poll_transmit(&mut self) -> Option<Transmit> {
-        match self.out.pop_front()? {
-            Pending::Frame(t) => Some(t),
-            Pending::Stats => {
-                let bytes = seal_encoded(
-                    &self.orch_key,
-                    self.run,
-                    self.rounds,
-                    self.me,
-                    Endpoint::Orchestrator,
-                    &encode(&self.final_stats()),
-                );
-                Some((Endpoint::Orchestrator, bytes))
-            }
-            Pending::NetStats => {
-                let bytes = seal_encoded(
-                    &self.orch_key,
-                    self.run,
-                    self.rounds,
-                    self.me,
-                    Endpoint::Orchestrator,
-                    &encode(&Body::NetStats {
-                        links: self.net_links(),
-                        predicted_measurements: self.predicted_measurements(),
-                    }),
-                );
-                Some((Endpoint::Orchestrator, bytes))
-            }
-        }
+        let body = match self.out.pop_front()? {
+            Pending::Frame(t) => return Some(t),
+            Pending::Stats => self.final_stats(),
+            Pending::NetStats => Body::NetStats {
+                links: self.net_links(),
+                predicted_measurements: self.predicted_measurements(),
+            },
+        };
+        let bytes = seal_encoded(
+            &self.orch_key,
+            self.run,
+            self.rounds,
+            self.me,
+            Endpoint::Orchestrator,
+            &encode(&body),
+        );
+        Some((Endpoint::Orchestrator, bytes))
     }
 
     /// Deadline timing: what the network did on every in-link so far; the rounds closed
