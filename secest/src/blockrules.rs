@@ -5,8 +5,8 @@
 //!
 //! Both keep what the paper's proof needs: the result lies in the hull of the regular values
 //! (per coordinate for a block), whatever the adversaries send, values and weights alike.
-//! docs/model.md, "Complex eigenvalue pairs" and "Weights", has the arguments. Not yet called
-//! by [`crate::node`].
+//! docs/model.md, "Complex eigenvalue pairs" and "Weights", has the arguments. The pair
+//! rules are what [`crate::node`] runs for a complex pair in `UO_i`.
 
 use crate::rules::trimmed_mean;
 use nalgebra::Complex;
@@ -16,6 +16,38 @@ use nalgebra::Complex;
 pub fn rotate(p: Complex<f64>, v: [f64; 2]) -> [f64; 2] {
     [p.re * v[0] + p.im * v[1], -p.im * v[0] + p.re * v[1]]
 }
+
+/// `lambda^tau` by complex multiplication: `tau` multiplications in order up to
+/// [`PAIR_POWER_LOOP`] (the same bits as [`crate::realform::Block::power`]), by squaring
+/// beyond (an ancient stamp); only `+` and `*`, so the same bits on every host. The result
+/// may overflow to a non-finite value, which the caller treats as no value.
+pub fn pair_power(lambda: Complex<f64>, tau: u64) -> Complex<f64> {
+    if tau <= PAIR_POWER_LOOP {
+        let mut p = Complex::new(1.0, 0.0);
+        for _ in 0..tau {
+            p *= lambda;
+        }
+        return p;
+    }
+    let (mut result, mut base, mut e) = (Complex::new(1.0, 0.0), lambda, tau);
+    while e > 0 {
+        if e & 1 == 1 {
+            result *= base;
+        }
+        e >>= 1;
+        if e > 0 {
+            base *= base;
+        }
+        if !(result.re.is_finite() && result.im.is_finite() && base.re.is_finite()) {
+            // Overflowed (or underflowed to NaN through inf * 0): no value either way.
+            return Complex::new(f64::INFINITY, 0.0);
+        }
+    }
+    result
+}
+
+/// Up to this age [`pair_power`] multiplies in order.
+pub const PAIR_POWER_LOOP: u64 = 64;
 
 /// The per-coordinate trimmed mean of 2-vectors: each coordinate sorted on its own, its `f`
 /// largest and `f` smallest dropped and the rest averaged, exactly as
@@ -126,6 +158,21 @@ pub fn inverse_variance_trimmed_mean(values: &mut [(f64, f64)], f: usize) -> Opt
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn pair_powers_are_the_complex_powers() {
+        let l = Complex::new(1.05 * 0.5, 1.05 * 3f64.sqrt() / 2.0);
+        for tau in [0u64, 1, 2, 7, 15, 64, 65, 100, 1000] {
+            let want = l.powu(tau as u32);
+            let got = pair_power(l, tau);
+            assert!(
+                (got - want).norm() <= 1e-12 * want.norm(),
+                "{tau}: {got} {want}"
+            );
+        }
+        assert!(!pair_power(l, u64::MAX).re.is_finite());
+        assert_eq!(pair_power(Complex::new(0.5, 0.5), 1 << 40).norm(), 0.0);
+    }
 
     #[test]
     fn equal_variances_give_the_uniform_trimmed_mean_bit_for_bit() {

@@ -1,9 +1,11 @@
 //! The plant and its sensors: validation, the modal decomposition and detectability.
 //!
 //! `x[k+1] = A x[k]`, `y_i[k] = C_i x[k]`. Under Assumption 1 (real, distinct eigenvalues)
-//! `z = V x` diagonalises the plant: `V A V^-1 = diag(lambda_1..lambda_n)`. The
-//! decomposition is deterministic, so every process that reads the same scenario computes
-//! the same bits:
+//! `z = V x` diagonalises the plant: `V A V^-1 = diag(lambda_1..lambda_n)`. Beyond it,
+//! distinct complex pairs are accepted as the 2x2 blocks of the real modal form
+//! ([`crate::realform`]; for a real spectrum the same bits as the diagonalisation below).
+//! The decomposition is deterministic, so every process that reads the same scenario
+//! computes the same bits:
 //! - eigenvalues are ordered by decreasing `|lambda|` (compared to 1e-9 of `max(1, ||A||_F)`),
 //!   ties by decreasing `lambda`;
 //! - `V^-1 = U` has unit-norm eigenvectors as columns, each signed so that its entry of
@@ -57,7 +59,7 @@ pub enum ModelError {
     },
     #[error("`x0` has {len} entries, expected {expected} (the state dimension)")]
     X0Dimension { len: usize, expected: usize },
-    #[error("`A` has the complex eigenvalues {re} ± {im}i (|lambda| = {abs}): Assumption 1 needs real, distinct eigenvalues; complex pairs (one real 2x2 block per pair) are not supported yet (issue 12)", abs = re.hypot(*im))]
+    #[error("`A` has the complex eigenvalues {re} ± {im}i (|lambda| = {abs}): `modal_decomposition` diagonalises real spectra only (Assumption 1); `realform::real_modal_form`, which `System::new` uses, takes complex pairs as 2x2 blocks", abs = re.hypot(*im))]
     ComplexEigenvalue { re: f64, im: f64 },
     #[error("`A` has the repeated eigenvalue {a} (and {b}): Assumption 1 needs distinct eigenvalues. With a repeated eigenvalue the modes are not defined one by one: its eigenspace (or Jordan block) can be split into modes in many ways, and which nodes detect \"a mode\" then depends on the split, so the sources, the MEDAGs and the paper's convergence argument have nothing to stand on. Instead: if the repeated modes are physically distinct (two identical, uncoupled subsystems), separate their eigenvalues by a small amount (say 1e-6 of the scale, beyond the tolerance, 1e-8 of the scale) so that each is a mode of its own; a true Jordan block (A - lambda I not diagonalisable) has no such fix within this algorithm")]
     RepeatedEigenvalue { a: f64, b: f64 },
@@ -94,8 +96,7 @@ pub struct Modal {
     /// `max(1, ||A||_F)`, the scale of every eigenvalue tolerance.
     pub scale: f64,
     /// The blocks of the real modal form ([`crate::realform`]): one 1x1 block per real
-    /// eigenvalue today (complex pairs are refused by [`System::new`] until the consensus
-    /// step handles them; their 2x2 blocks then tile the coordinates as `realform` says).
+    /// eigenvalue, one 2x2 block per complex pair; they tile the coordinates in order.
     pub blocks: Vec<crate::realform::Block>,
 }
 
@@ -116,7 +117,7 @@ impl Modal {
 
     /// The modal data of a real modal form, complex pairs included: `lambdas[j]` is then the
     /// block's diagonal entry (`re` for both coordinates of a pair) and `unstable[j]` its
-    /// block's classification. Not yet reachable through [`System::new`].
+    /// block's classification ([`System::new`] builds its modal data this way).
     pub fn from_real_form(f: crate::realform::RealModalForm) -> Self {
         let n = f.v.nrows();
         let (mut lambdas, mut unstable) = (vec![0.0; n], vec![false; n]);
@@ -163,6 +164,30 @@ impl Modal {
         0.0
     }
 
+    /// The block coordinate `j` belongs to.
+    pub fn block_of(&self, j: usize) -> Option<&crate::realform::Block> {
+        self.blocks
+            .iter()
+            .find(|b| (b.at()..b.at() + b.size()).contains(&j))
+    }
+
+    /// `|lambda|` of coordinate `j`'s block: the growth per round of the mode (for a pair,
+    /// of the 2-vector's norm), what Theorem 1's rate and Theorem 2's `rho` are made of.
+    /// `lambdas[j]` is only the block's diagonal entry (the real part, for a pair).
+    pub fn modulus(&self, j: usize) -> f64 {
+        self.block_of(j).map_or_else(
+            || self.lambdas.get(j).map_or(0.0, |l| l.abs()),
+            |b| b.modulus(),
+        )
+    }
+
+    /// Whether any block is a complex pair.
+    pub fn has_pairs(&self) -> bool {
+        self.blocks
+            .iter()
+            .any(|b| matches!(b, crate::realform::Block::Pair { .. }))
+    }
+
     /// `lambda_j` is in `Lambda_U` (`|lambda_j| >= 1`, marginal included, with the one
     /// tolerance of [`MARGINAL_TOL`]).
     pub fn in_lambda_u(&self, j: usize) -> bool {
@@ -170,9 +195,7 @@ impl Modal {
     }
     /// `|lambda_j| = 1` within the tolerance of [`MARGINAL_TOL`] (on either side).
     pub fn is_marginal(&self, j: usize) -> bool {
-        self.lambdas
-            .get(j)
-            .is_some_and(|l| (l.abs() - 1.0).abs() <= MARGINAL_TOL * self.scale)
+        j < self.lambdas.len() && (self.modulus(j) - 1.0).abs() <= MARGINAL_TOL * self.scale
     }
 }
 
@@ -251,7 +274,9 @@ impl System {
                 }
             })
             .collect();
-        let modal = modal_decomposition(&a)?;
+        // The real modal form: for a real spectrum bit for bit the paper's diagonalisation
+        // (`modal_decomposition`), complex pairs as 2x2 blocks beyond Assumption 1.
+        let modal = Modal::from_real_form(crate::realform::real_modal_form(&a)?);
         Ok(Self {
             a,
             c,
@@ -304,9 +329,9 @@ impl System {
     /// Spectral radius `rho` of `A`.
     pub fn spectral_radius(&self) -> f64 {
         self.modal
-            .lambdas
+            .blocks
             .iter()
-            .fold(0.0_f64, |m, l| m.max(l.abs()))
+            .fold(0.0_f64, |m, b| m.max(b.modulus()))
     }
 
     /// `Cbar_i = C_i V^-1`.
@@ -531,8 +556,16 @@ mod tests {
     fn rejects_what_assumption_1_excludes() {
         let rot = DMatrix::from_row_slice(2, 2, &[0.0, -1.0, 1.0, 0.0]);
         assert!(matches!(
-            sys(rot, vec![]),
+            modal_decomposition(&rot),
             Err(ModelError::ComplexEigenvalue { .. })
+        ));
+        // A repeated pair (two identical rotations) is refused by the real modal form.
+        let mut twice = DMatrix::zeros(4, 4);
+        twice.view_mut((0, 0), (2, 2)).copy_from(&rot);
+        twice.view_mut((2, 2), (2, 2)).copy_from(&rot);
+        assert!(matches!(
+            sys(twice, vec![]),
+            Err(ModelError::RepeatedEigenvalue { .. })
         ));
         let jordan = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 2.0]);
         assert!(matches!(

@@ -12,9 +12,18 @@
 //! (sender, send round). A node never holds a non-finite estimate: an update that would
 //! produce one runs open loop instead, `lambda zhat`, and keeps the previous value only when
 //! even that is not finite (counted as `held_updates`).
+//!
+//! Beyond Assumption 1, a complex pair `re ± im i` occupies two coordinates `at`, `at + 1`
+//! with the 2x2 block `B = [[re, im], [-im, re]]` ([`PairBlock`]): the observer applies
+//! `B` to the pair, and a pair in `UO_i` is one consensus entry of two coordinates, updated
+//! by [`crate::blockrules`]'s rule (a stored 2-vector rescaled by `B^tau`, trimmed and
+//! averaged per coordinate, then `B`). The open loop of a pair is `B zhat`. docs/model.md,
+//! "Complex eigenvalue pairs", has why this keeps the paper's guarantees.
 
+use crate::blockrules::{pair_power, rotate};
 use crate::observer::Observer;
 use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
+use nalgebra::Complex;
 use thiserror::Error;
 
 /// How node `i` estimates one mode in `UO_i`.
@@ -28,12 +37,25 @@ pub struct ConsensusMode {
     pub level: Option<usize>,
 }
 
+/// A complex pair of the plant's real modal form: the coordinates `at` and `at + 1` with
+/// the block `[[lambdas[at], im], [-im, lambdas[at]]]` (`lambdas[at] = lambdas[at + 1]` is
+/// the real part).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct PairBlock {
+    pub at: usize,
+    pub im: f64,
+}
+
 /// Everything a node knows from the design phase. Immutable during a run.
 #[derive(Clone, Debug, PartialEq)]
 pub struct NodePlan {
     pub id: usize,
-    /// `lambda_j` of every mode.
+    /// `lambda_j` of every mode (for a complex pair, the real part at both coordinates).
     pub lambdas: Vec<f64>,
+    /// The complex pairs among the modes, ascending by `at`; empty for a real spectrum. A
+    /// pair whose two coordinates are both in `UO_i` is estimated as one 2-vector; its
+    /// second coordinate's consensus entry then takes the first's neighbours.
+    pub pairs: Vec<PairBlock>,
     pub observer: Observer,
     /// The modes in `UO_i`, ascending.
     pub consensus: Vec<ConsensusMode>,
@@ -150,6 +172,40 @@ pub struct NodeState {
     /// The values of a mode with more than `STACK_VALUES` neighbours.
     scratch: Vec<f64>,
     stats: NodeStats,
+    /// Complex pairs: the observer's off-diagonal terms, the pairs in `UO_i`, and which
+    /// consensus entries and coordinates they take (all empty for a real spectrum).
+    pairs: Pairs,
+}
+
+/// What a node keeps for the complex pairs of its plan.
+#[derive(Clone, Debug, Default)]
+struct Pairs {
+    /// `(j, partner, coefficient)`: the observer adds `coefficient zhat[partner]` to
+    /// coordinate `j`'s prediction (`B`'s off-diagonal entry).
+    cross: Vec<(usize, usize, f64)>,
+    /// The pairs estimated by consensus.
+    consensus: Vec<PairConsensus>,
+    /// Per consensus entry: taken by a pair (not updated as a real mode).
+    entry_paired: Vec<bool>,
+    /// Per coordinate: part of a pair (its open loop is the block's).
+    coordinate_paired: Vec<bool>,
+    /// `(at, lambda)` of every pair: the open loop `B zhat` of a non-finite update.
+    all: Vec<(usize, Complex<f64>)>,
+    /// The per-coordinate values of one pair's update.
+    xs: Vec<f64>,
+    ys: Vec<f64>,
+}
+
+/// A pair in `UO_i`: its two consensus entries (same neighbours, so the same slots line up).
+#[derive(Clone, Debug)]
+struct PairConsensus {
+    /// The consensus entries of coordinates `at` and `at + 1`.
+    first: usize,
+    second: usize,
+    at: usize,
+    lambda: Complex<f64>,
+    /// `lambda^tau` for `tau` in `0..POW_TABLE` ([`pair_power`]).
+    powers: [Complex<f64>; POW_TABLE],
 }
 
 /// A memory slot: the latest value's stamp plus one (0: nothing yet) and the value.
@@ -164,8 +220,9 @@ const STACK_VALUES: usize = 32;
 
 impl NodeState {
     /// A node with all estimates 0.
-    pub fn new(plan: NodePlan) -> Self {
+    pub fn new(mut plan: NodePlan) -> Self {
         let n = plan.lambdas.len();
+        let pairs = Pairs::of(&mut plan);
         let modes = plan.consensus.len();
         let mut senders: Vec<usize> = plan
             .consensus
@@ -217,6 +274,7 @@ impl NodeState {
             innovation: vec![0.0; rows],
             scratch: Vec::new(),
             stats: NodeStats::default(),
+            pairs,
         }
     }
 
@@ -315,6 +373,9 @@ impl NodeState {
             }
             self.next[j] = v;
         }
+        for &(j, partner, coefficient) in &self.pairs.cross {
+            self.next[j] += coefficient * self.zhat[partner];
+        }
 
         // Consensus on UO_i.
         let f = self.plan.f;
@@ -322,6 +383,9 @@ impl NodeState {
         let now = k.wrapping_add(1);
         let mut stack = [0.0f64; STACK_VALUES];
         for (ci, &mode) in self.modes.iter().enumerate() {
+            if self.pairs.entry_paired.get(ci) == Some(&true) {
+                continue;
+            }
             let lambda = self.plan.lambdas[mode];
             let (lo, hi) = (self.offsets[ci], self.offsets[ci + 1]);
             let m = hi - lo;
@@ -406,7 +470,11 @@ impl NodeState {
                 }
             };
         }
+        self.pair_consensus(now);
         for j in 0..n {
+            if self.pairs.coordinate_paired.get(j) == Some(&true) {
+                continue;
+            }
             if !self.next[j].is_finite() {
                 self.stats.held_updates += 1;
                 // The paper's open loop, `lambda zhat`; the previous value only when even
@@ -415,8 +483,154 @@ impl NodeState {
                 self.next[j] = if open.is_finite() { open } else { self.zhat[j] };
             }
         }
+        for &(at, lambda) in &self.pairs.all {
+            let next = [self.next[at], self.next[at + 1]];
+            if !(next[0].is_finite() && next[1].is_finite()) {
+                self.stats.held_updates += 1;
+                let z = [self.zhat[at], self.zhat[at + 1]];
+                let open = rotate(lambda, z);
+                let keep = if open[0].is_finite() && open[1].is_finite() {
+                    open
+                } else {
+                    z
+                };
+                self.next[at] = keep[0];
+                self.next[at + 1] = keep[1];
+            }
+        }
         std::mem::swap(&mut self.zhat, &mut self.next);
         Ok(())
+    }
+
+    /// The consensus update of every pair in `UO_i` (round `now - 1` closing): a
+    /// neighbour's stored 2-vector counts when both coordinates carry the same stamp (a
+    /// message whose value for one coordinate was refused updates only the other: that
+    /// neighbour then counts as no value, 0 or not fresh, until its next whole message).
+    fn pair_consensus(&mut self, now: u64) {
+        let (f, rule) = (self.plan.f, self.plan.rule);
+        let pairs = &mut self.pairs;
+        for pc in &pairs.consensus {
+            let (lo, hi) = (self.offsets[pc.first], self.offsets[pc.first + 1]);
+            let lo2 = self.offsets[pc.second];
+            let (xs, ys) = (&mut pairs.xs, &mut pairs.ys);
+            xs.clear();
+            ys.clear();
+            for p in 0..hi - lo {
+                let (a, b) = (self.memory[lo + p], self.memory[lo2 + p]);
+                let whole = a.stamp1 != 0 && a.stamp1 == b.stamp1;
+                let v = [a.value, b.value];
+                let value = match rule {
+                    Rule::SwLfse | Rule::Median | Rule::Mean => {
+                        let tau = now.wrapping_sub(a.stamp1);
+                        if !whole {
+                            Some([0.0, 0.0])
+                        } else if tau == 0 {
+                            Some(v)
+                        } else {
+                            let p = match pc.powers.get(tau as usize) {
+                                Some(&p) => p,
+                                None => pair_power(pc.lambda, tau),
+                            };
+                            let r = rotate(p, v);
+                            // An ancient stamp whose rescaling overflows is no value, as for
+                            // a real mode.
+                            Some(if r[0].is_finite() && r[1].is_finite() {
+                                r
+                            } else {
+                                [0.0, 0.0]
+                            })
+                        }
+                    }
+                    Rule::Lfse => Some(if whole && a.stamp1 == now {
+                        v
+                    } else {
+                        [0.0, 0.0]
+                    }),
+                    Rule::ErasureLfse => (whole && a.stamp1 == now).then_some(v),
+                };
+                if let Some([x, y]) = value {
+                    xs.push(x);
+                    ys.push(y);
+                }
+            }
+            let aggregate = |vals: &mut Vec<f64>| match rule {
+                Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(vals, f),
+                Rule::Median => median(vals, f),
+                Rule::Mean => mean(vals),
+            };
+            let out = match (aggregate(xs), aggregate(ys)) {
+                (Some(x), Some(y)) => rotate(pc.lambda, [x, y]),
+                _ => {
+                    self.stats.open_loop_updates += 1;
+                    rotate(pc.lambda, [self.zhat[pc.at], self.zhat[pc.at + 1]])
+                }
+            };
+            self.next[pc.at] = out[0];
+            self.next[pc.at + 1] = out[1];
+        }
+    }
+}
+
+impl Pairs {
+    /// The pair data of `plan`; a pair in `UO_i` gets its second coordinate's consensus
+    /// entry aligned with the first's (same neighbours and level), so that their memory
+    /// slots line up neighbour by neighbour.
+    fn of(plan: &mut NodePlan) -> Self {
+        let n = plan.lambdas.len();
+        let mut out = Pairs {
+            entry_paired: vec![false; plan.consensus.len()],
+            coordinate_paired: vec![false; n],
+            ..Pairs::default()
+        };
+        for pair in &plan.pairs {
+            let (at, im) = (pair.at, pair.im);
+            let Some(&re) = plan.lambdas.get(at) else {
+                continue;
+            };
+            if at + 1 >= n || !im.is_finite() {
+                continue;
+            }
+            let lambda = Complex::new(re, im);
+            out.coordinate_paired[at] = true;
+            out.coordinate_paired[at + 1] = true;
+            out.all.push((at, lambda));
+            let obs = &plan.observer.modes;
+            if obs.contains(&at) && obs.contains(&(at + 1)) {
+                out.cross.push((at, at + 1, im));
+                out.cross.push((at + 1, at, -im));
+            }
+            let first = plan.consensus.iter().position(|c| c.mode == at);
+            let second = plan.consensus.iter().position(|c| c.mode == at + 1);
+            if let (Some(first), Some(second)) = (first, second) {
+                let (neighbours, level) = {
+                    let c = &plan.consensus[first];
+                    (c.neighbours.clone(), c.level)
+                };
+                plan.consensus[second].neighbours = neighbours;
+                plan.consensus[second].level = level;
+                out.entry_paired[first] = true;
+                out.entry_paired[second] = true;
+                let mut powers = [Complex::new(1.0, 0.0); POW_TABLE];
+                for (tau, p) in powers.iter_mut().enumerate() {
+                    *p = pair_power(lambda, tau as u64);
+                }
+                out.consensus.push(PairConsensus {
+                    first,
+                    second,
+                    at,
+                    lambda,
+                    powers,
+                });
+            } else if first.is_some() || second.is_some() {
+                // One coordinate in `O_i`, the other in `UO_i` (a hand-made plan: the design
+                // phase puts a pair's block on one side): no block update applies; the
+                // coordinates run as real modes of diagonal `re`.
+                out.coordinate_paired[at] = false;
+                out.coordinate_paired[at + 1] = false;
+                out.all.pop();
+            }
+        }
+        out
     }
 }
 
@@ -563,6 +777,7 @@ mod tests {
         NodeState::new(NodePlan {
             id: 99,
             lambdas: vec![lambda],
+            pairs: Vec::new(),
             observer,
             consensus: vec![ConsensusMode {
                 mode: 0,

@@ -12,7 +12,8 @@ use crate::design::{f_local_violations, FLocalViolation, Medag};
 use crate::graph::Graph;
 use crate::model::{Analysis, System};
 use crate::node::{
-    ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, Payload, SenderRow, StepError,
+    ConsensusMode, Incoming, NodePlan, NodeState, NodeStats, PairBlock, Payload, SenderRow,
+    StepError,
 };
 use crate::observer::{Observer, ObserverError};
 use crate::rules::Rule;
@@ -189,25 +190,49 @@ impl Design {
             .map(|&j| Medag::build(&sc.graph, j, &analysis.sources[j], threshold))
             .collect();
         let lambdas = sc.system.lambdas().to_vec();
+        let modal = sc.system.modal();
+        let pairs: Vec<PairBlock> = modal
+            .blocks
+            .iter()
+            .filter_map(|b| match *b {
+                crate::realform::Block::Pair { at, im, .. } => Some(PairBlock { at, im }),
+                crate::realform::Block::Real { .. } => None,
+            })
+            .collect();
         let mut plans = Vec::with_capacity(nodes);
         for i in 0..nodes {
             let modes = analysis.detected(i);
             let cbar_full = sc.system.cbar(i);
             let cbar = cbar_full.select_columns(modes.iter());
             let lo: Vec<f64> = modes.iter().map(|&j| lambdas[j]).collect();
+            // `M_O`: `diag(lambda)` for real modes (the same bits as `design_weighted`'s),
+            // the 2x2 blocks of the node's detected pairs.
+            let dynamics = modal.dynamics(&modes);
             let observer = match (sc.observer, sc.system.noise()) {
                 (ObserverWeights::Scalar { q, r }, _) => {
                     let (d, rows) = (modes.len(), cbar.nrows());
-                    Observer::design_weighted(
+                    Observer::design_dynamics(
                         i,
                         modes,
                         lo,
+                        dynamics,
                         cbar,
                         &(DMatrix::identity(d, d) * q),
                         &(DMatrix::identity(rows, rows) * r),
                     )?
                 }
-                (ObserverWeights::Auto, None) => Observer::design(i, modes, lo, cbar)?,
+                (ObserverWeights::Auto, None) => {
+                    let (d, rows) = (modes.len(), cbar.nrows());
+                    Observer::design_dynamics(
+                        i,
+                        modes,
+                        lo,
+                        dynamics,
+                        cbar,
+                        &DMatrix::identity(d, d),
+                        &DMatrix::identity(rows, rows),
+                    )?
+                }
                 (ObserverWeights::Auto, Some(noise)) => {
                     // The steady-state Kalman gain for the node's own modes: the modal
                     // process noise V Q V^T on them, with a small floor (a mode the noise
@@ -221,7 +246,7 @@ impl Design {
                     for d in 0..q.nrows() {
                         q[(d, d)] += floor;
                     }
-                    Observer::design_weighted(i, modes, lo, cbar, &q, &r)?
+                    Observer::design_dynamics(i, modes, lo, dynamics, cbar, &q, &r)?
                 }
             };
             let consensus = analysis
@@ -249,6 +274,7 @@ impl Design {
             plans.push(NodePlan {
                 id: i,
                 lambdas: lambdas.clone(),
+                pairs: pairs.clone(),
                 observer,
                 consensus,
                 rule: sc.rule,

@@ -184,6 +184,7 @@ fn node(case: &Case) -> NodeState {
     NodeState::new(NodePlan {
         id: 1000,
         lambdas: case.modes.iter().map(|m| m.lambda).collect(),
+        pairs: Vec::new(),
         observer,
         consensus: case
             .modes

@@ -68,6 +68,7 @@ fn consensus_node(neighbours: usize, rule: Rule, f: usize, lambda: f64) -> NodeS
     NodeState::new(NodePlan {
         id: 1000,
         lambdas: vec![lambda],
+        pairs: Vec::new(),
         observer,
         consensus: vec![ConsensusMode {
             mode: 0,
