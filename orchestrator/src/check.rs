@@ -108,7 +108,14 @@ pub struct MemoryReport {
 #[derive(Serialize)]
 pub struct ModeReport {
     pub mode: usize,
+    /// `lambda_j`; for a complex pair its real part (the block's diagonal entry).
     pub lambda: f64,
+    /// For a complex pair `lambda ± im i`: `im > 0` (`None` for a real mode).
+    pub im: Option<f64>,
+    /// `|lambda|`, the mode's growth per round (Theorem 2's `rho` for its block).
+    pub abs: f64,
+    /// For a complex pair: the other coordinate of its 2x2 block.
+    pub pair_with: Option<usize>,
     /// `"stable"`, `"marginal"` or `"unstable"`.
     pub kind: &'static str,
     pub sources: Vec<usize>,
@@ -116,6 +123,23 @@ pub struct ModeReport {
     pub in_omega_u: bool,
     /// The MEDAG of a mode in `Omega_U`.
     pub medag: Option<MedagReport>,
+}
+
+impl ModeReport {
+    /// `lambda = 1.200000`, or for a complex pair
+    /// `lambda = 0.909327 ± 0.525000i (|lambda| = 1.050000 at 30.00 degrees; one 2x2 block with mode 1)`.
+    pub fn lambda_text(&self) -> String {
+        match (self.im, self.pair_with) {
+            (Some(im), Some(other)) => format!(
+                "lambda = {:.6} ± {:.6}i (|lambda| = {:.6} at {:.2} degrees; one 2x2 block with mode {other})",
+                self.lambda,
+                im,
+                self.abs,
+                im.atan2(self.lambda).to_degrees()
+            ),
+            _ => format!("lambda = {:.6}", self.lambda),
+        }
+    }
 }
 
 #[derive(Serialize)]
@@ -190,9 +214,18 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
                     .map(|i| (i, m.neighbours[i].clone()))
                     .collect(),
             });
+            let (im, pair_with) = match modal.block_of(j) {
+                Some(&secest::realform::Block::Pair { at, im, .. }) => {
+                    (Some(im), Some(if j == at { at + 1 } else { at }))
+                }
+                _ => (None, None),
+            };
             ModeReport {
                 mode: j,
                 lambda: l,
+                im,
+                abs: modal.modulus(j),
+                pair_with,
                 kind,
                 sources: if modal.in_lambda_u(j) {
                     an.sources[j].clone()
@@ -302,23 +335,26 @@ impl Report {
                 None if m.kind == "stable" => {
                     let _ = writeln!(
                         o,
-                        "  mode {}: lambda = {:.6} (stable): every node estimates it locally",
-                        m.mode, m.lambda
+                        "  mode {}: {} (stable): every node estimates it locally",
+                        m.mode,
+                        m.lambda_text()
                     );
                 }
                 None => {
                     let _ = writeln!(
                         o,
-                        "  mode {}: lambda = {:.6} ({}): detected by every node",
-                        m.mode, m.lambda, m.kind
+                        "  mode {}: {} ({}): detected by every node",
+                        m.mode,
+                        m.lambda_text(),
+                        m.kind
                     );
                 }
                 Some(d) => {
                     let _ = writeln!(
                         o,
-                        "  mode {}: lambda = {:.6} ({}), sources S = {}",
+                        "  mode {}: {} ({}), sources S = {}",
                         m.mode,
-                        m.lambda,
+                        m.lambda_text(),
                         m.kind,
                         list(&m.sources)
                     );
@@ -502,7 +538,13 @@ pub fn write_graphs(
     std::fs::write(&path, g)?;
     files.push(path);
     for m in &design.medags {
-        let lambda = sc.system.lambdas()[m.mode];
+        let modal = sc.system.modal();
+        let lambda = match modal.block_of(m.mode) {
+            Some(&secest::realform::Block::Pair { re, im, .. }) => {
+                format!("{re} ± {im}i, |lambda| = {}", re.hypot(im))
+            }
+            _ => sc.system.lambdas()[m.mode].to_string(),
+        };
         let mut d = format!(
             "digraph medag_mode_{} {{\n  rankdir=TB;\n  label=\"MEDAG of mode {} (lambda = {lambda}), threshold {}{}\";\n{head}",
             m.mode,

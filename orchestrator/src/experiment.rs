@@ -522,7 +522,6 @@ fn point_row(
     };
     // Every group's estimate; the row reports the non-source group of the mode whose
     // E|e|^2 grows fastest (decided estimates first).
-    let lambdas = sc.system.lambdas();
     let samples_of =
         |g: usize| -> Vec<Vec<f64>> { results.iter().map(|r| r.squared[g].clone()).collect() };
     let estimates: Vec<(usize, mss::MsEstimate)> = (0..groups.len())
@@ -550,7 +549,7 @@ fn point_row(
                 id.to_string(),
                 gr.label(),
                 gr.mode.to_string(),
-                lambdas[gr.mode].to_string(),
+                sc.system.modal().describe(gr.mode),
                 level,
                 nodes,
                 e.seeds.to_string(),

@@ -402,7 +402,10 @@ pub struct NodeSummary {
 #[derive(Serialize)]
 pub struct NodeMode {
     pub mode: usize,
+    /// `lambda_j` (for a coordinate of a complex pair, the pair's real part).
     pub lambda: f64,
+    /// `|lambda_j|` (of the pair, for a complex pair's coordinate).
+    pub abs: f64,
     /// `"unstable"`, `"marginal"` or `"stable"` (the one classification rule of
     /// `secest::model`).
     pub kind: &'static str,
@@ -690,6 +693,7 @@ pub fn summarize(
                 NodeMode {
                     mode: j,
                     lambda: lambdas[j],
+                    abs: modal.modulus(j),
                     kind: if modal.is_marginal(j) {
                         "marginal"
                     } else if unstable {

@@ -432,8 +432,9 @@ impl Adversary {
                     values: shifted(&|_| 10.0),
                 }),
                 Strategy::AncientStamp { offset } => {
-                    let lambdas = &self.shadow.plan().lambdas;
-                    let values = (0..n)
+                    let plan = self.shadow.plan();
+                    let lambdas = &plan.lambdas;
+                    let mut values: Vec<f64> = (0..n)
                         .map(|j| {
                             let target = z[j] + offset * scale(j);
                             let p = crate::rules::rescale(lambdas[j], k - k / 2, 1.0);
@@ -445,6 +446,28 @@ impl Adversary {
                             }
                         })
                         .collect();
+                    // A complex pair: the 2-vector whose rescaling `B^(k - k/2)` lands on
+                    // the target, `B^-(k - k/2) target`.
+                    for pair in &plan.pairs {
+                        let (at, Some(&re)) = (pair.at, lambdas.get(pair.at)) else {
+                            continue;
+                        };
+                        if at + 1 >= n {
+                            continue;
+                        }
+                        let target = [
+                            z[at] + offset * scale(at),
+                            z[at + 1] + offset * scale(at + 1),
+                        ];
+                        let p = crate::blockrules::pair_power(
+                            nalgebra::Complex::new(re, pair.im),
+                            k - k / 2,
+                        );
+                        let v = crate::blockrules::rotate(p.inv(), target);
+                        let ok = p.norm_sqr() != 0.0 && v.iter().all(|x| x.is_finite());
+                        values[at] = if ok { v[0] } else { f64::MAX };
+                        values[at + 1] = if ok { v[1] } else { f64::MAX };
+                    }
                     Some(Forged::Estimate {
                         stamp: k / 2,
                         values,
@@ -477,12 +500,26 @@ impl Adversary {
                     let arrival = link_of(&mut self.links, self.channel, self.seed, self.id, to)
                         .first_arrival(k)
                         .unwrap_or(k);
-                    let lambdas = &self.shadow.plan().lambdas;
-                    // z[a] = lambda^(a - k) z[k] in modal coordinates.
+                    let plan = self.shadow.plan();
+                    let lambdas = &plan.lambdas;
+                    // z[a] = lambda^(a - k) z[k] in modal coordinates (`B^(a - k)` for a
+                    // complex pair's 2-vector).
                     let ahead: Option<Vec<f64>> = i32::try_from(arrival - k).ok().and_then(|tau| {
-                        (0..n)
-                            .map(|j| {
-                                let zj = lambdas.get(j)?.powi(tau) * z[j];
+                        let mut zk: Vec<f64> = (0..n)
+                            .map(|j| Some(lambdas.get(j)?.powi(tau) * z[j]))
+                            .collect::<Option<_>>()?;
+                        for pair in &plan.pairs {
+                            let (at, re) = (pair.at, *lambdas.get(pair.at)?);
+                            let p = crate::blockrules::pair_power(
+                                nalgebra::Complex::new(re, pair.im),
+                                u64::try_from(tau).ok()?,
+                            );
+                            let r = crate::blockrules::rotate(p, [z[at], *z.get(at + 1)?]);
+                            zk[at] = r[0];
+                            zk[at + 1] = r[1];
+                        }
+                        zk.into_iter()
+                            .map(|zj| {
                                 let v = zj + offset * zj.abs().max(1.0);
                                 v.is_finite().then_some(v)
                             })

@@ -81,6 +81,8 @@ pub struct Centralized {
     /// The nodes whose measurements it stacks, in order.
     pub nodes: Vec<usize>,
     lambdas: Vec<f64>,
+    /// `(j, partner, coefficient)`: the off-diagonal entries of the complex pairs' blocks.
+    cross: Vec<(usize, usize, f64)>,
     /// The stacked `Cbar`.
     cbar: DMatrix<f64>,
     pub riccati: Riccati,
@@ -111,12 +113,25 @@ impl Centralized {
                 .copy_from(&noise.measurement[i].sigma);
             at += ri;
         }
-        let a = DMatrix::from_diagonal(&DVector::from_vec(modal.lambdas.clone()));
+        // `diag(B_1, ..)`: `diag(lambda)` for a real spectrum (the same bits).
+        let a = modal.dynamics(&(0..n).collect::<Vec<_>>());
+        let cross = modal
+            .blocks
+            .iter()
+            .filter_map(|b| match *b {
+                crate::realform::Block::Pair { at, im, .. } => {
+                    Some([(at, at + 1, im), (at + 1, at, -im)])
+                }
+                crate::realform::Block::Real { .. } => None,
+            })
+            .flatten()
+            .collect();
         let qz = noise.modal_process(&modal.v);
         let riccati = filter_riccati(&a, &cbar, &qz, &r)?;
         Ok(Self {
             nodes,
             lambdas: modal.lambdas.clone(),
+            cross,
             cbar,
             riccati,
             zhat: DVector::zeros(n),
@@ -143,8 +158,14 @@ impl Centralized {
         }
         let innovation = &self.y - &self.cbar * &self.zhat;
         let correction = &self.riccati.gain * innovation;
+        let before = (!self.cross.is_empty()).then(|| self.zhat.clone());
         for j in 0..self.zhat.len() {
             self.zhat[j] = self.lambdas[j] * self.zhat[j] + correction[j];
+        }
+        if let Some(before) = before {
+            for &(j, partner, coefficient) in &self.cross {
+                self.zhat[j] += coefficient * before[partner];
+            }
         }
     }
 }

@@ -181,6 +181,18 @@ impl Modal {
         )
     }
 
+    /// `lambda_j` as text: the number for a real mode, `re±imi` for a coordinate of a complex
+    /// pair (tables and CSV cells: no spaces, no commas).
+    pub fn describe(&self, j: usize) -> String {
+        match self.block_of(j) {
+            Some(&crate::realform::Block::Pair { re, im, .. }) => format!("{re}±{im}i"),
+            _ => self
+                .lambdas
+                .get(j)
+                .map_or_else(String::new, |l| l.to_string()),
+        }
+    }
+
     /// Whether any block is a complex pair.
     pub fn has_pairs(&self) -> bool {
         self.blocks

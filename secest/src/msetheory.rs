@@ -1,7 +1,9 @@
 //! What the theory says about a noisy plant's steady-state mean-square errors (beyond the
 //! paper, which assumes no noise; docs/model.md, "What the theory gives with noise").
 //!
-//! In modal coordinates `z[k+1] = Lambda z[k] + u[k]`, `u = V w`, `Q_z = V Q V^T`:
+//! In modal coordinates `z[k+1] = Lambda z[k] + u[k]` (`Lambda` block-diagonal with complex
+//! pairs: a pair's consensus bound is on the sum of its two coordinates' MSEs, with
+//! `|lambda|` for `lambda` and the trace of its block of `Q_z` for `q_j`), `u = V w`, `Q_z = V Q V^T`:
 //! - a mode a node estimates with its **local observer** (the modes it detects, and every
 //!   stable mode): the observer's error obeys `e[k+1] = F e[k] + L v[k] - u_O[k]` with
 //!   `F = M_O - L Cbar_O`, so its steady-state covariance solves the Lyapunov equation
@@ -152,8 +154,26 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
     let t = window.unwrap_or(0);
     for medag in &design.medags {
         let j = medag.mode;
-        let lambda = modal.lambdas[j];
-        let qj = qz[(j, j)];
+        // A complex pair is bounded as one 2-vector (its first coordinate's MEDAG; the
+        // second's is the same): `|B^tau e| = |lambda|^tau |e|` and the per-coordinate hull
+        // give the same recursion for the pair's total MSE (the sum of its two coordinates'),
+        // with `q` the trace of its process noise. That total bounds each coordinate.
+        let coords: Vec<usize> = match modal.block_of(j) {
+            Some(&crate::realform::Block::Pair { at, .. }) if at == j => vec![j, j + 1],
+            Some(crate::realform::Block::Pair { .. }) => continue,
+            _ => vec![j],
+        };
+        let lambda = modal.modulus(j);
+        let qj: f64 = coords.iter().map(|&c| qz[(c, c)]).sum();
+        // A parent's value: its exact MSEs summed over the block, or its bound (the pair's
+        // total, stored at both coordinates).
+        let parent = |out: &[Vec<MseTheory>], l: usize| -> Option<f64> {
+            match &out[l][j] {
+                MseTheory::Exact(_) => coords.iter().map(|&c| out[l][c].value()).sum(),
+                MseTheory::Bound(b) => Some(*b),
+                MseTheory::None(_) => None,
+            }
+        };
         let rescaled = |b: f64| -> f64 {
             (0..=t)
                 .map(|tau| {
@@ -165,26 +185,33 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
         for q in 1..=medag.depth() {
             for i in (0..nodes).filter(|&i| design.regular[i] && medag.level[i] == Some(q)) {
                 if let Some(why) = &why_not {
-                    out[i][j] = MseTheory::None(why.clone());
+                    for &c in &coords {
+                        out[i][c] = MseTheory::None(why.clone());
+                    }
                     continue;
                 }
                 let mut sum = 0.0;
                 let mut ok = true;
                 for &l in medag.neighbours[i].iter().filter(|&&l| design.regular[l]) {
-                    match out[l][j].value() {
+                    match parent(&out, l) {
                         Some(b) => sum += rescaled(b),
                         None => ok = false,
                     }
                 }
-                out[i][j] = if ok && sum.is_finite() {
+                let theory = if ok && sum.is_finite() {
                     MseTheory::Bound(lambda * lambda * sum + qj)
                 } else {
                     none("a regular parent has no bound")
                 };
+                for &c in &coords {
+                    out[i][c] = theory.clone();
+                }
             }
         }
         for i in (0..nodes).filter(|&i| design.regular[i] && medag.level[i].is_none()) {
-            out[i][j] = none("the design could not place this node in the mode's MEDAG");
+            for &c in &coords {
+                out[i][c] = none("the design could not place this node in the mode's MEDAG");
+            }
         }
     }
     Some(out)

@@ -69,11 +69,21 @@ impl Group {
 }
 
 /// The groups of a design: per mode of `Omega_U`, the non-source regular nodes, and each
-/// MEDAG level of them. Modes without a regular non-source node have no group.
+/// MEDAG level of them. Modes without a regular non-source node have no group. A complex
+/// pair is one block: its groups carry its first coordinate, and [`squared_errors`] measures
+/// the squared 2-norm of the pair's error (Theorem 2 is about the block: open loop multiplies
+/// that norm by exactly `|lambda|`, while each coordinate alone rotates into the other).
 pub fn groups(design: &Design) -> Vec<Group> {
     let mut out = Vec::new();
     for medag in &design.medags {
         let j = medag.mode;
+        let second_of_pair = design
+            .plans
+            .first()
+            .is_some_and(|p| p.pairs.iter().any(|b| b.at + 1 == j));
+        if second_of_pair {
+            continue;
+        }
         let members: Vec<(usize, Option<usize>)> = design
             .plans
             .iter()
@@ -121,7 +131,12 @@ pub fn squared_errors(trace: &ErrorTrace, group: &Group) -> Vec<f64> {
                 .nodes
                 .iter()
                 .map(|&i| {
-                    let e = trace.modal_error(k, i, group.mode);
+                    let e = match trace.modal().block_of(group.mode) {
+                        Some(&crate::realform::Block::Pair { at, .. }) => trace
+                            .modal_error(k, i, at)
+                            .hypot(trace.modal_error(k, i, at + 1)),
+                        _ => trace.modal_error(k, i, group.mode),
+                    };
                     if e <= floor {
                         0.0
                     } else {

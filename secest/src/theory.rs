@@ -126,7 +126,12 @@ pub struct Theorem1 {
     pub beta: f64,
     /// `gamma` in `(0, 1)`.
     pub gamma: f64,
+    /// `|lambda|` of the mode's block.
     pub lambda: f64,
+    /// A complex pair's block: `beta` and the bound are on the 2-norm of the pair's error,
+    /// and each level costs a factor `sqrt(2)` more (docs/model.md, "Complex eigenvalue
+    /// pairs": the per-coordinate hull).
+    pub pair: bool,
     /// `N`, the number of nodes.
     pub nodes: u64,
     pub f: u64,
@@ -136,14 +141,18 @@ pub struct Theorem1 {
 
 impl Theorem1 {
     /// The bound for a node at level `q`, at round `k >= (T+1) q`:
-    /// `beta [ (N - (2f+1)) (|lambda| / gamma)^(T+1) ]^q gamma^k`.
-    /// `None` before round `(T+1) q`, where the theorem says nothing.
+    /// `beta [ (N - (2f+1)) (|lambda| / gamma)^(T+1) ]^q gamma^k` (with a factor `sqrt(2)`
+    /// more per level for a complex pair). `None` before round `(T+1) q`, where the theorem
+    /// says nothing.
     pub fn bound(&self, q: u64, k: u64) -> Option<f64> {
         if k < (self.t + 1) * q {
             return None;
         }
         let width = self.nodes.saturating_sub(2 * self.f + 1).max(1) as f64;
-        let factor = width * (self.lambda.abs() / self.gamma).powi((self.t + 1) as i32);
+        let mut factor = width * (self.lambda.abs() / self.gamma).powi((self.t + 1) as i32);
+        if self.pair {
+            factor *= std::f64::consts::SQRT_2;
+        }
         Some(self.beta * factor.powi(q as i32) * self.gamma.powi(k as i32))
     }
 }
@@ -204,6 +213,7 @@ mod tests {
             beta: 1.0,
             gamma: 0.5,
             lambda: 2.0,
+            pair: false,
             nodes: 10,
             f: 1,
             t: 2,

@@ -536,7 +536,8 @@ impl ErrorTrace {
                     Theorem1 {
                         beta: a.beta,
                         gamma: a.gamma,
-                        lambda: self.modal.lambdas[a.mode],
+                        lambda: self.modal.modulus(a.mode),
+                        pair: self.pair_at(a.mode).is_some(),
                         nodes: self.nodes as u64,
                         f,
                         t,
@@ -546,12 +547,27 @@ impl ErrorTrace {
             .collect()
     }
 
+    /// The first coordinate of `mode`'s block when it is a complex pair.
+    fn pair_at(&self, mode: usize) -> Option<usize> {
+        match self.modal.block_of(mode) {
+            Some(&crate::realform::Block::Pair { at, .. }) => Some(at),
+            _ => None,
+        }
+    }
+
     /// Folds kept round `k` into the `beta` accumulators.
     fn accumulate(&self, accs: &mut [BetaAcc], k: u64) {
         let floor = ROUNDING_FLOOR * self.modal.v_norm * self.state_norm_at(k).max(1.0);
         for a in accs.iter_mut() {
+            let pair = self.pair_at(a.mode);
             for &l in &a.sources {
-                let e = self.modal_error(k, l, a.mode);
+                // A complex pair's error is the 2-norm of its two coordinates'.
+                let e = match pair {
+                    Some(at) => self
+                        .modal_error(k, l, at)
+                        .hypot(self.modal_error(k, l, at + 1)),
+                    None => self.modal_error(k, l, a.mode),
+                };
                 if e > floor {
                     a.beta = a.beta.max(e / a.gamma.powi(k as i32));
                 }
