@@ -91,7 +91,14 @@ fn assert_rate_bound(name: &str) {
                 if bound < 1e3 * slack {
                     continue;
                 }
-                let e = r.trace.modal_error(k, i, j);
+                // A complex pair's bound is on the 2-norm of its error (both coordinates).
+                let e = match r.trace.modal().block_of(j) {
+                    Some(&secest::realform::Block::Pair { at, .. }) if th.pair => r
+                        .trace
+                        .modal_error(k, i, at)
+                        .hypot(r.trace.modal_error(k, i, at + 1)),
+                    _ => r.trace.modal_error(k, i, j),
+                };
                 assert!(
                     e <= bound + slack,
                     "{name}, mode {j}, node {i} at level {q}, round {k}: error {e:e} above the Theorem 1 bound {bound:e}"
@@ -125,6 +132,60 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
 #[test]
 fn quickstart_converges_within_the_rate_bound() {
     assert_rate_bound("quickstart");
+}
+
+/// Beyond Assumption 1: a complex pair (|lambda| = 1.05 at 30 degrees) beside a real mode,
+/// with a two-faced source and forged fresh stamps, converges within Theorem 1's bound
+/// (the pair's 2-norm, `sqrt(2)` more per level).
+#[test]
+fn oscillating_schedule_converges_within_the_rate_bound() {
+    let r = run(config("oscillating-schedule"));
+    assert!(r.scenario.system.modal().has_pairs());
+    let plan = &r.design.plans[10];
+    assert_eq!(plan.pairs.len(), 1, "one complex pair");
+    assert!(
+        plan.consensus.iter().any(|c| c.mode == 0) && plan.consensus.iter().any(|c| c.mode == 1),
+        "node 10 estimates the pair by consensus"
+    );
+    assert_rate_bound("oscillating-schedule");
+}
+
+/// The oscillating plant against every adversary family, in place of the two-faced source
+/// (node 1): SW-LFSE's block update keeps every regular node converging.
+#[test]
+fn oscillating_schedule_converges_against_every_adversary_family() {
+    let base = scenario::embedded("oscillating-schedule").unwrap();
+    let cut = base.find("[[adversary]]").unwrap();
+    let families = [
+        "strategy = \"silent\"",
+        "strategy = \"constant\"\nvalue = 1e6",
+        "strategy = \"bias\"\noffset = 3.0",
+        "strategy = \"random\"\nscale = 10.0",
+        "strategy = \"two-faced\"\noffset = 100.0",
+        "strategy = \"stealthy\"\nside = \"low\"",
+        "strategy = \"fresh-stale\"\nage = 8",
+        "strategy = \"future-stamp\"\nahead = 3",
+        "strategy = \"ancient-stamp\"\noffset = 5.0",
+        "strategy = \"garbage\"\nkind = \"mixed\"",
+        "strategy = \"conflicting-source\"\nx0 = [-5.0, 4.0, 1.0, 2.0]",
+        "strategy = \"opportunist\"\noffset = 100.0",
+        "strategy = \"freshest\"\noffset = 100.0",
+    ];
+    for family in families {
+        let text = format!(
+            "{}[[adversary]]\nnodes = [1]\n{family}\n\n[[adversary]]\nnodes = [12]\nstrategy = \"fresh-stale\"\nage = 5\n",
+            &base[..cut]
+        );
+        let sc = scenario::parse(&text, family)
+            .unwrap_or_else(|e| panic!("{e}"))
+            .scenario;
+        let r = run(sc);
+        let (node, err) = r.worst();
+        assert!(
+            r.converged(),
+            "{family}: node {node} ends with relative error {err:e}"
+        );
+    }
 }
 
 #[test]

@@ -121,6 +121,14 @@ fn the_digests_of_the_configs_are_pinned() {
             "e689adf72489d794a834cf327e718800fb7f4a732dfd6390cca78b58f6825a74",
         ),
         (
+            "oscillating-erasure",
+            "bbacedd2a1908743697111919f53cb090a9271173cc1fe849632b7cc8cf43e2f",
+        ),
+        (
+            "oscillating-schedule",
+            "46114448b97d822bccee7eb2e8aff3169dbaf16ac4c905f0f6c0fb4deb7db0cc",
+        ),
+        (
             "quickstart",
             "81fafd5a01cd485961f285c415280c30fe68334dfe6612dc768cbce0dcf8ede7",
         ),

@@ -2,7 +2,9 @@
 //! of the nodes of `theorem2-worst-case` (exactly `m f + 1` MEDAG neighbours, `f` of them
 //! silent, so each runs open loop with probability exactly `pbar`) decays where
 //! `rho^2 pbar < 1` and grows where `rho^2 pbar > 1`, at the rate the paper's recursion
-//! predicts; and with too few seeds for the horizon the estimate says so.
+//! predicts; and with too few seeds for the horizon the estimate says so. The same for
+//! `oscillating-erasure`, whose plant is a complex pair (`rho = |lambda|`, the error the
+//! pair's 2-norm).
 
 use secest::channel::ChannelModel;
 use secest::mss::{estimate, groups, mean_with_ci, squared_errors, MsEstimate, Trend, Window};
@@ -13,7 +15,25 @@ use secest_tests::config;
 
 /// The squared errors of the non-source group per seed, and the sources' error per round.
 fn monte_carlo(p: f64, rounds: u64, seeds: u64) -> (Scenario, Vec<Vec<f64>>, Vec<f64>) {
-    let mut sc = config("theorem2-worst-case");
+    monte_carlo_of("theorem2-worst-case", p, rounds, seeds)
+}
+
+/// A mode's error at node `i`: for a complex pair, the 2-norm of its two coordinates'.
+fn block_error(trace: &ErrorTrace, k: u64, i: usize) -> f64 {
+    if trace.modal().has_pairs() {
+        trace.modal_error(k, i, 0).hypot(trace.modal_error(k, i, 1))
+    } else {
+        trace.modal_error(k, i, 0)
+    }
+}
+
+fn monte_carlo_of(
+    name: &str,
+    p: f64,
+    rounds: u64,
+    seeds: u64,
+) -> (Scenario, Vec<Vec<f64>>, Vec<f64>) {
+    let mut sc = config(name);
     sc.channel = ChannelModel::Erasure { p };
     sc.rounds = rounds;
     let design = Design::new(&sc).unwrap();
@@ -34,7 +54,9 @@ fn monte_carlo(p: f64, rounds: u64, seeds: u64) -> (Scenario, Vec<Vec<f64>>, Vec
         simulate(&sc, &design, &mut trace).unwrap();
         samples.push(squared_errors(&trace, &group));
         if s == 0 {
-            source = (0..rounds).map(|k| trace.modal_error(k, 0, 0)).collect();
+            source = (0..rounds).map(|k| block_error(&trace, k, 0)).collect();
+            // Round 0's error is the initial state's (every estimate starts at 0).
+            source.insert(0, block_error(&trace, 0, 4));
         }
     }
     (sc, samples, source)
@@ -52,8 +74,14 @@ fn model(lambda: f64, q: f64, z0: f64, source: &[f64]) -> Vec<f64> {
 }
 
 fn check(p: f64, rounds: u64, seeds: u64, want: Trend) -> MsEstimate {
-    let (sc, samples, source) = monte_carlo(p, rounds, seeds);
-    let lambda = sc.system.lambdas()[0];
+    check_of("theorem2-worst-case", p, rounds, seeds, want)
+}
+
+fn check_of(name: &str, p: f64, rounds: u64, seeds: u64, want: Trend) -> MsEstimate {
+    let (sc, samples, mut source) = monte_carlo_of(name, p, rounds, seeds);
+    let z0 = source.remove(0);
+    // `rho`: the block's |lambda| (for a pair, not its real part).
+    let lambda = sc.system.modal().modulus(0);
     let q = pbar(p, sc.f as u64, sc.m as u64);
     let est = estimate(
         &samples,
@@ -63,7 +91,7 @@ fn check(p: f64, rounds: u64, seeds: u64, want: Trend) -> MsEstimate {
         },
     );
     let (from, to) = est.window.expect("a window");
-    let sigma = model(lambda, q, sc.system.x0()[0], &source);
+    let sigma = model(lambda, q, z0, &source);
     let ln = |v: &[f64]| -> f64 {
         // The same least-squares fit on the model.
         let n = (to - from + 1) as f64;
@@ -123,7 +151,8 @@ fn mean_square_error_grows_above_the_threshold() {
 /// estimate must not call that stable.
 #[test]
 fn too_few_seeds_for_a_heavy_tail_give_no_verdict() {
-    let (_, samples, _) = monte_carlo(0.5, 61, 200);
+    let (_, samples, mut source) = monte_carlo(0.5, 61, 200);
+    source.remove(0);
     let fixed = estimate(&samples, Window::Fixed { from: 20, to: 60 });
     eprintln!(
         "p = 0.5, 200 seeds, rounds 20..60: growth {:.4} [{:.4}, {:.4}]; {} ({})",
@@ -147,4 +176,22 @@ fn too_few_seeds_for_a_heavy_tail_give_no_verdict() {
         early.trend.as_str()
     );
     assert_eq!(early.trend, Trend::Grows, "{}", early.note);
+}
+
+/// The complex pair `|lambda| = 1.2` at 30 degrees on the same network: Theorem 2's
+/// criterion with `rho = |lambda|`. Below it (p = 0.2, `rho^2 pbar = 0.703`) the pair's
+/// mean-square error decays, above it (p = 0.7, 1.401) it grows, at the rate of the
+/// recursion with `|lambda|^2`; with the real part (`1.039^2 = 1.08`) in its place the
+/// recursion would predict other growth factors, outside the measured intervals.
+#[test]
+fn a_complex_pairs_mean_square_error_follows_rho_equal_to_its_modulus() {
+    let sc = config("oscillating-erasure");
+    let modal = sc.system.modal();
+    assert!(modal.has_pairs());
+    assert!((modal.modulus(0) - 1.2).abs() < 1e-12);
+    assert!((sc.system.spectral_radius() - 1.2).abs() < 1e-12);
+    let est = check_of("oscillating-erasure", 0.2, 12, 20_000, Trend::Decays);
+    assert!(est.growth_ci.1 < 0.9);
+    let est = check_of("oscillating-erasure", 0.7, 31, 1_000, Trend::Grows);
+    assert!(est.growth_ci.0 > 1.3);
 }

@@ -134,6 +134,8 @@ fn check_exit_status_follows_the_guarantee() {
         ("proposition1-erasure-delay", true),
         ("theorem2-erasure", true),
         ("theorem2-worst-case", true),
+        ("oscillating-schedule", true),
+        ("oscillating-erasure", true),
         ("marginal-mode", true),
         ("hidden-slow-mode", false),
         ("example1-impossible", false),

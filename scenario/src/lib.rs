@@ -72,6 +72,14 @@ pub const EMBEDDED: &[(&str, &str)] = &[
         "theorem2-worst-case",
         include_str!("../../configs/theorem2-worst-case.toml"),
     ),
+    (
+        "oscillating-schedule",
+        include_str!("../../configs/oscillating-schedule.toml"),
+    ),
+    (
+        "oscillating-erasure",
+        include_str!("../../configs/oscillating-erasure.toml"),
+    ),
 ];
 
 /// The text of an embedded scenario.

@@ -899,6 +899,87 @@ mod tests {
         assert_eq!(node.stats().held_updates, 1);
     }
 
+    /// A node estimating the pair `lambda = re ± im i` (coordinates 0 and 1) by consensus.
+    fn pair_node(neighbours: Vec<usize>, rule: Rule, f: usize, lambda: Complex<f64>) -> NodeState {
+        let observer = Observer::design(99, vec![], vec![], DMatrix::zeros(0, 0)).unwrap();
+        let entry = |mode| ConsensusMode {
+            mode,
+            neighbours: neighbours.clone(),
+            level: Some(1),
+        };
+        NodeState::new(NodePlan {
+            id: 99,
+            lambdas: vec![lambda.re, lambda.re],
+            pairs: vec![PairBlock {
+                at: 0,
+                im: lambda.im,
+            }],
+            observer,
+            consensus: vec![entry(0), entry(1)],
+            rule,
+            f,
+        })
+    }
+
+    /// The node's pair update is `blockrules::pair_update` (rescale by `B^tau`, trim per
+    /// coordinate, average, `B`) on what its memory holds, bit for bit; a neighbour whose
+    /// last message had one refused coordinate counts as the zero vector.
+    #[test]
+    fn a_pairs_update_is_the_block_rule_on_the_memory() {
+        let l = Complex::new(1.05 * 0.5, 1.05 * 3f64.sqrt() / 2.0);
+        let mut node = pair_node(vec![1, 2, 3, 4, 5], Rule::SwLfse, 1, l);
+        let vals = [
+            [1.0, 2.0],
+            [3.0, -1.0],
+            [100.0, -50.0],
+            [-0.5, 0.25],
+            [2.0, 2.0],
+        ];
+        let inbox: Vec<Incoming<'_>> = (0..5).map(|u| est(u + 1, 3, &vals[u])).collect();
+        node.step(3, &[], &inbox).unwrap();
+        // Round 5: neighbours 1 and 2 send again; 3's new message has a NaN coordinate.
+        let (new1, new2, bad) = ([0.5, 0.5], [1.5, -2.0], [f64::NAN, 7.0]);
+        node.step(4, &[], &[]).unwrap();
+        node.step(
+            5,
+            &[],
+            &[est(1, 5, &new1), est(2, 4, &new2), est(3, 5, &bad)],
+        )
+        .unwrap();
+        assert_eq!(node.stats().non_finite_values, 1);
+        // What the memory holds at round 5, with each value's power lambda^(5 - stamp).
+        let p = |tau| pair_power(l, tau);
+        let stored = [
+            (new1, p(0)),
+            (new2, p(1)),
+            ([0.0, 0.0], p(0)),
+            (vals[3], p(2)),
+            (vals[4], p(2)),
+        ];
+        let want = crate::blockrules::pair_update(&stored, l, 1, &mut Vec::new(), &mut Vec::new())
+            .unwrap();
+        let got = node.estimate();
+        assert_eq!(
+            [got[0].to_bits(), got[1].to_bits()],
+            [want[0].to_bits(), want[1].to_bits()]
+        );
+    }
+
+    #[test]
+    fn a_pair_without_enough_values_runs_its_block_open_loop() {
+        let l = Complex::new(0.6, 0.8);
+        let mut node = pair_node(vec![1, 2, 3], Rule::ErasureLfse, 1, l);
+        let v = [1.0, 0.0];
+        node.step(0, &[], &[est(1, 0, &v), est(2, 0, &v), est(3, 0, &v)])
+            .unwrap();
+        // B (1, 0) = (re, -im).
+        assert_eq!(node.estimate(), &[0.6, -0.8]);
+        node.step(1, &[], &[est(1, 1, &v)]).unwrap();
+        assert_eq!(node.stats().open_loop_updates, 1);
+        let want = rotate(l, [0.6, -0.8]);
+        assert_eq!(node.estimate(), &want[..]);
+    }
+
     #[test]
     fn wrong_measurement_length_is_an_error_not_a_panic() {
         let mut node = consensus_node(vec![1], Rule::Mean, 0, 1.0);
