@@ -228,3 +228,82 @@ proptest! {
         prop_assert!(var.is_finite() && var >= 0.0, "variance {}", var);
     }
 }
+
+/// A hostile message: anything an adversary can put on the wire for a pair's coordinates.
+fn wire_value() -> impl Strategy<Value = f64> {
+    prop_oneof![
+        4 => -1e6..1e6f64,
+        1 => Just(f64::NAN),
+        1 => Just(f64::INFINITY),
+        1 => Just(f64::NEG_INFINITY),
+        1 => Just(f64::MAX),
+        1 => Just(-f64::MAX),
+    ]
+}
+
+proptest! {
+    #![proptest_config(config(300))]
+
+    /// A node estimating a complex pair by consensus (SW-LFSE, `f` adversarial neighbours
+    /// among `3f + 1`), fed regular 2-vectors at ages up to 3 rounds and anything at all
+    /// from the adversaries (non-finite and huge values, future and ancient stamps): it never
+    /// panics, holds a finite estimate, and `B^-1` of its estimate lies per coordinate in the
+    /// hull of the regular neighbours' rescaled values (the per-coordinate W-MSR fact that
+    /// docs/model.md's argument rests on).
+    #[test]
+    fn a_pair_node_stays_in_the_regular_hull_whatever_the_adversaries_send(
+        f in 1usize..3,
+        modulus in 0.5..1.5f64,
+        angle in 0.1..3.0f64,
+        regular in prop::collection::vec(((-10.0..10.0f64, -10.0..10.0f64), 0u64..4), 7),
+        hostile in prop::collection::vec(((wire_value(), wire_value()), 0u64..20), 2),
+    ) {
+        use secest::node::{ConsensusMode, Incoming, NodePlan, NodeState, PairBlock, Payload};
+        use secest::observer::Observer;
+        use secest::rules::Rule;
+        let l = Complex::new(modulus * angle.cos(), modulus * angle.sin());
+        let regulars = 2 * f + 1;
+        let neighbours: Vec<usize> = (1..=regulars + f).collect();
+        let entry = |mode| ConsensusMode { mode, neighbours: neighbours.clone(), level: Some(1) };
+        let observer = Observer::design(0, vec![], vec![], DMatrix::zeros(0, 0)).unwrap();
+        let mut node = NodeState::new(NodePlan {
+            id: 0,
+            lambdas: vec![l.re, l.re],
+            pairs: vec![PairBlock { at: 0, im: l.im }],
+            observer,
+            consensus: vec![entry(0), entry(1)],
+            rule: Rule::SwLfse,
+            f,
+        });
+        let k = 10u64;
+        let vals: Vec<[f64; 2]> = regular.iter().map(|&((x, y), _)| [x, y]).collect();
+        let bad: Vec<[f64; 2]> = hostile.iter().map(|&((x, y), _)| [x, y]).collect();
+        let mut inbox = Vec::new();
+        for (u, (v, &(_, age))) in vals.iter().zip(&regular).take(regulars).enumerate() {
+            inbox.push(Incoming { from: u + 1, payload: Payload::Estimate { stamp: k - age, values: v } });
+        }
+        for (a, (v, &(_, off))) in bad.iter().zip(&hostile).take(f).enumerate() {
+            // Stamps from ancient (k - 10) to 9 rounds in the future.
+            let stamp = k + off - 10;
+            inbox.push(Incoming { from: regulars + 1 + a, payload: Payload::Estimate { stamp, values: v } });
+        }
+        inbox.sort_by_key(|m| m.from);
+        node.step(k, &[], &inbox).unwrap();
+        let z = node.estimate();
+        prop_assert!(z.iter().all(|v| v.is_finite()), "{z:?}");
+        // Undo the final B: the per-coordinate trimmed mean.
+        let m = secest::blockrules::rotate(l.inv(), [z[0], z[1]]);
+        for c in 0..2 {
+            let rescaled: Vec<f64> = vals.iter().zip(&regular).take(regulars)
+                .map(|(v, &(_, age))| {
+                    secest::blockrules::rotate(secest::blockrules::pair_power(l, age), *v)[c]
+                })
+                .collect();
+            let lo = rescaled.iter().copied().fold(f64::INFINITY, f64::min);
+            let hi = rescaled.iter().copied().fold(f64::NEG_INFINITY, f64::max);
+            let tol = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
+            prop_assert!(lo - tol <= m[c] && m[c] <= hi + tol,
+                "coordinate {c}: {} outside [{lo}, {hi}]", m[c]);
+        }
+    }
+}
