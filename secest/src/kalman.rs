@@ -210,7 +210,18 @@ mod tests {
     /// outside the interval (the test can tell).
     #[test]
     fn the_centralized_filter_reaches_its_riccati_prediction() {
-        let a = DMatrix::from_row_slice(2, 2, &[1.05, 0.2, 0.0, 0.7]);
+        reaches_its_riccati_prediction(DMatrix::from_row_slice(2, 2, &[1.05, 0.2, 0.0, 0.7]));
+    }
+
+    /// The same for an oscillating plant: the pair `|lambda| = 1.05` at 30 degrees, whose
+    /// modal dynamics is a 2x2 block (the filter's cross terms).
+    #[test]
+    fn the_centralized_filter_of_a_complex_pair_reaches_its_riccati_prediction() {
+        let (c, s) = (1.05 * 0.5, 1.05 * 3f64.sqrt() / 2.0);
+        reaches_its_riccati_prediction(DMatrix::from_row_slice(2, 2, &[c, -s, s, c]));
+    }
+
+    fn reaches_its_riccati_prediction(a: DMatrix<f64>) {
         let c = vec![
             DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
             DMatrix::from_row_slice(1, 2, &[0.3, 1.0]),
