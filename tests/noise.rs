@@ -200,3 +200,50 @@ fn local_observers_meet_their_lyapunov_prediction_and_consensus_its_bound() {
         "the mean under attack stays within the SW-LFSE bounds: the bound says nothing"
     );
 }
+
+/// The same with an oscillating plant (beyond Assumption 1): the pair `|lambda| = 1.05` at
+/// 30 degrees, seen by nodes 0-2 (2 is the adversary), estimated by consensus at 3-7, and a
+/// stable mode. The sources' per-coordinate MSE is their Lyapunov prediction (the observer's
+/// `M_O` holds the block), and a consensus node's per-coordinate MSE stays below the block's
+/// bound (on the sum of the two coordinates' MSEs, with `|lambda|`), on a perfect channel
+/// and with delays up to 2 rounds (`B^tau` rescaling).
+#[test]
+fn a_complex_pair_meets_its_lyapunov_prediction_and_its_block_bound() {
+    let pair = TEXT
+        .replace(
+            "A = [[1.1, 0.0, 0.0], [0.0, -1.05, 0.0], [0.0, 0.0, 0.5]]",
+            "A = [[0.9093266739736606, -0.525, 0.0], [0.525, 0.9093266739736606, 0.0], [0.0, 0.0, 0.5]]",
+        )
+        .replace("C = [[0.0, 1.0, 1.0]]", "C = [[0.0, 0.0, 1.0]]");
+    assert_ne!(pair, TEXT);
+    let delayed = pair.replace("[noise]", "[channel]\nmodel = \"delay\"\nT = 2\n[noise]");
+    for text in [pair.as_str(), delayed.as_str()] {
+        let (rows, theory, regular) = per_pair(text, 0..40, |_| {});
+        let (mut exact, mut bounds) = (0, 0);
+        for (p, t) in theory.iter().enumerate() {
+            let (m, se) = mean_se(&rows, p);
+            match t {
+                secest::msetheory::MseTheory::Exact(v) => {
+                    exact += 1;
+                    assert!(
+                        (m - v).abs() < 4.0 * se,
+                        "pair {p}: measured {m:.4e} +- {se:.1e}, Lyapunov {v:.4e}"
+                    );
+                }
+                secest::msetheory::MseTheory::Bound(b) => {
+                    bounds += 1;
+                    assert!(
+                        m <= b + 4.0 * se,
+                        "pair {p}: measured {m:.4e} +- {se:.1e}, bound {b:.4e}"
+                    );
+                }
+                secest::msetheory::MseTheory::None(why) => {
+                    assert!(!regular[p], "pair {p} is regular, yet no statement: {why}")
+                }
+            }
+        }
+        // 0, 1 see the pair (2 coordinates) and the stable mode; 3-7 the stable mode alone:
+        // 2 x 3 + 5 exact predictions; the pair at 3-7 by consensus: 5 x 2 bounds.
+        assert_eq!((exact, bounds), (11, 10));
+    }
+}
