@@ -145,6 +145,10 @@ fn the_digests_of_the_configs_are_pinned() {
             "f9a20b0c39b473abee4e37690e4d99356facfb478281400884426ad71c3b992f",
         ),
         (
+            "weighted-trimming",
+            "d32cccac11a5f098a64d2972fbbe0892baf1f652d6f68ad930c4f5eb29aee8db",
+        ),
+        (
             "theorem2-worst-case",
             "1a8f6c5f8b4f2e2cb78e087aaa264f1c8fe7745a20e533746f362d3660424bb9",
         ),

@@ -247,3 +247,74 @@ fn a_complex_pair_meets_its_lyapunov_prediction_and_its_block_bound() {
         assert_eq!((exact, bounds), (11, 10));
     }
 }
+
+/// The paper's Remark on weights: inverse-variance weights after trimming
+/// (`configs/weighted-trimming.toml`: precise and poor sources, a biased precise source,
+/// delays up to 2 rounds) lower the consensus nodes' steady-state MSE well below the uniform
+/// average's (the two 4-standard-error intervals over 20 seeds are apart), and keep it below
+/// the hull-argument bound, also against a stealthy adversary that sits at the edge of the
+/// regular values and a large bias (trimmed). Nothing an adversary sends changes a weight.
+#[test]
+fn inverse_variance_weights_lower_the_steady_state_error_without_losing_resilience() {
+    let text = scenario::embedded("weighted-trimming").unwrap();
+    let consensus: Vec<usize> = (6..12).collect();
+    let mse_of = |rows: &[Vec<f64>]| -> Vec<f64> {
+        // Per seed: the consensus nodes' average MSE (one mode: pair index = node).
+        rows.iter()
+            .map(|r| consensus.iter().map(|&i| r[i]).sum::<f64>() / consensus.len() as f64)
+            .collect()
+    };
+    let stats = |v: &[f64]| {
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        let var = v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (v.len() - 1) as f64;
+        (m, (var / v.len() as f64).sqrt())
+    };
+    let uniform = |sc: &mut secest::sim::Scenario| sc.weights = secest::sim::TrimWeights::Uniform;
+    let (rows_w, theory, _) = per_pair(text, 0..20, |_| {});
+    let (rows_u, _, _) = per_pair(text, 0..20, uniform);
+    let (mw, sw) = stats(&mse_of(&rows_w));
+    let (mu, su) = stats(&mse_of(&rows_u));
+    eprintln!(
+        "consensus nodes' steady-state MSE: inverse-variance {mw:.3e} +- {sw:.1e}, uniform {mu:.3e} +- {su:.1e} ({:.1}x lower)",
+        mu / mw
+    );
+    assert!(
+        mw + 4.0 * sw < mu - 4.0 * su,
+        "inverse-variance {mw:e} +- {sw:e} is not below uniform {mu:e} +- {su:e}"
+    );
+    // Resilience: the bound holds with the weights, whatever the attack.
+    let attacks = [
+        secest::adversary::Strategy::Stealthy {
+            side: secest::adversary::Side::High,
+        },
+        secest::adversary::Strategy::Bias { offset: 1e3 },
+    ];
+    for attack in attacks {
+        let (rows, _, _) = per_pair(text, 0..20, |sc| {
+            for (_, s) in sc.adversaries.iter_mut() {
+                *s = attack.clone();
+            }
+        });
+        for &i in &consensus {
+            let Some(b) = theory[i].value() else {
+                panic!("node {i}: no bound")
+            };
+            let (m, se) = mean_se(&rows, i);
+            assert!(
+                m <= b + 4.0 * se,
+                "{attack:?}, node {i}: measured {m:.4e} +- {se:.1e}, bound {b:.4e}"
+            );
+        }
+    }
+    // Without noise there is no variance to weigh by: refused, naming the field.
+    let quiet = text
+        .replace("[noise]", "[options]")
+        .replace("process = 0.001\nmeasurement = 0.01", "");
+    let quiet = quiet
+        .lines()
+        .filter(|l| !l.starts_with("noise = "))
+        .collect::<Vec<_>>()
+        .join("\n");
+    let err = scenario::parse(&quiet, "quiet").map(|_| ()).unwrap_err();
+    assert_eq!(err.field.as_deref(), Some("algorithm.weights"), "{err}");
+}

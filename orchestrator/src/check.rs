@@ -16,6 +16,8 @@ pub struct Report {
     pub spectral_radius: f64,
     pub f: usize,
     pub rule: String,
+    /// `"uniform"` or `"inverse-variance"` (SW-LFSE's weights after trimming).
+    pub weights: &'static str,
     pub m: usize,
     pub threshold: usize,
     pub channel: String,
@@ -280,6 +282,10 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
         spectral_radius: rho,
         f: sc.f,
         rule: sc.rule.to_string(),
+        weights: match sc.weights {
+            secest::sim::TrimWeights::Uniform => "uniform",
+            secest::sim::TrimWeights::InverseVariance => "inverse-variance",
+        },
         m: sc.m,
         threshold: design.threshold,
         channel: sc.channel.to_string(),
@@ -329,6 +335,13 @@ impl Report {
             "  rule {}, f = {}, m = {}: MEDAG threshold m f + 1 = {}; channel {}",
             self.rule, self.f, self.m, self.threshold, self.channel
         );
+        if self.weights != "uniform" {
+            let _ = writeln!(
+                o,
+                "  weights after trimming: {} (each neighbour's predicted steady-state MSE, from the design phase; docs/model.md, \"Weights other than uniform\")",
+                self.weights
+            );
+        }
         let _ = writeln!(o, "modes");
         for m in &self.modes {
             match &m.medag {

@@ -136,6 +136,7 @@ fn check_exit_status_follows_the_guarantee() {
         ("theorem2-worst-case", true),
         ("oscillating-schedule", true),
         ("oscillating-erasure", true),
+        ("weighted-trimming", true),
         ("marginal-mode", true),
         ("hidden-slow-mode", false),
         ("example1-impossible", false),

@@ -13,7 +13,7 @@ use secest::model::System;
 use secest::nalgebra::{DMatrix, DVector};
 use secest::noise::Covariance;
 use secest::rules::Rule;
-use secest::sim::{ObserverWeights, Scenario};
+use secest::sim::{ObserverWeights, Scenario, TrimWeights};
 use serde::Deserialize;
 use std::fmt;
 
@@ -79,6 +79,10 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     (
         "oscillating-erasure",
         include_str!("../../configs/oscillating-erasure.toml"),
+    ),
+    (
+        "weighted-trimming",
+        include_str!("../../configs/weighted-trimming.toml"),
     ),
 ];
 
@@ -254,6 +258,16 @@ struct AlgorithmSpec {
     #[serde(default = "default_rule")]
     rule: RuleSpec,
     m: Option<usize>,
+    #[serde(default)]
+    weights: WeightsSpec,
+}
+
+#[derive(Deserialize, Clone, Copy, Default, PartialEq)]
+#[serde(rename_all = "kebab-case")]
+enum WeightsSpec {
+    #[default]
+    Uniform,
+    InverseVariance,
 }
 
 fn default_rule() -> RuleSpec {
@@ -265,6 +279,7 @@ impl Default for AlgorithmSpec {
         Self {
             rule: RuleSpec::SwLfse,
             m: None,
+            weights: WeightsSpec::Uniform,
         }
     }
 }
@@ -812,6 +827,24 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         RuleSpec::Lfse => Rule::Lfse,
         RuleSpec::Mean => Rule::Mean,
     };
+    let weights = match file.algorithm.weights {
+        WeightsSpec::Uniform => TrimWeights::Uniform,
+        WeightsSpec::InverseVariance => {
+            if rule != Rule::SwLfse {
+                return Err(ctx.err(
+                    "algorithm.weights",
+                    format!("\"inverse-variance\" weighs SW-LFSE's kept values; rule {rule} has no weights (use rule = \"sw-lfse\" or weights = \"uniform\")"),
+                ));
+            }
+            if system.noise().is_none() {
+                return Err(ctx.err(
+                    "algorithm.weights",
+                    "\"inverse-variance\" needs a noisy plant: add a [noise] section (without noise every estimate converges exactly and there is no variance to weigh by)",
+                ));
+            }
+            TrimWeights::InverseVariance
+        }
+    };
     let m = file.algorithm.m.unwrap_or(rule.default_m());
     if m == 0 || m > 10_000 {
         return Err(ctx.err(
@@ -1007,6 +1040,7 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
             allow_non_f_local: file.options.allow_non_f_local,
             tolerance: file.options.tolerance,
             observer,
+            weights,
         },
         description: file.description,
         source: source.to_string(),

@@ -66,9 +66,22 @@ fn errors_name_the_file_and_the_field() {
     let e = err(&MINIMAL.replace("x0 = [1.0, 1.0]", "x0 = [1.0]"));
     assert_eq!(e.field.as_deref(), Some("system.x0"));
 
-    let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[0.0, -1.0], [1.0, 0.0]]"));
+    // A complex pair is accepted (beyond Assumption 1); the same pair twice is not.
+    let rotation = MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[0.0, -1.0], [1.0, 0.0]]");
+    assert!(parse(&rotation, "rotation").is_ok());
+    let twice = MINIMAL
+        .replace(
+            "[[2.0, 0.0], [0.0, 0.5]]",
+            "[[0.0, -1.0, 0.0, 0.0], [1.0, 0.0, 0.0, 0.0], [0.0, 0.0, 0.0, -1.0], [0.0, 0.0, 1.0, 0.0]]",
+        )
+        .replace("x0 = [1.0, 1.0]", "x0 = [1.0, 1.0, 1.0, 1.0]")
+        .replace("C = [[1.0, 0.0]]", "C = [[1.0, 0.0, 0.0, 0.0]]");
+    let e = err(&twice);
     assert_eq!(e.field.as_deref(), Some("system.A"));
-    assert!(e.message.contains("complex"), "{e}");
+    assert!(
+        e.message.contains("twice") && e.message.contains("complex"),
+        "{e}"
+    );
 
     let e = err(&MINIMAL.replace("[[2.0, 0.0], [0.0, 0.5]]", "[[2.0, 1.0], [0.0, 2.0]]"));
     assert!(e.message.contains("repeated"), "{e}");

@@ -64,6 +64,7 @@ fn sized(nodes: usize, degree: usize, roots: usize, channel: ChannelModel, rule:
         allow_non_f_local: false,
         tolerance: 1e-6,
         observer: Default::default(),
+        weights: Default::default(),
     }
 }
 

@@ -90,7 +90,7 @@ pub fn pair_update(
 /// (`q sum_{t < tau} |lambda|^(2t)`, `q` the mode's process-noise variance). A reported
 /// variance that is not a finite non-negative number (an adversary's, or garbage) counts as
 /// the largest one there is, so it gets the smallest weight, never a panic or a NaN.
-pub fn rescaled_variance(var: f64, modulus: f64, tau: u32, q: f64) -> f64 {
+pub fn rescaled_variance(var: f64, modulus: f64, tau: u64, q: f64) -> f64 {
     let var = if var.is_finite() && var >= 0.0 {
         var
     } else {
@@ -98,9 +98,20 @@ pub fn rescaled_variance(var: f64, modulus: f64, tau: u32, q: f64) -> f64 {
     };
     let g = modulus * modulus;
     let (mut grow, mut added) = (1.0_f64, 0.0_f64);
-    for _ in 0..tau {
-        added += q * grow;
-        grow *= g;
+    if tau <= 64 {
+        for _ in 0..tau {
+            added += q * grow;
+            grow *= g;
+        }
+    } else {
+        // An ancient value: the geometric sums in closed form (only its size matters now).
+        let t = i32::try_from(tau).unwrap_or(i32::MAX);
+        grow = g.powi(t);
+        added = if (g - 1.0).abs() < 1e-12 {
+            q * tau as f64
+        } else {
+            q * (grow - 1.0) / (g - 1.0)
+        };
     }
     let s = var * grow + added;
     if s.is_finite() {

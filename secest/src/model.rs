@@ -63,6 +63,8 @@ pub enum ModelError {
     ComplexEigenvalue { re: f64, im: f64 },
     #[error("`A` has the repeated eigenvalue {a} (and {b}): Assumption 1 needs distinct eigenvalues. With a repeated eigenvalue the modes are not defined one by one: its eigenspace (or Jordan block) can be split into modes in many ways, and which nodes detect \"a mode\" then depends on the split, so the sources, the MEDAGs and the paper's convergence argument have nothing to stand on. Instead: if the repeated modes are physically distinct (two identical, uncoupled subsystems), separate their eigenvalues by a small amount (say 1e-6 of the scale, beyond the tolerance, 1e-8 of the scale) so that each is a mode of its own; a true Jordan block (A - lambda I not diagonalisable) has no such fix within this algorithm")]
     RepeatedEigenvalue { a: f64, b: f64 },
+    #[error("`A` has the complex eigenvalue {re} ± {im}i twice (|lambda| = {abs}): eigenvalues must be distinct, complex pairs included. With a repeated pair the 2x2 blocks are not defined one by one: the 4-dimensional invariant subspace (or its Jordan block) can be split into two rotations in many ways, which nodes detect \"a pair\" then depends on the split, and the sources, the MEDAGs and the paper's convergence argument have nothing to stand on. Instead: if the two oscillators are physically distinct, give them slightly different frequencies or growth rates (beyond 1e-8 of the scale) so that each is a pair of its own", abs = re.hypot(*im))]
+    RepeatedPair { re: f64, im: f64 },
     #[error("the eigen-decomposition of `A` did not converge")]
     NoConvergence,
     #[error("the eigenvectors of `A` are nearly dependent (condition number {cond:.3e}): the modal coordinates would be meaningless")]
@@ -577,7 +579,7 @@ mod tests {
         twice.view_mut((2, 2), (2, 2)).copy_from(&rot);
         assert!(matches!(
             sys(twice, vec![]),
-            Err(ModelError::RepeatedEigenvalue { .. })
+            Err(ModelError::RepeatedPair { .. })
         ));
         let jordan = DMatrix::from_row_slice(2, 2, &[2.0, 1.0, 0.0, 2.0]);
         assert!(matches!(

@@ -20,7 +20,7 @@
 //! averaged per coordinate, then `B`). The open loop of a pair is `B zhat`. docs/model.md,
 //! "Complex eigenvalue pairs", has why this keeps the paper's guarantees.
 
-use crate::blockrules::{pair_power, rotate};
+use crate::blockrules::{inverse_variance_trimmed_mean, pair_power, rescaled_variance, rotate};
 use crate::observer::Observer;
 use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
 use nalgebra::Complex;
@@ -61,6 +61,22 @@ pub struct NodePlan {
     pub consensus: Vec<ConsensusMode>,
     pub rule: Rule,
     pub f: usize,
+    /// SW-LFSE's weights after trimming, per consensus entry (in the order of `consensus`);
+    /// `None`: uniform, the paper's average.
+    pub weights: Option<Vec<EntryWeights>>,
+}
+
+/// The inverse-variance weights of one consensus entry (beyond the paper: its Remark on
+/// weights; [`crate::sim::TrimWeights::InverseVariance`]).
+#[derive(Clone, Debug, PartialEq)]
+pub struct EntryWeights {
+    /// Per neighbour (in the order of the entry's `neighbours`): the variance its value
+    /// carries when fresh.
+    pub variances: Vec<f64>,
+    /// The mode's process-noise variance per round (modal coordinates).
+    pub process: f64,
+    /// `|lambda|` of the mode.
+    pub modulus: f64,
 }
 
 /// What arrived in a message.
@@ -175,6 +191,20 @@ pub struct NodeState {
     /// Complex pairs: the observer's off-diagonal terms, the pairs in `UO_i`, and which
     /// consensus entries and coordinates they take (all empty for a real spectrum).
     pairs: Pairs,
+    /// Inverse-variance weights (`NodePlan::weights`), laid out like the memory.
+    weighted: Option<Weighted>,
+}
+
+/// [`EntryWeights`] in the memory's layout.
+#[derive(Clone, Debug)]
+struct Weighted {
+    /// Per memory slot: the variance of the neighbour's fresh value.
+    variances: Vec<f64>,
+    /// Per consensus entry.
+    process: Vec<f64>,
+    modulus: Vec<f64>,
+    /// `(value, variance)` of one entry's update.
+    values: Vec<(f64, f64)>,
 }
 
 /// What a node keeps for the complex pairs of its plan.
@@ -261,6 +291,19 @@ impl NodeState {
             .collect();
         let rows = plan.observer.cbar.nrows();
         let consensus_modes = plan.consensus.iter().map(|c| c.mode).collect();
+        // Weights that do not match the entries (a hand-made plan) are ignored: uniform.
+        let weighted = plan.weights.as_ref().and_then(|w| {
+            let fits = w.len() == plan.consensus.len()
+                && w.iter()
+                    .zip(&plan.consensus)
+                    .all(|(w, c)| w.variances.len() == c.neighbours.len());
+            fits.then(|| Weighted {
+                variances: w.iter().flat_map(|e| e.variances.iter().copied()).collect(),
+                process: w.iter().map(|e| e.process).collect(),
+                modulus: w.iter().map(|e| e.modulus).collect(),
+                values: Vec::new(),
+            })
+        });
         Self {
             plan,
             zhat: vec![0.0; n],
@@ -275,6 +318,7 @@ impl NodeState {
             scratch: Vec::new(),
             stats: NodeStats::default(),
             pairs,
+            weighted,
         }
     }
 
@@ -457,10 +501,29 @@ impl NodeState {
                 }
             };
             let buf = &mut buf[..used];
-            let agg = match rule {
-                Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(buf, f),
-                Rule::Median => median(buf, f),
-                Rule::Mean => mean(buf),
+            let agg = match (rule, self.weighted.as_mut()) {
+                (Rule::SwLfse, Some(w)) => {
+                    // The same rescaled values, each with its variance grown by its age;
+                    // nothing received yet: the largest variance (the smallest weight).
+                    w.values.clear();
+                    for (p, (&v, slot)) in buf.iter().zip(memory).enumerate() {
+                        let var = if slot.stamp1 == 0 {
+                            f64::MAX
+                        } else {
+                            rescaled_variance(
+                                w.variances[lo + p],
+                                w.modulus[ci],
+                                now.wrapping_sub(slot.stamp1),
+                                w.process[ci],
+                            )
+                        };
+                        w.values.push((v, var));
+                    }
+                    inverse_variance_trimmed_mean(&mut w.values, f).map(|(m, _)| m)
+                }
+                (Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse, _) => trimmed_mean(buf, f),
+                (Rule::Median, _) => median(buf, f),
+                (Rule::Mean, _) => mean(buf),
             };
             self.next[mode] = match agg {
                 Some(a) => lambda * a,
@@ -786,6 +849,7 @@ mod tests {
             }],
             rule,
             f,
+            weights: None,
         })
     }
 
@@ -918,6 +982,7 @@ mod tests {
             consensus: vec![entry(0), entry(1)],
             rule,
             f,
+            weights: None,
         })
     }
 

@@ -173,9 +173,9 @@ pub fn real_modal_form(a: &DMatrix<f64>) -> Result<RealModalForm, ModelError> {
     for (i, x) in values.iter().enumerate() {
         for y in &values[i + 1..] {
             if (x.im != 0.0 || y.im != 0.0) && (x - y).norm() <= EIGEN_TOL * scale {
-                return Err(ModelError::RepeatedEigenvalue {
-                    a: x.norm(),
-                    b: y.norm(),
+                return Err(ModelError::RepeatedPair {
+                    re: x.re,
+                    im: x.im.abs().max(y.im.abs()),
                 });
             }
         }
@@ -320,7 +320,7 @@ mod tests {
             .copy_from(&DMatrix::from_row_slice(2, 2, &rot));
         assert!(matches!(
             real_modal_form(&a),
-            Err(ModelError::RepeatedEigenvalue { .. })
+            Err(ModelError::RepeatedPair { .. })
         ));
     }
 }

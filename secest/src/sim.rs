@@ -43,6 +43,24 @@ pub struct Scenario {
     pub tolerance: f64,
     /// The weights of the local observers' design.
     pub observer: ObserverWeights,
+    /// The weights of SW-LFSE's trimmed average (the paper's Remark on weights).
+    pub weights: TrimWeights,
+}
+
+/// How SW-LFSE weighs the values it keeps after trimming (the paper's Remark: "a degree of
+/// freedom in choosing the weights"). docs/model.md, "Weights other than uniform".
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum TrimWeights {
+    /// The paper's average: every kept value counts the same.
+    #[default]
+    Uniform,
+    /// Inverse-variance weights from the design phase: each neighbour's steady-state MSE for
+    /// the mode as `msetheory` predicts it (its observer's exact Lyapunov value for a source,
+    /// the hull bound for a consensus node), computed as if every node were regular (a
+    /// receiver cannot know who is not), grown by the value's age (`|lambda|^(2 tau)` plus the
+    /// process noise of those rounds). Nothing an adversary sends changes a weight. Needs a
+    /// noisy plant and SW-LFSE; complex pairs keep uniform weights.
+    InverseVariance,
 }
 
 /// The weights `Q`, `R` the local observers' steady-state gains are designed for
@@ -94,6 +112,8 @@ pub enum DesignError {
     NoRounds,
     #[error("m must be at least 1")]
     BadM,
+    #[error("{0}")]
+    Weights(String),
 }
 
 fn describe_violations(v: &[FLocalViolation]) -> String {
@@ -279,16 +299,73 @@ impl Design {
                 consensus,
                 rule: sc.rule,
                 f: sc.f,
+                weights: None,
             });
         }
-        Ok(Self {
+        let mut design = Self {
             analysis,
             threshold,
             medags,
             plans,
             regular,
             f_local_violations: violations,
-        })
+        };
+        if sc.weights == TrimWeights::InverseVariance {
+            design.set_inverse_variance_weights(sc)?;
+        }
+        Ok(design)
+    }
+
+    /// [`TrimWeights::InverseVariance`]: every consensus entry of a real mode gets its
+    /// neighbours' predicted steady-state MSEs (of the scenario with every node regular, so
+    /// that nothing depends on who is compromised) and the mode's process-noise variance.
+    fn set_inverse_variance_weights(&mut self, sc: &Scenario) -> Result<(), DesignError> {
+        if sc.rule != Rule::SwLfse {
+            return Err(DesignError::Weights(format!(
+                "inverse-variance weights are defined for sw-lfse, not {}",
+                sc.rule
+            )));
+        }
+        let Some(noise) = sc.system.noise() else {
+            return Err(DesignError::Weights(
+                "inverse-variance weights need a noisy plant ([noise]): without noise there is no variance to weigh by".into(),
+            ));
+        };
+        let mut honest = sc.clone();
+        honest.adversaries.clear();
+        honest.weights = TrimWeights::Uniform;
+        let theory_design = Design::new(&honest)?;
+        let theory = crate::msetheory::steady_mse_theory(&honest, &theory_design)
+            .ok_or_else(|| DesignError::Weights("no noise model".into()))?;
+        let qz = noise.modal_process(&sc.system.modal().v);
+        let modal = sc.system.modal();
+        for plan in &mut self.plans {
+            let entries = plan
+                .consensus
+                .iter()
+                .map(|c| {
+                    let variances = c
+                        .neighbours
+                        .iter()
+                        .map(|&l| {
+                            theory
+                                .get(l)
+                                .and_then(|row| row.get(c.mode))
+                                .and_then(|t| t.value())
+                                .filter(|v| v.is_finite() && *v >= 0.0)
+                                .unwrap_or(f64::MAX)
+                        })
+                        .collect();
+                    crate::node::EntryWeights {
+                        variances,
+                        process: qz[(c.mode, c.mode)],
+                        modulus: modal.modulus(c.mode),
+                    }
+                })
+                .collect();
+            plan.weights = Some(entries);
+        }
+        Ok(())
     }
 
     /// Strongly `threshold`-robust w.r.t. every `S_j`, `j` in `Omega_U`.

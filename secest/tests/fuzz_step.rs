@@ -198,6 +198,7 @@ fn node(case: &Case) -> NodeState {
             .collect(),
         rule: case.rule,
         f: case.f,
+        weights: None,
     })
 }
 

@@ -77,6 +77,7 @@ fn consensus_node(neighbours: usize, rule: Rule, f: usize, lambda: f64) -> NodeS
         }],
         rule,
         f,
+        weights: None,
     })
 }
 
@@ -302,6 +303,7 @@ proptest! {
             allow_non_f_local: false,
             tolerance: 1e-6,
             observer: Default::default(),
+            weights: Default::default(),
         };
         let design = Design::new(&sc).unwrap();
         prop_assert!(design.analysis.omega_u.contains(&marginal));
@@ -341,6 +343,7 @@ fn a_trace_keeps_bytes_per_round_a_round() {
         allow_non_f_local: false,
         tolerance: 1e-6,
         observer: Default::default(),
+        weights: Default::default(),
     };
     let design = Design::new(&sc).unwrap();
     for estimates in [false, true] {

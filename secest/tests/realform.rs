@@ -274,6 +274,7 @@ proptest! {
             consensus: vec![entry(0), entry(1)],
             rule: Rule::SwLfse,
             f,
+            weights: None,
         });
         let k = 10u64;
         let vals: Vec<[f64; 2]> = regular.iter().map(|&((x, y), _)| [x, y]).collect();
@@ -293,7 +294,7 @@ proptest! {
         prop_assert!(z.iter().all(|v| v.is_finite()), "{z:?}");
         // Undo the final B: the per-coordinate trimmed mean.
         let m = secest::blockrules::rotate(l.inv(), [z[0], z[1]]);
-        for c in 0..2 {
+        for (c, &mc) in m.iter().enumerate() {
             let rescaled: Vec<f64> = vals.iter().zip(&regular).take(regulars)
                 .map(|(v, &(_, age))| {
                     secest::blockrules::rotate(secest::blockrules::pair_power(l, age), *v)[c]
@@ -302,8 +303,8 @@ proptest! {
             let lo = rescaled.iter().copied().fold(f64::INFINITY, f64::min);
             let hi = rescaled.iter().copied().fold(f64::NEG_INFINITY, f64::max);
             let tol = 1e-9 * (1.0 + lo.abs().max(hi.abs()));
-            prop_assert!(lo - tol <= m[c] && m[c] <= hi + tol,
-                "coordinate {c}: {} outside [{lo}, {hi}]", m[c]);
+            prop_assert!(lo - tol <= mc && mc <= hi + tol,
+                "coordinate {c}: {mc} outside [{lo}, {hi}]");
         }
     }
 }

@@ -48,6 +48,7 @@ fn scenario(channel: ChannelModel, rule: Rule, adversaries: Vec<(usize, Strategy
         allow_non_f_local: true,
         tolerance: 1e-6,
         observer: Default::default(),
+        weights: Default::default(),
     }
 }
 

@@ -54,6 +54,7 @@ fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
         allow_non_f_local: true,
         tolerance: 1e-6,
         observer: Default::default(),
+        weights: Default::default(),
     }
 }
 
