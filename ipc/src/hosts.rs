@@ -7,6 +7,7 @@
 //! ```toml
 //! plant = "b"                         # optional: the plant's host (default: the first)
 //! secret = "deploy.secret"            # optional: the agents' secret (relative: to this file)
+//! frames = "udp"                      # optional, deadline timing only: see below
 //!
 //! [[host]]
 //! name = "a"                          # the first host also runs the orchestrator
@@ -24,6 +25,14 @@
 //! listen = "tcp/10.213.0.3:17400"
 //! exec = ["ip", "netns", "exec", "c"] # optional: how to start a process on this host
 //! ```
+//!
+//! `frames`: how frames from a node to a node on another host travel: `"tcp"` (the
+//! default: Zenoh over TCP, reliable, so a packet lost on the wire comes late, retransmitted)
+//! or `"udp"` (one UDP datagram per frame to the recipient's listen address and port, best
+//! effort: a packet lost on the wire is a lost frame, the paper's erasure). Everything else
+//! (measurements, reports, `Stop`, the counters) stays on Zenoh over TCP. Only for
+//! `--timing deadline`: a lockstep run with `frames = "udp"` is refused (lockstep allows no
+//! loss). A host then also receives on the UDP ports of its nodes' slots.
 //!
 //! `exec` and `agent` exclude each other. When the first host runs an agent, the orchestrator
 //! is a host of its own in the plan ([`HostsFile::plan`]): on the first host's address and its
@@ -48,6 +57,7 @@ use std::sync::Arc;
 struct FileDto {
     plant: Option<String>,
     secret: Option<String>,
+    frames: Option<String>,
     #[serde(default)]
     host: Vec<HostDto>,
 }
@@ -95,6 +105,8 @@ pub struct HostsFile {
     pub hosts: Vec<Host>,
     /// The plant's host, by index.
     pub plant: usize,
+    /// `frames = "udp"`: node-to-node frames between hosts as datagrams (deadline timing).
+    pub datagrams: bool,
     source: String,
 }
 
@@ -102,7 +114,7 @@ pub struct HostsFile {
 fn parse_listen(s: &str) -> Result<(IpAddr, u16), String> {
     let rest = s
         .strip_prefix("tcp/")
-        .ok_or("expected tcp/ADDRESS:PORT (only the TCP transport is built in)")?;
+        .ok_or("expected tcp/ADDRESS:PORT (Zenoh listens on TCP; for frames as UDP datagrams in deadline timing give `frames = \"udp\"` at the top of the file: UDP uses the same address and ports)")?;
     let (addr, port) = rest
         .rsplit_once(':')
         .ok_or("expected tcp/ADDRESS:PORT: no port")?;
@@ -249,9 +261,19 @@ impl HostsFile {
                 )
             })?,
         };
+        let datagrams = match dto.frames.as_deref() {
+            None | Some("tcp") => false,
+            Some("udp") => true,
+            Some(other) => {
+                return Err(format!(
+                    "{source}: frames = {other:?}: expected \"tcp\" (the default: reliable) or \"udp\" (best-effort datagrams, --timing deadline only)"
+                ))
+            }
+        };
         Ok(Self {
             hosts,
             plant,
+            datagrams,
             source: source.into(),
         })
     }
@@ -327,11 +349,23 @@ impl HostsFile {
         Ok(host_of.into_iter().map(|h| h.unwrap_or(0)).collect())
     }
 
-    /// The plan every process of the run gets (`namespace`: the run's Zenoh namespace). With
-    /// [`orchestrator_apart`](Self::orchestrator_apart), the orchestrator's slot is on an
-    /// extra host (index `hosts.len()`) with the first host's address and base port: its port
-    /// is its slot's there, which no process of the first host uses.
-    pub fn plan(&self, mut host_of: Vec<u16>, namespace: String) -> NetPlan {
+    /// The plan every process of the run gets (`namespace`: the run's Zenoh namespace;
+    /// `deadline`: the run has `--timing deadline`, without which `frames = "udp"` is
+    /// refused). With [`orchestrator_apart`](Self::orchestrator_apart), the orchestrator's
+    /// slot is on an extra host (index `hosts.len()`) with the first host's address and base
+    /// port: its port is its slot's there, which no process of the first host uses.
+    pub fn plan(
+        &self,
+        mut host_of: Vec<u16>,
+        namespace: String,
+        deadline: bool,
+    ) -> Result<NetPlan, String> {
+        if self.datagrams && !deadline {
+            return Err(format!(
+                "{}: frames = \"udp\" is for --timing deadline only: lockstep allows no loss (its frames go over TCP, and its digests equal simulate's); run with --timing deadline --period MS, or leave out frames",
+                self.source
+            ));
+        }
         let mut hosts: Vec<HostAddr> = self
             .hosts
             .iter()
@@ -347,11 +381,12 @@ impl HostsFile {
             }
             hosts.push(hosts[0].clone());
         }
-        NetPlan {
+        Ok(NetPlan {
             namespace,
             host_of,
             hosts,
-        }
+            datagrams: self.datagrams,
+        })
     }
 }
 
@@ -440,7 +475,10 @@ exec = ["ip", "netns", "exec", "b"]
         let p = h.place(5).unwrap_or_else(|e| panic!("{e}"));
         // nodes 0 2 3 round-robin (0, 0, 1), 1 and 4 on b, the plant on b, orchestrator a.
         assert_eq!(p, vec![0, 1, 0, 1, 1, 1, 0]);
-        let plan = h.plan(p, "secest/x".into());
+        let plan = h
+            .plan(p, "secest/x".into(), false)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(!plan.datagrams);
         assert_eq!(
             plan.locator(Endpoint::Node(4)).ok().as_deref(),
             Some("tcp/[fd00::2]:7004")
@@ -462,7 +500,7 @@ exec = ["ip", "netns", "exec", "b"]
             err(&format!("plant = \"z\"\n{}", one("")), 3).contains("plant = \"z\": unknown host")
         );
         for (bad, why) in [
-            ("udp/1.2.3.4:5", "only the TCP transport"),
+            ("udp/1.2.3.4:5", "give `frames = \"udp\"` at the top"),
             ("tcp/1.2.3.4", "no port"),
             ("tcp/example.org:80", "not an IP address"),
             (
@@ -503,6 +541,36 @@ exec = ["ip", "netns", "exec", "b"]
     }
 
     #[test]
+    fn frames_over_udp_are_for_deadline_timing_only() {
+        let text = format!("frames = \"udp\"\n{TWO}");
+        let h = HostsFile::parse(&text, "H").unwrap_or_else(|e| panic!("{e}"));
+        assert!(h.datagrams);
+        let p = h.place(5).unwrap_or_else(|e| panic!("{e}"));
+        let e = h
+            .plan(p.clone(), "secest/x".into(), false)
+            .err()
+            .unwrap_or_else(|| panic!("lockstep with datagrams accepted"));
+        assert!(
+            e.contains("H: frames = \"udp\" is for --timing deadline only"),
+            "{e}"
+        );
+        let plan = h
+            .plan(p, "secest/x".into(), true)
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert!(plan.datagrams);
+        // Node to node across hosts only: nodes 0 and 2 are on a, 1 and 4 on b.
+        assert!(plan.datagram_link(Endpoint::Node(0), Endpoint::Node(1)));
+        assert!(!plan.datagram_link(Endpoint::Node(0), Endpoint::Node(2)));
+        assert!(!plan.datagram_link(Endpoint::Plant, Endpoint::Node(0)));
+        assert!(!plan.datagram_link(Endpoint::Node(1), Endpoint::Orchestrator));
+        let tcp = format!("frames = \"tcp\"\n{TWO}");
+        assert!(!HostsFile::parse(&tcp, "H").is_ok_and(|h| h.datagrams));
+        assert!(HostsFile::parse(&tcp, "H").is_ok());
+        let e = err(&format!("frames = \"quic\"\n{TWO}"), 5);
+        assert!(e.contains("H: frames = \"quic\": expected \"tcp\""), "{e}");
+    }
+
+    #[test]
     fn agents_and_their_secrets_are_checked() {
         let host = |name: &str, extra: &str| {
             format!("[[host]]\nname = \"{name}\"\nlisten = \"tcp/10.0.0.1:7000\"\n{extra}\n")
@@ -536,7 +604,9 @@ exec = ["ip", "netns", "exec", "b"]
         // The first host runs an agent: the orchestrator is a host of its own on its address.
         assert!(h.orchestrator_apart());
         let p = h.place(2).unwrap_or_else(|e| panic!("{e}"));
-        let plan = h.plan(p, "secest/x".into());
+        let plan = h
+            .plan(p, "secest/x".into(), false)
+            .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(plan.host_of, vec![0, 0, 0, 1]);
         assert!(!plan.same_host(Endpoint::Orchestrator, Endpoint::Node(0)));
         assert_eq!(

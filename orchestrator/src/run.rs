@@ -499,7 +499,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let run_id = rng.next_u64();
     let pid = std::process::id();
     let plan = match (&hosts_file, host_of) {
-        (Some(h), Some(of)) => Some(h.plan(of, format!("secest/{run_id:016x}"))),
+        (Some(h), Some(of)) => Some(
+            h.plan(
+                of,
+                format!("secest/{run_id:016x}"),
+                timing.period().is_some(),
+            )
+            .map_err(anyhow::Error::msg)?,
+        ),
         _ => None,
     };
     // Hosts of the plan: the file's, and the orchestrator's own when the first host runs an
