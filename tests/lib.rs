@@ -368,6 +368,18 @@ pub mod netns {
         }
     }
 
+    /// Why nftables rules cannot be set here, if they cannot (what [`unavailable`] says, or
+    /// no `nft`: Debian's nftables).
+    pub fn nft_unavailable() -> Option<String> {
+        if let Some(why) = unavailable() {
+            return Some(why);
+        }
+        match Command::new("nft").arg("--version").output() {
+            Ok(o) if o.status.success() => None,
+            _ => Some("no `nft` command (Debian's nftables)".into()),
+        }
+    }
+
     fn ip(args: &[&str]) -> Result<(), String> {
         let o = Command::new("ip")
             .args(args)
@@ -504,6 +516,65 @@ pub mod netns {
                 }
                 Ok(f())
             })
+        }
+    }
+
+    impl Hosts {
+        /// Loads an nftables ruleset (`nft -f -`) in host `i`'s namespace; it goes with the
+        /// namespace.
+        pub fn nft(&self, i: usize, ruleset: &str) -> Result<(), String> {
+            use std::io::Write;
+            let mut child = Command::new("ip")
+                .args(["netns", "exec", &self.names[i], "nft", "-f", "-"])
+                .stdin(std::process::Stdio::piped())
+                .stderr(std::process::Stdio::piped())
+                .spawn()
+                .map_err(|e| format!("nft in {}: {e}", self.names[i]))?;
+            child
+                .stdin
+                .take()
+                .ok_or("nft: no stdin")?
+                .write_all(ruleset.as_bytes())
+                .map_err(|e| format!("nft in {}: {e}", self.names[i]))?;
+            let o = child
+                .wait_with_output()
+                .map_err(|e| format!("nft in {}: {e}", self.names[i]))?;
+            if o.status.success() {
+                Ok(())
+            } else {
+                Err(format!(
+                    "nft -f in {}: {}\n{ruleset}",
+                    self.names[i],
+                    String::from_utf8_lossy(&o.stderr).trim()
+                ))
+            }
+        }
+
+        /// The packets counted by the rule with `comment "NAME"` of every `counter` rule in
+        /// host `i`'s ruleset, by name.
+        pub fn nft_counters(
+            &self,
+            i: usize,
+        ) -> Result<std::collections::BTreeMap<String, u64>, String> {
+            let o = Command::new("ip")
+                .args(["netns", "exec", &self.names[i], "nft", "list", "ruleset"])
+                .output()
+                .map_err(|e| format!("nft list in {}: {e}", self.names[i]))?;
+            let text = String::from_utf8_lossy(&o.stdout);
+            let mut out = std::collections::BTreeMap::new();
+            for line in text.lines() {
+                let packets = line
+                    .split_once("counter packets ")
+                    .and_then(|(_, r)| r.split_whitespace().next())
+                    .and_then(|n| n.parse::<u64>().ok());
+                let name = line
+                    .split_once("comment \"")
+                    .and_then(|(_, r)| r.split('"').next());
+                if let (Some(p), Some(n)) = (packets, name) {
+                    out.insert(n.to_string(), p);
+                }
+            }
+            Ok(out)
         }
     }
 
