@@ -15,14 +15,15 @@
 //! at those periods: what the network did (frames on time, late, lost, the loss rate with its
 //! 95 % Wilson interval, from `processes.deadline.network`) and the reports the orchestrator
 //! recorded without, for 1, 2 and 3 hosts; the smallest period with less than 1 % loss is the
-//! figure BENCHMARKS.md asks for.
+//! figure BENCHMARKS.md asks for. With `-- --frames udp` the hosts file says `frames = "udp"`
+//! (node-to-node frames between hosts as best-effort UDP datagrams instead of Zenoh over TCP).
 
 use secest_tests::netns::{unavailable, Hosts};
 use secest_tests::procs::{self, bench_scenario as scenario};
 use std::process::{Command, Stdio};
 
-fn hosts_file(ns: &Hosts, hosts: usize) -> String {
-    let mut s = String::new();
+fn hosts_file(ns: &Hosts, hosts: usize, udp: bool) -> String {
+    let mut s = String::from(if udp { "frames = \"udp\"\n" } else { "" });
     for i in 0..hosts {
         s.push_str(&format!(
             "[[host]]\nname = \"h{i}\"\nlisten = \"tcp/{}:17400\"\n",
@@ -62,8 +63,13 @@ fn main() {
                 .map(|p| p.parse::<f64>().expect("--periods MS,MS,..."))
                 .collect()
         });
+    let udp = args
+        .iter()
+        .position(|a| a == "--frames")
+        .and_then(|i| args.get(i + 1))
+        .is_some_and(|f| f == "udp");
     if let Some(periods) = periods {
-        deadline(&ns, &orch, rounds, only, &periods);
+        deadline(&ns, &orch, rounds, only, &periods, udp);
         return;
     }
     println!("lockstep over hosts: {rounds} rounds, erasure-delay channel, one adversary; best of {reps}");
@@ -77,7 +83,7 @@ fn main() {
             let file = dir.join("bench.toml");
             std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
             let hf = dir.join("hosts.toml");
-            std::fs::write(&hf, hosts_file(&ns, hosts)).expect("write hosts");
+            std::fs::write(&hf, hosts_file(&ns, hosts, false)).expect("write hosts");
             let mut best: Option<(f64, f64, f64)> = None;
             for _ in 0..reps {
                 let out = dir.join("out");
@@ -122,8 +128,20 @@ fn main() {
 }
 
 /// `--periods`: deadline timing over 1, 2 and 3 hosts at each period.
-fn deadline(ns: &Hosts, orch: &std::path::Path, rounds: u64, only: Option<u64>, periods: &[f64]) {
-    println!("deadline timing over hosts: {rounds} rounds, erasure-delay channel modelled on top, one adversary, --window 16");
+fn deadline(
+    ns: &Hosts,
+    orch: &std::path::Path,
+    rounds: u64,
+    only: Option<u64>,
+    periods: &[f64],
+    udp: bool,
+) {
+    let frames = if udp {
+        "UDP datagrams"
+    } else {
+        "Zenoh over TCP"
+    };
+    println!("deadline timing over hosts ({frames} between them): {rounds} rounds, erasure-delay channel modelled on top, one adversary, --window 16");
     println!("  nodes  hosts  period     frames     late     lost  loss rate (95 %)        reports missing");
     for nodes in [10usize, 20] {
         if only.is_some_and(|o| o != nodes as u64) {
@@ -135,7 +153,7 @@ fn deadline(ns: &Hosts, orch: &std::path::Path, rounds: u64, only: Option<u64>, 
                 let file = dir.join("bench.toml");
                 std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
                 let hf = dir.join("hosts.toml");
-                std::fs::write(&hf, hosts_file(ns, hosts)).expect("write hosts");
+                std::fs::write(&hf, hosts_file(ns, hosts, udp)).expect("write hosts");
                 let out = dir.join("out");
                 let mut cmd = Command::new(orch);
                 ns.command(0, &mut cmd);

@@ -21,12 +21,21 @@
 //! - the regular nodes converge (the run's verdict) with a tenth of their cross-host frames
 //!   erased, as the SW-LFSE memory promises.
 //!
+//! And with a delaying relay instead of loss (this kernel has no netem): every datagram to a
+//! node on another host is redirected (nftables `dnat`) to a user-space relay in a fourth
+//! namespace that sends it on after 2.5 periods; the receivers count those frames 2 rounds
+//! late (the delay histogram), their memory uses them (a node with too few in-neighbours on
+//! its own host still closes its consensus loop), and the regular nodes converge.
+//!
 //! Needs root, `ip` and `nft`; skipped with the reason elsewhere.
 
 use secest_tests::netns::{nft_unavailable, Hosts};
 use secest_tests::procs::{self, scratch, wait};
 use serde_json::Value;
-use std::time::Duration;
+use std::net::{SocketAddr, UdpSocket};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 /// The injected loss, per mille (`numgen random mod 1000 < P`).
 const LOSS_PER_MILLE: u64 = 100;
@@ -59,6 +68,61 @@ fn loss_rules(nodes: usize) -> String {
     )
 }
 
+/// The hosts file of the three hosts (the first runs the orchestrator, started in it).
+fn hosts_file(ns: &Hosts) -> String {
+    let mut hosts = String::from("plant = \"h1\"\nframes = \"udp\"\n");
+    for i in 0..HOSTS {
+        hosts.push_str(&format!(
+            "\n[[host]]\nname = \"h{i}\"\nlisten = \"tcp/{}:{BASE}\"\n",
+            Hosts::addr_of(i)
+        ));
+        if i > 0 {
+            let q: Vec<String> = ns.exec(i).iter().map(|a| format!("\"{a}\"")).collect();
+            hosts.push_str(&format!("exec = [{}]\n", q.join(", ")));
+        }
+    }
+    hosts
+}
+
+/// Runs quickstart over the hosts with `args`; returns the exit status and stderr.
+fn run_quickstart(
+    ns: &Hosts,
+    dir: &std::path::Path,
+    args: &[&str],
+    out: &std::path::Path,
+) -> (std::process::ExitStatus, String) {
+    let hf = dir.join("hosts.toml");
+    std::fs::write(&hf, hosts_file(ns)).expect("writing the hosts file");
+    let mut cmd = std::process::Command::new(procs::orchestrator());
+    ns.command(0, &mut cmd);
+    let child = cmd
+        .arg("run")
+        .arg("quickstart")
+        .args(args)
+        .arg("--hosts")
+        .arg(&hf)
+        .arg("--out")
+        .arg(out)
+        .args(["--quiet", "--stall-timeout", "30"])
+        .env("SECEST_RUN_DIR", dir.join("runs"))
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .expect("starting the orchestrator");
+    let (st, _, err) = wait(child, "a run across namespaces", Duration::from_secs(120));
+    (st, err)
+}
+
+fn summary(out: &std::path::Path) -> Value {
+    serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).expect("summary.json"))
+        .expect("summary parses")
+}
+
+/// Node `i`'s host (round-robin placement).
+fn host_of(n: u64) -> usize {
+    n as usize % HOSTS
+}
+
 #[test]
 fn injected_wire_loss_is_measured_as_lost_frames() {
     if let Some(why) = nft_unavailable() {
@@ -72,42 +136,9 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
         ns.nft(i, &loss_rules(nodes)).expect("loss rules");
     }
     let dir = scratch("netloss");
-    let mut hosts = String::from("plant = \"h1\"\nframes = \"udp\"\n");
-    for i in 0..HOSTS {
-        hosts.push_str(&format!(
-            "\n[[host]]\nname = \"h{i}\"\nlisten = \"tcp/{}:{BASE}\"\n",
-            Hosts::addr_of(i)
-        ));
-        if i > 0 {
-            let q: Vec<String> = ns.exec(i).iter().map(|a| format!("\"{a}\"")).collect();
-            hosts.push_str(&format!("exec = [{}]\n", q.join(", ")));
-        }
-    }
-    let hf = dir.join("hosts.toml");
-    std::fs::write(&hf, &hosts).expect("writing the hosts file");
     let out = dir.join("out");
-    let run = |args: &[&str], out: &std::path::Path| {
-        let mut cmd = std::process::Command::new(procs::orchestrator());
-        ns.command(0, &mut cmd);
-        let child = cmd
-            .arg("run")
-            .arg("quickstart")
-            .args(args)
-            .arg("--hosts")
-            .arg(&hf)
-            .arg("--out")
-            .arg(out)
-            .args(["--quiet", "--stall-timeout", "30"])
-            .env("SECEST_RUN_DIR", dir.join("runs"))
-            .stdout(std::process::Stdio::piped())
-            .stderr(std::process::Stdio::piped())
-            .spawn()
-            .expect("starting the orchestrator");
-        wait(child, "a run across namespaces", Duration::from_secs(120))
-    };
-
     // Lockstep allows no loss: datagrams are refused before anything starts.
-    let (st, _, err) = run(&["--rounds", "10"], &dir.join("refused"));
+    let (st, err) = run_quickstart(&ns, &dir, &["--rounds", "10"], &dir.join("refused"));
     assert_eq!(st.code(), Some(2), "lockstep with frames = udp: {err}");
     assert!(
         err.contains("frames = \"udp\" is for --timing deadline only"),
@@ -116,12 +147,9 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
     assert!(!dir.join("refused/summary.json").exists());
 
     let rounds = 300u64;
-    let (st, _, err) = run(&["--timing", "deadline", "--period", "10"], &out);
+    let (st, err) = run_quickstart(&ns, &dir, &["--timing", "deadline", "--period", "10"], &out);
     assert!(st.success(), "exit {st}; stderr:\n{err}");
-    let s: Value = serde_json::from_str(
-        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
-    )
-    .expect("summary parses");
+    let s = summary(&out);
     assert_eq!(s["processes"]["rounds_completed"], rounds);
     assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
     let d = &s["processes"]["deadline"];
@@ -140,7 +168,7 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
     }
     // What the receivers counted, on links across hosts and within one (round-robin
     // placement: node i on host i mod 3).
-    let host = |n: u64| n as usize % HOSTS;
+    let host = host_of;
     let (mut cross, mut within) = ([0u64; 2], [0u64; 2]); // [rounds, lost]
     for l in d["per_link"].as_array().expect("per_link") {
         let late: u64 = l["late"].as_array().expect("late").iter().map(u).sum();
@@ -200,5 +228,175 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
     for (got, want) in ci.iter().zip(want) {
         let got = got.as_f64().expect("a bound");
         assert!((got - want).abs() < 1e-9, "{net} vs {want}");
+    }
+}
+
+/// A user-space relay in host `host`'s namespace: every datagram that comes to `listen` is
+/// sent on to `to` after `delay` (what netem would do; this kernel has none). Ends when
+/// `stop` is set; returns how many datagrams it forwarded.
+fn relay(
+    ns: &Hosts,
+    host: usize,
+    listen: SocketAddr,
+    to: SocketAddr,
+    delay: Duration,
+    stop: Arc<AtomicBool>,
+) -> std::thread::JoinHandle<Result<Result<u64, String>, String>> {
+    ns.run_in(host, move || {
+        let sock = UdpSocket::bind(listen).map_err(|e| format!("relay on {listen}: {e}"))?;
+        sock.set_read_timeout(Some(Duration::from_micros(500)))
+            .map_err(|e| format!("relay on {listen}: {e}"))?;
+        let mut held: std::collections::VecDeque<(Instant, Vec<u8>)> = Default::default();
+        let mut buf = vec![0u8; 65_536];
+        let mut forwarded = 0u64;
+        while !stop.load(Ordering::Relaxed) {
+            if let Ok(n) = sock.recv(&mut buf) {
+                held.push_back((Instant::now() + delay, buf[..n].to_vec()));
+            }
+            while held.front().is_some_and(|(due, _)| *due <= Instant::now()) {
+                if let Some((_, d)) = held.pop_front() {
+                    let _ = sock.send_to(&d, to);
+                    forwarded += 1;
+                }
+            }
+        }
+        Ok(forwarded)
+    })
+}
+
+#[test]
+fn frames_delayed_by_a_relay_are_late_and_used_by_the_memory() {
+    if let Some(why) = nft_unavailable() {
+        eprintln!("skipped: {why}");
+        return;
+    }
+    let _guard = procs::serial();
+    // Three hosts for the run, a fourth for the relay.
+    let ns = Hosts::new(HOSTS + 1).expect("namespaces");
+    let nodes = 12u16; // the quickstart's
+    let relay_addr = Hosts::addr_of(HOSTS);
+    let ports = format!("{BASE}-{}", BASE + nodes - 1);
+    for i in 0..HOSTS {
+        ns.nft(
+            i,
+            &format!(
+                "table ip secest_delay {{\n  chain out {{\n    type nat hook output priority -100; policy accept;\n    udp dport {ports} dnat to {relay_addr}\n  }}\n}}\n"
+            ),
+        )
+        .expect("redirect rules");
+    }
+    // 2.5 periods: the frame of round s, sent when round s begins, comes in the middle of the
+    // receiver's round s + 2 (late by 2), or in s + 3 when someone ran late. A delay of
+    // exactly k periods would land on the boundary of two rounds (measured: a fifth of the
+    // frames counted k - 1 rounds late, the rest k).
+    let (period_ms, delay_ms, delay_rounds) = (10u64, 25u64, 2u64);
+    let stop = Arc::new(AtomicBool::new(false));
+    let relays: Vec<_> = (0..nodes)
+        .map(|i| {
+            let port = BASE + i;
+            let listen = SocketAddr::new(relay_addr.parse().expect("an address"), port);
+            let to = SocketAddr::new(
+                Hosts::addr_of(host_of(i as u64))
+                    .parse()
+                    .expect("an address"),
+                port,
+            );
+            relay(
+                &ns,
+                HOSTS,
+                listen,
+                to,
+                Duration::from_millis(delay_ms),
+                stop.clone(),
+            )
+        })
+        .collect();
+    let dir = scratch("netdelay");
+    let out = dir.join("out");
+    let period = period_ms.to_string();
+    let (st, err) = run_quickstart(
+        &ns,
+        &dir,
+        &["--timing", "deadline", "--period", &period],
+        &out,
+    );
+    stop.store(true, Ordering::Relaxed);
+    let forwarded: u64 = relays
+        .into_iter()
+        .map(|r| match r.join() {
+            Ok(Ok(Ok(n))) => n,
+            other => panic!("a relay failed: {other:?}"),
+        })
+        .sum();
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    let s = summary(&out);
+    let rounds = 300u64;
+    assert_eq!(s["processes"]["rounds_completed"], rounds);
+    assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    let d = &s["processes"]["deadline"];
+    // Cross-host links: late by the relay's delay in rounds, hardly ever on time.
+    let (mut cross, mut near, mut on_time_cross) = (0u64, 0u64, 0u64);
+    let (mut within, mut on_time_within) = (0u64, 0u64);
+    let mut histogram = vec![0u64; 16];
+    // Per node: in-neighbours on its own host.
+    let mut same_host_in = vec![0usize; nodes as usize];
+    for l in d["per_link"].as_array().expect("per_link") {
+        let (from, to) = (u(&l["from"]), u(&l["to"]));
+        let late: Vec<u64> = l["late"].as_array().expect("late").iter().map(u).collect();
+        let counted = u(&l["on_time"]) + late.iter().sum::<u64>() + u(&l["lost"]);
+        assert_eq!(counted, rounds, "every round counted once: {l}");
+        if host_of(from) == host_of(to) {
+            within += counted;
+            on_time_within += u(&l["on_time"]);
+            same_host_in[to as usize] += 1;
+        } else {
+            cross += counted;
+            on_time_cross += u(&l["on_time"]);
+            let d = delay_rounds as usize;
+            near += late[d - 1] + late[d];
+            for (h, n) in histogram.iter_mut().zip(&late) {
+                *h += n;
+            }
+        }
+    }
+    let report = format!(
+        "relay forwarded {forwarded}; cross-host: {cross} rounds, {near} late by {delay_rounds} or {} rounds, {on_time_cross} on time (late by 1, 2, .. rounds: {histogram:?}); within hosts: {within} rounds, {on_time_within} on time",
+        delay_rounds + 1
+    );
+    eprintln!("{report}");
+    assert_eq!(
+        forwarded, cross,
+        "every cross-host frame went through the relay: {report}"
+    );
+    assert!(
+        near * 10 >= cross * 9,
+        "late by the relay's delay: {report}"
+    );
+    assert!(
+        on_time_cross * 100 <= cross,
+        "on time despite the relay: {report}"
+    );
+    assert!(on_time_within * 10 >= within * 9, "within hosts: {report}");
+    // The memory uses the late frames: a regular node with fewer than 2f + 1 = 3
+    // in-neighbours on its own host gets its consensus values only from late frames, and
+    // still closes its loop (rarely open loop: only before the first ones came in).
+    let roles = s["per_node"].as_array().expect("per_node");
+    let needy: Vec<usize> = (0..nodes as usize)
+        .filter(|&i| same_host_in[i] < 3 && roles[i]["role"] == "regular")
+        .filter(|&i| d["per_node"][i]["open_loop_fraction"].is_number())
+        .collect();
+    assert!(
+        !needy.is_empty(),
+        "no node depends on late frames: {same_host_in:?}"
+    );
+    for i in needy {
+        let open = d["per_node"][i]["open_loop_fraction"]
+            .as_f64()
+            .expect("a fraction");
+        eprintln!(
+            "node {i}: {} in-neighbours on its host, open loop {open}",
+            same_host_in[i]
+        );
+        assert!(open < 0.1, "node {i} ran open loop {open}: {report}");
     }
 }

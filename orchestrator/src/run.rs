@@ -843,6 +843,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                 eprintln!("warning: {why}");
             }
         }
+        // A child stopped by a signal (SIGSTOP) can neither leave nor be waited for: let it
+        // go on, so that it sees `Stop` and exits at once rather than at the end of the wait
+        // below (SIGCONT does nothing to a child that is not stopped).
+        for (_, c) in children.list.iter_mut() {
+            if let Ok(None) = c.try_wait() {
+                // SAFETY: a signal to our own child, which has not been reaped.
+                unsafe { libc::kill(c.id() as i32, libc::SIGCONT) };
+            }
+        }
         let deadline = Instant::now() + Duration::from_secs(5);
         for (_, c) in children.list.iter_mut() {
             while Instant::now() < deadline {
