@@ -833,6 +833,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // stop), give them a moment to leave cleanly, then make sure.
         rec.begin_stop();
         flush(&mut rec, &mut outs);
+        // A child stopped by a signal (SIGSTOP) can neither answer `Stop` nor leave: let it
+        // go on, so that it sends its counters and exits now rather than after the grace and
+        // the wait below (SIGCONT does nothing to a child that is not stopped).
+        for (_, c) in children.list.iter_mut() {
+            if let Ok(None) = c.try_wait() {
+                // SAFETY: a signal to our own child, which has not been reaped.
+                unsafe { libc::kill(c.id() as i32, libc::SIGCONT) };
+            }
+        }
         let grace = Instant::now() + Duration::from_secs(2);
         let print = |m: String| eprintln!("{m}");
         while Instant::now() < grace && rec.awaiting_stats() {
@@ -841,15 +850,6 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             flush(&mut rec, &mut outs);
             if let Some(why) = agents.poll(&mut rec, start.elapsed(), &print) {
                 eprintln!("warning: {why}");
-            }
-        }
-        // A child stopped by a signal (SIGSTOP) can neither leave nor be waited for: let it
-        // go on, so that it sees `Stop` and exits at once rather than at the end of the wait
-        // below (SIGCONT does nothing to a child that is not stopped).
-        for (_, c) in children.list.iter_mut() {
-            if let Ok(None) = c.try_wait() {
-                // SAFETY: a signal to our own child, which has not been reaped.
-                unsafe { libc::kill(c.id() as i32, libc::SIGCONT) };
             }
         }
         let deadline = Instant::now() + Duration::from_secs(5);
