@@ -499,7 +499,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let run_id = rng.next_u64();
     let pid = std::process::id();
     let plan = match (&hosts_file, host_of) {
-        (Some(h), Some(of)) => Some(h.plan(of, format!("secest/{run_id:016x}"))),
+        (Some(h), Some(of)) => Some(
+            h.plan(
+                of,
+                format!("secest/{run_id:016x}"),
+                timing.period().is_some(),
+            )
+            .map_err(anyhow::Error::msg)?,
+        ),
         _ => None,
     };
     // Hosts of the plan: the file's, and the orchestrator's own when the first host runs an
@@ -826,6 +833,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // stop), give them a moment to leave cleanly, then make sure.
         rec.begin_stop();
         flush(&mut rec, &mut outs);
+        // A child stopped by a signal (SIGSTOP) can neither answer `Stop` nor leave: let it
+        // go on, so that it sends its counters and exits now rather than after the grace and
+        // the wait below (SIGCONT does nothing to a child that is not stopped).
+        for (_, c) in children.list.iter_mut() {
+            if let Ok(None) = c.try_wait() {
+                // SAFETY: a signal to our own child, which has not been reaped.
+                unsafe { libc::kill(c.id() as i32, libc::SIGCONT) };
+            }
+        }
         let grace = Instant::now() + Duration::from_secs(2);
         let print = |m: String| eprintln!("{m}");
         while Instant::now() < grace && rec.awaiting_stats() {
