@@ -30,6 +30,7 @@
 #![allow(clippy::needless_range_loop)]
 
 pub mod adversary;
+mod batch;
 pub mod blockrules;
 pub mod channel;
 pub mod design;

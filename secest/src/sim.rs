@@ -347,6 +347,9 @@ pub enum SimError {
 enum Member {
     Regular(NodeState),
     Compromised(Box<Adversary>),
+    /// A regular node whose rounds the network-wide engine computes ([`crate::batch`]): its
+    /// number there.
+    Batch(usize),
 }
 
 /// The plant: `x[k+1] = A x[k]`, `y_i[k] = C_i x[k]`. The in-process simulator and the
@@ -454,35 +457,40 @@ pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<
 
 /// What every node's step of round `k` reads: the round's and the window's estimates, the
 /// adversaries' messages, the plant. Nothing in it changes while the nodes step.
-struct RoundInput<'a> {
-    k: u64,
-    slot: usize,
-    window: u64,
-    n: usize,
+pub(crate) struct RoundInput<'a> {
+    pub(crate) k: u64,
+    pub(crate) slot: usize,
+    pub(crate) window: u64,
+    pub(crate) n: usize,
     /// The window's estimates, `window` slots of `nodes * n` values.
-    hist: &'a [f64],
+    pub(crate) hist: &'a [f64],
     /// `nodes * n`.
-    stride: usize,
-    adv_msgs: &'a [Vec<Vec<(usize, Forged)>>],
-    plant: &'a Plant,
+    pub(crate) stride: usize,
+    pub(crate) adv_msgs: &'a [Vec<Vec<(usize, Forged)>>],
+    pub(crate) plant: &'a Plant,
 }
 
 /// One in-link as the simulator hands it to the receiver's shim (the shim's message type):
 /// the sender, its adversary number (`REGULAR`: a regular node) and its row in the
 /// receiver's sender table, looked up once before the first round.
 #[derive(Clone, Copy, Debug)]
-struct InLink {
-    from: u32,
-    adversary: u32,
-    row: SenderRow,
+pub(crate) struct InLink {
+    pub(crate) from: u32,
+    pub(crate) adversary: u32,
+    pub(crate) row: SenderRow,
 }
 
-const REGULAR: u32 = u32::MAX;
+pub(crate) const REGULAR: u32 = u32::MAX;
 
 /// The payload of the message that `link`'s sender sent to `to` in the round `s`, stamped `s`
 /// when regular; `None` when an adversary sent nothing to `to`.
 #[inline(always)]
-fn payload<'a>(input: &RoundInput<'a>, link: &InLink, to: usize, s: u64) -> Option<Payload<'a>> {
+pub(crate) fn payload<'a>(
+    input: &RoundInput<'a>,
+    link: &InLink,
+    to: usize,
+    s: u64,
+) -> Option<Payload<'a>> {
     // `s % window`: a message is at most `window - 1` rounds old (else the modulo).
     let age = input.k.wrapping_sub(s);
     let slot = if age == 0 {
@@ -534,6 +542,9 @@ fn step_nodes(
     let mut y: Vec<f64> = Vec::new();
     for (off, (m, rx)) in members.iter_mut().zip(receivers.iter_mut()).enumerate() {
         let to = first + off;
+        if let Member::Batch(_) = m {
+            continue;
+        }
         let links = &rx.links;
         // What each in-neighbour sent: an adversary may send nothing to `to`.
         let sent = |idx: usize| {
@@ -573,6 +584,7 @@ fn step_nodes(
                 let fake = adv.measurement(&y);
                 adv.step(k, &fake, &inbox)?;
             }
+            Member::Batch(_) => {}
         }
     }
     Ok(())
@@ -589,17 +601,41 @@ pub fn simulate_threads(
     sink: &mut impl Sink,
     threads: usize,
 ) -> Result<Outcome, SimError> {
+    simulate_engine(sc, design, sink, threads, Engine::Batch).map(|(o, _)| o)
+}
+
+/// Which implementation computes the regular nodes' rounds in [`simulate_engine`].
+#[doc(hidden)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Engine {
+    /// The network-wide engine ([`crate::batch`]) for every node it takes (see there),
+    /// [`NodeState`] for the others: what [`simulate`] runs.
+    Batch,
+    /// [`NodeState`] for every node: the reference the engine is tested against.
+    NodeState,
+}
+
+/// [`simulate_threads`] with the engine chosen, and how many nodes the network-wide engine
+/// took: for the tests that hold the two implementations to the same bits.
+#[doc(hidden)]
+pub fn simulate_engine(
+    sc: &Scenario,
+    design: &Design,
+    sink: &mut impl Sink,
+    threads: usize,
+    engine: Engine,
+) -> Result<(Outcome, usize), SimError> {
     if threads == 1 {
-        return run(sc, design, sink, None);
+        return run(sc, design, sink, None, engine);
     }
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads)
         .build()
         .map_err(|e| SimError::Threads(e.to_string()))?;
     if pool.current_num_threads() <= 1 {
-        return run(sc, design, sink, None);
+        return run(sc, design, sink, None, engine);
     }
-    run(sc, design, sink, Some(&pool))
+    run(sc, design, sink, Some(&pool), engine)
 }
 
 fn run(
@@ -607,7 +643,8 @@ fn run(
     design: &Design,
     sink: &mut impl Sink,
     parallel: Option<&rayon::ThreadPool>,
-) -> Result<Outcome, SimError> {
+    engine: Engine,
+) -> Result<(Outcome, usize), SimError> {
     let nodes = sc.graph.len();
     let n = sc.system.dim();
     let window = sc.channel.max_delay() as usize + 1;
@@ -615,7 +652,24 @@ fn run(
     let mut members: Vec<Member> = Vec::with_capacity(nodes);
     let mut adv_index = vec![usize::MAX; nodes];
     let mut adv_count = 0;
+    // The network-wide engine's nodes: regular ones whose plan it knows (`batch::eligible`),
+    // in runs whose rounds fit its 32-bit stamps.
+    let lambdas = sc.system.lambdas();
+    let take = |i: usize| {
+        engine == Engine::Batch
+            && sc.rounds < u64::from(u32::MAX - 1)
+            && design.regular.get(i) == Some(&true)
+            && !sc.is_adversary(i)
+            && crate::batch::eligible(&design.plans[i], sc.system.c(i).nrows(), lambdas)
+    };
+    let batched: Vec<bool> = (0..nodes).map(take).collect();
+    let mut batch_count = 0;
     for i in 0..nodes {
+        if batched[i] {
+            members.push(Member::Batch(batch_count));
+            batch_count += 1;
+            continue;
+        }
         let plan = design.plans[i].clone();
         match sc.adversaries.iter().find(|(a, _)| *a == i) {
             Some((_, strategy)) => {
@@ -650,7 +704,7 @@ fn run(
             };
             let row = match member {
                 Member::Regular(node) => node.sender_row(from),
-                Member::Compromised(_) => SenderRow::NONE,
+                Member::Compromised(_) | Member::Batch(_) => SenderRow::NONE,
             };
             let from =
                 u32::try_from(from).map_err(|_| SimError::TooLarge(format!("node {from}")))?;
@@ -660,11 +714,44 @@ fn run(
                 row,
             });
         }
-        receivers.push(Receiver {
-            shim: ReceiverShim::new(sc.channel, sc.seed, i, senders),
-            links,
+        receivers.push(match member {
+            // The engine has its own channel state.
+            Member::Batch(_) => Receiver {
+                shim: ReceiverShim::new(sc.channel, sc.seed, i, &[]),
+                links: Vec::new(),
+            },
+            _ => Receiver {
+                shim: ReceiverShim::new(sc.channel, sc.seed, i, senders),
+                links,
+            },
         });
     }
+    let mut batch = if batch_count > 0 {
+        let adversary_of = |from: usize| match adv_index[from] {
+            usize::MAX => Some(REGULAR),
+            ai => u32::try_from(ai).ok().filter(|&a| a != REGULAR),
+        };
+        let mut list = Vec::with_capacity(batch_count);
+        for i in (0..nodes).filter(|&i| batched[i]) {
+            let in_neighbours = sc.graph.in_neighbours(i);
+            let adversaries = in_neighbours
+                .iter()
+                .map(|&from| adversary_of(from))
+                .collect::<Option<Vec<u32>>>()
+                .ok_or_else(|| SimError::TooLarge("an adversary number".into()))?;
+            list.push(crate::batch::Member {
+                plan: &design.plans[i],
+                in_neighbours,
+                adversaries,
+            });
+        }
+        let b = crate::batch::Batch::new(&list, lambdas, sc.channel, sc.seed, sc.rule, sc.f);
+        Some(
+            b.ok_or_else(|| SimError::TooLarge("the network-wide engine's 32-bit indices".into()))?,
+        )
+    } else {
+        None
+    };
     let stride = nodes * n;
     let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
@@ -685,6 +772,10 @@ fn run(
             let e = match m {
                 Member::Regular(s) => s.estimate(),
                 Member::Compromised(a) => a.shadow_estimate(),
+                Member::Batch(b) => match &batch {
+                    Some(batch) => batch.estimate(*b),
+                    None => continue,
+                },
             };
             let at = slot * stride + i * n;
             hist[at..at + n].copy_from_slice(e);
@@ -742,6 +833,11 @@ fn run(
                 results.into_iter().collect::<Result<(), SimError>>()?;
             }
         }
+        // The engine's nodes cannot fail (their measurement's length is checked when they
+        // are taken), so which part runs first does not change the error reported.
+        if let Some(batch) = batch.as_mut() {
+            batch.step(&input, parallel);
+        }
         plant.advance();
     }
 
@@ -750,20 +846,25 @@ fn run(
         .map(|m| match m {
             Member::Regular(s) => *s.stats(),
             Member::Compromised(_) => NodeStats::default(),
+            Member::Batch(b) => batch
+                .as_ref()
+                .map_or_else(NodeStats::default, |x| x.stats(*b)),
         })
         .collect();
-    Ok(Outcome {
-        rounds: sc.rounds,
-        links: receivers
-            .iter()
-            .enumerate()
-            .flat_map(|(to, rx)| {
-                rx.shim
-                    .counts()
-                    .into_iter()
-                    .map(move |(from, c)| ((from, to), c))
-            })
-            .collect(),
-        node_stats,
-    })
+    let mut links = Vec::new();
+    for (to, (rx, m)) in receivers.iter().zip(&members).enumerate() {
+        let counts = match (m, &batch) {
+            (Member::Batch(b), Some(batch)) => batch.counts(*b),
+            _ => rx.shim.counts(),
+        };
+        links.extend(counts.into_iter().map(|(from, c)| ((from, to), c)));
+    }
+    Ok((
+        Outcome {
+            rounds: sc.rounds,
+            links,
+            node_stats,
+        },
+        batch_count,
+    ))
 }

@@ -1,0 +1,827 @@
+//! The simulator's network-wide engine for regular nodes: the same round as
+//! [`NodeState::step`](crate::node::NodeState::step) behind a [`ReceiverShim`], computed for
+//! all the nodes it takes at once, from structure-of-arrays state.
+//!
+//! Why a second implementation of a node's round: the per-node state of
+//! [`NodeState`](crate::node::NodeState) (its own memory slots, sender table and shim, about
+//! 3.5 KB touched a round at in-degree 20) is what every driver shares, and a simulated round
+//! of 10,000 nodes does not fit in cache that way. Here every node's MEDAG memory is in a few
+//! network-wide arrays (32-bit stamps apart from the values), the per-mode powers
+//! `lambda^tau` are one table per mode rather than one per node, and on the perfect channel
+//! a regular sender's value is read straight from the round's estimates (it is the sender's
+//! estimate of this round, stamped this round, in every case), so no memory is kept for it.
+//! The aggregation calls the same functions ([`rules::trimmed_mean`](crate::rules), `median`,
+//! `mean`) on the values in the same order, so every result is the same bits;
+//! `secest/tests/reference_driver.rs` checks that against a driver built from
+//! `ReceiverShim::round` and `NodeState::step` on every channel, rule and adversary family,
+//! and against the simulator with this engine switched off.
+//!
+//! Which nodes it takes ([`eligible`]): regular nodes whose plan it knows the shape of (real
+//! modes: `M_O` diagonal; the observer's and the consensus modes together cover every mode
+//! once; a measurement of the length the observer expects). Adversaries, and every node whose
+//! plan is of another shape (complex pairs), go through `NodeState` as before. The channel is
+//! the same [`ReceiverShim`] for every lossy model; on the perfect channel a regular sender's
+//! message always arrives on time, so only the adversaries' links are looked at.
+
+use crate::channel::{ChannelModel, LinkCounts};
+use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
+use crate::observer::Observer;
+use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
+use crate::shim::ReceiverShim;
+use crate::sim::{payload, InLink, RoundInput, REGULAR};
+use nalgebra::DMatrix;
+
+/// `lambda^tau` tabulated for `tau < POW_TABLE`, as `NodeState` does (the same `powi` calls).
+const POW_TABLE: usize = 16;
+
+/// A slot's source on the perfect channel: the value is in the memory (an adversary's link).
+const MEMORY: u32 = u32::MAX;
+
+/// A link's position for a consensus mode its sender is no neighbour for.
+const NONE: u32 = u32::MAX;
+
+/// The most values aggregated on the stack; more go through a vector.
+const STACK_VALUES: usize = 32;
+
+/// Whether the engine computes `plan`'s rounds exactly as `NodeState` does: the plan has the
+/// shape it knows (every field is named below, so that a new field does not compile until
+/// someone decides whether the engine handles it), `M_O` is `diag(lambdas)`, the observer's
+/// modes and the consensus modes together are every mode once, and the measurement has the
+/// observer's `rows`.
+pub(crate) fn eligible(plan: &NodePlan, rows: usize, lambdas: &[f64]) -> bool {
+    let NodePlan {
+        id: _,
+        lambdas: plan_lambdas,
+        observer,
+        consensus,
+        rule: _,
+        f: _,
+    } = plan;
+    let Observer {
+        modes: obs_modes,
+        lambdas: obs_lambdas,
+        cbar,
+        gain,
+        spectral_radius: _,
+        dynamics,
+    } = observer;
+    let n = lambdas.len();
+    if plan_lambdas.as_slice() != lambdas
+        || obs_modes.len() != obs_lambdas.len()
+        || cbar.nrows() != rows
+        || cbar.ncols() != obs_modes.len()
+        || gain.shape() != (obs_modes.len(), rows)
+        || !diagonal(dynamics, obs_lambdas)
+    {
+        return false;
+    }
+    let mut covered = vec![false; n];
+    let modes = obs_modes
+        .iter()
+        .copied()
+        .chain(consensus.iter().map(|c| c.mode));
+    for j in modes {
+        match covered.get_mut(j) {
+            Some(c) if !*c => *c = true,
+            _ => return false,
+        }
+    }
+    if covered.iter().any(|c| !c) {
+        return false;
+    }
+    for c in consensus {
+        let ConsensusMode {
+            mode: _,
+            neighbours,
+            level: _,
+        } = c;
+        if neighbours.windows(2).any(|w| w[0] >= w[1]) {
+            return false;
+        }
+    }
+    true
+}
+
+/// `m` is `diag(d)`, bit for bit.
+fn diagonal(m: &DMatrix<f64>, d: &[f64]) -> bool {
+    m.shape() == (d.len(), d.len())
+        && (0..d.len()).all(|r| {
+            (0..d.len()).all(|c| {
+                let v = m[(r, c)];
+                if r == c {
+                    v.to_bits() == d[r].to_bits()
+                } else {
+                    v == 0.0
+                }
+            })
+        })
+}
+
+/// A consensus mode of one node: the global mode and its memory slots `lo..hi`.
+#[derive(Clone, Copy, Debug)]
+struct Mode {
+    mode: u32,
+    lo: u32,
+    hi: u32,
+}
+
+/// A node with sensors: its observer's `Cbar_iO` and `L_i`.
+#[derive(Clone, Debug)]
+struct Sensor {
+    cbar: DMatrix<f64>,
+    gain: DMatrix<f64>,
+}
+
+/// One node the engine takes.
+#[derive(Clone, Copy, Debug)]
+struct Node {
+    id: u32,
+    /// Its consensus modes, `modes[m0..m1]`.
+    m0: u32,
+    m1: u32,
+    /// Its observer's modes and eigenvalues, `obs_*[o0..o1]`.
+    o0: u32,
+    o1: u32,
+    /// `sensors[sensor]`, or `NONE` for a node that measures nothing.
+    sensor: u32,
+    /// The perfect channel: its adversaries' links, `adv_links[a0..a1]`.
+    a0: u32,
+    a1: u32,
+    /// The perfect channel: its regular in-links (each delivers every round).
+    regular_links: u32,
+    /// Its first in-link and where that link's `positions` start (each link has one per
+    /// consensus mode of the node).
+    l0: u32,
+    p0: u32,
+}
+
+/// One in-link, in the shim's order.
+#[derive(Clone, Copy, Debug)]
+struct Link {
+    from: u32,
+    /// The adversary number, or `REGULAR`.
+    adversary: u32,
+}
+
+/// What does not change during a run.
+struct Config {
+    n: usize,
+    f: usize,
+    rule: Rule,
+    perfect: bool,
+    /// `lambda_j` and `lambda_j^tau` for `tau < POW_TABLE`, per mode.
+    lambdas: Vec<f64>,
+    powers: Vec<[f64; POW_TABLE]>,
+    nodes: Vec<Node>,
+    modes: Vec<Mode>,
+    /// The perfect channel, per memory slot: where the round's estimates hold its value
+    /// (`from n + mode`), or `MEMORY`.
+    src: Vec<u32>,
+    /// Per node, `link_start[b]..link_start[b + 1]`: its in-links.
+    links: Vec<Link>,
+    link_start: Vec<u32>,
+    /// Per in-link, per consensus mode of the receiver: the memory slot, or `NONE`.
+    positions: Vec<u32>,
+    /// Per node, `slot_start[b]..slot_start[b + 1]`: its memory slots.
+    slot_start: Vec<u32>,
+    /// The perfect channel: the links of adversaries (indices into `links`).
+    adv_links: Vec<u32>,
+    obs_modes: Vec<u32>,
+    obs_lambdas: Vec<f64>,
+    sensors: Vec<Sensor>,
+}
+
+/// The network-wide state of the engine's nodes.
+pub(crate) struct Batch {
+    cfg: Config,
+    /// `zhat_i[k]` of every node, `n` values each, and the next round's.
+    zhat: Vec<f64>,
+    next: Vec<f64>,
+    stats: Vec<NodeStats>,
+    /// Per memory slot: the latest value's stamp plus one (0: nothing yet) and the value.
+    stamp1: Vec<u32>,
+    value: Vec<f64>,
+    /// The lossy channels: one shim per node, whose message is the in-link's index.
+    shims: Vec<ReceiverShim<u32>>,
+    /// The perfect channel: per link, the rounds its sender (an adversary) sent nothing.
+    silent: Vec<u64>,
+    rounds: u64,
+}
+
+/// One node for [`Batch::new`]: its plan, in-neighbours (ascending) and their adversary
+/// numbers (`REGULAR` for a regular one).
+pub(crate) struct Member<'a> {
+    pub plan: &'a NodePlan,
+    pub in_neighbours: &'a [usize],
+    pub adversaries: Vec<u32>,
+}
+
+/// The mutable state of a run of consecutive nodes, `b0..b0 + next.len() / n`.
+struct Chunk<'a> {
+    b0: usize,
+    next: &'a mut [f64],
+    stats: &'a mut [NodeStats],
+    slot0: usize,
+    stamp1: &'a mut [u32],
+    value: &'a mut [f64],
+    shims: &'a mut [ReceiverShim<u32>],
+    link0: usize,
+    silent: &'a mut [u64],
+}
+
+impl Batch {
+    /// The engine for `members` (ascending by node, each [`eligible`]). `None` when a number
+    /// does not fit its 32-bit indices (the caller then runs every node as before).
+    pub(crate) fn new(
+        members: &[Member<'_>],
+        lambdas: &[f64],
+        channel: ChannelModel,
+        seed: u64,
+        rule: Rule,
+        f: usize,
+    ) -> Option<Self> {
+        let n = lambdas.len();
+        let perfect = channel == ChannelModel::Perfect;
+        let powers = lambdas
+            .iter()
+            .map(|&lambda| {
+                let mut p = [1.0; POW_TABLE];
+                for (tau, v) in p.iter_mut().enumerate().skip(1) {
+                    *v = lambda.powi(tau as i32);
+                }
+                p
+            })
+            .collect();
+        let u = |x: usize| u32::try_from(x).ok().filter(|&v| v != u32::MAX);
+        let mut cfg = Config {
+            n,
+            f,
+            rule,
+            perfect,
+            lambdas: lambdas.to_vec(),
+            powers,
+            nodes: Vec::with_capacity(members.len()),
+            modes: Vec::new(),
+            src: Vec::new(),
+            links: Vec::new(),
+            link_start: vec![0],
+            positions: Vec::new(),
+            slot_start: vec![0],
+            adv_links: Vec::new(),
+            obs_modes: Vec::new(),
+            obs_lambdas: Vec::new(),
+            sensors: Vec::new(),
+        };
+        let mut shims = Vec::new();
+        for m in members {
+            let plan = m.plan;
+            if plan.rule != rule || plan.f != f || m.adversaries.len() != m.in_neighbours.len() {
+                return None;
+            }
+            let obs = &plan.observer;
+            let o0 = u(cfg.obs_modes.len())?;
+            for (&j, &l) in obs.modes.iter().zip(&obs.lambdas) {
+                cfg.obs_modes.push(u(j)?);
+                cfg.obs_lambdas.push(l);
+            }
+            let sensor = if obs.cbar.nrows() == 0 {
+                NONE
+            } else {
+                cfg.sensors.push(Sensor {
+                    cbar: obs.cbar.clone(),
+                    gain: obs.gain.clone(),
+                });
+                u(cfg.sensors.len() - 1)?
+            };
+            let m0 = u(cfg.modes.len())?;
+            for c in &plan.consensus {
+                let lo = u(cfg.src.len())?;
+                for &from in &c.neighbours {
+                    let p = m.in_neighbours.binary_search(&from).ok();
+                    let regular = p.is_some_and(|p| m.adversaries[p] == REGULAR);
+                    cfg.src.push(if regular {
+                        u(from.checked_mul(n)?.checked_add(c.mode)?)?
+                    } else {
+                        MEMORY
+                    });
+                }
+                cfg.modes.push(Mode {
+                    mode: u(c.mode)?,
+                    lo,
+                    hi: u(cfg.src.len())?,
+                });
+            }
+            let m1 = u(cfg.modes.len())?;
+            let a0 = u(cfg.adv_links.len())?;
+            let l0 = u(cfg.links.len())?;
+            let p0 = u(cfg.positions.len())?;
+            let mut regular_links = 0u32;
+            for (&from, &adversary) in m.in_neighbours.iter().zip(&m.adversaries) {
+                let li = u(cfg.links.len())?;
+                cfg.links.push(Link {
+                    from: u(from)?,
+                    adversary,
+                });
+                for (ci, c) in plan.consensus.iter().enumerate() {
+                    let at = match c.neighbours.binary_search(&from) {
+                        Ok(p) => cfg.modes[m0 as usize + ci].lo.checked_add(u(p)?)?,
+                        Err(_) => NONE,
+                    };
+                    cfg.positions.push(at);
+                }
+                if adversary == REGULAR {
+                    regular_links += 1;
+                } else {
+                    cfg.adv_links.push(li);
+                }
+            }
+            let a1 = u(cfg.adv_links.len())?;
+            cfg.link_start.push(u(cfg.links.len())?);
+            cfg.slot_start.push(u(cfg.src.len())?);
+            cfg.nodes.push(Node {
+                id: u(plan.id)?,
+                m0,
+                m1,
+                o0,
+                o1: u(cfg.obs_modes.len())?,
+                sensor,
+                a0,
+                a1,
+                regular_links,
+                l0,
+                p0,
+            });
+            if !perfect {
+                shims.push(ReceiverShim::new(channel, seed, plan.id, m.in_neighbours));
+            }
+        }
+        let (nodes, slots, links) = (cfg.nodes.len(), cfg.src.len(), cfg.links.len());
+        Some(Self {
+            cfg,
+            zhat: vec![0.0; nodes * n],
+            next: vec![0.0; nodes * n],
+            stats: vec![NodeStats::default(); nodes],
+            stamp1: vec![0; slots],
+            value: vec![0.0; slots],
+            shims,
+            silent: if perfect { vec![0; links] } else { Vec::new() },
+            rounds: 0,
+        })
+    }
+
+    /// `zhat_i[k]` of the engine's `b`-th node.
+    pub(crate) fn estimate(&self, b: usize) -> &[f64] {
+        let n = self.cfg.n;
+        &self.zhat[b * n..(b + 1) * n]
+    }
+
+    pub(crate) fn stats(&self, b: usize) -> NodeStats {
+        self.stats[b]
+    }
+
+    /// Per in-link counts of the `b`-th node, `(from, counts)`, as its shim would report them.
+    pub(crate) fn counts(&self, b: usize) -> Vec<(usize, LinkCounts)> {
+        if let Some(shim) = self.shims.get(b) {
+            return shim.counts();
+        }
+        let (l0, l1) = (
+            self.cfg.link_start[b] as usize,
+            self.cfg.link_start[b + 1] as usize,
+        );
+        (l0..l1)
+            .map(|l| {
+                let sent = self.rounds.saturating_sub(self.silent[l]);
+                (
+                    self.cfg.links[l].from as usize,
+                    LinkCounts {
+                        sent,
+                        on_time: sent,
+                        ..LinkCounts::default()
+                    },
+                )
+            })
+            .collect()
+    }
+
+    /// Round `input.k` for every node of the engine, on `pool`'s threads when given (the same
+    /// bits for any split: a node reads only the round's input and its own state).
+    pub(crate) fn step(&mut self, input: &RoundInput<'_>, pool: Option<&rayon::ThreadPool>) {
+        let nodes = self.cfg.nodes.len();
+        let n = self.cfg.n;
+        let parts = pool.map_or(1, |p| 4 * p.current_num_threads()).min(nodes);
+        let per = nodes.div_ceil(parts.max(1)).max(1);
+        let cfg = &self.cfg;
+        let zhat = &self.zhat;
+        let mut chunks = Vec::with_capacity(parts);
+        {
+            let (mut next, mut stats) = (&mut self.next[..], &mut self.stats[..]);
+            let (mut stamp1, mut value) = (&mut self.stamp1[..], &mut self.value[..]);
+            let mut shims = &mut self.shims[..];
+            let mut silent = &mut self.silent[..];
+            let mut b0 = 0;
+            while b0 < nodes {
+                let b1 = (b0 + per).min(nodes);
+                let count = b1 - b0;
+                let slots = (cfg.slot_start[b1] - cfg.slot_start[b0]) as usize;
+                let links = (cfg.link_start[b1] - cfg.link_start[b0]) as usize;
+                let (a, rest) = std::mem::take(&mut next).split_at_mut(count * n);
+                next = rest;
+                let (s, rest) = std::mem::take(&mut stats).split_at_mut(count);
+                stats = rest;
+                let (st, rest) = std::mem::take(&mut stamp1).split_at_mut(slots);
+                stamp1 = rest;
+                let (v, rest) = std::mem::take(&mut value).split_at_mut(slots);
+                value = rest;
+                let sh_count = if shims.is_empty() { 0 } else { count };
+                let (sh, rest) = std::mem::take(&mut shims).split_at_mut(sh_count);
+                shims = rest;
+                let si_count = if silent.is_empty() { 0 } else { links };
+                let (si, rest) = std::mem::take(&mut silent).split_at_mut(si_count);
+                silent = rest;
+                chunks.push(Chunk {
+                    b0,
+                    next: a,
+                    stats: s,
+                    slot0: cfg.slot_start[b0] as usize,
+                    stamp1: st,
+                    value: v,
+                    shims: sh,
+                    link0: cfg.link_start[b0] as usize,
+                    silent: si,
+                });
+                b0 = b1;
+            }
+        }
+        match pool {
+            Some(pool) if chunks.len() > 1 => {
+                use rayon::prelude::*;
+                pool.install(|| {
+                    chunks
+                        .into_par_iter()
+                        .for_each(|c| step_chunk(cfg, zhat, input, c));
+                });
+            }
+            _ => {
+                for c in chunks {
+                    step_chunk(cfg, zhat, input, c);
+                }
+            }
+        }
+        std::mem::swap(&mut self.zhat, &mut self.next);
+        self.rounds += 1;
+    }
+}
+
+/// A memory slot takes `(s1, v)` when `s1` is a later stamp: the latest stamp wins; of equal
+/// stamps, the first one. A mask rather than a branch (under a random channel the outcome is
+/// a coin toss).
+#[inline(always)]
+fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
+    let take = 0u64.wrapping_sub(u64::from(s1 > *stamp1));
+    *stamp1 ^= (*stamp1 ^ s1) & (take as u32);
+    let bits = value.to_bits();
+    *value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
+}
+
+/// One message delivered to a node: what `Intake::receive_row` does with it, into the
+/// engine's memory. `pos` are the link's slots per consensus mode (relative to the chunk).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn receive(
+    cfg: &Config,
+    modes: &[Mode],
+    pos: &[u32],
+    slot0: usize,
+    k: u64,
+    payload: Payload<'_>,
+    regular: bool,
+    counts: &mut NodeStats,
+    stamp1: &mut [u32],
+    value: &mut [f64],
+) {
+    counts.messages += 1;
+    let (stamp, values) = match payload {
+        Payload::Undecodable => {
+            counts.undecodable += 1;
+            return;
+        }
+        Payload::Estimate { stamp, values } => (stamp, values),
+    };
+    if !regular {
+        if values.len() != cfg.n {
+            counts.malformed += 1;
+            return;
+        }
+        if stamp > k {
+            counts.future_stamps += 1;
+            return;
+        }
+    }
+    // `stamp <= k < u32::MAX - 1` (the engine runs only such runs).
+    let s1 = (stamp as u32).wrapping_add(1);
+    for (m, &at) in modes.iter().zip(pos) {
+        let Some(&v) = values.get(m.mode as usize) else {
+            continue;
+        };
+        if !v.is_finite() {
+            if at != NONE {
+                counts.non_finite_values += 1;
+            }
+            continue;
+        }
+        if at == NONE {
+            continue;
+        }
+        let at = at as usize - slot0;
+        if let (Some(s), Some(x)) = (stamp1.get_mut(at), value.get_mut(at)) {
+            update(s, x, s1, v);
+        }
+    }
+}
+
+fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) {
+    let Chunk {
+        b0,
+        next,
+        stats,
+        slot0,
+        stamp1,
+        value,
+        shims,
+        link0,
+        silent,
+    } = c;
+    let n = cfg.n;
+    let k = input.k;
+    let est = &input.hist[input.slot * input.stride..(input.slot + 1) * input.stride];
+    let mut y: Vec<f64> = Vec::new();
+    let mut inn: Vec<f64> = Vec::new();
+    let mut scratch: Vec<f64> = Vec::new();
+    let count = stats.len();
+    for off in 0..count {
+        let b = b0 + off;
+        let node = cfg.nodes[b];
+        let to = node.id as usize;
+        let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
+        let mc = modes.len();
+        let mut counts = NodeStats::default();
+        // The channel and the intake.
+        if cfg.perfect {
+            counts.messages += u64::from(node.regular_links);
+            for &li in &cfg.adv_links[node.a0 as usize..node.a1 as usize] {
+                let li = li as usize;
+                let link = cfg.links[li];
+                let msgs = &input.adv_msgs[input.slot][link.adversary as usize];
+                if msgs.binary_search_by_key(&to, |(r, _)| *r).is_err() {
+                    silent[li - link0] += 1;
+                    continue;
+                }
+                let inl = InLink {
+                    from: link.from,
+                    adversary: link.adversary,
+                    row: crate::node::SenderRow::NONE,
+                };
+                if let Some(msg) = payload(input, &inl, to, k) {
+                    let p = node.p0 as usize + (li - node.l0 as usize) * mc;
+                    let pos = &cfg.positions[p..p + mc];
+                    receive(
+                        cfg,
+                        modes,
+                        pos,
+                        slot0,
+                        k,
+                        msg,
+                        false,
+                        &mut counts,
+                        stamp1,
+                        value,
+                    );
+                }
+            }
+        } else {
+            let l0 = cfg.link_start[b] as usize;
+            let l1 = cfg.link_start[b + 1] as usize;
+            let links = &cfg.links[l0..l1];
+            let sent = |idx: usize| {
+                let link = links[idx];
+                let sends = link.adversary == REGULAR
+                    || input.adv_msgs[input.slot][link.adversary as usize]
+                        .binary_search_by_key(&to, |(r, _)| *r)
+                        .is_ok();
+                sends.then_some(idx as u32)
+            };
+            shims[off].round_each(
+                k,
+                sent,
+                #[inline(always)]
+                |_, s, idx| {
+                    let li = l0 + idx as usize;
+                    let link = links[idx as usize];
+                    let inl = InLink {
+                        from: link.from,
+                        adversary: link.adversary,
+                        row: crate::node::SenderRow::NONE,
+                    };
+                    if let Some(msg) = payload(input, &inl, to, s) {
+                        let p = node.p0 as usize + (li - l0) * mc;
+                        let pos = &cfg.positions[p..p + mc];
+                        receive(
+                            cfg,
+                            modes,
+                            pos,
+                            slot0,
+                            k,
+                            msg,
+                            link.adversary == REGULAR,
+                            &mut counts,
+                            stamp1,
+                            value,
+                        );
+                    }
+                },
+            );
+        }
+        let st = &mut stats[off];
+        st.add(&counts);
+
+        // The local observer on O_i (`NodeState::finish`, the same operations in order).
+        let z = &zhat[b * n..(b + 1) * n];
+        let nx = &mut next[off * n..(off + 1) * n];
+        let obs_modes = &cfg.obs_modes[node.o0 as usize..node.o1 as usize];
+        let obs_lambdas = &cfg.obs_lambdas[node.o0 as usize..node.o1 as usize];
+        if let Some(sensor) = cfg.sensors.get(node.sensor as usize) {
+            input.plant.measure(to, &mut y);
+            inn.clear();
+            for r in 0..sensor.cbar.nrows() {
+                let mut s = y.get(r).copied().unwrap_or(0.0);
+                for (c, &j) in obs_modes.iter().enumerate() {
+                    s -= sensor.cbar[(r, c)] * z[j as usize];
+                }
+                inn.push(s);
+            }
+            for (c, &j) in obs_modes.iter().enumerate() {
+                let mut v = obs_lambdas[c] * z[j as usize];
+                for (r, i) in inn.iter().enumerate() {
+                    v += sensor.gain[(c, r)] * i;
+                }
+                nx[j as usize] = v;
+            }
+        } else {
+            for (&j, &l) in obs_modes.iter().zip(obs_lambdas) {
+                nx[j as usize] = l * z[j as usize];
+            }
+        }
+
+        // Consensus on UO_i.
+        let now = k.wrapping_add(1);
+        let mut stack = [0.0f64; STACK_VALUES];
+        for m in modes {
+            let mode = m.mode as usize;
+            let lambda = cfg.lambdas[mode];
+            let (lo, hi) = (m.lo as usize, m.hi as usize);
+            let len = hi - lo;
+            let buf: &mut [f64] = if len <= STACK_VALUES {
+                &mut stack[..len]
+            } else {
+                scratch.clear();
+                scratch.resize(len, 0.0);
+                &mut scratch
+            };
+            let st1 = &stamp1[lo - slot0..hi - slot0];
+            let val = &value[lo - slot0..hi - slot0];
+            let used = if cfg.perfect {
+                gather_perfect(cfg, est, &cfg.src[lo..hi], st1, val, now, mode, buf)
+            } else {
+                gather(cfg.rule, &cfg.powers[mode], lambda, st1, val, now, buf)
+            };
+            let buf = &mut buf[..used];
+            let agg = match cfg.rule {
+                Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(buf, cfg.f),
+                Rule::Median => median(buf, cfg.f),
+                Rule::Mean => mean(buf),
+            };
+            nx[mode] = match agg {
+                Some(a) => lambda * a,
+                None => {
+                    st.open_loop_updates += 1;
+                    lambda * z[mode]
+                }
+            };
+        }
+        for j in 0..n {
+            if !nx[j].is_finite() {
+                st.held_updates += 1;
+                let open = cfg.lambdas[j] * z[j];
+                nx[j] = if open.is_finite() { open } else { z[j] };
+            }
+        }
+    }
+}
+
+/// The memory value of a slot as the rule sees it in round `now - 1`, and whether it is
+/// this round's (`NodeState::finish`'s cases, in its order of tests).
+#[inline(always)]
+fn slot_value(
+    rule: Rule,
+    powers: &[f64; POW_TABLE],
+    lambda: f64,
+    s1: u32,
+    v: f64,
+    now: u64,
+) -> f64 {
+    match rule {
+        Rule::SwLfse | Rule::Median | Rule::Mean => {
+            let s1 = u64::from(s1);
+            let tau = now.wrapping_sub(s1);
+            if s1 == 0 {
+                0.0
+            } else if tau < POW_TABLE as u64 {
+                let r = powers[tau as usize] * v;
+                if r.is_finite() {
+                    r
+                } else {
+                    0.0
+                }
+            } else {
+                rescale(lambda, tau, v)
+            }
+        }
+        Rule::Lfse | Rule::ErasureLfse => {
+            if u64::from(s1) == now {
+                v
+            } else {
+                0.0
+            }
+        }
+    }
+}
+
+/// The values a lossy channel's node aggregates for one mode, into `buf`; how many.
+#[inline(always)]
+fn gather(
+    rule: Rule,
+    powers: &[f64; POW_TABLE],
+    lambda: f64,
+    stamp1: &[u32],
+    value: &[f64],
+    now: u64,
+    buf: &mut [f64],
+) -> usize {
+    if rule == Rule::ErasureLfse {
+        // Compacted without a branch: every value is written at `used`, which moves on only
+        // past a fresh one.
+        let mut used = 0;
+        for (&s1, &v) in stamp1.iter().zip(value) {
+            if let Some(out) = buf.get_mut(used) {
+                *out = v;
+            }
+            used += usize::from(u64::from(s1) == now);
+        }
+        return used;
+    }
+    for ((out, &s1), &v) in buf.iter_mut().zip(stamp1).zip(value) {
+        *out = slot_value(rule, powers, lambda, s1, v, now);
+    }
+    buf.len()
+}
+
+/// [`gather`] on the perfect channel: a regular sender's slot holds its estimate of this
+/// round, stamped this round (so `lambda^0 v = v`, fresh), read from the round's estimates;
+/// an adversary's slot is in the memory.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_perfect(
+    cfg: &Config,
+    est: &[f64],
+    src: &[u32],
+    stamp1: &[u32],
+    value: &[f64],
+    now: u64,
+    mode: usize,
+    buf: &mut [f64],
+) -> usize {
+    let (rule, powers, lambda) = (cfg.rule, &cfg.powers[mode], cfg.lambdas[mode]);
+    if rule == Rule::ErasureLfse {
+        let mut used = 0;
+        for ((&s, &s1), &v) in src.iter().zip(stamp1).zip(value) {
+            let (x, fresh) = if s != MEMORY {
+                (est[s as usize], true)
+            } else {
+                (v, u64::from(s1) == now)
+            };
+            if let Some(out) = buf.get_mut(used) {
+                *out = x;
+            }
+            used += usize::from(fresh);
+        }
+        return used;
+    }
+    for (((out, &s), &s1), &v) in buf.iter_mut().zip(src).zip(stamp1).zip(value) {
+        *out = if s != MEMORY {
+            est[s as usize]
+        } else {
+            slot_value(rule, powers, lambda, s1, v, now)
+        };
+    }
+    buf.len()
+}
