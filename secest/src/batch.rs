@@ -23,7 +23,7 @@
 //! the same [`ReceiverShim`] for every lossy model; on the perfect channel a regular sender's
 //! message always arrives on time, so only the adversaries' links are looked at.
 
-use crate::channel::{ChannelModel, LinkCounts};
+use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
 use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
@@ -169,6 +169,9 @@ struct Config {
     f: usize,
     rule: Rule,
     perfect: bool,
+    kind: Kind,
+    /// `T + 1`: the rounds a message can be late by, plus one.
+    window: u64,
     /// `lambda_j` and `lambda_j^tau` for `tau < POW_TABLE`, per mode.
     lambdas: Vec<f64>,
     powers: Vec<[f64; POW_TABLE]>,
@@ -184,11 +187,23 @@ struct Config {
     positions: Vec<u32>,
     /// Per node, `slot_start[b]..slot_start[b + 1]`: its memory slots.
     slot_start: Vec<u32>,
-    /// The perfect channel: the links of adversaries (indices into `links`).
+    /// The links of adversaries (indices into `links`), per node `adv_links[a0..a1]`.
     adv_links: Vec<u32>,
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
+}
+
+/// How a lossy channel treats a regular sender's link (which sends every round).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Kind {
+    Perfect,
+    /// Erasure and schedules: this round's message arrives now or never.
+    NowOrNever,
+    /// Every message arrives `0..=T` rounds late.
+    Delay,
+    /// This round's message now, or (erased) a replay of one `1..=T` rounds old.
+    ErasureDelay,
 }
 
 /// The network-wide state of the engine's nodes.
@@ -201,10 +216,19 @@ pub(crate) struct Batch {
     /// Per memory slot: the latest value's stamp plus one (0: nothing yet) and the value.
     stamp1: Vec<u32>,
     value: Vec<f64>,
-    /// The lossy channels: one shim per node, whose message is the in-link's index.
+    /// The lossy channels: per node, a shim for its adversaries' links (the message is the
+    /// link's index among them).
     shims: Vec<ReceiverShim<u32>>,
     /// The perfect channel: per link, the rounds its sender (an adversary) sent nothing.
     silent: Vec<u64>,
+    /// The lossy channels, per link of a regular sender: its decisions, the messages that
+    /// arrived on time and the late ones (replays) received.
+    chans: Vec<LinkChannel>,
+    on_time: Vec<u32>,
+    late: Vec<u32>,
+    /// The delay channel, per link `window` entries: at `r % window`, the stamp plus one of
+    /// the latest message due at round `r` (0: none).
+    due: Vec<u32>,
     rounds: u64,
 }
 
@@ -227,6 +251,10 @@ struct Chunk<'a> {
     shims: &'a mut [ReceiverShim<u32>],
     link0: usize,
     silent: &'a mut [u64],
+    chans: &'a mut [LinkChannel],
+    on_time: &'a mut [u32],
+    late: &'a mut [u32],
+    due: &'a mut [u32],
 }
 
 impl Batch {
@@ -242,6 +270,16 @@ impl Batch {
     ) -> Option<Self> {
         let n = lambdas.len();
         let perfect = channel == ChannelModel::Perfect;
+        let kind = match channel {
+            ChannelModel::Perfect => Kind::Perfect,
+            ChannelModel::Erasure { .. } | ChannelModel::Schedule(_) => Kind::NowOrNever,
+            ChannelModel::Delay { .. } => Kind::Delay,
+            ChannelModel::ErasureDelay { .. } => Kind::ErasureDelay,
+        };
+        let window = channel.max_delay().checked_add(1)?;
+        if (kind == Kind::NowOrNever && window != 1) || window > 1 << 16 {
+            return None;
+        }
         let powers = lambdas
             .iter()
             .map(|&lambda| {
@@ -258,6 +296,8 @@ impl Batch {
             f,
             rule,
             perfect,
+            kind,
+            window,
             lambdas: lambdas.to_vec(),
             powers,
             nodes: Vec::with_capacity(members.len()),
@@ -273,6 +313,7 @@ impl Batch {
             sensors: Vec::new(),
         };
         let mut shims = Vec::new();
+        let mut chans = Vec::new();
         for m in members {
             let plan = m.plan;
             if plan.rule != rule || plan.f != f || m.adversaries.len() != m.in_neighbours.len() {
@@ -334,6 +375,9 @@ impl Batch {
                 } else {
                     cfg.adv_links.push(li);
                 }
+                if !perfect {
+                    chans.push(LinkChannel::new(channel, seed, from, plan.id));
+                }
             }
             let a1 = u(cfg.adv_links.len())?;
             cfg.link_start.push(u(cfg.links.len())?);
@@ -352,7 +396,14 @@ impl Batch {
                 p0,
             });
             if !perfect {
-                shims.push(ReceiverShim::new(channel, seed, plan.id, m.in_neighbours));
+                let adv_from: Vec<usize> = m
+                    .in_neighbours
+                    .iter()
+                    .zip(&m.adversaries)
+                    .filter(|(_, &a)| a != REGULAR)
+                    .map(|(&from, _)| from)
+                    .collect();
+                shims.push(ReceiverShim::new(channel, seed, plan.id, &adv_from));
             }
         }
         let (nodes, slots, links) = (cfg.nodes.len(), cfg.src.len(), cfg.links.len());
@@ -365,6 +416,14 @@ impl Batch {
             value: vec![0.0; slots],
             shims,
             silent: if perfect { vec![0; links] } else { Vec::new() },
+            chans,
+            on_time: if perfect { Vec::new() } else { vec![0; links] },
+            late: if perfect { Vec::new() } else { vec![0; links] },
+            due: if kind == Kind::Delay {
+                vec![0; links * window as usize]
+            } else {
+                Vec::new()
+            },
             rounds: 0,
         })
     }
@@ -376,31 +435,89 @@ impl Batch {
     }
 
     pub(crate) fn stats(&self, b: usize) -> NodeStats {
-        self.stats[b]
+        let mut s = self.stats[b];
+        if !self.cfg.perfect {
+            // The regular senders' receptions, counted per link.
+            let (l0, l1) = (self.cfg.link_start[b] as usize, self.cfg.link_start[b + 1]);
+            for l in l0..l1 as usize {
+                if self.cfg.links[l].adversary == REGULAR {
+                    s.messages += self.regular_counts(l).delivered();
+                }
+            }
+        }
+        s
     }
 
     /// Per in-link counts of the `b`-th node, `(from, counts)`, as its shim would report them.
     pub(crate) fn counts(&self, b: usize) -> Vec<(usize, LinkCounts)> {
-        if let Some(shim) = self.shims.get(b) {
-            return shim.counts();
-        }
-        let (l0, l1) = (
-            self.cfg.link_start[b] as usize,
-            self.cfg.link_start[b + 1] as usize,
-        );
+        let cfg = &self.cfg;
+        let (l0, l1) = (cfg.link_start[b] as usize, cfg.link_start[b + 1] as usize);
+        let mut adversaries = self.shims.get(b).map(|s| s.counts().into_iter());
         (l0..l1)
             .map(|l| {
-                let sent = self.rounds.saturating_sub(self.silent[l]);
-                (
-                    self.cfg.links[l].from as usize,
-                    LinkCounts {
+                let from = cfg.links[l].from as usize;
+                if cfg.perfect {
+                    let sent = self.rounds.saturating_sub(self.silent[l]);
+                    let c = LinkCounts {
                         sent,
                         on_time: sent,
                         ..LinkCounts::default()
-                    },
-                )
+                    };
+                    return (from, c);
+                }
+                if cfg.links[l].adversary != REGULAR {
+                    // The adversaries' shim holds them in the same order.
+                    let c = adversaries.as_mut().and_then(|a| a.next());
+                    return (from, c.map_or_else(LinkCounts::default, |(_, c)| c));
+                }
+                (from, self.regular_counts(l))
             })
             .collect()
+    }
+
+    /// A regular sender's link on a lossy channel: it sent every round.
+    fn regular_counts(&self, l: usize) -> LinkCounts {
+        let sent = self.rounds;
+        let on_time = u64::from(self.on_time[l]);
+        match self.cfg.kind {
+            Kind::Perfect => LinkCounts {
+                sent,
+                on_time: sent,
+                ..LinkCounts::default()
+            },
+            Kind::NowOrNever => LinkCounts {
+                sent,
+                on_time,
+                dropped: sent - on_time,
+                ..LinkCounts::default()
+            },
+            Kind::ErasureDelay => LinkCounts {
+                sent,
+                on_time,
+                delayed: u64::from(self.late[l]),
+                dropped: sent - on_time,
+                in_flight: 0,
+            },
+            Kind::Delay => {
+                // The messages of the last `T` rounds due after the last one.
+                let mut chan = self.chans[l].clone();
+                let last = self.rounds.saturating_sub(1);
+                let first = self.rounds.saturating_sub(self.cfg.window - 1);
+                let in_flight = (first..self.rounds)
+                    .filter(|&s| match chan.decide(s).current {
+                        Fate::Arrives(d) => s.saturating_add(d) > last,
+                        Fate::Dropped => false,
+                    })
+                    .count() as u64;
+                LinkCounts {
+                    sent,
+                    on_time,
+                    delayed: sent - on_time - in_flight,
+                    dropped: 0,
+                    in_flight,
+                }
+            }
+        }
     }
 
     /// Round `input.k` for every node of the engine, on `pool`'s threads when given (the same
@@ -418,6 +535,10 @@ impl Batch {
             let (mut stamp1, mut value) = (&mut self.stamp1[..], &mut self.value[..]);
             let mut shims = &mut self.shims[..];
             let mut silent = &mut self.silent[..];
+            let mut chans = &mut self.chans[..];
+            let (mut on_time, mut late) = (&mut self.on_time[..], &mut self.late[..]);
+            let mut due = &mut self.due[..];
+            let w = cfg.window as usize;
             let mut b0 = 0;
             while b0 < nodes {
                 let b1 = (b0 + per).min(nodes);
@@ -438,6 +559,16 @@ impl Batch {
                 let si_count = if silent.is_empty() { 0 } else { links };
                 let (si, rest) = std::mem::take(&mut silent).split_at_mut(si_count);
                 silent = rest;
+                let lossy = if chans.is_empty() { 0 } else { links };
+                let (ch, rest) = std::mem::take(&mut chans).split_at_mut(lossy);
+                chans = rest;
+                let (ot, rest) = std::mem::take(&mut on_time).split_at_mut(lossy);
+                on_time = rest;
+                let (la, rest) = std::mem::take(&mut late).split_at_mut(lossy);
+                late = rest;
+                let due_count = if due.is_empty() { 0 } else { links * w };
+                let (du, rest) = std::mem::take(&mut due).split_at_mut(due_count);
+                due = rest;
                 chunks.push(Chunk {
                     b0,
                     next: a,
@@ -448,6 +579,10 @@ impl Batch {
                     shims: sh,
                     link0: cfg.link_start[b0] as usize,
                     silent: si,
+                    chans: ch,
+                    on_time: ot,
+                    late: la,
+                    due: du,
                 });
                 b0 = b1;
             }
@@ -469,6 +604,22 @@ impl Batch {
         }
         std::mem::swap(&mut self.zhat, &mut self.next);
         self.rounds += 1;
+    }
+}
+
+/// Where the window of estimates holds round `s`'s (`s % window`, as the simulator's
+/// `payload` finds it).
+#[inline(always)]
+fn window_slot(input: &RoundInput<'_>, s: u64) -> usize {
+    let age = input.k.wrapping_sub(s);
+    if age == 0 {
+        input.slot
+    } else if age <= input.slot as u64 {
+        input.slot - age as usize
+    } else if age < input.window {
+        input.slot + (input.window - age) as usize
+    } else {
+        (s % input.window) as usize
     }
 }
 
@@ -550,6 +701,10 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         shims,
         link0,
         silent,
+        chans,
+        on_time,
+        late,
+        due,
     } = c;
     let n = cfg.n;
     let k = input.k;
@@ -601,29 +756,109 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         } else {
             let l0 = cfg.link_start[b] as usize;
             let l1 = cfg.link_start[b + 1] as usize;
-            let links = &cfg.links[l0..l1];
-            let sent = |idx: usize| {
-                let link = links[idx];
-                let sends = link.adversary == REGULAR
-                    || input.adv_msgs[input.slot][link.adversary as usize]
+            // Regular senders: the link's decision for this round (and the delay channel's
+            // latest message due now); the value is in the window of estimates. Their
+            // receptions are counted per link (`Batch::stats`).
+            let w = cfg.window;
+            let here = (k % w) as usize;
+            for li in l0..l1 {
+                let link = cfg.links[li];
+                if link.adversary != REGULAR {
+                    continue;
+                }
+                let l = li - link0;
+                let d = chans[l].decide(k);
+                let s = match cfg.kind {
+                    Kind::Perfect | Kind::NowOrNever => {
+                        if !d.on_time() {
+                            continue;
+                        }
+                        on_time[l] += 1;
+                        k
+                    }
+                    Kind::ErasureDelay => {
+                        if d.on_time() {
+                            on_time[l] += 1;
+                            k
+                        } else {
+                            match d.replay {
+                                Some(age) if age >= 1 && age < w && age <= k => {
+                                    late[l] += 1;
+                                    k - age
+                                }
+                                _ => continue,
+                            }
+                        }
+                    }
+                    Kind::Delay => {
+                        let ring = &mut due[l * w as usize..(l + 1) * w as usize];
+                        let latest = std::mem::take(&mut ring[here]);
+                        match d.current {
+                            Fate::Arrives(0) => {
+                                on_time[l] += 1;
+                                k
+                            }
+                            Fate::Arrives(a) if a < w => {
+                                // Due at `k + a`, whose slot is not this round's.
+                                let at = here + a as usize;
+                                let at = if at >= w as usize {
+                                    at - w as usize
+                                } else {
+                                    at
+                                };
+                                ring[at] = (k as u32).wrapping_add(1);
+                                if latest == 0 {
+                                    continue;
+                                }
+                                u64::from(latest - 1)
+                            }
+                            _ => {
+                                if latest == 0 {
+                                    continue;
+                                }
+                                u64::from(latest - 1)
+                            }
+                        }
+                    }
+                };
+                let row = window_slot(input, s) * input.stride + link.from as usize * n;
+                let values = &input.hist[row..row + n];
+                let s1 = (s as u32).wrapping_add(1);
+                let p = node.p0 as usize + (li - node.l0 as usize) * mc;
+                for (m, &at) in modes.iter().zip(&cfg.positions[p..p + mc]) {
+                    if at == NONE {
+                        continue;
+                    }
+                    let at = at as usize - slot0;
+                    if let (Some(st), Some(x), Some(&v)) = (
+                        stamp1.get_mut(at),
+                        value.get_mut(at),
+                        values.get(m.mode as usize),
+                    ) {
+                        update(st, x, s1, v);
+                    }
+                }
+            }
+            // Adversaries: through the shim, as `NodeState` would get them.
+            let adv = &cfg.adv_links[node.a0 as usize..node.a1 as usize];
+            if !adv.is_empty() {
+                let sent = |idx: usize| {
+                    let link = cfg.links[adv[idx] as usize];
+                    input.adv_msgs[input.slot][link.adversary as usize]
                         .binary_search_by_key(&to, |(r, _)| *r)
-                        .is_ok();
-                sends.then_some(idx as u32)
-            };
-            shims[off].round_each(
-                k,
-                sent,
-                #[inline(always)]
-                |_, s, idx| {
-                    let li = l0 + idx as usize;
-                    let link = links[idx as usize];
+                        .is_ok()
+                        .then_some(idx as u32)
+                };
+                shims[off].round_each(k, sent, |_, s, idx| {
+                    let li = adv[idx as usize] as usize;
+                    let link = cfg.links[li];
                     let inl = InLink {
                         from: link.from,
                         adversary: link.adversary,
                         row: crate::node::SenderRow::NONE,
                     };
                     if let Some(msg) = payload(input, &inl, to, s) {
-                        let p = node.p0 as usize + (li - l0) * mc;
+                        let p = node.p0 as usize + (li - node.l0 as usize) * mc;
                         let pos = &cfg.positions[p..p + mc];
                         receive(
                             cfg,
@@ -632,14 +867,14 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                             slot0,
                             k,
                             msg,
-                            link.adversary == REGULAR,
+                            false,
                             &mut counts,
                             stamp1,
                             value,
                         );
                     }
-                },
-            );
+                });
+            }
         }
         let st = &mut stats[off];
         st.add(&counts);

@@ -662,7 +662,45 @@ fn run(
             && !sc.is_adversary(i)
             && crate::batch::eligible(&design.plans[i], sc.system.c(i).nrows(), lambdas)
     };
-    let batched: Vec<bool> = (0..nodes).map(take).collect();
+    let mut batched: Vec<bool> = (0..nodes).map(take).collect();
+    let mut batch = if batched.iter().any(|&b| b) {
+        // Adversaries are numbered in node order, as below.
+        let mut numbers = vec![Some(REGULAR); nodes];
+        let mut count = 0usize;
+        for (i, number) in numbers.iter_mut().enumerate() {
+            if sc.is_adversary(i) {
+                *number = u32::try_from(count).ok().filter(|&a| a != REGULAR);
+                count += 1;
+            }
+        }
+        let adversary_of = |from: usize| numbers.get(from).copied().flatten();
+        let mut list = Vec::new();
+        for i in (0..nodes).filter(|&i| batched[i]) {
+            let in_neighbours = sc.graph.in_neighbours(i);
+            let Some(adversaries) = in_neighbours
+                .iter()
+                .map(|&from| adversary_of(from))
+                .collect::<Option<Vec<u32>>>()
+            else {
+                list.clear();
+                break;
+            };
+            list.push(crate::batch::Member {
+                plan: &design.plans[i],
+                in_neighbours,
+                adversaries,
+            });
+        }
+        (!list.is_empty())
+            .then(|| crate::batch::Batch::new(&list, lambdas, sc.channel, sc.seed, sc.rule, sc.f))
+            .flatten()
+    } else {
+        None
+    };
+    if batch.is_none() {
+        // Numbers beyond the engine's 32-bit indices: every node as before.
+        batched.iter_mut().for_each(|b| *b = false);
+    }
     let mut batch_count = 0;
     for i in 0..nodes {
         if batched[i] {
@@ -726,32 +764,6 @@ fn run(
             },
         });
     }
-    let mut batch = if batch_count > 0 {
-        let adversary_of = |from: usize| match adv_index[from] {
-            usize::MAX => Some(REGULAR),
-            ai => u32::try_from(ai).ok().filter(|&a| a != REGULAR),
-        };
-        let mut list = Vec::with_capacity(batch_count);
-        for i in (0..nodes).filter(|&i| batched[i]) {
-            let in_neighbours = sc.graph.in_neighbours(i);
-            let adversaries = in_neighbours
-                .iter()
-                .map(|&from| adversary_of(from))
-                .collect::<Option<Vec<u32>>>()
-                .ok_or_else(|| SimError::TooLarge("an adversary number".into()))?;
-            list.push(crate::batch::Member {
-                plan: &design.plans[i],
-                in_neighbours,
-                adversaries,
-            });
-        }
-        let b = crate::batch::Batch::new(&list, lambdas, sc.channel, sc.seed, sc.rule, sc.f);
-        Some(
-            b.ok_or_else(|| SimError::TooLarge("the network-wide engine's 32-bit indices".into()))?,
-        )
-    } else {
-        None
-    };
     let stride = nodes * n;
     let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];

@@ -1,4 +1,5 @@
-//! The simulator's own intake (regular senders' estimates read from its window without the
+//! The simulator's network-wide engine (`secest/src/batch.rs`), and with it switched off its
+//! own intake (regular senders' estimates read from its window without the
 //! checks they cannot fail, the perfect channel without the shim's closures, in-links with
 //! their memory slots) gives the bits of a driver built only from the public pieces the
 //! node processes use: `ReceiverShim::round` collecting an inbox of decoded messages, and
@@ -15,7 +16,7 @@ use secest::nalgebra::{DMatrix, DVector};
 use secest::node::{Incoming, NodeState, NodeStats, Payload};
 use secest::rules::Rule;
 use secest::shim::ReceiverShim;
-use secest::sim::{simulate, Design, Plant, Scenario};
+use secest::sim::{simulate_engine, Design, Engine, Plant, Scenario};
 use secest::trace::TraceDigest;
 
 fn scenario(channel: ChannelModel, rule: Rule, adversaries: Vec<(usize, Strategy)>) -> Scenario {
@@ -223,16 +224,27 @@ fn the_simulator_gives_the_bits_of_the_shim_and_step_driver() {
             for p in &design.plans {
                 modes_seen[p.consensus.len().min(3)] = true;
             }
-            let mut digest = TraceDigest::new();
-            let outcome = simulate(&sc, &design, &mut digest).expect("simulate");
             let (want, links, stats) = reference(&sc, &design);
-            let label = format!("{channel}, {rule}, {:?}", sc.adversaries);
-            assert_eq!(digest.hex(), want, "{label}: digest");
-            assert_eq!(outcome.links.len(), links.len(), "{label}: links");
-            if let Some((a, b)) = outcome.links.iter().zip(&links).find(|(a, b)| a != b) {
-                panic!("{label}: link counts {a:?}, the reference {b:?}");
+            // Both implementations of a regular node's round: the network-wide engine
+            // (`simulate`'s default, for every regular node of this scenario) and
+            // `NodeState` for every node.
+            for engine in [Engine::Batch, Engine::NodeState] {
+                let mut digest = TraceDigest::new();
+                let (outcome, batched) =
+                    simulate_engine(&sc, &design, &mut digest, 1, engine).expect("simulate");
+                let label = format!("{channel}, {rule}, {engine:?}, {:?}", sc.adversaries);
+                let expected = match engine {
+                    Engine::Batch => sc.graph.len() - sc.adversaries.len(),
+                    Engine::NodeState => 0,
+                };
+                assert_eq!(batched, expected, "{label}: nodes the engine took");
+                assert_eq!(digest.hex(), want, "{label}: digest");
+                assert_eq!(outcome.links.len(), links.len(), "{label}: links");
+                if let Some((a, b)) = outcome.links.iter().zip(&links).find(|(a, b)| a != b) {
+                    panic!("{label}: link counts {a:?}, the reference {b:?}");
+                }
+                assert_eq!(outcome.node_stats, stats, "{label}: node counters");
             }
-            assert_eq!(outcome.node_stats, stats, "{label}: node counters");
         }
     }
     assert!(
