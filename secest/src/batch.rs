@@ -123,6 +123,9 @@ struct Mode {
     mode: u32,
     lo: u32,
     hi: u32,
+    /// The perfect channel, every neighbour regular: the values are the senders' estimates
+    /// of this round, fresh, rescaled by `lambda^0` (whatever the rule).
+    direct: bool,
 }
 
 /// A node with sensors: its observer's `Cbar_iO` and `L_i`.
@@ -192,6 +195,8 @@ struct Config {
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
+    /// Per count of values (up to 32): a sorting network's comparators.
+    networks: Vec<Vec<(u8, u8)>>,
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
@@ -230,6 +235,8 @@ pub(crate) struct Batch {
     /// the latest message due at round `r` (0: none).
     due: Vec<u32>,
     rounds: u64,
+    /// Per part of a round (a thread's task): the nodes waiting to be sorted side by side.
+    lanes: Vec<Lanes>,
 }
 
 /// One node for [`Batch::new`]: its plan, in-neighbours (ascending) and their adversary
@@ -255,6 +262,7 @@ struct Chunk<'a> {
     on_time: &'a mut [u32],
     late: &'a mut [u32],
     due: &'a mut [u32],
+    lanes: &'a mut Lanes,
 }
 
 impl Batch {
@@ -311,6 +319,7 @@ impl Batch {
             obs_modes: Vec::new(),
             obs_lambdas: Vec::new(),
             sensors: Vec::new(),
+            networks: (0..=STACK_VALUES).map(batcher).collect(),
         };
         let mut shims = Vec::new();
         let mut chans = Vec::new();
@@ -346,10 +355,12 @@ impl Batch {
                         MEMORY
                     });
                 }
+                let direct = perfect && cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
                 cfg.modes.push(Mode {
                     mode: u(c.mode)?,
                     lo,
                     hi: u(cfg.src.len())?,
+                    direct,
                 });
             }
             let m1 = u(cfg.modes.len())?;
@@ -425,6 +436,7 @@ impl Batch {
                 Vec::new()
             },
             rounds: 0,
+            lanes: Vec::new(),
         })
     }
 
@@ -530,6 +542,10 @@ impl Batch {
         let cfg = &self.cfg;
         let zhat = &self.zhat;
         let mut chunks = Vec::with_capacity(parts);
+        if self.lanes.len() < parts {
+            self.lanes.resize_with(parts, Lanes::new);
+        }
+        let mut lanes = self.lanes.iter_mut();
         {
             let (mut next, mut stats) = (&mut self.next[..], &mut self.stats[..]);
             let (mut stamp1, mut value) = (&mut self.stamp1[..], &mut self.value[..]);
@@ -583,6 +599,10 @@ impl Batch {
                     on_time: ot,
                     late: la,
                     due: du,
+                    lanes: match lanes.next() {
+                        Some(l) => l,
+                        None => break,
+                    },
                 });
                 b0 = b1;
             }
@@ -705,6 +725,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         on_time,
         late,
         due,
+        lanes,
     } = c;
     let n = cfg.n;
     let k = input.k;
@@ -713,6 +734,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let mut inn: Vec<f64> = Vec::new();
     let mut scratch: Vec<f64> = Vec::new();
     let count = stats.len();
+    let mut stack = [0.0f64; STACK_VALUES];
     for off in 0..count {
         let b = b0 + off;
         let node = cfg.nodes[b];
@@ -876,8 +898,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 });
             }
         }
-        let st = &mut stats[off];
-        st.add(&counts);
+        stats[off].add(&counts);
 
         // The local observer on O_i (`NodeState::finish`, the same operations in order).
         let z = &zhat[b * n..(b + 1) * n];
@@ -907,9 +928,9 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             }
         }
 
-        // Consensus on UO_i.
+        // Consensus on UO_i: a trimmed mean of 2f+1 to 32 values waits in `lanes` for
+        // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
-        let mut stack = [0.0f64; STACK_VALUES];
         for m in modes {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];
@@ -924,33 +945,193 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             };
             let st1 = &stamp1[lo - slot0..hi - slot0];
             let val = &value[lo - slot0..hi - slot0];
-            let used = if cfg.perfect {
+            let used = if m.direct {
+                for (out, &s) in buf.iter_mut().zip(&cfg.src[lo..hi]) {
+                    *out = est[s as usize];
+                }
+                len
+            } else if cfg.perfect {
                 gather_perfect(cfg, est, &cfg.src[lo..hi], st1, val, now, mode, buf)
             } else {
                 gather(cfg.rule, &cfg.powers[mode], lambda, st1, val, now, buf)
             };
             let buf = &mut buf[..used];
+            let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
+            if trims && used > 2 * cfg.f && used <= STACK_VALUES {
+                lanes.push(cfg, buf, off * n + mode, lambda, next);
+                continue;
+            }
             let agg = match cfg.rule {
                 Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse => trimmed_mean(buf, cfg.f),
                 Rule::Median => median(buf, cfg.f),
                 Rule::Mean => mean(buf),
             };
-            nx[mode] = match agg {
+            next[off * n + mode] = match agg {
                 Some(a) => lambda * a,
                 None => {
-                    st.open_loop_updates += 1;
+                    stats[off].open_loop_updates += 1;
                     lambda * z[mode]
                 }
             };
         }
+    }
+    lanes.flush_all(cfg, next);
+    for off in 0..count {
+        let b = b0 + off;
+        let z = &zhat[b * n..(b + 1) * n];
+        let nx = &mut next[off * n..(off + 1) * n];
         for j in 0..n {
             if !nx[j].is_finite() {
-                st.held_updates += 1;
+                stats[off].held_updates += 1;
                 let open = cfg.lambdas[j] * z[j];
                 nx[j] = if open.is_finite() { open } else { z[j] };
             }
         }
     }
+}
+
+/// Nodes sorted side by side: a trimmed mean's values wait, by their number, until `LANES`
+/// nodes have as many; then one sorting network runs over all of them at once (a lane per
+/// node), and each lane's kept values are summed in sorted order, as
+/// [`trimmed_mean`] sums them.
+///
+/// The comparators are `x < y ? x : y` and its twin on the values themselves (which the
+/// compiler turns into packed minimum and maximum instructions). For the finite values the
+/// memory holds, that order is `f64::total_cmp`'s but for zeros of either sign, which it
+/// leaves in any order: the lanes hold permutations of their values, and equal non-zero
+/// values are the same bits, so the kept values are `trimmed_mean`'s, in its order, unless
+/// they are all zeros of mixed signs. A lane whose sum is zero therefore goes through
+/// [`trimmed_mean`] itself (its values are still all there), so that the sign of the zero is
+/// the total order's.
+struct Lanes {
+    /// Per count of values `c`, `c` rows of `LANES` values at `base[c]`.
+    vals: Vec<[f64; LANES]>,
+    base: [usize; STACK_VALUES + 1],
+    /// Per count: the lanes filled, and each lane's destination in `next` and `lambda`.
+    fill: [usize; STACK_VALUES + 1],
+    dest: Vec<[(usize, f64); LANES]>,
+    /// The empty sum of `f64`s, which `trimmed_mean`'s sum starts from.
+    neutral: f64,
+}
+
+/// Nodes sorted side by side.
+const LANES: usize = 8;
+
+impl Lanes {
+    fn new() -> Self {
+        let mut base = [0; STACK_VALUES + 1];
+        let mut at = 0;
+        for (c, b) in base.iter_mut().enumerate() {
+            *b = at;
+            at += c;
+        }
+        Self {
+            vals: vec![[0.0; LANES]; at],
+            base,
+            fill: [0; STACK_VALUES + 1],
+            dest: vec![[(0, 0.0); LANES]; STACK_VALUES + 1],
+            neutral: std::iter::empty::<f64>().sum(),
+        }
+    }
+
+    /// One trimmed mean of `values` (`2f < len <= 32`), whose result `lambda a` goes to
+    /// `next[at]`.
+    #[inline(always)]
+    fn push(&mut self, cfg: &Config, values: &[f64], at: usize, lambda: f64, next: &mut [f64]) {
+        let c = values.len();
+        let lane = self.fill[c];
+        let base = self.base[c];
+        for (row, &v) in self.vals[base..base + c].iter_mut().zip(values) {
+            row[lane] = v;
+        }
+        self.dest[c][lane] = (at, lambda);
+        self.fill[c] = lane + 1;
+        if lane + 1 == LANES {
+            self.flush(cfg, c, next);
+        }
+    }
+
+    #[inline(always)]
+    fn flush_all(&mut self, cfg: &Config, next: &mut [f64]) {
+        for c in 0..=STACK_VALUES {
+            if self.fill[c] > 0 {
+                self.flush(cfg, c, next);
+            }
+        }
+    }
+
+    #[inline(always)]
+    fn flush(&mut self, cfg: &Config, c: usize, next: &mut [f64]) {
+        let filled = std::mem::take(&mut self.fill[c]);
+        let block = &mut self.vals[self.base[c]..self.base[c] + c];
+        for &(a, b) in &cfg.networks[c] {
+            let (a, b) = (a as usize, b as usize);
+            if let (Some(&x), Some(&y)) = (block.get(a), block.get(b)) {
+                let mut lo = [0.0; LANES];
+                let mut hi = [0.0; LANES];
+                for l in 0..LANES {
+                    lo[l] = if x[l] < y[l] { x[l] } else { y[l] };
+                    hi[l] = if x[l] < y[l] { y[l] } else { x[l] };
+                }
+                block[a] = lo;
+                block[b] = hi;
+            }
+        }
+        let f = cfg.f;
+        let mut sum = [self.neutral; LANES];
+        for row in &block[f..c - f] {
+            for l in 0..LANES {
+                sum[l] += row[l];
+            }
+        }
+        let kept = (c - 2 * f) as f64;
+        for l in 0..filled {
+            let (at, lambda) = self.dest[c][l];
+            let a = if sum[l] == 0.0 {
+                // Zeros, perhaps of both signs: the total order decides which are kept.
+                let mut column = [0.0; STACK_VALUES];
+                for (x, row) in column.iter_mut().zip(block.iter()) {
+                    *x = row[l];
+                }
+                trimmed_mean(&mut column[..c], f).unwrap_or(0.0)
+            } else {
+                sum[l] / kept
+            };
+            if let Some(x) = next.get_mut(at) {
+                *x = lambda * a;
+            }
+        }
+    }
+}
+
+/// The comparators of Batcher's odd-even merge sort for `n` values (the next power of two's
+/// network without those that touch an input `>= n`): a sorting network, as `build.rs`
+/// generates them for `networks` (any sorting network gives the same sorted values).
+fn batcher(n: usize) -> Vec<(u8, u8)> {
+    let mut size = 1;
+    while size < n {
+        size *= 2;
+    }
+    let mut out = Vec::new();
+    let mut p = 1;
+    while p < size {
+        let mut k = p;
+        while k > 0 {
+            let mut j = k % p;
+            while j + k < size {
+                for i in 0..k {
+                    let (a, b) = (i + j, i + j + k);
+                    if a / (2 * p) == b / (2 * p) && b < n {
+                        out.push((a as u8, b as u8));
+                    }
+                }
+                j += 2 * k;
+            }
+            k /= 2;
+        }
+        p *= 2;
+    }
+    out
 }
 
 /// The memory value of a slot as the rule sees it in round `now - 1`, and whether it is
