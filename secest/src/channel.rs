@@ -226,6 +226,7 @@ impl LinkChannel {
         }
     }
 
+    #[inline]
     pub fn decide(&mut self, round: u64) -> Decision {
         match self.model {
             ChannelModel::Perfect => Decision::ON_TIME,
