@@ -1241,3 +1241,101 @@ fn gather_perfect(
     }
     buf.len()
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn plan(lambdas: &[f64]) -> NodePlan {
+        let observer =
+            Observer::design(0, vec![1], vec![lambdas[1]], DMatrix::zeros(0, 1)).expect("observer");
+        NodePlan {
+            id: 0,
+            lambdas: lambdas.to_vec(),
+            observer,
+            consensus: vec![
+                ConsensusMode {
+                    mode: 0,
+                    neighbours: vec![1, 2, 3],
+                    level: Some(1),
+                },
+                ConsensusMode {
+                    mode: 2,
+                    neighbours: vec![2, 3],
+                    level: Some(2),
+                },
+            ],
+            rule: Rule::SwLfse,
+            f: 1,
+        }
+    }
+
+    /// The engine takes a plan of the shape it computes and leaves every other one to
+    /// `NodeState` (what complex pairs will bring: a non-diagonal `M_O`, modes covered by a
+    /// block rather than once each).
+    #[test]
+    fn plans_of_other_shapes_are_left_to_node_state() {
+        let lambdas = [1.5, 0.5, -1.2];
+        let p = plan(&lambdas);
+        assert!(eligible(&p, 0, &lambdas));
+        let mut q = p.clone();
+        q.observer.dynamics[(0, 0)] = 0.6;
+        assert!(!eligible(&q, 0, &lambdas), "M_O is not diag(lambdas)");
+        let mut q = p.clone();
+        q.observer = Observer::design(0, vec![1, 2], vec![0.5, 0.25], DMatrix::zeros(0, 2))
+            .expect("observer");
+        q.observer.dynamics[(0, 1)] = 0.1;
+        q.consensus.pop();
+        assert!(!eligible(&q, 0, &[1.5, 0.5, 0.25]), "a 2x2 block of M_O");
+        let mut q = p.clone();
+        q.consensus.pop();
+        assert!(!eligible(&q, 0, &lambdas), "a mode nobody estimates");
+        let mut q = p.clone();
+        q.consensus[1].mode = 1;
+        assert!(!eligible(&q, 0, &lambdas), "a mode estimated twice");
+        let mut q = p.clone();
+        q.consensus[0].neighbours = vec![3, 1];
+        assert!(!eligible(&q, 0, &lambdas), "unsorted neighbours");
+        assert!(
+            !eligible(&p, 1, &lambdas),
+            "a measurement of another length"
+        );
+        assert!(!eligible(&p, 0, &[1.5, 0.5, -1.1]), "other eigenvalues");
+    }
+
+    #[test]
+    fn batcher_networks_sort() {
+        for n in 0..=12usize {
+            let net = batcher(n);
+            for bits in 0u32..(1 << n) {
+                let mut v: Vec<u32> = (0..n).map(|i| (bits >> i) & 1).collect();
+                for &(a, b) in &net {
+                    let (a, b) = (a as usize, b as usize);
+                    if v[a] > v[b] {
+                        v.swap(a, b);
+                    }
+                }
+                assert!(v.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
+            }
+        }
+        // Up to 32 values: pseudo-random 0-1 inputs.
+        let mut state = 0x9e37_79b9_7f4a_7c15u64;
+        for n in 13..=STACK_VALUES {
+            let net = batcher(n);
+            for _ in 0..20_000 {
+                state = state
+                    .wrapping_mul(6364136223846793005)
+                    .wrapping_add(1442695040888963407);
+                let bits = state >> 32;
+                let mut v: Vec<u64> = (0..n).map(|i| (bits >> i) & 1).collect();
+                for &(a, b) in &net {
+                    let (a, b) = (a as usize, b as usize);
+                    if v[a] > v[b] {
+                        v.swap(a, b);
+                    }
+                }
+                assert!(v.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
+            }
+        }
+    }
+}

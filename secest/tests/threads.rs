@@ -1,6 +1,8 @@
 //! `simulate_threads` gives the same bits for any number of threads: the digest of every
 //! round's estimates, every link's counts and every node's counters, on scenarios with
-//! adversaries (randomised, two-faced, channel-aware, garbage) and random channels.
+//! adversaries (randomised, two-faced, channel-aware, garbage) and random channels; and so
+//! do the simulator's two implementations of a regular node's round (the network-wide
+//! engine, `NodeState`) split over threads.
 
 use secest::adversary::{GarbageKind, Strategy};
 use secest::channel::{ChannelModel, Schedule};
@@ -8,7 +10,7 @@ use secest::graph::Graph;
 use secest::model::System;
 use secest::nalgebra::{DMatrix, DVector};
 use secest::rules::Rule;
-use secest::sim::{simulate, simulate_threads, Design, Outcome, Scenario};
+use secest::sim::{simulate, simulate_engine, simulate_threads, Design, Engine, Outcome, Scenario};
 use secest::trace::TraceDigest;
 
 fn scenario(channel: ChannelModel, rule: Rule) -> Scenario {
@@ -92,6 +94,24 @@ fn any_number_of_threads_gives_the_same_bits() {
                 "{channel}: link counts, {threads} threads"
             );
             assert_eq!(o.node_stats, base.node_stats, "{channel}: node counters");
+        }
+        // Both implementations of a regular node's round, split over threads: the
+        // network-wide engine (every regular node here) and `NodeState` alone.
+        for (engine, threads) in [(Engine::Batch, 3), (Engine::NodeState, 2)] {
+            let mut digest = TraceDigest::new();
+            let (o, batched) =
+                simulate_engine(&sc, &design, &mut digest, threads, engine).expect("simulate");
+            let expected = match engine {
+                Engine::Batch => sc.graph.len() - sc.adversaries.len(),
+                Engine::NodeState => 0,
+            };
+            assert_eq!(batched, expected, "{channel}: nodes the engine took");
+            assert_eq!(digest.hex(), one, "{channel}, {rule}, {engine:?}: digest");
+            assert_eq!(o.links, base.links, "{channel}, {engine:?}: link counts");
+            assert_eq!(
+                o.node_stats, base.node_stats,
+                "{channel}, {engine:?}: counters"
+            );
         }
         // The scenario exercises what it should: refusals, drops and late messages.
         let totals = base.channel_totals();
