@@ -18,7 +18,9 @@
 //! - [`theory`]: `pbar`, the MSS criterion, the Theorem 1 bound;
 //! - [`verdict`]: which theorem applies to a scenario and whether its conditions hold
 //!   (what `orchestrator check` prints);
-//! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`];
+//! - [`sim`]: scenarios, the shared design phase ([`sim::Design`]) and [`sim::simulate`]
+//!   (whose regular nodes of the common shape run on a network-wide, structure-of-arrays
+//!   engine, the private `batch` module, held to `NodeState`'s bits by the tests);
 //! - [`trace`]: errors (per mode: the verdict), the trace digest;
 //! - [`mss`]: mean-square stability measured over seeds (Theorem 2), with its heavy tail;
 //! - [`noise`], [`kalman`]: process and measurement noise, and the centralized Kalman
