@@ -789,16 +789,16 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     continue;
                 }
                 let l = li - link0;
-                let d = chans[l].decide(k);
                 let s = match cfg.kind {
                     Kind::Perfect | Kind::NowOrNever => {
-                        if !d.on_time() {
+                        if !chans[l].on_time(k) {
                             continue;
                         }
                         on_time[l] += 1;
                         k
                     }
                     Kind::ErasureDelay => {
+                        let d = chans[l].decide(k);
                         if d.on_time() {
                             on_time[l] += 1;
                             k
@@ -813,6 +813,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                         }
                     }
                     Kind::Delay => {
+                        let d = chans[l].decide(k);
                         let ring = &mut due[l * w as usize..(l + 1) * w as usize];
                         let latest = std::mem::take(&mut ring[here]);
                         match d.current {
@@ -847,9 +848,10 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 let values = &input.hist[row..row + n];
                 let s1 = (s as u32).wrapping_add(1);
                 let p = node.p0 as usize + (li - node.l0 as usize) * mc;
-                for (m, &at) in modes.iter().zip(&cfg.positions[p..p + mc]) {
+                let pos = &cfg.positions[p..p + mc];
+                let mut deliver = |m: &Mode, at: u32| {
                     if at == NONE {
-                        continue;
+                        return;
                     }
                     let at = at as usize - slot0;
                     if let (Some(st), Some(x), Some(&v)) = (
@@ -858,6 +860,18 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                         values.get(m.mode as usize),
                     ) {
                         update(st, x, s1, v);
+                    }
+                };
+                // Two consensus modes are the common case: unrolled (the same updates).
+                match (modes, pos) {
+                    ([m0, m1], &[a0, a1]) => {
+                        deliver(m0, a0);
+                        deliver(m1, a1);
+                    }
+                    _ => {
+                        for (m, &at) in modes.iter().zip(pos) {
+                            deliver(m, at);
+                        }
                     }
                 }
             }

@@ -284,6 +284,16 @@ impl LinkChannel {
 }
 
 impl LinkChannel {
+    /// `decide(round).on_time()`, without building the decision for the erasure channel
+    /// (the same test: erased when `unit(draw) < p`).
+    #[inline]
+    pub(crate) fn on_time(&mut self, round: u64) -> bool {
+        match self.model {
+            ChannelModel::Erasure { p } => !(unit(self.draw(round)) < p),
+            _ => self.decide(round).on_time(),
+        }
+    }
+
     /// The round at which the receiver first gets the message sent at `round`, as the
     /// receiver-side shim applies the model: `round` when it is on time, `round + d` when
     /// it is `d` rounds late (delay), for an erasure-delay round whose message is erased the
