@@ -287,6 +287,8 @@ impl LinkChannel {
     /// `decide(round).on_time()`, without building the decision for the erasure channel
     /// (the same test: erased when `unit(draw) < p`).
     #[inline]
+    // The negation of `decide`'s test, literally: the same answer for every `p`.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub(crate) fn on_time(&mut self, round: u64) -> bool {
         match self.model {
             ChannelModel::Erasure { p } => !(unit(self.draw(round)) < p),
