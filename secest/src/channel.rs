@@ -226,6 +226,7 @@ impl LinkChannel {
         }
     }
 
+    #[inline]
     pub fn decide(&mut self, round: u64) -> Decision {
         match self.model {
             ChannelModel::Perfect => Decision::ON_TIME,
@@ -283,6 +284,18 @@ impl LinkChannel {
 }
 
 impl LinkChannel {
+    /// `decide(round).on_time()`, without building the decision for the erasure channel
+    /// (the same test: erased when `unit(draw) < p`).
+    #[inline]
+    // The negation of `decide`'s test, literally: the same answer for every `p`.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    pub(crate) fn on_time(&mut self, round: u64) -> bool {
+        match self.model {
+            ChannelModel::Erasure { p } => !(unit(self.draw(round)) < p),
+            _ => self.decide(round).on_time(),
+        }
+    }
+
     /// The round at which the receiver first gets the message sent at `round`, as the
     /// receiver-side shim applies the model: `round` when it is on time, `round + d` when
     /// it is `d` rounds late (delay), for an erasure-delay round whose message is erased the
