@@ -225,6 +225,15 @@ fn key_holders_memory_is_closed_to_same_uid_processes() {
     }
 }
 
+/// Where a uid's runs go by default (`ipc::cleanup`): under `/dev/shm` where there is one.
+fn default_base(uid: u32) -> std::path::PathBuf {
+    if std::path::Path::new("/dev/shm").is_dir() {
+        format!("/dev/shm/secest-{uid}").into()
+    } else {
+        format!("/tmp/secest-{uid}").into()
+    }
+}
+
 /// The default run directory is one per user, private (0700): a first user's runs do not
 /// lock another user out of the default (before: one `/tmp/secest-runs`, made 0755 by
 /// whoever ran first, and "Permission denied" for everyone else).
@@ -242,6 +251,9 @@ fn the_default_run_directory_is_per_user_and_private() {
     // SAFETY: chmod on a path we made.
     assert_eq!(unsafe { libc::chmod(cdir.as_ptr(), 0o777) }, 0);
     for (who, uid) in [("root", 0u32), ("nobody", NOBODY)] {
+        // A default left by an earlier run would pass unmade: remove it when it is empty
+        // (a non-empty one may hold a run going on now).
+        let _ = std::fs::remove_dir(default_base(uid));
         let mut cmd = std::process::Command::new(procs::orchestrator());
         cmd.args(["run", "marginal-mode", "--rounds", "30", "-q", "--out"])
             .arg(dir.join(who))
@@ -255,7 +267,7 @@ fn the_default_run_directory_is_per_user_and_private() {
             "{who}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let base = std::fs::symlink_metadata(format!("/tmp/secest-{uid}")).expect("the default");
+        let base = std::fs::symlink_metadata(&default_base(uid)).expect("the default");
         assert!(base.is_dir());
         assert_eq!(base.uid(), uid, "{who}'s run directory's owner");
         assert_eq!(base.mode() & 0o777, 0o700, "{who}'s run directory's mode");

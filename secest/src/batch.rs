@@ -19,7 +19,7 @@
 //! Which nodes it takes ([`eligible`]): regular nodes whose plan it knows the shape of (real
 //! modes: `M_O` diagonal; the observer's and the consensus modes together cover every mode
 //! once; a measurement of the length the observer expects). Adversaries, and every node whose
-//! plan is of another shape (complex pairs), go through `NodeState` as before. The channel is
+//! plan is of another shape (complex pairs, inverse-variance weights), go through `NodeState` as before. The channel is
 //! the same [`ReceiverShim`] for every lossy model; on the perfect channel a regular sender's
 //! message always arrives on time, so only the adversaries' links are looked at.
 
@@ -52,10 +52,12 @@ pub(crate) fn eligible(plan: &NodePlan, rows: usize, lambdas: &[f64]) -> bool {
     let NodePlan {
         id: _,
         lambdas: plan_lambdas,
+        pairs,
         observer,
         consensus,
         rule: _,
         f: _,
+        weights,
     } = plan;
     let Observer {
         modes: obs_modes,
@@ -66,6 +68,10 @@ pub(crate) fn eligible(plan: &NodePlan, rows: usize, lambdas: &[f64]) -> bool {
         dynamics,
     } = observer;
     let n = lambdas.len();
+    // Complex pairs (2x2 blocks) and weights other than uniform are NodeState's.
+    if !pairs.is_empty() || weights.is_some() {
+        return false;
+    }
     if plan_lambdas.as_slice() != lambdas
         || obs_modes.len() != obs_lambdas.len()
         || cbar.nrows() != rows
@@ -1281,12 +1287,14 @@ mod tests {
             ],
             rule: Rule::SwLfse,
             f: 1,
+            pairs: Vec::new(),
+            weights: None,
         }
     }
 
     /// The engine takes a plan of the shape it computes and leaves every other one to
-    /// `NodeState` (what complex pairs will bring: a non-diagonal `M_O`, modes covered by a
-    /// block rather than once each).
+    /// `NodeState` (complex pairs: a non-diagonal `M_O`, modes covered by a block rather
+    /// than once each; weights other than uniform).
     #[test]
     fn plans_of_other_shapes_are_left_to_node_state() {
         let lambdas = [1.5, 0.5, -1.2];
@@ -1315,6 +1323,12 @@ mod tests {
             "a measurement of another length"
         );
         assert!(!eligible(&p, 0, &[1.5, 0.5, -1.1]), "other eigenvalues");
+        let mut q = p.clone();
+        q.pairs.push(crate::node::PairBlock { at: 0, im: 0.3 });
+        assert!(!eligible(&q, 0, &lambdas), "a complex pair");
+        let mut q = p.clone();
+        q.weights = Some(Vec::new());
+        assert!(!eligible(&q, 0, &lambdas), "weights other than uniform");
     }
 
     #[test]
