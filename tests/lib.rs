@@ -357,7 +357,14 @@ pub mod netns {
     use std::process::Command;
 
     /// Why the namespace tests cannot run here, if they cannot (not root, no `ip`).
+    ///
+    /// With `SECEST_REQUIRE_NETNS` set (`.ci/run` sets it, CI has what these tests need), a
+    /// reason is a failure, not a skip: CI cannot pass without running them.
     pub fn unavailable() -> Option<String> {
+        required(unavailable_here())
+    }
+
+    fn unavailable_here() -> Option<String> {
         // SAFETY: geteuid has no memory effects.
         if unsafe { libc::geteuid() } != 0 {
             return Some("network namespaces need root".into());
@@ -368,16 +375,24 @@ pub mod netns {
         }
     }
 
+    /// `why`, unless `SECEST_REQUIRE_NETNS` is set: then a panic that says what is missing.
+    fn required(why: Option<String>) -> Option<String> {
+        if let (Some(why), Some(_)) = (&why, std::env::var_os("SECEST_REQUIRE_NETNS")) {
+            panic!("SECEST_REQUIRE_NETNS is set but these tests cannot run here: {why}");
+        }
+        why
+    }
+
     /// Why nftables rules cannot be set here, if they cannot (what [`unavailable`] says, or
     /// no `nft`: Debian's nftables).
     pub fn nft_unavailable() -> Option<String> {
         if let Some(why) = unavailable() {
             return Some(why);
         }
-        match Command::new("nft").arg("--version").output() {
+        required(match Command::new("nft").arg("--version").output() {
             Ok(o) if o.status.success() => None,
             _ => Some("no `nft` command (Debian's nftables)".into()),
-        }
+        })
     }
 
     fn ip(args: &[&str]) -> Result<(), String> {
