@@ -267,7 +267,7 @@ fn the_default_run_directory_is_per_user_and_private() {
             "{who}: {}",
             String::from_utf8_lossy(&o.stderr)
         );
-        let base = std::fs::symlink_metadata(&default_base(uid)).expect("the default");
+        let base = std::fs::symlink_metadata(default_base(uid)).expect("the default");
         assert!(base.is_dir());
         assert_eq!(base.uid(), uid, "{who}'s run directory's owner");
         assert_eq!(base.mode() & 0o777, 0o700, "{who}'s run directory's mode");
