@@ -154,12 +154,22 @@ fn main() {
         Some(v) => vec![v.parse().expect("--nodes N")],
         None => vec![100, 300, 1000, 3000, 10_000],
     };
+    // `--threads T`: that thread count alone (for a profiler).
+    let thread_only: Option<usize> = args
+        .iter()
+        .position(|a| a == "--threads")
+        .and_then(|i| args.get(i + 1))
+        .map(|v| v.parse().expect("--threads 1|2"));
     for nodes in sizes {
         let sc = sized(nodes, 20, 24, ChannelModel::Perfect, Rule::SwLfse);
         let design = Design::new(&sc).expect("design");
         let mut row = Vec::new();
         let mut digests = Vec::new();
         for threads in [1, 2] {
+            if thread_only.is_some_and(|t| t != threads) {
+                row.push(f64::NAN);
+                continue;
+            }
             let mut best = f64::INFINITY;
             for _ in 0..reps {
                 let mut d = TraceDigest::new();

@@ -206,15 +206,19 @@ struct Config {
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq)]
 enum Kind {
     Perfect,
     /// Erasure and schedules: this round's message arrives now or never.
     NowOrNever,
     /// Every message arrives `0..=T` rounds late.
     Delay,
-    /// This round's message now, or (erased) a replay of one `1..=T` rounds old.
-    ErasureDelay,
+    /// This round's message now, or (erased, probability `e`) a replay of one `1..=t`
+    /// rounds old.
+    ErasureDelay {
+        e: f64,
+        t: u64,
+    },
 }
 
 /// The network-wide state of the engine's nodes.
@@ -288,7 +292,7 @@ impl Batch {
             ChannelModel::Perfect => Kind::Perfect,
             ChannelModel::Erasure { .. } | ChannelModel::Schedule(_) => Kind::NowOrNever,
             ChannelModel::Delay { .. } => Kind::Delay,
-            ChannelModel::ErasureDelay { .. } => Kind::ErasureDelay,
+            ChannelModel::ErasureDelay { e, t } => Kind::ErasureDelay { e, t },
         };
         let window = channel.max_delay().checked_add(1)?;
         if (kind == Kind::NowOrNever && window != 1) || window > 1 << 16 {
@@ -509,7 +513,7 @@ impl Batch {
                 dropped: sent - on_time,
                 ..LinkCounts::default()
             },
-            Kind::ErasureDelay => LinkCounts {
+            Kind::ErasureDelay { .. } => LinkCounts {
                 sent,
                 on_time,
                 delayed: u64::from(self.late[l]),
@@ -795,28 +799,26 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     continue;
                 }
                 let l = li - link0;
+                // All ones, or 0 for a message the channel dropped this round: its stamp + 1
+                // becomes 0, which no slot takes (`update`), so the coin decides no branch.
+                let mut keep = u32::MAX;
                 let s = match cfg.kind {
                     Kind::Perfect | Kind::NowOrNever => {
-                        if !chans[l].on_time(k) {
-                            continue;
-                        }
-                        on_time[l] += 1;
+                        let on = chans[l].on_time(k);
+                        on_time[l] += u32::from(on);
+                        keep = 0u32.wrapping_sub(u32::from(on));
                         k
                     }
-                    Kind::ErasureDelay => {
-                        let d = chans[l].decide(k);
-                        if d.on_time() {
-                            on_time[l] += 1;
-                            k
-                        } else {
-                            match d.replay {
-                                Some(age) if age >= 1 && age < w && age <= k => {
-                                    late[l] += 1;
-                                    k - age
-                                }
-                                _ => continue,
-                            }
-                        }
+                    Kind::ErasureDelay { e, t } => {
+                        // `decide(k)`: on time, or erased and replaced by the message of
+                        // `age` rounds ago when the window still holds it (no branch on the
+                        // coins: the masks pick).
+                        let (erased, age) = chans[l].erasure_delay(k, e, t);
+                        let replay = erased & (age < w) & (age <= k);
+                        on_time[l] += u32::from(!erased);
+                        late[l] += u32::from(replay);
+                        keep = 0u32.wrapping_sub(u32::from(!erased | replay));
+                        k - (age & 0u64.wrapping_sub(u64::from(replay)))
                     }
                     Kind::Delay => {
                         let d = chans[l].decide(k);
@@ -852,7 +854,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 };
                 let row = window_slot(input, s) * input.stride + link.from as usize * n;
                 let values = &input.hist[row..row + n];
-                let s1 = (s as u32).wrapping_add(1);
+                let s1 = (s as u32).wrapping_add(1) & keep;
                 let p = node.p0 as usize + (li - node.l0 as usize) * mc;
                 let pos = &cfg.positions[p..p + mc];
                 let mut deliver = |m: &Mode, at: u32| {

@@ -180,7 +180,8 @@ pub struct LinkChannel {
     /// Only the models that draw anything have streams (16 bytes, in place).
     streams: Option<Streams>,
     phase: u64,
-    /// The random schedule's guaranteed slot of the last block asked for.
+    /// The random schedule's last block asked for: its first round and its guaranteed slot
+    /// (rounds come in order, so the next round is mostly in it: no division).
     block_slot: Option<(u64, u64)>,
 }
 
@@ -238,19 +239,7 @@ impl LinkChannel {
                 }
             }
             ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
-                let block = (t + 2) / 2;
-                let index = round / block;
-                let slot = match self.block_slot {
-                    Some((i, s)) if i == index => s,
-                    _ => {
-                        let w = self.streams.as_mut().map_or(0, |s| s.blocks.at(index));
-                        let s = below(w, block);
-                        self.block_slot = Some((index, s));
-                        s
-                    }
-                };
-                let up = round % block == slot || unit(self.draw(round)) < up_probability;
-                if up {
+                if self.random_up(round, t, up_probability) {
                     Decision::ON_TIME
                 } else {
                     Decision::DROPPED
@@ -268,12 +257,11 @@ impl LinkChannel {
                 replay: None,
             },
             ChannelModel::ErasureDelay { e, t } => {
-                let w0 = self.draw(2 * round);
-                let w1 = self.draw(2 * round + 1);
-                if unit(w0) < e {
+                let (erased, age) = self.erasure_delay(round, e, t);
+                if erased {
                     Decision {
                         current: Fate::Dropped,
-                        replay: Some(1 + below(w1, t)),
+                        replay: Some(age),
                     }
                 } else {
                     Decision::ON_TIME
@@ -284,14 +272,49 @@ impl LinkChannel {
 }
 
 impl LinkChannel {
-    /// `decide(round).on_time()`, without building the decision for the erasure channel
-    /// (the same test: erased when `unit(draw) < p`).
+    /// Whether the random schedule's link is up at `round`: the block's guaranteed slot, or
+    /// the round's coin. Both are computed (no branch on the coin: it is unpredictable).
+    #[inline(always)]
+    fn random_up(&mut self, round: u64, t: u64, up_probability: f64) -> bool {
+        let block = (t + 2) / 2;
+        let (start, slot) = match self.block_slot {
+            Some((start, s)) if round >= start && round - start < block => (start, s),
+            _ => {
+                let index = round / block;
+                let w = self.streams.as_mut().map_or(0, |s| s.blocks.at(index));
+                let s = below(w, block);
+                let start = index * block;
+                self.block_slot = Some((start, s));
+                (start, s)
+            }
+        };
+        (round - start == slot) | (unit(self.draw(round)) < up_probability)
+    }
+
+    /// The erasure-delay channel's two draws of `round`: whether the message is erased, and
+    /// the age of the message replayed in its place (`1..=t`; meaningful when erased). Both
+    /// are computed (no branch on the coin).
+    #[inline(always)]
+    pub(crate) fn erasure_delay(&mut self, round: u64, e: f64, t: u64) -> (bool, u64) {
+        let w0 = self.draw(2 * round);
+        let w1 = self.draw(2 * round + 1);
+        (unit(w0) < e, 1 + below(w1, t))
+    }
+
+    /// `decide(round).on_time()`, without building the decision for the erasure channel and
+    /// the schedules (the same tests: erased when `unit(draw) < p`; up as in `decide`).
     #[inline]
     // The negation of `decide`'s test, literally: the same answer for every `p`.
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub(crate) fn on_time(&mut self, round: u64) -> bool {
         match self.model {
             ChannelModel::Erasure { p } => !(unit(self.draw(round)) < p),
+            ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
+                self.random_up(round, t, up_probability)
+            }
+            ChannelModel::Schedule(Schedule::Periodic { t }) => {
+                (round + self.phase).is_multiple_of(t + 1)
+            }
             _ => self.decide(round).on_time(),
         }
     }

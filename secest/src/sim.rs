@@ -741,6 +741,9 @@ pub fn simulate_engine(
     run(sc, design, sink, Some(&pool), engine)
 }
 
+/// The fewest nodes outside the network-wide engine worth handing to the thread pool.
+const PARALLEL_OTHERS: usize = 64;
+
 fn run(
     sc: &Scenario,
     design: &Design,
@@ -867,6 +870,10 @@ fn run(
             },
         });
     }
+    let others = members
+        .iter()
+        .filter(|m| !matches!(m, Member::Batch(_)))
+        .count();
     let stride = nodes * n;
     let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
@@ -933,6 +940,14 @@ fn run(
             plant: &plant,
         };
         match parallel {
+            // Few nodes outside the engine (adversaries, plans of other shapes): one thread,
+            // not a hand-off to the pool's (the same bits: a node reads only the round's
+            // input and its own state).
+            _ if others < PARALLEL_OTHERS => {
+                if others > 0 {
+                    step_nodes(&input, 0, &mut members, &mut receivers)?;
+                }
+            }
             None => step_nodes(&input, 0, &mut members, &mut receivers)?,
             Some(pool) => {
                 use rayon::prelude::*;
