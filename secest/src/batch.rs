@@ -23,7 +23,7 @@
 //! the same [`ReceiverShim`] for every lossy model; on the perfect channel a regular sender's
 //! message always arrives on time, so only the adversaries' links are looked at.
 
-use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts};
+use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
 use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
@@ -179,6 +179,10 @@ struct Config {
     rule: Rule,
     perfect: bool,
     kind: Kind,
+    /// The erasure probability, or the random schedule's up probability.
+    coin: f64,
+    /// The random schedule's `T`.
+    t: u64,
     /// `T + 1`: the rounds a message can be late by, plus one.
     window: u64,
     /// `lambda_j` and `lambda_j^tau` for `tau < POW_TABLE`, per mode.
@@ -206,19 +210,24 @@ struct Config {
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 enum Kind {
     Perfect,
-    /// Erasure and schedules: this round's message arrives now or never.
+    /// The periodic schedule: this round's message arrives now or never.
     NowOrNever,
+    /// The erasure channel (`Config::coin` = p): now or never, a branch on the coin (for a
+    /// lopsided one, p = 0.1, the predictor gets it right).
+    Erasure,
+    /// The same for a coin near even (`0.2 <= p <= 0.8`), where a branch would often be
+    /// mispredicted: a mask picks instead. The same bits either way.
+    ErasureMasked,
+    /// The random schedule (`Config::coin` = the up probability, `Config::t`): now or never,
+    /// a mask picks.
+    RandomSchedule,
     /// Every message arrives `0..=T` rounds late.
     Delay,
-    /// This round's message now, or (erased, probability `e`) a replay of one `1..=t`
-    /// rounds old.
-    ErasureDelay {
-        e: f64,
-        t: u64,
-    },
+    /// This round's message now, or (erased) a replay of one `1..=T` rounds old.
+    ErasureDelay,
 }
 
 /// The network-wide state of the engine's nodes.
@@ -290,12 +299,25 @@ impl Batch {
         let perfect = channel == ChannelModel::Perfect;
         let kind = match channel {
             ChannelModel::Perfect => Kind::Perfect,
-            ChannelModel::Erasure { .. } | ChannelModel::Schedule(_) => Kind::NowOrNever,
+            ChannelModel::Erasure { p } if (0.2..=0.8).contains(&p) => Kind::ErasureMasked,
+            ChannelModel::Erasure { .. } => Kind::Erasure,
+            ChannelModel::Schedule(Schedule::Random { .. }) => Kind::RandomSchedule,
+            ChannelModel::Schedule(Schedule::Periodic { .. }) => Kind::NowOrNever,
             ChannelModel::Delay { .. } => Kind::Delay,
-            ChannelModel::ErasureDelay { e, t } => Kind::ErasureDelay { e, t },
+            ChannelModel::ErasureDelay { .. } => Kind::ErasureDelay,
         };
         let window = channel.max_delay().checked_add(1)?;
-        if (kind == Kind::NowOrNever && window != 1) || window > 1 << 16 {
+        let (coin, t) = match channel {
+            ChannelModel::Erasure { p } => (p, 0),
+            ChannelModel::Schedule(Schedule::Random { t, up_probability }) => (up_probability, t),
+            _ => (0.0, 0),
+        };
+        if (matches!(
+            kind,
+            Kind::NowOrNever | Kind::Erasure | Kind::ErasureMasked | Kind::RandomSchedule
+        ) && window != 1)
+            || window > 1 << 16
+        {
             return None;
         }
         let powers = lambdas
@@ -315,6 +337,8 @@ impl Batch {
             rule,
             perfect,
             kind,
+            coin,
+            t,
             window,
             lambdas: lambdas.to_vec(),
             powers,
@@ -507,13 +531,15 @@ impl Batch {
                 on_time: sent,
                 ..LinkCounts::default()
             },
-            Kind::NowOrNever => LinkCounts {
-                sent,
-                on_time,
-                dropped: sent - on_time,
-                ..LinkCounts::default()
-            },
-            Kind::ErasureDelay { .. } => LinkCounts {
+            Kind::NowOrNever | Kind::Erasure | Kind::ErasureMasked | Kind::RandomSchedule => {
+                LinkCounts {
+                    sent,
+                    on_time,
+                    dropped: sent - on_time,
+                    ..LinkCounts::default()
+                }
+            }
+            Kind::ErasureDelay => LinkCounts {
                 sent,
                 on_time,
                 delayed: u64::from(self.late[l]),
@@ -804,21 +830,43 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 let mut keep = u32::MAX;
                 let s = match cfg.kind {
                     Kind::Perfect | Kind::NowOrNever => {
-                        let on = chans[l].on_time(k);
+                        if !chans[l].on_time(k) {
+                            continue;
+                        }
+                        on_time[l] += 1;
+                        k
+                    }
+                    Kind::Erasure => {
+                        if !chans[l].erasure_on_time(k, cfg.coin) {
+                            continue;
+                        }
+                        on_time[l] += 1;
+                        k
+                    }
+                    Kind::ErasureMasked | Kind::RandomSchedule => {
+                        let on = if cfg.kind == Kind::ErasureMasked {
+                            chans[l].erasure_on_time(k, cfg.coin)
+                        } else {
+                            chans[l].random_up(k, cfg.t, cfg.coin)
+                        };
                         on_time[l] += u32::from(on);
                         keep = 0u32.wrapping_sub(u32::from(on));
                         k
                     }
-                    Kind::ErasureDelay { e, t } => {
-                        // `decide(k)`: on time, or erased and replaced by the message of
-                        // `age` rounds ago when the window still holds it (no branch on the
-                        // coins: the masks pick).
-                        let (erased, age) = chans[l].erasure_delay(k, e, t);
-                        let replay = erased & (age < w) & (age <= k);
-                        on_time[l] += u32::from(!erased);
-                        late[l] += u32::from(replay);
-                        keep = 0u32.wrapping_sub(u32::from(!erased | replay));
-                        k - (age & 0u64.wrapping_sub(u64::from(replay)))
+                    Kind::ErasureDelay => {
+                        let d = chans[l].decide(k);
+                        if d.on_time() {
+                            on_time[l] += 1;
+                            k
+                        } else {
+                            match d.replay {
+                                Some(age) if age >= 1 && age < w && age <= k => {
+                                    late[l] += 1;
+                                    k - age
+                                }
+                                _ => continue,
+                            }
+                        }
                     }
                     Kind::Delay => {
                         let d = chans[l].decide(k);

@@ -275,7 +275,7 @@ impl LinkChannel {
     /// Whether the random schedule's link is up at `round`: the block's guaranteed slot, or
     /// the round's coin. Both are computed (no branch on the coin: it is unpredictable).
     #[inline(always)]
-    fn random_up(&mut self, round: u64, t: u64, up_probability: f64) -> bool {
+    pub(crate) fn random_up(&mut self, round: u64, t: u64, up_probability: f64) -> bool {
         let block = (t + 2) / 2;
         let (start, slot) = match self.block_slot {
             Some((start, s)) if round >= start && round - start < block => (start, s),
@@ -301,14 +301,23 @@ impl LinkChannel {
         (unit(w0) < e, 1 + below(w1, t))
     }
 
+    /// Whether the erasure channel (probability `p`) delivers `round`'s message: `decide`'s
+    /// test, negated literally (the same answer for every `p`).
+    #[inline(always)]
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
+    pub(crate) fn erasure_on_time(&mut self, round: u64, p: f64) -> bool {
+        !(unit(self.draw(round)) < p)
+    }
+
     /// `decide(round).on_time()`, without building the decision for the erasure channel and
     /// the schedules (the same tests: erased when `unit(draw) < p`; up as in `decide`).
-    #[inline]
+    /// Always inlined: it is the simulator's innermost call on these channels.
+    #[inline(always)]
     // The negation of `decide`'s test, literally: the same answer for every `p`.
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub(crate) fn on_time(&mut self, round: u64) -> bool {
         match self.model {
-            ChannelModel::Erasure { p } => !(unit(self.draw(round)) < p),
+            ChannelModel::Erasure { p } => self.erasure_on_time(round, p),
             ChannelModel::Schedule(Schedule::Random { t, up_probability }) => {
                 self.random_up(round, t, up_probability)
             }
