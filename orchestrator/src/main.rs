@@ -134,9 +134,9 @@ enum Command {
         out: PathBuf,
         #[command(flatten)]
         overrides: Overrides,
-        /// Threads for a round's node steps (default: all cores from 1,000 nodes up, one
-        /// below, where handing a round to other threads costs more than it saves); any
-        /// number gives the same bits.
+        /// Threads for a round's node steps (default: all cores from 10,000 nodes up, one
+        /// below, where handing a round to other threads costs more than it saves:
+        /// BENCHMARKS.md, "The network-wide engine"); any number gives the same bits.
         #[arg(long)]
         threads: Option<usize>,
         /// Print only the output paths.
@@ -433,7 +433,7 @@ fn run() -> Result<ExitCode> {
             apply(&mut loaded, &overrides)?;
             memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
-            let threads = threads.unwrap_or(if loaded.scenario.graph.len() >= 1000 {
+            let threads = threads.unwrap_or(if loaded.scenario.graph.len() >= 10_000 {
                 0
             } else {
                 1
