@@ -17,6 +17,7 @@
 //! recorded without, for 1, 2 and 3 hosts; the smallest period with less than 1 % loss is the
 //! figure BENCHMARKS.md asks for. With `-- --frames udp` the hosts file says `frames = "udp"`
 //! (node-to-node frames between hosts as best-effort UDP datagrams instead of Zenoh over TCP).
+//! `SECEST_BENCH_KEEP=1` keeps each deadline run's output directory (per-link counts) and prints it.
 
 use secest_tests::netns::{unavailable, Hosts};
 use secest_tests::procs::{self, bench_scenario as scenario};
@@ -192,7 +193,12 @@ fn deadline(
                     n["loss_ci95"][1].as_f64().unwrap_or(f64::NAN),
                     if st.success() { "" } else { "  (run ended early)" },
                 );
-                let _ = std::fs::remove_dir_all(&dir);
+                // SECEST_BENCH_KEEP=1 keeps each run's directory (summary, per-link counts).
+                if std::env::var_os("SECEST_BENCH_KEEP").is_some() {
+                    println!("    kept {}", out.display());
+                } else {
+                    let _ = std::fs::remove_dir_all(&dir);
+                }
             }
         }
     }
