@@ -809,6 +809,16 @@ pub fn since_epoch(epoch_unix_ns: u64) -> Duration {
     now.saturating_sub(Duration::from_nanos(epoch_unix_ns))
 }
 
+/// Deadline timing: how long until the epoch, `None` once it has come (a driver tells its
+/// machine the time only from then on: round 0 begins at the epoch).
+pub fn until_epoch(epoch_unix_ns: u64) -> Option<Duration> {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    let left = Duration::from_nanos(epoch_unix_ns).saturating_sub(now);
+    (!left.is_zero()).then_some(left)
+}
+
 /// Deadline timing: how long a driver may sleep before its machine's next deadline `next`
 /// (since the epoch), at most `most`.
 pub fn until(next: Option<Duration>, epoch_unix_ns: u64, most: Duration) -> Duration {

@@ -10,7 +10,9 @@
 //! With the role `forger` it is instead a test process that sends frames in another node's
 //! name (it has no key for that name) to show that they are rejected.
 
-use secest_ipc::bus::{run_config, since_epoch, until, Bus, Doorbells, Layout, Outbox, Ring};
+use secest_ipc::bus::{
+    run_config, since_epoch, until, until_epoch, Bus, Doorbells, Layout, Outbox, Ring,
+};
 use secest_ipc::child;
 use secest_ipc::protocol::{self, NodeMachine, Timing};
 use secest_ipc::wire::{Body, Endpoint, Frame};
@@ -106,7 +108,7 @@ fn run() -> Result<(), String> {
             machine.lost(Endpoint::Orchestrator);
         }
         lost_in = lost_in.max(mailbox.lost());
-        if let Some(e) = epoch {
+        if let Some(e) = epoch.filter(|&e| until_epoch(e).is_none()) {
             machine.handle_timeout(since_epoch(e))?;
         }
         machine.drive()?;
@@ -141,7 +143,10 @@ fn run() -> Result<(), String> {
         let held = outs.values().any(|o| o.held() > 0);
         let most = Duration::from_millis(if held { 2 } else { 50 });
         let sleep = match epoch {
-            Some(e) => until(machine.poll_timeout(), e, most),
+            Some(e) => match until_epoch(e) {
+                Some(left) => left.min(most),
+                None => until(machine.poll_timeout(), e, most),
+            },
             None => most,
         };
         mailbox

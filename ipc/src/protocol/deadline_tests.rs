@@ -347,7 +347,9 @@ fn delayed_run(delay: u64, window: u64, rounds: u64) -> (Vec<Vec<f64>>, Vec<Vec<
     let j = senders[0];
     let (n, rows) = (sc.system.dim(), sc.system.c(me).nrows());
     let (mut got, mut want) = (Vec::new(), Vec::new());
-    m.drive().unwrap_or_else(|e| panic!("{e}"));
+    // The epoch: round 0 begins.
+    m.handle_timeout(Duration::ZERO)
+        .unwrap_or_else(|e| panic!("{e}"));
     for k in 0..rounds {
         got.push(reported(&mut m, k));
         want.push(reference.estimate().to_vec());
@@ -426,6 +428,38 @@ fn a_node_closes_its_round_without_a_silent_in_neighbour() {
     let (_, got, l) = delayed_run(u64::MAX, 3, 6);
     assert_eq!(got.len(), 6);
     assert_eq!((l.on_time, l.lost), (0, 6));
+}
+
+/// Round 0 begins at the epoch (the first `handle_timeout`), not when the process starts:
+/// before, nothing goes out. (Round 0's frames used to go out at the launch, 1.5 s early,
+/// and over UDP a peer whose socket was not bound yet lost them: one lost frame per
+/// cross-host link in every run with `frames = "udp"`.)
+#[test]
+fn nothing_goes_out_before_the_epoch() {
+    let (sc, me, mut m, _, _) = one_node(2);
+    for _ in 0..3 {
+        m.drive().unwrap_or_else(|e| panic!("{e}"));
+    }
+    assert!(m.poll_transmit().is_none(), "a frame before the epoch");
+    m.handle_timeout(Duration::ZERO)
+        .unwrap_or_else(|e| panic!("{e}"));
+    let mut to_nodes = 0;
+    let mut reports = 0;
+    while let Some((to, b)) = m.poll_transmit() {
+        let f: Frame = decode(&b).unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(f.round, 0);
+        match to {
+            Endpoint::Node(_) => to_nodes += 1,
+            Endpoint::Orchestrator => reports += 1,
+            Endpoint::Plant => {}
+        }
+    }
+    assert_eq!(
+        to_nodes,
+        sc.graph.out_neighbours(me).len(),
+        "round 0's frames"
+    );
+    assert_eq!(reports, 1, "round 0's report");
 }
 
 #[test]

@@ -100,6 +100,10 @@ struct Deadline {
     held: VecDeque<(u64, Vec<Transmit>)>,
     /// Rounds closed with the observer's prediction for a lost measurement.
     predicted: u64,
+    /// The driver has told the time since the epoch ([`NodeMachine::handle_timeout`]):
+    /// round 0 has begun. Before, nothing goes out (round 0's frames sent at the process's
+    /// start, 1.5 s early, were lost over UDP to a peer whose socket was not bound yet).
+    clock: bool,
 }
 
 impl Deadline {
@@ -349,9 +353,12 @@ impl NodeMachine {
             self.done = true;
             return Ok(());
         }
-        if self.deadline.is_some() {
-            // Rounds close on the clock (`handle_timeout`); here only round `k` begins.
-            self.begin_round();
+        if let Some(d) = &self.deadline {
+            // Rounds close on the clock (`handle_timeout`); here only round `k` begins, once
+            // the clock has started (round 0 begins at the epoch, not at the launch).
+            if d.clock {
+                self.begin_round();
+            }
             if self.k == self.rounds {
                 self.queue_stats();
             }
@@ -440,6 +447,7 @@ impl NodeMachine {
             fault: None,
             held: VecDeque::new(),
             predicted: 0,
+            clock: false,
         });
     }
 
@@ -568,14 +576,18 @@ impl NodeMachine {
         }
     }
 
-    /// Deadline timing: the time is `now` (since the run's epoch). Closes every round whose
-    /// deadline has passed and whose measurement is in (a node waits for its own sensor,
-    /// never for another process), each with what has arrived, and begins the next. No-op in
-    /// lockstep.
+    /// Deadline timing: the time is `now` (since the run's epoch; a driver calls this from the
+    /// epoch on, and round 0 begins with the first call). Closes every round whose deadline
+    /// has passed and whose measurement is in (a node waits for its own sensor, never for
+    /// another process), each with what has arrived, and begins the next. No-op in lockstep.
     pub fn handle_timeout(&mut self, now: Duration) -> Result<(), String> {
-        if self.done || self.stop || self.deadline.is_none() {
+        if self.done || self.stop {
             return Ok(());
         }
+        let Some(d) = self.deadline.as_mut() else {
+            return Ok(());
+        };
+        d.clock = true;
         self.begin_round();
         while self.k < self.rounds
             && self.measured(self.k)
