@@ -199,16 +199,16 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
     // The rules drop at the injected rate.
     let [lo, hi] = wilson(dropped, sent, 4.0);
     assert!(lo <= p && p <= hi, "drop rate {lo}..{hi} vs {p}: {report}");
-    // Every drop is a lost frame; beyond the drops, at most 0.1 % of the rounds were lost
-    // for other reasons (a receiver that fell behind on a loaded machine; measured: none.
-    // Round 0's frames used to go out at the launch and be lost to peers not yet bound,
-    // some 0.05 % of these rounds, which the earlier bound of 0.5 % let through).
+    // Every drop is a lost frame; beyond the drops, at most 1 in 5,000 rounds (3 here) was
+    // lost for other reasons (a receiver more than the window behind the 10 ms clock;
+    // measured: none). Round 0's frames used to go out at the launch and be lost to peers
+    // whose socket was not bound yet: 9 here, which the earlier bound of 0.5 % let through.
     assert!(
         cross[1] >= dropped,
         "a dropped frame was not counted lost: {report}"
     );
     assert!(
-        cross[1] - dropped <= cross[0] / 1000,
+        cross[1] - dropped <= cross[0] / 5000,
         "losses the rules did not make: {report}"
     );
     // The measured loss rate is the injected one.
