@@ -26,13 +26,13 @@
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
-use crate::rules::{mean, median, rescale, trimmed_mean, Rule};
+use crate::rules::{mean, median, trimmed_mean, Rule};
 use crate::shim::ReceiverShim;
 use crate::sim::{payload, InLink, RoundInput, REGULAR};
 use nalgebra::DMatrix;
 
-/// `lambda^tau` tabulated for `tau < POW_TABLE`, as `NodeState` does (the same `powi` calls).
-const POW_TABLE: usize = 16;
+// `lambda^tau` tabulated for `tau < POW_TABLE`, as `NodeState` does (the same `powi` calls).
+use crate::node::POW_TABLE;
 
 /// A slot's source on the perfect channel: the value is in the memory (an adversary's link).
 const MEMORY: u32 = u32::MAX;
@@ -1217,20 +1217,7 @@ fn slot_value(
 ) -> f64 {
     match rule {
         Rule::SwLfse | Rule::Median | Rule::Mean => {
-            let s1 = u64::from(s1);
-            let tau = now.wrapping_sub(s1);
-            if s1 == 0 {
-                0.0
-            } else if tau < POW_TABLE as u64 {
-                let r = powers[tau as usize] * v;
-                if r.is_finite() {
-                    r
-                } else {
-                    0.0
-                }
-            } else {
-                rescale(lambda, tau, v)
-            }
+            crate::node::slot_rescaled(powers, lambda, u64::from(s1), v, now)
         }
         Rule::Lfse | Rule::ErasureLfse => {
             if u64::from(s1) == now {

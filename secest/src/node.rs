@@ -142,7 +142,35 @@ pub enum StepError {
 const SINK: u32 = u32::MAX;
 
 /// The largest rescaling age whose `lambda^tau` is tabulated per mode.
-const POW_TABLE: usize = 16;
+pub(crate) const POW_TABLE: usize = 16;
+
+/// A memory slot's value (`v`, stamped `s1 - 1`; `s1 = 0`: empty) rescaled to round `now`:
+/// `rescale` with `lambda^tau` looked up in `powers` for `tau < POW_TABLE` (`tau = 0`:
+/// `1 v = v`); an empty slot gives 0. The one place both `NodeState` and the simulator's
+/// network-wide engine take it from, so that they give the same bits.
+#[inline(always)]
+pub(crate) fn slot_rescaled(
+    powers: &[f64; POW_TABLE],
+    lambda: f64,
+    s1: u64,
+    v: f64,
+    now: u64,
+) -> f64 {
+    // `k - stamp` (a stamp is at most the round).
+    let tau = now.wrapping_sub(s1);
+    if s1 == 0 {
+        0.0
+    } else if tau < POW_TABLE as u64 {
+        let r = powers[tau as usize] * v;
+        if r.is_finite() {
+            r
+        } else {
+            0.0
+        }
+    } else {
+        rescale(lambda, tau, v)
+    }
+}
 
 /// A sender's row in a node's sender table ([`NodeState::sender_row`]): what
 /// [`NodeState::receive`] looks up for each message. A driver that knows its senders in
@@ -452,21 +480,7 @@ impl NodeState {
                         },
                     ) in buf.iter_mut().zip(memory)
                     {
-                        // `k - stamp` (a stamp is at most the round).
-                        let tau = now.wrapping_sub(s1);
-                        *out = if s1 == 0 {
-                            0.0
-                        } else if tau < POW_TABLE as u64 {
-                            // `rescale` with the power looked up (`tau = 0`: `1 v = v`).
-                            let r = powers[tau as usize] * v;
-                            if r.is_finite() {
-                                r
-                            } else {
-                                0.0
-                            }
-                        } else {
-                            rescale(lambda, tau, v)
-                        };
+                        *out = slot_rescaled(powers, lambda, s1, v, now);
                     }
                     m
                 }
