@@ -26,10 +26,12 @@
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
+use crate::rng::KeyedHash;
 use crate::rules::{mean, median, trimmed_mean, Rule};
 use crate::shim::ReceiverShim;
 use crate::sim::{payload, InLink, RoundInput, REGULAR};
 use nalgebra::DMatrix;
+use std::hint::select_unpredictable;
 
 // `lambda^tau` tabulated for `tau < POW_TABLE`, as `NodeState` does (the same `powi` calls).
 use crate::node::POW_TABLE;
@@ -162,6 +164,25 @@ struct Node {
     /// consensus mode of the node).
     l0: u32,
     p0: u32,
+    /// The lossy channels: its regular in-links, `reg[r0..r1]`, and the global modes of its
+    /// (at most two) consensus modes as those links deliver them (`fast`: one or two modes;
+    /// a second mode of a one-mode node is the first, delivered into the sink slot).
+    r0: u32,
+    r1: u32,
+    fast: bool,
+    two: [u32; 2],
+}
+
+/// A regular sender's in-link on a lossy channel, as the round's hot loop reads it: the
+/// link's decision streams, the sender's row in the round's estimates (`from * n`), the
+/// link's index, and its memory slot per mode of `Node::two` (the node's sink slot for a
+/// mode the sender is no neighbour for).
+#[derive(Clone, Copy, Debug)]
+struct RegLink {
+    rounds: KeyedHash,
+    row: u32,
+    link: u32,
+    at: [u32; 2],
 }
 
 /// One in-link, in the shim's order.
@@ -179,7 +200,8 @@ struct Config {
     rule: Rule,
     perfect: bool,
     kind: Kind,
-    /// The erasure probability, or the random schedule's up probability.
+    /// The erasure probability (erasure-delay: `e`), or the random schedule's up
+    /// probability.
     coin: f64,
     /// The random schedule's `T`.
     t: u64,
@@ -207,6 +229,10 @@ struct Config {
     sensors: Vec<Sensor>,
     /// Per count of values (up to 32): a sorting network's comparators.
     networks: Vec<Vec<(u8, u8)>>,
+    /// The lossy channels: the regular in-links of the nodes with `Node::fast`, and (the
+    /// random schedule) each one's stream of guaranteed slots, `blocks[i]` for `reg[i]`.
+    reg: Vec<RegLink>,
+    blocks: Vec<KeyedHash>,
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
@@ -310,6 +336,7 @@ impl Batch {
         let (coin, t) = match channel {
             ChannelModel::Erasure { p } => (p, 0),
             ChannelModel::Schedule(Schedule::Random { t, up_probability }) => (up_probability, t),
+            ChannelModel::ErasureDelay { e, .. } => (e, 0),
             _ => (0.0, 0),
         };
         if (matches!(
@@ -354,6 +381,8 @@ impl Batch {
             obs_lambdas: Vec::new(),
             sensors: Vec::new(),
             networks: (0..=STACK_VALUES).map(batcher).collect(),
+            reg: Vec::new(),
+            blocks: Vec::new(),
         };
         let mut shims = Vec::new();
         let mut chans = Vec::new();
@@ -398,6 +427,28 @@ impl Batch {
                 });
             }
             let m1 = u(cfg.modes.len())?;
+            // The lossy channels' fast path for one or two consensus modes: a sink slot
+            // after the node's modes' slots takes what a link delivers for a mode its sender
+            // is no neighbour for (no gather reads it).
+            let mc = plan.consensus.len();
+            let fast = matches!(
+                kind,
+                Kind::Erasure
+                    | Kind::ErasureMasked
+                    | Kind::RandomSchedule
+                    | Kind::Delay
+                    | Kind::ErasureDelay
+            ) && (1..=2).contains(&mc);
+            let sink = u(cfg.src.len())?;
+            if fast {
+                cfg.src.push(MEMORY);
+            }
+            let two = match plan.consensus.as_slice() {
+                [a, b] => [u(a.mode)?, u(b.mode)?],
+                [a] => [u(a.mode)?, u(a.mode)?],
+                _ => [0, 0],
+            };
+            let r0 = u(cfg.reg.len())?;
             let a0 = u(cfg.adv_links.len())?;
             let l0 = u(cfg.links.len())?;
             let p0 = u(cfg.positions.len())?;
@@ -421,7 +472,23 @@ impl Batch {
                     cfg.adv_links.push(li);
                 }
                 if !perfect {
-                    chans.push(LinkChannel::new(channel, seed, from, plan.id));
+                    let chan = LinkChannel::new(channel, seed, from, plan.id);
+                    if fast && adversary == REGULAR {
+                        let p = &cfg.positions[cfg.positions.len() - mc..];
+                        let slot = |i: usize| match p.get(i) {
+                            Some(&at) if at != NONE => at,
+                            _ => sink,
+                        };
+                        let (rounds, blocks) = chan.streams().unwrap_or_default();
+                        cfg.reg.push(RegLink {
+                            rounds,
+                            row: u(from.checked_mul(n)?)?,
+                            link: li,
+                            at: [slot(0), slot(1)],
+                        });
+                        cfg.blocks.push(blocks);
+                    }
+                    chans.push(chan);
                 }
             }
             let a1 = u(cfg.adv_links.len())?;
@@ -439,6 +506,10 @@ impl Batch {
                 regular_links,
                 l0,
                 p0,
+                r0,
+                r1: u(cfg.reg.len())?,
+                fast,
+                two,
             });
             if !perfect {
                 let adv_from: Vec<usize> = m
@@ -684,8 +755,12 @@ fn window_slot(input: &RoundInput<'_>, s: u64) -> usize {
 /// a coin toss).
 #[inline(always)]
 fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
-    let take = 0u64.wrapping_sub(u64::from(s1 > *stamp1));
-    *stamp1 ^= (*stamp1 ^ s1) & (take as u32);
+    // `select_unpredictable`: a plain comparison would be compiled as a select that the
+    // code generator may turn back into a branch, mispredicted half the time on a delaying
+    // channel.
+    let borrow = (u64::from(*stamp1).wrapping_sub(u64::from(s1)) >> 32) as u32;
+    let take = u64::from(borrow) | (u64::from(borrow) << 32);
+    *stamp1 ^= (*stamp1 ^ s1) & borrow;
     let bits = value.to_bits();
     *value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
 }
@@ -771,13 +846,16 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let mut scratch: Vec<f64> = Vec::new();
     let count = stats.len();
     let mut stack = [0.0f64; STACK_VALUES];
+    let round = Round::new(cfg, input);
     for off in 0..count {
         let b = b0 + off;
         let node = cfg.nodes[b];
         let to = node.id as usize;
         let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
         let mc = modes.len();
-        let mut counts = NodeStats::default();
+        // Counted in place (a copy added at the end of the node's step stalls on its
+        // loads: they would read what the scalar increments have just stored).
+        let counts = &mut stats[off];
         // The channel and the intake.
         if cfg.perfect {
             counts.messages += u64::from(node.regular_links);
@@ -797,20 +875,13 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 if let Some(msg) = payload(input, &inl, to, k) {
                     let p = node.p0 as usize + (li - node.l0 as usize) * mc;
                     let pos = &cfg.positions[p..p + mc];
-                    receive(
-                        cfg,
-                        modes,
-                        pos,
-                        slot0,
-                        k,
-                        msg,
-                        false,
-                        &mut counts,
-                        stamp1,
-                        value,
-                    );
+                    receive(cfg, modes, pos, slot0, k, msg, false, counts, stamp1, value);
                 }
             }
+        } else if node.fast {
+            regular_fast(
+                cfg, &node, input, &round, slot0, link0, stamp1, value, on_time, late, due,
+            );
         } else {
             let l0 = cfg.link_start[b] as usize;
             let l1 = cfg.link_start[b + 1] as usize;
@@ -931,6 +1002,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     }
                 }
             }
+        }
+        if !cfg.perfect {
             // Adversaries: through the shim, as `NodeState` would get them.
             let adv = &cfg.adv_links[node.a0 as usize..node.a1 as usize];
             if !adv.is_empty() {
@@ -952,23 +1025,11 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     if let Some(msg) = payload(input, &inl, to, s) {
                         let p = node.p0 as usize + (li - node.l0 as usize) * mc;
                         let pos = &cfg.positions[p..p + mc];
-                        receive(
-                            cfg,
-                            modes,
-                            pos,
-                            slot0,
-                            k,
-                            msg,
-                            false,
-                            &mut counts,
-                            stamp1,
-                            value,
-                        );
+                        receive(cfg, modes, pos, slot0, k, msg, false, counts, stamp1, value);
                     }
                 });
             }
         }
-        stats[off].add(&counts);
 
         // The local observer on O_i (`NodeState::finish`, the same operations in order).
         let z = &zhat[b * n..(b + 1) * n];
@@ -1057,6 +1118,145 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 nx[j] = if open.is_finite() { open } else { z[j] };
             }
         }
+    }
+}
+
+/// What the lossy channels' fast path computes once per round.
+struct Round {
+    /// `k + 1` as a stamp plus one.
+    k1: u32,
+    /// `k % window`: the delay channel's ring entry of this round.
+    here: usize,
+    /// The random schedule: this round's block and position in it.
+    index: u64,
+    pos: u64,
+    block: u64,
+}
+
+impl Round {
+    fn new(cfg: &Config, input: &RoundInput<'_>) -> Self {
+        let k = input.k;
+        let block = crate::channel::words::block(cfg.t);
+        let index = k / block;
+        Self {
+            k1: (k as u32).wrapping_add(1),
+            here: (k % cfg.window) as usize,
+            index,
+            pos: k - index * block,
+            block,
+        }
+    }
+}
+
+/// `i % w` for `i < 2 w`, without a branch (`i` is a coin's outcome).
+#[inline(always)]
+fn wrap(i: usize, w: usize) -> usize {
+    select_unpredictable(i >= w, i.wrapping_sub(w), i)
+}
+
+/// The window's slot of the estimates sent `age < window` rounds ago.
+#[inline(always)]
+fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
+    let w = input.window as usize;
+    wrap(input.slot + w - age, w)
+}
+
+/// The regular in-links of a node with one or two consensus modes on a random or delaying
+/// channel (`Node::fast`): each link's decision of this round from its stream words (the
+/// functions `LinkChannel` decides with), and the message it delivers (the latest due, or
+/// none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the coin.
+/// The same updates as the general loop of [`step_chunk`], in the same order per slot.
+/// Not inlined: on its own, its loop keeps its slices in registers.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn regular_fast(
+    cfg: &Config,
+    node: &Node,
+    input: &RoundInput<'_>,
+    round: &Round,
+    slot0: usize,
+    link0: usize,
+    stamp1: &mut [u32],
+    value: &mut [f64],
+    on_time: &mut [u32],
+    late: &mut [u32],
+    due: &mut [u32],
+) {
+    use crate::channel::words;
+    let k = input.k;
+    let k1 = round.k1;
+    let (r0, r1) = (node.r0 as usize, node.r1 as usize);
+    let reg = &cfg.reg[r0..r1];
+    let [m0, m1] = node.two.map(|m| m as usize);
+    let stride = input.stride;
+    let hist = input.hist;
+    let now = input.slot * stride;
+    let w = cfg.window as usize;
+    // One link's message of stamp + 1 `s1` (0: none) from the estimates at `base`.
+    macro_rules! put {
+        ($r:expr, $base:expr, $s1:expr) => {{
+            let (r, s1): (&RegLink, u32) = ($r, $s1);
+            let base = $base + r.row as usize;
+            let (v0, v1) = (hist[base + m0], hist[base + m1]);
+            let (a0, a1) = (r.at[0] as usize - slot0, r.at[1] as usize - slot0);
+            update(&mut stamp1[a0], &mut value[a0], s1, v0);
+            update(&mut stamp1[a1], &mut value[a1], s1, v1);
+        }};
+    }
+    match cfg.kind {
+        Kind::Erasure | Kind::ErasureMasked => {
+            let p = cfg.coin;
+            for r in reg {
+                let on = !words::erased(r.rounds.at(k), p);
+                on_time[r.link as usize - link0] += u32::from(on);
+                put!(r, now, select_unpredictable(on, k1, 0));
+            }
+        }
+        Kind::RandomSchedule => {
+            let p = cfg.coin;
+            for (r, b) in reg.iter().zip(&cfg.blocks[r0..r1]) {
+                let slot = words::guaranteed_slot(b, round.index, round.block);
+                let on = (round.pos == slot) | words::erased(r.rounds.at(k), p);
+                on_time[r.link as usize - link0] += u32::from(on);
+                put!(r, now, select_unpredictable(on, k1, 0));
+            }
+        }
+        Kind::Delay => {
+            let here = round.here;
+            for r in reg {
+                let d = words::delay(r.rounds.at(k), cfg.window - 1) as usize;
+                let l = r.link as usize - link0;
+                let ring = &mut due[l * w..(l + 1) * w];
+                let latest = std::mem::take(&mut ring[here]);
+                let on = d == 0;
+                // Due at `k + d`, whose entry is not this round's (on time: this round's,
+                // which stays empty).
+                ring[wrap(here + d, w)] = select_unpredictable(on, 0, k1);
+                on_time[l] += u32::from(on);
+                let s1 = select_unpredictable(on, k1, latest);
+                // The latest due was sent `k + 1 - s1 < window` rounds ago (none: this
+                // round's row, not taken).
+                let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
+                put!(r, slot_of_age(input, age) * stride, s1);
+            }
+        }
+        Kind::ErasureDelay => {
+            let e = cfg.coin;
+            let t = cfg.window - 1;
+            for r in reg {
+                let erased = words::erased(r.rounds.at(2 * k), e);
+                let age = words::replay_age(r.rounds.at(2 * k + 1), t);
+                // Erased: the replay of `age` rounds ago, when there is one.
+                let replay = erased & (age <= k);
+                let l = r.link as usize - link0;
+                on_time[l] += u32::from(!erased);
+                late[l] += u32::from(replay);
+                let age = select_unpredictable(replay, age as u32, 0);
+                let s1 = select_unpredictable(replay | !erased, k1.wrapping_sub(age), 0);
+                put!(r, slot_of_age(input, age as usize) * stride, s1);
+            }
+        }
+        Kind::Perfect | Kind::NowOrNever => {}
     }
 }
 

@@ -10,7 +10,7 @@
 //! place of this round's message, the message of round `k - tau` (`tau` uniform in
 //! `[1, T]`); that is a `replay`, and this round's message is then counted as dropped.
 
-use crate::rng::{below, link_stream, unit, KeyedHash, Purpose};
+use crate::rng::{below, link_stream, KeyedHash, Purpose};
 use std::fmt;
 
 /// The time-varying graph of Assumption 2.
@@ -173,6 +173,45 @@ impl fmt::Display for ChannelModel {
     }
 }
 
+/// A link's decisions from the words of its streams, as pure functions: [`LinkChannel`]
+/// takes its decisions with these, and so does the simulator's network-wide engine, which
+/// keeps the streams of many links side by side.
+pub(crate) mod words {
+    use crate::rng::{below, unit, KeyedHash};
+
+    /// Whether a coin of probability `p` falls (erased; the random schedule's up coin):
+    /// `unit(word) < p`.
+    #[inline(always)]
+    pub(crate) fn erased(word: u64, p: f64) -> bool {
+        unit(word) < p
+    }
+
+    /// The delay channel's lateness, `0..=t`.
+    #[inline(always)]
+    pub(crate) fn delay(word: u64, t: u64) -> u64 {
+        below(word, t + 1)
+    }
+
+    /// The erasure-delay channel's replay age, `1..=t`.
+    #[inline(always)]
+    pub(crate) fn replay_age(word: u64, t: u64) -> u64 {
+        1 + below(word, t)
+    }
+
+    /// The random schedule's block length, `ceil((t + 1) / 2)`: a link is up at least once
+    /// in every block, so at least once in any `t + 1` consecutive rounds.
+    #[inline(always)]
+    pub(crate) fn block(t: u64) -> u64 {
+        (t + 2) / 2
+    }
+
+    /// The random schedule's guaranteed slot in block `index`, `0..block`.
+    #[inline(always)]
+    pub(crate) fn guaranteed_slot(blocks: &KeyedHash, index: u64, block: u64) -> u64 {
+        below(blocks.at(index), block)
+    }
+}
+
 /// One link's decisions, with cached random streams.
 #[derive(Clone, Debug)]
 pub struct LinkChannel {
@@ -219,6 +258,13 @@ impl LinkChannel {
         }
     }
 
+    /// The link's per-round stream and its random schedule's stream of guaranteed slots
+    /// (`None` for the models that draw nothing): a driver that takes the decisions of many
+    /// links at once computes them from these with the functions of [`words`], as this type does.
+    pub(crate) fn streams(&self) -> Option<(KeyedHash, KeyedHash)> {
+        self.streams.map(|s| (s.rounds, s.blocks))
+    }
+
     /// The `i`-th word of this link's per-round stream (`i = 2 round + which`).
     fn draw(&mut self, i: u64) -> u64 {
         match &mut self.streams {
@@ -246,14 +292,14 @@ impl LinkChannel {
                 }
             }
             ChannelModel::Erasure { p } => {
-                if unit(self.draw(round)) < p {
+                if words::erased(self.draw(round), p) {
                     Decision::DROPPED
                 } else {
                     Decision::ON_TIME
                 }
             }
             ChannelModel::Delay { t } => Decision {
-                current: Fate::Arrives(below(self.draw(round), t + 1)),
+                current: Fate::Arrives(words::delay(self.draw(round), t)),
                 replay: None,
             },
             ChannelModel::ErasureDelay { e, t } => {
@@ -276,19 +322,20 @@ impl LinkChannel {
     /// the round's coin. Both are computed (no branch on the coin: it is unpredictable).
     #[inline(always)]
     pub(crate) fn random_up(&mut self, round: u64, t: u64, up_probability: f64) -> bool {
-        let block = (t + 2) / 2;
+        let block = words::block(t);
         let (start, slot) = match self.block_slot {
             Some((start, s)) if round >= start && round - start < block => (start, s),
             _ => {
                 let index = round / block;
-                let w = self.streams.as_mut().map_or(0, |s| s.blocks.at(index));
-                let s = below(w, block);
+                let s = self
+                    .streams
+                    .map_or(0, |s| words::guaranteed_slot(&s.blocks, index, block));
                 let start = index * block;
                 self.block_slot = Some((start, s));
                 (start, s)
             }
         };
-        (round - start == slot) | (unit(self.draw(round)) < up_probability)
+        (round - start == slot) | words::erased(self.draw(round), up_probability)
     }
 
     /// The erasure-delay channel's two draws of `round`: whether the message is erased, and
@@ -298,7 +345,7 @@ impl LinkChannel {
     pub(crate) fn erasure_delay(&mut self, round: u64, e: f64, t: u64) -> (bool, u64) {
         let w0 = self.draw(2 * round);
         let w1 = self.draw(2 * round + 1);
-        (unit(w0) < e, 1 + below(w1, t))
+        (words::erased(w0, e), words::replay_age(w1, t))
     }
 
     /// Whether the erasure channel (probability `p`) delivers `round`'s message: `decide`'s
@@ -306,7 +353,7 @@ impl LinkChannel {
     #[inline(always)]
     #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub(crate) fn erasure_on_time(&mut self, round: u64, p: f64) -> bool {
-        !(unit(self.draw(round)) < p)
+        !words::erased(self.draw(round), p)
     }
 
     /// `decide(round).on_time()`, without building the decision for the erasure channel and

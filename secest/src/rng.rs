@@ -91,7 +91,7 @@ const GOLDEN: u64 = 0x9e37_79b9_7f4a_7c15;
 /// overlap within `N` indices with probability about `N^2 / 2^64`). `secest` uses it for
 /// every decision taken per link, round or recipient (channels, schedules, adversaries);
 /// ChaCha8 ([`CounterRng`]) stays for what is drawn once (random graphs, bootstrap resampling).
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct KeyedHash {
     start: u64,
 }
