@@ -164,24 +164,22 @@ struct Node {
     /// consensus mode of the node).
     l0: u32,
     p0: u32,
-    /// The lossy channels: its regular in-links, `reg[r0..r1]`, and the global modes of its
-    /// (at most two) consensus modes as those links deliver them (`fast`: one or two modes;
-    /// a second mode of a one-mode node is the first, delivered into the sink slot).
+    /// The lossy channels: its regular in-links, `reg[r0..r1]`, when it takes the fast path
+    /// (`fast`: one or two consensus modes; a one-mode node's links deliver a second value
+    /// into its sink slot).
     r0: u32,
     r1: u32,
     fast: bool,
-    two: [u32; 2],
 }
 
 /// A regular sender's in-link on a lossy channel, as the round's hot loop reads it: the
-/// link's decision streams, the sender's row in the round's estimates (`from * n`), the
-/// link's index, and its memory slot per mode of `Node::two` (the node's sink slot for a
-/// mode the sender is no neighbour for).
+/// link's per-round stream, where a round's estimates hold the sender's value per mode of
+/// `Node::two` (`from * n + mode`), and the memory slot that takes it, counted from the
+/// node's first slot (the node's sink slot for a mode the sender is no neighbour for).
 #[derive(Clone, Copy, Debug)]
 struct RegLink {
     rounds: KeyedHash,
-    row: u32,
-    link: u32,
+    idx: [u32; 2],
     at: [u32; 2],
 }
 
@@ -233,6 +231,8 @@ struct Config {
     /// random schedule) each one's stream of guaranteed slots, `blocks[i]` for `reg[i]`.
     reg: Vec<RegLink>,
     blocks: Vec<KeyedHash>,
+    /// Per in-link: its index in `reg`, or `NONE`.
+    link_reg: Vec<u32>,
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
@@ -279,6 +279,10 @@ pub(crate) struct Batch {
     /// The delay channel, per link `window` entries: at `r % window`, the stamp plus one of
     /// the latest message due at round `r` (0: none).
     due: Vec<u32>,
+    /// The same three for the links of `Config::reg` (the fast path), in its order.
+    reg_on_time: Vec<u32>,
+    reg_late: Vec<u32>,
+    reg_due: Vec<u32>,
     rounds: u64,
     /// Per part of a round (a thread's task): the nodes waiting to be sorted side by side.
     lanes: Vec<Lanes>,
@@ -307,6 +311,10 @@ struct Chunk<'a> {
     on_time: &'a mut [u32],
     late: &'a mut [u32],
     due: &'a mut [u32],
+    reg0: usize,
+    reg_on_time: &'a mut [u32],
+    reg_late: &'a mut [u32],
+    reg_due: &'a mut [u32],
     lanes: &'a mut Lanes,
 }
 
@@ -383,6 +391,7 @@ impl Batch {
             networks: (0..=STACK_VALUES).map(batcher).collect(),
             reg: Vec::new(),
             blocks: Vec::new(),
+            link_reg: Vec::new(),
         };
         let mut shims = Vec::new();
         let mut chans = Vec::new();
@@ -475,18 +484,23 @@ impl Batch {
                     let chan = LinkChannel::new(channel, seed, from, plan.id);
                     if fast && adversary == REGULAR {
                         let p = &cfg.positions[cfg.positions.len() - mc..];
+                        let first = *cfg.slot_start.last()?;
                         let slot = |i: usize| match p.get(i) {
-                            Some(&at) if at != NONE => at,
-                            _ => sink,
+                            Some(&at) if at != NONE => at - first,
+                            _ => sink - first,
                         };
                         let (rounds, blocks) = chan.streams().unwrap_or_default();
+                        let row = from.checked_mul(n)?;
+                        let idx = |i: usize| u(row.checked_add(two[i] as usize)?);
+                        cfg.link_reg.push(u(cfg.reg.len())?);
                         cfg.reg.push(RegLink {
                             rounds,
-                            row: u(from.checked_mul(n)?)?,
-                            link: li,
+                            idx: [idx(0)?, idx(1)?],
                             at: [slot(0), slot(1)],
                         });
                         cfg.blocks.push(blocks);
+                    } else {
+                        cfg.link_reg.push(NONE);
                     }
                     chans.push(chan);
                 }
@@ -509,7 +523,6 @@ impl Batch {
                 r0,
                 r1: u(cfg.reg.len())?,
                 fast,
-                two,
             });
             if !perfect {
                 let adv_from: Vec<usize> = m
@@ -523,6 +536,7 @@ impl Batch {
             }
         }
         let (nodes, slots, links) = (cfg.nodes.len(), cfg.src.len(), cfg.links.len());
+        let regs = cfg.reg.len();
         Some(Self {
             cfg,
             zhat: vec![0.0; nodes * n],
@@ -537,6 +551,13 @@ impl Batch {
             late: if perfect { Vec::new() } else { vec![0; links] },
             due: if kind == Kind::Delay {
                 vec![0; links * window as usize]
+            } else {
+                Vec::new()
+            },
+            reg_on_time: vec![0; regs],
+            reg_late: vec![0; regs],
+            reg_due: if kind == Kind::Delay {
+                vec![0; regs * window as usize]
             } else {
                 Vec::new()
             },
@@ -595,7 +616,11 @@ impl Batch {
     /// A regular sender's link on a lossy channel: it sent every round.
     fn regular_counts(&self, l: usize) -> LinkCounts {
         let sent = self.rounds;
-        let on_time = u64::from(self.on_time[l]);
+        let (on_time, late) = match self.cfg.link_reg.get(l) {
+            Some(&r) if r != NONE => (self.reg_on_time[r as usize], self.reg_late[r as usize]),
+            _ => (self.on_time[l], self.late[l]),
+        };
+        let on_time = u64::from(on_time);
         match self.cfg.kind {
             Kind::Perfect => LinkCounts {
                 sent,
@@ -613,7 +638,7 @@ impl Batch {
             Kind::ErasureDelay => LinkCounts {
                 sent,
                 on_time,
-                delayed: u64::from(self.late[l]),
+                delayed: u64::from(late),
                 dropped: sent - on_time,
                 in_flight: 0,
             },
@@ -661,6 +686,9 @@ impl Batch {
             let mut chans = &mut self.chans[..];
             let (mut on_time, mut late) = (&mut self.on_time[..], &mut self.late[..]);
             let mut due = &mut self.due[..];
+            let (mut reg_on_time, mut reg_late) =
+                (&mut self.reg_on_time[..], &mut self.reg_late[..]);
+            let mut reg_due = &mut self.reg_due[..];
             let w = cfg.window as usize;
             let mut b0 = 0;
             while b0 < nodes {
@@ -692,6 +720,15 @@ impl Batch {
                 let due_count = if due.is_empty() { 0 } else { links * w };
                 let (du, rest) = std::mem::take(&mut due).split_at_mut(due_count);
                 due = rest;
+                let reg0 = cfg.nodes[b0].r0 as usize;
+                let regs = cfg.nodes[b1 - 1].r1 as usize - reg0;
+                let (ro, rest) = std::mem::take(&mut reg_on_time).split_at_mut(regs);
+                reg_on_time = rest;
+                let (rl, rest) = std::mem::take(&mut reg_late).split_at_mut(regs);
+                reg_late = rest;
+                let rd_count = if reg_due.is_empty() { 0 } else { regs * w };
+                let (rd, rest) = std::mem::take(&mut reg_due).split_at_mut(rd_count);
+                reg_due = rest;
                 chunks.push(Chunk {
                     b0,
                     next: a,
@@ -706,6 +743,10 @@ impl Batch {
                     on_time: ot,
                     late: la,
                     due: du,
+                    reg0,
+                    reg_on_time: ro,
+                    reg_late: rl,
+                    reg_due: rd,
                     lanes: match lanes.next() {
                         Some(l) => l,
                         None => break,
@@ -758,11 +799,9 @@ fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
     // `select_unpredictable`: a plain comparison would be compiled as a select that the
     // code generator may turn back into a branch, mispredicted half the time on a delaying
     // channel.
-    let borrow = (u64::from(*stamp1).wrapping_sub(u64::from(s1)) >> 32) as u32;
-    let take = u64::from(borrow) | (u64::from(borrow) << 32);
-    *stamp1 ^= (*stamp1 ^ s1) & borrow;
-    let bits = value.to_bits();
-    *value = f64::from_bits(bits ^ ((bits ^ v.to_bits()) & take));
+    let take = s1 > *stamp1;
+    *stamp1 = select_unpredictable(take, s1, *stamp1);
+    *value = f64::from_bits(select_unpredictable(take, v.to_bits(), value.to_bits()));
 }
 
 /// One message delivered to a node: what `Intake::receive_row` does with it, into the
@@ -836,6 +875,10 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         on_time,
         late,
         due,
+        reg0,
+        reg_on_time,
+        reg_late,
+        reg_due,
         lanes,
     } = c;
     let n = cfg.n;
@@ -879,8 +922,22 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 }
             }
         } else if node.fast {
+            let (s0, s1) = (
+                cfg.slot_start[b] as usize - slot0,
+                cfg.slot_start[b + 1] as usize - slot0,
+            );
+            let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
+            let w = cfg.window as usize;
             regular_fast(
-                cfg, &node, input, &round, slot0, link0, stamp1, value, on_time, late, due,
+                cfg,
+                &node,
+                input,
+                &round,
+                &mut stamp1[s0..s1],
+                &mut value[s0..s1],
+                &mut reg_on_time[r0..r1],
+                &mut reg_late[r0..r1],
+                reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
             );
         } else {
             let l0 = cfg.link_start[b] as usize;
@@ -1174,8 +1231,6 @@ fn regular_fast(
     node: &Node,
     input: &RoundInput<'_>,
     round: &Round,
-    slot0: usize,
-    link0: usize,
     stamp1: &mut [u32],
     value: &mut [f64],
     on_time: &mut [u32],
@@ -1187,73 +1242,80 @@ fn regular_fast(
     let k1 = round.k1;
     let (r0, r1) = (node.r0 as usize, node.r1 as usize);
     let reg = &cfg.reg[r0..r1];
-    let [m0, m1] = node.two.map(|m| m as usize);
     let stride = input.stride;
-    let hist = input.hist;
-    let now = input.slot * stride;
     let w = cfg.window as usize;
-    // One link's message of stamp + 1 `s1` (0: none) from the estimates at `base`.
-    macro_rules! put {
-        ($r:expr, $base:expr, $s1:expr) => {{
-            let (r, s1): (&RegLink, u32) = ($r, $s1);
-            let base = $base + r.row as usize;
-            let (v0, v1) = (hist[base + m0], hist[base + m1]);
-            let (a0, a1) = (r.at[0] as usize - slot0, r.at[1] as usize - slot0);
-            update(&mut stamp1[a0], &mut value[a0], s1, v0);
-            update(&mut stamp1[a1], &mut value[a1], s1, v1);
-        }};
-    }
+    // One link's message of stamp + 1 `s1` (0: none) from the estimates `est`.
+    let mut put = |r: &RegLink, est: &[f64], s1: u32| {
+        let [i0, i1] = r.idx;
+        let [a0, a1] = r.at;
+        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
+            if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
+                update(s, v, s1, v0);
+            }
+            if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
+                update(s, v, s1, v1);
+            }
+        }
+    };
+    let hist = input.hist;
+    let est = hist
+        .get(input.slot * stride..(input.slot + 1) * stride)
+        .unwrap_or_default();
+    // The estimates sent `age < window` rounds ago.
+    let sent = |age: usize| {
+        let at = slot_of_age(input, age) * stride;
+        hist.get(at..at + stride).unwrap_or_default()
+    };
     match cfg.kind {
         Kind::Erasure | Kind::ErasureMasked => {
             let p = cfg.coin;
-            for r in reg {
-                let on = !words::erased(r.rounds.at(k), p);
-                on_time[r.link as usize - link0] += u32::from(on);
-                put!(r, now, select_unpredictable(on, k1, 0));
+            for (r, on) in reg.iter().zip(on_time) {
+                let o = !words::erased(r.rounds.at(k), p);
+                *on += u32::from(o);
+                put(r, est, select_unpredictable(o, k1, 0));
             }
         }
         Kind::RandomSchedule => {
             let p = cfg.coin;
-            for (r, b) in reg.iter().zip(&cfg.blocks[r0..r1]) {
+            for ((r, b), on) in reg.iter().zip(&cfg.blocks[r0..r1]).zip(on_time) {
                 let slot = words::guaranteed_slot(b, round.index, round.block);
-                let on = (round.pos == slot) | words::erased(r.rounds.at(k), p);
-                on_time[r.link as usize - link0] += u32::from(on);
-                put!(r, now, select_unpredictable(on, k1, 0));
+                let o = (round.pos == slot) | words::erased(r.rounds.at(k), p);
+                *on += u32::from(o);
+                put(r, est, select_unpredictable(o, k1, 0));
             }
         }
         Kind::Delay => {
             let here = round.here;
-            for r in reg {
+            for ((r, on), ring) in reg.iter().zip(on_time).zip(due.chunks_exact_mut(w)) {
                 let d = words::delay(r.rounds.at(k), cfg.window - 1) as usize;
-                let l = r.link as usize - link0;
-                let ring = &mut due[l * w..(l + 1) * w];
-                let latest = std::mem::take(&mut ring[here]);
-                let on = d == 0;
+                let latest = ring.get_mut(here).map_or(0, std::mem::take);
+                let o = d == 0;
                 // Due at `k + d`, whose entry is not this round's (on time: this round's,
                 // which stays empty).
-                ring[wrap(here + d, w)] = select_unpredictable(on, 0, k1);
-                on_time[l] += u32::from(on);
-                let s1 = select_unpredictable(on, k1, latest);
+                if let Some(e) = ring.get_mut(wrap(here + d, w)) {
+                    *e = select_unpredictable(o, 0, k1);
+                }
+                *on += u32::from(o);
+                let s1 = select_unpredictable(o, k1, latest);
                 // The latest due was sent `k + 1 - s1 < window` rounds ago (none: this
                 // round's row, not taken).
                 let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
-                put!(r, slot_of_age(input, age) * stride, s1);
+                put(r, sent(age), s1);
             }
         }
         Kind::ErasureDelay => {
             let e = cfg.coin;
             let t = cfg.window - 1;
-            for r in reg {
+            for ((r, on), lt) in reg.iter().zip(on_time).zip(late) {
                 let erased = words::erased(r.rounds.at(2 * k), e);
                 let age = words::replay_age(r.rounds.at(2 * k + 1), t);
                 // Erased: the replay of `age` rounds ago, when there is one.
                 let replay = erased & (age <= k);
-                let l = r.link as usize - link0;
-                on_time[l] += u32::from(!erased);
-                late[l] += u32::from(replay);
+                *on += u32::from(!erased);
+                *lt += u32::from(replay);
                 let age = select_unpredictable(replay, age as u32, 0);
                 let s1 = select_unpredictable(replay | !erased, k1.wrapping_sub(age), 0);
-                put!(r, slot_of_age(input, age as usize) * stride, s1);
+                put(r, sent(age as usize), s1);
             }
         }
         Kind::Perfect | Kind::NowOrNever => {}
@@ -1452,8 +1514,20 @@ fn gather(
         }
         return used;
     }
+    // Every slot filled less than `POW_TABLE` rounds ago, every product finite (the common
+    // case): `slot_rescaled`'s values, without its branches per slot. Otherwise slot by slot.
+    let mut plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean);
     for ((out, &s1), &v) in buf.iter_mut().zip(stamp1).zip(value) {
-        *out = slot_value(rule, powers, lambda, s1, v, now);
+        let tau = now.wrapping_sub(u64::from(s1));
+        plain &= (s1 != 0) & (tau < POW_TABLE as u64);
+        let r = powers[tau as usize % POW_TABLE] * v;
+        plain &= r.is_finite();
+        *out = r;
+    }
+    if !plain {
+        for ((out, &s1), &v) in buf.iter_mut().zip(stamp1).zip(value) {
+            *out = slot_value(rule, powers, lambda, s1, v, now);
+        }
     }
     buf.len()
 }

@@ -102,13 +102,26 @@ impl TraceDigest {
     /// Feeds one round: `estimates` holds `n` values per node.
     pub fn feed(&mut self, estimates: &[f64], regular: &[bool]) {
         let n = estimates.len() / regular.len().max(1);
+        // The bytes of the regular nodes' rows, in order: runs of regular nodes are copied
+        // as one slice (a value at a time, but without a capacity check each).
         self.buf.clear();
-        for (i, &r) in regular.iter().enumerate() {
-            if r {
-                for v in &estimates[i * n..(i + 1) * n] {
-                    self.buf.extend_from_slice(&v.to_bits().to_le_bytes());
-                }
+        let mut i = 0;
+        while i < regular.len() {
+            if !regular[i] {
+                i += 1;
+                continue;
             }
+            let j = regular[i..]
+                .iter()
+                .position(|&r| !r)
+                .map_or(regular.len(), |p| i + p);
+            let run = estimates.get(i * n..j * n).unwrap_or(&[]);
+            let at = self.buf.len();
+            self.buf.resize(at + 8 * run.len(), 0);
+            for (out, v) in self.buf[at..].chunks_exact_mut(8).zip(run) {
+                out.copy_from_slice(&v.to_bits().to_le_bytes());
+            }
+            i = j;
         }
         self.hasher.update(&self.buf);
     }
