@@ -55,6 +55,29 @@ fn main() {
         }
         s.push_str("    *k = values(c);\n}\n");
     }
+    // The same networks over lanes: `L` independent sorts at once, a lane per column (the
+    // network engine of `batch.rs` sorts eight nodes' values side by side). Unrolled, so
+    // that the rows stay in registers.
+    s.push_str(
+        "\n/// Sorts each of the `L` columns of `rows` (at most 32 rows) by `lx!`'s order; `false`\n/// (and `rows` untouched) for more rows.\n#[inline]\npub(crate) fn sort_lanes<const L: usize>(rows: &mut [[f64; L]]) -> bool {\n    match rows.len() {\n        0 | 1 => true,\n",
+    );
+    for n in 2..=32 {
+        let _ = writeln!(
+            s,
+            "        {n} => {{\n            if let Ok(r) = <&mut [[f64; L]; {n}]>::try_from(rows) {{\n                l{n}(r);\n            }}\n            true\n        }}"
+        );
+    }
+    s.push_str("        _ => false,\n    }\n}\n");
+    for n in 2..=32 {
+        let _ = writeln!(
+            s,
+            "\n#[inline(never)]\nfn l{n}<const L: usize>(r: &mut [[f64; L]; {n}]) {{\n    let mut c = *r;"
+        );
+        for (a, b) in batcher(n) {
+            let _ = writeln!(s, "    lx!(c, {a}, {b});");
+        }
+        s.push_str("    *r = c;\n}\n");
+    }
     let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::write(out.join("networks.rs"), s).expect("writing the sorting networks");
     println!("cargo:rerun-if-changed=build.rs");

@@ -225,8 +225,6 @@ struct Config {
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
-    /// Per count of values (up to 32): a sorting network's comparators.
-    networks: Vec<Vec<(u8, u8)>>,
     /// The lossy channels: the regular in-links of the nodes with `Node::fast`, and (the
     /// random schedule) each one's stream of guaranteed slots, `blocks[i]` for `reg[i]`.
     reg: Vec<RegLink>,
@@ -388,7 +386,6 @@ impl Batch {
             obs_modes: Vec::new(),
             obs_lambdas: Vec::new(),
             sensors: Vec::new(),
-            networks: (0..=STACK_VALUES).map(batcher).collect(),
             reg: Vec::new(),
             blocks: Vec::new(),
             link_reg: Vec::new(),
@@ -1396,19 +1393,8 @@ impl Lanes {
     fn flush(&mut self, cfg: &Config, c: usize, next: &mut [f64]) {
         let filled = std::mem::take(&mut self.fill[c]);
         let block = &mut self.vals[self.base[c]..self.base[c] + c];
-        for &(a, b) in &cfg.networks[c] {
-            let (a, b) = (a as usize, b as usize);
-            if let (Some(&x), Some(&y)) = (block.get(a), block.get(b)) {
-                let mut lo = [0.0; LANES];
-                let mut hi = [0.0; LANES];
-                for l in 0..LANES {
-                    lo[l] = if x[l] < y[l] { x[l] } else { y[l] };
-                    hi[l] = if x[l] < y[l] { y[l] } else { x[l] };
-                }
-                block[a] = lo;
-                block[b] = hi;
-            }
-        }
+        // `c <= STACK_VALUES = 32` (`push`).
+        crate::networks::sort_lanes(block);
         let f = cfg.f;
         let mut sum = [self.neutral; LANES];
         for row in &block[f..c - f] {
@@ -1434,36 +1420,6 @@ impl Lanes {
             }
         }
     }
-}
-
-/// The comparators of Batcher's odd-even merge sort for `n` values (the next power of two's
-/// network without those that touch an input `>= n`): a sorting network, as `build.rs`
-/// generates them for `networks` (any sorting network gives the same sorted values).
-fn batcher(n: usize) -> Vec<(u8, u8)> {
-    let mut size = 1;
-    while size < n {
-        size *= 2;
-    }
-    let mut out = Vec::new();
-    let mut p = 1;
-    while p < size {
-        let mut k = p;
-        while k > 0 {
-            let mut j = k % p;
-            while j + k < size {
-                for i in 0..k {
-                    let (a, b) = (i + j, i + j + k);
-                    if a / (2 * p) == b / (2 * p) && b < n {
-                        out.push((a as u8, b as u8));
-                    }
-                }
-                j += 2 * k;
-            }
-            k /= 2;
-        }
-        p *= 2;
-    }
-    out
 }
 
 /// The memory value of a slot as the rule sees it in round `now - 1`, and whether it is
@@ -1640,41 +1596,5 @@ mod tests {
         let mut q = p.clone();
         q.weights = Some(Vec::new());
         assert!(!eligible(&q, 0, &lambdas), "weights other than uniform");
-    }
-
-    #[test]
-    fn batcher_networks_sort() {
-        for n in 0..=12usize {
-            let net = batcher(n);
-            for bits in 0u32..(1 << n) {
-                let mut v: Vec<u32> = (0..n).map(|i| (bits >> i) & 1).collect();
-                for &(a, b) in &net {
-                    let (a, b) = (a as usize, b as usize);
-                    if v[a] > v[b] {
-                        v.swap(a, b);
-                    }
-                }
-                assert!(v.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
-            }
-        }
-        // Up to 32 values: pseudo-random 0-1 inputs.
-        let mut state = 0x9e37_79b9_7f4a_7c15u64;
-        for n in 13..=STACK_VALUES {
-            let net = batcher(n);
-            for _ in 0..20_000 {
-                state = state
-                    .wrapping_mul(6364136223846793005)
-                    .wrapping_add(1442695040888963407);
-                let bits = state >> 32;
-                let mut v: Vec<u64> = (0..n).map(|i| (bits >> i) & 1).collect();
-                for &(a, b) in &net {
-                    let (a, b) = (a as usize, b as usize);
-                    if v[a] > v[b] {
-                        v.swap(a, b);
-                    }
-                }
-                assert!(v.windows(2).all(|w| w[0] <= w[1]), "{n} inputs, {bits:b}");
-            }
-        }
     }
 }

@@ -12,6 +12,24 @@ macro_rules! cx {
     };
 }
 
+/// A comparator over lanes: per lane, the smaller of the two values (`x < y ? x : y`,
+/// which the compiler turns into packed minimum instructions) to row `a`, the other to row
+/// `b`. For the finite values the simulator's memory holds this is `f64::total_cmp`'s
+/// order except for zeros of either sign, which it leaves in any order (its caller,
+/// `batch::Lanes::flush`, deals with those).
+macro_rules! lx {
+    ($c:ident, $a:literal, $b:literal) => {
+        let (x, y) = ($c[$a], $c[$b]);
+        let (mut lo, mut hi) = (x, y);
+        for l in 0..x.len() {
+            lo[l] = if x[l] < y[l] { x[l] } else { y[l] };
+            hi[l] = if x[l] < y[l] { y[l] } else { x[l] };
+        }
+        $c[$a] = lo;
+        $c[$b] = hi;
+    };
+}
+
 /// `f64::total_cmp`'s key: an `i64` whose order is the total order of the `f64`s (a
 /// bijection, its own inverse).
 #[inline(always)]

@@ -155,6 +155,56 @@ mod tests {
         assert_eq!(mean(&[]), None);
     }
 
+    /// The lane networks (`sort_lanes`, the simulator's engine sorts eight nodes' values
+    /// side by side) sort every column: all 0-1 inputs in lane 0 beside their complements
+    /// and a shifted copy in the other lanes, up to 14 rows (the 0-1 principle), and
+    /// pseudo-random 0-1 columns up to 32 rows.
+    #[test]
+    fn lane_networks_sort_every_column() {
+        const L: usize = 8;
+        let check = |rows: &[[f64; L]], n: usize, what: &str| {
+            for l in 0..L {
+                assert!(
+                    rows.windows(2).all(|w| w[0][l] <= w[1][l]),
+                    "{n} rows, lane {l}: {what}"
+                );
+            }
+        };
+        for n in 0..=14usize {
+            for bits in 0u32..(1 << n) {
+                let mut rows: Vec<[f64; L]> = (0..n)
+                    .map(|i| {
+                        let mut r = [0.0; L];
+                        for (l, x) in r.iter_mut().enumerate() {
+                            let b = bits.rotate_left(l as u32) >> i & 1;
+                            *x = f64::from(if l % 2 == 1 { 1 - b } else { b });
+                        }
+                        r
+                    })
+                    .collect();
+                assert!(crate::networks::sort_lanes(&mut rows));
+                check(&rows, n, &format!("{bits:b}"));
+            }
+        }
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        for n in 15..=32usize {
+            for _ in 0..5_000 {
+                let mut rows = vec![[0.0; L]; n];
+                for r in rows.iter_mut() {
+                    for x in r.iter_mut() {
+                        state = state
+                            .wrapping_mul(6364136223846793005)
+                            .wrapping_add(1442695040888963407);
+                        *x = (state >> 63) as f64;
+                    }
+                }
+                assert!(crate::networks::sort_lanes(&mut rows));
+                check(&rows, n, "random");
+            }
+        }
+        assert!(!crate::networks::sort_lanes(&mut [[0.0; L]; 33]));
+    }
+
     /// Every network sorts every input of 0s and 1s (the 0-1 principle: then it sorts
     /// everything), and `sort_total` gives the bits of `sort_unstable_by(total_cmp)` on
     /// values with signed zeros, infinities, NaNs and ties.
