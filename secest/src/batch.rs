@@ -1116,11 +1116,45 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // Consensus on UO_i: a trimmed mean of 2f+1 to 32 values waits in `lanes` for
         // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
+        let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
         for m in modes {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];
             let (lo, hi) = (m.lo as usize, m.hi as usize);
             let len = hi - lo;
+            if m.direct && trims && len > 2 * cfg.f && len <= STACK_VALUES {
+                // The senders' estimates straight into the lanes.
+                let (rows, lane) = lanes.column(len);
+                for (row, &s) in rows.iter_mut().zip(&cfg.src[lo..hi]) {
+                    row[lane] = est[s as usize];
+                }
+                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                continue;
+            }
+            if !cfg.perfect
+                && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse)
+                && len > 2 * cfg.f
+                && len <= STACK_VALUES
+            {
+                // Every slot is a value (none is left out): rescaled straight into the lanes.
+                let (st1, val) = (
+                    &stamp1[lo - slot0..hi - slot0],
+                    &value[lo - slot0..hi - slot0],
+                );
+                let (rows, lane) = lanes.column(len);
+                gather_rows(
+                    cfg.rule,
+                    &cfg.powers[mode],
+                    lambda,
+                    st1,
+                    val,
+                    now,
+                    rows,
+                    lane,
+                );
+                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                continue;
+            }
             let buf: &mut [f64] = if len <= STACK_VALUES {
                 &mut stack[..len]
             } else {
@@ -1141,7 +1175,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 gather(cfg.rule, &cfg.powers[mode], lambda, st1, val, now, buf)
             };
             let buf = &mut buf[..used];
-            let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
             if trims && used > 2 * cfg.f && used <= STACK_VALUES {
                 lanes.push(cfg, buf, off * n + mode, lambda, next);
                 continue;
@@ -1368,11 +1401,26 @@ impl Lanes {
     #[inline(always)]
     fn push(&mut self, cfg: &Config, values: &[f64], at: usize, lambda: f64, next: &mut [f64]) {
         let c = values.len();
-        let lane = self.fill[c];
-        let base = self.base[c];
-        for (row, &v) in self.vals[base..base + c].iter_mut().zip(values) {
+        let (rows, lane) = self.column(c);
+        for (row, &v) in rows.iter_mut().zip(values) {
             row[lane] = v;
         }
+        self.commit(cfg, c, at, lambda, next);
+    }
+
+    /// The rows for a trimmed mean of `c` values (`2f < c <= 32`) and the lane its values
+    /// go to; [`Lanes::commit`] then takes them.
+    #[inline(always)]
+    fn column(&mut self, c: usize) -> (&mut [[f64; LANES]], usize) {
+        let base = self.base[c];
+        (&mut self.vals[base..base + c], self.fill[c])
+    }
+
+    /// The values written to [`Lanes::column`]'s lane are one trimmed mean, whose result
+    /// `lambda a` goes to `next[at]`.
+    #[inline(always)]
+    fn commit(&mut self, cfg: &Config, c: usize, at: usize, lambda: f64, next: &mut [f64]) {
+        let lane = self.fill[c];
         self.dest[c][lane] = (at, lambda);
         self.fill[c] = lane + 1;
         if lane + 1 == LANES {
@@ -1486,6 +1534,40 @@ fn gather(
         }
     }
     buf.len()
+}
+
+/// [`gather`] for the rules that keep every slot (not `ErasureLfse`), into column `lane` of
+/// `rows` (the same values).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn gather_rows(
+    rule: Rule,
+    powers: &[f64; POW_TABLE],
+    lambda: f64,
+    stamp1: &[u32],
+    value: &[f64],
+    now: u64,
+    rows: &mut [[f64; LANES]],
+    lane: usize,
+) {
+    // As in `gather`: without branches when every slot is filled, recent and finite.
+    let mut plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean);
+    for ((row, &s1), &v) in rows.iter_mut().zip(stamp1).zip(value) {
+        let tau = now.wrapping_sub(u64::from(s1));
+        plain &= (s1 != 0) & (tau < POW_TABLE as u64);
+        let r = powers[tau as usize % POW_TABLE] * v;
+        plain &= r.is_finite();
+        if let Some(x) = row.get_mut(lane) {
+            *x = r;
+        }
+    }
+    if !plain {
+        for ((row, &s1), &v) in rows.iter_mut().zip(stamp1).zip(value) {
+            if let Some(x) = row.get_mut(lane) {
+                *x = slot_value(rule, powers, lambda, s1, v, now);
+            }
+        }
+    }
 }
 
 /// [`gather`] on the perfect channel: a regular sender's slot holds its estimate of this
