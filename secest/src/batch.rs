@@ -134,6 +134,8 @@ struct Mode {
     /// The perfect channel, every neighbour regular: the values are the senders' estimates
     /// of this round, fresh, rescaled by `lambda^0` (whatever the rule).
     direct: bool,
+    /// Every neighbour regular (any channel).
+    regular: bool,
 }
 
 /// A node with sensors: its observer's `Cbar_iO` and `L_i`.
@@ -424,12 +426,13 @@ impl Batch {
                         MEMORY
                     });
                 }
-                let direct = perfect && cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
+                let regular = cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
                 cfg.modes.push(Mode {
                     mode: u(c.mode)?,
                     lo,
                     hi: u(cfg.src.len())?,
-                    direct,
+                    direct: perfect && regular,
+                    regular,
                 });
             }
             let m1 = u(cfg.modes.len())?;
@@ -887,6 +890,9 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let count = stats.len();
     let mut stack = [0.0f64; STACK_VALUES];
     let round = Round::new(cfg, input);
+    // The memoryless erasure rule's fresh values of a node's regular links, per mode.
+    let mut fresh = [[0.0f64; STACK_VALUES]; 2];
+    let mut fresh_count = [0usize; 2];
     for off in 0..count {
         let b = b0 + off;
         let node = cfg.nodes[b];
@@ -925,17 +931,37 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             );
             let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
             let w = cfg.window as usize;
-            regular_fast(
-                cfg,
-                &node,
-                input,
-                &round,
-                &mut stamp1[s0..s1],
-                &mut value[s0..s1],
-                &mut reg_on_time[r0..r1],
-                &mut reg_late[r0..r1],
-                reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
-            );
+            let (on, late) = (&mut reg_on_time[r0..r1], &mut reg_late[r0..r1]);
+            let due = reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default();
+            if fresh_path(cfg, modes) {
+                fresh_count = [0, 0];
+                // The sink is the node's last slot.
+                let sink = u32::try_from(s1 - s0 - 1).unwrap_or(u32::MAX);
+                regular_fresh(
+                    cfg,
+                    &node,
+                    input,
+                    &round,
+                    sink,
+                    &mut fresh,
+                    &mut fresh_count,
+                    on,
+                    late,
+                    due,
+                );
+            } else {
+                regular_into_memory(
+                    cfg,
+                    &node,
+                    input,
+                    &round,
+                    &mut stamp1[s0..s1],
+                    &mut value[s0..s1],
+                    on,
+                    late,
+                    due,
+                );
+            }
         } else {
             let l0 = cfg.link_start[b] as usize;
             let l1 = cfg.link_start[b + 1] as usize;
@@ -1117,7 +1143,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
         let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
-        for m in modes {
+        let fresh_node = node.fast && fresh_path(cfg, modes);
+        for (mi, m) in modes.iter().enumerate() {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];
             let (lo, hi) = (m.lo as usize, m.hi as usize);
@@ -1153,6 +1180,30 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     lane,
                 );
                 lanes.commit(cfg, len, off * n + mode, lambda, next);
+                continue;
+            }
+            if fresh_node {
+                // The regular links' fresh values are in `fresh`; the adversaries' follow.
+                let (st1, val) = (
+                    &stamp1[lo - slot0..hi - slot0],
+                    &value[lo - slot0..hi - slot0],
+                );
+                let (Some(buf), Some(&c)) = (fresh.get_mut(mi), fresh_count.get(mi)) else {
+                    continue;
+                };
+                let used = if m.regular {
+                    c
+                } else {
+                    compact_fresh(st1, val, now, buf, c)
+                };
+                let buf = &mut buf[..used];
+                if used > 2 * cfg.f {
+                    lanes.push(cfg, buf, off * n + mode, lambda, next);
+                } else {
+                    // `trimmed_mean` of too few values: the open loop.
+                    stats[off].open_loop_updates += 1;
+                    next[off * n + mode] = lambda * z[mode];
+                }
                 continue;
             }
             let buf: &mut [f64] = if len <= STACK_VALUES {
@@ -1235,6 +1286,78 @@ impl Round {
     }
 }
 
+/// [`regular_fast`] into the memory: each delivered message updates its slots.
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn regular_into_memory(
+    cfg: &Config,
+    node: &Node,
+    input: &RoundInput<'_>,
+    round: &Round,
+    stamp1: &mut [u32],
+    value: &mut [f64],
+    on_time: &mut [u32],
+    late: &mut [u32],
+    due: &mut [u32],
+) {
+    let put = |r: &RegLink, est: &[f64], s1: u32| {
+        let [i0, i1] = r.idx;
+        let [a0, a1] = r.at;
+        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
+            if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
+                update(s, v, s1, v0);
+            }
+            if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
+                update(s, v, s1, v1);
+            }
+        }
+    };
+    regular_fast(cfg, node, input, round, on_time, late, due, put);
+}
+
+/// [`regular_fast`] for the memoryless erasure rule, which aggregates only the values
+/// stamped this round: those of the regular links go straight into `fresh` (per mode of
+/// the node, `count[m]` of them; a link's value for a mode its sender is no neighbour for,
+/// `sink`, is written and not counted), not into the memory, whose regular slots then stay
+/// empty (stamp 0, never this round's: the gather takes only the adversaries' fresh slots
+/// from it). The order of the values differs from the slots' order, which the trimmed mean
+/// does not see (it sorts them).
+#[inline(never)]
+#[allow(clippy::too_many_arguments)]
+fn regular_fresh(
+    cfg: &Config,
+    node: &Node,
+    input: &RoundInput<'_>,
+    round: &Round,
+    sink: u32,
+    fresh: &mut [[f64; STACK_VALUES]; 2],
+    count: &mut [usize; 2],
+    on_time: &mut [u32],
+    late: &mut [u32],
+    due: &mut [u32],
+) {
+    let k1 = round.k1;
+    let [f0, f1] = fresh;
+    let [mut c0, mut c1] = *count;
+    let put = |r: &RegLink, est: &[f64], s1: u32| {
+        let [i0, i1] = r.idx;
+        let [a0, a1] = r.at;
+        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
+            let now = s1 == k1;
+            if let Some(x) = f0.get_mut(c0) {
+                *x = v0;
+            }
+            c0 += usize::from(now & (a0 != sink));
+            if let Some(x) = f1.get_mut(c1) {
+                *x = v1;
+            }
+            c1 += usize::from(now & (a1 != sink));
+        }
+    };
+    regular_fast(cfg, node, input, round, on_time, late, due, put);
+    *count = [c0, c1];
+}
+
 /// `i % w` for `i < 2 w`, without a branch (`i` is a coin's outcome).
 #[inline(always)]
 fn wrap(i: usize, w: usize) -> usize {
@@ -1253,19 +1376,21 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// functions `LinkChannel` decides with), and the message it delivers (the latest due, or
 /// none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the coin.
 /// The same updates as the general loop of [`step_chunk`], in the same order per slot.
-/// Not inlined: on its own, its loop keeps its slices in registers.
-#[inline(never)]
+/// `put(link, estimates, s1)` takes each link's message: into the memory
+/// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
+/// ([`regular_fresh`]). Its callers are not inlined: on their own, their loops keep their
+/// slices in registers.
+#[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn regular_fast(
     cfg: &Config,
     node: &Node,
     input: &RoundInput<'_>,
     round: &Round,
-    stamp1: &mut [u32],
-    value: &mut [f64],
     on_time: &mut [u32],
     late: &mut [u32],
     due: &mut [u32],
+    mut put: impl FnMut(&RegLink, &[f64], u32),
 ) {
     use crate::channel::words;
     let k = input.k;
@@ -1274,19 +1399,6 @@ fn regular_fast(
     let reg = &cfg.reg[r0..r1];
     let stride = input.stride;
     let w = cfg.window as usize;
-    // One link's message of stamp + 1 `s1` (0: none) from the estimates `est`.
-    let mut put = |r: &RegLink, est: &[f64], s1: u32| {
-        let [i0, i1] = r.idx;
-        let [a0, a1] = r.at;
-        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
-            if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
-                update(s, v, s1, v0);
-            }
-            if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
-                update(s, v, s1, v1);
-            }
-        }
-    };
     let hist = input.hist;
     let est = hist
         .get(input.slot * stride..(input.slot + 1) * stride)
@@ -1507,16 +1619,7 @@ fn gather(
     buf: &mut [f64],
 ) -> usize {
     if rule == Rule::ErasureLfse {
-        // Compacted without a branch: every value is written at `used`, which moves on only
-        // past a fresh one.
-        let mut used = 0;
-        for (&s1, &v) in stamp1.iter().zip(value) {
-            if let Some(out) = buf.get_mut(used) {
-                *out = v;
-            }
-            used += usize::from(u64::from(s1) == now);
-        }
-        return used;
+        return compact_fresh(stamp1, value, now, buf, 0);
     }
     // Every slot filled less than `POW_TABLE` rounds ago, every product finite (the common
     // case): `slot_rescaled`'s values, without its branches per slot. Otherwise slot by slot.
@@ -1534,6 +1637,28 @@ fn gather(
         }
     }
     buf.len()
+}
+
+/// The memoryless erasure rule's values: the slots stamped this round, after the `used`
+/// values already in `buf`, compacted without a branch (every value is written at `used`,
+/// which moves on only past a fresh one); how many in all.
+#[inline(always)]
+fn compact_fresh(stamp1: &[u32], value: &[f64], now: u64, buf: &mut [f64], used: usize) -> usize {
+    let mut used = used;
+    for (&s1, &v) in stamp1.iter().zip(value) {
+        if let Some(out) = buf.get_mut(used) {
+            *out = v;
+        }
+        used += usize::from(u64::from(s1) == now);
+    }
+    used
+}
+
+/// Whether a fast-path node's regular links go to [`regular_fresh`]: the memoryless erasure
+/// rule, every mode at most `STACK_VALUES` values (so that they fit beside each other).
+#[inline(always)]
+fn fresh_path(cfg: &Config, modes: &[Mode]) -> bool {
+    cfg.rule == Rule::ErasureLfse && modes.iter().all(|m| (m.hi - m.lo) as usize <= STACK_VALUES)
 }
 
 /// [`gather`] for the rules that keep every slot (not `ErasureLfse`), into column `lane` of

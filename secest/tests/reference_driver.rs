@@ -19,22 +19,43 @@ use secest::shim::ReceiverShim;
 use secest::sim::{simulate_engine, Design, Engine, Plant, Scenario};
 use secest::trace::TraceDigest;
 
-fn scenario(channel: ChannelModel, rule: Rule, adversaries: Vec<(usize, Strategy)>) -> Scenario {
+fn scenario(
+    channel: ChannelModel,
+    rule: Rule,
+    adversaries: Vec<(usize, Strategy)>,
+    two_modes: bool,
+) -> Scenario {
     let nodes = 80;
-    // Three unstable modes and a stable one (diagonal: the modes are the coordinates).
-    // Sensors see all modes, or some: their neighbours and the others run consensus on
-    // one, two or three modes.
-    let a = DMatrix::from_diagonal(&DVector::from_vec(vec![1.02, -1.01, 1.005, 0.5]));
-    let c = (0..nodes)
-        .map(|i| match i {
-            0..4 => DMatrix::from_row_slice(1, 4, &[1.0, 1.0, 1.0, 1.0]),
-            4..7 => DMatrix::from_row_slice(1, 4, &[1.0, 0.0, 0.0, 0.0]),
-            7..10 => DMatrix::from_row_slice(1, 4, &[1.0, 1.0, 0.0, 0.0]),
-            10..13 => DMatrix::from_row_slice(1, 4, &[0.0, 1.0, 1.0, 0.0]),
-            _ => DMatrix::zeros(0, 4),
-        })
-        .collect();
-    let system = System::new(a, c, DVector::from_vec(vec![1.0, -1.0, 0.5, 2.0])).expect("system");
+    let system = if two_modes {
+        // Two unstable modes: most nodes run consensus on both, the sensors that see one
+        // on the other (the engine's fast path for lossy links), and the adversaries are
+        // among their in-neighbours.
+        let a = DMatrix::from_diagonal(&DVector::from_vec(vec![1.02, -1.01]));
+        let c = (0..nodes)
+            .map(|i| match i {
+                0..4 => DMatrix::from_row_slice(1, 2, &[1.0, 1.0]),
+                4..8 => DMatrix::from_row_slice(1, 2, &[1.0, 0.0]),
+                8..12 => DMatrix::from_row_slice(1, 2, &[0.0, 1.0]),
+                _ => DMatrix::zeros(0, 2),
+            })
+            .collect();
+        System::new(a, c, DVector::from_vec(vec![1.0, -1.0])).expect("system")
+    } else {
+        // Three unstable modes and a stable one (diagonal: the modes are the coordinates).
+        // Sensors see all modes, or some: their neighbours and the others run consensus on
+        // one, two or three modes.
+        let a = DMatrix::from_diagonal(&DVector::from_vec(vec![1.02, -1.01, 1.005, 0.5]));
+        let c = (0..nodes)
+            .map(|i| match i {
+                0..4 => DMatrix::from_row_slice(1, 4, &[1.0, 1.0, 1.0, 1.0]),
+                4..7 => DMatrix::from_row_slice(1, 4, &[1.0, 0.0, 0.0, 0.0]),
+                7..10 => DMatrix::from_row_slice(1, 4, &[1.0, 1.0, 0.0, 0.0]),
+                10..13 => DMatrix::from_row_slice(1, 4, &[0.0, 1.0, 1.0, 0.0]),
+                _ => DMatrix::zeros(0, 4),
+            })
+            .collect();
+        System::new(a, c, DVector::from_vec(vec![1.0, -1.0, 0.5, 2.0])).expect("system")
+    };
     Scenario {
         name: "reference".into(),
         system,
@@ -215,12 +236,16 @@ fn the_simulator_gives_the_bits_of_the_shim_and_step_driver() {
         ],
     ];
     let mut modes_seen = [false; 4];
-    for (c, channel) in channels.into_iter().enumerate() {
+    for (c, (channel, two_modes)) in channels
+        .into_iter()
+        .flat_map(|ch| [(ch, false), (ch, true)])
+        .enumerate()
+    {
         for (r, rule) in Rule::ALL.into_iter().enumerate() {
             // Every pair of channel and rule, each with one adversary family in turn (and
-            // every family with every channel).
+            // every family with every channel), on both systems.
             let adversaries = families[(c + r) % families.len()].clone();
-            let sc = scenario(channel, rule, adversaries);
+            let sc = scenario(channel, rule, adversaries, two_modes);
             let design = Design::new(&sc).expect("design");
             for p in &design.plans {
                 modes_seen[p.consensus.len().min(3)] = true;
@@ -233,7 +258,10 @@ fn the_simulator_gives_the_bits_of_the_shim_and_step_driver() {
                 let mut digest = TraceDigest::new();
                 let (outcome, batched) =
                     simulate_engine(&sc, &design, &mut digest, 1, engine).expect("simulate");
-                let label = format!("{channel}, {rule}, {engine:?}, {:?}", sc.adversaries);
+                let label = format!(
+                    "{channel}, {rule}, {engine:?}, {:?}, two modes: {two_modes}",
+                    sc.adversaries
+                );
                 let expected = match engine {
                     Engine::Batch => sc.graph.len() - sc.adversaries.len(),
                     Engine::NodeState => 0,
