@@ -1269,19 +1269,30 @@ struct Round {
     index: u64,
     pos: u64,
     block: u64,
+    /// For `age < min(window, AGES)`: where the window holds the estimates sent `age`
+    /// rounds ago.
+    age_at: [usize; AGES],
 }
+
+/// The ages [`Round::age_at`] tabulates.
+const AGES: usize = 16;
 
 impl Round {
     fn new(cfg: &Config, input: &RoundInput<'_>) -> Self {
         let k = input.k;
         let block = crate::channel::words::block(cfg.t);
         let index = k / block;
+        let mut age_at = [0; AGES];
+        for (age, at) in age_at.iter_mut().enumerate().take(cfg.window as usize) {
+            *at = slot_of_age(input, age) * input.stride;
+        }
         Self {
             k1: (k as u32).wrapping_add(1),
             here: (k % cfg.window) as usize,
             index,
             pos: k - index * block,
             block,
+            age_at,
         }
     }
 }
@@ -1300,10 +1311,12 @@ fn regular_into_memory(
     late: &mut [u32],
     due: &mut [u32],
 ) {
-    let put = |r: &RegLink, est: &[f64], s1: u32| {
+    let hist = input.hist;
+    let put = |r: &RegLink, base: usize, s1: u32| {
         let [i0, i1] = r.idx;
         let [a0, a1] = r.at;
-        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
+        let (v0, v1) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize));
+        if let (Some(&v0), Some(&v1)) = (v0, v1) {
             if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
                 update(s, v, s1, v0);
             }
@@ -1339,10 +1352,12 @@ fn regular_fresh(
     let k1 = round.k1;
     let [f0, f1] = fresh;
     let [mut c0, mut c1] = *count;
-    let put = |r: &RegLink, est: &[f64], s1: u32| {
+    let hist = input.hist;
+    let put = |r: &RegLink, base: usize, s1: u32| {
         let [i0, i1] = r.idx;
         let [a0, a1] = r.at;
-        if let (Some(&v0), Some(&v1)) = (est.get(i0 as usize), est.get(i1 as usize)) {
+        let (v0, v1) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize));
+        if let (Some(&v0), Some(&v1)) = (v0, v1) {
             let now = s1 == k1;
             if let Some(x) = f0.get_mut(c0) {
                 *x = v0;
@@ -1390,7 +1405,7 @@ fn regular_fast(
     on_time: &mut [u32],
     late: &mut [u32],
     due: &mut [u32],
-    mut put: impl FnMut(&RegLink, &[f64], u32),
+    mut put: impl FnMut(&RegLink, usize, u32),
 ) {
     use crate::channel::words;
     let k = input.k;
@@ -1399,14 +1414,11 @@ fn regular_fast(
     let reg = &cfg.reg[r0..r1];
     let stride = input.stride;
     let w = cfg.window as usize;
-    let hist = input.hist;
-    let est = hist
-        .get(input.slot * stride..(input.slot + 1) * stride)
-        .unwrap_or_default();
-    // The estimates sent `age < window` rounds ago.
-    let sent = |age: usize| {
-        let at = slot_of_age(input, age) * stride;
-        hist.get(at..at + stride).unwrap_or_default()
+    let est = input.slot * stride;
+    // Where the window holds the estimates sent `age < window` rounds ago.
+    let sent = |age: usize| match round.age_at.get(age) {
+        Some(&at) if w <= AGES => at,
+        _ => slot_of_age(input, age) * stride,
     };
     match cfg.kind {
         Kind::Erasure | Kind::ErasureMasked => {
