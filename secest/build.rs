@@ -33,51 +33,88 @@ fn batcher(n: usize) -> Vec<(usize, usize)> {
     out
 }
 
-fn main() {
-    let mut s = String::new();
-    s.push_str(
-        "/// Sorts `k` (at most 32 values) by `f64::total_cmp`; `false` (and `k` untouched) for a\n/// longer slice.\n#[inline]\npub(crate) fn sort_small(k: &mut [f64]) -> bool {\n    match k.len() {\n        0 | 1 => true,\n",
+/// One family of unrolled networks for 2..=32 inputs: a dispatcher `public` (its doc
+/// comment `doc`, its signature `sig`, matching on `len` and converting with `array`), and
+/// per size `n` a function `{prefix}{n}` (its signature from `fn_sig`) whose body is `open`,
+/// one `{cmp}!(c, a, b)` per comparator, then `close`.
+struct Family<'a> {
+    doc: &'a str,
+    sig: &'a str,
+    len: &'a str,
+    arg: &'a str,
+    array: &'a dyn Fn(usize) -> String,
+    prefix: &'a str,
+    fn_sig: &'a dyn Fn(usize) -> String,
+    open: &'a str,
+    cmp: &'a str,
+    close: &'a str,
+}
+
+fn write_family(s: &mut String, f: &Family<'_>) {
+    let _ = writeln!(
+        s,
+        "\n{}\n#[inline]\npub(crate) fn {} -> bool {{\n    match {}.len() {{\n        0 | 1 => true,",
+        f.doc, f.sig, f.len
     );
     for n in 2..=32 {
         let _ = writeln!(
             s,
-            "        {n} => {{\n            if let Ok(k) = <&mut [f64; {n}]>::try_from(k) {{\n                n{n}(k);\n            }}\n            true\n        }}"
+            "        {n} => {{\n            if let Ok(x) = <{}>::try_from({}) {{\n                {}{n}(x);\n            }}\n            true\n        }}",
+            (f.array)(n),
+            f.arg,
+            f.prefix
         );
     }
     s.push_str("        _ => false,\n    }\n}\n");
     for n in 2..=32 {
         let _ = writeln!(
             s,
-            "\n#[inline(never)]\nfn n{n}(k: &mut [f64; {n}]) {{\n    let mut c = keys(k);"
+            "\n#[inline(never)]\nfn {} {{\n    {}",
+            (f.fn_sig)(n),
+            f.open
         );
         for (a, b) in batcher(n) {
-            let _ = writeln!(s, "    cx!(c, {a}, {b});");
+            let _ = writeln!(s, "    {}!(c, {a}, {b});", f.cmp);
         }
-        s.push_str("    *k = values(c);\n}\n");
+        let _ = writeln!(s, "    {}\n}}", f.close);
     }
+}
+
+fn main() {
+    let mut s = String::new();
+    write_family(
+        &mut s,
+        &Family {
+            doc: "/// Sorts `k` (at most 32 values) by `f64::total_cmp`; `false` (and `k` untouched) for a\n/// longer slice.",
+            sig: "sort_small(k: &mut [f64])",
+            len: "k",
+            arg: "k",
+            array: &|n| format!("&mut [f64; {n}]"),
+            prefix: "n",
+            fn_sig: &|n| format!("n{n}(k: &mut [f64; {n}])"),
+            open: "let mut c = keys(k);",
+            cmp: "cx",
+            close: "*k = values(c);",
+        },
+    );
     // The same networks over lanes: `L` independent sorts at once, a lane per column (the
     // network engine of `batch.rs` sorts eight nodes' values side by side). Unrolled, so
     // that the rows stay in registers.
-    s.push_str(
-        "\n/// Sorts each of the `L` columns of `rows` (at most 32 rows) by `lx!`'s order; `false`\n/// (and `rows` untouched) for more rows.\n#[inline]\npub(crate) fn sort_lanes<const L: usize>(rows: &mut [[f64; L]]) -> bool {\n    match rows.len() {\n        0 | 1 => true,\n",
+    write_family(
+        &mut s,
+        &Family {
+            doc: "/// Sorts each of the `L` columns of `rows` (at most 32 rows) by `lx!`'s order; `false`\n/// (and `rows` untouched) for more rows.",
+            sig: "sort_lanes<const L: usize>(rows: &mut [[f64; L]])",
+            len: "rows",
+            arg: "rows",
+            array: &|n| format!("&mut [[f64; L]; {n}]"),
+            prefix: "l",
+            fn_sig: &|n| format!("l{n}<const L: usize>(r: &mut [[f64; L]; {n}])"),
+            open: "let mut c = *r;",
+            cmp: "lx",
+            close: "*r = c;",
+        },
     );
-    for n in 2..=32 {
-        let _ = writeln!(
-            s,
-            "        {n} => {{\n            if let Ok(r) = <&mut [[f64; L]; {n}]>::try_from(rows) {{\n                l{n}(r);\n            }}\n            true\n        }}"
-        );
-    }
-    s.push_str("        _ => false,\n    }\n}\n");
-    for n in 2..=32 {
-        let _ = writeln!(
-            s,
-            "\n#[inline(never)]\nfn l{n}<const L: usize>(r: &mut [[f64; L]; {n}]) {{\n    let mut c = *r;"
-        );
-        for (a, b) in batcher(n) {
-            let _ = writeln!(s, "    lx!(c, {a}, {b});");
-        }
-        s.push_str("    *r = c;\n}\n");
-    }
     let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));
     std::fs::write(out.join("networks.rs"), s).expect("writing the sorting networks");
     println!("cargo:rerun-if-changed=build.rs");

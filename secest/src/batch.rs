@@ -931,8 +931,11 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             );
             let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
             let w = cfg.window as usize;
-            let (on, late) = (&mut reg_on_time[r0..r1], &mut reg_late[r0..r1]);
-            let due = reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default();
+            let links = RegCounts {
+                on_time: &mut reg_on_time[r0..r1],
+                late: &mut reg_late[r0..r1],
+                due: reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
+            };
             if fresh_path(cfg, modes) {
                 fresh_count = [0, 0];
                 // The sink is the node's last slot.
@@ -945,9 +948,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     sink,
                     &mut fresh,
                     &mut fresh_count,
-                    on,
-                    late,
-                    due,
+                    links,
                 );
             } else {
                 regular_into_memory(
@@ -957,9 +958,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     &round,
                     &mut stamp1[s0..s1],
                     &mut value[s0..s1],
-                    on,
-                    late,
-                    due,
+                    links,
                 );
             }
         } else {
@@ -1297,6 +1296,14 @@ impl Round {
     }
 }
 
+/// A fast-path node's regular links' counters ([`Batch`]'s `reg_on_time`, `reg_late`,
+/// `reg_due`), in its `Config::reg` order.
+struct RegCounts<'a> {
+    on_time: &'a mut [u32],
+    late: &'a mut [u32],
+    due: &'a mut [u32],
+}
+
 /// [`regular_fast`] into the memory: each delivered message updates its slots.
 #[inline(never)]
 #[allow(clippy::too_many_arguments)]
@@ -1307,9 +1314,7 @@ fn regular_into_memory(
     round: &Round,
     stamp1: &mut [u32],
     value: &mut [f64],
-    on_time: &mut [u32],
-    late: &mut [u32],
-    due: &mut [u32],
+    links: RegCounts<'_>,
 ) {
     let hist = input.hist;
     let put = |r: &RegLink, base: usize, s1: u32| {
@@ -1325,7 +1330,7 @@ fn regular_into_memory(
             }
         }
     };
-    regular_fast(cfg, node, input, round, on_time, late, due, put);
+    regular_fast(cfg, node, input, round, links, put);
 }
 
 /// [`regular_fast`] for the memoryless erasure rule, which aggregates only the values
@@ -1345,9 +1350,7 @@ fn regular_fresh(
     sink: u32,
     fresh: &mut [[f64; STACK_VALUES]; 2],
     count: &mut [usize; 2],
-    on_time: &mut [u32],
-    late: &mut [u32],
-    due: &mut [u32],
+    links: RegCounts<'_>,
 ) {
     let k1 = round.k1;
     let [f0, f1] = fresh;
@@ -1369,7 +1372,7 @@ fn regular_fresh(
             c1 += usize::from(now & (a1 != sink));
         }
     };
-    regular_fast(cfg, node, input, round, on_time, late, due, put);
+    regular_fast(cfg, node, input, round, links, put);
     *count = [c0, c1];
 }
 
@@ -1402,12 +1405,11 @@ fn regular_fast(
     node: &Node,
     input: &RoundInput<'_>,
     round: &Round,
-    on_time: &mut [u32],
-    late: &mut [u32],
-    due: &mut [u32],
+    links: RegCounts<'_>,
     mut put: impl FnMut(&RegLink, usize, u32),
 ) {
     use crate::channel::words;
+    let RegCounts { on_time, late, due } = links;
     let k = input.k;
     let k1 = round.k1;
     let (r0, r1) = (node.r0 as usize, node.r1 as usize);
