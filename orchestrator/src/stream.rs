@@ -41,7 +41,8 @@ struct Files {
     modes: BufWriter<File>,
     estimates: Option<(BufWriter<File>, BufWriter<File>)>,
     paths: Vec<PathBuf>,
-    lambdas: Vec<f64>,
+    /// Each mode's `lambda` as `{}` writes it (the same in every row).
+    lambda_text: Vec<String>,
     design_regular: Vec<bool>,
     tol: f64,
     v_inv: secest::nalgebra::DMatrix<f64>,
@@ -108,7 +109,7 @@ impl Rows {
                 modes,
                 estimates,
                 paths,
-                lambdas: sc.system.lambdas().to_vec(),
+                lambda_text: sc.system.lambdas().iter().map(|l| l.to_string()).collect(),
                 design_regular: design.regular.clone(),
                 tol: sc.tolerance,
                 v_inv: sc.system.modal().v_inv.clone(),
@@ -150,32 +151,54 @@ impl Files {
         let tol = self.tol;
         let (abs, rel) = trace.round_errors(k);
         let mut line = std::mem::take(&mut self.line);
+        line.clear();
         for i in 0..trace.nodes {
             let role = self.role(i, view);
             let worst = trace.worst_mode(k, i, tol).1;
-            line.clear();
-            let _ = writeln!(line, "{k},{i},{role},{:e},{:e},{worst:e}", abs[i], rel[i]);
-            self.trajectory.write_all(line.as_bytes())?;
+            // `{k},{i},{role},{:e},{:e},{worst:e}\n`
+            push_u64(&mut line, k);
+            line.push(',');
+            push_u64(&mut line, i as u64);
+            line.push(',');
+            line.push_str(role);
+            for v in [abs[i], rel[i], worst] {
+                line.push(',');
+                push_exp(&mut line, v);
+            }
+            line.push('\n');
         }
+        self.trajectory.write_all(line.as_bytes())?;
+        line.clear();
         for i in 0..trace.nodes {
             let role = self.role(i, view);
-            line.clear();
-            for (j, l) in self.lambdas.iter().enumerate() {
+            for (j, l) in self.lambda_text.iter().enumerate() {
                 let e = trace.signed_modal_error(k, i, j);
                 let r = trace.mode_rel_error(k, i, j, tol);
-                let _ = writeln!(line, "{k},{i},{role},{j},{l},{e:e},{:e},{r:e}", e.abs());
+                // `{k},{i},{role},{j},{l},{e:e},{:e},{r:e}\n` with `e.abs()`
+                push_u64(&mut line, k);
+                line.push(',');
+                push_u64(&mut line, i as u64);
+                line.push(',');
+                line.push_str(role);
+                line.push(',');
+                push_u64(&mut line, j as u64);
+                line.push(',');
+                line.push_str(l);
+                for v in [e, e.abs(), r] {
+                    line.push(',');
+                    push_exp(&mut line, v);
+                }
+                line.push('\n');
             }
-            self.modes.write_all(line.as_bytes())?;
         }
+        self.modes.write_all(line.as_bytes())?;
         if self.estimates.is_some() {
             let n = view.x.len();
             line.clear();
-            let _ = write!(line, "{k}");
-            for v in view.x {
-                let _ = write!(line, ",{v:e}");
-            }
-            for v in view.z {
-                let _ = write!(line, ",{v:e}");
+            push_u64(&mut line, k);
+            for &v in view.x.iter().chain(view.z) {
+                line.push(',');
+                push_exp(&mut line, v);
             }
             line.push('\n');
             let mut rows = String::new();
@@ -184,10 +207,12 @@ impl Files {
                 let _ = write!(rows, "{k},{i},{}", self.role(i, view));
                 for r in 0..n {
                     let xhat: f64 = (0..n).map(|c| self.v_inv[(r, c)] * z[c]).sum();
-                    let _ = write!(rows, ",{xhat:e}");
+                    rows.push(',');
+                    push_exp(&mut rows, xhat);
                 }
-                for v in z {
-                    let _ = write!(rows, ",{v:e}");
+                for &v in z {
+                    rows.push(',');
+                    push_exp(&mut rows, v);
                 }
                 rows.push('\n');
             }
@@ -199,6 +224,139 @@ impl Files {
         self.line = line;
         Ok(())
     }
+}
+
+/// Appends `v` in decimal, as `{v}` does.
+fn push_u64(out: &mut String, mut v: u64) {
+    let mut buf = [0u8; 20];
+    let mut at = buf.len();
+    loop {
+        at -= 1;
+        buf[at] = b'0' + (v % 10) as u8;
+        v /= 10;
+        if v == 0 {
+            break;
+        }
+    }
+    // Only ASCII digits were written.
+    out.push_str(std::str::from_utf8(&buf[at..]).unwrap_or("0"));
+}
+
+/// Appends `v` exactly as `{v:e}` (`LowerExp`, shortest round-trip digits) does: `1.5e-7`,
+/// `-2e3`, `0e0`, several times faster. The rows of a round hold 15 such numbers per node,
+/// whose formatting was about a tenth of a process run's CPU. The digits come from Ryu: the
+/// shortest digits that round-trip, the closest of them to the value, as `core`'s Grisu and
+/// Dragon give; the two differ only when the value lies exactly halfway between two such
+/// candidates (Ryu takes the even one, `core` the larger), which is checked exactly, and
+/// then (as for zeros and non-finite values) `core` writes it. The tests compare the two on
+/// millions of values and on such ties.
+fn push_exp(out: &mut String, v: f64) {
+    let mut buf = ryu::Buffer::new();
+    let mut digits = [0u8; 17];
+    match ryu_digits(&mut buf, v, &mut digits) {
+        Some((neg, len, exp)) => {
+            if neg {
+                out.push('-');
+            }
+            // ASCII digits only.
+            let text = std::str::from_utf8(&digits[..len]).unwrap_or("0");
+            let (first, rest) = text.split_at(1);
+            out.push_str(first);
+            if !rest.is_empty() {
+                out.push('.');
+                out.push_str(rest);
+            }
+            out.push('e');
+            if exp < 0 {
+                out.push('-');
+            }
+            push_u64(out, u64::from(exp.unsigned_abs()));
+        }
+        None => {
+            let _ = write!(out, "{v:e}");
+        }
+    }
+}
+
+/// Ryu's shortest digits of `v` (finite, not zero) into `digits`, without leading or
+/// trailing zeros, as `(negative, how many, exponent of the first digit)`; `None` for zeros,
+/// non-finite values and exact ties (see [`push_exp`]).
+fn ryu_digits(buf: &mut ryu::Buffer, v: f64, digits: &mut [u8; 17]) -> Option<(bool, usize, i32)> {
+    if !v.is_finite() || v == 0.0 {
+        return None;
+    }
+    let text = buf.format_finite(v);
+    let (neg, text) = match text.strip_prefix('-') {
+        Some(t) => (true, t),
+        None => (false, text),
+    };
+    // Ryu writes `ddd.ddd`, `0.000ddd` or `d.ddde[-]x`.
+    let (mantissa, exp) = match text.split_once('e') {
+        Some((m, e)) => (m, e.parse::<i32>().ok()?),
+        None => (text, 0),
+    };
+    let (int, frac) = mantissa.split_once('.').unwrap_or((mantissa, ""));
+    let all = int.bytes().chain(frac.bytes());
+    let lead = all.clone().take_while(|&b| b == b'0').count();
+    let mut len = 0;
+    let mut d = 0u64;
+    // Digits up to the last non-zero one.
+    let mut kept = 0;
+    for b in all.skip(lead) {
+        if len == digits.len() {
+            if b != b'0' {
+                return None;
+            }
+            continue;
+        }
+        digits[len] = b;
+        len += 1;
+        if b != b'0' {
+            kept = len;
+        }
+    }
+    if kept == 0 {
+        return None;
+    }
+    for &b in &digits[..kept] {
+        d = d * 10 + u64::from(b - b'0');
+    }
+    let exp = exp + int.len() as i32 - 1 - lead as i32;
+    // The value of the digits is `d 10^s`.
+    let s = exp - (kept as i32 - 1);
+    if is_tie(v.abs(), d, s) {
+        return None;
+    }
+    Some((neg, kept, exp))
+}
+
+/// Whether `v` (positive, finite) is exactly `(d +- 1/2) 10^s`: halfway between the digits
+/// `d` and a neighbour one unit of the last digit away.
+fn is_tie(v: f64, d: u64, s: i32) -> bool {
+    // v = m 2^q with m odd.
+    let bits = v.to_bits();
+    let (e, f) = ((bits >> 52) as i32, bits & ((1 << 52) - 1));
+    let (mut m, mut q) = if e == 0 {
+        (f, -1074)
+    } else {
+        (f | (1 << 52), e - 1075)
+    };
+    let tz = m.trailing_zeros();
+    m >>= tz;
+    q += tz as i32;
+    // 2 v = n 10^s with n = 2 d +- 1 (odd): m 2^(q+1) = n 5^s 2^s.
+    let m = u128::from(m);
+    [2 * u128::from(d) + 1, (2 * u128::from(d)).wrapping_sub(1)]
+        .into_iter()
+        .any(|n| {
+            if s >= 0 {
+                // Powers of two: q + 1 = s; odd parts: m = n 5^s.
+                q + 1 == s && s <= 40 && n.checked_mul(5u128.pow(s as u32)) == Some(m)
+            } else {
+                // m 2^(q+1) 2^-s 5^-s = n: q + 1 - s = 0 and m 5^-s = n.
+                q + 1 - s == 0 && -s <= 40 && m.checked_mul(5u128.pow((-s) as u32)) == Some(n)
+            }
+        })
 }
 
 impl RoundHook for Rows {
@@ -214,6 +372,80 @@ impl RoundHook for Rows {
                 "writing the rows of round {} (the disk may be full)",
                 view.round
             )));
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::{push_exp, push_u64};
+
+    fn check(v: f64) {
+        let mut s = String::new();
+        push_exp(&mut s, v);
+        assert_eq!(s, format!("{v:e}"), "bits {:#018x}", v.to_bits());
+    }
+
+    /// The fast `{:e}` writes exactly what `core` writes: every class of value, and millions
+    /// of random ones (any bit pattern; the magnitudes of errors; short decimals).
+    #[test]
+    fn push_exp_is_lower_exp_byte_for_byte() {
+        for v in [
+            0.0,
+            -0.0,
+            f64::NAN,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::MIN_POSITIVE,
+            f64::MAX,
+            f64::MIN,
+            f64::EPSILON,
+            5e-324,
+            -5e-324,
+            1.0,
+            -1.0,
+            0.1,
+            0.3,
+            100.0,
+            1e16,
+            1e21,
+            1e22,
+            1e-7,
+            123.456,
+            2.5e-5,
+            9.999999999999999e22,
+            // Exact ties between two shortest candidates (Ryu and `core` break them apart).
+            -1052730259603333.25,
+            1052730259603333.75,
+            1.00000762939453125,
+            4503599627370497.5,
+        ] {
+            check(v);
+        }
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        let mut next = || {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            x
+        };
+        for _ in 0..500_000 {
+            check(f64::from_bits(next()));
+            // Errors: a mantissa times 10^-20 .. 10^10.
+            let m = (next() >> 11) as f64 / (1u64 << 53) as f64;
+            let e = (next() % 31) as i32 - 20;
+            check(m * 10f64.powi(e));
+            // Short decimals (ties in the shortest digits are most likely there).
+            check((next() % 100_000) as f64 / 10f64.powi((next() % 12) as i32));
+            // Few fraction bits: where ties are.
+            let t = (next() % 50) as i32;
+            check((next() >> 11) as f64 * 2f64.powi(-t));
+        }
+        let mut s = String::new();
+        for v in [0u64, 7, 10, 1234567890, u64::MAX] {
+            s.clear();
+            push_u64(&mut s, v);
+            assert_eq!(s, v.to_string());
         }
     }
 }
