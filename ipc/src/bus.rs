@@ -378,12 +378,14 @@ impl Mailbox {
     /// Sleeps until what `want` describes has arrived since the last drain began (or
     /// `timeout` passes): `want.frames` frames rung as [`Ring::Count`], one rung as
     /// [`Ring::Soft`] when `want.plant`, or one rung as [`Ring::Always`]. A signal ends the wait early like a
-    /// wake-up: the caller checks its flags.
-    pub fn wait(&self, want: Wanted, timeout: Duration) -> Result<(), BusError> {
-        self.bells
+    /// wake-up: the caller checks its flags. Whether it slept (rather than finding what it
+    /// waits for while it yielded its core): a driver checks its parent after a sleep, which is
+    /// what it does when nobody rings.
+    pub fn wait(&self, want: Wanted, timeout: Duration) -> Result<bool, BusError> {
+        Ok(self
+            .bells
             .slot(self.slot)
-            .sleep(self.seen.get(), want, timeout);
-        Ok(())
+            .sleep(self.seen.get(), want, timeout))
     }
 }
 
@@ -582,7 +584,8 @@ impl Slot {
             || field(now.wrapping_sub(seen), 0) >= frames
     }
 
-    fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) {
+    /// Whether it slept on the futex.
+    fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) -> bool {
         let frames = want.frames.clamp(1, 0xffff) as u64;
         // A bounded spin first: give the core to whoever is runnable (most often a process
         // of the run about to send what this one waits for), and look again when it comes
@@ -591,7 +594,7 @@ impl Slot {
         // to run returns at once.
         for _ in 0..SPIN_YIELDS {
             if Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
-                return;
+                return false;
             }
             // SAFETY: sched_yield has no memory effects.
             unsafe { libc::sched_yield() };
@@ -601,11 +604,13 @@ impl Slot {
         let gen = self.gen.load(SeqCst);
         // Anything rung between the drain and now was missed by its sender (it saw no
         // sleeper): check before sleeping.
-        if !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
+        let slept = !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant);
+        if slept {
             self.sleeps.fetch_add(1, Relaxed);
             futex_wait(&self.gen, gen, timeout);
         }
         self.wait.store(0, SeqCst);
+        slept
     }
 
     /// The wait word of an owner that sleeps for `frames` counted rings since `seen` (and a

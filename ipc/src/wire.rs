@@ -350,22 +350,47 @@ pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
 }
 
 /// The MAC of a frame: BLAKE3 keyed with the pair's key over a domain tag, the run id,
-/// round, sender, recipient (bincode), the body's length and the body. Hashed piece by piece,
-/// nothing is allocated.
+/// round, sender, recipient (bincode), the body's length and the body. Nothing is allocated:
+/// a frame's input up to [`MAC_INLINE`] bytes (every frame of the hot path) is put together
+/// on the stack and hashed at once (`blake3::keyed_hash`: one chunk, without the incremental
+/// hasher's state, a few times faster for inputs this small), a longer one piece by piece;
+/// both give the same hash.
 fn mac(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) -> blake3::Hash {
+    const TAG: &[u8] = b"secest-frame-v1";
+    let mut route = [0u8; 32];
+    let mut at = 0;
+    for e in [from, to] {
+        at += bincode::serde::encode_into_slice(e, &mut route[at..], config()).unwrap_or(0);
+    }
+    let head = TAG.len() + 16 + at + 8;
+    if head + body.len() <= MAC_INLINE {
+        let mut buf = [0u8; MAC_INLINE];
+        let mut n = 0;
+        for piece in [
+            TAG,
+            &run.to_le_bytes(),
+            &round.to_le_bytes(),
+            &route[..at],
+            &(body.len() as u64).to_le_bytes(),
+            body,
+        ] {
+            buf[n..n + piece.len()].copy_from_slice(piece);
+            n += piece.len();
+        }
+        return blake3::keyed_hash(key, &buf[..n]);
+    }
     let mut h = blake3::Hasher::new_keyed(key);
-    h.update(b"secest-frame-v1");
+    h.update(TAG);
     h.update(&run.to_le_bytes());
     h.update(&round.to_le_bytes());
-    let mut buf = [0u8; 16];
-    for e in [from, to] {
-        let len = bincode::serde::encode_into_slice(e, &mut buf, config()).unwrap_or(0);
-        h.update(&buf[..len]);
-    }
+    h.update(&route[..at]);
     h.update(&(body.len() as u64).to_le_bytes());
     h.update(body);
     h.finalize()
 }
+
+/// The longest MAC input hashed at once from the stack (one BLAKE3 chunk).
+const MAC_INLINE: usize = 1024;
 
 impl Frame {
     /// A frame with `body` bytes as they are, authenticated under `key`.
@@ -470,6 +495,36 @@ pub struct Launch {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The MAC hashed at once from the stack is the MAC hashed piece by piece (as it was
+    /// before: the same bytes in the same order), for every body length around the limit.
+    #[test]
+    fn the_mac_at_once_is_the_mac_piece_by_piece() {
+        let key = [0x5au8; 32];
+        let body: Vec<u8> = (0..1200u32).map(|i| (i * 31 % 251) as u8).collect();
+        for (from, to) in [
+            (Endpoint::Node(3), Endpoint::Node(70000)),
+            (Endpoint::Plant, Endpoint::Orchestrator),
+            (Endpoint::Orchestrator, Endpoint::Node(u32::MAX)),
+        ] {
+            for len in (0..1200).filter(|l| l % 7 == 0 || (950..1030).contains(l)) {
+                let b = &body[..len];
+                let mut h = blake3::Hasher::new_keyed(&key);
+                h.update(b"secest-frame-v1");
+                h.update(&u64::MAX.to_le_bytes());
+                h.update(&12345u64.to_le_bytes());
+                h.update(&encode(&from));
+                h.update(&encode(&to));
+                h.update(&(len as u64).to_le_bytes());
+                h.update(b);
+                assert_eq!(
+                    mac(&key, u64::MAX, 12345, from, to, b),
+                    h.finalize(),
+                    "{len}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn frames_round_trip_and_authenticate() {
