@@ -137,7 +137,15 @@ pub enum Body {
         links: Vec<NetLink>,
         predicted_measurements: u64,
     },
+    /// Plant to node: `y_i[k], .., y_i[k + rounds - 1]` (the frame's round is `k`), 2 to
+    /// [`MEASUREMENT_BATCH`] rounds of the node's rows one after the other: the rounds the
+    /// plant produces at once go to each node in one frame (appended last: every other frame
+    /// keeps its bytes).
+    Measurements { rounds: u64, values: Vec<f64> },
 }
+
+/// The most rounds of measurements the plant packs into one frame to a node.
+pub const MEASUREMENT_BATCH: u64 = 4;
 
 /// The most lateness classes of [`NetLink::late`]: late by `1, 2, ..` rounds, the last class
 /// holding every lateness from `LATE_CLASSES` on.

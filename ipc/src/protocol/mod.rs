@@ -219,7 +219,10 @@ pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: E
             base + 16 * n * REPORT_BATCH as usize + 256 * graph.in_neighbours(i as usize).len()
         }
         (Endpoint::Orchestrator, Endpoint::Node(_)) => base + 16 * n * (graph.len() + 1),
-        (Endpoint::Plant, Endpoint::Node(_)) => base + 16 * rows.max(n),
+        // Up to `MEASUREMENT_BATCH` rounds of measurements.
+        (Endpoint::Plant, Endpoint::Node(_)) => {
+            base + 16 * rows.max(n) * crate::wire::MEASUREMENT_BATCH as usize
+        }
         _ => base + 16 * n,
     }
 }

@@ -3,6 +3,7 @@
 use super::{key_of, reads_estimates, Gate, Keys, Timing, Transmit, Wanted};
 use crate::wire::{
     encode, seal_encoded, Body, BodyRef, Endpoint, Key, NetLink, WireLink, WireStats, LATE_CLASSES,
+    MEASUREMENT_BATCH,
 };
 use secest::adversary::{Adversary, Forged, View};
 use secest::node::{Incoming, NodeState, Payload};
@@ -284,6 +285,7 @@ impl NodeMachine {
             (frame.from, &body),
             (Endpoint::Node(_), _)
                 | (_, Ok(Body::Measurement(_)))
+                | (_, Ok(Body::Measurements { .. }))
                 | (_, Ok(Body::Omniscient { .. }))
         );
         if buffered && frame.round >= self.rounds {
@@ -297,6 +299,26 @@ impl NodeMachine {
             Endpoint::Plant => match body {
                 Ok(Body::Measurement(y)) if y.len() == self.rows => {
                     frame.round >= self.k && insert_new(&mut self.meas, frame.round, y)
+                }
+                // 2 to `MEASUREMENT_BATCH` rounds from the frame's on, every one of the run.
+                Ok(Body::Measurements { rounds, values })
+                    if (2..=MEASUREMENT_BATCH).contains(&rounds)
+                        && values.len() == self.rows * rounds as usize
+                        && frame.round.saturating_add(rounds) <= self.rounds =>
+                {
+                    // Fresh if any of its rounds is (a replay brings only rounds it has).
+                    let mut fresh = false;
+                    for r in 0..rounds as usize {
+                        let round = frame.round + r as u64;
+                        if round >= self.k {
+                            let y = values
+                                .get(r * self.rows..(r + 1) * self.rows)
+                                .map(<[f64]>::to_vec)
+                                .unwrap_or_default();
+                            fresh |= insert_new(&mut self.meas, round, y);
+                        }
+                    }
+                    fresh
                 }
                 _ => {
                     self.stats.refused.undecodable += 1;

@@ -1,7 +1,9 @@
 //! The plant's side of the round protocol.
 
 use super::{key_of, Gate, Keys, Timing, Transmit, Wanted};
-use crate::wire::{encode, seal_encoded, Body, BodyRef, Endpoint, Key, Refusals};
+use crate::wire::{
+    encode, seal_encoded, Body, BodyRef, Endpoint, Key, Refusals, MEASUREMENT_BATCH,
+};
 use secest::sim::{Plant, Scenario};
 use std::collections::{BTreeSet, VecDeque};
 use std::time::Duration;
@@ -106,11 +108,16 @@ impl PlantMachine {
     /// The frames refused so far.
     /// Seals `body` for `to` (a node or the orchestrator) with round `k` and queues it.
     fn seal_to(&mut self, to: Endpoint, body: &[u8]) {
+        self.seal_round(to, self.k, body);
+    }
+
+    /// Seals `body` for `to` with round `round` and queues it.
+    fn seal_round(&mut self, to: Endpoint, round: u64, body: &[u8]) {
         let key = match to {
             Endpoint::Node(i) => &self.node_keys[i as usize],
             _ => &self.orch_key,
         };
-        let bytes = seal_encoded(key, self.run, self.k, Endpoint::Plant, to, body);
+        let bytes = seal_encoded(key, self.run, round, Endpoint::Plant, to, body);
         self.out.push_back((to, bytes));
     }
 
@@ -158,25 +165,48 @@ impl PlantMachine {
         self.produce(limit);
     }
 
-    /// Produces rounds up to (not including) `limit`.
+    /// Produces rounds up to (not including) `limit`: `x[k]` to the orchestrator every round,
+    /// and to every live node its measurements of up to [`MEASUREMENT_BATCH`] rounds produced
+    /// together in one frame (one round: a `Measurement`, as in deadline timing, where rounds
+    /// are produced one by one; more: `Measurements`).
     fn produce(&mut self, limit: u64) {
         if self.stop {
             return;
         }
         let mut y = Vec::new();
+        let mut ys: Vec<Vec<f64>> = vec![Vec::new(); self.nodes];
         while self.k < self.rounds && self.k < limit {
+            let first = self.k;
+            let last = limit
+                .min(self.rounds)
+                .min(first.saturating_add(MEASUREMENT_BATCH));
+            while self.k < last {
+                for (i, v) in ys.iter_mut().enumerate() {
+                    if !self.dead.contains(&i) {
+                        self.plant.measure(i, &mut y);
+                        v.extend_from_slice(&y);
+                    }
+                }
+                let body = encode(&BodyRef::Truth(self.plant.state()));
+                self.seal_to(Endpoint::Orchestrator, &body);
+                self.plant.advance();
+                self.k += 1;
+            }
             for i in 0..self.nodes {
+                let v = std::mem::take(&mut ys[i]);
                 if self.dead.contains(&i) {
                     continue;
                 }
-                self.plant.measure(i, &mut y);
-                let body = encode(&BodyRef::Measurement(&y));
-                self.seal_to(Endpoint::Node(i as u32), &body);
+                let body = if last - first == 1 {
+                    encode(&BodyRef::Measurement(&v))
+                } else {
+                    encode(&Body::Measurements {
+                        rounds: last - first,
+                        values: v,
+                    })
+                };
+                self.seal_round(Endpoint::Node(i as u32), first, &body);
             }
-            let body = encode(&BodyRef::Truth(self.plant.state()));
-            self.seal_to(Endpoint::Orchestrator, &body);
-            self.plant.advance();
-            self.k += 1;
         }
     }
 

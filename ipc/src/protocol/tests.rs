@@ -2,7 +2,7 @@
 
 use super::harness::harness_keys;
 use super::*;
-use crate::wire::{decode, encode, Body, Frame};
+use crate::wire::{decode, encode, Body, Frame, FrameView};
 use secest::sim::{Design, Scenario};
 use secest::trace::ErrorTrace;
 use std::sync::Arc;
@@ -151,7 +151,19 @@ fn the_plant_keeps_within_its_window() {
     p.drive();
     assert_eq!(p.produced(), 3);
     let frames: Vec<_> = std::iter::from_fn(|| p.poll_transmit()).collect();
-    assert_eq!(frames.len(), 3 * (sc.graph.len() + 1));
+    // `x[k]` of each round, and each node its three measurements in one frame.
+    assert_eq!(frames.len(), 3 + sc.graph.len());
+    for (to, bytes) in &frames {
+        let f = FrameView::decode(bytes).unwrap_or_else(|e| panic!("{e}"));
+        match (to, f.open()) {
+            (Endpoint::Orchestrator, Ok(Body::Truth(_))) => {}
+            (Endpoint::Node(i), Ok(Body::Measurements { rounds: 3, values })) => {
+                assert_eq!(f.round, 0);
+                assert_eq!(values.len(), 3 * sc.system.c(*i as usize).nrows());
+            }
+            other => panic!("{other:?}"),
+        }
+    }
     // A forged Progress does nothing; an authentic one lets it run one round further.
     p.handle_frame(&encode(&Frame::seal(
         &[0x42; 32],
@@ -525,3 +537,34 @@ fn reports_go_out_in_aligned_blocks_and_the_recorder_takes_them() {
 }
 
 const STALL_T: Duration = Duration::from_secs(60);
+
+/// The plant's batches of measurements: a node takes every round of one, refuses one of the
+/// wrong shape (a count out of 2..=4, values that are not that many rounds of its rows, rounds
+/// beyond the run) as undecodable, and a second copy as a replay.
+#[test]
+fn a_node_takes_a_batch_of_measurements_and_refuses_bad_ones() {
+    let (sc, me, mut m, keys) = regular_node();
+    let me_ep = Endpoint::Node(me as u32);
+    let rows = sc.system.c(me).nrows();
+    let batch = |rounds: u64, len: usize| Body::Measurements {
+        rounds,
+        values: vec![0.25; len],
+    };
+    let feed = |m: &mut NodeMachine, round: u64, b: &Body| {
+        m.handle_frame(&seal(&keys, Endpoint::Plant, me_ep, round, b));
+    };
+    for (round, b) in [
+        (0, batch(1, rows)),
+        (0, batch(5, 5 * rows)),
+        (0, batch(3, 3 * rows + 1)),
+        (sc.rounds - 2, batch(3, 3 * rows)),
+    ] {
+        feed(&mut m, round, &b);
+    }
+    assert_eq!(m.wire_stats().refused.undecodable, 4);
+    feed(&mut m, 0, &batch(3, 3 * rows));
+    assert!(!m.wanted().plant, "round 0's measurement is in");
+    feed(&mut m, 0, &batch(3, 3 * rows));
+    assert_eq!(m.wire_stats().refused.replayed, 1);
+    assert_eq!(m.wire_stats().refused.undecodable, 4);
+}
