@@ -743,7 +743,14 @@ impl NodeMachine {
         }
         drop(inbox);
         self.omni.remove(&k);
-        self.frames.retain(|(r, _), _| *r > k);
+        // What is left of rounds up to `k` (the map is ordered by round first): removed from
+        // the front, without visiting the later rounds' frames.
+        while let Some(e) = self.frames.first_entry() {
+            if e.key().0 > k {
+                break;
+            }
+            e.remove();
+        }
         if let Some(p) = &mut self.own_plant {
             p.advance();
         }
