@@ -7,7 +7,6 @@
 use anyhow::{Context, Result};
 use secest::sim::{Design, RoundView, Scenario};
 use secest::trace::{ErrorTrace, Retain, RoundHook};
-use std::fmt::Write as _;
 use std::fs::File;
 use std::io::{BufWriter, Write as _};
 use std::path::{Path, PathBuf};
@@ -48,7 +47,7 @@ struct Files {
     v_inv: secest::nalgebra::DMatrix<f64>,
     /// The first write error: rows stop there, and [`Rows::finish`] reports it.
     error: Option<anyhow::Error>,
-    line: String,
+    line: Vec<u8>,
 }
 
 /// The writer of a run's rows; clones share it (one is the trace's hook).
@@ -114,7 +113,7 @@ impl Rows {
                 tol: sc.tolerance,
                 v_inv: sc.system.modal().v_inv.clone(),
                 error: None,
-                line: String::new(),
+                line: Vec::new(),
             })),
         })
     }
@@ -157,17 +156,17 @@ impl Files {
             let worst = trace.worst_mode(k, i, tol).1;
             // `{k},{i},{role},{:e},{:e},{worst:e}\n`
             push_u64(&mut line, k);
-            line.push(',');
+            line.push(b',');
             push_u64(&mut line, i as u64);
-            line.push(',');
-            line.push_str(role);
+            line.push(b',');
+            line.extend_from_slice(role.as_bytes());
             for v in [abs[i], rel[i], worst] {
-                line.push(',');
+                line.push(b',');
                 push_exp(&mut line, v);
             }
-            line.push('\n');
+            line.push(b'\n');
         }
-        self.trajectory.write_all(line.as_bytes())?;
+        self.trajectory.write_all(&line)?;
         line.clear();
         for i in 0..trace.nodes {
             let role = self.role(i, view);
@@ -176,49 +175,49 @@ impl Files {
                 let r = trace.mode_rel_error(k, i, j, tol);
                 // `{k},{i},{role},{j},{l},{e:e},{:e},{r:e}\n` with `e.abs()`
                 push_u64(&mut line, k);
-                line.push(',');
+                line.push(b',');
                 push_u64(&mut line, i as u64);
-                line.push(',');
-                line.push_str(role);
-                line.push(',');
+                line.push(b',');
+                line.extend_from_slice(role.as_bytes());
+                line.push(b',');
                 push_u64(&mut line, j as u64);
-                line.push(',');
-                line.push_str(l);
+                line.push(b',');
+                line.extend_from_slice(l.as_bytes());
                 for v in [e, e.abs(), r] {
-                    line.push(',');
+                    line.push(b',');
                     push_exp(&mut line, v);
                 }
-                line.push('\n');
+                line.push(b'\n');
             }
         }
-        self.modes.write_all(line.as_bytes())?;
+        self.modes.write_all(&line)?;
         if self.estimates.is_some() {
             let n = view.x.len();
             line.clear();
             push_u64(&mut line, k);
             for &v in view.x.iter().chain(view.z) {
-                line.push(',');
+                line.push(b',');
                 push_exp(&mut line, v);
             }
-            line.push('\n');
-            let mut rows = String::new();
+            line.push(b'\n');
+            let mut rows = Vec::new();
             for i in 0..trace.nodes {
                 let z = &view.estimates[i * n..(i + 1) * n];
                 let _ = write!(rows, "{k},{i},{}", self.role(i, view));
                 for r in 0..n {
                     let xhat: f64 = (0..n).map(|c| self.v_inv[(r, c)] * z[c]).sum();
-                    rows.push(',');
+                    rows.push(b',');
                     push_exp(&mut rows, xhat);
                 }
                 for &v in z {
-                    rows.push(',');
+                    rows.push(b',');
                     push_exp(&mut rows, v);
                 }
-                rows.push('\n');
+                rows.push(b'\n');
             }
             if let Some((s, e)) = &mut self.estimates {
-                s.write_all(line.as_bytes())?;
-                e.write_all(rows.as_bytes())?;
+                s.write_all(&line)?;
+                e.write_all(&rows)?;
             }
         }
         self.line = line;
@@ -227,7 +226,7 @@ impl Files {
 }
 
 /// Appends `v` in decimal, as `{v}` does.
-fn push_u64(out: &mut String, mut v: u64) {
+fn push_u64(out: &mut Vec<u8>, mut v: u64) {
     let mut buf = [0u8; 20];
     let mut at = buf.len();
     loop {
@@ -238,8 +237,7 @@ fn push_u64(out: &mut String, mut v: u64) {
             break;
         }
     }
-    // Only ASCII digits were written.
-    out.push_str(std::str::from_utf8(&buf[at..]).unwrap_or("0"));
+    out.extend_from_slice(&buf[at..]);
 }
 
 /// Appends `v` exactly as `{v:e}` (`LowerExp`, shortest round-trip digits) does: `1.5e-7`,
@@ -250,25 +248,22 @@ fn push_u64(out: &mut String, mut v: u64) {
 /// candidates (Ryu takes the even one, `core` the larger), which is checked exactly, and
 /// then (as for zeros and non-finite values) `core` writes it. The tests compare the two on
 /// millions of values and on such ties.
-fn push_exp(out: &mut String, v: f64) {
+fn push_exp(out: &mut Vec<u8>, v: f64) {
     let mut buf = ryu::Buffer::new();
     let mut digits = [0u8; 17];
     match ryu_digits(&mut buf, v, &mut digits) {
         Some((neg, len, exp)) => {
             if neg {
-                out.push('-');
+                out.push(b'-');
             }
-            // ASCII digits only.
-            let text = std::str::from_utf8(&digits[..len]).unwrap_or("0");
-            let (first, rest) = text.split_at(1);
-            out.push_str(first);
-            if !rest.is_empty() {
-                out.push('.');
-                out.push_str(rest);
+            out.push(digits[0]);
+            if len > 1 {
+                out.push(b'.');
+                out.extend_from_slice(&digits[1..len]);
             }
-            out.push('e');
+            out.push(b'e');
             if exp < 0 {
-                out.push('-');
+                out.push(b'-');
             }
             push_u64(out, u64::from(exp.unsigned_abs()));
         }
@@ -285,43 +280,54 @@ fn ryu_digits(buf: &mut ryu::Buffer, v: f64, digits: &mut [u8; 17]) -> Option<(b
     if !v.is_finite() || v == 0.0 {
         return None;
     }
-    let text = buf.format_finite(v);
-    let (neg, text) = match text.strip_prefix('-') {
-        Some(t) => (true, t),
-        None => (false, text),
-    };
-    // Ryu writes `ddd.ddd`, `0.000ddd` or `d.ddde[-]x`.
-    let (mantissa, exp) = match text.split_once('e') {
-        Some((m, e)) => (m, e.parse::<i32>().ok()?),
-        None => (text, 0),
-    };
-    let (int, frac) = mantissa.split_once('.').unwrap_or((mantissa, ""));
-    let all = int.bytes().chain(frac.bytes());
-    let lead = all.clone().take_while(|&b| b == b'0').count();
+    // Ryu writes `[-]ddd.ddd`, `[-]0.000ddd` or `[-]d.ddde[-]x`: one pass over its bytes.
+    let text = buf.format_finite(v).as_bytes();
+    let neg = text.first() == Some(&b'-');
     let mut len = 0;
-    let mut d = 0u64;
-    // Digits up to the last non-zero one.
     let mut kept = 0;
-    for b in all.skip(lead) {
-        if len == digits.len() {
-            if b != b'0' {
-                return None;
+    // Digits before the point, zeros before the first non-zero digit.
+    let (mut int_len, mut lead, mut in_int) = (0i32, 0i32, true);
+    let mut exp = 0i32;
+    let mut at = usize::from(neg);
+    while let Some(&b) = text.get(at) {
+        at += 1;
+        match b {
+            b'0'..=b'9' => {
+                if in_int {
+                    int_len += 1;
+                }
+                if len == 0 && b == b'0' {
+                    lead += 1;
+                    continue;
+                }
+                if len == digits.len() {
+                    if b != b'0' {
+                        return None;
+                    }
+                    continue;
+                }
+                digits[len] = b;
+                len += 1;
+                if b != b'0' {
+                    kept = len;
+                }
             }
-            continue;
-        }
-        digits[len] = b;
-        len += 1;
-        if b != b'0' {
-            kept = len;
+            b'.' => in_int = false,
+            b'e' => {
+                let rest = text.get(at..)?;
+                exp = std::str::from_utf8(rest).ok()?.parse().ok()?;
+                break;
+            }
+            _ => return None,
         }
     }
     if kept == 0 {
         return None;
     }
-    for &b in &digits[..kept] {
-        d = d * 10 + u64::from(b - b'0');
-    }
-    let exp = exp + int.len() as i32 - 1 - lead as i32;
+    let d = digits[..kept]
+        .iter()
+        .fold(0u64, |d, &b| d * 10 + u64::from(b - b'0'));
+    let exp = exp + int_len - 1 - lead;
     // The value of the digits is `d 10^s`.
     let s = exp - (kept as i32 - 1);
     if is_tie(v.abs(), d, s) {
@@ -381,9 +387,14 @@ mod tests {
     use super::{push_exp, push_u64};
 
     fn check(v: f64) {
-        let mut s = String::new();
+        let mut s = Vec::new();
         push_exp(&mut s, v);
-        assert_eq!(s, format!("{v:e}"), "bits {:#018x}", v.to_bits());
+        assert_eq!(
+            String::from_utf8_lossy(&s),
+            format!("{v:e}"),
+            "bits {:#018x}",
+            v.to_bits()
+        );
     }
 
     /// The fast `{:e}` writes exactly what `core` writes: every class of value, and millions
@@ -441,11 +452,11 @@ mod tests {
             let t = (next() % 50) as i32;
             check((next() >> 11) as f64 * 2f64.powi(-t));
         }
-        let mut s = String::new();
+        let mut s = Vec::new();
         for v in [0u64, 7, 10, 1234567890, u64::MAX] {
             s.clear();
             push_u64(&mut s, v);
-            assert_eq!(s, v.to_string());
+            assert_eq!(s, v.to_string().as_bytes());
         }
     }
 }
