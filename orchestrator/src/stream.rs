@@ -424,12 +424,13 @@ mod tests {
             1e-7,
             123.456,
             2.5e-5,
-            9.999999999999999e22,
+            1e23f64.next_down(),
             // Exact ties between two shortest candidates (Ryu and `core` break them apart).
-            -1052730259603333.25,
-            1052730259603333.75,
-            1.00000762939453125,
-            4503599627370497.5,
+            // (written as sums: the literals would be rounded in the source).
+            -(1052730259603333.0 + 0.25),
+            1052730259603333.0 + 0.75,
+            1.0 + 2f64.powi(-17),
+            4503599627370497.0 + 0.5,
         ] {
             check(v);
         }

@@ -192,8 +192,8 @@ impl PlantMachine {
                 self.plant.advance();
                 self.k += 1;
             }
-            for i in 0..self.nodes {
-                let v = std::mem::take(&mut ys[i]);
+            for (i, v) in ys.iter_mut().enumerate() {
+                let v = std::mem::take(v);
                 if self.dead.contains(&i) {
                     continue;
                 }
