@@ -169,6 +169,7 @@ impl Layout {
                 link: Link::Net(net.outbox(from, to)?),
                 held: VecDeque::new(),
                 open: false,
+                delivered: false,
             });
         }
         bus.outbox(
@@ -333,6 +334,7 @@ impl Bus {
             }),
             held: VecDeque::new(),
             open: false,
+            delivered: false,
         })
     }
 }
@@ -403,6 +405,12 @@ pub struct Outbox {
     held: VecDeque<Vec<u8>>,
     /// The recipient's subscriber has been seen: from now on sends go out at once.
     open: bool,
+    /// A send has reached the recipient: from now on a send that reaches no subscriber is a
+    /// loss. Before, it is the connection still being set up (the publisher sees the
+    /// subscriber before it can deliver to it): the frame stays held and goes out on a later
+    /// flush. (A 40-node run lost a node's first report that way, about once in a hundred
+    /// runs under load, and stalled at round 0.)
+    delivered: bool,
 }
 
 impl Outbox {
@@ -424,8 +432,14 @@ impl Outbox {
         }
         let mut lost = 0;
         while let Some(b) = self.held.pop_front() {
-            if !self.send(&b).unwrap_or(false) {
-                lost += 1;
+            match self.send(&b) {
+                Ok(true) => self.delivered = true,
+                Ok(false) if !self.delivered => {
+                    // Not connected yet: again on the next flush, in order.
+                    self.held.push_front(b);
+                    break;
+                }
+                _ => lost += 1,
             }
         }
         lost
