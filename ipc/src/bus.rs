@@ -169,6 +169,7 @@ impl Layout {
                 link: Link::Net(net.outbox(from, to)?),
                 held: VecDeque::new(),
                 open: false,
+                delivered: false,
             });
         }
         bus.outbox(
@@ -333,6 +334,7 @@ impl Bus {
             }),
             held: VecDeque::new(),
             open: false,
+            delivered: false,
         })
     }
 }
@@ -378,12 +380,14 @@ impl Mailbox {
     /// Sleeps until what `want` describes has arrived since the last drain began (or
     /// `timeout` passes): `want.frames` frames rung as [`Ring::Count`], one rung as
     /// [`Ring::Soft`] when `want.plant`, or one rung as [`Ring::Always`]. A signal ends the wait early like a
-    /// wake-up: the caller checks its flags.
-    pub fn wait(&self, want: Wanted, timeout: Duration) -> Result<(), BusError> {
-        self.bells
+    /// wake-up: the caller checks its flags. Whether it slept (rather than finding what it
+    /// waits for while it yielded its core): a driver checks its parent after a sleep, which is
+    /// what it does when nobody rings.
+    pub fn wait(&self, want: Wanted, timeout: Duration) -> Result<bool, BusError> {
+        Ok(self
+            .bells
             .slot(self.slot)
-            .sleep(self.seen.get(), want, timeout);
-        Ok(())
+            .sleep(self.seen.get(), want, timeout))
     }
 }
 
@@ -401,6 +405,12 @@ pub struct Outbox {
     held: VecDeque<Vec<u8>>,
     /// The recipient's subscriber has been seen: from now on sends go out at once.
     open: bool,
+    /// A send has reached the recipient: from now on a send that reaches no subscriber is a
+    /// loss. Before, it is the connection still being set up (the publisher sees the
+    /// subscriber before it can deliver to it): the frame stays held and goes out on a later
+    /// flush. (A 40-node run lost a node's first report that way, about once in a hundred
+    /// runs under load, and stalled at round 0.)
+    delivered: bool,
 }
 
 impl Outbox {
@@ -422,8 +432,14 @@ impl Outbox {
         }
         let mut lost = 0;
         while let Some(b) = self.held.pop_front() {
-            if !self.send(&b).unwrap_or(false) {
-                lost += 1;
+            match self.send(&b) {
+                Ok(true) => self.delivered = true,
+                Ok(false) if !self.delivered => {
+                    // Not connected yet: again on the next flush, in order.
+                    self.held.push_front(b);
+                    break;
+                }
+                _ => lost += 1,
             }
         }
         lost
@@ -582,7 +598,8 @@ impl Slot {
             || field(now.wrapping_sub(seen), 0) >= frames
     }
 
-    fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) {
+    /// Whether it slept on the futex.
+    fn sleep(&self, seen: u64, want: Wanted, timeout: Duration) -> bool {
         let frames = want.frames.clamp(1, 0xffff) as u64;
         // A bounded spin first: give the core to whoever is runnable (most often a process
         // of the run about to send what this one waits for), and look again when it comes
@@ -591,7 +608,7 @@ impl Slot {
         // to run returns at once.
         for _ in 0..SPIN_YIELDS {
             if Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
-                return;
+                return false;
             }
             // SAFETY: sched_yield has no memory effects.
             unsafe { libc::sched_yield() };
@@ -601,11 +618,13 @@ impl Slot {
         let gen = self.gen.load(SeqCst);
         // Anything rung between the drain and now was missed by its sender (it saw no
         // sleeper): check before sleeping.
-        if !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant) {
+        let slept = !Self::ready(seen, self.counts.load(SeqCst), frames, want.plant);
+        if slept {
             self.sleeps.fetch_add(1, Relaxed);
             futex_wait(&self.gen, gen, timeout);
         }
         self.wait.store(0, SeqCst);
+        slept
     }
 
     /// The wait word of an owner that sleeps for `frames` counted rings since `seen` (and a
