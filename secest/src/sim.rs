@@ -555,7 +555,7 @@ pub const OBSERVER_Q_FLOOR: f64 = 1e-6;
 
 /// Runs the scenario in-process, round by round, on the calling thread.
 pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
-    simulate_threads(sc, design, sink, 1)
+    run(sc, design, sink, None, Engine::Batch).map(|(o, _)| o)
 }
 
 /// What every node's step of round `k` reads: the round's and the window's estimates, the
@@ -696,12 +696,15 @@ fn step_nodes(
 /// [`simulate`] with a round's node steps spread over `threads` threads (0: as many as the
 /// machine has cores). The outcome and everything the sink sees are the same bits for any
 /// number of threads: each node's step depends only on the previous rounds, never on the
-/// order in which the nodes of a round run. The sink and the adversaries' decisions run on
-/// the calling thread.
+/// order in which the nodes of a round run. The rounds are driven from one of the pool's
+/// threads (so that handing a round's steps to the pool and back is a work-stealing join,
+/// not a wake-up of the caller: from outside the pool that hand-off cost as much as the
+/// second thread saved, BENCHMARKS.md); the sink and the adversaries' decisions run there,
+/// always on that one thread, in round order, which is why the sink must be `Send`.
 pub fn simulate_threads(
     sc: &Scenario,
     design: &Design,
-    sink: &mut impl Sink,
+    sink: &mut (impl Sink + Send),
     threads: usize,
 ) -> Result<Outcome, SimError> {
     simulate_engine(sc, design, sink, threads, Engine::Batch).map(|(o, _)| o)
@@ -724,7 +727,7 @@ pub enum Engine {
 pub fn simulate_engine(
     sc: &Scenario,
     design: &Design,
-    sink: &mut impl Sink,
+    sink: &mut (impl Sink + Send),
     threads: usize,
     engine: Engine,
 ) -> Result<(Outcome, usize), SimError> {
@@ -738,7 +741,7 @@ pub fn simulate_engine(
     if pool.current_num_threads() <= 1 {
         return run(sc, design, sink, None, engine);
     }
-    run(sc, design, sink, Some(&pool), engine)
+    pool.install(|| run(sc, design, sink, Some(&pool), engine))
 }
 
 /// The fewest nodes outside the network-wide engine worth handing to the thread pool.
