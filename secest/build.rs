@@ -33,14 +33,14 @@ fn batcher(n: usize) -> Vec<(usize, usize)> {
     out
 }
 
-/// One family of unrolled networks for 2..=32 inputs: a dispatcher `public` (its doc
-/// comment `doc`, its signature `sig`, matching on `len` and converting with `array`), and
+/// One family of unrolled networks for 2..=32 inputs: a dispatcher (its doc comment `doc`,
+/// its signature `sig`, matching on the length of its argument `arg` and converting it with
+/// `array`), and
 /// per size `n` a function `{prefix}{n}` (its signature from `fn_sig`) whose body is `open`,
 /// one `{cmp}!(c, a, b)` per comparator, then `close`.
 struct Family<'a> {
     doc: &'a str,
     sig: &'a str,
-    len: &'a str,
     arg: &'a str,
     array: &'a dyn Fn(usize) -> String,
     prefix: &'a str,
@@ -54,7 +54,7 @@ fn write_family(s: &mut String, f: &Family<'_>) {
     let _ = writeln!(
         s,
         "\n{}\n#[inline]\npub(crate) fn {} -> bool {{\n    match {}.len() {{\n        0 | 1 => true,",
-        f.doc, f.sig, f.len
+        f.doc, f.sig, f.arg
     );
     for n in 2..=32 {
         let _ = writeln!(
@@ -87,7 +87,6 @@ fn main() {
         &Family {
             doc: "/// Sorts `k` (at most 32 values) by `f64::total_cmp`; `false` (and `k` untouched) for a\n/// longer slice.",
             sig: "sort_small(k: &mut [f64])",
-            len: "k",
             arg: "k",
             array: &|n| format!("&mut [f64; {n}]"),
             prefix: "n",
@@ -105,7 +104,6 @@ fn main() {
         &Family {
             doc: "/// Sorts each of the `L` columns of `rows` (at most 32 rows) by `lx!`'s order; `false`\n/// (and `rows` untouched) for more rows.",
             sig: "sort_lanes<const L: usize>(rows: &mut [[f64; L]])",
-            len: "rows",
             arg: "rows",
             array: &|n| format!("&mut [[f64; L]; {n}]"),
             prefix: "l",

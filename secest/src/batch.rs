@@ -175,9 +175,11 @@ struct Node {
 }
 
 /// A regular sender's in-link on a lossy channel, as the round's hot loop reads it: the
-/// link's per-round stream, where a round's estimates hold the sender's value per mode of
-/// `Node::two` (`from * n + mode`), and the memory slot that takes it, counted from the
-/// node's first slot (the node's sink slot for a mode the sender is no neighbour for).
+/// link's per-round stream, where a round's estimates hold the sender's value for each of
+/// the node's (one or two) consensus modes (`from * n + mode`; a one-mode node's second is
+/// its first again), and the memory slot that takes it, counted from the node's first slot
+/// (the node's sink slot for a mode the sender is no neighbour for, and for a one-mode
+/// node's second value).
 #[derive(Clone, Copy, Debug)]
 struct RegLink {
     rounds: KeyedHash,
@@ -696,39 +698,27 @@ impl Batch {
                 let count = b1 - b0;
                 let slots = (cfg.slot_start[b1] - cfg.slot_start[b0]) as usize;
                 let links = (cfg.link_start[b1] - cfg.link_start[b0]) as usize;
-                let (a, rest) = std::mem::take(&mut next).split_at_mut(count * n);
-                next = rest;
-                let (s, rest) = std::mem::take(&mut stats).split_at_mut(count);
-                stats = rest;
-                let (st, rest) = std::mem::take(&mut stamp1).split_at_mut(slots);
-                stamp1 = rest;
-                let (v, rest) = std::mem::take(&mut value).split_at_mut(slots);
-                value = rest;
-                let sh_count = if shims.is_empty() { 0 } else { count };
-                let (sh, rest) = std::mem::take(&mut shims).split_at_mut(sh_count);
-                shims = rest;
-                let si_count = if silent.is_empty() { 0 } else { links };
-                let (si, rest) = std::mem::take(&mut silent).split_at_mut(si_count);
-                silent = rest;
-                let lossy = if chans.is_empty() { 0 } else { links };
-                let (ch, rest) = std::mem::take(&mut chans).split_at_mut(lossy);
-                chans = rest;
-                let (ot, rest) = std::mem::take(&mut on_time).split_at_mut(lossy);
-                on_time = rest;
-                let (la, rest) = std::mem::take(&mut late).split_at_mut(lossy);
-                late = rest;
-                let due_count = if due.is_empty() { 0 } else { links * w };
-                let (du, rest) = std::mem::take(&mut due).split_at_mut(due_count);
-                due = rest;
+                // Arrays kept only for some channels are empty for the others: so are their
+                // parts.
+                let part = |len: usize, per: usize| if len == 0 { 0 } else { per };
                 let reg0 = cfg.nodes[b0].r0 as usize;
                 let regs = cfg.nodes[b1 - 1].r1 as usize - reg0;
-                let (ro, rest) = std::mem::take(&mut reg_on_time).split_at_mut(regs);
-                reg_on_time = rest;
-                let (rl, rest) = std::mem::take(&mut reg_late).split_at_mut(regs);
-                reg_late = rest;
-                let rd_count = if reg_due.is_empty() { 0 } else { regs * w };
-                let (rd, rest) = std::mem::take(&mut reg_due).split_at_mut(rd_count);
-                reg_due = rest;
+                let lossy = part(chans.len(), links);
+                let (sh_len, si_len) = (part(shims.len(), count), part(silent.len(), links));
+                let (du_len, rd_len) = (part(due.len(), links * w), part(reg_due.len(), regs * w));
+                let a = front(&mut next, count * n);
+                let s = front(&mut stats, count);
+                let st = front(&mut stamp1, slots);
+                let v = front(&mut value, slots);
+                let sh = front(&mut shims, sh_len);
+                let si = front(&mut silent, si_len);
+                let ch = front(&mut chans, lossy);
+                let ot = front(&mut on_time, lossy);
+                let la = front(&mut late, lossy);
+                let du = front(&mut due, du_len);
+                let ro = front(&mut reg_on_time, regs);
+                let rl = front(&mut reg_late, regs);
+                let rd = front(&mut reg_due, rd_len);
                 chunks.push(Chunk {
                     b0,
                     next: a,
@@ -773,6 +763,14 @@ impl Batch {
         std::mem::swap(&mut self.zhat, &mut self.next);
         self.rounds += 1;
     }
+}
+
+/// The first `len` elements of `rest`, which keeps the others (a part of a round's state
+/// for one thread's task).
+fn front<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
+    let (part, others) = std::mem::take(rest).split_at_mut(len);
+    *rest = others;
+    part
 }
 
 /// Where the window of estimates holds round `s`'s (`s % window`, as the simulator's
@@ -1306,7 +1304,6 @@ struct RegCounts<'a> {
 
 /// [`regular_fast`] into the memory: each delivered message updates its slots.
 #[inline(never)]
-#[allow(clippy::too_many_arguments)]
 fn regular_into_memory(
     cfg: &Config,
     node: &Node,
@@ -1316,18 +1313,13 @@ fn regular_into_memory(
     value: &mut [f64],
     links: RegCounts<'_>,
 ) {
-    let hist = input.hist;
-    let put = |r: &RegLink, base: usize, s1: u32| {
-        let [i0, i1] = r.idx;
+    let put = |r: &RegLink, [v0, v1]: [f64; 2], s1: u32| {
         let [a0, a1] = r.at;
-        let (v0, v1) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize));
-        if let (Some(&v0), Some(&v1)) = (v0, v1) {
-            if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
-                update(s, v, s1, v0);
-            }
-            if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
-                update(s, v, s1, v1);
-            }
+        if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
+            update(s, v, s1, v0);
+        }
+        if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
+            update(s, v, s1, v1);
         }
     };
     regular_fast(cfg, node, input, round, links, put);
@@ -1355,22 +1347,17 @@ fn regular_fresh(
     let k1 = round.k1;
     let [f0, f1] = fresh;
     let [mut c0, mut c1] = *count;
-    let hist = input.hist;
-    let put = |r: &RegLink, base: usize, s1: u32| {
-        let [i0, i1] = r.idx;
+    let put = |r: &RegLink, [v0, v1]: [f64; 2], s1: u32| {
         let [a0, a1] = r.at;
-        let (v0, v1) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize));
-        if let (Some(&v0), Some(&v1)) = (v0, v1) {
-            let now = s1 == k1;
-            if let Some(x) = f0.get_mut(c0) {
-                *x = v0;
-            }
-            c0 += usize::from(now & (a0 != sink));
-            if let Some(x) = f1.get_mut(c1) {
-                *x = v1;
-            }
-            c1 += usize::from(now & (a1 != sink));
+        let now = s1 == k1;
+        if let Some(x) = f0.get_mut(c0) {
+            *x = v0;
         }
+        c0 += usize::from(now & (a0 != sink));
+        if let Some(x) = f1.get_mut(c1) {
+            *x = v1;
+        }
+        c1 += usize::from(now & (a1 != sink));
     };
     regular_fast(cfg, node, input, round, links, put);
     *count = [c0, c1];
@@ -1394,22 +1381,31 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// functions `LinkChannel` decides with), and the message it delivers (the latest due, or
 /// none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the coin.
 /// The same updates as the general loop of [`step_chunk`], in the same order per slot.
-/// `put(link, estimates, s1)` takes each link's message: into the memory
+/// `put(link, values, s1)` takes each link's message (its two values, stamp + 1 `s1`): into the memory
 /// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
 /// ([`regular_fresh`]). Its callers are not inlined: on their own, their loops keep their
 /// slices in registers.
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
 fn regular_fast(
     cfg: &Config,
     node: &Node,
     input: &RoundInput<'_>,
     round: &Round,
     links: RegCounts<'_>,
-    mut put: impl FnMut(&RegLink, usize, u32),
+    mut put: impl FnMut(&RegLink, [f64; 2], u32),
 ) {
     use crate::channel::words;
     let RegCounts { on_time, late, due } = links;
+    let hist = input.hist;
+    // The link's two values in the estimates sent at window offset `base` (a link whose
+    // indices fall outside them, which the engine does not build, delivers nothing).
+    let mut put = |r: &RegLink, base: usize, s1: u32| {
+        let [i0, i1] = r.idx;
+        if let (Some(&v0), Some(&v1)) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize))
+        {
+            put(r, [v0, v1], s1);
+        }
+    };
     let k = input.k;
     let k1 = round.k1;
     let (r0, r1) = (node.r0 as usize, node.r1 as usize);
@@ -1635,22 +1631,41 @@ fn gather(
     if rule == Rule::ErasureLfse {
         return compact_fresh(stamp1, value, now, buf, 0);
     }
-    // Every slot filled less than `POW_TABLE` rounds ago, every product finite (the common
-    // case): `slot_rescaled`'s values, without its branches per slot. Otherwise slot by slot.
+    slot_values(rule, powers, lambda, stamp1, value, now, |i, x| {
+        if let Some(out) = buf.get_mut(i) {
+            *out = x;
+        }
+    });
+    buf.len()
+}
+
+/// Every slot's value as the rule sees it ([`slot_value`]), handed to `set(slot, value)`:
+/// when every slot is filled less than `POW_TABLE` rounds ago and every product is finite
+/// (the common case), `slot_rescaled`'s values without its branches per slot; otherwise
+/// slot by slot again.
+#[inline(always)]
+fn slot_values(
+    rule: Rule,
+    powers: &[f64; POW_TABLE],
+    lambda: f64,
+    stamp1: &[u32],
+    value: &[f64],
+    now: u64,
+    mut set: impl FnMut(usize, f64),
+) {
     let mut plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean);
-    for ((out, &s1), &v) in buf.iter_mut().zip(stamp1).zip(value) {
+    for (i, (&s1, &v)) in stamp1.iter().zip(value).enumerate() {
         let tau = now.wrapping_sub(u64::from(s1));
         plain &= (s1 != 0) & (tau < POW_TABLE as u64);
         let r = powers[tau as usize % POW_TABLE] * v;
         plain &= r.is_finite();
-        *out = r;
+        set(i, r);
     }
     if !plain {
-        for ((out, &s1), &v) in buf.iter_mut().zip(stamp1).zip(value) {
-            *out = slot_value(rule, powers, lambda, s1, v, now);
+        for (i, (&s1, &v)) in stamp1.iter().zip(value).enumerate() {
+            set(i, slot_value(rule, powers, lambda, s1, v, now));
         }
     }
-    buf.len()
 }
 
 /// The memoryless erasure rule's values: the slots stamped this round, after the `used`
@@ -1689,24 +1704,11 @@ fn gather_rows(
     rows: &mut [[f64; LANES]],
     lane: usize,
 ) {
-    // As in `gather`: without branches when every slot is filled, recent and finite.
-    let mut plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean);
-    for ((row, &s1), &v) in rows.iter_mut().zip(stamp1).zip(value) {
-        let tau = now.wrapping_sub(u64::from(s1));
-        plain &= (s1 != 0) & (tau < POW_TABLE as u64);
-        let r = powers[tau as usize % POW_TABLE] * v;
-        plain &= r.is_finite();
-        if let Some(x) = row.get_mut(lane) {
-            *x = r;
+    slot_values(rule, powers, lambda, stamp1, value, now, |i, x| {
+        if let Some(out) = rows.get_mut(i).and_then(|row| row.get_mut(lane)) {
+            *out = x;
         }
-    }
-    if !plain {
-        for ((row, &s1), &v) in rows.iter_mut().zip(stamp1).zip(value) {
-            if let Some(x) = row.get_mut(lane) {
-                *x = slot_value(rule, powers, lambda, s1, v, now);
-            }
-        }
-    }
+    });
 }
 
 /// [`gather`] on the perfect channel: a regular sender's slot holds its estimate of this
