@@ -168,6 +168,7 @@ impl Layout {
                 to,
                 link: Link::Net(net.outbox(from, to)?),
                 held: VecDeque::new(),
+                cap: self.caps(to).buffer,
                 open: false,
                 delivered: false,
             });
@@ -333,6 +334,7 @@ impl Bus {
                 ring,
             }),
             held: VecDeque::new(),
+            cap: caps.buffer,
             open: false,
             delivered: false,
         })
@@ -398,11 +400,18 @@ impl Mailbox {
 /// opens it), an outbox holds what is sent before the recipient's subscriber exists and sends
 /// it, in order, as soon as it does ([`post`](Self::post), [`flush`](Self::flush)); when the
 /// recipient is known to be dead, [`forget`](Self::forget) drops it. What is held is bounded
-/// by the round protocol (the plant runs at most `window` rounds ahead).
+/// by the round protocol in lockstep (the plant runs at most `window` rounds ahead), and in
+/// any case by the recipient's queue of this link ([`InboxCaps::buffer`] frames, which a
+/// flush could not deliver more of at once): past it, the oldest held frame is dropped and
+/// counted as an IPC loss ([`post`](Self::post)). That happens only when the recipient's
+/// inbox stays closed, or its connection is never set up, while the sender goes on (deadline
+/// timing): the run then reports the losses instead of growing without end.
 pub struct Outbox {
     pub to: Endpoint,
     link: Link,
     held: VecDeque<Vec<u8>>,
+    /// The most frames held (at least one).
+    cap: usize,
     /// The recipient's subscriber has been seen: from now on sends go out at once.
     open: bool,
     /// A send has reached the recipient: from now on a send that reaches no subscriber is a
@@ -415,11 +424,17 @@ pub struct Outbox {
 
 impl Outbox {
     /// Sends `bytes` now if the recipient's inbox is open (after whatever is held), else
-    /// holds them. Returns how many sends reached no subscriber although one was connected
-    /// (IPC-layer losses).
+    /// holds them. Returns the IPC-layer losses: sends that reached no subscriber although
+    /// one was connected, and held frames dropped because more than the recipient's queue
+    /// holds were waiting (the oldest go).
     pub fn post(&mut self, bytes: Vec<u8>) -> u64 {
         self.held.push_back(bytes);
-        self.flush()
+        let mut lost = 0;
+        while self.held.len() > self.cap.max(1) {
+            self.held.pop_front();
+            lost += 1;
+        }
+        lost + self.flush()
     }
 
     /// Sends what is held if the recipient's inbox is open now; returns the losses.
@@ -956,6 +971,54 @@ mod tests {
             },
             Duration::from_secs(3600),
         );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// An outbox whose recipient never opens its inbox holds at most the recipient's queue
+    /// of frames: past it, the oldest are dropped and counted as losses, and what is held
+    /// goes out in order once the inbox opens.
+    #[test]
+    fn an_outbox_holds_at_most_the_recipients_queue() {
+        let dir = std::env::temp_dir().join(format!("secest-held-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let bells =
+            Doorbells::create(&dir.join(Doorbells::FILE), 2).unwrap_or_else(|e| panic!("{e}"));
+        let prefix = format!("secest_held_{}_", std::process::id());
+        let root = format!("{}/", dir.display());
+        let cfg = run_config(&prefix, &root).unwrap_or_else(|e| panic!("{e}"));
+        let bus = Bus::new(&cfg, "sender", bells).unwrap_or_else(|e| panic!("{e}"));
+        let caps = InboxCaps {
+            publishers: 2,
+            buffer: 5,
+            nodes: 4,
+        };
+        let to = Endpoint::Node(1);
+        let mut out = bus
+            .outbox(to, caps, 16, Ring::Always)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let mut lost = 0;
+        for i in 0..12u8 {
+            lost += out.post(vec![i; 3]);
+            assert_eq!(out.held(), usize::from(i + 1).min(5), "after frame {i}");
+        }
+        assert_eq!(lost, 7, "the seven oldest frames are lost");
+        let inbox = bus.mailbox(to, caps).unwrap_or_else(|e| panic!("{e}"));
+        // (A connection that is still being set up keeps the frames held: flushed again.)
+        for _ in 0..200 {
+            assert_eq!(out.flush(), 0, "nothing lost once the inbox is open");
+            if out.held() == 0 {
+                break;
+            }
+            std::thread::sleep(Duration::from_millis(5));
+        }
+        assert_eq!(out.held(), 0);
+        let mut got = Vec::new();
+        inbox
+            .drain(|b| got.push(b[0]))
+            .unwrap_or_else(|e| panic!("{e}"));
+        assert_eq!(got, vec![7, 8, 9, 10, 11], "the newest, in order");
+        drop((inbox, out, bus));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }
