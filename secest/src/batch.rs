@@ -773,22 +773,6 @@ fn front<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
     part
 }
 
-/// Where the window of estimates holds round `s`'s (`s % window`, as the simulator's
-/// `payload` finds it).
-#[inline(always)]
-fn window_slot(input: &RoundInput<'_>, s: u64) -> usize {
-    let age = input.k.wrapping_sub(s);
-    if age == 0 {
-        input.slot
-    } else if age <= input.slot as u64 {
-        input.slot - age as usize
-    } else if age < input.window {
-        input.slot + (input.window - age) as usize
-    } else {
-        (s % input.window) as usize
-    }
-}
-
 /// A memory slot takes `(s1, v)` when `s1` is a later stamp: the latest stamp wins; of equal
 /// stamps, the first one. A mask rather than a branch (under a random channel the outcome is
 /// a coin toss).
@@ -800,6 +784,47 @@ fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
     let take = s1 > *stamp1;
     *stamp1 = select_unpredictable(take, s1, *stamp1);
     *value = f64::from_bits(select_unpredictable(take, v.to_bits(), value.to_bits()));
+}
+
+/// Whether the adversary behind in-link `li` sent node `to` a message this round.
+#[inline(always)]
+fn forged_for(cfg: &Config, input: &RoundInput<'_>, li: usize, to: usize) -> bool {
+    let link = cfg.links[li];
+    input.adv_msgs[input.slot][link.adversary as usize]
+        .binary_search_by_key(&to, |(r, _)| *r)
+        .is_ok()
+}
+
+/// The message of the adversary behind in-link `li` of `node` that the channel delivers this
+/// round, sent in round `s`, into the node's memory ([`receive`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn receive_forged(
+    cfg: &Config,
+    input: &RoundInput<'_>,
+    node: &Node,
+    li: usize,
+    s: u64,
+    slot0: usize,
+    counts: &mut NodeStats,
+    stamp1: &mut [u32],
+    value: &mut [f64],
+) {
+    let link = cfg.links[li];
+    let inl = InLink {
+        from: link.from,
+        adversary: link.adversary,
+        row: crate::node::SenderRow::NONE,
+    };
+    if let Some(msg) = payload(input, &inl, node.id as usize, s) {
+        let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
+        let mc = modes.len();
+        let p = node.p0 as usize + (li - node.l0 as usize) * mc;
+        let pos = &cfg.positions[p..p + mc];
+        receive(
+            cfg, modes, pos, slot0, input.k, msg, false, counts, stamp1, value,
+        );
+    }
 }
 
 /// One message delivered to a node: what `Intake::receive_row` does with it, into the
@@ -905,22 +930,11 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             counts.messages += u64::from(node.regular_links);
             for &li in &cfg.adv_links[node.a0 as usize..node.a1 as usize] {
                 let li = li as usize;
-                let link = cfg.links[li];
-                let msgs = &input.adv_msgs[input.slot][link.adversary as usize];
-                if msgs.binary_search_by_key(&to, |(r, _)| *r).is_err() {
+                if !forged_for(cfg, input, li, to) {
                     silent[li - link0] += 1;
                     continue;
                 }
-                let inl = InLink {
-                    from: link.from,
-                    adversary: link.adversary,
-                    row: crate::node::SenderRow::NONE,
-                };
-                if let Some(msg) = payload(input, &inl, to, k) {
-                    let p = node.p0 as usize + (li - node.l0 as usize) * mc;
-                    let pos = &cfg.positions[p..p + mc];
-                    receive(cfg, modes, pos, slot0, k, msg, false, counts, stamp1, value);
-                }
+                receive_forged(cfg, input, &node, li, k, slot0, counts, stamp1, value);
             }
         } else if node.fast {
             let (s0, s1) = (
@@ -1048,7 +1062,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                         }
                     }
                 };
-                let row = window_slot(input, s) * input.stride + link.from as usize * n;
+                let row = input.slot_of(s) * input.stride + link.from as usize * n;
                 let values = &input.hist[row..row + n];
                 let s1 = (s as u32).wrapping_add(1) & keep;
                 let p = node.p0 as usize + (li - node.l0 as usize) * mc;
@@ -1085,25 +1099,11 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let adv = &cfg.adv_links[node.a0 as usize..node.a1 as usize];
             if !adv.is_empty() {
                 let sent = |idx: usize| {
-                    let link = cfg.links[adv[idx] as usize];
-                    input.adv_msgs[input.slot][link.adversary as usize]
-                        .binary_search_by_key(&to, |(r, _)| *r)
-                        .is_ok()
-                        .then_some(idx as u32)
+                    forged_for(cfg, input, adv[idx] as usize, to).then_some(idx as u32)
                 };
                 shims[off].round_each(k, sent, |_, s, idx| {
                     let li = adv[idx as usize] as usize;
-                    let link = cfg.links[li];
-                    let inl = InLink {
-                        from: link.from,
-                        adversary: link.adversary,
-                        row: crate::node::SenderRow::NONE,
-                    };
-                    if let Some(msg) = payload(input, &inl, to, s) {
-                        let p = node.p0 as usize + (li - node.l0 as usize) * mc;
-                        let pos = &cfg.positions[p..p + mc];
-                        receive(cfg, modes, pos, slot0, k, msg, false, counts, stamp1, value);
-                    }
+                    receive_forged(cfg, input, &node, li, s, slot0, counts, stamp1, value);
                 });
             }
         }

@@ -573,6 +573,24 @@ pub(crate) struct RoundInput<'a> {
     pub(crate) plant: &'a Plant,
 }
 
+impl RoundInput<'_> {
+    /// Where the window of estimates holds round `s`'s: `s % window` (a message is at most
+    /// `window - 1` rounds old, so mostly without the division).
+    #[inline(always)]
+    pub(crate) fn slot_of(&self, s: u64) -> usize {
+        let age = self.k.wrapping_sub(s);
+        if age == 0 {
+            self.slot
+        } else if age <= self.slot as u64 {
+            self.slot - age as usize
+        } else if age < self.window {
+            self.slot + (self.window - age) as usize
+        } else {
+            (s % self.window) as usize
+        }
+    }
+}
+
 /// One in-link as the simulator hands it to the receiver's shim (the shim's message type):
 /// the sender, its adversary number (`REGULAR`: a regular node) and its row in the
 /// receiver's sender table, looked up once before the first round.
@@ -594,17 +612,7 @@ pub(crate) fn payload<'a>(
     to: usize,
     s: u64,
 ) -> Option<Payload<'a>> {
-    // `s % window`: a message is at most `window - 1` rounds old (else the modulo).
-    let age = input.k.wrapping_sub(s);
-    let slot = if age == 0 {
-        input.slot
-    } else if age <= input.slot as u64 {
-        input.slot - age as usize
-    } else if age < input.window {
-        input.slot + (input.window - age) as usize
-    } else {
-        (s % input.window) as usize
-    };
+    let slot = input.slot_of(s);
     if link.adversary == REGULAR {
         let at = slot * input.stride + link.from as usize * input.n;
         return Some(Payload::Estimate {
