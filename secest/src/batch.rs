@@ -568,10 +568,27 @@ impl Batch {
         })
     }
 
-    /// `zhat_i[k]` of the engine's `b`-th node.
-    pub(crate) fn estimate(&self, b: usize) -> &[f64] {
+    /// Every node's `zhat_i[k]` into its row of `out` (`n` values per node of the network, in
+    /// node order): a run of nodes with consecutive numbers is one copy (not a call of
+    /// `memcpy` per node).
+    pub(crate) fn write_estimates(&self, out: &mut [f64]) {
         let n = self.cfg.n;
-        &self.zhat[b * n..(b + 1) * n]
+        let nodes = &self.cfg.nodes;
+        let mut b = 0;
+        while b < nodes.len() {
+            let id = nodes[b].id as usize;
+            let mut e = b + 1;
+            while e < nodes.len() && nodes[e].id as usize == id + (e - b) {
+                e += 1;
+            }
+            if let (Some(dst), Some(src)) = (
+                out.get_mut(id * n..(id + e - b) * n),
+                self.zhat.get(b * n..e * n),
+            ) {
+                dst.copy_from_slice(src);
+            }
+            b = e;
+        }
     }
 
     pub(crate) fn stats(&self, b: usize) -> NodeStats {

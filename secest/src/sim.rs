@@ -905,13 +905,13 @@ fn run(
             let e = match m {
                 Member::Regular(s) => s.estimate(),
                 Member::Compromised(a) => a.shadow_estimate(),
-                Member::Batch(b) => match &batch {
-                    Some(batch) => batch.estimate(*b),
-                    None => continue,
-                },
+                Member::Batch(_) => continue,
             };
             let at = slot * stride + i * n;
             hist[at..at + n].copy_from_slice(e);
+        }
+        if let Some(batch) = &batch {
+            batch.write_estimates(&mut hist[slot * stride..(slot + 1) * stride]);
         }
         sink.round(&RoundView {
             round: k,

@@ -89,6 +89,12 @@ pub fn norm(v: &[f64]) -> f64 {
 }
 
 /// Hashes every regular node's estimate bits over all rounds.
+///
+/// The bytes wait in a buffer and go to BLAKE3 in whole multiples of [`Self::BLOCK`]: a
+/// hasher fed at positions aligned to 16 KiB hashes 16 chunks side by side (AVX-512), while
+/// one fed a round at a time (24 KiB for 1,000 nodes and 3 modes) is mostly at 8 KiB
+/// alignments and hashes 8. The digest is the same (BLAKE3 hashes the byte stream, however
+/// it is cut), the buffer at most `BLOCK` bytes plus a round.
 #[derive(Clone, Debug, Default)]
 pub struct TraceDigest {
     hasher: blake3::Hasher,
@@ -104,7 +110,6 @@ impl TraceDigest {
         let n = estimates.len() / regular.len().max(1);
         // The bytes of the regular nodes' rows, in order: runs of regular nodes are copied
         // as one slice (a value at a time, but without a capacity check each).
-        self.buf.clear();
         let mut i = 0;
         while i < regular.len() {
             if !regular[i] {
@@ -123,10 +128,20 @@ impl TraceDigest {
             }
             i = j;
         }
-        self.hasher.update(&self.buf);
+        if self.buf.len() >= Self::BLOCK {
+            let whole = self.buf.len() / Self::BLOCK * Self::BLOCK;
+            self.hasher.update(&self.buf[..whole]);
+            self.buf.drain(..whole);
+        }
     }
+
+    /// What the buffer hands BLAKE3 at a time (a multiple of 16 chunks of 1 KiB).
+    const BLOCK: usize = 64 * 1024;
+
     pub fn hex(&self) -> String {
-        self.hasher.finalize().to_hex().to_string()
+        let mut h = self.hasher.clone();
+        h.update(&self.buf);
+        h.finalize().to_hex().to_string()
     }
 }
 
