@@ -678,3 +678,38 @@ impl Sink for ErrorTrace {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The digest is BLAKE3 of the regular nodes' estimate bytes, round after round, however
+    /// the buffer cuts them: rounds of several sizes, across several blocks, and a digest
+    /// taken in the middle (which must leave the rest of the run's digest unchanged).
+    #[test]
+    fn the_digest_is_blake3_of_the_regular_rows_in_order() {
+        let regular = [true, false, true, true, false, true, true];
+        let n = 3;
+        let mut d = TraceDigest::new();
+        let mut bytes = Vec::new();
+        let mut middle = None;
+        for round in 0..9000u32 {
+            let est: Vec<f64> = (0..regular.len() * n)
+                .map(|i| f64::from(round) * 0.5 - i as f64)
+                .collect();
+            d.feed(&est, &regular);
+            for (i, row) in est.chunks(n).enumerate() {
+                if regular[i] {
+                    row.iter().for_each(|v| bytes.extend(v.to_le_bytes()));
+                }
+            }
+            if round == 4321 {
+                middle = Some((d.hex(), blake3::hash(&bytes).to_hex().to_string()));
+            }
+        }
+        assert!(bytes.len() > 3 * TraceDigest::BLOCK, "several blocks");
+        let (got, want) = middle.unwrap_or_default();
+        assert_eq!(got, want, "in the middle of a block");
+        assert_eq!(d.hex(), blake3::hash(&bytes).to_hex().to_string());
+    }
+}
