@@ -648,55 +648,68 @@ fn step_nodes(
     members: &mut [Member],
     receivers: &mut [Receiver],
 ) -> Result<(), SimError> {
-    let k = input.k;
     let mut inbox: Vec<Incoming<'_>> = Vec::new();
     let mut y: Vec<f64> = Vec::new();
     for (off, (m, rx)) in members.iter_mut().zip(receivers.iter_mut()).enumerate() {
-        let to = first + off;
-        if let Member::Batch(_) = m {
-            continue;
-        }
-        let links = &rx.links;
-        // What each in-neighbour sent: an adversary may send nothing to `to`.
-        let sent = |idx: usize| {
-            let link = links[idx];
-            let sends = link.adversary == REGULAR
-                || input.adv_msgs[input.slot][link.adversary as usize]
-                    .binary_search_by_key(&to, |(r, _)| *r)
-                    .is_ok();
-            sends.then_some(link)
-        };
-        input.plant.measure(to, &mut y);
-        match m {
-            Member::Regular(node) => {
-                node.check_measurement(&y)?;
-                let mut intake = node.intake(k);
-                // The channel; deliveries come ordered by (sender, send round).
-                rx.shim.round_each(
-                    k,
-                    sent,
-                    #[inline(always)]
-                    |_, s, link| {
-                        if let Some(p) = payload(input, &link, to, s) {
-                            intake.receive_row(link.row, p);
-                        }
-                    },
-                );
-                let counts = intake.close();
-                node.finish(k, &y, &counts)?;
-            }
-            Member::Compromised(adv) => {
-                inbox.clear();
-                rx.shim.round_each(k, sent, |from, s, link| {
-                    if let Some(payload) = payload(input, &link, to, s) {
-                        inbox.push(Incoming { from, payload });
+        step_node(input, first + off, m, rx, &mut inbox, &mut y)?;
+    }
+    Ok(())
+}
+
+/// Node `to`'s round outside the network-wide engine (whose nodes it leaves alone): the
+/// channel, and its step. `inbox` and `y` are scratch.
+fn step_node<'a>(
+    input: &RoundInput<'a>,
+    to: usize,
+    m: &mut Member,
+    rx: &mut Receiver,
+    inbox: &mut Vec<Incoming<'a>>,
+    y: &mut Vec<f64>,
+) -> Result<(), SimError> {
+    let k = input.k;
+    if let Member::Batch(_) = m {
+        return Ok(());
+    }
+    let links = &rx.links;
+    // What each in-neighbour sent: an adversary may send nothing to `to`.
+    let sent = |idx: usize| {
+        let link = links[idx];
+        let sends = link.adversary == REGULAR
+            || input.adv_msgs[input.slot][link.adversary as usize]
+                .binary_search_by_key(&to, |(r, _)| *r)
+                .is_ok();
+        sends.then_some(link)
+    };
+    input.plant.measure(to, y);
+    match m {
+        Member::Regular(node) => {
+            node.check_measurement(y)?;
+            let mut intake = node.intake(k);
+            // The channel; deliveries come ordered by (sender, send round).
+            rx.shim.round_each(
+                k,
+                sent,
+                #[inline(always)]
+                |_, s, link| {
+                    if let Some(p) = payload(input, &link, to, s) {
+                        intake.receive_row(link.row, p);
                     }
-                });
-                let fake = adv.measurement(&y);
-                adv.step(k, &fake, &inbox)?;
-            }
-            Member::Batch(_) => {}
+                },
+            );
+            let counts = intake.close();
+            node.finish(k, y, &counts)?;
         }
+        Member::Compromised(adv) => {
+            inbox.clear();
+            rx.shim.round_each(k, sent, |from, s, link| {
+                if let Some(payload) = payload(input, &link, to, s) {
+                    inbox.push(Incoming { from, payload });
+                }
+            });
+            let fake = adv.measurement(y);
+            adv.step(k, &fake, inbox)?;
+        }
+        Member::Batch(_) => {}
     }
     Ok(())
 }
@@ -881,10 +894,12 @@ fn run(
             },
         });
     }
-    let others = members
-        .iter()
-        .filter(|m| !matches!(m, Member::Batch(_)))
-        .count();
+    // The nodes outside the engine, in node order.
+    let outside: Vec<usize> = (0..nodes)
+        .filter(|&i| !matches!(members[i], Member::Batch(_)))
+        .collect();
+    let others = outside.len();
+    let mut y: Vec<f64> = Vec::new();
     let stride = nodes * n;
     let mut hist = vec![0.0; window * stride];
     let mut adv_msgs: Vec<Vec<Vec<(usize, Forged)>>> = vec![vec![Vec::new(); adv_count]; window];
@@ -901,8 +916,8 @@ fn run(
     for k in 0..sc.rounds {
         let slot = (k % window as u64) as usize;
         plant.modal_state(&mut z);
-        for (i, m) in members.iter().enumerate() {
-            let e = match m {
+        for &i in &outside {
+            let e = match &members[i] {
                 Member::Regular(s) => s.estimate(),
                 Member::Compromised(a) => a.shadow_estimate(),
                 Member::Batch(_) => continue,
@@ -955,8 +970,17 @@ fn run(
             // not a hand-off to the pool's (the same bits: a node reads only the round's
             // input and its own state).
             _ if others < PARALLEL_OTHERS => {
-                if others > 0 {
-                    step_nodes(&input, 0, &mut members, &mut receivers)?;
+                // (Messages borrow the round's input: an inbox per round.)
+                let mut inbox = Vec::new();
+                for &i in &outside {
+                    step_node(
+                        &input,
+                        i,
+                        &mut members[i],
+                        &mut receivers[i],
+                        &mut inbox,
+                        &mut y,
+                    )?;
                 }
             }
             None => step_nodes(&input, 0, &mut members, &mut receivers)?,
