@@ -124,7 +124,7 @@ fn main() {
             digest = d.hex();
         }
         println!(
-            "  {label:34} {best:7.3} s  {:9.0} rounds/s  {:6.1} M node-rounds/s  digest {}",
+            "  {label:34} {best:7.4} s  {:9.0} rounds/s  {:6.1} M node-rounds/s  digest {}",
             sc.rounds as f64 / best,
             sc.rounds as f64 * sc.graph.len() as f64 / best / 1e6,
             &digest[..12]
