@@ -45,7 +45,7 @@ struct Family<'a> {
     array: &'a dyn Fn(usize) -> String,
     prefix: &'a str,
     fn_sig: &'a dyn Fn(usize) -> String,
-    open: &'a str,
+    open: &'a dyn Fn(usize) -> String,
     cmp: &'a str,
     close: &'a str,
 }
@@ -71,7 +71,7 @@ fn write_family(s: &mut String, f: &Family<'_>) {
             s,
             "\n#[inline(never)]\nfn {} {{\n    {}",
             (f.fn_sig)(n),
-            f.open
+            (f.open)(n)
         );
         for (a, b) in batcher(n) {
             let _ = writeln!(s, "    {}!(c, {a}, {b});", f.cmp);
@@ -91,14 +91,16 @@ fn main() {
             array: &|n| format!("&mut [f64; {n}]"),
             prefix: "n",
             fn_sig: &|n| format!("n{n}(k: &mut [f64; {n}])"),
-            open: "let mut c = keys(k);",
+            open: &|_| "let mut c = keys(k);".into(),
             cmp: "cx",
             close: "*k = values(c);",
         },
     );
     // The same networks over lanes: `L` independent sorts at once, a lane per column (the
-    // network engine of `batch.rs` sorts eight nodes' values side by side). Unrolled, so
-    // that the rows stay in registers.
+    // network engine of `batch.rs` sorts eight nodes' values side by side). Unrolled, and
+    // two columns at a time, so that the rows stay in registers (all eight columns at once
+    // take four SSE2 registers a row: a network of 9 rows spilled about a third of its
+    // instructions to the stack). An odd last column is sorted twice side by side.
     write_family(
         &mut s,
         &Family {
@@ -108,9 +110,11 @@ fn main() {
             array: &|n| format!("&mut [[f64; L]; {n}]"),
             prefix: "l",
             fn_sig: &|n| format!("l{n}<const L: usize>(r: &mut [[f64; L]; {n}])"),
-            open: "let mut c = *r;",
+            open: &|n| format!(
+                "let mut q = 0;\n    while q < L {{\n    let b = if q + 1 < L {{ q + 1 }} else {{ q }};\n    let mut c = [[0.0f64; 2]; {n}];\n    for (p, x) in c.iter_mut().zip(r.iter()) {{\n        *p = [x[q], x[b]];\n    }}"
+            ),
             cmp: "lx",
-            close: "*r = c;",
+            close: "for (p, x) in c.iter().zip(r.iter_mut()) {\n        x[q] = p[0];\n        x[b] = p[1];\n    }\n    q += 2;\n    }",
         },
     );
     let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));

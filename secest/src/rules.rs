@@ -156,18 +156,32 @@ mod tests {
     }
 
     /// The lane networks (`sort_lanes`, the simulator's engine sorts eight nodes' values
-    /// side by side) sort every column: all 0-1 inputs in lane 0 beside their complements
-    /// and a shifted copy in the other lanes, up to 14 rows (the 0-1 principle), and
-    /// pseudo-random 0-1 columns up to 32 rows.
+    /// side by side, two columns at a time) sort every column into the sorted input column:
+    /// all 0-1 inputs in lane 0 beside their complements and a shifted copy in the other
+    /// lanes, up to 14 rows (the 0-1 principle), and pseudo-random 0-1 columns up to 32
+    /// rows; for eight lanes, and for three (an odd last column).
     #[test]
     fn lane_networks_sort_every_column() {
-        const L: usize = 8;
-        let check = |rows: &[[f64; L]], n: usize, what: &str| {
-            for l in 0..L {
-                assert!(
-                    rows.windows(2).all(|w| w[0][l] <= w[1][l]),
-                    "{n} rows, lane {l}: {what}"
-                );
+        lane_networks_sort::<8>();
+        lane_networks_sort::<3>();
+    }
+
+    fn lane_networks_sort<const L: usize>() {
+        let sorted_columns = |rows: &[[f64; L]]| -> Vec<Vec<f64>> {
+            (0..L)
+                .map(|l| {
+                    let mut c: Vec<f64> = rows.iter().map(|r| r[l]).collect();
+                    c.sort_by(f64::total_cmp);
+                    c
+                })
+                .collect()
+        };
+        let sort_and_check = |rows: &mut [[f64; L]], what: &str| {
+            let want = sorted_columns(rows);
+            assert!(crate::networks::sort_lanes(rows));
+            for (l, w) in want.iter().enumerate() {
+                let got: Vec<f64> = rows.iter().map(|r| r[l]).collect();
+                assert_eq!(&got, w, "{} rows, lane {l} of {L}: {what}", rows.len());
             }
         };
         for n in 0..=14usize {
@@ -182,8 +196,7 @@ mod tests {
                         r
                     })
                     .collect();
-                assert!(crate::networks::sort_lanes(&mut rows));
-                check(&rows, n, &format!("{bits:b}"));
+                sort_and_check(&mut rows, &format!("{bits:b}"));
             }
         }
         let mut state = 0x2545_f491_4f6c_dd1du64;
@@ -198,8 +211,7 @@ mod tests {
                         *x = (state >> 63) as f64;
                     }
                 }
-                assert!(crate::networks::sort_lanes(&mut rows));
-                check(&rows, n, "random");
+                sort_and_check(&mut rows, "random");
             }
         }
         assert!(!crate::networks::sort_lanes(&mut [[0.0; L]; 33]));
