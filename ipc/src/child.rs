@@ -135,4 +135,20 @@ pub fn not_dumpable() -> bool {
     unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0, 0, 0, 0) == 0 }
 }
 
+/// A child process's `main`: dies with its parent, becomes non-dumpable before any key
+/// arrives, runs `run` and exits with failure (its error on stderr, after `name: `) when
+/// that fails.
+pub fn main(name: &str, run: impl FnOnce() -> Result<(), String>) -> std::process::ExitCode {
+    die_with_parent();
+    // Before any key arrives: no same-uid process may read this one's memory.
+    not_dumpable();
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("{name}: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
 pub use crate::wire::wipe;

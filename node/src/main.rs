@@ -22,16 +22,7 @@ use std::sync::Arc;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    child::die_with_parent();
-    // Before any key arrives: no same-uid process may read this one's memory.
-    child::not_dumpable();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("secest-node: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    child::main("secest-node", run)
 }
 
 fn run() -> Result<(), String> {

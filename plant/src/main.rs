@@ -17,16 +17,7 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 fn main() -> ExitCode {
-    child::die_with_parent();
-    // Before any key arrives: no same-uid process may read this one's memory.
-    child::not_dumpable();
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("secest-plant: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    child::main("secest-plant", run)
 }
 
 fn run() -> Result<(), String> {
