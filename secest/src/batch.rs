@@ -1670,14 +1670,24 @@ fn slot_values(
     now: u64,
     mut set: impl FnMut(usize, f64),
 ) {
-    let mut plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean);
+    // The conditions, gathered over the slots and tested once: the least stamp (0: empty),
+    // the largest age, and `r * 0`, which is a zero for a finite `r` and NaN for any other
+    // (so their sum is zero exactly when every product is finite).
+    let mut least = u32::MAX;
+    let mut oldest = 0u64;
+    let mut finite = 0.0f64;
     for (i, (&s1, &v)) in stamp1.iter().zip(value).enumerate() {
         let tau = now.wrapping_sub(u64::from(s1));
-        plain &= (s1 != 0) & (tau < POW_TABLE as u64);
+        least = least.min(s1);
+        oldest = oldest.max(tau);
         let r = powers[tau as usize % POW_TABLE] * v;
-        plain &= r.is_finite();
+        finite += r * 0.0;
         set(i, r);
     }
+    let plain = matches!(rule, Rule::SwLfse | Rule::Median | Rule::Mean)
+        && least != 0
+        && oldest < POW_TABLE as u64
+        && finite == 0.0;
     if !plain {
         for (i, (&s1, &v)) in stamp1.iter().zip(value).enumerate() {
             set(i, slot_value(rule, powers, lambda, s1, v, now));

@@ -234,6 +234,12 @@ fn the_simulator_gives_the_bits_of_the_shim_and_step_driver() {
             (20, Strategy::Random { scale: 1.0 }),
             (45, Strategy::FreshStale { age: 2 }),
         ],
+        // Values whose rescaling overflows (a kept `f64::MAX` rescaled by `|lambda| > 1`
+        // counts as 0): the engine's branch-free gather must fall back slot by slot.
+        vec![
+            (20, Strategy::Constant { value: f64::MAX }),
+            (45, Strategy::AncientStamp { offset: 1.0 }),
+        ],
     ];
     let mut modes_seen = [false; 4];
     for (c, (channel, two_modes)) in channels
