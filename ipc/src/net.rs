@@ -56,7 +56,7 @@ pub struct NetPlan {
     pub hosts: Vec<HostAddr>,
     /// Deadline timing only (the hosts file's `frames = "udp"`): frames from a node to a
     /// node on another host travel as UDP datagrams, best effort, one frame per datagram
-    /// (see [`Datagram`]); everything else stays on Zenoh over TCP.
+    /// (see `Datagram` in this module); everything else stays on Zenoh over TCP.
     pub datagrams: bool,
 }
 

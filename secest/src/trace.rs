@@ -90,11 +90,11 @@ pub fn norm(v: &[f64]) -> f64 {
 
 /// Hashes every regular node's estimate bits over all rounds.
 ///
-/// The bytes wait in a buffer and go to BLAKE3 in whole multiples of [`Self::BLOCK`]: a
+/// The bytes wait in a buffer and go to BLAKE3 in whole multiples of 64 KiB: a
 /// hasher fed at positions aligned to 16 KiB hashes 16 chunks side by side (AVX-512), while
 /// one fed a round at a time (24 KiB for 1,000 nodes and 3 modes) is mostly at 8 KiB
 /// alignments and hashes 8. The digest is the same (BLAKE3 hashes the byte stream, however
-/// it is cut), the buffer at most `BLOCK` bytes plus a round.
+/// it is cut), the buffer at most 64 KiB plus a round.
 #[derive(Clone, Debug, Default)]
 pub struct TraceDigest {
     hasher: blake3::Hasher,
