@@ -73,9 +73,9 @@ pub struct Prepared {
     pub root: String,
 }
 
-/// One session with one agent: one run on its host. Dropping it without [`stop`]
-/// (Self::stop) closes the link, and the agent then kills the run's children and cleans up
-/// as it does when an orchestrator vanishes.
+/// One session with one agent: one run on its host. Dropping it without
+/// [`stop`](Self::stop) closes the link, and the agent then kills the run's children and
+/// cleans up as it does when an orchestrator vanishes.
 pub struct Client {
     host: String,
     link: Link,
