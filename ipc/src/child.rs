@@ -135,6 +135,37 @@ pub fn not_dumpable() -> bool {
     unsafe { libc::prctl(libc::PR_SET_DUMPABLE, 0, 0, 0, 0) == 0 }
 }
 
+/// When a driver's loop checks that its parent is still there (a system call): after every
+/// sleep (when nobody rings, as when the orchestrator is gone, every wait is one) and every
+/// 16 turns, not every turn.
+pub struct ParentWatch {
+    parent: i32,
+    turns: u32,
+    slept: bool,
+}
+
+impl ParentWatch {
+    /// For the parent this process had at its start (`parent_pid()` then).
+    pub fn new(parent: i32) -> Self {
+        Self {
+            parent,
+            turns: 0,
+            slept: true,
+        }
+    }
+
+    /// One turn of the loop: whether the parent is gone (checked when it is due).
+    pub fn gone(&mut self) -> bool {
+        self.turns = self.turns.wrapping_add(1);
+        (self.slept || self.turns.is_multiple_of(16)) && !parent_alive(self.parent)
+    }
+
+    /// Whether the loop's last wait slept.
+    pub fn slept(&mut self, slept: bool) {
+        self.slept = slept;
+    }
+}
+
 /// A child process's `main`: dies with its parent, becomes non-dumpable before any key
 /// arrives, runs `run` and exits with failure (its error on stderr, after `name: `) when
 /// that fails.
@@ -152,3 +183,23 @@ pub fn main(name: &str, run: impl FnOnce() -> Result<(), String>) -> std::proces
 }
 
 pub use crate::wire::wipe;
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The watch looks at the parent after a sleep and every 16th turn, and only then.
+    #[test]
+    fn the_parent_watch_checks_after_a_sleep_and_every_sixteenth_turn() {
+        let mut here = ParentWatch::new(parent_pid());
+        assert!((0..40).all(|_| !here.gone()), "the parent is there");
+        // A parent this process never had: seen gone exactly when a check is due.
+        let mut w = ParentWatch::new(-1);
+        assert!(w.gone(), "the first turn, as after a sleep");
+        w.slept(false);
+        let due: Vec<u32> = (2..=40).filter(|_| w.gone()).collect();
+        assert_eq!(due, vec![16, 32], "the turns a check is due on");
+        w.slept(true);
+        assert!(w.gone(), "after a sleep");
+    }
+}

@@ -89,7 +89,7 @@ fn run() -> Result<(), String> {
     // it does): each outbox holds what is sent before that and sends it once they have.
     let mut sent_any = false;
     let mut past_round0 = false;
-    let (mut turns, mut slept) = (0u32, true);
+    let mut watch = child::ParentWatch::new(parent);
     // What the transport lost on the way here (over Zenoh; reported with the IPC losses).
     let mut lost_in = 0;
     loop {
@@ -129,10 +129,7 @@ fn run() -> Result<(), String> {
         if machine.is_done() {
             return Ok(());
         }
-        // A system call: after every sleep (when nobody rings, as when the orchestrator is
-        // gone, every wait is one) and every few turns, not every turn.
-        turns = turns.wrapping_add(1);
-        if (slept || turns % 16 == 0) && !child::parent_alive(parent) {
+        if watch.gone() {
             return Err("the orchestrator is gone".into());
         }
         let held = outs.values().any(|o| o.held() > 0);
@@ -144,9 +141,11 @@ fn run() -> Result<(), String> {
             },
             None => most,
         };
-        slept = mailbox
-            .wait(machine.wanted(), sleep)
-            .map_err(|e| e.to_string())?;
+        watch.slept(
+            mailbox
+                .wait(machine.wanted(), sleep)
+                .map_err(|e| e.to_string())?,
+        );
     }
 }
 

@@ -67,7 +67,7 @@ fn run() -> Result<(), String> {
     // that (at most `window` rounds) and sends it once they have; a dead node's is dropped.
     let mut sent_any = false;
     let mut past_round0 = false;
-    let (mut turns, mut slept) = (0u32, true);
+    let mut watch = child::ParentWatch::new(parent);
     loop {
         mailbox
             .drain(|bytes| machine.handle_frame(bytes))
@@ -101,10 +101,7 @@ fn run() -> Result<(), String> {
             child::fault_point(Endpoint::Plant, "round0");
             past_round0 = true;
         }
-        // A system call: after every sleep (when nobody rings, as when the orchestrator is
-        // gone, every wait is one) and every few turns, not every turn.
-        turns = turns.wrapping_add(1);
-        if (slept || turns % 16 == 0) && !child::parent_alive(parent) {
+        if watch.gone() {
             return Err("the orchestrator is gone".into());
         }
         let held = outs.values().any(|o| o.held() > 0);
@@ -113,8 +110,10 @@ fn run() -> Result<(), String> {
             Some(e) => until(machine.poll_timeout(), e, most),
             None => most,
         };
-        slept = mailbox
-            .wait(machine.wanted(), sleep)
-            .map_err(|e| e.to_string())?;
+        watch.slept(
+            mailbox
+                .wait(machine.wanted(), sleep)
+                .map_err(|e| e.to_string())?,
+        );
     }
 }

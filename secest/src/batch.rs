@@ -942,6 +942,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // Counted in place (a copy added at the end of the node's step stalls on its
         // loads: they would read what the scalar increments have just stored).
         let counts = &mut stats[off];
+        // The memoryless erasure rule's fast path: regular values straight into `fresh`.
+        let fresh_node = node.fast && fresh_path(cfg, modes);
         // The channel and the intake.
         if cfg.perfect {
             counts.messages += u64::from(node.regular_links);
@@ -965,7 +967,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 late: &mut reg_late[r0..r1],
                 due: reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
             };
-            if fresh_path(cfg, modes) {
+            if fresh_node {
                 fresh_count = [0, 0];
                 // The sink is the node's last slot.
                 let sink = u32::try_from(s1 - s0 - 1).unwrap_or(u32::MAX);
@@ -1157,7 +1159,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
         let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
-        let fresh_node = node.fast && fresh_path(cfg, modes);
         for (mi, m) in modes.iter().enumerate() {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];

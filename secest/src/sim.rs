@@ -656,6 +656,24 @@ fn step_nodes(
     Ok(())
 }
 
+/// The rounds of the nodes `outside` the network-wide engine (ascending), on this thread;
+/// `y` is scratch.
+fn step_outside(
+    input: &RoundInput<'_>,
+    outside: &[usize],
+    members: &mut [Member],
+    receivers: &mut [Receiver],
+    y: &mut Vec<f64>,
+) -> Result<(), SimError> {
+    let mut inbox: Vec<Incoming<'_>> = Vec::new();
+    for &i in outside {
+        if let (Some(m), Some(rx)) = (members.get_mut(i), receivers.get_mut(i)) {
+            step_node(input, i, m, rx, &mut inbox, y)?;
+        }
+    }
+    Ok(())
+}
+
 /// Node `to`'s round outside the network-wide engine (whose nodes it leaves alone): the
 /// channel, and its step. `inbox` and `y` are scratch.
 fn step_node<'a>(
@@ -966,24 +984,13 @@ fn run(
             plant: &plant,
         };
         match parallel {
-            // Few nodes outside the engine (adversaries, plans of other shapes): one thread,
-            // not a hand-off to the pool's (the same bits: a node reads only the round's
-            // input and its own state).
-            _ if others < PARALLEL_OTHERS => {
-                // (Messages borrow the round's input: an inbox per round.)
-                let mut inbox = Vec::new();
-                for &i in &outside {
-                    step_node(
-                        &input,
-                        i,
-                        &mut members[i],
-                        &mut receivers[i],
-                        &mut inbox,
-                        &mut y,
-                    )?;
-                }
+            // One thread, or few nodes outside the engine (adversaries, plans of other
+            // shapes): on this thread, not a hand-off to the pool's (the same bits: a node
+            // reads only the round's input and its own state).
+            None => step_outside(&input, &outside, &mut members, &mut receivers, &mut y)?,
+            Some(_) if others < PARALLEL_OTHERS => {
+                step_outside(&input, &outside, &mut members, &mut receivers, &mut y)?
             }
-            None => step_nodes(&input, 0, &mut members, &mut receivers)?,
             Some(pool) => {
                 use rayon::prelude::*;
                 let results: Vec<Result<(), SimError>> = pool.install(|| {

@@ -684,8 +684,9 @@ mod tests {
     use super::*;
 
     /// The digest is BLAKE3 of the regular nodes' estimate bytes, round after round, however
-    /// the buffer cuts them: rounds of several sizes, across several blocks, and a digest
-    /// taken in the middle (which must leave the rest of the run's digest unchanged).
+    /// the buffer cuts them: rounds of 120 bytes (which do not divide a block, so blocks end
+    /// inside rounds), across several blocks, and a digest taken in the middle (which must
+    /// leave the rest of the run's digest unchanged).
     #[test]
     fn the_digest_is_blake3_of_the_regular_rows_in_order() {
         let regular = [true, false, true, true, false, true, true];
