@@ -24,9 +24,9 @@
 //! message always arrives on time, so only the adversaries' links are looked at.
 
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
+use crate::decide::{decide, Coins, Decided, Simd};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
-use crate::rng::KeyedHash;
 use crate::rules::{mean, median, trimmed_mean, Rule};
 use crate::shim::ReceiverShim;
 use crate::sim::{payload, InLink, RoundInput, REGULAR};
@@ -174,15 +174,14 @@ struct Node {
     fast: bool,
 }
 
-/// A regular sender's in-link on a lossy channel, as the round's hot loop reads it: the
-/// link's per-round stream, where a round's estimates hold the sender's value for each of
+/// A regular sender's in-link on a lossy channel, as the round's hot loop reads it (its
+/// decisions are taken before, from `Config::reg_keys`): where a round's estimates hold the sender's value for each of
 /// the node's (one or two) consensus modes (`from * n + mode`; a one-mode node's second is
 /// its first again), and the memory slot that takes it, counted from the node's first slot
 /// (the node's sink slot for a mode the sender is no neighbour for, and for a one-mode
 /// node's second value).
 #[derive(Clone, Copy, Debug)]
 struct RegLink {
-    rounds: KeyedHash,
     idx: [u32; 2],
     at: [u32; 2],
 }
@@ -229,12 +228,33 @@ struct Config {
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
-    /// The lossy channels: the regular in-links of the nodes with `Node::fast`, and (the
-    /// random schedule) each one's stream of guaranteed slots, `blocks[i]` for `reg[i]`.
+    /// The lossy channels: the regular in-links of the nodes with `Node::fast`, the key of
+    /// each one's per-round stream, `reg_keys[i]` for `reg[i]`, and (the random schedule) of
+    /// its stream of guaranteed slots, `block_keys[i]` ([`crate::decide`] reads the two).
     reg: Vec<RegLink>,
-    blocks: Vec<KeyedHash>,
+    reg_keys: Vec<u64>,
+    block_keys: Vec<u64>,
+    /// The vector instructions the decisions are taken with.
+    simd: Simd,
     /// Per in-link: its index in `reg`, or `NONE`.
     link_reg: Vec<u32>,
+}
+
+impl Config {
+    /// Round `k`'s decisions on the fast path's links ([`crate::decide`]); `None` for the
+    /// channels that draw none, and for numbers past the 32 bits it takes (which
+    /// [`Batch::new`] refuses).
+    fn coins(&self, k: u64) -> Option<Coins> {
+        match self.kind {
+            Kind::Erasure | Kind::ErasureMasked => Some(Coins::erasure(self.coin)),
+            Kind::RandomSchedule => {
+                Coins::random_schedule(self.coin, crate::channel::words::block(self.t), k)
+            }
+            Kind::Delay => Coins::delay(self.window - 1),
+            Kind::ErasureDelay => Coins::erasure_delay(self.coin, self.window - 1),
+            Kind::Perfect | Kind::NowOrNever => None,
+        }
+    }
 }
 
 /// How a lossy channel treats a regular sender's link (which sends every round).
@@ -391,9 +411,14 @@ impl Batch {
             obs_lambdas: Vec::new(),
             sensors: Vec::new(),
             reg: Vec::new(),
-            blocks: Vec::new(),
+            reg_keys: Vec::new(),
+            block_keys: Vec::new(),
+            simd: Simd::detect(),
             link_reg: Vec::new(),
         };
+        if !matches!(kind, Kind::Perfect | Kind::NowOrNever) && cfg.coins(0).is_none() {
+            return None;
+        }
         let mut shims = Vec::new();
         let mut chans = Vec::new();
         for m in members {
@@ -496,11 +521,11 @@ impl Batch {
                         let idx = |i: usize| u(row.checked_add(two[i] as usize)?);
                         cfg.link_reg.push(u(cfg.reg.len())?);
                         cfg.reg.push(RegLink {
-                            rounds,
                             idx: [idx(0)?, idx(1)?],
                             at: [slot(0), slot(1)],
                         });
-                        cfg.blocks.push(blocks);
+                        cfg.reg_keys.push(rounds.key());
+                        cfg.block_keys.push(blocks.key());
                     } else {
                         cfg.link_reg.push(NONE);
                     }
@@ -930,6 +955,19 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let count = stats.len();
     let mut stack = [0.0f64; STACK_VALUES];
     let round = Round::new(cfg, input);
+    // The fast path's decisions of this round, for all the chunk's links at once (their
+    // on-time and late counts too).
+    let mut decided = vec![0u32; reg_on_time.len()];
+    if let Some(coins) = cfg.coins(k) {
+        let links = reg0..reg0 + decided.len();
+        let (keys, blocks) = (&cfg.reg_keys[links.clone()], &cfg.block_keys[links]);
+        let d = Decided {
+            out: &mut decided,
+            on_time: reg_on_time,
+            late: reg_late,
+        };
+        decide(cfg.simd, coins, k, keys, blocks, d);
+    }
     // The memoryless erasure rule's fresh values of a node's regular links, per mode.
     let mut fresh = [[0.0f64; STACK_VALUES]; 2];
     let mut fresh_count = [0usize; 2];
@@ -962,9 +1000,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             );
             let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
             let w = cfg.window as usize;
-            let links = RegCounts {
-                on_time: &mut reg_on_time[r0..r1],
-                late: &mut reg_late[r0..r1],
+            let links = RegLinks {
+                decided: &decided[r0..r1],
                 due: reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
             };
             if fresh_node {
@@ -1280,10 +1317,6 @@ struct Round {
     k1: u32,
     /// `k % window`: the delay channel's ring entry of this round.
     here: usize,
-    /// The random schedule: this round's block and position in it.
-    index: u64,
-    pos: u64,
-    block: u64,
     /// For `age < min(window, AGES)`: where the window holds the estimates sent `age`
     /// rounds ago.
     age_at: [usize; AGES],
@@ -1295,8 +1328,6 @@ const AGES: usize = 16;
 impl Round {
     fn new(cfg: &Config, input: &RoundInput<'_>) -> Self {
         let k = input.k;
-        let block = crate::channel::words::block(cfg.t);
-        let index = k / block;
         let mut age_at = [0; AGES];
         for (age, at) in age_at.iter_mut().enumerate().take(cfg.window as usize) {
             *at = slot_of_age(input, age) * input.stride;
@@ -1304,19 +1335,16 @@ impl Round {
         Self {
             k1: (k as u32).wrapping_add(1),
             here: (k % cfg.window) as usize,
-            index,
-            pos: k - index * block,
-            block,
             age_at,
         }
     }
 }
 
-/// A fast-path node's regular links' counters ([`Batch`]'s `reg_on_time`, `reg_late`,
-/// `reg_due`), in its `Config::reg` order.
-struct RegCounts<'a> {
-    on_time: &'a mut [u32],
-    late: &'a mut [u32],
+/// A fast-path node's regular links' decisions of the round ([`crate::decide`]'s outputs)
+/// and (the delay channel) their rings of messages due ([`Batch`]'s `reg_due`), in its
+/// `Config::reg` order.
+struct RegLinks<'a> {
+    decided: &'a [u32],
     due: &'a mut [u32],
 }
 
@@ -1329,7 +1357,7 @@ fn regular_into_memory(
     round: &Round,
     stamp1: &mut [u32],
     value: &mut [f64],
-    links: RegCounts<'_>,
+    links: RegLinks<'_>,
 ) {
     let put = |r: &RegLink, [v0, v1]: [f64; 2], s1: u32| {
         let [a0, a1] = r.at;
@@ -1360,7 +1388,7 @@ fn regular_fresh(
     sink: u32,
     fresh: &mut [[f64; STACK_VALUES]; 2],
     count: &mut [usize; 2],
-    links: RegCounts<'_>,
+    links: RegLinks<'_>,
 ) {
     let k1 = round.k1;
     let [f0, f1] = fresh;
@@ -1395,10 +1423,10 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 }
 
 /// The regular in-links of a node with one or two consensus modes on a random or delaying
-/// channel (`Node::fast`): each link's decision of this round from its stream words (the
-/// functions `LinkChannel` decides with), and the message it delivers (the latest due, or
-/// none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the coin.
-/// The same updates as the general loop of [`step_chunk`], in the same order per slot.
+/// channel (`Node::fast`): each link's decision of this round (taken before, for all the
+/// chunk's links at once: [`crate::decide`]), and the message it delivers (the latest due,
+/// or none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the
+/// coin. The same updates as the general loop of [`step_chunk`], in the same order per slot.
 /// `put(link, values, s1)` takes each link's message (its two values, stamp + 1 `s1`): into the memory
 /// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
 /// ([`regular_fresh`]). Its callers are not inlined: on their own, their loops keep their
@@ -1409,11 +1437,10 @@ fn regular_fast(
     node: &Node,
     input: &RoundInput<'_>,
     round: &Round,
-    links: RegCounts<'_>,
+    links: RegLinks<'_>,
     mut put: impl FnMut(&RegLink, [f64; 2], u32),
 ) {
-    use crate::channel::words;
-    let RegCounts { on_time, late, due } = links;
+    let RegLinks { decided, due } = links;
     let hist = input.hist;
     // The link's two values in the estimates sent at window offset `base` (a link whose
     // indices fall outside them, which the engine does not build, delivers nothing).
@@ -1424,10 +1451,8 @@ fn regular_fast(
             put(r, [v0, v1], s1);
         }
     };
-    let k = input.k;
     let k1 = round.k1;
-    let (r0, r1) = (node.r0 as usize, node.r1 as usize);
-    let reg = &cfg.reg[r0..r1];
+    let reg = &cfg.reg[node.r0 as usize..node.r1 as usize];
     let stride = input.stride;
     let w = cfg.window as usize;
     let est = input.slot * stride;
@@ -1437,27 +1462,16 @@ fn regular_fast(
         _ => slot_of_age(input, age) * stride,
     };
     match cfg.kind {
-        Kind::Erasure | Kind::ErasureMasked => {
-            let p = cfg.coin;
-            for (r, on) in reg.iter().zip(on_time) {
-                let o = !words::erased(r.rounds.at(k), p);
-                *on += u32::from(o);
-                put(r, est, select_unpredictable(o, k1, 0));
-            }
-        }
-        Kind::RandomSchedule => {
-            let p = cfg.coin;
-            for ((r, b), on) in reg.iter().zip(&cfg.blocks[r0..r1]).zip(on_time) {
-                let slot = words::guaranteed_slot(b, round.index, round.block);
-                let o = (round.pos == slot) | words::erased(r.rounds.at(k), p);
-                *on += u32::from(o);
-                put(r, est, select_unpredictable(o, k1, 0));
+        // The stamp plus one of what arrives (this round's message, or nothing).
+        Kind::Erasure | Kind::ErasureMasked | Kind::RandomSchedule => {
+            for (r, &s1) in reg.iter().zip(decided) {
+                put(r, est, s1);
             }
         }
         Kind::Delay => {
             let here = round.here;
-            for ((r, on), ring) in reg.iter().zip(on_time).zip(due.chunks_exact_mut(w)) {
-                let d = words::delay(r.rounds.at(k), cfg.window - 1) as usize;
+            for ((r, &d), ring) in reg.iter().zip(decided).zip(due.chunks_exact_mut(w)) {
+                let d = d as usize;
                 let latest = ring.get_mut(here).map_or(0, std::mem::take);
                 let o = d == 0;
                 // Due at `k + d`, whose entry is not this round's (on time: this round's,
@@ -1465,7 +1479,6 @@ fn regular_fast(
                 if let Some(e) = ring.get_mut(wrap(here + d, w)) {
                     *e = select_unpredictable(o, 0, k1);
                 }
-                *on += u32::from(o);
                 let s1 = select_unpredictable(o, k1, latest);
                 // The latest due was sent `k + 1 - s1 < window` rounds ago (none: this
                 // round's row, not taken).
@@ -1474,18 +1487,10 @@ fn regular_fast(
             }
         }
         Kind::ErasureDelay => {
-            let e = cfg.coin;
-            let t = cfg.window - 1;
-            for ((r, on), lt) in reg.iter().zip(on_time).zip(late) {
-                let erased = words::erased(r.rounds.at(2 * k), e);
-                let age = words::replay_age(r.rounds.at(2 * k + 1), t);
-                // Erased: the replay of `age` rounds ago, when there is one.
-                let replay = erased & (age <= k);
-                *on += u32::from(!erased);
-                *lt += u32::from(replay);
-                let age = select_unpredictable(replay, age as u32, 0);
-                let s1 = select_unpredictable(replay | !erased, k1.wrapping_sub(age), 0);
-                put(r, sent(age as usize), s1);
+            // This round's message or a replay of `k + 1 - s1 < window` rounds ago.
+            for (r, &s1) in reg.iter().zip(decided) {
+                let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
+                put(r, sent(age), s1);
             }
         }
         Kind::Perfect | Kind::NowOrNever => {}

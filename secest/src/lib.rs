@@ -35,6 +35,7 @@ pub mod adversary;
 mod batch;
 pub mod blockrules;
 pub mod channel;
+mod decide;
 pub mod design;
 pub mod graph;
 pub mod kalman;

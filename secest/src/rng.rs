@@ -73,7 +73,7 @@ impl CounterRng {
 
 /// The SplitMix64 output function (Stafford's "Mix13" finalizer): a bijection of `u64`
 /// with full avalanche.
-#[inline]
+#[inline(always)]
 fn mix64(mut z: u64) -> u64 {
     z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
     z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
@@ -108,11 +108,27 @@ impl KeyedHash {
     /// The 64-bit word owned by `index`.
     #[inline]
     pub fn at(&self, index: u64) -> u64 {
-        mix64(
-            self.start
-                .wrapping_add(index.wrapping_add(1).wrapping_mul(GOLDEN)),
-        )
+        keyed_word(self.start, index_offset(index))
     }
+
+    /// The stream's key: `at(i) == keyed_word(key(), index_offset(i))`, so that a loop over
+    /// many streams at one index reads only their keys.
+    pub(crate) fn key(&self) -> u64 {
+        self.start
+    }
+}
+
+/// What index `i` adds to a stream's key ([`keyed_word`]).
+#[inline(always)]
+pub(crate) fn index_offset(index: u64) -> u64 {
+    index.wrapping_add(1).wrapping_mul(GOLDEN)
+}
+
+/// [`KeyedHash::at`] from the stream's key and the index's offset: integer operations only,
+/// the same bits whether a loop computes it one stream at a time or many side by side.
+#[inline(always)]
+pub(crate) fn keyed_word(key: u64, offset: u64) -> u64 {
+    mix64(key.wrapping_add(offset))
 }
 
 /// A uniform number in `[0, 1)` from the top 53 bits of `word`.
@@ -125,6 +141,26 @@ pub fn below(word: u64, n: u64) -> u64 {
     ((u128::from(word) * u128::from(n)) >> 64) as u64
 }
 
+/// [`below`] for `n < 2^32`, from 32-bit products (which vector units have; they have no
+/// 64 x 64 -> 128 multiplication). With `word = h 2^32 + l`, `word n / 2^64 = (h n + l n / 2^32)
+/// / 2^32`, and the fractional part of `l n / 2^32` cannot carry the sum over a multiple of
+/// `2^32`, so `((h n + floor(l n / 2^32)) >> 32)` is the same number (which fits: it is
+/// below `2^32 n`).
+#[inline(always)]
+pub(crate) fn below32(word: u64, n: u32) -> u64 {
+    let n = u64::from(n);
+    ((word >> 32) * n + (((word & 0xffff_ffff) * n) >> 32)) >> 32
+}
+
+/// The integer form of a coin `unit(word) < p`: `(word >> 11) < coin_threshold(p)`. The
+/// conversion of `word >> 11 < 2^53` is exact and so is its scaling by `2^-53`, so the
+/// comparison is `x < p 2^53` between reals, which for an integer `x` is `x < ceil(p 2^53)`
+/// (`p 2^53` is exact too; for `p` not in `[0, 1]` the saturating cast gives 0 or a bound
+/// no `x` reaches, and NaN, which no coin is below, gives 0).
+pub(crate) fn coin_threshold(p: f64) -> u64 {
+    (p * (1u64 << 53) as f64).ceil() as u64
+}
+
 /// A uniform number in `[-1, 1)`.
 pub fn symmetric(word: u64) -> f64 {
     2.0 * unit(word) - 1.0
@@ -133,6 +169,82 @@ pub fn symmetric(word: u64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Words that reach the edges of the maps: zero, all ones, halves and the carries of the
+    /// 32-bit split, then hashed ones.
+    fn edge_words() -> Vec<u64> {
+        let mut w = vec![
+            0,
+            1,
+            u64::MAX,
+            u64::MAX - 1,
+            1 << 63,
+            (1 << 32) - 1,
+            1 << 32,
+        ];
+        w.extend([
+            0xffff_ffff_0000_0000,
+            0x0000_0000_ffff_ffff,
+            0x8000_0000_8000_0000,
+        ]);
+        w.extend((0..20_000).map(mix64));
+        w
+    }
+
+    #[test]
+    fn below32_is_below_for_every_32_bit_n() {
+        let mut ns = vec![0u32, 1, 2, 3, 4, 5, 7, 1000, 65_537, u32::MAX - 1, u32::MAX];
+        ns.extend((0..200).map(|i| mix64(1_000 + i) as u32));
+        for &n in &ns {
+            for &w in &edge_words() {
+                assert_eq!(below32(w, n), below(w, u64::from(n)), "word {w:#x}, n {n}");
+            }
+        }
+    }
+
+    #[test]
+    fn the_integer_coin_is_the_float_coin() {
+        let ps = [
+            0.0,
+            -0.0,
+            1e-300,
+            f64::MIN_POSITIVE,
+            1e-16,
+            0.1,
+            0.3,
+            0.5,
+            0.7,
+            0.9,
+            1.0 - f64::EPSILON,
+            1.0,
+            1.5,
+            f64::INFINITY,
+            -0.5,
+            f64::NAN,
+        ];
+        // Also the words right at each threshold, where a rounding would show.
+        for &p in &ps {
+            let t = coin_threshold(p);
+            let mut words = edge_words();
+            for x in [t.wrapping_sub(1), t, t.wrapping_add(1)] {
+                if x < 1 << 53 {
+                    words.push(x << 11);
+                    words.push((x << 11) | 0x7ff);
+                }
+            }
+            for &w in &words {
+                assert_eq!((w >> 11) < t, unit(w) < p, "word {w:#x}, p {p}");
+            }
+        }
+    }
+
+    #[test]
+    fn a_keyed_word_is_the_streams_word() {
+        let h = KeyedHash::new(7, Purpose::Channel, link_stream(3, 9));
+        for i in [0, 1, 2, 999, u64::MAX] {
+            assert_eq!(keyed_word(h.key(), index_offset(i)), h.at(i));
+        }
+    }
 
     #[test]
     fn random_access_equals_sequential() {
