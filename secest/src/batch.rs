@@ -1001,7 +1001,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
             let w = cfg.window as usize;
             let links = RegLinks {
-                decided: &decided[r0..r1],
+                decided: &mut decided[r0..r1],
                 due: reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
             };
             if fresh_node {
@@ -1344,7 +1344,7 @@ impl Round {
 /// and (the delay channel) their rings of messages due ([`Batch`]'s `reg_due`), in its
 /// `Config::reg` order.
 struct RegLinks<'a> {
-    decided: &'a [u32],
+    decided: &'a mut [u32],
     due: &'a mut [u32],
 }
 
@@ -1359,13 +1359,9 @@ fn regular_into_memory(
     value: &mut [f64],
     links: RegLinks<'_>,
 ) {
-    let put = |r: &RegLink, [v0, v1]: [f64; 2], s1: u32| {
-        let [a0, a1] = r.at;
-        if let (Some(s), Some(v)) = (stamp1.get_mut(a0 as usize), value.get_mut(a0 as usize)) {
-            update(s, v, s1, v0);
-        }
-        if let (Some(s), Some(v)) = (stamp1.get_mut(a1 as usize), value.get_mut(a1 as usize)) {
-            update(s, v, s1, v1);
+    let put = |_: usize, at: u32, v: f64, s1: u32| {
+        if let (Some(s), Some(x)) = (stamp1.get_mut(at as usize), value.get_mut(at as usize)) {
+            update(s, x, s1, v);
         }
     };
     regular_fast(cfg, node, input, round, links, put);
@@ -1393,17 +1389,15 @@ fn regular_fresh(
     let k1 = round.k1;
     let [f0, f1] = fresh;
     let [mut c0, mut c1] = *count;
-    let put = |r: &RegLink, [v0, v1]: [f64; 2], s1: u32| {
-        let [a0, a1] = r.at;
-        let now = s1 == k1;
-        if let Some(x) = f0.get_mut(c0) {
-            *x = v0;
+    let into = |f: &mut [f64; STACK_VALUES], c: &mut usize, at: u32, v: f64, s1: u32| {
+        if let Some(x) = f.get_mut(*c) {
+            *x = v;
         }
-        c0 += usize::from(now & (a0 != sink));
-        if let Some(x) = f1.get_mut(c1) {
-            *x = v1;
-        }
-        c1 += usize::from(now & (a1 != sink));
+        *c += usize::from((s1 == k1) & (at != sink));
+    };
+    let put = |m: usize, at: u32, v: f64, s1: u32| match m {
+        0 => into(f0, &mut c0, at, v, s1),
+        _ => into(f1, &mut c1, at, v, s1),
     };
     regular_fast(cfg, node, input, round, links, put);
     *count = [c0, c1];
@@ -1425,12 +1419,17 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// The regular in-links of a node with one or two consensus modes on a random or delaying
 /// channel (`Node::fast`): each link's decision of this round (taken before, for all the
 /// chunk's links at once: [`crate::decide`]), and the message it delivers (the latest due,
-/// or none: stamp + 1 = 0, which no slot takes) into the memory, without a branch on the
-/// coin. The same updates as the general loop of [`step_chunk`], in the same order per slot.
-/// `put(link, values, s1)` takes each link's message (its two values, stamp + 1 `s1`): into the memory
+/// or none: stamp + 1 = 0, which no slot takes), without a branch on the coin. The same
+/// updates as the general loop of [`step_chunk`], in the same order per slot.
+///
+/// The delay channel first turns each link's lateness into what arrives (`decided`
+/// then holds the stamp plus one of every link's delivery, as it does for the other
+/// channels); then one loop per consensus mode hands each link's value for that mode to
+/// `put(mode, slot, value, s1)` (the mode a constant in each loop), with
+/// the link's memory slot for the mode and the delivery's stamp + 1 `s1`: into the memory
 /// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
-/// ([`regular_fresh`]). Its callers are not inlined: on their own, their loops keep their
-/// slices in registers.
+/// ([`regular_fresh`]). A loop per mode keeps its few slices in registers; its callers are
+/// not inlined, for the same reason.
 #[inline(always)]
 fn regular_fast(
     cfg: &Config,
@@ -1438,62 +1437,70 @@ fn regular_fast(
     input: &RoundInput<'_>,
     round: &Round,
     links: RegLinks<'_>,
-    mut put: impl FnMut(&RegLink, [f64; 2], u32),
+    mut put: impl FnMut(usize, u32, f64, u32),
 ) {
     let RegLinks { decided, due } = links;
     let hist = input.hist;
-    // The link's two values in the estimates sent at window offset `base` (a link whose
-    // indices fall outside them, which the engine does not build, delivers nothing).
-    let mut put = |r: &RegLink, base: usize, s1: u32| {
-        let [i0, i1] = r.idx;
-        if let (Some(&v0), Some(&v1)) = (hist.get(base + i0 as usize), hist.get(base + i1 as usize))
-        {
-            put(r, [v0, v1], s1);
-        }
-    };
     let k1 = round.k1;
     let reg = &cfg.reg[node.r0 as usize..node.r1 as usize];
     let stride = input.stride;
     let w = cfg.window as usize;
     let est = input.slot * stride;
-    // Where the window holds the estimates sent `age < window` rounds ago.
-    let sent = |age: usize| match round.age_at.get(age) {
-        Some(&at) if w <= AGES => at,
-        _ => slot_of_age(input, age) * stride,
+    if cfg.kind == Kind::Delay {
+        let here = round.here;
+        for (d, ring) in decided.iter_mut().zip(due.chunks_exact_mut(w)) {
+            let late = *d as usize;
+            let latest = ring.get_mut(here).map_or(0, std::mem::take);
+            let o = late == 0;
+            // Due at `k + late`, whose entry is not this round's (on time: this round's,
+            // which stays empty).
+            if let Some(e) = ring.get_mut(wrap(here + late, w)) {
+                *e = select_unpredictable(o, 0, k1);
+            }
+            *d = select_unpredictable(o, k1, latest);
+        }
+    }
+    let decided = &*decided;
+    // Where the window holds the estimates a delivery of stamp + 1 `s1` was sent with: the
+    // delay channels' latest due or replay was sent `k + 1 - s1 < window` rounds ago (none:
+    // this round's row, which no slot takes).
+    let aged = matches!(cfg.kind, Kind::Delay | Kind::ErasureDelay);
+    let sent = |s1: u32| {
+        let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
+        match round.age_at.get(age) {
+            Some(&at) if w <= AGES => at,
+            _ => slot_of_age(input, age) * stride,
+        }
     };
-    match cfg.kind {
-        // The stamp plus one of what arrives (this round's message, or nothing).
-        Kind::Erasure | Kind::ErasureMasked | Kind::RandomSchedule => {
-            for (r, &s1) in reg.iter().zip(decided) {
-                put(r, est, s1);
+    let (r, d, h) = (reg, decided, hist);
+    if aged {
+        mode_pass(r, d, h, 0, sent, |at, v, s1| put(0, at, v, s1));
+        mode_pass(r, d, h, 1, sent, |at, v, s1| put(1, at, v, s1));
+    } else {
+        mode_pass(r, d, h, 0, |_| est, |at, v, s1| put(0, at, v, s1));
+        mode_pass(r, d, h, 1, |_| est, |at, v, s1| put(1, at, v, s1));
+    }
+}
+
+/// [`regular_fast`]'s loop for mode `m` (0 or 1) of its node: each link's value for it, in
+/// the estimates sent at window offset `base(s1)` for a delivery of stamp + 1 `s1`, handed
+/// to `put(slot, value, s1)`. A link whose index falls outside the estimates (which the
+/// engine does not build) delivers nothing.
+#[inline(always)]
+fn mode_pass(
+    reg: &[RegLink],
+    decided: &[u32],
+    hist: &[f64],
+    m: usize,
+    base: impl Fn(u32) -> usize,
+    mut put: impl FnMut(u32, f64, u32),
+) {
+    for (r, &s1) in reg.iter().zip(decided) {
+        if let (Some(&i), Some(&at)) = (r.idx.get(m), r.at.get(m)) {
+            if let Some(&v) = hist.get(base(s1) + i as usize) {
+                put(at, v, s1);
             }
         }
-        Kind::Delay => {
-            let here = round.here;
-            for ((r, &d), ring) in reg.iter().zip(decided).zip(due.chunks_exact_mut(w)) {
-                let d = d as usize;
-                let latest = ring.get_mut(here).map_or(0, std::mem::take);
-                let o = d == 0;
-                // Due at `k + d`, whose entry is not this round's (on time: this round's,
-                // which stays empty).
-                if let Some(e) = ring.get_mut(wrap(here + d, w)) {
-                    *e = select_unpredictable(o, 0, k1);
-                }
-                let s1 = select_unpredictable(o, k1, latest);
-                // The latest due was sent `k + 1 - s1 < window` rounds ago (none: this
-                // round's row, not taken).
-                let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
-                put(r, sent(age), s1);
-            }
-        }
-        Kind::ErasureDelay => {
-            // This round's message or a replay of `k + 1 - s1 < window` rounds ago.
-            for (r, &s1) in reg.iter().zip(decided) {
-                let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
-                put(r, sent(age), s1);
-            }
-        }
-        Kind::Perfect | Kind::NowOrNever => {}
     }
 }
 
