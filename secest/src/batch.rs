@@ -177,8 +177,7 @@ struct Node {
 /// A regular sender's in-link on a lossy channel, as the round's hot loop reads it (its
 /// decisions are taken before, from `Config::reg_keys`): where a round's estimates hold the sender's value for each of
 /// the node's (one or two) consensus modes (`from * n + mode`; a one-mode node's second is
-/// its first again), and the memory slot that takes it, counted from the node's first slot
-/// (the node's sink slot for a mode the sender is no neighbour for, and for a one-mode
+/// its first again), and the memory slot that takes it (the node's sink slot for a mode the sender is no neighbour for, and for a one-mode
 /// node's second value).
 #[derive(Clone, Copy, Debug)]
 struct RegLink {
@@ -511,10 +510,9 @@ impl Batch {
                     let chan = LinkChannel::new(channel, seed, from, plan.id);
                     if fast && adversary == REGULAR {
                         let p = &cfg.positions[cfg.positions.len() - mc..];
-                        let first = *cfg.slot_start.last()?;
                         let slot = |i: usize| match p.get(i) {
-                            Some(&at) if at != NONE => at - first,
-                            _ => sink - first,
+                            Some(&at) if at != NONE => at,
+                            _ => sink,
                         };
                         let (rounds, blocks) = chan.streams().unwrap_or_default();
                         let row = from.checked_mul(n)?;
@@ -968,6 +966,21 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         };
         decide(cfg.simd, coins, k, keys, blocks, d);
     }
+    // Unless the rule is the memoryless one (whose nodes may take their values straight
+    // from the links), every fast-path link of the chunk goes into the memory in one go,
+    // before the nodes' adversaries: their slots are not the same, so the order per slot
+    // is the one a node at a time would give.
+    let all_into_memory = cfg.rule != Rule::ErasureLfse;
+    if all_into_memory && !decided.is_empty() {
+        let reg = &cfg.reg[reg0..reg0 + decided.len()];
+        let links = reg_links(0, decided.len(), &mut decided, reg_due, cfg.window as usize);
+        let memory = Memory {
+            slot0,
+            stamp1: &mut *stamp1,
+            value: &mut *value,
+        };
+        regular_into_memory(cfg, reg, input, &round, memory, links);
+    }
     // The memoryless erasure rule's fresh values of a node's regular links, per mode.
     let mut fresh = [[0.0f64; STACK_VALUES]; 2];
     let mut fresh_count = [0usize; 2];
@@ -994,40 +1007,25 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 receive_forged(cfg, input, &node, li, k, slot0, counts, stamp1, value);
             }
         } else if node.fast {
-            let (s0, s1) = (
-                cfg.slot_start[b] as usize - slot0,
-                cfg.slot_start[b + 1] as usize - slot0,
-            );
-            let (r0, r1) = (node.r0 as usize - reg0, node.r1 as usize - reg0);
-            let w = cfg.window as usize;
-            let links = RegLinks {
-                decided: &mut decided[r0..r1],
-                due: reg_due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
-            };
-            if fresh_node {
-                fresh_count = [0, 0];
-                // The sink is the node's last slot.
-                let sink = u32::try_from(s1 - s0 - 1).unwrap_or(u32::MAX);
-                regular_fresh(
-                    cfg,
-                    &node,
-                    input,
-                    &round,
-                    sink,
-                    &mut fresh,
-                    &mut fresh_count,
-                    links,
-                );
-            } else {
-                regular_into_memory(
-                    cfg,
-                    &node,
-                    input,
-                    &round,
-                    &mut stamp1[s0..s1],
-                    &mut value[s0..s1],
-                    links,
-                );
+            if !all_into_memory {
+                let (r0, r1) = (node.r0 as usize, node.r1 as usize);
+                let w = cfg.window as usize;
+                let links = reg_links(r0 - reg0, r1 - reg0, &mut decided, reg_due, w);
+                if fresh_node {
+                    fresh_count = [0, 0];
+                    // The sink is the node's last slot.
+                    let sink = cfg.slot_start[b + 1].wrapping_sub(1);
+                    let reg = &cfg.reg[r0..r1];
+                    let (fresh, count) = (&mut fresh, &mut fresh_count);
+                    regular_fresh(cfg, reg, input, &round, sink, fresh, count, links);
+                } else {
+                    let memory = Memory {
+                        slot0,
+                        stamp1: &mut *stamp1,
+                        value: &mut *value,
+                    };
+                    regular_into_memory(cfg, &cfg.reg[r0..r1], input, &round, memory, links);
+                }
             }
         } else {
             let l0 = cfg.link_start[b] as usize;
@@ -1340,6 +1338,28 @@ impl Round {
     }
 }
 
+/// The fast-path links `r0..r1` of a chunk (counted from its first) as [`regular_fast`]
+/// takes them, from the chunk's decisions and (the delay channel) rings.
+fn reg_links<'a>(
+    r0: usize,
+    r1: usize,
+    decided: &'a mut [u32],
+    due: &'a mut [u32],
+    w: usize,
+) -> RegLinks<'a> {
+    RegLinks {
+        decided: decided.get_mut(r0..r1).unwrap_or_default(),
+        due: due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
+    }
+}
+
+/// The memory of a chunk's nodes: its slots from `slot0` on.
+struct Memory<'a> {
+    slot0: usize,
+    stamp1: &'a mut [u32],
+    value: &'a mut [f64],
+}
+
 /// A fast-path node's regular links' decisions of the round ([`crate::decide`]'s outputs)
 /// and (the delay channel) their rings of messages due ([`Batch`]'s `reg_due`), in its
 /// `Config::reg` order.
@@ -1352,19 +1372,24 @@ struct RegLinks<'a> {
 #[inline(never)]
 fn regular_into_memory(
     cfg: &Config,
-    node: &Node,
+    reg: &[RegLink],
     input: &RoundInput<'_>,
     round: &Round,
-    stamp1: &mut [u32],
-    value: &mut [f64],
+    memory: Memory<'_>,
     links: RegLinks<'_>,
 ) {
+    let Memory {
+        slot0,
+        stamp1,
+        value,
+    } = memory;
     let put = |_: usize, at: u32, v: f64, s1: u32| {
-        if let (Some(s), Some(x)) = (stamp1.get_mut(at as usize), value.get_mut(at as usize)) {
+        let at = (at as usize).wrapping_sub(slot0);
+        if let (Some(s), Some(x)) = (stamp1.get_mut(at), value.get_mut(at)) {
             update(s, x, s1, v);
         }
     };
-    regular_fast(cfg, node, input, round, links, put);
+    regular_fast(cfg, reg, input, round, links, put);
 }
 
 /// [`regular_fast`] for the memoryless erasure rule, which aggregates only the values
@@ -1378,7 +1403,7 @@ fn regular_into_memory(
 #[allow(clippy::too_many_arguments)]
 fn regular_fresh(
     cfg: &Config,
-    node: &Node,
+    reg: &[RegLink],
     input: &RoundInput<'_>,
     round: &Round,
     sink: u32,
@@ -1399,7 +1424,7 @@ fn regular_fresh(
         0 => into(f0, &mut c0, at, v, s1),
         _ => into(f1, &mut c1, at, v, s1),
     };
-    regular_fast(cfg, node, input, round, links, put);
+    regular_fast(cfg, reg, input, round, links, put);
     *count = [c0, c1];
 }
 
@@ -1416,11 +1441,13 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
     wrap(input.slot + w - age, w)
 }
 
-/// The regular in-links of a node with one or two consensus modes on a random or delaying
-/// channel (`Node::fast`): each link's decision of this round (taken before, for all the
-/// chunk's links at once: [`crate::decide`]), and the message it delivers (the latest due,
-/// or none: stamp + 1 = 0, which no slot takes), without a branch on the coin. The same
-/// updates as the general loop of [`step_chunk`], in the same order per slot.
+/// The regular in-links `reg` of nodes with one or two consensus modes on a random or
+/// delaying channel (`Node::fast`; one node's, or all a chunk's): each link's decision of
+/// this round (taken before, for all the chunk's links at once: [`crate::decide`]), and the
+/// message it delivers (the latest due, or none: stamp + 1 = 0, which no slot takes),
+/// without a branch on the coin. The same updates as the general loop of [`step_chunk`], in
+/// the same order per slot (a link's slots are its node's, and no other link's but the
+/// sink's, which no gather reads).
 ///
 /// The delay channel first turns each link's lateness into what arrives (`decided`
 /// then holds the stamp plus one of every link's delivery, as it does for the other
@@ -1433,7 +1460,7 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 #[inline(always)]
 fn regular_fast(
     cfg: &Config,
-    node: &Node,
+    reg: &[RegLink],
     input: &RoundInput<'_>,
     round: &Round,
     links: RegLinks<'_>,
@@ -1442,7 +1469,6 @@ fn regular_fast(
     let RegLinks { decided, due } = links;
     let hist = input.hist;
     let k1 = round.k1;
-    let reg = &cfg.reg[node.r0 as usize..node.r1 as usize];
     let stride = input.stride;
     let w = cfg.window as usize;
     let est = input.slot * stride;
