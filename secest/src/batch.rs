@@ -967,25 +967,28 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         decide(cfg.simd, coins, k, keys, blocks, d);
     }
     // Unless the rule is the memoryless one (whose nodes may take their values straight
-    // from the links), every fast-path link of the chunk goes into the memory in one go,
-    // before the nodes' adversaries: their slots are not the same, so the order per slot
-    // is the one a node at a time would give.
+    // from the links), the fast-path links go into the memory `INTAKE` nodes at a time
+    // (long loops, whose slots are still in cache when the nodes gather them), before
+    // those nodes' adversaries: their slots are not the same, so the order per slot is the
+    // one a node at a time would give.
     let all_into_memory = cfg.rule != Rule::ErasureLfse;
-    if all_into_memory && !decided.is_empty() {
-        let reg = &cfg.reg[reg0..reg0 + decided.len()];
-        let links = reg_links(0, decided.len(), &mut decided, reg_due, cfg.window as usize);
-        let memory = Memory {
-            slot0,
-            stamp1: &mut *stamp1,
-            value: &mut *value,
-        };
-        regular_into_memory(cfg, reg, input, &round, memory, links);
-    }
     // The memoryless erasure rule's fresh values of a node's regular links, per mode.
     let mut fresh = [[0.0f64; STACK_VALUES]; 2];
     let mut fresh_count = [0usize; 2];
     for off in 0..count {
         let b = b0 + off;
+        if all_into_memory && off % INTAKE == 0 && !decided.is_empty() {
+            let last = (off + INTAKE).min(count) - 1;
+            let (r0, r1) = (cfg.nodes[b].r0 as usize, cfg.nodes[b0 + last].r1 as usize);
+            let w = cfg.window as usize;
+            let links = reg_links(r0 - reg0, r1 - reg0, &mut decided, reg_due, w);
+            let memory = Memory {
+                slot0,
+                stamp1: &mut *stamp1,
+                value: &mut *value,
+            };
+            regular_into_memory(cfg, &cfg.reg[r0..r1], input, &round, memory, links);
+        }
         let node = cfg.nodes[b];
         let to = node.id as usize;
         let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
@@ -1308,6 +1311,9 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         }
     }
 }
+
+/// How many nodes' fast-path links [`step_chunk`] moves into the memory in one loop.
+const INTAKE: usize = 32;
 
 /// What the lossy channels' fast path computes once per round.
 struct Round {
