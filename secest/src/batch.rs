@@ -305,8 +305,9 @@ pub(crate) struct Batch {
     reg_late: Vec<u32>,
     reg_due: Vec<u32>,
     rounds: u64,
-    /// Per part of a round (a thread's task): the nodes waiting to be sorted side by side.
-    lanes: Vec<Lanes>,
+    /// Per part of a round (a thread's task): the nodes waiting to be sorted side by side,
+    /// and the fast path's decisions of the round (kept from round to round: no allocation).
+    lanes: Vec<(Lanes, Vec<u32>)>,
 }
 
 /// One node for [`Batch::new`]: its plan, in-neighbours (ascending) and their adversary
@@ -336,7 +337,7 @@ struct Chunk<'a> {
     reg_on_time: &'a mut [u32],
     reg_late: &'a mut [u32],
     reg_due: &'a mut [u32],
-    lanes: &'a mut Lanes,
+    lanes: (&'a mut Lanes, &'a mut Vec<u32>),
 }
 
 impl Batch {
@@ -717,7 +718,7 @@ impl Batch {
         let zhat = &self.zhat;
         let mut chunks = Vec::with_capacity(parts);
         if self.lanes.len() < parts {
-            self.lanes.resize_with(parts, Lanes::new);
+            self.lanes.resize_with(parts, || (Lanes::new(), Vec::new()));
         }
         let mut lanes = self.lanes.iter_mut();
         {
@@ -778,7 +779,7 @@ impl Batch {
                     reg_late: rl,
                     reg_due: rd,
                     lanes: match lanes.next() {
-                        Some(l) => l,
+                        Some((l, d)) => (l, d),
                         None => break,
                     },
                 });
@@ -955,12 +956,15 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let round = Round::new(cfg, input);
     // The fast path's decisions of this round, for all the chunk's links at once (their
     // on-time and late counts too).
-    let mut decided = vec![0u32; reg_on_time.len()];
+    let (lanes, decided) = lanes;
+    // (Every entry is written before it is read.)
+    decided.resize(reg_on_time.len(), 0);
+    let decided = &mut decided[..];
     if let Some(coins) = cfg.coins(k) {
         let links = reg0..reg0 + decided.len();
         let (keys, blocks) = (&cfg.reg_keys[links.clone()], &cfg.block_keys[links]);
         let d = Decided {
-            out: &mut decided,
+            out: &mut *decided,
             on_time: reg_on_time,
             late: reg_late,
         };
@@ -981,7 +985,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let last = (off + INTAKE).min(count) - 1;
             let (r0, r1) = (cfg.nodes[b].r0 as usize, cfg.nodes[b0 + last].r1 as usize);
             let w = cfg.window as usize;
-            let links = reg_links(r0 - reg0, r1 - reg0, &mut decided, reg_due, w);
+            let links = reg_links(r0 - reg0, r1 - reg0, decided, reg_due, w);
             let memory = Memory {
                 slot0,
                 stamp1: &mut *stamp1,
@@ -1013,7 +1017,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             if !all_into_memory {
                 let (r0, r1) = (node.r0 as usize, node.r1 as usize);
                 let w = cfg.window as usize;
-                let links = reg_links(r0 - reg0, r1 - reg0, &mut decided, reg_due, w);
+                let links = reg_links(r0 - reg0, r1 - reg0, decided, reg_due, w);
                 if fresh_node {
                     fresh_count = [0, 0];
                     // The sink is the node's last slot.
