@@ -1601,7 +1601,9 @@ impl Lanes {
     #[inline(always)]
     fn column(&mut self, c: usize) -> (&mut [[f64; LANES]], usize) {
         let base = self.base[c];
-        (&mut self.vals[base..base + c], self.fill[c])
+        // (`fill[c] < LANES`: `commit` flushes a full block. Said to the compiler, which then
+        // checks no row's `[lane]`.)
+        (&mut self.vals[base..base + c], self.fill[c] % LANES)
     }
 
     /// The values written to [`Lanes::column`]'s lane are one trimmed mean, whose result
@@ -1780,9 +1782,13 @@ fn gather_rows(
     rows: &mut [[f64; LANES]],
     lane: usize,
 ) {
+    // Every slot has its row (`Lanes::column`: as many rows as values): said to the
+    // compiler, which then checks no row per slot.
+    let len = stamp1.len().min(value.len()).min(rows.len());
+    let (stamp1, value, rows) = (&stamp1[..len], &value[..len], &mut rows[..len]);
     slot_values(rule, powers, lambda, stamp1, value, now, |i, x| {
-        if let Some(out) = rows.get_mut(i).and_then(|row| row.get_mut(lane)) {
-            *out = x;
+        if let Some(row) = rows.get_mut(i) {
+            row[lane] = x;
         }
     });
 }
