@@ -25,6 +25,17 @@ fn scenario(
     adversaries: Vec<(usize, Strategy)>,
     two_modes: bool,
 ) -> Scenario {
+    scenario_on(channel, rule, adversaries, two_modes, 0.05)
+}
+
+/// [`scenario`] with every other ordered pair an edge with probability `extra_p`.
+fn scenario_on(
+    channel: ChannelModel,
+    rule: Rule,
+    adversaries: Vec<(usize, Strategy)>,
+    two_modes: bool,
+    extra_p: f64,
+) -> Scenario {
     let nodes = 80;
     let system = if two_modes {
         // Two unstable modes: most nodes run consensus on both, the sensors that see one
@@ -59,7 +70,7 @@ fn scenario(
     Scenario {
         name: "reference".into(),
         system,
-        graph: Graph::random_robust(nodes, 7, 13, 0.05, false, 5).expect("graph"),
+        graph: Graph::random_robust(nodes, 7, 13, extra_p, false, 5).expect("graph"),
         f: 1,
         rule,
         m: rule.default_m().max(2),
@@ -200,6 +211,56 @@ fn reference(sc: &Scenario, design: &Design) -> Run {
         })
         .collect();
     (digest.hex(), links, stats)
+}
+
+/// The engine's run of `sc` against the reference driver's: digest, link counts, counters.
+fn assert_engine_matches(sc: &Scenario, label: &str) {
+    let design = Design::new(sc).expect("design");
+    let (want, links, stats) = reference(sc, &design);
+    let mut digest = TraceDigest::new();
+    let (outcome, batched) =
+        simulate_engine(sc, &design, &mut digest, 1, Engine::Batch).expect("simulate");
+    let expected = sc.graph.len() - sc.adversaries.len();
+    assert_eq!(batched, expected, "{label}: nodes the engine took");
+    assert_eq!(digest.hex(), want, "{label}: digest");
+    assert_eq!(outcome.links, links, "{label}: link counts");
+    assert_eq!(outcome.node_stats, stats, "{label}: node counters");
+}
+
+/// The engine's cases the main test's scenarios do not reach: delaying channels whose window
+/// (`T + 1`) is longer than the ages it tabulates (16), and neighbourhoods of more than the
+/// 32 values a trimmed mean takes on the stack and in its lanes (the memoryless erasure
+/// rule's nodes then go through the memory, one at a time).
+#[test]
+fn the_engine_gives_the_reference_bits_on_long_windows_and_wide_neighbourhoods() {
+    let adversaries = || {
+        vec![
+            (20, Strategy::FreshStale { age: 5 }),
+            (45, Strategy::TwoFaced { offset: 1.0 }),
+        ]
+    };
+    for channel in [
+        ChannelModel::Delay { t: 17 },
+        ChannelModel::ErasureDelay { e: 0.4, t: 20 },
+    ] {
+        for two_modes in [false, true] {
+            let sc = scenario(channel, Rule::SwLfse, adversaries(), two_modes);
+            assert_engine_matches(&sc, &format!("{channel}, two modes: {two_modes}"));
+        }
+    }
+    for channel in [
+        ChannelModel::Erasure { p: 0.2 },
+        ChannelModel::Delay { t: 3 },
+    ] {
+        for rule in [Rule::ErasureLfse, Rule::SwLfse] {
+            let sc = scenario_on(channel, rule, adversaries(), true, 0.6);
+            let design = Design::new(&sc).expect("design");
+            let widest = design.plans.iter().flat_map(|p| &p.consensus);
+            let widest = widest.map(|c| c.neighbours.len()).max().unwrap_or(0);
+            assert!(widest > 32, "the widest neighbourhood has {widest} nodes");
+            assert_engine_matches(&sc, &format!("{channel}, {rule}, wide"));
+        }
+    }
 }
 
 #[test]
