@@ -869,7 +869,7 @@ fn receive_forged(
 }
 
 /// One message delivered to a node: what `Intake::receive_row` does with it, into the
-/// engine's memory. `pos` are the link's slots per consensus mode (relative to the chunk).
+/// engine's memory. `pos` are the link's slots per consensus mode (network-wide numbers).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn receive(
@@ -1452,7 +1452,7 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 }
 
 /// The regular in-links `reg` of nodes with one or two consensus modes on a random or
-/// delaying channel (`Node::fast`; one node's, or all a chunk's): each link's decision of
+/// delaying channel (`Node::fast`; one node's, or up to [`INTAKE`] nodes'): each link's decision of
 /// this round (taken before, for all the chunk's links at once: [`crate::decide`]), and the
 /// message it delivers (the latest due, or none: stamp + 1 = 0, which no slot takes),
 /// without a branch on the coin. The same updates as the general loop of [`step_chunk`], in
@@ -1484,6 +1484,8 @@ fn regular_fast(
     let est = input.slot * stride;
     if cfg.kind == Kind::Delay {
         let here = round.here;
+        // A ring for every link (a shorter `due` would leave latenesses read as stamps).
+        assert_eq!(due.len(), decided.len() * w, "the delay channel's rings");
         for (d, ring) in decided.iter_mut().zip(due.chunks_exact_mut(w)) {
             let late = *d as usize;
             let latest = ring.get_mut(here).map_or(0, std::mem::take);

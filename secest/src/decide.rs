@@ -78,12 +78,14 @@ impl Coins {
 
 /// The vector instructions the decision loop runs with.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[cfg_attr(not(target_arch = "x86_64"), allow(dead_code))]
 pub(crate) enum Simd {
     /// The target's baseline.
     Baseline,
     /// x86-64 with AVX2.
     Avx2,
-    /// x86-64 with AVX-512 F, DQ, VL and BW.
+    /// x86-64 with AVX-512 F, DQ, VL and BW (and what the compiler takes `avx512f` to imply:
+    /// AVX2, FMA, F16C).
     Avx512,
 }
 
@@ -92,10 +94,15 @@ impl Simd {
     pub(crate) fn detect() -> Self {
         #[cfg(target_arch = "x86_64")]
         {
+            // Every feature the AVX-512 version is compiled with, those `avx512f` implies
+            // included (a virtual machine may hide some and show others).
             if std::arch::is_x86_feature_detected!("avx512f")
                 && std::arch::is_x86_feature_detected!("avx512dq")
                 && std::arch::is_x86_feature_detected!("avx512vl")
                 && std::arch::is_x86_feature_detected!("avx512bw")
+                && std::arch::is_x86_feature_detected!("avx2")
+                && std::arch::is_x86_feature_detected!("fma")
+                && std::arch::is_x86_feature_detected!("f16c")
             {
                 return Self::Avx512;
             }
@@ -128,10 +135,16 @@ pub(crate) struct Decided<'a> {
 }
 
 /// Round `k`'s decisions on the links whose stream keys are `keys` (the random schedule:
-/// and whose keys of guaranteed slots are `blocks`), at `simd` (which must be one
-/// [`Simd::detect`] allows: a wider one is taken as the baseline). Each output slice is as
-/// long as `keys` (`late`: for the erasure-delay channel; the others leave it alone).
+/// and whose keys of guaranteed slots are `blocks`), at `simd`, or at the widest level below
+/// it that [`Simd::detect`] allows (the result is the same bits at every level). Every slice
+/// is as long as `keys` (`late` is written for the erasure-delay channel only).
 pub(crate) fn decide(simd: Simd, coins: Coins, k: u64, keys: &[u64], blocks: &[u64], d: Decided) {
+    // The loops zip the slices: a shorter one would leave outputs unwritten (one check a
+    // call, a chunk's round).
+    assert!(
+        [blocks.len(), d.out.len(), d.on_time.len(), d.late.len()] == [keys.len(); 4],
+        "decide: slices of unequal lengths"
+    );
     #[cfg(target_arch = "x86_64")]
     {
         if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
@@ -140,7 +153,7 @@ pub(crate) fn decide(simd: Simd, coins: Coins, k: u64, keys: &[u64], blocks: &[u
             return unsafe { decide_avx512(coins, k, keys, blocks, d) };
         }
         if simd != Simd::Baseline && Simd::detect() != Simd::Baseline {
-            // SAFETY: as above, for AVX2 (which every AVX-512 processor has).
+            // SAFETY: as above: `detect` said Avx2 or Avx512, and checked AVX2 for both.
             return unsafe { decide_avx2(coins, k, keys, blocks, d) };
         }
     }

@@ -155,8 +155,9 @@ pub(crate) fn below32(word: u64, n: u32) -> u64 {
 /// The integer form of a coin `unit(word) < p`: `(word >> 11) < coin_threshold(p)`. The
 /// conversion of `word >> 11 < 2^53` is exact and so is its scaling by `2^-53`, so the
 /// comparison is `x < p 2^53` between reals, which for an integer `x` is `x < ceil(p 2^53)`
-/// (`p 2^53` is exact too; for `p` not in `[0, 1]` the saturating cast gives 0 or a bound
-/// no `x` reaches, and NaN, which no coin is below, gives 0).
+/// (`p 2^53` is exact too, but for `|p|` past about `2^970`, where it is infinite and the
+/// answer still right; for `p` not in `[0, 1]` the saturating cast gives 0 or a bound no `x`
+/// reaches, and NaN, which no coin is below, gives 0).
 pub(crate) fn coin_threshold(p: f64) -> u64 {
     (p * (1u64 << 53) as f64).ceil() as u64
 }
