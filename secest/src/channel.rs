@@ -202,7 +202,8 @@ pub(crate) mod words {
     /// in every block, so at least once in any `t + 1` consecutive rounds.
     #[inline(always)]
     pub(crate) fn block(t: u64) -> u64 {
-        (t + 2) / 2
+        // `(t + 2) / 2`, which would overflow for the largest `t`.
+        t / 2 + 1
     }
 
     /// The random schedule's guaranteed slot in block `index`, `0..block`.
@@ -432,6 +433,24 @@ impl LinkCounts {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_random_schedules_block_holds_for_every_t() {
+        for t in [0, 1, 2, 3, 10, u64::MAX - 2, u64::MAX - 1, u64::MAX] {
+            let block = words::block(t);
+            // `ceil((t + 1) / 2)`, in u128 where it cannot overflow.
+            assert_eq!(u128::from(block), (u128::from(t) + 2) / 2, "t = {t}");
+        }
+        // The largest `T`s decide (a block of 2^63 rounds) instead of dividing by zero.
+        let model = ChannelModel::Schedule(Schedule::Random {
+            t: u64::MAX - 1,
+            up_probability: 0.5,
+        });
+        let mut c = LinkChannel::new(model, 1, 0, 1);
+        for k in 0..10 {
+            let _ = c.decide(k);
+        }
+    }
 
     #[test]
     fn link_counts_add_saturating() {
