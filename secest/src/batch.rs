@@ -1326,7 +1326,7 @@ struct Round {
     /// `k % window`: the delay channel's ring entry of this round.
     here: usize,
     /// For `age < min(window, AGES)`: where the window holds the estimates sent `age`
-    /// rounds ago.
+    /// rounds ago (the other entries: 0, the window's first row).
     age_at: [usize; AGES],
 }
 
@@ -1503,15 +1503,19 @@ fn regular_fast(
     // delay channels' latest due or replay was sent `k + 1 - s1 < window` rounds ago (none:
     // this round's row, which no slot takes).
     let aged = matches!(cfg.kind, Kind::Delay | Kind::ErasureDelay);
-    let sent = |s1: u32| {
-        let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
-        match round.age_at.get(age) {
-            Some(&at) if w <= AGES => at,
-            _ => slot_of_age(input, age) * stride,
-        }
-    };
     let (r, d, h) = (reg, decided, hist);
-    if aged {
+    if aged && w <= AGES {
+        // From the table of ages; for no delivery (`s1 = 0`) some row of the window,
+        // which no slot takes.
+        let table = &round.age_at;
+        let sent = |s1: u32| table[k1.wrapping_sub(s1) as usize % AGES];
+        mode_pass(r, d, h, 0, sent, |at, v, s1| put(0, at, v, s1));
+        mode_pass(r, d, h, 1, sent, |at, v, s1| put(1, at, v, s1));
+    } else if aged {
+        let sent = |s1: u32| {
+            let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
+            slot_of_age(input, age) * stride
+        };
         mode_pass(r, d, h, 0, sent, |at, v, s1| put(0, at, v, s1));
         mode_pass(r, d, h, 1, sent, |at, v, s1| put(1, at, v, s1));
     } else {
