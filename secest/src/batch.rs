@@ -136,6 +136,9 @@ struct Mode {
     direct: bool,
     /// Every neighbour regular (any channel).
     regular: bool,
+    /// The rule trims and the mode has `2f < values <= STACK_VALUES`: when all its slots are
+    /// values, its trimmed mean waits in the lanes.
+    lanes: bool,
 }
 
 /// A node with sensors: its observer's `Cbar_iO` and `L_i`.
@@ -454,12 +457,16 @@ impl Batch {
                     });
                 }
                 let regular = cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
+                let hi = u(cfg.src.len())?;
+                let trims = matches!(rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
+                let len = (hi - lo) as usize;
                 cfg.modes.push(Mode {
                     mode: u(c.mode)?,
                     lo,
-                    hi: u(cfg.src.len())?,
+                    hi,
                     direct: perfect && regular,
                     regular,
+                    lanes: trims && len > 2 * f && len <= STACK_VALUES,
                 });
             }
             let m1 = u(cfg.modes.len())?;
@@ -1206,7 +1213,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let lambda = cfg.lambdas[mode];
             let (lo, hi) = (m.lo as usize, m.hi as usize);
             let len = hi - lo;
-            if m.direct && trims && len > 2 * cfg.f && len <= STACK_VALUES {
+            if m.direct && m.lanes {
                 // The senders' estimates straight into the lanes.
                 let (rows, lane) = lanes.column(len);
                 for (row, &s) in rows.iter_mut().zip(&cfg.src[lo..hi]) {
@@ -1215,11 +1222,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 lanes.commit(cfg, len, off * n + mode, lambda, next);
                 continue;
             }
-            if !cfg.perfect
-                && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse)
-                && len > 2 * cfg.f
-                && len <= STACK_VALUES
-            {
+            if !cfg.perfect && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse) && m.lanes {
                 // Every slot is a value (none is left out): rescaled straight into the lanes.
                 let (st1, val) = (
                     &stamp1[lo - slot0..hi - slot0],
