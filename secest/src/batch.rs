@@ -201,6 +201,8 @@ struct Config {
     n: usize,
     f: usize,
     rule: Rule,
+    /// The rule is a trimmed mean (`SwLfse`, `Lfse`, `ErasureLfse`).
+    trims: bool,
     perfect: bool,
     kind: Kind,
     /// The erasure probability (erasure-delay: `e`), or the random schedule's up
@@ -395,6 +397,7 @@ impl Batch {
             n,
             f,
             rule,
+            trims: matches!(rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse),
             perfect,
             kind,
             coin,
@@ -458,7 +461,6 @@ impl Batch {
                 }
                 let regular = cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
                 let hi = u(cfg.src.len())?;
-                let trims = matches!(rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
                 let len = (hi - lo) as usize;
                 cfg.modes.push(Mode {
                     mode: u(c.mode)?,
@@ -466,7 +468,7 @@ impl Batch {
                     hi,
                     direct: perfect && regular,
                     regular,
-                    lanes: trims && len > 2 * f && len <= STACK_VALUES,
+                    lanes: cfg.trims && len > 2 * f && len <= STACK_VALUES,
                 });
             }
             let m1 = u(cfg.modes.len())?;
@@ -837,10 +839,9 @@ fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
 /// Whether the adversary behind in-link `li` sent node `to` a message this round.
 #[inline(always)]
 fn forged_for(cfg: &Config, input: &RoundInput<'_>, li: usize, to: usize) -> bool {
-    let link = cfg.links[li];
-    input.adv_msgs[input.slot][link.adversary as usize]
-        .binary_search_by_key(&to, |(r, _)| *r)
-        .is_ok()
+    input
+        .forged(input.slot, cfg.links[li].adversary, to)
+        .is_some()
 }
 
 /// The message of the adversary behind in-link `li` of `node` that the channel delivers this
@@ -1207,7 +1208,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // Consensus on UO_i: a trimmed mean of 2f+1 to 32 values waits in `lanes` for
         // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
-        let trims = matches!(cfg.rule, Rule::SwLfse | Rule::Lfse | Rule::ErasureLfse);
         for (mi, m) in modes.iter().enumerate() {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];
@@ -1286,7 +1286,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 gather(cfg.rule, &cfg.powers[mode], lambda, st1, val, now, buf)
             };
             let buf = &mut buf[..used];
-            if trims && used > 2 * cfg.f && used <= STACK_VALUES {
+            if cfg.trims && used > 2 * cfg.f && used <= STACK_VALUES {
                 lanes.push(cfg, buf, off * n + mode, lambda, next);
                 continue;
             }
@@ -1477,7 +1477,7 @@ fn regular_fast(
     input: &RoundInput<'_>,
     round: &Round,
     links: RegLinks<'_>,
-    mut put: impl FnMut(usize, u32, f64, u32),
+    put: impl FnMut(usize, u32, f64, u32),
 ) {
     let RegLinks { decided, due } = links;
     let hist = input.hist;
@@ -1506,44 +1506,48 @@ fn regular_fast(
     // delay channels' latest due or replay was sent `k + 1 - s1 < window` rounds ago (none:
     // this round's row, which no slot takes).
     let aged = matches!(cfg.kind, Kind::Delay | Kind::ErasureDelay);
-    let (r, d, h) = (reg, decided, hist);
+    let passes = Passes { reg, decided, hist };
     if aged && w <= AGES {
         // From the table of ages; for no delivery (`s1 = 0`) some row of the window,
         // which no slot takes.
         let table = &round.age_at;
-        let sent = |s1: u32| table[k1.wrapping_sub(s1) as usize % AGES];
-        mode_pass(r, d, h, 0, sent, |at, v, s1| put(0, at, v, s1));
-        mode_pass(r, d, h, 1, sent, |at, v, s1| put(1, at, v, s1));
+        passes.run(|s1| table[k1.wrapping_sub(s1) as usize % AGES], put);
     } else if aged {
         let sent = |s1: u32| {
             let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
             slot_of_age(input, age) * stride
         };
-        mode_pass(r, d, h, 0, sent, |at, v, s1| put(0, at, v, s1));
-        mode_pass(r, d, h, 1, sent, |at, v, s1| put(1, at, v, s1));
+        passes.run(sent, put);
     } else {
-        mode_pass(r, d, h, 0, |_| est, |at, v, s1| put(0, at, v, s1));
-        mode_pass(r, d, h, 1, |_| est, |at, v, s1| put(1, at, v, s1));
+        passes.run(|_| est, put);
     }
 }
 
-/// [`regular_fast`]'s loop for mode `m` (0 or 1) of its node: each link's value for it, in
-/// the estimates sent at window offset `base(s1)` for a delivery of stamp + 1 `s1`, handed
-/// to `put(slot, value, s1)`. A link whose index falls outside the estimates (which the
-/// engine does not build) delivers nothing.
-#[inline(always)]
-fn mode_pass(
-    reg: &[RegLink],
-    decided: &[u32],
-    hist: &[f64],
-    m: usize,
-    base: impl Fn(u32) -> usize,
-    mut put: impl FnMut(u32, f64, u32),
-) {
-    for (r, &s1) in reg.iter().zip(decided) {
-        if let (Some(&i), Some(&at)) = (r.idx.get(m), r.at.get(m)) {
-            if let Some(&v) = hist.get(base(s1) + i as usize) {
-                put(at, v, s1);
+/// [`regular_fast`]'s links after their decisions, and the window of estimates.
+struct Passes<'a> {
+    reg: &'a [RegLink],
+    decided: &'a [u32],
+    hist: &'a [f64],
+}
+
+impl Passes<'_> {
+    /// One loop per consensus mode `m` (0, then 1; a constant in each): each link's value for
+    /// it, in the estimates sent at window offset `base(s1)` for a delivery of stamp + 1
+    /// `s1`, handed to `put(m, slot, value, s1)`. A link whose index falls outside the
+    /// estimates (which the engine does not build) delivers nothing.
+    #[inline(always)]
+    fn run(&self, base: impl Fn(u32) -> usize, mut put: impl FnMut(usize, u32, f64, u32)) {
+        self.mode(0, &base, |at, v, s1| put(0, at, v, s1));
+        self.mode(1, &base, |at, v, s1| put(1, at, v, s1));
+    }
+
+    #[inline(always)]
+    fn mode(&self, m: usize, base: &impl Fn(u32) -> usize, mut put: impl FnMut(u32, f64, u32)) {
+        for (r, &s1) in self.reg.iter().zip(self.decided) {
+            if let (Some(&i), Some(&at)) = (r.idx.get(m), r.at.get(m)) {
+                if let Some(&v) = self.hist.get(base(s1) + i as usize) {
+                    put(at, v, s1);
+                }
             }
         }
     }

@@ -573,7 +573,16 @@ pub(crate) struct RoundInput<'a> {
     pub(crate) plant: &'a Plant,
 }
 
-impl RoundInput<'_> {
+impl<'a> RoundInput<'a> {
+    /// What adversary `adversary` sent node `to` in the round the window holds at `slot`
+    /// (its messages are sorted by recipient); `None`: nothing.
+    #[inline(always)]
+    pub(crate) fn forged(&self, slot: usize, adversary: u32, to: usize) -> Option<&'a Forged> {
+        let msgs = self.adv_msgs.get(slot)?.get(adversary as usize)?;
+        let p = msgs.binary_search_by_key(&to, |(r, _)| *r).ok()?;
+        msgs.get(p).map(|(_, f)| f)
+    }
+
     /// Where the window of estimates holds round `s`'s: `s % window` (a message is at most
     /// `window - 1` rounds old, so mostly without the division).
     #[inline(always)]
@@ -620,9 +629,7 @@ pub(crate) fn payload<'a>(
             values: &input.hist[at..at + input.n],
         });
     }
-    let msgs = &input.adv_msgs[slot][link.adversary as usize];
-    let p = msgs.binary_search_by_key(&to, |(r, _)| *r).ok()?;
-    Some(match &msgs[p].1 {
+    Some(match input.forged(slot, link.adversary, to)? {
         Forged::Estimate { stamp, values } => Payload::Estimate {
             stamp: *stamp,
             values,
@@ -692,10 +699,8 @@ fn step_node<'a>(
     // What each in-neighbour sent: an adversary may send nothing to `to`.
     let sent = |idx: usize| {
         let link = links[idx];
-        let sends = link.adversary == REGULAR
-            || input.adv_msgs[input.slot][link.adversary as usize]
-                .binary_search_by_key(&to, |(r, _)| *r)
-                .is_ok();
+        let sends =
+            link.adversary == REGULAR || input.forged(input.slot, link.adversary, to).is_some();
         sends.then_some(link)
     };
     input.plant.measure(to, y);

@@ -709,7 +709,7 @@ mod tests {
             }
         }
         assert!(bytes.len() > 3 * TraceDigest::BLOCK, "several blocks");
-        let (got, want) = middle.unwrap_or_default();
+        let (got, want) = middle.expect("round 4321 was fed");
         assert_eq!(got, want, "in the middle of a block");
         assert_eq!(d.hex(), blake3::hash(&bytes).to_hex().to_string());
     }
