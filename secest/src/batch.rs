@@ -25,6 +25,7 @@
 
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
 use crate::decide::{decide, Coins, Decided, Simd};
+use crate::intake;
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
 use crate::rules::{mean, median, trimmed_mean, Rule};
@@ -242,6 +243,14 @@ struct Config {
     simd: Simd,
     /// Per in-link: its index in `reg`, or `NONE`.
     link_reg: Vec<u32>,
+    /// Per memory slot: the index in `reg` of the fast-path link that delivers into it, or
+    /// `NONE` (an adversary's slot, a sink, a slot of a node off the fast path), and where
+    /// its mode's powers start in `pow_flat` ([`crate::intake`] reads the two beside
+    /// `src`).
+    slot_link: Vec<u32>,
+    slot_pow: Vec<u32>,
+    /// `powers`, one table after the other.
+    pow_flat: Vec<f64>,
 }
 
 impl Config {
@@ -310,9 +319,18 @@ pub(crate) struct Batch {
     reg_late: Vec<u32>,
     reg_due: Vec<u32>,
     rounds: u64,
-    /// Per part of a round (a thread's task): the nodes waiting to be sorted side by side,
-    /// and the fast path's decisions of the round (kept from round to round: no allocation).
-    lanes: Vec<(Lanes, Vec<u32>)>,
+    /// Per part of a round (a thread's task).
+    scratch: Vec<Scratch>,
+}
+
+/// What a part of a round (a thread's task) keeps from round to round, so that a round
+/// allocates nothing: the nodes waiting to be sorted side by side, the fast path's
+/// decisions (and their sentinel), and the memory pass's ages and values as seen.
+struct Scratch {
+    lanes: Lanes,
+    decided: Vec<u32>,
+    ages: Vec<usize>,
+    seen: Vec<f64>,
 }
 
 /// One node for [`Batch::new`]: its plan, in-neighbours (ascending) and their adversary
@@ -342,7 +360,7 @@ struct Chunk<'a> {
     reg_on_time: &'a mut [u32],
     reg_late: &'a mut [u32],
     reg_due: &'a mut [u32],
-    lanes: (&'a mut Lanes, &'a mut Vec<u32>),
+    scratch: &'a mut Scratch,
 }
 
 impl Batch {
@@ -421,6 +439,9 @@ impl Batch {
             block_keys: Vec::new(),
             simd: Simd::detect(),
             link_reg: Vec::new(),
+            slot_link: Vec::new(),
+            slot_pow: Vec::new(),
+            pow_flat: Vec::new(),
         };
         if !matches!(kind, Kind::Perfect | Kind::NowOrNever) && cfg.coins(0).is_none() {
             return None;
@@ -458,6 +479,7 @@ impl Batch {
                     } else {
                         MEMORY
                     });
+                    cfg.slot_pow.push(u(c.mode.checked_mul(POW_TABLE)?)?);
                 }
                 let regular = cfg.src[lo as usize..].iter().all(|&s| s != MEMORY);
                 let hi = u(cfg.src.len())?;
@@ -487,6 +509,7 @@ impl Batch {
             let sink = u(cfg.src.len())?;
             if fast {
                 cfg.src.push(MEMORY);
+                cfg.slot_pow.push(0);
             }
             let two = match plan.consensus.as_slice() {
                 [a, b] => [u(a.mode)?, u(b.mode)?],
@@ -572,6 +595,18 @@ impl Batch {
         }
         let (nodes, slots, links) = (cfg.nodes.len(), cfg.src.len(), cfg.links.len());
         let regs = cfg.reg.len();
+        // Each slot of a regular sender's link (not a sink, whose `src` is `MEMORY`) is
+        // that link's alone.
+        cfg.slot_link = vec![NONE; slots];
+        for (ri, r) in cfg.reg.iter().enumerate() {
+            for (&at, &idx) in r.at.iter().zip(&r.idx) {
+                if cfg.src.get(at as usize).is_some_and(|&s| s != MEMORY) {
+                    debug_assert_eq!(cfg.src[at as usize], idx, "a link's slot and estimate");
+                    cfg.slot_link[at as usize] = u(ri)?;
+                }
+            }
+        }
+        cfg.pow_flat = cfg.powers.iter().flatten().copied().collect();
         Some(Self {
             cfg,
             zhat: vec![0.0; nodes * n],
@@ -597,7 +632,7 @@ impl Batch {
                 Vec::new()
             },
             rounds: 0,
-            lanes: Vec::new(),
+            scratch: Vec::new(),
         })
     }
 
@@ -726,10 +761,15 @@ impl Batch {
         let cfg = &self.cfg;
         let zhat = &self.zhat;
         let mut chunks = Vec::with_capacity(parts);
-        if self.lanes.len() < parts {
-            self.lanes.resize_with(parts, || (Lanes::new(), Vec::new()));
+        if self.scratch.len() < parts {
+            self.scratch.resize_with(parts, || Scratch {
+                lanes: Lanes::new(),
+                decided: Vec::new(),
+                ages: Vec::new(),
+                seen: Vec::new(),
+            });
         }
-        let mut lanes = self.lanes.iter_mut();
+        let mut scratch = self.scratch.iter_mut();
         {
             let (mut next, mut stats) = (&mut self.next[..], &mut self.stats[..]);
             let (mut stamp1, mut value) = (&mut self.stamp1[..], &mut self.value[..]);
@@ -787,8 +827,8 @@ impl Batch {
                     reg_on_time: ro,
                     reg_late: rl,
                     reg_due: rd,
-                    lanes: match lanes.next() {
-                        Some((l, d)) => (l, d),
+                    scratch: match scratch.next() {
+                        Some(s) => s,
                         None => break,
                     },
                 });
@@ -932,6 +972,54 @@ fn receive(
     }
 }
 
+/// A lossy channel's round on `node`'s adversaries' links: through its shim, as `NodeState`
+/// would get them, into the memory.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn adversaries(
+    cfg: &Config,
+    input: &RoundInput<'_>,
+    node: &Node,
+    shim: &mut ReceiverShim<u32>,
+    slot0: usize,
+    counts: &mut NodeStats,
+    stamp1: &mut [u32],
+    value: &mut [f64],
+) {
+    let adv = &cfg.adv_links[node.a0 as usize..node.a1 as usize];
+    if adv.is_empty() {
+        return;
+    }
+    let to = node.id as usize;
+    let sent = |idx: usize| forged_for(cfg, input, adv[idx] as usize, to).then_some(idx as u32);
+    shim.round_each(input.k, sent, |_, s, idx| {
+        let li = adv[idx as usize] as usize;
+        receive_forged(cfg, input, node, li, s, slot0, counts, stamp1, value);
+    });
+}
+
+/// The delay channel: each link's lateness `decided[i]` (the round's decision) into what
+/// arrives, the stamp plus one of the latest message due now (0: none), through the link's
+/// ring of messages due (`window` entries, at `r % window` the stamp plus one of the latest
+/// due at round `r`).
+#[inline(never)]
+fn delay_arrivals(round: &Round, decided: &mut [u32], due: &mut [u32], w: usize) {
+    let (here, k1) = (round.here, round.k1);
+    // A ring for every link (a shorter `due` would leave latenesses read as stamps).
+    assert_eq!(due.len(), decided.len() * w, "the delay channel's rings");
+    for (d, ring) in decided.iter_mut().zip(due.chunks_exact_mut(w)) {
+        let late = *d as usize;
+        let latest = ring.get_mut(here).map_or(0, std::mem::take);
+        let o = late == 0;
+        // Due at `k + late`, whose entry is not this round's (on time: this round's, which
+        // stays empty).
+        if let Some(e) = ring.get_mut(wrap(here + late, w)) {
+            *e = select_unpredictable(o, 0, k1);
+        }
+        *d = select_unpredictable(o, k1, latest);
+    }
+}
+
 fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) {
     let Chunk {
         b0,
@@ -951,7 +1039,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         reg_on_time,
         reg_late,
         reg_due,
-        lanes,
+        scratch: part,
     } = c;
     let n = cfg.n;
     let k = input.k;
@@ -962,45 +1050,90 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     let count = stats.len();
     let mut stack = [0.0f64; STACK_VALUES];
     let round = Round::new(cfg, input);
+    let Scratch {
+        lanes,
+        decided,
+        ages,
+        seen,
+    } = part;
     // The fast path's decisions of this round, for all the chunk's links at once (their
-    // on-time and late counts too).
-    let (lanes, decided) = lanes;
+    // on-time and late counts too), and after them the sentinel 0 of the memory pass.
     // (Every entry is written before it is read.)
-    decided.resize(reg_on_time.len(), 0);
-    let decided = &mut decided[..];
+    let links = reg_on_time.len();
+    decided.resize(links + 1, 0);
+    decided[links] = 0;
     if let Some(coins) = cfg.coins(k) {
-        let links = reg0..reg0 + decided.len();
-        let (keys, blocks) = (&cfg.reg_keys[links.clone()], &cfg.block_keys[links]);
+        let range = reg0..reg0 + links;
+        let (keys, blocks) = (&cfg.reg_keys[range.clone()], &cfg.block_keys[range]);
         let d = Decided {
-            out: &mut *decided,
+            out: &mut decided[..links],
             on_time: reg_on_time,
             late: reg_late,
         };
         decide(cfg.simd, coins, k, keys, blocks, d);
     }
     // Unless the rule is the memoryless one (whose nodes may take their values straight
-    // from the links), the fast-path links go into the memory `INTAKE` nodes at a time
-    // (long loops, whose slots are still in cache when the nodes gather them), before
-    // those nodes' adversaries: their slots are not the same, so the order per slot is the
-    // one a node at a time would give.
-    let all_into_memory = cfg.rule != Rule::ErasureLfse;
+    // from the links), the fast-path nodes take in their round before any node steps: the
+    // delay channel turns its latenesses into what arrives, the adversaries' messages go
+    // into the memory through the nodes' shims, and then one pass over all the chunk's
+    // slots moves what the regular links deliver into the memory and writes every slot's
+    // value as SW-LFSE sees it (`crate::intake`). A regular link's slots are no other
+    // link's and no adversary's, so the order per slot is the one a node at a time gives.
+    let pass = cfg.rule != Rule::ErasureLfse && links > 0;
+    if pass {
+        if cfg.kind == Kind::Delay {
+            delay_arrivals(&round, &mut decided[..links], reg_due, cfg.window as usize);
+        }
+        for off in 0..count {
+            let node = cfg.nodes[b0 + off];
+            if node.fast {
+                let counts = &mut stats[off];
+                adversaries(
+                    cfg,
+                    input,
+                    &node,
+                    &mut shims[off],
+                    slot0,
+                    counts,
+                    stamp1,
+                    value,
+                );
+            }
+        }
+        let slots = stamp1.len();
+        ages.clear();
+        if matches!(cfg.kind, Kind::Delay | Kind::ErasureDelay) {
+            ages.extend((0..cfg.window as usize).map(|age| slot_of_age(input, age) * input.stride));
+        } else {
+            ages.push(input.slot * input.stride);
+        }
+        seen.resize(slots, 0.0);
+        let r = intake::Round {
+            decided,
+            first: reg0 as u32,
+            k1: round.k1,
+            ages,
+            hist: input.hist,
+            powers: &cfg.pow_flat,
+            lambdas: &cfg.lambdas,
+        };
+        let at = slot0..slot0 + slots;
+        let slots = intake::Slots {
+            link: &cfg.slot_link[at.clone()],
+            row: &cfg.src[at.clone()],
+            pow: &cfg.slot_pow[at],
+            stamp1: &mut *stamp1,
+            value: &mut *value,
+            seen: &mut seen[..],
+        };
+        intake::pass(cfg.simd, &r, slots);
+    }
+    let decided = &mut decided[..links];
     // The memoryless erasure rule's fresh values of a node's regular links, per mode.
     let mut fresh = [[0.0f64; STACK_VALUES]; 2];
     let mut fresh_count = [0usize; 2];
     for off in 0..count {
         let b = b0 + off;
-        if all_into_memory && off % INTAKE == 0 && !decided.is_empty() {
-            let last = (off + INTAKE).min(count) - 1;
-            let (r0, r1) = (cfg.nodes[b].r0 as usize, cfg.nodes[b0 + last].r1 as usize);
-            let w = cfg.window as usize;
-            let links = reg_links(r0 - reg0, r1 - reg0, decided, reg_due, w);
-            let memory = Memory {
-                slot0,
-                stamp1: &mut *stamp1,
-                value: &mut *value,
-            };
-            regular_into_memory(cfg, &cfg.reg[r0..r1], input, &round, memory, links);
-        }
         let node = cfg.nodes[b];
         let to = node.id as usize;
         let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
@@ -1022,7 +1155,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 receive_forged(cfg, input, &node, li, k, slot0, counts, stamp1, value);
             }
         } else if node.fast {
-            if !all_into_memory {
+            // (With the memory pass, the node has taken in its round already.)
+            if !pass {
                 let (r0, r1) = (node.r0 as usize, node.r1 as usize);
                 let w = cfg.window as usize;
                 let links = reg_links(r0 - reg0, r1 - reg0, decided, reg_due, w);
@@ -1163,18 +1297,18 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 }
             }
         }
-        if !cfg.perfect {
-            // Adversaries: through the shim, as `NodeState` would get them.
-            let adv = &cfg.adv_links[node.a0 as usize..node.a1 as usize];
-            if !adv.is_empty() {
-                let sent = |idx: usize| {
-                    forged_for(cfg, input, adv[idx] as usize, to).then_some(idx as u32)
-                };
-                shims[off].round_each(k, sent, |_, s, idx| {
-                    let li = adv[idx as usize] as usize;
-                    receive_forged(cfg, input, &node, li, s, slot0, counts, stamp1, value);
-                });
-            }
+        // (With the memory pass, a fast node's adversaries are in its memory already.)
+        if !(cfg.perfect || pass && node.fast) {
+            adversaries(
+                cfg,
+                input,
+                &node,
+                &mut shims[off],
+                slot0,
+                counts,
+                stamp1,
+                value,
+            );
         }
 
         // The local observer on O_i (`NodeState::finish`, the same operations in order).
@@ -1218,6 +1352,15 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 let (rows, lane) = lanes.column(len);
                 for (row, &s) in rows.iter_mut().zip(&cfg.src[lo..hi]) {
                     row[lane] = est[s as usize];
+                }
+                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                continue;
+            }
+            if pass && node.fast && cfg.rule == Rule::SwLfse && m.lanes {
+                // Every slot is a value, as the memory pass has seen it: into the lanes.
+                let (rows, lane) = lanes.column(len);
+                for (row, &x) in rows.iter_mut().zip(&seen[lo - slot0..hi - slot0]) {
+                    row[lane] = x;
                 }
                 lanes.commit(cfg, len, off * n + mode, lambda, next);
                 continue;
@@ -1318,9 +1461,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         }
     }
 }
-
-/// How many nodes' fast-path links [`step_chunk`] moves into the memory in one loop.
-const INTAKE: usize = 32;
 
 /// What the lossy channels' fast path computes once per round.
 struct Round {
@@ -1455,7 +1595,7 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 }
 
 /// The regular in-links `reg` of nodes with one or two consensus modes on a random or
-/// delaying channel (`Node::fast`; one node's, or up to [`INTAKE`] nodes'): each link's decision of
+/// delaying channel (`Node::fast`) under the memoryless erasure rule (one node's): each link's decision of
 /// this round (taken before, for all the chunk's links at once: [`crate::decide`]), and the
 /// message it delivers (the latest due, or none: stamp + 1 = 0, which no slot takes),
 /// without a branch on the coin. The same updates as the general loop of [`step_chunk`], in
@@ -1486,20 +1626,7 @@ fn regular_fast(
     let w = cfg.window as usize;
     let est = input.slot * stride;
     if cfg.kind == Kind::Delay {
-        let here = round.here;
-        // A ring for every link (a shorter `due` would leave latenesses read as stamps).
-        assert_eq!(due.len(), decided.len() * w, "the delay channel's rings");
-        for (d, ring) in decided.iter_mut().zip(due.chunks_exact_mut(w)) {
-            let late = *d as usize;
-            let latest = ring.get_mut(here).map_or(0, std::mem::take);
-            let o = late == 0;
-            // Due at `k + late`, whose entry is not this round's (on time: this round's,
-            // which stays empty).
-            if let Some(e) = ring.get_mut(wrap(here + late, w)) {
-                *e = select_unpredictable(o, 0, k1);
-            }
-            *d = select_unpredictable(o, k1, latest);
-        }
+        delay_arrivals(round, decided, due, w);
     }
     let decided = &*decided;
     // Where the window holds the estimates a delivery of stamp + 1 `s1` was sent with: the

@@ -38,6 +38,7 @@ pub mod channel;
 mod decide;
 pub mod design;
 pub mod graph;
+mod intake;
 pub mod kalman;
 pub mod model;
 pub mod msetheory;

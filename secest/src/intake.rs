@@ -1,0 +1,387 @@
+//! The lossy channels' memory pass of one round, over every memory slot of a part of the
+//! network at once (the second pass of the engine's regular links, after [`crate::decide`]):
+//! each slot of a regular sender's link takes what its link delivers this round (the
+//! memory's "later stamp wins"), and every slot's value as SW-LFSE sees it,
+//! `lambda^(k + 1 - stamp) v` ([`crate::node::slot_rescaled`]), is written beside it for
+//! the nodes' trimmed means to read.
+//!
+//! The loop runs over the slots in their order, with plain arrays per slot (its link, where
+//! the window of estimates holds its value, its mode's table of powers) and no branch: what
+//! a slot reads (its link's decision, the estimate, the power) is looked up, which the
+//! compiler turns into gathers under AVX-512 (the only level with gathers it deems cheap).
+//! Loads, compares, selects and one IEEE multiplication per slot give the same bits at any
+//! width, so the loop is compiled for the baseline and for AVX-512 and the widest the
+//! processor runs is picked ([`Simd`], as [`crate::decide`] does). A slot older than the
+//! table of powers (`POW_TABLE` rounds, rare) is fixed up after the loop with
+//! `slot_rescaled` itself.
+
+use crate::decide::Simd;
+use crate::node::{slot_rescaled, POW_TABLE};
+use std::hint::select_unpredictable;
+
+/// A part's slots, in order: per slot its link, its estimate, its powers, and its memory.
+pub(crate) struct Slots<'a> {
+    /// Its regular link's decision, `decided[link - first]` (a slot without one: any number
+    /// past the decisions, which reads the last entry, the sentinel 0 that no slot takes).
+    pub link: &'a [u32],
+    /// Where a row of the window of estimates holds its value (`from * n + mode`; anything
+    /// for a slot without a link).
+    pub row: &'a [u32],
+    /// Where its mode's powers start in [`Round::powers`] (`mode * POW_TABLE`).
+    pub pow: &'a [u32],
+    /// Its memory: the latest stamp plus one (0: nothing yet) and value.
+    pub stamp1: &'a mut [u32],
+    pub value: &'a mut [f64],
+    /// Written: the value as SW-LFSE sees it in this round (`slot_rescaled`).
+    pub seen: &'a mut [f64],
+}
+
+/// What the pass reads of the round.
+pub(crate) struct Round<'a> {
+    /// The part's decisions: the stamp plus one of what each link delivers (0: nothing),
+    /// then the sentinel 0.
+    pub decided: &'a [u32],
+    /// The index of the part's first link (a slot's `link` counts from the network's
+    /// first).
+    pub first: u32,
+    /// `k + 1` (the round's stamp plus one).
+    pub k1: u32,
+    /// Where the window holds the estimates of `age` rounds ago, for a delivery `age =
+    /// k + 1 - s1` rounds old; a larger age reads the last entry (a non-delivery reads some
+    /// row, which no slot takes). One entry: every delivery is of this round.
+    pub ages: &'a [usize],
+    /// The window of estimates.
+    pub hist: &'a [f64],
+    /// Every mode's `lambda^tau`, `tau < POW_TABLE`, one table after the other.
+    pub powers: &'a [f64],
+    /// Every mode's `lambda` (the fix-up of slots older than the tables).
+    pub lambdas: &'a [f64],
+}
+
+/// The pass over `slots` at `simd` (or the widest level below it the processor has; the
+/// same bits at every level).
+pub(crate) fn pass(simd: Simd, round: &Round<'_>, slots: Slots<'_>) {
+    let len = slots.link.len();
+    assert!(
+        [
+            slots.row.len(),
+            slots.pow.len(),
+            slots.stamp1.len(),
+            slots.value.len(),
+            slots.seen.len()
+        ] == [len; 5],
+        "intake: slices of unequal lengths"
+    );
+    assert!(
+        !round.decided.is_empty()
+            && !round.ages.is_empty()
+            && !round.hist.is_empty()
+            && round.powers.len() >= POW_TABLE,
+        "intake: a round without its sentinel, ages, estimates or powers"
+    );
+    let mut slots = slots;
+    if dispatch(simd, round, &mut slots) {
+        fix_up(round, slots);
+    }
+}
+
+/// The loop at the widest level allowed; whether some slot is older than its table of
+/// powers.
+fn dispatch(simd: Simd, round: &Round<'_>, slots: &mut Slots<'_>) -> bool {
+    let Slots {
+        link,
+        row,
+        pow,
+        stamp1,
+        value,
+        seen,
+    } = slots;
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
+            // SAFETY: the processor has every feature the function is compiled for (checked
+            // just above; the check reads a cached word).
+            return unsafe { pass_avx512(round, link, row, pow, stamp1, value, seen) };
+        }
+    }
+    let _ = simd;
+    pass_in(round, link, row, pow, stamp1, value, seen)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw")]
+fn pass_avx512(
+    round: &Round<'_>,
+    link: &[u32],
+    row: &[u32],
+    pow: &[u32],
+    stamp1: &mut [u32],
+    value: &mut [f64],
+    seen: &mut [f64],
+) -> bool {
+    pass_in(round, link, row, pow, stamp1, value, seen)
+}
+
+/// The loop, inlined into each of [`dispatch`]'s versions: a branch-free body over plain
+/// arrays, every look-up a `get` (out of its table: the sentinel, which no slot takes), so
+/// that no index is checked per slot. The slices are arguments of the versions (not fields
+/// of a struct): the compiler then knows the memory it writes is no table it reads, and
+/// vectorises the loop.
+#[inline(always)]
+fn pass_in(
+    round: &Round<'_>,
+    link: &[u32],
+    row: &[u32],
+    pow: &[u32],
+    stamp1: &mut [u32],
+    value: &mut [f64],
+    seen: &mut [f64],
+) -> bool {
+    if round.ages.len() == 1 {
+        pass_at::<false>(round, link, row, pow, stamp1, value, seen)
+    } else {
+        pass_at::<true>(round, link, row, pow, stamp1, value, seen)
+    }
+}
+
+/// [`pass_in`] for deliveries of this round only (`AGED = false`: one row of the window) or
+/// of any age.
+#[inline(always)]
+fn pass_at<const AGED: bool>(
+    round: &Round<'_>,
+    link: &[u32],
+    row: &[u32],
+    pow: &[u32],
+    stamp1: &mut [u32],
+    value: &mut [f64],
+    seen: &mut [f64],
+) -> bool {
+    let Round {
+        decided,
+        first,
+        k1,
+        ages,
+        hist,
+        powers,
+        ..
+    } = *round;
+    let here = ages[0];
+    let mut old = false;
+    let memory = stamp1.iter_mut().zip(value.iter_mut()).zip(seen.iter_mut());
+    let per_slot = link.iter().zip(row.iter()).zip(pow.iter());
+    for (((st1, val), out), ((&l, &r), &pw)) in memory.zip(per_slot) {
+        let s1 = decided
+            .get(l.wrapping_sub(first) as usize)
+            .copied()
+            .unwrap_or(0);
+        let base = if AGED {
+            ages.get(k1.wrapping_sub(s1) as usize).copied().unwrap_or(0)
+        } else {
+            here
+        };
+        let v = hist.get(base + r as usize).copied().unwrap_or(0.0);
+        // The latest stamp wins; of equal stamps, the first one (`batch::update`).
+        let take = s1 > *st1;
+        let st = select_unpredictable(take, s1, *st1);
+        let x = select_unpredictable(take, v, *val);
+        *st1 = st;
+        *val = x;
+        // `slot_rescaled` for `tau < POW_TABLE`: nothing yet is 0, a product that is not
+        // finite is 0 (an older slot is fixed up after the loop).
+        let tau = k1.wrapping_sub(st);
+        let p = powers
+            .get(pw as usize + (tau as usize % POW_TABLE))
+            .copied()
+            .unwrap_or(0.0);
+        let r = p * x;
+        let keep = (st != 0) & r.is_finite();
+        *out = select_unpredictable(keep, r, 0.0);
+        old |= (st != 0) & (tau as usize >= POW_TABLE);
+    }
+    old
+}
+
+/// The slots older than their table of powers: `slot_rescaled` itself.
+#[cold]
+fn fix_up(round: &Round<'_>, slots: Slots<'_>) {
+    let now = u64::from(round.k1);
+    let rows = slots.stamp1.iter().zip(slots.value.iter());
+    for ((&st, &x), (out, &pow)) in rows.zip(slots.seen.iter_mut().zip(slots.pow)) {
+        if st == 0 || (round.k1.wrapping_sub(st) as usize) < POW_TABLE {
+            continue;
+        }
+        let mode = pow as usize / POW_TABLE;
+        let (Some(table), Some(&lambda)) = (
+            round.powers.get(pow as usize..pow as usize + POW_TABLE),
+            round.lambdas.get(mode),
+        ) else {
+            continue;
+        };
+        let Ok(table) = <&[f64; POW_TABLE]>::try_from(table) else {
+            continue;
+        };
+        *out = slot_rescaled(table, lambda, u64::from(st), x, now);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::rng::{KeyedHash, Purpose};
+
+    /// The pass's definition, slot by slot: `batch::update`, then `slot_rescaled`.
+    fn reference(
+        round: &Round<'_>,
+        link: &[u32],
+        row: &[u32],
+        pow: &[u32],
+        memory: &mut [(u32, f64)],
+    ) -> Vec<f64> {
+        let now = u64::from(round.k1);
+        let mut seen = Vec::new();
+        for (i, m) in memory.iter_mut().enumerate() {
+            let l = link[i].wrapping_sub(round.first) as usize;
+            let s1 = if l < round.decided.len() {
+                round.decided[l]
+            } else {
+                0
+            };
+            let age = round.k1.wrapping_sub(s1) as usize;
+            let base = if round.ages.len() == 1 {
+                round.ages[0]
+            } else if age < round.ages.len() {
+                round.ages[age]
+            } else {
+                0
+            };
+            let at = base + row[i] as usize;
+            let v = if at < round.hist.len() {
+                round.hist[at]
+            } else {
+                0.0
+            };
+            if s1 > m.0 {
+                *m = (s1, v);
+            }
+            let mode = pow[i] as usize / POW_TABLE;
+            let table: &[f64; POW_TABLE] = round.powers[pow[i] as usize..][..POW_TABLE]
+                .try_into()
+                .expect("a table");
+            seen.push(slot_rescaled(
+                table,
+                round.lambdas[mode],
+                u64::from(m.0),
+                m.1,
+                now,
+            ));
+        }
+        seen
+    }
+
+    #[test]
+    fn every_level_takes_in_and_sees_as_update_and_slot_rescaled() {
+        let h = KeyedHash::new(5, Purpose::Channel, 1);
+        let mut word = 0u64;
+        let mut next = || {
+            word += 1;
+            h.at(word)
+        };
+        let lambdas = [1.02, -1.01, 0.5, 1e300];
+        let powers: Vec<f64> = lambdas
+            .iter()
+            .flat_map(|&l: &f64| (0..POW_TABLE).map(move |t| l.powi(t as i32)))
+            .collect();
+        // Values: ordinary ones, huge ones whose rescaling overflows, zeros of both signs.
+        let special = [0.0, -0.0, 1e308, -1e308, 3.5, -2.25];
+        let hist: Vec<f64> = (0..300)
+            .map(|i| {
+                if i % 7 == 0 {
+                    special[i / 7 % special.len()]
+                } else {
+                    i as f64 * 0.37 - 40.0
+                }
+            })
+            .collect();
+        // 203 slots: vectors of 16, 8 and a remainder.
+        let slots = 203;
+        for round_no in 0..60u32 {
+            for aged in [false, true] {
+                let k1 = 20 + round_no;
+                let first = 1000;
+                // 150 links; a slot's link among them, past them (the sentinel), or none.
+                let decided: Vec<u32> = (0..150)
+                    .map(|_| match next() % 5 {
+                        0 => 0,
+                        1 => k1,
+                        2 => k1 - 1 - (next() % 3) as u32,
+                        3 => k1 - (next() % 40) as u32,
+                        _ => (next() % u64::from(k1 + 1)) as u32,
+                    })
+                    .chain([0])
+                    .collect();
+                let link: Vec<u32> = (0..slots)
+                    .map(|_| match next() % 8 {
+                        0 => u32::MAX,
+                        1 => first + 150 + (next() % 10) as u32,
+                        2 => first - 1,
+                        _ => first + (next() % 150) as u32,
+                    })
+                    .collect();
+                let row: Vec<u32> = (0..slots).map(|_| (next() % 110) as u32).collect();
+                let pow: Vec<u32> = (0..slots)
+                    .map(|_| (next() % lambdas.len() as u64) as u32 * POW_TABLE as u32)
+                    .collect();
+                let ages: Vec<usize> = if aged {
+                    (0..4).map(|a| 40 * ((7 - a) % 4)).collect()
+                } else {
+                    vec![80]
+                };
+                let round = Round {
+                    decided: &decided,
+                    first,
+                    k1,
+                    ages: &ages,
+                    hist: &hist,
+                    powers: &powers,
+                    lambdas: &lambdas,
+                };
+                let start: Vec<(u32, f64)> = (0..slots)
+                    .map(|i| {
+                        let s = match next() % 4 {
+                            0 => 0,
+                            1 => k1 - 1 - (next() % 30) as u32,
+                            _ => (next() % u64::from(k1)) as u32,
+                        };
+                        (s, hist[i % hist.len()])
+                    })
+                    .collect();
+                let mut want_memory = start.clone();
+                let want = reference(&round, &link, &row, &pow, &mut want_memory);
+                for simd in Simd::available() {
+                    let mut stamp1: Vec<u32> = start.iter().map(|m| m.0).collect();
+                    let mut value: Vec<f64> = start.iter().map(|m| m.1).collect();
+                    let mut seen = vec![f64::NAN; slots];
+                    let s = Slots {
+                        link: &link,
+                        row: &row,
+                        pow: &pow,
+                        stamp1: &mut stamp1,
+                        value: &mut value,
+                        seen: &mut seen,
+                    };
+                    pass(simd, &round, s);
+                    for i in 0..slots {
+                        let ctx = format!("{simd:?}, round {round_no}, aged {aged}, slot {i}");
+                        assert_eq!(stamp1[i], want_memory[i].0, "stamp: {ctx}");
+                        assert_eq!(
+                            value[i].to_bits(),
+                            want_memory[i].1.to_bits(),
+                            "value: {ctx}"
+                        );
+                        assert_eq!(seen[i].to_bits(), want[i].to_bits(), "seen: {ctx}");
+                    }
+                }
+            }
+        }
+    }
+}
