@@ -314,12 +314,18 @@ pub(crate) struct Batch {
     /// The delay channel, per link `window` entries: at `r % window`, the stamp plus one of
     /// the latest message due at round `r` (0: none).
     due: Vec<u32>,
-    /// The same three for the links of `Config::reg` (the fast path), in its order.
+    /// The same three for the links of `Config::reg` (the fast path), in its order (the
+    /// rows of messages due: per part of a round, `window` rows of an entry per link of
+    /// the part, [`intake::delay_arrivals`]).
     reg_on_time: Vec<u32>,
     reg_late: Vec<u32>,
     reg_due: Vec<u32>,
     rounds: u64,
-    /// Per part of a round (a thread's task).
+    /// The number of parts a round is split into (a thread's task each), fixed at the first
+    /// round: a part's arrays (the delay channel's rows of messages due, in `reg_due`) are
+    /// laid out for its links.
+    parts: Option<usize>,
+    /// Per part of a round.
     scratch: Vec<Scratch>,
 }
 
@@ -632,6 +638,7 @@ impl Batch {
                 Vec::new()
             },
             rounds: 0,
+            parts: None,
             scratch: Vec::new(),
         })
     }
@@ -756,7 +763,9 @@ impl Batch {
     pub(crate) fn step(&mut self, input: &RoundInput<'_>, pool: Option<&rayon::ThreadPool>) {
         let nodes = self.cfg.nodes.len();
         let n = self.cfg.n;
-        let parts = pool.map_or(1, |p| 4 * p.current_num_threads()).min(nodes);
+        let parts = *self
+            .parts
+            .get_or_insert_with(|| pool.map_or(1, |p| 4 * p.current_num_threads()).min(nodes));
         let per = nodes.div_ceil(parts.max(1)).max(1);
         let cfg = &self.cfg;
         let zhat = &self.zhat;
@@ -998,28 +1007,6 @@ fn adversaries(
     });
 }
 
-/// The delay channel: each link's lateness `decided[i]` (the round's decision) into what
-/// arrives, the stamp plus one of the latest message due now (0: none), through the link's
-/// ring of messages due (`window` entries, at `r % window` the stamp plus one of the latest
-/// due at round `r`).
-#[inline(never)]
-fn delay_arrivals(round: &Round, decided: &mut [u32], due: &mut [u32], w: usize) {
-    let (here, k1) = (round.here, round.k1);
-    // A ring for every link (a shorter `due` would leave latenesses read as stamps).
-    assert_eq!(due.len(), decided.len() * w, "the delay channel's rings");
-    for (d, ring) in decided.iter_mut().zip(due.chunks_exact_mut(w)) {
-        let late = *d as usize;
-        let latest = ring.get_mut(here).map_or(0, std::mem::take);
-        let o = late == 0;
-        // Due at `k + late`, whose entry is not this round's (on time: this round's, which
-        // stays empty).
-        if let Some(e) = ring.get_mut(wrap(here + late, w)) {
-            *e = select_unpredictable(o, 0, k1);
-        }
-        *d = select_unpredictable(o, k1, latest);
-    }
-}
-
 fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) {
     let Chunk {
         b0,
@@ -1079,11 +1066,17 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     // slots moves what the regular links deliver into the memory and writes every slot's
     // value as SW-LFSE sees it (`crate::intake`). A regular link's slots are no other
     // link's and no adversary's, so the order per slot is the one a node at a time gives.
+    if cfg.kind == Kind::Delay && links > 0 {
+        let w = cfg.window as usize;
+        let arrive = intake::Arrivals {
+            here: round.here,
+            k1: round.k1,
+            window: w,
+        };
+        intake::delay_arrivals(cfg.simd, arrive, &mut decided[..links], reg_due);
+    }
     let pass = cfg.rule != Rule::ErasureLfse && links > 0;
     if pass {
-        if cfg.kind == Kind::Delay {
-            delay_arrivals(&round, &mut decided[..links], reg_due, cfg.window as usize);
-        }
         for off in 0..count {
             let node = cfg.nodes[b0 + off];
             if node.fast {
@@ -1158,8 +1151,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             // (With the memory pass, the node has taken in its round already.)
             if !pass {
                 let (r0, r1) = (node.r0 as usize, node.r1 as usize);
-                let w = cfg.window as usize;
-                let links = reg_links(r0 - reg0, r1 - reg0, decided, reg_due, w);
+                let links = decided.get(r0 - reg0..r1 - reg0).unwrap_or_default();
                 if fresh_node {
                     fresh_count = [0, 0];
                     // The sink is the node's last slot.
@@ -1491,21 +1483,6 @@ impl Round {
     }
 }
 
-/// The fast-path links `r0..r1` of a chunk (counted from its first) as [`regular_fast`]
-/// takes them, from the chunk's decisions and (the delay channel) rings.
-fn reg_links<'a>(
-    r0: usize,
-    r1: usize,
-    decided: &'a mut [u32],
-    due: &'a mut [u32],
-    w: usize,
-) -> RegLinks<'a> {
-    RegLinks {
-        decided: decided.get_mut(r0..r1).unwrap_or_default(),
-        due: due.get_mut(r0 * w..r1 * w).unwrap_or_default(),
-    }
-}
-
 /// The memory of a chunk's nodes: its slots from `slot0` on.
 struct Memory<'a> {
     slot0: usize,
@@ -1513,13 +1490,10 @@ struct Memory<'a> {
     value: &'a mut [f64],
 }
 
-/// A fast-path node's regular links' decisions of the round ([`crate::decide`]'s outputs)
-/// and (the delay channel) their rings of messages due ([`Batch`]'s `reg_due`), in its
-/// `Config::reg` order.
-struct RegLinks<'a> {
-    decided: &'a mut [u32],
-    due: &'a mut [u32],
-}
+/// A fast-path node's regular links' deliveries of the round (the stamp plus one of what
+/// each delivers, 0 for nothing: [`crate::decide`]'s outputs, after [`intake::delay_arrivals`] on
+/// the delay channel), in its `Config::reg` order.
+type RegLinks<'a> = &'a [u32];
 
 /// [`regular_fast`] into the memory: each delivered message updates its slots.
 #[inline(never)]
@@ -1602,9 +1576,7 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// the same order per slot (a link's slots are its node's, and no other link's but the
 /// sink's, which no gather reads).
 ///
-/// The delay channel first turns each link's lateness into what arrives (`decided`
-/// then holds the stamp plus one of every link's delivery, as it does for the other
-/// channels); then one loop per consensus mode hands each link's value for that mode to
+/// One loop per consensus mode hands each link's value for that mode to
 /// `put(mode, slot, value, s1)` (the mode a constant in each loop), with
 /// the link's memory slot for the mode and the delivery's stamp + 1 `s1`: into the memory
 /// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
@@ -1619,16 +1591,12 @@ fn regular_fast(
     links: RegLinks<'_>,
     put: impl FnMut(usize, u32, f64, u32),
 ) {
-    let RegLinks { decided, due } = links;
+    let decided = links;
     let hist = input.hist;
     let k1 = round.k1;
     let stride = input.stride;
     let w = cfg.window as usize;
     let est = input.slot * stride;
-    if cfg.kind == Kind::Delay {
-        delay_arrivals(round, decided, due, w);
-    }
-    let decided = &*decided;
     // Where the window holds the estimates a delivery of stamp + 1 `s1` was sent with: the
     // delay channels' latest due or replay was sent `k + 1 - s1 < window` rounds ago (none:
     // this round's row, which no slot takes).

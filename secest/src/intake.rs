@@ -14,6 +14,9 @@
 //! processor runs is picked ([`Simd`], as [`crate::decide`] does). A slot older than the
 //! table of powers (`POW_TABLE` rounds, rare) is fixed up after the loop with
 //! `slot_rescaled` itself.
+//!
+//! Before it, on the delay channel, [`delay_arrivals`] turns the links' latenesses into what
+//! arrives (compiled the same two ways).
 
 use crate::decide::Simd;
 use crate::node::{slot_rescaled, POW_TABLE};
@@ -201,6 +204,87 @@ fn pass_at<const AGED: bool>(
     old
 }
 
+/// The round of the delay channel's [`delay_arrivals`]: this round's entry of the rows of
+/// messages due (`k % window`), `k + 1` and the window (`T + 1`).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct Arrivals {
+    pub here: usize,
+    pub k1: u32,
+    pub window: usize,
+}
+
+/// The window up to which [`delay_arrivals`] updates the rows one by one.
+const ROWS: usize = 16;
+
+/// The delay channel: each link's lateness `decided[l]` (the round's decision) into what
+/// arrives, the stamp plus one of the latest message due now (0: none), through the links'
+/// rows of messages due, `due`: `window` rows, one per entry, of an entry per link (row `r %
+/// window` holds, per link, the stamp plus one of the latest message due at round `r`).
+/// Entries side by side rather than a ring per link: for a window of at most 16 entries,
+/// each row is a branch-free loop over the links, which the compiler vectorises (compiled
+/// for the baseline and AVX-512, as [`pass`]), where a ring per link would take a
+/// scattered store per link; a longer window stores each link's message into its row, one
+/// link at a time.
+pub(crate) fn delay_arrivals(simd: Simd, round: Arrivals, decided: &mut [u32], due: &mut [u32]) {
+    // A row for every entry (a shorter `due` would leave latenesses read as stamps).
+    assert!(
+        due.len() == decided.len() * round.window && round.here < round.window,
+        "the delay channel's rows of messages due"
+    );
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
+            // SAFETY: as in `dispatch`.
+            return unsafe { arrivals_avx512(round, decided, due) };
+        }
+    }
+    let _ = simd;
+    arrivals_in(round, decided, due);
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx512dq,avx512vl,avx512bw")]
+fn arrivals_avx512(round: Arrivals, decided: &mut [u32], due: &mut [u32]) {
+    arrivals_in(round, decided, due);
+}
+
+#[inline(always)]
+fn arrivals_in(round: Arrivals, decided: &mut [u32], due: &mut [u32]) {
+    let Arrivals { here, k1, window } = round;
+    let links = decided.len();
+    if links == 0 {
+        return;
+    }
+    if window <= ROWS {
+        // A message `late` rounds late is due at `k + late`, whose entry is not this
+        // round's (on time: this round's, which stays empty).
+        for (e, row) in due.chunks_exact_mut(links).enumerate() {
+            let late = ((e + window - here) % window) as u32;
+            if late == 0 {
+                continue;
+            }
+            for (x, &d) in row.iter_mut().zip(&*decided) {
+                *x = select_unpredictable(d == late, k1, *x);
+            }
+        }
+    } else {
+        for (l, &d) in decided.iter().enumerate() {
+            if d != 0 {
+                let e = (here + d as usize) % window;
+                if let Some(x) = due.get_mut(e * links + l) {
+                    *x = k1;
+                }
+            }
+        }
+    }
+    if let Some(now) = due.get_mut(here * links..(here + 1) * links) {
+        for (d, x) in decided.iter_mut().zip(now) {
+            let latest = std::mem::take(x);
+            *d = select_unpredictable(*d == 0, k1, latest);
+        }
+    }
+}
+
 /// The slots older than their table of powers: `slot_rescaled` itself.
 #[cold]
 fn fix_up(round: &Round<'_>, slots: Slots<'_>) {
@@ -380,6 +464,47 @@ mod tests {
                         );
                         assert_eq!(seen[i].to_bits(), want[i].to_bits(), "seen: {ctx}");
                     }
+                }
+            }
+        }
+    }
+
+    /// The delay channel's arrivals as a ring per link (the engine's layout before): the
+    /// latest message due now taken, this round's message put at its round.
+    fn ring_arrivals(here: usize, k1: u32, w: usize, late: &mut [u32], rings: &mut [u32]) {
+        for (d, ring) in late.iter_mut().zip(rings.chunks_exact_mut(w)) {
+            let latest = std::mem::take(&mut ring[here]);
+            if *d == 0 {
+                *d = k1;
+            } else {
+                ring[(here + *d as usize) % w] = k1;
+                *d = latest;
+            }
+        }
+    }
+
+    #[test]
+    fn every_level_delivers_the_delay_channels_messages_as_a_ring_per_link() {
+        let h = KeyedHash::new(9, Purpose::Channel, 2);
+        for (w, links) in [(1, 37), (2, 37), (4, 203), (16, 50), (17, 50), (40, 9)] {
+            let mut rings = vec![0u32; links * w];
+            let mut rows = vec![vec![0u32; links * w]; Simd::available().len()];
+            for k in 0..200u32 {
+                let (here, k1) = (k as usize % w, k + 1);
+                let late: Vec<u32> = (0..links)
+                    .map(|l| (h.at(u64::from(k) * 1000 + l as u64) % w as u64) as u32)
+                    .collect();
+                let mut want = late.clone();
+                ring_arrivals(here, k1, w, &mut want, &mut rings);
+                for (simd, due) in Simd::available().into_iter().zip(&mut rows) {
+                    let mut got = late.clone();
+                    let round = Arrivals {
+                        here,
+                        k1,
+                        window: w,
+                    };
+                    delay_arrivals(simd, round, &mut got, due);
+                    assert_eq!(got, want, "{simd:?}, window {w}, round {k}");
                 }
             }
         }
