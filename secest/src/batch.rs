@@ -135,8 +135,6 @@ struct Mode {
     /// The perfect channel, every neighbour regular: the values are the senders' estimates
     /// of this round, fresh, rescaled by `lambda^0` (whatever the rule).
     direct: bool,
-    /// Every neighbour regular (any channel).
-    regular: bool,
     /// The rule trims and the mode has `2f < values <= STACK_VALUES`: when all its slots are
     /// values, its trimmed mean waits in the lanes.
     lanes: bool,
@@ -170,23 +168,12 @@ struct Node {
     /// consensus mode of the node).
     l0: u32,
     p0: u32,
-    /// The lossy channels: its regular in-links, `reg[r0..r1]`, when it takes the fast path
-    /// (`fast`: one or two consensus modes; a one-mode node's links deliver a second value
-    /// into its sink slot).
+    /// The lossy channels: its regular in-links, `reg_keys[r0..r1]`, when it takes the fast
+    /// path (`fast`: the channels `crate::decide` takes; the memory pass, `crate::intake`,
+    /// fills their slots).
     r0: u32,
     r1: u32,
     fast: bool,
-}
-
-/// A regular sender's in-link on a lossy channel, as the round's hot loop reads it (its
-/// decisions are taken before, from `Config::reg_keys`): where a round's estimates hold the sender's value for each of
-/// the node's (one or two) consensus modes (`from * n + mode`; a one-mode node's second is
-/// its first again), and the memory slot that takes it (the node's sink slot for a mode the sender is no neighbour for, and for a one-mode
-/// node's second value).
-#[derive(Clone, Copy, Debug)]
-struct RegLink {
-    idx: [u32; 2],
-    at: [u32; 2],
 }
 
 /// One in-link, in the shim's order.
@@ -233,10 +220,9 @@ struct Config {
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
-    /// The lossy channels: the regular in-links of the nodes with `Node::fast`, the key of
-    /// each one's per-round stream, `reg_keys[i]` for `reg[i]`, and (the random schedule) of
-    /// its stream of guaranteed slots, `block_keys[i]` ([`crate::decide`] reads the two).
-    reg: Vec<RegLink>,
+    /// The lossy channels: per regular in-link of the nodes with `Node::fast`, the key of
+    /// its per-round stream, `reg_keys[i]`, and (the random schedule) of its stream of
+    /// guaranteed slots, `block_keys[i]` ([`crate::decide`] reads the two).
     reg_keys: Vec<u64>,
     block_keys: Vec<u64>,
     /// The vector instructions the decisions are taken with.
@@ -244,7 +230,7 @@ struct Config {
     /// Per in-link: its index in `reg`, or `NONE`.
     link_reg: Vec<u32>,
     /// Per memory slot: the index in `reg` of the fast-path link that delivers into it, or
-    /// `NONE` (an adversary's slot, a sink, a slot of a node off the fast path), and where
+    /// `NONE` (an adversary's slot, a slot of a node off the fast path), and where
     /// its mode's powers start in `pow_flat` ([`crate::intake`] reads the two beside
     /// `src`).
     slot_link: Vec<u32>,
@@ -440,7 +426,6 @@ impl Batch {
             obs_modes: Vec::new(),
             obs_lambdas: Vec::new(),
             sensors: Vec::new(),
-            reg: Vec::new(),
             reg_keys: Vec::new(),
             block_keys: Vec::new(),
             simd: Simd::detect(),
@@ -454,6 +439,8 @@ impl Batch {
         }
         let mut shims = Vec::new();
         let mut chans = Vec::new();
+        // The fast path's slots and the index of the link (in `reg_keys`) that fills each.
+        let mut reg_slots: Vec<(u32, u32)> = Vec::new();
         for m in members {
             let plan = m.plan;
             if plan.rule != rule || plan.f != f || m.adversaries.len() != m.in_neighbours.len() {
@@ -495,14 +482,11 @@ impl Batch {
                     lo,
                     hi,
                     direct: perfect && regular,
-                    regular,
                     lanes: cfg.trims && len > 2 * f && len <= STACK_VALUES,
                 });
             }
             let m1 = u(cfg.modes.len())?;
-            // The lossy channels' fast path for one or two consensus modes: a sink slot
-            // after the node's modes' slots takes what a link delivers for a mode its sender
-            // is no neighbour for (no gather reads it).
+            // The lossy channels' fast path: the channels `crate::decide` takes.
             let mc = plan.consensus.len();
             let fast = matches!(
                 kind,
@@ -511,18 +495,8 @@ impl Batch {
                     | Kind::RandomSchedule
                     | Kind::Delay
                     | Kind::ErasureDelay
-            ) && (1..=2).contains(&mc);
-            let sink = u(cfg.src.len())?;
-            if fast {
-                cfg.src.push(MEMORY);
-                cfg.slot_pow.push(0);
-            }
-            let two = match plan.consensus.as_slice() {
-                [a, b] => [u(a.mode)?, u(b.mode)?],
-                [a] => [u(a.mode)?, u(a.mode)?],
-                _ => [0, 0],
-            };
-            let r0 = u(cfg.reg.len())?;
+            );
+            let r0 = u(cfg.reg_keys.len())?;
             let a0 = u(cfg.adv_links.len())?;
             let l0 = u(cfg.links.len())?;
             let p0 = u(cfg.positions.len())?;
@@ -548,19 +522,11 @@ impl Batch {
                 if !perfect {
                     let chan = LinkChannel::new(channel, seed, from, plan.id);
                     if fast && adversary == REGULAR {
+                        let r = u(cfg.reg_keys.len())?;
                         let p = &cfg.positions[cfg.positions.len() - mc..];
-                        let slot = |i: usize| match p.get(i) {
-                            Some(&at) if at != NONE => at,
-                            _ => sink,
-                        };
+                        reg_slots.extend(p.iter().filter(|&&at| at != NONE).map(|&at| (at, r)));
                         let (rounds, blocks) = chan.streams().unwrap_or_default();
-                        let row = from.checked_mul(n)?;
-                        let idx = |i: usize| u(row.checked_add(two[i] as usize)?);
-                        cfg.link_reg.push(u(cfg.reg.len())?);
-                        cfg.reg.push(RegLink {
-                            idx: [idx(0)?, idx(1)?],
-                            at: [slot(0), slot(1)],
-                        });
+                        cfg.link_reg.push(r);
                         cfg.reg_keys.push(rounds.key());
                         cfg.block_keys.push(blocks.key());
                     } else {
@@ -585,7 +551,7 @@ impl Batch {
                 l0,
                 p0,
                 r0,
-                r1: u(cfg.reg.len())?,
+                r1: u(cfg.reg_keys.len())?,
                 fast,
             });
             if !perfect {
@@ -600,16 +566,14 @@ impl Batch {
             }
         }
         let (nodes, slots, links) = (cfg.nodes.len(), cfg.src.len(), cfg.links.len());
-        let regs = cfg.reg.len();
-        // Each slot of a regular sender's link (not a sink, whose `src` is `MEMORY`) is
-        // that link's alone.
+        let regs = cfg.reg_keys.len();
+        // Each slot of a regular sender's link is that link's alone (and its `src` is where
+        // the round's estimates hold its value).
         cfg.slot_link = vec![NONE; slots];
-        for (ri, r) in cfg.reg.iter().enumerate() {
-            for (&at, &idx) in r.at.iter().zip(&r.idx) {
-                if cfg.src.get(at as usize).is_some_and(|&s| s != MEMORY) {
-                    debug_assert_eq!(cfg.src[at as usize], idx, "a link's slot and estimate");
-                    cfg.slot_link[at as usize] = u(ri)?;
-                }
+        for (at, r) in reg_slots {
+            let at = at as usize;
+            if cfg.src.get(at).is_some_and(|&s| s != MEMORY) {
+                cfg.slot_link[at] = r;
             }
         }
         cfg.pow_flat = cfg.powers.iter().flatten().copied().collect();
@@ -1075,7 +1039,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         };
         intake::delay_arrivals(cfg.simd, arrive, &mut decided[..links], reg_due);
     }
-    let pass = cfg.rule != Rule::ErasureLfse && links > 0;
+    let pass = links > 0;
     if pass {
         for off in 0..count {
             let node = cfg.nodes[b0 + off];
@@ -1109,6 +1073,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             hist: input.hist,
             powers: &cfg.pow_flat,
             lambdas: &cfg.lambdas,
+            fresh_only: cfg.rule == Rule::ErasureLfse,
         };
         let at = slot0..slot0 + slots;
         let slots = intake::Slots {
@@ -1121,10 +1086,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         };
         intake::pass(cfg.simd, &r, slots);
     }
-    let decided = &mut decided[..links];
-    // The memoryless erasure rule's fresh values of a node's regular links, per mode.
-    let mut fresh = [[0.0f64; STACK_VALUES]; 2];
-    let mut fresh_count = [0usize; 2];
     for off in 0..count {
         let b = b0 + off;
         let node = cfg.nodes[b];
@@ -1134,8 +1095,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // Counted in place (a copy added at the end of the node's step stalls on its
         // loads: they would read what the scalar increments have just stored).
         let counts = &mut stats[off];
-        // The memoryless erasure rule's fast path: regular values straight into `fresh`.
-        let fresh_node = node.fast && fresh_path(cfg, modes);
         // The channel and the intake.
         if cfg.perfect {
             counts.messages += u64::from(node.regular_links);
@@ -1147,28 +1106,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 }
                 receive_forged(cfg, input, &node, li, k, slot0, counts, stamp1, value);
             }
-        } else if node.fast {
-            // (With the memory pass, the node has taken in its round already.)
-            if !pass {
-                let (r0, r1) = (node.r0 as usize, node.r1 as usize);
-                let links = decided.get(r0 - reg0..r1 - reg0).unwrap_or_default();
-                if fresh_node {
-                    fresh_count = [0, 0];
-                    // The sink is the node's last slot.
-                    let sink = cfg.slot_start[b + 1].wrapping_sub(1);
-                    let reg = &cfg.reg[r0..r1];
-                    let (fresh, count) = (&mut fresh, &mut fresh_count);
-                    regular_fresh(cfg, reg, input, &round, sink, fresh, count, links);
-                } else {
-                    let memory = Memory {
-                        slot0,
-                        stamp1: &mut *stamp1,
-                        value: &mut *value,
-                    };
-                    regular_into_memory(cfg, &cfg.reg[r0..r1], input, &round, memory, links);
-                }
-            }
-        } else {
+        } else if !node.fast {
+            // (A fast node's regular links are in the memory already: the memory pass.)
             let l0 = cfg.link_start[b] as usize;
             let l1 = cfg.link_start[b + 1] as usize;
             // Regular senders: the link's decision for this round (and the delay channel's
@@ -1334,7 +1273,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         // Consensus on UO_i: a trimmed mean of 2f+1 to 32 values waits in `lanes` for
         // `LANES` nodes' with as many values, sorted together.
         let now = k.wrapping_add(1);
-        for (mi, m) in modes.iter().enumerate() {
+        for m in modes {
             let mode = m.mode as usize;
             let lambda = cfg.lambdas[mode];
             let (lo, hi) = (m.lo as usize, m.hi as usize);
@@ -1348,13 +1287,35 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 lanes.commit(cfg, len, off * n + mode, lambda, next);
                 continue;
             }
-            if pass && node.fast && cfg.rule == Rule::SwLfse && m.lanes {
-                // Every slot is a value, as the memory pass has seen it: into the lanes.
+            let seen_rule = matches!(cfg.rule, Rule::SwLfse | Rule::ErasureLfse);
+            if pass && node.fast && m.lanes && seen_rule {
+                // The slots as the memory pass has seen them, into the lanes: for SW-LFSE
+                // every slot is a value; for the memoryless erasure rule the slots not
+                // filled this round are infinities, which the lane does not keep.
                 let (rows, lane) = lanes.column(len);
-                for (row, &x) in rows.iter_mut().zip(&seen[lo - slot0..hi - slot0]) {
-                    row[lane] = x;
+                let vals = &seen[lo - slot0..hi - slot0];
+                if cfg.rule == Rule::SwLfse {
+                    for (row, &x) in rows.iter_mut().zip(vals) {
+                        row[lane] = x;
+                    }
+                    lanes.commit(cfg, len, off * n + mode, lambda, next);
+                    continue;
                 }
-                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                let (mut below, mut above) = (0u32, 0u32);
+                for (row, &x) in rows.iter_mut().zip(vals) {
+                    row[lane] = x;
+                    below += u32::from(x == f64::NEG_INFINITY);
+                    above += u32::from(x == f64::INFINITY);
+                }
+                let (f, len) = (cfg.f as u32, len as u32);
+                if len - below - above > 2 * f {
+                    let kept = (below + f, len - above - f);
+                    lanes.commit_kept(cfg, len as usize, kept, off * n + mode, lambda, next);
+                } else {
+                    // `trimmed_mean` of too few values: the open loop.
+                    stats[off].open_loop_updates += 1;
+                    next[off * n + mode] = lambda * z[mode];
+                }
                 continue;
             }
             if !cfg.perfect && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse) && m.lanes {
@@ -1375,30 +1336,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     lane,
                 );
                 lanes.commit(cfg, len, off * n + mode, lambda, next);
-                continue;
-            }
-            if fresh_node {
-                // The regular links' fresh values are in `fresh`; the adversaries' follow.
-                let (st1, val) = (
-                    &stamp1[lo - slot0..hi - slot0],
-                    &value[lo - slot0..hi - slot0],
-                );
-                let (Some(buf), Some(&c)) = (fresh.get_mut(mi), fresh_count.get(mi)) else {
-                    continue;
-                };
-                let used = if m.regular {
-                    c
-                } else {
-                    compact_fresh(st1, val, now, buf, c)
-                };
-                let buf = &mut buf[..used];
-                if used > 2 * cfg.f {
-                    lanes.push(cfg, buf, off * n + mode, lambda, next);
-                } else {
-                    // `trimmed_mean` of too few values: the open loop.
-                    stats[off].open_loop_updates += 1;
-                    next[off * n + mode] = lambda * z[mode];
-                }
                 continue;
             }
             let buf: &mut [f64] = if len <= STACK_VALUES {
@@ -1458,101 +1395,18 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
 struct Round {
     /// `k + 1` as a stamp plus one.
     k1: u32,
-    /// `k % window`: the delay channel's ring entry of this round.
+    /// `k % window`: the delay channel's entry of this round.
     here: usize,
-    /// For `age < min(window, AGES)`: where the window holds the estimates sent `age`
-    /// rounds ago (the other entries: 0, the window's first row).
-    age_at: [usize; AGES],
 }
-
-/// The ages [`Round::age_at`] tabulates.
-const AGES: usize = 16;
 
 impl Round {
     fn new(cfg: &Config, input: &RoundInput<'_>) -> Self {
         let k = input.k;
-        let mut age_at = [0; AGES];
-        for (age, at) in age_at.iter_mut().enumerate().take(cfg.window as usize) {
-            *at = slot_of_age(input, age) * input.stride;
-        }
         Self {
             k1: (k as u32).wrapping_add(1),
             here: (k % cfg.window) as usize,
-            age_at,
         }
     }
-}
-
-/// The memory of a chunk's nodes: its slots from `slot0` on.
-struct Memory<'a> {
-    slot0: usize,
-    stamp1: &'a mut [u32],
-    value: &'a mut [f64],
-}
-
-/// A fast-path node's regular links' deliveries of the round (the stamp plus one of what
-/// each delivers, 0 for nothing: [`crate::decide`]'s outputs, after [`intake::delay_arrivals`] on
-/// the delay channel), in its `Config::reg` order.
-type RegLinks<'a> = &'a [u32];
-
-/// [`regular_fast`] into the memory: each delivered message updates its slots.
-#[inline(never)]
-fn regular_into_memory(
-    cfg: &Config,
-    reg: &[RegLink],
-    input: &RoundInput<'_>,
-    round: &Round,
-    memory: Memory<'_>,
-    links: RegLinks<'_>,
-) {
-    let Memory {
-        slot0,
-        stamp1,
-        value,
-    } = memory;
-    let put = |_: usize, at: u32, v: f64, s1: u32| {
-        let at = (at as usize).wrapping_sub(slot0);
-        if let (Some(s), Some(x)) = (stamp1.get_mut(at), value.get_mut(at)) {
-            update(s, x, s1, v);
-        }
-    };
-    regular_fast(cfg, reg, input, round, links, put);
-}
-
-/// [`regular_fast`] for the memoryless erasure rule, which aggregates only the values
-/// stamped this round: those of the regular links go straight into `fresh` (per mode of
-/// the node, `count[m]` of them; a link's value for a mode its sender is no neighbour for,
-/// `sink`, is written and not counted), not into the memory, whose regular slots then stay
-/// empty (stamp 0, never this round's: the gather takes only the adversaries' fresh slots
-/// from it). The order of the values differs from the slots' order, which the trimmed mean
-/// does not see (it sorts them).
-#[inline(never)]
-#[allow(clippy::too_many_arguments)]
-fn regular_fresh(
-    cfg: &Config,
-    reg: &[RegLink],
-    input: &RoundInput<'_>,
-    round: &Round,
-    sink: u32,
-    fresh: &mut [[f64; STACK_VALUES]; 2],
-    count: &mut [usize; 2],
-    links: RegLinks<'_>,
-) {
-    let k1 = round.k1;
-    let [f0, f1] = fresh;
-    let [mut c0, mut c1] = *count;
-    let into = |f: &mut [f64; STACK_VALUES], c: &mut usize, at: u32, v: f64, s1: u32| {
-        if let Some(x) = f.get_mut(*c) {
-            *x = v;
-        }
-        *c += usize::from((s1 == k1) & (at != sink));
-    };
-    let put = |m: usize, at: u32, v: f64, s1: u32| match m {
-        0 => into(f0, &mut c0, at, v, s1),
-        _ => into(f1, &mut c1, at, v, s1),
-    };
-    regular_fast(cfg, reg, input, round, links, put);
-    *count = [c0, c1];
 }
 
 /// `i % w` for `i < 2 w`, without a branch (`i` is a coin's outcome).
@@ -1566,86 +1420,6 @@ fn wrap(i: usize, w: usize) -> usize {
 fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
     let w = input.window as usize;
     wrap(input.slot + w - age, w)
-}
-
-/// The regular in-links `reg` of nodes with one or two consensus modes on a random or
-/// delaying channel (`Node::fast`) under the memoryless erasure rule (one node's): each link's decision of
-/// this round (taken before, for all the chunk's links at once: [`crate::decide`]), and the
-/// message it delivers (the latest due, or none: stamp + 1 = 0, which no slot takes),
-/// without a branch on the coin. The same updates as the general loop of [`step_chunk`], in
-/// the same order per slot (a link's slots are its node's, and no other link's but the
-/// sink's, which no gather reads).
-///
-/// One loop per consensus mode hands each link's value for that mode to
-/// `put(mode, slot, value, s1)` (the mode a constant in each loop), with
-/// the link's memory slot for the mode and the delivery's stamp + 1 `s1`: into the memory
-/// ([`regular_into_memory`]) or, for the memoryless erasure rule, into the round's values
-/// ([`regular_fresh`]). A loop per mode keeps its few slices in registers; its callers are
-/// not inlined, for the same reason.
-#[inline(always)]
-fn regular_fast(
-    cfg: &Config,
-    reg: &[RegLink],
-    input: &RoundInput<'_>,
-    round: &Round,
-    links: RegLinks<'_>,
-    put: impl FnMut(usize, u32, f64, u32),
-) {
-    let decided = links;
-    let hist = input.hist;
-    let k1 = round.k1;
-    let stride = input.stride;
-    let w = cfg.window as usize;
-    let est = input.slot * stride;
-    // Where the window holds the estimates a delivery of stamp + 1 `s1` was sent with: the
-    // delay channels' latest due or replay was sent `k + 1 - s1 < window` rounds ago (none:
-    // this round's row, which no slot takes).
-    let aged = matches!(cfg.kind, Kind::Delay | Kind::ErasureDelay);
-    let passes = Passes { reg, decided, hist };
-    if aged && w <= AGES {
-        // From the table of ages; for no delivery (`s1 = 0`) some row of the window,
-        // which no slot takes.
-        let table = &round.age_at;
-        passes.run(|s1| table[k1.wrapping_sub(s1) as usize % AGES], put);
-    } else if aged {
-        let sent = |s1: u32| {
-            let age = select_unpredictable(s1 != 0, k1.wrapping_sub(s1), 0) as usize;
-            slot_of_age(input, age) * stride
-        };
-        passes.run(sent, put);
-    } else {
-        passes.run(|_| est, put);
-    }
-}
-
-/// [`regular_fast`]'s links after their decisions, and the window of estimates.
-struct Passes<'a> {
-    reg: &'a [RegLink],
-    decided: &'a [u32],
-    hist: &'a [f64],
-}
-
-impl Passes<'_> {
-    /// One loop per consensus mode `m` (0, then 1; a constant in each): each link's value for
-    /// it, in the estimates sent at window offset `base(s1)` for a delivery of stamp + 1
-    /// `s1`, handed to `put(m, slot, value, s1)`. A link whose index falls outside the
-    /// estimates (which the engine does not build) delivers nothing.
-    #[inline(always)]
-    fn run(&self, base: impl Fn(u32) -> usize, mut put: impl FnMut(usize, u32, f64, u32)) {
-        self.mode(0, &base, |at, v, s1| put(0, at, v, s1));
-        self.mode(1, &base, |at, v, s1| put(1, at, v, s1));
-    }
-
-    #[inline(always)]
-    fn mode(&self, m: usize, base: &impl Fn(u32) -> usize, mut put: impl FnMut(u32, f64, u32)) {
-        for (r, &s1) in self.reg.iter().zip(self.decided) {
-            if let (Some(&i), Some(&at)) = (r.idx.get(m), r.at.get(m)) {
-                if let Some(&v) = self.hist.get(base(s1) + i as usize) {
-                    put(at, v, s1);
-                }
-            }
-        }
-    }
 }
 
 /// Nodes sorted side by side: a trimmed mean's values wait, by their number, until `LANES`
@@ -1668,6 +1442,10 @@ struct Lanes {
     /// Per count: the lanes filled, and each lane's destination in `next` and `lambda`.
     fill: [usize; STACK_VALUES + 1],
     dest: Vec<[(usize, f64); LANES]>,
+    /// Per count: whether a lane of the block keeps rows other than `f..c - f`, and each
+    /// lane's rows kept (`Lanes::commit_kept`).
+    masked: [bool; STACK_VALUES + 1],
+    kept: Vec<[(u32, u32); LANES]>,
     /// The empty sum of `f64`s, which `trimmed_mean`'s sum starts from.
     neutral: f64,
 }
@@ -1688,6 +1466,8 @@ impl Lanes {
             base,
             fill: [0; STACK_VALUES + 1],
             dest: vec![[(0, 0.0); LANES]; STACK_VALUES + 1],
+            masked: [false; STACK_VALUES + 1],
+            kept: vec![[(0, 0); LANES]; STACK_VALUES + 1],
             neutral: std::iter::empty::<f64>().sum(),
         }
     }
@@ -1718,8 +1498,28 @@ impl Lanes {
     /// `lambda a` goes to `next[at]`.
     #[inline(always)]
     fn commit(&mut self, cfg: &Config, c: usize, at: usize, lambda: f64, next: &mut [f64]) {
-        let lane = self.fill[c];
+        let f = cfg.f as u32;
+        self.commit_kept(cfg, c, (f, c as u32 - f), at, lambda, next);
+    }
+
+    /// [`Lanes::commit`] for a lane whose `c` rows hold, besides its values, `-inf`s and
+    /// `+inf`s that stand for no value (the memoryless erasure rule's slots not filled this
+    /// round): `kept` are the rows of its sorted values it keeps, those of the trimmed mean
+    /// of its finite values.
+    #[inline(always)]
+    fn commit_kept(
+        &mut self,
+        cfg: &Config,
+        c: usize,
+        kept: (u32, u32),
+        at: usize,
+        lambda: f64,
+        next: &mut [f64],
+    ) {
+        let lane = self.fill[c] % LANES;
         self.dest[c][lane] = (at, lambda);
+        self.kept[c][lane] = kept;
+        self.masked[c] |= kept != (cfg.f as u32, c as u32 - cfg.f as u32);
         self.fill[c] = lane + 1;
         if lane + 1 == LANES {
             self.flush(cfg, c, next);
@@ -1743,23 +1543,39 @@ impl Lanes {
         crate::networks::sort_lanes(block);
         let f = cfg.f;
         let mut sum = [self.neutral; LANES];
-        for row in &block[f..c - f] {
-            for l in 0..LANES {
-                sum[l] += row[l];
+        let masked = std::mem::take(&mut self.masked[c]);
+        let kept = self.kept[c];
+        if masked {
+            // Each lane its own rows, in order.
+            for (l, (s, &(lo, hi))) in sum.iter_mut().zip(&kept).enumerate().take(filled) {
+                for row in block.get(lo as usize..hi as usize).unwrap_or_default() {
+                    *s += row[l];
+                }
+            }
+        } else {
+            for row in &block[f..c - f] {
+                for l in 0..LANES {
+                    sum[l] += row[l];
+                }
             }
         }
-        let kept = (c - 2 * f) as f64;
         for l in 0..filled {
             let (at, lambda) = self.dest[c][l];
+            let (lo, hi) = kept[l];
             let a = if sum[l] == 0.0 {
-                // Zeros, perhaps of both signs: the total order decides which are kept.
+                // Zeros, perhaps of both signs: the total order decides which are kept (of
+                // the lane's values: the infinities stand for none).
                 let mut column = [0.0; STACK_VALUES];
-                for (x, row) in column.iter_mut().zip(block.iter()) {
-                    *x = row[l];
+                let mut m = 0;
+                for row in block.iter() {
+                    if row[l].is_finite() {
+                        column[m] = row[l];
+                        m += 1;
+                    }
                 }
-                trimmed_mean(&mut column[..c], f).unwrap_or(0.0)
+                trimmed_mean(&mut column[..m], f).unwrap_or(0.0)
             } else {
-                sum[l] / kept
+                sum[l] / f64::from(hi - lo)
             };
             if let Some(x) = next.get_mut(at) {
                 *x = lambda * a;
@@ -1867,13 +1683,6 @@ fn compact_fresh(stamp1: &[u32], value: &[f64], now: u64, buf: &mut [f64], used:
         used += usize::from(u64::from(s1) == now);
     }
     used
-}
-
-/// Whether a fast-path node's regular links go to [`regular_fresh`]: the memoryless erasure
-/// rule, every mode at most `STACK_VALUES` values (so that they fit beside each other).
-#[inline(always)]
-fn fresh_path(cfg: &Config, modes: &[Mode]) -> bool {
-    cfg.rule == Rule::ErasureLfse && modes.iter().all(|m| (m.hi - m.lo) as usize <= STACK_VALUES)
 }
 
 /// [`gather`] for the rules that keep every slot (not `ErasureLfse`), into column `lane` of

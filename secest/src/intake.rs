@@ -59,6 +59,10 @@ pub(crate) struct Round<'a> {
     pub powers: &'a [f64],
     /// Every mode's `lambda` (the fix-up of slots older than the tables).
     pub lambdas: &'a [f64],
+    /// The memoryless erasure rule: a slot is seen only when it is this round's (its value),
+    /// and otherwise stands for no value, as `-inf` at an even index of the slots and `+inf`
+    /// at an odd one (the finite values' trimmed mean drops as many of each).
+    pub fresh_only: bool,
 }
 
 /// The pass over `slots` at `simd` (or the widest level below it the processor has; the
@@ -140,17 +144,18 @@ fn pass_in(
     value: &mut [f64],
     seen: &mut [f64],
 ) -> bool {
-    if round.ages.len() == 1 {
-        pass_at::<false>(round, link, row, pow, stamp1, value, seen)
-    } else {
-        pass_at::<true>(round, link, row, pow, stamp1, value, seen)
+    match (round.ages.len() == 1, round.fresh_only) {
+        (true, false) => pass_at::<false, false>(round, link, row, pow, stamp1, value, seen),
+        (false, false) => pass_at::<true, false>(round, link, row, pow, stamp1, value, seen),
+        (true, true) => pass_at::<false, true>(round, link, row, pow, stamp1, value, seen),
+        (false, true) => pass_at::<true, true>(round, link, row, pow, stamp1, value, seen),
     }
 }
 
 /// [`pass_in`] for deliveries of this round only (`AGED = false`: one row of the window) or
-/// of any age.
+/// of any age, for SW-LFSE or (`FRESH`) the memoryless erasure rule.
 #[inline(always)]
-fn pass_at<const AGED: bool>(
+fn pass_at<const AGED: bool, const FRESH: bool>(
     round: &Round<'_>,
     link: &[u32],
     row: &[u32],
@@ -172,7 +177,7 @@ fn pass_at<const AGED: bool>(
     let mut old = false;
     let memory = stamp1.iter_mut().zip(value.iter_mut()).zip(seen.iter_mut());
     let per_slot = link.iter().zip(row.iter()).zip(pow.iter());
-    for (((st1, val), out), ((&l, &r), &pw)) in memory.zip(per_slot) {
+    for (i, (((st1, val), out), ((&l, &r), &pw))) in memory.zip(per_slot).enumerate() {
         let s1 = decided
             .get(l.wrapping_sub(first) as usize)
             .copied()
@@ -189,6 +194,11 @@ fn pass_at<const AGED: bool>(
         let x = select_unpredictable(take, v, *val);
         *st1 = st;
         *val = x;
+        if FRESH {
+            let none = select_unpredictable(i % 2 == 0, f64::NEG_INFINITY, f64::INFINITY);
+            *out = select_unpredictable(st == k1, x, none);
+            continue;
+        }
         // `slot_rescaled` for `tau < POW_TABLE`: nothing yet is 0, a product that is not
         // finite is 0 (an older slot is fixed up after the loop).
         let tau = k1.wrapping_sub(st);
@@ -428,6 +438,7 @@ mod tests {
                     hist: &hist,
                     powers: &powers,
                     lambdas: &lambdas,
+                    fresh_only: false,
                 };
                 let start: Vec<(u32, f64)> = (0..slots)
                     .map(|i| {

@@ -6,7 +6,8 @@
 //! `NodeState::step` / `Adversary::step` on it. Digest, link counts and node counters, on
 //! every channel model, every rule and adversaries of every family (silent, crashing,
 //! future stamps, garbage, lying), on a system whose nodes have one, two and three
-//! consensus modes (three: the simulator's general path).
+//! consensus modes (the periodic schedule: the engine's general loop per link; the other
+//! lossy channels: its decisions and memory pass, `decide` and `intake`).
 
 use secest::adversary::{Adversary, Forged, GarbageKind, Side, Strategy, View};
 use secest::channel::{ChannelModel, LinkCounts, Schedule};
