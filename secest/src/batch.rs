@@ -736,7 +736,7 @@ impl Batch {
         let mut chunks = Vec::with_capacity(parts);
         if self.scratch.len() < parts {
             self.scratch.resize_with(parts, || Scratch {
-                lanes: Lanes::new(),
+                lanes: Lanes::new(self.cfg.f),
                 decided: Vec::new(),
                 ages: Vec::new(),
                 seen: Vec::new(),
@@ -1284,33 +1284,33 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 for (row, &s) in rows.iter_mut().zip(&cfg.src[lo..hi]) {
                     row[lane] = est[s as usize];
                 }
-                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                lanes.commit(len, off * n + mode, lambda, next);
                 continue;
             }
             let seen_rule = matches!(cfg.rule, Rule::SwLfse | Rule::ErasureLfse);
             if pass && node.fast && m.lanes && seen_rule {
                 // The slots as the memory pass has seen them, into the lanes: for SW-LFSE
                 // every slot is a value; for the memoryless erasure rule the slots not
-                // filled this round are infinities, which the lane does not keep.
+                // filled this round are `+inf`s, which sort last and which the lane does not
+                // keep.
                 let (rows, lane) = lanes.column(len);
                 let vals = &seen[lo - slot0..hi - slot0];
                 if cfg.rule == Rule::SwLfse {
                     for (row, &x) in rows.iter_mut().zip(vals) {
                         row[lane] = x;
                     }
-                    lanes.commit(cfg, len, off * n + mode, lambda, next);
+                    lanes.commit(len, off * n + mode, lambda, next);
                     continue;
                 }
-                let (mut below, mut above) = (0u32, 0u32);
+                let mut none = 0u32;
                 for (row, &x) in rows.iter_mut().zip(vals) {
                     row[lane] = x;
-                    below += u32::from(x == f64::NEG_INFINITY);
-                    above += u32::from(x == f64::INFINITY);
+                    none += u32::from(x == f64::INFINITY);
                 }
                 let (f, len) = (cfg.f as u32, len as u32);
-                if len - below - above > 2 * f {
-                    let kept = (below + f, len - above - f);
-                    lanes.commit_kept(cfg, len as usize, kept, off * n + mode, lambda, next);
+                if len - none > 2 * f {
+                    let kept = (f, len - none - f);
+                    lanes.commit_kept(len as usize, kept, off * n + mode, lambda, next);
                 } else {
                     // `trimmed_mean` of too few values: the open loop.
                     stats[off].open_loop_updates += 1;
@@ -1335,7 +1335,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     rows,
                     lane,
                 );
-                lanes.commit(cfg, len, off * n + mode, lambda, next);
+                lanes.commit(len, off * n + mode, lambda, next);
                 continue;
             }
             let buf: &mut [f64] = if len <= STACK_VALUES {
@@ -1359,7 +1359,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             };
             let buf = &mut buf[..used];
             if cfg.trims && used > 2 * cfg.f && used <= STACK_VALUES {
-                lanes.push(cfg, buf, off * n + mode, lambda, next);
+                lanes.push(buf, off * n + mode, lambda, next);
                 continue;
             }
             let agg = match cfg.rule {
@@ -1376,7 +1376,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             };
         }
     }
-    lanes.flush_all(cfg, next);
+    lanes.flush_all(next);
     for off in 0..count {
         let b = b0 + off;
         let z = &zhat[b * n..(b + 1) * n];
@@ -1436,6 +1436,8 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// [`trimmed_mean`] itself (its values are still all there), so that the sign of the zero is
 /// the total order's.
 struct Lanes {
+    /// The values each end drops.
+    f: usize,
     /// Per count of values `c`, `c` rows of `LANES` values at `base[c]`.
     vals: Vec<[f64; LANES]>,
     base: [usize; STACK_VALUES + 1],
@@ -1454,7 +1456,8 @@ struct Lanes {
 const LANES: usize = 8;
 
 impl Lanes {
-    fn new() -> Self {
+    /// Lanes for trimmed means that drop the `f` largest and `f` smallest values.
+    fn new(f: usize) -> Self {
         let mut base = [0; STACK_VALUES + 1];
         let mut at = 0;
         for (c, b) in base.iter_mut().enumerate() {
@@ -1462,6 +1465,7 @@ impl Lanes {
             at += c;
         }
         Self {
+            f,
             vals: vec![[0.0; LANES]; at],
             base,
             fill: [0; STACK_VALUES + 1],
@@ -1475,13 +1479,13 @@ impl Lanes {
     /// One trimmed mean of `values` (`2f < len <= 32`), whose result `lambda a` goes to
     /// `next[at]`.
     #[inline(always)]
-    fn push(&mut self, cfg: &Config, values: &[f64], at: usize, lambda: f64, next: &mut [f64]) {
+    fn push(&mut self, values: &[f64], at: usize, lambda: f64, next: &mut [f64]) {
         let c = values.len();
         let (rows, lane) = self.column(c);
         for (row, &v) in rows.iter_mut().zip(values) {
             row[lane] = v;
         }
-        self.commit(cfg, c, at, lambda, next);
+        self.commit(c, at, lambda, next);
     }
 
     /// The rows for a trimmed mean of `c` values (`2f < c <= 32`) and the lane its values
@@ -1497,9 +1501,9 @@ impl Lanes {
     /// The values written to [`Lanes::column`]'s lane are one trimmed mean, whose result
     /// `lambda a` goes to `next[at]`.
     #[inline(always)]
-    fn commit(&mut self, cfg: &Config, c: usize, at: usize, lambda: f64, next: &mut [f64]) {
-        let f = cfg.f as u32;
-        self.commit_kept(cfg, c, (f, c as u32 - f), at, lambda, next);
+    fn commit(&mut self, c: usize, at: usize, lambda: f64, next: &mut [f64]) {
+        let f = self.f as u32;
+        self.commit_kept(c, (f, c as u32 - f), at, lambda, next);
     }
 
     /// [`Lanes::commit`] for a lane whose `c` rows hold, besides its values, `-inf`s and
@@ -1509,7 +1513,6 @@ impl Lanes {
     #[inline(always)]
     fn commit_kept(
         &mut self,
-        cfg: &Config,
         c: usize,
         kept: (u32, u32),
         at: usize,
@@ -1519,29 +1522,29 @@ impl Lanes {
         let lane = self.fill[c] % LANES;
         self.dest[c][lane] = (at, lambda);
         self.kept[c][lane] = kept;
-        self.masked[c] |= kept != (cfg.f as u32, c as u32 - cfg.f as u32);
+        self.masked[c] |= kept != (self.f as u32, c as u32 - self.f as u32);
         self.fill[c] = lane + 1;
         if lane + 1 == LANES {
-            self.flush(cfg, c, next);
+            self.flush(c, next);
         }
     }
 
     #[inline(always)]
-    fn flush_all(&mut self, cfg: &Config, next: &mut [f64]) {
+    fn flush_all(&mut self, next: &mut [f64]) {
         for c in 0..=STACK_VALUES {
             if self.fill[c] > 0 {
-                self.flush(cfg, c, next);
+                self.flush(c, next);
             }
         }
     }
 
     #[inline(always)]
-    fn flush(&mut self, cfg: &Config, c: usize, next: &mut [f64]) {
+    fn flush(&mut self, c: usize, next: &mut [f64]) {
         let filled = std::mem::take(&mut self.fill[c]);
         let block = &mut self.vals[self.base[c]..self.base[c] + c];
         // `c <= STACK_VALUES = 32` (`push`).
         crate::networks::sort_lanes(block);
-        let f = cfg.f;
+        let f = self.f;
         let mut sum = [self.neutral; LANES];
         let masked = std::mem::take(&mut self.masked[c]);
         let kept = self.kept[c];
@@ -1818,5 +1821,74 @@ mod tests {
         let mut q = p.clone();
         q.weights = Some(Vec::new());
         assert!(!eligible(&q, 0, &lambdas), "weights other than uniform");
+    }
+
+    /// Every trimmed mean the lanes take, uniform (`commit`) or with infinities standing
+    /// for no value (`commit_kept`), against `trimmed_mean` of the finite values, lambda
+    /// included: the same bits, zeros of mixed signs too.
+    #[test]
+    fn the_lanes_give_trimmed_means_bits_with_and_without_infinities() {
+        use crate::rng::{KeyedHash, Purpose};
+        let h = KeyedHash::new(3, Purpose::Channel, 4);
+        let mut word = 0;
+        let mut next_word = || {
+            word += 1;
+            h.at(word)
+        };
+        for f in [0, 1, 3] {
+            let mut lanes = Lanes::new(f);
+            let mut next = vec![f64::NAN; 600];
+            let mut want = vec![f64::NAN; 600];
+            for at in 0..600 {
+                let len = 2 * f + 1 + (next_word() % 12) as usize;
+                let lambda = [1.02, -1.01, 0.5][at % 3];
+                let with_none = at % 2 == 1;
+                let mut vals: Vec<f64> = (0..len)
+                    .map(|_| match next_word() % 6 {
+                        0 => 0.0,
+                        1 => -0.0,
+                        2 => (next_word() % 5) as f64 - 2.0,
+                        _ => (next_word() % 1000) as f64 / 7.0 - 70.0,
+                    })
+                    .collect();
+                // Half the lanes: every value zero, of both signs.
+                if at % 4 == 0 {
+                    for (i, v) in vals.iter_mut().enumerate() {
+                        *v = if i % 3 == 0 { -0.0 } else { 0.0 };
+                    }
+                }
+                let (below, above) = if with_none {
+                    let e = (next_word() % (len as u64 - 2 * f as u64)) as usize;
+                    let below = e / 2 + e % 2 * (at / 2 % 2);
+                    for v in &mut vals[..below] {
+                        *v = f64::NEG_INFINITY;
+                    }
+                    for v in &mut vals[below..e] {
+                        *v = f64::INFINITY;
+                    }
+                    (below, e - below)
+                } else {
+                    (0, 0)
+                };
+                let mut finite: Vec<f64> = vals.iter().copied().filter(|v| v.is_finite()).collect();
+                want[at] = lambda * trimmed_mean(&mut finite, f).expect("2f + 1 values");
+                // The infinities in some order among the values (the lanes sort them).
+                vals.rotate_left(at % len);
+                let (rows, lane) = lanes.column(len);
+                for (row, &v) in rows.iter_mut().zip(&vals) {
+                    row[lane] = v;
+                }
+                if with_none {
+                    let kept = ((below + f) as u32, (len - above - f) as u32);
+                    lanes.commit_kept(len, kept, at, lambda, &mut next);
+                } else {
+                    lanes.commit(len, at, lambda, &mut next);
+                }
+            }
+            lanes.flush_all(&mut next);
+            for at in 0..600 {
+                assert_eq!(next[at].to_bits(), want[at].to_bits(), "f {f}, mean {at}");
+            }
+        }
     }
 }

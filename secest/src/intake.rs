@@ -60,8 +60,8 @@ pub(crate) struct Round<'a> {
     /// Every mode's `lambda` (the fix-up of slots older than the tables).
     pub lambdas: &'a [f64],
     /// The memoryless erasure rule: a slot is seen only when it is this round's (its value),
-    /// and otherwise stands for no value, as `-inf` at an even index of the slots and `+inf`
-    /// at an odd one (the finite values' trimmed mean drops as many of each).
+    /// and otherwise stands for no value, as `+inf` (which a trimmed mean of the finite
+    /// values then drops: they sort last).
     pub fresh_only: bool,
 }
 
@@ -177,7 +177,7 @@ fn pass_at<const AGED: bool, const FRESH: bool>(
     let mut old = false;
     let memory = stamp1.iter_mut().zip(value.iter_mut()).zip(seen.iter_mut());
     let per_slot = link.iter().zip(row.iter()).zip(pow.iter());
-    for (i, (((st1, val), out), ((&l, &r), &pw))) in memory.zip(per_slot).enumerate() {
+    for (((st1, val), out), ((&l, &r), &pw)) in memory.zip(per_slot) {
         let s1 = decided
             .get(l.wrapping_sub(first) as usize)
             .copied()
@@ -195,8 +195,7 @@ fn pass_at<const AGED: bool, const FRESH: bool>(
         *st1 = st;
         *val = x;
         if FRESH {
-            let none = select_unpredictable(i % 2 == 0, f64::NEG_INFINITY, f64::INFINITY);
-            *out = select_unpredictable(st == k1, x, none);
+            *out = select_unpredictable(st == k1, x, f64::INFINITY);
             continue;
         }
         // `slot_rescaled` for `tau < POW_TABLE`: nothing yet is 0, a product that is not
@@ -357,6 +356,10 @@ mod tests {
             if s1 > m.0 {
                 *m = (s1, v);
             }
+            if round.fresh_only {
+                seen.push(if m.0 == round.k1 { m.1 } else { f64::INFINITY });
+                continue;
+            }
             let mode = pow[i] as usize / POW_TABLE;
             let table: &[f64; POW_TABLE] = round.powers[pow[i] as usize..][..POW_TABLE]
                 .try_into()
@@ -399,7 +402,7 @@ mod tests {
         // 203 slots: vectors of 16, 8 and a remainder.
         let slots = 203;
         for round_no in 0..60u32 {
-            for aged in [false, true] {
+            for (aged, fresh_only) in [(false, false), (true, false), (false, true), (true, true)] {
                 let k1 = 20 + round_no;
                 let first = 1000;
                 // 150 links; a slot's link among them, past them (the sentinel), or none.
@@ -438,7 +441,7 @@ mod tests {
                     hist: &hist,
                     powers: &powers,
                     lambdas: &lambdas,
-                    fresh_only: false,
+                    fresh_only,
                 };
                 let start: Vec<(u32, f64)> = (0..slots)
                     .map(|i| {
@@ -466,7 +469,7 @@ mod tests {
                     };
                     pass(simd, &round, s);
                     for i in 0..slots {
-                        let ctx = format!("{simd:?}, round {round_no}, aged {aged}, slot {i}");
+                        let ctx = format!("{simd:?}, round {round_no}, aged {aged}, fresh only {fresh_only}, slot {i}");
                         assert_eq!(stamp1[i], want_memory[i].0, "stamp: {ctx}");
                         assert_eq!(
                             value[i].to_bits(),
