@@ -173,8 +173,8 @@ pub(crate) fn slot_rescaled(
 }
 
 /// A sender's row in a node's sender table ([`NodeState::sender_row`]): what
-/// [`NodeState::receive`] looks up for each message. A driver that knows its senders in
-/// advance can look them up once and hand messages over with [`NodeState::receive_row`].
+/// [`Intake::receive`] looks up for each message. A driver that knows its senders in
+/// advance can look them up once and hand messages over with [`Intake::receive_row`].
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub(crate) struct SenderRow(u32);
 
@@ -418,7 +418,7 @@ impl NodeState {
     }
 
     /// The end of round `k`: the local observer on `y_i[k]` and the consensus on what was
-    /// received (see [`NodeState::begin`]). `y` has been checked
+    /// received (see [`NodeState::intake`]). `y` has been checked
     /// ([`NodeState::check_measurement`]).
     pub(crate) fn finish(
         &mut self,

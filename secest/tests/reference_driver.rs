@@ -229,9 +229,9 @@ fn assert_engine_matches(sc: &Scenario, label: &str) {
 }
 
 /// The engine's cases the main test's scenarios do not reach: delaying channels whose window
-/// (`T + 1`) is longer than the ages it tabulates (16), and neighbourhoods of more than the
-/// 32 values a trimmed mean takes on the stack and in its lanes (the memoryless erasure
-/// rule's nodes then go through the memory, one at a time).
+/// (`T + 1`) is longer than 16 (the delay channel's arrivals then stored one link at a time,
+/// not a row at a time), and neighbourhoods of more than the 32 values a trimmed mean takes
+/// in its lanes (those nodes' values then gathered from the memory one node at a time).
 #[test]
 fn the_engine_gives_the_reference_bits_on_long_windows_and_wide_neighbourhoods() {
     let adversaries = || {
