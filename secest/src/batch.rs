@@ -135,8 +135,9 @@ struct Mode {
     /// The perfect channel, every neighbour regular: the values are the senders' estimates
     /// of this round, fresh, rescaled by `lambda^0` (whatever the rule).
     direct: bool,
-    /// The rule trims and the mode has `2f < values <= STACK_VALUES`: when all its slots are
-    /// values, its trimmed mean waits in the lanes.
+    /// The rule trims and the mode has `2f < slots <= STACK_VALUES`: its trimmed mean may
+    /// wait in the lanes (on the fast path every slot goes there: for the memoryless erasure
+    /// rule the unfilled ones as `+inf`, which the lane does not keep).
     lanes: bool,
 }
 
@@ -225,11 +226,12 @@ struct Config {
     /// guaranteed slots, `block_keys[i]` ([`crate::decide`] reads the two).
     reg_keys: Vec<u64>,
     block_keys: Vec<u64>,
-    /// The vector instructions the decisions are taken with.
+    /// The vector instructions the decisions, the memory pass and the delay channel's
+    /// arrivals run with.
     simd: Simd,
-    /// Per in-link: its index in `reg`, or `NONE`.
+    /// Per in-link: its index in `reg_keys`, or `NONE`.
     link_reg: Vec<u32>,
-    /// Per memory slot: the index in `reg` of the fast-path link that delivers into it, or
+    /// Per memory slot: the index in `reg_keys` of the fast-path link that delivers into it, or
     /// `NONE` (an adversary's slot, a slot of a node off the fast path), and where
     /// its mode's powers start in `pow_flat` ([`crate::intake`] reads the two beside
     /// `src`).
@@ -292,16 +294,14 @@ pub(crate) struct Batch {
     shims: Vec<ReceiverShim<u32>>,
     /// The perfect channel: per link, the rounds its sender (an adversary) sent nothing.
     silent: Vec<u64>,
-    /// The lossy channels, per link of a regular sender: its decisions, the messages that
-    /// arrived on time and the late ones (replays) received.
+    /// The lossy channels, per link: its decisions (the periodic schedule's regular links
+    /// and the delay channel's counts at the end read them) and, off the fast path, the
+    /// messages that arrived on time.
     chans: Vec<LinkChannel>,
     on_time: Vec<u32>,
-    late: Vec<u32>,
-    /// The delay channel, per link `window` entries: at `r % window`, the stamp plus one of
-    /// the latest message due at round `r` (0: none).
-    due: Vec<u32>,
-    /// The same three for the links of `Config::reg` (the fast path), in its order (the
-    /// rows of messages due: per part of a round, `window` rows of an entry per link of
+    /// Per link of the fast path (`Config::reg_keys`), in its order: the messages that
+    /// arrived on time, the late ones (replays) received, and (the delay channel) the
+    /// rows of messages due (per part of a round, `window` rows of an entry per link of
     /// the part, [`intake::delay_arrivals`]).
     reg_on_time: Vec<u32>,
     reg_late: Vec<u32>,
@@ -317,7 +317,7 @@ pub(crate) struct Batch {
 
 /// What a part of a round (a thread's task) keeps from round to round, so that a round
 /// allocates nothing: the nodes waiting to be sorted side by side, the fast path's
-/// decisions (and their sentinel), and the memory pass's ages and values as seen.
+/// decisions, and the memory pass's ages and values as seen.
 struct Scratch {
     lanes: Lanes,
     decided: Vec<u32>,
@@ -346,8 +346,6 @@ struct Chunk<'a> {
     silent: &'a mut [u64],
     chans: &'a mut [LinkChannel],
     on_time: &'a mut [u32],
-    late: &'a mut [u32],
-    due: &'a mut [u32],
     reg0: usize,
     reg_on_time: &'a mut [u32],
     reg_late: &'a mut [u32],
@@ -588,12 +586,6 @@ impl Batch {
             silent: if perfect { vec![0; links] } else { Vec::new() },
             chans,
             on_time: if perfect { Vec::new() } else { vec![0; links] },
-            late: if perfect { Vec::new() } else { vec![0; links] },
-            due: if kind == Kind::Delay {
-                vec![0; links * window as usize]
-            } else {
-                Vec::new()
-            },
             reg_on_time: vec![0; regs],
             reg_late: vec![0; regs],
             reg_due: if kind == Kind::Delay {
@@ -676,7 +668,7 @@ impl Batch {
         let sent = self.rounds;
         let (on_time, late) = match self.cfg.link_reg.get(l) {
             Some(&r) if r != NONE => (self.reg_on_time[r as usize], self.reg_late[r as usize]),
-            _ => (self.on_time[l], self.late[l]),
+            _ => (self.on_time[l], 0),
         };
         let on_time = u64::from(on_time);
         match self.cfg.kind {
@@ -723,7 +715,10 @@ impl Batch {
     }
 
     /// Round `input.k` for every node of the engine, on `pool`'s threads when given (the same
-    /// bits for any split: a node reads only the round's input and its own state).
+    /// bits for any split: a node reads only the round's input and its own state). The
+    /// round is split into parts (four per thread of the first round's pool, one without)
+    /// once, at the first round: the delay channel's rows of messages due are laid out per
+    /// part, so later rounds keep that split whatever pool they get.
     pub(crate) fn step(&mut self, input: &RoundInput<'_>, pool: Option<&rayon::ThreadPool>) {
         let nodes = self.cfg.nodes.len();
         let n = self.cfg.n;
@@ -749,8 +744,7 @@ impl Batch {
             let mut shims = &mut self.shims[..];
             let mut silent = &mut self.silent[..];
             let mut chans = &mut self.chans[..];
-            let (mut on_time, mut late) = (&mut self.on_time[..], &mut self.late[..]);
-            let mut due = &mut self.due[..];
+            let mut on_time = &mut self.on_time[..];
             let (mut reg_on_time, mut reg_late) =
                 (&mut self.reg_on_time[..], &mut self.reg_late[..]);
             let mut reg_due = &mut self.reg_due[..];
@@ -768,7 +762,7 @@ impl Batch {
                 let regs = cfg.nodes[b1 - 1].r1 as usize - reg0;
                 let lossy = part(chans.len(), links);
                 let (sh_len, si_len) = (part(shims.len(), count), part(silent.len(), links));
-                let (du_len, rd_len) = (part(due.len(), links * w), part(reg_due.len(), regs * w));
+                let rd_len = part(reg_due.len(), regs * w);
                 let a = front(&mut next, count * n);
                 let s = front(&mut stats, count);
                 let st = front(&mut stamp1, slots);
@@ -777,8 +771,6 @@ impl Batch {
                 let si = front(&mut silent, si_len);
                 let ch = front(&mut chans, lossy);
                 let ot = front(&mut on_time, lossy);
-                let la = front(&mut late, lossy);
-                let du = front(&mut due, du_len);
                 let ro = front(&mut reg_on_time, regs);
                 let rl = front(&mut reg_late, regs);
                 let rd = front(&mut reg_due, rd_len);
@@ -794,8 +786,6 @@ impl Batch {
                     silent: si,
                     chans: ch,
                     on_time: ot,
-                    late: la,
-                    due: du,
                     reg0,
                     reg_on_time: ro,
                     reg_late: rl,
@@ -984,8 +974,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         silent,
         chans,
         on_time,
-        late,
-        due,
         reg0,
         reg_on_time,
         reg_late,
@@ -1008,28 +996,25 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         seen,
     } = part;
     // The fast path's decisions of this round, for all the chunk's links at once (their
-    // on-time and late counts too), and after them the sentinel 0 of the memory pass.
-    // (Every entry is written before it is read.)
+    // on-time and late counts too). (Every entry is written before it is read.)
     let links = reg_on_time.len();
-    decided.resize(links + 1, 0);
-    decided[links] = 0;
+    decided.resize(links, 0);
     if let Some(coins) = cfg.coins(k) {
         let range = reg0..reg0 + links;
         let (keys, blocks) = (&cfg.reg_keys[range.clone()], &cfg.block_keys[range]);
         let d = Decided {
-            out: &mut decided[..links],
+            out: &mut decided[..],
             on_time: reg_on_time,
             late: reg_late,
         };
         decide(cfg.simd, coins, k, keys, blocks, d);
     }
-    // Unless the rule is the memoryless one (whose nodes may take their values straight
-    // from the links), the fast-path nodes take in their round before any node steps: the
-    // delay channel turns its latenesses into what arrives, the adversaries' messages go
-    // into the memory through the nodes' shims, and then one pass over all the chunk's
-    // slots moves what the regular links deliver into the memory and writes every slot's
-    // value as SW-LFSE sees it (`crate::intake`). A regular link's slots are no other
-    // link's and no adversary's, so the order per slot is the one a node at a time gives.
+    // The fast-path nodes take in their round before any node steps: the delay channel
+    // turns its latenesses into what arrives, the adversaries' messages go into the memory
+    // through the nodes' shims, and then one pass over all the chunk's slots moves what the
+    // regular links deliver into the memory and writes every slot's value as the rule sees
+    // it (`crate::intake`). A regular link's slots are no other link's and no adversary's,
+    // so the order per slot is the one a node at a time gives.
     if cfg.kind == Kind::Delay && links > 0 {
         let w = cfg.window as usize;
         let arrive = intake::Arrivals {
@@ -1110,95 +1095,24 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             // (A fast node's regular links are in the memory already: the memory pass.)
             let l0 = cfg.link_start[b] as usize;
             let l1 = cfg.link_start[b + 1] as usize;
-            // Regular senders: the link's decision for this round (and the delay channel's
-            // latest message due now); the value is in the window of estimates. Their
-            // receptions are counted per link (`Batch::stats`).
-            let w = cfg.window;
-            let here = (k % w) as usize;
+            // Regular senders: only the periodic schedule's come here (`Batch::new` puts
+            // every node of the other lossy channels on the fast path): this round's message,
+            // now or never, read from the window of estimates. Their receptions are counted
+            // per link (`Batch::stats`).
             for li in l0..l1 {
                 let link = cfg.links[li];
                 if link.adversary != REGULAR {
                     continue;
                 }
                 let l = li - link0;
-                // All ones, or 0 for a message the channel dropped this round: its stamp + 1
-                // becomes 0, which no slot takes (`update`), so the coin decides no branch.
-                let mut keep = u32::MAX;
-                let s = match cfg.kind {
-                    Kind::Perfect | Kind::NowOrNever => {
-                        if !chans[l].on_time(k) {
-                            continue;
-                        }
-                        on_time[l] += 1;
-                        k
-                    }
-                    Kind::Erasure => {
-                        if !chans[l].erasure_on_time(k, cfg.coin) {
-                            continue;
-                        }
-                        on_time[l] += 1;
-                        k
-                    }
-                    Kind::ErasureMasked | Kind::RandomSchedule => {
-                        let on = if cfg.kind == Kind::ErasureMasked {
-                            chans[l].erasure_on_time(k, cfg.coin)
-                        } else {
-                            chans[l].random_up(k, cfg.t, cfg.coin)
-                        };
-                        on_time[l] += u32::from(on);
-                        keep = 0u32.wrapping_sub(u32::from(on));
-                        k
-                    }
-                    Kind::ErasureDelay => {
-                        let d = chans[l].decide(k);
-                        if d.on_time() {
-                            on_time[l] += 1;
-                            k
-                        } else {
-                            match d.replay {
-                                Some(age) if age >= 1 && age < w && age <= k => {
-                                    late[l] += 1;
-                                    k - age
-                                }
-                                _ => continue,
-                            }
-                        }
-                    }
-                    Kind::Delay => {
-                        let d = chans[l].decide(k);
-                        let ring = &mut due[l * w as usize..(l + 1) * w as usize];
-                        let latest = std::mem::take(&mut ring[here]);
-                        match d.current {
-                            Fate::Arrives(0) => {
-                                on_time[l] += 1;
-                                k
-                            }
-                            Fate::Arrives(a) if a < w => {
-                                // Due at `k + a`, whose slot is not this round's.
-                                let at = here + a as usize;
-                                let at = if at >= w as usize {
-                                    at - w as usize
-                                } else {
-                                    at
-                                };
-                                ring[at] = (k as u32).wrapping_add(1);
-                                if latest == 0 {
-                                    continue;
-                                }
-                                u64::from(latest - 1)
-                            }
-                            _ => {
-                                if latest == 0 {
-                                    continue;
-                                }
-                                u64::from(latest - 1)
-                            }
-                        }
-                    }
-                };
+                if !chans[l].on_time(k) {
+                    continue;
+                }
+                on_time[l] += 1;
+                let s = k;
                 let row = input.slot_of(s) * input.stride + link.from as usize * n;
                 let values = &input.hist[row..row + n];
-                let s1 = (s as u32).wrapping_add(1) & keep;
+                let s1 = (s as u32).wrapping_add(1);
                 let p = node.p0 as usize + (li - node.l0 as usize) * mc;
                 let pos = &cfg.positions[p..p + mc];
                 let mut deliver = |m: &Mode, at: u32| {
@@ -1434,7 +1348,9 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 /// values are the same bits, so the kept values are `trimmed_mean`'s, in its order, unless
 /// they are all zeros of mixed signs. A lane whose sum is zero therefore goes through
 /// [`trimmed_mean`] itself (its values are still all there), so that the sign of the zero is
-/// the total order's.
+/// the total order's. A lane may also hold infinities that stand for no value (the
+/// memoryless erasure rule's unfilled slots, [`Lanes::commit_kept`]): they sort to its ends,
+/// outside the rows it keeps, and that `trimmed_mean` takes only the finite values.
 struct Lanes {
     /// The values each end drops.
     f: usize,

@@ -25,7 +25,7 @@ use std::hint::select_unpredictable;
 /// A part's slots, in order: per slot its link, its estimate, its powers, and its memory.
 pub(crate) struct Slots<'a> {
     /// Its regular link's decision, `decided[link - first]` (a slot without one: any number
-    /// past the decisions, which reads the last entry, the sentinel 0 that no slot takes).
+    /// past the decisions, which reads as 0, nothing, which no slot takes).
     pub link: &'a [u32],
     /// Where a row of the window of estimates holds its value (`from * n + mode`; anything
     /// for a slot without a link).
@@ -35,14 +35,15 @@ pub(crate) struct Slots<'a> {
     /// Its memory: the latest stamp plus one (0: nothing yet) and value.
     pub stamp1: &'a mut [u32],
     pub value: &'a mut [f64],
-    /// Written: the value as SW-LFSE sees it in this round (`slot_rescaled`).
+    /// Written: the value as SW-LFSE sees it in this round (`slot_rescaled`), or for the
+    /// memoryless erasure rule ([`Round::fresh_only`]) the value of a slot filled this round
+    /// and `+inf` for any other.
     pub seen: &'a mut [f64],
 }
 
 /// What the pass reads of the round.
 pub(crate) struct Round<'a> {
-    /// The part's decisions: the stamp plus one of what each link delivers (0: nothing),
-    /// then the sentinel 0.
+    /// The part's decisions: the stamp plus one of what each link delivers (0: nothing).
     pub decided: &'a [u32],
     /// The index of the part's first link (a slot's `link` counts from the network's
     /// first).
@@ -50,8 +51,8 @@ pub(crate) struct Round<'a> {
     /// `k + 1` (the round's stamp plus one).
     pub k1: u32,
     /// Where the window holds the estimates of `age` rounds ago, for a delivery `age =
-    /// k + 1 - s1` rounds old; a larger age reads the last entry (a non-delivery reads some
-    /// row, which no slot takes). One entry: every delivery is of this round.
+    /// k + 1 - s1` rounds old; a larger age (a non-delivery) reads row 0, which no slot
+    /// takes. One entry: every delivery is of this round.
     pub ages: &'a [usize],
     /// The window of estimates.
     pub hist: &'a [f64],
@@ -80,11 +81,8 @@ pub(crate) fn pass(simd: Simd, round: &Round<'_>, slots: Slots<'_>) {
         "intake: slices of unequal lengths"
     );
     assert!(
-        !round.decided.is_empty()
-            && !round.ages.is_empty()
-            && !round.hist.is_empty()
-            && round.powers.len() >= POW_TABLE,
-        "intake: a round without its sentinel, ages, estimates or powers"
+        !round.ages.is_empty() && !round.hist.is_empty() && round.powers.len() >= POW_TABLE,
+        "intake: a round without its ages, estimates or powers"
     );
     let mut slots = slots;
     if dispatch(simd, round, &mut slots) {
@@ -130,7 +128,7 @@ fn pass_avx512(
 }
 
 /// The loop, inlined into each of [`dispatch`]'s versions: a branch-free body over plain
-/// arrays, every look-up a `get` (out of its table: the sentinel, which no slot takes), so
+/// arrays, every look-up a `get` (out of its table: 0, which no slot takes), so
 /// that no index is checked per slot. The slices are arguments of the versions (not fields
 /// of a struct): the compiler then knows the memory it writes is no table it reads, and
 /// vectorises the loop.
@@ -187,7 +185,10 @@ fn pass_at<const AGED: bool, const FRESH: bool>(
         } else {
             here
         };
-        let v = hist.get(base + r as usize).copied().unwrap_or(0.0);
+        let v = hist
+            .get(base.wrapping_add(r as usize))
+            .copied()
+            .unwrap_or(0.0);
         // The latest stamp wins; of equal stamps, the first one (`batch::update`).
         let take = s1 > *st1;
         let st = select_unpredictable(take, s1, *st1);
@@ -403,9 +404,9 @@ mod tests {
         let slots = 203;
         for round_no in 0..60u32 {
             for (aged, fresh_only) in [(false, false), (true, false), (false, true), (true, true)] {
-                let k1 = 20 + round_no;
+                let k1 = 60 + round_no;
                 let first = 1000;
-                // 150 links; a slot's link among them, past them (the sentinel), or none.
+                // 150 links; a slot's link among them, past them, or none.
                 let decided: Vec<u32> = (0..150)
                     .map(|_| match next() % 5 {
                         0 => 0,
@@ -414,7 +415,6 @@ mod tests {
                         3 => k1 - (next() % 40) as u32,
                         _ => (next() % u64::from(k1 + 1)) as u32,
                     })
-                    .chain([0])
                     .collect();
                 let link: Vec<u32> = (0..slots)
                     .map(|_| match next() % 8 {
