@@ -1360,9 +1360,9 @@ struct Lanes {
     /// Per count: the lanes filled, and each lane's destination in `next` and `lambda`.
     fill: [usize; STACK_VALUES + 1],
     dest: Vec<[(usize, f64); LANES]>,
-    /// Per count: whether a lane of the block keeps rows other than `f..c - f`, and each
-    /// lane's rows kept (`Lanes::commit_kept`).
-    masked: [bool; STACK_VALUES + 1],
+    /// Per count: the lanes of the block that keep rows of their own (a bit each,
+    /// `Lanes::commit_kept`), and those rows (the others keep `f..c - f`).
+    masked: [u8; STACK_VALUES + 1],
     kept: Vec<[(u32, u32); LANES]>,
     /// The empty sum of `f64`s, which `trimmed_mean`'s sum starts from.
     neutral: f64,
@@ -1386,7 +1386,7 @@ impl Lanes {
             base,
             fill: [0; STACK_VALUES + 1],
             dest: vec![[(0, 0.0); LANES]; STACK_VALUES + 1],
-            masked: [false; STACK_VALUES + 1],
+            masked: [0; STACK_VALUES + 1],
             kept: vec![[(0, 0); LANES]; STACK_VALUES + 1],
             neutral: std::iter::empty::<f64>().sum(),
         }
@@ -1418,8 +1418,12 @@ impl Lanes {
     /// `lambda a` goes to `next[at]`.
     #[inline(always)]
     fn commit(&mut self, c: usize, at: usize, lambda: f64, next: &mut [f64]) {
-        let f = self.f as u32;
-        self.commit_kept(c, (f, c as u32 - f), at, lambda, next);
+        let lane = self.fill[c] % LANES;
+        self.dest[c][lane] = (at, lambda);
+        self.fill[c] = lane + 1;
+        if lane + 1 == LANES {
+            self.flush(c, next);
+        }
     }
 
     /// [`Lanes::commit`] for a lane whose `c` rows hold, besides its values, `-inf`s and
@@ -1438,7 +1442,7 @@ impl Lanes {
         let lane = self.fill[c] % LANES;
         self.dest[c][lane] = (at, lambda);
         self.kept[c][lane] = kept;
-        self.masked[c] |= kept != (self.f as u32, c as u32 - self.f as u32);
+        self.masked[c] |= 1 << lane;
         self.fill[c] = lane + 1;
         if lane + 1 == LANES {
             self.flush(c, next);
@@ -1463,8 +1467,16 @@ impl Lanes {
         let f = self.f;
         let mut sum = [self.neutral; LANES];
         let masked = std::mem::take(&mut self.masked[c]);
-        let kept = self.kept[c];
-        if masked {
+        // Each lane's rows kept: its own, or `f..c - f`.
+        let uniform = (f as u32, (c - f) as u32);
+        let kept: [(u32, u32); LANES] = std::array::from_fn(|l| {
+            if masked >> l & 1 == 1 {
+                self.kept[c][l]
+            } else {
+                uniform
+            }
+        });
+        if masked != 0 {
             // Each lane its own rows, in order.
             for (l, (s, &(lo, hi))) in sum.iter_mut().zip(&kept).enumerate().take(filled) {
                 for row in block.get(lo as usize..hi as usize).unwrap_or_default() {
