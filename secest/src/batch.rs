@@ -306,6 +306,10 @@ pub(crate) struct Batch {
     reg_on_time: Vec<u32>,
     reg_late: Vec<u32>,
     reg_due: Vec<u32>,
+    /// The random schedule: per link of the fast path, its guaranteed slot in the block
+    /// `slot_block` (taken again at the first round of another block).
+    reg_slot: Vec<u32>,
+    slot_block: Option<u64>,
     rounds: u64,
     /// The number of parts a round is split into (a thread's task each), fixed at the first
     /// round: a part's arrays (the delay channel's rows of messages due, in `reg_due`) are
@@ -350,6 +354,9 @@ struct Chunk<'a> {
     reg_on_time: &'a mut [u32],
     reg_late: &'a mut [u32],
     reg_due: &'a mut [u32],
+    reg_slot: &'a mut [u32],
+    /// Whether `reg_slot` is to be taken again this round.
+    refresh: bool,
     scratch: &'a mut Scratch,
 }
 
@@ -593,6 +600,12 @@ impl Batch {
             } else {
                 Vec::new()
             },
+            reg_slot: if kind == Kind::RandomSchedule {
+                vec![0; regs]
+            } else {
+                Vec::new()
+            },
+            slot_block: None,
             rounds: 0,
             parts: None,
             scratch: Vec::new(),
@@ -748,6 +761,12 @@ impl Batch {
             let (mut reg_on_time, mut reg_late) =
                 (&mut self.reg_on_time[..], &mut self.reg_late[..]);
             let mut reg_due = &mut self.reg_due[..];
+            let mut reg_slot = &mut self.reg_slot[..];
+            // The random schedule's slots are a block's: taken again in its first round.
+            let block = (cfg.kind == Kind::RandomSchedule)
+                .then(|| input.k / crate::channel::words::block(cfg.t));
+            let refresh = block.is_some() && block != self.slot_block;
+            self.slot_block = block;
             let w = cfg.window as usize;
             let mut b0 = 0;
             while b0 < nodes {
@@ -774,6 +793,8 @@ impl Batch {
                 let ro = front(&mut reg_on_time, regs);
                 let rl = front(&mut reg_late, regs);
                 let rd = front(&mut reg_due, rd_len);
+                let rs_len = part(reg_slot.len(), regs);
+                let rs = front(&mut reg_slot, rs_len);
                 chunks.push(Chunk {
                     b0,
                     next: a,
@@ -790,6 +811,8 @@ impl Batch {
                     reg_on_time: ro,
                     reg_late: rl,
                     reg_due: rd,
+                    reg_slot: rs,
+                    refresh,
                     scratch: match scratch.next() {
                         Some(s) => s,
                         None => break,
@@ -978,6 +1001,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         reg_on_time,
         reg_late,
         reg_due,
+        reg_slot,
+        refresh,
         scratch: part,
     } = c;
     let n = cfg.n;
@@ -1006,6 +1031,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             out: &mut decided[..],
             on_time: reg_on_time,
             late: reg_late,
+            slots: reg_slot,
+            refresh,
         };
         decide(cfg.simd, coins, k, keys, blocks, d);
     }

@@ -132,6 +132,12 @@ pub(crate) struct Decided<'a> {
     pub out: &'a mut [u32],
     pub on_time: &'a mut [u32],
     pub late: &'a mut [u32],
+    /// The random schedule: each link's guaranteed slot in the round's block, kept from
+    /// round to round (a pure function of the link and the block: computed again, from
+    /// `blocks`, when `refresh` says the block is not the one they hold). Empty for the
+    /// other channels.
+    pub slots: &'a mut [u32],
+    pub refresh: bool,
 }
 
 /// Round `k`'s decisions on the links whose stream keys are `keys` (the random schedule:
@@ -144,6 +150,10 @@ pub(crate) fn decide(simd: Simd, coins: Coins, k: u64, keys: &[u64], blocks: &[u
     assert!(
         [blocks.len(), d.out.len(), d.on_time.len(), d.late.len()] == [keys.len(); 4],
         "decide: slices of unequal lengths"
+    );
+    assert!(
+        !matches!(coins, Coins::RandomSchedule { .. }) || d.slots.len() == keys.len(),
+        "decide: the random schedule without a slot per link"
     );
     #[cfg(target_arch = "x86_64")]
     {
@@ -177,7 +187,13 @@ fn decide_avx2(coins: Coins, k: u64, keys: &[u64], blocks: &[u64], d: Decided) {
 /// arrays, which the compiler vectorises).
 #[inline(always)]
 fn decide_in(coins: Coins, k: u64, keys: &[u64], blocks: &[u64], d: Decided) {
-    let Decided { out, on_time, late } = d;
+    let Decided {
+        out,
+        on_time,
+        late,
+        slots,
+        refresh,
+    } = d;
     let k1 = (k as u32).wrapping_add(1);
     let sel = |c: bool, a: u32, b: u32| if c { a } else { b };
     match coins {
@@ -196,14 +212,18 @@ fn decide_in(coins: Coins, k: u64, keys: &[u64], blocks: &[u64], d: Decided) {
             block,
         } => {
             let add = index_offset(k);
-            let badd = index_offset(index);
+            if refresh {
+                let badd = index_offset(index);
+                for (s, &bkey) in slots.iter_mut().zip(blocks) {
+                    *s = below32(keyed_word(bkey, badd), block) as u32;
+                }
+            }
             let links = out
                 .iter_mut()
                 .zip(on_time.iter_mut())
-                .zip(keys.iter().zip(blocks));
-            for ((o, on), (&key, &bkey)) in links {
-                let slot = below32(keyed_word(bkey, badd), block);
-                let up = (pos == slot) | ((keyed_word(key, add) >> 11) < threshold);
+                .zip(keys.iter().zip(slots.iter()));
+            for ((o, on), (&key, &slot)) in links {
+                let up = (pos == u64::from(slot)) | ((keyed_word(key, add) >> 11) < threshold);
                 *on += u32::from(up);
                 *o = sel(up, k1, 0);
             }
@@ -266,14 +286,25 @@ mod tests {
                 .collect();
             let (mut on, mut late) = (vec![0u32; n], vec![0u32; n]);
             let (mut want_on, mut want_late) = (vec![0u32; n], vec![0u32; n]);
+            // The random schedule's slots, kept as the engine keeps them: taken again when
+            // the block changes.
+            let (mut slots, mut held) = (vec![u32::MAX; n], None);
             for k in 0..rounds {
                 let mut out = vec![u32::MAX; n];
+                let c = coins(k);
+                let block = match c {
+                    Coins::RandomSchedule { index, .. } => Some(index),
+                    _ => None,
+                };
                 let d = Decided {
                     out: &mut out,
                     on_time: &mut on,
                     late: &mut late,
+                    slots: &mut slots,
+                    refresh: block != held,
                 };
-                decide(simd, coins(k), k, &rk, &bk, d);
+                held = block;
+                decide(simd, c, k, &rk, &bk, d);
                 let k1 = k as u32 + 1;
                 for (l, chan) in chans.iter_mut().enumerate() {
                     let Decision { current, replay } = chan.decide(k);
@@ -370,10 +401,13 @@ mod tests {
             let run = |coins: Coins, keys: &[u64], blocks: &[u64]| {
                 let n = keys.len();
                 let (mut out, mut on, mut late) = (vec![0; n], vec![0; n], vec![0; n]);
+                let mut slots = vec![0; n];
                 let d = Decided {
                     out: &mut out,
                     on_time: &mut on,
                     late: &mut late,
+                    slots: &mut slots,
+                    refresh: true,
                 };
                 decide(simd, coins, k, keys, blocks, d);
                 (out, on, late)
