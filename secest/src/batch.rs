@@ -25,7 +25,7 @@
 
 use crate::channel::{ChannelModel, Fate, LinkChannel, LinkCounts, Schedule};
 use crate::decide::{decide, Coins, Decided, Simd};
-use crate::intake;
+use crate::intake::{self, update, Seen};
 use crate::node::{ConsensusMode, NodePlan, NodeStats, Payload};
 use crate::observer::Observer;
 use crate::rules::{mean, median, trimmed_mean, Rule};
@@ -849,19 +849,6 @@ fn front<'a, T>(rest: &mut &'a mut [T], len: usize) -> &'a mut [T] {
     part
 }
 
-/// A memory slot takes `(s1, v)` when `s1` is a later stamp: the latest stamp wins; of equal
-/// stamps, the first one. A mask rather than a branch (under a random channel the outcome is
-/// a coin toss).
-#[inline(always)]
-fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
-    // `select_unpredictable`: a plain comparison would be compiled as a select that the
-    // code generator may turn back into a branch, mispredicted half the time on a delaying
-    // channel.
-    let take = s1 > *stamp1;
-    *stamp1 = select_unpredictable(take, s1, *stamp1);
-    *value = f64::from_bits(select_unpredictable(take, v.to_bits(), value.to_bits()));
-}
-
 /// Whether the adversary behind in-link `li` sent node `to` a message this round.
 #[inline(always)]
 fn forged_for(cfg: &Config, input: &RoundInput<'_>, li: usize, to: usize) -> bool {
@@ -1085,7 +1072,11 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             hist: input.hist,
             powers: &cfg.pow_flat,
             lambdas: &cfg.lambdas,
-            fresh_only: cfg.rule == Rule::ErasureLfse,
+            seen: match cfg.rule {
+                Rule::SwLfse | Rule::Median | Rule::Mean => Seen::Rescaled,
+                Rule::Lfse => Seen::Fresh,
+                Rule::ErasureLfse => Seen::FreshOrNone,
+            },
         };
         let at = slot0..slot0 + slots;
         let slots = intake::Slots {
@@ -1228,15 +1219,15 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 lanes.commit(len, off * n + mode, lambda, next);
                 continue;
             }
-            let seen_rule = matches!(cfg.rule, Rule::SwLfse | Rule::ErasureLfse);
-            if pass && node.fast && m.lanes && seen_rule {
-                // The slots as the memory pass has seen them, into the lanes: for SW-LFSE
-                // every slot is a value; for the memoryless erasure rule the slots not
-                // filled this round are `+inf`s, which sort last and which the lane does not
-                // keep.
+            // A fast node's slots as the memory pass has seen them (the rule's view).
+            let seen_here = pass && node.fast;
+            if seen_here && m.lanes {
+                // Into the lanes: for SW-LFSE and LFSE every slot is a value; for the
+                // memoryless erasure rule the slots not filled this round are `+inf`s, which
+                // sort last and which the lane does not keep.
                 let (rows, lane) = lanes.column(len);
                 let vals = &seen[lo - slot0..hi - slot0];
-                if cfg.rule == Rule::SwLfse {
+                if cfg.rule != Rule::ErasureLfse {
                     for (row, &x) in rows.iter_mut().zip(vals) {
                         row[lane] = x;
                     }
@@ -1260,7 +1251,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 continue;
             }
             if !cfg.perfect && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse) && m.lanes {
-                // Every slot is a value (none is left out): rescaled straight into the lanes.
+                // (The periodic schedule's nodes.) Every slot is a value (none is left out):
+                // rescaled straight into the lanes.
                 let (st1, val) = (
                     &stamp1[lo - slot0..hi - slot0],
                     &value[lo - slot0..hi - slot0],
@@ -1295,6 +1287,10 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                 len
             } else if cfg.perfect {
                 gather_perfect(cfg, est, &cfg.src[lo..hi], st1, val, now, mode, buf)
+            } else if seen_here && cfg.rule != Rule::ErasureLfse {
+                // Every slot is a value, as the memory pass has seen it.
+                buf.copy_from_slice(&seen[lo - slot0..hi - slot0]);
+                len
             } else {
                 gather(cfg.rule, &cfg.powers[mode], lambda, st1, val, now, buf)
             };

@@ -1,9 +1,9 @@
 //! The lossy channels' memory pass of one round, over every memory slot of a part of the
 //! network at once (the second pass of the engine's regular links, after [`crate::decide`]):
 //! each slot of a regular sender's link takes what its link delivers this round (the
-//! memory's "later stamp wins"), and every slot's value as SW-LFSE sees it,
-//! `lambda^(k + 1 - stamp) v` ([`crate::node::slot_rescaled`]), is written beside it for
-//! the nodes' trimmed means to read.
+//! memory's "later stamp wins", [`update`]), and every slot's value as the node's rule sees
+//! it ([`Seen`]: for SW-LFSE `lambda^(k + 1 - stamp) v`, [`crate::node::slot_rescaled`]) is
+//! written beside it for the nodes' rules to read.
 //!
 //! The loop runs over the slots in their order, with plain arrays per slot (its link, where
 //! the window of estimates holds its value, its mode's table of powers) and no branch: what
@@ -22,6 +22,30 @@ use crate::decide::Simd;
 use crate::node::{slot_rescaled, POW_TABLE};
 use std::hint::select_unpredictable;
 
+/// A memory slot takes `(s1, v)` when `s1` is a later stamp: the latest stamp wins; of equal
+/// stamps, the first one. A mask rather than a branch (under a random channel the outcome is
+/// a coin toss): a plain comparison would be compiled as a select that the code generator
+/// may turn back into a branch, mispredicted half the time on a delaying channel.
+#[inline(always)]
+pub(crate) fn update(stamp1: &mut u32, value: &mut f64, s1: u32, v: f64) {
+    let take = s1 > *stamp1;
+    *stamp1 = select_unpredictable(take, s1, *stamp1);
+    *value = f64::from_bits(select_unpredictable(take, v.to_bits(), value.to_bits()));
+}
+
+/// What the pass writes beside each slot: the slot's value as the rule sees it this round.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub(crate) enum Seen {
+    /// SW-LFSE, the median and the mean: `lambda^tau v` (`slot_rescaled`).
+    Rescaled,
+    /// LFSE: the value of a slot filled this round, 0 for any other.
+    Fresh,
+    /// The memoryless erasure rule: the value of a slot filled this round, and `+inf`, which
+    /// stands for no value, for any other (a trimmed mean of the finite values drops it:
+    /// it sorts last).
+    FreshOrNone,
+}
+
 /// A part's slots, in order: per slot its link, its estimate, its powers, and its memory.
 pub(crate) struct Slots<'a> {
     /// Its regular link's decision, `decided[link - first]` (a slot without one: any number
@@ -35,9 +59,7 @@ pub(crate) struct Slots<'a> {
     /// Its memory: the latest stamp plus one (0: nothing yet) and value.
     pub stamp1: &'a mut [u32],
     pub value: &'a mut [f64],
-    /// Written: the value as SW-LFSE sees it in this round (`slot_rescaled`), or for the
-    /// memoryless erasure rule ([`Round::fresh_only`]) the value of a slot filled this round
-    /// and `+inf` for any other.
+    /// Written: the value as the rule sees it in this round ([`Round::seen`]).
     pub seen: &'a mut [f64],
 }
 
@@ -60,10 +82,8 @@ pub(crate) struct Round<'a> {
     pub powers: &'a [f64],
     /// Every mode's `lambda` (the fix-up of slots older than the tables).
     pub lambdas: &'a [f64],
-    /// The memoryless erasure rule: a slot is seen only when it is this round's (its value),
-    /// and otherwise stands for no value, as `+inf` (which a trimmed mean of the finite
-    /// values then drops: they sort last).
-    pub fresh_only: bool,
+    /// What is written beside each slot.
+    pub seen: Seen,
 }
 
 /// The pass over `slots` at `simd` (or the widest level below it the processor has; the
@@ -142,19 +162,36 @@ fn pass_in(
     value: &mut [f64],
     seen: &mut [f64],
 ) -> bool {
-    match (round.ages.len() == 1, round.fresh_only) {
-        (true, false) => pass_at::<false, false>(round, link, row, pow, stamp1, value, seen),
-        (false, false) => pass_at::<true, false>(round, link, row, pow, stamp1, value, seen),
-        (true, true) => pass_at::<false, true>(round, link, row, pow, stamp1, value, seen),
-        (false, true) => pass_at::<true, true>(round, link, row, pow, stamp1, value, seen),
+    const NONE: f64 = f64::INFINITY;
+    match (round.ages.len() == 1, round.seen) {
+        (true, Seen::Rescaled) => {
+            pass_at::<false, false>(round, 0.0, link, row, pow, stamp1, value, seen)
+        }
+        (false, Seen::Rescaled) => {
+            pass_at::<true, false>(round, 0.0, link, row, pow, stamp1, value, seen)
+        }
+        (true, Seen::Fresh) => {
+            pass_at::<false, true>(round, 0.0, link, row, pow, stamp1, value, seen)
+        }
+        (false, Seen::Fresh) => {
+            pass_at::<true, true>(round, 0.0, link, row, pow, stamp1, value, seen)
+        }
+        (true, Seen::FreshOrNone) => {
+            pass_at::<false, true>(round, NONE, link, row, pow, stamp1, value, seen)
+        }
+        (false, Seen::FreshOrNone) => {
+            pass_at::<true, true>(round, NONE, link, row, pow, stamp1, value, seen)
+        }
     }
 }
 
 /// [`pass_in`] for deliveries of this round only (`AGED = false`: one row of the window) or
-/// of any age, for SW-LFSE or (`FRESH`) the memoryless erasure rule.
+/// of any age, rescaled or (`FRESH`) only this round's values, with `stale` for the others.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn pass_at<const AGED: bool, const FRESH: bool>(
     round: &Round<'_>,
+    stale: f64,
     link: &[u32],
     row: &[u32],
     pow: &[u32],
@@ -189,14 +226,10 @@ fn pass_at<const AGED: bool, const FRESH: bool>(
             .get(base.wrapping_add(r as usize))
             .copied()
             .unwrap_or(0.0);
-        // The latest stamp wins; of equal stamps, the first one (`batch::update`).
-        let take = s1 > *st1;
-        let st = select_unpredictable(take, s1, *st1);
-        let x = select_unpredictable(take, v, *val);
-        *st1 = st;
-        *val = x;
+        update(st1, val, s1, v);
+        let (st, x) = (*st1, *val);
         if FRESH {
-            *out = select_unpredictable(st == k1, x, f64::INFINITY);
+            *out = select_unpredictable(st == k1, x, stale);
             continue;
         }
         // `slot_rescaled` for `tau < POW_TABLE`: nothing yet is 0, a product that is not
@@ -323,7 +356,8 @@ mod tests {
     use super::*;
     use crate::rng::{KeyedHash, Purpose};
 
-    /// The pass's definition, slot by slot: `batch::update`, then `slot_rescaled`.
+    /// The pass's definition, slot by slot: "the later stamp wins", then the rule's view
+    /// (`slot_rescaled`, or this round's value and 0 or `+inf`).
     fn reference(
         round: &Round<'_>,
         link: &[u32],
@@ -357,8 +391,13 @@ mod tests {
             if s1 > m.0 {
                 *m = (s1, v);
             }
-            if round.fresh_only {
-                seen.push(if m.0 == round.k1 { m.1 } else { f64::INFINITY });
+            let stale = match round.seen {
+                Seen::Rescaled => None,
+                Seen::Fresh => Some(0.0),
+                Seen::FreshOrNone => Some(f64::INFINITY),
+            };
+            if let Some(stale) = stale {
+                seen.push(if m.0 == round.k1 { m.1 } else { stale });
                 continue;
             }
             let mode = pow[i] as usize / POW_TABLE;
@@ -403,7 +442,8 @@ mod tests {
         // 203 slots: vectors of 16, 8 and a remainder.
         let slots = 203;
         for round_no in 0..60u32 {
-            for (aged, fresh_only) in [(false, false), (true, false), (false, true), (true, true)] {
+            let forms = [Seen::Rescaled, Seen::Fresh, Seen::FreshOrNone];
+            for (aged, form) in forms.into_iter().flat_map(|s| [(false, s), (true, s)]) {
                 let k1 = 60 + round_no;
                 let first = 1000;
                 // 150 links; a slot's link among them, past them, or none.
@@ -441,7 +481,7 @@ mod tests {
                     hist: &hist,
                     powers: &powers,
                     lambdas: &lambdas,
-                    fresh_only,
+                    seen: form,
                 };
                 let start: Vec<(u32, f64)> = (0..slots)
                     .map(|i| {
@@ -469,7 +509,8 @@ mod tests {
                     };
                     pass(simd, &round, s);
                     for i in 0..slots {
-                        let ctx = format!("{simd:?}, round {round_no}, aged {aged}, fresh only {fresh_only}, slot {i}");
+                        let ctx =
+                            format!("{simd:?}, round {round_no}, aged {aged}, {form:?}, slot {i}");
                         assert_eq!(stamp1[i], want_memory[i].0, "stamp: {ctx}");
                         assert_eq!(
                             value[i].to_bits(),
