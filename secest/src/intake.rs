@@ -128,6 +128,10 @@ fn dispatch(simd: Simd, round: &Round<'_>, slots: &mut Slots<'_>) -> bool {
             // just above; the check reads a cached word).
             return unsafe { pass_avx512(round, link, row, pow, stamp1, value, seen) };
         }
+        if simd != Simd::Baseline && Simd::detect() != Simd::Baseline {
+            // SAFETY: as above: `detect` said Avx2 or Avx512, and checked AVX2 for both.
+            return unsafe { avx2::pass(round, link, row, pow, stamp1, value, seen) };
+        }
     }
     let _ = simd;
     pass_in(round, link, row, pow, stamp1, value, seen)
@@ -145,6 +149,205 @@ fn pass_avx512(
     seen: &mut [f64],
 ) -> bool {
     pass_in(round, link, row, pow, stamp1, value, seen)
+}
+
+/// The pass with AVX2's gathers, written out: the compiler does not emit gathers for AVX2
+/// (it deems them slow without the `fast-gather` tuning, which `#[target_feature]` cannot
+/// set), and the scalar loop is bound by its chains of dependent loads (a slot's link, its
+/// decision, the window's row, the estimate, the power). Four slots at a time, each look-up
+/// a masked gather that reads only the lanes whose index is inside its table (the others
+/// read as 0, as [`pass_at`]'s `get(..).unwrap_or(0)` does), then the same compares,
+/// selects and one IEEE multiplication per slot as [`pass_at`]: the same bits. The last
+/// `len % 4` slots, and tables too long for 32-bit indices, go through [`pass_at`].
+#[cfg(target_arch = "x86_64")]
+mod avx2 {
+    use super::{pass_at, Round, Seen, POW_TABLE};
+    use std::arch::x86_64::*;
+
+    #[target_feature(enable = "avx2")]
+    pub(super) fn pass(
+        round: &Round<'_>,
+        link: &[u32],
+        row: &[u32],
+        pow: &[u32],
+        stamp1: &mut [u32],
+        value: &mut [f64],
+        seen: &mut [f64],
+    ) -> bool {
+        const NONE: f64 = f64::INFINITY;
+        let narrow = |n: usize| i32::try_from(n).is_ok();
+        if !(narrow(round.decided.len()) && narrow(round.ages.len()) && narrow(round.powers.len()))
+        {
+            return super::pass_in(round, link, row, pow, stamp1, value, seen);
+        }
+        let a = (link, row, pow, stamp1, value, seen);
+        match (round.ages.len() == 1, round.seen) {
+            (true, Seen::Rescaled) => quads::<false, false>(round, 0.0, a),
+            (false, Seen::Rescaled) => quads::<true, false>(round, 0.0, a),
+            (true, Seen::Fresh) => quads::<false, true>(round, 0.0, a),
+            (false, Seen::Fresh) => quads::<true, true>(round, 0.0, a),
+            (true, Seen::FreshOrNone) => quads::<false, true>(round, NONE, a),
+            (false, Seen::FreshOrNone) => quads::<true, true>(round, NONE, a),
+        }
+    }
+
+    type Args<'s> = (
+        &'s [u32],
+        &'s [u32],
+        &'s [u32],
+        &'s mut [u32],
+        &'s mut [f64],
+        &'s mut [f64],
+    );
+
+    /// `x < n` for unsigned 32-bit lanes (a mask lane of ones where it holds).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn below32(x: __m128i, n: __m128i) -> __m128i {
+        let sign = _mm_set1_epi32(i32::MIN);
+        _mm_cmpgt_epi32(_mm_xor_si128(n, sign), _mm_xor_si128(x, sign))
+    }
+
+    /// A 32-bit lane mask widened to the 64-bit lanes of four `f64`s.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn wide(m: __m128i) -> __m256i {
+        _mm256_cvtepi32_epi64(m)
+    }
+
+    /// [`pass_at`] four slots at a time; the tables' lengths fit in an `i32` ([`pass`]).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn quads<const AGED: bool, const FRESH: bool>(
+        round: &Round<'_>,
+        stale: f64,
+        (link, row, pow, stamp1, value, seen): Args<'_>,
+    ) -> bool {
+        let Round {
+            decided,
+            first,
+            k1,
+            ages,
+            hist,
+            powers,
+            ..
+        } = *round;
+        let len = link
+            .len()
+            .min(row.len())
+            .min(pow.len())
+            .min(stamp1.len())
+            .min(value.len())
+            .min(seen.len());
+        let whole = len - len % 4;
+        let as_u32 = |n: usize| n as u32 as i32;
+        let first_v = _mm_set1_epi32(first as i32);
+        let k1_v = _mm_set1_epi32(k1 as i32);
+        let n_decided = _mm_set1_epi32(as_u32(decided.len()));
+        let n_ages = _mm_set1_epi32(as_u32(ages.len()));
+        let n_powers = _mm_set1_epi32(as_u32(powers.len()));
+        let sign64 = _mm256_set1_epi64x(i64::MIN);
+        let n_hist = _mm256_xor_si256(_mm256_set1_epi64x(hist.len() as i64), sign64);
+        let here = _mm256_set1_epi64x(ages[0] as i64);
+        let stale_v = _mm256_set1_pd(stale);
+        let zero = _mm_setzero_si128();
+        let old_rows = _mm_set1_epi32(!(POW_TABLE as i32 - 1));
+        let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
+        let inf = _mm256_set1_pd(f64::INFINITY);
+        let mut old = zero;
+        let mut i = 0;
+        while i < whole {
+            // SAFETY: `i + 4 <= len`, every slice's length at least `len`, so the loads and
+            // stores of four lanes at `i` are inside their slices; every gather reads only
+            // the lanes its mask keeps, whose indices are below their table's length
+            // (`below32`, or the 64-bit compare for the window of estimates) and, for the
+            // 32-bit indices, below 2^31 (the tables' lengths fit in an `i32`).
+            unsafe {
+                let at = |s: &[u32]| _mm_loadu_si128(s.as_ptr().add(i).cast());
+                let l = _mm_sub_epi32(at(link), first_v);
+                let s1 = _mm_mask_i32gather_epi32::<4>(
+                    zero,
+                    decided.as_ptr().cast(),
+                    l,
+                    below32(l, n_decided),
+                );
+                let base = if AGED {
+                    let age = _mm_sub_epi32(k1_v, s1);
+                    _mm256_mask_i32gather_epi64::<8>(
+                        _mm256_setzero_si256(),
+                        ages.as_ptr().cast(),
+                        age,
+                        wide(below32(age, n_ages)),
+                    )
+                } else {
+                    here
+                };
+                let idx = _mm256_add_epi64(base, _mm256_cvtepu32_epi64(at(row)));
+                let in_hist = _mm256_cmpgt_epi64(n_hist, _mm256_xor_si256(idx, sign64));
+                let v = _mm256_mask_i64gather_pd::<8>(
+                    _mm256_setzero_pd(),
+                    hist.as_ptr(),
+                    idx,
+                    _mm256_castsi256_pd(in_hist),
+                );
+                // `update`: the later stamp wins.
+                let st0 = at(stamp1);
+                let take = below32(st0, s1);
+                let st = _mm_blendv_epi8(st0, s1, take);
+                _mm_storeu_si128(stamp1.as_mut_ptr().add(i).cast(), st);
+                let x0 = _mm256_loadu_pd(value.as_ptr().add(i));
+                let x = _mm256_blendv_pd(x0, v, _mm256_castsi256_pd(wide(take)));
+                // A plain store (as `_mm256_storeu_pd`, the compiler would turn the load,
+                // blend and store into a masked store, which is slow on AMD's processors).
+                std::arch::asm!(
+                    "vmovupd [{at}], {x}",
+                    at = in(reg) value.as_mut_ptr().add(i),
+                    x = in(ymm_reg) x,
+                    options(nostack, preserves_flags)
+                );
+                let out = if FRESH {
+                    let fresh = _mm256_castsi256_pd(wide(_mm_cmpeq_epi32(st, k1_v)));
+                    _mm256_blendv_pd(stale_v, x, fresh)
+                } else {
+                    let tau = _mm_sub_epi32(k1_v, st);
+                    let pw = at(pow);
+                    let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, _mm_set1_epi32(15)));
+                    // Inside the table, and `pw + tau % 16` did not wrap.
+                    let in_pow =
+                        _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
+                    let p = _mm256_mask_i32gather_pd::<8>(
+                        _mm256_setzero_pd(),
+                        powers.as_ptr(),
+                        p_at,
+                        _mm256_castsi256_pd(wide(in_pow)),
+                    );
+                    let r = _mm256_mul_pd(p, x);
+                    let finite = _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_and_pd(r, abs), inf);
+                    let empty = _mm_cmpeq_epi32(st, zero);
+                    let kept = _mm256_andnot_pd(_mm256_castsi256_pd(wide(empty)), finite);
+                    let aged = _mm_xor_si128(
+                        _mm_cmpeq_epi32(_mm_and_si128(tau, old_rows), zero),
+                        _mm_set1_epi32(-1),
+                    );
+                    old = _mm_or_si128(old, _mm_andnot_si128(empty, aged));
+                    _mm256_and_pd(r, kept)
+                };
+                _mm256_storeu_pd(seen.as_mut_ptr().add(i), out);
+            }
+            i += 4;
+        }
+        let tail = pass_at::<AGED, FRESH>(
+            round,
+            stale,
+            &link[whole..],
+            &row[whole..],
+            &pow[whole..],
+            &mut stamp1[whole..],
+            &mut value[whole..],
+            &mut seen[whole..],
+        );
+        tail || _mm_movemask_epi8(old) != 0
+    }
 }
 
 /// The loop, inlined into each of [`dispatch`]'s versions: a branch-free body over plain
@@ -464,7 +667,7 @@ mod tests {
                         _ => first + (next() % 150) as u32,
                     })
                     .collect();
-                let row: Vec<u32> = (0..slots).map(|_| (next() % 110) as u32).collect();
+                let row: Vec<u32> = (0..slots).map(|_| (next() % 200) as u32).collect();
                 let pow: Vec<u32> = (0..slots)
                     .map(|_| (next() % lambdas.len() as u64) as u32 * POW_TABLE as u32)
                     .collect();
