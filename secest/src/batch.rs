@@ -327,6 +327,9 @@ struct Scratch {
     decided: Vec<u32>,
     ages: Vec<usize>,
     seen: Vec<f64>,
+    /// The part's trimmed means whose values are the same slots every round ([`Plan`]),
+    /// laid out at its first round.
+    plan: Option<Plan>,
 }
 
 /// One node for [`Batch::new`]: its plan, in-neighbours (ascending) and their adversary
@@ -748,6 +751,7 @@ impl Batch {
                 decided: Vec::new(),
                 ages: Vec::new(),
                 seen: Vec::new(),
+                plan: None,
             });
         }
         let mut scratch = self.scratch.iter_mut();
@@ -1006,7 +1010,12 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         decided,
         ages,
         seen,
+        plan,
     } = part;
+    let pass = reg_on_time.len() > 0;
+    if plan.as_ref().is_none_or(|p| p.b0 != b0 || p.count != count) {
+        *plan = Some(Plan::new(cfg, b0, count, slot0, pass));
+    }
     // The fast path's decisions of this round, for all the chunk's links at once (their
     // on-time and late counts too). (Every entry is written before it is read.)
     let links = reg_on_time.len();
@@ -1038,7 +1047,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         };
         intake::delay_arrivals(cfg.simd, arrive, &mut decided[..links], reg_due);
     }
-    let pass = links > 0;
     if pass {
         for off in 0..count {
             let node = cfg.nodes[b0 + off];
@@ -1210,17 +1218,12 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let lambda = cfg.lambdas[mode];
             let (lo, hi) = (m.lo as usize, m.hi as usize);
             let len = hi - lo;
-            if m.direct && m.lanes {
-                // The senders' estimates straight into the lanes.
-                let (rows, lane) = lanes.column(len);
-                for (row, &s) in rows.iter_mut().zip(&cfg.src[lo..hi]) {
-                    row[lane] = est[s as usize];
-                }
-                lanes.commit(len, off * n + mode, lambda, next);
-                continue;
-            }
             // A fast node's slots as the memory pass has seen them (the rule's view).
             let seen_here = pass && node.fast;
+            if planned(cfg, m, seen_here) {
+                // After the nodes: `Plan::run`.
+                continue;
+            }
             if seen_here && m.lanes {
                 // Into the lanes: for SW-LFSE and LFSE every slot is a value; for the
                 // memoryless erasure rule the slots not filled this round are `+inf`s, which
@@ -1314,6 +1317,9 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         }
     }
     lanes.flush_all(next);
+    if let Some(plan) = plan {
+        plan.run(lanes, if cfg.perfect { est } else { &seen[..] }, next);
+    }
     for off in 0..count {
         let b = b0 + off;
         let z = &zhat[b * n..(b + 1) * n];
@@ -1357,6 +1363,124 @@ fn wrap(i: usize, w: usize) -> usize {
 fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
     let w = input.window as usize;
     wrap(input.slot + w - age, w)
+}
+
+/// Whether mode `m`'s trimmed mean is in its part's [`Plan`]: it goes to the lanes with the
+/// same slots every round, the senders' estimates on the perfect channel (`direct`) or, on
+/// the fast path of a lossy one (`seen_here`), the slots as the memory pass has seen them,
+/// every one a value (the memoryless erasure rule's unfilled slots are not: its rows kept
+/// change from round to round).
+#[inline(always)]
+fn planned(cfg: &Config, m: &Mode, seen_here: bool) -> bool {
+    m.lanes && (m.direct || seen_here && cfg.rule != Rule::ErasureLfse)
+}
+
+/// A part's trimmed means whose values are the same slots every round ([`planned`]), laid
+/// out once in the lanes' blocks: per block its number of values `c`, the lanes' results'
+/// destinations, and per row and lane where the value is read (an estimate's index in the
+/// window's row of this round, or a slot's in the memory pass's values as seen). A round
+/// then fills each block's rows straight from those indices, sorts and sums it
+/// ([`Lanes::flush`]), where the nodes would each copy their values into a lane and keep
+/// count. Which nodes share a block does not matter: each lane is sorted and summed on its
+/// own.
+struct Plan {
+    /// The part's first node and number of nodes (the plan is theirs).
+    b0: usize,
+    count: usize,
+    blocks: Vec<PlanBlock>,
+    /// Per block, `c` rows of `LANES` indices.
+    from: Vec<u32>,
+}
+
+struct PlanBlock {
+    c: usize,
+    /// Where its rows of indices start in `Plan::from`.
+    at: usize,
+    /// Its lanes in use (`1..=LANES`), and their destinations in `next` and `lambda`.
+    used: usize,
+    dest: [(usize, f64); LANES],
+}
+
+impl Plan {
+    /// The plan of nodes `b0..b0 + count`, whose memory starts at slot `slot0`; `pass`: the
+    /// part's fast nodes take the memory pass's values.
+    fn new(cfg: &Config, b0: usize, count: usize, slot0: usize, pass: bool) -> Self {
+        let n = cfg.n;
+        // Per number of values, the lanes waiting for a block: destination and indices.
+        let mut waiting: Vec<Vec<((usize, f64), Vec<u32>)>> =
+            (0..=STACK_VALUES).map(|_| Vec::new()).collect();
+        let mut plan = Plan {
+            b0,
+            count,
+            blocks: Vec::new(),
+            from: Vec::new(),
+        };
+        for off in 0..count {
+            let node = cfg.nodes[b0 + off];
+            let seen_here = pass && node.fast;
+            for m in &cfg.modes[node.m0 as usize..node.m1 as usize] {
+                if !planned(cfg, m, seen_here) {
+                    continue;
+                }
+                let (lo, hi) = (m.lo as usize, m.hi as usize);
+                let from: Vec<u32> = if m.direct {
+                    cfg.src[lo..hi].to_vec()
+                } else {
+                    (lo - slot0..hi - slot0).map(|j| j as u32).collect()
+                };
+                let c = from.len();
+                let dest = (off * n + m.mode as usize, cfg.lambdas[m.mode as usize]);
+                waiting[c].push((dest, from));
+                if waiting[c].len() == LANES {
+                    plan.block(c, std::mem::take(&mut waiting[c]));
+                }
+            }
+        }
+        for (c, lanes) in waiting.into_iter().enumerate() {
+            if !lanes.is_empty() {
+                plan.block(c, lanes);
+            }
+        }
+        plan
+    }
+
+    /// A block of `lanes` (one to `LANES`: the unused lanes read the first one's values).
+    fn block(&mut self, c: usize, lanes: Vec<((usize, f64), Vec<u32>)>) {
+        let at = self.from.len();
+        let mut dest = [(0, 0.0); LANES];
+        for r in 0..c {
+            for l in 0..LANES {
+                let (_, from) = lanes.get(l).unwrap_or(&lanes[0]);
+                self.from.push(from[r]);
+            }
+        }
+        for (d, (to, _)) in dest.iter_mut().zip(&lanes) {
+            *d = *to;
+        }
+        self.blocks.push(PlanBlock {
+            c,
+            at,
+            used: lanes.len(),
+            dest,
+        });
+    }
+
+    /// The round's trimmed means of the plan, from `values` (this round's estimates, or the
+    /// slots as seen), into `next`; `lanes` has none waiting ([`Lanes::flush_all`]).
+    fn run(&self, lanes: &mut Lanes, values: &[f64], next: &mut [f64]) {
+        for b in &self.blocks {
+            let (rows, _) = lanes.column(b.c);
+            let from = self.from.get(b.at..b.at + b.c * LANES).unwrap_or_default();
+            for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
+                for (x, &i) in row.iter_mut().zip(at) {
+                    *x = values.get(i as usize).copied().unwrap_or(0.0);
+                }
+            }
+            lanes.dest[b.c] = b.dest;
+            lanes.fill[b.c] = b.used;
+            lanes.flush(b.c, next);
+        }
+    }
 }
 
 /// Nodes sorted side by side: a trimmed mean's values wait, by their number, until `LANES`
