@@ -48,13 +48,16 @@ struct Family<'a> {
     open: &'a dyn Fn(usize) -> String,
     cmp: &'a str,
     close: &'a str,
+    /// Attributes of every function (a `#[target_feature]`), and the networks' inlining.
+    attr: &'a str,
+    inline: &'a str,
 }
 
 fn write_family(s: &mut String, f: &Family<'_>) {
     let _ = writeln!(
         s,
-        "\n{}\n#[inline]\npub(crate) fn {} -> bool {{\n    match {}.len() {{\n        0 | 1 => true,",
-        f.doc, f.sig, f.arg
+        "\n{}\n{}#[inline]\npub(crate) fn {} -> bool {{\n    match {}.len() {{\n        0 | 1 => true,",
+        f.doc, f.attr, f.sig, f.arg
     );
     for n in 2..=32 {
         let _ = writeln!(
@@ -69,7 +72,9 @@ fn write_family(s: &mut String, f: &Family<'_>) {
     for n in 2..=32 {
         let _ = writeln!(
             s,
-            "\n#[inline(never)]\nfn {} {{\n    {}",
+            "\n{}{}\nfn {} {{\n    {}",
+            f.attr,
+            f.inline,
             (f.fn_sig)(n),
             (f.open)(n)
         );
@@ -94,6 +99,8 @@ fn main() {
             open: &|_| "let mut c = keys(k);".into(),
             cmp: "cx",
             close: "*k = values(c);",
+            attr: "",
+            inline: "#[inline(never)]",
         },
     );
     // The same networks over lanes: `L` independent sorts at once, a lane per column (the
@@ -115,6 +122,28 @@ fn main() {
             ),
             cmp: "lx",
             close: "for (p, x) in c.iter().zip(r.iter_mut()) {\n        x[q] = p[0];\n        x[b] = p[1];\n    }\n    q += 2;\n    }",
+            attr: "",
+            inline: "#[inline(never)]",
+        },
+    );
+    // And with AVX2 (`networks::sort_lanes_at`): four columns at a time, a row in one
+    // 256-bit register (sixteen of them: a network of up to 16 rows stays in registers).
+    write_family(
+        &mut s,
+        &Family {
+            doc: "/// [`sort_lanes`] with AVX2, four columns at a time (the same comparators, so the same\n/// results).",
+            sig: "sort_lanes_avx2<const L: usize>(rows: &mut [[f64; L]])",
+            arg: "rows",
+            array: &|n| format!("&mut [[f64; L]; {n}]"),
+            prefix: "la",
+            fn_sig: &|n| format!("la{n}<const L: usize>(r: &mut [[f64; L]; {n}])"),
+            open: &|n| format!(
+                "let mut q = 0;\n    while q < L {{\n    let at = [q, (q + 1).min(L - 1), (q + 2).min(L - 1), (q + 3).min(L - 1)];\n    let mut c = [[0.0f64; 4]; {n}];\n    for (p, x) in c.iter_mut().zip(r.iter()) {{\n        *p = at.map(|a| x[a]);\n    }}"
+            ),
+            cmp: "lx",
+            close: "for (p, x) in c.iter().zip(r.iter_mut()) {\n        for (&a, &v) in at.iter().zip(p) {\n            x[a] = v;\n        }\n    }\n    q += 4;\n    }",
+            attr: "#[cfg(target_arch = \"x86_64\")]\n#[target_feature(enable = \"avx2\")]\n",
+            inline: "#[inline(never)]",
         },
     );
     let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));

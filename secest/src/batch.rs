@@ -747,7 +747,7 @@ impl Batch {
         let mut chunks = Vec::with_capacity(parts);
         if self.scratch.len() < parts {
             self.scratch.resize_with(parts, || Scratch {
-                lanes: Lanes::new(self.cfg.f),
+                lanes: Lanes::new(self.cfg.f, self.cfg.simd),
                 decided: Vec::new(),
                 ages: Vec::new(),
                 seen: Vec::new(),
@@ -1513,6 +1513,8 @@ struct Lanes {
     kept: Vec<[(u32, u32); LANES]>,
     /// The empty sum of `f64`s, which `trimmed_mean`'s sum starts from.
     neutral: f64,
+    /// The sorting networks' instructions.
+    simd: Simd,
 }
 
 /// Nodes sorted side by side.
@@ -1520,7 +1522,7 @@ const LANES: usize = 8;
 
 impl Lanes {
     /// Lanes for trimmed means that drop the `f` largest and `f` smallest values.
-    fn new(f: usize) -> Self {
+    fn new(f: usize, simd: Simd) -> Self {
         let mut base = [0; STACK_VALUES + 1];
         let mut at = 0;
         for (c, b) in base.iter_mut().enumerate() {
@@ -1536,6 +1538,7 @@ impl Lanes {
             masked: [0; STACK_VALUES + 1],
             kept: vec![[(0, 0); LANES]; STACK_VALUES + 1],
             neutral: std::iter::empty::<f64>().sum(),
+            simd,
         }
     }
 
@@ -1610,7 +1613,7 @@ impl Lanes {
         let filled = std::mem::take(&mut self.fill[c]);
         let block = &mut self.vals[self.base[c]..self.base[c] + c];
         // `c <= STACK_VALUES = 32` (`push`).
-        crate::networks::sort_lanes(block);
+        crate::networks::sort_lanes_at(self.simd, block);
         let f = self.f;
         let mut sum = [self.neutral; LANES];
         let masked = std::mem::take(&mut self.masked[c]);
@@ -1910,8 +1913,11 @@ mod tests {
             word += 1;
             h.at(word)
         };
-        for f in [0, 1, 3] {
-            let mut lanes = Lanes::new(f);
+        for (f, simd) in [0, 1, 3]
+            .into_iter()
+            .flat_map(|f| Simd::available().into_iter().map(move |s| (f, s)))
+        {
+            let mut lanes = Lanes::new(f, simd);
             let mut next = vec![f64::NAN; 600];
             let mut want = vec![f64::NAN; 600];
             for at in 0..600 {

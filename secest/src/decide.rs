@@ -113,6 +113,13 @@ impl Simd {
         Self::Baseline
     }
 
+    /// Whether code compiled for AVX2 may run at this level: it asks for AVX2 or more, and
+    /// the processor has AVX2 (both `Avx2` and `Avx512` from [`Simd::detect`] checked it).
+    #[inline]
+    pub(crate) fn runs_avx2(self) -> bool {
+        self != Self::Baseline && Self::detect() != Self::Baseline
+    }
+
     /// Every level this processor runs, the baseline first.
     #[cfg(test)]
     pub(crate) fn available() -> Vec<Self> {

@@ -313,8 +313,7 @@ mod avx2 {
                     let pw = at(pow);
                     let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, _mm_set1_epi32(15)));
                     // Inside the table, and `pw + tau % 16` did not wrap.
-                    let in_pow =
-                        _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
+                    let in_pow = _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
                     let p = _mm256_mask_i32gather_pd::<8>(
                         _mm256_setzero_pd(),
                         powers.as_ptr(),

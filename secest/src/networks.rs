@@ -48,3 +48,21 @@ fn values<const N: usize>(k: [i64; N]) -> [f64; N] {
 }
 
 include!(concat!(env!("OUT_DIR"), "/networks.rs"));
+
+/// [`sort_lanes`] at `simd`, or the widest level below it the processor has (the same
+/// comparators at every level, so the same results).
+#[inline]
+pub(crate) fn sort_lanes_at<const L: usize>(
+    simd: crate::decide::Simd,
+    rows: &mut [[f64; L]],
+) -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        if simd.runs_avx2() {
+            // SAFETY: the processor has AVX2 (`runs_avx2` checked it).
+            return unsafe { sort_lanes_avx2(rows) };
+        }
+    }
+    let _ = simd;
+    sort_lanes(rows)
+}

@@ -162,11 +162,14 @@ mod tests {
     /// rows; for eight lanes, and for three (an odd last column).
     #[test]
     fn lane_networks_sort_every_column() {
-        lane_networks_sort::<8>();
-        lane_networks_sort::<3>();
+        for simd in crate::decide::Simd::available() {
+            lane_networks_sort::<8>(simd);
+            lane_networks_sort::<3>(simd);
+            lane_networks_sort::<5>(simd);
+        }
     }
 
-    fn lane_networks_sort<const L: usize>() {
+    fn lane_networks_sort<const L: usize>(simd: crate::decide::Simd) {
         let sorted_columns = |rows: &[[f64; L]]| -> Vec<Vec<f64>> {
             (0..L)
                 .map(|l| {
@@ -178,10 +181,15 @@ mod tests {
         };
         let sort_and_check = |rows: &mut [[f64; L]], what: &str| {
             let want = sorted_columns(rows);
-            assert!(crate::networks::sort_lanes(rows));
+            assert!(crate::networks::sort_lanes_at(simd, rows));
             for (l, w) in want.iter().enumerate() {
                 let got: Vec<f64> = rows.iter().map(|r| r[l]).collect();
-                assert_eq!(&got, w, "{} rows, lane {l} of {L}: {what}", rows.len());
+                assert_eq!(
+                    &got,
+                    w,
+                    "{simd:?}, {} rows, lane {l} of {L}: {what}",
+                    rows.len()
+                );
             }
         };
         for n in 0..=14usize {
@@ -214,7 +222,7 @@ mod tests {
                 sort_and_check(&mut rows, "random");
             }
         }
-        assert!(!crate::networks::sort_lanes(&mut [[0.0; L]; 33]));
+        assert!(!crate::networks::sort_lanes_at(simd, &mut [[0.0; L]; 33]));
     }
 
     /// Every network sorts every input of 0s and 1s (the 0-1 principle: then it sorts
