@@ -1077,6 +1077,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             first: reg0 as u32,
             k1: round.k1,
             ages,
+            ring: (ages.len() > 1).then_some((input.slot, input.stride)),
             hist: input.hist,
             powers: &cfg.pow_flat,
             lambdas: &cfg.lambdas,

@@ -76,6 +76,10 @@ pub(crate) struct Round<'a> {
     /// k + 1 - s1` rounds old; a larger age (a non-delivery) reads row 0, which no slot
     /// takes. One entry: every delivery is of this round.
     pub ages: &'a [usize],
+    /// When `ages` is a ring of rows, `(j, stride)` with `ages[a] = ((j + w - a) % w)
+    /// stride` for its `w` entries: the AVX2 pass then computes a row rather than look it up
+    /// (it checks the claim first; a wrong one only costs the look-ups).
+    pub ring: Option<(usize, usize)>,
     /// The window of estimates.
     pub hist: &'a [f64],
     /// Every mode's `lambda^tau`, `tau < POW_TABLE`, one table after the other.
@@ -181,14 +185,35 @@ mod avx2 {
             return super::pass_in(round, link, row, pow, stamp1, value, seen);
         }
         let a = (link, row, pow, stamp1, value, seen);
-        match (round.ages.len() == 1, round.seen) {
-            (true, Seen::Rescaled) => quads::<false, false>(round, 0.0, a),
-            (false, Seen::Rescaled) => quads::<true, false>(round, 0.0, a),
-            (true, Seen::Fresh) => quads::<false, true>(round, 0.0, a),
-            (false, Seen::Fresh) => quads::<true, true>(round, 0.0, a),
-            (true, Seen::FreshOrNone) => quads::<false, true>(round, NONE, a),
-            (false, Seen::FreshOrNone) => quads::<true, true>(round, NONE, a),
+        let ring = ring(round);
+        let r = ring.unwrap_or((0, 0));
+        match (round.ages.len() == 1, ring.is_some(), round.seen) {
+            (true, _, Seen::Rescaled) => quads::<false, false, false>(round, 0.0, r, a),
+            (false, false, Seen::Rescaled) => quads::<true, false, false>(round, 0.0, r, a),
+            (false, true, Seen::Rescaled) => quads::<true, false, true>(round, 0.0, r, a),
+            (true, _, Seen::Fresh) => quads::<false, true, false>(round, 0.0, r, a),
+            (false, false, Seen::Fresh) => quads::<true, true, false>(round, 0.0, r, a),
+            (false, true, Seen::Fresh) => quads::<true, true, true>(round, 0.0, r, a),
+            (true, _, Seen::FreshOrNone) => quads::<false, true, false>(round, NONE, r, a),
+            (false, false, Seen::FreshOrNone) => quads::<true, true, false>(round, NONE, r, a),
+            (false, true, Seen::FreshOrNone) => quads::<true, true, true>(round, NONE, r, a),
         }
+    }
+
+    /// `Round::ring` when it holds for every entry of `ages` and its rows are 32-bit
+    /// numbers (`j < w < 2^31`, `stride < 2^32`), as `u32`s.
+    fn ring(round: &Round<'_>) -> Option<(u32, u32)> {
+        let (j, stride) = round.ring?;
+        let w = round.ages.len();
+        let holds = j < w
+            && round
+                .ages
+                .iter()
+                .enumerate()
+                .all(|(a, &x)| ((j + w - a) % w).checked_mul(stride) == Some(x));
+        (holds && i32::try_from(w).is_ok())
+            .then(|| Some((j as u32, u32::try_from(stride).ok()?)))
+            .flatten()
     }
 
     type Args<'s> = (
@@ -218,9 +243,10 @@ mod avx2 {
     /// [`pass_at`] four slots at a time; the tables' lengths fit in an `i32` ([`pass`]).
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn quads<const AGED: bool, const FRESH: bool>(
+    fn quads<const AGED: bool, const FRESH: bool, const RING: bool>(
         round: &Round<'_>,
         stale: f64,
+        (j, stride): (u32, u32),
         (link, row, pow, stamp1, value, seen): Args<'_>,
     ) -> bool {
         let Round {
@@ -249,6 +275,8 @@ mod avx2 {
         let sign64 = _mm256_set1_epi64x(i64::MIN);
         let n_hist = _mm256_xor_si256(_mm256_set1_epi64x(hist.len() as i64), sign64);
         let here = _mm256_set1_epi64x(ages[0] as i64);
+        let (j_v, w_v) = (_mm_set1_epi32(j as i32), _mm_set1_epi32(as_u32(ages.len())));
+        let stride_v = _mm256_set1_epi64x(i64::from(stride));
         let stale_v = _mm256_set1_pd(stale);
         let zero = _mm_setzero_si128();
         let old_rows = _mm_set1_epi32(!(POW_TABLE as i32 - 1));
@@ -271,7 +299,15 @@ mod avx2 {
                     l,
                     below32(l, n_decided),
                 );
-                let base = if AGED {
+                let base = if AGED && RING {
+                    // `((j + w - age) % w) stride` for `age < w`, else 0.
+                    let age = _mm_sub_epi32(k1_v, s1);
+                    let back = _mm_sub_epi32(j_v, age);
+                    let wrapped =
+                        _mm_add_epi32(back, _mm_and_si128(_mm_srai_epi32::<31>(back), w_v));
+                    let rows = _mm256_mul_epu32(_mm256_cvtepu32_epi64(wrapped), stride_v);
+                    _mm256_and_si256(rows, wide(below32(age, n_ages)))
+                } else if AGED {
                     let age = _mm_sub_epi32(k1_v, s1);
                     _mm256_mask_i32gather_epi64::<8>(
                         _mm256_setzero_si256(),
@@ -670,16 +706,25 @@ mod tests {
                 let pow: Vec<u32> = (0..slots)
                     .map(|_| (next() % lambdas.len() as u64) as u32 * POW_TABLE as u32)
                     .collect();
+                // A ring of 4 rows of 40, this round's at row `j`.
+                let j = round_no as usize / 3 % 4;
                 let ages: Vec<usize> = if aged {
-                    (0..4).map(|a| 40 * ((7 - a) % 4)).collect()
+                    (0..4).map(|a| 40 * ((j + 4 - a) % 4)).collect()
                 } else {
                     vec![80]
+                };
+                // The ring of rows the ages are, claimed, claimed wrongly, or not.
+                let ring = match round_no % 3 {
+                    0 => Some((j, 40)),
+                    1 => Some(((j + 1) % 4, 40)),
+                    _ => None,
                 };
                 let round = Round {
                     decided: &decided,
                     first,
                     k1,
                     ages: &ages,
+                    ring,
                     hist: &hist,
                     powers: &powers,
                     lambdas: &lambdas,
