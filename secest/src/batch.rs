@@ -1221,37 +1221,8 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
             let len = hi - lo;
             // A fast node's slots as the memory pass has seen them (the rule's view).
             let seen_here = pass && node.fast;
-            if planned(cfg, m, seen_here) {
+            if planned(m, seen_here) {
                 // After the nodes: `Plan::run`.
-                continue;
-            }
-            if seen_here && m.lanes {
-                // Into the lanes: for SW-LFSE and LFSE every slot is a value; for the
-                // memoryless erasure rule the slots not filled this round are `+inf`s, which
-                // sort last and which the lane does not keep.
-                let (rows, lane) = lanes.column(len);
-                let vals = &seen[lo - slot0..hi - slot0];
-                if cfg.rule != Rule::ErasureLfse {
-                    for (row, &x) in rows.iter_mut().zip(vals) {
-                        row[lane] = x;
-                    }
-                    lanes.commit(len, off * n + mode, lambda, next);
-                    continue;
-                }
-                let mut none = 0u32;
-                for (row, &x) in rows.iter_mut().zip(vals) {
-                    row[lane] = x;
-                    none += u32::from(x == f64::INFINITY);
-                }
-                let (f, len) = (cfg.f as u32, len as u32);
-                if len - none > 2 * f {
-                    let kept = (f, len - none - f);
-                    lanes.commit_kept(len as usize, kept, off * n + mode, lambda, next);
-                } else {
-                    // `trimmed_mean` of too few values: the open loop.
-                    stats[off].open_loop_updates += 1;
-                    next[off * n + mode] = lambda * z[mode];
-                }
                 continue;
             }
             if !cfg.perfect && matches!(cfg.rule, Rule::SwLfse | Rule::Lfse) && m.lanes {
@@ -1319,7 +1290,16 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
     }
     lanes.flush_all(next);
     if let Some(plan) = plan {
-        plan.run(lanes, if cfg.perfect { est } else { &seen[..] }, next);
+        let values = if cfg.perfect { est } else { &seen[..] };
+        // The memoryless erasure rule's lanes keep their finite values; too few of them: the
+        // open loop.
+        let open = (cfg.rule == Rule::ErasureLfse).then(|| Open {
+            f: cfg.f,
+            n,
+            z: &zhat[b0 * n..(b0 + count) * n],
+            stats: &mut stats[..],
+        });
+        plan.run(lanes, values, next, open);
     }
     for off in 0..count {
         let b = b0 + off;
@@ -1368,12 +1348,24 @@ fn slot_of_age(input: &RoundInput<'_>, age: usize) -> usize {
 
 /// Whether mode `m`'s trimmed mean is in its part's [`Plan`]: it goes to the lanes with the
 /// same slots every round, the senders' estimates on the perfect channel (`direct`) or, on
-/// the fast path of a lossy one (`seen_here`), the slots as the memory pass has seen them,
-/// every one a value (the memoryless erasure rule's unfilled slots are not: its rows kept
-/// change from round to round).
+/// the fast path of a lossy one (`seen_here`), the slots as the memory pass has seen them
+/// (for the memoryless erasure rule, the slots not filled this round are `+inf`s, which
+/// sort last and which the lane does not keep: [`Open`]).
 #[inline(always)]
-fn planned(cfg: &Config, m: &Mode, seen_here: bool) -> bool {
-    m.lanes && (m.direct || seen_here && cfg.rule != Rule::ErasureLfse)
+fn planned(m: &Mode, seen_here: bool) -> bool {
+    m.lanes && (m.direct || seen_here)
+}
+
+/// The memoryless erasure rule's lanes in a [`Plan`]: each keeps the trimmed mean of its
+/// finite values (`commit_kept`'s rows), or, with `2f` or fewer of them, takes the open loop
+/// (`lambda` times the node's estimate in `z`, counted in `stats`), as `trimmed_mean` of
+/// too few values does in `NodeState`.
+struct Open<'a> {
+    f: usize,
+    n: usize,
+    /// The part's estimates, and its nodes' counts.
+    z: &'a [f64],
+    stats: &'a mut [NodeStats],
 }
 
 /// A part's trimmed means whose values are the same slots every round ([`planned`]), laid
@@ -1420,7 +1412,7 @@ impl Plan {
             let node = cfg.nodes[b0 + off];
             let seen_here = pass && node.fast;
             for m in &cfg.modes[node.m0 as usize..node.m1 as usize] {
-                if !planned(cfg, m, seen_here) {
+                if !planned(m, seen_here) {
                     continue;
                 }
                 let (lo, hi) = (m.lo as usize, m.hi as usize);
@@ -1467,19 +1459,49 @@ impl Plan {
     }
 
     /// The round's trimmed means of the plan, from `values` (this round's estimates, or the
-    /// slots as seen), into `next`; `lanes` has none waiting ([`Lanes::flush_all`]).
-    fn run(&self, lanes: &mut Lanes, values: &[f64], next: &mut [f64]) {
+    /// slots as seen), into `next`; `lanes` has none waiting ([`Lanes::flush_all`]). With
+    /// `open`, of the finite values only.
+    fn run(&self, lanes: &mut Lanes, values: &[f64], next: &mut [f64], mut open: Option<Open>) {
         for b in &self.blocks {
-            let (rows, _) = lanes.column(b.c);
-            let from = self.from.get(b.at..b.at + b.c * LANES).unwrap_or_default();
+            let c = b.c;
+            let (rows, _) = lanes.column(c);
+            let from = self.from.get(b.at..b.at + c * LANES).unwrap_or_default();
+            let mut none = [0u32; LANES];
             for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
-                for (x, &i) in row.iter_mut().zip(at) {
+                for ((x, &i), no) in row.iter_mut().zip(at).zip(&mut none) {
                     *x = values.get(i as usize).copied().unwrap_or(0.0);
+                    *no += u32::from(*x == f64::INFINITY);
                 }
             }
-            lanes.dest[b.c] = b.dest;
-            lanes.fill[b.c] = b.used;
-            lanes.flush(b.c, next);
+            // The lanes with too few finite values (a bit each).
+            let mut too_few = 0u32;
+            if let Some(o) = &open {
+                let f = o.f as u32;
+                for (l, &no) in none.iter().enumerate().take(b.used) {
+                    let finite = c as u32 - no;
+                    if finite > 2 * f {
+                        lanes.keep_rows(c, l, (f, finite - f));
+                    } else {
+                        too_few |= 1 << l;
+                    }
+                }
+            }
+            lanes.dest[c] = b.dest;
+            lanes.fill[c] = b.used;
+            lanes.flush(c, next);
+            if let Some(o) = &mut open {
+                // (What `flush` wrote for them is replaced.)
+                for (l, &(at, lambda)) in b.dest.iter().enumerate().take(b.used) {
+                    if too_few >> l & 1 == 1 {
+                        if let (Some(x), Some(&z), Some(s)) =
+                            (next.get_mut(at), o.z.get(at), o.stats.get_mut(at / o.n))
+                        {
+                            s.open_loop_updates += 1;
+                            *x = lambda * z;
+                        }
+                    }
+                }
+            }
         }
     }
 }
@@ -1577,10 +1599,19 @@ impl Lanes {
         }
     }
 
+    /// Lane `lane` of the block for `c` values keeps rows `kept` of its sorted values (its
+    /// finite values' trimmed mean), not `f..c - f`.
+    #[inline(always)]
+    fn keep_rows(&mut self, c: usize, lane: usize, kept: (u32, u32)) {
+        self.kept[c][lane] = kept;
+        self.masked[c] |= 1 << lane;
+    }
+
     /// [`Lanes::commit`] for a lane whose `c` rows hold, besides its values, `-inf`s and
     /// `+inf`s that stand for no value (the memoryless erasure rule's slots not filled this
     /// round): `kept` are the rows of its sorted values it keeps, those of the trimmed mean
     /// of its finite values.
+    #[cfg(test)]
     #[inline(always)]
     fn commit_kept(
         &mut self,
@@ -1592,8 +1623,7 @@ impl Lanes {
     ) {
         let lane = self.fill[c] % LANES;
         self.dest[c][lane] = (at, lambda);
-        self.kept[c][lane] = kept;
-        self.masked[c] |= 1 << lane;
+        self.keep_rows(c, lane, kept);
         self.fill[c] = lane + 1;
         if lane + 1 == LANES {
             self.flush(c, next);
