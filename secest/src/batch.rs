@@ -1012,7 +1012,7 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         seen,
         plan,
     } = part;
-    let pass = reg_on_time.len() > 0;
+    let pass = !reg_on_time.is_empty();
     if plan.as_ref().is_none_or(|p| p.b0 != b0 || p.count != count) {
         *plan = Some(Plan::new(cfg, b0, count, slot0, pass));
     }
@@ -1385,6 +1385,10 @@ struct Plan {
     from: Vec<u32>,
 }
 
+/// A trimmed mean waiting for its block in [`Plan::new`]: its destination in `next` and
+/// `lambda`, and the indices of its values.
+type Waiting = ((usize, f64), Vec<u32>);
+
 struct PlanBlock {
     c: usize,
     /// Where its rows of indices start in `Plan::from`.
@@ -1400,8 +1404,7 @@ impl Plan {
     fn new(cfg: &Config, b0: usize, count: usize, slot0: usize, pass: bool) -> Self {
         let n = cfg.n;
         // Per number of values, the lanes waiting for a block: destination and indices.
-        let mut waiting: Vec<Vec<((usize, f64), Vec<u32>)>> =
-            (0..=STACK_VALUES).map(|_| Vec::new()).collect();
+        let mut waiting: Vec<Vec<Waiting>> = (0..=STACK_VALUES).map(|_| Vec::new()).collect();
         let mut plan = Plan {
             b0,
             count,
@@ -1438,7 +1441,7 @@ impl Plan {
     }
 
     /// A block of `lanes` (one to `LANES`: the unused lanes read the first one's values).
-    fn block(&mut self, c: usize, lanes: Vec<((usize, f64), Vec<u32>)>) {
+    fn block(&mut self, c: usize, lanes: Vec<Waiting>) {
         let at = self.from.len();
         let mut dest = [(0, 0.0); LANES];
         for r in 0..c {
