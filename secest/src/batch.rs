@@ -1522,7 +1522,7 @@ impl Plan {
 /// they are all zeros of mixed signs. A lane whose sum is zero therefore goes through
 /// [`trimmed_mean`] itself (its values are still all there), so that the sign of the zero is
 /// the total order's. A lane may also hold infinities that stand for no value (the
-/// memoryless erasure rule's unfilled slots, [`Lanes::commit_kept`]): they sort to its ends,
+/// memoryless erasure rule's unfilled slots, [`Lanes::keep_rows`]): they sort to its ends,
 /// outside the rows it keeps, and that `trimmed_mean` takes only the finite values.
 struct Lanes {
     /// The values each end drops.
