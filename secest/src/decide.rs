@@ -113,6 +113,13 @@ impl Simd {
         Self::Baseline
     }
 
+    /// Whether code compiled for AVX-512 (F, DQ, VL, BW) may run at this level: it asks for
+    /// AVX-512 and the processor has every feature [`Simd::detect`] checks for it.
+    #[inline]
+    pub(crate) fn runs_avx512(self) -> bool {
+        self == Self::Avx512 && Self::detect() == Self::Avx512
+    }
+
     /// Whether code compiled for AVX2 may run at this level: it asks for AVX2 or more, and
     /// the processor has AVX2 (both `Avx2` and `Avx512` from [`Simd::detect`] checked it).
     #[inline]
@@ -164,13 +171,13 @@ pub(crate) fn decide(simd: Simd, coins: Coins, k: u64, keys: &[u64], blocks: &[u
     );
     #[cfg(target_arch = "x86_64")]
     {
-        if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
+        if simd.runs_avx512() {
             // SAFETY: the processor has every feature the function is compiled for (checked
             // just above; the check reads a cached word).
             return unsafe { decide_avx512(coins, k, keys, blocks, d) };
         }
-        if simd != Simd::Baseline && Simd::detect() != Simd::Baseline {
-            // SAFETY: as above: `detect` said Avx2 or Avx512, and checked AVX2 for both.
+        if simd.runs_avx2() {
+            // SAFETY: the processor has AVX2 (`runs_avx2` checked it).
             return unsafe { decide_avx2(coins, k, keys, blocks, d) };
         }
     }

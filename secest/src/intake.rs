@@ -127,13 +127,13 @@ fn dispatch(simd: Simd, round: &Round<'_>, slots: &mut Slots<'_>) -> bool {
     } = slots;
     #[cfg(target_arch = "x86_64")]
     {
-        if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
+        if simd.runs_avx512() {
             // SAFETY: the processor has every feature the function is compiled for (checked
             // just above; the check reads a cached word).
             return unsafe { pass_avx512(round, link, row, pow, stamp1, value, seen) };
         }
-        if simd != Simd::Baseline && Simd::detect() != Simd::Baseline {
-            // SAFETY: as above: `detect` said Avx2 or Avx512, and checked AVX2 for both.
+        if simd.runs_avx2() {
+            // SAFETY: the processor has AVX2 (`runs_avx2` checked it).
             return unsafe { avx2::pass(round, link, row, pow, stamp1, value, seen) };
         }
     }
@@ -514,7 +514,7 @@ pub(crate) fn delay_arrivals(simd: Simd, round: Arrivals, decided: &mut [u32], d
     );
     #[cfg(target_arch = "x86_64")]
     {
-        if simd == Simd::Avx512 && Simd::detect() == Simd::Avx512 {
+        if simd.runs_avx512() {
             // SAFETY: as in `dispatch`.
             return unsafe { arrivals_avx512(round, decided, due) };
         }
