@@ -48,9 +48,8 @@ struct Family<'a> {
     open: &'a dyn Fn(usize) -> String,
     cmp: &'a str,
     close: &'a str,
-    /// Attributes of every function (a `#[target_feature]`), and the networks' inlining.
+    /// Attributes of every function (a `#[target_feature]`).
     attr: &'a str,
-    inline: &'a str,
 }
 
 fn write_family(s: &mut String, f: &Family<'_>) {
@@ -72,9 +71,8 @@ fn write_family(s: &mut String, f: &Family<'_>) {
     for n in 2..=32 {
         let _ = writeln!(
             s,
-            "\n{}{}\nfn {} {{\n    {}",
+            "\n{}#[inline(never)]\nfn {} {{\n    {}",
             f.attr,
-            f.inline,
             (f.fn_sig)(n),
             (f.open)(n)
         );
@@ -100,7 +98,6 @@ fn main() {
             cmp: "cx",
             close: "*k = values(c);",
             attr: "",
-            inline: "#[inline(never)]",
         },
     );
     // The same networks over lanes: `L` independent sorts at once, a lane per column (the
@@ -123,7 +120,6 @@ fn main() {
             cmp: "lx",
             close: "for (p, x) in c.iter().zip(r.iter_mut()) {\n        x[q] = p[0];\n        x[b] = p[1];\n    }\n    q += 2;\n    }",
             attr: "",
-            inline: "#[inline(never)]",
         },
     );
     // And with AVX2 (`networks::sort_lanes_at`): four columns at a time, a row in one
@@ -143,7 +139,6 @@ fn main() {
             cmp: "lx",
             close: "for (p, x) in c.iter().zip(r.iter_mut()) {\n        for (&a, &v) in at.iter().zip(p) {\n            x[a] = v;\n        }\n    }\n    q += 4;\n    }",
             attr: "#[cfg(target_arch = \"x86_64\")]\n#[target_feature(enable = \"avx2\")]\n",
-            inline: "#[inline(never)]",
         },
     );
     let out = std::path::PathBuf::from(std::env::var_os("OUT_DIR").expect("cargo sets OUT_DIR"));

@@ -1469,16 +1469,20 @@ impl Plan {
             let c = b.c;
             let (rows, _) = lanes.column(c);
             let from = self.from.get(b.at..b.at + c * LANES).unwrap_or_default();
-            let mut none = [0u32; LANES];
             for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
-                for ((x, &i), no) in row.iter_mut().zip(at).zip(&mut none) {
+                for (x, &i) in row.iter_mut().zip(at) {
                     *x = values.get(i as usize).copied().unwrap_or(0.0);
-                    *no += u32::from(*x == f64::INFINITY);
                 }
             }
             // The lanes with too few finite values (a bit each).
             let mut too_few = 0u32;
             if let Some(o) = &open {
+                let mut none = [0u32; LANES];
+                for row in rows.iter() {
+                    for (no, &x) in none.iter_mut().zip(row) {
+                        *no += u32::from(x == f64::INFINITY);
+                    }
+                }
                 let f = o.f as u32;
                 for (l, &no) in none.iter().enumerate().take(b.used) {
                     let finite = c as u32 - no;

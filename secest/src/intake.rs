@@ -279,6 +279,10 @@ mod avx2 {
         let stride_v = _mm256_set1_epi64x(i64::from(stride));
         let stale_v = _mm256_set1_pd(stale);
         let zero = _mm_setzero_si128();
+        // `tau % POW_TABLE` is `tau & (POW_TABLE - 1)` (a power of two), and `tau >=
+        // POW_TABLE` is a bit outside it.
+        const { assert!(POW_TABLE.is_power_of_two()) };
+        let in_table = _mm_set1_epi32(POW_TABLE as i32 - 1);
         let old_rows = _mm_set1_epi32(!(POW_TABLE as i32 - 1));
         let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
         let inf = _mm256_set1_pd(f64::INFINITY);
@@ -347,7 +351,7 @@ mod avx2 {
                 } else {
                     let tau = _mm_sub_epi32(k1_v, st);
                     let pw = at(pow);
-                    let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, _mm_set1_epi32(15)));
+                    let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, in_table));
                     // Inside the table, and `pw + tau % 16` did not wrap.
                     let in_pow = _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
                     let p = _mm256_mask_i32gather_pd::<8>(
