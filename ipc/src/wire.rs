@@ -222,13 +222,28 @@ pub struct FrameView<'a> {
 
 impl<'a> FrameView<'a> {
     /// Decodes a whole buffer (trailing bytes are an error), borrowing the body from it.
+    ///
+    /// Read by hand ([`raw`]), exactly as bincode reads it (the same values from the same
+    /// bytes, and an error wherever bincode gives one: a test compares the two on valid,
+    /// damaged and random bytes): every frame a process receives goes through here, and
+    /// serde's field-by-field path (the MAC one byte at a time) was most of its cost.
     pub fn decode(bytes: &'a [u8]) -> Result<Self, String> {
-        let (v, used): (Self, usize) =
-            bincode::serde::borrow_decode_from_slice(bytes, config()).map_err(|e| e.to_string())?;
-        if used != bytes.len() {
-            return Err(format!("{} trailing bytes", bytes.len() - used));
+        let mut r = raw::Reader::new(bytes);
+        let (run, round) = (r.u64()?, r.u64()?);
+        let (from, to) = (r.endpoint()?, r.endpoint()?);
+        let body = r.bytes()?;
+        let mac = r.array::<32>()?;
+        if r.left() != 0 {
+            return Err(format!("{} trailing bytes", r.left()));
         }
-        Ok(v)
+        Ok(Self {
+            run,
+            round,
+            from,
+            to,
+            body,
+            mac,
+        })
     }
 
     /// Whether the MAC is right for `key` (constant time).
@@ -243,17 +258,6 @@ impl<'a> FrameView<'a> {
     }
 }
 
-/// What a [`Frame`] encodes to, with a borrowed body (for sealing without building one).
-#[derive(Serialize)]
-struct FrameRef<'a> {
-    run: u64,
-    round: u64,
-    from: Endpoint,
-    to: Endpoint,
-    body: &'a [u8],
-    mac: [u8; 32],
-}
-
 /// The bytes of `Frame::seal_bytes(key, run, round, from, to, body)`, encoded, without
 /// building the frame (one allocation: the result).
 pub fn seal_encoded(
@@ -265,19 +269,172 @@ pub fn seal_encoded(
     body: &[u8],
 ) -> Vec<u8> {
     let mac = *mac(key, run, round, from, to, body).as_bytes();
+    // Written by hand ([`raw`]): the bytes bincode writes for the `Frame` (tested), without
+    // serde's path, which wrote the body and the MAC one byte at a time.
     let mut out = Vec::with_capacity(body.len() + 64);
-    let f = FrameRef {
-        run,
-        round,
-        from,
-        to,
-        body,
-        mac,
-    };
-    // Encoding plain data into a Vec cannot fail.
-    match bincode::serde::encode_into_std_write(&f, &mut out, config()) {
-        Ok(_) => out,
-        Err(_) => Vec::new(),
+    raw::put_u64(&mut out, run);
+    raw::put_u64(&mut out, round);
+    raw::put_endpoint(&mut out, from);
+    raw::put_endpoint(&mut out, to);
+    raw::put_u64(&mut out, body.len() as u64);
+    out.extend_from_slice(body);
+    out.extend_from_slice(&mac);
+    out
+}
+
+/// bincode's standard encoding (little-endian, variable-length integers, no limit) of the
+/// few types a frame's envelope has, written and read by hand: `u64`, `u32`, [`Endpoint`],
+/// a byte slice (its length, then its bytes) and a byte array (its bytes). Reading accepts
+/// exactly what bincode accepts, longer-than-needed integers included (bincode does not
+/// insist on the shortest form), and refuses what it refuses.
+mod raw {
+    use super::Endpoint;
+
+    /// The first byte of an integer: below it, the value itself; then the marks of a `u16`,
+    /// `u32`, `u64` (and `u128`, never valid here) that follow in little-endian.
+    const SINGLE_MAX: u8 = 250;
+    const U16: u8 = 251;
+    const U32: u8 = 252;
+    const U64: u8 = 253;
+
+    /// Where bytes are written: a `Vec`, or a small buffer on the stack.
+    pub trait Out {
+        fn put(&mut self, bytes: &[u8]);
+    }
+
+    impl Out for Vec<u8> {
+        fn put(&mut self, bytes: &[u8]) {
+            self.extend_from_slice(bytes);
+        }
+    }
+
+    /// `N` bytes on the stack; what does not fit is not written (the callers' `N` holds the
+    /// most they write).
+    pub struct Stack<const N: usize> {
+        pub bytes: [u8; N],
+        pub len: usize,
+    }
+
+    impl<const N: usize> Default for Stack<N> {
+        fn default() -> Self {
+            Self {
+                bytes: [0; N],
+                len: 0,
+            }
+        }
+    }
+
+    impl<const N: usize> Out for Stack<N> {
+        fn put(&mut self, bytes: &[u8]) {
+            if let Some(dst) = self.bytes.get_mut(self.len..self.len + bytes.len()) {
+                dst.copy_from_slice(bytes);
+                self.len += bytes.len();
+            }
+        }
+    }
+
+    pub fn put_u64(out: &mut impl Out, v: u64) {
+        if v <= u64::from(SINGLE_MAX) {
+            out.put(&[v as u8]);
+        } else if v <= u64::from(u16::MAX) {
+            out.put(&[U16]);
+            out.put(&(v as u16).to_le_bytes());
+        } else if v <= u64::from(u32::MAX) {
+            out.put(&[U32]);
+            out.put(&(v as u32).to_le_bytes());
+        } else {
+            out.put(&[U64]);
+            out.put(&v.to_le_bytes());
+        }
+    }
+
+    /// An enum is its variant's index (a `u32`), then its fields.
+    pub fn put_endpoint(out: &mut impl Out, e: Endpoint) {
+        match e {
+            Endpoint::Node(i) => {
+                out.put(&[0]);
+                put_u64(out, u64::from(i));
+            }
+            Endpoint::Plant => out.put(&[1]),
+            Endpoint::Orchestrator => out.put(&[2]),
+        }
+    }
+
+    pub struct Reader<'a> {
+        bytes: &'a [u8],
+    }
+
+    impl<'a> Reader<'a> {
+        pub fn new(bytes: &'a [u8]) -> Self {
+            Self { bytes }
+        }
+
+        pub fn left(&self) -> usize {
+            self.bytes.len()
+        }
+
+        fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+            if n > self.bytes.len() {
+                return Err(format!(
+                    "the frame ends early: {n} more bytes wanted, {} left",
+                    self.bytes.len()
+                ));
+            }
+            let (head, rest) = self.bytes.split_at(n);
+            self.bytes = rest;
+            Ok(head)
+        }
+
+        pub fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+            let mut a = [0u8; N];
+            a.copy_from_slice(self.take(N)?);
+            Ok(a)
+        }
+
+        /// An integer of at most `widest` bytes after its mark (2, 4 or 8).
+        fn int(&mut self, widest: usize) -> Result<u64, String> {
+            let first = self.take(1)?[0];
+            let width = match first {
+                0..=SINGLE_MAX => return Ok(u64::from(first)),
+                U16 => 2,
+                U32 => 4,
+                U64 => 8,
+                _ => 16,
+            };
+            if width > widest {
+                return Err(format!(
+                    "an integer marked {first:#04x} where at most {widest} bytes fit"
+                ));
+            }
+            let mut le = [0u8; 8];
+            le[..width].copy_from_slice(self.take(width)?);
+            Ok(u64::from_le_bytes(le))
+        }
+
+        pub fn u64(&mut self) -> Result<u64, String> {
+            self.int(8)
+        }
+
+        pub fn u32(&mut self) -> Result<u32, String> {
+            // At most 4 bytes after the mark: always fits.
+            self.int(4).map(|v| v as u32)
+        }
+
+        pub fn endpoint(&mut self) -> Result<Endpoint, String> {
+            match self.u32()? {
+                0 => Ok(Endpoint::Node(self.u32()?)),
+                1 => Ok(Endpoint::Plant),
+                2 => Ok(Endpoint::Orchestrator),
+                v => Err(format!("no endpoint has the variant {v}")),
+            }
+        }
+
+        /// A length (a `u64`), then that many bytes, borrowed.
+        pub fn bytes(&mut self) -> Result<&'a [u8], String> {
+            let n = self.u64()?;
+            let n = usize::try_from(n).map_err(|_| format!("a length of {n} bytes"))?;
+            self.take(n)
+        }
     }
 }
 
@@ -293,22 +450,15 @@ pub enum BodyRef<'a> {
     Report(&'a [f64]),
 }
 
-/// The first fields of a [`Frame`], read without touching (or allocating for) the body.
-#[derive(Deserialize)]
-struct Head {
-    _run: u64,
-    _round: u64,
-    from: Endpoint,
-    to: Endpoint,
-}
-
 /// The claimed sender and recipient of an encoded frame, read from its first bytes only
 /// (nothing is allocated): a receiver checks the payload's length against what that sender
 /// can send before decoding the rest.
 pub fn peek_route(bytes: &[u8]) -> Option<(Endpoint, Endpoint)> {
     let head = bytes.get(..bytes.len().min(64))?;
-    let (h, _): (Head, usize) = bincode::serde::decode_from_slice(head, config()).ok()?;
-    Some((h.from, h.to))
+    let mut r = raw::Reader::new(head);
+    r.u64().ok()?;
+    r.u64().ok()?;
+    Some((r.endpoint().ok()?, r.endpoint().ok()?))
 }
 
 /// A 256-bit key of one `(sender, recipient)` pair.
@@ -365,12 +515,29 @@ pub fn decode<T: for<'de> Deserialize<'de>>(bytes: &[u8]) -> Result<T, String> {
 /// both give the same hash.
 fn mac(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8]) -> blake3::Hash {
     const TAG: &[u8] = b"secest-frame-v1";
-    let mut route = [0u8; 32];
-    let mut at = 0;
-    for e in [from, to] {
-        at += bincode::serde::encode_into_slice(e, &mut route[at..], config()).unwrap_or(0);
-    }
+    // The route as bincode writes it (at most 12 bytes), on the stack.
+    let mut route = raw::Stack::<16>::default();
+    raw::put_endpoint(&mut route, from);
+    raw::put_endpoint(&mut route, to);
+    let (route, at) = (route.bytes, route.len);
     let head = TAG.len() + 16 + at + 8;
+    if head + body.len() <= MAC_SMALL {
+        // Most frames: a buffer that costs nothing to clear.
+        let mut buf = [0u8; MAC_SMALL];
+        let mut n = 0;
+        for piece in [
+            TAG,
+            &run.to_le_bytes(),
+            &round.to_le_bytes(),
+            &route[..at],
+            &(body.len() as u64).to_le_bytes(),
+            body,
+        ] {
+            buf[n..n + piece.len()].copy_from_slice(piece);
+            n += piece.len();
+        }
+        return blake3::keyed_hash(key, &buf[..n]);
+    }
     if head + body.len() <= MAC_INLINE {
         let mut buf = [0u8; MAC_INLINE];
         let mut n = 0;
@@ -399,6 +566,9 @@ fn mac(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8
 
 /// The longest MAC input hashed at once from the stack (one BLAKE3 chunk).
 const MAC_INLINE: usize = 1024;
+/// The longest MAC input put together in a small buffer (two BLAKE3 blocks): an estimate or
+/// a measurement of a state of a few dimensions.
+const MAC_SMALL: usize = 128;
 
 impl Frame {
     /// A frame with `body` bytes as they are, authenticated under `key`.
@@ -515,7 +685,9 @@ mod tests {
             (Endpoint::Plant, Endpoint::Orchestrator),
             (Endpoint::Orchestrator, Endpoint::Node(u32::MAX)),
         ] {
-            for len in (0..1200).filter(|l| l % 7 == 0 || (950..1030).contains(l)) {
+            for len in
+                (0..1200).filter(|l| l % 7 == 0 || (60..100).contains(l) || (950..1030).contains(l))
+            {
                 let b = &body[..len];
                 let mut h = blake3::Hasher::new_keyed(&key);
                 h.update(b"secest-frame-v1");
@@ -607,6 +779,121 @@ mod tests {
             assert!(FrameView::decode(&longer).is_err(), "trailing bytes");
             assert!(FrameView::decode(&bytes[..bytes.len() - 1]).is_err());
         }
+    }
+
+    /// What bincode itself makes of `bytes` as a frame (the reference of the hand-written
+    /// reader): the fields, or `None` where it gives an error.
+    type Fields<'a> = (u64, u64, Endpoint, Endpoint, &'a [u8], [u8; 32]);
+    fn bincode_view(bytes: &[u8]) -> Option<Fields<'_>> {
+        let (v, used): (FrameView<'_>, usize) =
+            bincode::serde::borrow_decode_from_slice(bytes, config()).ok()?;
+        (used == bytes.len()).then_some((v.run, v.round, v.from, v.to, v.body, v.mac))
+    }
+    fn hand_view(bytes: &[u8]) -> Option<Fields<'_>> {
+        FrameView::decode(bytes)
+            .ok()
+            .map(|v| (v.run, v.round, v.from, v.to, v.body, v.mac))
+    }
+    fn bincode_route(bytes: &[u8]) -> Option<(Endpoint, Endpoint)> {
+        #[derive(Deserialize)]
+        struct Head {
+            _run: u64,
+            _round: u64,
+            from: Endpoint,
+            to: Endpoint,
+        }
+        let head = bytes.get(..bytes.len().min(64))?;
+        let (h, _): (Head, usize) = bincode::serde::decode_from_slice(head, config()).ok()?;
+        Some((h.from, h.to))
+    }
+
+    /// The hand-written envelope (`seal_encoded`, `FrameView::decode`, `peek_route`, the
+    /// route in the MAC) is bincode's, byte for byte and error for error: frames whose
+    /// integers sit on every width's boundary, bodies of lengths around 250 (the one-byte
+    /// length's last), each of them cut short, lengthened, and with every single byte
+    /// replaced by values that are marks of wider integers; and random bytes.
+    #[test]
+    fn the_hand_written_envelope_is_bincodes() {
+        let ints = [
+            0u64,
+            1,
+            250,
+            251,
+            255,
+            256,
+            65535,
+            65536,
+            u32::MAX as u64,
+            u32::MAX as u64 + 1,
+            u64::MAX,
+        ];
+        let ends = [
+            Endpoint::Plant,
+            Endpoint::Orchestrator,
+            Endpoint::Node(0),
+            Endpoint::Node(250),
+            Endpoint::Node(251),
+            Endpoint::Node(70000),
+            Endpoint::Node(u32::MAX),
+        ];
+        let key = [9u8; 32];
+        let mut checked = 0;
+        let mut compare = |bytes: &[u8]| {
+            assert_eq!(hand_view(bytes), bincode_view(bytes), "{bytes:02x?}");
+            assert_eq!(peek_route(bytes), bincode_route(bytes), "{bytes:02x?}");
+            checked += 1;
+        };
+        for (i, &run) in ints.iter().enumerate() {
+            let round = ints[(i * 7 + 3) % ints.len()];
+            for (j, &from) in ends.iter().enumerate() {
+                let to = ends[(j + i) % ends.len()];
+                for len in [0usize, 1, 249, 250, 251, 300] {
+                    let body: Vec<u8> = (0..len).map(|b| (b * 31 + i) as u8).collect();
+                    let bytes = seal_encoded(&key, run, round, from, to, &body);
+                    let f = Frame::seal_bytes(&key, run, round, from, to, body.clone());
+                    assert_eq!(bytes, encode(&f), "{run} {round} {from:?} {to:?} {len}");
+                    assert!(FrameView::decode(&bytes).is_ok_and(|v| v.verify(&key)));
+                    compare(&bytes);
+                    for cut in 0..bytes.len().min(40) {
+                        compare(&bytes[..cut]);
+                    }
+                    let mut longer = bytes.clone();
+                    longer.push(0);
+                    compare(&longer);
+                    // Damage the envelope's bytes (the first 30) and the last ones.
+                    let n = bytes.len();
+                    for at in (0..n.min(30)).chain(n.saturating_sub(3)..n) {
+                        for v in [0u8, 3, 250, 251, 252, 253, 254, 255] {
+                            let mut b = bytes.clone();
+                            b[at] = v;
+                            compare(&b);
+                        }
+                    }
+                }
+            }
+        }
+        let mut x = 0x2545_f491_4f6c_dd1du64;
+        for _ in 0..200_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let len = (x % 80) as usize;
+            let bytes: Vec<u8> = (0..len)
+                .map(|i| {
+                    let b = (x >> ((i % 8) * 8)) as u8 ^ (i as u8).wrapping_mul(37);
+                    // Marks and small values, where the formats branch.
+                    if b.is_multiple_of(3) {
+                        250 + b % 6
+                    } else if b % 3 == 1 {
+                        b % 4
+                    } else {
+                        b
+                    }
+                })
+                .collect();
+            compare(&bytes);
+        }
+        assert!(checked > 200_000);
     }
 
     #[test]

@@ -780,9 +780,14 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
                     killed = true;
                 }
             }
-            for (e, c) in children.list.iter_mut() {
-                if let Ok(Some(status)) = c.try_wait() {
-                    rec.child_exited(*e, &status.to_string(), now());
+            // One system call asks whether any child has exited (without reaping it); only
+            // then is each asked (a `wait4` per child on every turn was a fifth of a run's
+            // system calls).
+            if any_child_exited() {
+                for (e, c) in children.list.iter_mut() {
+                    if let Ok(Some(status)) = c.try_wait() {
+                        rec.child_exited(*e, &status.to_string(), now());
+                    }
                 }
             }
             // The children on the agents' hosts; a lost agent ends the run.
@@ -953,6 +958,26 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
 /// CPU seconds used so far by this process and by `pids` (every thread: the first field of
 /// `/proc/PID/task/TID/schedstat` is its time on a CPU in nanoseconds). A process that is gone
 /// counts as nothing.
+/// Whether a child of this process has exited and not been reaped yet (`waitid` with
+/// `WNOWAIT`: the child stays waitable for its `Child::try_wait`). `true` when the call
+/// fails, so that the caller then asks each child.
+fn any_child_exited() -> bool {
+    // SAFETY: an all-zero siginfo_t is valid; waitid only writes into it.
+    let mut info: libc::siginfo_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `info` is a valid, writable siginfo_t for the duration of the call.
+    let r = unsafe {
+        libc::waitid(
+            libc::P_ALL,
+            0,
+            &mut info,
+            libc::WEXITED | libc::WNOHANG | libc::WNOWAIT,
+        )
+    };
+    // With WNOHANG and no exited child, si_pid stays 0.
+    // SAFETY: si_pid is the field waitid fills for WEXITED.
+    r != 0 || unsafe { info.si_pid() } != 0
+}
+
 fn cpu_seconds(pids: &[u32]) -> f64 {
     let own = std::process::id();
     let mut ns: u64 = 0;

@@ -267,6 +267,15 @@ fn push_exp(out: &mut Vec<u8>, v: f64) {
             }
             push_u64(out, u64::from(exp.unsigned_abs()));
         }
+        // Zeros are common (a mode's error once it has converged exactly): written here, as
+        // `core` writes them, rather than through the formatting machinery.
+        None if v == 0.0 => {
+            out.extend_from_slice(if v.is_sign_negative() {
+                b"-0e0"
+            } else {
+                b"0e0"
+            });
+        }
         None => {
             let _ = write!(out, "{v:e}");
         }
