@@ -254,7 +254,35 @@ impl<'a> FrameView<'a> {
 
     /// The body, if it decodes.
     pub fn open(&self) -> Result<Body, String> {
-        decode(self.body)
+        Body::decode(self.body)
+    }
+}
+
+impl Body {
+    /// Decodes a whole buffer, as [`decode`] does. The bodies of the hot path (estimates,
+    /// measurements, the plant's truth, reports) are read by hand ([`raw`]), exactly as
+    /// bincode reads them (a test compares the two on valid, damaged and random bytes); the
+    /// others through serde.
+    pub fn decode(bytes: &[u8]) -> Result<Body, String> {
+        let mut r = raw::Reader::new(bytes);
+        let body = match r.u32() {
+            Ok(0) => Body::Estimate {
+                stamp: r.u64()?,
+                values: r.floats()?,
+            },
+            Ok(3) => Body::Measurement(r.floats()?),
+            Ok(4) => Body::Truth(r.floats()?),
+            Ok(5) => Body::Report(r.floats()?),
+            Ok(13) => Body::Measurements {
+                rounds: r.u64()?,
+                values: r.floats()?,
+            },
+            _ => return decode(bytes),
+        };
+        if r.left() != 0 {
+            return Err(format!("{} trailing bytes", r.left()));
+        }
+        Ok(body)
     }
 }
 
@@ -427,6 +455,24 @@ mod raw {
                 2 => Ok(Endpoint::Orchestrator),
                 v => Err(format!("no endpoint has the variant {v}")),
             }
+        }
+
+        /// A length (a `u64`), then that many `f64`s (8 bytes each, little-endian).
+        pub fn floats(&mut self) -> Result<Vec<f64>, String> {
+            let n = self.u64()?;
+            let bytes = usize::try_from(n)
+                .ok()
+                .and_then(|n| n.checked_mul(8))
+                .ok_or_else(|| format!("{n} numbers"))?;
+            Ok(self
+                .take(bytes)?
+                .chunks_exact(8)
+                .map(|c| {
+                    let mut le = [0u8; 8];
+                    le.copy_from_slice(c);
+                    f64::from_le_bytes(le)
+                })
+                .collect())
         }
 
         /// A length (a `u64`), then that many bytes, borrowed.
@@ -610,7 +656,7 @@ impl Frame {
 
     /// The body, if it decodes.
     pub fn open(&self) -> Result<Body, String> {
-        decode(&self.body)
+        Body::decode(&self.body)
     }
 }
 
@@ -894,6 +940,88 @@ mod tests {
             compare(&bytes);
         }
         assert!(checked > 200_000);
+    }
+
+    /// The hand-read bodies are serde's: every variant, valid, cut short, lengthened, with
+    /// bytes replaced by integer marks; and random bytes behind each variant's index.
+    #[test]
+    fn the_hand_read_bodies_are_serdes() {
+        fn same(bytes: &[u8]) {
+            let hand = Body::decode(bytes).ok();
+            let serde = decode::<Body>(bytes).ok();
+            // Compared by their encodings: NaN != NaN, and the bits must agree.
+            assert_eq!(
+                hand.as_ref().map(encode),
+                serde.as_ref().map(encode),
+                "{bytes:02x?}"
+            );
+        }
+        let v: Vec<f64> = [1.5, -0.0, f64::NAN, f64::MAX, 5e-324]
+            .into_iter()
+            .cycle()
+            .take(40)
+            .collect();
+        let mut bodies = vec![Body::Nothing, Body::Stop, Body::Dead { node: 300 }];
+        for n in [0usize, 1, 3, 31, 32, 40] {
+            let v = v[..n].to_vec();
+            for stamp in [0u64, 250, 251, 1 << 20, u64::MAX] {
+                bodies.push(Body::Estimate {
+                    stamp,
+                    values: v.clone(),
+                });
+                bodies.push(Body::Measurements {
+                    rounds: stamp,
+                    values: v.clone(),
+                });
+            }
+            bodies.push(Body::Measurement(v.clone()));
+            bodies.push(Body::Truth(v.clone()));
+            bodies.push(Body::Report(v.clone()));
+            bodies.push(Body::Omniscient {
+                x: v.clone(),
+                estimates: v,
+            });
+        }
+        for b in &bodies {
+            let bytes = encode(b);
+            assert_eq!(Body::decode(&bytes).map(|d| encode(&d)), Ok(bytes.clone()));
+            same(&bytes);
+            for cut in 0..bytes.len() {
+                same(&bytes[..cut]);
+            }
+            let mut longer = bytes.clone();
+            longer.push(7);
+            same(&longer);
+            for at in 0..bytes.len().min(12) {
+                for m in [0u8, 1, 8, 250, 251, 252, 253, 254, 255] {
+                    let mut d = bytes.clone();
+                    d[at] = m;
+                    same(&d);
+                }
+            }
+        }
+        let mut x = 0x9e37_79b9_7f4a_7c15u64;
+        for _ in 0..100_000 {
+            x ^= x << 13;
+            x ^= x >> 7;
+            x ^= x << 17;
+            let len = (x % 60) as usize;
+            let mut bytes: Vec<u8> = (0..len)
+                .map(|i| {
+                    let b = (x >> ((i % 8) * 8)) as u8 ^ (i as u8).wrapping_mul(29);
+                    if b.is_multiple_of(3) {
+                        b % 9
+                    } else {
+                        b
+                    }
+                })
+                .collect();
+            if let Some(first) = bytes.first_mut() {
+                // Every variant's index, and past the last.
+                *first = (x >> 59) as u8 % 16;
+            }
+            same(&bytes);
+        }
     }
 
     #[test]
