@@ -388,6 +388,31 @@ mod raw {
         }
     }
 
+    /// Why bytes do not read: a small value on the hot path, made a message only when a
+    /// frame is refused.
+    #[derive(Clone, Copy, Debug)]
+    pub enum Bad {
+        Short { want: usize, left: usize },
+        Mark { mark: u8, widest: usize },
+        Variant(u32),
+        Count(u64),
+    }
+
+    impl From<Bad> for String {
+        fn from(b: Bad) -> String {
+            match b {
+                Bad::Short { want, left } => {
+                    format!("the bytes end early: {want} more wanted, {left} left")
+                }
+                Bad::Mark { mark, widest } => {
+                    format!("an integer marked {mark:#04x} where at most {widest} bytes fit")
+                }
+                Bad::Variant(v) => format!("no endpoint has the variant {v}"),
+                Bad::Count(n) => format!("a length of {n}"),
+            }
+        }
+    }
+
     pub struct Reader<'a> {
         bytes: &'a [u8],
     }
@@ -401,69 +426,84 @@ mod raw {
             self.bytes.len()
         }
 
-        fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
-            if n > self.bytes.len() {
-                return Err(format!(
-                    "the frame ends early: {n} more bytes wanted, {} left",
-                    self.bytes.len()
-                ));
+        #[inline]
+        fn take(&mut self, n: usize) -> Result<&'a [u8], Bad> {
+            match self.bytes.split_at_checked(n) {
+                Some((head, rest)) => {
+                    self.bytes = rest;
+                    Ok(head)
+                }
+                None => Err(Bad::Short {
+                    want: n,
+                    left: self.bytes.len(),
+                }),
             }
-            let (head, rest) = self.bytes.split_at(n);
-            self.bytes = rest;
-            Ok(head)
         }
 
-        pub fn array<const N: usize>(&mut self) -> Result<[u8; N], String> {
+        #[inline]
+        pub fn array<const N: usize>(&mut self) -> Result<[u8; N], Bad> {
             let mut a = [0u8; N];
             a.copy_from_slice(self.take(N)?);
             Ok(a)
         }
 
         /// An integer of at most `widest` bytes after its mark (2, 4 or 8).
-        fn int(&mut self, widest: usize) -> Result<u64, String> {
-            let first = self.take(1)?[0];
+        #[inline]
+        fn int(&mut self, widest: usize) -> Result<u64, Bad> {
+            let (&first, rest) = self
+                .bytes
+                .split_first()
+                .ok_or(Bad::Short { want: 1, left: 0 })?;
+            if first <= SINGLE_MAX {
+                self.bytes = rest;
+                return Ok(u64::from(first));
+            }
             let width = match first {
-                0..=SINGLE_MAX => return Ok(u64::from(first)),
                 U16 => 2,
                 U32 => 4,
                 U64 => 8,
                 _ => 16,
             };
             if width > widest {
-                return Err(format!(
-                    "an integer marked {first:#04x} where at most {widest} bytes fit"
-                ));
+                return Err(Bad::Mark {
+                    mark: first,
+                    widest,
+                });
             }
+            self.bytes = rest;
             let mut le = [0u8; 8];
             le[..width].copy_from_slice(self.take(width)?);
             Ok(u64::from_le_bytes(le))
         }
 
-        pub fn u64(&mut self) -> Result<u64, String> {
+        #[inline]
+        pub fn u64(&mut self) -> Result<u64, Bad> {
             self.int(8)
         }
 
-        pub fn u32(&mut self) -> Result<u32, String> {
+        #[inline]
+        pub fn u32(&mut self) -> Result<u32, Bad> {
             // At most 4 bytes after the mark: always fits.
             self.int(4).map(|v| v as u32)
         }
 
-        pub fn endpoint(&mut self) -> Result<Endpoint, String> {
+        #[inline]
+        pub fn endpoint(&mut self) -> Result<Endpoint, Bad> {
             match self.u32()? {
                 0 => Ok(Endpoint::Node(self.u32()?)),
                 1 => Ok(Endpoint::Plant),
                 2 => Ok(Endpoint::Orchestrator),
-                v => Err(format!("no endpoint has the variant {v}")),
+                v => Err(Bad::Variant(v)),
             }
         }
 
         /// A length (a `u64`), then that many `f64`s (8 bytes each, little-endian).
-        pub fn floats(&mut self) -> Result<Vec<f64>, String> {
+        pub fn floats(&mut self) -> Result<Vec<f64>, Bad> {
             let n = self.u64()?;
             let bytes = usize::try_from(n)
                 .ok()
                 .and_then(|n| n.checked_mul(8))
-                .ok_or_else(|| format!("{n} numbers"))?;
+                .ok_or(Bad::Count(n))?;
             Ok(self
                 .take(bytes)?
                 .chunks_exact(8)
@@ -476,9 +516,10 @@ mod raw {
         }
 
         /// A length (a `u64`), then that many bytes, borrowed.
-        pub fn bytes(&mut self) -> Result<&'a [u8], String> {
+        #[inline]
+        pub fn bytes(&mut self) -> Result<&'a [u8], Bad> {
             let n = self.u64()?;
-            let n = usize::try_from(n).map_err(|_| format!("a length of {n} bytes"))?;
+            let n = usize::try_from(n).map_err(|_| Bad::Count(n))?;
             self.take(n)
         }
     }
