@@ -364,7 +364,12 @@ impl ErrorTrace {
     pub fn slot(&self, k: u64) -> Option<usize> {
         match self.retain {
             Retain::All => (k < self.rounds).then_some(k as usize),
-            Retain::Every(_) => self.kept.binary_search(&k).ok(),
+            // The last round kept first: the recorder's rows ask for it, several times per
+            // node and round.
+            Retain::Every(_) => match self.kept.last() {
+                Some(&last) if last == k => Some(self.kept.len() - 1),
+                _ => self.kept.binary_search(&k).ok(),
+            },
         }
     }
     /// The rounds kept, in order.
