@@ -955,9 +955,6 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     Ok(result)
 }
 
-/// CPU seconds used so far by this process and by `pids` (every thread: the first field of
-/// `/proc/PID/task/TID/schedstat` is its time on a CPU in nanoseconds). A process that is gone
-/// counts as nothing.
 /// Whether a child of this process has exited and not been reaped yet (`waitid` with
 /// `WNOWAIT`: the child stays waitable for its `Child::try_wait`). `true` when the call
 /// fails, so that the caller then asks each child.
@@ -978,6 +975,9 @@ fn any_child_exited() -> bool {
     r != 0 || unsafe { info.si_pid() } != 0
 }
 
+/// CPU seconds used so far by this process and by `pids` (every thread: the first field of
+/// `/proc/PID/task/TID/schedstat` is its time on a CPU in nanoseconds). A process that is gone
+/// counts as nothing.
 fn cpu_seconds(pids: &[u32]) -> f64 {
     let own = std::process::id();
     let mut ns: u64 = 0;
