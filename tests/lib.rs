@@ -153,40 +153,7 @@ pub mod procs {
     /// The benchmarks' scenario (`bench_processes.rs`, `bench_multihost.rs`): a random robust
     /// graph of `nodes`, an erasure-delay channel, one two-faced adversary.
     pub fn bench_scenario(nodes: usize, rounds: u64) -> String {
-        format!(
-            r#"
-name = "bench-{nodes}"
-description = "process benchmark"
-seed = 1
-rounds = {rounds}
-f = 1
-
-[system]
-A = [[1.02, 0.2, 0.0], [0.0, -1.01, 0.1], [0.0, 0.0, 0.5]]
-x0 = [1.0, -2.0, 0.5]
-
-[[sensors]]
-nodes = [0, 1, 2, 3]
-C = [[1.0, 1.0, 1.0]]
-
-[graph]
-kind = "random-robust"
-nodes = {nodes}
-r = 3
-roots = 4
-seed = 3
-
-[channel]
-model = "erasure-delay"
-e = 0.2
-T = 2
-
-[[adversary]]
-nodes = [5]
-strategy = "two-faced"
-offset = 5.0
-"#
-        )
+        scenario::bench(nodes, rounds)
     }
 
     /// A fresh directory for one test's outputs and runs. Short on purpose: iceoryx2 puts

@@ -11,42 +11,6 @@
 use secest_ipc::protocol::harness::{self, Faults};
 use std::time::Instant;
 
-fn scenario(nodes: usize, rounds: u64) -> String {
-    format!(
-        r#"
-name = "machines-{nodes}"
-seed = 1
-rounds = {rounds}
-f = 1
-
-[system]
-A = [[1.02, 0.2, 0.0], [0.0, -1.01, 0.1], [0.0, 0.0, 0.5]]
-x0 = [1.0, -2.0, 0.5]
-
-[[sensors]]
-nodes = [0, 1, 2, 3]
-C = [[1.0, 1.0, 1.0]]
-
-[graph]
-kind = "random-robust"
-nodes = {nodes}
-r = 3
-roots = 4
-seed = 3
-
-[channel]
-model = "erasure-delay"
-e = 0.2
-T = 2
-
-[[adversary]]
-nodes = [5]
-strategy = "two-faced"
-offset = 5.0
-"#
-    )
-}
-
 fn main() {
     let args: Vec<String> = std::env::args().collect();
     let value = |name: &str| {
@@ -63,7 +27,7 @@ fn main() {
         if only.is_some_and(|o| o != nodes as u64) {
             continue;
         }
-        let text = scenario(nodes, rounds);
+        let text = scenario::bench(nodes, rounds);
         let sc = match scenario::parse(&text, "machines") {
             Ok(p) => p.scenario,
             Err(e) => {

@@ -607,48 +607,42 @@ fn mac(key: &Key, run: u64, round: u64, from: Endpoint, to: Endpoint, body: &[u8
     raw::put_endpoint(&mut route, from);
     raw::put_endpoint(&mut route, to);
     let (route, at) = (route.bytes, route.len);
-    let head = TAG.len() + 16 + at + 8;
-    if head + body.len() <= MAC_SMALL {
+    let len = (body.len() as u64).to_le_bytes();
+    let pieces = [
+        TAG,
+        &run.to_le_bytes(),
+        &round.to_le_bytes(),
+        &route[..at],
+        &len,
+        body,
+    ];
+    let total: usize = pieces.iter().map(|p| p.len()).sum();
+    if total <= MAC_SMALL {
         // Most frames: a buffer that costs nothing to clear.
-        let mut buf = [0u8; MAC_SMALL];
-        let mut n = 0;
-        for piece in [
-            TAG,
-            &run.to_le_bytes(),
-            &round.to_le_bytes(),
-            &route[..at],
-            &(body.len() as u64).to_le_bytes(),
-            body,
-        ] {
-            buf[n..n + piece.len()].copy_from_slice(piece);
-            n += piece.len();
-        }
-        return blake3::keyed_hash(key, &buf[..n]);
+        return at_once::<MAC_SMALL>(key, &pieces);
     }
-    if head + body.len() <= MAC_INLINE {
-        let mut buf = [0u8; MAC_INLINE];
-        let mut n = 0;
-        for piece in [
-            TAG,
-            &run.to_le_bytes(),
-            &round.to_le_bytes(),
-            &route[..at],
-            &(body.len() as u64).to_le_bytes(),
-            body,
-        ] {
-            buf[n..n + piece.len()].copy_from_slice(piece);
-            n += piece.len();
-        }
-        return blake3::keyed_hash(key, &buf[..n]);
+    if total <= MAC_INLINE {
+        return at_once::<MAC_INLINE>(key, &pieces);
     }
     let mut h = blake3::Hasher::new_keyed(key);
-    h.update(TAG);
-    h.update(&run.to_le_bytes());
-    h.update(&round.to_le_bytes());
-    h.update(&route[..at]);
-    h.update(&(body.len() as u64).to_le_bytes());
-    h.update(body);
+    for piece in pieces {
+        h.update(piece);
+    }
     h.finalize()
+}
+
+/// `pieces` (at most `N` bytes in all) put together in an `N`-byte buffer on the stack and
+/// hashed at once.
+fn at_once<const N: usize>(key: &Key, pieces: &[&[u8]]) -> blake3::Hash {
+    let mut buf = [0u8; N];
+    let mut n = 0;
+    for piece in pieces {
+        if let Some(dst) = buf.get_mut(n..n + piece.len()) {
+            dst.copy_from_slice(piece);
+            n += piece.len();
+        }
+    }
+    blake3::keyed_hash(key, &buf[..n])
 }
 
 /// The longest MAC input hashed at once from the stack (one BLAKE3 chunk).
@@ -868,6 +862,38 @@ mod tests {
         }
     }
 
+    /// `bytes`, its first `cuts` prefixes, itself lengthened by a byte, and itself with the
+    /// byte at each of `at` replaced by each of `marks`, each given to `f`.
+    fn mutants(
+        bytes: &[u8],
+        cuts: usize,
+        at: impl Iterator<Item = usize>,
+        marks: &[u8],
+        f: &mut impl FnMut(&[u8]),
+    ) {
+        f(bytes);
+        for cut in 0..bytes.len().min(cuts) {
+            f(&bytes[..cut]);
+        }
+        let mut longer = bytes.to_vec();
+        longer.push(7);
+        f(&longer);
+        for i in at {
+            for &m in marks {
+                let mut d = bytes.to_vec();
+                d[i] = m;
+                f(&d);
+            }
+        }
+    }
+
+    fn xorshift(x: &mut u64) -> u64 {
+        *x ^= *x << 13;
+        *x ^= *x >> 7;
+        *x ^= *x << 17;
+        *x
+    }
+
     /// What bincode itself makes of `bytes` as a frame (the reference of the hand-written
     /// reader): the fields, or `None` where it gives an error.
     type Fields<'a> = (u64, u64, Endpoint, Endpoint, &'a [u8], [u8; 32]);
@@ -940,30 +966,22 @@ mod tests {
                     let f = Frame::seal_bytes(&key, run, round, from, to, body.clone());
                     assert_eq!(bytes, encode(&f), "{run} {round} {from:?} {to:?} {len}");
                     assert!(FrameView::decode(&bytes).is_ok_and(|v| v.verify(&key)));
-                    compare(&bytes);
-                    for cut in 0..bytes.len().min(40) {
-                        compare(&bytes[..cut]);
-                    }
-                    let mut longer = bytes.clone();
-                    longer.push(0);
-                    compare(&longer);
-                    // Damage the envelope's bytes (the first 30) and the last ones.
+                    // The envelope's bytes (the first 30) and the MAC's last ones damaged.
                     let n = bytes.len();
-                    for at in (0..n.min(30)).chain(n.saturating_sub(3)..n) {
-                        for v in [0u8, 3, 250, 251, 252, 253, 254, 255] {
-                            let mut b = bytes.clone();
-                            b[at] = v;
-                            compare(&b);
-                        }
-                    }
+                    let at = (0..n.min(30)).chain(n.saturating_sub(3)..n);
+                    mutants(
+                        &bytes,
+                        40,
+                        at,
+                        &[0, 3, 250, 251, 252, 253, 254, 255],
+                        &mut compare,
+                    );
                 }
             }
         }
         let mut x = 0x2545_f491_4f6c_dd1du64;
         for _ in 0..200_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            let x = xorshift(&mut x);
             let len = (x % 80) as usize;
             let bytes: Vec<u8> = (0..len)
                 .map(|i| {
@@ -1026,26 +1044,13 @@ mod tests {
         for b in &bodies {
             let bytes = encode(b);
             assert_eq!(Body::decode(&bytes).map(|d| encode(&d)), Ok(bytes.clone()));
-            same(&bytes);
-            for cut in 0..bytes.len() {
-                same(&bytes[..cut]);
-            }
-            let mut longer = bytes.clone();
-            longer.push(7);
-            same(&longer);
-            for at in 0..bytes.len().min(12) {
-                for m in [0u8, 1, 8, 250, 251, 252, 253, 254, 255] {
-                    let mut d = bytes.clone();
-                    d[at] = m;
-                    same(&d);
-                }
-            }
+            let at = 0..bytes.len().min(12);
+            let marks = [0u8, 1, 8, 250, 251, 252, 253, 254, 255];
+            mutants(&bytes, bytes.len(), at, &marks, &mut |b| same(b));
         }
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         for _ in 0..100_000 {
-            x ^= x << 13;
-            x ^= x >> 7;
-            x ^= x << 17;
+            let x = xorshift(&mut x);
             let len = (x % 60) as usize;
             let mut bytes: Vec<u8> = (0..len)
                 .map(|i| {

@@ -86,6 +86,47 @@ pub const EMBEDDED: &[(&str, &str)] = &[
     ),
 ];
 
+/// The benchmarks' scenario (`cargo bench -p secest-tests --bench processes`, `--bench
+/// multihost`, `cargo bench -p secest-ipc --bench machines`): a random strongly 3-robust
+/// graph of `nodes` nodes (4 sources), `f = 1`, two consensus modes, an erasure-delay channel
+/// (`e = 0.2`, `T = 2`), one two-faced adversary, `rounds` rounds.
+pub fn bench(nodes: usize, rounds: u64) -> String {
+    format!(
+        r#"
+name = "bench-{nodes}"
+description = "process benchmark"
+seed = 1
+rounds = {rounds}
+f = 1
+
+[system]
+A = [[1.02, 0.2, 0.0], [0.0, -1.01, 0.1], [0.0, 0.0, 0.5]]
+x0 = [1.0, -2.0, 0.5]
+
+[[sensors]]
+nodes = [0, 1, 2, 3]
+C = [[1.0, 1.0, 1.0]]
+
+[graph]
+kind = "random-robust"
+nodes = {nodes}
+r = 3
+roots = 4
+seed = 3
+
+[channel]
+model = "erasure-delay"
+e = 0.2
+T = 2
+
+[[adversary]]
+nodes = [5]
+strategy = "two-faced"
+offset = 5.0
+"#
+    )
+}
+
 /// The text of an embedded scenario.
 pub fn embedded(name: &str) -> Option<&'static str> {
     EMBEDDED.iter().find(|(n, _)| *n == name).map(|(_, t)| *t)
