@@ -20,7 +20,7 @@
 //! `SECEST_BENCH_KEEP=1` keeps each deadline run's output directory (per-link counts) and prints it.
 
 use secest_tests::netns::{unavailable, Hosts};
-use secest_tests::procs::{self, bench_scenario as scenario};
+use secest_tests::procs;
 use std::process::{Command, Stdio};
 
 fn hosts_file(ns: &Hosts, hosts: usize, udp: bool) -> String {
@@ -82,7 +82,7 @@ fn main() {
         for hosts in [1usize, 2, 3] {
             let dir = procs::scratch(&format!("bmh{nodes}-{hosts}"));
             let file = dir.join("bench.toml");
-            std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
+            std::fs::write(&file, scenario::bench(nodes, rounds)).expect("write scenario");
             let hf = dir.join("hosts.toml");
             std::fs::write(&hf, hosts_file(&ns, hosts, false)).expect("write hosts");
             let mut best: Option<(f64, f64, f64)> = None;
@@ -152,7 +152,7 @@ fn deadline(
             for &period in periods {
                 let dir = procs::scratch(&format!("bmhd{nodes}-{hosts}"));
                 let file = dir.join("bench.toml");
-                std::fs::write(&file, scenario(nodes, rounds)).expect("write scenario");
+                std::fs::write(&file, scenario::bench(nodes, rounds)).expect("write scenario");
                 let hf = dir.join("hosts.toml");
                 std::fs::write(&hf, hosts_file(ns, hosts, udp)).expect("write hosts");
                 let out = dir.join("out");

@@ -18,7 +18,7 @@
 //! Runs live under `/dev/shm` when it exists (the default of `orchestrator run` too): iceoryx2
 //! creates a few hundred files per run, and on ext4 that alone takes about a second.
 
-use secest_tests::procs::{self, bench_scenario as scenario};
+use secest_tests::procs;
 use std::time::Instant;
 
 /// One repetition's figures.
@@ -62,7 +62,7 @@ fn main() {
         }
         let dir = procs::scratch(&format!("bench{nodes}"));
         let file = dir.join("bench.toml");
-        let text = scenario(nodes, rounds);
+        let text = scenario::bench(nodes, rounds);
         std::fs::write(&file, &text).expect("write scenario");
         let runs = if shm.is_dir() {
             // Short: the run directory is limited to 26 bytes.

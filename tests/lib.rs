@@ -150,12 +150,6 @@ pub mod procs {
         dir.join("orchestrator")
     }
 
-    /// The benchmarks' scenario (`bench_processes.rs`, `bench_multihost.rs`): a random robust
-    /// graph of `nodes`, an erasure-delay channel, one two-faced adversary.
-    pub fn bench_scenario(nodes: usize, rounds: u64) -> String {
-        scenario::bench(nodes, rounds)
-    }
-
     /// A fresh directory for one test's outputs and runs. Short on purpose: iceoryx2 puts
     /// Unix sockets under the run directory, and their paths are limited to 108 bytes.
     pub fn scratch(_what: &str) -> PathBuf {

@@ -352,7 +352,7 @@ mod avx2 {
                     let tau = _mm_sub_epi32(k1_v, st);
                     let pw = at(pow);
                     let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, in_table));
-                    // Inside the table, and `pw + tau % 16` did not wrap.
+                    // Inside the table, and `pw + tau % POW_TABLE` did not wrap.
                     let in_pow = _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
                     let p = _mm256_mask_i32gather_pd::<8>(
                         _mm256_setzero_pd(),
