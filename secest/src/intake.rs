@@ -158,11 +158,14 @@ fn pass_avx512(
 /// The pass with AVX2's gathers, written out: the compiler does not emit gathers for AVX2
 /// (it deems them slow without the `fast-gather` tuning, which `#[target_feature]` cannot
 /// set), and the scalar loop is bound by its chains of dependent loads (a slot's link, its
-/// decision, the window's row, the estimate, the power). Four slots at a time, each look-up
-/// a masked gather that reads only the lanes whose index is inside its table (the others
-/// read as 0, as [`pass_at`]'s `get(..).unwrap_or(0)` does), then the same compares,
-/// selects and one IEEE multiplication per slot as [`pass_at`]: the same bits. The last
-/// `len % 4` slots, and tables too long for 32-bit indices, go through [`pass_at`].
+/// decision, the window's row, the estimate, the power). Eight slots at a time (the 32-bit
+/// stamps, links and indices in one register, the values in two: on this kind of processor
+/// the loop is bound by its instruction count, and four slots at a time took a quarter more
+/// of them per slot), each look-up a masked gather that reads only the lanes whose index is
+/// inside its table (the others read as 0, as [`pass_at`]'s `get(..).unwrap_or(0)` does),
+/// then the same compares, selects and one IEEE multiplication per slot as [`pass_at`]: the
+/// same bits. The last `len % 8` slots, and tables too long for 32-bit indices, go through
+/// [`pass_at`].
 #[cfg(target_arch = "x86_64")]
 mod avx2 {
     use super::{pass_at, Round, Seen, POW_TABLE};
@@ -188,15 +191,15 @@ mod avx2 {
         let ring = ring(round);
         let r = ring.unwrap_or((0, 0));
         match (round.ages.len() == 1, ring.is_some(), round.seen) {
-            (true, _, Seen::Rescaled) => quads::<false, false, false>(round, 0.0, r, a),
-            (false, false, Seen::Rescaled) => quads::<true, false, false>(round, 0.0, r, a),
-            (false, true, Seen::Rescaled) => quads::<true, false, true>(round, 0.0, r, a),
-            (true, _, Seen::Fresh) => quads::<false, true, false>(round, 0.0, r, a),
-            (false, false, Seen::Fresh) => quads::<true, true, false>(round, 0.0, r, a),
-            (false, true, Seen::Fresh) => quads::<true, true, true>(round, 0.0, r, a),
-            (true, _, Seen::FreshOrNone) => quads::<false, true, false>(round, NONE, r, a),
-            (false, false, Seen::FreshOrNone) => quads::<true, true, false>(round, NONE, r, a),
-            (false, true, Seen::FreshOrNone) => quads::<true, true, true>(round, NONE, r, a),
+            (true, _, Seen::Rescaled) => octs::<false, false, false>(round, 0.0, r, a),
+            (false, false, Seen::Rescaled) => octs::<true, false, false>(round, 0.0, r, a),
+            (false, true, Seen::Rescaled) => octs::<true, false, true>(round, 0.0, r, a),
+            (true, _, Seen::Fresh) => octs::<false, true, false>(round, 0.0, r, a),
+            (false, false, Seen::Fresh) => octs::<true, true, false>(round, 0.0, r, a),
+            (false, true, Seen::Fresh) => octs::<true, true, true>(round, 0.0, r, a),
+            (true, _, Seen::FreshOrNone) => octs::<false, true, false>(round, NONE, r, a),
+            (false, false, Seen::FreshOrNone) => octs::<true, true, false>(round, NONE, r, a),
+            (false, true, Seen::FreshOrNone) => octs::<true, true, true>(round, NONE, r, a),
         }
     }
 
@@ -225,14 +228,6 @@ mod avx2 {
         &'s mut [f64],
     );
 
-    /// `x < n` for unsigned 32-bit lanes (a mask lane of ones where it holds).
-    #[target_feature(enable = "avx2")]
-    #[inline]
-    fn below32(x: __m128i, n: __m128i) -> __m128i {
-        let sign = _mm_set1_epi32(i32::MIN);
-        _mm_cmpgt_epi32(_mm_xor_si128(n, sign), _mm_xor_si128(x, sign))
-    }
-
     /// A 32-bit lane mask widened to the 64-bit lanes of four `f64`s.
     #[target_feature(enable = "avx2")]
     #[inline]
@@ -240,10 +235,30 @@ mod avx2 {
         _mm256_cvtepi32_epi64(m)
     }
 
-    /// [`pass_at`] four slots at a time; the tables' lengths fit in an `i32` ([`pass`]).
+    /// `x < n` for unsigned 32-bit lanes, eight at a time.
     #[target_feature(enable = "avx2")]
     #[inline]
-    fn quads<const AGED: bool, const FRESH: bool, const RING: bool>(
+    fn below32x8(x: __m256i, n: __m256i) -> __m256i {
+        let sign = _mm256_set1_epi32(i32::MIN);
+        _mm256_cmpgt_epi32(_mm256_xor_si256(n, sign), _mm256_xor_si256(x, sign))
+    }
+
+    /// Lanes `4h..4h + 4` of eight 32-bit lanes.
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn half<const H: i32>(x: __m256i) -> __m128i {
+        if H == 0 {
+            _mm256_castsi256_si128(x)
+        } else {
+            _mm256_extracti128_si256::<1>(x)
+        }
+    }
+
+    /// [`pass_at`] eight slots at a time (the 32-bit work on eight lanes, the `f64`s as two
+    /// halves of four); the tables' lengths fit in an `i32` ([`pass`]).
+    #[target_feature(enable = "avx2")]
+    #[inline]
+    fn octs<const AGED: bool, const FRESH: bool, const RING: bool>(
         round: &Round<'_>,
         stale: f64,
         (j, stride): (u32, u32),
@@ -265,115 +280,153 @@ mod avx2 {
             .min(stamp1.len())
             .min(value.len())
             .min(seen.len());
-        let whole = len - len % 4;
+        let whole = len - len % 8;
         let as_u32 = |n: usize| n as u32 as i32;
-        let first_v = _mm_set1_epi32(first as i32);
-        let k1_v = _mm_set1_epi32(k1 as i32);
-        let n_decided = _mm_set1_epi32(as_u32(decided.len()));
-        let n_ages = _mm_set1_epi32(as_u32(ages.len()));
-        let n_powers = _mm_set1_epi32(as_u32(powers.len()));
+        let first_v = _mm256_set1_epi32(first as i32);
+        let k1_v = _mm256_set1_epi32(k1 as i32);
+        let n_decided = _mm256_set1_epi32(as_u32(decided.len()));
+        let n_ages = _mm256_set1_epi32(as_u32(ages.len()));
+        let n_powers = _mm256_set1_epi32(as_u32(powers.len()));
         let sign64 = _mm256_set1_epi64x(i64::MIN);
         let n_hist = _mm256_xor_si256(_mm256_set1_epi64x(hist.len() as i64), sign64);
         let here = _mm256_set1_epi64x(ages[0] as i64);
-        let (j_v, w_v) = (_mm_set1_epi32(j as i32), _mm_set1_epi32(as_u32(ages.len())));
+        let (j_v, w_v) = (
+            _mm256_set1_epi32(j as i32),
+            _mm256_set1_epi32(as_u32(ages.len())),
+        );
         let stride_v = _mm256_set1_epi64x(i64::from(stride));
         let stale_v = _mm256_set1_pd(stale);
-        let zero = _mm_setzero_si128();
-        // `tau % POW_TABLE` is `tau & (POW_TABLE - 1)` (a power of two), and `tau >=
-        // POW_TABLE` is a bit outside it.
+        let zero = _mm256_setzero_si256();
+        // `tau % POW_TABLE` is `tau & (POW_TABLE - 1)` (a power of two).
         const { assert!(POW_TABLE.is_power_of_two()) };
-        let in_table = _mm_set1_epi32(POW_TABLE as i32 - 1);
-        let old_rows = _mm_set1_epi32(!(POW_TABLE as i32 - 1));
+        let in_table = _mm256_set1_epi32(POW_TABLE as i32 - 1);
         let abs = _mm256_castsi256_pd(_mm256_set1_epi64x(i64::MAX));
         let inf = _mm256_set1_pd(f64::INFINITY);
-        let mut old = zero;
+        // The largest `tau` of a slot with a value: one of `POW_TABLE` or more is older than
+        // its table.
+        let mut oldest = zero;
         let mut i = 0;
         while i < whole {
-            // SAFETY: `i + 4 <= len`, every slice's length at least `len`, so the loads and
-            // stores of four lanes at `i` are inside their slices; every gather reads only
-            // the lanes its mask keeps, whose indices are below their table's length
-            // (`below32`, or the 64-bit compare for the window of estimates) and, for the
-            // 32-bit indices, below 2^31 (the tables' lengths fit in an `i32`).
+            // SAFETY: `i + 8 <= len`, every slice's length at least `len`, so the loads and
+            // stores of eight lanes at `i` (and of four at `i + 4`) are inside their slices;
+            // every gather reads only the lanes its mask keeps, whose indices are below their
+            // table's length (`below32x8`, or the 64-bit compare for the window of
+            // estimates) and, for the 32-bit indices, below 2^31 (the tables' lengths fit in
+            // an `i32`).
             unsafe {
-                let at = |s: &[u32]| _mm_loadu_si128(s.as_ptr().add(i).cast());
-                let l = _mm_sub_epi32(at(link), first_v);
-                let s1 = _mm_mask_i32gather_epi32::<4>(
+                let at = |s: &[u32]| _mm256_loadu_si256(s.as_ptr().add(i).cast());
+                let l = _mm256_sub_epi32(at(link), first_v);
+                let s1 = _mm256_mask_i32gather_epi32::<4>(
                     zero,
                     decided.as_ptr().cast(),
                     l,
-                    below32(l, n_decided),
+                    below32x8(l, n_decided),
                 );
-                let base = if AGED && RING {
+                // Per half: where the window holds the delivery's row.
+                let (base0, base1) = if AGED && RING {
                     // `((j + w - age) % w) stride` for `age < w`, else 0.
-                    let age = _mm_sub_epi32(k1_v, s1);
-                    let back = _mm_sub_epi32(j_v, age);
-                    let wrapped =
-                        _mm_add_epi32(back, _mm_and_si128(_mm_srai_epi32::<31>(back), w_v));
-                    let rows = _mm256_mul_epu32(_mm256_cvtepu32_epi64(wrapped), stride_v);
-                    _mm256_and_si256(rows, wide(below32(age, n_ages)))
+                    let age = _mm256_sub_epi32(k1_v, s1);
+                    let back = _mm256_sub_epi32(j_v, age);
+                    let wrapped = _mm256_add_epi32(
+                        back,
+                        _mm256_and_si256(_mm256_srai_epi32::<31>(back), w_v),
+                    );
+                    let inside = below32x8(age, n_ages);
+                    let rows = |w: __m128i, m: __m128i| {
+                        let r = _mm256_mul_epu32(_mm256_cvtepu32_epi64(w), stride_v);
+                        _mm256_and_si256(r, wide(m))
+                    };
+                    (
+                        rows(half::<0>(wrapped), half::<0>(inside)),
+                        rows(half::<1>(wrapped), half::<1>(inside)),
+                    )
                 } else if AGED {
-                    let age = _mm_sub_epi32(k1_v, s1);
-                    _mm256_mask_i32gather_epi64::<8>(
-                        _mm256_setzero_si256(),
-                        ages.as_ptr().cast(),
-                        age,
-                        wide(below32(age, n_ages)),
+                    let age = _mm256_sub_epi32(k1_v, s1);
+                    let inside = below32x8(age, n_ages);
+                    let look = |a: __m128i, m: __m128i| {
+                        _mm256_mask_i32gather_epi64::<8>(
+                            _mm256_setzero_si256(),
+                            ages.as_ptr().cast(),
+                            a,
+                            wide(m),
+                        )
+                    };
+                    (
+                        look(half::<0>(age), half::<0>(inside)),
+                        look(half::<1>(age), half::<1>(inside)),
                     )
                 } else {
-                    here
+                    (here, here)
                 };
-                let idx = _mm256_add_epi64(base, _mm256_cvtepu32_epi64(at(row)));
-                let in_hist = _mm256_cmpgt_epi64(n_hist, _mm256_xor_si256(idx, sign64));
-                let v = _mm256_mask_i64gather_pd::<8>(
-                    _mm256_setzero_pd(),
-                    hist.as_ptr(),
-                    idx,
-                    _mm256_castsi256_pd(in_hist),
-                );
+                let estimate = |base: __m256i, h: usize| {
+                    let r = _mm_loadu_si128(row.as_ptr().add(i + 4 * h).cast());
+                    let idx = _mm256_add_epi64(base, _mm256_cvtepu32_epi64(r));
+                    let in_hist = _mm256_cmpgt_epi64(n_hist, _mm256_xor_si256(idx, sign64));
+                    _mm256_mask_i64gather_pd::<8>(
+                        _mm256_setzero_pd(),
+                        hist.as_ptr(),
+                        idx,
+                        _mm256_castsi256_pd(in_hist),
+                    )
+                };
+                let (v0, v1) = (estimate(base0, 0), estimate(base1, 1));
                 // `update`: the later stamp wins.
                 let st0 = at(stamp1);
-                let take = below32(st0, s1);
-                let st = _mm_blendv_epi8(st0, s1, take);
-                _mm_storeu_si128(stamp1.as_mut_ptr().add(i).cast(), st);
-                let x0 = _mm256_loadu_pd(value.as_ptr().add(i));
-                let x = _mm256_blendv_pd(x0, v, _mm256_castsi256_pd(wide(take)));
-                // A plain store (as `_mm256_storeu_pd`, the compiler would turn the load,
-                // blend and store into a masked store, which is slow on AMD's processors).
-                std::arch::asm!(
-                    "vmovupd [{at}], {x}",
-                    at = in(reg) value.as_mut_ptr().add(i),
-                    x = in(ymm_reg) x,
-                    options(nostack, preserves_flags)
-                );
-                let out = if FRESH {
-                    let fresh = _mm256_castsi256_pd(wide(_mm_cmpeq_epi32(st, k1_v)));
-                    _mm256_blendv_pd(stale_v, x, fresh)
-                } else {
-                    let tau = _mm_sub_epi32(k1_v, st);
-                    let pw = at(pow);
-                    let p_at = _mm_add_epi32(pw, _mm_and_si128(tau, in_table));
-                    // Inside the table, and `pw + tau % POW_TABLE` did not wrap.
-                    let in_pow = _mm_andnot_si128(below32(p_at, pw), below32(p_at, n_powers));
-                    let p = _mm256_mask_i32gather_pd::<8>(
-                        _mm256_setzero_pd(),
-                        powers.as_ptr(),
-                        p_at,
-                        _mm256_castsi256_pd(wide(in_pow)),
+                let take = below32x8(st0, s1);
+                let st = _mm256_blendv_epi8(st0, s1, take);
+                _mm256_storeu_si256(stamp1.as_mut_ptr().add(i).cast(), st);
+                let mut keep = |v: __m256d, h: usize, take: __m128i| {
+                    let to = value.as_mut_ptr().add(i + 4 * h);
+                    let x =
+                        _mm256_blendv_pd(_mm256_loadu_pd(to), v, _mm256_castsi256_pd(wide(take)));
+                    // A plain store (as `_mm256_storeu_pd`, the compiler would turn the load,
+                    // blend and store into a masked store, which is slow on AMD's processors).
+                    std::arch::asm!(
+                        "vmovupd [{at}], {x}",
+                        at = in(reg) to,
+                        x = in(ymm_reg) x,
+                        options(nostack, preserves_flags)
                     );
-                    let r = _mm256_mul_pd(p, x);
-                    let finite = _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_and_pd(r, abs), inf);
-                    let empty = _mm_cmpeq_epi32(st, zero);
-                    let kept = _mm256_andnot_pd(_mm256_castsi256_pd(wide(empty)), finite);
-                    let aged = _mm_xor_si128(
-                        _mm_cmpeq_epi32(_mm_and_si128(tau, old_rows), zero),
-                        _mm_set1_epi32(-1),
-                    );
-                    old = _mm_or_si128(old, _mm_andnot_si128(empty, aged));
-                    _mm256_and_pd(r, kept)
+                    x
                 };
-                _mm256_storeu_pd(seen.as_mut_ptr().add(i), out);
+                let x0 = keep(v0, 0, half::<0>(take));
+                let x1 = keep(v1, 1, half::<1>(take));
+                let (out0, out1) = if FRESH {
+                    let fresh = _mm256_cmpeq_epi32(st, k1_v);
+                    let pick = |x: __m256d, m: __m128i| {
+                        _mm256_blendv_pd(stale_v, x, _mm256_castsi256_pd(wide(m)))
+                    };
+                    (pick(x0, half::<0>(fresh)), pick(x1, half::<1>(fresh)))
+                } else {
+                    let tau = _mm256_sub_epi32(k1_v, st);
+                    let pw = at(pow);
+                    let p_at = _mm256_add_epi32(pw, _mm256_and_si256(tau, in_table));
+                    // Inside the table, and `pw + tau % POW_TABLE` did not wrap.
+                    let in_pow =
+                        _mm256_andnot_si256(below32x8(p_at, pw), below32x8(p_at, n_powers));
+                    let empty = _mm256_cmpeq_epi32(st, zero);
+                    oldest = _mm256_max_epu32(oldest, _mm256_andnot_si256(empty, tau));
+                    let rescale = |x: __m256d, p_at: __m128i, in_pow: __m128i, empty: __m128i| {
+                        let p = _mm256_mask_i32gather_pd::<8>(
+                            _mm256_setzero_pd(),
+                            powers.as_ptr(),
+                            p_at,
+                            _mm256_castsi256_pd(wide(in_pow)),
+                        );
+                        let r = _mm256_mul_pd(p, x);
+                        let finite = _mm256_cmp_pd::<_CMP_LT_OQ>(_mm256_and_pd(r, abs), inf);
+                        let kept = _mm256_andnot_pd(_mm256_castsi256_pd(wide(empty)), finite);
+                        _mm256_and_pd(r, kept)
+                    };
+                    (
+                        rescale(x0, half::<0>(p_at), half::<0>(in_pow), half::<0>(empty)),
+                        rescale(x1, half::<1>(p_at), half::<1>(in_pow), half::<1>(empty)),
+                    )
+                };
+                _mm256_storeu_pd(seen.as_mut_ptr().add(i), out0);
+                _mm256_storeu_pd(seen.as_mut_ptr().add(i + 4), out1);
             }
-            i += 4;
+            i += 8;
         }
         let tail = pass_at::<AGED, FRESH>(
             round,
@@ -385,7 +438,8 @@ mod avx2 {
             &mut value[whole..],
             &mut seen[whole..],
         );
-        tail || _mm_movemask_epi8(old) != 0
+        let limit = _mm256_set1_epi32(POW_TABLE as i32 - 1);
+        tail || _mm256_movemask_epi8(below32x8(limit, oldest)) != 0
     }
 }
 
