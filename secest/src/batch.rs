@@ -1381,8 +1381,9 @@ struct Plan {
     b0: usize,
     count: usize,
     blocks: Vec<PlanBlock>,
-    /// Per block, `c` rows of `LANES` indices.
+    /// Per block, `c` rows of `LANES` indices, and the largest of them.
     from: Vec<u32>,
+    max: u32,
 }
 
 /// A trimmed mean waiting for its block in [`Plan::new`]: its destination in `next` and
@@ -1410,6 +1411,7 @@ impl Plan {
             count,
             blocks: Vec::new(),
             from: Vec::new(),
+            max: 0,
         };
         for off in 0..count {
             let node = cfg.nodes[b0 + off];
@@ -1448,6 +1450,7 @@ impl Plan {
             for l in 0..LANES {
                 let (_, from) = lanes.get(l).unwrap_or(&lanes[0]);
                 self.from.push(from[r]);
+                self.max = self.max.max(from[r]);
             }
         }
         for (d, (to, _)) in dest.iter_mut().zip(&lanes) {
@@ -1461,6 +1464,27 @@ impl Plan {
         });
     }
 
+    /// `rows` from `values` at the indices `from` (a block's, of [`Plan::from`]), `LANES`
+    /// per row; an index past `values` reads as 0.
+    #[inline(always)]
+    fn fill(&self, rows: &mut [[f64; LANES]], from: &[u32], values: &[f64]) {
+        if values.len() > self.max as usize {
+            for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
+                for (x, &i) in row.iter_mut().zip(at) {
+                    // SAFETY: `from` is a part of `Plan::from`, whose every index is at most
+                    // `self.max` (`Plan::block`), so inside `values`.
+                    *x = unsafe { *values.get_unchecked(i as usize) };
+                }
+            }
+            return;
+        }
+        for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
+            for (x, &i) in row.iter_mut().zip(at) {
+                *x = values.get(i as usize).copied().unwrap_or(0.0);
+            }
+        }
+    }
+
     /// The round's trimmed means of the plan, from `values` (this round's estimates, or the
     /// slots as seen), into `next`; `lanes` has none waiting ([`Lanes::flush_all`]). With
     /// `open`, of the finite values only.
@@ -1469,11 +1493,7 @@ impl Plan {
             let c = b.c;
             let (rows, _) = lanes.column(c);
             let from = self.from.get(b.at..b.at + c * LANES).unwrap_or_default();
-            for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
-                for (x, &i) in row.iter_mut().zip(at) {
-                    *x = values.get(i as usize).copied().unwrap_or(0.0);
-                }
-            }
+            self.fill(rows, from, values);
             // The lanes with too few finite values (a bit each).
             let mut too_few = 0u32;
             if let Some(o) = &open {
