@@ -121,10 +121,19 @@ impl Simd {
     }
 
     /// Whether code compiled for AVX2 may run at this level: it asks for AVX2 or more, and
-    /// the processor has AVX2 (both `Avx2` and `Avx512` from [`Simd::detect`] checked it).
+    /// the processor has AVX2 (one cached flag: the sorting networks ask once per block of
+    /// trimmed means, where [`Simd::detect`]'s seven flags showed in profiles).
     #[inline]
     pub(crate) fn runs_avx2(self) -> bool {
-        self != Self::Baseline && Self::detect() != Self::Baseline
+        #[cfg(target_arch = "x86_64")]
+        {
+            self != Self::Baseline && std::arch::is_x86_feature_detected!("avx2")
+        }
+        #[cfg(not(target_arch = "x86_64"))]
+        {
+            let _ = self;
+            false
+        }
     }
 
     /// Every level this processor runs, the baseline first.
