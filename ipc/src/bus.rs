@@ -1019,6 +1019,13 @@ mod tests {
             .unwrap_or_else(|e| panic!("{e}"));
         assert_eq!(got, vec![7, 8, 9, 10, 11], "the newest, in order");
         drop((inbox, out, bus));
-        let _ = std::fs::remove_dir_all(&dir);
+        // The run's resources, iceoryx2's management segment in `/dev/shm` among them (it
+        // lives outside the run's root, and was left behind once per run of this test).
+        crate::cleanup::remove_run(&prefix, &dir);
+        assert_eq!(
+            crate::cleanup::leftovers(&prefix),
+            Vec::<std::path::PathBuf>::new(),
+            "nothing of the test is left in /dev/shm"
+        );
     }
 }
