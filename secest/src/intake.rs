@@ -183,7 +183,13 @@ mod avx2 {
     ) -> bool {
         const NONE: f64 = f64::INFINITY;
         let narrow = |n: usize| i32::try_from(n).is_ok();
-        if !(narrow(round.decided.len()) && narrow(round.ages.len()) && narrow(round.powers.len()))
+        // (The window's indices too: its length and every entry of `ages`, so that a row
+        // plus an index is a 32-bit sum.)
+        if !(narrow(round.decided.len())
+            && narrow(round.ages.len())
+            && narrow(round.powers.len())
+            && narrow(round.hist.len())
+            && round.ages.iter().all(|&a| narrow(a)))
         {
             return super::pass_in(round, link, row, pow, stamp1, value, seen);
         }
@@ -203,8 +209,8 @@ mod avx2 {
         }
     }
 
-    /// `Round::ring` when it holds for every entry of `ages` and its rows are 32-bit
-    /// numbers (`j < w < 2^31`, `stride < 2^32`), as `u32`s.
+    /// `Round::ring` when it holds for every entry of `ages` and its rows are 31-bit
+    /// numbers (`j < w`, `(w - 1) stride < 2^31`), as `u32`s.
     fn ring(round: &Round<'_>) -> Option<(u32, u32)> {
         let (j, stride) = round.ring?;
         let w = round.ages.len();
@@ -214,7 +220,10 @@ mod avx2 {
                 .iter()
                 .enumerate()
                 .all(|(a, &x)| ((j + w - a) % w).checked_mul(stride) == Some(x));
-        (holds && i32::try_from(w).is_ok())
+        let rows = (w - 1)
+            .checked_mul(stride)
+            .is_some_and(|r| i32::try_from(r).is_ok());
+        (holds && rows && i32::try_from(w).is_ok())
             .then(|| Some((j as u32, u32::try_from(stride).ok()?)))
             .flatten()
     }
@@ -287,14 +296,13 @@ mod avx2 {
         let n_decided = _mm256_set1_epi32(as_u32(decided.len()));
         let n_ages = _mm256_set1_epi32(as_u32(ages.len()));
         let n_powers = _mm256_set1_epi32(as_u32(powers.len()));
-        let sign64 = _mm256_set1_epi64x(i64::MIN);
-        let n_hist = _mm256_xor_si256(_mm256_set1_epi64x(hist.len() as i64), sign64);
-        let here = _mm256_set1_epi64x(ages[0] as i64);
+        let n_hist = _mm256_set1_epi32(as_u32(hist.len()));
+        let here = _mm256_set1_epi32(as_u32(ages[0]));
         let (j_v, w_v) = (
             _mm256_set1_epi32(j as i32),
             _mm256_set1_epi32(as_u32(ages.len())),
         );
-        let stride_v = _mm256_set1_epi64x(i64::from(stride));
+        let stride_v = _mm256_set1_epi32(stride as i32);
         let stale_v = _mm256_set1_pd(stale);
         let zero = _mm256_setzero_si256();
         // `tau % POW_TABLE` is `tau & (POW_TABLE - 1)` (a power of two).
@@ -310,9 +318,8 @@ mod avx2 {
             // SAFETY: `i + 8 <= len`, every slice's length at least `len`, so the loads and
             // stores of eight lanes at `i` (and of four at `i + 4`) are inside their slices;
             // every gather reads only the lanes its mask keeps, whose indices are below their
-            // table's length (`below32x8`, or the 64-bit compare for the window of
-            // estimates) and, for the 32-bit indices, below 2^31 (the tables' lengths fit in
-            // an `i32`).
+            // table's length (`below32x8`; for the window of estimates, of a sum that did not
+            // wrap) and so below 2^31 (the tables' lengths fit in an `i32`, `pass`).
             unsafe {
                 let at = |s: &[u32]| _mm256_loadu_si256(s.as_ptr().add(i).cast());
                 let l = _mm256_sub_epi32(at(link), first_v);
@@ -322,8 +329,8 @@ mod avx2 {
                     l,
                     below32x8(l, n_decided),
                 );
-                // Per half: where the window holds the delivery's row.
-                let (base0, base1) = if AGED && RING {
+                // Where the window holds the delivery's row (below 2^31: `pass`, `ring`).
+                let base = if AGED && RING {
                     // `((j + w - age) % w) stride` for `age < w`, else 0.
                     let age = _mm256_sub_epi32(k1_v, s1);
                     let back = _mm256_sub_epi32(j_v, age);
@@ -331,45 +338,35 @@ mod avx2 {
                         back,
                         _mm256_and_si256(_mm256_srai_epi32::<31>(back), w_v),
                     );
-                    let inside = below32x8(age, n_ages);
-                    let rows = |w: __m128i, m: __m128i| {
-                        let r = _mm256_mul_epu32(_mm256_cvtepu32_epi64(w), stride_v);
-                        _mm256_and_si256(r, wide(m))
-                    };
-                    (
-                        rows(half::<0>(wrapped), half::<0>(inside)),
-                        rows(half::<1>(wrapped), half::<1>(inside)),
-                    )
+                    let rows = _mm256_mullo_epi32(wrapped, stride_v);
+                    _mm256_and_si256(rows, below32x8(age, n_ages))
                 } else if AGED {
+                    // (An entry's low 32 bits: every entry is below 2^31, `pass`.)
                     let age = _mm256_sub_epi32(k1_v, s1);
-                    let inside = below32x8(age, n_ages);
-                    let look = |a: __m128i, m: __m128i| {
-                        _mm256_mask_i32gather_epi64::<8>(
-                            _mm256_setzero_si256(),
-                            ages.as_ptr().cast(),
-                            a,
-                            wide(m),
-                        )
-                    };
-                    (
-                        look(half::<0>(age), half::<0>(inside)),
-                        look(half::<1>(age), half::<1>(inside)),
+                    _mm256_mask_i32gather_epi32::<8>(
+                        zero,
+                        ages.as_ptr().cast(),
+                        age,
+                        below32x8(age, n_ages),
                     )
                 } else {
-                    (here, here)
+                    here
                 };
-                let estimate = |base: __m256i, h: usize| {
-                    let r = _mm_loadu_si128(row.as_ptr().add(i + 4 * h).cast());
-                    let idx = _mm256_add_epi64(base, _mm256_cvtepu32_epi64(r));
-                    let in_hist = _mm256_cmpgt_epi64(n_hist, _mm256_xor_si256(idx, sign64));
-                    _mm256_mask_i64gather_pd::<8>(
+                // The estimate's index, a 32-bit sum: inside the window, and it did not wrap
+                // (the sum is at least the row's index).
+                let r = at(row);
+                let idx = _mm256_add_epi32(base, r);
+                let in_hist = _mm256_andnot_si256(below32x8(idx, r), below32x8(idx, n_hist));
+                let estimate = |idx: __m128i, m: __m128i| {
+                    _mm256_mask_i32gather_pd::<8>(
                         _mm256_setzero_pd(),
                         hist.as_ptr(),
                         idx,
-                        _mm256_castsi256_pd(in_hist),
+                        _mm256_castsi256_pd(wide(m)),
                     )
                 };
-                let (v0, v1) = (estimate(base0, 0), estimate(base1, 1));
+                let v0 = estimate(half::<0>(idx), half::<0>(in_hist));
+                let v1 = estimate(half::<1>(idx), half::<1>(in_hist));
                 // `update`: the later stamp wins.
                 let st0 = at(stamp1);
                 let take = below32x8(st0, s1);
@@ -760,7 +757,14 @@ mod tests {
                         _ => first + (next() % 150) as u32,
                     })
                     .collect();
-                let row: Vec<u32> = (0..slots).map(|_| (next() % 200) as u32).collect();
+                // Rows inside the window's rows, and past them near 2^32 (whose 32-bit sum
+                // with a row's start wraps round to a small number).
+                let row: Vec<u32> = (0..slots)
+                    .map(|_| match next() % 10 {
+                        0 => u32::MAX - (next() % 200) as u32,
+                        _ => (next() % 200) as u32,
+                    })
+                    .collect();
                 let pow: Vec<u32> = (0..slots)
                     .map(|_| (next() % lambdas.len() as u64) as u32 * POW_TABLE as u32)
                     .collect();
