@@ -1397,6 +1397,9 @@ struct PlanBlock {
     /// Its lanes in use (`1..=LANES`), and their destinations in `next` and `lambda`.
     used: usize,
     dest: [(usize, f64); LANES],
+    /// When every lane reads a run of consecutive values (the fast path's slots as seen):
+    /// each lane's first index.
+    runs: Option<[u32; LANES]>,
 }
 
 impl Plan {
@@ -1456,18 +1459,45 @@ impl Plan {
         for (d, (to, _)) in dest.iter_mut().zip(&lanes) {
             *d = *to;
         }
+        let mut starts = [0; LANES];
+        let mut runs = c > 0;
+        for (l, start) in starts.iter_mut().enumerate() {
+            let (_, from) = lanes.get(l).unwrap_or(&lanes[0]);
+            *start = from.first().copied().unwrap_or(0);
+            runs &= (0..c)
+                .all(|r| u32::try_from(r).ok().and_then(|r| start.checked_add(r)) == Some(from[r]));
+        }
         self.blocks.push(PlanBlock {
             c,
             at,
             used: lanes.len(),
             dest,
+            runs: runs.then_some(starts),
         });
     }
 
-    /// `rows` from `values` at the indices `from` (a block's, of [`Plan::from`]), `LANES`
-    /// per row; an index past `values` reads as 0.
+    /// Block `b`'s `rows` from `values` at the indices `from` (its part of
+    /// [`Plan::from`]), `LANES` per row; an index past `values` reads as 0.
     #[inline(always)]
-    fn fill(&self, rows: &mut [[f64; LANES]], from: &[u32], values: &[f64]) {
+    fn fill(
+        &self,
+        simd: Simd,
+        b: &PlanBlock,
+        rows: &mut [[f64; LANES]],
+        from: &[u32],
+        values: &[f64],
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if let Some(starts) = &b.runs {
+            if simd.runs_avx2() && values.len() > self.max as usize && rows.len() == b.c {
+                // SAFETY: the processor has AVX2 (`runs_avx2`); lane `l` reads `starts[l] +
+                // r` for `r < b.c`, which are its indices in `Plan::from` (`Plan::block`),
+                // each at most `self.max`, so inside `values`.
+                unsafe { fill_runs_avx2(rows, starts, values) };
+                return;
+            }
+        }
+        let _ = (simd, b);
         if values.len() > self.max as usize {
             for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
                 for (x, &i) in row.iter_mut().zip(at) {
@@ -1491,9 +1521,10 @@ impl Plan {
     fn run(&self, lanes: &mut Lanes, values: &[f64], next: &mut [f64], mut open: Option<Open>) {
         for b in &self.blocks {
             let c = b.c;
+            let simd = lanes.simd;
             let (rows, _) = lanes.column(c);
             let from = self.from.get(b.at..b.at + c * LANES).unwrap_or_default();
-            self.fill(rows, from, values);
+            self.fill(simd, b, rows, from, values);
             // The lanes with too few finite values (a bit each).
             let mut too_few = 0u32;
             if let Some(o) = &open {
@@ -1529,6 +1560,52 @@ impl Plan {
                     }
                 }
             }
+        }
+    }
+}
+
+/// [`Plan::fill`] of a block whose lanes read runs of consecutive values, lane `l` the
+/// values `starts[l]..starts[l] + rows.len()`: four rows of four lanes at a time, four loads
+/// along the lanes' runs transposed into four rows (the same values, moved), the last rows
+/// one value at a time.
+///
+/// # Safety
+/// The processor has AVX2, and `starts[l] + rows.len() <= values.len()` for every lane.
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn fill_runs_avx2(rows: &mut [[f64; LANES]], starts: &[u32; LANES], values: &[f64]) {
+    use std::arch::x86_64::*;
+    const { assert!(LANES.is_multiple_of(4)) };
+    let c = rows.len();
+    let whole = c - c % 4;
+    let p = values.as_ptr();
+    for r0 in (0..whole).step_by(4) {
+        for h in 0..LANES / 4 {
+            // SAFETY: lane `4h + i` reads `starts[4h + i] + r0 .. + 4`, inside `values` (`r0 +
+            // 4 <= c`, the caller's claim); the stores are four `f64`s of rows `r0..r0 + 4`
+            // at column `4h`.
+            unsafe {
+                let v = |i: usize| _mm256_loadu_pd(p.add(starts[4 * h + i] as usize + r0));
+                let (v0, v1, v2, v3) = (v(0), v(1), v(2), v(3));
+                // (`unpacklo(a, b)` is `(a0, b0, a2, b2)`.)
+                let (t0, t1) = (_mm256_unpacklo_pd(v0, v1), _mm256_unpackhi_pd(v0, v1));
+                let (t2, t3) = (_mm256_unpacklo_pd(v2, v3), _mm256_unpackhi_pd(v2, v3));
+                let out = [
+                    _mm256_permute2f128_pd::<0x20>(t0, t2),
+                    _mm256_permute2f128_pd::<0x20>(t1, t3),
+                    _mm256_permute2f128_pd::<0x31>(t0, t2),
+                    _mm256_permute2f128_pd::<0x31>(t1, t3),
+                ];
+                for (row, o) in rows[r0..r0 + 4].iter_mut().zip(out) {
+                    _mm256_storeu_pd(row.as_mut_ptr().add(4 * h), o);
+                }
+            }
+        }
+    }
+    for (r, row) in rows.iter_mut().enumerate().skip(whole) {
+        for (x, &start) in row.iter_mut().zip(starts) {
+            // SAFETY: `start + r < start + c <= values.len()` (the caller's claim).
+            *x = unsafe { *values.get_unchecked(start as usize + r) };
         }
     }
 }
