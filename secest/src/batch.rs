@@ -1476,28 +1476,10 @@ impl Plan {
         });
     }
 
-    /// Block `b`'s `rows` from `values` at the indices `from` (its part of
-    /// [`Plan::from`]), `LANES` per row; an index past `values` reads as 0.
+    /// `rows` from `values` at the indices `from` (a block's, of [`Plan::from`]), `LANES`
+    /// per row; an index past `values` reads as 0.
     #[inline(always)]
-    fn fill(
-        &self,
-        simd: Simd,
-        b: &PlanBlock,
-        rows: &mut [[f64; LANES]],
-        from: &[u32],
-        values: &[f64],
-    ) {
-        #[cfg(target_arch = "x86_64")]
-        if let Some(starts) = &b.runs {
-            if simd.runs_avx2() && values.len() > self.max as usize && rows.len() == b.c {
-                // SAFETY: the processor has AVX2 (`runs_avx2`); lane `l` reads `starts[l] +
-                // r` for `r < b.c`, which are its indices in `Plan::from` (`Plan::block`),
-                // each at most `self.max`, so inside `values`.
-                unsafe { fill_runs_avx2(rows, starts, values) };
-                return;
-            }
-        }
-        let _ = (simd, b);
+    fn fill(&self, rows: &mut [[f64; LANES]], from: &[u32], values: &[f64]) {
         if values.len() > self.max as usize {
             for (row, at) in rows.iter_mut().zip(from.chunks_exact(LANES)) {
                 for (x, &i) in row.iter_mut().zip(at) {
@@ -1519,12 +1501,23 @@ impl Plan {
     /// slots as seen), into `next`; `lanes` has none waiting ([`Lanes::flush_all`]). With
     /// `open`, of the finite values only.
     fn run(&self, lanes: &mut Lanes, values: &[f64], next: &mut [f64], mut open: Option<Open>) {
+        // Whether the blocks whose lanes read runs of consecutive values take AVX2's loads and
+        // transposes (`fill_runs_avx2`): every index is inside `values`.
+        let runs = lanes.simd.runs_avx2() && values.len() > self.max as usize;
         for b in &self.blocks {
             let c = b.c;
-            let simd = lanes.simd;
             let (rows, _) = lanes.column(c);
             let from = self.from.get(b.at..b.at + c * LANES).unwrap_or_default();
-            self.fill(simd, b, rows, from, values);
+            match &b.runs {
+                #[cfg(target_arch = "x86_64")]
+                Some(starts) if runs && rows.len() == c => {
+                    // SAFETY: the processor has AVX2 (`runs_avx2`); lane `l` reads `starts[l]
+                    // + r` for `r < c`, its indices in `Plan::from` (`Plan::block`), each at
+                    // most `self.max`, so inside `values`.
+                    unsafe { fill_runs_avx2(rows, starts, values) }
+                }
+                _ => self.fill(rows, from, values),
+            }
             // The lanes with too few finite values (a bit each).
             let mut too_few = 0u32;
             if let Some(o) = &open {
