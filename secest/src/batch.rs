@@ -1504,6 +1504,8 @@ impl Plan {
         // Whether the blocks whose lanes read runs of consecutive values take AVX2's loads and
         // transposes (`fill_runs_avx2`): every index is inside `values`.
         let runs = lanes.simd.runs_avx2() && values.len() > self.max as usize;
+        #[cfg(not(target_arch = "x86_64"))]
+        let _ = runs;
         for b in &self.blocks {
             let c = b.c;
             let (rows, _) = lanes.column(c);
