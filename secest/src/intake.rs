@@ -435,8 +435,8 @@ mod avx2 {
             &mut value[whole..],
             &mut seen[whole..],
         );
-        let limit = _mm256_set1_epi32(POW_TABLE as i32 - 1);
-        tail || _mm256_movemask_epi8(below32x8(limit, oldest)) != 0
+        // (`POW_TABLE - 1 < oldest`.)
+        tail || _mm256_movemask_epi8(below32x8(in_table, oldest)) != 0
     }
 }
 
@@ -828,6 +828,68 @@ mod tests {
                         );
                         assert_eq!(seen[i].to_bits(), want[i].to_bits(), "seen: {ctx}");
                     }
+                }
+            }
+        }
+    }
+
+    /// A call whose one slot older than the tables is exactly `POW_TABLE` rounds old (the
+    /// others younger), at every position of the vector loops and the tail: the fix-up must
+    /// still run for it (the random test's calls nearly always hold older slots too).
+    #[test]
+    fn a_slot_exactly_as_old_as_the_tables_is_fixed_up_at_every_level() {
+        let lambdas = [1.02, -1.01];
+        let powers: Vec<f64> = lambdas
+            .iter()
+            .flat_map(|&l: &f64| (0..POW_TABLE).map(move |t| l.powi(t as i32)))
+            .collect();
+        let hist = vec![0.5; 64];
+        let k1 = 100u32;
+        let slots = 21;
+        for old in 0..slots {
+            let decided = vec![0u32; 4];
+            let link = vec![u32::MAX; slots];
+            let row = vec![0u32; slots];
+            let pow: Vec<u32> = (0..slots).map(|i| (i % 2 * POW_TABLE) as u32).collect();
+            let ages = vec![0usize];
+            let round = Round {
+                decided: &decided,
+                first: 0,
+                k1,
+                ages: &ages,
+                ring: None,
+                hist: &hist,
+                powers: &powers,
+                lambdas: &lambdas,
+                seen: Seen::Rescaled,
+            };
+            let start: Vec<(u32, f64)> = (0..slots)
+                .map(|i| {
+                    let tau = if i == old { POW_TABLE } else { POW_TABLE - 1 };
+                    (k1 - tau as u32, 3.5 + i as f64)
+                })
+                .collect();
+            let mut want_memory = start.clone();
+            let want = reference(&round, &link, &row, &pow, &mut want_memory);
+            for simd in Simd::available() {
+                let mut stamp1: Vec<u32> = start.iter().map(|m| m.0).collect();
+                let mut value: Vec<f64> = start.iter().map(|m| m.1).collect();
+                let mut seen = vec![f64::NAN; slots];
+                let s = Slots {
+                    link: &link,
+                    row: &row,
+                    pow: &pow,
+                    stamp1: &mut stamp1,
+                    value: &mut value,
+                    seen: &mut seen,
+                };
+                pass(simd, &round, s);
+                for i in 0..slots {
+                    assert_eq!(
+                        seen[i].to_bits(),
+                        want[i].to_bits(),
+                        "{simd:?}, the old slot at {old}, slot {i}"
+                    );
                 }
             }
         }
