@@ -79,79 +79,34 @@ fn the_digest_covers_every_estimate_bit() {
 /// each other (`simulate`, the harness, the processes); this one notices when all of them
 /// change together: an optimisation that reorders a sum, a new rounding, a generator change.
 /// The issue on speed allows digests to change once, and that change was made (the keyed
-/// hash); a deliberate change since must update this table and say why in its note.
+/// hash); a deliberate change since must update this table and say why in its note. The
+/// digest's function changed once since, from BLAKE3 to XXH3-128 (2026-12-22, for speed):
+/// the estimates did not, which a one-off check showed (BLAKE3 of every config's bytes
+/// under the new code gave the old table).
 /// (Pinned on x86-64 Linux, where CI runs.)
 #[test]
 fn the_digests_of_the_configs_are_pinned() {
     const PINNED: &[(&str, &str)] = &[
-        (
-            "noisy-plant",
-            "2e2211d04391ef0ffb7277969f3dfbb17b22d408a98e8467e89ee1981bfaacf4",
-        ),
-        (
-            "price-of-resilience",
-            "cf8f6a930ed70529de2078dd2fa519bc47e484b2a27fa6497aaaf80095317e9a",
-        ),
-        (
-            "baseline-lfse-schedule",
-            "365ae4fdb62ea957aeae338ad87ba42c7ee9d13336fecb18f2a7a81863664e94",
-        ),
-        (
-            "baseline-mean",
-            "4e2c3f3fb27a46a6dbd4ab5349b13b1da7519f45b800cb84f0694170c7e58d6b",
-        ),
-        (
-            "corollary1-delay",
-            "352ae4f444d30fd0022f3718bd149941a446dcb250e64ee80241a731cb995834",
-        ),
-        (
-            "example1-impossible",
-            "df4cf2a3b1f1d7db9d39f5972b9a6016e091ca862edc90ce9e3ce9354ce5cd89",
-        ),
-        (
-            "hidden-slow-mode",
-            "265a5ce3f214d15bed56d08c480a8d6add074187eec4d726418ce074702e08a1",
-        ),
-        (
-            "marginal-mode",
-            "585fba30e99417b1881415c338210f71d29961fc99d773071af81cecaa1a7361",
-        ),
+        ("noisy-plant", "766803f8dad06a5c75938dc7df066234"),
+        ("price-of-resilience", "81c890ae7721d7af3c9d1e08c96e95c9"),
+        ("baseline-lfse-schedule", "67b5aaf417b77365286a7b6a8d7d094a"),
+        ("baseline-mean", "9eacc703417706c216b879d9b1927a45"),
+        ("corollary1-delay", "e656bbf68da817b76064ea98e5cbb5ba"),
+        ("example1-impossible", "ee6e30129e98fb146f180834af1d7ce5"),
+        ("hidden-slow-mode", "a70793971b2e6752be578dd0fead5e9a"),
+        ("marginal-mode", "e75ee4c684b621688eb98ca473029db4"),
         (
             "proposition1-erasure-delay",
-            "e689adf72489d794a834cf327e718800fb7f4a732dfd6390cca78b58f6825a74",
+            "2be46e4a9d3d96fa96fea6213fc78c4b",
         ),
-        (
-            "oscillating-erasure",
-            "bbacedd2a1908743697111919f53cb090a9271173cc1fe849632b7cc8cf43e2f",
-        ),
-        (
-            "oscillating-schedule",
-            "46114448b97d822bccee7eb2e8aff3169dbaf16ac4c905f0f6c0fb4deb7db0cc",
-        ),
-        (
-            "quickstart",
-            "81fafd5a01cd485961f285c415280c30fe68334dfe6612dc768cbce0dcf8ede7",
-        ),
-        (
-            "remark-silent-m2",
-            "a8801938b96c57a5fb3d052c6c34f49e5254d747c1d463bb7335b5576a699187",
-        ),
-        (
-            "theorem1-schedule",
-            "71bd0ad6b1339afccb72345be4aa0a71ac5427f86dab256705fec25d03e92bb3",
-        ),
-        (
-            "theorem2-erasure",
-            "f9a20b0c39b473abee4e37690e4d99356facfb478281400884426ad71c3b992f",
-        ),
-        (
-            "weighted-trimming",
-            "d32cccac11a5f098a64d2972fbbe0892baf1f652d6f68ad930c4f5eb29aee8db",
-        ),
-        (
-            "theorem2-worst-case",
-            "1a8f6c5f8b4f2e2cb78e087aaa264f1c8fe7745a20e533746f362d3660424bb9",
-        ),
+        ("oscillating-erasure", "a9d18948f7c4d2598a460c19ca153fa3"),
+        ("oscillating-schedule", "c6fd3f05693f82355f6f8b704abf90e0"),
+        ("quickstart", "774e9cf329ce5e6c2aa379695f911fba"),
+        ("remark-silent-m2", "53c8298560558a3794b9dc0d70a620c1"),
+        ("theorem1-schedule", "19962c1c0c2be61687bf9b4f2cc42aec"),
+        ("theorem2-erasure", "4830c49862349b022688017eb145f04d"),
+        ("weighted-trimming", "264ed6f4e24601002ed1ef5de461099a"),
+        ("theorem2-worst-case", "343872af44b6bbb50f3a4b80ba172af9"),
     ];
     let mut names: Vec<&str> = scenario::EMBEDDED.iter().map(|(n, _)| *n).collect();
     names.sort_unstable();

@@ -5,7 +5,7 @@
 //! `-- --only TEXT` for the cases whose label contains TEXT, `scaling` for the curve alone,
 //! `--nodes N` for one point of the curve, `--rounds R` for shorter runs under a profiler).
 //! Prints the best of five wall-clock runs per channel model (three per point of the curve).
-//! Every run feeds the trace digest (BLAKE3 over every round's estimates), as `simulate` and
+//! Every run feeds the trace digest (XXH3-128 over every round's estimates), as `simulate` and
 //! `run` do, and prints its first 12 hex digits; the curve checks that 1 and 2 threads give
 //! the same digest.
 

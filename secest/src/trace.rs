@@ -14,9 +14,12 @@
 //! verdict: when one mode dominates `|x|`, a node that knows nothing of a slower unstable
 //! mode `j` still gets a whole-state relative error of about `(|lambda_j| / rho)^k`.
 //!
-//! The trace digest is BLAKE3 over, for every round and every regular node in ascending
+//! The trace digest is XXH3-128 over, for every round and every regular node in ascending
 //! order, the little-endian bits of each component of `zhat_i[k]`: two runs with the same
-//! digest computed the same estimates bit for bit.
+//! digest computed the same estimates bit for bit. It is a fingerprint that runs compare, not
+//! an authenticator (no input to it is an adversary's choice: it hashes what the regular
+//! nodes computed), so a non-cryptographic hash of 128 bits does the job; BLAKE3, which it
+//! replaced, took 11 % of the simulator's perfect-channel case, XXH3 2 % (BENCHMARKS.md).
 
 use crate::model::Modal;
 use crate::sim::{Design, RoundView, Sink};
@@ -90,15 +93,21 @@ pub fn norm(v: &[f64]) -> f64 {
 
 /// Hashes every regular node's estimate bits over all rounds.
 ///
-/// The bytes wait in a buffer and go to BLAKE3 in whole multiples of 64 KiB: a
-/// hasher fed at positions aligned to 16 KiB hashes 16 chunks side by side (AVX-512), while
-/// one fed a round at a time (24 KiB for 1,000 nodes and 3 modes) is mostly at 8 KiB
-/// alignments and hashes 8. The digest is the same (BLAKE3 hashes the byte stream, however
-/// it is cut), the buffer at most 64 KiB plus a round.
-#[derive(Clone, Debug, Default)]
+/// A round's runs of regular rows go to XXH3's streaming state as they are (the digest is
+/// the same however the stream is cut); `buf` is only used on a big-endian machine, for the
+/// bytes' order.
+#[derive(Clone, Default)]
 pub struct TraceDigest {
-    hasher: blake3::Hasher,
+    hasher: xxhash_rust::xxh3::Xxh3,
     buf: Vec<u8>,
+}
+
+impl std::fmt::Debug for TraceDigest {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TraceDigest")
+            .field("digest", &self.hex())
+            .finish()
+    }
 }
 
 impl TraceDigest {
@@ -108,8 +117,8 @@ impl TraceDigest {
     /// Feeds one round: `estimates` holds `n` values per node.
     pub fn feed(&mut self, estimates: &[f64], regular: &[bool]) {
         let n = estimates.len() / regular.len().max(1);
-        // The bytes of the regular nodes' rows, in order: runs of regular nodes are copied
-        // as one slice (a value at a time, but without a capacity check each).
+        // The bytes of the regular nodes' rows, in order: a run of regular nodes is hashed as
+        // one slice.
         let mut i = 0;
         while i < regular.len() {
             if !regular[i] {
@@ -121,27 +130,34 @@ impl TraceDigest {
                 .position(|&r| !r)
                 .map_or(regular.len(), |p| i + p);
             let run = estimates.get(i * n..j * n).unwrap_or(&[]);
-            let at = self.buf.len();
-            self.buf.resize(at + 8 * run.len(), 0);
-            for (out, v) in self.buf[at..].chunks_exact_mut(8).zip(run) {
-                out.copy_from_slice(&v.to_bits().to_le_bytes());
-            }
+            self.update(run);
             i = j;
-        }
-        if self.buf.len() >= Self::BLOCK {
-            let whole = self.buf.len() / Self::BLOCK * Self::BLOCK;
-            self.hasher.update(&self.buf[..whole]);
-            self.buf.drain(..whole);
         }
     }
 
-    /// What the buffer hands BLAKE3 at a time (a multiple of 16 chunks of 1 KiB).
-    const BLOCK: usize = 64 * 1024;
+    /// The little-endian bytes of `values` into the hasher: on a little-endian machine the
+    /// values' own memory, as it is; elsewhere through a buffer.
+    fn update(&mut self, values: &[f64]) {
+        if cfg!(target_endian = "little") {
+            self.hasher.update(bytemuck::cast_slice(values));
+        } else {
+            self.update_copied(values);
+        }
+    }
 
+    /// [`Self::update`] through the buffer, on any machine.
+    fn update_copied(&mut self, values: &[f64]) {
+        for chunk in values.chunks(1024) {
+            self.buf.clear();
+            self.buf
+                .extend(chunk.iter().flat_map(|v| v.to_bits().to_le_bytes()));
+            self.hasher.update(&self.buf);
+        }
+    }
+
+    /// The digest so far, 32 hexadecimal digits (the 128 bits, most significant first).
     pub fn hex(&self) -> String {
-        let mut h = self.hasher.clone();
-        h.update(&self.buf);
-        h.finalize().to_hex().to_string()
+        format!("{:032x}", self.hasher.digest128())
     }
 }
 
@@ -688,12 +704,12 @@ impl Sink for ErrorTrace {
 mod tests {
     use super::*;
 
-    /// The digest is BLAKE3 of the regular nodes' estimate bytes, round after round, however
-    /// the buffer cuts them: rounds of 120 bytes (which do not divide a block, so blocks end
-    /// inside rounds), across several blocks, and a digest taken in the middle (which must
-    /// leave the rest of the run's digest unchanged).
+    /// The digest is XXH3-128 of the regular nodes' estimate bytes, round after round, however
+    /// the runs cut them: rows of 24 bytes in runs of one and two rows (which do not divide
+    /// the hasher's blocks, so blocks end inside rounds), across many blocks, and a digest
+    /// taken in the middle (which must leave the rest of the run's digest unchanged).
     #[test]
-    fn the_digest_is_blake3_of_the_regular_rows_in_order() {
+    fn the_digest_is_xxh3_of_the_regular_rows_in_order() {
         let regular = [true, false, true, true, false, true, true];
         let n = 3;
         let mut d = TraceDigest::new();
@@ -710,12 +726,39 @@ mod tests {
                 }
             }
             if round == 4321 {
-                middle = Some((d.hex(), blake3::hash(&bytes).to_hex().to_string()));
+                middle = Some((
+                    d.hex(),
+                    format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes)),
+                ));
             }
         }
-        assert!(bytes.len() > 3 * TraceDigest::BLOCK, "several blocks");
+        assert!(bytes.len() > 64 * 1024, "many of the hasher's 1 KiB blocks");
         let (got, want) = middle.expect("round 4321 was fed");
         assert_eq!(got, want, "in the middle of a block");
-        assert_eq!(d.hex(), blake3::hash(&bytes).to_hex().to_string());
+        assert_eq!(
+            d.hex(),
+            format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes))
+        );
+    }
+
+    /// The buffered form (a big-endian machine's) gives the same digest as the values'
+    /// memory hashed as it is, here on every machine: values of 1 to 3,000 (more than the
+    /// buffer's chunk) at a time.
+    #[test]
+    fn the_copied_bytes_give_the_same_digest() {
+        let values: Vec<f64> = (0..20_000).map(|i| (i as f64).sin() * 1e3).collect();
+        let (mut copied, mut direct) = (TraceDigest::new(), TraceDigest::new());
+        let (mut at, mut len) = (0, 1);
+        while at < values.len() {
+            let part = &values[at..(at + len).min(values.len())];
+            copied.update_copied(part);
+            direct.update(part);
+            at += part.len();
+            len = len * 7 % 3001 + 1;
+        }
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let want = format!("{:032x}", xxhash_rust::xxh3::xxh3_128(&bytes));
+        assert_eq!(copied.hex(), want);
+        assert_eq!(direct.hex(), want);
     }
 }
