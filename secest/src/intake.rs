@@ -356,7 +356,18 @@ mod avx2 {
                 // (the sum is at least the row's index).
                 let r = at(row);
                 let idx = _mm256_add_epi32(base, r);
+                let st0 = at(stamp1);
+                let take = below32x8(st0, s1);
                 let in_hist = _mm256_andnot_si256(below32x8(idx, r), below32x8(idx, n_hist));
+                // Over several rows of the window (the delaying channels), the estimates
+                // miss the cache: only a slot that takes its delivery reads its estimate
+                // (2-3 % on those channels; on one row the gather's wait for `take` costs
+                // more than it saves).
+                let in_hist = if AGED {
+                    _mm256_and_si256(in_hist, take)
+                } else {
+                    in_hist
+                };
                 let estimate = |idx: __m128i, m: __m128i| {
                     _mm256_mask_i32gather_pd::<8>(
                         _mm256_setzero_pd(),
@@ -368,8 +379,6 @@ mod avx2 {
                 let v0 = estimate(half::<0>(idx), half::<0>(in_hist));
                 let v1 = estimate(half::<1>(idx), half::<1>(in_hist));
                 // `update`: the later stamp wins.
-                let st0 = at(stamp1);
-                let take = below32x8(st0, s1);
                 let st = _mm256_blendv_epi8(st0, s1, take);
                 _mm256_storeu_si256(stamp1.as_mut_ptr().add(i).cast(), st);
                 let mut keep = |v: __m256d, h: usize, take: __m128i| {
