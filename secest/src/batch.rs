@@ -175,6 +175,11 @@ struct Node {
     r0: u32,
     r1: u32,
     fast: bool,
+    /// Its step is all in its part's [`Plan`] (and the observer of a node without a
+    /// sensor): no sensor, every consensus mode planned ([`planned`]; on the perfect channel
+    /// every sender regular, on a lossy one the fast path, whose memory pass has run for it
+    /// when its part has regular links).
+    quiet: bool,
 }
 
 /// One in-link, in the shim's order.
@@ -220,6 +225,9 @@ struct Config {
     adv_links: Vec<u32>,
     obs_modes: Vec<u32>,
     obs_lambdas: Vec<f64>,
+    /// Per node, `n` values: the `lambda` its step applies to `zhat_ij` without a
+    /// measurement (its observer's for the modes it observes, the mode's for the others).
+    open_lambdas: Vec<f64>,
     sensors: Vec<Sensor>,
     /// The lossy channels: per regular in-link of the nodes with `Node::fast`, the key of
     /// its per-round stream, `reg_keys[i]`, and (the random schedule) of its stream of
@@ -433,6 +441,7 @@ impl Batch {
             adv_links: Vec::new(),
             obs_modes: Vec::new(),
             obs_lambdas: Vec::new(),
+            open_lambdas: Vec::new(),
             sensors: Vec::new(),
             reg_keys: Vec::new(),
             block_keys: Vec::new(),
@@ -561,6 +570,11 @@ impl Batch {
                 r0,
                 r1: u(cfg.reg_keys.len())?,
                 fast,
+                quiet: sensor == NONE
+                    && cfg.modes[m0 as usize..m1 as usize]
+                        .iter()
+                        .all(|m| planned(m, !perfect && fast))
+                    && if perfect { a0 == a1 } else { fast },
             });
             if !perfect {
                 let adv_from: Vec<usize> = m
@@ -585,6 +599,15 @@ impl Batch {
             }
         }
         cfg.pow_flat = cfg.powers.iter().flatten().copied().collect();
+        cfg.open_lambdas = Vec::with_capacity(nodes * n);
+        for node in &cfg.nodes {
+            let at = cfg.open_lambdas.len();
+            cfg.open_lambdas.extend_from_slice(&cfg.lambdas);
+            let (o0, o1) = (node.o0 as usize, node.o1 as usize);
+            for (&j, &l) in cfg.obs_modes[o0..o1].iter().zip(&cfg.obs_lambdas[o0..o1]) {
+                cfg.open_lambdas[at + j as usize] = l;
+            }
+        }
         Some(Self {
             cfg,
             zhat: vec![0.0; nodes * n],
@@ -1098,9 +1121,24 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
         };
         intake::pass(cfg.simd, &r, slots);
     }
+    // The observer of a node without a sensor, `lambda_j zhat_ij` for every mode it
+    // observes, for every node and mode at once (a sensor's observer and the consensus
+    // overwrite their modes below).
+    let rows = b0 * n..(b0 + count) * n;
+    let open = cfg.open_lambdas[rows.clone()].iter().zip(&zhat[rows]);
+    for (x, (&l, &z)) in next[..count * n].iter_mut().zip(open) {
+        *x = l * z;
+    }
     for off in 0..count {
         let b = b0 + off;
         let node = cfg.nodes[b];
+        if node.quiet && (cfg.perfect || pass) {
+            // (Its regular links' messages, on the perfect channel, counted as below.)
+            if cfg.perfect {
+                stats[off].messages += u64::from(node.regular_links);
+            }
+            continue;
+        }
         let to = node.id as usize;
         let modes = &cfg.modes[node.m0 as usize..node.m1 as usize];
         let mc = modes.len();
@@ -1204,10 +1242,6 @@ fn step_chunk(cfg: &Config, zhat: &[f64], input: &RoundInput<'_>, c: Chunk<'_>) 
                     v += sensor.gain[(c, r)] * i;
                 }
                 nx[j as usize] = v;
-            }
-        } else {
-            for (&j, &l) in obs_modes.iter().zip(obs_lambdas) {
-                nx[j as usize] = l * z[j as usize];
             }
         }
 
