@@ -1804,9 +1804,12 @@ impl Lanes {
                 }
             }
         }
+        // Every lane's quotient at once (the divisions side by side; a lane past `filled`
+        // or of zeros, whose quotient is not used, may give a NaN).
+        let quotient: [f64; LANES] =
+            std::array::from_fn(|l| sum[l] / f64::from(kept[l].1 - kept[l].0));
         for l in 0..filled {
             let (at, lambda) = self.dest[c][l];
-            let (lo, hi) = kept[l];
             let a = if sum[l] == 0.0 {
                 // Zeros, perhaps of both signs: the total order decides which are kept (of
                 // the lane's values: the infinities stand for none).
@@ -1820,7 +1823,7 @@ impl Lanes {
                 }
                 trimmed_mean(&mut column[..m], f).unwrap_or(0.0)
             } else {
-                sum[l] / f64::from(hi - lo)
+                quotient[l]
             };
             if let Some(x) = next.get_mut(at) {
                 *x = lambda * a;
