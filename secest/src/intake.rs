@@ -16,7 +16,7 @@
 //! `slot_rescaled` itself.
 //!
 //! Before it, on the delay channel, [`delay_arrivals`] turns the links' latenesses into what
-//! arrives (compiled the same two ways).
+//! arrives (compiled the same two ways, and written out for AVX2).
 
 use crate::decide::Simd;
 use crate::node::{slot_rescaled, POW_TABLE};
@@ -170,6 +170,7 @@ fn pass_avx512(
 mod avx2 {
     use super::{pass_at, Round, Seen, POW_TABLE};
     use std::arch::x86_64::*;
+    use std::hint::select_unpredictable;
 
     #[target_feature(enable = "avx2")]
     pub(super) fn pass(
@@ -206,6 +207,63 @@ mod avx2 {
             (true, _, Seen::FreshOrNone) => octs::<false, true, false>(round, NONE, r, a),
             (false, false, Seen::FreshOrNone) => octs::<true, true, false>(round, NONE, r, a),
             (false, true, Seen::FreshOrNone) => octs::<true, true, true>(round, NONE, r, a),
+        }
+    }
+
+    /// [`super::arrivals_in`] for a window of at most `ROWS` entries, eight links at a time
+    /// with plain stores (the compiler's AVX2 form of that loop stores through masks, which
+    /// is slower on AMD's processors than the baseline's four at a time).
+    #[target_feature(enable = "avx2")]
+    pub(super) fn arrivals(round: super::Arrivals, decided: &mut [u32], due: &mut [u32]) {
+        let super::Arrivals { here, k1, window } = round;
+        let links = decided.len();
+        if links == 0 {
+            return;
+        }
+        let whole = links - links % 8;
+        let k1_v = _mm256_set1_epi32(k1 as i32);
+        for (e, row) in due.chunks_exact_mut(links).enumerate() {
+            let late = ((e + window - here) % window) as u32;
+            if late == 0 {
+                continue;
+            }
+            let late_v = _mm256_set1_epi32(late as i32);
+            let mut i = 0;
+            while i < whole {
+                // SAFETY: `i + 8 <= whole <= links`, the length of `row` and `decided`.
+                unsafe {
+                    let d = _mm256_loadu_si256(decided.as_ptr().add(i).cast());
+                    let at = row.as_mut_ptr().add(i);
+                    let x = _mm256_loadu_si256(at.cast());
+                    let y = _mm256_blendv_epi8(x, k1_v, _mm256_cmpeq_epi32(d, late_v));
+                    _mm256_storeu_si256(at.cast(), y);
+                }
+                i += 8;
+            }
+            for (x, &d) in row[whole..].iter_mut().zip(&decided[whole..]) {
+                *x = select_unpredictable(d == late, k1, *x);
+            }
+        }
+        if let Some(now) = due.get_mut(here * links..(here + 1) * links) {
+            let zero = _mm256_setzero_si256();
+            let mut i = 0;
+            while i < whole {
+                // SAFETY: `i + 8 <= whole <= links`, the length of `now` and `decided`.
+                unsafe {
+                    let at = decided.as_mut_ptr().add(i);
+                    let d = _mm256_loadu_si256(at.cast());
+                    let x = now.as_mut_ptr().add(i);
+                    let latest = _mm256_loadu_si256(x.cast());
+                    _mm256_storeu_si256(x.cast(), zero);
+                    let y = _mm256_blendv_epi8(latest, k1_v, _mm256_cmpeq_epi32(d, zero));
+                    _mm256_storeu_si256(at.cast(), y);
+                }
+                i += 8;
+            }
+            for (d, x) in decided[whole..].iter_mut().zip(&mut now[whole..]) {
+                let latest = std::mem::take(x);
+                *d = select_unpredictable(*d == 0, k1, latest);
+            }
         }
     }
 
@@ -567,7 +625,7 @@ const ROWS: usize = 16;
 /// window` holds, per link, the stamp plus one of the latest message due at round `r`).
 /// Entries side by side rather than a ring per link: for a window of at most 16 entries,
 /// each row is a branch-free loop over the links, which the compiler vectorises (compiled
-/// for the baseline and AVX-512, as [`pass`]), where a ring per link would take a
+/// for the baseline and AVX-512, as [`pass`], and written out for AVX2), where a ring per link would take a
 /// scattered store per link; a longer window stores each link's message into its row, one
 /// link at a time.
 pub(crate) fn delay_arrivals(simd: Simd, round: Arrivals, decided: &mut [u32], due: &mut [u32]) {
@@ -581,6 +639,10 @@ pub(crate) fn delay_arrivals(simd: Simd, round: Arrivals, decided: &mut [u32], d
         if simd.runs_avx512() {
             // SAFETY: as in `dispatch`.
             return unsafe { arrivals_avx512(round, decided, due) };
+        }
+        if simd.runs_avx2() && round.window <= ROWS {
+            // SAFETY: as in `dispatch`.
+            return unsafe { avx2::arrivals(round, decided, due) };
         }
     }
     let _ = simd;
