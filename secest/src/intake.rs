@@ -625,9 +625,9 @@ const ROWS: usize = 16;
 /// window` holds, per link, the stamp plus one of the latest message due at round `r`).
 /// Entries side by side rather than a ring per link: for a window of at most 16 entries,
 /// each row is a branch-free loop over the links, which the compiler vectorises (compiled
-/// for the baseline and AVX-512, as [`pass`], and written out for AVX2), where a ring per link would take a
-/// scattered store per link; a longer window stores each link's message into its row, one
-/// link at a time.
+/// for the baseline and AVX-512, as [`pass`], and written out for AVX2), where a ring per
+/// link would take a scattered store per link; a longer window stores each link's message
+/// into its row, one link at a time.
 pub(crate) fn delay_arrivals(simd: Simd, round: Arrivals, decided: &mut [u32], due: &mut [u32]) {
     // A row for every entry (a shorter `due` would leave latenesses read as stamps).
     assert!(
