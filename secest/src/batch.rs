@@ -1806,11 +1806,12 @@ impl Lanes {
         }
         // Every lane's quotient at once (the divisions side by side; a lane past `filled`
         // or of zeros, whose quotient is not used, may give a NaN).
-        let quotient: [f64; LANES] =
-            std::array::from_fn(|l| sum[l] / f64::from(kept[l].1 - kept[l].0));
+        let dest = &self.dest[c];
+        let result: [f64; LANES] =
+            std::array::from_fn(|l| dest[l].1 * (sum[l] / f64::from(kept[l].1 - kept[l].0)));
         for l in 0..filled {
-            let (at, lambda) = self.dest[c][l];
-            let a = if sum[l] == 0.0 {
+            let (at, lambda) = dest[l];
+            let x = if sum[l] == 0.0 {
                 // Zeros, perhaps of both signs: the total order decides which are kept (of
                 // the lane's values: the infinities stand for none).
                 let mut column = [0.0; STACK_VALUES];
@@ -1821,12 +1822,12 @@ impl Lanes {
                         m += 1;
                     }
                 }
-                trimmed_mean(&mut column[..m], f).unwrap_or(0.0)
+                lambda * trimmed_mean(&mut column[..m], f).unwrap_or(0.0)
             } else {
-                quotient[l]
+                result[l]
             };
-            if let Some(x) = next.get_mut(at) {
-                *x = lambda * a;
+            if let Some(y) = next.get_mut(at) {
+                *y = x;
             }
         }
     }
