@@ -399,3 +399,96 @@ fn the_orchestrator_dying_takes_its_processes_along() {
     );
     assert!(!runs.join(prefix).exists());
 }
+
+/// `--rows-every K`: `run` and `simulate` write the rows of rounds 0, K, 2K, ... and of the
+/// last round only, the same bytes as those rounds' rows of a full run; the digest and the
+/// verdict are those of the full run (they see every round).
+#[test]
+fn rows_every_thins_the_rows_of_run_and_simulate_alike() {
+    let _serial = procs::serial();
+    let dir = scratch("rows-every");
+    let (st, summary, err) = procs::run(&["quickstart", "--rows-every", "7"], &dir, "thinned run");
+    assert!(st.success(), "exit {st}\n{err}");
+    assert_clean("rows-every", &summary);
+    assert_eq!(u(&summary["rows_every"]), 7);
+    let simulate = |out: &str, k: &str| {
+        let o = std::process::Command::new(procs::orchestrator())
+            .args([
+                "simulate",
+                "quickstart",
+                "--quiet",
+                "--rows-every",
+                k,
+                "--out",
+            ])
+            .arg(dir.join(out))
+            .output()
+            .expect("simulate runs");
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: Value = serde_json::from_str(
+            &std::fs::read_to_string(dir.join(out).join("summary.json")).unwrap(),
+        )
+        .unwrap();
+        s
+    };
+    let (thin, full) = (simulate("thin", "7"), simulate("full", "1"));
+    assert_eq!(u(&thin["rows_every"]), 7);
+    assert_eq!(u(&full["rows_every"]), 1);
+    for key in [
+        "trace_digest",
+        "converged",
+        "final_max_mode_error",
+        "channel",
+        "per_node",
+    ] {
+        assert_eq!(
+            summary[key], full[key],
+            "run --rows-every 7 and a full simulate: {key}"
+        );
+        assert_eq!(
+            thin[key], full[key],
+            "simulate with and without --rows-every: {key}"
+        );
+    }
+    let rounds = u(&full["rounds"]);
+    let read = |p: std::path::PathBuf| {
+        std::fs::read_to_string(&p).unwrap_or_else(|e| panic!("{}: {e}", p.display()))
+    };
+    for file in ["trajectory.csv", "modes.csv"] {
+        let ran = read(dir.join("out").join(file));
+        assert_eq!(
+            ran,
+            read(dir.join("thin").join(file)),
+            "{file}: run and simulate"
+        );
+        // The full file's rows of the rounds kept, in order.
+        let whole = read(dir.join("full").join(file));
+        let mut lines = whole.lines();
+        let header = lines.next().unwrap_or_default();
+        let kept: Vec<&str> = std::iter::once(header)
+            .chain(lines.filter(|l| {
+                let k: u64 = l
+                    .split(',')
+                    .next()
+                    .and_then(|c| c.parse().ok())
+                    .unwrap_or(u64::MAX);
+                k.is_multiple_of(7) || k + 1 == rounds
+            }))
+            .collect();
+        assert_eq!(
+            ran.lines().collect::<Vec<_>>(),
+            kept,
+            "{file}: the thinned rows"
+        );
+        let mut seen: Vec<u64> = ran
+            .lines()
+            .skip(1)
+            .filter_map(|l| l.split(',').next()?.parse().ok())
+            .collect();
+        seen.dedup();
+        let want: Vec<u64> = (0..rounds)
+            .filter(|k| k.is_multiple_of(7) || k + 1 == rounds)
+            .collect();
+        assert_eq!(seen, want, "{file}: the rounds with rows");
+    }
+}

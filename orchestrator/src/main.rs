@@ -78,6 +78,13 @@ struct Overrides {
     /// Exit with status 1 when the run does not converge (for scripts).
     #[arg(long)]
     require_convergence: bool,
+    /// Write the rows of trajectory.csv and modes.csv (and with --estimates state.csv and
+    /// estimates.csv) for every K-th round only, from round 0, and for the last round. The
+    /// summary, the verdict and the plots still see every round. For large networks and long
+    /// runs, where formatting the rows takes most of the time.
+    #[arg(long, value_name = "K", default_value_t = 1,
+          value_parser = clap::value_parser!(u64).range(1..))]
+    rows_every: u64,
 }
 
 #[derive(Subcommand)]
@@ -388,7 +395,12 @@ fn run() -> Result<ExitCode> {
             };
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
-            memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
+            memory::preflight(
+                &loaded.scenario,
+                overrides.estimates,
+                overrides.rows_every,
+                &out,
+            )?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
@@ -405,6 +417,7 @@ fn run() -> Result<ExitCode> {
                 bin_dir: None,
                 status,
                 keep_estimates: overrides.estimates,
+                rows_every: overrides.rows_every,
                 out: out.clone(),
                 hosts,
                 timing,
@@ -431,14 +444,23 @@ fn run() -> Result<ExitCode> {
         } => {
             let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
             apply(&mut loaded, &overrides)?;
-            memory::preflight(&loaded.scenario, overrides.estimates, &out)?;
+            memory::preflight(
+                &loaded.scenario,
+                overrides.estimates,
+                overrides.rows_every,
+                &out,
+            )?;
             outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
             let threads = threads.unwrap_or(if loaded.scenario.graph.len() >= 10_000 {
                 0
             } else {
                 1
             });
-            let result = summary::simulate(&loaded, overrides.estimates, threads, &out)?;
+            let rows = stream::RowOptions {
+                keep_estimates: overrides.estimates,
+                every: overrides.rows_every,
+            };
+            let result = summary::simulate(&loaded, rows, threads, &out)?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

@@ -34,6 +34,8 @@ pub struct Need {
     pub disk: u64,
     /// Bytes of the rows the run writes at least, about.
     pub disk_low: u64,
+    /// `--rows-every`: one round in this many has rows.
+    pub rows_every: u64,
 }
 
 impl Need {
@@ -55,7 +57,23 @@ impl Need {
             disk_per_round,
             disk: disk_per_round.saturating_mul(rounds),
             disk_low: low_per_round.saturating_mul(rounds),
+            rows_every: 1,
         }
+    }
+}
+
+impl Need {
+    /// The disk the rows take when only `rows.rounds_written(rounds)` of the rounds have
+    /// them (`--rows-every`).
+    pub fn with_rows(mut self, rows: crate::stream::RowOptions, rounds: u64) -> Self {
+        let written = rows.rounds_written(rounds);
+        self.rows_every = rows.every.max(1);
+        self.disk = self.disk_per_round.saturating_mul(written);
+        self.disk_low = self
+            .disk_low
+            .checked_div(rounds)
+            .map_or(0, |low| low.saturating_mul(written));
+        self
     }
 }
 
@@ -155,9 +173,10 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
     }
     match disk {
         Some(free) if need.disk_low > free / 10 * 9 => {
-            let fit = (free / 10 * 9) / need.disk_per_round.max(1);
+            let fit =
+                ((free / 10 * 9) / need.disk_per_round.max(1)).saturating_mul(need.rows_every);
             return Verdict::Refuse(format!(
-                "{disk_what}, and the output directory's file system has {} free: use at most {fit} rounds, or another --out",
+                "{disk_what}, and the output directory's file system has {} free: use at most {fit} rounds, rows for fewer of them (--rows-every), or another --out",
                 human(free)
             ));
         }
@@ -176,9 +195,13 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
 
 /// The check before `simulate` or `run` writes into `out`: an error when the run would not
 /// fit, a note on stderr when it takes much of the machine.
-pub fn preflight(sc: &Scenario, keep_estimates: bool, out: &Path) -> Result<()> {
+pub fn preflight(sc: &Scenario, keep_estimates: bool, rows_every: u64, out: &Path) -> Result<()> {
+    let rows = crate::stream::RowOptions {
+        keep_estimates,
+        every: rows_every,
+    };
     match judge(
-        Need::of(sc, keep_estimates),
+        Need::of(sc, keep_estimates).with_rows(rows, sc.rounds),
         available(),
         disk_available(out),
     ) {
@@ -203,6 +226,7 @@ mod tests {
             disk_per_round,
             disk: disk_per_round * rounds,
             disk_low: disk_per_round * rounds / 3,
+            rows_every: 1,
         }
     }
 

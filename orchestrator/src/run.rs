@@ -58,6 +58,8 @@ pub struct RunOptions {
     pub bin_dir: Option<PathBuf>,
     /// Also record `x[k]` and every estimate (`state.csv`, `estimates.csv`).
     pub keep_estimates: bool,
+    /// `--rows-every K`: the rows of every K-th round only (and of the last; 0 is 1).
+    pub rows_every: u64,
     /// Where the rows are streamed during the run ([`crate::stream`]).
     pub out: PathBuf,
     /// A hosts file: place the plant and the nodes on several hosts.
@@ -660,7 +662,11 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // are watched from the first moment, so a death during start-up is a death like any.
         let start = Instant::now();
 
-        let rows = crate::stream::Rows::create(&opts.out, sc, &design, opts.keep_estimates)?;
+        let row_options = crate::stream::RowOptions {
+            keep_estimates: opts.keep_estimates,
+            every: opts.rows_every,
+        };
+        let rows = crate::stream::Rows::create(&opts.out, sc, &design, row_options)?;
         let trace = crate::stream::trace(sc, &design, &rows, opts.keep_estimates);
         let mut rec = Recorder::new(
             Arc::new(sc.clone()),
@@ -931,6 +937,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             Some(info),
         );
         result.streamed = streamed;
+        result.summary.rows_every = opts.rows_every.max(1);
         Ok(result)
     })();
 

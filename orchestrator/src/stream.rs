@@ -35,6 +35,33 @@ pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) 
     t
 }
 
+/// What a run's rows hold: `--estimates`, `--rows-every`.
+#[derive(Clone, Copy, Debug)]
+pub struct RowOptions {
+    /// Also `state.csv` and `estimates.csv`.
+    pub keep_estimates: bool,
+    /// The rows of rounds `0, K, 2K, ...` and of the last round only (0 counts as 1).
+    pub every: u64,
+}
+
+impl RowOptions {
+    /// Whether round `k` of a run of `rounds` rounds has rows.
+    pub fn writes(self, k: u64, rounds: u64) -> bool {
+        k.is_multiple_of(self.every.max(1)) || k.saturating_add(1) == rounds
+    }
+
+    /// How many of a run's `rounds` rounds have rows.
+    pub fn rounds_written(self, rounds: u64) -> u64 {
+        if rounds == 0 {
+            return 0;
+        }
+        let e = self.every.max(1);
+        // `0, e, ..., e floor((rounds - 1) / e)`, and the last round when it is not one.
+        let multiples = (rounds - 1) / e + 1;
+        multiples + u64::from(!(rounds - 1).is_multiple_of(e))
+    }
+}
+
 struct Files {
     trajectory: BufWriter<File>,
     modes: BufWriter<File>,
@@ -47,6 +74,8 @@ struct Files {
     v_inv: secest::nalgebra::DMatrix<f64>,
     /// The first write error: rows stop there, and [`Rows::finish`] reports it.
     error: Option<anyhow::Error>,
+    options: RowOptions,
+    rounds: u64,
     line: Vec<u8>,
 }
 
@@ -63,12 +92,8 @@ fn create(path: &Path) -> Result<BufWriter<File>> {
 
 impl Rows {
     /// Creates the files in `dir` and writes their headers.
-    pub fn create(
-        dir: &Path,
-        sc: &Scenario,
-        design: &Design,
-        keep_estimates: bool,
-    ) -> Result<Self> {
+    pub fn create(dir: &Path, sc: &Scenario, design: &Design, options: RowOptions) -> Result<Self> {
+        let keep_estimates = options.keep_estimates;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
         let n = sc.system.dim();
         let tp = dir.join("trajectory.csv");
@@ -113,6 +138,8 @@ impl Rows {
                 tol: sc.tolerance,
                 v_inv: sc.system.modal().v_inv.clone(),
                 error: None,
+                options,
+                rounds: sc.rounds,
                 line: Vec::new(),
             })),
         })
@@ -147,6 +174,9 @@ impl Files {
 
     fn write(&mut self, trace: &ErrorTrace, view: &RoundView<'_>) -> std::io::Result<()> {
         let k = view.round;
+        if !self.options.writes(k, self.rounds) {
+            return Ok(());
+        }
         let tol = self.tol;
         let (abs, rel) = trace.round_errors(k);
         let mut line = std::mem::take(&mut self.line);
@@ -393,7 +423,30 @@ impl RoundHook for Rows {
 
 #[cfg(test)]
 mod tests {
-    use super::{push_exp, push_u64};
+    use super::{push_exp, push_u64, RowOptions};
+
+    /// The count the disk check uses is the count of rounds written.
+    #[test]
+    fn rounds_written_counts_the_rounds_with_rows() {
+        for every in 0..12 {
+            for keep_estimates in [false, true] {
+                let o = RowOptions {
+                    keep_estimates,
+                    every,
+                };
+                for rounds in 0..60 {
+                    let n = (0..rounds).filter(|&k| o.writes(k, rounds)).count() as u64;
+                    assert_eq!(
+                        o.rounds_written(rounds),
+                        n,
+                        "every {every}, {rounds} rounds"
+                    );
+                }
+                // The first and the last round always.
+                assert!(o.writes(0, 1000) && o.writes(999, 1000));
+            }
+        }
+    }
 
     fn check(v: f64) {
         let mut s = Vec::new();

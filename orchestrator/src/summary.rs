@@ -50,8 +50,12 @@ pub struct Summary {
     pub adversaries: Vec<AdversarySummary>,
     pub channel: ChannelSummary,
     pub wall_seconds: f64,
-    /// BLAKE3 of every regular node's estimate bits over all rounds.
+    /// XXH3-128 of every regular node's estimate bits over all rounds.
     pub trace_digest: String,
+    /// The rows of `trajectory.csv` and `modes.csv` (`state.csv`, `estimates.csv`) are those
+    /// of every `rows_every`-th round from 0 and of the last round (`--rows-every`; 1: every
+    /// round). Everything else in this summary is over every round.
+    pub rows_every: u64,
     /// Only for `"processes"`: what the runtime saw.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub processes: Option<ProcessInfo>,
@@ -499,14 +503,14 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
 /// all cores; the same bits for any number), streaming the rows into `out`.
 pub fn simulate(
     loaded: &Loaded,
-    keep_estimates: bool,
+    row_options: crate::stream::RowOptions,
     threads: usize,
     out: &Path,
 ) -> Result<RunResult> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
-    let rows = crate::stream::Rows::create(out, sc, &design, keep_estimates)?;
-    let mut trace = crate::stream::trace(sc, &design, &rows, keep_estimates);
+    let rows = crate::stream::Rows::create(out, sc, &design, row_options)?;
+    let mut trace = crate::stream::trace(sc, &design, &rows, row_options.keep_estimates);
     let start = Instant::now();
     let outcome = run_sim(sc, &design, &mut trace, threads)
         .with_context(|| format!("{}: simulation", loaded.source))?;
@@ -523,6 +527,7 @@ pub fn simulate(
         None,
     );
     result.streamed = streamed;
+    result.summary.rows_every = row_options.every.max(1);
     Ok(result)
 }
 
@@ -770,6 +775,7 @@ pub fn summarize(
         channel: channel_summary(sc.channel.to_string(), links),
         wall_seconds,
         trace_digest: trace.digest.hex(),
+        rows_every: 1,
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
     };

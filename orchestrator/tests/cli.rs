@@ -1007,6 +1007,42 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     assert!(!String::from_utf8_lossy(&o.stderr).contains("note:"));
 }
 
+/// `--rows-every` shrinks what the disk check expects: a run refused for its rows fits with
+/// one round's rows in ten, and writes about a tenth.
+#[test]
+fn rows_every_makes_a_long_run_fit() {
+    let dir = tmp("rows-every");
+    let run = |out: &str, extra: &[&str]| {
+        Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+            .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
+            .args(extra)
+            .arg("--out")
+            .arg(dir.join(out))
+            .env("SECEST_DISK_AVAILABLE", "25000000")
+            .output()
+            .unwrap()
+    };
+    let o = run("all", &[]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&o.stderr).contains("--rows-every"),
+        "{}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = run("tenth", &["--rows-every", "10"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let written: u64 = ["trajectory.csv", "modes.csv"]
+        .iter()
+        .map(|f| std::fs::metadata(dir.join("tenth").join(f)).unwrap().len())
+        .sum();
+    assert!(
+        (7_200_000..=9_600_000).contains(&written),
+        "{written} bytes of rows, a tenth of the full run's 72-96 MB"
+    );
+    let o = run("zero", &["--rows-every", "0"]);
+    assert_eq!(o.status.code(), Some(2), "--rows-every 0 is bad input");
+}
+
 /// A noisy plant's outputs carry its measure: the steady-state MSE per node and mode beside
 /// the centralized Kalman filter's, in summary.json, the printed summary and the run page.
 #[test]
