@@ -13,8 +13,10 @@ stamp; arriving values (links up this round) replace them; the kept values are r
 lambda^(k - stamp), the f largest and f smallest dropped, the rest averaged and multiplied
 by lambda. Sources (the first 12 nodes) know their mode exactly, as a local observer would
 after its transient. No adversary, no channel delays, no digest: a lower bound on the work of
-the Rust case it is set beside (which also has adversaries, the observers and a BLAKE3 digest
-of every estimate). Needs numpy (`pip install numpy`); not part of CI.
+the Rust case it is set beside (which also has adversaries, the observers and an XXH3-128
+digest of every estimate). Needs numpy (`apt-get install python3-numpy` on Debian, or
+`pip install numpy`); not part of CI. Its time moves by up to 8 % from one run to the next
+here (0.98-1.06 s): run it beside the bench, more than once.
 """
 
 import sys
