@@ -76,6 +76,8 @@ struct Files {
     error: Option<anyhow::Error>,
     options: RowOptions,
     rounds: u64,
+    /// A round's worst relative modal error per node (reused).
+    worsts: Vec<f64>,
     line: Vec<u8>,
 }
 
@@ -140,6 +142,7 @@ impl Rows {
                 error: None,
                 options,
                 rounds: sc.rounds,
+                worsts: Vec::new(),
                 line: Vec::new(),
             })),
         })
@@ -179,11 +182,13 @@ impl Files {
         }
         let tol = self.tol;
         let (abs, rel) = trace.round_errors(k);
+        let mut worsts = std::mem::take(&mut self.worsts);
+        trace.worst_mode_errors(k, tol, &mut worsts);
         let mut line = std::mem::take(&mut self.line);
         line.clear();
         for i in 0..trace.nodes {
             let role = self.role(i, view);
-            let worst = trace.worst_mode(k, i, tol).1;
+            let worst = worsts.get(i).copied().unwrap_or(f64::NAN);
             // `{k},{i},{role},{:e},{:e},{worst:e}\n`
             push_u64(&mut line, k);
             line.push(b',');
@@ -251,6 +256,7 @@ impl Files {
             }
         }
         self.line = line;
+        self.worsts = worsts;
         Ok(())
     }
 }

@@ -864,7 +864,15 @@ impl RunResult {
         // The legend lists the levels in order (unplaced nodes last).
         regular.sort_by_key(|&i| (level_of(i).map_or(usize::MAX, |l| l), i));
         if regular.len() <= 60 {
-            // Every node its own line.
+            // Every node its own line (a round's worst errors computed once for all nodes).
+            let worsts: Vec<Vec<f64>> = ks
+                .iter()
+                .map(|&k| {
+                    let mut w = Vec::new();
+                    self.trace.worst_mode_errors(k, tol, &mut w);
+                    w
+                })
+                .collect();
             let mut labelled = std::collections::BTreeSet::new();
             for &i in &regular {
                 let lvl = level_of(i);
@@ -875,7 +883,8 @@ impl RunResult {
                 };
                 let points = ks
                     .iter()
-                    .map(|&k| (k as f64, self.trace.worst_mode(k, i, tol).1.max(1e-17)))
+                    .zip(&worsts)
+                    .map(|(&k, w)| (k as f64, w.get(i).copied().unwrap_or(f64::NAN).max(1e-17)))
                     .collect();
                 series.push(Series {
                     label,
@@ -897,12 +906,30 @@ impl RunResult {
             let band_of = |lvl: Option<usize>| lvl.map(|l| l * bands / (depth + 1));
             let keys: std::collections::BTreeSet<Option<usize>> =
                 regular.iter().map(|&i| band_of(level_of(i))).collect();
-            for key in keys {
-                let members: Vec<usize> = regular
-                    .iter()
-                    .copied()
-                    .filter(|&i| band_of(level_of(i)) == key)
-                    .collect();
+            let keys: Vec<Option<usize>> = keys.into_iter().collect();
+            // Each round's worst errors once for all nodes, then each band's largest (a
+            // maximum, whatever the order of its members).
+            let band: Vec<(usize, usize)> = regular
+                .iter()
+                .filter_map(|&i| {
+                    let b = keys.iter().position(|&key| key == band_of(level_of(i)))?;
+                    Some((i, b))
+                })
+                .collect();
+            let mut points: Vec<Vec<(f64, f64)>> = vec![Vec::with_capacity(ks.len()); keys.len()];
+            let mut w = Vec::new();
+            for &k in &ks {
+                self.trace.worst_mode_errors(k, tol, &mut w);
+                let mut top = vec![1e-17; keys.len()];
+                for &(i, b) in &band {
+                    top[b] = f64::max(top[b], w.get(i).copied().unwrap_or(f64::NAN));
+                }
+                for (p, t) in points.iter_mut().zip(top) {
+                    p.push((k as f64, t));
+                }
+            }
+            for (b, (key, points)) in keys.iter().copied().zip(points).enumerate() {
+                let members = band.iter().filter(|&&(_, m)| m == b).count();
                 let label = match key {
                     None => level_label(None),
                     Some(b) => {
@@ -920,20 +947,8 @@ impl RunResult {
                         }
                     }
                 };
-                let points = ks
-                    .iter()
-                    .map(|&k| {
-                        (
-                            k as f64,
-                            members
-                                .iter()
-                                .map(|&i| self.trace.worst_mode(k, i, tol).1)
-                                .fold(1e-17, f64::max),
-                        )
-                    })
-                    .collect();
                 series.push(Series {
-                    label: format!("{label} (worst of {} nodes)", members.len()),
+                    label: format!("{label} (worst of {members} nodes)"),
                     points,
                     color: palette(key.unwrap_or(7)),
                     dashed: false,

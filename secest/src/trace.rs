@@ -480,6 +480,51 @@ impl ErrorTrace {
         }
         worst
     }
+    /// [`worst_mode`](Self::worst_mode)`(k, i, tol).1` of every node `i`, into `out`: the
+    /// round looked up and each mode's normaliser computed once, not per node and mode (the
+    /// same bits; the plot and the rows ask for every node of a round).
+    pub fn worst_mode_errors(&self, k: u64, tol: f64, out: &mut Vec<f64>) {
+        out.clear();
+        let n = self.modes();
+        if n == 0 {
+            out.resize(self.nodes, 0.0);
+            return;
+        }
+        let Some(s) = self.slot(k) else {
+            out.resize(self.nodes, f64::NAN);
+            return;
+        };
+        let mut scales = [0.0f64; 64];
+        let mut scales_vec = Vec::new();
+        let scales: &mut [f64] = if n <= scales.len() {
+            &mut scales[..n]
+        } else {
+            scales_vec.resize(n, 0.0);
+            &mut scales_vec
+        };
+        for (j, d) in scales.iter_mut().enumerate() {
+            *d = mode_scale(
+                self.modal_state[s * n + j],
+                self.state_norm[s],
+                self.modal.v_norm,
+                tol,
+            );
+        }
+        let errors = &self.modal_err[s * self.nodes * n..(s + 1) * self.nodes * n];
+        out.extend(errors.chunks_exact(n).map(|e| {
+            let mut worst = 0.0_f64;
+            for (e, d) in e.iter().zip(scales.iter()) {
+                let r = e.abs() / d;
+                if r.is_nan() {
+                    return f64::NAN;
+                }
+                if r > worst {
+                    worst = r;
+                }
+            }
+            worst
+        }));
+    }
     /// The verdict at the last recorded round over the nodes marked `regular`.
     pub fn verdict(&self, regular: &[bool], tol: f64) -> Verdict {
         if self.rounds == 0 {
@@ -703,6 +748,56 @@ impl Sink for ErrorTrace {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `worst_mode_errors` is `worst_mode` of every node, bit for bit: kept and dropped
+    /// rounds, NaN errors, zero and huge modal states (the rounding floor), tolerance 0.
+    #[test]
+    fn worst_mode_errors_are_worst_mode_of_every_node() {
+        use crate::model::System;
+        use nalgebra::{DMatrix, DVector};
+        let a = DMatrix::from_row_slice(3, 3, &[1.1, 0.2, 0.0, 0.0, -1.05, 0.1, 0.0, 0.0, 0.5]);
+        let c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]); 5];
+        let system = System::new(a, c, DVector::from_vec(vec![1.0, -2.0, 0.5])).expect("system");
+        let n = 3;
+        let nodes = 5;
+        for retain in [Retain::All, Retain::Every(3)] {
+            let mut t = ErrorTrace::new(system.modal().clone(), nodes).retain(retain);
+            for k in 0..20u64 {
+                let kf = k as f64;
+                let x = [kf.powi(9) * 1e3, -1.0, 0.0];
+                let z = [kf * 0.5, if k % 4 == 0 { 0.0 } else { -kf }, 1e-3 * kf];
+                let estimates: Vec<f64> = (0..nodes * n)
+                    .map(|i| match (k, i) {
+                        (7, 4) => f64::NAN,
+                        (9, _) if i % n == 2 => f64::INFINITY,
+                        _ => z[i % n] + (i as f64 - 6.0) * 1e-3 * kf,
+                    })
+                    .collect();
+                t.round(&RoundView {
+                    round: k,
+                    x: &x,
+                    z: &z,
+                    estimates: &estimates,
+                    regular: &[true; 5],
+                });
+            }
+            let mut w = Vec::new();
+            for k in 0..22u64 {
+                for tol in [1e-6, 0.0, 1e300] {
+                    t.worst_mode_errors(k, tol, &mut w);
+                    assert_eq!(w.len(), nodes);
+                    for (i, got) in w.iter().enumerate() {
+                        let want = t.worst_mode(k, i, tol).1;
+                        assert_eq!(
+                            got.to_bits(),
+                            want.to_bits(),
+                            "{retain:?}, round {k}, node {i}, tol {tol}"
+                        );
+                    }
+                }
+            }
+        }
+    }
 
     /// The digest is XXH3-128 of the regular nodes' estimate bytes, round after round, however
     /// the runs cut them: rows of 24 bytes in runs of one and two rows (which do not divide
