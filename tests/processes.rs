@@ -432,6 +432,13 @@ fn rows_every_thins_the_rows_of_run_and_simulate_alike() {
         s
     };
     let (thin, full) = (simulate("thin", "7"), simulate("full", "1"));
+    let page =
+        |out: &str| std::fs::read_to_string(dir.join(out).join("index.html")).unwrap_or_default();
+    assert!(
+        page("thin").contains("--rows-every 7"),
+        "the page says the rows are thinned"
+    );
+    assert!(!page("full").contains("--rows-every"), "and only then");
     assert_eq!(u(&thin["rows_every"]), 7);
     assert_eq!(u(&full["rows_every"]), 1);
     for key in [

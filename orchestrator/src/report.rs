@@ -93,6 +93,12 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["final_max_abs_error"]),
             num(&s["trace_digest"]),
         );
+        if let Some(k) = s["rows_every"].as_u64().filter(|&k| k > 1) {
+            let _ = write!(
+                h,
+                "<p>The CSV files hold the rows of every {k}-th round from round 0 and of the last round (<code>--rows-every {k}</code>); everything above is over every round.</p>"
+            );
+        }
         if let Some(adv) = s["adversaries"].as_array().filter(|a| !a.is_empty()) {
             h.push_str("<p>Adversaries: ");
             let list: Vec<String> = adv
