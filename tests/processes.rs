@@ -425,11 +425,10 @@ fn rows_every_thins_the_rows_of_run_and_simulate_alike() {
             .output()
             .expect("simulate runs");
         assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let s: Value = serde_json::from_str(
+        serde_json::from_str::<Value>(
             &std::fs::read_to_string(dir.join(out).join("summary.json")).unwrap(),
         )
-        .unwrap();
-        s
+        .unwrap()
     };
     let (thin, full) = (simulate("thin", "7"), simulate("full", "1"));
     let page =

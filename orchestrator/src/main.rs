@@ -318,6 +318,30 @@ fn parse_kill(s: &str) -> std::result::Result<(run::Victim, u64), String> {
     Ok((v, r))
 }
 
+impl Overrides {
+    /// What the run's rows hold (`--estimates`, `--rows-every`).
+    fn rows(&self) -> stream::RowOptions {
+        stream::RowOptions {
+            keep_estimates: self.estimates,
+            every: self.rows_every,
+        }
+    }
+}
+
+/// `run`'s and `simulate`'s start: the scenario loaded and edited, checked against the
+/// machine's memory and disk, and `out` claimed for it.
+fn prepare(
+    config: Option<&str>,
+    overrides: &Overrides,
+    out: &std::path::Path,
+) -> Result<scenario::Loaded> {
+    let mut loaded = load::load_with(config, &overrides.set)?;
+    apply(&mut loaded, overrides)?;
+    memory::preflight(&loaded.scenario, overrides.rows(), out)?;
+    outdir::claim(out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
+    Ok(loaded)
+}
+
 fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
     if let Some(s) = o.seed {
         loaded.scenario.seed = s;
@@ -393,15 +417,7 @@ fn run() -> Result<ExitCode> {
                     anyhow::bail!("--timing deadline needs --period MS")
                 }
             };
-            let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
-            apply(&mut loaded, &overrides)?;
-            memory::preflight(
-                &loaded.scenario,
-                overrides.estimates,
-                overrides.rows_every,
-                &out,
-            )?;
-            outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
+            let loaded = prepare(config.as_deref(), &overrides, &out)?;
             let interrupt = Arc::new(AtomicBool::new(false));
             {
                 let flag = interrupt.clone();
@@ -416,8 +432,7 @@ fn run() -> Result<ExitCode> {
                 progress_bar: !quiet && std::io::IsTerminal::is_terminal(&std::io::stderr()),
                 bin_dir: None,
                 status,
-                keep_estimates: overrides.estimates,
-                rows_every: overrides.rows_every,
+                rows: overrides.rows(),
                 out: out.clone(),
                 hosts,
                 timing,
@@ -442,25 +457,13 @@ fn run() -> Result<ExitCode> {
             threads,
             quiet,
         } => {
-            let mut loaded = load::load_with(config.as_deref(), &overrides.set)?;
-            apply(&mut loaded, &overrides)?;
-            memory::preflight(
-                &loaded.scenario,
-                overrides.estimates,
-                overrides.rows_every,
-                &out,
-            )?;
-            outdir::claim(&out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
+            let loaded = prepare(config.as_deref(), &overrides, &out)?;
             let threads = threads.unwrap_or(if loaded.scenario.graph.len() >= 10_000 {
                 0
             } else {
                 1
             });
-            let rows = stream::RowOptions {
-                keep_estimates: overrides.estimates,
-                every: overrides.rows_every,
-            };
-            let result = summary::simulate(&loaded, rows, threads, &out)?;
+            let result = summary::simulate(&loaded, overrides.rows(), threads, &out)?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

@@ -195,13 +195,9 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
 
 /// The check before `simulate` or `run` writes into `out`: an error when the run would not
 /// fit, a note on stderr when it takes much of the machine.
-pub fn preflight(sc: &Scenario, keep_estimates: bool, rows_every: u64, out: &Path) -> Result<()> {
-    let rows = crate::stream::RowOptions {
-        keep_estimates,
-        every: rows_every,
-    };
+pub fn preflight(sc: &Scenario, rows: crate::stream::RowOptions, out: &Path) -> Result<()> {
     match judge(
-        Need::of(sc, keep_estimates).with_rows(rows, sc.rounds),
+        Need::of(sc, rows.keep_estimates).with_rows(rows, sc.rounds),
         available(),
         disk_available(out),
     ) {

@@ -56,10 +56,9 @@ pub struct RunOptions {
     pub status: Option<PathBuf>,
     /// Where the child binaries are (default: next to this executable).
     pub bin_dir: Option<PathBuf>,
-    /// Also record `x[k]` and every estimate (`state.csv`, `estimates.csv`).
-    pub keep_estimates: bool,
-    /// `--rows-every K`: the rows of every K-th round only (and of the last; 0 is 1).
-    pub rows_every: u64,
+    /// What the rows hold: `x[k]` and every estimate too (`state.csv`, `estimates.csv`), and
+    /// which rounds have rows (`--rows-every`).
+    pub rows: crate::stream::RowOptions,
     /// Where the rows are streamed during the run ([`crate::stream`]).
     pub out: PathBuf,
     /// A hosts file: place the plant and the nodes on several hosts.
@@ -662,12 +661,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // are watched from the first moment, so a death during start-up is a death like any.
         let start = Instant::now();
 
-        let row_options = crate::stream::RowOptions {
-            keep_estimates: opts.keep_estimates,
-            every: opts.rows_every,
-        };
-        let rows = crate::stream::Rows::create(&opts.out, sc, &design, row_options)?;
-        let trace = crate::stream::trace(sc, &design, &rows, opts.keep_estimates);
+        let rows = crate::stream::Rows::create(&opts.out, sc, &design, opts.rows)?;
+        let trace = crate::stream::trace(sc, &design, &rows, opts.rows.keep_estimates);
         let mut rec = Recorder::new(
             Arc::new(sc.clone()),
             &design,
@@ -937,7 +932,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             Some(info),
         );
         result.streamed = streamed;
-        result.summary.rows_every = opts.rows_every.max(1);
+        result.summary.rows_every = opts.rows.every.max(1);
         Ok(result)
     })();
 

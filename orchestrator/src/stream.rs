@@ -36,7 +36,7 @@ pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) 
 }
 
 /// What a run's rows hold: `--estimates`, `--rows-every`.
-#[derive(Clone, Copy, Debug)]
+#[derive(Clone, Copy, Debug, Default)]
 pub struct RowOptions {
     /// Also `state.csv` and `estimates.csv`.
     pub keep_estimates: bool,

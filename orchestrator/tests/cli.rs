@@ -963,18 +963,30 @@ fn three_shards_merge_into_the_unsharded_sweep() {
 /// takes a large share is told on stderr and runs. (`SECEST_DISK_AVAILABLE` plays a small
 /// disk; marginal-mode is estimated at 276 to 960 bytes of rows a round, so 100,000 rounds
 /// write 27.6 to 96 MB, and write about 85 MB.)
+/// `simulate marginal-mode --rounds 100000` into `dir/out` with `free` bytes of disk said free.
+fn long_simulate(dir: &std::path::Path, out: &str, free: &str, extra: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
+        .args(extra)
+        .arg("--out")
+        .arg(dir.join(out))
+        .env("SECEST_DISK_AVAILABLE", free)
+        .output()
+        .unwrap()
+}
+
+/// The bytes of `trajectory.csv` and `modes.csv` in `dir`.
+fn row_bytes(dir: &std::path::Path) -> u64 {
+    ["trajectory.csv", "modes.csv"]
+        .iter()
+        .map(|f| std::fs::metadata(dir.join(f)).unwrap().len())
+        .sum()
+}
+
 #[test]
 fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let dir = tmp("disk");
-    let with_disk = |free: &str, out: &str| {
-        Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-            .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
-            .arg("--out")
-            .arg(dir.join(out))
-            .env("SECEST_DISK_AVAILABLE", free)
-            .output()
-            .unwrap()
-    };
+    let with_disk = |free: &str, out: &str| long_simulate(&dir, out, free, &[]);
     let o = with_disk("25000000", "small");
     assert_eq!(o.status.code(), Some(2));
     let err = String::from_utf8_lossy(&o.stderr);
@@ -993,10 +1005,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("note: 100000 rounds write"), "{err}");
     // What the estimate says is what was written, within a quarter.
-    let written: u64 = ["trajectory.csv", "modes.csv"]
-        .iter()
-        .map(|f| std::fs::metadata(dir.join("tight").join(f)).unwrap().len())
-        .sum();
+    let written = row_bytes(&dir.join("tight"));
     assert!(
         (72_000_000..=96_000_000).contains(&written),
         "{written} bytes of rows against 96 MB estimated"
@@ -1012,16 +1021,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
 #[test]
 fn rows_every_makes_a_long_run_fit() {
     let dir = tmp("rows-every");
-    let run = |out: &str, extra: &[&str]| {
-        Command::new(env!("CARGO_BIN_EXE_orchestrator"))
-            .args(["simulate", "marginal-mode", "--rounds", "100000", "-q"])
-            .args(extra)
-            .arg("--out")
-            .arg(dir.join(out))
-            .env("SECEST_DISK_AVAILABLE", "25000000")
-            .output()
-            .unwrap()
-    };
+    let run = |out: &str, extra: &[&str]| long_simulate(&dir, out, "25000000", extra);
     let o = run("all", &[]);
     assert_eq!(o.status.code(), Some(2));
     assert!(
@@ -1031,10 +1031,7 @@ fn rows_every_makes_a_long_run_fit() {
     );
     let o = run("tenth", &["--rows-every", "10"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let written: u64 = ["trajectory.csv", "modes.csv"]
-        .iter()
-        .map(|f| std::fs::metadata(dir.join("tenth").join(f)).unwrap().len())
-        .sum();
+    let written = row_bytes(&dir.join("tenth"));
     assert!(
         (7_200_000..=9_600_000).contains(&written),
         "{written} bytes of rows, a tenth of the full run's 72-96 MB"

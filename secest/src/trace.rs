@@ -494,22 +494,10 @@ impl ErrorTrace {
             out.resize(self.nodes, f64::NAN);
             return;
         };
-        let mut scales = [0.0f64; 64];
-        let mut scales_vec = Vec::new();
-        let scales: &mut [f64] = if n <= scales.len() {
-            &mut scales[..n]
-        } else {
-            scales_vec.resize(n, 0.0);
-            &mut scales_vec
-        };
-        for (j, d) in scales.iter_mut().enumerate() {
-            *d = mode_scale(
-                self.modal_state[s * n + j],
-                self.state_norm[s],
-                self.modal.v_norm,
-                tol,
-            );
-        }
+        let scales: Vec<f64> = self.modal_state[s * n..(s + 1) * n]
+            .iter()
+            .map(|&z| mode_scale(z, self.state_norm[s], self.modal.v_norm, tol))
+            .collect();
         let errors = &self.modal_err[s * self.nodes * n..(s + 1) * self.nodes * n];
         out.extend(errors.chunks_exact(n).map(|e| {
             let mut worst = 0.0_f64;
