@@ -62,16 +62,27 @@ pub struct Verdict {
 /// `(|e|, |e| / max(|x|, 1))` for one node.
 pub fn state_error(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
     let n = x.len().min(64);
+    let v_inv: Vec<f64> = (0..n * zhat.len())
+        .map(|i| modal.v_inv[(i / zhat.len(), i % zhat.len())])
+        .collect();
     let mut err = [0.0f64; 64];
-    for r in 0..n {
-        let mut xhat = 0.0;
-        for (c, z) in zhat.iter().enumerate() {
-            xhat += modal.v_inv[(r, c)] * z;
-        }
-        err[r] = xhat - x[r];
-    }
-    let abs = norm(&err[..n]);
+    let abs = state_error_abs(&v_inv, x, zhat, &mut err[..n]);
     (abs, abs / norm(x).max(1.0))
+}
+
+/// `|V^-1 zhat - x|`, with `V^-1` row by row in `v_inv` (`x.len()` rows of `zhat.len()`)
+/// and `err` (`x.len()` long) for the error vector: [`state_error`]'s absolute error, the
+/// same bits, without its per-call set-up (the trace calls it for every node and round).
+fn state_error_abs(v_inv: &[f64], x: &[f64], zhat: &[f64], err: &mut [f64]) -> f64 {
+    let m = zhat.len();
+    for (r, (e, &xr)) in err.iter_mut().zip(x).enumerate() {
+        let mut xhat = 0.0;
+        for (v, z) in v_inv[r * m..(r + 1) * m].iter().zip(zhat) {
+            xhat += v * z;
+        }
+        *e = xhat - xr;
+    }
+    norm(err)
 }
 
 /// The 2-norm, scaled so that it neither overflows nor underflows for finite entries (NaN
@@ -224,6 +235,9 @@ impl BetaAcc {
 /// digest of every round.
 pub struct ErrorTrace {
     modal: Modal,
+    /// `V^-1` row by row, and room for one node's error vector ([`state_error_abs`]).
+    v_inv_rows: Vec<f64>,
+    err: Vec<f64>,
     pub nodes: usize,
     pub abs: Vec<f64>,
     pub rel: Vec<f64>,
@@ -298,8 +312,12 @@ impl std::fmt::Debug for ErrorTrace {
 
 impl ErrorTrace {
     pub fn new(modal: Modal, nodes: usize) -> Self {
+        let n = modal.lambdas.len();
+        let v_inv_rows = (0..n * n).map(|i| modal.v_inv[(i / n, i % n)]).collect();
         Self {
             modal,
+            v_inv_rows,
+            err: vec![0.0; n],
             nodes,
             abs: Vec::new(),
             rel: Vec::new(),
@@ -677,11 +695,13 @@ impl Sink for ErrorTrace {
                 }
             }
         }
+        // `state_error` of every node, its set-up and `max(|x|, 1)` once per round.
+        let x_scale = norm(view.x).max(1.0);
         for i in 0..self.nodes {
             let zhat = &view.estimates[i * n..(i + 1) * n];
-            let (a, r) = state_error(&self.modal, view.x, zhat);
+            let a = state_error_abs(&self.v_inv_rows, view.x, zhat, &mut self.err);
             self.abs.push(a);
-            self.rel.push(r);
+            self.rel.push(a / x_scale);
             for j in 0..n {
                 self.modal_err.push(zhat[j] - view.z[j]);
             }
@@ -739,6 +759,58 @@ mod tests {
 
     /// `worst_mode_errors` is `worst_mode` of every node, bit for bit: kept and dropped
     /// rounds, NaN errors, zero and huge modal states (the rounding floor), tolerance 0.
+    /// The trace's whole-state errors are `state_error`'s of every node, bit for bit (the
+    /// trace sets up `V^-1` and `max(|x|, 1)` once per round instead of per node): huge,
+    /// tiny, NaN and infinite estimates and states, over a non-diagonal `V`.
+    #[test]
+    fn the_traces_state_errors_are_state_error_of_every_node() {
+        use crate::model::System;
+        use nalgebra::{DMatrix, DVector};
+        let a = DMatrix::from_row_slice(3, 3, &[1.1, 0.7, 0.0, 0.3, -1.05, 0.1, 0.2, 0.0, 0.5]);
+        let c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]); 4];
+        let system = System::new(a, c, DVector::from_vec(vec![1.0, -2.0, 0.5])).expect("system");
+        let (n, nodes) = (3, 4);
+        let mut t = ErrorTrace::new(system.modal().clone(), nodes);
+        let mut views = Vec::new();
+        // Values of every magnitude, from 1e-300 to 1e150.
+        let wild = |k: u64, j: u64| {
+            let u = ((k * 31 + j * 17) as f64).sin();
+            u * 10f64.powi(((k * 7 + j * 3) % 46) as i32 * 10 - 300)
+        };
+        for k in 0..200u64 {
+            let kf = k as f64;
+            let x = [wild(k, 0), -1.0 / (kf + 1.0), wild(k, 1) * 1e-3];
+            let x = if k == 5 { [f64::NAN, 0.0, 1.0] } else { x };
+            let estimates: Vec<f64> = (0..nodes * n)
+                .map(|i| match (k, i) {
+                    (7, 4) => f64::NAN,
+                    (9, 2) => f64::INFINITY,
+                    _ => wild(k, i as u64 + 2) + x[i % n] * 0.9,
+                })
+                .collect();
+            let z = [kf, -kf, 0.5];
+            t.round(&RoundView {
+                round: k,
+                x: &x,
+                z: &z,
+                estimates: &estimates,
+                regular: &[true; 4],
+            });
+            views.push((x, estimates));
+        }
+        let mut nan = 0;
+        for (k, (x, estimates)) in views.iter().enumerate() {
+            let (abs, rel) = t.round_errors(k as u64);
+            for i in 0..nodes {
+                let (a, r) = state_error(t.modal(), x, &estimates[i * n..(i + 1) * n]);
+                assert_eq!(abs[i].to_bits(), a.to_bits(), "round {k}, node {i}");
+                assert_eq!(rel[i].to_bits(), r.to_bits(), "round {k}, node {i}");
+                nan += usize::from(a.is_nan());
+            }
+        }
+        assert!(nan > 0, "a NaN error among the cases");
+    }
+
     #[test]
     fn worst_mode_errors_are_worst_mode_of_every_node() {
         use crate::model::System;
