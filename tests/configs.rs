@@ -429,3 +429,21 @@ fn observer_weights_are_configurable() {
         assert!(e.contains(field) && e.contains("> 0"), "{bad}: {e}");
     }
 }
+
+/// The design phase does not read the scenario's seed, so a sweep designs each point once
+/// for all its seeds (`orchestrator/src/experiment.rs`, `seed_runs`): for every embedded
+/// scenario, two seeds give the same design (or the same refusal).
+#[test]
+fn the_design_does_not_depend_on_the_seed() {
+    for (name, _) in scenario::EMBEDDED {
+        let sc = config(name);
+        let design = |seed: u64| {
+            let mut sc = sc.clone();
+            sc.seed = seed;
+            format!("{:?}", secest::sim::Design::new(&sc))
+        };
+        let a = design(sc.seed);
+        assert_eq!(a, design(sc.seed.wrapping_add(987_654_321)), "{name}");
+        assert_eq!(a, design(u64::MAX), "{name}");
+    }
+}

@@ -242,26 +242,30 @@ impl SeedNoise {
     }
 }
 
+/// One seed of a point, with the point's design (the design phase does not read the seed:
+/// `secest::sim::Design::new`, and a test).
 fn run_seed(
     loaded: &scenario::Loaded,
+    design: &Design,
     seed: u64,
     at: &[u64],
 ) -> Result<(SeedResult, Vec<mss::Group>)> {
     let mut sc = loaded.scenario.clone();
     sc.seed = seed;
-    let design = Design::new(&sc)?;
-    let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    // A seed's row asks for modal errors only.
+    let mut trace =
+        ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).without_state_errors();
     if sc.system.noise().is_some() {
         // The same window as a run's summary: the second half of the rounds.
-        trace = trace.with_steady_mse(&sc, &design, sc.rounds / 2);
+        trace = trace.with_steady_mse(&sc, design, sc.rounds / 2);
     }
-    let outcome = simulate(&sc, &design, &mut trace)?;
+    let outcome = simulate(&sc, design, &mut trace)?;
     let noise = SeedNoise::of(&trace, &design.regular);
     let converged = trace.verdict(&design.regular, sc.tolerance).converged;
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
     }
-    let groups = mss::groups(&design);
+    let groups = mss::groups(design);
     let squared = groups
         .iter()
         .map(|g| mss::squared_errors(&trace, g))
@@ -467,13 +471,16 @@ fn seed_runs(
     bar: Option<&indicatif::ProgressBar>,
 ) -> Result<Vec<SeedResult>> {
     let sc = &loaded.scenario;
+    // Once per point, not per seed: a third of a small scenario's seed went to its
+    // observers' Riccati iterations.
+    let design = Design::new(sc)?;
     let results: Vec<Result<SeedResult>> = offsets
         .par_iter()
         .map(|&s| {
             if interrupt.load(Ordering::SeqCst) {
                 bail!("interrupted");
             }
-            let r = run_seed(loaded, sc.seed.wrapping_add(s), at).map(|r| r.0);
+            let r = run_seed(loaded, &design, sc.seed.wrapping_add(s), at).map(|r| r.0);
             if let Some(b) = bar {
                 b.inc(1);
             }

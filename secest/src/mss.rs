@@ -203,9 +203,13 @@ pub struct MsEstimate {
 /// `exp` of the least-squares slope of `ln y` against the round, over `from..=to`; `None`
 /// when a mean in the window is 0 or not finite.
 fn fit_growth(mean: &[f64], from: u64, to: u64) -> Option<f64> {
+    fit_growth_window(mean.get(from as usize..=to as usize)?, from)
+}
+
+/// [`fit_growth`] of the rounds `from..from + window.len()`, whose means `window` holds.
+fn fit_growth_window(window: &[f64], from: u64) -> Option<f64> {
     let (mut sx, mut sy, mut sxx, mut sxy, mut n) = (0.0, 0.0, 0.0, 0.0, 0.0);
-    for k in from..=to {
-        let y = *mean.get(k as usize)?;
+    for (k, &y) in (from..).zip(window) {
         if y <= 0.0 || !y.is_finite() {
             return None;
         }
@@ -221,6 +225,58 @@ fn fit_growth(mean: &[f64], from: u64, to: u64) -> Option<f64> {
         return None;
     }
     Some(((n * sxy - sx * sy) / den).exp())
+}
+
+/// Per round of a list, the seeds' values side by side, eight rounds at a time: the
+/// bootstrap's resampled means ([`Columns::means`]) read one cache line per seed and eight
+/// rounds, and sum the eight rounds in eight independent chains, where [`means`] jumps from
+/// seed to seed for every round (3,000 seeds' series do not fit in a cache). The same sums,
+/// in the same order, so the same bits.
+struct Columns {
+    /// How many rounds.
+    len: usize,
+    seeds: usize,
+    /// Block `b`, seed `s`: `data[b * seeds + s]`, that seed's values of rounds
+    /// `8 b .. 8 b + 8` of the list (NaN past its series; 0 past the list).
+    data: Vec<[f64; 8]>,
+}
+
+impl Columns {
+    fn new(samples: &[Vec<f64>], rounds: &[usize]) -> Self {
+        let seeds = samples.len();
+        let mut data = Vec::with_capacity(rounds.len().div_ceil(8) * seeds);
+        for block in rounds.chunks(8) {
+            data.extend(samples.iter().map(|series| {
+                let mut row = [0.0; 8];
+                for (x, &k) in row.iter_mut().zip(block) {
+                    *x = series.get(k).copied().unwrap_or(f64::NAN);
+                }
+                row
+            }));
+        }
+        Self {
+            len: rounds.len(),
+            seeds,
+            data,
+        }
+    }
+
+    /// [`means`]`(samples, |i| pick[i], ..)` at the list's rounds, into `out`.
+    fn means(&self, pick: &[usize], out: &mut Vec<f64>) {
+        out.clear();
+        let s = self.seeds.max(1) as f64;
+        for (b, block) in self.data.chunks(self.seeds.max(1)).enumerate() {
+            // `f64`'s `Sum` starts from -0.0 (which leaves every first term as it is).
+            let mut acc = [-0.0_f64; 8];
+            for &p in pick {
+                for (a, x) in acc.iter_mut().zip(&block[p]) {
+                    *a += x;
+                }
+            }
+            let lanes = (self.len - 8 * b).min(8);
+            out.extend(acc[..lanes].iter().map(|a| a / s));
+        }
+    }
 }
 
 fn means(samples: &[Vec<f64>], pick: impl Fn(usize) -> usize, rounds: usize) -> Vec<f64> {
@@ -261,18 +317,17 @@ pub fn mean_with_ci(samples: &[Vec<f64>], rounds: &[u64]) -> Vec<(f64, f64, f64)
     let mut draws: Vec<Vec<f64>> = vec![Vec::with_capacity(RESAMPLES); rounds.len()];
     let mut idx = 0u64;
     let mut pick = vec![0usize; n];
+    let ks: Vec<usize> = rounds.iter().map(|&k| k as usize).collect();
+    let columns = Columns::new(samples, &ks);
+    let mut m = Vec::with_capacity(ks.len());
     for _ in 0..RESAMPLES {
         for p in pick.iter_mut() {
             *p = crate::rng::below(rng.at(idx), n as u64) as usize;
             idx += 1;
         }
-        for (r, &k) in rounds.iter().enumerate() {
-            let m = pick
-                .iter()
-                .map(|&s| samples[s].get(k as usize).copied().unwrap_or(f64::NAN))
-                .sum::<f64>()
-                / n as f64;
-            draws[r].push(m);
+        columns.means(&pick, &mut m);
+        for (d, &m) in draws.iter_mut().zip(&m) {
+            d.push(m);
         }
     }
     rounds
@@ -410,13 +465,16 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
     let mut fits = Vec::with_capacity(RESAMPLES);
     let mut pick = vec![0usize; seeds];
     let mut idx = 0u64;
+    let window: Vec<usize> = (from as usize..=to as usize).collect();
+    let columns = Columns::new(samples, &window);
+    let mut m = Vec::with_capacity(window.len());
     for _ in 0..RESAMPLES {
         for p in pick.iter_mut() {
             *p = crate::rng::below(rng.at(idx), seeds as u64) as usize;
             idx += 1;
         }
-        let m = means(samples, |i| pick[i], to as usize + 1);
-        if let Some(g) = fit_growth(&m, from, to) {
+        columns.means(&pick, &mut m);
+        if let Some(g) = fit_growth_window(&m, from) {
             fits.push(g);
         }
     }
@@ -466,6 +524,62 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bootstrap's column means are `means` of the same resample, bit for bit: series
+    /// of unequal lengths (NaN past the end), NaN, infinities, zeros of both signs, values
+    /// of every magnitude, round lists of every length around the blocks of eight, in any
+    /// order and with repeats.
+    #[test]
+    fn column_means_are_the_means_of_the_resample() {
+        let rng = crate::rng::KeyedHash::new(7, Purpose::Bootstrap, 9);
+        let mut idx = 0;
+        let mut next = || {
+            idx += 1;
+            rng.at(idx)
+        };
+        for seeds in [1usize, 2, 7, 31] {
+            let samples: Vec<Vec<f64>> = (0..seeds)
+                .map(|s| {
+                    let len = 20 + (s * 7) % 13;
+                    (0..len)
+                        .map(|k| match next() % 40 {
+                            // Every seed's round 3 is -0.0: so is its every mean.
+                            _ if k == 3 => -0.0,
+                            0 => f64::NAN,
+                            1 => f64::INFINITY,
+                            2 => -0.0,
+                            3 => 0.0,
+                            w => (w as f64 + k as f64).sin() * 10f64.powi((w as i32 - 20) * 7),
+                        })
+                        .collect()
+                })
+                .collect();
+            for len in [0usize, 1, 7, 8, 9, 16, 17, 33] {
+                let rounds: Vec<usize> = (0..len)
+                    .map(|i| {
+                        if i == len / 2 {
+                            3
+                        } else {
+                            (next() % 36) as usize
+                        }
+                    })
+                    .collect();
+                let columns = Columns::new(&samples, &rounds);
+                let mut got = Vec::new();
+                for _ in 0..5 {
+                    let pick: Vec<usize> = (0..seeds)
+                        .map(|_| crate::rng::below(next(), seeds as u64) as usize)
+                        .collect();
+                    columns.means(&pick, &mut got);
+                    let want = means(&samples, |i| pick[i], 36);
+                    assert_eq!(got.len(), len);
+                    for (&k, g) in rounds.iter().zip(&got) {
+                        assert_eq!(g.to_bits(), want[k].to_bits(), "{seeds} seeds, round {k}");
+                    }
+                }
+            }
+        }
+    }
 
     /// Seeds whose squared error follows `g^k` times a per-seed factor.
     fn geometric(seeds: usize, rounds: usize, g: f64) -> Vec<Vec<f64>> {

@@ -238,6 +238,8 @@ pub struct ErrorTrace {
     /// `V^-1` row by row, and room for one node's error vector ([`state_error_abs`]).
     v_inv_rows: Vec<f64>,
     err: Vec<f64>,
+    /// Whether the whole-state errors are recorded ([`ErrorTrace::without_state_errors`]).
+    state_errors: bool,
     pub nodes: usize,
     pub abs: Vec<f64>,
     pub rel: Vec<f64>,
@@ -318,6 +320,7 @@ impl ErrorTrace {
             modal,
             v_inv_rows,
             err: vec![0.0; n],
+            state_errors: true,
             nodes,
             abs: Vec::new(),
             rel: Vec::new(),
@@ -340,6 +343,13 @@ impl ErrorTrace {
             Retain::Every(0) => Retain::Every(1),
             r => r,
         };
+        self
+    }
+    /// Leaves the whole-state errors out (`abs`, `rel`; [`ErrorTrace::round_errors`] is then
+    /// empty): no verdict rests on them, and a sweep, which asks for none, spent a tenth of
+    /// its time computing them.
+    pub fn without_state_errors(mut self) -> Self {
+        self.state_errors = false;
         self
     }
     /// Calls `hook` after every recorded round.
@@ -436,9 +446,10 @@ impl ErrorTrace {
         (numbers * std::mem::size_of::<f64>()) as u64
     }
     /// Errors of round `k`: `(abs, rel)` slices with one entry per node.
-    /// Empty when round `k` is not kept.
+    /// Empty when round `k` is not kept, or the trace is
+    /// [`without_state_errors`](ErrorTrace::without_state_errors).
     pub fn round_errors(&self, k: u64) -> (&[f64], &[f64]) {
-        let Some(s) = self.slot(k) else {
+        let Some(s) = self.slot(k).filter(|_| self.state_errors) else {
             return (&[], &[]);
         };
         let a = s * self.nodes;
@@ -695,15 +706,19 @@ impl Sink for ErrorTrace {
                 }
             }
         }
-        // `state_error` of every node, its set-up and `max(|x|, 1)` once per round.
-        let x_scale = norm(view.x).max(1.0);
-        for i in 0..self.nodes {
-            let zhat = &view.estimates[i * n..(i + 1) * n];
-            let a = state_error_abs(&self.v_inv_rows, view.x, zhat, &mut self.err);
-            self.abs.push(a);
-            self.rel.push(a / x_scale);
-            for j in 0..n {
-                self.modal_err.push(zhat[j] - view.z[j]);
+        if self.state_errors {
+            // `state_error` of every node, its set-up and `max(|x|, 1)` once per round.
+            let x_scale = norm(view.x).max(1.0);
+            for i in 0..self.nodes {
+                let zhat = &view.estimates[i * n..(i + 1) * n];
+                let a = state_error_abs(&self.v_inv_rows, view.x, zhat, &mut self.err);
+                self.abs.push(a);
+                self.rel.push(a / x_scale);
+            }
+        }
+        for (zhat, _) in view.estimates.chunks_exact(n.max(1)).zip(0..self.nodes) {
+            for (z, zj) in zhat.iter().zip(view.z) {
+                self.modal_err.push(z - zj);
             }
         }
         if let Some((xs, zs)) = &mut self.states {
@@ -771,6 +786,7 @@ mod tests {
         let system = System::new(a, c, DVector::from_vec(vec![1.0, -2.0, 0.5])).expect("system");
         let (n, nodes) = (3, 4);
         let mut t = ErrorTrace::new(system.modal().clone(), nodes);
+        let mut modal_only = ErrorTrace::new(system.modal().clone(), nodes).without_state_errors();
         let mut views = Vec::new();
         // Values of every magnitude, from 1e-300 to 1e150.
         let wild = |k: u64, j: u64| {
@@ -789,15 +805,27 @@ mod tests {
                 })
                 .collect();
             let z = [kf, -kf, 0.5];
-            t.round(&RoundView {
+            let view = RoundView {
                 round: k,
                 x: &x,
                 z: &z,
                 estimates: &estimates,
                 regular: &[true; 4],
-            });
+            };
+            t.round(&view);
+            modal_only.round(&view);
             views.push((x, estimates));
         }
+        // Without the whole-state errors: the same modal errors, digest and verdict.
+        assert_eq!(modal_only.round_errors(3), (&[][..], &[][..]));
+        assert!(modal_only.abs.is_empty() && modal_only.rel.is_empty());
+        let bits = |v: &[f64]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&modal_only.modal_err), bits(&t.modal_err));
+        assert_eq!(modal_only.digest.hex(), t.digest.hex());
+        assert_eq!(
+            format!("{:?}", modal_only.verdict(&[true; 4], 1e-6)),
+            format!("{:?}", t.verdict(&[true; 4], 1e-6))
+        );
         let mut nan = 0;
         for (k, (x, estimates)) in views.iter().enumerate() {
             let (abs, rel) = t.round_errors(k as u64);
