@@ -85,6 +85,65 @@ fn state_error_abs(v_inv: &[f64], x: &[f64], zhat: &[f64], err: &mut [f64]) -> f
     norm(err)
 }
 
+/// How many nodes' whole-state errors [`state_error_abs_lanes`] computes side by side.
+const LANES: usize = 4;
+
+/// [`state_error_abs`] of `LANES` nodes at once (their estimates one after the other in
+/// `zs`), each lane with the same operations in the same order, so the same bits; written
+/// as loops over the lanes, which the compiler turns into packed multiplications, divisions
+/// and square roots.
+fn state_error_abs_lanes(
+    v_inv: &[f64],
+    x: &[f64],
+    zs: &[f64],
+    err: &mut [[f64; LANES]],
+) -> [f64; LANES] {
+    let m = zs.len() / LANES;
+    for (r, (e, &xr)) in err.iter_mut().zip(x).enumerate() {
+        let mut xhat = [0.0; LANES];
+        for (c, v) in v_inv[r * m..(r + 1) * m].iter().enumerate() {
+            for (l, xh) in xhat.iter_mut().enumerate() {
+                *xh += v * zs[l * m + c];
+            }
+        }
+        for (e, xh) in e.iter_mut().zip(xhat) {
+            *e = xh - xr;
+        }
+    }
+    norm_lanes(err)
+}
+
+/// [`norm`] of each lane of `v`, the same bits: every lane's NaN test, largest magnitude and
+/// scaled sum of squares as `norm` computes them, its early returns as selections.
+fn norm_lanes(v: &[[f64; LANES]]) -> [f64; LANES] {
+    let (mut nan, mut scale) = ([false; LANES], [0.0_f64; LANES]);
+    for row in v {
+        for l in 0..LANES {
+            nan[l] |= row[l].is_nan();
+            scale[l] = scale[l].max(row[l].abs());
+        }
+    }
+    // `f64`'s `Sum` starts from -0.0.
+    let mut sum = [-0.0_f64; LANES];
+    for row in v {
+        for l in 0..LANES {
+            let q = row[l] / scale[l];
+            sum[l] += q * q;
+        }
+    }
+    let mut out = [0.0; LANES];
+    for l in 0..LANES {
+        out[l] = if nan[l] {
+            f64::NAN
+        } else if scale[l] == 0.0 || !scale[l].is_finite() {
+            scale[l]
+        } else {
+            scale[l] * sum[l].sqrt()
+        };
+    }
+    out
+}
+
 /// The 2-norm, scaled so that it neither overflows nor underflows for finite entries (NaN
 /// for a NaN entry).
 pub fn norm(v: &[f64]) -> f64 {
@@ -238,6 +297,7 @@ pub struct ErrorTrace {
     /// `V^-1` row by row, and room for one node's error vector ([`state_error_abs`]).
     v_inv_rows: Vec<f64>,
     err: Vec<f64>,
+    err_lanes: Vec<[f64; LANES]>,
     /// Whether the whole-state errors are recorded ([`ErrorTrace::without_state_errors`]).
     state_errors: bool,
     pub nodes: usize,
@@ -320,6 +380,7 @@ impl ErrorTrace {
             modal,
             v_inv_rows,
             err: vec![0.0; n],
+            err_lanes: vec![[0.0; LANES]; n],
             state_errors: true,
             nodes,
             abs: Vec::new(),
@@ -709,8 +770,14 @@ impl Sink for ErrorTrace {
         if self.state_errors {
             // `state_error` of every node, its set-up and `max(|x|, 1)` once per round.
             let x_scale = norm(view.x).max(1.0);
-            for i in 0..self.nodes {
-                let zhat = &view.estimates[i * n..(i + 1) * n];
+            let whole = self.nodes / LANES * LANES;
+            let (lanes, rest) = view.estimates[..self.nodes * n].split_at(whole * n);
+            for zs in lanes.chunks_exact((LANES * n).max(1)) {
+                let a = state_error_abs_lanes(&self.v_inv_rows, view.x, zs, &mut self.err_lanes);
+                self.abs.extend_from_slice(&a);
+                self.rel.extend(a.iter().map(|a| a / x_scale));
+            }
+            for zhat in rest.chunks_exact(n.max(1)) {
                 let a = state_error_abs(&self.v_inv_rows, view.x, zhat, &mut self.err);
                 self.abs.push(a);
                 self.rel.push(a / x_scale);
@@ -774,6 +841,22 @@ mod tests {
 
     /// `worst_mode_errors` is `worst_mode` of every node, bit for bit: kept and dropped
     /// rounds, NaN errors, zero and huge modal states (the rounding floor), tolerance 0.
+    /// `state_error` as it was before the trace computed it row by row and four nodes at a
+    /// time (a611403): the oracle of the test below.
+    fn state_error_as_it_was(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
+        let n = x.len().min(64);
+        let mut err = [0.0f64; 64];
+        for r in 0..n {
+            let mut xhat = 0.0;
+            for (c, z) in zhat.iter().enumerate() {
+                xhat += modal.v_inv[(r, c)] * z;
+            }
+            err[r] = xhat - x[r];
+        }
+        let abs = norm(&err[..n]);
+        (abs, abs / norm(x).max(1.0))
+    }
+
     /// The trace's whole-state errors are `state_error`'s of every node, bit for bit (the
     /// trace sets up `V^-1` and `max(|x|, 1)` once per round instead of per node): huge,
     /// tiny, NaN and infinite estimates and states, over a non-diagonal `V`.
@@ -782,9 +865,10 @@ mod tests {
         use crate::model::System;
         use nalgebra::{DMatrix, DVector};
         let a = DMatrix::from_row_slice(3, 3, &[1.1, 0.7, 0.0, 0.3, -1.05, 0.1, 0.2, 0.0, 0.5]);
-        let c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]); 4];
+        let c = vec![DMatrix::from_row_slice(1, 3, &[1.0, 0.0, 0.0]); 6];
         let system = System::new(a, c, DVector::from_vec(vec![1.0, -2.0, 0.5])).expect("system");
-        let (n, nodes) = (3, 4);
+        // Four nodes side by side, two one at a time.
+        let (n, nodes) = (3, 6);
         let mut t = ErrorTrace::new(system.modal().clone(), nodes);
         let mut modal_only = ErrorTrace::new(system.modal().clone(), nodes).without_state_errors();
         let mut views = Vec::new();
@@ -796,11 +880,18 @@ mod tests {
         for k in 0..200u64 {
             let kf = k as f64;
             let x = [wild(k, 0), -1.0 / (kf + 1.0), wild(k, 1) * 1e-3];
-            let x = if k == 5 { [f64::NAN, 0.0, 1.0] } else { x };
+            let x = match k {
+                5 => [f64::NAN, 0.0, 1.0],
+                20 => [0.0; 3],
+                _ => x,
+            };
+            // NaN and infinite estimates of nodes side by side (1, 0) and alone (5, 4);
+            // every error exactly 0 in round 20.
             let estimates: Vec<f64> = (0..nodes * n)
                 .map(|i| match (k, i) {
-                    (7, 4) => f64::NAN,
-                    (9, 2) => f64::INFINITY,
+                    (7, 4) | (11, 16) => f64::NAN,
+                    (9, 2) | (13, 13) => f64::INFINITY,
+                    (20, _) => 0.0,
                     _ => wild(k, i as u64 + 2) + x[i % n] * 0.9,
                 })
                 .collect();
@@ -810,7 +901,7 @@ mod tests {
                 x: &x,
                 z: &z,
                 estimates: &estimates,
-                regular: &[true; 4],
+                regular: &[true; 6],
             };
             t.round(&view);
             modal_only.round(&view);
@@ -823,14 +914,20 @@ mod tests {
         assert_eq!(bits(&modal_only.modal_err), bits(&t.modal_err));
         assert_eq!(modal_only.digest.hex(), t.digest.hex());
         assert_eq!(
-            format!("{:?}", modal_only.verdict(&[true; 4], 1e-6)),
-            format!("{:?}", t.verdict(&[true; 4], 1e-6))
+            format!("{:?}", modal_only.verdict(&[true; 6], 1e-6)),
+            format!("{:?}", t.verdict(&[true; 6], 1e-6))
         );
         let mut nan = 0;
         for (k, (x, estimates)) in views.iter().enumerate() {
             let (abs, rel) = t.round_errors(k as u64);
             for i in 0..nodes {
-                let (a, r) = state_error(t.modal(), x, &estimates[i * n..(i + 1) * n]);
+                let zhat = &estimates[i * n..(i + 1) * n];
+                let (a, r) = state_error_as_it_was(t.modal(), x, zhat);
+                let now = state_error(t.modal(), x, zhat);
+                assert_eq!(
+                    (now.0.to_bits(), now.1.to_bits()),
+                    (a.to_bits(), r.to_bits())
+                );
                 assert_eq!(abs[i].to_bits(), a.to_bits(), "round {k}, node {i}");
                 assert_eq!(rel[i].to_bits(), r.to_bits(), "round {k}, node {i}");
                 nan += usize::from(a.is_nan());
