@@ -1,8 +1,9 @@
 //! Memory flat in the number of rounds: every round's rows go to disk as the round is
 //! recorded (`trajectory.csv`, `modes.csv`, and with `--estimates` `state.csv` and
 //! `estimates.csv`), through a [`RoundHook`] of the run's trace, which itself keeps only a
-//! sample of rounds ([`Retain::Every`]: about [`PLOT_POINTS`] for the plot, and the latest
-//! one for the verdict) and accumulates Theorem 1's constants over every round.
+//! sample of rounds ([`Retain::Every`]: about [`PLOT_POINTS`] for the plot, fewer for a large
+//! network ([`KEPT_BYTES`]), and the latest one for the verdict) and accumulates Theorem 1's
+//! constants over every round.
 
 use anyhow::{Context, Result};
 use secest::sim::{Design, RoundView, Scenario};
@@ -14,16 +15,28 @@ use std::sync::{Arc, Mutex};
 
 /// About how many rounds a run's trace keeps for the plot, whatever its length.
 pub const PLOT_POINTS: u64 = 1000;
+/// ... and at most about this many bytes of them, for large networks: 1,000 rounds of a
+/// 10,000-node network of three modes would be 400 MB (64 MiB keeps every round of a
+/// 1,000-round run up to about 1,600 nodes of three modes) ...
+pub const KEPT_BYTES: u64 = 64 << 20;
+/// ... but never fewer than this many rounds, whatever the network.
+pub const MIN_PLOT_POINTS: u64 = 100;
 
-/// The stride of the rounds a run of `rounds` rounds keeps.
-pub fn stride(rounds: u64) -> u64 {
-    (rounds / PLOT_POINTS).max(1)
+/// The stride of the rounds a run of `rounds` rounds keeps when a kept round takes
+/// `per_round` bytes ([`ErrorTrace::bytes_per_round`]): about [`PLOT_POINTS`] rounds, fewer
+/// when they would take more than [`KEPT_BYTES`], but at least [`MIN_PLOT_POINTS`].
+pub fn stride(rounds: u64, per_round: u64) -> u64 {
+    let by_points = rounds / PLOT_POINTS;
+    let by_bytes = rounds.saturating_mul(per_round).div_ceil(KEPT_BYTES);
+    let at_most = (rounds / MIN_PLOT_POINTS).max(1);
+    by_points.max(by_bytes.min(at_most)).max(1)
 }
 
 /// A run's trace: bounded memory, Theorem 1 over every round, rows streamed by `rows`.
 pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) -> ErrorTrace {
+    let per_round = ErrorTrace::bytes_per_round(sc.graph.len(), sc.system.dim(), keep_estimates);
     let mut t = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
-        .retain(Retain::Every(stride(sc.rounds)))
+        .retain(Retain::Every(stride(sc.rounds, per_round)))
         .with_theorem1(design)
         .with_hook(Box::new(rows.clone()));
     if keep_estimates {
@@ -429,7 +442,34 @@ impl RoundHook for Rows {
 
 #[cfg(test)]
 mod tests {
-    use super::{push_exp, push_u64, RowOptions};
+    use super::{push_exp, push_u64, stride, RowOptions, KEPT_BYTES, MIN_PLOT_POINTS};
+    use secest::trace::ErrorTrace;
+
+    /// The trace keeps about 1,000 rounds, at most about `KEPT_BYTES` of them unless that
+    /// leaves fewer than `MIN_PLOT_POINTS`; every round of a short run of a network that fits.
+    #[test]
+    fn the_kept_rounds_fit_the_budget() {
+        let kept = |rounds: u64, nodes: usize| {
+            let per_round = ErrorTrace::bytes_per_round(nodes, 3, false);
+            let s = stride(rounds, per_round);
+            (rounds.div_ceil(s), rounds.div_ceil(s) * per_round)
+        };
+        // Every round of the bench's 1,000 nodes, of quickstart's 8.
+        assert_eq!(kept(1000, 1000).0, 1000);
+        assert_eq!(kept(300, 8).0, 300);
+        // A long run of a small network: about 1,000.
+        assert_eq!(kept(1_000_000, 20).0, 1000);
+        // 10,000 nodes: 400 kB a round, at most 64 MiB of them.
+        let (rounds, bytes) = kept(1000, 10_000);
+        assert!((MIN_PLOT_POINTS..=200).contains(&rounds), "{rounds}");
+        assert!(bytes <= KEPT_BYTES, "{bytes}");
+        // A million nodes: never fewer than 100 rounds.
+        assert_eq!(kept(1000, 1_000_000).0, MIN_PLOT_POINTS);
+        assert_eq!(kept(50, 1_000_000).0, 50);
+        // Absurd sizes do not overflow.
+        assert!(stride(u64::MAX, u64::MAX) >= 1);
+        assert_eq!(stride(0, u64::MAX), 1);
+    }
 
     /// The count the disk check uses is the count of rounds written.
     #[test]
