@@ -26,12 +26,64 @@ fn num(v: &Value) -> String {
     }
 }
 
+/// `summary.json` as the page reads it: everything but the channel's per-link counts, which
+/// the page does not show (it shows their totals) and which were 40 % of the file at 10,000
+/// nodes (200,000 links), parsed into a tree for nothing. `None` when it is not JSON.
+fn page_summary(text: &str) -> Option<Value> {
+    use serde::de::{DeserializeSeed, Deserializer, IgnoredAny, MapAccess, Visitor};
+    use serde_json::Map;
+    /// A map whose `skip` key is read and dropped, at the top level, or under `under`.
+    struct Skipping {
+        under: Option<&'static str>,
+        skip: &'static str,
+    }
+    impl<'de> DeserializeSeed<'de> for Skipping {
+        type Value = Value;
+        fn deserialize<D: Deserializer<'de>>(self, d: D) -> Result<Value, D::Error> {
+            d.deserialize_any(self)
+        }
+    }
+    impl<'de> Visitor<'de> for Skipping {
+        type Value = Value;
+        fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+            f.write_str("a JSON object")
+        }
+        fn visit_map<A: MapAccess<'de>>(self, mut map: A) -> Result<Value, A::Error> {
+            let mut out = Map::new();
+            while let Some(key) = map.next_key::<String>()? {
+                let value = match self.under {
+                    Some(under) if key == under => map.next_value_seed(Skipping {
+                        under: None,
+                        skip: self.skip,
+                    })?,
+                    None if key == self.skip => {
+                        map.next_value::<IgnoredAny>()?;
+                        continue;
+                    }
+                    _ => map.next_value::<Value>()?,
+                };
+                out.insert(key, value);
+            }
+            Ok(Value::Object(out))
+        }
+    }
+    let mut d = serde_json::Deserializer::from_str(text);
+    let v = Skipping {
+        under: Some("channel"),
+        skip: "per_link",
+    }
+    .deserialize(&mut d)
+    .ok()?;
+    d.end().ok()?;
+    Some(v)
+}
+
 /// Writes `dir/index.html` from what `dir` holds; returns its path.
 pub fn write_index(dir: &Path) -> Result<PathBuf> {
     let mut h = String::new();
     let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))
         .ok()
-        .and_then(|t| serde_json::from_str(&t).ok());
+        .and_then(|t| page_summary(&t));
     // Rendering any DOT file that has no picture yet (Graphviz may have been installed
     // since), within a time and size budget.
     let graphviz = render_dot_files(dir);
@@ -591,5 +643,37 @@ pub fn render_dot_files(dir: &Path) -> String {
             "not drawn: {}; the .dot files are beside this page",
             skipped.join(", ")
         )
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::page_summary;
+    use serde_json::{json, Value};
+
+    /// The page's summary is the file's, less `channel.per_link` only.
+    #[test]
+    fn the_page_reads_the_summary_without_the_per_link_counts() {
+        let full = json!({
+            "scenario": "s",
+            "per_link": [1, 2],
+            "per_node": [{"node": 0, "counters": {"per_link": 3}}],
+            "channel": {"model": "erasure", "sent": 10, "per_link": [{"from": 1, "to": 0}], "dropped": 2},
+            "process": {"deadline": {"per_link": [{"late": 1}]}},
+        });
+        let text = serde_json::to_string_pretty(&full).expect("json");
+        let got = page_summary(&text).expect("parsed");
+        let mut want = full.clone();
+        want["channel"]
+            .as_object_mut()
+            .expect("object")
+            .remove("per_link");
+        assert_eq!(got, want);
+        assert_eq!(got["channel"]["sent"], 10);
+        assert_eq!(got["channel"]["per_link"], Value::Null);
+        // Not JSON, or JSON and more: no summary.
+        assert_eq!(page_summary("{\"a\": "), None);
+        assert_eq!(page_summary("{\"a\": 1} x"), None);
+        assert_eq!(page_summary(""), None);
     }
 }
