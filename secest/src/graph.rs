@@ -156,11 +156,11 @@ impl Graph {
                 "random-robust needs 0 <= extra_p <= 1 (got {extra_p})"
             )));
         }
-        let mut adj = vec![vec![false; n]; n]; // adj[to][from]
-        for to in 0..roots {
-            for from in 0..roots {
-                adj[to][from] = from != to;
-            }
+        // In-neighbour lists (sorted and deduplicated by `from_in_lists`): O(n r) memory,
+        // where an `n x n` matrix took 100 MB at 10,000 nodes and 10 GB at 100,000.
+        let mut in_lists: Vec<Vec<usize>> = vec![Vec::new(); n];
+        for (to, list) in in_lists.iter_mut().enumerate().take(roots) {
+            list.extend((0..roots).filter(|&from| from != to));
         }
         let mut pick = CounterRng::new(seed, Purpose::Graph, 0);
         let mut idx = 0u64;
@@ -169,39 +169,51 @@ impl Graph {
             idx += 1;
             below(w, bound)
         };
-        for to in roots..n {
-            // Partial Fisher-Yates over 0..to.
-            let mut pool: Vec<usize> = (0..to).collect();
+        // A partial Fisher-Yates over `0..to` whose pool is the identity but for the
+        // positions the swaps moved (at most 2 r of them), kept aside: the same picks as a
+        // pool of `to` entries, in O(r) per node instead of O(to).
+        let mut moved: Vec<(usize, usize)> = Vec::with_capacity(2 * r);
+        let at = |moved: &[(usize, usize)], i: usize| {
+            moved.iter().find(|&&(p, _)| p == i).map_or(i, |&(_, v)| v)
+        };
+        let set = |moved: &mut Vec<(usize, usize)>, i: usize, v: usize| match moved
+            .iter_mut()
+            .find(|(p, _)| *p == i)
+        {
+            Some(e) => e.1 = v,
+            None => moved.push((i, v)),
+        };
+        for (to, list) in in_lists.iter_mut().enumerate().skip(roots) {
+            moved.clear();
             for s in 0..r {
                 let j = s + draw((to - s) as u64) as usize;
-                pool.swap(s, j);
-                adj[to][pool[s]] = true;
+                let (ps, pj) = (at(&moved, s), at(&moved, j));
+                set(&mut moved, s, pj);
+                set(&mut moved, j, ps);
+                list.push(pj);
             }
         }
         if extra_p > 0.0 {
             let mut extra = CounterRng::new(seed, Purpose::Graph, 1);
-            for to in 0..n {
+            for (to, list) in in_lists.iter_mut().enumerate() {
                 for from in 0..n {
                     if from != to && unit(extra.at((to * n + from) as u64)) < extra_p {
-                        adj[to][from] = true;
+                        list.push(from);
                     }
                 }
             }
         }
         if undirected {
-            for to in 0..n {
-                for from in 0..n {
-                    if adj[to][from] {
-                        adj[from][to] = true;
-                    }
-                }
+            let edges: Vec<(usize, usize)> = in_lists
+                .iter()
+                .enumerate()
+                .flat_map(|(to, list)| list.iter().map(move |&from| (to, from)))
+                .collect();
+            for (to, from) in edges {
+                in_lists[from].push(to);
             }
         }
-        Ok(Self::from_in_lists(
-            adj.iter()
-                .map(|row| (0..n).filter(|&f| row[f]).collect())
-                .collect(),
-        ))
+        Ok(Self::from_in_lists(in_lists))
     }
 
     /// Erdős–Rényi: every ordered pair (every unordered pair with `undirected`) is an edge
@@ -265,6 +277,94 @@ impl Graph {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// `random_robust` as it was (an `n x n` matrix and a pool of `to` entries per node,
+    /// a611403), with its parameter checks left out: the oracle of the test below.
+    fn random_robust_as_it_was(
+        n: usize,
+        r: usize,
+        roots: usize,
+        extra_p: f64,
+        undirected: bool,
+        seed: u64,
+    ) -> Result<Graph, GraphError> {
+        let mut adj = vec![vec![false; n]; n]; // adj[to][from]
+        for to in 0..roots {
+            for from in 0..roots {
+                adj[to][from] = from != to;
+            }
+        }
+        let mut pick = CounterRng::new(seed, Purpose::Graph, 0);
+        let mut idx = 0u64;
+        let mut draw = |bound: u64| {
+            let w = pick.at(idx);
+            idx += 1;
+            below(w, bound)
+        };
+        for to in roots..n {
+            // Partial Fisher-Yates over 0..to.
+            let mut pool: Vec<usize> = (0..to).collect();
+            for s in 0..r {
+                let j = s + draw((to - s) as u64) as usize;
+                pool.swap(s, j);
+                adj[to][pool[s]] = true;
+            }
+        }
+        if extra_p > 0.0 {
+            let mut extra = CounterRng::new(seed, Purpose::Graph, 1);
+            for to in 0..n {
+                for from in 0..n {
+                    if from != to && unit(extra.at((to * n + from) as u64)) < extra_p {
+                        adj[to][from] = true;
+                    }
+                }
+            }
+        }
+        if undirected {
+            for to in 0..n {
+                for from in 0..n {
+                    if adj[to][from] {
+                        adj[from][to] = true;
+                    }
+                }
+            }
+        }
+        Ok(Graph::from_in_lists(
+            adj.iter()
+                .map(|row| (0..n).filter(|&f| row[f]).collect())
+                .collect(),
+        ))
+    }
+
+    /// The sparse `random_robust` draws the same graphs as the matrix it replaced: every
+    /// size from the roots alone up, with and without extra edges and symmetrisation.
+    #[test]
+    fn random_robust_draws_the_graphs_it_drew() {
+        for (n, r, roots) in [
+            (1, 1, 1),
+            (5, 2, 2),
+            (9, 3, 4),
+            (40, 5, 6),
+            (120, 7, 7),
+            (300, 20, 24),
+        ] {
+            for extra_p in [0.0, 0.05] {
+                for undirected in [false, true] {
+                    for seed in [0, 1, 0xdead_beef] {
+                        let got = Graph::random_robust(n, r, roots, extra_p, undirected, seed)
+                            .expect("graph");
+                        let want = random_robust_as_it_was(n, r, roots, extra_p, undirected, seed)
+                            .expect("graph");
+                        assert_eq!(
+                            got.in_nbrs, want.in_nbrs,
+                            "{n} {r} {roots} {extra_p} {undirected} {seed}"
+                        );
+                        assert_eq!(got.out_nbrs, want.out_nbrs);
+                    }
+                }
+            }
+        }
+    }
 
     #[test]
     fn edge_list_validation() {
