@@ -430,9 +430,10 @@ fn observer_weights_are_configurable() {
     }
 }
 
-/// The design phase does not read the scenario's seed, so a sweep designs each point once
-/// for all its seeds (`orchestrator/src/experiment.rs`, `seed_runs`): for every embedded
-/// scenario, two seeds give the same design (or the same refusal).
+/// The design phase does not read the scenario's seed, nor does the centralized filter a
+/// noisy run is measured against, so a sweep makes both once per point for all its seeds
+/// (`orchestrator/src/experiment.rs`, `seed_runs`): for every embedded scenario, two seeds
+/// give the same design (or the same refusal) and the same filter.
 #[test]
 fn the_design_does_not_depend_on_the_seed() {
     for (name, _) in scenario::EMBEDDED {
@@ -440,10 +441,19 @@ fn the_design_does_not_depend_on_the_seed() {
         let design = |seed: u64| {
             let mut sc = sc.clone();
             sc.seed = seed;
-            format!("{:?}", secest::sim::Design::new(&sc))
+            let design = secest::sim::Design::new(&sc);
+            let filter = design
+                .as_ref()
+                .ok()
+                .map(|d| secest::trace::ErrorTrace::yardstick(&sc, d));
+            format!("{design:?} {filter:?}")
         };
         let a = design(sc.seed);
         assert_eq!(a, design(sc.seed.wrapping_add(987_654_321)), "{name}");
         assert_eq!(a, design(u64::MAX), "{name}");
     }
+    // Not vacuous for the filter: the noisy scenario has one.
+    let noisy = config("noisy-plant");
+    let d = secest::sim::Design::new(&noisy).expect("design");
+    assert!(secest::trace::ErrorTrace::yardstick(&noisy, &d).is_some());
 }

@@ -242,11 +242,11 @@ impl SeedNoise {
     }
 }
 
-/// One seed of a point, with the point's design (the design phase does not read the seed:
-/// `secest::sim::Design::new`, and a test).
+/// One seed of a point, with the point's design and centralized filter (neither reads the
+/// seed: `secest::sim::Design::new`, `ErrorTrace::yardstick`, and a test).
 fn run_seed(
     loaded: &scenario::Loaded,
-    design: &Design,
+    (design, yardstick): (&Design, &Option<secest::kalman::Centralized>),
     seed: u64,
     at: &[u64],
 ) -> Result<(SeedResult, Vec<mss::Group>)> {
@@ -257,7 +257,7 @@ fn run_seed(
         ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).without_state_errors();
     if sc.system.noise().is_some() {
         // The same window as a run's summary: the second half of the rounds.
-        trace = trace.with_steady_mse(&sc, design, sc.rounds / 2);
+        trace = trace.with_steady_mse_filter(&sc, sc.rounds / 2, yardstick.clone());
     }
     let outcome = simulate(&sc, design, &mut trace)?;
     let noise = SeedNoise::of(&trace, &design.regular);
@@ -474,13 +474,16 @@ fn seed_runs(
     // Once per point, not per seed: a third of a small scenario's seed went to its
     // observers' Riccati iterations.
     let design = Design::new(sc)?;
+    // So is the centralized filter a noisy point's seeds are measured against.
+    let yardstick = ErrorTrace::yardstick(sc, &design);
     let results: Vec<Result<SeedResult>> = offsets
         .par_iter()
         .map(|&s| {
             if interrupt.load(Ordering::SeqCst) {
                 bail!("interrupted");
             }
-            let r = run_seed(loaded, &design, sc.seed.wrapping_add(s), at).map(|r| r.0);
+            let point = (&design, &yardstick);
+            let r = run_seed(loaded, point, sc.seed.wrapping_add(s), at).map(|r| r.0);
             if let Some(b) = bar {
                 b.inc(1);
             }

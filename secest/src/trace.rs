@@ -429,25 +429,40 @@ impl ErrorTrace {
     /// the nodes `design` marks regular beside it, with the same noise draws (`seed`) as the
     /// plant ([`SteadyMse`]). The filter is left out when it cannot be designed (an unstable
     /// mode no regular node detects).
-    pub fn with_steady_mse(
-        mut self,
+    pub fn with_steady_mse(self, sc: &crate::sim::Scenario, design: &Design, from: u64) -> Self {
+        let filter = Self::yardstick(sc, design);
+        self.with_steady_mse_filter(sc, from, filter)
+    }
+    /// The centralized Kalman filter [`ErrorTrace::with_steady_mse`] runs beside a noisy
+    /// run, freshly designed (`None` without noise, or when it cannot be designed). It does
+    /// not depend on the seed: a sweep designs it once per point.
+    pub fn yardstick(
         sc: &crate::sim::Scenario,
         design: &Design,
+    ) -> Option<crate::kalman::Centralized> {
+        let noise = sc.system.noise()?;
+        let nodes = sc.graph.len();
+        let c: Vec<nalgebra::DMatrix<f64>> = (0..nodes).map(|i| sc.system.c(i).clone()).collect();
+        let regular: Vec<usize> = (0..nodes).filter(|&i| design.regular[i]).collect();
+        crate::kalman::Centralized::new(sc.system.modal(), &c, noise, regular).ok()
+    }
+    /// [`ErrorTrace::with_steady_mse`] with its filter given ([`ErrorTrace::yardstick`] of
+    /// the same scenario and design, as designed, before any step).
+    pub fn with_steady_mse_filter(
+        mut self,
+        sc: &crate::sim::Scenario,
         from: u64,
+        filter: Option<crate::kalman::Centralized>,
     ) -> Self {
         let n = self.modal.lambdas.len();
-        let yardstick = sc.system.noise().and_then(|noise| {
-            let c: Vec<nalgebra::DMatrix<f64>> =
-                (0..self.nodes).map(|i| sc.system.c(i).clone()).collect();
-            let regular: Vec<usize> = (0..self.nodes).filter(|&i| design.regular[i]).collect();
-            let filter = crate::kalman::Centralized::new(&self.modal, &c, noise, regular).ok()?;
-            Some(Yardstick {
-                filter,
-                y: c.iter().map(|ci| Vec::with_capacity(ci.nrows())).collect(),
-                system: sc.system.clone(),
-                seed: sc.seed,
-                sums: vec![0.0; n],
-            })
+        let yardstick = sc.system.noise().and(filter).map(|filter| Yardstick {
+            filter,
+            y: (0..self.nodes)
+                .map(|i| Vec::with_capacity(sc.system.c(i).nrows()))
+                .collect(),
+            system: sc.system.clone(),
+            seed: sc.seed,
+            sums: vec![0.0; n],
         });
         self.mse = Some(SteadyMse {
             from,
