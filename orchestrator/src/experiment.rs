@@ -246,7 +246,8 @@ impl SeedNoise {
 /// seed: `secest::sim::Design::new`, `ErrorTrace::yardstick`, and a test).
 fn run_seed(
     loaded: &scenario::Loaded,
-    (design, yardstick): (&Design, &Option<secest::kalman::Centralized>),
+    design: &Design,
+    yardstick: &Option<secest::kalman::Centralized>,
     seed: u64,
     at: &[u64],
 ) -> Result<(SeedResult, Vec<mss::Group>)> {
@@ -482,8 +483,8 @@ fn seed_runs(
             if interrupt.load(Ordering::SeqCst) {
                 bail!("interrupted");
             }
-            let point = (&design, &yardstick);
-            let r = run_seed(loaded, point, sc.seed.wrapping_add(s), at).map(|r| r.0);
+            let seed = sc.seed.wrapping_add(s);
+            let r = run_seed(loaded, &design, &yardstick, seed, at).map(|r| r.0);
             if let Some(b) = bar {
                 b.inc(1);
             }

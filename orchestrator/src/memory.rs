@@ -3,7 +3,8 @@
 //! the latest; every round's rows are streamed to disk as they are recorded:
 //! [`crate::stream`]), so what grows with a run's length is its files: `simulate` and `run`
 //! estimate them before the first round, say so when they take much of the disk, and refuse
-//! a run whose files would not fit instead of failing hours in. The memory figure is checked the same way.
+//! a run whose files would not fit instead of failing hours in. The memory figure is checked
+//! the same way.
 
 use anyhow::Result;
 use secest::sim::Scenario;
@@ -44,7 +45,7 @@ impl Need {
         let per_round =
             ErrorTrace::bytes_per_round(sc.graph.len(), sc.system.dim(), keep_estimates);
         let rounds = sc.rounds;
-        let kept = rounds.min(rounds / crate::stream::stride(rounds, per_round) + 2);
+        let kept = rounds.min(rounds / crate::stream::kept_stride(sc, keep_estimates) + 2);
         let mut disk_per_round = nodes * TRAJECTORY_ROW + nodes * n * MODES_ROW;
         let low_per_round = nodes * TRAJECTORY_ROW_MIN + nodes * n * MODES_ROW_MIN;
         if keep_estimates {

@@ -32,11 +32,16 @@ pub fn stride(rounds: u64, per_round: u64) -> u64 {
     by_points.max(by_bytes.min(at_most)).max(1)
 }
 
+/// The stride of the rounds [`trace`] keeps for `sc` (what the memory preflight counts too).
+pub fn kept_stride(sc: &Scenario, keep_estimates: bool) -> u64 {
+    let per_round = ErrorTrace::bytes_per_round(sc.graph.len(), sc.system.dim(), keep_estimates);
+    stride(sc.rounds, per_round)
+}
+
 /// A run's trace: bounded memory, Theorem 1 over every round, rows streamed by `rows`.
 pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) -> ErrorTrace {
-    let per_round = ErrorTrace::bytes_per_round(sc.graph.len(), sc.system.dim(), keep_estimates);
     let mut t = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
-        .retain(Retain::Every(stride(sc.rounds, per_round)))
+        .retain(Retain::Every(kept_stride(sc, keep_estimates)))
         .with_theorem1(design)
         .with_hook(Box::new(rows.clone()));
     if keep_estimates {
