@@ -10,6 +10,7 @@ use crate::bus::run_config;
 use iceoryx2::node::NodeState;
 use iceoryx2::prelude::*;
 use std::path::{Path as FsPath, PathBuf};
+use std::time::Duration;
 
 /// Where runs live: `$SECEST_RUN_DIR`, else `/dev/shm/secest-<uid>` when `/dev/shm` exists
 /// (a tmpfs: iceoryx2 creates a few hundred files per run, which on a disk file system such
@@ -135,9 +136,74 @@ pub fn leftovers(prefix: &str) -> Vec<PathBuf> {
     shm_entries(prefix)
 }
 
+/// How long a process may leave a segment it has just created without a size: it sizes it
+/// right after creating it (microseconds), so one still empty after this was abandoned.
+const SIZING: Duration = Duration::from_millis(500);
+
+/// Removes the run's abandoned, never-sized shared-memory segments, and returns them: a
+/// process killed between creating a segment (`shm_open`) and sizing it (`ftruncate`) leaves
+/// an empty `/dev/shm` entry, which iceoryx2 0.10 can never open and waits on without end
+/// (`posix_shared_memory`'s `open_impl` retries a mapping of size zero with no timeout), in
+/// its own stale-resource cleanup too: an orchestrator whose children were killed during
+/// their start-up hung in its cleanup, and every later run's sweep with it. An empty entry
+/// younger than [`SIZING`] may be one a live process is sizing: it is looked at again once
+/// it is that old (so this waits at most that long, and only when there is such an entry).
+pub fn remove_unsized_segments(prefix: &str) -> Vec<PathBuf> {
+    remove_unsized_in(FsPath::new("/dev/shm"), prefix, SIZING)
+}
+
+fn remove_unsized_in(dir: &FsPath, prefix: &str, sizing: Duration) -> Vec<PathBuf> {
+    let empty_for = |p: &FsPath| {
+        std::fs::symlink_metadata(p)
+            .ok()
+            .filter(|m| m.is_file() && m.len() == 0)
+            .map(|m| {
+                m.modified()
+                    .ok()
+                    .and_then(|t| t.elapsed().ok())
+                    .unwrap_or(Duration::ZERO)
+            })
+    };
+    let entries = std::fs::read_dir(dir).map(|d| {
+        d.filter_map(Result::ok)
+            .filter(|e| e.file_name().to_string_lossy().starts_with(prefix))
+            .map(|e| e.path())
+            .collect::<Vec<_>>()
+    });
+    let mut young = Vec::new();
+    let mut removed = Vec::new();
+    for p in entries.unwrap_or_default() {
+        match empty_for(&p) {
+            Some(age) if age >= sizing => {
+                if std::fs::remove_file(&p).is_ok() {
+                    removed.push(p);
+                }
+            }
+            Some(age) => young.push((p, sizing - age)),
+            None => {}
+        }
+    }
+    if let Some(wait) = young.iter().map(|(_, w)| *w).max() {
+        std::thread::sleep(wait);
+        for (p, _) in young {
+            if empty_for(&p).is_some() && std::fs::remove_file(&p).is_ok() {
+                removed.push(p);
+            }
+        }
+    }
+    removed
+}
+
+/// The run prefix of an iceoryx2 configuration.
+fn prefix_of_config(cfg: &Config) -> String {
+    String::from_utf8_lossy(cfg.global.prefix.as_bytes()).into_owned()
+}
+
 /// Removes the resources of the run's dead processes (after a `kill -9`), so the live ones
-/// stop delivering to them; returns how many were removed.
+/// stop delivering to them; returns how many were removed. (The run's abandoned, unsized
+/// segments first: [`remove_unsized_segments`].)
 pub fn remove_dead_nodes(cfg: &Config) -> usize {
+    remove_unsized_segments(&prefix_of_config(cfg));
     let mut removed = 0;
     let _ = Node::<ipc::Service>::list(cfg, |state| {
         if let NodeState::Dead(view) = state {
@@ -153,6 +219,7 @@ pub fn remove_dead_nodes(cfg: &Config) -> usize {
 /// Removes what is left of a run whose processes have all exited (or died).
 pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
     let mut removed = Removed::default();
+    removed.forced = remove_unsized_segments(prefix);
     if let Ok(cfg) = run_config(prefix, &format!("{}/", root.display())) {
         let _ = Node::<ipc::Service>::list(&cfg, |state| {
             match state {
@@ -254,6 +321,140 @@ mod tests {
         );
         // The longest default fits the 26 bytes the socket paths leave for it.
         assert!(default_base(u32::MAX, true).as_os_str().len() <= 26);
+    }
+
+    /// The child of the test below: a bus with an outbox and an inbox connected (so a
+    /// publisher, a subscriber and their connection in `/dev/shm`), then a file `ready` in
+    /// `dir`, then waiting to be killed.
+    fn unsized_child(dir: &FsPath, prefix: &str) {
+        use crate::bus::{Bus, Doorbells, InboxCaps, Ring};
+        use crate::wire::Endpoint;
+        let bells =
+            Doorbells::create(&dir.join(Doorbells::FILE), 2).unwrap_or_else(|e| panic!("{e}"));
+        let cfg =
+            run_config(prefix, &format!("{}/", dir.display())).unwrap_or_else(|e| panic!("{e}"));
+        let bus = Bus::new(&cfg, "child", bells).unwrap_or_else(|e| panic!("{e}"));
+        let caps = InboxCaps {
+            publishers: 2,
+            buffer: 4,
+            nodes: 4,
+        };
+        let to = Endpoint::Node(1);
+        let mut out = bus
+            .outbox(to, caps, 16, Ring::Always)
+            .unwrap_or_else(|e| panic!("{e}"));
+        let _inbox = bus.mailbox(to, caps).unwrap_or_else(|e| panic!("{e}"));
+        out.post(vec![1; 3]);
+        while out.held() > 0 {
+            std::thread::sleep(Duration::from_millis(5));
+            out.flush();
+        }
+        std::fs::write(dir.join("ready"), b"").unwrap_or_else(|e| panic!("{e}"));
+        std::thread::sleep(Duration::from_secs(600));
+    }
+
+    /// A process killed between creating a segment and sizing it leaves an empty `/dev/shm`
+    /// entry that iceoryx2 waits on forever: made here from a killed child's connection
+    /// (emptied and made write-only, what `shm_open` leaves), the run's cleanup removes it
+    /// and finishes, and nothing of the run is left. (Without `remove_unsized_segments`,
+    /// `remove_run` never returns: the test then fails on its deadline.)
+    #[test]
+    fn a_segment_a_killed_process_left_unsized_does_not_hang_the_cleanup() {
+        use std::os::unix::fs::PermissionsExt;
+        const CHILD: &str = "SECEST_TEST_UNSIZED_CHILD";
+        let prefix = format!("secest_unsz_{}_", std::process::id() % 100_000);
+        if let Some(dir) = std::env::var_os(CHILD) {
+            let prefix = std::env::var("SECEST_TEST_UNSIZED_PREFIX").unwrap_or(prefix);
+            unsized_child(FsPath::new(&dir), &prefix);
+            return;
+        }
+        let dir = scratch("unsized");
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let exe = std::env::current_exe().unwrap_or_else(|e| panic!("{e}"));
+        let mut child = std::process::Command::new(exe)
+            .args([
+                "--exact",
+                "cleanup::tests::a_segment_a_killed_process_left_unsized_does_not_hang_the_cleanup",
+                "--nocapture",
+                "--test-threads=1",
+            ])
+            .env(CHILD, &dir)
+            .env("SECEST_TEST_UNSIZED_PREFIX", &prefix)
+            .stdout(std::process::Stdio::null())
+            .spawn()
+            .unwrap_or_else(|e| panic!("{e}"));
+        let deadline = std::time::Instant::now() + Duration::from_secs(60);
+        let ready = loop {
+            if dir.join("ready").exists() {
+                break true;
+            }
+            if std::time::Instant::now() > deadline || child.try_wait().ok().flatten().is_some() {
+                break false;
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        };
+        child.kill().unwrap_or_else(|e| panic!("{e}"));
+        child.wait().unwrap_or_else(|e| panic!("{e}"));
+        assert!(ready, "the child did not set up its connection");
+        let connection = leftovers(&prefix)
+            .into_iter()
+            .find(|p| p.to_string_lossy().ends_with(".connection"))
+            .unwrap_or_else(|| panic!("the killed child left no connection"));
+        let f = std::fs::OpenOptions::new()
+            .write(true)
+            .open(&connection)
+            .unwrap_or_else(|e| panic!("{e}"));
+        f.set_len(0).unwrap_or_else(|e| panic!("{e}"));
+        drop(f);
+        std::fs::set_permissions(&connection, std::fs::Permissions::from_mode(0o200))
+            .unwrap_or_else(|e| panic!("{e}"));
+        let (tx, rx) = std::sync::mpsc::channel();
+        let (p, d) = (prefix.clone(), dir.clone());
+        std::thread::spawn(move || {
+            let _ = tx.send(remove_run(&p, &d));
+        });
+        let removed = rx
+            .recv_timeout(Duration::from_secs(60))
+            .unwrap_or_else(|_| panic!("the run's cleanup did not finish within 60 s"));
+        assert!(removed.forced.contains(&connection), "{removed:?}");
+        assert_eq!(removed.dead_nodes, 1, "{removed:?}");
+        assert_eq!(leftovers(&prefix), Vec::<PathBuf>::new());
+        assert!(!dir.exists(), "the run directory is left");
+    }
+
+    /// An empty entry is removed once it is [`SIZING`] old (a younger one is waited for),
+    /// one that was sized meanwhile, or has a size, or another prefix, is kept.
+    #[test]
+    fn only_the_prefixs_entries_that_stay_empty_are_removed() {
+        let dir = scratch("unsized-entries");
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let make = |name: &str, len: u64| {
+            let p = dir.join(name);
+            let f = std::fs::File::create(&p).unwrap_or_else(|e| panic!("{e}"));
+            f.set_len(len).unwrap_or_else(|e| panic!("{e}"));
+            p
+        };
+        let empty = make("sseA_x.connection", 0);
+        let sized = make("sseA_y.connection", 64);
+        let other = make("sseB_z.connection", 0);
+        let late = make("sseA_w.connection", 0);
+        // Sized while the cleanup waits for it to be old enough.
+        let l = late.clone();
+        let sizer = std::thread::spawn(move || {
+            std::thread::sleep(Duration::from_millis(100));
+            let f = std::fs::OpenOptions::new()
+                .write(true)
+                .open(&l)
+                .unwrap_or_else(|e| panic!("{e}"));
+            f.set_len(8).unwrap_or_else(|e| panic!("{e}"));
+        });
+        let removed = remove_unsized_in(&dir, "sseA_", Duration::from_millis(400));
+        sizer
+            .join()
+            .unwrap_or_else(|_| panic!("the sizer panicked"));
+        assert_eq!(removed, vec![empty.clone()]);
+        assert!(!empty.exists() && sized.exists() && other.exists() && late.exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     fn scratch(name: &str) -> PathBuf {

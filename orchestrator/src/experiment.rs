@@ -813,6 +813,30 @@ fn build_points(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> Res
         !opts.vary.is_empty(),
         "give at least one --vary KEY=V1,V2,..."
     );
+    // Two `--vary` of one key (or of a key and a key inside it) would label each point with
+    // a value the other one overwrote.
+    for (i, a) in opts.vary.iter().enumerate() {
+        for b in &opts.vary[i + 1..] {
+            let inside = |outer: &str, inner: &str| {
+                inner
+                    .strip_prefix(outer)
+                    .is_some_and(|rest| rest.starts_with('.') || rest.starts_with('['))
+            };
+            anyhow::ensure!(
+                a.key != b.key,
+                "--vary {}: the key is varied twice (give its values in one --vary)",
+                a.key
+            );
+            if let Some((outer, inner)) = [(&a.key, &b.key), (&b.key, &a.key)]
+                .into_iter()
+                .find(|(o, i)| inside(o, i))
+            {
+                anyhow::bail!(
+                    "--vary {inner} is inside --vary {outer}: one would overwrite the other (vary one of them)"
+                );
+            }
+        }
+    }
     let mut grid: Vec<Vec<(String, String)>> = vec![vec![]];
     for v in &opts.vary {
         grid = grid

@@ -477,6 +477,15 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             sc.graph.len()
         );
     }
+    if let Some(victim) = opts.forge_as {
+        // (Before anything is started: a run stopped during its processes' start-up is
+        // one whose cleanup has the most to do.)
+        anyhow::ensure!(
+            victim < sc.graph.len(),
+            "--forge-as {victim}: the graph has nodes 0..{}",
+            sc.graph.len()
+        );
+    }
     // Where everyone runs: one host, or the hosts file's placement (checked before anything
     // is created).
     let hosts_file = match &opts.hosts {
@@ -645,10 +654,6 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             }
         }
         if let Some(victim) = opts.forge_as {
-            anyhow::ensure!(
-                victim < nodes,
-                "--forge-as {victim}: the graph has nodes 0..{nodes}"
-            );
             let mut l = launch_for(Endpoint::Node(victim as u32));
             l.keys.clear(); // the forger knows no key at all
             children.list.push((

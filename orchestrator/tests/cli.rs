@@ -192,6 +192,22 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         "nothing is written for a bad scenario"
     );
 
+    // A forger for a node the graph does not have: refused before anything starts.
+    let o = orchestrator(&[
+        "run",
+        "--forge-as",
+        "99",
+        "--out",
+        dir.join("forge").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--forge-as 99: the graph has nodes 0..12"),
+        "{err}"
+    );
+    assert!(!dir.join("forge").join("summary.json").exists());
+
     let o = orchestrator(&["check", "no-such-scenario"]);
     assert_eq!(o.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&o.stderr).contains("no embedded scenario"));
@@ -440,6 +456,37 @@ fn sweep_keys_and_values_are_checked_first() {
         "{err}"
     );
     assert!(!fresh.exists(), "nothing is written");
+    // One key varied twice, or a key and a key inside it: refused (the rows would be
+    // labelled with values another --vary overwrote).
+    for (a, b, want) in [
+        ("channel.p=0.1,0.2", "channel.p=0.3", "varied twice"),
+        (
+            "adversary[0]={strategy=\"silent\"}",
+            "adversary[0].nodes=[1]",
+            "inside --vary adversary[0]",
+        ),
+        (
+            "system.x0=[1, 2, 3]",
+            "system=1",
+            "--vary system.x0 is inside --vary system",
+        ),
+    ] {
+        let o = orchestrator(&[
+            "sweep",
+            "theorem2-worst-case",
+            "--vary",
+            a,
+            "--vary",
+            b,
+            "--quiet",
+            "--out",
+            fresh.to_str().unwrap(),
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{a} {b}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{a} {b}: {err}");
+        assert!(!fresh.exists(), "nothing is written");
+    }
     let o = orchestrator(&[
         "sweep",
         "quickstart",
