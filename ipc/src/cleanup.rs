@@ -174,13 +174,9 @@ fn remove_unsized_in(dir: &FsPath, prefix: &str, sizing: Duration) -> Vec<PathBu
     let mut removed = Vec::new();
     for p in entries.unwrap_or_default() {
         match empty_for(&p) {
-            Some(age) if age >= sizing => {
-                if std::fs::remove_file(&p).is_ok() {
-                    removed.push(p);
-                }
-            }
-            Some(age) => young.push((p, sizing - age)),
-            None => {}
+            Some(age) if age >= sizing && std::fs::remove_file(&p).is_ok() => removed.push(p),
+            Some(age) if age < sizing => young.push((p, sizing - age)),
+            _ => {}
         }
     }
     if let Some(wait) = young.iter().map(|(_, w)| *w).max() {
@@ -218,8 +214,10 @@ pub fn remove_dead_nodes(cfg: &Config) -> usize {
 
 /// Removes what is left of a run whose processes have all exited (or died).
 pub fn remove_run(prefix: &str, root: &FsPath) -> Removed {
-    let mut removed = Removed::default();
-    removed.forced = remove_unsized_segments(prefix);
+    let mut removed = Removed {
+        forced: remove_unsized_segments(prefix),
+        ..Removed::default()
+    };
     if let Ok(cfg) = run_config(prefix, &format!("{}/", root.display())) {
         let _ = Node::<ipc::Service>::list(&cfg, |state| {
             match state {
