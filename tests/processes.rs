@@ -332,6 +332,74 @@ fn interrupt_writes_partial_results() {
     assert_eq!(s["processes"]["leftover_shm"], Value::Array(vec![]));
 }
 
+/// A second Ctrl-C (or SIGTERM) does not wait for the run to wind down: the orchestrator exits at once
+/// with 130, saying so (a run stuck in its wind-down still ends when asked twice), and its
+/// processes go with it.
+#[test]
+fn a_second_interrupt_exits_at_once() {
+    let _serial = procs::serial();
+    let dir = scratch("sigint2");
+    let out = dir.join("out");
+    let status = dir.join("status");
+    let child = start_run(
+        &[
+            "theorem1-schedule",
+            "--rounds",
+            "14000",
+            "--quiet",
+            "--status",
+            status.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        &dir,
+    );
+    let pid = child.id();
+    let start = Instant::now();
+    while std::fs::read_to_string(&status)
+        .ok()
+        .and_then(|s| s.trim().parse::<u64>().ok())
+        .unwrap_or(0)
+        < 100
+    {
+        assert!(
+            start.elapsed() < Duration::from_secs(120),
+            "watchdog: the run recorded no rounds"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let kids = procs::children_of(pid);
+    assert!(!kids.is_empty(), "the run's processes");
+    // SAFETY: signalling our own child, twice in a row (two signals of one kind sent
+    // together may arrive as one: SIGINT, then SIGTERM, which the orchestrator takes alike).
+    unsafe {
+        libc::kill(pid as i32, libc::SIGINT);
+        libc::kill(pid as i32, libc::SIGTERM);
+    }
+    let (st, _, err) = wait(child, "twice interrupted run", Duration::from_secs(120));
+    assert_eq!(st.code(), Some(130), "{err}");
+    assert!(err.contains("interrupted again: exiting now"), "{err}");
+    // Its processes see it gone and exit.
+    let start = Instant::now();
+    let alive = |k: &u32| {
+        std::fs::read_to_string(format!("/proc/{k}/stat"))
+            .ok()
+            .and_then(|st| {
+                st.rsplit(')')
+                    .next()
+                    .map(|r| r.trim_start().starts_with('Z'))
+            })
+            .is_some_and(|zombie| !zombie)
+    };
+    while kids.iter().any(alive) {
+        assert!(
+            start.elapsed() < Duration::from_secs(60),
+            "the run's processes outlived the orchestrator"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
 /// `kill -9` of the orchestrator: every process of the run dies with it, and the next run
 /// removes what the dead run left in shared memory.
 #[test]

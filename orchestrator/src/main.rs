@@ -278,6 +278,37 @@ enum Command {
     },
 }
 
+/// How long a run or a sweep may take to wind down after Ctrl-C (or `SIGTERM`, `SIGHUP`)
+/// before the process exits anyway.
+const WIND_DOWN: Duration = Duration::from_secs(30);
+
+/// The flag Ctrl-C (`SIGINT`, `SIGTERM`, `SIGHUP`) sets: the run or sweep then stops and
+/// writes what it has. A second signal, or [`WIND_DOWN`] after the first, exits at once
+/// with status 130 (a run's processes exit when they see the orchestrator gone, and what
+/// they leave is cleaned up by the next run): a process stuck where it does not look at
+/// the flag still ends when asked.
+fn on_interrupt() -> anyhow::Result<Arc<AtomicBool>> {
+    let interrupt = Arc::new(AtomicBool::new(false));
+    let flag = interrupt.clone();
+    ctrlc::set_handler(move || {
+        if flag.swap(true, Ordering::SeqCst) {
+            eprintln!("interrupted again: exiting now");
+            std::process::exit(130);
+        }
+        eprintln!("interrupted: stopping and writing what there is (again to exit at once)");
+        std::thread::spawn(|| {
+            std::thread::sleep(WIND_DOWN);
+            eprintln!(
+                "still winding down {} s after the interrupt: exiting now",
+                WIND_DOWN.as_secs()
+            );
+            std::process::exit(130);
+        });
+    })
+    .context("installing the Ctrl-C handler")?;
+    Ok(interrupt)
+}
+
 fn main() -> ExitCode {
     // `orchestrator ... | head` ends quietly, as Unix tools do, instead of panicking on the
     // broken pipe: the default action of SIGPIPE (Rust ignores it by default).
@@ -418,12 +449,7 @@ fn run() -> Result<ExitCode> {
                 }
             };
             let loaded = prepare(config.as_deref(), &overrides, &out)?;
-            let interrupt = Arc::new(AtomicBool::new(false));
-            {
-                let flag = interrupt.clone();
-                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
-                    .context("installing the Ctrl-C handler")?;
-            }
+            let interrupt = on_interrupt()?;
             let opts = run::RunOptions {
                 window,
                 kill_at,
@@ -533,12 +559,7 @@ fn run() -> Result<ExitCode> {
                     .build_global()
                     .context("setting the number of jobs")?;
             }
-            let interrupt = Arc::new(AtomicBool::new(false));
-            {
-                let flag = interrupt.clone();
-                ctrlc::set_handler(move || flag.store(true, Ordering::SeqCst))
-                    .context("installing the Ctrl-C handler")?;
-            }
+            let interrupt = on_interrupt()?;
             let opts = experiment::SweepOptions {
                 vary,
                 seeds,

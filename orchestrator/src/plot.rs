@@ -133,6 +133,9 @@ fn emptiest_corner(fig: &Figure, x0: f64, x1: f64, y0: f64, y1: f64) -> SeriesLa
     }
 }
 
+/// The largest magnitude an axis reaches (a finite span of ticks on either kind of axis).
+const Y_MAX: f64 = 1e300;
+
 fn bounds(fig: &Figure) -> (f64, f64, f64, f64) {
     let mut xs = (f64::INFINITY, f64::NEG_INFINITY);
     let mut ys = (f64::INFINITY, f64::NEG_INFINITY);
@@ -160,11 +163,16 @@ fn bounds(fig: &Figure) -> (f64, f64, f64, f64) {
     if let XTicks::Categories(names) = &fig.x_ticks {
         xs = (-0.5, names.len().max(1) as f64 - 0.5);
     }
+    // Finite axes whatever the data (an adversary's value near `f64::MAX` made the log
+    // axis' upper end infinite, and plotters then looked for its ticks without end): what
+    // lies beyond `Y_MAX` is drawn at the frame's edge.
     if fig.log_y {
-        ys = (ys.0.max(1e-300) / 3.0, ys.1 * 3.0);
+        let lo = ys.0.clamp(1e-300, Y_MAX) / 3.0;
+        ys = (lo, (ys.1 * 3.0).min(Y_MAX).max(lo * 10.0));
     } else {
-        let pad = (ys.1 - ys.0).abs().max(1e-12) * 0.05;
-        ys = (ys.0 - pad, ys.1 + pad);
+        let (lo, hi) = (ys.0.max(-Y_MAX), ys.1.min(Y_MAX));
+        let pad = (hi - lo).abs().max(1e-12) * 0.05;
+        ys = (lo - pad, hi + pad);
     }
     (xs.0, xs.1, ys.0, ys.1)
 }
@@ -362,6 +370,52 @@ pub fn write(fig: &Figure, dir: &Path, stem: &str) -> Result<Vec<std::path::Path
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Values at the ends of `f64` (an adversary's constant of `1e308`, subnormal errors) on
+    /// a log and a linear axis: drawn, within a deadline (the log axis once looked for its
+    /// ticks without end), with finite bounds.
+    #[test]
+    fn figures_of_extreme_values_are_drawn() {
+        let dir = std::env::temp_dir().join(format!("secest-plot-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let extremes = [1e308, f64::MAX, -f64::MAX, 1e-320, 5e-324, 1.0];
+        for (i, log_y) in [true, false].into_iter().enumerate() {
+            for (j, pair) in extremes.windows(2).enumerate() {
+                let fig = Figure {
+                    title: "extremes".into(),
+                    x_label: "round".into(),
+                    y_label: "error".into(),
+                    log_y,
+                    series: vec![Series {
+                        label: "s".into(),
+                        points: vec![(0.0, pair[0]), (1.0, pair[1])],
+                        color: palette(0),
+                        dashed: false,
+                        markers: true,
+                    }],
+                    notes: Vec::new(),
+                    hline: Some((1e-6, "tol".into())),
+                    x_ticks: XTicks::Auto,
+                };
+                let (x0, x1, y0, y1) = bounds(&fig);
+                assert!(
+                    [x0, x1, y0, y1].iter().all(|v| v.is_finite()) && y0 < y1,
+                    "{pair:?}, log {log_y}: {:?}",
+                    (x0, x1, y0, y1)
+                );
+                let (tx, rx) = std::sync::mpsc::channel();
+                let d = dir.clone();
+                std::thread::spawn(move || {
+                    let _ = tx.send(write(&fig, &d, &format!("x{i}{j}")).map(|_| ()));
+                });
+                let drawn = rx
+                    .recv_timeout(std::time::Duration::from_secs(60))
+                    .unwrap_or_else(|_| panic!("{pair:?}, log {log_y}: not drawn within 60 s"));
+                assert!(drawn.is_ok(), "{pair:?}, log {log_y}: {drawn:?}");
+            }
+        }
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 
     #[test]
     fn the_palette_stays_distinct_and_never_black() {
