@@ -66,6 +66,46 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
         "{}",
         s["processes"]
     );
+    // The printed summary says what the network did, the figures of summary.json (the
+    // modelled channel's counts, which read "0 late" on a perfect channel, are labelled as
+    // such).
+    let dir = scratch("dl-human");
+    let out = dir.join("out");
+    let (st, stdout, err) = wait(
+        start_run_env(
+            &[
+                "quickstart",
+                "--timing",
+                "deadline",
+                "--period",
+                "10",
+                "--rounds",
+                "60",
+                "--out",
+                out.to_str().unwrap(),
+            ],
+            &dir,
+            &[],
+        ),
+        "deadline run, printed",
+        Duration::from_secs(120),
+    );
+    assert!(st.success(), "exit {st}; stderr:\n{err}");
+    let s: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(out.join("summary.json")).expect("summary.json"),
+    )
+    .expect("summary.json parses");
+    let n = &s["processes"]["deadline"]["network"];
+    let line = stdout
+        .lines()
+        .find(|l| l.contains("network (deadline timing"))
+        .unwrap_or_else(|| panic!("no network line in:\n{stdout}"));
+    for key in ["frames", "on_time", "late", "lost"] {
+        let v = n[key].as_u64().unwrap_or_else(|| panic!("network.{key}"));
+        let word = key.replace('_', " ");
+        assert!(line.contains(&format!("{v} {word}")), "{key} = {v}: {line}");
+    }
+    assert!(stdout.contains("messages (the scenario's channel, on what the network delivered)"));
     // --period needs deadline timing, and deadline timing a period.
     for args in [
         &["quickstart", "--period", "10"][..],

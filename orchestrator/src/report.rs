@@ -126,7 +126,7 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         let _ = write!(
             h,
             "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
-(every regular node within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
+({} regular node within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
 whole state (no verdict: the fastest mode dominates it): relative {}, absolute {}. Trace digest <code>{}</code>.</p>",
             esc(s["description"].as_str().unwrap_or("")),
             num(&s["mode"]),
@@ -136,6 +136,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["seed"]),
             if conv { "ok" } else { "bad" },
             if conv { "yes" } else { "no" },
+            if conv { "every" } else { "not every" },
             num(&s["tolerance"]),
             num(&s["final_max_mode_error"]),
             num(&s["worst_mode"]["node"]),

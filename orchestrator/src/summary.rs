@@ -1063,9 +1063,14 @@ impl RunResult {
             .as_ref()
             .map_or(s.rounds, |p| p.rounds_completed)
             .saturating_sub(1);
+        let criterion = if s.converged {
+            "every regular node is"
+        } else {
+            "not every regular node is"
+        };
         let _ = writeln!(
             o,
-            "  converged: {verdict} (every regular node within {:e} on every mode at round {last} of {})",
+            "  converged: {verdict} ({criterion} within {:e} on every mode at round {last} of {})",
             s.tolerance, s.rounds
         );
         if let Some(nz) = &s.noise {
@@ -1126,10 +1131,39 @@ impl RunResult {
             s.final_max_rel_error, s.final_max_abs_error
         );
         let c = &s.channel;
+        let deadline = s.processes.as_ref().and_then(|p| p.deadline.as_ref());
+        if let Some(d) = deadline {
+            // What the real network did comes first: the channel's counts below are the
+            // scenario's model applied to what the network delivered.
+            let n = &d.network;
+            let _ = writeln!(
+                o,
+                "  network (deadline timing, {} ms rounds, late window {}): {} frames, {} on time, {} late, {} lost ({} after the window); loss rate {:.4} (95 % CI {:.4}..{:.4})",
+                d.period_ms,
+                d.window,
+                n.frames,
+                n.on_time,
+                n.late,
+                n.lost,
+                n.expired,
+                n.loss_rate,
+                n.loss_ci95[0],
+                n.loss_ci95[1]
+            );
+        }
         let _ = writeln!(
             o,
-            "  messages: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end",
-            c.sent, c.delivered, c.delayed, c.dropped, c.in_flight
+            "  messages{}: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end",
+            if deadline.is_some() {
+                " (the scenario's channel, on what the network delivered)"
+            } else {
+                ""
+            },
+            c.sent,
+            c.delivered,
+            c.delayed,
+            c.dropped,
+            c.in_flight
         );
         if let Some(p) = &s.processes {
             for c in &p.crashed {

@@ -192,6 +192,35 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         "nothing is written for a bad scenario"
     );
 
+    // A range that runs downwards (or is empty) names no node: refused, not an empty set.
+    for range in ["4..0", "3..3"] {
+        let set = format!("sensors[0].nodes=\"{range}\"");
+        let o = orchestrator(&["check", "--set", &set]);
+        assert_eq!(o.status.code(), Some(2), "{range}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("is an empty range"), "{range}: {err}");
+    }
+    assert!(
+        orchestrator(&["check", "--set", "sensors[0].nodes=\"0..=0\""])
+            .status
+            .code()
+            .is_some_and(|c| c != 2)
+    );
+
+    // Every node an adversary: nothing to estimate, refused (not a vacuous "converged").
+    for cmd in ["simulate", "check"] {
+        let out = dir.join("all-adversaries");
+        let mut args = vec![cmd, "--set", "adversary[0].nodes=\"all\""];
+        if cmd == "simulate" {
+            args.extend(["--out", out.to_str().unwrap()]);
+        }
+        let o = orchestrator(&args);
+        assert_eq!(o.status.code(), Some(2), "{cmd}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains("no regular node is left"), "{cmd}: {err}");
+        assert!(!out.join("summary.json").exists());
+    }
+
     // A forger for a node the graph does not have: refused before anything starts.
     let o = orchestrator(&[
         "run",

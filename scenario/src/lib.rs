@@ -555,6 +555,12 @@ impl Ctx<'_> {
                         })
                     };
                     let (a, b) = (parse(a)?, parse(b)?);
+                    if b < a || (b == a && !inclusive) {
+                        return Err(self.err(
+                            field,
+                            format!("`{t}` is an empty range (a range runs upwards: \"a..b\" is a, a+1, ..., b-1)"),
+                        ));
+                    }
                     // Bounds first: a range is only built over existing nodes.
                     let last = if inclusive { b } else { b.saturating_sub(1) };
                     if (inclusive || b > a) && last >= n {

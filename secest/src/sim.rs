@@ -106,6 +106,8 @@ pub enum DesignError {
     Observer(#[from] ObserverError),
     #[error("{0}")]
     Adversary(String),
+    #[error("every one of the {nodes} nodes is an adversary: no regular node is left to estimate the state (a verdict over none would be vacuous); leave at least one node regular")]
+    NoRegularNode { nodes: usize },
     #[error("rounds: with spectral radius {rho} the state grows like {rho}^k and leaves the f64 range after about {limit} rounds; use at most that many rounds or a slower plant")]
     Overflow { rho: f64, limit: u64 },
     #[error("rounds must be at least 1")]
@@ -194,6 +196,9 @@ impl Design {
                     )));
                 }
             }
+        }
+        if !regular.iter().any(|&r| r) {
+            return Err(DesignError::NoRegularNode { nodes });
         }
         let violations = f_local_violations(&sc.graph, &sc.adversary_ids(), sc.f);
         if !violations.is_empty() && !sc.allow_non_f_local {
@@ -439,6 +444,8 @@ pub enum SimError {
     Step(#[from] StepError),
     #[error("{0}")]
     Adversary(String),
+    #[error("every one of the {nodes} nodes is an adversary: no regular node is left to estimate the state (a verdict over none would be vacuous); leave at least one node regular")]
+    NoRegularNode { nodes: usize },
     #[error("could not start the simulator's threads: {0}")]
     Threads(String),
     #[error("the simulator numbers nodes and adversaries in 32 bits: {0}")]
