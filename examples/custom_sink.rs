@@ -16,7 +16,7 @@
 use secest::adversary::{Custom, CustomContext, CustomStrategy, Forged, Strategy};
 use secest::rules::Rule;
 use secest::sim::{simulate, Design, RoundView, Sink};
-use secest::trace::{mode_scale, ErrorTrace};
+use secest::trace::{mode_scale, ErrorTrace, RoundingFloors};
 
 /// Honest, except on rounds when at most one of the recipient's regular MEDAG neighbours
 /// gets its message through; then `z_j + offset max(|z_j|, 1)` on every consensus mode.
@@ -53,7 +53,7 @@ impl CustomStrategy for Lurker {
 
 /// The largest relative modal error over the regular nodes, per round.
 struct WorstError {
-    v_norm: f64,
+    floors: RoundingFloors,
     tolerance: f64,
     per_round: Vec<f64>,
 }
@@ -61,12 +61,13 @@ struct WorstError {
 impl Sink for WorstError {
     fn round(&mut self, view: &RoundView<'_>) {
         let n = view.z.len();
-        let x_norm = view.x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        let floors = self.floors.at(view.x, view.z);
         let mut worst = 0.0_f64;
         for (i, _) in view.regular.iter().enumerate().filter(|(_, r)| **r) {
-            for j in 0..n {
-                let e = (view.estimates[i * n + j] - view.z[j]).abs();
-                worst = worst.max(e / mode_scale(view.z[j], x_norm, self.v_norm, self.tolerance));
+            let zhat = &view.estimates[i * n..(i + 1) * n];
+            for ((zh, &z), &floor) in zhat.iter().zip(view.z).zip(&floors) {
+                let e = (zh - z).abs();
+                worst = worst.max(e / mode_scale(z, floor, self.tolerance));
             }
         }
         self.per_round.push(worst);
@@ -82,12 +83,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         sc.rule = rule;
         let design = Design::new(&sc)?;
         let mut sink = WorstError {
-            v_norm: sc.system.modal().v_norm,
+            floors: RoundingFloors::new(sc.system.modal()).with_observers(&design),
             tolerance: sc.tolerance,
             per_round: Vec::new(),
         };
         // Two sinks at once: ours, and the library's own trace for the verdict.
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+        let mut trace =
+            ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_observers(&design);
         simulate(&sc, &design, &mut (&mut sink, &mut trace))?;
         let verdict = trace.verdict(&design.regular, sc.tolerance);
         let late = sink.per_round[150..].iter().fold(0.0_f64, |a, &b| a.max(b));

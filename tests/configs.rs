@@ -53,7 +53,6 @@ fn assert_rate_bound(name: &str) {
         r.design.medags.len(),
         "{name}: constants for every mode"
     );
-    let v_norm = r.trace.modal().v_norm;
     for medag in &r.design.medags {
         let j = medag.mode;
         let th = constants
@@ -84,9 +83,7 @@ fn assert_rate_bound(name: &str) {
                 let Some(bound) = th.bound(q as u64, k) else {
                     continue;
                 };
-                let floor = secest::trace::ROUNDING_FLOOR
-                    * v_norm
-                    * r.trace.state_norm[k as usize].max(1.0);
+                let floor = r.trace.error_floor(k, j);
                 let slack = amp * floor;
                 if bound < 1e3 * slack {
                     continue;
@@ -314,6 +311,20 @@ fn remark_silent_m2_leaves_a_node_open_loop() {
 /// mode: the per-mode verdict must say "not converged", on mode 1.
 #[test]
 fn a_slower_unestimated_mode_is_not_hidden_by_a_faster_one() {
+    // However long the run: the faster mode's growth must not lift the slower one's rounding
+    // floor over its whole value (at 400 rounds, a floor of `1e-13 ||V|| |x|` for every mode
+    // passed `|z_1|` itself and the verdict read "converged").
+    for rounds in [200, 400, 700] {
+        let mut sc = config("hidden-slow-mode");
+        sc.rounds = rounds;
+        let r = run(sc);
+        let k = r.trace.rounds - 1;
+        assert!(!r.converged(), "{rounds} rounds: {:?}", r.verdict());
+        for i in 2..8 {
+            let e = r.trace.mode_rel_error(k, i, 1, r.scenario.tolerance);
+            assert!(e > 0.5, "{rounds} rounds, node {i}, mode 1.2: {e:e}");
+        }
+    }
     let r = run(config("hidden-slow-mode"));
     assert!(!r.design.is_robust());
     let lambdas = r.scenario.system.lambdas();

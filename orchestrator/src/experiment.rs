@@ -254,8 +254,9 @@ fn run_seed(
     let mut sc = loaded.scenario.clone();
     sc.seed = seed;
     // A seed's row asks for modal errors only.
-    let mut trace =
-        ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).without_state_errors();
+    let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
+        .without_state_errors()
+        .with_observers(design);
     if sc.system.noise().is_some() {
         // The same window as a run's summary: the second half of the rounds.
         trace = trace.with_steady_mse_filter(&sc, sc.rounds / 2, yardstick.clone());

@@ -467,9 +467,6 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     let timing = opts.timing.protocol();
     protocol::check_timing(sc, timing).map_err(anyhow::Error::msg)?;
     check_transport_faults(sc, timing, &opts.transport_faults)?;
-    let node_bin = bin(&bin_dir, "secest-node")?;
-    let plant_bin = bin(&bin_dir, "secest-plant")?;
-
     if let Some((Victim::Node(v), _)) = opts.kill_at {
         anyhow::ensure!(
             v < sc.graph.len(),
@@ -486,6 +483,8 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
             sc.graph.len()
         );
     }
+    let node_bin = bin(&bin_dir, "secest-node")?;
+    let plant_bin = bin(&bin_dir, "secest-plant")?;
     // Where everyone runs: one host, or the hosts file's placement (checked before anything
     // is created).
     let hosts_file = match &opts.hosts {

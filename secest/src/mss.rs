@@ -22,7 +22,7 @@
 //! where the seeds stop supporting it ([`Window::Supported`]); a fixed window
 //! ([`Window::Fixed`]) is judged as it is.
 //!
-//! Errors at or below the rounding floor of `z = V x` (`ROUNDING_FLOOR ||V||_F |x|`, see
+//! Errors at or below the rounding floor of `z_j = V_j x` ([`ErrorTrace::error_floor`], see
 //! [`crate::trace`]) count as 0: for an unstable plant that floor itself grows like
 //! `lambda^(2k)`, and would otherwise read as instability once the estimate has converged.
 //!
@@ -31,7 +31,7 @@
 
 use crate::rng::{CounterRng, Purpose};
 use crate::sim::Design;
-use crate::trace::{ErrorTrace, ROUNDING_FLOOR};
+use crate::trace::ErrorTrace;
 
 /// A window in which one seed carries more than this share of the mean gives no verdict.
 pub const MAX_SHARE: f64 = 0.1;
@@ -123,10 +123,9 @@ pub fn groups(design: &Design) -> Vec<Group> {
 /// One seed's squared modal error per round, averaged over the group's nodes, with errors
 /// at the rounding floor counted as 0.
 pub fn squared_errors(trace: &ErrorTrace, group: &Group) -> Vec<f64> {
-    let v_norm = trace.modal().v_norm;
     (0..trace.rounds)
         .map(|k| {
-            let floor = ROUNDING_FLOOR * v_norm * trace.state_norm[k as usize].max(1.0);
+            let floor = trace.error_floor(k, group.mode);
             let sum: f64 = group
                 .nodes
                 .iter()

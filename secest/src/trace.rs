@@ -3,11 +3,17 @@
 //! **Per-mode errors are what a verdict rests on.** The modal error of node `i` on mode `j`
 //! at round `k` is `e_ij[k] = zhat_ij[k] - z_j[k]`; its relative form is
 //! `|e_ij[k]| / d_j[k]` with the normaliser
-//! `d_j[k] = max(|z_j[k]|, 1, ROUNDING_FLOOR ||V||_F |x[k]| / tol)`: below `tol` exactly when
-//! the error is within `tol` of `max(|z_j|, 1)` or at the rounding floor of `z = V x`
-//! (`ROUNDING_FLOOR ||V||_F |x|`, a few hundred ulps of the state), which no estimator can go
-//! below when another mode dominates `|x|`. A run has converged when every regular node is
-//! within tolerance on every mode ([`ErrorTrace::verdict`]).
+//! `d_j[k] = max(|z_j[k]|, 1, r_j[k] / tol)`: below `tol` exactly when the error is within
+//! `tol` of `max(|z_j|, 1)` or at the mode's rounding floor
+//! `r_j[k] = ROUNDING_FLOOR (sum_l |V_jl| |x_l[k]| + sum_c W_jc |z_c[k]|)` (a few hundred ulps
+//! of the terms that make up `z_j = V_j x` and the innovations of the observers that see mode
+//! `j`, [`RoundingFloors`]), which no estimator can go below when another mode dominates those
+//! terms. The floor is per mode: a mode that shares no state coordinate and no observer with
+//! a faster one has no floor above its own rounding, so a node that knows nothing of it is
+//! never "at the floor" however fast another mode grows (a floor of
+//! `ROUNDING_FLOOR ||V||_F |x|` for every mode called `hidden-slow-mode` converged at 400
+//! rounds: the faster mode's `|x|` outgrew the hidden one). A run has converged when every
+//! regular node is within tolerance on every mode ([`ErrorTrace::verdict`]).
 //!
 //! The whole-state error `e_i[k] = xhat_i[k] - x[k]`, `xhat_i[k] = V^-1 zhat_i[k]`, and its
 //! relative form `|e_i[k]| / max(|x[k]|, 1)` (2-norms) are kept beside it, but are not a
@@ -25,24 +31,90 @@ use crate::model::Modal;
 use crate::sim::{Design, RoundView, Sink};
 use crate::theory::Theorem1;
 
-/// The rounding floor of `z = V x`, in units of `||V||_F |x|`: an error of a mode at or below
-/// `ROUNDING_FLOOR ||V||_F |x|` is indistinguishable from the rounding of the modal
-/// coordinates themselves (about `1e-13`, some 500 ulps: the observers' and the consensus'
-/// own roundings add to that of `z = V x`).
+/// The rounding floor of `z_j = V_j x`, in units of `sum_l |V_jl| |x_l|`: an error of mode
+/// `j` at or below `ROUNDING_FLOOR sum_l |V_jl| |x_l|` is indistinguishable from the rounding
+/// of the modal coordinate itself (about `1e-13`, some 500 ulps: the observers' and the
+/// consensus' own roundings add to that of `z = V x`).
 pub const ROUNDING_FLOOR: f64 = 1e-13;
 
-/// The normaliser of a modal error: `max(|z_j|, 1, ROUNDING_FLOOR ||V||_F |x| / tol)`.
-pub fn mode_scale(z_j: f64, x_norm: f64, v_norm: f64, tol: f64) -> f64 {
-    let floor = if tol > 0.0 {
-        ROUNDING_FLOOR * v_norm * x_norm / tol
-    } else {
-        0.0
-    };
+/// The normaliser of a modal error: `max(|z_j|, 1, floor / tol)`, `floor` the mode's
+/// rounding floor `ROUNDING_FLOOR sum_l |V_jl| |x_l|` ([`ErrorTrace::rounding_floors`]).
+pub fn mode_scale(z_j: f64, floor: f64, tol: f64) -> f64 {
+    let floor = if tol > 0.0 { floor / tol } else { 0.0 };
     let d = z_j.abs().max(1.0);
     if floor.is_finite() {
         d.max(floor)
     } else {
         d
+    }
+}
+
+/// Every mode's rounding floor (the module doc): `ROUNDING_FLOOR (sum_l |V_jl| |x_l| +
+/// sum_c W_jc |z_c|)`, `W` the observers' coupling of modes
+/// ([`RoundingFloors::with_observers`]; none without it). What [`ErrorTrace`] normalises
+/// modal errors with, for a sink of one's own to do the same.
+#[derive(Clone, Debug)]
+pub struct RoundingFloors {
+    n: usize,
+    /// `|V|` row by row.
+    v_abs_rows: Vec<f64>,
+    /// `W`, row by row.
+    coupling: Vec<f64>,
+}
+
+impl RoundingFloors {
+    /// The floors of `z = V x` alone.
+    pub fn new(modal: &Modal) -> Self {
+        let n = modal.lambdas.len();
+        Self {
+            n,
+            v_abs_rows: (0..n * n).map(|i| modal.v[(i / n, i % n)].abs()).collect(),
+            coupling: vec![0.0; n * n],
+        }
+    }
+    /// Adds the observers' rounding: a node that measures `y = C x` estimates mode `j` from
+    /// innovations `y_r - sum_c Cbar_rc zhat_c`, whose rounding (a few ulps of
+    /// `|Cbar_rc| |z_c|` for every mode `c` it observes) its gain carries into mode `j`; so
+    /// `W_jc = 2 max_i sum_r |L_i[j, r]| |Cbar_i[r, c]|` over the regular nodes `i` that
+    /// observe both. Without it a mode measured only through sensors that also see a faster
+    /// one (the quickstart's `-1.05` mode behind the `1.1` one) has its observers' rounding
+    /// read as error. A mode no observer couples to another (`L_i` and `Cbar_i` diagonal in
+    /// it) keeps a floor at its own scale.
+    pub fn with_observers(mut self, design: &Design) -> Self {
+        let n = self.n;
+        self.coupling = vec![0.0; n * n];
+        for (plan, _) in design.plans.iter().zip(&design.regular).filter(|(_, &r)| r) {
+            let o = &plan.observer;
+            for (cj, &j) in o.modes.iter().enumerate() {
+                for (cc, &c) in o.modes.iter().enumerate() {
+                    if j >= n || c >= n {
+                        continue;
+                    }
+                    let w: f64 = (0..o.cbar.nrows())
+                        .map(|r| o.gain[(cj, r)].abs() * o.cbar[(r, cc)].abs())
+                        .sum();
+                    let e = &mut self.coupling[j * n + c];
+                    *e = e.max(2.0 * w);
+                }
+            }
+        }
+        self
+    }
+    /// Every mode's floor for the state `x` and its modal coordinates `z`.
+    pub fn at(&self, x: &[f64], z: &[f64]) -> Vec<f64> {
+        let dot = |w: &[f64], u: &[f64]| w.iter().zip(u).map(|(a, b)| a * b.abs()).sum::<f64>();
+        self.v_abs_rows
+            .chunks_exact(self.n.max(1))
+            .zip(self.coupling.chunks_exact(self.n.max(1)))
+            .map(|(v, w)| ROUNDING_FLOOR * (dot(v, x) + dot(w, z)))
+            .collect()
+    }
+    /// `ROUNDING_FLOOR sum_l |V_jl|`: mode `j`'s floor for a state of size 1.
+    fn unit(&self, j: usize) -> f64 {
+        ROUNDING_FLOOR
+            * self.v_abs_rows[j * self.n..(j + 1) * self.n]
+                .iter()
+                .sum::<f64>()
     }
 }
 
@@ -296,6 +368,8 @@ pub struct ErrorTrace {
     modal: Modal,
     /// `V^-1` row by row, and room for one node's error vector ([`state_error_abs`]).
     v_inv_rows: Vec<f64>,
+    /// Every mode's rounding floor, as a function of the round's state.
+    floors: RoundingFloors,
     err: Vec<f64>,
     err_lanes: Vec<[f64; LANES]>,
     /// Whether the whole-state errors are recorded ([`ErrorTrace::without_state_errors`]).
@@ -376,9 +450,11 @@ impl ErrorTrace {
     pub fn new(modal: Modal, nodes: usize) -> Self {
         let n = modal.lambdas.len();
         let v_inv_rows = (0..n * n).map(|i| modal.v_inv[(i / n, i % n)]).collect();
+        let floors = RoundingFloors::new(&modal);
         Self {
             modal,
             v_inv_rows,
+            floors,
             err: vec![0.0; n],
             err_lanes: vec![[0.0; LANES]; n],
             state_errors: true,
@@ -411,6 +487,12 @@ impl ErrorTrace {
     /// its time computing them.
     pub fn without_state_errors(mut self) -> Self {
         self.state_errors = false;
+        self
+    }
+    /// Adds the observers' rounding to every mode's rounding floor
+    /// ([`RoundingFloors::with_observers`]): what `simulate`, `run` and `sweep` judge with.
+    pub fn with_observers(mut self, design: &Design) -> Self {
+        self.floors = self.floors.with_observers(design);
         self
     }
     /// Calls `hook` after every recorded round.
@@ -560,12 +642,48 @@ impl ErrorTrace {
         let Some(s) = self.slot(k) else {
             return f64::NAN;
         };
-        mode_scale(
-            self.modal_state(k, mode),
-            self.state_norm[s],
-            self.modal.v_norm,
-            tol,
-        )
+        let floor = self
+            .floors_of_slot(s)
+            .get(mode)
+            .copied()
+            .unwrap_or(f64::NAN);
+        mode_scale(self.modal_state(k, mode), floor, tol)
+    }
+    /// Every mode's rounding floor at round `k`, `ROUNDING_FLOOR sum_l |V_jl| |x_l[k]|` (the
+    /// module doc; NaN when round `k` is not kept), with `x[k] = V^-1 z[k]` from the kept
+    /// modal state.
+    pub fn rounding_floors(&self, k: u64) -> Vec<f64> {
+        match self.slot(k) {
+            Some(s) => self.floors_of_slot(s),
+            None => vec![f64::NAN; self.modes()],
+        }
+    }
+    /// The floor the fits of Theorem 1's `beta` and the mean-square errors leave out errors
+    /// at: mode `j`'s rounding floor, at least `ROUNDING_FLOOR sum_l |V_jl|` (a state below 1
+    /// in size is rounded as one of size 1), and for a complex pair at `at` the 2-norm of its
+    /// two coordinates' floors. NaN when round `k` is not kept.
+    pub fn error_floor(&self, k: u64, mode: usize) -> f64 {
+        let Some(s) = self.slot(k) else {
+            return f64::NAN;
+        };
+        let n = self.modes();
+        let floors = self.floors_of_slot(s);
+        let one = |j: usize| floors[j].max(self.floors.unit(j));
+        match self.pair_at(mode) {
+            Some(at) if at + 1 < n => one(at).hypot(one(at + 1)),
+            _ if mode < n => one(mode),
+            _ => f64::NAN,
+        }
+    }
+    fn floors_of_slot(&self, s: usize) -> Vec<f64> {
+        let n = self.modes();
+        let z = &self.modal_state[s * n..(s + 1) * n];
+        let x: Vec<f64> = self
+            .v_inv_rows
+            .chunks_exact(n.max(1))
+            .map(|row| row.iter().zip(z).map(|(a, b)| a * b).sum::<f64>())
+            .collect();
+        self.floors.at(&x, z)
     }
     /// `|e_ij[k]| / d_j[k]`: below `tol` when mode `j` of node `i` has converged.
     pub fn mode_rel_error(&self, k: u64, node: usize, mode: usize, tol: f64) -> f64 {
@@ -599,9 +717,11 @@ impl ErrorTrace {
             out.resize(self.nodes, f64::NAN);
             return;
         };
+        let floors = self.floors_of_slot(s);
         let scales: Vec<f64> = self.modal_state[s * n..(s + 1) * n]
             .iter()
-            .map(|&z| mode_scale(z, self.state_norm[s], self.modal.v_norm, tol))
+            .zip(&floors)
+            .map(|(&z, &floor)| mode_scale(z, floor, tol))
             .collect();
         let errors = &self.modal_err[s * self.nodes * n..(s + 1) * self.nodes * n];
         out.extend(errors.chunks_exact(n).map(|e| {
@@ -696,9 +816,9 @@ impl ErrorTrace {
     /// from this run, for a window (or delay bound) `t`: `gamma` is the largest observer
     /// spectral radius among the mode's regular sources (at least `1e-3`); `beta` the smallest
     /// constant with `|e_l^(j)[k]| <= beta gamma^k` for every regular source `l`, over the
-    /// rounds where that error is above the rounding floor of `z = V x`
-    /// (`ROUNDING_FLOOR ||V||_F max(|x[k]|, 1)`: the rounding scales with the whole state, not
-    /// with `z_j`, so a floor of `1e-13 |z_j|` let rounding noise inflate `beta` by up to 15
+    /// rounds where that error is above the rounding floor of `z_j = V_j x`
+    /// ([`ErrorTrace::error_floor`]: the rounding scales with the terms of `V_j x`, not with
+    /// `z_j`, so a floor of `1e-13 |z_j|` let rounding noise inflate `beta` by up to 15
     /// orders of magnitude when another mode dominates).
     /// A mode without a regular source is left out.
     /// With [`ErrorTrace::with_theorem1`], `beta` was accumulated over every round as it was
@@ -744,8 +864,8 @@ impl ErrorTrace {
 
     /// Folds kept round `k` into the `beta` accumulators.
     fn accumulate(&self, accs: &mut [BetaAcc], k: u64) {
-        let floor = ROUNDING_FLOOR * self.modal.v_norm * self.state_norm_at(k).max(1.0);
         for a in accs.iter_mut() {
+            let floor = self.error_floor(k, a.mode);
             let pair = self.pair_at(a.mode);
             for &l in &a.sources {
                 // A complex pair's error is the 2-norm of its two coordinates'.
