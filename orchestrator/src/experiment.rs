@@ -784,22 +784,29 @@ fn rewrite_long(
 struct Point {
     assignments: Vec<(String, String)>,
     key: String,
+    /// Its rounds of `mse.csv` ([`point_rounds_at`]; empty when it does not parse).
+    at: Vec<u64>,
     parsed: std::result::Result<(scenario::Loaded, String), String>,
 }
 
-/// The rounds at which `mse.csv` reports `E|e|^2`.
+/// The rounds at which `mse.csv` reports `E|e|^2` for a scenario of `rounds` rounds: `--at`,
+/// or by default a quarter, half and the last of them (each point's own: a sweep that
+/// varies `rounds` reports every point at its own end, not at the base scenario's).
+fn point_rounds_at(opts: &SweepOptions, rounds: u64) -> Vec<u64> {
+    let mut v = if opts.at.is_empty() {
+        vec![rounds / 4, rounds / 2, rounds.saturating_sub(1)]
+    } else {
+        opts.at.clone()
+    };
+    v.sort_unstable();
+    v.dedup();
+    v
+}
+
+/// [`point_rounds_at`] of the base scenario, checked against its rounds.
 fn rounds_at(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<u64>> {
     let rounds = base.scenario.rounds;
-    let at: Vec<u64> = if opts.at.is_empty() {
-        let mut v = vec![rounds / 4, rounds / 2, rounds - 1];
-        v.dedup();
-        v
-    } else {
-        let mut v = opts.at.clone();
-        v.sort_unstable();
-        v.dedup();
-        v
-    };
+    let at = point_rounds_at(opts, rounds);
     if let Some(bad) = at.iter().find(|&&k| k >= rounds) {
         bail!("--at {bad}: the scenario has rounds 0..{rounds}");
     }
@@ -808,7 +815,7 @@ fn rounds_at(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<u64>> {
 
 /// The grid, in order, each point's text parsed before anything runs: a key that fits the
 /// scenario nowhere fails here, not as a sweep of error rows.
-fn build_points(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> Result<Vec<Point>> {
+fn build_points(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<Point>> {
     anyhow::ensure!(opts.seeds >= 1, "--seeds must be at least 1");
     anyhow::ensure!(
         !opts.vary.is_empty(),
@@ -862,13 +869,18 @@ fn build_points(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> Res
             let parsed = point_text(&base.text, p)
                 .and_then(|text| {
                     let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
-                    let id = point_id(&text, opts, at);
+                    let at = point_rounds_at(opts, loaded.scenario.rounds);
+                    let id = point_id(&text, opts, &at);
                     Ok((loaded, id))
                 })
                 .map_err(|e| format!("{e:#}"));
+            let at = parsed.as_ref().map_or(Vec::new(), |(l, _)| {
+                point_rounds_at(opts, l.scenario.rounds)
+            });
             Point {
                 assignments: p.clone(),
                 key,
+                at,
                 parsed,
             }
         })
@@ -959,7 +971,7 @@ pub fn sweep(
     interrupt: Arc<AtomicBool>,
 ) -> Result<SweepDone> {
     let at = rounds_at(base, opts)?;
-    let points = build_points(base, opts, &at)?;
+    let points = build_points(base, opts)?;
     if let Some(shard) = opts.shard {
         return sweep_shard(base, opts, &at, &points, shard, &interrupt);
     }
@@ -1063,10 +1075,16 @@ pub fn sweep(
             return Ok(());
         }
         let outcome = match &point.parsed {
-            Ok((loaded, id)) => {
-                run_point(loaded, opts, &at, &point.key, id, &interrupt, bar.as_ref())
-                    .map_err(|e| format!("{e:#}"))
-            }
+            Ok((loaded, id)) => run_point(
+                loaded,
+                opts,
+                &point.at,
+                &point.key,
+                id,
+                &interrupt,
+                bar.as_ref(),
+            )
+            .map_err(|e| format!("{e:#}")),
             Err(e) => Err(e.clone()),
         };
         if outcome.is_err() && interrupt.load(Ordering::SeqCst) {
@@ -1735,7 +1753,7 @@ fn sweep_shard(
             .map(|v| (v.key.clone(), v.values.clone()))
             .collect(),
         seeds: opts.seeds,
-        at: at.to_vec(),
+        at: opts.at.clone(),
         mss_rounds: opts.mss_rounds,
     };
     let info_path = opts.out.join("shard.json");
@@ -1779,8 +1797,8 @@ fn sweep_shard(
             continue;
         }
         let outcome = match parsed {
-            Ok((loaded, _)) => check_point_rounds(loaded, opts, at)
-                .and_then(|()| seed_runs(loaded, &mine, at, interrupt, None))
+            Ok((loaded, _)) => check_point_rounds(loaded, opts, &point.at)
+                .and_then(|()| seed_runs(loaded, &mine, &point.at, interrupt, None))
                 .map_err(|e| format!("{e:#}").replace(['\n', '\r'], " ")),
             Err(e) => Err(e.replace(['\n', '\r'], " ")),
         };
@@ -1896,7 +1914,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
         shard: None,
     };
     anyhow::ensure!(
-        sweep_identity(&base, &opts, &first.at) == first.sweep,
+        sweep_identity(&base, &opts, &rounds_at(&base, &opts)?) == first.sweep,
         "the shards were written by another version of the tool ({}); merge with that version",
         first.tool_version
     );
@@ -1940,8 +1958,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
             })
             .collect())
     };
-    let at = first.at.clone();
-    let points = build_points(&base, &opts, &at)?;
+    let points = build_points(&base, &opts)?;
     crate::outdir::claim(out, Some(&base.text), crate::outdir::Kind::Sweep, force)?;
     let head = header(&opts.vary);
     let (mut rows, mut groups, mut mses) = (vec![head.clone()], Vec::new(), Vec::new());
@@ -1949,8 +1966,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
     for point in &points {
         let outcome = match &point.parsed {
             Ok((loaded, id)) => seeds_of(&point.key).and_then(|results| {
-                check_point_rounds(loaded, &opts, &at)
-                    .and_then(|()| point_row(loaded, &opts, &at, &point.key, id, &results))
+                check_point_rounds(loaded, &opts, &point.at)
+                    .and_then(|()| point_row(loaded, &opts, &point.at, &point.key, id, &results))
                     .map_err(|e| format!("{e:#}"))
             }),
             Err(e) => Err(e.clone()),

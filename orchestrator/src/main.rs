@@ -171,8 +171,8 @@ enum Command {
         /// Write the number of recorded rounds to this file every 50 rounds.
         #[arg(long, value_name = "FILE")]
         status: Option<PathBuf>,
-        /// Give up when no round completes for this many seconds.
-        #[arg(long, default_value_t = 60)]
+        /// Give up when no round completes for this many seconds (at least 1).
+        #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..))]
         stall_timeout: u64,
         /// Place the plant and the nodes on several hosts (a TOML file: docs/runtime.md,
         /// "Several hosts"): iceoryx2 within a host, Zenoh across hosts.
@@ -449,6 +449,25 @@ fn run() -> Result<ExitCode> {
                 }
             };
             let loaded = prepare(config.as_deref(), &overrides, &out)?;
+            if let Some(f) = &status {
+                // Its directory must exist: the file is written every 50 rounds, and a run
+                // that cannot write it would say nothing.
+                let dir = f.parent().filter(|d| !d.as_os_str().is_empty());
+                if let Some(d) = dir.filter(|d| !d.is_dir()) {
+                    anyhow::bail!(
+                        "--status {}: the directory {} does not exist",
+                        f.display(),
+                        d.display()
+                    );
+                }
+            }
+            if let Some((_, r)) = kill_at {
+                let rounds = loaded.scenario.rounds;
+                anyhow::ensure!(
+                    r < rounds,
+                    "--kill-at ...:{r}: the run has rounds 0..{rounds}, so nothing would be killed"
+                );
+            }
             let interrupt = on_interrupt()?;
             let opts = run::RunOptions {
                 window,

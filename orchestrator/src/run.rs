@@ -843,6 +843,13 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         // stop), give them a moment to leave cleanly, then make sure.
         rec.begin_stop();
         flush(&mut rec, &mut outs);
+        // The forger (`--forge-as`) forges until its parent is gone and answers no `Stop`:
+        // ended now rather than after the wait below (5 s on every such run).
+        for (e, c) in children.list.iter_mut() {
+            if *e == Endpoint::Orchestrator {
+                let _ = c.kill();
+            }
+        }
         // A child stopped by a signal (SIGSTOP) can neither answer `Stop` nor leave: let it
         // go on, so that it sends its counters and exits now rather than after the grace and
         // the wait below (SIGCONT does nothing to a child that is not stopped).

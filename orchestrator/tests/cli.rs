@@ -221,6 +221,38 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         assert!(!out.join("summary.json").exists());
     }
 
+    // A bad initial state is named as `system.x0`, not as `A`.
+    let o = orchestrator(&["check", "--set", "system.x0=[1e308, 0, 0]"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("system.x0") && !err.contains("system.A"),
+        "{err}"
+    );
+
+    // Run options that would silently do nothing, or fail at round 0: refused up front.
+    let nowhere = dir.join("no-such-dir").join("status");
+    for (args, want) in [
+        (
+            vec!["--status", nowhere.to_str().unwrap()],
+            "does not exist",
+        ),
+        (vec!["--stall-timeout", "0"], "--stall-timeout"),
+        (
+            vec!["--kill-at", "5:500", "--rounds", "100"],
+            "nothing would be killed",
+        ),
+    ] {
+        let out = dir.join("refused-run");
+        let mut all = vec!["run", "--out", out.to_str().unwrap()];
+        all.extend(args.iter().copied());
+        let o = orchestrator(&all);
+        assert_eq!(o.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert!(!out.join("summary.json").exists());
+    }
+
     // A forger for a node the graph does not have: refused before anything starts.
     let o = orchestrator(&[
         "run",
@@ -465,6 +497,35 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
 /// A `--vary` key that fits the scenario nowhere is an error before anything runs or is
 /// written; TOML values with commas are single values; a strategy sweep replaces the
 /// strategy's parameters.
+/// A sweep that varies `rounds` reports each point at its own rounds (by default a quarter,
+/// half and the last of them), not at the base scenario's: the 40-round point's last row
+/// is round 39, the 120-round point's 119 (the base has 40).
+#[test]
+fn a_sweep_over_rounds_reports_each_point_at_its_own_end() {
+    let out = tmp("sweep-rounds");
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "rounds=40,120",
+        "--seeds",
+        "2",
+        "--quiet",
+        "--force",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = sweep_rows(&out);
+    assert_eq!(rows.len(), 2);
+    for (r, last) in rows.iter().zip(["39", "119"]) {
+        assert!(r["error"].is_empty(), "{r:?}");
+        assert_eq!(r["mse_round"], last, "{r:?}");
+    }
+    let mse = std::fs::read_to_string(out.join("mse.csv")).unwrap();
+    assert!(mse.contains(",119,") && mse.contains(",60,"), "{mse}");
+}
+
 #[test]
 fn sweep_keys_and_values_are_checked_first() {
     let out = tmp("sweep-keys");

@@ -840,9 +840,16 @@ pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
         .map(|o| o.map_or_else(|| DMatrix::zeros(0, n), |(_, m)| m))
         .collect();
     let system = System::new(a, c, DVector::from_vec(file.system.x0.clone())).map_err(|e| {
+        use secest::model::ModelError as M;
         let field = match &e {
-            secest::model::ModelError::X0Dimension { .. } => "system.x0".to_string(),
-            secest::model::ModelError::CDimension { .. } => "sensors".to_string(),
+            M::X0Dimension { .. } => "system.x0".to_string(),
+            M::NonFinite { field, .. } | M::TooLarge { field, .. } if field == "x0" => {
+                "system.x0".to_string()
+            }
+            M::CDimension { .. } => "sensors".to_string(),
+            M::NonFinite { field, .. } | M::TooLarge { field, .. } if field.starts_with("C[") => {
+                "sensors".to_string()
+            }
             _ => a_field.to_string(),
         };
         ctx.err(field, e.to_string())
