@@ -273,11 +273,9 @@ fn forged_messages_are_rejected() {
     );
 }
 
-/// Ctrl-C (SIGINT) stops the run and still writes what it has.
-#[test]
-fn interrupt_writes_partial_results() {
-    let _serial = procs::serial();
-    let dir = scratch("sigint");
+/// A long `theorem1-schedule` run (14,000 rounds) in `dir`, started and waited on until it
+/// has recorded at least 100 rounds (`--status`): a run to interrupt.
+fn a_run_past_round_100(dir: &std::path::Path) -> std::process::Child {
     let out = dir.join("out");
     let status = dir.join("status");
     let child = start_run(
@@ -291,25 +289,32 @@ fn interrupt_writes_partial_results() {
             "--out",
             out.to_str().unwrap(),
         ],
-        &dir,
+        dir,
     );
-    let pid = child.id();
-    // Wait until at least 100 rounds are recorded, then interrupt.
     let start = Instant::now();
-    loop {
-        let done: u64 = std::fs::read_to_string(&status)
-            .ok()
-            .and_then(|s| s.trim().parse().ok())
-            .unwrap_or(0);
-        if done >= 100 {
-            break;
-        }
+    while std::fs::read_to_string(&status)
+        .ok()
+        .and_then(|s| s.trim().parse::<u64>().ok())
+        .unwrap_or(0)
+        < 100
+    {
         assert!(
             start.elapsed() < Duration::from_secs(120),
             "watchdog: the run recorded no rounds"
         );
         std::thread::sleep(Duration::from_millis(10));
     }
+    child
+}
+
+/// Ctrl-C (SIGINT) stops the run and still writes what it has.
+#[test]
+fn interrupt_writes_partial_results() {
+    let _serial = procs::serial();
+    let dir = scratch("sigint");
+    let out = dir.join("out");
+    let child = a_run_past_round_100(&dir);
+    let pid = child.id();
     // SAFETY: signalling our own child.
     unsafe { libc::kill(pid as i32, libc::SIGINT) };
     let (st, _, err) = wait(child, "interrupted run", Duration::from_secs(120));
@@ -332,42 +337,15 @@ fn interrupt_writes_partial_results() {
     assert_eq!(s["processes"]["leftover_shm"], Value::Array(vec![]));
 }
 
-/// A second Ctrl-C (or SIGTERM) does not wait for the run to wind down: the orchestrator exits at once
-/// with 130, saying so (a run stuck in its wind-down still ends when asked twice), and its
-/// processes go with it.
+/// A second Ctrl-C (or SIGTERM) does not wait for the run to wind down: the orchestrator
+/// exits at once with 130, saying so (a run stuck in its wind-down still ends when asked
+/// twice), and its processes go with it.
 #[test]
 fn a_second_interrupt_exits_at_once() {
     let _serial = procs::serial();
     let dir = scratch("sigint2");
-    let out = dir.join("out");
-    let status = dir.join("status");
-    let child = start_run(
-        &[
-            "theorem1-schedule",
-            "--rounds",
-            "14000",
-            "--quiet",
-            "--status",
-            status.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ],
-        &dir,
-    );
+    let child = a_run_past_round_100(&dir);
     let pid = child.id();
-    let start = Instant::now();
-    while std::fs::read_to_string(&status)
-        .ok()
-        .and_then(|s| s.trim().parse::<u64>().ok())
-        .unwrap_or(0)
-        < 100
-    {
-        assert!(
-            start.elapsed() < Duration::from_secs(120),
-            "watchdog: the run recorded no rounds"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
     let kids = procs::children_of(pid);
     assert!(!kids.is_empty(), "the run's processes");
     // SAFETY: signalling our own child, twice in a row (two signals of one kind sent

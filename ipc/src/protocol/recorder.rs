@@ -199,7 +199,8 @@ impl Recorder {
             gate,
             outbound,
             stall: stall_timeout,
-            trace,
+            // The verdict's rounding floors are the design's, whoever built the trace.
+            trace: trace.with_observers(design),
             reports: BTreeMap::new(),
             report_batch: 1,
             truth: BTreeMap::new(),
