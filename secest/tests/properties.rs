@@ -310,7 +310,7 @@ proptest! {
         for i in [1, 2] {
             prop_assert!(design.plans[i].consensus.iter().any(|c| c.mode == marginal));
         }
-        let mut trace = ErrorTrace::new(modal, 3);
+        let mut trace = ErrorTrace::new(modal, 3).with_observers(&design);
         simulate(&sc, &design, &mut trace).unwrap();
         let v = trace.verdict(&design.regular, sc.tolerance);
         prop_assert!(v.converged, "{:?} with eigenvalues {:?}", v, lambdas);
