@@ -93,8 +93,6 @@ pub struct Modal {
     pub v_inv: DMatrix<f64>,
     /// `unstable[j]`: `lambda_j` is in `Lambda_U` by the rule of [`MARGINAL_TOL`].
     pub unstable: Vec<bool>,
-    /// `||V||_F`: the rounding of `z = V x` is about `eps ||V||_F |x|`.
-    pub v_norm: f64,
     /// `max(1, ||A||_F)`, the scale of every eigenvalue tolerance.
     pub scale: f64,
     /// The blocks of the real modal form ([`crate::realform`]): one 1x1 block per real
@@ -133,13 +131,11 @@ impl Modal {
                 unstable[j] = u;
             }
         }
-        let v_norm = f.v.norm();
         Modal {
             lambdas,
             v: f.v,
             v_inv: f.v_inv,
             unstable,
-            v_norm,
             scale: f.scale,
             blocks: f.blocks,
         }
@@ -462,7 +458,6 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
         .iter()
         .map(|&l| is_unstable_or_marginal(l, scale))
         .collect();
-    let v_norm = v.norm();
     let blocks = lambdas
         .iter()
         .enumerate()
@@ -474,7 +469,6 @@ pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
         v,
         v_inv: u,
         unstable,
-        v_norm,
         scale,
     })
 }

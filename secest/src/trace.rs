@@ -38,7 +38,7 @@ use crate::theory::Theorem1;
 pub const ROUNDING_FLOOR: f64 = 1e-13;
 
 /// The normaliser of a modal error: `max(|z_j|, 1, floor / tol)`, `floor` the mode's
-/// rounding floor `ROUNDING_FLOOR sum_l |V_jl| |x_l|` ([`ErrorTrace::rounding_floors`]).
+/// rounding floor ([`RoundingFloors::at`]).
 pub fn mode_scale(z_j: f64, floor: f64, tol: f64) -> f64 {
     let floor = if tol > 0.0 { floor / tol } else { 0.0 };
     let d = z_j.abs().max(1.0);
@@ -649,25 +649,19 @@ impl ErrorTrace {
             .unwrap_or(f64::NAN);
         mode_scale(self.modal_state(k, mode), floor, tol)
     }
-    /// Every mode's rounding floor at round `k`, `ROUNDING_FLOOR sum_l |V_jl| |x_l[k]|` (the
-    /// module doc; NaN when round `k` is not kept), with `x[k] = V^-1 z[k]` from the kept
-    /// modal state.
-    pub fn rounding_floors(&self, k: u64) -> Vec<f64> {
-        match self.slot(k) {
-            Some(s) => self.floors_of_slot(s),
-            None => vec![f64::NAN; self.modes()],
-        }
-    }
     /// The floor the fits of Theorem 1's `beta` and the mean-square errors leave out errors
     /// at: mode `j`'s rounding floor, at least `ROUNDING_FLOOR sum_l |V_jl|` (a state below 1
     /// in size is rounded as one of size 1), and for a complex pair at `at` the 2-norm of its
     /// two coordinates' floors. NaN when round `k` is not kept.
     pub fn error_floor(&self, k: u64, mode: usize) -> f64 {
-        let Some(s) = self.slot(k) else {
-            return f64::NAN;
-        };
+        match self.slot(k) {
+            Some(s) => self.error_floor_of(&self.floors_of_slot(s), mode),
+            None => f64::NAN,
+        }
+    }
+    /// [`error_floor`](Self::error_floor) from a round's `floors_of_slot`.
+    fn error_floor_of(&self, floors: &[f64], mode: usize) -> f64 {
         let n = self.modes();
-        let floors = self.floors_of_slot(s);
         let one = |j: usize| floors[j].max(self.floors.unit(j));
         match self.pair_at(mode) {
             Some(at) if at + 1 < n => one(at).hypot(one(at + 1)),
@@ -864,8 +858,13 @@ impl ErrorTrace {
 
     /// Folds kept round `k` into the `beta` accumulators.
     fn accumulate(&self, accs: &mut [BetaAcc], k: u64) {
+        let Some(s) = self.slot(k) else {
+            return;
+        };
+        // The round's floors once, for every mode's fit.
+        let floors = self.floors_of_slot(s);
         for a in accs.iter_mut() {
-            let floor = self.error_floor(k, a.mode);
+            let floor = self.error_floor_of(&floors, a.mode);
             let pair = self.pair_at(a.mode);
             for &l in &a.sources {
                 // A complex pair's error is the 2-norm of its two coordinates'.
