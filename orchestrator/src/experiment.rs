@@ -66,13 +66,16 @@ pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
         return Err(format!("`{s}`: an unclosed bracket, brace or quote"));
     }
     values.push(cur);
-    let values: Vec<String> = values
-        .into_iter()
-        .map(|x| x.trim().to_string())
-        .filter(|x| !x.is_empty())
-        .collect();
-    if values.is_empty() {
+    let values: Vec<String> = values.into_iter().map(|x| x.trim().to_string()).collect();
+    if values.iter().all(|x| x.is_empty()) {
         return Err(format!("`{s}`: no values"));
+    }
+    if let Some(i) = values.iter().position(|x| x.is_empty()) {
+        return Err(format!(
+            "`{s}`: value {} of {} is empty (two commas in a row, or one at an end)",
+            i + 1,
+            values.len()
+        ));
     }
     Ok(Vary { key, values })
 }
@@ -1634,6 +1637,18 @@ mod tests {
         );
         assert!(parse_vary("x=[1,2").is_err());
         assert!(parse_vary("x=1]").is_err());
+        // An empty value is a typo, never a value to drop in silence.
+        for bad in [
+            "channel.p=0.1,,0.2",
+            "channel.p=0.1,",
+            "channel.p=,0.1",
+            "f= , ",
+        ] {
+            assert!(parse_vary(bad).is_err(), "{bad}");
+        }
+        assert!(parse_vary("channel.p=0.1,,0.2")
+            .unwrap_err()
+            .contains("value 2 of 3 is empty"));
         // A strategy replaces the old strategy's parameters but keeps the nodes.
         let qs = scenario::embedded("quickstart").unwrap();
         for v in ["\"stealthy\"", "stealthy"] {

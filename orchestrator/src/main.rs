@@ -508,6 +508,19 @@ fn run() -> Result<ExitCode> {
             } else {
                 1
             });
+            let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+            let nodes = loaded.scenario.graph.len();
+            if threads > cores && !quiet {
+                eprintln!(
+                    "note: --threads {threads} on {cores} cores: the extra threads only take \
+                     turns (the same bits, more time){}",
+                    if threads > nodes {
+                        format!("; at most {nodes} are started, one per node")
+                    } else {
+                        String::new()
+                    }
+                );
+            }
             let result = summary::simulate(&loaded, overrides.rows(), threads, &out)?;
             report(&result, &out, quiet)?;
             Ok(
@@ -668,6 +681,7 @@ fn run() -> Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Report { dir } => {
+            outdir::check_report_dir(&dir)?;
             let p = report::write_index(&dir)?;
             println!("{}", p.display());
             Ok(ExitCode::SUCCESS)

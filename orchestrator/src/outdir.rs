@@ -82,12 +82,38 @@ fn clear(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// What results `dir` holds, if any (by the file each kind of results is marked by).
+pub fn held(dir: &Path) -> Option<Kind> {
+    [Kind::Sweep, Kind::Shard, Kind::Run, Kind::Figure]
+        .into_iter()
+        .find(|k| dir.join(k.marker()).exists())
+}
+
+/// `report DIR`: DIR must hold results of this tool, or the page would be empty.
+pub fn check_report_dir(dir: &Path) -> Result<()> {
+    if !dir.is_dir() {
+        bail!("{}: no such directory", dir.display());
+    }
+    if held(dir).is_none() {
+        bail!(
+            "{} holds no results of this tool (none of summary.json, sweep.csv, shard.json, \
+             pbar-table.csv): nothing to report",
+            dir.display()
+        );
+    }
+    Ok(())
+}
+
 /// Makes `dir` ready for `kind`'s results of the scenario `text` (none for a figure).
 pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!(
+            "--out {}: that is a file; --out names the directory the results go into",
+            dir.display()
+        );
+    }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-    let held = [Kind::Sweep, Kind::Shard, Kind::Run, Kind::Figure]
-        .into_iter()
-        .find(|k| dir.join(k.marker()).exists());
+    let held = held(dir);
     let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();
     let conflict = match held {
         None => None,

@@ -85,6 +85,7 @@ pub enum TimingOption {
 fn check_transport_faults(
     sc: &secest::sim::Scenario,
     timing: protocol::Timing,
+    window: u64,
     faults: &[(usize, protocol::TransportFault)],
 ) -> Result<()> {
     if faults.is_empty() {
@@ -97,7 +98,7 @@ fn check_transport_faults(
         );
     }
     let mut seen = std::collections::BTreeSet::new();
-    for &(node, _) in faults {
+    for &(node, fault) in faults {
         if node >= sc.graph.len() {
             anyhow::bail!(
                 "--transport-adversary {node}:...: the scenario has nodes 0 to {}",
@@ -113,6 +114,15 @@ fn check_transport_faults(
         }
         if !seen.insert(node) {
             anyhow::bail!("--transport-adversary names node {node} twice");
+        }
+        if let protocol::TransportFault::Late { rounds } = fault {
+            anyhow::ensure!(
+                rounds <= window,
+                "--transport-adversary {node}:late:{rounds}: later than the late window of \
+                 {window} rounds (--window), so every frame would expire and node {node} \
+                 would only look silent; use late:1 to late:{window}, a larger --window, or \
+                 {node}:silent (replay:A sends expired frames beside the fresh ones)"
+            );
         }
     }
     Ok(())
@@ -466,7 +476,7 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
     };
     let timing = opts.timing.protocol();
     protocol::check_timing(sc, timing).map_err(anyhow::Error::msg)?;
-    check_transport_faults(sc, timing, &opts.transport_faults)?;
+    check_transport_faults(sc, timing, window, &opts.transport_faults)?;
     if let Some((Victim::Node(v), _)) = opts.kill_at {
         anyhow::ensure!(
             v < sc.graph.len(),

@@ -242,6 +242,17 @@ fn bad_input_is_a_clear_error_with_exit_2() {
             vec!["--kill-at", "5:500", "--rounds", "100"],
             "nothing would be killed",
         ),
+        (
+            vec![
+                "--timing",
+                "deadline",
+                "--period",
+                "5",
+                "--transport-adversary",
+                "3:late:17",
+            ],
+            "later than the late window of 16 rounds",
+        ),
     ] {
         let out = dir.join("refused-run");
         let mut all = vec!["run", "--out", out.to_str().unwrap()];
@@ -268,6 +279,42 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         "{err}"
     );
     assert!(!dir.join("forge").join("summary.json").exists());
+
+    // `--out` naming a file, `report` of a directory without results, an empty `--vary`
+    // value: each named, none a silent no-op.
+    let file_out = dir.join("a-file");
+    std::fs::write(&file_out, "mine").unwrap();
+    let o = orchestrator(&["simulate", "--out", file_out.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("that is a file"), "{err}");
+    assert_eq!(std::fs::read_to_string(&file_out).unwrap(), "mine");
+    let empty = dir.join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    for d in [empty.clone(), dir.join("missing")] {
+        let o = orchestrator(&["report", d.to_str().unwrap()]);
+        assert_eq!(o.status.code(), Some(2), "{}", d.display());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(
+            err.contains("nothing to report") || err.contains("no such directory"),
+            "{err}"
+        );
+        assert!(!d.join("index.html").exists());
+    }
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-erasure",
+        "--vary",
+        "channel.p=0.1,,0.2",
+        "--seeds",
+        "2",
+        "--out",
+        dir.join("sweep-typo").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("value 2 of 3 is empty"), "{err}");
+    assert!(!dir.join("sweep-typo").join("sweep.csv").exists());
 
     let o = orchestrator(&["check", "no-such-scenario"]);
     assert_eq!(o.status.code(), Some(2));

@@ -782,6 +782,11 @@ pub fn simulate_engine(
     threads: usize,
     engine: Engine,
 ) -> Result<(Outcome, usize), SimError> {
+    // More threads than nodes would only wait (a round is handed out in whole nodes).
+    let threads = match threads {
+        0 => 0,
+        t => t.min(sc.graph.len().max(1)),
+    };
     if threads == 1 {
         return run(sc, design, sink, None, engine);
     }
