@@ -95,37 +95,47 @@ fn set_in(v: &mut toml::Value, parts: &[&str], key: &str, value: toml::Value) ->
         *v = value;
         return Ok(());
     };
-    let (name, index) = match part.split_once('[') {
+    // `name`, `name[i]`, `name[i][j]...` (an array of arrays: `system.A[0][1]`).
+    let (name, indices) = match part.split_once('[') {
         Some((n, r)) => {
-            let idx: usize = r
-                .trim_end_matches(']')
-                .parse()
-                .with_context(|| format!("`{key}`: `{part}` has a bad index"))?;
-            (n, Some(idx))
+            let inner = r.strip_suffix(']').with_context(|| {
+                format!("`{key}`: `{part}` has a bad index (expected NAME[I] or NAME[I][J])")
+            })?;
+            let indices = inner
+                .split("][")
+                .map(|i| {
+                    i.trim().parse::<usize>().with_context(|| {
+                        format!(
+                            "`{key}`: `{part}` has a bad index `{i}` (expected a number from 0)"
+                        )
+                    })
+                })
+                .collect::<Result<Vec<usize>>>()?;
+            (n, indices)
         }
-        None => (*part, None),
+        None => (*part, Vec::new()),
     };
     let table = v
         .as_table_mut()
         .with_context(|| format!("`{key}`: `{name}` is not inside a table"))?;
-    if rest.is_empty() && index.is_none() {
+    if rest.is_empty() && indices.is_empty() {
         table.insert(name.to_string(), value);
         return Ok(());
     }
-    let entry = table
+    let mut target = table
         .entry(name.to_string())
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
-    let target = match index {
-        Some(idx) => {
-            let arr = entry
-                .as_array_mut()
-                .with_context(|| format!("`{key}`: `{name}` is not an array"))?;
-            let len = arr.len();
-            arr.get_mut(idx)
-                .with_context(|| format!("`{key}`: `{name}` has {len} entries, no [{idx}]"))?
-        }
-        None => entry,
-    };
+    let mut path = name.to_string();
+    for idx in indices {
+        let arr = target
+            .as_array_mut()
+            .with_context(|| format!("`{key}`: `{path}` is not an array"))?;
+        let len = arr.len();
+        target = arr
+            .get_mut(idx)
+            .with_context(|| format!("`{key}`: `{path}` has {len} entries, no [{idx}]"))?;
+        path = format!("{path}[{idx}]");
+    }
     set_in(target, rest, key, value)
 }
 
@@ -871,7 +881,8 @@ fn build_points(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<Poin
                 .join(";");
             let parsed = point_text(&base.text, p)
                 .and_then(|text| {
-                    let loaded = scenario::parse(&text, &format!("{} [{key}]", base.source))?;
+                    let loaded =
+                        scenario::parse_rewritten(&text, &format!("{} [{key}]", base.source))?;
                     let at = point_rounds_at(opts, loaded.scenario.rounds);
                     let id = point_id(&text, opts, &at);
                     Ok((loaded, id))
@@ -1637,6 +1648,32 @@ mod tests {
         );
         assert!(parse_vary("x=[1,2").is_err());
         assert!(parse_vary("x=1]").is_err());
+        // Arrays of arrays take one index per level.
+        let t = point_text(
+            scenario::embedded("quickstart").unwrap(),
+            &[("system.A[1][1]".into(), "0.25".into())],
+        )
+        .unwrap();
+        let a = scenario::parse(&t, "x")
+            .unwrap()
+            .scenario
+            .system
+            .a()
+            .clone();
+        assert_eq!(a[(1, 1)], 0.25);
+        for (bad, want) in [
+            ("system.A[1][9]", "`A[1]` has 3 entries, no [9]"),
+            ("system.A[1][x]", "bad index `x`"),
+            ("system.A[0][0][0]", "`A[0][0]` is not an array"),
+            ("system.A[0", "bad index"),
+        ] {
+            let e = point_text(
+                scenario::embedded("quickstart").unwrap(),
+                &[(bad.into(), "1".into())],
+            )
+            .unwrap_err();
+            assert!(format!("{e:#}").contains(want), "{bad}: {e:#}");
+        }
         // An empty value is a typo, never a value to drop in silence.
         for bad in [
             "channel.p=0.1,,0.2",

@@ -29,7 +29,7 @@ pub fn load_with(config: Option<&str>, sets: &[(String, String)]) -> Result<Load
         .map(|(k, v)| format!("{k}={v}"))
         .collect::<Vec<_>>()
         .join(", ");
-    Ok(scenario::parse(
+    Ok(scenario::parse_rewritten(
         &text,
         &format!("{} [--set {what}]", loaded.source),
     )?)

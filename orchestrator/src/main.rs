@@ -537,8 +537,19 @@ fn run() -> Result<ExitCode> {
             json,
             graph_out,
         } => {
-            let loaded = load::load_with(config.as_deref(), &set)?;
-            let report = check::analyse(&loaded)?;
+            let analysed = load::load_with(config.as_deref(), &set)
+                .and_then(|l| check::analyse(&l).map(|r| (l, r)));
+            let (loaded, report) = match analysed {
+                Ok(v) => v,
+                Err(e) => {
+                    // A script reading --json gets JSON on stdout for a refusal too (and
+                    // exit 2, and the message on stderr, as always).
+                    if json {
+                        println!("{}", serde_json::json!({ "error": format!("{e:#}") }));
+                    }
+                    return Err(e);
+                }
+            };
             if let Some(dir) = &graph_out {
                 for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 1500)? {
                     eprintln!("wrote {}", f.display());

@@ -162,6 +162,13 @@ fn check_exit_status_follows_the_guarantee() {
     let o = orchestrator(&["check", "theorem2-erasure", "--json"]);
     let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert!(v["mss"]["rho2_pbar"].as_f64().unwrap() < 1.0);
+    // A refused scenario: still JSON on stdout (the message on stderr too), exit 2.
+    let o = orchestrator(&["check", "--json", "--set", "graph.nodes=0"]);
+    assert_eq!(o.status.code(), Some(2));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let e = v["error"].as_str().unwrap();
+    assert!(e.contains("the graph has no nodes"), "{e}");
+    assert!(String::from_utf8_lossy(&o.stderr).contains("the graph has no nodes"));
 }
 
 #[test]

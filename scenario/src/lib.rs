@@ -685,11 +685,93 @@ fn noise(
 /// assert!(e.to_string().starts_with("mine.toml"));
 /// ```
 pub fn parse(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
+    parse_impl(text, source, true)
+}
+
+/// [`parse`] for a text the user never saw as it is (a scenario with `--set` or a sweep
+/// point's values written into it, then serialized again): its syntax errors show the line
+/// that is wrong without a line number, which would be the rewritten text's, not the file's.
+pub fn parse_rewritten(text: &str, source: &str) -> Result<Loaded, ScenarioError> {
+    parse_impl(text, source, false)
+}
+
+/// A TOML error shown on its line. Unknown keys of the tables that are tagged enums
+/// (`[graph]`, `[channel]`, `[[adversary]]`: serde reports them at the table's header) are
+/// shown on the key's own line.
+fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
+    let msg = e.message().trim_end();
+    let Some(span) = e.span() else {
+        return e.to_string().trim_end().to_string();
+    };
+    let floor = |mut i: usize| {
+        i = i.min(text.len());
+        while !text.is_char_boundary(i) {
+            i -= 1;
+        }
+        i
+    };
+    let (mut start, mut end) = (floor(span.start), floor(span.end));
+    let unknown = msg
+        .strip_prefix("unknown field `")
+        .and_then(|r| r.split_once('`'))
+        .map(|(k, _)| k);
+    if let Some(key) = unknown.filter(|_| text[start..].starts_with('[')) {
+        if let Some(at) = key_in_table(text, start, key) {
+            (start, end) = at;
+        }
+    }
+    let end = end.max(start);
+    let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
+    let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
+    let line = text[line_start..line_end].trim_end_matches('\r');
+    let col = text[line_start..start].chars().count();
+    let width = text[start..end.min(line_end)].chars().count().max(1);
+    let caret = format!("{}{}", " ".repeat(col), "^".repeat(width));
+    if numbered {
+        let n = (text[..start].matches('\n').count() + 1).to_string();
+        let pad = " ".repeat(n.len());
+        format!(
+            "TOML parse error at line {n}, column {}\n{pad} |\n{n} | {line}\n{pad} | {caret}\n{msg}",
+            col + 1
+        )
+    } else {
+        format!("TOML parse error in this line of the rewritten scenario:\n  | {line}\n  | {caret}\n{msg}")
+    }
+}
+
+/// The byte range of `key`'s name in the table whose header starts at `header`.
+fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> {
+    let mut at = header + text[header..].find('\n')? + 1;
+    while at < text.len() {
+        let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
+        let line = &text[at..line_end];
+        let body = line.trim_start();
+        let indent = line.len() - body.len();
+        // The next table's header (an array's row starts with a number, a sign or `[`).
+        let after_brackets = body.trim_start_matches('[').trim_start();
+        if body.starts_with('[')
+            && after_brackets.starts_with(|c: char| c.is_alphabetic() || c == '_' || c == '"')
+        {
+            return None;
+        }
+        for quoted in [key.to_string(), format!("\"{key}\""), format!("'{key}'")] {
+            if let Some(rest) = body.strip_prefix(quoted.as_str()) {
+                if rest.trim_start().starts_with('=') {
+                    return Some((at + indent, at + indent + quoted.len()));
+                }
+            }
+        }
+        at = line_end + 1;
+    }
+    None
+}
+
+fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, ScenarioError> {
     let ctx = Ctx { source };
     let file: File = toml::from_str(text).map_err(|e| ScenarioError {
         source: source.to_string(),
         field: None,
-        message: e.to_string().trim_end().to_string(),
+        message: toml_error(&e, text, numbered),
     })?;
 
     // System.

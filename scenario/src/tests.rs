@@ -294,3 +294,31 @@ fn channel_aware_strategies_parse_with_their_defaults() {
     ));
     assert!(e.message.contains("finite"), "{e}");
 }
+
+#[test]
+fn an_unknown_key_of_a_tagged_table_is_shown_on_its_own_line() {
+    // serde reports an internally tagged enum's unknown field at the table's header.
+    let graph = MINIMAL.replace("nodes = 3\n", "nodes = 3\n\"extra\" = 1\n");
+    let e = err(&graph).to_string();
+    assert!(e.contains("at line 13, column 1"), "{e}");
+    assert!(e.contains("13 | \"extra\" = 1\n   | ^^^^^^^"), "{e}");
+    assert!(e.contains("unknown field `extra`"), "{e}");
+    // An array's rows are not taken for the next table's header.
+    let rows = MINIMAL.replace(
+        "kind = \"complete\"\nnodes = 3\n",
+        "kind = \"edges\"\nnodes = 3\nedges = [\n  [0, 1],\n  [1, 2],\n]\nbogus = 1\n",
+    );
+    let e = err(&rows).to_string();
+    assert!(e.contains("17 | bogus = 1"), "{e}");
+    // In a rewritten text (--set, a sweep's point), no line number: it would not be the
+    // file's.
+    let e = parse_rewritten(&graph, "bad.toml [--set x=1]")
+        .map(|_| ())
+        .unwrap_err()
+        .to_string();
+    assert!(!e.contains("line 13") && !e.contains("13 |"), "{e}");
+    assert!(e.contains("  | \"extra\" = 1\n  | ^^^^^^^"), "{e}");
+    // Other errors keep toml's own place.
+    let e = err(&MINIMAL.replace("rounds = 10", "rounds = \"x\"")).to_string();
+    assert!(e.contains("at line 2, column 10"), "{e}");
+}

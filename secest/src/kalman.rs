@@ -26,7 +26,15 @@ pub enum KalmanError {
     NoConvergence,
     #[error("the innovation covariance C P C^T + R is singular (a measurement with no noise and no uncertainty)")]
     Singular,
+    #[error("the prediction-error covariance overflows: noise covariances up to {scale:e} leave errors too large for a 64-bit float")]
+    Overflow { scale: f64 },
 }
+
+/// Noise covariances beyond this scale are solved for divided by their largest entry (the
+/// gain does not change when `Q` and `R` are scaled together, `P` scales with them): the
+/// iteration from `P = I` would overflow. Below it nothing is scaled, so a scenario's bits
+/// do not depend on this.
+const SCALE_ABOVE: f64 = 1e100;
 
 /// A solution of the filter Riccati equation and its predictor gain.
 #[derive(Clone, Debug, PartialEq)]
@@ -42,6 +50,24 @@ pub struct Riccati {
 /// 200,000 steps). The local observers' design ([`crate::observer`]) is this with `Q = I`,
 /// `R = I` by default.
 pub fn filter_riccati(
+    a: &DMatrix<f64>,
+    c: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<Riccati, KalmanError> {
+    let scale = q.iter().chain(r.iter()).fold(0.0f64, |m, v| m.max(v.abs()));
+    if scale.is_finite() && scale > SCALE_ABOVE {
+        let sol = riccati_iteration(a, c, &(q / scale), &(r / scale))?;
+        let p = sol.p * scale;
+        if p.iter().any(|v| !v.is_finite()) {
+            return Err(KalmanError::Overflow { scale });
+        }
+        return Ok(Riccati { p, gain: sol.gain });
+    }
+    riccati_iteration(a, c, q, r)
+}
+
+fn riccati_iteration(
     a: &DMatrix<f64>,
     c: &DMatrix<f64>,
     q: &DMatrix<f64>,
@@ -202,6 +228,40 @@ mod tests {
         assert_eq!(
             filter_riccati(&a, &c, &q, &r),
             Err(KalmanError::NoConvergence)
+        );
+    }
+
+    /// Noise covariances near the top of the float range: the same gain as at scale 1 (it
+    /// depends only on the ratio of `Q` to `R`), the covariance scaled with them, or an
+    /// error that says it overflows (not "did not converge").
+    #[test]
+    fn huge_noise_covariances_give_the_gain_of_their_ratio() {
+        let a = DMatrix::from_row_slice(2, 2, &[1.1, 0.0, 0.0, 0.5]);
+        let c = DMatrix::from_row_slice(1, 2, &[1.0, 1.0]);
+        let q = DMatrix::from_row_slice(2, 2, &[1.0, 0.0, 0.0, 2.0]);
+        let r = DMatrix::from_element(1, 1, 3.0);
+        let unit = filter_riccati(&a, &c, &q, &r).unwrap();
+        for s in [1e120, 1e200, 1e300] {
+            let big = filter_riccati(&a, &c, &(&q * s), &(&r * s)).unwrap();
+            assert!(
+                (&big.gain - &unit.gain).amax() <= 1e-12 * unit.gain.amax(),
+                "{s}"
+            );
+            assert!(
+                (&big.p / s - &unit.p).amax() <= 1e-12 * unit.p.amax(),
+                "{s}"
+            );
+        }
+        // Huge Q against a unit R: the measurement is trusted, P is about Q.
+        let big = filter_riccati(&a, &c, &(&q * 1e300), &r).unwrap();
+        assert!(big.gain.iter().all(|g| g.is_finite()));
+        // A slow stable mode nobody sees: P = Q / (1 - a^2), 500 Q, beyond the floats.
+        let slow = DMatrix::from_element(1, 1, 0.999);
+        let blind = DMatrix::zeros(1, 1);
+        let one = DMatrix::from_element(1, 1, 1.0);
+        assert_eq!(
+            filter_riccati(&slow, &blind, &(&one * 1e307), &one),
+            Err(KalmanError::Overflow { scale: 1e307 })
         );
     }
 

@@ -11,8 +11,11 @@ use thiserror::Error;
 
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ObserverError {
-    #[error("the Riccati iteration for node {node} did not converge (is a detected mode really observable?)")]
-    NoConvergence { node: usize },
+    #[error("node {node}'s observer gain: {why}")]
+    NoConvergence {
+        node: usize,
+        why: crate::kalman::KalmanError,
+    },
     #[error("the observer of node {node} reaches spectral radius {rho}, not below 1 - 1e-8")]
     NotStable { node: usize, rho: f64 },
 }
@@ -98,7 +101,7 @@ impl Observer {
             DMatrix::zeros(d, rows)
         } else {
             crate::kalman::filter_riccati(&m, &cbar, q, r)
-                .map_err(|_| ObserverError::NoConvergence { node })?
+                .map_err(|why| ObserverError::NoConvergence { node, why })?
                 .gain
         };
         let closed = &m - &gain * &cbar;

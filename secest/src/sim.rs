@@ -97,7 +97,7 @@ pub enum DesignError {
     AdversaryOutOfRange { node: usize, n: usize },
     #[error("node {node} is listed as an adversary twice")]
     DuplicateAdversary { node: usize },
-    #[error("the adversary set is not {f}-local: {}; set `allow_non_f_local = true` to run it anyway", describe_violations(.violations))]
+    #[error("the adversary set is not {f}-local: {}; set `allow_non_f_local = true` in `[options]` (or `--set options.allow_non_f_local=true`) to run it anyway", describe_violations(.violations))]
     NotFLocal {
         f: usize,
         violations: Vec<FLocalViolation>,
