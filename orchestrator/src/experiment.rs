@@ -351,6 +351,8 @@ pub struct SweepDone {
     pub reused: usize,
     /// Points run again because their identity changed since the row was written.
     pub redone: usize,
+    /// What changed for them, as far as sweep.csv tells (its rows keep the seeds).
+    pub redone_why: String,
     /// Error rows of an earlier sweep run again.
     pub retried: usize,
     /// Rows of `sweep.csv` that belong to no point of this grid (kept out of it).
@@ -1016,6 +1018,7 @@ pub fn sweep(
         }
     }
     let (mut reused, mut redone, mut retried) = (0, 0, 0);
+    let mut why = std::collections::BTreeSet::new();
     let mut keep_rows: Vec<Vec<String>> = Vec::new();
     let mut todo: Vec<&Point> = Vec::new();
     for p in &points {
@@ -1025,11 +1028,29 @@ pub fn sweep(
                 reused += 1;
                 keep_rows.push(row.clone());
             }
-            Some((old_id, err, _)) => {
+            Some((old_id, err, row)) => {
                 if !err.is_empty() {
                     retried += 1;
                 } else if old_id != id {
                     redone += 1;
+                    let old_seeds = head
+                        .iter()
+                        .position(|h| h == "seeds")
+                        .and_then(|i| row.get(i)?.parse::<u64>().ok());
+                    match old_seeds {
+                        Some(s) if s != opts.seeds => {
+                            why.insert(format!("--seeds {s} then, {} now", opts.seeds));
+                        }
+                        _ => {
+                            // The directory's scenario.toml is this one (outdir::claim),
+                            // and the seeds are the same: what else goes into the id.
+                            why.insert(format!(
+                                "the rounds measured (--at, --mss-rounds) or the tool version \
+                                 ({}) changed",
+                                tool_version()
+                            ));
+                        }
+                    }
                 }
                 todo.push(p);
             }
@@ -1140,6 +1161,7 @@ pub fn sweep(
         rows,
         reused,
         redone,
+        redone_why: why.into_iter().collect::<Vec<_>>().join("; "),
         retried,
         dropped,
         failed,
@@ -1247,6 +1269,11 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
     let mut main = Vec::new();
     let mut vs = Vec::new();
     let mut mse = Vec::new();
+    // The mean-square error figure's points that one seed carries (more than
+    // `mss::MAX_SHARE` of the mean: the heavy tail, too few seeds to trust the value), and
+    // the points whose error is exactly 0 (every seed at its rounding floor: nothing to draw
+    // on a log axis).
+    let (mut heavy, mut mse_zero, mut mse_rounds_seen) = (Vec::new(), Vec::new(), false);
     for (g, group) in groups.iter().enumerate() {
         let sfx = suffix(group);
         main.push(Series {
@@ -1255,6 +1282,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g),
             dashed: false,
             markers: true,
+            line: true,
         });
         main.push(Series {
             label: format!("95 % interval{sfx}"),
@@ -1262,6 +1290,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g),
             dashed: true,
             markers: false,
+            line: true,
         });
         main.push(Series {
             label: String::new(),
@@ -1269,6 +1298,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g),
             dashed: true,
             markers: false,
+            line: true,
         });
         main.push(Series {
             label: format!("no verdict: too few seeds or interval contains 1 (see ms_note){sfx}"),
@@ -1276,6 +1306,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: RGB_GREY,
             dashed: false,
             markers: true,
+            line: true,
         });
         main.push(Series {
             label: format!("theory: rho^2 pbar, a worst-case level-1 node's rate{sfx}"),
@@ -1283,6 +1314,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g + 1),
             dashed: true,
             markers: false,
+            line: true,
         });
         main.push(Series {
             label: format!("rho^2 x measured open-loop fraction{sfx}"),
@@ -1290,6 +1322,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g + 2),
             dashed: false,
             markers: true,
+            line: true,
         });
         let by_theory = |_: usize, r: &Vec<String>| cell(r, "rho2_pbar");
         vs.push(Series {
@@ -1298,6 +1331,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: palette(3 * g),
             dashed: false,
             markers: true,
+            line: true,
         });
         vs.push(Series {
             label: format!("no verdict{sfx}"),
@@ -1305,36 +1339,58 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: RGB_GREY,
             dashed: false,
             markers: true,
+            line: true,
         });
         for (a, k) in at.iter().enumerate() {
-            // x from the point's row of sweep.csv, y from its row of mse.csv at round k.
-            let mut points: Vec<(f64, f64)> = rows
+            // x from the point's row of sweep.csv, y and the largest seed's share of the
+            // mean from its row of mse.csv at round k.
+            let mut found: Vec<(f64, f64, f64, String)> = rows
                 .iter()
                 .enumerate()
                 .filter(|(_, r)| group_of(r) == *group)
                 .filter_map(|(n, r)| {
                     let x = x_of(n, r)?;
                     let (p, id) = (r.first()?, r.get(1)?);
-                    let y: f64 = mse_rows
-                        .iter()
-                        .find(|m| {
-                            m.first() == Some(p)
-                                && m.get(1) == Some(id)
-                                && m.get(2).and_then(|c| c.parse::<u64>().ok()) == Some(*k)
-                        })?
-                        .get(mcol("mse")?)?
-                        .parse()
-                        .ok()?;
-                    (y > 0.0 && y.is_finite()).then_some((x, y))
+                    let row = mse_rows.iter().find(|m| {
+                        m.first() == Some(p)
+                            && m.get(1) == Some(id)
+                            && m.get(2).and_then(|c| c.parse::<u64>().ok()) == Some(*k)
+                    })?;
+                    let y: f64 = row.get(mcol("mse")?)?.parse().ok()?;
+                    let share: f64 = mcol("top_share")
+                        .and_then(|i| row.get(i)?.parse().ok())
+                        .unwrap_or(f64::NAN);
+                    let name = xi.and_then(|i| r.get(i)).cloned().unwrap_or_default();
+                    y.is_finite().then_some((x, y, share, name))
                 })
                 .collect();
-            points.sort_by(|a, b| a.0.total_cmp(&b.0));
+            found.sort_by(|a, b| a.0.total_cmp(&b.0));
+            mse_rounds_seen = true;
+            let zero: Vec<String> = found
+                .iter()
+                .filter(|p| p.1 <= 0.0)
+                .map(|p| p.3.clone())
+                .collect();
+            if !zero.is_empty() {
+                mse_zero.push(format!("round {k}{sfx}: {xkey} = {}", zero.join(", ")));
+            }
+            heavy.extend(
+                found
+                    .iter()
+                    .filter(|p| p.1 > 0.0 && p.2 > secest::mss::MAX_SHARE)
+                    .map(|p| (p.0, p.1)),
+            );
             mse.push(Series {
                 label: format!("E|e|^2 at round {k}{sfx}"),
-                points,
+                points: found
+                    .iter()
+                    .filter(|p| p.1 > 0.0)
+                    .map(|p| (p.0, p.1))
+                    .collect(),
                 color: palette(3 * g + a),
                 dashed: false,
                 markers: true,
+                line: true,
             });
         }
     }
@@ -1381,6 +1437,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 color: palette(g),
                 dashed,
                 markers: !dashed,
+                line: true,
             });
         }
         let mine: Vec<&Vec<String>> = rows.iter().filter(|r| group_of(r) == *group).collect();
@@ -1465,6 +1522,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             color: RGB_BLACK,
             dashed: true,
             markers: false,
+            line: true,
         });
         figures.push((
             Figure {
@@ -1481,7 +1539,28 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
         ));
     }
     mse.retain(|s| !s.points.is_empty());
-    if !mse.is_empty() {
+    if !heavy.is_empty() {
+        heavy.sort_by(|a, b| a.0.total_cmp(&b.0));
+        mse.push(Series {
+            label: format!(
+                "one seed carries more than {:.0} % of this mean: too few seeds, not a verdict",
+                100.0 * secest::mss::MAX_SHARE
+            ),
+            points: heavy,
+            color: RGB_GREY,
+            dashed: false,
+            markers: true,
+            line: false,
+        });
+    }
+    if mse_rounds_seen && (!mse.is_empty() || !mse_zero.is_empty()) {
+        let mut notes = vec![format!("measured on: {group_label}")];
+        if !mse_zero.is_empty() {
+            notes.push(format!(
+                "E|e|^2 = 0 (every seed at its rounding floor), not drawn on the log axis, at {}",
+                mse_zero.join("; ")
+            ));
+        }
         figures.push((
             Figure {
                 title: format!("mean-square modal error over {xkey}"),
@@ -1489,7 +1568,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 y_label: "absolute mean-square modal error E|zhat_ij - z_j|^2".into(),
                 log_y: true,
                 series: mse,
-                notes: vec![format!("measured on: {group_label}")],
+                notes,
                 hline: None,
                 x_ticks: x_ticks.clone(),
             },
@@ -1531,6 +1610,7 @@ pub fn pbar_figure(
             color: palette(i),
             dashed: false,
             markers: false,
+            line: true,
         });
     }
     if let Some(csv) = sweep_csv {
@@ -1562,6 +1642,7 @@ pub fn pbar_figure(
             color: RGB_BLACK,
             dashed: true,
             markers: false,
+            line: true,
         });
         series.push(Series {
             label: "network: rho^2 x measured open-loop fraction".into(),
@@ -1569,6 +1650,7 @@ pub fn pbar_figure(
             color: RGB_BLACK,
             dashed: false,
             markers: true,
+            line: true,
         });
     }
     let fig = Figure {
@@ -1602,6 +1684,69 @@ const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The mean-square error figure marks the points one seed carries and names the points
+    /// whose error is 0, instead of drawing the first as verdicts and leaving the second
+    /// out in silence (or the whole figure, when every point is 0).
+    #[test]
+    fn the_mse_figure_marks_heavy_tails_and_names_zero_points() {
+        let dir = std::env::temp_dir().join(format!("secest-mse-fig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let (csv, mse) = (dir.join("sweep.csv"), dir.join("mse.csv"));
+        std::fs::write(
+            &csv,
+            "point,id,channel.p,ms_trend\na,1,0.1,decays\nb,2,0.2,decays\nc,3,0.3,undecided\n",
+        )
+        .unwrap();
+        let vary = vec![Vary {
+            key: "channel.p".into(),
+            values: vec!["0.1".into(), "0.2".into(), "0.3".into()],
+        }];
+        let figure = |rows: &str| {
+            std::fs::write(&mse, format!("{MSE_HEADER}\n{rows}")).unwrap();
+            sweep_figures(&csv, &mse, &vary)
+                .unwrap()
+                .into_iter()
+                .find(|(_, stem)| *stem == "sweep-mse")
+                .map(|(f, _)| f)
+        };
+        let f = figure("a,1,9,1e-3,0,1,0.05\nb,2,9,1e-2,0,1,0.6\nc,3,9,0e0,0e0,0e0,NaN\n")
+            .expect("drawn");
+        let at9 = f
+            .series
+            .iter()
+            .find(|s| s.label.starts_with("E|e|^2 at round 9"))
+            .unwrap();
+        assert_eq!(at9.points, vec![(0.1, 1e-3), (0.2, 1e-2)]);
+        let heavy = f
+            .series
+            .iter()
+            .find(|s| s.label.contains("one seed carries"))
+            .unwrap();
+        assert_eq!(heavy.points, vec![(0.2, 1e-2)]);
+        assert!(!heavy.line && heavy.markers);
+        assert!(
+            f.notes
+                .iter()
+                .any(|n| n.contains("E|e|^2 = 0") && n.contains("channel.p = 0.3")),
+            "{:?}",
+            f.notes
+        );
+        // Every point 0: still a figure, which says so.
+        let f = figure("a,1,9,0e0,0,0,NaN\nb,2,9,0e0,0,0,NaN\nc,3,9,0e0,0,0,NaN\n").expect("drawn");
+        assert!(f.series.iter().all(|s| s.points.is_empty()));
+        assert!(f
+            .notes
+            .iter()
+            .any(|n| n.contains("channel.p = 0.1, 0.2, 0.3")));
+        // No seed over the share: no grey marks.
+        let f = figure("a,1,9,1e-3,0,1,0.05\nb,2,9,1e-2,0,1,0.1\n").expect("drawn");
+        assert!(!f
+            .series
+            .iter()
+            .any(|s| s.label.contains("one seed carries")));
+        std::fs::remove_dir_all(&dir).ok();
+    }
 
     #[test]
     fn setting_keys_in_a_scenario() {
@@ -1899,6 +2044,7 @@ fn sweep_shard(
         rows: units,
         reused,
         redone: 0,
+        redone_why: String::new(),
         retried: 0,
         dropped: 0,
         failed: vec![],
@@ -2050,6 +2196,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
         rows: points.len(),
         reused: 0,
         redone: 0,
+        redone_why: String::new(),
         retried: 0,
         dropped: 0,
         failed,

@@ -235,8 +235,10 @@ enum Command {
         /// outside brackets, braces and quotes. Repeat for a grid.
         #[arg(long = "vary", value_name = "KEY=V1,V2,...", value_parser = experiment::parse_vary, required = true)]
         vary: Vec<experiment::Vary>,
-        /// Seeds per grid point (the scenario's seed, +1, +2, ...).
-        #[arg(long, default_value_t = 8)]
+        /// Seeds per grid point (the scenario's seed, +1, +2, ...). A mean-square verdict
+        /// needs at least 30; the heavy tail of E|e|^2 on lossy channels often needs
+        /// thousands (the verdict says "too few seeds" rather than guess).
+        #[arg(long, default_value_t = 100)]
         seeds: u64,
         /// Rounds at which to report the mean-square error (default: K/4, K/2, K-1).
         #[arg(long, value_delimiter = ',')]
@@ -633,10 +635,7 @@ fn run() -> Result<ExitCode> {
             if !quiet {
                 let mut how = vec![format!("{} reused", done.reused)];
                 if done.redone > 0 {
-                    how.push(format!(
-                        "{} run again because the scenario, seeds, rounds or tool version changed",
-                        done.redone
-                    ));
+                    how.push(format!("{} run again ({})", done.redone, done.redone_why));
                 }
                 if done.retried > 0 {
                     how.push(format!("{} earlier errors retried", done.retried));

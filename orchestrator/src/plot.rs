@@ -28,6 +28,8 @@ pub struct Series {
     pub color: RGBColor,
     pub dashed: bool,
     pub markers: bool,
+    /// Joined by a line (else markers alone: points that belong to no curve).
+    pub line: bool,
 }
 
 /// A figure: title, axis labels, log or linear y, and its series.
@@ -271,25 +273,35 @@ where
                 } else {
                     color.stroke_width(2)
                 };
+                let joined = if s.line { pts.clone() } else { Vec::new() };
                 let anno = if s.dashed {
                     chart
-                        .draw_series(DashedLineSeries::new(pts.clone(), 6, 4, style))
+                        .draw_series(DashedLineSeries::new(joined, 6, 4, style))
                         .map_err(err)?
                 } else {
                     chart
-                        .draw_series(LineSeries::new(pts.clone(), style))
+                        .draw_series(LineSeries::new(joined, style))
                         .map_err(err)?
                 };
                 if !s.label.is_empty() {
                     // The legend draws each entry as the plot does: dashed or solid, with
                     // its marker.
                     let (dashed, markers) = (s.dashed, s.markers);
+                    let line = s.line;
                     anno.label(s.label.as_str()).legend(move |(x, y)| {
                         let (a, b) = if dashed { (7, 11) } else { (9, 9) };
                         let w = if dashed { 1 } else { 2 };
+                        let seg = |from: i32, to: i32| {
+                            let ends = if line {
+                                vec![(from, 0), (to, 0)]
+                            } else {
+                                vec![]
+                            };
+                            PathElement::new(ends, color.stroke_width(w))
+                        };
                         EmptyElement::at((x, y))
-                            + PathElement::new(vec![(0, 0), (a, 0)], color.stroke_width(w))
-                            + PathElement::new(vec![(b, 0), (18, 0)], color.stroke_width(w))
+                            + seg(0, a)
+                            + seg(b, 18)
                             + Circle::new((9, 0), if markers { 3 } else { 0 }, color.filled())
                     });
                 }
@@ -392,6 +404,7 @@ mod tests {
                         color: palette(0),
                         dashed: false,
                         markers: true,
+                        line: true,
                     }],
                     notes: Vec::new(),
                     hline: Some((1e-6, "tol".into())),

@@ -892,6 +892,7 @@ impl RunResult {
                     color: palette(lvl.unwrap_or(7)),
                     dashed: false,
                     markers: false,
+                    line: true,
                 });
             }
         } else {
@@ -953,6 +954,7 @@ impl RunResult {
                     color: palette(key.unwrap_or(7)),
                     dashed: false,
                     markers: false,
+                    line: true,
                 });
             }
         }
@@ -1001,6 +1003,7 @@ impl RunResult {
                     color: palette(q as usize),
                     dashed: true,
                     markers: false,
+                    line: true,
                 });
             }
         }

@@ -533,11 +533,28 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
     let o = orchestrator(&more);
     let msg = String::from_utf8_lossy(&o.stdout);
     assert!(
-        msg.contains("6 points run, 0 reused, 6 run again because"),
+        msg.contains("6 points run, 0 reused, 6 run again (--seeds 3 then, 4 now)"),
         "{msg}"
     );
     let rows4 = sweep_rows(&out);
     assert!(rows4.iter().all(|r| r["seeds"] == "4"), "{rows4:?}");
+    // Other rounds measured: said as such (written to another directory: the copy keeps
+    // this one's rows for the checks below).
+    let copy = tmp("sweep-at");
+    for f in ["sweep.csv", "scenario.toml", "mss.csv", "mse.csv"] {
+        std::fs::copy(out.join(f), copy.join(f)).unwrap();
+    }
+    let at: Vec<&str> = more[..more.len() - 2]
+        .iter()
+        .copied()
+        .chain(["--at", "10", "--out", copy.to_str().unwrap()])
+        .collect();
+    let o = orchestrator(&at);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains("6 run again (the rounds measured (--at, --mss-rounds) or the tool version"),
+        "{msg}"
+    );
     assert!(rows4.iter().zip(&rows).all(|(a, b)| a["id"] != b["id"]));
     // The long-format files hold exactly the current points' rows.
     let mse = std::fs::read_to_string(out.join("mse.csv")).unwrap();
