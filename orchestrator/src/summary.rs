@@ -985,9 +985,13 @@ impl RunResult {
                     .filter_map(|&k| {
                         // In the plotted units: the bound on |e_ij| over the mode's normaliser,
                         // the largest over the modes of Omega_U.
+                        // No lower than the mode's rounding floor: the theorem is about
+                        // exact arithmetic, and errors under the floor are rounding (the
+                        // verdict and the fit of beta leave them out too).
                         let mut v = 0.0_f64;
                         for (j, th) in &constants {
-                            v = v.max(th.bound(q, k)? / self.trace.mode_scale(k, *j, tol));
+                            let b = th.bound(q, k)?.max(self.trace.error_floor(k, *j));
+                            v = v.max(b / self.trace.mode_scale(k, *j, tol));
                         }
                         // Above 1e6, or below the floating-point floor, the bound says nothing
                         // the plot can show.
@@ -1008,6 +1012,15 @@ impl RunResult {
             }
         }
         let mut notes = Vec::new();
+        if series
+            .iter()
+            .any(|s| s.label.starts_with("Theorem 1 bound"))
+        {
+            notes.push(
+                "Theorem 1 bounds: drawn no lower than their modes' rounding floor (errors under it are floating-point rounding, which the theorem, about exact arithmetic, does not bound)"
+                    .to_string(),
+            );
+        }
         let floor = series.iter().any(|s| s.points.iter().any(|p| p.1 <= 1e-17));
         if floor {
             notes.push(
@@ -1197,5 +1210,56 @@ impl RunResult {
             s.trace_digest, s.wall_seconds
         );
         o
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    /// The errors figure's Theorem 1 bounds lie over every error of their level they bound:
+    /// the bound of exact arithmetic fell under the errors at the rounding floor (after
+    /// about round 200 of the quickstart), which read as a violation of the theorem.
+    #[test]
+    fn the_plotted_theorem1_bounds_are_never_under_their_levels_errors() {
+        let dir = std::env::temp_dir().join(format!("secest-bound-fig-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = scenario::embedded("quickstart").unwrap();
+        let loaded = scenario::parse(text, "quickstart").unwrap();
+        let rows = crate::stream::RowOptions {
+            keep_estimates: false,
+            every: 1000,
+        };
+        let result = super::simulate(&loaded, rows, 1, &dir).unwrap();
+        let fig = result.error_figure();
+        let mut checked = 0;
+        for bound in fig
+            .series
+            .iter()
+            .filter(|s| s.label.starts_with("Theorem 1 bound"))
+        {
+            let level = bound.label.trim_start_matches("Theorem 1 bound, level ");
+            // A level's nodes: the series after its labelled one, until the next label.
+            let mut mine = false;
+            for s in &fig.series {
+                if !s.label.is_empty() {
+                    mine = s.label == format!("level {level}");
+                }
+                if !mine || s.dashed {
+                    continue;
+                }
+                for &(k, b) in &bound.points {
+                    let Some(&(_, e)) = s.points.iter().find(|p| p.0 == k) else {
+                        continue;
+                    };
+                    assert!(
+                        e <= b,
+                        "level {level}, round {k}: error {e:e} over the bound {b:e}"
+                    );
+                    checked += 1;
+                }
+            }
+        }
+        assert!(checked > 1000, "{checked} points compared");
+        assert!(fig.notes.iter().any(|n| n.contains("rounding floor")));
+        std::fs::remove_dir_all(&dir).ok();
     }
 }
