@@ -88,8 +88,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             per_round: Vec::new(),
         };
         // Two sinks at once: ours, and the library's own trace for the verdict.
-        let mut trace =
-            ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_observers(&design);
+        let mut trace = ErrorTrace::new(&sc, &design);
         simulate(&sc, &design, &mut (&mut sink, &mut trace))?;
         let verdict = trace.verdict(&design.regular, sc.tolerance);
         let late = sink.per_round[150..].iter().fold(0.0_f64, |a, &b| a.max(b));

@@ -93,8 +93,7 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
 
 pub fn run(scenario: Scenario) -> Run {
     let design = Design::new(&scenario).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
-    let mut trace = ErrorTrace::new(scenario.system.modal().clone(), scenario.graph.len())
-        .with_observers(&design);
+    let mut trace = ErrorTrace::new(&scenario, &design);
     let outcome = simulate(&scenario, &design, &mut trace)
         .unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     Run {

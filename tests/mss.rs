@@ -50,7 +50,7 @@ fn monte_carlo_of(
     let mut source = Vec::new();
     for s in 0..seeds {
         sc.seed = 1 + s;
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+        let mut trace = ErrorTrace::new(&sc, &design);
         simulate(&sc, &design, &mut trace).unwrap();
         samples.push(squared_errors(&trace, &group));
         if s == 0 {

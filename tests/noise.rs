@@ -51,8 +51,7 @@ fn runs(seeds: std::ops::Range<u64>) -> Stats {
         let mut sc = scenario::parse(TEXT, "noisy").unwrap().scenario;
         sc.seed = seed;
         let design = Design::new(&sc).unwrap();
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
-            .with_steady_mse(&sc, &design, 120);
+        let mut trace = ErrorTrace::new(&sc, &design).with_steady_mse(&sc, &design, 120);
         simulate(&sc, &design, &mut trace).unwrap();
         let m = trace.steady_mse().unwrap();
         let n = sc.system.dim();
@@ -124,11 +123,7 @@ fn per_pair(
         sc.seed = seed;
         edit(&mut sc);
         let design = Design::new(&sc).unwrap();
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_steady_mse(
-            &sc,
-            &design,
-            sc.rounds / 2,
-        );
+        let mut trace = ErrorTrace::new(&sc, &design).with_steady_mse(&sc, &design, sc.rounds / 2);
         simulate(&sc, &design, &mut trace).unwrap();
         let m = trace.steady_mse().unwrap();
         rows.push(

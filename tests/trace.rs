@@ -23,11 +23,11 @@ fn a_bounded_trace_agrees_with_the_full_one() {
     }
     let sc = config("quickstart");
     let design = Design::new(&sc).unwrap();
-    let mut full = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    let mut full = ErrorTrace::new(&sc, &design);
     simulate(&sc, &design, &mut full).unwrap();
     let seen = Arc::new(Mutex::new(Vec::new()));
     let stride = 7;
-    let mut part = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
+    let mut part = ErrorTrace::new(&sc, &design)
         .retain(Retain::Every(stride))
         .with_theorem1(&design)
         .with_hook(Box::new(Seen(seen.clone())));

@@ -425,8 +425,7 @@ impl Machine {
                 PlantMachine::new(&w.sc, RUN, 4, &own).unwrap_or_else(|e| panic!("{e}")),
             ),
             Endpoint::Orchestrator => {
-                let trace = ErrorTrace::new(w.sc.system.modal().clone(), w.sc.graph.len())
-                    .with_observers(&w.design);
+                let trace = ErrorTrace::new(&w.sc, &w.design);
                 Machine::Recorder(
                     Recorder::new(
                         w.sc.clone(),

@@ -30,7 +30,7 @@ fn scenario(name: &str) -> (Scenario, Design) {
 
 /// `simulate`'s trace digest and total channel counts.
 fn simulated(sc: &Scenario, design: &Design) -> (String, secest::channel::LinkCounts) {
-    let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len());
+    let mut trace = ErrorTrace::new(sc, design);
     let out = simulate(sc, design, &mut trace).unwrap_or_else(|e| panic!("{e}"));
     (trace.digest.hex(), out.channel_totals())
 }

@@ -99,12 +99,15 @@ pub struct MemoryReport {
     pub rounds: u64,
     /// The trace's memory (bounded: about 1000 kept rounds whatever the length).
     pub bytes: u64,
-    /// The rows written to disk, at least and at most about (`trajectory.csv`, `modes.csv`;
-    /// row lengths vary with the numbers).
+    /// The files written, at least and at most about: the rows (`trajectory.csv`,
+    /// `modes.csv`; row lengths vary with the numbers) and the files written once.
     pub disk_bytes_low: u64,
     pub disk_bytes: u64,
     /// With `--estimates` (`state.csv`, `estimates.csv` too).
     pub disk_bytes_with_estimates: u64,
+    /// Of `disk_bytes`, the files written once whatever the rounds, at most about: the
+    /// per-link counts of `summary.json` and the graph (`graph.dot`), large for dense graphs.
+    pub once_bytes: u64,
 }
 
 #[derive(Serialize)]
@@ -306,6 +309,7 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
                 disk_bytes_low: plain.disk_low,
                 disk_bytes: plain.disk,
                 disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk,
+                once_bytes: plain.files,
             }
         },
         noise: noise_theory(&sc, &design),
@@ -472,11 +476,12 @@ impl Report {
         }
         let _ = writeln!(
             o,
-            "outputs: {} rounds write {} to {} of rows (at most {} with --estimates); the trace keeps about {} in memory, whatever the length",
+            "outputs: {} rounds write {} to {} (at most {} with --estimates; of it, {} of per-link counts and graph whatever the rounds); the trace keeps about {} in memory, whatever the length",
             self.memory.rounds,
             crate::memory::human(self.memory.disk_bytes_low),
             crate::memory::human(self.memory.disk_bytes),
             crate::memory::human(self.memory.disk_bytes_with_estimates),
+            crate::memory::human(self.memory.once_bytes),
             crate::memory::human(self.memory.bytes)
         );
         let _ = writeln!(o, "guarantee: {}", self.guarantee.claim);

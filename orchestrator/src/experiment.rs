@@ -267,9 +267,7 @@ fn run_seed(
     let mut sc = loaded.scenario.clone();
     sc.seed = seed;
     // A seed's row asks for modal errors only.
-    let mut trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
-        .without_state_errors()
-        .with_observers(design);
+    let mut trace = ErrorTrace::new(&sc, design).without_state_errors();
     if sc.system.noise().is_some() {
         // The same window as a run's summary: the second half of the rounds.
         trace = trace.with_steady_mse_filter(&sc, sc.rounds / 2, yardstick.clone());
@@ -1668,7 +1666,15 @@ pub fn pbar_figure(
     let mut t = String::from("m,max_tolerable_p\n");
     for &m in ms {
         match max_tolerable_p(rho, f, m) {
-            Some(p) => t.push_str(&format!("{m},{p:.4}\n")),
+            // Six significant digits: a p close to 0 (a rho near the limit) is not 0.0000.
+            Some(p) => {
+                let digits = if p > 0.0 {
+                    (5 - p.log10().floor() as i64).clamp(4, 16) as usize
+                } else {
+                    4
+                };
+                t.push_str(&format!("{m},{p:.digits$}\n"))
+            }
             None => t.push_str(&format!("{m},none\n")),
         }
     }

@@ -21,6 +21,14 @@ const TRAJECTORY_ROW_MIN: u64 = 28;
 const MODES_ROW_MIN: u64 = 32;
 /// Bytes of one number in `state.csv` and `estimates.csv` (`{:e}`, about 22, and a comma).
 const NUMBER: u64 = 24;
+/// Bytes the files written once take per link, per node and per node and mode, at most
+/// about: `summary.json`'s per-link channel counts (148 per link, measured on a complete
+/// graph of 300 nodes) and `graph.dot`'s edge (12); its per-node and per-mode entries (about
+/// 200 and 250). A dense graph's are what count: a complete graph of 3,000 nodes writes
+/// 1.3 GB of `summary.json` and 118 MB of `graph.dot` however few its rounds.
+const LINK_FILES: u64 = 165;
+const NODE_FILES: u64 = 220;
+const NODE_MODE_FILES: u64 = 260;
 
 /// What a run keeps in memory and writes to disk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -35,6 +43,9 @@ pub struct Need {
     pub disk: u64,
     /// Bytes of the rows the run writes at least, about.
     pub disk_low: u64,
+    /// Of those, the files written once whatever the rounds (the summary's per-link
+    /// counts, the graph), at most about: the most of a dense graph's.
+    pub files: u64,
     /// `--rows-every`: one round in this many has rows.
     pub rows_every: u64,
 }
@@ -51,13 +62,19 @@ impl Need {
         if keep_estimates {
             disk_per_round += (2 * n + 1) * NUMBER + nodes * (2 * n + 3) * NUMBER;
         }
+        let files = (sc.graph.edge_count() as u64)
+            .saturating_mul(LINK_FILES)
+            .saturating_add(nodes * (NODE_FILES + n * NODE_MODE_FILES));
         Self {
             rounds,
             per_round,
             bytes: per_round.saturating_mul(kept),
             disk_per_round,
-            disk: disk_per_round.saturating_mul(rounds),
-            disk_low: low_per_round.saturating_mul(rounds),
+            files,
+            disk: disk_per_round.saturating_mul(rounds).saturating_add(files),
+            disk_low: low_per_round
+                .saturating_mul(rounds)
+                .saturating_add(files / 2),
             rows_every: 1,
         }
     }
@@ -69,11 +86,15 @@ impl Need {
     pub fn with_rows(mut self, rows: crate::stream::RowOptions, rounds: u64) -> Self {
         let written = rows.rounds_written(rounds);
         self.rows_every = rows.every.max(1);
-        self.disk = self.disk_per_round.saturating_mul(written);
-        self.disk_low = self
-            .disk_low
+        let low_rows = self.disk_low.saturating_sub(self.files / 2);
+        self.disk = self
+            .disk_per_round
+            .saturating_mul(written)
+            .saturating_add(self.files);
+        self.disk_low = low_rows
             .checked_div(rounds)
-            .map_or(0, |low| low.saturating_mul(written));
+            .map_or(0, |low| low.saturating_mul(written))
+            .saturating_add(self.files / 2);
         self
     }
 }
@@ -152,12 +173,21 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
         human(need.bytes),
         human(need.per_round)
     );
-    let disk_what = format!(
-        "{} rounds write {} to {} of rows (--rounds sets the length)",
-        need.rounds,
-        human(need.disk_low),
-        human(need.disk)
-    );
+    let disk_what = if need.files > need.disk / 2 {
+        format!(
+            "the run writes {} to {}, most of it the graph's {} of per-link counts and edges (summary.json, graph.dot), whatever the rounds",
+            human(need.disk_low),
+            human(need.disk),
+            human(need.files)
+        )
+    } else {
+        format!(
+            "{} rounds write {} to {} of rows (--rounds sets the length)",
+            need.rounds,
+            human(need.disk_low),
+            human(need.disk)
+        )
+    };
     let mut warn = Vec::new();
     match memory {
         Some(avail) if need.bytes > avail / 4 * 3 => {
@@ -174,8 +204,14 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
     }
     match disk {
         Some(free) if need.disk_low > free / 10 * 9 => {
-            let fit =
-                ((free / 10 * 9) / need.disk_per_round.max(1)).saturating_mul(need.rows_every);
+            if need.files / 2 > free / 10 * 9 {
+                return Verdict::Refuse(format!(
+                    "{disk_what}, and the output directory's file system has {} free: use another --out",
+                    human(free)
+                ));
+            }
+            let fit = ((free / 10 * 9 - need.files / 2) / need.disk_per_round.max(1))
+                .saturating_mul(need.rows_every);
             return Verdict::Refuse(format!(
                 "{disk_what}, and the output directory's file system has {} free: use at most {fit} rounds, rows for fewer of them (--rows-every), or another --out",
                 human(free)
@@ -223,6 +259,7 @@ mod tests {
             disk_per_round,
             disk: disk_per_round * rounds,
             disk_low: disk_per_round * rounds / 3,
+            files: 0,
             rows_every: 1,
         }
     }

@@ -40,9 +40,8 @@ pub fn kept_stride(sc: &Scenario, keep_estimates: bool) -> u64 {
 
 /// A run's trace: bounded memory, Theorem 1 over every round, rows streamed by `rows`.
 pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) -> ErrorTrace {
-    let mut t = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len())
+    let mut t = ErrorTrace::new(sc, design)
         .retain(Retain::Every(kept_stride(sc, keep_estimates)))
-        .with_observers(design)
         .with_theorem1(design)
         .with_hook(Box::new(rows.clone()));
     if keep_estimates {

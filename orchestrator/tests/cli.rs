@@ -1200,7 +1200,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("100000 rounds write 26.3 MiB to 91.6 MiB of rows")
-            && err.contains("use at most 23437 rounds"),
+            && err.contains("use at most 23435 rounds"),
         "{err}"
     );
     assert!(
@@ -1291,4 +1291,60 @@ fn a_noisy_run_reports_its_mse_against_the_centralized_filter() {
     let s: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(dir2.join("summary.json")).unwrap()).unwrap();
     assert!(s.get("noise").is_none());
+}
+
+/// A dense graph's files written once (summary.json's per-link counts, graph.dot) are in
+/// the estimate that `check` prints and the disk check uses: a complete graph of 3,000
+/// nodes wrote 1.3 GB of them for a few rounds, unannounced.
+#[test]
+fn a_dense_graphs_files_are_in_the_estimate() {
+    let dir = tmp("dense");
+    let sets = [
+        "graph={kind=\"complete\", nodes=300}",
+        "sensors[0].nodes=\"0..3\"",
+        "sensors[1].nodes=\"3..6\"",
+        "sensors[2].nodes=\"6..9\"",
+    ];
+    let mut args = vec!["check", "--json"];
+    for s in &sets {
+        args.extend(["--set", s]);
+    }
+    let o = orchestrator(&args);
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let once = v["memory"]["once_bytes"].as_u64().unwrap();
+    let (low, high) = (
+        v["memory"]["disk_bytes_low"].as_u64().unwrap(),
+        v["memory"]["disk_bytes"].as_u64().unwrap(),
+    );
+    let out = dir.join("run");
+    let mut args = vec![
+        "simulate",
+        "--rounds",
+        "20",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    for s in &sets {
+        args.extend(["--set", s]);
+    }
+    // The estimate for the scenario's own rounds, less the rows of the rounds not run.
+    let o = orchestrator(&args);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let size = |f: &str| std::fs::metadata(out.join(f)).map_or(0, |m| m.len());
+    let written = size("summary.json") + size("graph.dot");
+    assert!(
+        written <= once && written >= once / 2,
+        "summary.json and graph.dot: {written} bytes written, {once} estimated"
+    );
+    assert!(low <= high && high >= once, "{low} {high} {once}");
+    // Too little disk for them: refused, with the reason.
+    let o = Command::new(env!("CARGO_BIN_EXE_orchestrator"))
+        .args(&args)
+        .env("SECEST_DISK_AVAILABLE", (once / 4).to_string())
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("per-link counts and edges"), "{err}");
 }

@@ -671,8 +671,7 @@ fn noise(
 /// let sc = scenario::parse(text, "theorem1-schedule").unwrap().scenario;
 /// let design = Design::new(&sc).unwrap(); // the design phase: observers, MEDAGs
 /// assert!(design.is_robust());
-/// let mut trace =
-///     ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_observers(&design);
+/// let mut trace = ErrorTrace::new(&sc, &design);
 /// simulate(&sc, &design, &mut trace).unwrap();
 /// let verdict = trace.verdict(&design.regular, sc.tolerance);
 /// assert!(verdict.converged, "{verdict:?}");

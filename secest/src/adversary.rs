@@ -123,15 +123,26 @@ impl Strategy {
     }
 }
 
+/// A parameter as a person reads it: plainly from 1e-4 to 1e6 (and 0), else in scientific
+/// notation (`1e200`, not two hundred digits).
+fn num(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 || (1e-4..1e6).contains(&a) || !a.is_finite() {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
+    }
+}
+
 impl fmt::Display for Strategy {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Strategy::Crash { at } => write!(f, "crash at round {at}"),
-            Strategy::Constant { value } => write!(f, "constant {value}"),
-            Strategy::Bias { offset } => write!(f, "bias {offset}"),
-            Strategy::Random { scale } => write!(f, "random, scale {scale}"),
-            Strategy::Ramp { slope } => write!(f, "ramp, slope {slope}"),
-            Strategy::TwoFaced { offset } => write!(f, "two-faced ±{offset}"),
+            Strategy::Constant { value } => write!(f, "constant {}", num(*value)),
+            Strategy::Bias { offset } => write!(f, "bias {}", num(*offset)),
+            Strategy::Random { scale } => write!(f, "random, scale {}", num(*scale)),
+            Strategy::Ramp { slope } => write!(f, "ramp, slope {}", num(*slope)),
+            Strategy::TwoFaced { offset } => write!(f, "two-faced ±{}", num(*offset)),
             Strategy::Stealthy { side } => write!(
                 f,
                 "stealthy ({})",
@@ -139,15 +150,22 @@ impl fmt::Display for Strategy {
             ),
             Strategy::FreshStale { age } => write!(f, "fresh stamp on a value {age} rounds old"),
             Strategy::FutureStamp { ahead } => write!(f, "stamps {ahead} rounds in the future"),
-            Strategy::AncientStamp { offset } => write!(f, "ancient stamps, offset {offset}"),
+            Strategy::AncientStamp { offset } => {
+                write!(f, "ancient stamps, offset {}", num(*offset))
+            }
             Strategy::Garbage { kind } => write!(f, "garbage ({kind:?})"),
-            Strategy::ConflictingSource { x0 } => write!(f, "conflicting source, x0 = {x0:?}"),
+            Strategy::ConflictingSource { x0 } => write!(
+                f,
+                "conflicting source, x0 = [{}]",
+                x0.iter().map(|v| num(*v)).collect::<Vec<_>>().join(", ")
+            ),
             Strategy::Opportunist { offset, quorum } => write!(
                 f,
-                "opportunist, offset {offset} when fewer than {quorum} regular links are up"
+                "opportunist, offset {} when fewer than {quorum} regular links are up",
+                num(*offset)
             ),
             Strategy::Freshest { offset } => {
-                write!(f, "freshest stamp (arrival round), offset {offset}")
+                write!(f, "freshest stamp (arrival round), offset {}", num(*offset))
             }
             Strategy::Custom(c) => write!(f, "custom: {}", c.0.describe()),
             other => f.write_str(other.name()),
@@ -578,5 +596,25 @@ impl Adversary {
             *x = sys.a() * &*x;
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod display_tests {
+    use super::Strategy;
+
+    #[test]
+    fn huge_and_tiny_parameters_are_printed_in_scientific_notation() {
+        let s = |st: Strategy| st.to_string();
+        assert_eq!(s(Strategy::Constant { value: 1e200 }), "constant 1e200");
+        assert_eq!(s(Strategy::Bias { offset: -2.5e-9 }), "bias -2.5e-9");
+        assert_eq!(s(Strategy::TwoFaced { offset: 5.0 }), "two-faced ±5");
+        assert_eq!(s(Strategy::Bias { offset: 0.0 }), "bias 0");
+        assert_eq!(
+            s(Strategy::ConflictingSource {
+                x0: vec![-5.0, 1e300]
+            }),
+            "conflicting source, x0 = [-5, 1e300]"
+        );
     }
 }

@@ -447,7 +447,17 @@ impl std::fmt::Debug for ErrorTrace {
 }
 
 impl ErrorTrace {
-    pub fn new(modal: Modal, nodes: usize) -> Self {
+    /// The trace of a run of `sc` with `design`: its modes, its nodes, and the rounding
+    /// floors of its observers ([`RoundingFloors::with_observers`]), what `simulate`, `run`
+    /// and `sweep` judge with.
+    pub fn new(sc: &crate::sim::Scenario, design: &Design) -> Self {
+        Self::of_modal(sc.system.modal().clone(), sc.graph.len()).with_observers(design)
+    }
+    /// A trace of a system's modes alone, with no design: its rounding floors are `V`'s
+    /// rows only, lower than a run's ([`ErrorTrace::new`]), so the observers' rounding of a
+    /// mode measured through a faster one reads as error. For traces of hand-made systems;
+    /// [`ErrorTrace::with_observers`] adds a design's floors.
+    pub fn of_modal(modal: Modal, nodes: usize) -> Self {
         let n = modal.lambdas.len();
         let v_inv_rows = (0..n * n).map(|i| modal.v_inv[(i / n, i % n)]).collect();
         let floors = RoundingFloors::new(&modal);
@@ -1003,8 +1013,9 @@ mod tests {
         let system = System::new(a, c, DVector::from_vec(vec![1.0, -2.0, 0.5])).expect("system");
         // Four nodes side by side, two one at a time.
         let (n, nodes) = (3, 6);
-        let mut t = ErrorTrace::new(system.modal().clone(), nodes);
-        let mut modal_only = ErrorTrace::new(system.modal().clone(), nodes).without_state_errors();
+        let mut t = ErrorTrace::of_modal(system.modal().clone(), nodes);
+        let mut modal_only =
+            ErrorTrace::of_modal(system.modal().clone(), nodes).without_state_errors();
         let mut views = Vec::new();
         // Values of every magnitude, from 1e-300 to 1e150.
         let wild = |k: u64, j: u64| {
@@ -1080,7 +1091,7 @@ mod tests {
         let n = 3;
         let nodes = 5;
         for retain in [Retain::All, Retain::Every(3)] {
-            let mut t = ErrorTrace::new(system.modal().clone(), nodes).retain(retain);
+            let mut t = ErrorTrace::of_modal(system.modal().clone(), nodes).retain(retain);
             for k in 0..20u64 {
                 let kf = k as f64;
                 let x = [kf.powi(9) * 1e3, -1.0, 0.0];

@@ -310,7 +310,7 @@ proptest! {
         for i in [1, 2] {
             prop_assert!(design.plans[i].consensus.iter().any(|c| c.mode == marginal));
         }
-        let mut trace = ErrorTrace::new(modal, 3).with_observers(&design);
+        let mut trace = ErrorTrace::new(&sc, &design);
         simulate(&sc, &design, &mut trace).unwrap();
         let v = trace.verdict(&design.regular, sc.tolerance);
         prop_assert!(v.converged, "{:?} with eigenvalues {:?}", v, lambdas);
@@ -347,7 +347,7 @@ fn a_trace_keeps_bytes_per_round_a_round() {
     };
     let design = Design::new(&sc).unwrap();
     for estimates in [false, true] {
-        let mut trace = ErrorTrace::new(sc.system.modal().clone(), 4);
+        let mut trace = ErrorTrace::new(&sc, &design);
         if estimates {
             trace = trace.keep_estimates();
         }

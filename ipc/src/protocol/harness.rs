@@ -229,7 +229,7 @@ pub fn run(
     let run_id = seed.rotate_left(17) ^ 0x5ec0_e57a;
     let keys = harness_keys(&sc.graph, seed);
     let window = 16;
-    let trace = ErrorTrace::new(sc.system.modal().clone(), nodes).with_observers(&design);
+    let trace = ErrorTrace::new(&sc, &design);
     let batch = super::report_batch(&sc, window);
     let mut machines = Vec::with_capacity(nodes);
     for i in 0..nodes {
@@ -502,7 +502,7 @@ pub fn run_deadline(
     let run_id = seed.rotate_left(17) ^ 0x5ec0_e57a;
     let keys = harness_keys(&sc.graph, seed);
     let window = net.window.max(1);
-    let trace = ErrorTrace::new(sc.system.modal().clone(), nodes).with_observers(&design);
+    let trace = ErrorTrace::new(&sc, &design);
     let mut machines = Vec::with_capacity(nodes);
     for i in 0..nodes {
         let k = keys_for(&keys, Endpoint::Node(i as u32));

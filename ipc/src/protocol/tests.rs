@@ -211,7 +211,7 @@ fn the_plant_keeps_within_its_window() {
 
 fn recorder(stall: Duration) -> (Arc<Scenario>, Recorder, Keys) {
     let (sc, design, keys) = quickstart();
-    let trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_observers(&design);
+    let trace = ErrorTrace::new(&sc, &design);
     let own = keys_for(&keys, Endpoint::Orchestrator);
     let r = Recorder::new(sc.clone(), &design, RUN, &own, trace, stall, Duration::ZERO)
         .unwrap_or_else(|e| panic!("{e}"));
@@ -490,7 +490,7 @@ fn reports_go_out_in_aligned_blocks_and_the_recorder_takes_them() {
 
     // The recorder takes a block, refuses it again as a replay, and waits for one frame per
     // node and block.
-    let trace = ErrorTrace::new(sc.system.modal().clone(), sc.graph.len()).with_observers(&design);
+    let trace = ErrorTrace::new(&sc, &design);
     let own = keys_for(&keys, Endpoint::Orchestrator);
     let mut r = Recorder::new(
         sc.clone(),
