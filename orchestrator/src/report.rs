@@ -291,6 +291,12 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&c["dropped"]),
             num(&c["in_flight"])
         );
+        if c["model"]
+            .as_str()
+            .is_some_and(|m| m.starts_with("erasure-delay"))
+        {
+            let _ = write!(h, "<p>{}.</p>", crate::summary::REPLAYS_COUNTED);
+        }
     }
     for (img, caption) in [
         ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed lines, where drawn: the Theorem 1 bound per level (drawn for SW-LFSE and the median when check's guarantee holds on a windowed channel; no lower than the rounding floor, under which errors are floating-point rounding)"),

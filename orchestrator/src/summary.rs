@@ -499,6 +499,10 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
     }
 }
 
+/// Why an erasure-delay channel's delivered and dropped messages add up to more than it
+/// sent.
+pub const REPLAYS_COUNTED: &str = "erasure-delay: an erased message counts as dropped, and each replay of an older message as a late delivery, so delivered + dropped exceeds sent";
+
 /// Runs the design phase and the simulator, a round's node steps on `threads` threads (0:
 /// all cores; the same bits for any number), streaming the rows into `out`.
 pub fn simulate(
@@ -1181,6 +1185,9 @@ impl RunResult {
             c.dropped,
             c.in_flight
         );
+        if c.model.starts_with("erasure-delay") {
+            let _ = writeln!(o, "    ({REPLAYS_COUNTED})");
+        }
         if let Some(p) = &s.processes {
             for c in &p.crashed {
                 let _ = writeln!(o, "  node {} died: silent from round {}", c.node, c.round);

@@ -1348,3 +1348,37 @@ fn a_dense_graphs_files_are_in_the_estimate() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("per-link counts and edges"), "{err}");
 }
+
+/// An erasure-delay run's counts add up to more than it sent (replays are deliveries, the
+/// erasures drops): the summary and the page say why, and the counts are what they say.
+#[test]
+fn erasure_delay_counts_say_why_they_exceed_what_was_sent() {
+    let out = tmp("erasure-delay");
+    let o = orchestrator(&[
+        "simulate",
+        "proposition1-erasure-delay",
+        "--rounds",
+        "60",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("delivered + dropped exceeds sent"), "{text}");
+    let s: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let c = &s["channel"];
+    let n = |k: &str| c[k].as_u64().unwrap();
+    assert!(n("delivered") + n("dropped") > n("sent"), "{c}");
+    let page = std::fs::read_to_string(out.join("index.html")).unwrap();
+    assert!(page.contains("delivered + dropped exceeds sent"));
+    // Other channels do not carry the note.
+    let o = orchestrator(&[
+        "simulate",
+        "--rounds",
+        "20",
+        "--out",
+        out.join("qs").to_str().unwrap(),
+    ]);
+    assert!(!String::from_utf8_lossy(&o.stdout).contains("exceeds sent"));
+}
