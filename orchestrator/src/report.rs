@@ -79,6 +79,38 @@ fn page_summary(text: &str) -> Option<Value> {
 }
 
 /// Writes `dir/index.html` from what `dir` holds; returns its path.
+/// The most rows a per-node table of the page has: a large network's page lists the nodes
+/// with the largest `key`, in node order, and says where the others are.
+pub const NODE_ROWS: usize = 100;
+
+/// The rows of a per-node table (all of them up to [`NODE_ROWS`], else the `NODE_ROWS` with
+/// the largest `key`, in node order; a missing or non-numeric value counts as the largest)
+/// and the note to put before it (empty when every node is shown).
+fn worst_nodes<'a>(nodes: &'a [Value], key: &str, what: &str) -> (Vec<&'a Value>, String) {
+    if nodes.len() <= NODE_ROWS {
+        return (nodes.iter().collect(), String::new());
+    }
+    let value = |n: &Value| {
+        n[key]
+            .as_f64()
+            .filter(|v| !v.is_nan())
+            .unwrap_or(f64::INFINITY)
+    };
+    let mut order: Vec<usize> = (0..nodes.len()).collect();
+    order.sort_by(|&a, &b| {
+        value(&nodes[b])
+            .total_cmp(&value(&nodes[a]))
+            .then(a.cmp(&b))
+    });
+    order.truncate(NODE_ROWS);
+    order.sort_unstable();
+    let note = format!(
+        "<p>The {NODE_ROWS} of {} nodes with the largest {what}; every node is in summary.json.</p>",
+        nodes.len()
+    );
+    (order.into_iter().map(|i| &nodes[i]).collect(), note)
+}
+
 pub fn write_index(dir: &Path) -> Result<PathBuf> {
     let mut h = String::new();
     let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))
@@ -378,8 +410,15 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         }
     }
     if let Some(s) = &summary {
-        if let Some(nodes) = s["per_node"].as_array() {
-            h.push_str("<h2>Nodes</h2><table><tr><th>node</th><th class=\"l\">role</th><th>final max relative modal error</th><th>final whole-state absolute error</th><th class=\"l\">levels (mode: level)</th><th>observer radius</th><th>refused</th><th>open-loop updates</th></tr>");
+        if let Some(all) = s["per_node"].as_array() {
+            let (nodes, note) = worst_nodes(
+                all,
+                "final_max_mode_error",
+                "final max relative modal error",
+            );
+            h.push_str("<h2>Nodes</h2>");
+            h.push_str(&note);
+            h.push_str("<table><tr><th>node</th><th class=\"l\">role</th><th>final max relative modal error</th><th>final whole-state absolute error</th><th class=\"l\">levels (mode: level)</th><th>observer radius</th><th>refused</th><th>open-loop updates</th></tr>");
             for n in nodes {
                 let levels: Vec<String> = n["modes"]
                     .as_array()
@@ -495,7 +534,10 @@ fn deadline_section(h: &mut String, d: &Value) {
         esc(&d["unreported_links"].to_string()),
     );
     h.push_str("<table><tr><th>node</th><th>reports missing</th><th>loss rate of its in-links</th><th>open-loop fraction (measured)</th><th>pbar (Theorem 2, from the measured loss)</th><th>measurements lost (predicted instead)</th></tr>");
-    for n in d["per_node"].as_array().cloned().unwrap_or_default() {
+    let all = d["per_node"].as_array().cloned().unwrap_or_default();
+    let (nodes, note) = worst_nodes(&all, "in_loss_rate", "loss rate of its in-links");
+    h.push_str(&note);
+    for n in nodes {
         let _ = write!(
             h,
             "<tr><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
@@ -657,6 +699,40 @@ pub fn render_dot_files(dir: &Path) -> String {
 mod tests {
     use super::page_summary;
     use serde_json::{json, Value};
+
+    /// A large network's page lists the nodes with the largest error (all of them below the
+    /// cap), in node order, and says so; a node without the value counts as the worst.
+    #[test]
+    fn a_large_networks_page_lists_its_worst_nodes() {
+        let small: Vec<Value> = (0..5).map(|i| json!({"node": i, "e": i})).collect();
+        let (rows, note) = super::worst_nodes(&small, "e", "error");
+        assert_eq!(rows.len(), 5);
+        assert!(note.is_empty());
+        let n = 3 * super::NODE_ROWS;
+        let mut big: Vec<Value> = (0..n)
+            .map(|i| json!({"node": i, "e": ((i * 7919) % n) as f64}))
+            .collect();
+        big[5] = json!({"node": 5, "e": null});
+        let (rows, note) = super::worst_nodes(&big, "e", "error");
+        assert_eq!(rows.len(), super::NODE_ROWS);
+        assert!(
+            note.contains(&format!("of {n} nodes with the largest error")),
+            "{note}"
+        );
+        let ids: Vec<u64> = rows.iter().map(|r| r["node"].as_u64().unwrap()).collect();
+        assert!(ids.windows(2).all(|w| w[0] < w[1]), "node order");
+        assert!(ids.contains(&5), "the node without a value is listed");
+        let shown_min = rows
+            .iter()
+            .filter_map(|r| r["e"].as_f64())
+            .fold(f64::INFINITY, f64::min);
+        let hidden_max = big
+            .iter()
+            .filter(|b| !ids.contains(&b["node"].as_u64().unwrap()))
+            .filter_map(|b| b["e"].as_f64())
+            .fold(0.0, f64::max);
+        assert!(shown_min > hidden_max, "{shown_min} {hidden_max}");
+    }
 
     /// The page's summary is the file's, less `channel.per_link` only.
     #[test]
