@@ -142,6 +142,9 @@ pub enum Body {
     /// plant produces at once go to each node in one frame (appended last: every other frame
     /// keeps its bytes).
     Measurements { rounds: u64, values: Vec<f64> },
+    /// Plant to orchestrator, on `Stop` before its `Refused`, when its outboxes lost frames
+    /// (measurements, truths: a full queue or a dead recipient): how many (appended last).
+    PlantLosses(u64),
 }
 
 /// The most rounds of measurements the plant packs into one frame to a node.

@@ -231,6 +231,7 @@ fn body(n: usize, nodes: usize) -> impl Strategy<Value = Body> {
         1 => stats(),
         1 => Just(Body::Stop),
         1 => refusals().prop_map(Body::Refused),
+        1 => edge_u64().prop_map(Body::PlantLosses),
     ]
 }
 

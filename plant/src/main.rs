@@ -4,8 +4,9 @@
 //! `window` rounds ahead of the last round the orchestrator has recorded).
 //!
 //! It opens its inbox and one outbox per node and to the orchestrator, then loops: drain the
-//! inbox into the machine, send what it produces, sleep on its doorbell. Its sends
-//! are not counted as losses: a lost measurement would stall its node, which the
+//! inbox into the machine, send what it produces, sleep on its doorbell. What its outboxes
+//! lose (a full queue, a dead recipient) is counted and reported on `Stop` with the IPC
+//! losses; in lockstep a lost measurement would also stall its node, which the
 //! orchestrator's stall watchdog reports.
 
 use secest_ipc::bus::{run_config, since_epoch, until, Bus, Doorbells, Layout, Outbox};
@@ -87,7 +88,7 @@ fn run() -> Result<(), String> {
         machine.drive();
         while let Some((to, bytes)) = machine.poll_transmit() {
             if let Some(o) = outs.get_mut(&to) {
-                let _ = o.post(bytes);
+                machine.note_losses(o.post(bytes));
             }
             sent_any = true;
         }
@@ -95,7 +96,7 @@ fn run() -> Result<(), String> {
             if machine.is_dead(*to) {
                 o.forget();
             }
-            let _ = o.flush();
+            machine.note_losses(o.flush());
         }
         if sent_any && !past_round0 {
             child::fault_point(Endpoint::Plant, "round0");

@@ -23,6 +23,8 @@ pub struct PlantMachine {
     orch_key: Key,
     gate: Gate,
     refused: Refusals,
+    /// Frames the process' outboxes lost ([`PlantMachine::note_losses`]).
+    losses: u64,
     done: Option<u64>,
     dead: BTreeSet<usize>,
     stop: bool,
@@ -60,6 +62,7 @@ impl PlantMachine {
                 Gate::new(sc, run, Endpoint::Plant, keys)
             },
             refused: Refusals::default(),
+            losses: 0,
             done: None,
             dead: BTreeSet::new(),
             stop: false,
@@ -90,6 +93,10 @@ impl PlantMachine {
                     false
                 } else {
                     self.stop = true;
+                    if self.losses > 0 {
+                        let body = encode(&Body::PlantLosses(self.losses));
+                        self.seal_to(Endpoint::Orchestrator, &body);
+                    }
                     let body = encode(&Body::Refused(self.refused));
                     self.seal_to(Endpoint::Orchestrator, &body);
                     true
@@ -105,7 +112,6 @@ impl PlantMachine {
         }
     }
 
-    /// The frames refused so far.
     /// Seals `body` for `to` (a node or the orchestrator) with round `k` and queues it.
     fn seal_to(&mut self, to: Endpoint, body: &[u8]) {
         self.seal_round(to, self.k, body);
@@ -121,8 +127,15 @@ impl PlantMachine {
         self.out.push_back((to, bytes));
     }
 
+    /// The frames refused so far.
     pub fn refusals(&self) -> Refusals {
         self.refused
+    }
+
+    /// Counts frames the process lost on their way out (what `Outbox::post` and `flush`
+    /// return); they go to the orchestrator on `Stop`, with the IPC losses.
+    pub fn note_losses(&mut self, lost: u64) {
+        self.losses = self.losses.saturating_add(lost);
     }
 
     /// Publishes on the clock (deadline timing, see [`Timing`]) instead of within the window

@@ -146,6 +146,8 @@ pub struct Recorder {
     refused: Refusals,
     /// The plant's refusals, sent on `Stop`.
     plant_refused: Option<Refusals>,
+    /// The frames the plant's outboxes lost, as it said on `Stop`.
+    plant_losses: u64,
     plant_dead: bool,
     interrupted: bool,
     aborted: Option<String>,
@@ -213,6 +215,7 @@ impl Recorder {
             own_losses: 0,
             refused: Refusals::default(),
             plant_refused: None,
+            plant_losses: 0,
             plant_dead: false,
             interrupted: false,
             aborted: None,
@@ -354,6 +357,9 @@ impl Recorder {
             }
             (Endpoint::Plant, Ok(Body::Refused(r))) => {
                 self.plant_refused.get_or_insert(r);
+            }
+            (Endpoint::Plant, Ok(Body::PlantLosses(n))) => {
+                self.plant_losses = self.plant_losses.max(n);
             }
             (
                 Endpoint::Node(i),
@@ -710,7 +716,7 @@ impl Recorder {
         super::wipe_keys(self.outbound.values_mut());
         let mut links = Vec::new();
         let mut node_stats = vec![NodeStats::default(); self.nodes];
-        let mut losses = self.own_losses;
+        let mut losses = self.own_losses.saturating_add(self.plant_losses);
         let mut refused_by = vec![(Endpoint::Orchestrator, self.refused)];
         if let Some(r) = self.plant_refused {
             refused_by.push((Endpoint::Plant, r));

@@ -568,3 +568,65 @@ fn a_node_takes_a_batch_of_measurements_and_refuses_bad_ones() {
     assert_eq!(m.wire_stats().refused.replayed, 1);
     assert_eq!(m.wire_stats().refused.undecodable, 4);
 }
+
+/// What the plant's outboxes lose reaches the run's IPC losses: the plant says it on `Stop`
+/// (before its refusals, and only when there is something to say), the recorder adds it,
+/// and a node cannot say it in the plant's name.
+#[test]
+fn the_plants_outbox_losses_are_counted() {
+    let (sc, _, keys) = quickstart();
+    let own = keys_for(&keys, Endpoint::Plant);
+    let stop = |p: &mut PlantMachine| {
+        p.handle_frame(&seal(
+            &keys,
+            Endpoint::Orchestrator,
+            Endpoint::Plant,
+            0,
+            &Body::Stop,
+        ));
+        std::iter::from_fn(|| p.poll_transmit())
+            .filter(|(to, _)| *to == Endpoint::Orchestrator)
+            .map(|(_, b)| FrameView::decode(&b).and_then(|f| f.open()))
+            .collect::<Vec<_>>()
+    };
+    let mut p = PlantMachine::new(&sc, RUN, 3, &own).unwrap_or_else(|e| panic!("{e}"));
+    p.note_losses(2);
+    p.note_losses(5);
+    let said = stop(&mut p);
+    assert!(
+        matches!(
+            said.as_slice(),
+            [Ok(Body::PlantLosses(7)), Ok(Body::Refused(_))]
+        ),
+        "{said:?}"
+    );
+    let mut quiet = PlantMachine::new(&sc, RUN, 3, &own).unwrap_or_else(|e| panic!("{e}"));
+    quiet.note_losses(0);
+    let said = stop(&mut quiet);
+    assert!(
+        matches!(said.as_slice(), [Ok(Body::Refused(_))]),
+        "{said:?}"
+    );
+
+    let (_, mut r, keys) = recorder(Duration::from_secs(60));
+    r.begin_stop();
+    let now = Duration::from_secs(1);
+    let from_plant = seal(
+        &keys,
+        Endpoint::Plant,
+        Endpoint::Orchestrator,
+        0,
+        &Body::PlantLosses(7),
+    );
+    let forged = seal(
+        &keys,
+        Endpoint::Node(0),
+        Endpoint::Orchestrator,
+        0,
+        &Body::PlantLosses(1000),
+    );
+    r.handle_frame(&forged, now);
+    r.handle_frame(&from_plant, now);
+    r.handle_frame(&from_plant, now);
+    assert_eq!(r.finish().ipc_losses, 7);
+}
