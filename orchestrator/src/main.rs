@@ -17,6 +17,7 @@
 
 mod check;
 mod experiment;
+mod json;
 mod load;
 mod memory;
 mod outdir;

@@ -22,13 +22,14 @@ const MODES_ROW_MIN: u64 = 32;
 /// Bytes of one number in `state.csv` and `estimates.csv` (`{:e}`, about 22, and a comma).
 const NUMBER: u64 = 24;
 /// Bytes the files written once take per link, per node and per node and mode, at most
-/// about: `summary.json`'s per-link channel counts (148 per link, measured on a complete
-/// graph of 300 nodes) and `graph.dot`'s edge (12); its per-node and per-mode entries (about
-/// 200 and 250). A dense graph's are what count: a complete graph of 3,000 nodes writes
-/// 1.3 GB of `summary.json` and 118 MB of `graph.dot` however few its rounds.
-const LINK_FILES: u64 = 165;
+/// about: `summary.json`'s per-link channel counts (one line each, `crate::json`: 90 bytes
+/// at 20 rounds, 97 at 3,000, measured on a complete graph of 300 nodes; 148 when they were
+/// indented over 8 lines) and `graph.dot`'s edge (12); its per-node and per-mode entries.
+/// A dense graph's are what count: a complete graph of 3,000 nodes wrote 1.3 GB of
+/// `summary.json` and 118 MB of `graph.dot` however few its rounds (now about 0.9 GB).
+const LINK_FILES: u64 = 125;
 const NODE_FILES: u64 = 220;
-const NODE_MODE_FILES: u64 = 260;
+const NODE_MODE_FILES: u64 = 200;
 
 /// What a run keeps in memory and writes to disk.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

@@ -804,8 +804,8 @@ impl RunResult {
     /// Writes `summary.json` and `trajectory.csv` into `dir`; returns their paths.
     pub fn write(&self, dir: &Path) -> Result<Vec<PathBuf>> {
         let summary_path = dir.join("summary.json");
-        let json = serde_json::to_string_pretty(&self.summary)?;
-        std::fs::write(&summary_path, json + "\n")
+        let json = crate::json::to_string(&self.summary)?;
+        std::fs::write(&summary_path, json)
             .with_context(|| format!("writing {}", summary_path.display()))?;
 
         // trajectory.csv, modes.csv (and state.csv, estimates.csv) were streamed during the

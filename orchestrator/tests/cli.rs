@@ -1200,7 +1200,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("100000 rounds write 26.3 MiB to 91.6 MiB of rows")
-            && err.contains("use at most 23435 rounds"),
+            && err.contains("use at most 23436 rounds"),
         "{err}"
     );
     assert!(
