@@ -1554,10 +1554,19 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
     if mse_rounds_seen && (!mse.is_empty() || !mse_zero.is_empty()) {
         let mut notes = vec![format!("measured on: {group_label}")];
         if !mse_zero.is_empty() {
-            notes.push(format!(
+            let listed = format!(
                 "E|e|^2 = 0 (every seed at its rounding floor), not drawn on the log axis, at {}",
                 mse_zero.join("; ")
-            ));
+            );
+            // A note wider than the figure would be cut off: then the count, and where.
+            notes.push(if listed.chars().count() <= 150 {
+                listed
+            } else {
+                format!(
+                    "E|e|^2 = 0 (every seed at its rounding floor), not drawn on the log axis, at {} of the rounds shown (mse.csv)",
+                    mse_zero.len()
+                )
+            });
         }
         figures.push((
             Figure {

@@ -1021,7 +1021,7 @@ impl RunResult {
             .any(|s| s.label.starts_with("Theorem 1 bound"))
         {
             notes.push(
-                "Theorem 1 bounds: drawn no lower than their modes' rounding floor (errors under it are floating-point rounding, which the theorem, about exact arithmetic, does not bound)"
+                "Theorem 1 bounds: never drawn under a mode's rounding floor (errors there are floating-point rounding)"
                     .to_string(),
             );
         }
