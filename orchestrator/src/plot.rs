@@ -356,14 +356,64 @@ where
         }};
     }
     if fig.log_y {
+        let (bold, light) = log_ticks(y0, y1);
         body!(builder
-            .build_cartesian_2d(x0..x1, (y0..y1).log_scale())
+            .build_cartesian_2d(
+                x0..x1,
+                (y0..y1)
+                    .log_scale()
+                    .with_key_points(bold)
+                    .with_light_points(light)
+            )
             .map_err(err)?);
     } else {
         body!(builder.build_cartesian_2d(x0..x1, y0..y1).map_err(err)?);
     }
     root.present().map_err(err)?;
     Ok(())
+}
+
+/// The labelled and the light ticks of a log axis from `lo` to `hi` (`0 < lo < hi`, finite):
+/// at most about ten labelled powers of ten (every one, else every second, fifth, ...), the
+/// multiples 2 and 5 labelled too on an axis of one or two decades, and the other multiples
+/// or decades as light lines. plotters' own ticks of a log axis leave out every value below
+/// `f64::EPSILON` (it takes them for the axis' zero), so an axis reaching 1e-20 had no label
+/// below 1e-15.
+fn log_ticks(lo: f64, hi: f64) -> (Vec<f64>, Vec<f64>) {
+    // `m * 10^k`, the double nearest to it (a power computed by multiplication drifts).
+    let at = |m: u32, k: i32| format!("{m}e{k}").parse::<f64>().unwrap_or(f64::NAN);
+    let (mut k0, mut k1) = (lo.log10().floor() as i32, hi.log10().ceil() as i32);
+    while at(1, k0) < lo {
+        k0 += 1;
+    }
+    while at(1, k1) > hi {
+        k1 -= 1;
+    }
+    let inside = |v: f64| v >= lo && v <= hi;
+    let (mut bold, mut light) = (Vec::new(), Vec::new());
+    // Where no power of ten lies inside (`bounds` makes the axis a decade at least, so only
+    // for other callers): the decades around it.
+    let decades = (k1 - k0 + 1).max(0) as u32;
+    let step = decades.div_ceil(10).max(1) as i32;
+    for k in (k0 - 1)..=(k1 + 1) {
+        for m in 1..=9 {
+            let v = at(m, k);
+            if !inside(v) {
+                continue;
+            }
+            let labelled = if decades <= 2 {
+                matches!(m, 1 | 2 | 5)
+            } else {
+                m == 1 && k.rem_euclid(step) == 0
+            };
+            if labelled {
+                bold.push(v);
+            } else if step == 1 || m == 1 {
+                light.push(v);
+            }
+        }
+    }
+    (bold, light)
 }
 
 /// Writes `<stem>.svg` and `<stem>.png` in `dir`; returns their paths.
@@ -428,6 +478,90 @@ mod tests {
             }
         }
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// The labels of a log axis reach the bottom of the data, however low: plotters' own
+    /// ticks stopped at 1e-15 (below `f64::EPSILON` it left them out).
+    #[test]
+    fn a_log_axis_is_labelled_down_to_its_lowest_values() {
+        let dir = std::env::temp_dir().join(format!("secest-ticks-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap_or_else(|e| panic!("{e}"));
+        let fig = Figure {
+            title: "low".into(),
+            x_label: "round".into(),
+            y_label: "error".into(),
+            log_y: true,
+            series: vec![Series {
+                label: "s".into(),
+                points: vec![(0.0, 1.0), (1.0, 1e-20)],
+                color: palette(0),
+                dashed: false,
+                markers: true,
+                line: true,
+            }],
+            notes: Vec::new(),
+            hline: None,
+            x_ticks: XTicks::Auto,
+        };
+        let paths = write(&fig, &dir, "low").unwrap_or_else(|e| panic!("{e:#}"));
+        let svg = std::fs::read_to_string(&paths[0]).unwrap_or_else(|e| panic!("{e}"));
+        let labels: Vec<i32> = svg
+            .split('>')
+            .filter_map(|t| t.split('<').next()?.trim().strip_prefix("1e")?.parse().ok())
+            .collect();
+        assert!(
+            labels.contains(&-18) && labels.contains(&0),
+            "the axis' labels: {labels:?}"
+        );
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    /// Ticks of log axes from a fraction of a decade to 600 decades: inside the axis, at most
+    /// eleven labelled (at least two), none further than one step from either end.
+    #[test]
+    fn log_ticks_cover_their_axis() {
+        let cases = [
+            (2e-3, 3e-2),
+            (1e-3, 1e-2),
+            (3.3e-21, 3.0),
+            (1e-300, 1e300),
+            (0.5, 5.0),
+            (1e-7, 1e-6),
+            (4e-6, 5e-6),
+        ];
+        for (lo, hi) in cases {
+            let (bold, light) = log_ticks(lo, hi);
+            let all: Vec<f64> = bold.iter().chain(&light).copied().collect();
+            assert!(
+                all.iter().all(|&v| v >= lo && v <= hi),
+                "{lo:e}..{hi:e}: {all:?}"
+            );
+            assert!(
+                bold.windows(2).all(|w| w[0] < w[1]),
+                "{lo:e}..{hi:e}: {bold:?}"
+            );
+            let decades = (hi / lo).log10();
+            if decades >= 1.0 {
+                assert!(
+                    (2..=11).contains(&bold.len()),
+                    "{lo:e}..{hi:e}: {} labels {bold:?}",
+                    bold.len()
+                );
+                let step = bold
+                    .windows(2)
+                    .map(|w| (w[1] / w[0]).log10())
+                    .fold(0.0, f64::max)
+                    .ceil();
+                let (first, last) = (bold[0], bold[bold.len() - 1]);
+                assert!(
+                    (first / lo).log10() <= step + 1e-9 && (hi / last).log10() <= step + 1e-9,
+                    "{lo:e}..{hi:e}: {bold:?}"
+                );
+            }
+        }
+        // A decade's labels are its 1, 2 and 5; the powers of ten are the nearest doubles.
+        assert_eq!(log_ticks(1e-3, 1e-2).0, vec![1e-3, 2e-3, 5e-3, 1e-2]);
+        assert!(log_ticks(3.3e-21, 3.0).0.contains(&1e-18));
     }
 
     #[test]
