@@ -306,9 +306,9 @@ pub fn analyse(loaded: &Loaded) -> Result<Report> {
             MemoryReport {
                 rounds: plain.rounds,
                 bytes: plain.bytes,
-                disk_bytes_low: plain.disk_low,
-                disk_bytes: plain.disk,
-                disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk,
+                disk_bytes_low: plain.disk_low(),
+                disk_bytes: plain.disk(),
+                disk_bytes_with_estimates: crate::memory::Need::of(&sc, true).disk(),
                 once_bytes: plain.files,
             }
         },

@@ -39,13 +39,13 @@ pub struct Need {
     pub per_round: u64,
     /// The trace's memory: its kept rounds.
     pub bytes: u64,
-    /// Bytes of the rows written per round, at most about.
+    /// Bytes of the rows written per round, at most and at least about.
     pub disk_per_round: u64,
-    pub disk: u64,
-    /// Bytes of the rows the run writes at least, about.
-    pub disk_low: u64,
-    /// Of those, the files written once whatever the rounds (the summary's per-link
-    /// counts, the graph), at most about: the most of a dense graph's.
+    pub low_per_round: u64,
+    /// The rounds that have rows (all of them but with `--rows-every`).
+    pub written: u64,
+    /// The files written once whatever the rounds (the summary's per-link counts, the
+    /// graph), at most about: the most of a dense graph's; at least about half of it.
     pub files: u64,
     /// `--rows-every`: one round in this many has rows.
     pub rows_every: u64,
@@ -71,32 +71,34 @@ impl Need {
             per_round,
             bytes: per_round.saturating_mul(kept),
             disk_per_round,
+            low_per_round,
+            written: rounds,
             files,
-            disk: disk_per_round.saturating_mul(rounds).saturating_add(files),
-            disk_low: low_per_round
-                .saturating_mul(rounds)
-                .saturating_add(files / 2),
             rows_every: 1,
         }
     }
-}
 
-impl Need {
-    /// The disk the rows take when only `rows.rounds_written(rounds)` of the rounds have
-    /// them (`--rows-every`).
-    pub fn with_rows(mut self, rows: crate::stream::RowOptions, rounds: u64) -> Self {
-        let written = rows.rounds_written(rounds);
-        self.rows_every = rows.every.max(1);
-        let low_rows = self.disk_low.saturating_sub(self.files / 2);
-        self.disk = self
-            .disk_per_round
-            .saturating_mul(written)
-            .saturating_add(self.files);
-        self.disk_low = low_rows
-            .checked_div(rounds)
-            .map_or(0, |low| low.saturating_mul(written))
-            .saturating_add(self.files / 2);
-        self
+    /// Only `rows.rounds_written(rounds)` of the rounds have rows (`--rows-every`).
+    pub fn with_rows(self, rows: crate::stream::RowOptions, rounds: u64) -> Self {
+        Self {
+            written: rows.rounds_written(rounds),
+            rows_every: rows.every.max(1),
+            ..self
+        }
+    }
+
+    /// The bytes the run writes, at most about.
+    pub fn disk(&self) -> u64 {
+        self.disk_per_round
+            .saturating_mul(self.written)
+            .saturating_add(self.files)
+    }
+
+    /// The bytes the run writes, at least about.
+    pub fn disk_low(&self) -> u64 {
+        self.low_per_round
+            .saturating_mul(self.written)
+            .saturating_add(self.files / 2)
     }
 }
 
@@ -174,19 +176,19 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
         human(need.bytes),
         human(need.per_round)
     );
-    let disk_what = if need.files > need.disk / 2 {
+    let disk_what = if need.files > need.disk() / 2 {
         format!(
             "the run writes {} to {}, most of it the graph's {} of per-link counts and edges (summary.json, graph.dot), whatever the rounds",
-            human(need.disk_low),
-            human(need.disk),
+            human(need.disk_low()),
+            human(need.disk()),
             human(need.files)
         )
     } else {
         format!(
             "{} rounds write {} to {} of rows (--rounds sets the length)",
             need.rounds,
-            human(need.disk_low),
-            human(need.disk)
+            human(need.disk_low()),
+            human(need.disk())
         )
     };
     let mut warn = Vec::new();
@@ -204,7 +206,7 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
         _ => {}
     }
     match disk {
-        Some(free) if need.disk_low > free / 10 * 9 => {
+        Some(free) if need.disk_low() > free / 10 * 9 => {
             if need.files / 2 > free / 10 * 9 {
                 return Verdict::Refuse(format!(
                     "{disk_what}, and the output directory's file system has {} free: use another --out",
@@ -218,10 +220,10 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
                 human(free)
             ));
         }
-        Some(free) if need.disk > free / 4 || need.disk > 10 << 30 => {
+        Some(free) if need.disk() > free / 4 || need.disk() > 10 << 30 => {
             warn.push(format!("{disk_what}; {} free", human(free)))
         }
-        None if need.disk > 10 << 30 => warn.push(disk_what),
+        None if need.disk() > 10 << 30 => warn.push(disk_what),
         _ => {}
     }
     if warn.is_empty() {
@@ -258,8 +260,8 @@ mod tests {
             per_round,
             bytes: per_round * 1000,
             disk_per_round,
-            disk: disk_per_round * rounds,
-            disk_low: disk_per_round * rounds / 3,
+            low_per_round: disk_per_round / 3,
+            written: rounds,
             files: 0,
             rows_every: 1,
         }
