@@ -1307,19 +1307,21 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             line: true,
         });
         main.push(Series {
-            label: format!("theory: rho^2 pbar, a worst-case level-1 node's rate{sfx}"),
-            points: pts(group, &x_of, "rho2_pbar", None),
-            color: palette(3 * g + 1),
-            dashed: true,
-            markers: false,
-            line: true,
-        });
-        main.push(Series {
             label: format!("rho^2 x measured open-loop fraction{sfx}"),
             points: pts(group, &x_of, "empirical_rho2_open_loop", None),
             color: palette(3 * g + 2),
             dashed: false,
             markers: true,
+            line: true,
+        });
+        // The theory's dashed line over the measured one: on a worst-case network the two
+        // coincide, and the dashes stay visible on the solid line.
+        main.push(Series {
+            label: format!("theory: rho^2 pbar, a worst-case level-1 node's rate{sfx}"),
+            points: pts(group, &x_of, "rho2_pbar", None),
+            color: palette(3 * g + 1),
+            dashed: true,
+            markers: false,
             line: true,
         });
         let by_theory = |_: usize, r: &Vec<String>| cell(r, "rho2_pbar");
