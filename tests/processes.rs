@@ -206,6 +206,9 @@ fn the_plant_dying_ends_the_run_cleanly() {
     assert!(u(&summary["processes"]["rounds_completed"]) < 300);
     assert_eq!(summary["converged"], Value::Bool(false));
     assert_eq!(summary["processes"]["leftover_shm"], Value::Array(vec![]));
+    // The page says why it is "no": the run was not judged (its errors may be tiny).
+    let page = std::fs::read_to_string(dir.join("out").join("index.html")).expect("index.html");
+    assert!(page.contains("so it is not judged"), "{page}");
 }
 
 #[test]

@@ -155,10 +155,29 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
     );
     if let Some(s) = &summary {
         let conv = s["converged"].as_bool().unwrap_or(false);
+        // A run that ended early is not judged, whatever its last recorded round's errors.
+        let done = s["processes"]["rounds_completed"].as_u64();
+        let ended = done.filter(|&d| s["rounds"].as_u64().is_some_and(|r| d < r));
+        let why = match ended {
+            Some(d) => format!(
+                "the run ended after {d} of {} rounds, so it is not judged; at its last recorded round, {} regular node was",
+                num(&s["rounds"]),
+                if s["final_max_mode_error"]
+                    .as_f64()
+                    .zip(s["tolerance"].as_f64())
+                    .is_some_and(|(e, t)| e < t)
+                {
+                    "every"
+                } else {
+                    "not every"
+                }
+            ),
+            None => format!("{} regular node", if conv { "every" } else { "not every" }),
+        };
         let _ = write!(
             h,
             "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
-({} regular node within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
+({} within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
 whole state (no verdict: the fastest mode dominates it): relative {}, absolute {}. Trace digest <code>{}</code>.</p>",
             esc(s["description"].as_str().unwrap_or("")),
             num(&s["mode"]),
@@ -168,7 +187,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["seed"]),
             if conv { "ok" } else { "bad" },
             if conv { "yes" } else { "no" },
-            if conv { "every" } else { "not every" },
+            esc(&why),
             num(&s["tolerance"]),
             num(&s["final_max_mode_error"]),
             num(&s["worst_mode"]["node"]),
@@ -196,9 +215,9 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         if let Some(nz) = s.get("noise").filter(|n| n.is_object()) {
             let _ = write!(
                 h,
-                "<p>Noisy plant: the errors do not go to 0. Mean-square modal errors over rounds {}..{} ({} rounds), beside the centralized Kalman filter over every regular node's measurements (no network, no adversary); largest regular node MSE / centralized prediction: <b>{}</b>.</p>",
+                "<p>Noisy plant: the errors do not go to 0 (no convergence is expected). Mean-square modal errors over rounds {} to {} ({} rounds), beside the centralized Kalman filter over every regular node's measurements (no network, no adversary); largest regular node MSE / centralized prediction: <b>{}</b>.</p>",
                 num(&nz["from_round"]),
-                num(&s["rounds"]),
+                s["rounds"].as_u64().map_or("?".into(), |r| r.saturating_sub(1).to_string()),
                 num(&nz["rounds_counted"]),
                 num(&nz["max_mse_ratio"])
             );

@@ -1077,27 +1077,13 @@ impl RunResult {
         for a in &s.adversaries {
             let _ = writeln!(o, "  adversary: node {} ({})", a.node, a.detail);
         }
-        let verdict = if s.converged { "yes" } else { "NO" };
-        let last = s
-            .processes
-            .as_ref()
-            .map_or(s.rounds, |p| p.rounds_completed)
-            .saturating_sub(1);
-        let criterion = if s.converged {
-            "every regular node is"
-        } else {
-            "not every regular node is"
-        };
-        let _ = writeln!(
-            o,
-            "  converged: {verdict} ({criterion} within {:e} on every mode at round {last} of {})",
-            s.tolerance, s.rounds
-        );
+        let _ = writeln!(o, "  converged: {}", convergence_line(s));
         if let Some(nz) = &s.noise {
             let _ = writeln!(
                 o,
-                "  noisy plant: errors do not go to 0; mean-square modal errors over rounds {}..{}:",
-                nz.from_round, s.rounds
+                "  noisy plant: errors do not go to 0 (no convergence is expected); mean-square modal errors over rounds {} to {}:",
+                nz.from_round,
+                s.rounds.saturating_sub(1)
             );
             if let Some(c) = &nz.centralized {
                 for m in c {
@@ -1220,6 +1206,43 @@ impl RunResult {
     }
 }
 
+/// The verdict's line: "yes" or "NO" and why. A run that ended early (a crash, a deadline,
+/// an interrupt) is "NO" because not every round was recorded, whatever its last recorded
+/// round's errors, and the line says so rather than blame the errors.
+pub fn convergence_line(s: &Summary) -> String {
+    let done = s
+        .processes
+        .as_ref()
+        .map_or(s.rounds, |p| p.rounds_completed);
+    let last = done.saturating_sub(1);
+    let tol = s.tolerance;
+    if done < s.rounds {
+        let within = if s.final_max_mode_error < tol {
+            "every regular node was"
+        } else {
+            "not every regular node was"
+        };
+        return format!(
+            "NO (the run ended after {done} of {} rounds, so it is not judged; at its last recorded round {last}, {within} within {tol:e} on every mode)",
+            s.rounds
+        );
+    }
+    let (verdict, criterion) = if s.converged {
+        ("yes", "every regular node is")
+    } else {
+        ("NO", "not every regular node is")
+    };
+    let noisy = if s.noise.is_some() && !s.converged {
+        "; a noisy plant's errors do not go to 0: see its mean-square errors below"
+    } else {
+        ""
+    };
+    format!(
+        "{verdict} ({criterion} within {tol:e} on every mode at round {last} of {}{noisy})",
+        s.rounds
+    )
+}
+
 #[cfg(test)]
 mod tests {
     /// The errors figure's Theorem 1 bounds lie over every error of their level they bound:
@@ -1267,6 +1290,40 @@ mod tests {
         }
         assert!(checked > 1000, "{checked} points compared");
         assert!(fig.notes.iter().any(|n| n.contains("rounding floor")));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// A run that ended early is "NO" because it is not judged, not because of its errors:
+    /// the line said "not every regular node is within 1e-6" beside an error of 1e-9.
+    #[test]
+    fn the_verdict_line_of_a_run_that_ended_early_says_why() {
+        let dir = std::env::temp_dir().join(format!("secest-verdict-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let loaded = scenario::parse(scenario::embedded("quickstart").unwrap(), "q").unwrap();
+        let rows = crate::stream::RowOptions {
+            keep_estimates: false,
+            every: 1000,
+        };
+        let mut s = super::simulate(&loaded, rows, 1, &dir).unwrap().summary;
+        assert!(s.converged && s.final_max_mode_error < s.tolerance);
+        let whole = super::convergence_line(&s);
+        assert!(
+            whole.starts_with("yes (every regular node is within"),
+            "{whole}"
+        );
+        s.converged = false;
+        s.processes = Some(super::ProcessInfo {
+            rounds_completed: 250,
+            ..Default::default()
+        });
+        let ended = super::convergence_line(&s);
+        assert!(
+            ended.starts_with("NO (the run ended after 250 of 300 rounds, so it is not judged")
+                && ended.contains("round 249, every regular node was within 1e-6"),
+            "{ended}"
+        );
+        s.final_max_mode_error = 1.0;
+        assert!(super::convergence_line(&s).contains("not every regular node was"));
         std::fs::remove_dir_all(&dir).ok();
     }
 }
