@@ -437,7 +437,8 @@ impl Report {
                 Some(p) => {
                     let _ = writeln!(
                         o,
-                        "  largest tolerable erasure probability for this rho, f, m: {p:.4}"
+                        "  largest tolerable erasure probability for this rho, f, m: {} (rounded down)",
+                        crate::experiment::tolerable_p_text(p)
                     );
                 }
                 None => {

@@ -1677,15 +1677,7 @@ pub fn pbar_figure(
     let mut t = String::from("m,max_tolerable_p\n");
     for &m in ms {
         match max_tolerable_p(rho, f, m) {
-            // Six significant digits: a p close to 0 (a rho near the limit) is not 0.0000.
-            Some(p) => {
-                let digits = if p > 0.0 {
-                    (5 - p.log10().floor() as i64).clamp(4, 16) as usize
-                } else {
-                    4
-                };
-                t.push_str(&format!("{m},{p:.digits$}\n"))
-            }
+            Some(p) => t.push_str(&format!("{m},{}\n", tolerable_p_text(p))),
             None => t.push_str(&format!("{m},none\n")),
         }
     }
@@ -1695,12 +1687,64 @@ pub fn pbar_figure(
     Ok(files)
 }
 
+/// A largest tolerable erasure probability as printed: six significant digits (a p close to
+/// 0, of a rho near the limit, is not 0.0000), rounded down, so that the printed p itself
+/// meets the criterion (rounded to the nearest, theorem2-worst-case's 0.326460 read 0.3265,
+/// whose `rho^2 pbar` is 1.0001).
+pub fn tolerable_p_text(p: f64) -> String {
+    let digits = if p > 0.0 {
+        (5 - p.log10().floor() as i64).clamp(4, 16) as usize
+    } else {
+        4
+    };
+    let near = format!("{p:.digits$}");
+    match near.parse::<f64>() {
+        Ok(v) if v > p => {
+            let down = v - 10f64.powi(-(digits as i32));
+            format!("{:.digits$}", down.max(0.0))
+        }
+        _ => near,
+    }
+}
+
 const RGB_BLACK: plotters::style::RGBColor = plotters::style::RGBColor(0, 0, 0);
 const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 150);
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The printed largest tolerable p meets the criterion itself (rounded to the nearest,
+    /// theorem2-worst-case's read 0.3265, whose `rho^2 pbar` is 1.0001), and is within one
+    /// unit of its last digit of the exact one.
+    #[test]
+    fn the_printed_tolerable_p_is_tolerable() {
+        let mut seen = 0;
+        for rho in [1.0001, 1.05, 1.2, 1.5, 2.0, 3.0, 10.0] {
+            for f in 0..4 {
+                for m in [1, 2, 3, 5] {
+                    let Some(p) = max_tolerable_p(rho, f, m) else {
+                        continue;
+                    };
+                    let text = tolerable_p_text(p);
+                    let t: f64 = text.parse().unwrap_or_else(|e| panic!("{text}: {e}"));
+                    let digits = text.split('.').nth(1).map_or(0, str::len) as i32;
+                    assert!(
+                        t <= p && p - t <= 1.000001 * 10f64.powi(-digits),
+                        "rho {rho}, f {f}, m {m}: {p} printed {text}"
+                    );
+                    assert!(
+                        secest::theory::effective_erasure(rho, t, f, m) < 1.0,
+                        "rho {rho}, f {f}, m {m}: {text} fails the criterion"
+                    );
+                    seen += 1;
+                }
+            }
+        }
+        assert!(seen > 50, "{seen}");
+        assert_eq!(tolerable_p_text(0.3264599), "0.326459");
+        assert_eq!(tolerable_p_text(0.5), "0.500000");
+    }
 
     /// The mean-square error figure marks the points one seed carries and names the points
     /// whose error is 0, instead of drawing the first as verdicts and leaving the second

@@ -106,7 +106,7 @@ pub fn guarantee(sc: &Scenario, design: &Design) -> Guarantee {
             ];
             if let Some(v) = mss(sc) {
                 c.push((
-                    format!("rho^2 pbar = {:.4}, needs < 1", v.effective),
+                    format!("rho^2 pbar = {}, needs < 1", near_one(v.effective)),
                     v.criterion_ok,
                 ));
             }
@@ -169,6 +169,17 @@ fn m_condition(m: usize, f: usize) -> (String, bool) {
         )
     } else {
         (format!("m = {m}, needs at least 3 (Remark 8)"), m >= 3)
+    }
+}
+
+/// `rho^2 pbar` with four decimals, or eight when four would print 1.0000: the digits then
+/// show which side of 1 it is on (p = 0.326459 on theorem2-worst-case is 0.99999812).
+fn near_one(x: f64) -> String {
+    let short = format!("{x:.4}");
+    if short == "1.0000" {
+        format!("{x:.8}")
+    } else {
+        short
     }
 }
 
