@@ -362,8 +362,9 @@ impl Overrides {
     }
 }
 
-/// `run`'s and `simulate`'s start: the scenario loaded and edited, checked against the
-/// machine's memory and disk, and `out` claimed for it.
+/// `run`'s and `simulate`'s start: the scenario loaded and edited, and checked against the
+/// machine's memory and disk. Whatever else can refuse it is checked next, and only then is
+/// `out` claimed ([`claim_run`]): a refused run leaves `out` as it was.
 fn prepare(
     config: Option<&str>,
     overrides: &Overrides,
@@ -372,8 +373,16 @@ fn prepare(
     let mut loaded = load::load_with(config, &overrides.set)?;
     apply(&mut loaded, overrides)?;
     memory::preflight(&loaded.scenario, overrides.rows(), out)?;
-    outdir::claim(out, Some(&loaded.text), outdir::Kind::Run, overrides.force)?;
     Ok(loaded)
+}
+
+/// `out` claimed for `loaded`'s results (cleared of an earlier run's).
+fn claim_run(
+    loaded: &scenario::Loaded,
+    overrides: &Overrides,
+    out: &std::path::Path,
+) -> Result<()> {
+    outdir::claim(out, Some(&loaded.text), outdir::Kind::Run, overrides.force)
 }
 
 fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
@@ -486,7 +495,9 @@ fn run() -> Result<ExitCode> {
                 timing,
                 transport_faults: transport_adversary,
             };
-            let result = run::run(&loaded, &opts, interrupt)?;
+            let checked = run::check(&loaded, &opts)?;
+            claim_run(&loaded, &overrides, &out)?;
+            let result = run::run_checked(&loaded, &opts, checked, interrupt)?;
             report(&result, &out, quiet)?;
             let p = result.summary.processes.as_ref();
             Ok(match p.and_then(|p| p.aborted.as_ref()) {
@@ -524,7 +535,10 @@ fn run() -> Result<ExitCode> {
                     }
                 );
             }
-            let result = summary::simulate(&loaded, overrides.rows(), threads, &out)?;
+            let design = summary::design(&loaded)?;
+            claim_run(&loaded, &overrides, &out)?;
+            let result =
+                summary::simulate_designed(&loaded, &design, overrides.rows(), threads, &out)?;
             report(&result, &out, quiet)?;
             Ok(
                 if overrides.require_convergence && !result.summary.converged {

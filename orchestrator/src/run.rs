@@ -458,11 +458,19 @@ fn random_key(rng: &mut impl RngCore) -> Key {
     k
 }
 
-/// Runs `loaded` as processes; `interrupt` is set by Ctrl-C.
-pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Result<RunResult> {
-    let began = Instant::now();
-    // Before any key is drawn: no same-uid process may read this one's memory.
-    secest_ipc::child::not_dumpable();
+/// What [`check`] found and the run needs: the design, the binaries, the hosts.
+pub struct Checked {
+    design: Design,
+    node_bin: PathBuf,
+    plant_bin: PathBuf,
+    hosts_file: Option<HostsFile>,
+    host_of: Option<Vec<u16>>,
+}
+
+/// Everything about `loaded` and `opts` that can be refused before anything is created or
+/// written (`--out` included): the design phase, the timing, the transport adversaries, the
+/// victims, the binaries, the hosts file.
+pub fn check(loaded: &Loaded, opts: &RunOptions) -> Result<Checked> {
     let sc = &loaded.scenario;
     let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
     let nodes = sc.graph.len();
@@ -511,6 +519,36 @@ pub fn run(loaded: &Loaded, opts: &RunOptions, interrupt: Arc<AtomicBool>) -> Re
         Some(h) => Some(h.place(nodes).map_err(anyhow::Error::msg)?),
         None => None,
     };
+    Ok(Checked {
+        design,
+        node_bin,
+        plant_bin,
+        hosts_file,
+        host_of,
+    })
+}
+
+/// Runs `loaded` as processes, as [`check`] passed it; `interrupt` is set by Ctrl-C.
+pub fn run_checked(
+    loaded: &Loaded,
+    opts: &RunOptions,
+    checked: Checked,
+    interrupt: Arc<AtomicBool>,
+) -> Result<RunResult> {
+    let began = Instant::now();
+    // Before any key is drawn: no same-uid process may read this one's memory.
+    secest_ipc::child::not_dumpable();
+    let sc = &loaded.scenario;
+    let Checked {
+        design,
+        node_bin,
+        plant_bin,
+        hosts_file,
+        host_of,
+    } = checked;
+    let nodes = sc.graph.len();
+    let window = opts.window.max(1);
+    let timing = opts.timing.protocol();
 
     // Isolation: a fresh prefix and root per run and host; first clean what crashed runs left.
     let base = cleanup::base_dir();

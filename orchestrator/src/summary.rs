@@ -505,24 +505,41 @@ pub const REPLAYS_COUNTED: &str = "erasure-delay: an erased message counts as dr
 
 /// Runs the design phase and the simulator, a round's node steps on `threads` threads (0:
 /// all cores; the same bits for any number), streaming the rows into `out`.
+#[cfg(test)]
 pub fn simulate(
     loaded: &Loaded,
     row_options: crate::stream::RowOptions,
     threads: usize,
     out: &Path,
 ) -> Result<RunResult> {
+    simulate_designed(loaded, &design(loaded)?, row_options, threads, out)
+}
+
+/// The design phase of `loaded`, its errors named as such.
+pub fn design(loaded: &Loaded) -> Result<Design> {
+    Design::new(&loaded.scenario).with_context(|| format!("{}: design phase", loaded.source))
+}
+
+/// [`simulate`] with the design phase done ([`design`]: before `out` is claimed, so that a
+/// scenario it refuses leaves no directory behind).
+pub fn simulate_designed(
+    loaded: &Loaded,
+    design: &Design,
+    row_options: crate::stream::RowOptions,
+    threads: usize,
+    out: &Path,
+) -> Result<RunResult> {
     let sc = &loaded.scenario;
-    let design = Design::new(sc).with_context(|| format!("{}: design phase", loaded.source))?;
-    let rows = crate::stream::Rows::create(out, sc, &design, row_options)?;
-    let mut trace = crate::stream::trace(sc, &design, &rows, row_options.keep_estimates);
+    let rows = crate::stream::Rows::create(out, sc, design, row_options)?;
+    let mut trace = crate::stream::trace(sc, design, &rows, row_options.keep_estimates);
     let start = Instant::now();
-    let outcome = run_sim(sc, &design, &mut trace, threads)
+    let outcome = run_sim(sc, design, &mut trace, threads)
         .with_context(|| format!("{}: simulation", loaded.source))?;
     let wall_seconds = start.elapsed().as_secs_f64();
     let streamed = rows.finish()?;
     let mut result = summarize(
         loaded,
-        &design,
+        design,
         trace,
         &outcome.links,
         &outcome.node_stats,

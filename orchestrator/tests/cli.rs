@@ -171,6 +171,57 @@ fn check_exit_status_follows_the_guarantee() {
     assert!(String::from_utf8_lossy(&o.stderr).contains("the graph has no nodes"));
 }
 
+/// A run refused after its scenario was read (the design phase, the rounds the plant can
+/// take, a transport adversary on a regular node) leaves `--out` as it was: no directory
+/// holding only a scenario.toml, and an earlier run's results kept (they used to be cleared
+/// before the refusal).
+#[test]
+fn a_refused_run_leaves_its_out_directory_as_it_was() {
+    let dir = tmp("refused");
+    let fresh = dir.join("fresh");
+    let refusals: [&[&str]; 3] = [
+        &[
+            "simulate",
+            "quickstart",
+            "--set",
+            "adversary[0].nodes=[3,4,5,6]",
+        ],
+        &["simulate", "quickstart", "--rounds", "20000"],
+        &[
+            "run",
+            "quickstart",
+            "--transport-adversary",
+            "2:flood:5",
+            "--timing",
+            "deadline",
+            "--period",
+            "20",
+        ],
+    ];
+    let earlier = dir.join("earlier");
+    let o = orchestrator(&["simulate", "quickstart", "--out", earlier.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = std::fs::read(earlier.join("summary.json")).unwrap();
+    for args in refusals {
+        for (out, existed) in [(&fresh, false), (&earlier, true)] {
+            let mut all = args.to_vec();
+            all.extend(["--out", out.to_str().unwrap()]);
+            let o = orchestrator(&all);
+            let err = String::from_utf8_lossy(&o.stderr);
+            assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+            if existed {
+                assert_eq!(
+                    std::fs::read(out.join("summary.json")).ok().as_ref(),
+                    Some(&summary),
+                    "{args:?}: the earlier results were touched"
+                );
+            } else {
+                assert!(!out.exists(), "{args:?}: {} was created", out.display());
+            }
+        }
+    }
+}
+
 #[test]
 fn bad_input_is_a_clear_error_with_exit_2() {
     let dir = tmp("bad");
