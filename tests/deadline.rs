@@ -223,6 +223,20 @@ fn a_silent_node_that_stays_alive_stalls_no_one() {
     assert!(st.success(), "exit {st}; stderr:\n{err}");
     assert_eq!(s["processes"]["rounds_completed"], 300);
     assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    // The summary says which attack ran, beside the node's strategy.
+    let adv = s["adversaries"].as_array().expect("adversaries");
+    assert!(
+        adv.iter().any(|a| a["node"] == victim
+            && a["transport"]
+                .as_str()
+                .is_some_and(|t| t.starts_with("silent"))),
+        "{adv:?}"
+    );
+    let page = std::fs::read_to_string(out.join("index.html")).expect("index.html");
+    assert!(
+        page.contains("on the transport: silent"),
+        "the page names it"
+    );
     let d = assert_link_counts(&s, 300);
     for l in d["per_link"].as_array().expect("links") {
         if l["from"] == victim {

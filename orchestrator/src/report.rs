@@ -207,7 +207,15 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             h.push_str("<p>Adversaries: ");
             let list: Vec<String> = adv
                 .iter()
-                .map(|a| format!("node {} ({})", num(&a["node"]), num(&a["detail"])))
+                .map(|a| match a["transport"].as_str() {
+                    Some(t) => format!(
+                        "node {} ({}; on the transport: {})",
+                        num(&a["node"]),
+                        num(&a["detail"]),
+                        esc(t)
+                    ),
+                    None => format!("node {} ({})", num(&a["node"]), num(&a["detail"])),
+                })
                 .collect();
             h.push_str(&list.join(", "));
             h.push_str("</p>");

@@ -940,6 +940,7 @@ pub fn run_checked(
         let out = rec.finish();
         let info = ProcessInfo {
             run_id: format!("{run_id:016x}"),
+            transport_faults: opts.transport_faults.clone(),
             rounds_completed: out.rounds_completed,
             interrupted: out.interrupted,
             // An agent lost mid-run ended it (the recorder itself saw nothing wrong then).

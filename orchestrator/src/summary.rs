@@ -155,6 +155,10 @@ pub struct ProcessInfo {
     pub leftover_shm: Vec<String>,
     /// Where the time went (measurements of this machine at that moment, not results).
     pub timing: RunTiming,
+    /// `--transport-adversary`: the compromised nodes' transport misbehaviour (reported with
+    /// their strategies, `AdversarySummary::transport`).
+    #[serde(skip)]
+    pub transport_faults: Vec<(usize, secest_ipc::protocol::TransportFault)>,
     /// `--timing deadline` only (absent in lockstep): what the network itself did.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub deadline: Option<DeadlineSummary>,
@@ -430,6 +434,10 @@ pub struct AdversarySummary {
     pub node: usize,
     pub strategy: String,
     pub detail: String,
+    /// `run --timing deadline --transport-adversary`: how it misbehaves on the transport
+    /// besides what its frames say (`flood:5: sends every frame 5 times`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub transport: Option<String>,
 }
 
 #[derive(Serialize)]
@@ -791,6 +799,12 @@ pub fn summarize(
                 node: *i,
                 strategy: s.name().to_string(),
                 detail: s.to_string(),
+                transport: processes.as_ref().and_then(|p| {
+                    p.transport_faults
+                        .iter()
+                        .find(|(n, _)| n == i)
+                        .map(|(_, f)| f.to_string())
+                }),
             })
             .collect(),
         channel: channel_summary(sc.channel.to_string(), links),
@@ -1093,6 +1107,9 @@ impl RunResult {
         let _ = writeln!(o, "  channel: {}", s.channel.model);
         for a in &s.adversaries {
             let _ = writeln!(o, "  adversary: node {} ({})", a.node, a.detail);
+            if let Some(t) = &a.transport {
+                let _ = writeln!(o, "    on the transport: {t}");
+            }
         }
         let _ = writeln!(o, "  converged: {}", convergence_line(s));
         if let Some(nz) = &s.noise {

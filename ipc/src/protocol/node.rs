@@ -53,6 +53,26 @@ pub enum TransportFault {
     Late { rounds: u64 },
 }
 
+impl std::fmt::Display for TransportFault {
+    /// What it does, in words, after its `--transport-adversary` form.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Silent => write!(f, "silent: sends its out-neighbours nothing"),
+            Self::Flood { copies } => write!(f, "flood:{copies}: sends every frame {copies} times"),
+            Self::Replay { age } => write!(
+                f,
+                "replay:{age}: sends every round's frame and again its frame of {age} rounds ago"
+            ),
+            Self::Late { rounds } => {
+                write!(
+                    f,
+                    "late:{rounds}: sends the frame of round k at round k + {rounds}"
+                )
+            }
+        }
+    }
+}
+
 impl TransportFault {
     /// `silent`, `flood:COPIES`, `replay:AGE`, `late:ROUNDS`.
     pub fn parse(s: &str) -> Result<Self, String> {
