@@ -179,7 +179,9 @@ fn a_killed_node_counts_as_silent_and_the_rest_converge() {
     let crashed = summary["processes"]["crashed"].as_array().unwrap();
     assert_eq!(crashed.len(), 1, "{crashed:?}");
     assert_eq!(u(&crashed[0]["node"]), victim as u64);
-    assert!(u(&crashed[0]["round"]) >= 100);
+    // Silent from round 100 exactly (killed from outside once round 100 was recorded, it
+    // had run ahead by up to the window).
+    assert_eq!(u(&crashed[0]["round"]), 100, "{crashed:?}");
     assert_eq!(summary["per_node"][victim]["role"], "crashed");
     assert_eq!(
         summary["converged"],
@@ -203,7 +205,8 @@ fn the_plant_dying_ends_the_run_cleanly() {
     assert_eq!(st.code(), Some(3));
     let why = summary["processes"]["aborted"].as_str().unwrap_or_default();
     assert!(why.contains("plant"), "{why}");
-    assert!(u(&summary["processes"]["rounds_completed"]) < 300);
+    assert_eq!(u(&summary["processes"]["rounds_completed"]), 50);
+    assert!(why.ends_with("at round 50"), "{why}");
     assert_eq!(summary["converged"], Value::Bool(false));
     assert_eq!(summary["processes"]["leftover_shm"], Value::Array(vec![]));
     // The page says why it is "no": the run was not judged (its errors may be tiny).

@@ -110,10 +110,16 @@ pub fn fault_point(me: Endpoint, phase: &str) {
         Endpoint::Orchestrator => false,
     };
     if named && at == phase {
-        // SAFETY: kill on our own pid.
-        unsafe {
-            libc::kill(libc::getpid(), libc::SIGKILL);
-        }
+        die();
+    }
+}
+
+/// `kill -9` of this process (a crash: no cleanup, no last word), for the fault points and
+/// `--kill-at` (`Launch::halt_at`).
+pub fn die() {
+    // SAFETY: kill on our own pid.
+    unsafe {
+        libc::kill(libc::getpid(), libc::SIGKILL);
     }
 }
 

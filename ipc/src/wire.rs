@@ -752,6 +752,9 @@ pub struct Launch {
     /// Deadline timing: how this (compromised) node misbehaves at the transport level
     /// (`orchestrator run --transport-adversary NODE:KIND`).
     pub transport_fault: Option<crate::protocol::TransportFault>,
+    /// `orchestrator run --kill-at N:R`, for node N: the round it does not start; it then
+    /// kills its own process (`kill -9`), so that it falls silent at round `R` exactly.
+    pub halt_at: Option<u64>,
 }
 
 #[cfg(test)]

@@ -780,6 +780,7 @@ fn launch() -> Launch {
         net: None,
         timing: Default::default(),
         transport_fault: None,
+        halt_at: None,
         keys: keys_for(&w.keys, me)
             .into_iter()
             .map(|((a, b), k)| (a, b, k))

@@ -62,6 +62,10 @@ fn run() -> Result<(), String> {
             .set_transport_fault(fault)
             .map_err(|e| format!("--transport-adversary {me32}: {e}"))?;
     }
+    // `--kill-at`: this node runs rounds `0..R`, reports them and kills itself.
+    if let Some(r) = launch.halt_at {
+        machine.set_halt_at(r);
+    }
     let cfg = run_config(&launch.prefix, &launch.root).map_err(|e| e.to_string())?;
     let bus = Bus::new(&cfg, &format!("node-{me32}"), doorbells(&launch, &sc)?)
         .map_err(|e| e.to_string())?;
@@ -128,6 +132,14 @@ fn run() -> Result<(), String> {
         }
         if machine.is_done() {
             return Ok(());
+        }
+        // Its rounds `0..R` all run and reported (to the orchestrator's inbox, not held).
+        if machine.halted()
+            && outs
+                .get(&Endpoint::Orchestrator)
+                .is_none_or(|o| o.held() == 0)
+        {
+            child::die();
         }
         if watch.gone() {
             return Err("the orchestrator is gone".into());

@@ -163,7 +163,9 @@ enum Command {
         /// Rounds the plant may run ahead of the slowest node (bounds every buffer).
         #[arg(long, default_value_t = 16, value_parser = clap::value_parser!(u64).range(1..=4096))]
         window: u64,
-        /// Fault injection: kill -9 node N (or `plant`) once round R is recorded (N:R).
+        /// Fault injection (N:R): node N runs rounds 0..R and kills itself (kill -9), silent
+        /// from round R on; `plant:R`: the plant is killed once round R - 1 is recorded, and
+        /// the run ends after R rounds.
         #[arg(long, value_name = "N:R", value_parser = parse_kill)]
         kill_at: Option<(run::Victim, u64)>,
         /// Also start a process that sends frames in node N's name (they must be rejected).

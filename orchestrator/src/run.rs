@@ -658,6 +658,13 @@ pub fn run_checked(
                     .map(|&(_, f)| f),
                 _ => None,
             },
+            // A node the victim of `--kill-at` kills itself as it reaches its round: the
+            // orchestrator learns of round R only after the node has run ahead of it. (The
+            // plant is killed as below, and the recorder records no round from R on.)
+            halt_at: match (opts.kill_at, role) {
+                (Some((Victim::Node(v), r)), Endpoint::Node(i)) if v == i as usize => Some(r),
+                _ => None,
+            },
         };
 
         // The doorbells were created before anyone starts: every child maps them at once.
@@ -728,6 +735,9 @@ pub fn run_checked(
         let batch = protocol::report_batch(sc, window);
         rec.set_report_batch(batch);
         rec.set_timing(timing, window);
+        if let Some((Victim::Plant, r)) = opts.kill_at {
+            rec.set_plant_halt(r);
+        }
         // Deadline timing: the recorder's clock is the run's (since the epoch), else the
         // time since the processes started.
         let now = || match timing {

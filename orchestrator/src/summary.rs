@@ -1250,6 +1250,10 @@ pub fn convergence_line(s: &Summary) -> String {
         .map_or(s.rounds, |p| p.rounds_completed);
     let last = done.saturating_sub(1);
     let tol = s.tolerance;
+    if done == 0 {
+        return "NO (the run ended before its first round was recorded, so it is not judged)"
+            .to_string();
+    }
     if done < s.rounds {
         let within = if s.final_max_mode_error < tol {
             "every regular node was"

@@ -164,6 +164,9 @@ pub struct NodeMachine {
     run: u64,
     me: Endpoint,
     rounds: u64,
+    /// `--kill-at`: the round this node does not start ([`NodeMachine::set_halt_at`]);
+    /// `u64::MAX` for none.
+    halt: u64,
     sc: Arc<Scenario>,
     design: Arc<Design>,
     /// The checks of every frame that arrives (size, encoding, run, MAC).
@@ -256,6 +259,7 @@ impl NodeMachine {
             run,
             me: me_ep,
             rounds: sc.rounds,
+            halt: u64::MAX,
             sc,
             design,
             gate,
@@ -406,7 +410,7 @@ impl NodeMachine {
             }
             return Ok(());
         }
-        while self.k < self.rounds {
+        while self.k < self.last() {
             if !self.round()? {
                 break;
             }
@@ -443,7 +447,7 @@ impl NodeMachine {
         self.pending.extend_from_slice(estimate);
         self.reported = Some(k);
         // The block of rounds is complete (or the run is).
-        if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.rounds {
+        if (k + 1).is_multiple_of(self.report_batch) || k + 1 == self.last() {
             let bytes = seal_encoded(
                 &self.orch_key,
                 self.run,
@@ -491,6 +495,24 @@ impl NodeMachine {
             predicted: 0,
             clock: false,
         });
+    }
+
+    /// `--kill-at N:R`: this node runs rounds `0..R` only, reports them all, and then
+    /// [`halted`](Self::halted) says the driver is to kill its process (so that it falls
+    /// silent at round `R` exactly, not when the orchestrator gets to it).
+    pub fn set_halt_at(&mut self, round: u64) {
+        self.halt = round;
+    }
+
+    /// The round of [`set_halt_at`](Self::set_halt_at) is reached: every earlier round has
+    /// run and is queued for sending.
+    pub fn halted(&self) -> bool {
+        self.k >= self.halt && self.k < self.rounds
+    }
+
+    /// The rounds this node runs: up to the end, or to its halt.
+    fn last(&self) -> u64 {
+        self.rounds.min(self.halt)
     }
 
     /// Deadline timing: this compromised node misbehaves on the transport as `fault` says.
@@ -556,7 +578,7 @@ impl NodeMachine {
     /// Deadline timing: round `k` begins (its report and frames go out), once.
     fn begin_round(&mut self) {
         let k = self.k;
-        if k >= self.rounds || self.sent == Some(k) {
+        if k >= self.last() || self.sent == Some(k) {
             return;
         }
         self.report(k);
@@ -631,7 +653,7 @@ impl NodeMachine {
         };
         d.clock = true;
         self.begin_round();
-        while self.k < self.rounds
+        while self.k < self.last()
             && self.measured(self.k)
             && self
                 .deadline
@@ -652,7 +674,7 @@ impl NodeMachine {
     /// plant's frame wakes it) or is done.
     pub fn poll_timeout(&self) -> Option<Duration> {
         let d = self.deadline.as_ref()?;
-        (!self.done && !self.stop && self.k < self.rounds && self.measured(self.k))
+        (!self.done && !self.stop && self.k < self.last() && self.measured(self.k))
             .then(|| d.close_at(self.k))
     }
 

@@ -149,6 +149,9 @@ pub struct Recorder {
     /// The frames the plant's outboxes lost, as it said on `Stop`.
     plant_losses: u64,
     plant_dead: bool,
+    /// `--kill-at plant:R`: no round from `R` on is recorded (the plant is killed once
+    /// round `R - 1` is; it has run ahead of it by then).
+    plant_halt: u64,
     interrupted: bool,
     aborted: Option<String>,
     finished: bool,
@@ -217,6 +220,7 @@ impl Recorder {
             plant_refused: None,
             plant_losses: 0,
             plant_dead: false,
+            plant_halt: u64::MAX,
             interrupted: false,
             aborted: None,
             finished: false,
@@ -382,7 +386,7 @@ impl Recorder {
     fn record(&mut self, now: Duration) {
         let (nodes, n) = (self.nodes, self.n);
         let first = self.next;
-        while self.next < self.rounds {
+        while self.next < self.rounds.min(self.plant_halt) {
             let next = self.next;
             let x: Vec<f64> = match self.truth.get(&next) {
                 Some(x) => x.clone(),
@@ -702,6 +706,12 @@ impl Recorder {
     }
 
     /// Rounds recorded so far.
+    /// `--kill-at plant:R`: the run ends at round `R` exactly (the plant's death, once it
+    /// comes, is reported at that round), however far the plant and the nodes ran ahead.
+    pub fn set_plant_halt(&mut self, round: u64) {
+        self.plant_halt = round;
+    }
+
     pub fn recorded(&self) -> u64 {
         self.next
     }
