@@ -1493,6 +1493,24 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
         .and_then(|i| rows.iter().find_map(|r| r.get(i).filter(|c| !c.is_empty())))
         .cloned()
         .unwrap_or_else(|| "non-source regular nodes".into());
+    let mut main_notes = vec![format!(
+        "measured on: {group_label} (the fastest-growing mode)"
+    )];
+    // No point measured (too few seeds, every seed at its floor): the lines left are theory
+    // and the open-loop fraction, which must not pass for a measurement.
+    let measured = rows
+        .iter()
+        .any(|r| cell(r, "ms_growth").is_some_and(f64::is_finite));
+    if !measured {
+        main_notes.push(format!(
+            "no point has a measured growth factor (ms_note in sweep.csv says why){}",
+            if has_theory {
+                "; sweep-growth is not drawn"
+            } else {
+                ""
+            }
+        ));
+    }
     figures.push((
         Figure {
             title: format!("mean-square error growth over {xkey}"),
@@ -1500,9 +1518,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             y_label: "per-round growth factor of the absolute E|zhat_ij - z_j|^2".into(),
             log_y: false,
             series: main,
-            notes: vec![format!(
-                "measured on: {group_label} (the fastest-growing mode)"
-            )],
+            notes: main_notes,
             hline: Some((1.0, hline_label.clone())),
             x_ticks: x_ticks.clone(),
         },
@@ -1531,7 +1547,14 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 y_label: "measured per-round growth factor of E|e|^2".into(),
                 log_y: false,
                 series: vs,
-                notes: vec![format!("measured on: {group_label}")],
+                notes: if hi > lo {
+                    vec![format!("measured on: {group_label}")]
+                } else {
+                    // (A strategy sweep: the theory's worst case is the same for each.)
+                    vec![format!(
+                        "measured on: {group_label}; every point has rho^2 pbar = {lo:.4}: only their spread is shown"
+                    )]
+                },
                 hline: Some((1.0, "growth factor 1".into())),
                 x_ticks: crate::plot::XTicks::Auto,
             },
@@ -1806,6 +1829,29 @@ mod tests {
             .series
             .iter()
             .any(|s| s.label.contains("one seed carries")));
+        // The growth figure of a sweep with no measured growth factor says so; with one, it
+        // does not.
+        let main = |sweep: &str| {
+            std::fs::write(&csv, sweep).unwrap();
+            let figs = sweep_figures(&csv, &mse, &vary).unwrap();
+            let names: Vec<&str> = figs.iter().map(|(_, stem)| *stem).collect();
+            let (f, _) = figs.into_iter().find(|(_, stem)| *stem == "sweep").unwrap();
+            (f.notes, names)
+        };
+        let none = "point,id,channel.p,ms_growth,rho2_pbar\na,1,0.1,NaN,0.4\nb,2,0.2,,0.6\n";
+        let (notes, names) = main(none);
+        assert!(
+            notes
+                .iter()
+                .any(|n| n.contains("no point has a measured growth factor")
+                    && n.contains("sweep-growth is not drawn")),
+            "{notes:?}"
+        );
+        assert!(!names.contains(&"sweep-growth"), "{names:?}");
+        let one = "point,id,channel.p,ms_growth,rho2_pbar\na,1,0.1,0.5,0.4\nb,2,0.2,,0.6\n";
+        let (notes, names) = main(one);
+        assert!(!notes.iter().any(|n| n.contains("no point")), "{notes:?}");
+        assert!(names.contains(&"sweep-growth"), "{names:?}");
         std::fs::remove_dir_all(&dir).ok();
     }
 

@@ -159,7 +159,8 @@ fn bounds(fig: &Figure) -> (f64, f64, f64, f64) {
         ys = if fig.log_y { (1e-16, 1.0) } else { (0.0, 1.0) };
     }
     if xs.1 <= xs.0 {
-        xs.1 = xs.0 + 1.0;
+        // One x: in the middle.
+        xs = (xs.0 - 0.5, xs.0 + 0.5);
     }
     // Categories sit in the middle of their slots, names fully visible.
     if let XTicks::Categories(names) = &fig.x_ticks {
