@@ -1619,6 +1619,7 @@ pub fn pbar_figure(
     ms: &[u64],
     sweep_csv: Option<&Path>,
     out: &Path,
+    force: bool,
 ) -> Result<Vec<PathBuf>> {
     anyhow::ensure!(
         rho.is_finite() && rho > 0.0,
@@ -1629,7 +1630,6 @@ pub fn pbar_figure(
     if let Some(m) = ms.iter().find(|&&m| m == 0 || m > 1000) {
         bail!("--m {m}: each m must be between 1 and 1000");
     }
-    std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let mut series = Vec::new();
     for (i, &m) in ms.iter().enumerate() {
         let points = (0..=400).map(|s| {
@@ -1668,6 +1668,27 @@ pub fn pbar_figure(
         let rho_net = col("rho")
             .and_then(|i| rows.first()?.get(i)?.parse::<f64>().ok())
             .unwrap_or(f64::NAN);
+        // The network's points over curves of another rho or f would compare nothing.
+        if rho_net.is_finite() && (rho_net - rho).abs() > 1e-6 * rho.abs().max(1.0) {
+            bail!(
+                "{}: the sweep's network has rho = {rho_net}, the figure's curves --rho {rho}: use --rho {rho_net} (and the sweep's f)",
+                csv.display()
+            );
+        }
+        let beside = csv.with_file_name("scenario.toml");
+        if let Some(sweep_f) = std::fs::read_to_string(&beside)
+            .ok()
+            .and_then(|t| scenario::parse(&t, &beside.display().to_string()).ok())
+            .map(|l| l.scenario.f as u64)
+        {
+            let varied = head.iter().any(|h| h == "f");
+            anyhow::ensure!(
+                varied || sweep_f == f,
+                "{}: the sweep's scenario has f = {sweep_f} ({}), the figure's curves --f {f}: use --f {sweep_f}",
+                csv.display(),
+                beside.display()
+            );
+        }
         series.push(Series {
             label: format!("network (rho = {rho_net:.3}): rho^2 pbar"),
             points: th,
@@ -1695,6 +1716,8 @@ pub fn pbar_figure(
         hline: Some((1.0, "rho^2 pbar = 1".into())),
         x_ticks: crate::plot::XTicks::Auto,
     };
+    // (Only now: a refused figure leaves `out` as it was.)
+    crate::outdir::claim(out, None, crate::outdir::Kind::Figure, force)?;
     let mut files = crate::plot::write(&fig, out, "pbar")?;
     let table = out.join("pbar-table.csv");
     let mut t = String::from("m,max_tolerable_p\n");

@@ -698,8 +698,7 @@ fn run() -> Result<ExitCode> {
                     force,
                 },
         } => {
-            outdir::claim(&out, None, outdir::Kind::Figure, force)?;
-            let files = experiment::pbar_figure(rho, f, &m, sweep.as_deref(), &out)?;
+            let files = experiment::pbar_figure(rho, f, &m, sweep.as_deref(), &out, force)?;
             for p in &files {
                 println!("  wrote {}", p.display());
             }

@@ -478,6 +478,56 @@ fn figure_pbar_reproduces_the_papers_numbers() {
     assert!(is_svg(&out.join("pbar.svg")) && is_png(&out.join("pbar.png")));
 }
 
+/// `figure pbar --sweep` draws a sweep's network over the curves of its own rho and f, and
+/// refuses another rho or f (it drew the points over them without a word), writing nothing.
+#[test]
+fn figure_pbar_takes_a_sweep_of_its_own_rho_and_f_only() {
+    let dir = tmp("pbar-sweep");
+    let sweep = dir.join("sweep");
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "channel.p=0.1,0.3",
+        "--seeds",
+        "3",
+        "--out",
+        sweep.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = sweep.join("sweep.csv");
+    let fig = |rho: &str, f: &str, out: &std::path::Path| {
+        orchestrator(&[
+            "figure",
+            "pbar",
+            "--rho",
+            rho,
+            "--f",
+            f,
+            "--sweep",
+            csv.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+    };
+    let good = dir.join("good");
+    let o = fig("1.2", "1", &good);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let svg = std::fs::read_to_string(good.join("pbar.svg")).unwrap();
+    assert!(
+        svg.contains("network (rho = 1.200)"),
+        "the sweep's series are drawn"
+    );
+    for (rho, f, why) in [("2", "1", "rho = 1.2"), ("1.2", "3", "f = 1")] {
+        let bad = dir.join(format!("bad-{rho}-{f}"));
+        let o = fig(rho, f, &bad);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{rho} {f}: {err}");
+        assert!(err.contains(why), "{rho} {f}: {err}");
+        assert!(!bad.exists(), "{rho} {f}: {} was created", bad.display());
+    }
+}
+
 fn sweep_rows(dir: &std::path::Path) -> Vec<std::collections::BTreeMap<String, String>> {
     let text = std::fs::read_to_string(dir.join("sweep.csv")).unwrap();
     let mut lines = text.lines();
