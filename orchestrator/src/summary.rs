@@ -33,6 +33,10 @@ pub struct Summary {
     /// Every regular node within `tolerance` on every mode at the last round (the relative
     /// modal error of `secest::trace`), and every round recorded.
     pub converged: bool,
+    /// Whether every condition of the algorithm's guarantee holds for the scenario (the
+    /// verdict of `orchestrator check`, in check.txt): a run that does not converge where it
+    /// does not hold contradicts no theorem.
+    pub guarantee_holds: bool,
     pub tolerance: f64,
     /// The largest relative modal error `|zhat_ij - z_j| / max(|z_j|, 1, floor)` over regular
     /// nodes and modes at the last round: what `converged` is judged on.
@@ -767,6 +771,10 @@ pub fn summarize(
         .is_none_or(|p| p.rounds_completed == sc.rounds);
     let verdict = trace.verdict(&regular, tol);
     let converged = complete && verdict.converged;
+    let (check_text, guarantee) = match crate::check::analyse(loaded) {
+        Ok(r) => (r.human(), r.guarantee.holds),
+        Err(e) => (format!("{e:#}"), false),
+    };
     let summary = Summary {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
@@ -781,6 +789,7 @@ pub fn summarize(
         m: sc.m,
         threshold: sc.threshold(),
         converged,
+        guarantee_holds: guarantee,
         tolerance: sc.tolerance,
         final_max_mode_error: verdict.max_mode_error,
         worst_mode: verdict.worst.map(|(node, mode)| WorstMode {
@@ -813,10 +822,6 @@ pub fn summarize(
         rows_every: 1,
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
-    };
-    let (check_text, guarantee) = match crate::check::analyse(loaded) {
-        Ok(r) => (r.human(), r.guarantee.holds),
-        Err(e) => (format!("{e:#}"), false),
     };
     RunResult {
         summary,
@@ -1272,6 +1277,8 @@ pub fn convergence_line(s: &Summary) -> String {
     };
     let noisy = if s.noise.is_some() && !s.converged {
         "; a noisy plant's errors do not go to 0: see its mean-square errors below"
+    } else if !s.converged && !s.guarantee_holds {
+        "; the guarantee does not hold for this scenario: check.txt says which condition fails"
     } else {
         ""
     };
@@ -1349,6 +1356,12 @@ mod tests {
             whole.starts_with("yes (every regular node is within"),
             "{whole}"
         );
+        assert!(s.guarantee_holds);
+        // Not converged where the guarantee fails: said so.
+        let mut failed = super::simulate(&loaded, rows, 1, &dir).unwrap().summary;
+        (failed.converged, failed.guarantee_holds) = (false, false);
+        let line = super::convergence_line(&failed);
+        assert!(line.contains("the guarantee does not hold"), "{line}");
         s.converged = false;
         s.processes = Some(super::ProcessInfo {
             rounds_completed: 250,
