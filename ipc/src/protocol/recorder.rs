@@ -705,13 +705,13 @@ impl Recorder {
         matches!(who, Endpoint::Node(i) if self.dead_at.contains_key(&(i as usize)))
     }
 
-    /// Rounds recorded so far.
     /// `--kill-at plant:R`: the run ends at round `R` exactly (the plant's death, once it
     /// comes, is reported at that round), however far the plant and the nodes ran ahead.
     pub fn set_plant_halt(&mut self, round: u64) {
         self.plant_halt = round;
     }
 
+    /// Rounds recorded so far.
     pub fn recorded(&self) -> u64 {
         self.next
     }
