@@ -156,28 +156,30 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
     if let Some(s) = &summary {
         let conv = s["converged"].as_bool().unwrap_or(false);
         // A run that ended early is not judged, whatever its last recorded round's errors.
-        let done = s["processes"]["rounds_completed"].as_u64();
-        let ended = done.filter(|&d| s["rounds"].as_u64().is_some_and(|r| d < r));
-        let why = match ended {
-            Some(d) => format!(
-                "the run ended after {d} of {} rounds, so it is not judged; at its last recorded round, {} regular node was",
-                num(&s["rounds"]),
-                if s["final_max_mode_error"]
+        let unjudged = s["processes"]["rounds_completed"]
+            .as_u64()
+            .zip(s["rounds"].as_u64())
+            .and_then(|(done, rounds)| {
+                let within = s["final_max_mode_error"]
                     .as_f64()
                     .zip(s["tolerance"].as_f64())
-                    .is_some_and(|(e, t)| e < t)
-                {
-                    "every"
-                } else {
-                    "not every"
-                }
-            ),
-            None => format!("{} regular node", if conv { "every" } else { "not every" }),
-        };
+                    .is_some_and(|(e, t)| e < t);
+                crate::summary::not_judged(done, rounds, within, &num(&s["tolerance"]))
+            });
+        let why = unjudged.map_or_else(
+            || {
+                format!(
+                    "{} regular node within tolerance {} on every mode",
+                    if conv { "every" } else { "not every" },
+                    num(&s["tolerance"])
+                )
+            },
+            |w| esc(&w),
+        );
         let _ = write!(
             h,
             "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
-({} within tolerance {} on every mode). Largest relative modal error {} (node {}, mode {}), absolute {}; \
+({}). Largest relative modal error {} (node {}, mode {}), absolute {}; \
 whole state (no verdict: the fastest mode dominates it): relative {}, absolute {}. Trace digest <code>{}</code>.</p>",
             esc(s["description"].as_str().unwrap_or("")),
             num(&s["mode"]),
@@ -187,8 +189,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["seed"]),
             if conv { "ok" } else { "bad" },
             if conv { "yes" } else { "no" },
-            esc(&why),
-            num(&s["tolerance"]),
+            why,
             num(&s["final_max_mode_error"]),
             num(&s["worst_mode"]["node"]),
             num(&s["worst_mode"]["mode"]),

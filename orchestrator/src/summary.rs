@@ -1245,6 +1245,25 @@ impl RunResult {
     }
 }
 
+/// Why a run that recorded `done` of its `rounds` rounds is not judged (`None`: it recorded
+/// them all), and how its last recorded round stood (`within` the tolerance `tol`): the
+/// verdict line's and the run page's words.
+pub fn not_judged(done: u64, rounds: u64, within: bool, tol: &str) -> Option<String> {
+    if done >= rounds {
+        return None;
+    }
+    if done == 0 {
+        return Some(
+            "the run ended before its first round was recorded, so it is not judged".into(),
+        );
+    }
+    let who = if within { "every" } else { "not every" };
+    Some(format!(
+        "the run ended after {done} of {rounds} rounds, so it is not judged; at its last recorded round {}, {who} regular node was within {tol} on every mode",
+        done - 1
+    ))
+}
+
 /// The verdict's line: "yes" or "NO" and why. A run that ended early (a crash, a deadline,
 /// an interrupt) is "NO" because not every round was recorded, whatever its last recorded
 /// round's errors, and the line says so rather than blame the errors.
@@ -1255,20 +1274,9 @@ pub fn convergence_line(s: &Summary) -> String {
         .map_or(s.rounds, |p| p.rounds_completed);
     let last = done.saturating_sub(1);
     let tol = s.tolerance;
-    if done == 0 {
-        return "NO (the run ended before its first round was recorded, so it is not judged)"
-            .to_string();
-    }
-    if done < s.rounds {
-        let within = if s.final_max_mode_error < tol {
-            "every regular node was"
-        } else {
-            "not every regular node was"
-        };
-        return format!(
-            "NO (the run ended after {done} of {} rounds, so it is not judged; at its last recorded round {last}, {within} within {tol:e} on every mode)",
-            s.rounds
-        );
+    let within = s.final_max_mode_error < tol;
+    if let Some(why) = not_judged(done, s.rounds, within, &format!("{tol:e}")) {
+        return format!("NO ({why})");
     }
     let (verdict, criterion) = if s.converged {
         ("yes", "every regular node is")
