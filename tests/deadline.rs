@@ -57,6 +57,29 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
     assert_eq!(d["period_ms"], 10.0);
     let page = std::fs::read_to_string(dir.join("out/index.html")).expect("index.html");
     assert!(page.contains("Deadline rounds: what the network did"));
+    // network-links.csv is processes.deadline.per_link, row by row: every round of a link
+    // counted once.
+    let csv =
+        std::fs::read_to_string(dir.join("out/network-links.csv")).expect("network-links.csv");
+    let mut lines = csv.lines();
+    let head: Vec<&str> = lines.next().expect("a header").split(',').collect();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    let links = d["per_link"].as_array().expect("per_link");
+    assert_eq!(rows.len(), links.len());
+    let col = |name: &str| head.iter().position(|h| *h == name).expect(name);
+    for (r, l) in rows.iter().zip(links) {
+        assert_eq!(r[0], l["from"].to_string(), "{csv}");
+        assert_eq!(r[1], l["to"].to_string(), "{csv}");
+        let count = |c: &str| r[col(c)].parse::<u64>().expect(c);
+        let late: u64 = head
+            .iter()
+            .filter(|h| h.starts_with("late_") && *h != &"late_mean_rounds")
+            .map(|h| count(h))
+            .sum();
+        assert_eq!(count("on_time") + late + count("lost"), 300, "{csv}");
+        assert_eq!(count("lost"), l["lost"].as_u64().expect("lost"));
+    }
+    assert!(page.contains("network-links.csv") && page.contains("links.csv"));
     // The deadline section is for deadline runs only.
     let dir = scratch("dl-lockstep");
     let (st, s, err) = procs::run(&["quickstart", "--rounds", "40"], &dir, "lockstep");
@@ -66,6 +89,7 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
         "{}",
         s["processes"]
     );
+    assert!(dir.join("out/links.csv").exists() && !dir.join("out/network-links.csv").exists());
     // The printed summary says what the network did, the figures of summary.json (the
     // modelled channel's counts, which read "0 late" on a perfect channel, are labelled as
     // such).

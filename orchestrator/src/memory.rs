@@ -24,10 +24,11 @@ const NUMBER: u64 = 24;
 /// Bytes the files written once take per link, per node and per node and mode, at most
 /// about: `summary.json`'s per-link channel counts (one line each, `crate::json`: 90 bytes
 /// at 20 rounds, 97 at 3,000, measured on a complete graph of 300 nodes; 148 when they were
-/// indented over 8 lines) and `graph.dot`'s edge (12); its per-node and per-mode entries.
+/// indented over 8 lines), `links.csv`'s row (80 bytes at 20 rounds, 94 at 3,000: its three
+/// rates in full precision) and `graph.dot`'s edge (12); its per-node and per-mode entries.
 /// A dense graph's are what count: a complete graph of 3,000 nodes wrote 1.3 GB of
 /// `summary.json` and 118 MB of `graph.dot` however few its rounds (now about 0.9 GB).
-const LINK_FILES: u64 = 125;
+const LINK_FILES: u64 = 225;
 const NODE_FILES: u64 = 220;
 const NODE_MODE_FILES: u64 = 200;
 
@@ -178,7 +179,7 @@ pub fn judge(need: Need, memory: Option<u64>, disk: Option<u64>) -> Verdict {
     );
     let disk_what = if need.files > need.disk() / 2 {
         format!(
-            "the run writes {} to {}, most of it the graph's {} of per-link counts and edges (summary.json, graph.dot), whatever the rounds",
+            "the run writes {} to {}, most of it the graph's {} of per-link counts and edges (summary.json, links.csv, graph.dot), whatever the rounds",
             human(need.disk_low()),
             human(need.disk()),
             human(need.files)

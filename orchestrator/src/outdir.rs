@@ -46,6 +46,8 @@ const OURS: &[&str] = &[
     "scenario.toml",
     "trajectory.csv",
     "modes.csv",
+    "links.csv",
+    "network-links.csv",
     "state.csv",
     "estimates.csv",
     "errors.svg",

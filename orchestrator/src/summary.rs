@@ -511,6 +511,93 @@ fn channel_summary(model: String, links: &[((usize, usize), LinkCounts)]) -> Cha
     }
 }
 
+/// A rate as a CSV cell: empty when it is not a number (a link that sent nothing).
+fn rate_cell(x: f64) -> String {
+    if x.is_finite() {
+        x.to_string()
+    } else {
+        String::new()
+    }
+}
+
+/// A node's role as a CSV cell (`"?"` for a node the summary does not know: never, since
+/// every link's ends are nodes of the graph).
+fn role_cell<'a>(roles: &[&'a str], i: usize) -> &'a str {
+    roles.get(i).copied().unwrap_or("?")
+}
+
+/// `links.csv`: the modelled channel's counts per link, in graph edge order, as
+/// `summary.json`'s `channel.per_link` has them, with the ends' roles and each link's
+/// erasure frequency (`dropped / sent`) and its 95 % Wilson score interval, for comparing a
+/// link against the channel's `p` without parsing JSON.
+pub fn links_csv(channel: &ChannelSummary, roles: &[&str]) -> String {
+    let mut s = String::from(
+        "from,to,from_role,to_role,sent,delivered,on_time,delayed,dropped,drop_rate,drop_ci95_lo,drop_ci95_hi\n",
+    );
+    for l in &channel.per_link {
+        let (rate, ci) = if l.sent == 0 {
+            (f64::NAN, [f64::NAN; 2])
+        } else {
+            (
+                l.dropped as f64 / l.sent as f64,
+                wilson95(l.dropped.min(l.sent), l.sent),
+            )
+        };
+        let _ = writeln!(
+            s,
+            "{},{},{},{},{},{},{},{},{},{},{},{}",
+            l.from,
+            l.to,
+            role_cell(roles, l.from),
+            role_cell(roles, l.to),
+            l.sent,
+            l.delivered,
+            l.delivered.saturating_sub(l.delayed),
+            l.delayed,
+            l.dropped,
+            rate_cell(rate),
+            rate_cell(ci[0]),
+            rate_cell(ci[1]),
+        );
+    }
+    s
+}
+
+/// `network-links.csv` (`run --timing deadline`): what the real network did per link, as
+/// `processes.deadline.per_link` has it: on time, late by 1 .. W rounds (`late_W`: W or
+/// more), lost, of them after the late window, and the loss rate.
+pub fn network_links_csv(d: &DeadlineSummary, roles: &[&str]) -> String {
+    let classes = d.per_link.iter().map(|l| l.late.len()).max().unwrap_or(0);
+    let mut s = String::from("from,to,from_role,to_role,on_time");
+    for c in 1..=classes {
+        let _ = write!(s, ",late_{c}");
+    }
+    s.push_str(",late_mean_rounds,lost,expired,loss_rate\n");
+    for l in &d.per_link {
+        let _ = write!(
+            s,
+            "{},{},{},{},{}",
+            l.from,
+            l.to,
+            role_cell(roles, l.from),
+            role_cell(roles, l.to),
+            l.on_time
+        );
+        for c in 0..classes {
+            let _ = write!(s, ",{}", l.late.get(c).copied().unwrap_or(0));
+        }
+        let _ = writeln!(
+            s,
+            ",{},{},{},{}",
+            rate_cell(l.late_mean_rounds),
+            l.lost,
+            l.expired,
+            rate_cell(l.loss_rate)
+        );
+    }
+    s
+}
+
 /// Why an erasure-delay channel's delivered and dropped messages add up to more than it
 /// sent.
 pub const REPLAYS_COUNTED: &str = "erasure-delay: an erased message counts as dropped, and each replay of an older message as a late delivery, so delivered + dropped exceeds sent";
@@ -850,6 +937,21 @@ impl RunResult {
         std::fs::write(&scenario_path, &self.scenario_text)
             .with_context(|| format!("writing {}", scenario_path.display()))?;
         let mut written = vec![summary_path, scenario_path];
+        let links_path = dir.join("links.csv");
+        std::fs::write(&links_path, links_csv(&self.summary.channel, &self.roles))
+            .with_context(|| format!("writing {}", links_path.display()))?;
+        written.push(links_path);
+        if let Some(d) = self
+            .summary
+            .processes
+            .as_ref()
+            .and_then(|p| p.deadline.as_ref())
+        {
+            let path = dir.join("network-links.csv");
+            std::fs::write(&path, network_links_csv(d, &self.roles))
+                .with_context(|| format!("writing {}", path.display()))?;
+            written.push(path);
+        }
         written.extend(self.streamed.iter().cloned());
         written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
         let check_path = dir.join("check.txt");
@@ -1344,6 +1446,84 @@ mod tests {
         assert!(checked > 1000, "{checked} points compared");
         assert!(fig.notes.iter().any(|n| n.contains("rounding floor")));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// `links.csv` is `summary.json`'s channel, link by link: its columns add up to the
+    /// channel's totals, its roles are the nodes', and its erasure frequencies are the
+    /// links' own (about the scenario's `p = 0.3`, each inside its interval for all but a
+    /// few links).
+    #[test]
+    fn links_csv_is_the_channel_link_by_link() {
+        // An erasure channel (p = 0.3), and one that also delays (so `on_time` is not
+        // `delivered`).
+        for (name, p) in [
+            ("theorem2-erasure", Some(0.3)),
+            ("proposition1-erasure-delay", None),
+        ] {
+            let dir =
+                std::env::temp_dir().join(format!("secest-links-{}-{name}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let loaded = scenario::parse(scenario::embedded(name).unwrap(), name).unwrap();
+            let rows = crate::stream::RowOptions {
+                keep_estimates: false,
+                every: 1000,
+            };
+            let result = super::simulate(&loaded, rows, 1, &dir).unwrap();
+            let written = result.write(&dir).unwrap();
+            assert!(written.contains(&dir.join("links.csv")));
+            assert!(!dir.join("network-links.csv").exists(), "no deadline run");
+            let csv = std::fs::read_to_string(dir.join("links.csv")).unwrap();
+            let mut lines = csv.lines();
+            let head: Vec<&str> = lines.next().unwrap().split(',').collect();
+            let col = |name: &str| head.iter().position(|h| *h == name).unwrap();
+            let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+            let c = &result.summary.channel;
+            assert_eq!(rows.len(), loaded.scenario.graph.edges().count());
+            let sum = |name: &str| -> u64 {
+                rows.iter()
+                    .map(|r| r[col(name)].parse::<u64>().unwrap())
+                    .sum()
+            };
+            let columns = ["sent", "delivered", "on_time", "delayed", "dropped"].map(sum);
+            assert_eq!(
+                columns,
+                [c.sent, c.delivered, c.on_time, c.delayed, c.dropped],
+                "{name}"
+            );
+            assert!(c.dropped > 0 && c.sent > 0, "{name}");
+            assert_eq!(p.is_none(), c.delayed > 0, "{name}");
+            let (mut covered, mut rated) = (0, 0);
+            for r in &rows {
+                let (from, to) = (
+                    r[0].parse::<usize>().unwrap(),
+                    r[1].parse::<usize>().unwrap(),
+                );
+                assert_eq!(r[col("from_role")], result.roles[from]);
+                assert_eq!(r[col("to_role")], result.roles[to]);
+                let sent: u64 = r[col("sent")].parse().unwrap();
+                if sent == 0 {
+                    assert_eq!(r[col("drop_rate")], "");
+                    continue;
+                }
+                let rate: f64 = r[col("drop_rate")].parse().unwrap();
+                let dropped: u64 = r[col("dropped")].parse().unwrap();
+                assert_eq!(rate, dropped as f64 / sent as f64);
+                let lo: f64 = r[col("drop_ci95_lo")].parse().unwrap();
+                let hi: f64 = r[col("drop_ci95_hi")].parse().unwrap();
+                assert!(lo <= rate && rate <= hi);
+                rated += 1;
+                covered += usize::from(p.is_some_and(|p| lo <= p && p <= hi));
+            }
+            assert!(
+                rows.iter().any(|r| r[col("from_role")] == "adversary"),
+                "{name}"
+            );
+            assert!(rated > 50, "{name}: {rated} links rated");
+            if p.is_some() {
+                assert!(covered * 10 >= rated * 9, "{covered} of {rated}");
+            }
+            std::fs::remove_dir_all(&dir).ok();
+        }
     }
 
     /// A run that ended early is "NO" because it is not judged, not because of its errors:

@@ -1301,7 +1301,7 @@ fn a_run_too_long_for_the_disk_is_refused_up_front() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(
         err.contains("100000 rounds write 26.3 MiB to 91.6 MiB of rows")
-            && err.contains("use at most 23436 rounds"),
+            && err.contains("use at most 23435 rounds"),
         "{err}"
     );
     assert!(
@@ -1394,7 +1394,7 @@ fn a_noisy_run_reports_its_mse_against_the_centralized_filter() {
     assert!(s.get("noise").is_none());
 }
 
-/// A dense graph's files written once (summary.json's per-link counts, graph.dot) are in
+/// A dense graph's files written once (summary.json's per-link counts, links.csv, graph.dot) are in
 /// the estimate that `check` prints and the disk check uses: a complete graph of 3,000
 /// nodes wrote 1.3 GB of them for a few rounds, unannounced.
 #[test]
@@ -1433,10 +1433,10 @@ fn a_dense_graphs_files_are_in_the_estimate() {
     let o = orchestrator(&args);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let size = |f: &str| std::fs::metadata(out.join(f)).map_or(0, |m| m.len());
-    let written = size("summary.json") + size("graph.dot");
+    let written = size("summary.json") + size("links.csv") + size("graph.dot");
     assert!(
         written <= once && written >= once / 2,
-        "summary.json and graph.dot: {written} bytes written, {once} estimated"
+        "summary.json, links.csv and graph.dot: {written} bytes written, {once} estimated"
     );
     assert!(low <= high && high >= once, "{low} {high} {once}");
     // Too little disk for them: refused, with the reason.
