@@ -1511,6 +1511,41 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
             }
         ));
     }
+    // Measured clearly above the theory's rate (a strategy sweep's silent adversary: 0.589
+    // [0.573, 0.607] over 0.50): no contradiction, but the figure must say why.
+    let above: Vec<String> = rows
+        .iter()
+        .filter(|r| decided(r))
+        .filter(|r| {
+            matches!((cell(r, "ms_growth_lo"), cell(r, "rho2_pbar")), (Some(lo), Some(t)) if lo > t && t < 1.0)
+        })
+        .map(|r| {
+            let x = xi.and_then(|i| r.get(i)).cloned().unwrap_or_default();
+            let g = group_of(r);
+            if g.is_empty() {
+                x
+            } else {
+                format!("{x} ({g})")
+            }
+        })
+        .collect();
+    let above_notes = if above.is_empty() {
+        Vec::new()
+    } else {
+        let listed = if above.join(", ").chars().count() <= 60 {
+            above.join(", ")
+        } else {
+            format!("{} points", above.len())
+        };
+        vec![
+            format!(
+                "measured above rho^2 pbar at {xkey} = {listed}: rho^2 pbar is a level-1 node's own rate;"
+            ),
+            "a group's E|e|^2 also carries what its in-neighbours' errors feed in (deeper MEDAG levels, observers):".into(),
+            "Theorem 2 says E|e|^2 decays when rho^2 pbar < 1, not at that rate".into(),
+        ]
+    };
+    main_notes.extend(above_notes.iter().cloned());
     figures.push((
         Figure {
             title: format!("mean-square error growth over {xkey}"),
@@ -1547,14 +1582,16 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 y_label: "measured per-round growth factor of E|e|^2".into(),
                 log_y: false,
                 series: vs,
-                notes: if hi > lo {
-                    vec![format!("measured on: {group_label}")]
+                notes: std::iter::once(if hi > lo {
+                    format!("measured on: {group_label}")
                 } else {
                     // (A strategy sweep: the theory's worst case is the same for each.)
-                    vec![format!(
+                    format!(
                         "measured on: {group_label}; every point has rho^2 pbar = {lo:.4}: only their spread is shown"
-                    )]
-                },
+                    )
+                })
+                .chain(above_notes)
+                .collect(),
                 hline: Some((1.0, "growth factor 1".into())),
                 x_ticks: crate::plot::XTicks::Auto,
             },
@@ -1875,6 +1912,38 @@ mod tests {
         let (notes, names) = main(one);
         assert!(!notes.iter().any(|n| n.contains("no point")), "{notes:?}");
         assert!(names.contains(&"sweep-growth"), "{names:?}");
+        // A decided growth factor clearly above rho^2 pbar (< 1) is explained on both growth
+        // figures; one whose interval reaches it, an undecided one or one where rho^2 pbar
+        // >= 1 is not.
+        let head = "point,id,channel.p,ms_trend,ms_growth,ms_growth_lo,ms_growth_hi,rho2_pbar";
+        let notes_of = |rows: &str| {
+            std::fs::write(&csv, format!("{head}\n{rows}")).unwrap();
+            sweep_figures(&csv, &mse, &vary)
+                .unwrap()
+                .into_iter()
+                .filter(|(_, stem)| stem.starts_with("sweep") && *stem != "sweep-mse")
+                .map(|(f, stem)| (stem, f.notes.join(" ")))
+                .collect::<Vec<_>>()
+        };
+        let above =
+            notes_of("a,1,0.1,decays,0.59,0.57,0.61,0.5\nb,2,0.2,decays,0.4,0.3,0.5,0.45\n");
+        assert_eq!(above.len(), 2, "{above:?}");
+        for (stem, n) in &above {
+            assert!(
+                n.contains("measured above rho^2 pbar at channel.p = 0.1:")
+                    && n.contains("not at that rate"),
+                "{stem}: {n}"
+            );
+        }
+        for rows in [
+            "a,1,0.1,decays,0.52,0.49,0.55,0.5\n",
+            "a,1,0.1,undecided,0.59,0.57,0.61,0.5\n",
+            "a,1,0.1,grows,1.2,1.1,1.3,1.05\n",
+        ] {
+            for (stem, n) in notes_of(rows) {
+                assert!(!n.contains("measured above"), "{rows}: {stem}: {n}");
+            }
+        }
         std::fs::remove_dir_all(&dir).ok();
     }
 
