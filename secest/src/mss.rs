@@ -19,8 +19,10 @@
 //! so instead of guessing: at each round it measures the share of the mean carried by the
 //! largest seed, and a window in which one seed carries more than [`MAX_SHARE`] of the mean
 //! (fewer than about ten effective seeds) gives no verdict. By default the window is cut
-//! where the seeds stop supporting it ([`Window::Supported`]); a fixed window
-//! ([`Window::Fixed`]) is judged as it is.
+//! where the seeds stop supporting it ([`Window::Supported`]), and when the mean's halves
+//! of that window go opposite ways (a start-up transient: it rose and then fell, or fell
+//! and then rose) only the later half is judged; a fixed window ([`Window::Fixed`]) is
+//! judged as it is.
 //!
 //! Errors at or below the rounding floor of `z_j = V_j x` ([`ErrorTrace::error_floor`], see
 //! [`crate::trace`]) count as 0: for an unstable plant that floor itself grows like
@@ -154,7 +156,9 @@ pub enum Window {
     /// Rounds `from..=to`, judged as they are.
     Fixed { from: u64, to: u64 },
     /// From `from` up to the last round the seeds support (no round in between with one seed
-    /// carrying more than [`MAX_SHARE`] of the mean, or a mean of 0), at most `to`.
+    /// carrying more than [`MAX_SHARE`] of the mean, or a mean of 0), at most `to`; its later
+    /// half only when the mean rose over the first half and fell over the second, or the
+    /// other way round (a start-up transient).
     Supported { from: u64, to: u64 },
 }
 
@@ -453,6 +457,30 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
             None => to,
         }
     };
+    // A start-up transient (the observers converging, errors flowing down the MEDAG): the
+    // mean rises and then falls, or falls and then rises. A fit over both would average the
+    // two and judge neither (a mean that rose over rounds 1..15 and fell 1e6-fold by round
+    // 119 read "grows 1.012" over 1..34). The later half is then what is judged: the
+    // theorem is about where the mean goes, not where it started.
+    if !fixed && to - from + 1 >= 2 * MIN_WINDOW {
+        let mid = from + (to - from + 1) / 2;
+        if let (Some(g1), Some(g2)) = (
+            fit_growth(&out.mean, from, mid - 1),
+            fit_growth(&out.mean, mid, to),
+        ) {
+            if (g1 < 1.0) != (g2 < 1.0) && g1 != 1.0 && g2 != 1.0 {
+                let mut later = estimate(samples, Window::Fixed { from: mid, to });
+                later.note = format!(
+                    "a start-up transient: E|e|^2 {} over rounds {from}..{} (factor {g1:.4}) and {} over {mid}..{to} (factor {g2:.4}), so rounds {mid}..{to} are judged; {}",
+                    if g1 > 1.0 { "rose" } else { "fell" },
+                    mid - 1,
+                    if g2 > 1.0 { "rose" } else { "fell" },
+                    later.note
+                );
+                return later;
+            }
+        }
+    }
     out.window = Some((from, to));
     let Some(growth) = fit_growth(&out.mean, from, to) else {
         out.note = format!("E|e|^2 is 0 at some rounds of {from}..{to} but not at all of them");
@@ -601,6 +629,42 @@ mod tests {
             assert_eq!(e.trend, want, "{e:?}");
             assert_eq!(e.window, Some((0, 19)));
         }
+    }
+
+    /// A mean that rises for 10 rounds and then falls (or falls and then rises) is judged on
+    /// the later half of its window, where it goes: over the whole window the fit averaged
+    /// the two (a rise then a 1e6-fold fall read "grows 1.012"). A fixed window is judged as
+    /// it is.
+    #[test]
+    fn a_start_up_transient_is_judged_on_the_later_rounds() {
+        let bent = |up: f64, down: f64| -> Vec<Vec<f64>> {
+            (0..100)
+                .map(|s| {
+                    let c = 1.0 + (s % 7) as f64 * 0.1;
+                    (0..30)
+                        .map(|k: i32| {
+                            let (a, b) = (k.min(10), (k - 10).max(0));
+                            c * up.powi(a) * down.powi(b)
+                        })
+                        .collect()
+                })
+                .collect()
+        };
+        let whole = Window::Supported { from: 0, to: 29 };
+        for (up, down, want) in [(1.3, 0.9, Trend::Decays), (0.7, 1.2, Trend::Grows)] {
+            let e = estimate(&bent(up, down), whole);
+            assert_eq!(e.trend, want, "{up} then {down}: {e:?}");
+            assert_eq!(e.window, Some((15, 29)));
+            assert!((e.growth - down).abs() < 1e-9, "{e:?}");
+            assert!(e.note.starts_with("a start-up transient"), "{}", e.note);
+            // Judged as it is when fixed: the fit over both.
+            let fixed = estimate(&bent(up, down), Window::Fixed { from: 0, to: 29 });
+            assert!((fixed.growth - down).abs() > 0.05, "{fixed:?}");
+            assert!(!fixed.note.contains("transient"), "{}", fixed.note);
+        }
+        // A mean that goes one way throughout is fitted over its whole window.
+        let e = estimate(&bent(0.7, 0.9), whole);
+        assert_eq!((e.window, e.trend), (Some((0, 29)), Trend::Decays), "{e:?}");
     }
 
     #[test]
