@@ -523,6 +523,27 @@ fn run_point(
     point_row(loaded, opts, at, key, id, &results)
 }
 
+/// Which mode's estimate a point's row reports, the greater first: a mode that grows, then
+/// one without a verdict, then one that decays; within each, the larger growth factor (none
+/// counts as the smallest).
+fn report_order(a: &mss::MsEstimate, b: &mss::MsEstimate) -> std::cmp::Ordering {
+    let rank = |e: &mss::MsEstimate| {
+        let class = match e.trend {
+            mss::Trend::Grows => 2,
+            mss::Trend::Undecided => 1,
+            mss::Trend::Decays => 0,
+        };
+        let g = if e.growth.is_nan() {
+            f64::NEG_INFINITY
+        } else {
+            e.growth
+        };
+        (class, g)
+    };
+    let (ra, rb) = (rank(a), rank(b));
+    ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+}
+
 /// A point's row from its seeds' results (in seed order): the same computation whether the
 /// seeds ran here or in shards.
 fn point_row(
@@ -546,7 +567,9 @@ fn point_row(
         },
     };
     // Every group's estimate; the row reports the non-source group of the mode whose
-    // E|e|^2 grows fastest (decided estimates first).
+    // E|e|^2 grows fastest: the network decays only if every mode does, so a mode that
+    // grows comes first, then one without a verdict, then the slowest decay (a decided
+    // slower mode must not stand for an undecided faster one).
     let samples_of =
         |g: usize| -> Vec<Vec<f64>> { results.iter().map(|r| r.squared[g].clone()).collect() };
     let estimates: Vec<(usize, mss::MsEstimate)> = (0..groups.len())
@@ -587,22 +610,10 @@ fn point_row(
             ]
         })
         .collect();
-    let rank = |e: &mss::MsEstimate| {
-        let decided = e.trend != mss::Trend::Undecided;
-        let g = if e.growth.is_nan() {
-            f64::NEG_INFINITY
-        } else {
-            e.growth
-        };
-        (decided, g)
-    };
     let reported = estimates
         .iter()
         .filter(|(g, _)| groups[*g].level.is_none())
-        .max_by(|a, b| {
-            let (ra, rb) = (rank(&a.1), rank(&b.1));
-            ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
-        });
+        .max_by(|a, b| report_order(&a.1, &b.1));
     let mut c = vec![opts.seeds.to_string(), format!("{conv}")];
     let mut mse_rows = Vec::new();
     match reported {
@@ -1945,6 +1956,38 @@ mod tests {
             }
         }
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The row reports the mode that decides the network's verdict: a decided slower mode
+    /// (mode 1, `decays 0.834`) stood for an undecided faster one (mode 0, one seed
+    /// carrying 95 % of its mean), so the row read `decays`.
+    #[test]
+    fn a_row_reports_the_mode_that_decides_the_networks_verdict() {
+        let est = |trend, growth| mss::MsEstimate {
+            seeds: 100,
+            window: None,
+            mean: vec![],
+            max_share: vec![],
+            growth,
+            growth_ci: (growth, growth),
+            trend,
+            note: String::new(),
+        };
+        let pick = |es: &[mss::MsEstimate]| {
+            es.iter()
+                .enumerate()
+                .max_by(|a, b| report_order(a.1, b.1))
+                .map(|(i, _)| i)
+        };
+        use mss::Trend::{Decays, Grows, Undecided};
+        assert_eq!(pick(&[est(Undecided, 1.3), est(Decays, 0.834)]), Some(0));
+        assert_eq!(
+            pick(&[est(Decays, 0.834), est(Undecided, f64::NAN)]),
+            Some(1)
+        );
+        assert_eq!(pick(&[est(Undecided, 1.5), est(Grows, 1.01)]), Some(1));
+        assert_eq!(pick(&[est(Decays, 0.5), est(Decays, 0.9)]), Some(1));
+        assert_eq!(pick(&[est(Grows, 1.2), est(Grows, 1.1)]), Some(0));
     }
 
     #[test]
