@@ -179,7 +179,7 @@ img{{max-width:100%;border:1px solid #ddd}}</style></head><body><h1>{t}</h1>",
         let _ = write!(
             h,
             "<p>{}</p><p>Mode <b>{}</b>, rule <b>{}</b>, f = {}, {} rounds, seed {}. Converged: <span class=\"{}\">{}</span> \
-({}). Largest relative modal error {} (node {}, mode {}), absolute {}; \
+({}). Largest relative modal error {} (node {}, mode {}); largest absolute modal error, at any node and mode, {}; \
 whole state (no verdict: the fastest mode dominates it): relative {}, absolute {}. Trace digest <code>{}</code>.</p>",
             esc(s["description"].as_str().unwrap_or("")),
             num(&s["mode"]),

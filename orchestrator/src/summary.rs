@@ -1268,8 +1268,8 @@ impl RunResult {
         if let Some(w) = &s.worst_mode {
             let _ = writeln!(
                 o,
-                "  final max modal error {:.3e} relative, {:.3e} absolute (node {}, mode {}, lambda = {:.6})",
-                s.final_max_mode_error, s.final_max_mode_abs_error, w.node, w.mode, w.lambda
+                "  final max modal error {:.3e} relative (node {}, mode {}, lambda = {:.6}); the largest absolute one, at any node and mode, {:.3e}",
+                s.final_max_mode_error, w.node, w.mode, w.lambda, s.final_max_mode_abs_error
             );
         }
         let _ = writeln!(

@@ -133,12 +133,12 @@ pub struct Verdict {
 
 /// `(|e|, |e| / max(|x|, 1))` for one node.
 pub fn state_error(modal: &Modal, x: &[f64], zhat: &[f64]) -> (f64, f64) {
-    let n = x.len().min(64);
+    let n = x.len();
     let v_inv: Vec<f64> = (0..n * zhat.len())
         .map(|i| modal.v_inv[(i / zhat.len(), i % zhat.len())])
         .collect();
-    let mut err = [0.0f64; 64];
-    let abs = state_error_abs(&v_inv, x, zhat, &mut err[..n]);
+    let mut err = vec![0.0f64; n];
+    let abs = state_error_abs(&v_inv, x, zhat, &mut err);
     (abs, abs / norm(x).max(1.0))
 }
 
@@ -982,6 +982,28 @@ impl Sink for ErrorTrace {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every coordinate of the state counts: past the 64th, an error of 5 read as 0.
+    #[test]
+    fn state_error_sees_every_coordinate() {
+        let n = 65;
+        let a = nalgebra::DMatrix::from_fn(
+            n,
+            n,
+            |r, c| if r == c { 0.5 + r as f64 / 100.0 } else { 0.0 },
+        );
+        let modal = crate::model::modal_decomposition(&a).unwrap();
+        let x = vec![1.0; n];
+        // zhat = V x but for the last coordinate, off by 5 in x's coordinates.
+        let mut xhat = x.clone();
+        xhat[n - 1] += 5.0;
+        let zhat: Vec<f64> = (0..n)
+            .map(|r| (0..n).map(|c| modal.v[(r, c)] * xhat[c]).sum())
+            .collect();
+        let (abs, rel) = state_error(&modal, &x, &zhat);
+        assert!((abs - 5.0).abs() < 1e-9, "{abs}");
+        assert!((rel - 5.0 / (n as f64).sqrt()).abs() < 1e-9, "{rel}");
+    }
 
     /// `worst_mode_errors` is `worst_mode` of every node, bit for bit: kept and dropped
     /// rounds, NaN errors, zero and huge modal states (the rounding floor), tolerance 0.
