@@ -463,7 +463,7 @@ pub fn estimate(samples: &[Vec<f64>], window: Window) -> MsEstimate {
     // 119 read "grows 1.012" over 1..34). The later half is then what is judged: the
     // theorem is about where the mean goes, not where it started.
     if !fixed && to - from + 1 >= 2 * MIN_WINDOW {
-        let mid = from + (to - from + 1) / 2;
+        let mid = from + (to - from).div_ceil(2);
         if let (Some(g1), Some(g2)) = (
             fit_growth(&out.mean, from, mid - 1),
             fit_growth(&out.mean, mid, to),
