@@ -332,11 +332,12 @@ enum Variant {
     Random,
 }
 
-#[derive(Deserialize, Default)]
+#[derive(Deserialize)]
 #[serde(tag = "model", rename_all = "kebab-case", deny_unknown_fields)]
 enum ChannelSpec {
-    #[default]
-    Perfect,
+    // (A struct variant, not a unit one: serde lets a unit variant of an internally tagged
+    // enum take any other key, so `model = "perfect"` beside `p = 0.2` was accepted.)
+    Perfect {},
     Schedule {
         variant: Variant,
         #[serde(rename = "T")]
@@ -356,6 +357,12 @@ enum ChannelSpec {
         #[serde(rename = "T")]
         t: u64,
     },
+}
+
+impl Default for ChannelSpec {
+    fn default() -> Self {
+        ChannelSpec::Perfect {}
+    }
 }
 
 #[derive(Deserialize, Clone, Copy)]
@@ -1005,7 +1012,7 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
 
     // Channel.
     let channel = match file.channel {
-        ChannelSpec::Perfect => ChannelModel::Perfect,
+        ChannelSpec::Perfect {} => ChannelModel::Perfect,
         ChannelSpec::Schedule {
             variant,
             t,

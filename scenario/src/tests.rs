@@ -322,3 +322,28 @@ fn an_unknown_key_of_a_tagged_table_is_shown_on_its_own_line() {
     let e = err(&MINIMAL.replace("rounds = 10", "rounds = \"x\"")).to_string();
     assert!(e.contains("at line 2, column 10"), "{e}");
 }
+
+/// The perfect channel takes no other key: beside `p = 0.2` it was accepted (serde lets a
+/// unit variant of an internally tagged enum take any key), and a sweep over `channel.p`
+/// gave identical rows.
+#[test]
+fn the_perfect_channel_takes_no_other_key() {
+    for extra in ["p = 0.2", "T = 3", "bogus = 1"] {
+        let e = err(&format!(
+            "{MINIMAL}[channel]\nmodel = \"perfect\"\n{extra}\n"
+        ))
+        .to_string();
+        let key = extra.split(' ').next().unwrap_or_default();
+        assert!(e.contains(&format!("unknown field `{key}`")), "{e}");
+    }
+    let l = parse(
+        &format!("{MINIMAL}[channel]\nmodel = \"perfect\"\n"),
+        "ok.toml",
+    )
+    .unwrap();
+    assert_eq!(l.scenario.channel, secest::channel::ChannelModel::Perfect);
+    assert_eq!(
+        parse(MINIMAL, "ok.toml").unwrap().scenario.channel,
+        secest::channel::ChannelModel::Perfect
+    );
+}
