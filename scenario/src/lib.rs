@@ -1130,7 +1130,17 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
             | Strategy::Freshest { offset } => offset.is_finite(),
             Strategy::Random { scale } => scale.is_finite(),
             Strategy::Ramp { slope } => slope.is_finite(),
-            _ => true,
+            // (Checked above, or without a number. Every variant is named, so that a new
+            // strategy with a number must say here whether it is finite.)
+            Strategy::ConflictingSource { .. }
+            | Strategy::Honest
+            | Strategy::Silent
+            | Strategy::Crash { .. }
+            | Strategy::Stealthy { .. }
+            | Strategy::FreshStale { .. }
+            | Strategy::FutureStamp { .. }
+            | Strategy::Garbage { .. }
+            | Strategy::Custom(_) => true,
         };
         if !finite {
             return Err(ctx.err(
