@@ -557,6 +557,22 @@ fn point_row(
     let sc = &loaded.scenario;
     anyhow::ensure!(!results.is_empty(), "no seed results");
     let groups = mss::groups(&Design::new(sc)?);
+    // (A merge's results come from files: a damaged or hand-edited one must be an error,
+    // not an index out of bounds.)
+    for (s, r) in results.iter().enumerate() {
+        anyhow::ensure!(
+            r.squared.len() == groups.len()
+                && r.squared.iter().all(|g| g.len() as u64 == sc.rounds)
+                && r.open_loop.len() == sc.graph.len(),
+            "seed {s} of the point: {} series of squared errors ({} expected) of {:?} rounds ({} expected) and {} open-loop fractions ({} expected): damaged results (samples.jsonl?)",
+            r.squared.len(),
+            groups.len(),
+            r.squared.iter().map(Vec::len).collect::<std::collections::BTreeSet<_>>(),
+            sc.rounds,
+            r.open_loop.len(),
+            sc.graph.len()
+        );
+    }
     let n = results.len() as f64;
     let conv = results.iter().filter(|r| r.converged).count() as f64 / n;
     let window = match opts.mss_rounds {

@@ -1220,6 +1220,39 @@ fn three_shards_merge_into_the_unsharded_sweep() {
         assert_eq!(a, b, "{f} differs");
     }
     assert!(out.join("merged").join("sweep.png").exists());
+    // A damaged record (a seed without its open-loop fractions, or its squared errors): the
+    // point's row says so, and nothing panics.
+    for (field, empty) in [
+        ("open_loop", "[]"),
+        ("squared", "[]"),
+        ("squared", "[[1,2]]"),
+    ] {
+        let bad = out.join(format!("s1-{field}-{}", empty.len()));
+        std::fs::create_dir_all(&bad).unwrap();
+        for f in ["shard.json", "samples.jsonl", "scenario.toml"] {
+            std::fs::copy(out.join("s1").join(f), bad.join(f)).unwrap();
+        }
+        let text = std::fs::read_to_string(bad.join("samples.jsonl")).unwrap();
+        let mut lines: Vec<serde_json::Value> = text
+            .lines()
+            .map(|l| serde_json::from_str(l).unwrap())
+            .collect();
+        lines[0][field] = serde_json::from_str(empty).unwrap();
+        let text: String = lines.iter().map(|v| format!("{v}\n")).collect();
+        std::fs::write(bad.join("samples.jsonl"), text).unwrap();
+        let o = orchestrator(&[
+            "sweep",
+            "merge",
+            bad.to_str().unwrap(),
+            &d("s2"),
+            &d("s3"),
+            "--out",
+            &format!("{}-merged", bad.display()),
+        ]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(1), "{field} = {empty}: {err}");
+        assert!(err.contains("damaged results"), "{field} = {empty}: {err}");
+    }
     // Missing shard; shard of another sweep.
     let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("m2")]);
     assert_eq!(o.status.code(), Some(2));
