@@ -476,6 +476,41 @@ fn check_point_rounds(loaded: &scenario::Loaded, opts: &SweepOptions, at: &[u64]
     Ok(())
 }
 
+/// A point's seeds are held in memory together (their squared errors per round, at least
+/// one series of `rounds` numbers each, and a number per node): refused up front, before
+/// anything is written, when that passes the memory `available` (`--seeds
+/// 100000000000` aborted on an allocation of 800 GB; `u64::MAX` panicked).
+fn check_seed_memory(points: &[Point], opts: &SweepOptions, available: Option<u64>) -> Result<()> {
+    // (A shard walks every seed of every point to find its own: 10^9 take seconds.)
+    const MAX_SEEDS: u64 = 1_000_000_000;
+    if opts.seeds > MAX_SEEDS {
+        bail!("--seeds {}: at most {MAX_SEEDS}", opts.seeds);
+    }
+    let held = opts
+        .shard
+        .map_or(opts.seeds, |(_, n)| opts.seeds.div_ceil(n.max(1)));
+    for p in points {
+        let Ok((loaded, _)) = &p.parsed else { continue };
+        let sc = &loaded.scenario;
+        let per_seed = (sc.rounds as u128 + sc.graph.len() as u128) * 8 + 64;
+        let need = held as u128 * per_seed;
+        if let Some(avail) = available {
+            if need > avail as u128 {
+                bail!(
+                    "--seeds {}: a point's seeds are held in memory together, at least {} ({} rounds and {} nodes a seed{}), and {} is available: use fewer seeds",
+                    opts.seeds,
+                    crate::memory::human(u64::try_from(need).unwrap_or(u64::MAX)),
+                    sc.rounds,
+                    sc.graph.len(),
+                    if opts.shard.is_some() { ", this shard's share" } else { "" },
+                    crate::memory::human(avail)
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
 /// Runs the seeds `offsets` (the scenario's seed plus each) of one point, in parallel; the
 /// results come back in the order of `offsets`.
 fn seed_runs(
@@ -1013,6 +1048,7 @@ pub fn sweep(
 ) -> Result<SweepDone> {
     let at = rounds_at(base, opts)?;
     let points = build_points(base, opts)?;
+    check_seed_memory(&points, opts, crate::memory::available())?;
     if let Some(shard) = opts.shard {
         return sweep_shard(base, opts, &at, &points, shard, &interrupt);
     }
@@ -2004,6 +2040,46 @@ mod tests {
         assert_eq!(pick(&[est(Undecided, 1.5), est(Grows, 1.01)]), Some(1));
         assert_eq!(pick(&[est(Decays, 0.5), est(Decays, 0.9)]), Some(1));
         assert_eq!(pick(&[est(Grows, 1.2), est(Grows, 1.1)]), Some(0));
+    }
+
+    /// Too many seeds for the memory are refused before anything runs (an allocation of
+    /// 800 GB aborted, `u64::MAX` panicked on a capacity overflow); a shard holds its share.
+    #[test]
+    fn too_many_seeds_for_the_memory_are_refused() {
+        let base =
+            scenario::parse(scenario::embedded("theorem2-worst-case").unwrap(), "t").unwrap();
+        let mut opts = SweepOptions {
+            vary: vec![Vary {
+                key: "channel.p".into(),
+                values: vec!["0.1".into()],
+            }],
+            seeds: 100,
+            at: vec![],
+            mss_rounds: None,
+            out: std::env::temp_dir().join("never-written"),
+            force: false,
+            progress: false,
+            shard: None,
+        };
+        let points = build_points(&base, &opts).unwrap();
+        let per_seed = (base.scenario.rounds + base.scenario.graph.len() as u64) * 8 + 64;
+        let gib = 1u64 << 30;
+        assert!(check_seed_memory(&points, &opts, Some(gib)).is_ok());
+        opts.seeds = gib / per_seed + 1;
+        let e = check_seed_memory(&points, &opts, Some(gib))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("held in memory") && e.contains("1.0 GiB is available"),
+            "{e}"
+        );
+        opts.shard = Some((1, 2));
+        assert!(check_seed_memory(&points, &opts, Some(gib)).is_ok());
+        opts.seeds = u64::MAX;
+        assert!(check_seed_memory(&points, &opts, None)
+            .unwrap_err()
+            .to_string()
+            .contains("at most"));
     }
 
     #[test]
