@@ -858,6 +858,33 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
             format!("a complete graph of {declared} nodes: at most {MAX_COMPLETE} are supported"),
         ));
     }
+    // Every kind's edges, not only the complete graph's: an Erdos-Renyi graph with p = 1 (or
+    // random-robust extra edges with extra_p = 1) of 10,000 nodes is a complete graph of
+    // 10,000 nodes, 10^8 links, which took the machine's memory. The expected count before
+    // generating, the count after.
+    const MAX_EDGES: usize = MAX_COMPLETE * (MAX_COMPLETE - 1);
+    let pairs = declared as f64 * declared.saturating_sub(1) as f64;
+    let expected = match &file.graph {
+        GraphSpec::Complete { .. } => pairs,
+        GraphSpec::Ring { nodes } => 2.0 * *nodes as f64,
+        GraphSpec::Circulant { nodes, k } => 2.0 * *nodes as f64 * *k as f64,
+        GraphSpec::Edges { edges, .. } => edges.len() as f64,
+        GraphSpec::RandomRobust {
+            nodes, r, extra_p, ..
+        } => *nodes as f64 * *r as f64 + extra_p.clamp(0.0, 1.0) * pairs,
+        GraphSpec::ErdosRenyi { p, .. } => p.clamp(0.0, 1.0) * pairs,
+    };
+    let too_many = |edges: f64| {
+        ctx.err(
+            "graph",
+            format!(
+                "about {edges:.0} links: at most {MAX_EDGES} are supported (a complete graph of {MAX_COMPLETE} nodes); use fewer nodes or a sparser graph"
+            ),
+        )
+    };
+    if expected > MAX_EDGES as f64 {
+        return Err(too_many(expected));
+    }
     let gerr = |field: &str, e: secest::graph::GraphError| ctx.err(field, e.to_string());
     let graph = match &file.graph {
         GraphSpec::Complete { nodes } => {
@@ -902,6 +929,10 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
             seed,
         } => Graph::erdos_renyi(*nodes, *p, *undirected, *seed).map_err(|e| gerr("graph.p", e))?,
     };
+    let edges = graph.edges().count();
+    if edges > MAX_EDGES {
+        return Err(too_many(edges as f64));
+    }
     let nodes = graph.len();
 
     // Sensors.

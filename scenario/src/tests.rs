@@ -347,3 +347,28 @@ fn the_perfect_channel_takes_no_other_key() {
         secest::channel::ChannelModel::Perfect
     );
 }
+
+/// Every kind of graph is held to the complete graph's number of links, before it is
+/// generated: an Erdos-Renyi graph with p = 1 of 10,000 nodes (10^8 links) took the
+/// machine's memory.
+#[test]
+fn too_many_links_of_any_kind_are_refused_before_the_graph_is_drawn() {
+    for graph in [
+        "kind = \"erdos-renyi\"\nnodes = 10000\np = 1.0",
+        "kind = \"erdos-renyi\"\nnodes = 5000\np = 0.5",
+        "kind = \"random-robust\"\nnodes = 10000\nr = 3\nextra_p = 1.0",
+        "kind = \"circulant\"\nnodes = 10000\nk = 4000",
+    ] {
+        let text = MINIMAL.replace("kind = \"complete\"\nnodes = 3", graph);
+        let e = err(&text).to_string();
+        assert!(
+            e.contains("links: at most 8997000 are supported"),
+            "{graph}: {e}"
+        );
+    }
+    let ok = MINIMAL.replace(
+        "kind = \"complete\"\nnodes = 3",
+        "kind = \"erdos-renyi\"\nnodes = 200\np = 0.5",
+    );
+    parse(&ok, "ok.toml").unwrap();
+}
