@@ -941,6 +941,14 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
         let ids = ctx.nodes(&format!("sensors[{s}].nodes"), &spec.nodes, nodes)?;
         let field = format!("sensors[{s}].C");
         let m = ctx.matrix(&field, &spec.c, Some(n), "the state dimension")?;
+        // (The observers' design grows with the cube of the rows: 1,000 rows did not finish
+        // in 300 s. More rows than the state has dimensions add no observability.)
+        if m.nrows() > 64 {
+            return Err(ctx.err(
+                &field,
+                format!("has {} rows: at most 64 are supported", m.nrows()),
+            ));
+        }
         for i in ids {
             if let Some((prev, _)) = &c[i] {
                 return Err(ctx.err(

@@ -372,3 +372,21 @@ fn too_many_links_of_any_kind_are_refused_before_the_graph_is_drawn() {
     );
     parse(&ok, "ok.toml").unwrap();
 }
+
+/// A sensor of more than 64 rows is refused (the observers' design of 1,000 rows did not
+/// finish in 300 s).
+#[test]
+fn a_sensor_of_too_many_rows_is_refused() {
+    let rows = vec!["[1.0, 0.0]"; 65].join(", ");
+    let e = err(&MINIMAL.replace("C = [[1.0, 0.0]]", &format!("C = [{rows}]"))).to_string();
+    assert!(
+        e.contains("sensors[0].C") && e.contains("65 rows: at most 64"),
+        "{e}"
+    );
+    let rows = vec!["[1.0, 0.0]"; 64].join(", ");
+    parse(
+        &MINIMAL.replace("C = [[1.0, 0.0]]", &format!("C = [{rows}]")),
+        "ok.toml",
+    )
+    .unwrap();
+}
