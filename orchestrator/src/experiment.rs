@@ -333,7 +333,7 @@ pub fn parse_rounds(s: &str) -> std::result::Result<(u64, u64), String> {
         .trim()
         .parse()
         .map_err(|_| format!("`{b}` is not a round"))?;
-    if b < a + 2 {
+    if b < a.saturating_add(2) {
         return Err(format!(
             "`{s}`: the window needs at least 3 rounds (FIRST..LAST, inclusive)"
         ));

@@ -570,6 +570,7 @@ fn run() -> Result<ExitCode> {
                 }
             };
             if let Some(dir) = &graph_out {
+                outdir::check_graph_dir(dir, &loaded.text)?;
                 for f in check::write_graphs(&loaded.scenario, &loaded.source, dir, 1500)? {
                     eprintln!("wrote {}", f.display());
                 }

@@ -6,7 +6,9 @@
 //! (`figure pbar`). A command refuses a directory that holds results of another kind or of
 //! another scenario unless given `--force`, which first removes every file the tool writes
 //! (and nothing else). A `simulate`/`run` into its own earlier directory replaces all of its
-//! files; a `sweep` into its own directory resumes.
+//! files; a `sweep` into its own directory resumes. A directory without results of the tool
+//! but with files of the names it writes (the user's own `index.html`) is refused too, unless
+//! they are the leftovers of the same scenario (its `scenario.toml`: a run killed early).
 
 use anyhow::{bail, Context, Result};
 use std::path::Path;
@@ -106,6 +108,28 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
     Ok(())
 }
 
+/// `check --graph-out DIR`: the graphs of scenario `text` may go beside results of the same
+/// scenario (they are the same graphs), never into another scenario's.
+pub fn check_graph_dir(dir: &Path, text: &str) -> Result<()> {
+    if dir.exists() && !dir.is_dir() {
+        bail!(
+            "--graph-out {}: that is a file, not a directory",
+            dir.display()
+        );
+    }
+    if let Some(h) = held(dir) {
+        let old = std::fs::read_to_string(dir.join("scenario.toml")).ok();
+        if old.as_deref() != Some(text) {
+            bail!(
+                "--graph-out {}: it holds {} of another scenario, whose graph.dot and MEDAG files these would replace: use another directory",
+                dir.display(),
+                h.describe()
+            );
+        }
+    }
+    Ok(())
+}
+
 /// Makes `dir` ready for `kind`'s results of the scenario `text` (none for a figure).
 pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
@@ -117,8 +141,33 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let held = held(dir);
     let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();
+    // Files of the names the tool writes, in a directory that holds no results of it: the
+    // user's own (an index.html, a check.txt), which a run would replace. Leftovers of this
+    // same scenario (a run killed before its summary) are the tool's.
+    let strangers = || -> Vec<String> {
+        let same = old_text.is_some() && old_text.as_deref() == text;
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .map(|d| {
+                d.filter_map(std::result::Result::ok)
+                    .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
+                    .map(|e| e.file_name().to_string_lossy().into_owned())
+                    .filter(|n| ours(n) && !same)
+                    .collect()
+            })
+            .unwrap_or_default();
+        v.sort();
+        v
+    };
     let conflict = match held {
-        None => None,
+        None => {
+            let names = strangers();
+            (!names.is_empty()).then(|| {
+                format!(
+                    "holds files of the names the tool writes ({}) but no results of it",
+                    names.join(", ")
+                )
+            })
+        }
         Some(h) if h != kind => Some(format!("holds {}", h.describe())),
         Some(_) if kind == Kind::Figure => None,
         Some(h) => match (old_text.as_deref(), text) {

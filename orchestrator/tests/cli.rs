@@ -1516,3 +1516,78 @@ fn erasure_delay_counts_say_why_they_exceed_what_was_sent() {
     ]);
     assert!(!String::from_utf8_lossy(&o.stdout).contains("exceeds sent"));
 }
+
+/// A directory that holds no results of the tool but files of the names it writes (the
+/// user's own index.html, check.txt) is refused without --force: a run replaced them. And
+/// `check --graph-out` writes beside a run of its own scenario only: it replaced another
+/// scenario's graph.dot and MEDAG files.
+#[test]
+fn the_users_files_and_another_scenarios_graphs_are_not_replaced() {
+    let dir = tmp("strangers");
+    let mine = dir.join("mine");
+    std::fs::create_dir_all(&mine).unwrap();
+    std::fs::write(mine.join("index.html"), "<html>mine").unwrap();
+    std::fs::write(mine.join("notes.txt"), "mine").unwrap();
+    let o = orchestrator(&[
+        "simulate",
+        "--rounds",
+        "5",
+        "-q",
+        "--out",
+        mine.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("(index.html)") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(mine.join("index.html")).unwrap(),
+        "<html>mine"
+    );
+    assert!(!mine.join("scenario.toml").exists());
+    // With --force: the tool's names are replaced, the rest is left.
+    let o = orchestrator(&[
+        "simulate",
+        "--rounds",
+        "5",
+        "-q",
+        "--force",
+        "--out",
+        mine.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(mine.join("notes.txt")).unwrap(),
+        "mine"
+    );
+    // The same scenario's leftovers (a run killed before its summary) are the tool's.
+    std::fs::remove_file(mine.join("summary.json")).unwrap();
+    let o = orchestrator(&[
+        "simulate",
+        "--rounds",
+        "5",
+        "-q",
+        "--out",
+        mine.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // check --graph-out: another scenario's run is refused, its own is fine.
+    let dot = std::fs::read_to_string(mine.join("graph.dot")).unwrap();
+    let o = orchestrator(&[
+        "check",
+        "theorem2-erasure",
+        "--graph-out",
+        mine.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("another scenario"), "{err}");
+    assert_eq!(
+        std::fs::read_to_string(mine.join("graph.dot")).unwrap(),
+        dot
+    );
+    let o = orchestrator(&["check", "quickstart", "--graph-out", mine.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
