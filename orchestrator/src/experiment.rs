@@ -2303,10 +2303,26 @@ fn sweep_shard(
             }
         }
     } else {
+        // Another shard's units (another grid, seeds or slice, or a damaged shard.json) are
+        // not thrown away unasked.
+        let held = std::fs::read_to_string(&samples_path)
+            .map(|t| t.lines().filter(|l| !l.trim().is_empty()).count())
+            .unwrap_or(0);
+        if held > 0 && !opts.force {
+            bail!(
+                "{} holds {held} units of another shard ({} is not this shard's, or is damaged): use another --out, or --force to replace them",
+                samples_path.display(),
+                info_path.display()
+            );
+        }
         std::fs::write(&samples_path, "")
             .with_context(|| format!("writing {}", samples_path.display()))?;
     }
-    std::fs::write(&info_path, serde_json::to_string_pretty(&info)? + "\n")
+    // (Written whole and renamed: a crash mid-write must not leave a damaged shard.json.)
+    let tmp = opts.out.join("shard.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string_pretty(&info)? + "\n")
+        .with_context(|| format!("writing {}", tmp.display()))?;
+    std::fs::rename(&tmp, &info_path)
         .with_context(|| format!("writing {}", info_path.display()))?;
     let writer = Mutex::new(
         std::fs::OpenOptions::new()

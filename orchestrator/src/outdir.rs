@@ -66,6 +66,7 @@ const OURS: &[&str] = &[
     "pbar.png",
     "pbar-table.csv",
     "shard.json",
+    "shard.json.tmp",
     "samples.jsonl",
 ];
 const OUR_PREFIXES: &[&str] = &["medag-mode-", "sweep"];

@@ -1253,6 +1253,36 @@ fn three_shards_merge_into_the_unsharded_sweep() {
         assert_eq!(o.status.code(), Some(1), "{field} = {empty}: {err}");
         assert!(err.contains("damaged results"), "{field} = {empty}: {err}");
     }
+    // A shard directory run again with another grid (or a damaged shard.json) keeps its
+    // units unless given --force.
+    let s1 = d("s1b");
+    std::fs::create_dir_all(&s1).unwrap();
+    for f in ["shard.json", "samples.jsonl", "scenario.toml"] {
+        std::fs::copy(out.join("s1").join(f), out.join("s1b").join(f)).unwrap();
+    }
+    let before = std::fs::read_to_string(out.join("s1b/samples.jsonl")).unwrap();
+    let other: Vec<&str> = base
+        .iter()
+        .map(|a| if *a == "40" { "41" } else { a })
+        .chain(["--shard", "1/3", "--out", &s1])
+        .collect();
+    let o = orchestrator(&other);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("units of another shard") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("s1b/samples.jsonl")).unwrap(),
+        before
+    );
+    let forced: Vec<&str> = other.iter().copied().chain(["--force"]).collect();
+    assert!(orchestrator(&forced).status.success());
+    assert_ne!(
+        std::fs::read_to_string(out.join("s1b/samples.jsonl")).unwrap(),
+        before
+    );
     // Missing shard; shard of another sweep.
     let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("m2")]);
     assert_eq!(o.status.code(), Some(2));
