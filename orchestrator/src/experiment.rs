@@ -1256,6 +1256,19 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
         .collect();
     at.sort_unstable();
     at.dedup();
+    // mse.csv's rows by (point, id, round), the first of each (a search per point and round
+    // made a 60 x 60 grid's figures take 25 s).
+    let mut mse_index: std::collections::HashMap<(&str, &str, u64), &Vec<String>> =
+        Default::default();
+    for m in &mse_rows {
+        if let (Some(p), Some(id), Some(k)) = (
+            m.first(),
+            m.get(1),
+            m.get(2).and_then(|c| c.parse::<u64>().ok()),
+        ) {
+            mse_index.entry((p.as_str(), id.as_str(), k)).or_insert(m);
+        }
+    }
     let col = |name: &str| head.iter().position(|h| h == name);
     let xkey = vary.first().map(|v| v.key.clone()).unwrap_or_default();
     let xi = col(&xkey);
@@ -1414,11 +1427,7 @@ fn sweep_figures(csv: &Path, mse_csv: &Path, vary: &[Vary]) -> Result<Vec<(Figur
                 .filter_map(|(n, r)| {
                     let x = x_of(n, r)?;
                     let (p, id) = (r.first()?, r.get(1)?);
-                    let row = mse_rows.iter().find(|m| {
-                        m.first() == Some(p)
-                            && m.get(1) == Some(id)
-                            && m.get(2).and_then(|c| c.parse::<u64>().ok()) == Some(*k)
-                    })?;
+                    let row = *mse_index.get(&(p.as_str(), id.as_str(), *k))?;
                     let y: f64 = row.get(mcol("mse")?)?.parse().ok()?;
                     let share: f64 = mcol("top_share")
                         .and_then(|i| row.get(i)?.parse().ok())
