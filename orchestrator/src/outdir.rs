@@ -106,6 +106,22 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
             dir.display()
         );
     }
+    // A damaged summary would give a page without its verdict, or one that says "no" of
+    // a run that converged.
+    let summary = dir.join("summary.json");
+    if summary.exists() {
+        let text = std::fs::read_to_string(&summary)
+            .with_context(|| format!("reading {}", summary.display()))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .with_context(|| format!("{}: not valid JSON", summary.display()))?;
+        let fields = ["scenario", "converged", "rounds", "per_node"];
+        if let Some(missing) = fields.iter().find(|f| v.get(**f).is_none()) {
+            bail!(
+                "{}: not a summary of this tool (no `{missing}`): nothing to report from it",
+                summary.display()
+            );
+        }
+    }
     Ok(())
 }
 

@@ -1621,3 +1621,40 @@ fn the_users_files_and_another_scenarios_graphs_are_not_replaced() {
     let o = orchestrator(&["check", "quickstart", "--graph-out", mine.to_str().unwrap()]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
+
+/// `report DIR` of a damaged summary.json is refused, naming it, and the page is left as
+/// it was: a truncated or foreign summary gave a page without its verdict, or "Converged:
+/// no" of a run that converged, with exit 0.
+#[test]
+fn report_refuses_a_damaged_summary() {
+    let dir = tmp("report-damaged");
+    let out = dir.join("run");
+    let o = orchestrator(&[
+        "simulate",
+        "--rounds",
+        "5",
+        "-q",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = orchestrator(&["report", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let page = std::fs::read_to_string(out.join("index.html")).unwrap();
+    let whole = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    for (bad, says) in [
+        (&whole[..whole.len() / 2], "not valid JSON"),
+        ("{}", "not a summary of this tool"),
+        ("[1, 2]", "not a summary of this tool"),
+    ] {
+        std::fs::write(out.join("summary.json"), bad).unwrap();
+        let o = orchestrator(&["report", out.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("summary.json") && err.contains(says), "{err}");
+        assert_eq!(
+            std::fs::read_to_string(out.join("index.html")).unwrap(),
+            page
+        );
+    }
+}
