@@ -1082,9 +1082,45 @@ pub fn sweep(
     let mut why = std::collections::BTreeSet::new();
     let mut keep_rows: Vec<Vec<String>> = Vec::new();
     let mut todo: Vec<&Point> = Vec::new();
+    // A row is reused only with its long rows: mss.csv's, and mse.csv's when it reports an
+    // E|e|^2 (deleted files, or a kill between the appends, lost them for good).
+    let long_keys = |name: &str, head: &str| -> BTreeSet<(String, String)> {
+        let path = opts.out.join(name);
+        match read_csv(&path) {
+            Ok((h, rows)) if h.join(",") == head => rows
+                .into_iter()
+                .filter(|r| r.len() >= 2)
+                .map(|r| (r[0].clone(), r[1].clone()))
+                .collect(),
+            _ => BTreeSet::new(),
+        }
+    };
+    let (in_mss, in_mse) = if earlier.is_empty() {
+        Default::default()
+    } else {
+        (
+            long_keys("mss.csv", GROUPS_HEADER),
+            long_keys("mse.csv", MSE_HEADER),
+        )
+    };
+    let mse_round = head.iter().position(|h| h == "mse_round");
+    let whole = |row: &Vec<String>| {
+        let k = (row[0].clone(), row[1].clone());
+        let reports_mse = mse_round
+            .and_then(|i| row.get(i))
+            .is_some_and(|c| !c.is_empty());
+        in_mss.contains(&k) && (!reports_mse || in_mse.contains(&k))
+    };
     for p in &points {
         let id = p.parsed.as_ref().map(|(_, id)| id.as_str()).unwrap_or("");
         match earlier.get(&p.key) {
+            Some((old_id, err, row))
+                if old_id == id && err.is_empty() && !id.is_empty() && !whole(row) =>
+            {
+                redone += 1;
+                why.insert("its rows of mss.csv or mse.csv were missing".to_string());
+                todo.push(p);
+            }
             Some((old_id, err, row)) if old_id == id && err.is_empty() && !id.is_empty() => {
                 reused += 1;
                 keep_rows.push(row.clone());

@@ -624,6 +624,25 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
             .collect::<Vec<_>>(),
     );
     assert!(String::from_utf8_lossy(&o.stdout).contains("0 points run, 6 reused"));
+    // Its long rows lost (mse.csv deleted, or a kill between the appends): the points run
+    // again, not reused with their per-round data gone for good.
+    let mse = std::fs::read_to_string(out.join("mse.csv")).unwrap();
+    std::fs::remove_file(out.join("mse.csv")).unwrap();
+    let o = orchestrator(
+        &args[..args.len() - 3]
+            .iter()
+            .copied()
+            .chain(["--out", out.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains(
+            "6 points run, 0 reused, 6 run again (its rows of mss.csv or mse.csv were missing)"
+        ),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read_to_string(out.join("mse.csv")).unwrap(), mse);
 
     // More seeds: every row's identity changed, every point runs again, and the rows say so.
     let more: Vec<&str> = args[..args.len() - 3]
