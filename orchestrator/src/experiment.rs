@@ -1154,10 +1154,21 @@ pub fn sweep(
             None => todo.push(p),
         }
     }
-    let dropped = earlier
+    let gone: Vec<&String> = earlier
         .keys()
         .filter(|k| !points.iter().any(|p| &p.key == *k))
-        .count();
+        .collect();
+    // Another grid into the same directory would drop the earlier points' rows: asked for
+    // with --force only.
+    if !gone.is_empty() && !opts.force {
+        bail!(
+            "{} holds {} points not in this grid (the first: {}), whose rows this sweep would drop: put them in the grid, use another --out, or --force to drop them",
+            csv.display(),
+            gone.len(),
+            gone[0]
+        );
+    }
+    let dropped = gone.len();
 
     let bar = opts.progress.then(|| {
         let b = indicatif::ProgressBar::new(todo.len() as u64 * opts.seeds);

@@ -660,7 +660,7 @@ fn run() -> Result<ExitCode> {
                 }
                 if done.dropped > 0 {
                     how.push(format!(
-                        "{} rows of points not in this grid left out",
+                        "{} rows of points not in this grid dropped (--force)",
                         done.dropped
                     ));
                 }

@@ -1677,3 +1677,56 @@ fn report_refuses_a_damaged_summary() {
         );
     }
 }
+
+/// A sweep of another grid into a sweep's directory keeps the earlier points' rows unless
+/// given --force: it dropped them ("2 rows of points not in this grid left out", exit 0).
+#[test]
+fn another_grid_does_not_drop_a_sweeps_rows_unasked() {
+    let out = tmp("grid-drop");
+    let d = out.join("s");
+    let sweep = |p: &str, force: bool| {
+        let mut args = vec![
+            "sweep",
+            "theorem2-worst-case",
+            "--vary",
+            p,
+            "--seeds",
+            "30",
+            "-q",
+            "--out",
+            d.to_str().unwrap(),
+        ];
+        if force {
+            args.push("--force");
+        }
+        orchestrator(&args)
+    };
+    assert!(sweep("channel.p=0.1,0.2", false).status.success());
+    let rows = std::fs::read_to_string(d.join("sweep.csv")).unwrap();
+    let o = sweep("channel.p=0.3", false);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("holds 2 points not in this grid") && err.contains("--force"),
+        "{err}"
+    );
+    assert_eq!(std::fs::read_to_string(d.join("sweep.csv")).unwrap(), rows);
+    // A grid that holds them (and more) resumes; --force drops them.
+    let o = sweep("channel.p=0.1,0.2,0.3", false);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let grown = std::fs::read_to_string(d.join("sweep.csv")).unwrap();
+    assert!(
+        rows.lines().all(|l| grown.lines().any(|g| g == l)),
+        "{grown}"
+    );
+    assert_eq!(grown.lines().count(), 4);
+    let o = sweep("channel.p=0.3", true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert_eq!(
+        std::fs::read_to_string(d.join("sweep.csv"))
+            .unwrap()
+            .lines()
+            .count(),
+        2
+    );
+}
