@@ -1160,27 +1160,7 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
                 (nodes, Strategy::ConflictingSource { x0: x0.clone() })
             }
         };
-        let finite = match &strategy {
-            Strategy::Constant { value } => value.is_finite(),
-            Strategy::Bias { offset }
-            | Strategy::TwoFaced { offset }
-            | Strategy::AncientStamp { offset }
-            | Strategy::Opportunist { offset, .. }
-            | Strategy::Freshest { offset } => offset.is_finite(),
-            Strategy::Random { scale } => scale.is_finite(),
-            Strategy::Ramp { slope } => slope.is_finite(),
-            // (Checked above, or without a number. Every variant is named, so that a new
-            // strategy with a number must say here whether it is finite.)
-            Strategy::ConflictingSource { .. }
-            | Strategy::Honest
-            | Strategy::Silent
-            | Strategy::Crash { .. }
-            | Strategy::Stealthy { .. }
-            | Strategy::FreshStale { .. }
-            | Strategy::FutureStamp { .. }
-            | Strategy::Garbage { .. }
-            | Strategy::Custom(_) => true,
-        };
+        let finite = strategy.parameters_finite();
         if !finite {
             return Err(ctx.err(
                 format!("adversary[{g}]"),

@@ -99,6 +99,31 @@ pub enum Strategy {
 }
 
 impl Strategy {
+    /// Whether its numbers are finite (NaN and infinities are `Garbage`'s to send, not a
+    /// parameter of another strategy). Every variant is named, so that a new strategy with a
+    /// number must say here whether it is finite.
+    pub fn parameters_finite(&self) -> bool {
+        match self {
+            Strategy::Constant { value } => value.is_finite(),
+            Strategy::Bias { offset }
+            | Strategy::TwoFaced { offset }
+            | Strategy::AncientStamp { offset }
+            | Strategy::Opportunist { offset, .. }
+            | Strategy::Freshest { offset } => offset.is_finite(),
+            Strategy::Random { scale } => scale.is_finite(),
+            Strategy::Ramp { slope } => slope.is_finite(),
+            Strategy::ConflictingSource { x0 } => x0.iter().all(|v| v.is_finite()),
+            Strategy::Honest
+            | Strategy::Silent
+            | Strategy::Crash { .. }
+            | Strategy::Stealthy { .. }
+            | Strategy::FreshStale { .. }
+            | Strategy::FutureStamp { .. }
+            | Strategy::Garbage { .. }
+            | Strategy::Custom(_) => true,
+        }
+    }
+
     /// The strategy's family name, as written in scenario files.
     pub fn name(&self) -> &'static str {
         match self {

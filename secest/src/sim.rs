@@ -7,7 +7,7 @@
 //! Deliveries reach a node ordered by (sender, send round).
 
 use crate::adversary::{Adversary, Forged, Strategy, View};
-use crate::channel::{ChannelModel, LinkCounts};
+use crate::channel::{ChannelModel, LinkCounts, Schedule};
 use crate::design::{f_local_violations, FLocalViolation, Medag};
 use crate::graph::Graph;
 use crate::model::{Analysis, System};
@@ -114,6 +114,10 @@ pub enum DesignError {
     NoRounds,
     #[error("m must be at least 1")]
     BadM,
+    /// A parameter out of its range (what the scenario files' parser refuses, for a
+    /// scenario built in code).
+    #[error("{0}")]
+    Parameter(String),
     #[error("{0}")]
     Weights(String),
 }
@@ -166,6 +170,50 @@ impl Design {
         }
         if sc.m == 0 {
             return Err(DesignError::BadM);
+        }
+        // What the scenario files' parser checks, for a scenario built in code: a library
+        // user's p = 1.5 or NaN tolerance must be an error, not a run with a verdict.
+        sc.channel.validate().map_err(DesignError::Parameter)?;
+        let window = match sc.channel {
+            ChannelModel::Schedule(Schedule::Periodic { t })
+            | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
+            other => other.max_delay(),
+        };
+        if window > MAX_WINDOW {
+            return Err(DesignError::Parameter(format!(
+                "the channel's T must be at most {MAX_WINDOW} (drivers keep T rounds of history), got {window}"
+            )));
+        }
+        if !(sc.tolerance.is_finite() && sc.tolerance > 0.0) {
+            return Err(DesignError::Parameter(format!(
+                "the tolerance must be a finite number > 0, got {}",
+                sc.tolerance
+            )));
+        }
+        if sc.f > nodes {
+            return Err(DesignError::Parameter(format!(
+                "f is {}, but the graph has only {nodes} nodes",
+                sc.f
+            )));
+        }
+        if sc.m > MAX_M {
+            return Err(DesignError::Parameter(format!(
+                "m must be at most {MAX_M}, got {}",
+                sc.m
+            )));
+        }
+        if let ObserverWeights::Scalar { q, r } = sc.observer {
+            if !(q.is_finite() && q > 0.0 && r.is_finite() && r > 0.0) {
+                return Err(DesignError::Parameter(format!(
+                    "the observer weights must be finite numbers > 0, got q = {q}, r = {r}"
+                )));
+            }
+        }
+        if let Some((a, s)) = sc.adversaries.iter().find(|(_, s)| !s.parameters_finite()) {
+            return Err(DesignError::Parameter(format!(
+                "adversary node {a} ({}): its parameters must be finite numbers (the garbage strategy sends NaN or inf)",
+                s.name()
+            )));
         }
         let rho = sc.system.spectral_radius();
         if rho > 1.0 {
@@ -559,6 +607,11 @@ pub fn to_modal(system: &System, x: &[f64], out: &mut Vec<f64>) {
 /// The floor added to the diagonal of a noisy plant's observer design `Q`, relative to the
 /// largest measurement variance (at least 1).
 pub const OBSERVER_Q_FLOOR: f64 = 1e-6;
+
+/// The largest channel `T` (the drivers keep that many rounds of history).
+pub const MAX_WINDOW: u64 = 10_000;
+/// The largest `m`.
+pub const MAX_M: usize = 10_000;
 
 /// Runs the scenario in-process, round by round, on the calling thread.
 pub fn simulate(sc: &Scenario, design: &Design, sink: &mut impl Sink) -> Result<Outcome, SimError> {
