@@ -43,30 +43,31 @@ fn scenario() -> Scenario {
 #[test]
 fn a_scenario_built_in_code_is_checked_as_a_file_is() {
     Design::new(&scenario()).expect("the base scenario is valid");
-    let cases: Vec<(&str, Box<dyn Fn(&mut Scenario)>)> = vec![
+    type Edit = fn(&mut Scenario);
+    let cases: Vec<(&str, Edit)> = vec![
         (
             "probability",
-            Box::new(|s| s.channel = ChannelModel::Erasure { p: 1.5 }),
+            (|s| s.channel = ChannelModel::Erasure { p: 1.5 }),
         ),
         (
             "probability",
-            Box::new(|s| s.channel = ChannelModel::Erasure { p: f64::NAN }),
+            (|s| s.channel = ChannelModel::Erasure { p: f64::NAN }),
         ),
-        ("tolerance", Box::new(|s| s.tolerance = -1.0)),
-        ("tolerance", Box::new(|s| s.tolerance = f64::NAN)),
+        ("tolerance", (|s| s.tolerance = -1.0)),
+        ("tolerance", (|s| s.tolerance = f64::NAN)),
         (
             "finite",
-            Box::new(|s| s.adversaries[0].1 = Strategy::Bias { offset: f64::NAN }),
+            (|s| s.adversaries[0].1 = Strategy::Bias { offset: f64::NAN }),
         ),
-        ("only 8 nodes", Box::new(|s| s.f = 100)),
-        ("at most 10000", Box::new(|s| s.m = usize::MAX)),
+        ("only 8 nodes", (|s| s.f = 100)),
+        ("at most 10000", (|s| s.m = usize::MAX)),
         (
             "at most 10000",
-            Box::new(|s| s.channel = ChannelModel::Delay { t: 1_000_000 }),
+            (|s| s.channel = ChannelModel::Delay { t: 1_000_000 }),
         ),
         (
             "observer weights",
-            Box::new(|s| s.observer = ObserverWeights::Scalar { q: -1.0, r: 0.0 }),
+            (|s| s.observer = ObserverWeights::Scalar { q: -1.0, r: 0.0 }),
         ),
     ];
     for (says, edit) in cases {
