@@ -238,6 +238,11 @@ enum Command {
         /// outside brackets, braces and quotes. Repeat for a grid.
         #[arg(long = "vary", value_name = "KEY=V1,V2,...", value_parser = experiment::parse_vary, required = true)]
         vary: Vec<experiment::Vary>,
+        /// Edit the scenario before the grid is laid over it, as `simulate --set` (KEY a TOML
+        /// path, VALUE one TOML value); the edited text is the sweep's scenario.toml.
+        /// Repeatable.
+        #[arg(long = "set", value_name = "KEY=VALUE", value_parser = load::parse_set)]
+        set: Vec<(String, String)>,
         /// Seeds per grid point (the scenario's seed, +1, +2, ...). A mean-square verdict
         /// needs at least 30; the heavy tail of E|e|^2 on lossy channels often needs
         /// thousands (the verdict says "too few seeds" rather than guess).
@@ -603,6 +608,7 @@ fn run() -> Result<ExitCode> {
             action: None,
             config,
             vary,
+            set,
             seeds,
             at,
             mss_rounds,
@@ -615,7 +621,7 @@ fn run() -> Result<ExitCode> {
             let (Some(config), Some(out)) = (config, out) else {
                 anyhow::bail!("sweep needs CONFIG and --out");
             };
-            let loaded = load::load(Some(&config))?;
+            let loaded = load::load_with(Some(&config), &set)?;
             if let Some(j) = jobs {
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(j.max(1))

@@ -1730,3 +1730,47 @@ fn another_grid_does_not_drop_a_sweeps_rows_unasked() {
         2
     );
 }
+
+/// `sweep --set` edits the scenario before the grid is laid over it, as `simulate --set`
+/// does: the sweep's scenario.toml is the edited text, and its points run it.
+#[test]
+fn sweep_takes_set_edits_under_its_grid() {
+    let out = tmp("sweep-set");
+    let d = out.join("s");
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--set",
+        "rounds=30",
+        "--vary",
+        "channel.p=0.1,0.2",
+        "--seeds",
+        "30",
+        "-q",
+        "--out",
+        d.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(d.join("scenario.toml")).unwrap();
+    assert!(text.lines().any(|l| l.trim() == "rounds = 30"), "{text}");
+    let csv = std::fs::read_to_string(d.join("mse.csv")).unwrap();
+    // The default rounds of mse.csv are the point's K/4, K/2 and K-1: 7, 15 and 29.
+    assert!(
+        csv.lines()
+            .skip(1)
+            .all(|l| [",7,", ",15,", ",29,"].iter().any(|k| l.contains(k))),
+        "{csv}"
+    );
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--set",
+        "bogus.key=1",
+        "--vary",
+        "channel.p=0.1",
+        "--out",
+        out.join("bad").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(!out.join("bad").exists());
+}
