@@ -2483,6 +2483,17 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
                     first.sweep
                 );
             }
+            if first.of != i.of {
+                bail!(
+                    "{} is shard {}/{}, but {} is shard {}/{}: shards of one split into N slices merge, of splits into different N they do not (each slice would be counted wrongly)",
+                    d.display(),
+                    i.shard,
+                    i.of,
+                    dirs[0].display(),
+                    first.shard,
+                    first.of
+                );
+            }
         }
         text.get_or_insert(t);
         infos.push(i);

@@ -1302,6 +1302,27 @@ fn three_shards_merge_into_the_unsharded_sweep() {
         std::fs::read_to_string(out.join("s1b/samples.jsonl")).unwrap(),
         before
     );
+    // Shards of splits into different N.
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--vary",
+        "channel.p=0.1,0.3,0.5",
+        "--vary",
+        "algorithm.m=3,4",
+        "--seeds",
+        "40",
+        "-q",
+        "--shard",
+        "2/2",
+        "--out",
+        &d("half2"),
+    ]);
+    assert!(o.status.success());
+    let o = orchestrator(&["sweep", "merge", &d("s1"), &d("half2"), "--out", &d("m-n")]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("splits into different N"), "{err}");
     // Missing shard; shard of another sweep.
     let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("m2")]);
     assert_eq!(o.status.code(), Some(2));
