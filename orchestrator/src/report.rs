@@ -198,6 +198,13 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["final_max_abs_error"]),
             num(&s["trace_digest"]),
         );
+        if let Some(n) = s["modes_at_floor"].as_u64().filter(|&n| n > 0) {
+            let _ = write!(
+                h,
+                "<p class=\"note\">{n} of {} (node, mode) pairs are within tolerance only at their rounding floor: their absolute errors are at least tolerance &times; max(|z_j|, 1), set by a faster mode in the terms of z_j (docs/model.md, Convergence).</p>",
+                num(&s["modes_judged"])
+            );
+        }
         if let Some(k) = s["rows_every"].as_u64().filter(|&k| k > 1) {
             let _ = write!(
                 h,

@@ -45,6 +45,11 @@ pub struct Summary {
     pub worst_mode: Option<WorstMode>,
     /// The largest absolute modal error `|zhat_ij - z_j|` over regular nodes and modes.
     pub final_max_mode_abs_error: f64,
+    /// Of the regular (node, mode) pairs judged at the last round (`modes_judged`), those
+    /// within tolerance only by their rounding floor: an absolute error of at least
+    /// `tolerance max(|z_j|, 1)` (a faster mode's size in the terms that give `z_j`).
+    pub modes_at_floor: usize,
+    pub modes_judged: usize,
     /// Whole-state relative error `|xhat_i - x| / max(|x|, 1)`, largest over regular nodes
     /// (not a verdict: the fastest mode dominates it).
     pub final_max_rel_error: f64,
@@ -885,6 +890,8 @@ pub fn summarize(
             lambda: lambdas[mode],
         }),
         final_max_mode_abs_error: verdict.max_mode_abs_error,
+        modes_at_floor: verdict.at_floor,
+        modes_judged: verdict.pairs,
         final_max_rel_error: max_rel,
         final_max_abs_error: max_abs,
         per_node,
@@ -1272,6 +1279,13 @@ impl RunResult {
                 s.final_max_mode_error, w.node, w.mode, w.lambda, s.final_max_mode_abs_error
             );
         }
+        if s.modes_at_floor > 0 {
+            let _ = writeln!(
+                o,
+                "  {} of {} (node, mode) pairs are within tolerance only at their rounding floor: their absolute errors are at least tolerance x max(|z_j|, 1), set by a faster mode in the terms of z_j (docs/model.md, Convergence)",
+                s.modes_at_floor, s.modes_judged
+            );
+        }
         let _ = writeln!(
             o,
             "  whole state: max relative error {:.3e}, max absolute error {:.3e} (not a verdict: the fastest mode dominates it)",
@@ -1524,6 +1538,84 @@ mod tests {
             }
             std::fs::remove_dir_all(&dir).ok();
         }
+    }
+
+    /// A run whose verdict rests on rounding floors says how many (node, mode) pairs: a
+    /// researcher's 4-state plant (the 1.15 mode at 1e24 in the measured x0) "converged"
+    /// with absolute modal errors of 4e6 on the modes the x0-sensors estimate, unannounced.
+    #[test]
+    fn a_verdict_resting_on_rounding_floors_says_so() {
+        let dir = std::env::temp_dir().join(format!("secest-floor-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let text = r#"
+name = "floors"
+seed = 7
+rounds = 400
+f = 1
+[system]
+A = [[1.15,0.2,0,0],[0,1.0,0.1,0],[0,0,0.7,0.1],[0,0,0,0.3]]
+x0 = [1.0,-2.0,0.5,3.0]
+[[sensors]]
+nodes = "0..5"
+C = [[1,0,0,0]]
+[[sensors]]
+nodes = "5..9"
+C = [[0,1,0,0]]
+[[sensors]]
+nodes = [12,13]
+C = [[0,0,0,1]]
+[graph]
+kind = "random-robust"
+nodes = 24
+r = 4
+roots = 5
+extra_p = 0.05
+seed = 3
+[algorithm]
+rule = "erasure-lfse"
+m = 3
+[channel]
+model = "erasure"
+p = 0.2
+[[adversary]]
+nodes = [2]
+strategy = "bias"
+offset = 5.0
+"#;
+        let rows = crate::stream::RowOptions {
+            keep_estimates: false,
+            every: 1000,
+        };
+        let loaded = scenario::parse(text, "floors.toml").unwrap();
+        let r = super::simulate(&loaded, rows, 1, &dir).unwrap();
+        let s = &r.summary;
+        assert!(s.converged);
+        assert!(
+            s.final_max_mode_abs_error > 1e3,
+            "{}",
+            s.final_max_mode_abs_error
+        );
+        assert!(
+            s.modes_at_floor > 0 && s.modes_at_floor < s.modes_judged,
+            "{} of {}",
+            s.modes_at_floor,
+            s.modes_judged
+        );
+        assert_eq!(s.modes_judged, 23 * 4);
+        let text = r.human();
+        assert!(
+            text.contains(&format!(
+                "{} of 92 (node, mode) pairs are within tolerance only at their rounding floor",
+                s.modes_at_floor
+            )),
+            "{text}"
+        );
+        // The quickstart's verdict rests on no floor, and says nothing of one.
+        let loaded = scenario::parse(scenario::embedded("quickstart").unwrap(), "q").unwrap();
+        let r = super::simulate(&loaded, rows, 1, &dir).unwrap();
+        assert_eq!(r.summary.modes_at_floor, 0);
+        assert!(!r.human().contains("rounding floor"));
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     /// A run that ended early is "NO" because it is not judged, not because of its errors:

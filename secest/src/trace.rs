@@ -129,6 +129,14 @@ pub struct Verdict {
     pub worst: Option<(usize, usize)>,
     /// The largest absolute modal error over regular nodes and modes.
     pub max_mode_abs_error: f64,
+    /// The regular (node, mode) pairs within tolerance only by their rounding floor: their
+    /// error is at least `tol max(|z_j|, 1)`, but under the floor term of the normaliser (a
+    /// faster mode's size in the terms of `z_j` or of the observers' innovations, which no
+    /// f64 estimator from those terms gets below). A verdict resting on many of them says
+    /// so: their absolute errors may be large.
+    pub at_floor: usize,
+    /// The regular (node, mode) pairs judged.
+    pub pairs: usize,
 }
 
 /// `(|e|, |e| / max(|x|, 1))` for one node.
@@ -750,15 +758,22 @@ impl ErrorTrace {
                 max_mode_error: f64::NAN,
                 worst: None,
                 max_mode_abs_error: f64::NAN,
+                at_floor: 0,
+                pairs: 0,
             };
         }
         let k = self.rounds - 1;
         let (mut max_rel, mut worst, mut max_abs) = (0.0_f64, None, 0.0_f64);
         let mut nan = false;
+        let (mut at_floor, mut pairs) = (0, 0);
         for i in (0..self.nodes).filter(|&i| regular.get(i).copied().unwrap_or(false)) {
             for j in 0..self.modes() {
                 let rel = self.mode_rel_error(k, i, j, tol);
                 let abs = self.modal_error(k, i, j);
+                pairs += 1;
+                if rel < tol && abs >= tol * mode_scale(self.modal_state(k, j), 0.0, tol) {
+                    at_floor += 1;
+                }
                 // A NaN error must show, not vanish in max().
                 if rel.is_nan() {
                     if !nan {
@@ -784,6 +799,8 @@ impl ErrorTrace {
             max_mode_error: max_rel,
             worst,
             max_mode_abs_error: max_abs,
+            at_floor,
+            pairs,
         }
     }
     /// `z^(j)[k]`.
