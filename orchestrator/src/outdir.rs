@@ -8,7 +8,7 @@
 //! (and nothing else). A `simulate`/`run` into its own earlier directory replaces all of its
 //! files; a `sweep` into its own directory resumes. A directory without results of the tool
 //! but with files of the names it writes (the user's own `index.html`) is refused too, unless
-//! they are the leftovers of the same scenario (its `scenario.toml`: a run killed early).
+//! it has the `scenario.toml` a claim writes first (the leftovers of a run killed early).
 
 use anyhow::{bail, Context, Result};
 use std::path::Path;
@@ -158,11 +158,12 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let held = held(dir);
     let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();
-    // Files of the names the tool writes, in a directory that holds no results of it: the
-    // user's own (an index.html, a check.txt), which a run would replace. Leftovers of this
-    // same scenario (a run killed before its summary) are the tool's.
+    // Files of the names the tool writes, in a directory the tool never claimed (no
+    // scenario.toml, which a claim writes first): the user's own (an index.html, a
+    // check.txt), which a run would replace. With a scenario.toml and no results they are
+    // the leftovers of a run killed before its summary, the tool's.
     let strangers = || -> Vec<String> {
-        let same = old_text.is_some() && old_text.as_deref() == text;
+        let same = old_text.is_some();
         let mut v: Vec<String> = std::fs::read_dir(dir)
             .map(|d| {
                 d.filter_map(std::result::Result::ok)

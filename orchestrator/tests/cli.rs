@@ -1632,7 +1632,20 @@ fn the_users_files_and_another_scenarios_graphs_are_not_replaced() {
         std::fs::read_to_string(mine.join("notes.txt")).unwrap(),
         "mine"
     );
-    // The same scenario's leftovers (a run killed before its summary) are the tool's.
+    // A run's leftovers (killed before its summary: its scenario.toml, no summary.json) are
+    // the tool's, whichever scenario runs next (tests/processes.rs kills a run and starts
+    // another scenario in its directory).
+    std::fs::remove_file(mine.join("summary.json")).unwrap();
+    let o = orchestrator(&[
+        "simulate",
+        "theorem2-erasure",
+        "--rounds",
+        "5",
+        "-q",
+        "--out",
+        mine.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     std::fs::remove_file(mine.join("summary.json")).unwrap();
     let o = orchestrator(&[
         "simulate",
