@@ -1786,6 +1786,13 @@ pub fn pbar_figure(
     if let Some(m) = ms.iter().find(|&&m| m == 0 || m > 1000) {
         bail!("--m {m}: each m must be between 1 and 1000");
     }
+    if let Some((i, m)) = ms.iter().enumerate().find(|(i, m)| ms[..*i].contains(m)) {
+        bail!(
+            "--m {m} is given twice (at positions {} and {}): give each m once",
+            ms.iter().position(|x| x == m).unwrap_or(0) + 1,
+            i + 1
+        );
+    }
     let mut series = Vec::new();
     for (i, &m) in ms.iter().enumerate() {
         let points = (0..=400).map(|s| {

@@ -13,6 +13,13 @@ pub fn parse_set(s: &str) -> std::result::Result<(String, String), String> {
     if k.is_empty() || v.is_empty() {
         return Err(format!("`{s}`: expected KEY=VALUE"));
     }
+    // (One value: a second line would be taken for another key of the table and dropped.)
+    if s.contains(['\n', '\r']) {
+        return Err(format!(
+            "`{}`: one KEY=VALUE per --set, on one line (give --set again for another key)",
+            s.escape_debug()
+        ));
+    }
     Ok((k.to_string(), v.to_string()))
 }
 
@@ -69,5 +76,31 @@ pub fn load(config: Option<&str>) -> Result<Loaded> {
                 names.join(", ")
             )
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::parse_set;
+
+    /// One KEY=VALUE per `--set`: a second line was taken for another key and dropped.
+    #[test]
+    fn a_set_takes_one_line() {
+        assert_eq!(
+            parse_set("channel.p = 0.2"),
+            Ok(("channel.p".into(), "0.2".into()))
+        );
+        for bad in [
+            "rounds=5\nseed=3",
+            "rounds=5\r\nseed=3",
+            "rounds",
+            "=1",
+            "x=",
+        ] {
+            assert!(parse_set(bad).is_err(), "{bad:?}");
+        }
+        assert!(parse_set("rounds=5\nseed=3")
+            .unwrap_err()
+            .contains("one line"));
     }
 }

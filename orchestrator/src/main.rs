@@ -144,7 +144,8 @@ enum Command {
         overrides: Overrides,
         /// Threads for a round's node steps (default: all cores from 10,000 nodes up, one
         /// below, where handing a round to other threads costs more than it saves:
-        /// BENCHMARKS.md, "The network-wide engine"); any number gives the same bits.
+        /// BENCHMARKS.md, "The network-wide engine"); 0 means all cores; any number gives
+        /// the same bits.
         #[arg(long)]
         threads: Option<usize>,
         /// Print only the output paths.
@@ -265,7 +266,7 @@ enum Command {
         /// shard directories into the sweep, row for row what one machine would write.
         #[arg(long, value_name = "I/N", value_parser = experiment::parse_shard)]
         shard: Option<(u64, u64)>,
-        /// Worker threads (default: all cores).
+        /// Worker threads, at least 1 (default: all cores).
         #[arg(long)]
         jobs: Option<usize>,
         /// Write into --out even if it holds another scenario's or another command's results
@@ -623,6 +624,7 @@ fn run() -> Result<ExitCode> {
             };
             let loaded = load::load_with(Some(&config), &set)?;
             if let Some(j) = jobs {
+                anyhow::ensure!(j >= 1, "--jobs must be at least 1");
                 rayon::ThreadPoolBuilder::new()
                     .num_threads(j.max(1))
                     .build_global()

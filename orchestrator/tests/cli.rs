@@ -1808,3 +1808,34 @@ fn sweep_takes_set_edits_under_its_grid() {
     assert_eq!(o.status.code(), Some(2));
     assert!(!out.join("bad").exists());
 }
+
+/// `figure pbar --m 3,4,3` gave duplicate table rows and curves; `sweep --jobs 0` meant 1.
+#[test]
+fn repeated_m_and_zero_jobs_are_refused() {
+    let dir = tmp("dup-m");
+    let o = orchestrator(&[
+        "figure",
+        "pbar",
+        "--m",
+        "3,4,3",
+        "--out",
+        dir.join("p").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--m 3 is given twice"), "{err}");
+    assert!(!dir.join("p").exists());
+    let o = orchestrator(&[
+        "sweep",
+        "quickstart",
+        "--vary",
+        "f=1",
+        "--jobs",
+        "0",
+        "--out",
+        dir.join("s").to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("--jobs must be at least 1"), "{err}");
+}
