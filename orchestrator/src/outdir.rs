@@ -163,13 +163,15 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
     // check.txt), which a run would replace. With a scenario.toml and no results they are
     // the leftovers of a run killed before its summary, the tool's.
     let strangers = || -> Vec<String> {
-        let same = old_text.is_some();
+        if old_text.is_some() {
+            return Vec::new();
+        }
         let mut v: Vec<String> = std::fs::read_dir(dir)
             .map(|d| {
                 d.filter_map(std::result::Result::ok)
                     .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
                     .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| ours(n) && !same)
+                    .filter(|n| ours(n))
                     .collect()
             })
             .unwrap_or_default();

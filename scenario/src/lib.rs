@@ -1028,7 +1028,7 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
         }
     };
     let m = file.algorithm.m.unwrap_or(rule.default_m());
-    if m == 0 || m > 10_000 {
+    if m == 0 || m > secest::sim::MAX_M {
         return Err(ctx.err(
             "algorithm.m",
             format!(
@@ -1078,7 +1078,7 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
         | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
         other => other.max_delay(),
     };
-    if window > 10_000 {
+    if window > secest::sim::MAX_WINDOW {
         return Err(ctx.err(
             "channel.T",
             format!("must be at most 10000 (drivers keep T rounds of history), got {window}"),
