@@ -818,6 +818,59 @@ fn noise_cells(results: &[SeedResult], groups: &[mss::Group], rounds: u64) -> Ve
     ]
 }
 
+/// What is wrong with a cell of an earlier `sweep.csv` row, if any: a reused row must hold
+/// what [`point_row`] writes (an edited number would reach the figures and the page as if
+/// measured). Free-text columns (the point's values, labels, notes) are not checked.
+fn row_fault(head: &[String], row: &[String]) -> Option<String> {
+    const NUMBERS: [&str; 22] = [
+        "converged_fraction",
+        "mse",
+        "mse_lo",
+        "mse_hi",
+        "mse_top_share",
+        "ms_growth",
+        "ms_growth_lo",
+        "ms_growth_hi",
+        "open_loop_fraction",
+        "empirical_rho2_open_loop",
+        "rho",
+        "pbar",
+        "rho2_pbar",
+        "steady_mse",
+        "steady_mse_lo",
+        "steady_mse_hi",
+        "steady_mse_worst",
+        "kf_mse",
+        "kf_mse_predicted",
+        "mse_ratio",
+        "mse_ratio_lo",
+        "mse_ratio_hi",
+    ];
+    for (h, c) in head.iter().zip(row) {
+        let h = h.as_str();
+        let ok = if c.is_empty() {
+            // Only these are never empty in a row without an error.
+            !matches!(h, "seeds" | "converged_fraction" | "guarantee_holds")
+        } else if NUMBERS.contains(&h) {
+            c.parse::<f64>().is_ok()
+        } else {
+            match h {
+                "seeds" | "mse_round" => c.parse::<u64>().is_ok(),
+                "ms_rounds" => c
+                    .split_once("..")
+                    .is_some_and(|(a, b)| a.parse::<u64>().is_ok() && b.parse::<u64>().is_ok()),
+                "ms_trend" => ["decays", "grows", "undecided"].contains(&c.as_str()),
+                "mss_predicted" | "guarantee_holds" | "mse_steady" => c == "true" || c == "false",
+                _ => true,
+            }
+        };
+        if !ok {
+            return Some(format!("{h} = {c:?}"));
+        }
+    }
+    None
+}
+
 /// The number of noise columns in a row ([`noise_cells`]).
 const NOISE_COLUMNS: usize = 11;
 /// A window's second half with more than this times the first half's squared error is not a
@@ -1119,6 +1172,19 @@ pub fn sweep(
             {
                 redone += 1;
                 why.insert("its rows of mss.csv or mse.csv were missing".to_string());
+                todo.push(p);
+            }
+            Some((old_id, err, row))
+                if old_id == id
+                    && err.is_empty()
+                    && !id.is_empty()
+                    && row_fault(&head, row).is_some() =>
+            {
+                redone += 1;
+                let fault = row_fault(&head, row).unwrap_or_default();
+                why.insert(format!(
+                    "a cell of its row is not one the tool writes ({fault}: edited?)"
+                ));
                 todo.push(p);
             }
             Some((old_id, err, row)) if old_id == id && err.is_empty() && !id.is_empty() => {

@@ -10,8 +10,30 @@ fn orchestrator(args: &[&str]) -> Output {
         .expect("the orchestrator binary runs")
 }
 
+/// A fresh directory for one test. It stays while this test process lives (to look at after
+/// a failure); the first call removes those of test processes that are gone, so that runs of
+/// the suite do not pile up in the temporary directory (a run writes about 250 MB).
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("secest-cli-{}-{name}", std::process::id()));
+    static SWEEP: std::sync::Once = std::sync::Once::new();
+    let root = std::env::temp_dir();
+    SWEEP.call_once(|| {
+        for e in std::fs::read_dir(&root).into_iter().flatten().flatten() {
+            let file = e.file_name().to_string_lossy().into_owned();
+            let Some(pid) = file
+                .strip_prefix("secest-cli-")
+                .and_then(|r| r.split('-').next())
+                .and_then(|p| p.parse::<i32>().ok())
+            else {
+                continue;
+            };
+            // SAFETY: kill with signal 0 only checks whether the process exists.
+            let alive = unsafe { libc::kill(pid, 0) } == 0;
+            if !alive && pid != std::process::id() as i32 {
+                let _ = std::fs::remove_dir_all(e.path());
+            }
+        }
+    });
+    let d = root.join(format!("secest-cli-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -643,6 +665,39 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
         "{msg}"
     );
     assert_eq!(std::fs::read_to_string(out.join("mse.csv")).unwrap(), mse);
+    // A row edited by hand (a number the tool did not write): that point runs again, not
+    // reused into the figures as if measured.
+    let csv = std::fs::read_to_string(out.join("sweep.csv")).unwrap();
+    let mut lines: Vec<String> = csv.lines().map(String::from).collect();
+    let head = csv_cells(&lines[0]);
+    let col = head.iter().position(|h| h == "ms_growth").unwrap();
+    let mut cells = csv_cells(&lines[2]);
+    cells[col] = "0.9x".to_string();
+    lines[2] = cells
+        .iter()
+        .map(|c| {
+            if c.contains([',', '"']) {
+                format!("\"{}\"", c.replace('"', "\"\""))
+            } else {
+                c.clone()
+            }
+        })
+        .collect::<Vec<_>>()
+        .join(",");
+    std::fs::write(out.join("sweep.csv"), lines.join("\n") + "\n").unwrap();
+    let o = orchestrator(
+        &args[..args.len() - 3]
+            .iter()
+            .copied()
+            .chain(["--out", out.to_str().unwrap()])
+            .collect::<Vec<_>>(),
+    );
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains("1 points run, 5 reused, 1 run again (a cell of its row is not one the tool writes (ms_growth = \"0.9x\": edited?))"),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read_to_string(out.join("sweep.csv")).unwrap(), csv);
 
     // More seeds: every row's identity changed, every point runs again, and the rows say so.
     let more: Vec<&str> = args[..args.len() - 3]
@@ -1164,6 +1219,16 @@ fn a_noisy_sweep_reports_the_price_of_resilience() {
     let kf = num(lfse, "kf_mse") / num(lfse, "kf_mse_predicted");
     assert!((0.8..1.25).contains(&kf), "measured / predicted {kf}");
     assert!(num(lfse, "steady_mse_worst") >= num(lfse, "steady_mse"));
+    // Every cell of a noisy row is one a resume takes as the tool's own.
+    let full = d("full");
+    let again: Vec<&str> = base[..base.len() - 1]
+        .iter()
+        .copied()
+        .chain(["--seeds", "12", "--out", &full])
+        .collect();
+    let o = orchestrator(&again);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(msg.contains("0 points run, 2 reused"), "{msg}");
     let mean = &rows[1];
     assert_eq!(mean["mse_steady"], "false", "{mean:?}");
     assert!(mean["noise_note"].contains("not steady"), "{mean:?}");
