@@ -931,14 +931,37 @@ fn point_rounds_at(opts: &SweepOptions, rounds: u64) -> Vec<u64> {
     v
 }
 
-/// [`point_rounds_at`] of the base scenario, checked against its rounds.
-fn rounds_at(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<u64>> {
-    let rounds = base.scenario.rounds;
-    let at = point_rounds_at(opts, rounds);
-    if let Some(bad) = at.iter().find(|&&k| k >= rounds) {
-        bail!("--at {bad}: the scenario has rounds 0..{rounds}");
+/// [`point_rounds_at`] of the base scenario (the sweep's identity; each point measures at
+/// its own, checked by [`check_grid_rounds`]).
+fn rounds_at(base: &scenario::Loaded, opts: &SweepOptions) -> Vec<u64> {
+    point_rounds_at(opts, base.scenario.rounds)
+}
+
+/// `--at` and `--mss-rounds` against every point's own rounds, before anything runs: a
+/// sweep that varies `rounds` may ask for a round the base scenario does not have, and a
+/// round past one point's end would otherwise be that point's error row after the others ran.
+fn check_grid_rounds(points: &[Point], opts: &SweepOptions) -> Result<()> {
+    let bad: Vec<(&Point, String)> = points
+        .iter()
+        .filter_map(|p| {
+            let (loaded, _) = p.parsed.as_ref().ok()?;
+            check_point_rounds(loaded, opts, &p.at)
+                .err()
+                .map(|e| (p, format!("{e:#}")))
+        })
+        .collect();
+    if let Some((p, e)) = bad.first() {
+        let more = match bad.len() {
+            1 => String::new(),
+            2 => " (and 1 more point)".to_string(),
+            n => format!(" (and {} more points)", n - 1),
+        };
+        bail!(
+            "point {}: {e}{more}; give rounds that every point of the grid has",
+            p.key
+        );
     }
-    Ok(at)
+    Ok(())
 }
 
 /// The grid, in order, each point's text parsed before anything runs: a key that fits the
@@ -1099,8 +1122,9 @@ pub fn sweep(
     opts: &SweepOptions,
     interrupt: Arc<AtomicBool>,
 ) -> Result<SweepDone> {
-    let at = rounds_at(base, opts)?;
+    let at = rounds_at(base, opts);
     let points = build_points(base, opts)?;
+    check_grid_rounds(&points, opts)?;
     check_seed_memory(&points, opts, crate::memory::available())?;
     if let Some(shard) = opts.shard {
         return sweep_shard(base, opts, &at, &points, shard, &interrupt);
@@ -2602,7 +2626,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
         shard: None,
     };
     anyhow::ensure!(
-        sweep_identity(&base, &opts, &rounds_at(&base, &opts)?) == first.sweep,
+        sweep_identity(&base, &opts, &rounds_at(&base, &opts)) == first.sweep,
         "the shards were written by another version of the tool ({}); merge with that version",
         first.tool_version
     );

@@ -770,6 +770,45 @@ fn a_sweep_over_rounds_reports_each_point_at_its_own_end() {
     }
     let mse = std::fs::read_to_string(out.join("mse.csv")).unwrap();
     assert!(mse.contains(",119,") && mse.contains(",60,"), "{mse}");
+
+    // `--at` and `--mss-rounds` are held to every point's own rounds, up front: a round
+    // past the base scenario's end that every point has runs; one that a point lacks is
+    // refused before anything is written, not an error row after the others ran.
+    let sweep = |vary: &str, extra: &[&str], dir: &str| {
+        let dir = out.join(dir);
+        let mut args = vec![
+            "sweep",
+            "theorem2-worst-case",
+            "--vary",
+            vary,
+            "--seeds",
+            "2",
+            "--quiet",
+        ];
+        args.extend(extra);
+        let d = dir.to_str().unwrap().to_string();
+        args.extend(["--out", &d]);
+        (orchestrator(&args), dir)
+    };
+    let (o, dir) = sweep("rounds=400,500", &["--at", "350"], "past-base");
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(sweep_rows(&dir).iter().all(|r| r["mse_round"] == "350"));
+    for (extra, said) in [
+        (
+            ["--at", "100"],
+            "point rounds=40: --at 100: this point has rounds 0..40 (and 1 more point)",
+        ),
+        (
+            ["--mss-rounds", "5..60"],
+            "point rounds=40: --mss-rounds ..60: this point has rounds 0..40 (and 1 more point)",
+        ),
+    ] {
+        let (o, dir) = sweep("rounds=40,50,120", &extra, "short");
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains(said), "{err}");
+        assert!(!dir.exists(), "nothing written");
+    }
 }
 
 #[test]
