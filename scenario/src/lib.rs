@@ -1192,6 +1192,30 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
             format!("must be a positive number, got {}", file.options.tolerance),
         ));
     }
+    // The relative error of an estimate of 0 is |z| / max(|z|, 1, ..) <= 1: a tolerance of 1
+    // or more calls it converged, whatever the nodes do.
+    if file.options.tolerance >= 1.0 {
+        return Err(ctx.err(
+            "options.tolerance",
+            format!(
+                "must be below 1, got {} (the error is relative: at 1 or more, an estimate of 0 counts as converged)",
+                file.options.tolerance
+            ),
+        ));
+    }
+    if let Some((i, c)) = file
+        .name
+        .as_deref()
+        .and_then(|n| n.chars().enumerate().find(|(_, c)| c.is_control()))
+    {
+        return Err(ctx.err(
+            "name",
+            format!(
+                "must not hold control characters (U+{:04X} at character {i}); it is printed and put in the pages",
+                c as u32
+            ),
+        ));
+    }
     let name = file.name.clone().unwrap_or_else(|| {
         std::path::Path::new(source)
             .file_stem()

@@ -125,6 +125,33 @@ fn errors_name_the_file_and_the_field() {
 
     let e = err(&MINIMAL.replace("rounds = 10", "rounds = 0"));
     assert_eq!(e.field.as_deref(), Some("rounds"));
+
+    // A tolerance that calls an estimate of 0 converged; 0.5 is still taken.
+    for bad in ["1.0", "1e308"] {
+        let e = err(&format!(
+            "{MINIMAL}
+[options]
+tolerance = {bad}
+"
+        ));
+        assert_eq!(e.field.as_deref(), Some("options.tolerance"));
+        assert!(e.message.contains("below 1"), "{e}");
+    }
+    assert!(parse(
+        &format!(
+            "{MINIMAL}
+[options]
+tolerance = 0.5
+"
+        ),
+        "ok"
+    )
+    .is_ok());
+
+    // A name is printed and put in the pages: no control characters.
+    let e = err(&format!("name = \"run\\u0000x\"\n{MINIMAL}"));
+    assert_eq!(e.field.as_deref(), Some("name"));
+    assert!(e.message.contains("U+0000 at character 3"), "{e}");
 }
 
 #[test]

@@ -184,9 +184,9 @@ impl Design {
                 "the channel's T must be at most {MAX_WINDOW} (drivers keep T rounds of history), got {window}"
             )));
         }
-        if !(sc.tolerance.is_finite() && sc.tolerance > 0.0) {
+        if !(sc.tolerance > 0.0 && sc.tolerance < 1.0) {
             return Err(DesignError::Parameter(format!(
-                "the tolerance must be a finite number > 0, got {}",
+                "the tolerance must be above 0 and below 1 (it is relative: at 1 or more, an estimate of 0 counts as converged), got {}",
                 sc.tolerance
             )));
         }

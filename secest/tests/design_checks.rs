@@ -55,6 +55,7 @@ fn a_scenario_built_in_code_is_checked_as_a_file_is() {
         ),
         ("tolerance", (|s| s.tolerance = -1.0)),
         ("tolerance", (|s| s.tolerance = f64::NAN)),
+        ("tolerance", (|s| s.tolerance = 1.0)),
         (
             "finite",
             (|s| s.adversaries[0].1 = Strategy::Bias { offset: f64::NAN }),
