@@ -472,6 +472,11 @@ fn run() -> Result<ExitCode> {
             if let Some(f) = &status {
                 // Its directory must exist: the file is written every 50 rounds, and a run
                 // that cannot write it would say nothing.
+                anyhow::ensure!(
+                    !f.is_dir(),
+                    "--status {}: is a directory (give the file to write)",
+                    f.display()
+                );
                 let dir = f.parent().filter(|d| !d.as_os_str().is_empty());
                 if let Some(d) = dir.filter(|d| !d.is_dir()) {
                     anyhow::bail!(

@@ -317,6 +317,7 @@ fn bad_input_is_a_clear_error_with_exit_2() {
             vec!["--status", nowhere.to_str().unwrap()],
             "does not exist",
         ),
+        (vec!["--status", dir.to_str().unwrap()], "is a directory"),
         (vec!["--stall-timeout", "0"], "--stall-timeout"),
         (
             vec!["--kill-at", "5:500", "--rounds", "100"],
