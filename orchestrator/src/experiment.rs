@@ -80,13 +80,20 @@ pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
     Ok(Vary { key, values })
 }
 
-/// A TOML literal (number, bool, array, quoted string), or else a bare string.
-fn literal(v: &str) -> toml::Value {
+/// A TOML literal (number, bool, array, inline table, quoted string), or else a bare word
+/// as a string (`silent`, `0..5`). A value with brackets, braces or quotes that is not TOML
+/// (`[1, 2` with its `]` missing) is refused with the TOML error: taken as a string, it would
+/// be reported as a string where an array belongs.
+fn literal(v: &str) -> Result<toml::Value> {
     match toml::from_str::<toml::Table>(&format!("v = {v}")) {
-        Ok(mut t) => t
+        Ok(mut t) => Ok(t
             .remove("v")
-            .unwrap_or_else(|| toml::Value::String(v.into())),
-        Err(_) => toml::Value::String(v.into()),
+            .unwrap_or_else(|| toml::Value::String(v.into()))),
+        Err(e) if v.contains(['[', ']', '{', '}', '"', '\'']) => {
+            let why = e.message().trim().replace('\n', ": ");
+            bail!("`{v}` is not a TOML value: {why}")
+        }
+        Err(_) => Ok(toml::Value::String(v.into())),
     }
 }
 
@@ -186,7 +193,7 @@ fn set(doc: &mut toml::Table, key: &str, value: toml::Value) -> Result<()> {
 pub fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String> {
     let mut doc: toml::Table = base.parse().context("the scenario is not valid TOML")?;
     for (k, v) in assignments {
-        set(&mut doc, k, literal(v))?;
+        set(&mut doc, k, literal(v).with_context(|| k.to_string())?)?;
     }
     Ok(toml::to_string(&doc)?)
 }

@@ -81,7 +81,7 @@ pub fn load(config: Option<&str>) -> Result<Loaded> {
 
 #[cfg(test)]
 mod tests {
-    use super::parse_set;
+    use super::{load_with, parse_set};
 
     /// One KEY=VALUE per `--set`: a second line was taken for another key and dropped.
     #[test]
@@ -102,5 +102,30 @@ mod tests {
         assert!(parse_set("rounds=5\nseed=3")
             .unwrap_err()
             .contains("one line"));
+    }
+
+    /// A value with brackets that is not TOML is named as such (taken as a string, it was
+    /// reported as "invalid type: string, expected a sequence"); a bare word is a string.
+    #[test]
+    fn a_broken_value_is_named_and_a_bare_word_is_a_string() {
+        let set = |k: &str, v: &str| load_with(None, &[(k.to_string(), v.to_string())]);
+        for (k, v, says) in [
+            (
+                "system.x0",
+                "[1, 2, 0.5",
+                "`[1, 2, 0.5` is not a TOML value: invalid array",
+            ),
+            (
+                "graph",
+                "{kind=\"complete\"",
+                "is not a TOML value: invalid inline table",
+            ),
+            ("name", "\"abc", "is not a TOML value"),
+        ] {
+            let e = format!("{:#}", set(k, v).expect_err("refused"));
+            assert!(e.contains(says) && e.starts_with(k), "{e}");
+        }
+        let l = set("adversary[0].strategy", "silent").expect("a bare word");
+        assert_eq!(l.scenario.adversaries[0].1.name(), "silent");
     }
 }
