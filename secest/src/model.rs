@@ -420,13 +420,23 @@ impl Analysis {
     }
 }
 
+/// The eigenvalues of a real square matrix, from its real Schur form. nalgebra's Schur
+/// gives up on the zero matrix, whose eigenvalues are all 0 (a repeated eigenvalue to
+/// report as one, not "did not converge").
+pub(crate) fn eigenvalues(a: &DMatrix<f64>) -> Result<Vec<nalgebra::Complex<f64>>, ModelError> {
+    if a.iter().all(|x| *x == 0.0) {
+        return Ok(vec![nalgebra::Complex::new(0.0, 0.0); a.nrows()]);
+    }
+    let schur =
+        Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
+    Ok(schur.complex_eigenvalues().iter().copied().collect())
+}
+
 /// The deterministic eigen-decomposition of a real matrix with real, distinct eigenvalues.
 pub fn modal_decomposition(a: &DMatrix<f64>) -> Result<Modal, ModelError> {
     let n = a.nrows();
     let scale = a.norm().max(1.0);
-    let schur =
-        Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
-    let eig = schur.complex_eigenvalues();
+    let eig = eigenvalues(a)?;
     let mut lambdas = Vec::with_capacity(n);
     for e in eig.iter() {
         if e.im.abs() > EIGEN_TOL * scale || !e.re.is_finite() {

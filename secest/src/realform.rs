@@ -39,7 +39,7 @@ use crate::model::{
     inverse_of_eigenvectors, is_unstable_or_marginal, real_eigenvector, smallest, ModelError,
     EIGEN_TOL,
 };
-use nalgebra::{Complex, DMatrix, DVector, Schur};
+use nalgebra::{Complex, DMatrix, DVector};
 
 /// One diagonal block of the real modal form.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -136,9 +136,7 @@ impl RealModalForm {
 pub fn real_modal_form(a: &DMatrix<f64>) -> Result<RealModalForm, ModelError> {
     let n = a.nrows();
     let scale = a.norm().max(1.0);
-    let schur =
-        Schur::try_new(a.clone(), f64::EPSILON, 100_000).ok_or(ModelError::NoConvergence)?;
-    let eig = schur.complex_eigenvalues();
+    let eig = crate::model::eigenvalues(a)?;
     // One entry per block: real eigenvalues with im = 0, pairs by their member with im > 0.
     let mut values: Vec<Complex<f64>> = Vec::with_capacity(n);
     let mut conjugates = Vec::new();
@@ -260,6 +258,31 @@ fn complex_eigenvector(
 mod tests {
     use super::*;
     use crate::model::modal_decomposition;
+
+    /// A zero `A` (or any multiple of the identity) is one eigenvalue n times: said so, not
+    /// "the eigen-decomposition did not converge".
+    #[test]
+    fn a_multiple_of_the_identity_is_a_repeated_eigenvalue() {
+        for a in [
+            DMatrix::zeros(3, 3),
+            DMatrix::identity(2, 2) * 0.5,
+            DMatrix::zeros(1, 1),
+        ] {
+            let got = real_modal_form(&a);
+            let modal = modal_decomposition(&a);
+            if a.nrows() == 1 {
+                assert!(got.is_ok() && modal.is_ok(), "{got:?}");
+                continue;
+            }
+            let l = a[(0, 0)];
+            for r in [got.err(), modal.err()] {
+                assert!(
+                    matches!(r, Some(ModelError::RepeatedEigenvalue { a, b }) if a == l && b == l),
+                    "{r:?}"
+                );
+            }
+        }
+    }
 
     #[test]
     fn a_real_spectrum_gives_the_modal_decomposition_bit_for_bit() {
