@@ -44,7 +44,8 @@ pub struct Refusals {
     /// sender sends).
     pub undecodable: u64,
     /// Frames of another run, or addressed to another endpoint, or (authentic) of a round
-    /// after the run's last where the receiver would buffer them.
+    /// after the run's last, or further ahead than an honest sender can be, where the
+    /// receiver would buffer them.
     pub wrong_run: u64,
     /// Frames whose MAC fails, or from a sender that shares no key with the receiver.
     pub bad_mac: u64,

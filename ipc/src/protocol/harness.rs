@@ -13,7 +13,7 @@
 
 use super::{
     keys_for, max_inbound_len, run_keys, Keys, NodeMachine, PlantMachine, RecordOutcome, Recorder,
-    RecorderEvent, Transmit,
+    RecorderEvent, Timing, Transmit,
 };
 use crate::wire::{encode, Body, Endpoint, Frame};
 use secest::rng::{CounterRng, Purpose};
@@ -236,6 +236,7 @@ pub fn run(
         let k = keys_for(&keys, Endpoint::Node(i as u32));
         let mut m = NodeMachine::new(sc.clone(), design.clone(), run_id, i, &k)?;
         m.set_report_batch(batch);
+        m.set_timing(Timing::Lockstep, window);
         machines.push(Some(m));
     }
     let mut rec = Recorder::new(
@@ -248,6 +249,7 @@ pub fn run(
         Duration::ZERO,
     )?;
     rec.set_report_batch(batch);
+    rec.set_timing(Timing::Lockstep, window);
     let mut sim = Sim {
         plant: PlantMachine::new(&sc, run_id, window, &keys_for(&keys, Endpoint::Plant))?,
         nodes: machines,

@@ -195,6 +195,12 @@ pub struct NodeMachine {
     /// Rounds of reports per `Report` frame, and the reports not sent yet (from
     /// `pending_from` on).
     report_batch: u64,
+    /// Lockstep: how many rounds past this node's an in-neighbour's frame may be to be kept
+    /// ([`set_timing`](Self::set_timing)). An honest one is less than the plant's window
+    /// ahead (it needs its measurement of the round, and the plant publishes below the
+    /// recorded rounds plus the window, which this node's reports bound); a compromised one
+    /// holds its key and must not make this node keep a frame for every round of the run.
+    ahead: u64,
     pending: Vec<f64>,
     pending_from: u64,
     sent: Option<u64>,
@@ -281,6 +287,7 @@ impl NodeMachine {
             k: 0,
             reported: None,
             report_batch: 1,
+            ahead: u64::MAX,
             pending: Vec::new(),
             pending_from: 0,
             sent: None,
@@ -378,6 +385,10 @@ impl NodeMachine {
                     self.deadline_frame(idx, j, frame.round, msg);
                     return;
                 }
+                if frame.round >= self.k.saturating_add(self.ahead) {
+                    self.stats.refused.wrong_run += 1;
+                    return;
+                }
                 frame.round >= self.k && insert_new(&mut self.frames, (frame.round, j), msg)
             }
         };
@@ -468,6 +479,8 @@ impl NodeMachine {
     pub fn set_timing(&mut self, timing: Timing, window: u64) {
         let Timing::Deadline { period_ns, .. } = timing else {
             self.deadline = None;
+            // Twice the bound, so that no honest frame is ever refused.
+            self.ahead = window.max(1).saturating_mul(2).saturating_add(2);
             return;
         };
         let window = window.max(1);

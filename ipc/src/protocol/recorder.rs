@@ -135,6 +135,11 @@ pub struct Recorder {
     reports: BTreeMap<u64, (Vec<f64>, Vec<bool>)>,
     /// Rounds per `Report` frame (see [`set_report_batch`](Self::set_report_batch)).
     report_batch: u64,
+    /// How many rounds past the recorder's a report may begin ([`set_timing`](Self::set_timing)):
+    /// an honest node is never further ahead than the plant's window, and a compromised one
+    /// (it holds its key) must not make the recorder buffer every node's slot of every
+    /// round of the run.
+    ahead: u64,
     truth: BTreeMap<u64, Vec<f64>>,
     stats: BTreeMap<usize, (WireStats, Vec<WireLink>)>,
     dead_at: BTreeMap<usize, u64>,
@@ -208,6 +213,7 @@ impl Recorder {
             trace: trace.with_observers(design),
             reports: BTreeMap::new(),
             report_batch: 1,
+            ahead: u64::MAX,
             truth: BTreeMap::new(),
             stats: BTreeMap::new(),
             dead_at: BTreeMap::new(),
@@ -242,6 +248,12 @@ impl Recorder {
     /// `max(2 (window + 1) period, 0.5 s)`. Reports then come every round. Call it before
     /// the first frame.
     pub fn set_timing(&mut self, timing: Timing, window: u64) {
+        // Lockstep: the plant publishes rounds below `next + window`, and a node reports a
+        // round only once it has that round's measurement. Deadline timing: a node reports
+        // round `r` from `r period` on, and rounds are recorded `window + 1` periods after
+        // theirs (counted from the clock's round, below). Twice that, so that an honest
+        // node (or a clock a little ahead) is never refused.
+        self.ahead = window.max(1).saturating_mul(2).saturating_add(2);
         self.own_plant = match timing {
             Timing::Lockstep => None,
             Timing::Deadline { .. } => Some(Plant::seeded(&self.sc.system, self.sc.seed)),
@@ -312,6 +324,15 @@ impl Recorder {
                 }
                 if f.round < self.next || seen {
                     self.refused.replayed += 1;
+                    return;
+                }
+                let clock_round = self
+                    .deadline
+                    .as_ref()
+                    .map_or(0, |d| (now.as_nanos() / u128::from(d.period_ns)) as u64);
+                if f.round >= self.next.max(clock_round).saturating_add(self.ahead) {
+                    // Further ahead than any honest node can be: not buffered.
+                    self.refused.wrong_run += 1;
                     return;
                 }
                 for (r, zr) in (f.round..).zip(z.chunks_exact(n)) {
@@ -589,7 +610,15 @@ impl Recorder {
             }
             Endpoint::Node(i) => {
                 let i = i as usize;
-                if i >= self.nodes || self.stats.contains_key(&i) || self.dead_at.contains_key(&i) {
+                // Its `Stats` mean it finished only when its reports are all in (deadline
+                // timing: whatever it reported; nobody waits for a node there). A node that
+                // sent them early and died is dead: everyone waits for it otherwise.
+                if i >= self.nodes {
+                    return;
+                }
+                let finished = self.stats.contains_key(&i)
+                    && (self.deadline.is_some() || self.reported_rounds[i] >= self.rounds);
+                if finished || self.dead_at.contains_key(&i) {
                     return;
                 }
                 let round = self.reported_rounds[i].max(self.next);

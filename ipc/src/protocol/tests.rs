@@ -630,3 +630,91 @@ fn the_plants_outbox_losses_are_counted() {
     r.handle_frame(&from_plant, now);
     assert_eq!(r.finish().ipc_losses, 7);
 }
+
+/// A compromised node holds its keys: frames of every future round (its reports to the
+/// recorder, its frames to an out-neighbour) would be buffered for the whole run, a slot of
+/// every node per round at the recorder (450 MB in 1.5 s over a 10^6-round run). Frames
+/// further ahead than an honest sender can be (twice the plant's window) are refused and
+/// counted; one within it is taken.
+#[test]
+fn frames_further_ahead_than_an_honest_sender_can_be_are_not_buffered() {
+    let window = 16;
+    let ahead = 2 * window + 2;
+    let (sc, mut r, keys) = recorder(Duration::from_secs(60));
+    r.set_timing(Timing::Lockstep, window);
+    let n = sc.system.dim();
+    let from = Endpoint::Node(0);
+    let report = |round: u64| {
+        seal(
+            &keys,
+            from,
+            Endpoint::Orchestrator,
+            round,
+            &Body::Report(vec![0.0; n]),
+        )
+    };
+    let now = Duration::from_secs(1);
+    r.handle_frame(&report(ahead - 1), now);
+    assert_eq!(r.refusals().total(), 0, "within the bound");
+    for round in [ahead, ahead + 1, 1000, sc.rounds - 1] {
+        r.handle_frame(&report(round), now);
+    }
+    assert_eq!(r.refusals().wrong_run, 4);
+
+    let (sc, me, mut m, keys) = regular_node();
+    m.set_timing(Timing::Lockstep, window);
+    let j = Endpoint::Node(sc.graph.in_neighbours(me)[0] as u32);
+    let me_ep = Endpoint::Node(me as u32);
+    let est = |round: u64| {
+        seal(
+            &keys,
+            j,
+            me_ep,
+            round,
+            &Body::Estimate {
+                stamp: round,
+                values: vec![1.0; n],
+            },
+        )
+    };
+    m.handle_frame(&est(ahead - 1));
+    assert_eq!(m.wire_stats().refused.total(), 0, "within the bound");
+    for round in [ahead, 500, sc.rounds - 1] {
+        m.handle_frame(&est(round));
+    }
+    assert_eq!(m.wire_stats().refused.wrong_run, 3);
+}
+
+/// A node's `Stats` mean it is done only once its reports are all in: a compromised node
+/// that sent them at start-up and then died is declared dead (everyone waited for it until
+/// the stall timeout, and the run was aborted).
+#[test]
+fn a_node_that_sent_its_stats_early_and_died_is_dead() {
+    let (sc, mut r, keys) = recorder(Duration::from_secs(60));
+    r.set_timing(Timing::Lockstep, 16);
+    let now = Duration::from_secs(1);
+    let stats = Body::Stats {
+        stats: crate::wire::WireStats::default(),
+        links: Vec::new(),
+    };
+    r.handle_frame(
+        &seal(&keys, Endpoint::Node(3), Endpoint::Orchestrator, 0, &stats),
+        now,
+    );
+    r.child_exited(Endpoint::Node(3), "signal 9", now);
+    assert!(
+        std::iter::from_fn(|| r.poll_event()).any(|e| matches!(
+            e,
+            RecorderEvent::NodeDead {
+                node: 3,
+                round: 0,
+                ..
+            }
+        )),
+        "node 3 is dead from round 0"
+    );
+    assert!(
+        std::iter::from_fn(|| r.poll_transmit()).count() >= sc.graph.len(),
+        "and everyone is told"
+    );
+}
