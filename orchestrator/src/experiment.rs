@@ -1048,7 +1048,7 @@ fn build_points(base: &scenario::Loaded, opts: &SweepOptions) -> Result<Vec<Poin
         if points.iter().all(|p| p.parsed.is_err()) {
             let e = first.parsed.as_ref().err().cloned().unwrap_or_default();
             bail!(
-                "no point of the grid is a valid scenario (a misspelt --vary key?); the first: {e}"
+                "no point of the grid is a valid scenario (a misspelt --vary key, or values out of range?); the first: {e}"
             );
         }
     }

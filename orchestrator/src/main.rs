@@ -128,6 +128,9 @@ enum SweepAction {
         /// Write into --out even if it holds other results.
         #[arg(long)]
         force: bool,
+        /// Accepted as `sweep -q` is: a merge prints only the files written anyway.
+        #[arg(short, long)]
+        quiet: bool,
     },
 }
 
@@ -485,6 +488,10 @@ fn run() -> Result<ExitCode> {
                         d.display()
                     );
                 }
+                // Written now (0 rounds recorded): a file that cannot be written is said
+                // here, not left silently unwritten through the run.
+                std::fs::write(f, "0\n")
+                    .with_context(|| format!("--status {}: cannot write it", f.display()))?;
             }
             if let Some((_, r)) = kill_at {
                 let rounds = loaded.scenario.rounds;
@@ -598,7 +605,9 @@ fn run() -> Result<ExitCode> {
             })
         }
         Command::Sweep {
-            action: Some(SweepAction::Merge { dirs, out, force }),
+            action: Some(SweepAction::Merge {
+                dirs, out, force, ..
+            }),
             ..
         } => {
             let done = experiment::merge(&dirs, &out, force)?;

@@ -138,6 +138,11 @@ pub fn disk_available(dir: &Path) -> Option<u64> {
     if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
         return None;
     }
+    // A file system of no blocks (/proc, /sys) stores nothing: not "0 B free" of a disk
+    // (creating the directory then says what is wrong).
+    if st.f_blocks == 0 {
+        return None;
+    }
     (st.f_bavail as u64).checked_mul(st.f_frsize as u64)
 }
 

@@ -147,6 +147,40 @@ pub fn check_graph_dir(dir: &Path, text: &str) -> Result<()> {
     Ok(())
 }
 
+/// Holds an exclusive lock on `dir` until this process ends (`flock` on the directory
+/// itself: no file is added, and the kernel drops it when the process dies): two commands
+/// writing into one directory at once mixed their files (one run's summary beside another's
+/// trajectory), both exiting 0. Taken before anything in it is read or removed; a process
+/// that holds it already (a second claim of the same directory) goes on.
+fn lock(dir: &Path) -> Result<()> {
+    use std::os::fd::AsRawFd;
+    static HELD: std::sync::Mutex<Vec<(std::path::PathBuf, std::fs::File)>> =
+        std::sync::Mutex::new(Vec::new());
+    let path = dir
+        .canonicalize()
+        .with_context(|| format!("resolving {}", dir.display()))?;
+    let mut held = HELD
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner);
+    if held.iter().any(|(p, _)| *p == path) {
+        return Ok(());
+    }
+    let f = std::fs::File::open(&path).with_context(|| format!("opening {}", dir.display()))?;
+    // SAFETY: flock on a descriptor this function owns; it changes no memory.
+    if unsafe { libc::flock(f.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) } != 0 {
+        let e = std::io::Error::last_os_error();
+        if e.raw_os_error() == Some(libc::EWOULDBLOCK) {
+            bail!(
+                "--out {}: another orchestrator is writing into it now; wait for it to end, or use another --out",
+                dir.display()
+            );
+        }
+        return Err(e).with_context(|| format!("locking {}", dir.display()));
+    }
+    held.push((path, f));
+    Ok(())
+}
+
 /// Makes `dir` ready for `kind`'s results of the scenario `text` (none for a figure).
 pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<()> {
     if dir.exists() && !dir.is_dir() {
@@ -156,6 +190,7 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
         );
     }
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    lock(dir)?;
     let held = held(dir);
     let old_text = std::fs::read_to_string(dir.join("scenario.toml")).ok();
     // Files of the names the tool writes, in a directory the tool never claimed (no

@@ -240,7 +240,8 @@ pub struct DeadlineNode {
     /// What Theorem 2 predicts for that fraction from the measured loss rate: `pbar(p, f, m)`
     /// (the probability that fewer than `2f+1` of `(m-1)f+1` neighbours deliver in a round;
     /// the paper's number for erasure-LFSE, which uses this round's values only; SW-LFSE's
-    /// memory runs open loop far less often).
+    /// memory runs open loop far less often). 1 for `m <= 2` with `f >= 1`, whatever the
+    /// loss rate: `(m-1)f+1 < 2f+1` values never suffice for erasure-LFSE.
     pub pbar_predicted: Option<f64>,
     /// Rounds it closed with its observer's prediction for a measurement that never came
     /// (null when it sent no counts).

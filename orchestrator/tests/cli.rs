@@ -310,6 +310,15 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         "{err}"
     );
 
+    // A file system that stores nothing is not a full disk.
+    let o = orchestrator(&["simulate", "--out", "/proc/secest-out"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("creating /proc/secest-out") && !err.contains("free"),
+        "{err}"
+    );
+
     // Run options that would silently do nothing, or fail at round 0: refused up front.
     let nowhere = dir.join("no-such-dir").join("status");
     for (args, want) in [
@@ -318,6 +327,8 @@ fn bad_input_is_a_clear_error_with_exit_2() {
             "does not exist",
         ),
         (vec!["--status", dir.to_str().unwrap()], "is a directory"),
+        // (Not even root can create a file in /proc.)
+        (vec!["--status", "/proc/secest-status"], "cannot write it"),
         (vec!["--stall-timeout", "0"], "--stall-timeout"),
         (
             vec!["--kill-at", "5:500", "--rounds", "100"],
@@ -1943,4 +1954,55 @@ fn repeated_m_and_zero_jobs_are_refused() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert_eq!(o.status.code(), Some(2), "{err}");
     assert!(err.contains("--jobs must be at least 1"), "{err}");
+}
+
+/// Two commands writing into one directory at once mixed their files (one run's
+/// summary.json beside another's trajectory.csv, both exit 0). A directory another process
+/// holds (here the test, with the lock a claim takes) is refused before anything in it is
+/// touched; once it is let go, the command runs.
+#[test]
+fn a_directory_another_process_is_writing_into_is_refused() {
+    use std::os::fd::AsRawFd;
+    let dir = tmp("locked");
+    std::fs::write(dir.join("keep.txt"), "mine").unwrap();
+    let held = std::fs::File::open(&dir).unwrap();
+    // SAFETY: flock on a descriptor the test owns.
+    assert_eq!(
+        unsafe { libc::flock(held.as_raw_fd(), libc::LOCK_EX | libc::LOCK_NB) },
+        0
+    );
+    let d = dir.to_str().unwrap();
+    for args in [
+        vec!["simulate", "--out", d],
+        vec!["run", "--out", d],
+        vec![
+            "sweep",
+            "quickstart",
+            "--vary",
+            "seed=1,2",
+            "--seeds",
+            "1",
+            "--out",
+            d,
+        ],
+        vec!["figure", "pbar", "--out", d],
+    ] {
+        let o = orchestrator(&args);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {err}");
+        assert!(
+            err.contains("another orchestrator is writing into it now"),
+            "{err}"
+        );
+        let names: Vec<_> = std::fs::read_dir(&dir)
+            .unwrap()
+            .flatten()
+            .map(|e| e.file_name())
+            .collect();
+        assert_eq!(names, ["keep.txt"], "{args:?}: nothing written");
+    }
+    drop(held);
+    std::fs::remove_file(dir.join("keep.txt")).unwrap();
+    let o = orchestrator(&["simulate", "--out", d]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }

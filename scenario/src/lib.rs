@@ -705,7 +705,7 @@ pub fn parse_rewritten(text: &str, source: &str) -> Result<Loaded, ScenarioError
 /// (`[graph]`, `[channel]`, `[[adversary]]`: serde reports them at the table's header) are
 /// shown on the key's own line.
 fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
-    let msg = e.message().trim_end();
+    let mut msg = e.message().trim_end().to_string();
     let Some(span) = e.span() else {
         return e.to_string().trim_end().to_string();
     };
@@ -725,6 +725,30 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
         if let Some(at) = key_in_table(text, start, key) {
             (start, end) = at;
         }
+    }
+    // A tagged table without its tag (`modle = "erasure"` in `[channel]`): serde says only
+    // "missing field `model`" at the header. A key of the table close to the tag is named,
+    // on its line, as the likely misspelling.
+    let missing = msg
+        .strip_prefix("missing field `")
+        .and_then(|r| r.split_once('`'))
+        .map(|(k, _)| k.to_string())
+        .filter(|k| ["model", "kind", "strategy"].contains(&k.as_str()));
+    if let Some(tag) = missing.filter(|_| text[start..].starts_with('[')) {
+        let near = table_keys(text, start)
+            .into_iter()
+            .map(|(k, at)| (strsim::damerau_levenshtein(&k, &tag), k, at))
+            .filter(|(d, _, _)| *d <= 2)
+            .min_by_key(|(d, _, _)| *d);
+        msg = match near {
+            Some((_, key, at)) => {
+                (start, end) = at;
+                format!(
+                    "unknown field `{key}`: is it a misspelt `{tag}`? (the table needs `{tag}`)"
+                )
+            }
+            None => format!("{msg}: the table needs `{tag} = \"...\"` to say which kind it is"),
+        };
     }
     let end = end.max(start);
     let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
@@ -747,7 +771,20 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
 
 /// The byte range of `key`'s name in the table whose header starts at `header`.
 fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> {
-    let mut at = header + text[header..].find('\n')? + 1;
+    table_keys(text, header)
+        .into_iter()
+        .find(|(k, _)| k == key)
+        .map(|(_, at)| at)
+}
+
+/// The keys of the table whose header starts at `header` (bare or quoted), each with the
+/// byte range of its name as written.
+fn table_keys(text: &str, header: usize) -> Vec<(String, (usize, usize))> {
+    let mut keys = Vec::new();
+    let Some(first) = text[header..].find('\n') else {
+        return keys;
+    };
+    let mut at = header + first + 1;
     while at < text.len() {
         let line_end = text[at..].find('\n').map_or(text.len(), |i| at + i);
         let line = &text[at..line_end];
@@ -758,18 +795,19 @@ fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> 
         if body.starts_with('[')
             && after_brackets.starts_with(|c: char| c.is_alphabetic() || c == '_' || c == '"')
         {
-            return None;
+            return keys;
         }
-        for quoted in [key.to_string(), format!("\"{key}\""), format!("'{key}'")] {
-            if let Some(rest) = body.strip_prefix(quoted.as_str()) {
-                if rest.trim_start().starts_with('=') {
-                    return Some((at + indent, at + indent + quoted.len()));
-                }
+        if let Some((name, _)) = body.split_once('=') {
+            let written = name.trim_end();
+            let bare = written.trim_matches(|c| c == '"' || c == '\'');
+            let plain = |c: char| c.is_ascii_alphanumeric() || c == '_' || c == '-';
+            if !bare.is_empty() && bare.chars().all(plain) {
+                keys.push((bare.to_string(), (at + indent, at + indent + written.len())));
             }
         }
         at = line_end + 1;
     }
-    None
+    keys
 }
 
 fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, ScenarioError> {

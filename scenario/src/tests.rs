@@ -126,6 +126,40 @@ fn errors_name_the_file_and_the_field() {
     let e = err(&MINIMAL.replace("rounds = 10", "rounds = 0"));
     assert_eq!(e.field.as_deref(), Some("rounds"));
 
+    // A misspelt tag is named on its line (serde says only "missing field" at the header).
+    for (table, typo, tag) in [
+        (
+            "[channel]\nmodle = \"erasure\"\np = 0.2\n",
+            "modle",
+            "model",
+        ),
+        (
+            "[[adversary]]\nnodes = [1]\nstartegy = \"silent\"\n",
+            "startegy",
+            "strategy",
+        ),
+    ] {
+        let e = err(&format!("{MINIMAL}\n{table}"));
+        assert!(
+            e.message.contains(&format!(
+                "unknown field `{typo}`: is it a misspelt `{tag}`?"
+            )),
+            "{e}"
+        );
+        assert!(
+            e.message.contains(&format!("| {typo} = ")),
+            "on its own line: {e}"
+        );
+    }
+    let e = err(&MINIMAL.replace("kind = \"complete\"", "knd = \"complete\""));
+    assert!(e.message.contains("misspelt `kind`"), "{e}");
+    // No key near the tag: what is missing, and what it is for.
+    let e = err(&format!("{MINIMAL}\n[channel]\np = 0.2\n"));
+    assert!(
+        e.message.contains("the table needs `model = \"...\"`"),
+        "{e}"
+    );
+
     // A tolerance that calls an estimate of 0 converged; 0.5 is still taken.
     for bad in ["1.0", "1e308"] {
         let e = err(&format!(
