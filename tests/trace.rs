@@ -74,3 +74,55 @@ fn a_bounded_trace_agrees_with_the_full_one() {
         );
     }
 }
+
+/// `Settling` is every round's verdict, followed round by round: against the verdict of
+/// each round computed from the full trace (the last round outside the tolerance, the
+/// largest relative modal error and where), and the same from a bounded trace, which keeps
+/// few of those rounds.
+#[test]
+fn settling_is_every_rounds_verdict() {
+    use secest::trace::Retain;
+    for name in [
+        "quickstart",
+        "hidden-slow-mode",
+        "theorem2-erasure",
+        "example1-impossible",
+    ] {
+        let sc = config(name);
+        let design = Design::new(&sc).unwrap();
+        let tol = sc.tolerance;
+        let mut full = ErrorTrace::new(&sc, &design).with_settling(tol);
+        simulate(&sc, &design, &mut full).unwrap();
+        let mut part = ErrorTrace::new(&sc, &design)
+            .retain(Retain::Every(13))
+            .with_settling(tol);
+        simulate(&sc, &design, &mut part).unwrap();
+        let got = full.settling().unwrap();
+        assert_eq!(Some(got), part.settling(), "{name}: bounded = full");
+        // Round by round (no node of these scenarios dies: the regular nodes are the
+        // design's in every round), as `verdict` judges the last round.
+        let (mut last_outside, mut peak) = (None, None::<(f64, u64, usize, usize)>);
+        for k in 0..sc.rounds {
+            for i in (0..sc.graph.len()).filter(|&i| design.regular[i]) {
+                for j in 0..sc.system.dim() {
+                    let e = full.mode_rel_error(k, i, j, tol);
+                    if e >= tol || e.is_nan() {
+                        last_outside = Some(k);
+                    }
+                    if peak.is_none_or(|p| e > p.0) {
+                        peak = Some((e, k, i, j));
+                    }
+                }
+            }
+        }
+        assert_eq!(got.last_outside, last_outside, "{name}");
+        assert_eq!(got.peak, peak, "{name}");
+        let v = full.verdict(&design.regular, tol);
+        assert_eq!(got.settled_from(sc.rounds).is_some(), v.converged, "{name}");
+        println!(
+            "{name}: settled from {:?}, peak {:?}",
+            got.settled_from(sc.rounds),
+            got.peak
+        );
+    }
+}

@@ -198,6 +198,23 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             num(&s["final_max_abs_error"]),
             num(&s["trace_digest"]),
         );
+        if let Some(k) = s["settled_from_round"].as_u64() {
+            let _ = write!(
+                h,
+                "<p>Within tolerance from round {k} on (every regular node, every mode).</p>"
+            );
+        }
+        if s["peak_mode_error"].is_object() {
+            let p = &s["peak_mode_error"];
+            let _ = write!(
+                h,
+                "<p>Largest relative modal error of the run: {} (round {}, node {}, mode {}).</p>",
+                num(&p["error"]),
+                num(&p["round"]),
+                num(&p["node"]),
+                num(&p["mode"])
+            );
+        }
         if let Some(n) = s["modes_at_floor"].as_u64().filter(|&n| n > 0) {
             let _ = write!(
                 h,

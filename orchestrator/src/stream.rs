@@ -43,6 +43,7 @@ pub fn trace(sc: &Scenario, design: &Design, rows: &Rows, keep_estimates: bool) 
     let mut t = ErrorTrace::new(sc, design)
         .retain(Retain::Every(kept_stride(sc, keep_estimates)))
         .with_theorem1(design)
+        .with_settling(sc.tolerance)
         .with_hook(Box::new(rows.clone()));
     if keep_estimates {
         t = t.keep_estimates();

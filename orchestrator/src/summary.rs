@@ -50,6 +50,15 @@ pub struct Summary {
     /// `tolerance max(|z_j|, 1)` (a faster mode's size in the terms that give `z_j`).
     pub modes_at_floor: usize,
     pub modes_judged: usize,
+    /// The first round from which every regular node stayed within `tolerance` on every
+    /// mode through the last round (0: from the start), judged in every round as
+    /// `converged` is in the last; null when the run did not converge. How fast the
+    /// network settles, to compare attacks and channels by.
+    pub settled_from_round: Option<u64>,
+    /// The largest relative modal error of any regular node and mode in any round, and
+    /// where: how far the estimates strayed. An estimate of 0 has a relative error of at
+    /// most 1 (round 0 starts there), so above 1 the estimates were pushed away.
+    pub peak_mode_error: Option<PeakModeError>,
     /// Whole-state relative error `|xhat_i - x| / max(|x|, 1)`, largest over regular nodes
     /// (not a verdict: the fastest mode dominates it).
     pub final_max_rel_error: f64,
@@ -374,6 +383,14 @@ pub struct RunTiming {
     /// How many times the node processes (all together), the plant and the orchestrator
     /// went to sleep on their doorbells in that interval: each sleep is a wake-up later.
     pub rounds_sleeps: [u64; 3],
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct PeakModeError {
+    pub error: f64,
+    pub round: u64,
+    pub node: usize,
+    pub mode: usize,
 }
 
 #[derive(Serialize, Clone, Debug)]
@@ -893,6 +910,18 @@ pub fn summarize(
         final_max_mode_abs_error: verdict.max_mode_abs_error,
         modes_at_floor: verdict.at_floor,
         modes_judged: verdict.pairs,
+        settled_from_round: trace
+            .settling()
+            .and_then(|st| st.settled_from(trace.rounds))
+            .filter(|_| converged),
+        peak_mode_error: trace.settling().and_then(|st| st.peak).map(
+            |(error, round, node, mode)| PeakModeError {
+                error,
+                round,
+                node,
+                mode,
+            },
+        ),
         final_max_rel_error: max_rel,
         final_max_abs_error: max_abs,
         per_node,
@@ -1278,6 +1307,27 @@ impl RunResult {
                 o,
                 "  final max modal error {:.3e} relative (node {}, mode {}, lambda = {:.6}); the largest absolute one, at any node and mode, {:.3e}",
                 s.final_max_mode_error, w.node, w.mode, w.lambda, s.final_max_mode_abs_error
+            );
+        }
+        if let Some(k) = s.settled_from_round {
+            let _ = writeln!(
+                o,
+                "  within tolerance from round {k} on (every regular node, every mode)"
+            );
+        }
+        if let Some(p) = &s.peak_mode_error {
+            let _ = writeln!(
+                o,
+                "  largest relative modal error of the run {:.3e} (round {}, node {}, mode {}){}",
+                p.error,
+                p.round,
+                p.node,
+                p.mode,
+                if p.error > 1.0 {
+                    ": above 1, the estimates were pushed further from the state than an estimate of 0"
+                } else {
+                    ""
+                }
             );
         }
         if s.modes_at_floor > 0 {

@@ -117,9 +117,35 @@ fn simulate_default_writes_summary_and_trajectory() {
         lines.next(),
         Some("round,node,role,mode,lambda,error,abs_error,rel_error")
     );
+    // modes.csv has every round (no --rows-every): the round the network settled from and
+    // the run's largest relative modal error are those of its regular rows.
+    let (mut last_outside, mut peak) = (None, (0.0_f64, String::new()));
+    let tol = summary["tolerance"].as_f64().unwrap();
+    for l in modes.lines().skip(1) {
+        let c: Vec<&str> = l.split(',').collect();
+        if c[2] != "regular" {
+            continue;
+        }
+        let rel: f64 = c[7].parse().unwrap();
+        if rel >= tol || rel.is_nan() {
+            last_outside = Some(c[0].parse::<u64>().unwrap());
+        }
+        if rel > peak.0 {
+            peak = (rel, format!("{},{},{}", c[0], c[1], c[3]));
+        }
+    }
+    let settled = summary["settled_from_round"].as_u64().expect("converged");
+    assert_eq!(Some(settled), last_outside.map(|k| k + 1));
+    assert!(settled > 10 && settled < 299, "{settled}");
+    let p = &summary["peak_mode_error"];
+    assert_eq!(p["error"].as_f64().unwrap(), peak.0);
     assert_eq!(
-        lines.count() as u64,
-        summary["rounds"].as_u64().unwrap() * 12 * 3
+        format!("{},{},{}", p["round"], p["node"], p["mode"]),
+        peak.1
+    );
+    assert!(
+        stdout.contains(&format!("within tolerance from round {settled} on")),
+        "{stdout}"
     );
     assert!(!out.join("estimates.csv").exists(), "only with --estimates");
 }

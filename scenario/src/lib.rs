@@ -1111,15 +1111,14 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
         ChannelSpec::ErasureDelay { e, t } => ChannelModel::ErasureDelay { e, t },
     };
     channel.validate().map_err(|e| ctx.err("channel", e))?;
-    let window = match channel {
-        ChannelModel::Schedule(Schedule::Periodic { t })
-        | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
-        other => other.max_delay(),
-    };
+    let window = channel.history_rounds();
     if window > secest::sim::MAX_WINDOW {
         return Err(ctx.err(
             "channel.T",
-            format!("must be at most 10000 (drivers keep T rounds of history), got {window}"),
+            format!(
+                "must be at most {} (drivers keep T rounds of history), got {window}",
+                secest::sim::MAX_WINDOW
+            ),
         ));
     }
 

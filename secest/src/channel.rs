@@ -127,6 +127,16 @@ impl ChannelModel {
         }
     }
 
+    /// The channel's `T`, which the drivers' history grows with: a schedule's window, or the
+    /// longest delay; 0 for the perfect and the erasure channel.
+    pub fn history_rounds(&self) -> u64 {
+        match *self {
+            ChannelModel::Schedule(Schedule::Periodic { t })
+            | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
+            other => other.max_delay(),
+        }
+    }
+
     /// Whether the model keeps every link up at least once in every window of `T+1`
     /// rounds (Assumption 2), and with which `T`; `None` when it makes no such promise.
     pub fn window_guarantee(&self) -> Option<u64> {

@@ -7,7 +7,7 @@
 //! Deliveries reach a node ordered by (sender, send round).
 
 use crate::adversary::{Adversary, Forged, Strategy, View};
-use crate::channel::{ChannelModel, LinkCounts, Schedule};
+use crate::channel::{ChannelModel, LinkCounts};
 use crate::design::{f_local_violations, FLocalViolation, Medag};
 use crate::graph::Graph;
 use crate::model::{Analysis, System};
@@ -174,11 +174,7 @@ impl Design {
         // What the scenario files' parser checks, for a scenario built in code: a library
         // user's p = 1.5 or NaN tolerance must be an error, not a run with a verdict.
         sc.channel.validate().map_err(DesignError::Parameter)?;
-        let window = match sc.channel {
-            ChannelModel::Schedule(Schedule::Periodic { t })
-            | ChannelModel::Schedule(Schedule::Random { t, .. }) => t,
-            other => other.max_delay(),
-        };
+        let window = sc.channel.history_rounds();
         if window > MAX_WINDOW {
             return Err(DesignError::Parameter(format!(
                 "the channel's T must be at most {MAX_WINDOW} (drivers keep T rounds of history), got {window}"

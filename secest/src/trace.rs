@@ -335,6 +335,35 @@ pub trait RoundHook: Send {
     fn recorded(&mut self, trace: &ErrorTrace, view: &RoundView<'_>);
 }
 
+/// When the estimates settled and how far they strayed ([`ErrorTrace::with_settling`]),
+/// over the nodes regular in each round (a dead node's rounds after its death do not count).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Settling {
+    tol: f64,
+    /// The last round in which some regular node was outside the tolerance on some mode
+    /// (relative modal error at least `tol`, or NaN), as the verdict judges the last one.
+    pub last_outside: Option<u64>,
+    /// The largest relative modal error (the verdict's measure) of any regular node, mode
+    /// and round, with where: `(error, round, node, mode)`; a NaN error is kept (the first
+    /// one). Relative, so that it compares across plants and rounds: an unstable mode's
+    /// absolute error grows with the state however well it is tracked, and an estimate of
+    /// 0 has a relative error of at most 1, so above 1 an attack pushed the estimates away.
+    pub peak: Option<(f64, u64, usize, usize)>,
+}
+
+impl Settling {
+    /// The first round from which every regular node stayed within the tolerance on every
+    /// mode through the last round recorded: 0 if always, `None` if not even in the last
+    /// round (`rounds` recorded).
+    pub fn settled_from(&self, rounds: u64) -> Option<u64> {
+        match self.last_outside {
+            None => Some(0),
+            Some(k) if k + 1 < rounds => Some(k + 1),
+            Some(_) => None,
+        }
+    }
+}
+
 /// Theorem 1's `beta` of one mode, accumulated round by round ([`ErrorTrace::with_theorem1`]).
 #[derive(Clone, Debug)]
 struct BetaAcc {
@@ -366,6 +395,33 @@ impl BetaAcc {
                 })
             })
             .collect()
+    }
+}
+
+impl ErrorTrace {
+    /// One round of [`Settling`]: the round just recorded is the latest slot.
+    fn settle(&self, st: &mut Settling, view: &RoundView<'_>) {
+        let k = view.round;
+        let modes = self.modes();
+        let scales: Vec<f64> = (0..modes).map(|j| self.mode_scale(k, j, st.tol)).collect();
+        let mut outside = false;
+        for i in (0..self.nodes).filter(|&i| view.regular.get(i).copied().unwrap_or(false)) {
+            for (j, scale) in scales.iter().enumerate() {
+                let rel = self.modal_error(k, i, j) / scale;
+                // NaN is outside.
+                outside |= rel >= st.tol || rel.is_nan();
+                let higher = match st.peak {
+                    None => true,
+                    Some((p, ..)) => !p.is_nan() && (rel.is_nan() || rel > p),
+                };
+                if higher {
+                    st.peak = Some((rel, k, i, j));
+                }
+            }
+        }
+        if outside {
+            st.last_outside = Some(k);
+        }
     }
 }
 
@@ -401,6 +457,7 @@ pub struct ErrorTrace {
     /// The round of every slot, with [`Retain::Every`].
     kept: Vec<u64>,
     betas: Option<Vec<BetaAcc>>,
+    settling: Option<Settling>,
     mse: Option<SteadyMse>,
     hook: Option<Box<dyn RoundHook>>,
 }
@@ -488,6 +545,7 @@ impl ErrorTrace {
             retain: Retain::All,
             kept: Vec::new(),
             betas: None,
+            settling: None,
             mse: None,
             hook: None,
         }
@@ -517,6 +575,21 @@ impl ErrorTrace {
     pub fn with_hook(mut self, hook: Box<dyn RoundHook>) -> Self {
         self.hook = Some(hook);
         self
+    }
+    /// Follows, round by round, when the regular nodes' estimates settled within `tol` and
+    /// the largest relative modal error of the run ([`ErrorTrace::settling`]): every round's
+    /// verdict, which the kept rounds alone cannot give.
+    pub fn with_settling(mut self, tol: f64) -> Self {
+        self.settling = Some(Settling {
+            tol,
+            last_outside: None,
+            peak: None,
+        });
+        self
+    }
+    /// What [`with_settling`](Self::with_settling) followed, if asked for.
+    pub fn settling(&self) -> Option<&Settling> {
+        self.settling.as_ref()
     }
     /// Accumulates Theorem 1's `beta` of every mode of `design` round by round, so that
     /// [`ErrorTrace::theorem1`] covers every round even when only some are kept.
@@ -988,6 +1061,10 @@ impl Sink for ErrorTrace {
         if let Some(mut accs) = self.betas.take() {
             self.accumulate(&mut accs, view.round);
             self.betas = Some(accs);
+        }
+        if let Some(mut st) = self.settling.take() {
+            self.settle(&mut st, view);
+            self.settling = Some(st);
         }
         if let Some(mut hook) = self.hook.take() {
             hook.recorded(self, view);
