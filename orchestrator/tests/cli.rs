@@ -1998,9 +1998,10 @@ fn a_directory_another_process_is_writing_into_is_refused() {
         0
     );
     let d = dir.to_str().unwrap();
+    // (`run` claims its directory as `simulate` does, in `claim_run`; it is left out here
+    // because it needs the node and plant binaries, which this package's tests do not build.)
     for args in [
         vec!["simulate", "--out", d],
-        vec!["run", "--out", d],
         vec![
             "sweep",
             "quickstart",
