@@ -118,6 +118,11 @@ fn parse_listen(s: &str) -> Result<(IpAddr, u16), String> {
     let (addr, port) = rest
         .rsplit_once(':')
         .ok_or("expected tcp/ADDRESS:PORT: no port")?;
+    if !addr.starts_with('[') && addr.contains(':') {
+        return Err(format!(
+            "an IPv6 address goes in brackets, as tcp/[{addr}]:{port} (without them the port cannot be told from the address)"
+        ));
+    }
     let addr = addr
         .strip_prefix('[')
         .and_then(|a| a.strip_suffix(']'))
@@ -495,6 +500,9 @@ exec = ["ip", "netns", "exec", "b"]
         assert!(err(&one("nodes = [-1]"), 3).contains("-1 is not a node number"));
         assert!(err(&one("nodes = [1, 1]"), 3).contains("node 1 is placed twice"));
         assert!(err(&one("exec = []"), 3).contains("exec"));
+        // An IPv6 address without brackets: its port cannot be told from it.
+        let v6 = "[[host]]\nname = \"a\"\nlisten = \"tcp/::1:7000\"\n";
+        assert!(err(v6, 3).contains("tcp/[::1]:7000"), "{}", err(v6, 3));
         assert!(err(&one("colour = 1"), 3).contains("unknown field"));
         assert!(
             err(&format!("plant = \"z\"\n{}", one("")), 3).contains("plant = \"z\": unknown host")

@@ -702,9 +702,19 @@ pub fn run_checked(
             };
             match agents.at(host(e)) {
                 Some(r) => r.spawn(e, program, &env, &launch_for(e))?,
-                None => children
-                    .list
-                    .push((e, spawn(&execs[host(e)], path, &[], &launch_for(e))?)),
+                None => {
+                    let child =
+                        spawn(&execs[host(e)], path, &[], &launch_for(e)).with_context(|| {
+                            match hosts_file.as_ref().and_then(|f| f.hosts.get(host(e))) {
+                                Some(h) if !h.exec.is_empty() => format!(
+                                    "host {:?} of --hosts, through its exec = {:?}",
+                                    h.name, h.exec
+                                ),
+                                _ => format!("starting {e}"),
+                            }
+                        })?;
+                    children.list.push((e, child));
+                }
             }
         }
         if let Some(victim) = opts.forge_as {
