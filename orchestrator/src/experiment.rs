@@ -202,6 +202,11 @@ pub fn point_text(base: &str, assignments: &[(String, String)]) -> Result<String
 #[derive(Clone, Debug, PartialEq)]
 struct SeedResult {
     converged: bool,
+    /// The first round from which the regular nodes stayed within tolerance
+    /// (`secest::trace::Settling`); `None` when not even in the last round.
+    settled: Option<u64>,
+    /// The seed's largest relative modal error of any regular node, mode and round.
+    peak: f64,
     /// Per group of `secest::mss::groups`: the squared modal error per round, averaged over
     /// the group's nodes (0 at the rounding floor).
     squared: Vec<Vec<f64>>,
@@ -274,7 +279,9 @@ fn run_seed(
     let mut sc = loaded.scenario.clone();
     sc.seed = seed;
     // A seed's row asks for modal errors only.
-    let mut trace = ErrorTrace::new(&sc, design).without_state_errors();
+    let mut trace = ErrorTrace::new(&sc, design)
+        .without_state_errors()
+        .with_settling(sc.tolerance);
     if sc.system.noise().is_some() {
         // The same window as a run's summary: the second half of the rounds.
         trace = trace.with_steady_mse_filter(&sc, sc.rounds / 2, yardstick.clone());
@@ -303,6 +310,13 @@ fn run_seed(
     Ok((
         SeedResult {
             converged,
+            settled: trace
+                .settling()
+                .and_then(|st| st.settled_from(trace.rounds)),
+            peak: trace
+                .settling()
+                .and_then(|st| st.peak)
+                .map_or(f64::NAN, |p| p.0),
             squared,
             open_loop,
             noise,
@@ -377,6 +391,9 @@ fn header(vary: &[Vary]) -> Vec<String> {
         [
             "seeds",
             "converged_fraction",
+            "settled_round_median",
+            "peak_error_median",
+            "peak_error_max",
             "ms_group",
             "mse_round",
             "mse",
@@ -673,6 +690,7 @@ fn point_row(
         .filter(|(g, _)| groups[*g].level.is_none())
         .max_by(|a, b| report_order(&a.1, &b.1));
     let mut c = vec![opts.seeds.to_string(), format!("{conv}")];
+    c.extend(settling_cells(results, sc.rounds));
     let mut mse_rows = Vec::new();
     match reported {
         Some((g, e)) => {
@@ -829,8 +847,10 @@ fn noise_cells(results: &[SeedResult], groups: &[mss::Group], rounds: u64) -> Ve
 /// what [`point_row`] writes (an edited number would reach the figures and the page as if
 /// measured). Free-text columns (the point's values, labels, notes) are not checked.
 fn row_fault(head: &[String], row: &[String]) -> Option<String> {
-    const NUMBERS: [&str; 22] = [
+    const NUMBERS: [&str; 24] = [
         "converged_fraction",
+        "peak_error_median",
+        "peak_error_max",
         "mse",
         "mse_lo",
         "mse_hi",
@@ -862,7 +882,7 @@ fn row_fault(head: &[String], row: &[String]) -> Option<String> {
             c.parse::<f64>().is_ok()
         } else {
             match h {
-                "seeds" | "mse_round" => c.parse::<u64>().is_ok(),
+                "seeds" | "mse_round" | "settled_round_median" => c.parse::<u64>().is_ok(),
                 "ms_rounds" => c
                     .split_once("..")
                     .is_some_and(|(a, b)| a.parse::<u64>().is_ok() && b.parse::<u64>().is_ok()),
@@ -876,6 +896,31 @@ fn row_fault(head: &[String], row: &[String]) -> Option<String> {
         }
     }
     None
+}
+
+/// `settled_round_median`, `peak_error_median`, `peak_error_max`: how fast the seeds settled
+/// within tolerance and how far their estimates strayed, to rank attacks and channels by. A
+/// seed that never settled counts as settling after the last round, so the median is empty
+/// when half of the seeds or more never did; a NaN peak counts as the largest.
+fn settling_cells(results: &[SeedResult], rounds: u64) -> [String; 3] {
+    let mut settled: Vec<u64> = results
+        .iter()
+        .map(|r| r.settled.unwrap_or(u64::MAX))
+        .collect();
+    settled.sort_unstable();
+    let mut peaks: Vec<f64> = results.iter().map(|r| r.peak).collect();
+    peaks.sort_by(|a, b| match (a.is_nan(), b.is_nan()) {
+        (false, false) => a.total_cmp(b),
+        (a, b) => a.cmp(&b),
+    });
+    // The lower median: a round some seed did settle from (or did not).
+    let mid = results.len().saturating_sub(1) / 2;
+    let median = match settled.get(mid) {
+        Some(&k) if k < rounds => k.to_string(),
+        _ => String::new(),
+    };
+    let peak = |v: Option<&f64>| v.map_or(String::new(), |p| format!("{p:e}"));
+    [median, peak(peaks.get(mid)), peak(peaks.last())]
 }
 
 /// The number of noise columns in a row ([`noise_cells`]).
@@ -2020,6 +2065,34 @@ const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 
 mod tests {
     use super::*;
 
+    /// The settling columns: the lower median over seeds, a seed that never settled
+    /// counting as after the last round (so a median of those is empty), and a NaN peak
+    /// counting as the largest.
+    #[test]
+    fn settling_cells_take_the_median_and_count_what_never_settled() {
+        let seed = |settled: Option<u64>, peak: f64| SeedResult {
+            converged: settled.is_some(),
+            settled,
+            peak,
+            squared: vec![],
+            open_loop: vec![],
+            noise: None,
+        };
+        let cells = |r: &[SeedResult]| settling_cells(r, 100).map(|c| c.to_string());
+        assert_eq!(
+            cells(&[seed(Some(30), 1.0), seed(None, 4.0), seed(Some(5), 2.0)]),
+            ["30", "2e0", "4e0"]
+        );
+        assert_eq!(
+            cells(&[seed(None, 1.0), seed(Some(7), f64::NAN), seed(None, 3.0)]),
+            ["", "3e0", "NaN"]
+        );
+        assert_eq!(
+            cells(&[seed(Some(0), 1.0), seed(Some(9), 1.0)]),
+            ["0", "1e0", "1e0"]
+        );
+    }
+
     /// The printed largest tolerable p meets the criterion itself (rounded to the nearest,
     /// theorem2-worst-case's read 0.3265, whose `rho^2 pbar` is 1.0001), and is within one
     /// unit of its last digit of the exact one.
@@ -2391,6 +2464,11 @@ struct StoredSeed {
     /// Why the unit could not run (then the point's merged row is an error row).
     error: Option<String>,
     converged: bool,
+    #[serde(default)]
+    settled: Option<u64>,
+    /// [`SeedResult::peak`] as bits.
+    #[serde(default)]
+    peak: u64,
     squared: Vec<Vec<u64>>,
     open_loop: Vec<u64>,
     /// [`SeedNoise`] as bits, for a noisy plant.
@@ -2521,6 +2599,8 @@ fn sweep_shard(
                     seed,
                     error: None,
                     converged: r.converged,
+                    settled: r.settled,
+                    peak: r.peak.to_bits(),
                     squared: r
                         .squared
                         .iter()
@@ -2537,6 +2617,8 @@ fn sweep_shard(
                     seed,
                     error: Some(e.clone()),
                     converged: false,
+                    settled: None,
+                    peak: f64::NAN.to_bits(),
                     squared: vec![],
                     open_loop: vec![],
                     noise: None,
@@ -2667,6 +2749,8 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
         Ok(v.into_iter()
             .map(|s| SeedResult {
                 converged: s.converged,
+                settled: s.settled,
+                peak: f64::from_bits(s.peak),
                 squared: s
                     .squared
                     .iter()

@@ -652,6 +652,54 @@ fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
         assert!(r["ms_note"].contains("too few seeds"), "{r:?}");
         assert_eq!(r["ms_group"], "mode 0, non-source regular nodes");
     }
+    // The settling columns are the seeds' own runs: the lower median of `simulate`'s
+    // settled_from_round over the point's three seeds (the scenario's seed, +1, +2; at p = 0.6, m = 3 they settle
+    // later than elsewhere in the grid), and
+    // the median and largest of their peak_mode_error.
+    let (mut settled, mut peaks, mut base_seed) = (Vec::new(), Vec::new(), None);
+    for k in 0..3 {
+        let dir = out.join(format!("seed-{k}"));
+        let mut args = vec![
+            "simulate",
+            "theorem2-erasure",
+            "--set",
+            "channel.p=0.6",
+            "--set",
+            "algorithm.m=3",
+            "--quiet",
+            "--out",
+            dir.to_str().unwrap(),
+        ];
+        // The first with the scenario's own seed, which its summary says.
+        let seed = base_seed.map(|b: u64| (b + k).to_string());
+        if let Some(seed) = &seed {
+            args.extend(["--seed", seed.as_str()]);
+        }
+        let o = orchestrator(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let s: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("summary.json")).unwrap())
+                .unwrap();
+        base_seed = base_seed.or(s["seed"].as_u64());
+        settled.push(s["settled_from_round"].as_u64().unwrap_or(u64::MAX));
+        peaks.push(s["peak_mode_error"]["error"].as_f64().unwrap());
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+    settled.sort_unstable();
+    peaks.sort_by(f64::total_cmp);
+    let row = rows
+        .iter()
+        .find(|r| r["point"] == "channel.p=0.6;algorithm.m=3")
+        .unwrap();
+    let want = if settled[1] == u64::MAX {
+        String::new()
+    } else {
+        settled[1].to_string()
+    };
+    assert_eq!(row["settled_round_median"], want, "{settled:?}");
+    assert_eq!(row["peak_error_median"].parse::<f64>().unwrap(), peaks[1]);
+    assert_eq!(row["peak_error_max"].parse::<f64>().unwrap(), peaks[2]);
+
     // Order follows the grid.
     assert_eq!(rows[0]["point"], "channel.p=0.1;algorithm.m=3");
     assert_eq!(rows[5]["point"], "channel.p=0.6;algorithm.m=4");
