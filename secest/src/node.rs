@@ -108,7 +108,9 @@ pub struct NodeStats {
     pub future_stamps: u64,
     /// Non-finite values (per mode).
     pub non_finite_values: u64,
-    /// Mode updates that ran open loop (too few values for the rule).
+    /// Mode updates that ran open loop (too few values for the rule): one count per round
+    /// and consensus mode, so a run has at most `rounds x` (the node's consensus modes);
+    /// the open-loop fraction of the sweeps and the deadline summaries divides by that.
     pub open_loop_updates: u64,
     /// Mode updates whose result was not finite: replaced by the open loop `lambda zhat`
     /// (or the previous value when that too is not finite).
