@@ -387,49 +387,67 @@ pub struct SweepDone {
 fn header(vary: &[Vary]) -> Vec<String> {
     let mut h = vec!["point".to_string(), "id".to_string()];
     h.extend(vary.iter().map(|v| v.key.clone()));
-    h.extend(
-        [
-            "seeds",
-            "converged_fraction",
-            "settled_round_median",
-            "peak_error_median",
-            "peak_error_max",
-            "ms_group",
-            "mse_round",
-            "mse",
-            "mse_lo",
-            "mse_hi",
-            "mse_top_share",
-            "ms_growth",
-            "ms_growth_lo",
-            "ms_growth_hi",
-            "ms_rounds",
-            "ms_trend",
-            "ms_note",
-            "open_loop_fraction",
-            "empirical_rho2_open_loop",
-            "rho",
-            "pbar",
-            "rho2_pbar",
-            "mss_predicted",
-            "guarantee_holds",
-            "steady_mse",
-            "steady_mse_lo",
-            "steady_mse_hi",
-            "steady_mse_worst",
-            "kf_mse",
-            "kf_mse_predicted",
-            "mse_ratio",
-            "mse_ratio_lo",
-            "mse_ratio_hi",
-            "mse_steady",
-            "noise_note",
-            "error",
-        ]
-        .map(String::from),
-    );
+    h.extend(COLUMNS.iter().map(|(name, _)| name.to_string()));
     h
 }
+
+/// What a column of `sweep.csv` holds, as [`point_row`] writes it ([`row_fault`] checks a
+/// reused row against it).
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Cell {
+    /// An `f64` (`NaN` and `inf` included) or empty.
+    Number,
+    /// A `u64` or empty.
+    Count,
+    /// `A..B`, or empty.
+    Rounds,
+    /// `decays`, `grows` or `undecided`, or empty.
+    Trend,
+    /// `true` or `false`, or empty.
+    Bool,
+    /// Anything (labels, notes, the error).
+    Text,
+}
+
+/// The columns of `sweep.csv` after `point, id` and the varied keys, in order.
+const COLUMNS: &[(&str, Cell)] = &[
+    ("seeds", Cell::Count),
+    ("converged_fraction", Cell::Number),
+    ("settled_round_median", Cell::Count),
+    ("peak_error_median", Cell::Number),
+    ("peak_error_max", Cell::Number),
+    ("ms_group", Cell::Text),
+    ("mse_round", Cell::Count),
+    ("mse", Cell::Number),
+    ("mse_lo", Cell::Number),
+    ("mse_hi", Cell::Number),
+    ("mse_top_share", Cell::Number),
+    ("ms_growth", Cell::Number),
+    ("ms_growth_lo", Cell::Number),
+    ("ms_growth_hi", Cell::Number),
+    ("ms_rounds", Cell::Rounds),
+    ("ms_trend", Cell::Trend),
+    ("ms_note", Cell::Text),
+    ("open_loop_fraction", Cell::Number),
+    ("empirical_rho2_open_loop", Cell::Number),
+    ("rho", Cell::Number),
+    ("pbar", Cell::Number),
+    ("rho2_pbar", Cell::Number),
+    ("mss_predicted", Cell::Bool),
+    ("guarantee_holds", Cell::Bool),
+    ("steady_mse", Cell::Number),
+    ("steady_mse_lo", Cell::Number),
+    ("steady_mse_hi", Cell::Number),
+    ("steady_mse_worst", Cell::Number),
+    ("kf_mse", Cell::Number),
+    ("kf_mse_predicted", Cell::Number),
+    ("mse_ratio", Cell::Number),
+    ("mse_ratio_lo", Cell::Number),
+    ("mse_ratio_hi", Cell::Number),
+    ("mse_steady", Cell::Bool),
+    ("noise_note", Cell::Text),
+    ("error", Cell::Text),
+];
 
 /// The header of `mss.csv`: every group's estimate, one row per (point, group).
 const GROUPS_HEADER: &str =
@@ -847,48 +865,25 @@ fn noise_cells(results: &[SeedResult], groups: &[mss::Group], rounds: u64) -> Ve
 /// what [`point_row`] writes (an edited number would reach the figures and the page as if
 /// measured). Free-text columns (the point's values, labels, notes) are not checked.
 fn row_fault(head: &[String], row: &[String]) -> Option<String> {
-    const NUMBERS: [&str; 24] = [
-        "converged_fraction",
-        "peak_error_median",
-        "peak_error_max",
-        "mse",
-        "mse_lo",
-        "mse_hi",
-        "mse_top_share",
-        "ms_growth",
-        "ms_growth_lo",
-        "ms_growth_hi",
-        "open_loop_fraction",
-        "empirical_rho2_open_loop",
-        "rho",
-        "pbar",
-        "rho2_pbar",
-        "steady_mse",
-        "steady_mse_lo",
-        "steady_mse_hi",
-        "steady_mse_worst",
-        "kf_mse",
-        "kf_mse_predicted",
-        "mse_ratio",
-        "mse_ratio_lo",
-        "mse_ratio_hi",
-    ];
     for (h, c) in head.iter().zip(row) {
         let h = h.as_str();
+        let kind = COLUMNS
+            .iter()
+            .find(|(name, _)| *name == h)
+            .map_or(Cell::Text, |(_, k)| *k);
         let ok = if c.is_empty() {
             // Only these are never empty in a row without an error.
             !matches!(h, "seeds" | "converged_fraction" | "guarantee_holds")
-        } else if NUMBERS.contains(&h) {
-            c.parse::<f64>().is_ok()
         } else {
-            match h {
-                "seeds" | "mse_round" | "settled_round_median" => c.parse::<u64>().is_ok(),
-                "ms_rounds" => c
+            match kind {
+                Cell::Number => c.parse::<f64>().is_ok(),
+                Cell::Count => c.parse::<u64>().is_ok(),
+                Cell::Rounds => c
                     .split_once("..")
                     .is_some_and(|(a, b)| a.parse::<u64>().is_ok() && b.parse::<u64>().is_ok()),
-                "ms_trend" => ["decays", "grows", "undecided"].contains(&c.as_str()),
-                "mss_predicted" | "guarantee_holds" | "mse_steady" => c == "true" || c == "false",
-                _ => true,
+                Cell::Trend => ["decays", "grows", "undecided"].contains(&c.as_str()),
+                Cell::Bool => c == "true" || c == "false",
+                Cell::Text => true,
             }
         };
         if !ok {
@@ -1243,29 +1238,27 @@ pub fn sweep(
     for p in &points {
         let id = p.parsed.as_ref().map(|(_, id)| id.as_str()).unwrap_or("");
         match earlier.get(&p.key) {
-            Some((old_id, err, row))
-                if old_id == id && err.is_empty() && !id.is_empty() && !whole(row) =>
-            {
-                redone += 1;
-                why.insert("its rows of mss.csv or mse.csv were missing".to_string());
-                todo.push(p);
-            }
-            Some((old_id, err, row))
-                if old_id == id
-                    && err.is_empty()
-                    && !id.is_empty()
-                    && row_fault(&head, row).is_some() =>
-            {
-                redone += 1;
-                let fault = row_fault(&head, row).unwrap_or_default();
-                why.insert(format!(
-                    "a cell of its row is not one the tool writes ({fault}: edited?)"
-                ));
-                todo.push(p);
-            }
+            // The same point, without an error: reused unless its long rows are gone or a
+            // cell is not one the tool writes.
             Some((old_id, err, row)) if old_id == id && err.is_empty() && !id.is_empty() => {
-                reused += 1;
-                keep_rows.push(row.clone());
+                let fault = if whole(row) {
+                    row_fault(&head, row).map(|f| {
+                        format!("a cell of its row is not one the tool writes ({f}: edited?)")
+                    })
+                } else {
+                    Some("its rows of mss.csv or mse.csv were missing".to_string())
+                };
+                match fault {
+                    Some(fault) => {
+                        redone += 1;
+                        why.insert(fault);
+                        todo.push(p);
+                    }
+                    None => {
+                        reused += 1;
+                        keep_rows.push(row.clone());
+                    }
+                }
             }
             Some((old_id, err, row)) => {
                 if !err.is_empty() {

@@ -1223,19 +1223,13 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
     if file.rounds > 100_000_000 {
         return Err(ctx.err("rounds", "must be at most 100000000"));
     }
-    if !(file.options.tolerance > 0.0 && file.options.tolerance.is_finite()) {
-        return Err(ctx.err(
-            "options.tolerance",
-            format!("must be a positive number, got {}", file.options.tolerance),
-        ));
-    }
     // The relative error of an estimate of 0 is |z| / max(|z|, 1, ..) <= 1: a tolerance of 1
     // or more calls it converged, whatever the nodes do.
-    if file.options.tolerance >= 1.0 {
+    if !(file.options.tolerance > 0.0 && file.options.tolerance < 1.0) {
         return Err(ctx.err(
             "options.tolerance",
             format!(
-                "must be below 1, got {} (the error is relative: at 1 or more, an estimate of 0 counts as converged)",
+                "must be above 0 and below 1, got {} (the error is relative: at 1 or more, an estimate of 0 counts as converged)",
                 file.options.tolerance
             ),
         ));

@@ -403,11 +403,16 @@ impl ErrorTrace {
     fn settle(&self, st: &mut Settling, view: &RoundView<'_>) {
         let k = view.round;
         let modes = self.modes();
+        let Some(slot) = self.slot(k) else {
+            return;
+        };
         let scales: Vec<f64> = (0..modes).map(|j| self.mode_scale(k, j, st.tol)).collect();
+        // The round's signed modal errors, node by node (what `modal_error` reads one by one).
+        let errs = &self.modal_err[slot * self.nodes * modes..(slot + 1) * self.nodes * modes];
         let mut outside = false;
         for i in (0..self.nodes).filter(|&i| view.regular.get(i).copied().unwrap_or(false)) {
             for (j, scale) in scales.iter().enumerate() {
-                let rel = self.modal_error(k, i, j) / scale;
+                let rel = errs[i * modes + j].abs() / scale;
                 // NaN is outside.
                 outside |= rel >= st.tol || rel.is_nan();
                 let higher = match st.peak {
