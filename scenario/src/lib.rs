@@ -750,6 +750,23 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
             None => format!("{msg}: the table needs `{tag} = \"...\"` to say which kind it is"),
         };
     }
+    // A value of the wrong type or out of a key's range in a tagged table: serde reports it
+    // at the header without the key (the table is read whole before its tag picks the
+    // fields). The key whose removal makes that error go is the one named.
+    let typed = [
+        "invalid type",
+        "invalid value",
+        "invalid length",
+        "unknown variant",
+    ]
+    .iter()
+    .any(|p| msg.starts_with(p));
+    if typed && text[start..].starts_with('[') {
+        if let Some((key, at)) = culprit(text, start, &msg) {
+            (start, end) = at;
+            msg = format!("`{key}`: {msg}");
+        }
+    }
     let end = end.max(start);
     let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
@@ -777,12 +794,76 @@ fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> 
         .map(|(_, at)| at)
 }
 
+/// The key of the table at `header` whose value is the one serde's error `msg` shows (`invalid
+/// type: string "0.1", expected f64`; `unknown variant `x``; `invalid length 3`), looked for
+/// in the key's value and, for an array, in its elements.
+/// For an array of tables (`[[adversary]]`, whose errors serde reports at its first header),
+/// every table of the array is looked in, in order.
+fn culprit(text: &str, header: usize, msg: &str) -> Option<(String, (usize, usize))> {
+    let line_of = |at: usize| text[..at].rfind('\n').map_or(0, |i| i + 1);
+    let head = text[header..].lines().next().unwrap_or("").trim_end();
+    let mut tables = vec![header];
+    if head.starts_with("[[") {
+        let mut at = header + head.len();
+        while let Some(i) = text[at..].find('\n') {
+            at += i + 1;
+            if text[at..].lines().next().unwrap_or("").trim_end() == head {
+                tables.push(at);
+            }
+        }
+    }
+    tables.into_iter().find_map(|table| {
+        let (keys, table_end) = table_keys_and_end(text, table);
+        keys.iter().enumerate().find_map(|(i, (key, at))| {
+            let to = keys
+                .get(i + 1)
+                .map_or(table_end, |(_, next)| line_of(next.0));
+            let written = text[at.1..to].trim_start().strip_prefix('=')?;
+            let value = toml::from_str::<toml::Table>(&format!("v = {written}")).ok()?;
+            shown_in(msg, value.get("v")?).then(|| (key.clone(), *at))
+        })
+    })
+}
+
+/// Whether `v` (or an element of it) is the value serde's error `msg` shows.
+fn shown_in(msg: &str, v: &toml::Value) -> bool {
+    use toml::Value;
+    let unexpected = ["invalid type: ", "invalid value: "]
+        .iter()
+        .find_map(|p| msg.strip_prefix(p))
+        .and_then(|r| r.split(", expected").next());
+    let this = match (unexpected, v) {
+        (Some(u), Value::String(s)) => u == format!("string {s:?}"),
+        (Some(u), Value::Integer(i)) => u == format!("integer `{i}`"),
+        (Some(u), Value::Float(x)) => u
+            .strip_prefix("floating point `")
+            .and_then(|r| r.strip_suffix('`'))
+            .and_then(|r| r.parse::<f64>().ok())
+            .is_some_and(|y| y == *x || y.is_nan() && x.is_nan()),
+        (Some(u), Value::Boolean(b)) => u == format!("boolean `{b}`"),
+        (Some(u), Value::Array(_)) => u == "sequence",
+        (Some(u), Value::Table(_)) => u == "map",
+        (None, Value::String(s)) => msg.starts_with(&format!("unknown variant `{s}`")),
+        (None, Value::Array(a)) => msg.starts_with(&format!("invalid length {},", a.len())),
+        _ => false,
+    };
+    this || matches!(v, Value::Array(a) if a.iter().any(|e| shown_in(msg, e)))
+}
+
+/// A key of a table as written: its name and the byte range of the name in the file.
+type Key = (String, (usize, usize));
+
 /// The keys of the table whose header starts at `header` (bare or quoted), each with the
 /// byte range of its name as written.
-fn table_keys(text: &str, header: usize) -> Vec<(String, (usize, usize))> {
+fn table_keys(text: &str, header: usize) -> Vec<Key> {
+    table_keys_and_end(text, header).0
+}
+
+/// [`table_keys`], and where the table ends (the next header's line, or the end).
+fn table_keys_and_end(text: &str, header: usize) -> (Vec<Key>, usize) {
     let mut keys = Vec::new();
     let Some(first) = text[header..].find('\n') else {
-        return keys;
+        return (keys, text.len());
     };
     let mut at = header + first + 1;
     while at < text.len() {
@@ -795,7 +876,7 @@ fn table_keys(text: &str, header: usize) -> Vec<(String, (usize, usize))> {
         if body.starts_with('[')
             && after_brackets.starts_with(|c: char| c.is_alphabetic() || c == '_' || c == '"')
         {
-            return keys;
+            return (keys, at);
         }
         if let Some((name, _)) = body.split_once('=') {
             let written = name.trim_end();
@@ -807,7 +888,7 @@ fn table_keys(text: &str, header: usize) -> Vec<(String, (usize, usize))> {
         }
         at = line_end + 1;
     }
-    keys
+    (keys, text.len())
 }
 
 fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, ScenarioError> {

@@ -160,6 +160,34 @@ fn errors_name_the_file_and_the_field() {
         "{e}"
     );
 
+    // A value of the wrong type in a tagged table: serde says it at the header, without the
+    // key; the key is named, on its line.
+    for (table, key) in [
+        ("[channel]\nmodel = \"erasure\"\np = \"0.1\"\n", "p"),
+        (
+            "[[adversary]]\nnodes = [1]\nstrategy = \"bias\"\noffset = \"big\"\n",
+            "offset",
+        ),
+        (
+            "[[adversary]]\nnodes = [1]\nstrategy = \"silent\"\n[[adversary]]\nnodes = [2]\nstrategy = \"stealthy\"\nside = \"middle\"\n",
+            "side",
+        ),
+        (
+            "[[adversary]]\nstrategy = \"conflicting-source\"\nx0 = [\n  1.0,\n  \"a\",\n]\nnodes = [1]\n",
+            "x0",
+        ),
+    ] {
+        let e = err(&format!("{MINIMAL}\n{table}"));
+        assert!(e.message.contains(&format!("`{key}`: ")), "{e}");
+        assert!(
+            e.message.contains(&format!("| {key} = ")),
+            "on its own line: {e}"
+        );
+    }
+    let e = err(&MINIMAL.replace("nodes = 3", "nodes = -3"));
+    assert!(e.message.contains("`nodes`: invalid value"), "{e}");
+    assert!(e.message.contains("| nodes = -3"), "{e}");
+
     // A tolerance that calls an estimate of 0 converged; 0.5 is still taken.
     for bad in ["1.0", "1e308"] {
         let e = err(&format!(
