@@ -523,7 +523,7 @@ fn check_point_rounds(loaded: &scenario::Loaded, opts: &SweepOptions, at: &[u64]
 /// anything is written, when that passes the memory `available` (`--seeds
 /// 100000000000` aborted on an allocation of 800 GB; `u64::MAX` panicked).
 fn check_seed_memory(points: &[Point], opts: &SweepOptions, available: Option<u64>) -> Result<()> {
-    // (A shard walks every seed of every point to find its own: 10^9 take seconds.)
+    // (A sweep of more seeds than this would run for years.)
     const MAX_SEEDS: u64 = 1_000_000_000;
     if opts.seeds > MAX_SEEDS {
         bail!("--seeds {}: at most {MAX_SEEDS}", opts.seeds);
@@ -2056,6 +2056,35 @@ const RGB_GREY: plotters::style::RGBColor = plotters::style::RGBColor(150, 150, 
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn a_shards_seeds_are_its_units() {
+        for (points, seeds, n) in [
+            (3u64, 7u64, 1u64),
+            (3, 7, 2),
+            (4, 5, 3),
+            (2, 3, 10),
+            (5, 1, 4),
+        ] {
+            let mut all = Vec::new();
+            for i in 1..=n {
+                for p in 0..points {
+                    let walk: Vec<u64> = (0..seeds)
+                        .filter(|s| (p * seeds + s) % n == i - 1)
+                        .collect();
+                    let mine: Vec<u64> = super::shard_seeds(p, seeds, (i, n)).collect();
+                    assert_eq!(mine, walk, "point {p} of shard {i}/{n}, {seeds} seeds");
+                    all.extend(mine.iter().map(|s| p * seeds + s));
+                }
+            }
+            all.sort_unstable();
+            assert_eq!(all, (0..points * seeds).collect::<Vec<_>>());
+        }
+        // A billion seeds in a billion shards: one step, not a walk.
+        let last: Vec<u64> =
+            super::shard_seeds(2, 1_000_000_000, (1_000_000_000, 1_000_000_000)).collect();
+        assert_eq!(last, vec![999_999_999]);
+    }
+
     use super::*;
 
     /// The settling columns: the lower median over seeds, a seed that never settled
@@ -2486,6 +2515,18 @@ fn sweep_identity(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> S
     h.finalize().to_hex()[..16].to_string()
 }
 
+/// The seeds of point `p` (of `seeds` each) in shard `I/N`: those whose unit `p seeds + s`
+/// is `I - 1` modulo `N`, stepped through (not a walk of every seed: `--shard 1/10^9` of
+/// 10^9 seeds took seconds a point).
+fn shard_seeds(p: u64, seeds: u64, (i, n): (u64, u64)) -> impl Iterator<Item = u64> {
+    let n = n.max(1);
+    let n128 = u128::from(n);
+    let base = u128::from(p) * u128::from(seeds) % n128;
+    let first = (u128::from(i.saturating_sub(1)) % n128 + n128 - base) % n128;
+    // (`first < n`, a u64.)
+    (first as u64..seeds).step_by(usize::try_from(n).unwrap_or(usize::MAX))
+}
+
 /// `sweep --shard I/N`: runs the units `u` (point `u / seeds`, seed `u % seeds`) with
 /// `u % N == I - 1` and appends each one's raw results to `samples.jsonl`; `sweep merge`
 /// turns the shards into the sweep. A shard that is run again does only its missing units.
@@ -2563,8 +2604,7 @@ fn sweep_shard(
     let (mut units, mut reused) = (0usize, 0usize);
     for (p, point) in points.iter().enumerate() {
         let (key, parsed) = (&point.key, &point.parsed);
-        let mine: Vec<u64> = (0..opts.seeds)
-            .filter(|s| (p as u64 * opts.seeds + s) % n == i - 1)
+        let mine: Vec<u64> = shard_seeds(p as u64, opts.seeds, (i, n))
             .filter(|s| {
                 let d = done.contains(&(key.clone(), *s));
                 reused += usize::from(d);
