@@ -50,6 +50,7 @@ Exit status:
        the link, an output directory holding other results)
   3    run: the run ended early (the plant died, a host's agent was lost, or no
        progress for --stall-timeout)
+  4    an output could not be written for lack of space (a full disk or quota)
   130  interrupted (Ctrl-C); what was finished is written")]
 struct Cli {
     #[command(subcommand)]
@@ -339,8 +340,31 @@ fn main() -> ExitCode {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e:#}");
-            ExitCode::from(2)
+            let code = exit_code_of(&e);
+            if code == NO_SPACE {
+                eprintln!("(exit {NO_SPACE}: an output could not be written for lack of space; free some and run it again)");
+            }
+            ExitCode::from(code)
         }
+    }
+}
+
+/// The exit status of a run that could not write its outputs for lack of space (a full disk
+/// or quota, a file past its size limit), mid-run too: not bad input.
+const NO_SPACE: u8 = 4;
+
+/// The exit status of an error: [`NO_SPACE`] when an I/O error of its chain says so, 2 (bad
+/// input) otherwise.
+fn exit_code_of(e: &anyhow::Error) -> u8 {
+    use std::io::ErrorKind::{FileTooLarge, QuotaExceeded, StorageFull};
+    let full = e
+        .chain()
+        .filter_map(|c| c.downcast_ref::<std::io::Error>())
+        .any(|io| matches!(io.kind(), StorageFull | QuotaExceeded | FileTooLarge));
+    if full {
+        NO_SPACE
+    } else {
+        2
     }
 }
 

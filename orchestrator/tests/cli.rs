@@ -382,6 +382,23 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         assert!(!out.join("summary.json").exists());
     }
 
+    // An output the disk has no room for is not bad input: exit 4, said so (/dev/full
+    // answers every write with "no space left on device").
+    let out = dir.join("full-run");
+    let o = orchestrator(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--status",
+        "/dev/full",
+    ]);
+    assert_eq!(o.status.code(), Some(4));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--status /dev/full") && err.contains("lack of space"),
+        "{err}"
+    );
+
     // A forger for a node the graph does not have: refused before anything starts.
     let o = orchestrator(&[
         "run",
