@@ -61,7 +61,13 @@ struct WorstError {
 impl Sink for WorstError {
     fn round(&mut self, view: &RoundView<'_>) {
         let n = view.z.len();
-        let floors = self.floors.at(view.x, view.z);
+        // Judged as `ErrorTrace` judges: the floor no larger than the observers' errors show.
+        let errors: Vec<f64> = view
+            .estimates
+            .chunks_exact(n.max(1))
+            .flat_map(|zhat| zhat.iter().zip(view.z).map(|(zh, z)| zh - z))
+            .collect();
+        let floors = self.floors.observed(view.x, view.z, &errors);
         let mut worst = 0.0_f64;
         for (i, _) in view.regular.iter().enumerate().filter(|(_, r)| **r) {
             let zhat = &view.estimates[i * n..(i + 1) * n];

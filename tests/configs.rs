@@ -348,6 +348,91 @@ fn a_slower_unestimated_mode_is_not_hidden_by_a_faster_one() {
     }
 }
 
+/// Reproducer (a review's): Example 1 behind a faster mode that shares a coordinate or a
+/// sensor row with the hidden one, and a mode seen by nobody beside a fast one. The sources'
+/// observers then couple the two modes, and the bound on their innovations' rounding (or on
+/// that of `z = V x`) outgrew the hidden mode: consensus estimates of 0, or of the wrong
+/// sign, read "converged" (at 400 rounds, from round 398 on; a mode nobody sees from round
+/// 51). The floor a consensus node is judged with is now what the observers' own errors
+/// show, and a floor as large as the mode excuses nothing (`secest::trace::swamped`).
+#[test]
+fn a_hidden_mode_coupled_to_a_faster_one_is_not_converged() {
+    let hidden = scenario::embedded("hidden-slow-mode").unwrap();
+    let variants = [
+        // A non-diagonal A: the modes share the second coordinate.
+        hidden
+            .replace(
+                "A = [[1.3, 0.0], [0.0, 1.2]]",
+                "A = [[1.3, -0.1], [0.0, 1.2]]",
+            )
+            .replace("x0 = [1.0, 1.0]", "x0 = [2.0, 1.0]")
+            .replace("C = [[1.0, 0.0]]\n", "C = [[1.0, -1.0]]\n")
+            .replace("x0 = [1.0, -1.0]", "x0 = [0.0, -1.0]"),
+        // The sources measure both modes in one row.
+        hidden.replace("C = [[1.0, 0.0], [0.0, 1.0]]", "C = [[1.0, 1.0]]"),
+    ];
+    for (v, text) in variants.iter().enumerate() {
+        assert_ne!(text, hidden, "variant {v} changes the scenario");
+        for rounds in [400, 700] {
+            let mut sc = scenario::parse(text, "hidden-coupled").unwrap().scenario;
+            sc.rounds = rounds;
+            let r = run(sc);
+            let k = r.trace.rounds - 1;
+            let lambdas = r.scenario.system.lambdas();
+            let j = lambdas.iter().position(|&l| l == 1.2).unwrap();
+            assert!(
+                !r.converged(),
+                "variant {v}, {rounds} rounds: {:?}",
+                r.verdict()
+            );
+            // (The judged error, over the floor the observers show, is above the tolerance;
+            // the estimate itself is no better than 0.)
+            let z = r.trace.modal_state(k, j).abs();
+            for i in 2..8 {
+                let e = r.trace.modal_error(k, i, j);
+                assert!(
+                    e > 0.5 * z,
+                    "variant {v}, {rounds} rounds, node {i}, mode 1.2: {e:e} of {z:e}"
+                );
+                let rel = r.trace.mode_rel_error(k, i, j, r.scenario.tolerance);
+                assert!(
+                    rel >= r.scenario.tolerance,
+                    "variant {v}, {rounds} rounds, node {i}: {rel:e}"
+                );
+            }
+            // The honest source still knows the hidden mode (unless the rounding of its
+            // innovations swamps it too: the mixed row at 700 rounds): it is not what fails.
+            if r.verdict().swamped > 0 {
+                continue;
+            }
+            let e0 = r.trace.mode_rel_error(k, 0, j, r.scenario.tolerance);
+            assert!(
+                e0 < r.scenario.tolerance,
+                "variant {v}, {rounds} rounds, node 0: {e0:e}"
+            );
+        }
+    }
+    // The 1.01 mode nobody measures, beside a mode 2 in its coordinates: the rounding of
+    // `z = V x` passes it from round 52 on, when nothing can be judged of it (swamped).
+    let nobody =
+        "rounds = 80\nf = 1\n[system]\nA = [[2.0, 0.0], [1.0, 1.01]]\nx0 = [1.0, -200.0]\n\
+        [[sensors]]\nnodes = \"all\"\nC = [[1.0, 0.0]]\n[graph]\nkind = \"complete\"\nnodes = 6\n";
+    for rounds in [51, 80] {
+        let mut sc = scenario::parse(nobody, "nobody").unwrap().scenario;
+        sc.rounds = rounds;
+        let r = run(sc);
+        let v = r.verdict();
+        assert!(!v.converged, "{rounds} rounds: {v:?}");
+        assert_eq!(v.swamped > 0, rounds == 80, "{rounds} rounds: {v:?}");
+    }
+    // Rounding that the observers do show is still excused: the quickstart's slower modes
+    // behind its 1.1 mode at 400 rounds.
+    let mut sc = config("quickstart");
+    sc.rounds = 400;
+    let v = run(sc).verdict();
+    assert!(v.converged && v.at_floor > 0 && v.swamped == 0, "{v:?}");
+}
+
 /// Reproducer: a marginal eigenvalue (1, computed as 0.9999999999999999 or so) is in
 /// Lambda_U; the nodes that do not see it get it by consensus and converge.
 #[test]

@@ -222,6 +222,13 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 num(&s["modes_judged"])
             );
         }
+        if let Some(n) = s["modes_swamped"].as_u64().filter(|&n| n > 0) {
+            let _ = write!(
+                h,
+                "<p class=\"note\">{n} of {} (node, mode) pairs cannot be judged: their mode is swamped, the rounding floor set by a faster mode is at least the mode's own size, so rounding could account for an estimate of 0 or of the wrong sign; they are not counted as converged (docs/model.md, Convergence).</p>",
+                num(&s["modes_judged"])
+            );
+        }
         if let Some(k) = s["rows_every"].as_u64().filter(|&k| k > 1) {
             let _ = write!(
                 h,

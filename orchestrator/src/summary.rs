@@ -49,6 +49,11 @@ pub struct Summary {
     /// within tolerance only by their rounding floor: an absolute error of at least
     /// `tolerance max(|z_j|, 1)` (a faster mode's size in the terms that give `z_j`).
     pub modes_at_floor: usize,
+    /// Of them, those outside `tolerance max(|z_j|, 1)` whose mode's rounding floor is at
+    /// least `max(|z_j|, 1)`: a faster mode's rounding could account for their whole error,
+    /// so they cannot be judged, and the run is not called converged
+    /// (`secest::trace::swamped`).
+    pub modes_swamped: usize,
     pub modes_judged: usize,
     /// The first round from which every regular node stayed within `tolerance` on every
     /// mode through the last round (0: from the start), judged in every round as
@@ -909,6 +914,7 @@ pub fn summarize(
         }),
         final_max_mode_abs_error: verdict.max_mode_abs_error,
         modes_at_floor: verdict.at_floor,
+        modes_swamped: verdict.swamped,
         modes_judged: verdict.pairs,
         settled_from_round: trace
             .settling()
@@ -1337,6 +1343,13 @@ impl RunResult {
                 s.modes_at_floor, s.modes_judged
             );
         }
+        if s.modes_swamped > 0 {
+            let _ = writeln!(
+                o,
+                "  {} of {} (node, mode) pairs cannot be judged: their mode is swamped, the rounding floor set by a faster mode is at least the mode's own size, so rounding could account for an estimate of 0 or of the wrong sign; they are not counted as converged (fewer rounds resolve them; docs/model.md, Convergence)",
+                s.modes_swamped, s.modes_judged
+            );
+        }
         let _ = writeln!(
             o,
             "  whole state: max relative error {:.3e}, max absolute error {:.3e} (not a verdict: the fastest mode dominates it)",
@@ -1637,12 +1650,16 @@ offset = 5.0
             keep_estimates: false,
             every: 1000,
         };
-        let loaded = scenario::parse(text, "floors.toml").unwrap();
+        // At 250 rounds the 1.15 mode is at 1e15: rounding of a quarter on modes of size 1.
+        let toml = text;
+        let at_250 = toml.replace("rounds = 400", "rounds = 250");
+        let loaded = scenario::parse(&at_250, "floors.toml").unwrap();
         let r = super::simulate(&loaded, rows, 1, &dir).unwrap();
         let s = &r.summary;
         assert!(s.converged);
+        assert_eq!(s.modes_swamped, 0);
         assert!(
-            s.final_max_mode_abs_error > 1e3,
+            s.final_max_mode_abs_error > 0.1,
             "{}",
             s.final_max_mode_abs_error
         );
@@ -1661,10 +1678,26 @@ offset = 5.0
             )),
             "{text}"
         );
+        // At 400 rounds (1e24) the rounding is larger than those modes: they cannot be
+        // judged, and the run is not called converged (it was, with errors of 4e6).
+        let loaded = scenario::parse(toml, "floors.toml").unwrap();
+        let r = super::simulate(&loaded, rows, 1, &dir).unwrap();
+        let s = &r.summary;
+        assert!(!s.converged);
+        assert!(s.modes_swamped > 0, "{}", s.modes_swamped);
+        assert!(
+            r.human().contains(&format!(
+                "{} of 92 (node, mode) pairs cannot be judged: their mode is swamped",
+                s.modes_swamped
+            )),
+            "{}",
+            r.human()
+        );
         // The quickstart's verdict rests on no floor, and says nothing of one.
         let loaded = scenario::parse(scenario::embedded("quickstart").unwrap(), "q").unwrap();
         let r = super::simulate(&loaded, rows, 1, &dir).unwrap();
         assert_eq!(r.summary.modes_at_floor, 0);
+        assert_eq!(r.summary.modes_swamped, 0);
         assert!(!r.human().contains("rounding floor"));
         std::fs::remove_dir_all(&dir).ok();
     }

@@ -12,8 +12,12 @@
 //! a faster one has no floor above its own rounding, so a node that knows nothing of it is
 //! never "at the floor" however fast another mode grows (a floor of
 //! `ROUNDING_FLOOR ||V||_F |x|` for every mode called `hidden-slow-mode` converged at 400
-//! rounds: the faster mode's `|x|` outgrew the hidden one). A run has converged when every
-//! regular node is within tolerance on every mode ([`ErrorTrace::verdict`]).
+//! rounds: the faster mode's `|x|` outgrew the hidden one). The observers' part of the floor
+//! is at most twice the largest error of the mode's regular observers in the round
+//! ([`RoundingFloors::observed`]), and a floor at least `max(|z_j|, 1)` excuses nothing
+//! ([`swamped`]): the bound alone called consensus estimates of 0 converged. A run has
+//! converged when every regular node is within tolerance on every mode
+//! ([`ErrorTrace::verdict`]).
 //!
 //! The whole-state error `e_i[k] = xhat_i[k] - x[k]`, `xhat_i[k] = V^-1 zhat_i[k]`, and its
 //! relative form `|e_i[k]| / max(|x[k]|, 1)` (2-norms) are kept beside it, but are not a
@@ -38,15 +42,26 @@ use crate::theory::Theorem1;
 pub const ROUNDING_FLOOR: f64 = 1e-13;
 
 /// The normaliser of a modal error: `max(|z_j|, 1, floor / tol)`, `floor` the mode's
-/// rounding floor ([`RoundingFloors::at`]).
+/// rounding floor ([`RoundingFloors::at`]), while the floor is below `max(|z_j|, 1)`.
+/// A floor at or above it is a mode *swamped* by a faster one's rounding ([`swamped`]): the
+/// floor would excuse an estimate of 0 or of the wrong sign, so it excuses nothing, and the
+/// normaliser is `max(|z_j|, 1)`.
 pub fn mode_scale(z_j: f64, floor: f64, tol: f64) -> f64 {
-    let floor = if tol > 0.0 { floor / tol } else { 0.0 };
     let d = z_j.abs().max(1.0);
-    if floor.is_finite() {
-        d.max(floor)
+    if tol > 0.0 && !swamped(z_j, floor) {
+        d.max(floor / tol)
     } else {
         d
     }
+}
+
+/// Whether a mode of value `z_j` is swamped by its rounding floor `floor`: the floor is at
+/// least `max(|z_j|, 1)` (or not a number), so that rounding alone could account for an
+/// error as large as the mode, and no estimate of it can be told right or wrong from the
+/// terms it is computed from. A pair of such a mode is within tolerance only at
+/// `tol max(|z_j|, 1)`: a verdict does not call an estimate converged that it cannot judge.
+pub fn swamped(z_j: f64, floor: f64) -> bool {
+    floor.is_nan() || floor >= z_j.abs().max(1.0)
 }
 
 /// Every mode's rounding floor (the module doc): `ROUNDING_FLOOR (sum_l |V_jl| |x_l| +
@@ -60,6 +75,8 @@ pub struct RoundingFloors {
     v_abs_rows: Vec<f64>,
     /// `W`, row by row.
     coupling: Vec<f64>,
+    /// Per mode, the regular nodes whose observers see it ([`RoundingFloors::observed`]).
+    observers: Vec<Vec<usize>>,
 }
 
 impl RoundingFloors {
@@ -70,6 +87,7 @@ impl RoundingFloors {
             n,
             v_abs_rows: (0..n * n).map(|i| modal.v[(i / n, i % n)].abs()).collect(),
             coupling: vec![0.0; n * n],
+            observers: vec![Vec::new(); n],
         }
     }
     /// Adds the observers' rounding: a node that measures `y = C x` estimates mode `j` from
@@ -83,8 +101,18 @@ impl RoundingFloors {
     pub fn with_observers(mut self, design: &Design) -> Self {
         let n = self.n;
         self.coupling = vec![0.0; n * n];
-        for (plan, _) in design.plans.iter().zip(&design.regular).filter(|(_, &r)| r) {
+        self.observers = vec![Vec::new(); n];
+        for (i, (plan, _)) in design
+            .plans
+            .iter()
+            .zip(&design.regular)
+            .enumerate()
+            .filter(|(_, (_, &r))| r)
+        {
             let o = &plan.observer;
+            for &j in o.modes.iter().filter(|&&j| j < n) {
+                self.observers[j].push(i);
+            }
             for (cj, &j) in o.modes.iter().enumerate() {
                 for (cc, &c) in o.modes.iter().enumerate() {
                     if j >= n || c >= n {
@@ -107,6 +135,46 @@ impl RoundingFloors {
             .chunks_exact(self.n.max(1))
             .zip(self.coupling.chunks_exact(self.n.max(1)))
             .map(|(v, w)| ROUNDING_FLOOR * (dot(v, x) + dot(w, z)))
+            .collect()
+    }
+    /// Every mode's floor as [`at`](Self::at) gives it, with the observers' part
+    /// (`ROUNDING_FLOOR sum_c W_jc |z_c|`) no larger than twice the largest error of a
+    /// regular node whose observer sees the mode (`errors`: the round's signed modal errors,
+    /// node by node). What [`ErrorTrace`] judges with: a node that estimates the mode by
+    /// consensus takes its values from those observers' estimates, so rounding in their
+    /// innovations leaves it no further off than they are (a factor 2 for the rescaled
+    /// values of earlier rounds and the mean's own rounding). `at`'s bound alone is far
+    /// above what the observers' rounding does (1e5 times, on a review's plant of modes 1.3
+    /// and 1.2 measured in one sensor row): it called converged consensus estimates of 0 of
+    /// a mode the observers knew to 5e-7. An observer keeps the floor it had (its own error
+    /// is at most the largest); a NaN error leaves `at`'s bound.
+    pub fn observed(&self, x: &[f64], z: &[f64], errors: &[f64]) -> Vec<f64> {
+        let n = self.n;
+        let dot = |w: &[f64], u: &[f64]| w.iter().zip(u).map(|(a, b)| a * b.abs()).sum::<f64>();
+        (0..n)
+            .map(|j| {
+                let row = j * n..(j + 1) * n;
+                let (v, w) = (
+                    dot(&self.v_abs_rows[row.clone()], x),
+                    dot(&self.coupling[row], z),
+                );
+                let seen = self.observers[j]
+                    .iter()
+                    .map(|&i| errors.get(i * n + j).map_or(f64::NAN, |e| e.abs()))
+                    .fold(0.0_f64, |m, e| {
+                        if m.is_nan() || e.is_nan() {
+                            f64::NAN
+                        } else {
+                            m.max(e)
+                        }
+                    });
+                // (`at`'s bits when the observers' errors do not lower it.)
+                if 2.0 * seen < ROUNDING_FLOOR * w {
+                    ROUNDING_FLOOR * v + 2.0 * seen
+                } else {
+                    ROUNDING_FLOOR * (v + w)
+                }
+            })
             .collect()
     }
     /// `ROUNDING_FLOOR sum_l |V_jl|`: mode `j`'s floor for a state of size 1.
@@ -135,6 +203,11 @@ pub struct Verdict {
     /// f64 estimator from those terms gets below). A verdict resting on many of them says
     /// so: their absolute errors may be large.
     pub at_floor: usize,
+    /// The regular (node, mode) pairs outside `tol max(|z_j|, 1)` whose mode is swamped
+    /// ([`swamped`]): rounding of a faster mode could account for their whole error, so
+    /// they cannot be judged, and they are not within tolerance (the verdict does not say
+    /// converged). Fewer rounds, before the faster mode outgrows the slower one, resolve it.
+    pub swamped: usize,
     /// The regular (node, mode) pairs judged.
     pub pairs: usize,
 }
@@ -439,6 +512,8 @@ pub struct ErrorTrace {
     v_inv_rows: Vec<f64>,
     /// Every mode's rounding floor, as a function of the round's state.
     floors: RoundingFloors,
+    /// Every mode's floor per slot as the verdict judges with ([`RoundingFloors::observed`]).
+    floor_seen: Vec<f64>,
     err: Vec<f64>,
     err_lanes: Vec<[f64; LANES]>,
     /// Whether the whole-state errors are recorded ([`ErrorTrace::without_state_errors`]).
@@ -535,6 +610,7 @@ impl ErrorTrace {
             modal,
             v_inv_rows,
             floors,
+            floor_seen: Vec::new(),
             err: vec![0.0; n],
             err_lanes: vec![[0.0; LANES]; n],
             state_errors: true,
@@ -678,11 +754,13 @@ impl ErrorTrace {
         }
     }
     /// The bytes a trace keeps per round: what the memory of a run (in `simulate` and in
-    /// `run`'s orchestrator) grows by with every round, `nodes (n + 2) + n + 1` numbers, and
-    /// `n (nodes + 1)` more with [`ErrorTrace::keep_estimates`].
+    /// `run`'s orchestrator) grows by with every round, `nodes (n + 2) + 2 n + 1` numbers
+    /// (the errors, the modal state and the floors judged with), and `n (nodes + 1)` more
+    /// with [`ErrorTrace::keep_estimates`].
     pub fn bytes_per_round(nodes: usize, modes: usize, keep_estimates: bool) -> u64 {
         let (nodes, n) = (nodes as u64, modes as u64);
-        let numbers = nodes * (n + 2) + n + 1 + if keep_estimates { n * (nodes + 1) } else { 0 };
+        let numbers =
+            nodes * (n + 2) + 2 * n + 1 + if keep_estimates { n * (nodes + 1) } else { 0 };
         numbers * std::mem::size_of::<f64>() as u64
     }
     /// The bytes of the per-round records kept so far (their lengths, not capacities).
@@ -696,6 +774,7 @@ impl ErrorTrace {
             + self.modal_err.len()
             + self.state_norm.len()
             + self.modal_state.len()
+            + self.floor_seen.len()
             + states;
         (numbers * std::mem::size_of::<f64>()) as u64
     }
@@ -738,11 +817,7 @@ impl ErrorTrace {
         let Some(s) = self.slot(k) else {
             return f64::NAN;
         };
-        let floor = self
-            .floors_of_slot(s)
-            .get(mode)
-            .copied()
-            .unwrap_or(f64::NAN);
+        let floor = self.seen_floors(s).get(mode).copied().unwrap_or(f64::NAN);
         mode_scale(self.modal_state(k, mode), floor, tol)
     }
     /// The floor the fits of Theorem 1's `beta` and the mean-square errors leave out errors
@@ -765,6 +840,13 @@ impl ErrorTrace {
             _ => f64::NAN,
         }
     }
+    /// The floors a slot is judged with ([`RoundingFloors::observed`]).
+    fn seen_floors(&self, s: usize) -> &[f64] {
+        let n = self.modes();
+        &self.floor_seen[s * n..(s + 1) * n]
+    }
+    /// [`RoundingFloors::at`] of a slot: the bound that the fits of Theorem 1's `beta` and
+    /// the mean-square errors leave out errors under.
     fn floors_of_slot(&self, s: usize) -> Vec<f64> {
         let n = self.modes();
         let z = &self.modal_state[s * n..(s + 1) * n];
@@ -807,10 +889,9 @@ impl ErrorTrace {
             out.resize(self.nodes, f64::NAN);
             return;
         };
-        let floors = self.floors_of_slot(s);
         let scales: Vec<f64> = self.modal_state[s * n..(s + 1) * n]
             .iter()
-            .zip(&floors)
+            .zip(self.seen_floors(s))
             .map(|(&z, &floor)| mode_scale(z, floor, tol))
             .collect();
         let errors = &self.modal_err[s * self.nodes * n..(s + 1) * self.nodes * n];
@@ -837,20 +918,28 @@ impl ErrorTrace {
                 worst: None,
                 max_mode_abs_error: f64::NAN,
                 at_floor: 0,
+                swamped: 0,
                 pairs: 0,
             };
         }
         let k = self.rounds - 1;
         let (mut max_rel, mut worst, mut max_abs) = (0.0_f64, None, 0.0_f64);
         let mut nan = false;
-        let (mut at_floor, mut pairs) = (0, 0);
+        let (mut at_floor, mut swamped_pairs, mut pairs) = (0, 0, 0);
+        let floors = self.slot(k).map(|s| self.seen_floors(s));
         for i in (0..self.nodes).filter(|&i| regular.get(i).copied().unwrap_or(false)) {
             for j in 0..self.modes() {
                 let rel = self.mode_rel_error(k, i, j, tol);
                 let abs = self.modal_error(k, i, j);
                 pairs += 1;
-                if rel < tol && abs >= tol * mode_scale(self.modal_state(k, j), 0.0, tol) {
+                let z = self.modal_state(k, j);
+                let outside = abs >= tol * mode_scale(z, 0.0, tol);
+                if rel < tol && outside {
                     at_floor += 1;
+                }
+                let floor = floors.as_ref().map_or(f64::NAN, |f| f[j]);
+                if outside && swamped(z, floor) && floor.is_finite() {
+                    swamped_pairs += 1;
                 }
                 // A NaN error must show, not vanish in max().
                 if rel.is_nan() {
@@ -878,6 +967,7 @@ impl ErrorTrace {
             worst,
             max_mode_abs_error: max_abs,
             at_floor,
+            swamped: swamped_pairs,
             pairs,
         }
     }
@@ -1000,6 +1090,7 @@ impl Sink for ErrorTrace {
                 self.modal_err.truncate(slots * self.nodes * n);
                 self.state_norm.truncate(slots);
                 self.modal_state.truncate(slots * n);
+                self.floor_seen.truncate(slots * n);
                 if let Some((xs, zs)) = &mut self.states {
                     xs.truncate(slots * n);
                     zs.truncate(slots * self.nodes * n);
@@ -1033,6 +1124,9 @@ impl Sink for ErrorTrace {
         }
         self.state_norm.push(norm(view.x));
         self.modal_state.extend_from_slice(view.z);
+        let errors = &self.modal_err[self.modal_err.len() - self.nodes * n..];
+        let seen = self.floors.observed(view.x, view.z, errors);
+        self.floor_seen.extend_from_slice(&seen);
         self.digest.round(view);
         if matches!(self.retain, Retain::Every(_)) {
             self.kept.push(view.round);

@@ -266,7 +266,10 @@ proptest! {
     fn marginal_modes_are_classified_and_estimated(
         sign in prop_oneof![Just(1.0f64), Just(-1.0f64)],
         others in proptest::collection::btree_set(
-            prop_oneof![Just(-12i32), Just(-6), Just(-3), Just(2), Just(4), Just(7), Just(10), Just(13)],
+            // (None faster than 10/8: at 120 rounds the rounding of 13/8 or -12/8 in node 0's
+            // innovations (1e8 on a mode of size 1) swamps the marginal mode, which then
+            // cannot be judged; the verdict says so and does not call it converged.)
+            prop_oneof![Just(-10i32), Just(-6), Just(-3), Just(2), Just(4), Just(7), Just(9), Just(10)],
             0..3,
         ),
         u in proptest::collection::vec(-1.0..1.0f64, 16),
