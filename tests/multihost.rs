@@ -199,6 +199,49 @@ fn two_concurrent_multihost_runs_do_not_disturb_each_other() {
     }
 }
 
+/// A host whose launcher exits at once (a mistyped netns in `exec`, here `false`): its nodes
+/// are dead at start-up, reported at round 0 as any such death (docs/runtime.md), and the
+/// run ends with its summary. When the launcher's exit won the race with the launch spec's
+/// write, the pipe's SIGPIPE killed the orchestrator without a word (exit 141), three times
+/// in three with `ip netns exec nosuchns`.
+#[test]
+fn a_launcher_that_exits_at_once_leaves_its_nodes_dead_not_the_orchestrator() {
+    let _serial = procs::serial();
+    let text = quickstart(20, None, None);
+    let base = base_port() + 600;
+    let hosts: Vec<HostSpec> = (0..2)
+        .map(|i| HostSpec {
+            name: format!("v{i}"),
+            addr: "127.0.0.1".into(),
+            base: base + 20 * i as u16,
+            exec: if i == 1 {
+                vec!["false".into()]
+            } else {
+                Vec::new()
+            },
+        })
+        .collect();
+    for attempt in 0..3 {
+        let dir = scratch("launcher-exits");
+        let what = format!("a host launched through `false`, attempt {attempt}");
+        let (st, summary, err) = run_hosts(
+            Command::new(procs::orchestrator()),
+            &dir,
+            &what,
+            &text,
+            &hosts_file(&hosts, "v0"),
+        );
+        assert!(
+            st.code().is_some(),
+            "{what}: killed by a signal: {st}\n{err}"
+        );
+        let crashed = &summary["processes"]["crashed"];
+        let dead = crashed.as_array().map_or(0, |c| c.len());
+        assert!(dead > 0, "{what}: no node reported dead: {crashed}\n{err}");
+        assert!(err.contains("died"), "{what}: {err}");
+    }
+}
+
 /// A bad hosts file is refused before anything starts, naming what is wrong.
 #[test]
 fn a_bad_hosts_file_is_refused_with_the_reason() {

@@ -445,11 +445,54 @@ fn spawn(exec: &[String], path: &Path, args: &[&str], launch: &Launch) -> Result
         .spawn()
         .with_context(|| format!("starting {shown}"))?;
     let mut stdin = child.stdin.take().context("child stdin")?;
-    stdin
-        .write_all(&encode(launch))
-        .context("writing the launch spec")?;
+    let written = write_no_sigpipe(&mut stdin, &encode(launch));
     drop(stdin);
+    match written {
+        // A child (or its launcher: `exec = ["false"]`, a netns that does not exist) that
+        // exited before it read its spec closed the pipe: it is a node dead at start-up,
+        // which the run reports at round 0 as it does when the write wins the race
+        // (docs/runtime.md), not an orchestrator killed by SIGPIPE.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => {}
+        r => r.with_context(|| format!("writing the launch spec to {shown}"))?,
+    }
     Ok(child)
+}
+
+/// `w.write_all(bytes)` with SIGPIPE blocked in this thread, and one it raised taken before
+/// the mask is restored: a reader that is gone is an `EPIPE` error here, where the default
+/// action (`main` sets it, for `| head`) killed the orchestrator without a word.
+fn write_no_sigpipe(w: &mut impl Write, bytes: &[u8]) -> std::io::Result<()> {
+    // SAFETY: signal-set operations on local sets, and this thread's own mask; the mask is
+    // restored on every path below.
+    unsafe {
+        let mut pipe: libc::sigset_t = std::mem::zeroed();
+        let mut old: libc::sigset_t = std::mem::zeroed();
+        libc::sigemptyset(&mut pipe);
+        libc::sigaddset(&mut pipe, libc::SIGPIPE);
+        let was_pending = {
+            let mut pending: libc::sigset_t = std::mem::zeroed();
+            libc::sigpending(&mut pending);
+            libc::sigismember(&pending, libc::SIGPIPE) == 1
+        };
+        libc::pthread_sigmask(libc::SIG_BLOCK, &pipe, &mut old);
+        let r = w.write_all(bytes);
+        if r.as_ref()
+            .is_err_and(|e| e.kind() == std::io::ErrorKind::BrokenPipe)
+            && !was_pending
+        {
+            // The SIGPIPE this write raised is pending on this thread: take it.
+            let zero = libc::timespec {
+                tv_sec: 0,
+                tv_nsec: 0,
+            };
+            while libc::sigtimedwait(&pipe, std::ptr::null_mut(), &zero) == -1
+                && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted
+            {
+            }
+        }
+        libc::pthread_sigmask(libc::SIG_SETMASK, &old, std::ptr::null_mut());
+        r
+    }
 }
 
 fn random_key(rng: &mut impl RngCore) -> Key {
