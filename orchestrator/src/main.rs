@@ -405,10 +405,28 @@ fn prepare(
     overrides: &Overrides,
     out: &std::path::Path,
 ) -> Result<scenario::Loaded> {
-    let mut loaded = load::load_with(config, &overrides.set)?;
-    apply(&mut loaded, overrides)?;
+    let loaded = load::load_with(config, &edits(overrides)?)?;
     memory::preflight(&loaded.scenario, overrides.rows(), out)?;
     Ok(loaded)
+}
+
+/// The `--set` edits, then `--seed` and `--rounds` as edits of `seed` and `rounds` (they win
+/// over a `--set` of the same key): the text `scenario.toml` records is then the scenario as
+/// run (it kept the file's seed and rounds), and the parser checks them as it checks the
+/// file's.
+fn edits(o: &Overrides) -> Result<Vec<(String, String)>> {
+    let mut sets = o.set.clone();
+    if let Some(s) = o.seed {
+        sets.push(("seed".into(), s.to_string()));
+    }
+    if let Some(r) = o.rounds {
+        anyhow::ensure!(
+            (1..=100_000_000).contains(&r),
+            "--rounds must be between 1 and 100000000"
+        );
+        sets.push(("rounds".into(), r.to_string()));
+    }
+    Ok(sets)
 }
 
 /// `out` claimed for `loaded`'s results (cleared of an earlier run's).
@@ -418,20 +436,6 @@ fn claim_run(
     out: &std::path::Path,
 ) -> Result<()> {
     outdir::claim(out, Some(&loaded.text), outdir::Kind::Run, overrides.force)
-}
-
-fn apply(loaded: &mut scenario::Loaded, o: &Overrides) -> Result<()> {
-    if let Some(s) = o.seed {
-        loaded.scenario.seed = s;
-    }
-    if let Some(r) = o.rounds {
-        anyhow::ensure!(
-            (1..=100_000_000).contains(&r),
-            "--rounds must be between 1 and 100000000"
-        );
-        loaded.scenario.rounds = r;
-    }
-    Ok(())
 }
 
 /// Prints a sweep's failed points (the first three); true when there are any.

@@ -1279,6 +1279,46 @@ fn scripting_conveniences() {
         (s["rounds"].as_u64(), s["seed"].as_u64()),
         (Some(17), Some(4))
     );
+    // `--rounds` and `--seed` are in the scenario.toml written (it kept the file's), and
+    // win over a `--set` of the same key: that text runs again to the same bits.
+    let o = orchestrator(&[
+        "simulate",
+        "theorem2-worst-case",
+        "--set",
+        "rounds=9",
+        "--rounds",
+        "13",
+        "--seed",
+        "42",
+        "-q",
+        "--force",
+        "--out",
+        dir,
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let summary = |d: &std::path::Path| -> serde_json::Value {
+        serde_json::from_str(&std::fs::read_to_string(d.join("summary.json")).unwrap()).unwrap()
+    };
+    let first = summary(&out);
+    assert_eq!(
+        (first["rounds"].as_u64(), first["seed"].as_u64()),
+        (Some(13), Some(42))
+    );
+    let again = tmp("scripting-again");
+    let o = orchestrator(&[
+        "simulate",
+        out.join("scenario.toml").to_str().unwrap(),
+        "-q",
+        "--out",
+        again.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let second = summary(&again);
+    assert_eq!(second["trace_digest"], first["trace_digest"]);
+    assert_eq!(
+        (second["rounds"].as_u64(), second["seed"].as_u64()),
+        (Some(13), Some(42))
+    );
     let o = orchestrator(&[
         "simulate",
         "hidden-slow-mode",
