@@ -1918,7 +1918,15 @@ fn the_users_files_and_another_scenarios_graphs_are_not_replaced() {
         std::fs::read_to_string(mine.join("graph.dot")).unwrap(),
         dot
     );
-    let o = orchestrator(&["check", "quickstart", "--graph-out", mine.to_str().unwrap()]);
+    // (The run's scenario.toml records its `--rounds 5`: the same edit is the same scenario.)
+    let o = orchestrator(&[
+        "check",
+        "quickstart",
+        "--set",
+        "rounds=5",
+        "--graph-out",
+        mine.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
 }
 
