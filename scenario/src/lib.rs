@@ -226,11 +226,44 @@ struct SystemSpec {
     x0: Vec<f64>,
 }
 
-#[derive(Deserialize)]
-#[serde(untagged)]
+/// Which nodes: a list of ids or a selector (`"all"`, `"a..b"`, `"a..=b"`). Read by hand, not
+/// as an untagged enum, whose error was "data did not match any variant of untagged enum
+/// Nodes".
 enum Nodes {
     List(Vec<usize>),
     Text(String),
+}
+
+impl<'de> Deserialize<'de> for Nodes {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> serde::de::Visitor<'de> for V {
+            type Value = Nodes;
+            fn expecting(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+                f.write_str("a node list: [ids] (0-based), \"all\", \"a..b\" or \"a..=b\"")
+            }
+            fn visit_str<E: serde::de::Error>(self, v: &str) -> Result<Nodes, E> {
+                Ok(Nodes::Text(v.to_string()))
+            }
+            fn visit_seq<A: serde::de::SeqAccess<'de>>(
+                self,
+                mut seq: A,
+            ) -> Result<Nodes, A::Error> {
+                let mut ids = Vec::new();
+                while let Some(id) = seq.next_element::<i64>()? {
+                    let id = usize::try_from(id).map_err(|_| {
+                        serde::de::Error::invalid_value(
+                            serde::de::Unexpected::Signed(id),
+                            &"a node id (0, 1, 2, ...)",
+                        )
+                    })?;
+                    ids.push(id);
+                }
+                Ok(Nodes::List(ids))
+            }
+        }
+        d.deserialize_any(V)
+    }
 }
 
 #[derive(Deserialize)]
@@ -735,8 +768,9 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
         .map(|(k, _)| k.to_string())
         .filter(|k| ["model", "kind", "strategy"].contains(&k.as_str()));
     if let Some(tag) = missing.filter(|_| text[start..].starts_with('[')) {
-        let near = table_keys(text, start)
+        let near = tables_of(text, start)
             .into_iter()
+            .flat_map(|t| table_keys(text, t))
             .map(|(k, at)| (strsim::damerau_levenshtein(&k, &tag), k, at))
             .filter(|(d, _, _)| *d <= 2)
             .min_by_key(|(d, _, _)| *d);
@@ -788,10 +822,12 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
 
 /// The byte range of `key`'s name in the table whose header starts at `header`.
 fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> {
-    table_keys(text, header)
-        .into_iter()
-        .find(|(k, _)| k == key)
-        .map(|(_, at)| at)
+    tables_of(text, header).into_iter().find_map(|t| {
+        table_keys(text, t)
+            .into_iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, at)| at)
+    })
 }
 
 /// The key of the table at `header` whose value is the one serde's error `msg` shows (`invalid
@@ -801,6 +837,23 @@ fn key_in_table(text: &str, header: usize, key: &str) -> Option<(usize, usize)> 
 /// every table of the array is looked in, in order.
 fn culprit(text: &str, header: usize, msg: &str) -> Option<(String, (usize, usize))> {
     let line_of = |at: usize| text[..at].rfind('\n').map_or(0, |i| i + 1);
+    tables_of(text, header).into_iter().find_map(|table| {
+        let (keys, table_end) = table_keys_and_end(text, table);
+        keys.iter().enumerate().find_map(|(i, (key, at))| {
+            let to = keys
+                .get(i + 1)
+                .map_or(table_end, |(_, next)| line_of(next.0));
+            let written = text[at.1..to].trim_start().strip_prefix('=')?;
+            let value = toml::from_str::<toml::Table>(&format!("v = {written}")).ok()?;
+            shown_in(msg, value.get("v")?).then(|| (key.clone(), *at))
+        })
+    })
+}
+
+/// The table whose header starts at `header`, and for an array of tables (`[[adversary]]`)
+/// every later table of the array too, in order: serde reports an error of any of them at
+/// the first one's header.
+fn tables_of(text: &str, header: usize) -> Vec<usize> {
     let head = text[header..].lines().next().unwrap_or("").trim_end();
     let mut tables = vec![header];
     if head.starts_with("[[") {
@@ -812,17 +865,7 @@ fn culprit(text: &str, header: usize, msg: &str) -> Option<(String, (usize, usiz
             }
         }
     }
-    tables.into_iter().find_map(|table| {
-        let (keys, table_end) = table_keys_and_end(text, table);
-        keys.iter().enumerate().find_map(|(i, (key, at))| {
-            let to = keys
-                .get(i + 1)
-                .map_or(table_end, |(_, next)| line_of(next.0));
-            let written = text[at.1..to].trim_start().strip_prefix('=')?;
-            let value = toml::from_str::<toml::Table>(&format!("v = {written}")).ok()?;
-            shown_in(msg, value.get("v")?).then(|| (key.clone(), *at))
-        })
-    })
+    tables
 }
 
 /// Whether `v` (or an element of it) is the value serde's error `msg` shows.

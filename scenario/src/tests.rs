@@ -184,6 +184,29 @@ fn errors_name_the_file_and_the_field() {
             "on its own line: {e}"
         );
     }
+    // A node list of the wrong form says what a node list is, on its line.
+    for (nodes, want) in [
+        ("6", "expected a node list: [ids]"),
+        ("[-1]", "invalid value: integer `-1`, expected a node id"),
+        ("[0.5]", "invalid type: floating point"),
+    ] {
+        let e = err(&format!(
+            "{MINIMAL}\n[[adversary]]\nstrategy = \"silent\"\nnodes = {nodes}\n"
+        ));
+        assert!(e.message.contains(want), "{nodes}: {e}");
+        assert!(
+            e.message.contains(&format!("| nodes = {nodes}")),
+            "{nodes}: {e}"
+        );
+    }
+    let e = err(&MINIMAL.replace("nodes = [0]", "nodes = 0"));
+    assert!(e.message.contains("expected a node list"), "{e}");
+
+    // An unknown key of a later [[adversary]] is shown on its line, not at the first header.
+    let e = err(&format!(
+        "{MINIMAL}\n[[adversary]]\nnodes = [1]\nstrategy = \"silent\"\n[[adversary]]\nnodes = [2]\nstrategy = \"bias\"\nofset = 2.0\n"
+    ));
+    assert!(e.message.contains("| ofset = 2.0"), "{e}");
     let e = err(&MINIMAL.replace("nodes = 3", "nodes = -3"));
     assert!(e.message.contains("`nodes`: invalid value"), "{e}");
     assert!(e.message.contains("| nodes = -3"), "{e}");
