@@ -2683,6 +2683,18 @@ fn sweep_shard(
 /// seed count, rounds or tool version) are refused, and so is a missing or repeated shard.
 pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
     anyhow::ensure!(!dirs.is_empty(), "give the shard directories to merge");
+    // The merged sweep replaces what `out` holds: a shard there would be lost (its raw
+    // results, and with them any later merge), `--force` or not.
+    if let Ok(o) = out.canonicalize() {
+        for d in dirs {
+            anyhow::ensure!(
+                d.canonicalize().ok().as_deref() != Some(o.as_path()),
+                "--out {}: it is one of the shards merged ({}); merging into it would remove that shard's results: give another --out",
+                out.display(),
+                d.display()
+            );
+        }
+    }
     let mut infos: Vec<ShardInfo> = Vec::new();
     let mut text: Option<String> = None;
     for d in dirs {

@@ -270,7 +270,7 @@ enum Command {
         /// shard directories into the sweep, row for row what one machine would write.
         #[arg(long, value_name = "I/N", value_parser = experiment::parse_shard)]
         shard: Option<(u64, u64)>,
-        /// Worker threads, at least 1 (default: all cores).
+        /// Worker threads, at least 1 (default: all cores; at most 8 a core).
         #[arg(long)]
         jobs: Option<usize>,
         /// Write into --out even if it holds another scenario's or another command's results
@@ -665,10 +665,19 @@ fn run() -> Result<ExitCode> {
                 anyhow::bail!("sweep needs CONFIG and --out");
             };
             let loaded = load::load_with(Some(&config), &set)?;
-            if let Some(j) = jobs {
+            if let Some(mut j) = jobs {
                 anyhow::ensure!(j >= 1, "--jobs must be at least 1");
+                // (`--jobs 100000` spent minutes creating threads for a 0.02 s sweep.)
+                let cores = std::thread::available_parallelism().map_or(1, |c| c.get());
+                let cap = 8 * cores;
+                if j > cap {
+                    eprintln!(
+                        "note: --jobs {j} on {cores} cores: {cap} threads (8 a core; more only take turns and cost their start)"
+                    );
+                    j = cap;
+                }
                 rayon::ThreadPoolBuilder::new()
-                    .num_threads(j.max(1))
+                    .num_threads(j)
                     .build_global()
                     .context("setting the number of jobs")?;
             }

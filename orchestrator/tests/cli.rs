@@ -1329,6 +1329,25 @@ fn scripting_conveniences() {
         dir,
     ]);
     assert_eq!(o.status.code(), Some(1));
+    // More jobs than threads can use: capped, said, and the sweep runs (100,000 threads took
+    // minutes to start).
+    let jobs = tmp("scripting-jobs");
+    let o = orchestrator(&[
+        "sweep",
+        "quickstart",
+        "--vary",
+        "rounds=10",
+        "--seeds",
+        "2",
+        "--jobs",
+        "100000",
+        "-q",
+        "--out",
+        jobs.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(o.status.success(), "{err}");
+    assert!(err.contains("note: --jobs 100000 on"), "{err}");
     let o = orchestrator(&["configs", "marginal-mode"]);
     assert!(o.status.success());
     let text = String::from_utf8_lossy(&o.stdout);
@@ -1486,6 +1505,21 @@ fn three_shards_merge_into_the_unsharded_sweep() {
         assert_eq!(a, b, "{f} differs");
     }
     assert!(out.join("merged").join("sweep.png").exists());
+    // Into one of its own shards, even with --force: refused, the shard kept.
+    let o = orchestrator(&[
+        "sweep",
+        "merge",
+        &d("s1"),
+        &d("s2"),
+        &d("s3"),
+        "--out",
+        &format!("{}/", d("s1")),
+        "--force",
+    ]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(err.contains("it is one of the shards merged"), "{err}");
+    assert!(out.join("s1/shard.json").exists() && out.join("s1/samples.jsonl").exists());
     // A damaged record (a seed without its open-loop fractions, or its squared errors): the
     // point's row says so, and nothing panics.
     for (field, empty) in [
