@@ -755,18 +755,21 @@ fn point_row(
     c.push(format!("{worst}"));
     c.push(format!("{}", rho * rho * worst));
     c.push(format!("{rho}"));
+    let holds = crate::check::analyse(loaded)
+        .map(|r| r.guarantee.holds)
+        .unwrap_or(false);
     match (sc.rule, sc.channel) {
         (Rule::ErasureLfse, ChannelModel::Erasure { p }) => {
             let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
             c.push(format!("{}", v.pbar));
             c.push(format!("{}", v.effective));
-            c.push(v.holds().to_string());
+            // Theorem 2 predicts mean-square stability only where its hypotheses hold too
+            // (strong (mf + 1)-robustness, f-locality: `check`'s guarantee); on a graph that
+            // is not robust the row said `true` beside a measured growth of 1.44.
+            c.push((v.holds() && holds).to_string());
         }
         _ => c.extend(["", "", ""].map(String::from)),
     }
-    let holds = crate::check::analyse(loaded)
-        .map(|r| r.guarantee.holds)
-        .unwrap_or(false);
     c.push(holds.to_string());
     c.extend(noise_cells(results, &groups, sc.rounds));
     c.push(String::new());

@@ -635,6 +635,31 @@ fn csv_cells(line: &str) -> Vec<String> {
 
 #[test]
 fn sweep_rows_carry_the_theory_and_resume_without_redoing_work() {
+    // Where Theorem 2's hypotheses fail (node 4 loses a source: not strongly 4-robust),
+    // rho^2 pbar < 1 predicts nothing: `mss_predicted` is false (it was true beside a
+    // measured growth of 1.44).
+    let out = tmp("sweep-not-robust");
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-worst-case",
+        "--set",
+        "graph.edges=[[1, 4], [2, 4], [3, 4], [0, 5], [1, 5], [2, 5], [3, 5]]",
+        "--vary",
+        "channel.p=0.1",
+        "--seeds",
+        "3",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let rows = sweep_rows(&out);
+    let r = &rows[0];
+    assert_eq!(r["guarantee_holds"], "false", "{r:?}");
+    let rho2_pbar: f64 = r["rho2_pbar"].parse().unwrap();
+    assert!(rho2_pbar < 1.0, "{r:?}");
+    assert_eq!(r["mss_predicted"], "false", "{r:?}");
+
     let out = tmp("sweep");
     let args = [
         "sweep",
