@@ -1330,7 +1330,7 @@ impl RunResult {
                 p.node,
                 p.mode,
                 if p.error > 1.0 {
-                    ": above 1, the estimates were pushed further from the state than an estimate of 0"
+                    ": above 1, an estimate was further from the state than 0 is (an attack, or an observer's transient)"
                 } else {
                     ""
                 }
@@ -1467,6 +1467,10 @@ pub fn convergence_line(s: &Summary) -> String {
         "; a noisy plant's errors do not go to 0: see its mean-square errors below"
     } else if !s.converged && !s.guarantee_holds {
         "; the guarantee does not hold for this scenario: check.txt says which condition fails"
+    } else if s.converged && !s.guarantee_holds {
+        // (Past Theorem 2's criterion a run may well converge: the theorem is about the
+        // mean over runs, which the run did not measure.)
+        "; the guarantee does not hold for this scenario (check.txt says which condition fails), so the theory promises nothing of this run or of the mean over runs"
     } else {
         ""
     };

@@ -1354,6 +1354,24 @@ fn scripting_conveniences() {
         dir,
     ]);
     assert_eq!(o.status.code(), Some(1));
+    // A run that converges where the guarantee does not hold (past Theorem 2's criterion)
+    // says that the theory promises nothing of it.
+    let o = orchestrator(&[
+        "simulate",
+        "theorem2-worst-case",
+        "--set",
+        "channel.p=0.6",
+        "--rounds",
+        "40",
+        "--force",
+        "--out",
+        dir,
+    ]);
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        text.contains("converged: yes") && text.contains("the guarantee does not hold"),
+        "{text}"
+    );
     // More jobs than threads can use: capped, said, and the sweep runs (100,000 threads took
     // minutes to start).
     let jobs = tmp("scripting-jobs");
