@@ -174,13 +174,19 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
                 MseTheory::None(_) => None,
             }
         };
+        // `max_tau (l2^tau b + qj sum_{r < tau} l2^r)` over `tau <= T`, the sum carried from
+        // one `tau` to the next in the same order (the same bits as summing it anew for every
+        // `tau`, which was O(T^2): minutes for a noisy plant on a channel of T = 10^4).
         let rescaled = |b: f64| -> f64 {
-            (0..=t)
-                .map(|tau| {
-                    let l2 = lambda * lambda;
-                    l2.powi(tau as i32) * b + qj * (0..tau).map(|r| l2.powi(r as i32)).sum::<f64>()
-                })
-                .fold(0.0, f64::max)
+            let l2 = lambda * lambda;
+            let empty: f64 = std::iter::empty::<f64>().sum();
+            let mut best = 0.0_f64.max(b + qj * empty);
+            let mut sum = 0.0;
+            for tau in 1..=t {
+                sum += l2.powi((tau - 1) as i32);
+                best = best.max(l2.powi(tau as i32) * b + qj * sum);
+            }
+            best
         };
         for q in 1..=medag.depth() {
             for i in (0..nodes).filter(|&i| design.regular[i] && medag.level[i] == Some(q)) {
