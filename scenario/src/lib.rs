@@ -579,6 +579,13 @@ impl Ctx<'_> {
 
     fn nodes(&self, field: &str, sel: &Nodes, n: usize) -> Result<Vec<usize>, ScenarioError> {
         let ids: Vec<usize> = match sel {
+            // (As `"0..0"` is: a selection of no node is a table that does nothing.)
+            Nodes::List(v) if v.is_empty() => {
+                return Err(self.err(
+                    field,
+                    "is an empty list: give the nodes (or leave the table out)",
+                ))
+            }
             Nodes::List(v) => v.clone(),
             Nodes::Text(t) => {
                 let t = t.trim();
@@ -1321,6 +1328,26 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
                 (nodes, Strategy::ConflictingSource { x0: x0.clone() })
             }
         };
+        match &strategy {
+            // (As `--kill-at` past the end is refused: an adversary that never acts is an
+            // honest node under another name, whose run reads as an attack withstood.)
+            Strategy::Crash { at } if *at >= file.rounds => {
+                return Err(ctx.err(
+                    format!("adversary[{g}].at"),
+                    format!(
+                        "is {at}, but the run has rounds 0..{}: the node would never crash",
+                        file.rounds
+                    ),
+                ))
+            }
+            Strategy::Opportunist { quorum: 0, .. } => {
+                return Err(ctx.err(
+                    format!("adversary[{g}].quorum"),
+                    "must be at least 1: the node attacks when fewer than `quorum` regular links are up, so 0 never attacks",
+                ))
+            }
+            _ => {}
+        }
         let finite = strategy.parameters_finite();
         if !finite {
             return Err(ctx.err(
@@ -1358,15 +1385,27 @@ fn parse_impl(text: &str, source: &str, numbered: bool) -> Result<Loaded, Scenar
             ),
         ));
     }
+    if file.name.as_deref().is_some_and(|n| n.trim().is_empty()) {
+        return Err(ctx.err(
+            "name",
+            "is empty: give a name (it titles the outputs), or leave it out for the file's",
+        ));
+    }
+    // Control characters, and the invisible ones that reorder or hide text on a page (bidi
+    // controls, zero-width marks, the byte-order mark).
+    let hidden = |c: char| {
+        c.is_control()
+            || matches!(c, '\u{200B}'..='\u{200F}' | '\u{202A}'..='\u{202E}' | '\u{2066}'..='\u{2069}' | '\u{FEFF}')
+    };
     if let Some((i, c)) = file
         .name
         .as_deref()
-        .and_then(|n| n.chars().enumerate().find(|(_, c)| c.is_control()))
+        .and_then(|n| n.chars().enumerate().find(|&(_, c)| hidden(c)))
     {
         return Err(ctx.err(
             "name",
             format!(
-                "must not hold control characters (U+{:04X} at character {i}); it is printed and put in the pages",
+                "must not hold control or invisible characters (U+{:04X} at character {i}); it is printed and put in the pages",
                 c as u32
             ),
         ));

@@ -233,6 +233,42 @@ tolerance = 0.5
     )
     .is_ok());
 
+    // Tables that would do nothing: an adversary that never acts, an empty node list.
+    for (table, field, want) in [
+        (
+            "[[adversary]]\nnodes = [1]\nstrategy = \"crash\"\nat = 10\n",
+            "adversary[0].at",
+            "would never crash",
+        ),
+        (
+            "[[adversary]]\nnodes = [1]\nstrategy = \"opportunist\"\nquorum = 0\n",
+            "adversary[0].quorum",
+            "0 never attacks",
+        ),
+        (
+            "[[adversary]]\nnodes = []\nstrategy = \"silent\"\n",
+            "adversary[0].nodes",
+            "empty list",
+        ),
+    ] {
+        let e = err(&format!("{MINIMAL}\n{table}"));
+        assert_eq!(e.field.as_deref(), Some(field), "{e}");
+        assert!(e.message.contains(want), "{e}");
+    }
+    let ok = "[[adversary]]\nnodes = [1]\nstrategy = \"crash\"\nat = 9\n";
+    assert!(parse(&format!("{MINIMAL}\n{ok}"), "ok").is_ok());
+    let e = err(&format!(
+        "{MINIMAL}\n[[sensors]]\nnodes = []\nC = [[0.0, 1.0]]\n"
+    ));
+    assert!(e.message.contains("empty list"), "{e}");
+    // An empty name, and invisible characters that reorder a page's text.
+    let e = err(&format!("name = \"\"\n{MINIMAL}"));
+    assert_eq!(e.field.as_deref(), Some("name"));
+    for c in ["\\u202E", "\\uFEFF", "\\u200B"] {
+        let e = err(&format!("name = \"run{c}x\"\n{MINIMAL}"));
+        assert!(e.message.contains("invisible characters"), "{c}: {e}");
+    }
+
     // A name is printed and put in the pages: no control characters.
     let e = err(&format!("name = \"run\\u0000x\"\n{MINIMAL}"));
     assert_eq!(e.field.as_deref(), Some("name"));
