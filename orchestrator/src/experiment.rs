@@ -77,6 +77,20 @@ pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
             values.len()
         ));
     }
+    // The same value twice (`0.1,0.10` too) would run the same point twice, with one id and
+    // two rows.
+    let parsed: Vec<Option<toml::Value>> = values.iter().map(|x| literal(x).ok()).collect();
+    for (b, vb) in parsed.iter().enumerate() {
+        if let Some(a) = (0..b).find(|&a| vb.is_some() && parsed[a] == *vb) {
+            return Err(format!(
+                "`{s}`: value {} (`{}`) is value {} (`{}`) again: each point runs once",
+                b + 1,
+                values[b],
+                a + 1,
+                values[a]
+            ));
+        }
+    }
     Ok(Vary { key, values })
 }
 
@@ -2423,6 +2437,17 @@ mod tests {
         assert!(parse_vary("channel.p=0.1,,0.2")
             .unwrap_err()
             .contains("value 2 of 3 is empty"));
+        // The same value twice, as written or as TOML reads it.
+        for dup in [
+            "channel.p=0.1,0.2,0.1",
+            "channel.p=0.1,0.10",
+            "x=[1, 2],[1,2]",
+            "a=silent,silent",
+        ] {
+            let e = parse_vary(dup).unwrap_err();
+            assert!(e.contains("again: each point runs once"), "{dup}: {e}");
+        }
+        assert!(parse_vary("channel.p=0.1,0.01").is_ok());
         // A strategy replaces the old strategy's parameters but keeps the nodes.
         let qs = scenario::embedded("quickstart").unwrap();
         for v in ["\"stealthy\"", "stealthy"] {
