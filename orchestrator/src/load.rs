@@ -42,6 +42,27 @@ pub fn load_with(config: Option<&str>, sets: &[(String, String)]) -> Result<Load
     )?)
 }
 
+/// The largest scenario file read (a 10,000-node graph given edge by edge is a few MB).
+const MAX_SCENARIO_BYTES: u64 = 64 << 20;
+
+/// The file's text, refused past [`MAX_SCENARIO_BYTES`]: `check /dev/zero` read until the
+/// machine's 24 GB were gone.
+fn read_capped(path: &Path) -> Result<String> {
+    use std::io::Read;
+    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let mut bytes = Vec::new();
+    file.take(MAX_SCENARIO_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .with_context(|| format!("reading {}", path.display()))?;
+    anyhow::ensure!(
+        bytes.len() as u64 <= MAX_SCENARIO_BYTES,
+        "{}: over {} MiB, too large for a scenario file (is it one?)",
+        path.display(),
+        MAX_SCENARIO_BYTES >> 20
+    );
+    String::from_utf8(bytes).with_context(|| format!("reading {}: not UTF-8 text", path.display()))
+}
+
 /// `None`: the embedded quickstart. A path that exists: that file. Otherwise, for a bare
 /// name (`quickstart`, `quickstart.toml`, `configs/quickstart.toml`), the embedded scenario of
 /// that name.
@@ -56,8 +77,7 @@ pub fn load(config: Option<&str>) -> Result<Loaded> {
     // mistyped directory must not silently run another experiment.
     let bare = !arg.contains('/') || (arg.starts_with("configs/") && arg.matches('/').count() == 1);
     if path.exists() || !bare {
-        let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let text = read_capped(path)?;
         return Ok(scenario::parse(&text, &path.display().to_string())?);
     }
     let stem = path

@@ -382,6 +382,12 @@ fn bad_input_is_a_clear_error_with_exit_2() {
         assert!(!out.join("summary.json").exists());
     }
 
+    // A "scenario" that never ends is refused at a size, not read until memory is gone.
+    let o = orchestrator(&["check", "/dev/zero"]);
+    assert_eq!(o.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("too large for a scenario file"), "{err}");
+
     // An output the disk has no room for is not bad input: exit 4, said so (/dev/full
     // answers every write with "no space left on device").
     let out = dir.join("full-run");

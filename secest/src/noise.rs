@@ -41,6 +41,8 @@ pub enum NoiseError {
     NotPsd { what: String, lambda: f64 },
     #[error("{what}: every entry must be finite")]
     NotFinite { what: String },
+    #[error("{what}: the entry {value:e} is too large: entries must be at most 1e150 in magnitude, as those of A, C and x0")]
+    TooLarge { what: String, value: f64 },
     #[error("measurement noise given for {got} nodes, the system has {expected}")]
     Nodes { expected: usize, got: usize },
 }
@@ -65,6 +67,10 @@ impl Covariance {
         }
         if sigma.iter().any(|v| !v.is_finite()) {
             return Err(NoiseError::NotFinite { what });
+        }
+        // (As A, C and x0: a variance of 1e300 ran, its MSE ratio printed in 150 digits.)
+        if let Some(&v) = sigma.iter().find(|v| v.abs() > crate::model::MAX_ENTRY) {
+            return Err(NoiseError::TooLarge { what, value: v });
         }
         let n = sigma.nrows();
         let scale = sigma.norm().max(f64::MIN_POSITIVE);
@@ -274,6 +280,9 @@ mod tests {
         assert!(matches!(e, Err(NoiseError::NotSquare { .. })), "{e:?}");
         let e = Covariance::new("q", DMatrix::from_element(1, 1, f64::NAN));
         assert!(matches!(e, Err(NoiseError::NotFinite { .. })), "{e:?}");
+        let e = Covariance::new("q", DMatrix::identity(2, 2) * 1e300);
+        assert!(matches!(e, Err(NoiseError::TooLarge { .. })), "{e:?}");
+        assert!(Covariance::new("q", DMatrix::identity(2, 2) * 1e150).is_ok());
         let q = Covariance::scalar("q", 2, 1.0).unwrap();
         let r = Covariance::scalar("r", 1, 1.0).unwrap();
         assert!(matches!(
