@@ -36,8 +36,19 @@ pub fn parse_vary(s: &str) -> std::result::Result<Vary, String> {
     }
     let mut values = Vec::new();
     let (mut depth, mut quote, mut cur) = (0i32, None::<char>, String::new());
+    // Inside a basic ("...") string a backslash escapes the next character (`\"`), as in TOML.
+    let mut escaped = false;
     for c in v.chars() {
+        if escaped {
+            escaped = false;
+            cur.push(c);
+            continue;
+        }
         match (c, quote) {
+            ('\\', Some('"')) => {
+                escaped = true;
+                cur.push(c);
+            }
             ('"' | '\'', None) => {
                 quote = Some(c);
                 cur.push(c);
@@ -103,7 +114,15 @@ fn literal(v: &str) -> Result<toml::Value> {
         Ok(mut t) => Ok(t
             .remove("v")
             .unwrap_or_else(|| toml::Value::String(v.into()))),
-        Err(e) if v.contains(['[', ']', '{', '}', '"', '\'']) => {
+        // (A number TOML cannot read, `99999999999999999999` past i64, is no bare word:
+        // as a string it was reported as "invalid type: string".)
+        Err(e)
+            if v.contains(['[', ']', '{', '}', '"', '\''])
+                || v.trim_start_matches(['+', '-'])
+                    .starts_with(|c: char| c.is_ascii_digit())
+                    && v.chars()
+                        .all(|c| c.is_ascii_digit() || "+-._eE".contains(c)) =>
+        {
             let why = e.message().trim().replace('\n', ": ");
             bail!("`{v}` is not a TOML value: {why}")
         }
@@ -522,10 +541,10 @@ fn check_point_rounds(loaded: &scenario::Loaded, opts: &SweepOptions, at: &[u64]
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
     }
-    if let Some((_, b)) = opts.mss_rounds {
+    if let Some((a, b)) = opts.mss_rounds {
         anyhow::ensure!(
             b < sc.rounds,
-            "--mss-rounds ..{b}: this point has rounds 0..{}",
+            "--mss-rounds {a}..{b}: this point has rounds 0..{}",
             sc.rounds
         );
     }
@@ -2448,6 +2467,11 @@ mod tests {
             assert!(e.contains("again: each point runs once"), "{dup}: {e}");
         }
         assert!(parse_vary("channel.p=0.1,0.01").is_ok());
+        // An escaped quote inside a basic string does not end it.
+        assert_eq!(
+            parse_vary(r#"name="a\"b",c"#).unwrap().values,
+            vec![r#""a\"b""#, "c"]
+        );
         // A strategy replaces the old strategy's parameters but keeps the nodes.
         let qs = scenario::embedded("quickstart").unwrap();
         for v in ["\"stealthy\"", "stealthy"] {

@@ -763,6 +763,12 @@ fn run() -> Result<ExitCode> {
                 println!("  wrote {}", p.display());
             }
             let table = std::fs::read_to_string(out.join("pbar-table.csv"))?;
+            // (`{rho}` of 1e308 printed 309 digits.)
+            let rho = if rho != 0.0 && !(1e-4..1e6).contains(&rho.abs()) {
+                format!("{rho:e}")
+            } else {
+                format!("{rho}")
+            };
             print!("largest tolerable erasure probability (rho = {rho}, f = {f}):\n{table}");
             Ok(ExitCode::SUCCESS)
         }
