@@ -934,7 +934,7 @@ fn a_sweep_over_rounds_reports_each_point_at_its_own_end() {
         ),
         (
             ["--mss-rounds", "5..60"],
-            "point rounds=40: --mss-rounds ..60: this point has rounds 0..40 (and 1 more point)",
+            "point rounds=40: --mss-rounds 5..60: this point has rounds 0..40 (and 1 more point)",
         ),
     ] {
         let (o, dir) = sweep("rounds=40,50,120", &extra, "short");
