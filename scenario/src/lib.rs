@@ -808,6 +808,7 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
             msg = format!("`{key}`: {msg}");
         }
     }
+    let msg = plain_types(&msg);
     let end = end.max(start);
     let line_start = text[..start].rfind('\n').map_or(0, |i| i + 1);
     let line_end = text[start..].find('\n').map_or(text.len(), |i| start + i);
@@ -825,6 +826,38 @@ fn toml_error(e: &toml::de::Error, text: &str, numbered: bool) -> String {
     } else {
         format!("TOML parse error in this line of the rewritten scenario:\n  | {line}\n  | {caret}\n{msg}")
     }
+}
+
+/// serde's names of Rust types in a message (`expected u64`, `struct SensorSpec with 3
+/// elements`, `untagged enum CovSpec`) in the file's terms.
+fn plain_types(msg: &str) -> String {
+    let mut out = msg.to_string();
+    for (rust, plain) in [
+        (
+            "untagged enum CovSpec",
+            "a variance (a number) or a covariance matrix",
+        ),
+        ("expected usize", "expected a whole number, 0 or more"),
+        ("expected u64", "expected a whole number, 0 or more"),
+        ("expected u32", "expected a whole number, 0 or more"),
+        ("expected i64", "expected a whole number"),
+        ("expected f64", "expected a number"),
+    ] {
+        out = out.replace(rust, plain);
+    }
+    // `struct XSpec`, `internally tagged enum XSpec`, `enum XSpec`: a table of the file.
+    for kind in ["internally tagged enum ", "struct ", "enum "] {
+        while let Some(at) = out.find(kind) {
+            let name_end = out[at + kind.len()..]
+                .find(|c: char| !c.is_ascii_alphanumeric())
+                .map_or(out.len(), |i| at + kind.len() + i);
+            if !out[at + kind.len()..name_end].ends_with("Spec") {
+                break;
+            }
+            out.replace_range(at..name_end, "a table");
+        }
+    }
+    out
 }
 
 /// The byte range of `key`'s name in the table whose header starts at `header`.

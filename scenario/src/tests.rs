@@ -209,7 +209,18 @@ fn errors_name_the_file_and_the_field() {
     assert!(e.message.contains("| ofset = 2.0"), "{e}");
     let e = err(&MINIMAL.replace("nodes = 3", "nodes = -3"));
     assert!(e.message.contains("`nodes`: invalid value"), "{e}");
+    // In the file's terms, not Rust's.
+    assert!(
+        e.message.contains("expected a whole number, 0 or more"),
+        "{e}"
+    );
     assert!(e.message.contains("| nodes = -3"), "{e}");
+    let e = err(&format!(
+        "sensors = [1, 2]\n{}",
+        MINIMAL.replace("[[sensors]]\nnodes = [0]\nC = [[1.0, 0.0]]", "")
+    ));
+    assert!(e.message.contains("expected a table"), "{e}");
+    assert!(!e.message.contains("Spec"), "{e}");
 
     // A tolerance that calls an estimate of 0 converged; 0.5 is still taken.
     for bad in ["1.0", "1e308"] {
