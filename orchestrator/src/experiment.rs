@@ -162,6 +162,13 @@ fn set_in(v: &mut toml::Value, parts: &[&str], key: &str, value: toml::Value) ->
         table.insert(name.to_string(), value);
         return Ok(());
     }
+    // An entry of something the scenario does not have (`system.A[0][0]` of a scenario
+    // given by `eigenvalues`): say that, not "`A` is not an array".
+    if !indices.is_empty() && !table.contains_key(name) {
+        bail!(
+            "`{key}`: the scenario has no `{name}` to index into (give it whole: `{name}=[...]`)"
+        );
+    }
     let mut target = table
         .entry(name.to_string())
         .or_insert_with(|| toml::Value::Table(toml::Table::new()));
@@ -2435,6 +2442,7 @@ mod tests {
             ("system.A[1][9]", "`A[1]` has 3 entries, no [9]"),
             ("system.A[1][x]", "bad index `x`"),
             ("system.A[0][0][0]", "`A[0][0]` is not an array"),
+            ("system.B[0][0]", "the scenario has no `B` to index into"),
             ("system.A[0", "bad index"),
         ] {
             let e = point_text(
