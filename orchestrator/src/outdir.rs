@@ -122,6 +122,21 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
             );
         }
     }
+    // An empty or truncated sweep.csv gave a page of the old figures and no table, exit 0.
+    let sweep = dir.join("sweep.csv");
+    if sweep.exists() {
+        let text = std::fs::read_to_string(&sweep)
+            .with_context(|| format!("reading {}", sweep.display()))?;
+        let mut lines = text.lines();
+        let header_ok = lines.next().is_some_and(|h| h.starts_with("point,"));
+        if !header_ok || lines.next().is_none() {
+            bail!(
+                "{}: {} (not a sweep of this tool's, or damaged): nothing to report from it; run the sweep again",
+                sweep.display(),
+                if header_ok { "a header and no row" } else { "no sweep.csv header" }
+            );
+        }
+    }
     Ok(())
 }
 

@@ -1397,6 +1397,23 @@ fn scripting_conveniences() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(o.status.success(), "{err}");
     assert!(err.contains("note: --jobs 100000 on"), "{err}");
+    // `report` of a sweep whose sweep.csv is empty, or only a header: refused, the page kept.
+    let page = std::fs::read_to_string(jobs.join("index.html")).unwrap();
+    let csv = std::fs::read_to_string(jobs.join("sweep.csv")).unwrap();
+    for cut in [
+        String::new(),
+        csv.lines().next().unwrap().to_string() + "\n",
+    ] {
+        std::fs::write(jobs.join("sweep.csv"), &cut).unwrap();
+        let o = orchestrator(&["report", jobs.to_str().unwrap()]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{err}");
+        assert!(err.contains("nothing to report from it"), "{err}");
+        assert_eq!(
+            std::fs::read_to_string(jobs.join("index.html")).unwrap(),
+            page
+        );
+    }
     let o = orchestrator(&["configs", "marginal-mode"]);
     assert!(o.status.success());
     let text = String::from_utf8_lossy(&o.stdout);
