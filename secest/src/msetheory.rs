@@ -179,6 +179,7 @@ pub fn steady_mse_theory(sc: &Scenario, design: &Design) -> Option<Vec<Vec<MseTh
         // `tau`, which was O(T^2): minutes for a noisy plant on a channel of T = 10^4).
         let rescaled = |b: f64| -> f64 {
             let l2 = lambda * lambda;
+            // (`tau = 0` adds `qj` times the empty sum, whatever sign of 0 `Sum` starts at.)
             let empty: f64 = std::iter::empty::<f64>().sum();
             let mut best = 0.0_f64.max(b + qj * empty);
             let mut sum = 0.0;

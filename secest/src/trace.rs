@@ -130,12 +130,21 @@ impl RoundingFloors {
     }
     /// Every mode's floor for the state `x` and its modal coordinates `z`.
     pub fn at(&self, x: &[f64], z: &[f64]) -> Vec<f64> {
-        let dot = |w: &[f64], u: &[f64]| w.iter().zip(u).map(|(a, b)| a * b.abs()).sum::<f64>();
-        self.v_abs_rows
-            .chunks_exact(self.n.max(1))
-            .zip(self.coupling.chunks_exact(self.n.max(1)))
-            .map(|(v, w)| ROUNDING_FLOOR * (dot(v, x) + dot(w, z)))
+        (0..self.n)
+            .map(|j| {
+                let (v, w) = self.terms(j, x, z);
+                ROUNDING_FLOOR * (v + w)
+            })
             .collect()
+    }
+    /// Mode `j`'s two sums, `sum_l |V_jl| |x_l|` and `sum_c W_jc |z_c|`.
+    fn terms(&self, j: usize, x: &[f64], z: &[f64]) -> (f64, f64) {
+        let dot = |w: &[f64], u: &[f64]| w.iter().zip(u).map(|(a, b)| a * b.abs()).sum::<f64>();
+        let row = j * self.n..(j + 1) * self.n;
+        (
+            dot(&self.v_abs_rows[row.clone()], x),
+            dot(&self.coupling[row], z),
+        )
     }
     /// Every mode's floor as [`at`](Self::at) gives it, with the observers' part
     /// (`ROUNDING_FLOOR sum_c W_jc |z_c|`) no larger than twice the largest error of a
@@ -150,14 +159,9 @@ impl RoundingFloors {
     /// is at most the largest); a NaN error leaves `at`'s bound.
     pub fn observed(&self, x: &[f64], z: &[f64], errors: &[f64]) -> Vec<f64> {
         let n = self.n;
-        let dot = |w: &[f64], u: &[f64]| w.iter().zip(u).map(|(a, b)| a * b.abs()).sum::<f64>();
         (0..n)
             .map(|j| {
-                let row = j * n..(j + 1) * n;
-                let (v, w) = (
-                    dot(&self.v_abs_rows[row.clone()], x),
-                    dot(&self.coupling[row], z),
-                );
+                let (v, w) = self.terms(j, x, z);
                 let seen = self.observers[j]
                     .iter()
                     .map(|&i| errors.get(i * n + j).map_or(f64::NAN, |e| e.abs()))
