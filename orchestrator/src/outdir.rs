@@ -121,6 +121,13 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
                 summary.display()
             );
         }
+        // An edited one (`"rounds": -1`) gave a page of it as it was.
+        if let Some(why) = crate::report::summary_problem(&v) {
+            bail!(
+                "{}: {why} (damaged or edited; this tool never writes that): nothing to report from it; run it again",
+                summary.display()
+            );
+        }
     }
     // An empty or truncated sweep.csv gave a page of the old figures and no table, exit 0.
     let sweep = dir.join("sweep.csv");

@@ -78,6 +78,349 @@ fn page_summary(text: &str) -> Option<Value> {
     Some(v)
 }
 
+/// What a value of `summary.json` must be for the page to show it as this tool wrote it.
+#[derive(Clone, Copy)]
+enum Want {
+    /// A whole number, 0 or more (a count, a round, a node, a seed).
+    Count,
+    /// A number, or null (a NaN or an infinity is written as null).
+    Number,
+    /// A number 0 or more (an error, a rate, a time), or null.
+    NonNegative,
+    Text,
+    Bool,
+    /// The value, or null.
+    Maybe(&'static Want),
+    List(&'static Want),
+    /// An object whose fields, where present, are as given (others are not read).
+    Fields(&'static [(&'static str, Want)]),
+}
+
+impl Want {
+    fn what(self) -> String {
+        match self {
+            Want::Count => "a whole number, 0 or more".into(),
+            Want::Number => "a number or null".into(),
+            Want::NonNegative => "a number 0 or more, or null".into(),
+            Want::Text => "a string".into(),
+            Want::Bool => "true or false".into(),
+            Want::Maybe(w) => format!("{} or null", w.what()),
+            Want::List(_) => "a list".into(),
+            Want::Fields(_) => "an object".into(),
+        }
+    }
+}
+
+use Want::{Bool, Count, Fields, List, Maybe, NonNegative, Number, Text};
+
+const REFUSALS: &[(&str, Want)] = &[
+    ("undecodable", Count),
+    ("wrong_run", Count),
+    ("bad_mac", Count),
+    ("oversized", Count),
+    ("replayed", Count),
+];
+
+const REFUSALS_BY: &[(&str, Want)] = &[
+    ("process", Text),
+    ("undecodable", Count),
+    ("wrong_run", Count),
+    ("bad_mac", Count),
+    ("oversized", Count),
+    ("replayed", Count),
+];
+
+const DEADLINE: &[(&str, Want)] = &[
+    ("period_ms", NonNegative),
+    ("window", Count),
+    (
+        "network",
+        Fields(&[
+            ("frames", Count),
+            ("on_time", Count),
+            ("late", Count),
+            ("lost", Count),
+            ("expired", Count),
+            ("loss_rate", NonNegative),
+            ("loss_ci95", List(&NonNegative)),
+        ]),
+    ),
+    (
+        "per_link",
+        List(&Fields(&[
+            ("from", Count),
+            ("to", Count),
+            ("on_time", Count),
+            ("late", List(&Count)),
+            ("late_mean_rounds", NonNegative),
+            ("lost", Count),
+            ("expired", Count),
+            ("loss_rate", NonNegative),
+        ])),
+    ),
+    ("unreported_links", List(&Count)),
+    (
+        "per_node",
+        List(&Fields(&[
+            ("node", Count),
+            ("missing_reports", Count),
+            ("missing_at_end", Bool),
+            ("in_loss_rate", NonNegative),
+            ("open_loop_fraction", NonNegative),
+            ("pbar_predicted", NonNegative),
+            ("measurements_predicted", Maybe(&Count)),
+        ])),
+    ),
+    ("late_reports", Count),
+    ("truth_missing", Count),
+];
+
+const PROCESSES: &[(&str, Want)] = &[
+    ("run_id", Text),
+    ("rounds_completed", Count),
+    ("interrupted", Bool),
+    ("aborted", Maybe(&Text)),
+    (
+        "crashed",
+        List(&Fields(&[("node", Count), ("round", Count)])),
+    ),
+    ("auth_failures", Count),
+    ("bad_frames", Count),
+    ("refused", Fields(REFUSALS)),
+    ("refused_by", List(&Fields(REFUSALS_BY))),
+    ("ipc_losses", Count),
+    ("leftover_shm", List(&Text)),
+    (
+        "timing",
+        Fields(&[
+            ("launch_seconds", NonNegative),
+            ("rounds_seconds", NonNegative),
+            ("rounds_cpu_seconds", NonNegative),
+            ("rounds_sleeps", List(&Count)),
+        ]),
+    ),
+    ("deadline", Fields(DEADLINE)),
+];
+
+const NOISE: &[(&str, Want)] = &[
+    ("from_round", Count),
+    ("rounds_counted", Count),
+    (
+        "centralized",
+        Maybe(&List(&Fields(&[
+            ("mode", Count),
+            ("measured_mse", NonNegative),
+            ("predicted_mse", NonNegative),
+        ]))),
+    ),
+    ("max_mse_ratio", NonNegative),
+    (
+        "theory",
+        Fields(&[
+            ("exact", Count),
+            ("exact_ratio_min", NonNegative),
+            ("exact_ratio_max", NonNegative),
+            ("bounds", Count),
+            ("bounds_hold", Count),
+            ("bound_ratio_max", NonNegative),
+            ("no_statement", Count),
+            ("reasons", List(&Text)),
+        ]),
+    ),
+    (
+        "per_node",
+        List(&Fields(&[
+            ("node", Count),
+            ("role", Text),
+            ("mse", List(&NonNegative)),
+            ("ratio", List(&NonNegative)),
+            ("theory", List(&Text)),
+            ("theory_mse", List(&NonNegative)),
+        ])),
+    ),
+];
+
+const NODE: &[(&str, Want)] = &[
+    ("node", Count),
+    ("role", Text),
+    ("final_max_mode_error", NonNegative),
+    ("final_abs_error", NonNegative),
+    ("final_rel_error", NonNegative),
+    (
+        "modes",
+        List(&Fields(&[
+            ("mode", Count),
+            ("lambda", Number),
+            ("abs", NonNegative),
+            ("kind", Text),
+            ("role", Text),
+            ("level", Maybe(&Count)),
+            ("final_abs_error", NonNegative),
+            ("final_rel_error", NonNegative),
+        ])),
+    ),
+    ("observer_spectral_radius", NonNegative),
+    (
+        "counters",
+        Fields(&[
+            ("messages", Count),
+            ("undecodable", Count),
+            ("malformed", Count),
+            ("future_stamps", Count),
+            ("non_finite_values", Count),
+            ("open_loop_updates", Count),
+            ("held_updates", Count),
+        ]),
+    ),
+];
+
+/// `summary.json` (`crate::summary::Summary`) as far as the page reads it: not the
+/// channel's per-link counts, which it does not show.
+const SUMMARY: &[(&str, Want)] = &[
+    ("scenario", Text),
+    ("source", Text),
+    ("tool_version", Text),
+    ("scenario_blake3", Text),
+    ("description", Maybe(&Text)),
+    ("mode", Text),
+    ("rounds", Count),
+    ("seed", Count),
+    ("f", Count),
+    ("rule", Text),
+    ("m", Count),
+    ("threshold", Count),
+    ("converged", Bool),
+    ("guarantee_holds", Bool),
+    ("tolerance", NonNegative),
+    ("final_max_mode_error", NonNegative),
+    (
+        "worst_mode",
+        Maybe(&Fields(&[
+            ("node", Count),
+            ("mode", Count),
+            ("lambda", Number),
+        ])),
+    ),
+    ("final_max_mode_abs_error", NonNegative),
+    ("modes_at_floor", Count),
+    ("modes_swamped", Count),
+    ("modes_judged", Count),
+    ("settled_from_round", Maybe(&Count)),
+    (
+        "peak_mode_error",
+        Maybe(&Fields(&[
+            ("error", NonNegative),
+            ("round", Count),
+            ("node", Count),
+            ("mode", Count),
+        ])),
+    ),
+    ("final_max_rel_error", NonNegative),
+    ("final_max_abs_error", NonNegative),
+    ("per_node", List(&Fields(NODE))),
+    (
+        "adversaries",
+        List(&Fields(&[
+            ("node", Count),
+            ("strategy", Text),
+            ("detail", Text),
+            ("transport", Text),
+        ])),
+    ),
+    (
+        "channel",
+        Fields(&[
+            ("model", Text),
+            ("sent", Count),
+            ("delivered", Count),
+            ("on_time", Count),
+            ("delayed", Count),
+            ("dropped", Count),
+            ("in_flight", Count),
+        ]),
+    ),
+    ("wall_seconds", NonNegative),
+    ("trace_digest", Text),
+    ("rows_every", Count),
+    ("processes", Fields(PROCESSES)),
+    ("noise", Fields(NOISE)),
+];
+
+/// A value as an error message shows it: short JSON as it is, else what it is.
+fn shown(v: &Value) -> String {
+    let text = v.to_string();
+    if text.chars().count() <= 40 {
+        return text;
+    }
+    match v {
+        Value::Array(a) => format!("a list of {}", a.len()),
+        Value::Object(_) => "an object".into(),
+        Value::String(_) => "a long string".into(),
+        _ => text.chars().take(40).collect::<String>() + "...",
+    }
+}
+
+/// The first value of `v` at `path` that is not what `want` says, as `path` and why.
+/// `all`: every field must be there (what this tool writes; a summary of an older version
+/// may lack some, which the page shows as missing).
+fn mismatch(v: &Value, want: Want, path: &str, all: bool) -> Option<(String, String)> {
+    let fits = match want {
+        Count => v.is_u64(),
+        Number => v.is_number() || v.is_null(),
+        NonNegative => v.is_null() || v.as_f64().is_some_and(|x| x >= 0.0),
+        Text => v.is_string(),
+        Bool => v.is_boolean(),
+        Maybe(w) => {
+            let (at, why) = mismatch(v, *w, path, all).filter(|_| !v.is_null())?;
+            // The value itself (not one inside it): "... or null".
+            return Some(if at == path {
+                let why = format!("is {}, not {}", shown(v), want.what());
+                (at, why)
+            } else {
+                (at, why)
+            });
+        }
+        List(w) => {
+            let Some(items) = v.as_array() else {
+                return Some((path.into(), format!("is {}, not {}", shown(v), want.what())));
+            };
+            return items
+                .iter()
+                .enumerate()
+                .find_map(|(i, x)| mismatch(x, *w, &format!("{path}[{i}]"), all));
+        }
+        Fields(fields) => {
+            let Some(map) = v.as_object() else {
+                return Some((path.into(), format!("is {}, not {}", shown(v), want.what())));
+            };
+            return fields.iter().find_map(|(key, w)| {
+                let at = if path.is_empty() {
+                    (*key).to_string()
+                } else {
+                    format!("{path}.{key}")
+                };
+                match map.get(*key) {
+                    Some(x) => mismatch(x, *w, &at, all),
+                    None if all => Some((at, "is missing".into())),
+                    None => None,
+                }
+            });
+        }
+    };
+    (!fits).then(|| (path.into(), format!("is {}, not {}", shown(v), want.what())))
+}
+
+/// Why the page cannot show `summary` (parsed `summary.json`) as this tool wrote it: the
+/// first field, by its path (`rounds`, `per_node[3].counters.messages`), that holds what
+/// the tool never writes there (`"rounds": -1`, a count as a string). `None` when every
+/// field the page reads is of its kind (fields it lacks are shown as missing).
+pub fn summary_problem(summary: &Value) -> Option<String> {
+    if !summary.is_object() {
+        return Some("not a JSON object".into());
+    }
+    mismatch(summary, Fields(SUMMARY), "", false).map(|(at, why)| format!("`{at}` {why}"))
+}
+
 /// Writes `dir/index.html` from what `dir` holds; returns its path.
 /// The most rows a per-node table of the page has: a large network's page lists the nodes
 /// with the largest `key`, in node order, and says where the others are.
@@ -791,6 +1134,148 @@ mod tests {
             .filter_map(|b| b["e"].as_f64())
             .fold(0.0, f64::max);
         assert!(shown_min > hidden_max, "{shown_min} {hidden_max}");
+    }
+
+    /// A summary edited to hold what the tool never writes there is named by its field:
+    /// `"rounds": -1` gave a page of "-1 rounds". Fields it lacks (an older version's) and
+    /// nulls where a number may be NaN pass.
+    #[test]
+    fn an_edited_summary_is_named_by_its_field() {
+        let good = json!({
+            "scenario": "s", "converged": true, "rounds": 10, "tolerance": 1e-6,
+            "final_max_mode_error": null, "worst_mode": null, "settled_from_round": 3,
+            "per_node": [{"node": 0, "role": "regular", "modes": [{"mode": 0, "lambda": -0.5, "level": null}],
+                          "counters": {"messages": 4}}],
+            "channel": {"sent": 3, "per_link": [{"from": -1}]},
+        });
+        assert_eq!(super::summary_problem(&good), None);
+        for (path, bad, says) in [
+            (
+                "/rounds",
+                json!(-1),
+                "`rounds` is -1, not a whole number, 0 or more",
+            ),
+            ("/rounds", json!(2.5), "`rounds` is 2.5, not a whole number"),
+            (
+                "/rounds",
+                json!("10"),
+                "`rounds` is \"10\", not a whole number",
+            ),
+            (
+                "/converged",
+                json!("yes"),
+                "`converged` is \"yes\", not true or false",
+            ),
+            (
+                "/tolerance",
+                json!(-1e-6),
+                "`tolerance` is -1e-6, not a number 0 or more",
+            ),
+            ("/scenario", json!(3), "`scenario` is 3, not a string"),
+            (
+                "/settled_from_round",
+                json!(-3),
+                "`settled_from_round` is -3, not a whole number, 0 or more or null",
+            ),
+            (
+                "/worst_mode",
+                json!({"node": "a"}),
+                "`worst_mode.node` is \"a\"",
+            ),
+            (
+                "/per_node",
+                json!({"node": 0}),
+                "`per_node` is {\"node\":0}, not a list",
+            ),
+            ("/per_node/0/node", json!(-2), "`per_node[0].node` is -2"),
+            (
+                "/per_node/0/modes/0/lambda",
+                json!("x"),
+                "`per_node[0].modes[0].lambda` is \"x\", not a number or null",
+            ),
+            (
+                "/per_node/0/counters/messages",
+                json!(-4),
+                "`per_node[0].counters.messages` is -4",
+            ),
+            ("/channel/sent", json!(true), "`channel.sent` is true"),
+            (
+                "/per_node/0",
+                Value::from(vec![0; 30]),
+                "`per_node[0]` is a list of 30, not an object",
+            ),
+        ] {
+            let mut v = good.clone();
+            *v.pointer_mut(path).expect(path) = bad;
+            let got = super::summary_problem(&v).unwrap_or_default();
+            assert!(got.starts_with(says), "{path}: {got}");
+        }
+        assert!(super::summary_problem(&json!([1])).is_some());
+    }
+
+    /// What `summary_problem` checks is what the tool writes: every field it names is in a
+    /// real run's summary (a simulation, a noisy one, and a run of processes with every
+    /// list filled) and of the kind it says.
+    #[test]
+    fn the_checked_summary_fields_are_those_the_tool_writes() {
+        use crate::summary::{
+            Crash, DeadlineNode, DeadlineSummary, NetLinkSummary, ProcessInfo, ProcessRefusals,
+        };
+        let dir = std::env::temp_dir().join(format!("secest-report-fields-{}", std::process::id()));
+        for name in ["quickstart", "noisy-plant"] {
+            let _ = std::fs::remove_dir_all(&dir);
+            std::fs::create_dir_all(&dir).unwrap();
+            let text = scenario::embedded(name).unwrap();
+            let loaded = scenario::parse(text, name).unwrap();
+            let rows = crate::stream::RowOptions {
+                keep_estimates: false,
+                every: 1000,
+            };
+            let mut result = crate::summary::simulate(&loaded, rows, 1, &dir).unwrap();
+            let s = &mut result.summary;
+            assert!(!s.adversaries.is_empty(), "{name}");
+            for a in &mut s.adversaries {
+                a.transport = Some("silent".into());
+            }
+            s.processes = Some(ProcessInfo {
+                aborted: Some("stopped".into()),
+                crashed: vec![Crash { node: 1, round: 2 }],
+                refused_by: vec![ProcessRefusals {
+                    process: "plant".into(),
+                    refused: Default::default(),
+                }],
+                leftover_shm: vec!["x".into()],
+                deadline: Some(DeadlineSummary {
+                    per_link: vec![NetLinkSummary {
+                        late: vec![1],
+                        ..Default::default()
+                    }],
+                    unreported_links: vec![3],
+                    per_node: vec![DeadlineNode {
+                        measurements_predicted: Some(1),
+                        ..Default::default()
+                    }],
+                    ..Default::default()
+                }),
+                ..Default::default()
+            });
+            let v: Value = serde_json::from_str(&crate::json::to_string(&*s).unwrap()).unwrap();
+            if name == "noisy-plant" {
+                assert!(v["noise"].is_object());
+            }
+            let mut fields = super::SUMMARY.to_vec();
+            if name == "quickstart" {
+                fields.retain(|(k, _)| *k != "noise");
+            }
+            let fields: &'static [(&str, super::Want)] = Box::leak(fields.into_boxed_slice());
+            assert_eq!(
+                super::mismatch(&v, super::Want::Fields(fields), "", true),
+                None,
+                "{name}"
+            );
+            assert_eq!(super::summary_problem(&v), None, "{name}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
     }
 
     /// The page's summary is the file's, less `channel.per_link` only.

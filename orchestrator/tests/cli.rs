@@ -2050,10 +2050,32 @@ fn report_refuses_a_damaged_summary() {
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let page = std::fs::read_to_string(out.join("index.html")).unwrap();
     let whole = std::fs::read_to_string(out.join("summary.json")).unwrap();
+    // Edited to hold what the tool never writes: it gave a page of "-1 rounds", exit 0.
+    let edited = |path: &str, to: serde_json::Value| {
+        let mut v: serde_json::Value = serde_json::from_str(&whole).unwrap();
+        *v.pointer_mut(path).expect(path) = to;
+        serde_json::to_string_pretty(&v).unwrap()
+    };
     for (bad, says) in [
-        (&whole[..whole.len() / 2], "not valid JSON"),
-        ("{}", "not a summary of this tool"),
-        ("[1, 2]", "not a summary of this tool"),
+        (whole[..whole.len() / 2].to_string(), "not valid JSON"),
+        ("{}".into(), "not a summary of this tool"),
+        ("[1, 2]".into(), "not a summary of this tool"),
+        (
+            edited("/rounds", serde_json::json!(-1)),
+            "`rounds` is -1, not a whole number, 0 or more",
+        ),
+        (
+            edited("/converged", serde_json::json!("yes")),
+            "`converged` is \"yes\", not true or false",
+        ),
+        (
+            edited("/per_node/2/counters/messages", serde_json::json!("many")),
+            "`per_node[2].counters.messages` is \"many\", not a whole number",
+        ),
+        (
+            edited("/final_max_mode_error", serde_json::json!(-0.5)),
+            "`final_max_mode_error` is -0.5, not a number 0 or more",
+        ),
     ] {
         std::fs::write(out.join("summary.json"), bad).unwrap();
         let o = orchestrator(&["report", out.to_str().unwrap()]);
