@@ -534,6 +534,11 @@ fn point_id(text: &str, opts: &SweepOptions, at: &[u64]) -> String {
     h.finalize().to_hex()[..16].to_string()
 }
 
+/// Whether `id` is one [`point_id`] writes: 16 lowercase hex digits.
+fn is_point_id(id: &str) -> bool {
+    id.len() == 16 && id.bytes().all(|b| matches!(b, b'0'..=b'9' | b'a'..=b'f'))
+}
+
 /// What one point produced.
 struct PointOut {
     /// The cells after `point, id, <keys>`.
@@ -1227,8 +1232,8 @@ pub fn sweep(
     )?;
     let csv = opts.out.join("sweep.csv");
     let head = header(&opts.vary);
-    // Earlier rows: point -> (id, error, cells).
-    let mut earlier: std::collections::BTreeMap<String, (String, String, Vec<String>)> =
+    // Earlier rows: point -> (id, error, cells, line of sweep.csv).
+    let mut earlier: std::collections::BTreeMap<String, (String, String, Vec<String>, usize)> =
         Default::default();
     if csv.exists() {
         let (h, rows) = read_csv(&csv)?;
@@ -1238,10 +1243,11 @@ pub fn sweep(
                 csv.display()
             );
         }
-        for r in rows {
+        for (i, r) in rows.into_iter().enumerate() {
             if r.len() == head.len() {
                 let err = r.last().cloned().unwrap_or_default();
-                earlier.insert(r[0].clone(), (r[1].clone(), err, r));
+                // Line 1 is the header.
+                earlier.insert(r[0].clone(), (r[1].clone(), err, r, i + 2));
             }
         }
     }
@@ -1283,7 +1289,7 @@ pub fn sweep(
         match earlier.get(&p.key) {
             // The same point, without an error: reused unless its long rows are gone or a
             // cell is not one the tool writes.
-            Some((old_id, err, row)) if old_id == id && err.is_empty() && !id.is_empty() => {
+            Some((old_id, err, row, _)) if old_id == id && err.is_empty() && !id.is_empty() => {
                 let fault = if whole(row) {
                     row_fault(&head, row).map(|f| {
                         format!("a cell of its row is not one the tool writes ({f}: edited?)")
@@ -1303,9 +1309,16 @@ pub fn sweep(
                     }
                 }
             }
-            Some((old_id, err, row)) => {
+            Some((old_id, err, row, line)) => {
                 if !err.is_empty() {
                     retried += 1;
+                } else if old_id != id && !is_point_id(old_id) {
+                    // Not an identity of any rounds or version: the row itself is damaged.
+                    redone += 1;
+                    why.insert(format!(
+                        "line {line} of {} is corrupted: its id {old_id:?} is not one the tool writes (16 hex digits)",
+                        csv.display()
+                    ));
                 } else if old_id != id {
                     redone += 1;
                     let old_seeds = head

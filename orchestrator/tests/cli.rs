@@ -2142,6 +2142,66 @@ fn another_grid_does_not_drop_a_sweeps_rows_unasked() {
     );
 }
 
+/// On resume, a row whose id is not even one the tool writes is said to be corrupted, by
+/// its file and line: it was explained as "the rounds measured ... or the tool version
+/// changed", which sent the user looking for a change they had not made. A well-formed id
+/// of another identity still says that.
+#[test]
+fn a_resumed_sweep_names_a_corrupted_row_id_by_its_line() {
+    let d = tmp("sweep-bad-id").join("s");
+    let sweep = |quiet: bool| {
+        let mut args = vec![
+            "sweep",
+            "theorem2-worst-case",
+            "--vary",
+            "channel.p=0.1,0.2",
+            "--seeds",
+            "2",
+            "--out",
+            d.to_str().unwrap(),
+        ];
+        if quiet {
+            args.push("-q");
+        }
+        orchestrator(&args)
+    };
+    let o = sweep(true);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let text = std::fs::read_to_string(d.join("sweep.csv")).unwrap();
+    let with_id = |id: &str| {
+        let mut lines: Vec<String> = text.lines().map(String::from).collect();
+        assert_eq!(csv_cells(&lines[2])[1].len(), 16, "{}", lines[2]);
+        // (The point cell holds no comma or quote: the id is the second cell.)
+        let (first, rest) = lines[2].split_once(',').unwrap();
+        let (_, rest) = rest.split_once(',').unwrap();
+        lines[2] = format!("{first},{id},{rest}");
+        std::fs::write(d.join("sweep.csv"), lines.join("\n") + "\n").unwrap();
+    };
+    for bad in ["0123456789abcdeX", "12ab", ""] {
+        with_id(bad);
+        let o = sweep(false);
+        let msg = String::from_utf8_lossy(&o.stdout);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let csv = d.join("sweep.csv");
+        assert!(
+            msg.contains(&format!(
+                "1 points run, 1 reused, 1 run again (line 3 of {} is corrupted: its id {bad:?} is not one the tool writes (16 hex digits))",
+                csv.display()
+            )),
+            "{bad}: {msg}"
+        );
+        assert!(!msg.contains("tool version"), "{msg}");
+        assert_eq!(std::fs::read_to_string(&csv).unwrap(), text, "{bad}");
+    }
+    with_id("0123456789abcdef");
+    let o = sweep(false);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(
+        msg.contains("1 run again (the rounds measured (--at, --mss-rounds) or the tool version"),
+        "{msg}"
+    );
+}
+
 /// `sweep --set` edits the scenario before the grid is laid over it, as `simulate --set`
 /// does: the sweep's scenario.toml is the edited text, and its points run it.
 #[test]
