@@ -4,8 +4,8 @@
 //! A results directory records what it holds: `scenario.toml` (the scenario text) beside
 //! `summary.json` (a `simulate`/`run`), `sweep.csv` (a `sweep`) or `pbar-table.csv`
 //! (`figure pbar`). A command refuses a directory that holds results of another kind or of
-//! another scenario unless given `--force`, which first removes every file the tool writes
-//! (and nothing else). A `simulate`/`run` into its own earlier directory replaces all of its
+//! another scenario unless given `--force`, which first removes every file of the names the
+//! tool writes (and nothing else; the refusal lists them). A `simulate`/`run` into its own earlier directory replaces all of its
 //! files; a `sweep` into its own directory resumes. A directory without results of the tool
 //! but with files of the names it writes (the user's own `index.html`) is refused too, unless
 //! it has the `scenario.toml` a claim writes first (the leftovers of a run killed early).
@@ -75,16 +75,49 @@ fn ours(name: &str) -> bool {
     OURS.contains(&name) || OUR_PREFIXES.iter().any(|p| name.starts_with(p))
 }
 
-fn clear(dir: &Path) -> Result<()> {
+/// The files of `dir` of the names the tool writes, sorted: what [`clear`] removes.
+fn ours_in(dir: &Path) -> Result<Vec<String>> {
+    let mut names = Vec::new();
     for e in std::fs::read_dir(dir).with_context(|| format!("reading {}", dir.display()))? {
         let e = e?;
         let name = e.file_name().to_string_lossy().into_owned();
         if e.file_type()?.is_file() && ours(&name) {
-            std::fs::remove_file(e.path())
-                .with_context(|| format!("removing {}", e.path().display()))?;
+            names.push(name);
         }
     }
+    names.sort();
+    Ok(names)
+}
+
+fn clear(dir: &Path) -> Result<()> {
+    for name in ours_in(dir)? {
+        let path = dir.join(&name);
+        std::fs::remove_file(&path).with_context(|| format!("removing {}", path.display()))?;
+    }
     Ok(())
+}
+
+/// The most file names a refusal lists (then how many more).
+const NAMES_SHOWN: usize = 24;
+
+/// What `--force` would remove from `dir`, for a refusal: every file (up to
+/// [`NAMES_SHOWN`], then how many more), so that none is a surprise (a user's `state.csv`
+/// beside another run's summary went without a word).
+fn what_force_removes(names: &[String]) -> String {
+    let list = if names.len() <= NAMES_SHOWN {
+        names.join(", ")
+    } else {
+        format!(
+            "{}, and {} more",
+            names[..NAMES_SHOWN].join(", "),
+            names.len() - NAMES_SHOWN
+        )
+    };
+    match names.len() {
+        0 => "--force to write there".into(),
+        1 => format!("--force, which first removes its file of a name the tool writes ({list}) and nothing else"),
+        n => format!("--force, which first removes its {n} files of the names the tool writes ({list}) and nothing else"),
+    }
 }
 
 /// What results `dir` holds, if any (by the file each kind of results is marked by).
@@ -219,32 +252,10 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
     // scenario.toml, which a claim writes first): the user's own (an index.html, a
     // check.txt), which a run would replace. With a scenario.toml and no results they are
     // the leftovers of a run killed before its summary, the tool's.
-    let strangers = || -> Vec<String> {
-        if old_text.is_some() {
-            return Vec::new();
-        }
-        let mut v: Vec<String> = std::fs::read_dir(dir)
-            .map(|d| {
-                d.filter_map(std::result::Result::ok)
-                    .filter(|e| e.file_type().is_ok_and(|t| t.is_file()))
-                    .map(|e| e.file_name().to_string_lossy().into_owned())
-                    .filter(|n| ours(n))
-                    .collect()
-            })
-            .unwrap_or_default();
-        v.sort();
-        v
-    };
+    let tools_names = ours_in(dir)?;
     let conflict = match held {
-        None => {
-            let names = strangers();
-            (!names.is_empty()).then(|| {
-                format!(
-                    "holds files of the names the tool writes ({}) but no results of it",
-                    names.join(", ")
-                )
-            })
-        }
+        None => (old_text.is_none() && !tools_names.is_empty())
+            .then(|| "holds no results of the tool but files of the names it writes".to_string()),
         Some(h) if h != kind => Some(format!("holds {}", h.describe())),
         Some(_) if kind == Kind::Figure => None,
         Some(h) => match (old_text.as_deref(), text) {
@@ -261,8 +272,9 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
     };
     match (conflict, force) {
         (Some(why), false) => bail!(
-            "{} {why}: use another --out, or --force to replace the tool's files there",
-            dir.display()
+            "{} {why}: use another --out, or {}",
+            dir.display(),
+            what_force_removes(&tools_names)
         ),
         (Some(_), true) => clear(dir)?,
         // A run replaces all its files (an earlier --estimates must not linger).

@@ -1275,6 +1275,56 @@ fn output_directories_hold_one_scenarios_results() {
     assert!(t.contains("name = \"quickstart\""));
 }
 
+/// A refusal without --force lists every file --force would remove: the user's own
+/// `state.csv` and `medag-mode-7.dot` beside another scenario's run went with --force
+/// while the refusal named only summary.json.
+#[test]
+fn a_refusal_lists_what_force_would_remove() {
+    let out = tmp("force-lists");
+    let dir = out.to_str().unwrap();
+    let o = orchestrator(&["simulate", "--rounds", "5", "-q", "--out", dir]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for mine in ["state.csv", "medag-mode-7.dot", "notes.txt"] {
+        std::fs::write(out.join(mine), "mine").unwrap();
+    }
+    let mut ours: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .filter(|n| n != "notes.txt")
+        .collect();
+    ours.sort();
+    assert!(ours.len() > 10 && ours.len() <= 24, "{ours:?}");
+    let o = orchestrator(&["simulate", "marginal-mode", "-q", "--out", dir]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains(&format!(
+            "another scenario (its scenario.toml differs): use another --out, or --force, which first removes its {} files of the names the tool writes ({}) and nothing else",
+            ours.len(),
+            ours.join(", ")
+        )),
+        "{err}"
+    );
+    assert_eq!(
+        std::fs::read_to_string(out.join("state.csv")).unwrap(),
+        "mine"
+    );
+    // Many files: the first ones and how many more.
+    for k in 0..30 {
+        std::fs::write(out.join(format!("medag-mode-{}.svg", 100 + k)), "").unwrap();
+    }
+    let o = orchestrator(&["simulate", "marginal-mode", "-q", "--out", dir]);
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert_eq!(o.status.code(), Some(2), "{err}");
+    let n = ours.len() + 30;
+    assert!(
+        err.contains(&format!(
+            "removes its {n} files of the names the tool writes (check.txt, "
+        )) && err.contains(&format!(", and {} more) and nothing else", n - 24)),
+        "{err}"
+    );
+}
+
 /// `--set` edits a scenario for check/simulate/run; `configs NAME` prints an embedded one;
 /// `completions` prints a script; `--require-convergence` makes a failed run exit 1; a
 /// closed pipe ends the output quietly.
