@@ -49,7 +49,15 @@ const MAX_SCENARIO_BYTES: u64 = 64 << 20;
 /// machine's 24 GB were gone.
 fn read_capped(path: &Path) -> Result<String> {
     use std::io::Read;
-    let file = std::fs::File::open(path).with_context(|| format!("reading {}", path.display()))?;
+    let file = match std::fs::File::open(path) {
+        Ok(f) => f,
+        // Worded as for a bare name that is neither a file nor embedded ([`load`]): it read
+        // "reading t/x.toml: No such file or directory (os error 2)".
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            anyhow::bail!("{}: no such file", path.display())
+        }
+        Err(e) => return Err(e).with_context(|| format!("reading {}", path.display())),
+    };
     let mut bytes = Vec::new();
     file.take(MAX_SCENARIO_BYTES + 1)
         .read_to_end(&mut bytes)

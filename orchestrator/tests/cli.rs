@@ -1325,6 +1325,35 @@ fn a_refusal_lists_what_force_would_remove() {
     );
 }
 
+/// A scenario file that is not there is said so in the same words whether its name is
+/// bare (looked up among the embedded scenarios too) or a path: the latter read "reading
+/// t/nonexist.toml: No such file or directory (os error 2)".
+#[test]
+fn a_missing_scenario_file_is_named_alike() {
+    for (cmd, arg, more) in [
+        (
+            "check",
+            "nonexist.toml",
+            ", and no embedded scenario of that name (embedded: ",
+        ),
+        ("simulate", "t/nonexist.toml", "\n"),
+        ("check", "t/nonexist.toml", "\n"),
+        (
+            "simulate",
+            "nonexist.toml",
+            ", and no embedded scenario of that name",
+        ),
+    ] {
+        let o = orchestrator(&[cmd, arg]);
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert_eq!(o.status.code(), Some(2), "{cmd} {arg}: {err}");
+        assert!(
+            err.starts_with(&format!("error: {arg}: no such file{more}")),
+            "{cmd} {arg}: {err}"
+        );
+    }
+}
+
 /// `--set` edits a scenario for check/simulate/run; `configs NAME` prints an embedded one;
 /// `completions` prints a script; `--require-convergence` makes a failed run exit 1; a
 /// closed pipe ends the output quietly.
