@@ -48,6 +48,16 @@ fn assert_rate_bound(name: &str) {
     let nodes = sc.graph.len() as u64;
     let f = sc.f as u64;
     let constants = r.trace.theorem1(&r.design, f, t);
+    // What the tool reports (summary.json's `theorem1`), compared below with this test's own
+    // count.
+    let reported = r
+        .trace
+        .theorem1_check(&r.design, &constants, &r.design.regular);
+    assert_eq!(
+        reported.len(),
+        r.design.medags.len(),
+        "{name}: a check per mode"
+    );
     assert_eq!(
         constants.len(),
         r.design.medags.len(),
@@ -106,6 +116,17 @@ fn assert_rate_bound(name: &str) {
                 }
             }
         }
+        let mine = reported.iter().find(|c| c.mode == j).unwrap();
+        assert_eq!(
+            (mine.checked, mine.violations, mine.first_violation),
+            (checked as u64, 0, None),
+            "{name}, mode {j}: the reported check"
+        );
+        assert_eq!(
+            mine.tightest.unwrap_or(f64::INFINITY),
+            tightest,
+            "{name}, mode {j}"
+        );
         eprintln!(
             "{name}, mode {j} (lambda = {}): beta = {:.3}, gamma = {:.3}; bound checked at {checked} (node, round) pairs; tightest bound/error {tightest:.3e}",
             th.lambda, th.beta, th.gamma
@@ -129,6 +150,54 @@ fn theorem1_schedule_converges_within_the_rate_bound() {
 #[test]
 fn quickstart_converges_within_the_rate_bound() {
     assert_rate_bound("quickstart");
+}
+
+/// The reported check can fail: with `beta` a millionth of its fit the bound falls under the
+/// errors, and the check counts the pairs above it and names the earliest.
+#[test]
+fn theorem1_check_fails_on_a_bound_too_small() {
+    let r = run(config("quickstart"));
+    let t = r.scenario.channel.window_guarantee().unwrap();
+    let mut constants = r.trace.theorem1(&r.design, r.scenario.f as u64, t);
+    let honest = r
+        .trace
+        .theorem1_check(&r.design, &constants, &r.design.regular);
+    assert!(honest.iter().all(|c| c.violations == 0 && c.checked > 100));
+    for (_, th) in &mut constants {
+        th.beta *= 1e-6;
+    }
+    let broken = r
+        .trace
+        .theorem1_check(&r.design, &constants, &r.design.regular);
+    for c in &broken {
+        assert!(
+            c.violations > 0,
+            "mode {}: no violation of a bound 1e-6 too small",
+            c.mode
+        );
+        let v = c.first_violation.unwrap();
+        assert!(v.error > v.bound && v.level >= 1, "{v:?}");
+        // The earliest: no pair of an earlier round is above its bound.
+        let medag = r.design.medags.iter().find(|m| m.mode == c.mode).unwrap();
+        for k in 0..v.round {
+            for i in 0..r.scenario.graph.len() {
+                let Some(q) = medag.level[i].filter(|&q| q >= 1 && r.design.regular[i]) else {
+                    continue;
+                };
+                if let Some(b) = c.constants.bound(q as u64, k) {
+                    let th = c.constants;
+                    let width = (th.nodes - (2 * th.f + 1)) as f64;
+                    let amp = (width * th.lambda.abs().powi((th.t + 1) as i32)).powi(q as i32);
+                    let slack = amp * r.trace.error_floor(k, c.mode);
+                    let e = r.trace.modal_error(k, i, c.mode);
+                    assert!(
+                        b < 1e3 * slack || e <= b + slack,
+                        "node {i} round {k}: {e:e} > {b:e}, before the first violation"
+                    );
+                }
+            }
+        }
+    }
 }
 
 /// Beyond Assumption 1: a complex pair (|lambda| = 1.05 at 30 degrees) beside a real mode,

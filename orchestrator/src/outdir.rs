@@ -69,7 +69,7 @@ const OURS: &[&str] = &[
     "shard.json.tmp",
     "samples.jsonl",
 ];
-const OUR_PREFIXES: &[&str] = &["medag-mode-", "sweep"];
+const OUR_PREFIXES: &[&str] = &["medag-mode-", "theorem1-mode-", "sweep"];
 
 fn ours(name: &str) -> bool {
     OURS.contains(&name) || OUR_PREFIXES.iter().any(|p| name.starts_with(p))

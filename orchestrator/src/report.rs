@@ -572,6 +572,26 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 num(&s["modes_judged"])
             );
         }
+        if let Some(t) = s.get("theorem1").filter(|t| t.is_object()) {
+            let text = match t["holds"].as_bool() {
+                Some(true) => format!(
+                    "<span class=\"ok\">every regular node's error is under the bound of its MEDAG level</span> at all {} (node, mode, round) triples compared",
+                    num(&t["checked"])
+                ),
+                Some(false) => format!(
+                    "<span class=\"bad\">{} of {} (node, mode, round) triples are above the bound of their MEDAG level</span>",
+                    num(&t["violations"]),
+                    num(&t["checked"])
+                ),
+                None => "undecided: no (node, mode, round) triple could be compared".to_string(),
+            };
+            let _ = write!(
+                h,
+                "<p>Theorem 1 (T = {}): {text}; {} more left out, their bound within rounding (the figures per mode below).</p>",
+                num(&t["window"]),
+                num(&t["at_floor"])
+            );
+        }
         if let Some(k) = s["rows_every"].as_u64().filter(|&k| k > 1) {
             let _ = write!(
                 h,
@@ -759,6 +779,27 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             continue;
         };
         let _ = write!(h, "<h2>{}</h2><p><img src=\"{file}\" alt=\"{}\"></p>", esc(caption), esc(caption));
+    }
+    let mut rates: Vec<(u64, String)> = std::fs::read_dir(dir)
+        .map(|d| {
+            d.filter_map(Result::ok)
+                .map(|e| e.file_name().to_string_lossy().into_owned())
+                .filter_map(|n| {
+                    let mode = n.strip_prefix("theorem1-mode-")?.strip_suffix(".svg")?;
+                    Some((mode.parse().ok()?, n.clone()))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    rates.sort();
+    for (mode, file) in rates {
+        let caption = format!("Theorem 1 on mode {mode}: per MEDAG level, the worst absolute error of its regular nodes (solid) and the level's bound (dashed, the same colour), drawn where summary.json's theorem1 compares them; level 0 is the sources, whose bound beta gamma^k is the fit");
+        let _ = write!(
+            h,
+            "<h2>{c}</h2><p><img src=\"{f}\" alt=\"{c}\"></p>",
+            c = esc(&caption),
+            f = esc(&file)
+        );
     }
     let mut medags: Vec<String> = std::fs::read_dir(dir)
         .map(|d| {

@@ -85,6 +85,9 @@ pub struct Summary {
     /// Only for a noisy plant: the steady-state mean-square errors and the yardstick.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub noise: Option<NoiseSummary>,
+    /// Only where Theorem 1 applies ([`theorem1_window`]): its bound against the errors.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theorem1: Option<Theorem1Summary>,
 }
 
 /// A noisy run's measure: with process and measurement noise the errors do not go to 0
@@ -388,6 +391,119 @@ pub struct RunTiming {
     /// How many times the node processes (all together), the plant and the orchestrator
     /// went to sleep on their doorbells in that interval: each sleep is a wake-up later.
     pub rounds_sleeps: [u64; 3],
+}
+
+/// Theorem 1 (Corollary 1, Proposition 1) measured against the run: eq. (conv_rate), each
+/// regular node's error on each mode of `Omega_U` under the bound of its MEDAG level, at
+/// every kept round (`secest::trace::ErrorTrace::theorem1_check`). Present only where the
+/// theorem applies: SW-LFSE or the median, check's guarantee, a channel of window (or delay
+/// bound) `T`, a noise-free plant.
+#[derive(Serialize, Clone, Debug)]
+pub struct Theorem1Summary {
+    /// `T` of the bound.
+    pub window: u64,
+    /// `true`: every compared (node, mode, round) is under its bound; `false`: some are
+    /// not (`violations`); null: none could be compared (every bound was within its rounding
+    /// slack).
+    pub holds: Option<bool>,
+    /// The (node, mode, round) triples compared, above the bound, and left out because the
+    /// bound is within 1,000 times its rounding slack (rounding decides there).
+    pub checked: u64,
+    pub violations: u64,
+    pub at_floor: u64,
+    /// The rounds looked at (every round, or those the trace kept for a large network).
+    pub rounds_compared: u64,
+    pub modes: Vec<Theorem1Mode>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct Theorem1Mode {
+    pub mode: usize,
+    /// `|lambda_j|`, and the constants estimated from the run: `gamma` the slowest observer
+    /// rate of the mode's sources, `beta` the smallest constant with `|e_l[k]| <= beta
+    /// gamma^k` for every source `l`.
+    pub abs_lambda: f64,
+    pub beta: f64,
+    pub gamma: f64,
+    /// The deepest level of the mode's MEDAG.
+    pub depth: usize,
+    pub checked: u64,
+    pub violations: u64,
+    pub at_floor: u64,
+    /// The smallest bound / error over the compared triples whose error is well above the
+    /// rounding floor: how close the errors come to the bound (null: none that large).
+    pub tightest: Option<f64>,
+    pub first_violation: Option<Theorem1Violation>,
+}
+
+#[derive(Serialize, Clone, Debug)]
+pub struct Theorem1Violation {
+    pub node: usize,
+    pub round: u64,
+    pub level: usize,
+    pub error: f64,
+    pub bound: f64,
+}
+
+/// The most modes [`RunResult::theorem1_figures`] draws (a figure each).
+pub const THEOREM1_FIGURES: usize = 8;
+
+/// Whether Theorem 1's bound applies to the run, and its window `T`: SW-LFSE or the median,
+/// check's guarantee, a windowed channel, a noise-free plant.
+pub fn theorem1_window(sc: &secest::sim::Scenario, guarantee: bool) -> Option<u64> {
+    let rule = matches!(
+        sc.rule,
+        secest::rules::Rule::SwLfse | secest::rules::Rule::Median
+    );
+    if !(rule && guarantee) || sc.system.noise().is_some() {
+        return None;
+    }
+    sc.channel.window_guarantee()
+}
+
+/// [`Theorem1Summary`] of a run, where the theorem applies (`judged`: the nodes to check).
+fn theorem1_summary(
+    sc: &secest::sim::Scenario,
+    design: &Design,
+    trace: &ErrorTrace,
+    judged: &[bool],
+    guarantee: bool,
+) -> Option<Theorem1Summary> {
+    let t = theorem1_window(sc, guarantee)?;
+    let constants = trace.theorem1(design, sc.f as u64, t);
+    let checks = trace.theorem1_check(design, &constants, judged);
+    let modes: Vec<Theorem1Mode> = checks
+        .iter()
+        .map(|c| Theorem1Mode {
+            mode: c.mode,
+            abs_lambda: c.constants.lambda,
+            beta: c.constants.beta,
+            gamma: c.constants.gamma,
+            depth: c.depth,
+            checked: c.checked,
+            violations: c.violations,
+            at_floor: c.at_floor,
+            tightest: c.tightest,
+            first_violation: c.first_violation.map(|v| Theorem1Violation {
+                node: v.node,
+                round: v.round,
+                level: v.level,
+                error: v.error,
+                bound: v.bound,
+            }),
+        })
+        .collect();
+    let checked = modes.iter().map(|m| m.checked).sum();
+    let violations = modes.iter().map(|m| m.violations).sum();
+    Some(Theorem1Summary {
+        window: t,
+        holds: (checked > 0).then_some(violations == 0),
+        checked,
+        violations,
+        at_floor: modes.iter().map(|m| m.at_floor).sum(),
+        rounds_compared: trace.kept_rounds().len() as u64,
+        modes,
+    })
 }
 
 #[derive(Serialize, Clone, Debug)]
@@ -952,6 +1068,7 @@ pub fn summarize(
         rows_every: 1,
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
+        theorem1: theorem1_summary(sc, design, &trace, &regular, guarantee),
     };
     RunResult {
         summary,
@@ -997,6 +1114,13 @@ impl RunResult {
         }
         written.extend(self.streamed.iter().cloned());
         written.extend(crate::plot::write(&self.error_figure(), dir, "errors")?);
+        for (j, fig) in self.theorem1_figures() {
+            written.extend(crate::plot::write(
+                &fig,
+                dir,
+                &format!("theorem1-mode-{j}"),
+            )?);
+        }
         let check_path = dir.join("check.txt");
         std::fs::write(&check_path, &self.check_text)
             .with_context(|| format!("writing {}", check_path.display()))?;
@@ -1145,11 +1269,7 @@ impl RunResult {
         }
         // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
         // consensus-mode part of the error, in the plotted (relative) units.
-        let applies = matches!(
-            sc.rule,
-            secest::rules::Rule::SwLfse | secest::rules::Rule::Median
-        ) && self.guarantee;
-        if let (true, Some(t)) = (applies, sc.channel.window_guarantee()) {
+        if let Some(t) = theorem1_window(sc, self.guarantee) {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
             let depth = self
                 .design
@@ -1235,6 +1355,155 @@ impl RunResult {
             hline: Some((sc.tolerance, format!("tolerance {:e}", sc.tolerance))),
             x_ticks: crate::plot::XTicks::Integer,
         }
+    }
+
+    /// Theorem 1 mode by mode, where it applies (the modes of `Omega_U` with constants, at
+    /// most [`THEOREM1_FIGURES`] of them): per MEDAG level, the worst absolute error of its
+    /// regular nodes on that mode (solid) under the level's bound (dashed, the same colour),
+    /// drawn where `summary.json`'s `theorem1` compares them (above 1,000 times the bound's
+    /// rounding slack). Level 0 is the sources, whose bound `beta gamma^k` is the fit itself.
+    pub fn theorem1_figures(&self) -> Vec<(usize, crate::plot::Figure)> {
+        use crate::plot::{palette, Figure, Series};
+        let sc = &self.scenario;
+        let Some(t) = theorem1_window(sc, self.guarantee) else {
+            return Vec::new();
+        };
+        let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
+        let kept = self.trace.kept_rounds();
+        let stride = (kept.len() / crate::stream::PLOT_POINTS as usize).max(1);
+        let ks: Vec<u64> = kept.into_iter().step_by(stride).collect();
+        let judged = |i: usize| self.roles.get(i) == Some(&"regular");
+        let mut figures = Vec::new();
+        for (j, th) in constants.iter().take(THEOREM1_FIGURES) {
+            let Some(medag) = self.design.medags.iter().find(|m| m.mode == *j) else {
+                continue;
+            };
+            let pair = match self.trace.modal().block_of(*j) {
+                Some(&secest::realform::Block::Pair { at, .. }) if th.pair => Some(at),
+                _ => None,
+            };
+            if pair.is_some_and(|at| at != *j) {
+                // A pair's second coordinate: the first's figure is the pair's.
+                continue;
+            }
+            let error = |k: u64, i: usize| match pair {
+                Some(at) => self
+                    .trace
+                    .modal_error(k, i, at)
+                    .hypot(self.trace.modal_error(k, i, at + 1)),
+                None => self.trace.modal_error(k, i, *j),
+            };
+            let depth = medag.depth();
+            // At most eight levels: every one, or the sources, the deepest and six between.
+            let mut qs: Vec<usize> = if depth < 8 {
+                (0..=depth).collect()
+            } else {
+                (0..8).map(|i| i * depth / 7).collect()
+            };
+            qs.dedup();
+            let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
+            let per_level = width * th.lambda.abs().powi((th.t + 1) as i32);
+            let mut series = Vec::new();
+            for &q in &qs {
+                let nodes: Vec<usize> = (0..medag.level.len())
+                    .filter(|&i| judged(i) && medag.level[i] == Some(q))
+                    .collect();
+                if nodes.is_empty() {
+                    continue;
+                }
+                let worst: Vec<(f64, f64)> = ks
+                    .iter()
+                    .filter_map(|&k| {
+                        let e = nodes.iter().map(|&i| error(k, i)).fold(0.0_f64, |a, e| {
+                            if e.is_nan() {
+                                e
+                            } else {
+                                a.max(e)
+                            }
+                        });
+                        (e > 0.0).then_some((k as f64, e))
+                    })
+                    .collect();
+                let bound: Vec<(f64, f64)> = ks
+                    .iter()
+                    .filter_map(|&k| {
+                        let b = th.bound(q as u64, k)?;
+                        let slack = per_level.powi(q as i32) * self.trace.error_floor(k, *j);
+                        (b >= 1e3 * slack && b > 0.0 && b.is_finite()).then_some((k as f64, b))
+                    })
+                    .collect();
+                let name = if q == 0 {
+                    "sources".to_string()
+                } else {
+                    format!("level {q}")
+                };
+                series.push(Series {
+                    label: format!("{name}: worst of {} nodes", nodes.len()),
+                    points: worst,
+                    color: palette(q),
+                    dashed: false,
+                    markers: false,
+                    line: true,
+                });
+                if !bound.is_empty() {
+                    series.push(Series {
+                        label: if q == 0 {
+                            "sources: beta gamma^k (the fit)".to_string()
+                        } else {
+                            format!("level {q}: Theorem 1 bound")
+                        },
+                        points: bound,
+                        color: palette(q),
+                        dashed: true,
+                        markers: false,
+                        line: true,
+                    });
+                }
+            }
+            let mut notes = vec![
+                format!("{} over {} (f = {})", sc.rule, sc.channel, sc.f),
+                format!(
+                    "beta = {:.3e}, gamma = {:.4}, |lambda| = {:.4}, N - (2f+1) = {}, T = {}",
+                    th.beta, th.gamma, th.lambda, width, th.t
+                ),
+            ];
+            notes.push(
+                "bounds drawn where they are compared: above 1,000 times their rounding slack"
+                    .to_string(),
+            );
+            if pair.is_some() {
+                notes.push("a complex pair: the 2-norm of its two coordinates' errors".into());
+            }
+            if qs.len() < depth + 1 {
+                notes.push(format!("{} of the {} levels drawn", qs.len(), depth + 1));
+            }
+            figures.push((
+                *j,
+                Figure {
+                    title: match pair {
+                        Some(at) => format!(
+                            "{}: Theorem 1, modes {at} and {} (a complex pair, |lambda| = {:.4})",
+                            sc.name,
+                            at + 1,
+                            th.lambda
+                        ),
+                        None => format!(
+                            "{}: Theorem 1, mode {j} (lambda = {:.4})",
+                            sc.name,
+                            sc.system.lambdas()[*j]
+                        ),
+                    },
+                    x_label: "round k".into(),
+                    y_label: "absolute modal error |zhat_ij - z_j|".into(),
+                    log_y: true,
+                    series,
+                    notes,
+                    hline: None,
+                    x_ticks: crate::plot::XTicks::Integer,
+                },
+            ));
+        }
+        figures
     }
 
     /// The short human summary.
@@ -1349,6 +1618,58 @@ impl RunResult {
                 "  {} of {} (node, mode) pairs cannot be judged: their mode is swamped, the rounding floor set by a faster mode is at least the mode's own size, so rounding could account for an estimate of 0 or of the wrong sign; they are not counted as converged (fewer rounds resolve them; docs/model.md, Convergence)",
                 s.modes_swamped, s.modes_judged
             );
+        }
+        if let Some(t) = &s.theorem1 {
+            let rounding = if t.at_floor > 0 {
+                format!(
+                    "; {} more left out, their bound within rounding",
+                    t.at_floor
+                )
+            } else {
+                String::new()
+            };
+            match t.holds {
+                Some(true) => {
+                    let tight = t
+                        .modes
+                        .iter()
+                        .filter_map(|m| m.tightest)
+                        .fold(f64::INFINITY, f64::min);
+                    let tight = if tight.is_finite() {
+                        format!("; the closest error is {tight:.3e} times under its bound")
+                    } else {
+                        String::new()
+                    };
+                    let _ = writeln!(
+                        o,
+                        "  Theorem 1 (T = {}): every regular node's error under the bound of its MEDAG level, at all {} (node, mode, round) triples compared{rounding}{tight}",
+                        t.window, t.checked
+                    );
+                }
+                Some(false) => {
+                    let _ = writeln!(
+                        o,
+                        "  Theorem 1 (T = {}): {} of {} (node, mode, round) triples compared are ABOVE the bound of their MEDAG level{rounding}",
+                        t.window, t.violations, t.checked
+                    );
+                    for m in &t.modes {
+                        if let Some(v) = &m.first_violation {
+                            let _ = writeln!(
+                                o,
+                                "    mode {}: first node {} (level {}) at round {}: error {:.3e} over the bound {:.3e} ({} triples above it)",
+                                m.mode, v.node, v.level, v.round, v.error, v.bound, m.violations
+                            );
+                        }
+                    }
+                }
+                None => {
+                    let _ = writeln!(
+                        o,
+                        "  Theorem 1 (T = {}): undecided, no (node, mode, round) triple could be compared{rounding}",
+                        t.window
+                    );
+                }
+            }
         }
         let _ = writeln!(
             o,
@@ -1528,6 +1849,72 @@ mod tests {
         assert!(checked > 1000, "{checked} points compared");
         assert!(fig.notes.iter().any(|n| n.contains("rounding floor")));
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    /// The Theorem 1 figures: one per mode of `Omega_U` (one for a complex pair), every
+    /// level's worst error under its bound wherever the bound is drawn, and `summary.json`'s
+    /// check saying it holds; none for a noisy plant, where the theorem does not apply.
+    #[test]
+    fn the_theorem1_figures_show_each_level_under_its_bound() {
+        for (name, figures) in [
+            ("quickstart", 2),
+            ("oscillating-schedule", 2),
+            ("noisy-plant", 0),
+        ] {
+            let dir = std::env::temp_dir().join(format!("secest-t1-{}-{name}", std::process::id()));
+            std::fs::create_dir_all(&dir).unwrap();
+            let loaded = scenario::parse(scenario::embedded(name).unwrap(), name).unwrap();
+            let rows = crate::stream::RowOptions {
+                keep_estimates: false,
+                every: 1000,
+            };
+            let result = super::simulate(&loaded, rows, 1, &dir).unwrap();
+            let figs = result.theorem1_figures();
+            assert_eq!(figs.len(), figures, "{name}");
+            let t = &result.summary.theorem1;
+            if figures == 0 {
+                assert!(t.is_none(), "{name}: no Theorem 1 for a noisy plant");
+                assert!(
+                    result.guarantee,
+                    "{name}: left out for the noise, not the guarantee"
+                );
+                assert!(!result
+                    .error_figure()
+                    .series
+                    .iter()
+                    .any(|s| s.label.starts_with("Theorem 1")));
+            } else {
+                let t = t.as_ref().unwrap();
+                assert_eq!((t.holds, t.violations), (Some(true), 0), "{name}");
+                assert!(t.checked > 1000, "{name}: {}", t.checked);
+            }
+            for (j, fig) in &figs {
+                let mut compared = 0;
+                for bound in fig.series.iter().filter(|s| s.dashed) {
+                    let level = bound.label.split(':').next().unwrap();
+                    let worst = fig
+                        .series
+                        .iter()
+                        .find(|s| !s.dashed && s.label.starts_with(&format!("{level}:")))
+                        .unwrap();
+                    for &(k, b) in &bound.points {
+                        if let Some(&(_, e)) = worst.points.iter().find(|p| p.0 == k) {
+                            // (Within the rounding slack, at most a thousandth of the bound.)
+                            assert!(
+                                e <= b * 1.001,
+                                "{name}, mode {j}, {level}, round {k}: {e:e} > {b:e}"
+                            );
+                            compared += 1;
+                        }
+                    }
+                }
+                assert!(
+                    compared > 100,
+                    "{name}, mode {j}: {compared} points compared"
+                );
+            }
+            std::fs::remove_dir_all(&dir).ok();
+        }
     }
 
     /// `links.csv` is `summary.json`'s channel, link by link: its columns add up to the

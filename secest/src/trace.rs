@@ -1004,6 +1004,40 @@ impl ErrorTrace {
     }
 }
 
+/// Theorem 1's rate bound measured against a run, for one mode of `Omega_U`
+/// ([`ErrorTrace::theorem1_check`]).
+#[derive(Clone, Copy, Debug)]
+pub struct RateCheck {
+    pub mode: usize,
+    /// The bound's constants, estimated from the run ([`ErrorTrace::theorem1`]).
+    pub constants: Theorem1,
+    /// The deepest level of the mode's MEDAG.
+    pub depth: usize,
+    /// The (node, round) pairs compared: a regular node at level `q >= 1`, a kept round `k
+    /// >= (T+1) q`, and a bound at least 1,000 times its rounding slack.
+    pub checked: u64,
+    /// Of them, those whose error is above the bound plus the slack (or NaN).
+    pub violations: u64,
+    /// The first of them: the earliest round, then the lowest node.
+    pub first_violation: Option<RateViolation>,
+    /// The pairs left out because the bound is within 1,000 times its rounding slack.
+    pub at_floor: u64,
+    /// The smallest `bound / error` over the compared pairs whose error is above 1,000 times
+    /// the rounding floor: how tight the bound is (`None`: no error that large).
+    pub tightest: Option<f64>,
+}
+
+/// A (node, round) pair whose error is above Theorem 1's bound.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RateViolation {
+    pub node: usize,
+    pub round: u64,
+    /// The node's level in the mode's MEDAG.
+    pub level: usize,
+    pub error: f64,
+    pub bound: f64,
+}
+
 impl ErrorTrace {
     /// The constants of eq. (conv_rate) of Theorem 1 for every mode of `Omega_U`, estimated
     /// from this run, for a window (or delay bound) `t`: `gamma` is the largest observer
@@ -1045,6 +1079,107 @@ impl ErrorTrace {
                 )
             })
             .collect()
+    }
+
+    /// Theorem 1 against this run: for every mode of `constants` (from
+    /// [`ErrorTrace::theorem1`]) and every kept round `k`, each regular node `i` at level `q
+    /// >= 1` of the mode's MEDAG has `|e_i^(j)[k]| <= bound(q, k)` (a complex pair: the 2-norm
+    /// of its two coordinates' errors), up to a rounding slack: the mode's rounding floor
+    /// ([`ErrorTrace::error_floor`]) amplified as the bound's own factor per level,
+    /// `(N - (2f+1)) |lambda|^(T+1)` (a source's error at the floor reaches level `q` that
+    /// much larger). Pairs whose bound is under 1,000 times that slack are left out and
+    /// counted in [`RateCheck::at_floor`]: there rounding, not the theorem, decides. The
+    /// theorem is about a noise-free plant, SW-LFSE (or the median) and a channel of window
+    /// `T`; the caller decides whether it applies. `judged`: the nodes to check (the
+    /// regular ones, `design.regular`, less any a runtime lost).
+    pub fn theorem1_check(
+        &self,
+        design: &Design,
+        constants: &[(usize, Theorem1)],
+        judged: &[bool],
+    ) -> Vec<RateCheck> {
+        let mut checks: Vec<RateCheck> = design
+            .medags
+            .iter()
+            .filter_map(|m| {
+                let &(_, th) = constants.iter().find(|(j, _)| *j == m.mode)?;
+                Some(RateCheck {
+                    mode: m.mode,
+                    constants: th,
+                    depth: m.depth(),
+                    checked: 0,
+                    violations: 0,
+                    first_violation: None,
+                    at_floor: 0,
+                    tightest: None,
+                })
+            })
+            .collect();
+        let levels: Vec<Vec<(usize, u64)>> = checks
+            .iter()
+            .map(|c| {
+                let Some(m) = design.medags.iter().find(|m| m.mode == c.mode) else {
+                    return Vec::new();
+                };
+                (0..self.nodes.min(m.level.len()))
+                    .filter(|&i| judged.get(i).copied().unwrap_or(false))
+                    .filter_map(|i| Some((i, m.level[i]? as u64)))
+                    .filter(|&(_, q)| q >= 1)
+                    .collect()
+            })
+            .collect();
+        for k in self.kept_rounds() {
+            let Some(s) = self.slot(k) else {
+                continue;
+            };
+            let floors = self.floors_of_slot(s);
+            for (c, nodes) in checks.iter_mut().zip(&levels) {
+                let th = c.constants;
+                let floor = self.error_floor_of(&floors, c.mode);
+                let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
+                let per_level = width * th.lambda.abs().powi((th.t + 1) as i32);
+                let pair = if th.pair { self.pair_at(c.mode) } else { None };
+                for &(i, q) in nodes {
+                    let Some(bound) = th.bound(q, k) else {
+                        continue;
+                    };
+                    let slack = per_level.powi(q as i32) * floor;
+                    // (A NaN slack or bound: not compared.)
+                    let decidable = bound >= 1e3 * slack;
+                    if !decidable {
+                        c.at_floor += 1;
+                        continue;
+                    }
+                    let e = match pair {
+                        Some(at) => {
+                            self.modal_error(k, i, at)
+                                .hypot(self.modal_error(k, i, at + 1))
+                        }
+                        None => self.modal_error(k, i, c.mode),
+                    };
+                    c.checked += 1;
+                    // (A NaN error is no error under the bound.)
+                    let under = e <= bound + slack;
+                    if !under {
+                        c.violations += 1;
+                        if c.first_violation.is_none() {
+                            c.first_violation = Some(RateViolation {
+                                node: i,
+                                round: k,
+                                level: q as usize,
+                                error: e,
+                                bound,
+                            });
+                        }
+                    }
+                    if e > 1e3 * floor {
+                        let r = bound / e;
+                        c.tightest = Some(c.tightest.map_or(r, |t| t.min(r)));
+                    }
+                }
+            }
+        }
+        checks
     }
 
     /// The first coordinate of `mode`'s block when it is a complex pair.
