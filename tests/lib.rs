@@ -89,6 +89,30 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
         serde_json::Value::Bool(sim.converged()),
         "{what}"
     );
+    // Theorem 1's check, where the tool reports it, is the library's over the same rounds
+    // (every round of these runs is kept) and nodes (none lost).
+    let t = &summary["theorem1"];
+    let lost = summary["processes"]["crashed"]
+        .as_array()
+        .is_some_and(|c| !c.is_empty());
+    if t.is_object() && !lost {
+        let constants = sim
+            .trace
+            .theorem1(&sim.design, sim.scenario.f as u64, u(&t["window"]));
+        let checks = sim
+            .trace
+            .theorem1_check(&sim.design, &constants, &sim.design.regular);
+        let sum = |f: fn(&secest::trace::RateCheck) -> u64| checks.iter().map(f).sum::<u64>();
+        assert_eq!(
+            (u(&t["checked"]), u(&t["violations"]), u(&t["at_floor"])),
+            (
+                sum(|c| c.checked),
+                sum(|c| c.violations),
+                sum(|c| c.at_floor)
+            ),
+            "{what}: Theorem 1's check differs"
+        );
+    }
 }
 
 pub fn run(scenario: Scenario) -> Run {

@@ -52,6 +52,13 @@ fn assert_clean(name: &str, summary: &Value) {
         Value::Array(vec![]),
         "{name}: shared memory left behind"
     );
+    let sleeps = &p["timing"]["rounds_sleeps"];
+    for who in ["nodes", "plant", "orchestrator"] {
+        assert!(
+            sleeps[who].is_u64(),
+            "{name}: rounds_sleeps.{who}: {sleeps}"
+        );
+    }
 }
 
 #[test]

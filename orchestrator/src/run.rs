@@ -942,7 +942,15 @@ pub fn run_checked(
                 launch_seconds: t0.duration_since(began).as_secs_f64(),
                 rounds_seconds: end.0.duration_since(t0).as_secs_f64(),
                 rounds_cpu_seconds: (end.1 - c0).max(0.0),
-                rounds_sleeps: [0, 1, 2].map(|i| end.2[i].wrapping_sub(s0[i])),
+                rounds_sleeps: {
+                    let [nodes, plant, orchestrator] =
+                        [0, 1, 2].map(|i| end.2[i].wrapping_sub(s0[i]));
+                    crate::summary::Sleeps {
+                        nodes,
+                        plant,
+                        orchestrator,
+                    }
+                },
             },
             None => RunTiming::default(),
         };

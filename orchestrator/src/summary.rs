@@ -390,7 +390,16 @@ pub struct RunTiming {
     pub rounds_cpu_seconds: f64,
     /// How many times the node processes (all together), the plant and the orchestrator
     /// went to sleep on their doorbells in that interval: each sleep is a wake-up later.
-    pub rounds_sleeps: [u64; 3],
+    pub rounds_sleeps: Sleeps,
+}
+
+/// [`RunTiming::rounds_sleeps`], by process.
+#[derive(Serialize, Clone, Copy, Debug, Default)]
+pub struct Sleeps {
+    /// The node processes, all together.
+    pub nodes: u64,
+    pub plant: u64,
+    pub orchestrator: u64,
 }
 
 /// Theorem 1 (Corollary 1, Proposition 1) measured against the run: eq. (conv_rate), each
