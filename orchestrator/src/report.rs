@@ -737,7 +737,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         let c = &s["channel"];
         let _ = write!(
             h,
-            "<p>Channel {}: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end.</p>",
+            "<p>Channel {}: {} sent, {} delivered ({} of them delayed by the channel model), {} dropped, {} in flight at the end.</p>",
             num(&c["model"]),
             num(&c["sent"]),
             num(&c["delivered"]),
@@ -962,7 +962,7 @@ fn deadline_section(h: &mut String, d: &Value) {
     let ci = t["loss_ci95"].as_array().cloned().unwrap_or_default();
     let _ = write!(
         h,
-        "<h3>Deadline rounds: what the network did</h3><p>Rounds of {} ms, late window {} rounds. Over every link that reported: {} frames, {} on time, {} late (delayed messages), {} lost ({} of them came after the window); loss rate {} (95 % interval {} to {}). Reports recorded late: {}; nodes without network counts: {}.</p>",
+        "<h3>Deadline rounds: what the network did</h3><p>Rounds of {} ms, late window {} rounds. Over every link that reported: {} frames, {} on time, {} late (past their round's deadline, inside the window), {} lost ({} of them came after the window); loss rate {} (95 % interval {} to {}). Reports recorded late: {}; nodes without network counts: {}.</p>",
         num(&d["period_ms"]),
         num(&d["window"]),
         num(&t["frames"]),

@@ -1693,7 +1693,7 @@ impl RunResult {
             let n = &d.network;
             let _ = writeln!(
                 o,
-                "  network (deadline timing, {} ms rounds, late window {}): {} frames, {} on time, {} late, {} lost ({} after the window); loss rate {:.4} (95 % CI {:.4}..{:.4})",
+                "  network (deadline timing, {} ms rounds, late window {}): {} frames, {} on time, {} late (past their round's deadline, inside the window), {} lost ({} after the window); loss rate {:.4} (95 % CI {:.4}..{:.4})",
                 d.period_ms,
                 d.window,
                 n.frames,
@@ -1708,7 +1708,7 @@ impl RunResult {
         }
         let _ = writeln!(
             o,
-            "  messages{}: {} sent, {} delivered ({} late), {} dropped, {} in flight at the end",
+            "  messages{}: {} sent, {} delivered ({} of them delayed by the channel model), {} dropped, {} in flight at the end",
             if deadline.is_some() {
                 " (the scenario's channel, on what the network delivered)"
             } else {
