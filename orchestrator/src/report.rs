@@ -196,7 +196,10 @@ const PROCESSES: &[(&str, Want)] = &[
             ("launch_seconds", NonNegative),
             ("rounds_seconds", NonNegative),
             ("rounds_cpu_seconds", NonNegative),
-            ("rounds_sleeps", List(&Count)),
+            (
+                "rounds_sleeps",
+                Fields(&[("nodes", Count), ("plant", Count), ("orchestrator", Count)]),
+            ),
         ]),
     ),
     ("deadline", Fields(DEADLINE)),
@@ -344,6 +347,16 @@ const SUMMARY: &[(&str, Want)] = &[
     ("rows_every", Count),
     ("processes", Fields(PROCESSES)),
     ("noise", Fields(NOISE)),
+    (
+        "theorem1",
+        Fields(&[
+            ("window", Count),
+            ("holds", Maybe(&Bool)),
+            ("checked", Count),
+            ("violations", Count),
+            ("at_floor", Count),
+        ]),
+    ),
 ];
 
 /// A value as an error message shows it: short JSON as it is, else what it is.
@@ -1305,9 +1318,20 @@ mod tests {
                 assert!(v["noise"].is_object());
             }
             let mut fields = super::SUMMARY.to_vec();
-            if name == "quickstart" {
-                fields.retain(|(k, _)| *k != "noise");
-            }
+            // (Quickstart has no noise; the noisy plant no Theorem 1.)
+            let absent = if name == "quickstart" {
+                "noise"
+            } else {
+                "theorem1"
+            };
+            assert!(v[absent].is_null(), "{name}: {absent}");
+            assert!(!v[if name == "quickstart" {
+                "theorem1"
+            } else {
+                "noise"
+            }]
+            .is_null());
+            fields.retain(|(k, _)| *k != absent);
             let fields: &'static [(&str, super::Want)] = Box::leak(fields.into_boxed_slice());
             assert_eq!(
                 super::mismatch(&v, super::Want::Fields(fields), "", true),
