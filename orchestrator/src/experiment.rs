@@ -255,6 +255,9 @@ struct SeedResult {
     open_loop: Vec<f64>,
     /// Only for a noisy plant: the steady-state mean-square errors of this seed.
     noise: Option<SeedNoise>,
+    /// Where Theorem 1 applies: whether its bound held at every (node, mode, round) it
+    /// compared (`None`: it does not apply, or no triple could be compared).
+    theorem1: Option<bool>,
 }
 
 /// A noisy seed's steady-state mean-square errors: `sum_j` of the per-mode MSE over the
@@ -309,10 +312,12 @@ impl SeedNoise {
 
 /// One seed of a point, with the point's design and centralized filter (neither reads the
 /// seed: `secest::sim::Design::new`, `ErrorTrace::yardstick`, and a test).
+#[allow(clippy::too_many_arguments)]
 fn run_seed(
     loaded: &scenario::Loaded,
     design: &Design,
     yardstick: &Option<secest::kalman::Centralized>,
+    theorem1: Option<u64>,
     seed: u64,
     at: &[u64],
 ) -> Result<(SeedResult, Vec<mss::Group>)> {
@@ -329,6 +334,13 @@ fn run_seed(
     let outcome = simulate(&sc, design, &mut trace)?;
     let noise = SeedNoise::of(&trace, &design.regular);
     let converged = trace.verdict(&design.regular, sc.tolerance).converged;
+    // As a run's summary.json judges it (`crate::summary::Theorem1Summary::holds`).
+    let theorem1 = theorem1.and_then(|t| {
+        let constants = trace.theorem1(design, sc.f as u64, t);
+        let checks = trace.theorem1_check(design, &constants, &design.regular);
+        let checked: u64 = checks.iter().map(|c| c.checked).sum();
+        (checked > 0).then(|| checks.iter().all(|c| c.violations == 0))
+    });
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);
     }
@@ -360,6 +372,7 @@ fn run_seed(
             squared,
             open_loop,
             noise,
+            theorem1,
         },
         groups,
     ))
@@ -475,6 +488,8 @@ const COLUMNS: &[(&str, Cell)] = &[
     ("rho2_pbar", Cell::Number),
     ("mss_predicted", Cell::Bool),
     ("guarantee_holds", Cell::Bool),
+    ("theorem1_holds_fraction", Cell::Number),
+    ("theorem1_seeds", Cell::Count),
     ("steady_mse", Cell::Number),
     ("steady_mse_lo", Cell::Number),
     ("steady_mse_hi", Cell::Number),
@@ -613,6 +628,8 @@ fn seed_runs(
     let design = Design::new(sc)?;
     // So is the centralized filter a noisy point's seeds are measured against.
     let yardstick = ErrorTrace::yardstick(sc, &design);
+    // And whether Theorem 1 applies, with its window.
+    let theorem1 = crate::summary::theorem1_window(sc, guarantee(loaded));
     let results: Vec<Result<SeedResult>> = offsets
         .par_iter()
         .map(|&s| {
@@ -620,7 +637,7 @@ fn seed_runs(
                 bail!("interrupted");
             }
             let seed = sc.seed.wrapping_add(s);
-            let r = run_seed(loaded, &design, &yardstick, seed, at).map(|r| r.0);
+            let r = run_seed(loaded, &design, &yardstick, theorem1, seed, at).map(|r| r.0);
             if let Some(b) = bar {
                 b.inc(1);
             }
@@ -664,6 +681,13 @@ fn report_order(a: &mss::MsEstimate, b: &mss::MsEstimate) -> std::cmp::Ordering 
     };
     let (ra, rb) = (rank(a), rank(b));
     ra.0.cmp(&rb.0).then(ra.1.total_cmp(&rb.1))
+}
+
+/// `check`'s guarantee for the point's scenario (false when `check` cannot analyse it).
+fn guarantee(loaded: &scenario::Loaded) -> bool {
+    crate::check::analyse(loaded)
+        .map(|r| r.guarantee.holds)
+        .unwrap_or(false)
 }
 
 /// A point's row from its seeds' results (in seed order): the same computation whether the
@@ -800,9 +824,7 @@ fn point_row(
     c.push(format!("{worst}"));
     c.push(format!("{}", rho * rho * worst));
     c.push(format!("{rho}"));
-    let holds = crate::check::analyse(loaded)
-        .map(|r| r.guarantee.holds)
-        .unwrap_or(false);
+    let holds = guarantee(loaded);
     match (sc.rule, sc.channel) {
         (Rule::ErasureLfse, ChannelModel::Erasure { p }) => {
             let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
@@ -816,6 +838,20 @@ fn point_row(
         _ => c.extend(["", "", ""].map(String::from)),
     }
     c.push(holds.to_string());
+    // Theorem 1: the share of the seeds it decided on whose every compared triple was under
+    // the bound, and how many it decided on; empty where it does not apply.
+    if crate::summary::theorem1_window(sc, holds).is_some() {
+        let decided: Vec<bool> = results.iter().filter_map(|r| r.theorem1).collect();
+        let held = decided.iter().filter(|&&h| h).count();
+        c.push(if decided.is_empty() {
+            String::new()
+        } else {
+            format!("{}", held as f64 / decided.len() as f64)
+        });
+        c.push(decided.len().to_string());
+    } else {
+        c.extend(["", ""].map(String::from));
+    }
     c.extend(noise_cells(results, &groups, sc.rounds));
     c.push(String::new());
     Ok(PointOut {
@@ -2155,6 +2191,7 @@ mod tests {
             squared: vec![],
             open_loop: vec![],
             noise: None,
+            theorem1: None,
         };
         let cells = |r: &[SeedResult]| settling_cells(r, 100).map(|c| c.to_string());
         assert_eq!(
@@ -2569,6 +2606,9 @@ struct StoredSeed {
     /// [`SeedNoise`] as bits, for a noisy plant.
     #[serde(default)]
     noise: Option<[u64; 4]>,
+    /// [`SeedResult::theorem1`].
+    #[serde(default)]
+    theorem1: Option<bool>,
 }
 
 fn sweep_identity(base: &scenario::Loaded, opts: &SweepOptions, at: &[u64]) -> String {
@@ -2714,6 +2754,7 @@ fn sweep_shard(
                         .collect(),
                     open_loop: r.open_loop.iter().map(|v| v.to_bits()).collect(),
                     noise: r.noise.map(|n| n.bits()),
+                    theorem1: r.theorem1,
                 })
                 .collect(),
             Err(e) => mine
@@ -2728,6 +2769,7 @@ fn sweep_shard(
                     squared: vec![],
                     open_loop: vec![],
                     noise: None,
+                    theorem1: None,
                 })
                 .collect(),
         };
@@ -2876,6 +2918,7 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
                     .collect(),
                 open_loop: s.open_loop.iter().map(|b| f64::from_bits(*b)).collect(),
                 noise: s.noise.map(SeedNoise::from_bits),
+                theorem1: s.theorem1,
             })
             .collect())
     };

@@ -1607,6 +1607,69 @@ fn a_noisy_sweep_reports_the_price_of_resilience() {
     assert!(few[0]["noise_note"].contains("too few"), "{:?}", few[0]);
 }
 
+/// A sweep's rows carry Theorem 1's check per seed where it applies (quickstart at f = 1,
+/// every seed under the bound), and leave it empty where it does not (f = 2: no guarantee;
+/// the erasure rule); two shards merged give the same rows.
+#[test]
+fn sweep_rows_carry_theorem1_per_seed() {
+    let out = tmp("sweep-theorem1");
+    let d = |n: &str| out.join(n).to_str().unwrap().to_string();
+    let base = [
+        "sweep",
+        "quickstart",
+        "--vary",
+        "f=1,2",
+        "--seeds",
+        "3",
+        "-q",
+    ];
+    let run = |extra: &[&str]| {
+        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
+        let o = orchestrator(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    };
+    run(&["--out", &d("full")]);
+    let rows = sweep_rows(&out.join("full"));
+    assert_eq!(rows.len(), 2);
+    for r in &rows {
+        let (fraction, seeds) = (&r["theorem1_holds_fraction"], &r["theorem1_seeds"]);
+        match r["f"].as_str() {
+            "1" => {
+                assert_eq!(r["guarantee_holds"], "true", "{r:?}");
+                assert_eq!((fraction.as_str(), seeds.as_str()), ("1", "3"), "{r:?}");
+            }
+            _ => {
+                assert_eq!(r["guarantee_holds"], "false", "{r:?}");
+                assert_eq!((fraction.as_str(), seeds.as_str()), ("", ""), "{r:?}");
+            }
+        }
+    }
+    for i in 1..=2 {
+        run(&["--shard", &format!("{i}/2"), "--out", &d(&format!("s{i}"))]);
+    }
+    let o = orchestrator(&["sweep", "merge", &d("s1"), &d("s2"), "--out", &d("merged")]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let a = std::fs::read_to_string(out.join("full").join("sweep.csv")).unwrap();
+    let b = std::fs::read_to_string(out.join("merged").join("sweep.csv")).unwrap();
+    assert_eq!(a, b, "sweep.csv differs");
+    // The erasure rule: Theorem 1 is not its theorem.
+    let o = orchestrator(&[
+        "sweep",
+        "theorem2-erasure",
+        "--vary",
+        "channel.p=0.1",
+        "--seeds",
+        "2",
+        "-q",
+        "--out",
+        &d("erasure"),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r = &sweep_rows(&out.join("erasure"))[0];
+    assert_eq!(r["guarantee_holds"], "true", "{r:?}");
+    assert_eq!(r["theorem1_seeds"], "", "{r:?}");
+}
+
 /// `sweep --shard I/N` runs disjoint slices of the (point, seed) units; `sweep merge` of the
 /// three shards writes exactly the files of the unsharded sweep, and refuses a missing
 /// shard or a shard of another sweep.
