@@ -766,7 +766,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         }
     }
     for (img, caption) in [
-        ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed lines, where drawn: the Theorem 1 bound per level on the modes of Omega_U, which it bounds (drawn for SW-LFSE and the median when check's guarantee holds on a windowed channel; no lower than the rounding floor, under which errors are floating-point rounding); the curves are over every mode, so a stable mode a node runs open loop, or a source's observer transient, may lie above it"),
+        ("errors", "Largest relative modal error of every regular node, coloured by MEDAG level; dashed lines, where drawn: the Theorem 1 bound per level on the modes of Omega_U, which it bounds (drawn for SW-LFSE and the median when check's guarantee holds on a windowed channel; no lower than the rounding floor, under which errors are floating-point rounding); the curves are over every mode, so a stable mode a node runs open loop, or a source's observer transient, may lie above it; the Theorem 1 figures below compare each mode with its own bound"),
         ("pbar", "Effective erasure probability rho^2 pbar against p"),
         ("sweep", "Sweep: measured growth factor of the absolute mean-square modal error per round, beside rho^2 pbar"),
         ("sweep-growth", "Sweep: measured growth factor against rho^2 pbar (Theorem 2 predicts decay left of 1)"),
