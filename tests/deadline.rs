@@ -130,6 +130,28 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
         assert!(line.contains(&format!("{v} {word}")), "{key} = {v}: {line}");
     }
     assert!(stdout.contains("messages (the scenario's channel, on what the network delivered)"));
+    // Theorem 1 is checked only when the real network kept the scenario's window: no frame
+    // late or lost.
+    // (Of regular senders: an adversary's frames may be anything.)
+    let adversary = |i: u64| s["per_node"][i as usize]["role"] == "adversary";
+    let broke = s["processes"]["deadline"]["per_link"]
+        .as_array()
+        .expect("per_link")
+        .iter()
+        .filter(|l| !adversary(l["from"].as_u64().expect("from")))
+        .any(|l| {
+            l["lost"].as_u64().expect("lost") > 0
+                || l["late"].as_array().expect("late").iter().any(|c| c != 0)
+        });
+    if broke {
+        assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
+        assert!(
+            stdout.contains("Theorem 1 not checked: the real network"),
+            "{stdout}"
+        );
+    } else {
+        assert_eq!(s["theorem1"]["holds"], true, "{}", s["theorem1"]);
+    }
     // --period needs deadline timing, and deadline timing a period.
     for args in [
         &["quickstart", "--period", "10"][..],

@@ -158,6 +158,10 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
         Some(0),
         "{d}"
     );
+    // Regular senders' frames were lost beyond the scenario's channel: its window is not
+    // the channel the nodes saw, and Theorem 1 is not checked (the guarantee holds).
+    assert_eq!(s["guarantee_holds"], true);
+    assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
 
     // What the rules did: datagrams sent to the nodes' ports, and dropped.
     let (mut sent, mut dropped) = (0, 0);

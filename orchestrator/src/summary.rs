@@ -454,6 +454,26 @@ pub struct Theorem1Violation {
     pub bound: f64,
 }
 
+/// A deadline run whose real network delivered a regular sender's frames late or lost them:
+/// the channel the nodes saw is the scenario's on top of the network's, so its window `T` is
+/// no longer guaranteed, and Theorem 1 says nothing. The frames late and lost, if any (an
+/// adversary's frames may be anything, late ones too: `--transport-adversary N:late:R`).
+pub fn network_broke_the_window(
+    processes: Option<&ProcessInfo>,
+    regular: &[bool],
+) -> Option<(u64, u64)> {
+    let links = &processes?.deadline.as_ref()?.per_link;
+    let (mut late, mut lost) = (0, 0);
+    for l in links
+        .iter()
+        .filter(|l| regular.get(l.from).copied().unwrap_or(true))
+    {
+        late += l.late.iter().sum::<u64>();
+        lost += l.lost;
+    }
+    (late + lost > 0).then_some((late, lost))
+}
+
 /// The most modes [`RunResult::theorem1_figures`] draws (a figure each).
 pub const THEOREM1_FIGURES: usize = 8;
 
@@ -471,14 +491,20 @@ pub fn theorem1_window(sc: &secest::sim::Scenario, guarantee: bool) -> Option<u6
 }
 
 /// [`Theorem1Summary`] of a run, where the theorem applies (`judged`: the nodes to check).
+/// Not for a deadline run whose real network delayed or lost frames
+/// ([`network_broke_the_window`]).
 fn theorem1_summary(
     sc: &secest::sim::Scenario,
     design: &Design,
     trace: &ErrorTrace,
     judged: &[bool],
     guarantee: bool,
+    processes: Option<&ProcessInfo>,
 ) -> Option<Theorem1Summary> {
     let t = theorem1_window(sc, guarantee)?;
+    if network_broke_the_window(processes, &design.regular).is_some() {
+        return None;
+    }
     let constants = trace.theorem1(design, sc.f as u64, t);
     let checks = trace.theorem1_check(design, &constants, judged);
     let modes: Vec<Theorem1Mode> = checks
@@ -1075,9 +1101,9 @@ pub fn summarize(
         wall_seconds,
         trace_digest: trace.digest.hex(),
         rows_every: 1,
+        theorem1: theorem1_summary(sc, design, &trace, &regular, guarantee, processes.as_ref()),
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
-        theorem1: theorem1_summary(sc, design, &trace, &regular, guarantee),
     };
     RunResult {
         summary,
@@ -1278,7 +1304,11 @@ impl RunResult {
         }
         // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
         // consensus-mode part of the error, in the plotted (relative) units.
-        if let Some(t) = theorem1_window(sc, self.guarantee) {
+        let window = theorem1_window(sc, self.guarantee).filter(|_| {
+            network_broke_the_window(self.summary.processes.as_ref(), &self.design.regular)
+                .is_none()
+        });
+        if let Some(t) = window {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
             let depth = self
                 .design
@@ -1377,6 +1407,10 @@ impl RunResult {
         let Some(t) = theorem1_window(sc, self.guarantee) else {
             return Vec::new();
         };
+        if network_broke_the_window(self.summary.processes.as_ref(), &self.design.regular).is_some()
+        {
+            return Vec::new();
+        }
         let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
         let kept = self.trace.kept_rounds();
         let stride = (kept.len() / crate::stream::PLOT_POINTS as usize).max(1);
@@ -1626,6 +1660,15 @@ impl RunResult {
                 o,
                 "  {} of {} (node, mode) pairs cannot be judged: their mode is swamped, the rounding floor set by a faster mode is at least the mode's own size, so rounding could account for an estimate of 0 or of the wrong sign; they are not counted as converged (fewer rounds resolve them; docs/model.md, Convergence)",
                 s.modes_swamped, s.modes_judged
+            );
+        }
+        if let (Some(_), Some((late, lost))) = (
+            theorem1_window(&self.scenario, self.guarantee),
+            network_broke_the_window(s.processes.as_ref(), &self.design.regular),
+        ) {
+            let _ = writeln!(
+                o,
+                "  Theorem 1 not checked: the real network delivered {late} frames of regular senders late and lost {lost}, so the channel the nodes saw has no window T"
             );
         }
         if let Some(t) = &s.theorem1 {
