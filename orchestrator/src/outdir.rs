@@ -61,7 +61,9 @@ const OURS: &[&str] = &[
     "sweep.csv",
     "sweep.csv.tmp",
     "mss.csv",
+    "mss.csv.tmp",
     "mse.csv",
+    "mse.csv.tmp",
     "pbar.svg",
     "pbar.png",
     "pbar-table.csv",
@@ -69,10 +71,32 @@ const OURS: &[&str] = &[
     "shard.json.tmp",
     "samples.jsonl",
 ];
-const OUR_PREFIXES: &[&str] = &["medag-mode-", "theorem1-mode-", "sweep"];
+/// The tool's per-mode files, `PREFIX<mode>.EXT`, and their extensions.
+const PER_MODE: &[(&str, &[&str])] = &[
+    ("medag-mode-", &["dot", "svg"]),
+    ("theorem1-mode-", &["svg", "png"]),
+];
+/// The sweep's figures, `STEM.svg` and `STEM.png`.
+const SWEEP_FIGURES: &[&str] = &["sweep", "sweep-growth", "sweep-mse", "sweep-mse-ratio"];
 
+/// Whether `name` is a file the tool writes: exactly those names, so that a user's
+/// `sweep-notes.txt` or `medag-mode-7-old.dot` beside the results is never taken for one
+/// (a prefix match removed them with `--force`, and in a rerun without asking).
 fn ours(name: &str) -> bool {
-    OURS.contains(&name) || OUR_PREFIXES.iter().any(|p| name.starts_with(p))
+    if OURS.contains(&name) {
+        return true;
+    }
+    let Some((stem, ext)) = name.rsplit_once('.') else {
+        return false;
+    };
+    if SWEEP_FIGURES.contains(&stem) {
+        return ext == "svg" || ext == "png";
+    }
+    PER_MODE.iter().any(|(prefix, exts)| {
+        stem.strip_prefix(prefix).is_some_and(|j| {
+            !j.is_empty() && j.bytes().all(|b| b.is_ascii_digit()) && exts.contains(&ext)
+        })
+    })
 }
 
 /// The files of `dir` of the names the tool writes, sorted: what [`clear`] removes.
@@ -286,4 +310,54 @@ pub fn claim(dir: &Path, text: Option<&str>, kind: Kind, force: bool) -> Result<
             .with_context(|| format!("writing {}", dir.join("scenario.toml").display()))?;
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::ours;
+
+    /// Every file a run writes is the tool's, and names that only look like them are not
+    /// (a prefix match took a user's `sweep-notes.txt`).
+    #[test]
+    fn the_tools_files_are_ours_and_look_alikes_are_not() {
+        let dir = std::env::temp_dir().join(format!("secest-ours-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let loaded = scenario::parse(scenario::embedded("quickstart").unwrap(), "q").unwrap();
+        let rows = crate::stream::RowOptions {
+            keep_estimates: true,
+            every: 1,
+        };
+        let result = crate::summary::simulate(&loaded, rows, 1, &dir).unwrap();
+        let written = result.write(&dir).unwrap();
+        assert!(written.len() > 10, "{written:?}");
+        for path in &written {
+            let name = path.file_name().unwrap().to_string_lossy();
+            assert!(ours(&name), "{name} is written by the tool");
+        }
+        for name in [
+            "sweep.csv",
+            "sweep.svg",
+            "sweep-growth.png",
+            "sweep-mse-ratio.svg",
+            "mss.csv.tmp",
+            "medag-mode-12.svg",
+            "theorem1-mode-3.png",
+        ] {
+            assert!(ours(name), "{name}");
+        }
+        for name in [
+            "sweep-notes.txt",
+            "sweep.txt",
+            "sweepy.csv",
+            "medag-mode-.dot",
+            "medag-mode-7-old.dot",
+            "medag-mode-7.png",
+            "theorem1-mode-x.svg",
+            "errors.pdf",
+            "notes",
+        ] {
+            assert!(!ours(name), "{name}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
 }
