@@ -1271,6 +1271,8 @@ pub fn sweep(
     // Earlier rows: point -> (id, error, cells, line of sweep.csv).
     let mut earlier: std::collections::BTreeMap<String, (String, String, Vec<String>, usize)> =
         Default::default();
+    // Rows with another number of cells (a write cut short): point -> (line, cells).
+    let mut damaged: std::collections::BTreeMap<String, (usize, usize)> = Default::default();
     if csv.exists() {
         let (h, rows) = read_csv(&csv)?;
         if h != head {
@@ -1284,6 +1286,8 @@ pub fn sweep(
                 let err = r.last().cloned().unwrap_or_default();
                 // Line 1 is the header.
                 earlier.insert(r[0].clone(), (r[1].clone(), err, r, i + 2));
+            } else if let Some(key) = r.first() {
+                damaged.insert(key.clone(), (i + 2, r.len()));
             }
         }
     }
@@ -1378,7 +1382,17 @@ pub fn sweep(
                 }
                 todo.push(p);
             }
-            None => todo.push(p),
+            None => {
+                if let Some((line, cells)) = damaged.get(&p.key) {
+                    redone += 1;
+                    why.insert(format!(
+                        "line {line} of {} is damaged: {cells} cells of {}",
+                        csv.display(),
+                        head.len()
+                    ));
+                }
+                todo.push(p)
+            }
         }
     }
     let gone: Vec<&String> = earlier

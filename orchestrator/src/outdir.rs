@@ -169,7 +169,9 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
     if summary.exists() {
         let text = std::fs::read_to_string(&summary)
             .with_context(|| format!("reading {}", summary.display()))?;
-        let v: serde_json::Value = serde_json::from_str(&text)
+        // (Without the channel's per-link counts, which the page does not read: 40 % of a
+        // 10,000-node run's file.)
+        let v = crate::report::read_page_summary(&text)
             .with_context(|| format!("{}: not valid JSON", summary.display()))?;
         let fields = ["scenario", "converged", "rounds", "per_node"];
         if let Some(missing) = fields.iter().find(|f| v.get(**f).is_none()) {

@@ -30,6 +30,11 @@ fn num(v: &Value) -> String {
 /// the page does not show (it shows their totals) and which were 40 % of the file at 10,000
 /// nodes (200,000 links), parsed into a tree for nothing. `None` when it is not JSON.
 fn page_summary(text: &str) -> Option<Value> {
+    read_page_summary(text).ok()
+}
+
+/// [`page_summary`], with what is wrong when it is not JSON.
+pub fn read_page_summary(text: &str) -> Result<Value, serde_json::Error> {
     use serde::de::{DeserializeSeed, Deserializer, IgnoredAny, MapAccess, Visitor};
     use serde_json::Map;
     /// A map whose `skip` key is read and dropped, at the top level, or under `under`.
@@ -72,10 +77,9 @@ fn page_summary(text: &str) -> Option<Value> {
         under: Some("channel"),
         skip: "per_link",
     }
-    .deserialize(&mut d)
-    .ok()?;
-    d.end().ok()?;
-    Some(v)
+    .deserialize(&mut d)?;
+    d.end()?;
+    Ok(v)
 }
 
 /// What a value of `summary.json` must be for the page to show it as this tool wrote it.
@@ -434,7 +438,6 @@ pub fn summary_problem(summary: &Value) -> Option<String> {
     mismatch(summary, Fields(SUMMARY), "", false).map(|(at, why)| format!("`{at}` {why}"))
 }
 
-/// Writes `dir/index.html` from what `dir` holds; returns its path.
 /// The most rows a per-node table of the page has: a large network's page lists the nodes
 /// with the largest `key`, in node order, and says where the others are.
 pub const NODE_ROWS: usize = 100;
@@ -467,6 +470,7 @@ fn worst_nodes<'a>(nodes: &'a [Value], key: &str, what: &str) -> (Vec<&'a Value>
     (order.into_iter().map(|i| &nodes[i]).collect(), note)
 }
 
+/// Writes `dir/index.html` from what `dir` holds; returns its path.
 pub fn write_index(dir: &Path) -> Result<PathBuf> {
     let mut h = String::new();
     let summary: Option<Value> = std::fs::read_to_string(dir.join("summary.json"))

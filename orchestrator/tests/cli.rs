@@ -2342,6 +2342,24 @@ fn a_resumed_sweep_names_a_corrupted_row_id_by_its_line() {
         msg.contains("1 run again (the rounds measured (--at, --mss-rounds) or the tool version"),
         "{msg}"
     );
+    // A row cut short (a write that did not finish): said so, by its line, and run again.
+    let mut lines: Vec<String> = text.lines().map(String::from).collect();
+    let cells = csv_cells(&lines[2]).len();
+    let cut: Vec<&str> = lines[2].splitn(6, ',').take(5).collect();
+    lines[2] = cut.join(",");
+    std::fs::write(d.join("sweep.csv"), lines.join("\n") + "\n").unwrap();
+    let o = sweep(false);
+    let msg = String::from_utf8_lossy(&o.stdout);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let csv = d.join("sweep.csv");
+    assert!(
+        msg.contains(&format!(
+            "1 run again (line 3 of {} is damaged: 5 cells of {cells})",
+            csv.display()
+        )),
+        "{msg}"
+    );
+    assert_eq!(std::fs::read_to_string(&csv).unwrap(), text);
 }
 
 /// `sweep --set` edits the scenario before the grid is laid over it, as `simulate --set`
