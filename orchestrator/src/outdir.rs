@@ -171,8 +171,12 @@ pub fn check_report_dir(dir: &Path) -> Result<()> {
             .with_context(|| format!("reading {}", summary.display()))?;
         // (Without the channel's per-link counts, which the page does not read: 40 % of a
         // 10,000-node run's file.)
-        let v = crate::report::read_page_summary(&text)
-            .with_context(|| format!("{}: not valid JSON", summary.display()))?;
+        let v = match crate::report::read_page_summary(&text) {
+            Ok(v) => v,
+            // Not an object (or not JSON): what is wrong, below.
+            Err(_) => serde_json::from_str(&text)
+                .with_context(|| format!("{}: not valid JSON", summary.display()))?,
+        };
         let fields = ["scenario", "converged", "rounds", "per_node"];
         if let Some(missing) = fields.iter().find(|f| v.get(**f).is_none()) {
             bail!(
