@@ -132,3 +132,50 @@ fn the_run_directory_is_checked_first() {
         "a refused run directory was created"
     );
 }
+
+/// `orchestrator run` under a limit of open files: a soft limit under what a run needs is
+/// raised to the hard one (the run goes through), and a hard limit under it is an error that
+/// says so and how to raise it (it was iceoryx2's `UnableToCreateServiceTag` alone).
+#[test]
+fn a_low_limit_of_open_files_is_raised_or_named() {
+    use std::os::unix::process::CommandExt;
+    let _serial = procs::serial();
+    let orch = procs::orchestrator();
+    let run = |soft: u64, hard: u64, name: &str| {
+        let dir = scratch(name);
+        let mut cmd = std::process::Command::new(&orch);
+        cmd.args(["run", "quickstart", "--rounds", "10", "-q", "--out"])
+            .arg(dir.join("out"))
+            .env("SECEST_RUN_DIR", dir.join("runs"));
+        // SAFETY: only `setrlimit` between fork and exec.
+        unsafe {
+            cmd.pre_exec(move || {
+                let lim = libc::rlimit {
+                    rlim_cur: soft as libc::rlim_t,
+                    rlim_max: hard as libc::rlim_t,
+                };
+                if libc::setrlimit(libc::RLIMIT_NOFILE, &lim) != 0 {
+                    return Err(std::io::Error::last_os_error());
+                }
+                Ok(())
+            });
+        }
+        cmd.output().expect("running the orchestrator")
+    };
+    // 12 nodes take about 95-115 files a process.
+    let o = run(60, 4096, "nofile-raised");
+    assert!(
+        o.status.success(),
+        "a soft limit of 60 under a hard 4096: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    let o = run(40, 40, "nofile-low");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success(), "{err}");
+    assert!(
+        err.contains("too many open files")
+            && err.contains("limit is 40")
+            && err.contains("ulimit -n"),
+        "{err}"
+    );
+}

@@ -53,8 +53,57 @@ pub enum BusError {
     Timeout { what: String, secs: u64 },
 }
 
+impl BusError {
+    /// The process was out of file descriptors ([`fd_hint`]): no retry helps.
+    pub fn is_fd_limit(&self) -> bool {
+        matches!(self, BusError::Ipc(m) if m.contains(FD_LIMIT))
+    }
+}
+
+/// How [`fd_hint`] starts.
+const FD_LIMIT: &str = " (too many open files:";
+
 fn ipc<E: std::fmt::Debug>(what: &str) -> impl FnOnce(E) -> BusError + '_ {
-    move |e| BusError::Ipc(format!("{what}: {e:?}"))
+    move |e| BusError::Ipc(format!("{what}: {e:?}{}", fd_hint()))
+}
+
+/// When this process is at its limit of open files (iceoryx2 then reports only that it
+/// could not create a service's file, `UnableToCreateServiceTag` and the like), what the
+/// limit is and how to raise it; empty otherwise. Read right after the failed call: its
+/// `errno` (`EMFILE`) is still this thread's, and at the limit not even `/proc/self/fd` can
+/// be opened to count.
+pub fn fd_hint() -> String {
+    let errno = std::io::Error::last_os_error().raw_os_error();
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `getrlimit` writes the limit into `lim`, a valid `rlimit`.
+    if unsafe { libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) } != 0 {
+        return String::new();
+    }
+    let open = std::fs::read_dir("/proc/self/fd").map(|d| d.count() as u64);
+    let at_limit = matches!(errno, Some(libc::EMFILE) | Some(libc::ENFILE))
+        || open.as_ref().is_err()
+        || open
+            .as_ref()
+            .is_ok_and(|&n| lim.rlim_cur != libc::RLIM_INFINITY && n + 8 >= lim.rlim_cur);
+    if !at_limit {
+        return String::new();
+    }
+    let limit = |l: libc::rlim_t| {
+        if l == libc::RLIM_INFINITY {
+            "unlimited".to_string()
+        } else {
+            l.to_string()
+        }
+    };
+    format!(
+        "{FD_LIMIT} this process's limit is {} (`ulimit -n`; hard limit {}), and every process of a run opens a few files per peer: raise it, e.g. `ulimit -n {}`, or run fewer nodes)",
+        limit(lim.rlim_cur),
+        limit(lim.rlim_max),
+        (lim.rlim_cur.saturating_mul(4)).clamp(4096, 1 << 20)
+    )
 }
 
 /// iceoryx2 logs at warning level by default, and its warnings (a dead peer's resources being
@@ -262,7 +311,7 @@ impl Bus {
         loop {
             match self.try_service(to, caps) {
                 Ok(f) => return Ok(f),
-                Err(e) if start.elapsed() < Duration::from_secs(30) => {
+                Err(e) if !e.is_fd_limit() && start.elapsed() < Duration::from_secs(30) => {
                     let _ = e;
                     std::thread::sleep(Duration::from_millis(2));
                 }

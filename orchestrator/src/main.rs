@@ -324,6 +324,28 @@ fn on_interrupt() -> anyhow::Result<Arc<AtomicBool>> {
     Ok(interrupt)
 }
 
+/// The soft limit of open files raised to the hard one (at most 2^20), as Go's and Java's
+/// runtimes do: every process of a run opens a few files per peer (about 95-115 each for 12
+/// nodes), so a few hundred nodes pass Debian's default soft limit of 1,024 while the hard
+/// one allows far more. The children inherit it. Where the hard limit is too low, the
+/// processes' errors say so (`secest_ipc::bus::fd_hint`).
+fn raise_open_files_limit() {
+    let mut lim = libc::rlimit {
+        rlim_cur: 0,
+        rlim_max: 0,
+    };
+    // SAFETY: `getrlimit` and `setrlimit` read and write a valid `rlimit`.
+    unsafe {
+        if libc::getrlimit(libc::RLIMIT_NOFILE, &mut lim) == 0 {
+            let want = lim.rlim_max.min(1 << 20);
+            if lim.rlim_cur < want {
+                lim.rlim_cur = want;
+                libc::setrlimit(libc::RLIMIT_NOFILE, &lim);
+            }
+        }
+    }
+}
+
 fn main() -> ExitCode {
     // `orchestrator ... | head` ends quietly, as Unix tools do, instead of panicking on the
     // broken pipe: the default action of SIGPIPE (Rust ignores it by default).
@@ -336,6 +358,7 @@ fn main() -> ExitCode {
     if std::env::var_os("ZENOH_RUNTIME").is_some_and(|v| v.is_empty()) {
         std::env::remove_var("ZENOH_RUNTIME");
     }
+    raise_open_files_limit();
     match run() {
         Ok(code) => code,
         Err(e) => {
