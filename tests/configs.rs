@@ -53,10 +53,20 @@ fn assert_rate_bound(name: &str) {
     let reported = r
         .trace
         .theorem1_check(&r.design, &constants, &r.design.regular);
+    // (A complex pair's two coordinates share a MEDAG: checked once.)
+    let pairs = r
+        .design
+        .medags
+        .iter()
+        .filter(|m| match r.trace.modal().block_of(m.mode) {
+            Some(&secest::realform::Block::Pair { at, .. }) => at != m.mode,
+            _ => false,
+        })
+        .count();
     assert_eq!(
         reported.len(),
-        r.design.medags.len(),
-        "{name}: a check per mode"
+        r.design.medags.len() - pairs,
+        "{name}: a check per mode, one per pair"
     );
     assert_eq!(
         constants.len(),
@@ -78,7 +88,7 @@ fn assert_rate_bound(name: &str) {
             "{name}, mode {j}: beta = {:e} (rounding in the fit?)",
             th.beta
         );
-        let width = (nodes - (2 * f + 1)) as f64;
+        let _ = nodes;
         let (mut checked, mut tightest) = (0usize, f64::INFINITY);
         for i in 0..sc.graph.len() {
             let Some(q) = medag.level[i] else {
@@ -87,8 +97,10 @@ fn assert_rate_bound(name: &str) {
             if q == 0 || !r.design.regular[i] {
                 continue;
             }
-            // Floor: the rounding of z = V x, amplified as the bound's own factor.
-            let amp = (width * th.lambda.abs().powi((t + 1) as i32)).powi(q as i32);
+            // Floor: the rounding of z = V x, amplified by at most |lambda|^(T+1) per level
+            // (sqrt(2) more for a pair), and each level's own.
+            let c = if th.pair { 2f64.sqrt() } else { 1.0 };
+            let amp = (q + 1) as f64 * (c * th.lambda.abs().powi((t + 1) as i32)).powi(q as i32);
             for k in 0..sc.rounds {
                 let Some(bound) = th.bound(q as u64, k) else {
                     continue;
@@ -116,7 +128,9 @@ fn assert_rate_bound(name: &str) {
                 }
             }
         }
-        let mine = reported.iter().find(|c| c.mode == j).unwrap();
+        let Some(mine) = reported.iter().find(|c| c.mode == j) else {
+            continue;
+        };
         assert_eq!(
             (mine.checked, mine.violations, mine.first_violation),
             (checked as u64, 0, None),
@@ -186,8 +200,8 @@ fn theorem1_check_fails_on_a_bound_too_small() {
                 };
                 if let Some(b) = c.constants.bound(q as u64, k) {
                     let th = c.constants;
-                    let width = (th.nodes - (2 * th.f + 1)) as f64;
-                    let amp = (width * th.lambda.abs().powi((th.t + 1) as i32)).powi(q as i32);
+                    let amp =
+                        (q + 1) as f64 * th.lambda.abs().powi((th.t + 1) as i32).powi(q as i32);
                     let slack = amp * r.trace.error_floor(k, c.mode);
                     let e = r.trace.modal_error(k, i, c.mode);
                     assert!(

@@ -143,14 +143,26 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
             l["lost"].as_u64().expect("lost") > 0
                 || l["late"].as_array().expect("late").iter().any(|c| c != 0)
         });
-    if broke {
-        assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
-        assert!(
-            stdout.contains("Theorem 1 not checked: the real network"),
-            "{stdout}"
-        );
-    } else {
-        assert_eq!(s["theorem1"]["holds"], true, "{}", s["theorem1"]);
+    // Either it is checked and holds, or the summary says why not (a missed report counts
+    // too), and it is never checked where the network broke the window.
+    match s["theorem1_not_checked"].as_str() {
+        Some(why) => {
+            assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
+            assert!(
+                stdout.contains(&format!("Theorem 1 not checked: {why}")),
+                "{stdout}"
+            );
+            if broke {
+                assert!(
+                    why.contains("the real network") || why.contains("missed"),
+                    "{why}"
+                );
+            }
+        }
+        None => {
+            assert!(!broke, "checked although the network broke the window");
+            assert_eq!(s["theorem1"]["holds"], true, "{}", s["theorem1"]);
+        }
     }
     // --period needs deadline timing, and deadline timing a period.
     for args in [

@@ -95,6 +95,18 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
     let lost = summary["processes"]["crashed"]
         .as_array()
         .is_some_and(|c| !c.is_empty());
+    // Where it applies and nothing was lost, it is there.
+    let applies = summary["guarantee_holds"] == true
+        && matches!(
+            sim.scenario.rule,
+            secest::rules::Rule::SwLfse | secest::rules::Rule::Median
+        )
+        && sim.scenario.channel.window_guarantee().is_some()
+        && sim.scenario.system.noise().is_none()
+        && summary["processes"]["deadline"].is_null();
+    if applies && !lost {
+        assert!(t.is_object(), "{what}: no theorem1 in {summary}");
+    }
     if t.is_object() && !lost {
         let constants = sim
             .trace

@@ -162,6 +162,11 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
     // the channel the nodes saw, and Theorem 1 is not checked (the guarantee holds).
     assert_eq!(s["guarantee_holds"], true);
     assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
+    let why = s["theorem1_not_checked"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("the real network") || why.contains("missed"),
+        "{why}"
+    );
 
     // What the rules did: datagrams sent to the nodes' ports, and dropped.
     let (mut sent, mut dropped) = (0, 0);

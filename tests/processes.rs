@@ -197,6 +197,14 @@ fn a_killed_node_counts_as_silent_and_the_rest_converge() {
         summary["final_max_rel_error"]
     );
     assert_eq!(u(&summary["processes"]["rounds_completed"]), 400);
+    // A dead node is an adversary the design did not count: Theorem 1 is not checked, and
+    // the summary says why.
+    assert!(summary["theorem1"].is_null(), "{}", summary["theorem1"]);
+    let why = summary["theorem1_not_checked"].as_str().unwrap_or_default();
+    assert!(
+        why.contains("died") && why.contains(&format!("node {victim}")),
+        "{why}"
+    );
 }
 
 /// The plant's death ends every process of the run, and the summary says why.

@@ -200,10 +200,7 @@ const PROCESSES: &[(&str, Want)] = &[
             ("launch_seconds", NonNegative),
             ("rounds_seconds", NonNegative),
             ("rounds_cpu_seconds", NonNegative),
-            (
-                "rounds_sleeps",
-                Fields(&[("nodes", Count), ("plant", Count), ("orchestrator", Count)]),
-            ),
+            // (`rounds_sleeps` is not read: a list of three before it was labelled.)
         ]),
     ),
     ("deadline", Fields(DEADLINE)),
@@ -361,6 +358,7 @@ const SUMMARY: &[(&str, Want)] = &[
             ("at_floor", Count),
         ]),
     ),
+    ("theorem1_not_checked", Text),
 ];
 
 /// A value as an error message shows it: short JSON as it is, else what it is.
@@ -602,11 +600,21 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 ),
                 None => "undecided: no (node, mode, round) triple could be compared".to_string(),
             };
+            let left = match t["at_floor"].as_u64() {
+                Some(n) if n > 0 => format!("; {n} more left out, their bound within rounding"),
+                _ => String::new(),
+            };
             let _ = write!(
                 h,
-                "<p>Theorem 1 (T = {}): {text}; {} more left out, their bound within rounding (the figures per mode below).</p>",
+                "<p>Theorem 1 (T = {}): {text}{left} (the figures per mode below).</p>",
                 num(&t["window"]),
-                num(&t["at_floor"])
+            );
+        }
+        if let Some(why) = s["theorem1_not_checked"].as_str() {
+            let _ = write!(
+                h,
+                "<p class=\"note\">Theorem 1 not checked: {}.</p>",
+                esc(why)
             );
         }
         if let Some(k) = s["rows_every"].as_u64().filter(|&k| k > 1) {
@@ -810,7 +818,7 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
         .unwrap_or_default();
     rates.sort();
     for (mode, file) in rates {
-        let caption = format!("Theorem 1 on mode {mode}: per MEDAG level, the worst absolute error of its regular nodes (solid) and the level's bound (dashed, the same colour), drawn where summary.json's theorem1 compares them; level 0 is the sources, whose bound beta gamma^k is the fit");
+        let caption = format!("Theorem 1 on mode {mode} (a complex pair's figure is named by its first mode): per MEDAG level, the worst absolute error of its regular nodes (solid) and the level's bound (dashed, the same colour), drawn where summary.json's theorem1 compares them; level 0 is the sources, whose bound beta gamma^k is the fit");
         let _ = write!(
             h,
             "<h2>{c}</h2><p><img src=\"{f}\" alt=\"{c}\"></p>",
@@ -1295,6 +1303,7 @@ mod tests {
             for a in &mut s.adversaries {
                 a.transport = Some("silent".into());
             }
+            s.theorem1_not_checked = Some("a reason".into());
             s.processes = Some(ProcessInfo {
                 aborted: Some("stopped".into()),
                 crashed: vec![Crash { node: 1, round: 2 }],

@@ -88,6 +88,10 @@ pub struct Summary {
     /// Only where Theorem 1 applies ([`theorem1_window`]): its bound against the errors.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub theorem1: Option<Theorem1Summary>,
+    /// Only where it applies to the scenario but the run left its hypotheses
+    /// ([`theorem1_checked`]): why it was not checked.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub theorem1_not_checked: Option<String>,
 }
 
 /// A noisy run's measure: with process and measurement noise the errors do not go to 0
@@ -490,9 +494,49 @@ pub fn theorem1_window(sc: &secest::sim::Scenario, guarantee: bool) -> Option<u6
     sc.channel.window_guarantee()
 }
 
-/// [`Theorem1Summary`] of a run, where the theorem applies (`judged`: the nodes to check).
-/// Not for a deadline run whose real network delayed or lost frames
-/// ([`network_broke_the_window`]).
+/// Whether Theorem 1 is checked on a run: its window `T` ([`theorem1_window`]), or why not.
+/// `Err(None)`: it does not apply to the scenario; `Err(Some(why))`: it does, but the run
+/// left its hypotheses: a node died (a crashed regular node is an adversary the design did
+/// not count, its last values still in its neighbours' memories), a deadline run's reports
+/// missed their deadlines (those rounds were recorded without them) or its real network
+/// delayed or lost a regular sender's frames ([`network_broke_the_window`]).
+pub fn theorem1_checked(
+    sc: &secest::sim::Scenario,
+    design: &Design,
+    guarantee: bool,
+    processes: Option<&ProcessInfo>,
+) -> std::result::Result<u64, Option<String>> {
+    let t = theorem1_window(sc, guarantee).ok_or(None)?;
+    let Some(p) = processes else {
+        return Ok(t);
+    };
+    if let Some(c) = p.crashed.first() {
+        return Err(Some(format!(
+            "{} process(es) died (node {} at round {}): a dead regular node is an adversary the design did not count",
+            p.crashed.len(),
+            c.node,
+            c.round
+        )));
+    }
+    if let Some(d) = &p.deadline {
+        let missed: u64 = d.per_node.iter().map(|n| n.missing_reports).sum();
+        if missed > 0 || !d.unreported_links.is_empty() {
+            return Err(Some(format!(
+                "{missed} reports missed their recording deadline and {} nodes sent no network counts: rounds were recorded without some nodes' estimates",
+                d.unreported_links.len()
+            )));
+        }
+    }
+    if let Some((late, lost)) = network_broke_the_window(processes, &design.regular) {
+        return Err(Some(format!(
+            "the real network delivered {late} frames of regular senders late and lost {lost}, so the channel the nodes saw has no window T"
+        )));
+    }
+    Ok(t)
+}
+
+/// [`Theorem1Summary`] of a run, where it is checked ([`theorem1_checked`]; `judged`: the
+/// nodes to check).
 fn theorem1_summary(
     sc: &secest::sim::Scenario,
     design: &Design,
@@ -501,10 +545,7 @@ fn theorem1_summary(
     guarantee: bool,
     processes: Option<&ProcessInfo>,
 ) -> Option<Theorem1Summary> {
-    let t = theorem1_window(sc, guarantee)?;
-    if network_broke_the_window(processes, &design.regular).is_some() {
-        return None;
-    }
+    let t = theorem1_checked(sc, design, guarantee, processes).ok()?;
     let constants = trace.theorem1(design, sc.f as u64, t);
     let checks = trace.theorem1_check(design, &constants, judged);
     let modes: Vec<Theorem1Mode> = checks
@@ -1102,6 +1143,9 @@ pub fn summarize(
         trace_digest: trace.digest.hex(),
         rows_every: 1,
         theorem1: theorem1_summary(sc, design, &trace, &regular, guarantee, processes.as_ref()),
+        theorem1_not_checked: theorem1_checked(sc, design, guarantee, processes.as_ref())
+            .err()
+            .flatten(),
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
     };
@@ -1304,11 +1348,13 @@ impl RunResult {
         }
         // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
         // consensus-mode part of the error, in the plotted (relative) units.
-        let window = theorem1_window(sc, self.guarantee).filter(|_| {
-            network_broke_the_window(self.summary.processes.as_ref(), &self.design.regular)
-                .is_none()
-        });
-        if let Some(t) = window {
+        let window = theorem1_checked(
+            sc,
+            &self.design,
+            self.guarantee,
+            self.summary.processes.as_ref(),
+        );
+        if let Ok(t) = window {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
             let depth = self
                 .design
@@ -1404,20 +1450,24 @@ impl RunResult {
     pub fn theorem1_figures(&self) -> Vec<(usize, crate::plot::Figure)> {
         use crate::plot::{palette, Figure, Series};
         let sc = &self.scenario;
-        let Some(t) = theorem1_window(sc, self.guarantee) else {
+        let Ok(t) = theorem1_checked(
+            sc,
+            &self.design,
+            self.guarantee,
+            self.summary.processes.as_ref(),
+        ) else {
             return Vec::new();
         };
-        if network_broke_the_window(self.summary.processes.as_ref(), &self.design.regular).is_some()
-        {
-            return Vec::new();
-        }
         let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
         let kept = self.trace.kept_rounds();
         let stride = (kept.len() / crate::stream::PLOT_POINTS as usize).max(1);
         let ks: Vec<u64> = kept.into_iter().step_by(stride).collect();
         let judged = |i: usize| self.roles.get(i) == Some(&"regular");
         let mut figures = Vec::new();
-        for (j, th) in constants.iter().take(THEOREM1_FIGURES) {
+        for (j, th) in &constants {
+            if figures.len() == THEOREM1_FIGURES {
+                break;
+            }
             let Some(medag) = self.design.medags.iter().find(|m| m.mode == *j) else {
                 continue;
             };
@@ -1445,7 +1495,6 @@ impl RunResult {
             };
             qs.dedup();
             let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
-            let per_level = width * th.lambda.abs().powi((th.t + 1) as i32);
             let mut series = Vec::new();
             for &q in &qs {
                 let nodes: Vec<usize> = (0..medag.level.len())
@@ -1471,7 +1520,11 @@ impl RunResult {
                     .iter()
                     .filter_map(|&k| {
                         let b = th.bound(q as u64, k)?;
-                        let slack = per_level.powi(q as i32) * self.trace.error_floor(k, *j);
+                        let slack = secest::trace::rounding_slack(
+                            th,
+                            q as u64,
+                            self.trace.error_floor(k, *j),
+                        );
                         (b >= 1e3 * slack && b > 0.0 && b.is_finite()).then_some((k as f64, b))
                     })
                     .collect();
@@ -1662,14 +1715,8 @@ impl RunResult {
                 s.modes_swamped, s.modes_judged
             );
         }
-        if let (Some(_), Some((late, lost))) = (
-            theorem1_window(&self.scenario, self.guarantee),
-            network_broke_the_window(s.processes.as_ref(), &self.design.regular),
-        ) {
-            let _ = writeln!(
-                o,
-                "  Theorem 1 not checked: the real network delivered {late} frames of regular senders late and lost {lost}, so the channel the nodes saw has no window T"
-            );
+        if let Some(why) = &s.theorem1_not_checked {
+            let _ = writeln!(o, "  Theorem 1 not checked: {why}");
         }
         if let Some(t) = &s.theorem1 {
             let rounding = if t.at_floor > 0 {

@@ -1004,6 +1004,19 @@ impl ErrorTrace {
     }
 }
 
+/// The rounding slack of [`ErrorTrace::theorem1_check`] for a node at level `q` of a mode
+/// whose rounding floor is `floor`: `(q + 1) (c |lambda|^(T+1))^q floor`, `c = sqrt(2)` for
+/// a complex pair, else 1.
+pub fn rounding_slack(th: &Theorem1, q: u64, floor: f64) -> f64 {
+    let c = if th.pair {
+        std::f64::consts::SQRT_2
+    } else {
+        1.0
+    };
+    let per_level = c * th.lambda.abs().powi((th.t + 1) as i32);
+    (q + 1) as f64 * per_level.powi(q as i32) * floor
+}
+
 /// Theorem 1's rate bound measured against a run, for one mode of `Omega_U`
 /// ([`ErrorTrace::theorem1_check`]).
 #[derive(Clone, Copy, Debug)]
@@ -1084,11 +1097,16 @@ impl ErrorTrace {
     /// Theorem 1 against this run: for every mode of `constants` (from
     /// [`ErrorTrace::theorem1`]) and every kept round `k`, each regular node `i` at level `q
     /// >= 1` of the mode's MEDAG has `|e_i^(j)[k]| <= bound(q, k)` (a complex pair: the 2-norm
-    /// of its two coordinates' errors), up to a rounding slack: the mode's rounding floor
-    /// ([`ErrorTrace::error_floor`]) amplified as the bound's own factor per level,
-    /// `(N - (2f+1)) |lambda|^(T+1)` (a source's error at the floor reaches level `q` that
-    /// much larger). Pairs whose bound is under 1,000 times that slack are left out and
-    /// counted in [`RateCheck::at_floor`]: there rounding, not the theorem, decides. The
+    /// of its two coordinates' errors, checked once per pair, on its first coordinate), up to
+    /// a rounding slack `(q + 1) (c |lambda|^(T+1))^q r` with `r` the mode's rounding floor
+    /// ([`ErrorTrace::error_floor`]) and `c` 1, or `sqrt(2)` for a pair: each level's value
+    /// is a convex combination of lower levels' values rescaled by at most
+    /// `|lambda|^(T+1)`, so a source's rounding reaches level `q` that much larger, and
+    /// each level adds its own (the weights sum to 1: the bound's `N - (2f+1)` is a
+    /// triangle inequality over them, which rounding does not need, and which made deep
+    /// levels of large networks unable to fail). Pairs whose bound is under 1,000 times that
+    /// slack, or not finite, are left out and counted in [`RateCheck::at_floor`]: there
+    /// rounding, not the theorem, decides. A NaN error is a violation whatever the bound. The
     /// theorem is about a noise-free plant, SW-LFSE (or the median) and a channel of window
     /// `T`; the caller decides whether it applies. `judged`: the nodes to check (the
     /// regular ones, `design.regular`, less any a runtime lost).
@@ -1103,6 +1121,10 @@ impl ErrorTrace {
             .iter()
             .filter_map(|m| {
                 let &(_, th) = constants.iter().find(|(j, _)| *j == m.mode)?;
+                // A pair once, on its first coordinate (the second's MEDAG is the same).
+                if th.pair && self.pair_at(m.mode).is_some_and(|at| at != m.mode) {
+                    return None;
+                }
                 Some(RateCheck {
                     mode: m.mode,
                     constants: th,
@@ -1136,20 +1158,12 @@ impl ErrorTrace {
             for (c, nodes) in checks.iter_mut().zip(&levels) {
                 let th = c.constants;
                 let floor = self.error_floor_of(&floors, c.mode);
-                let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
-                let per_level = width * th.lambda.abs().powi((th.t + 1) as i32);
                 let pair = if th.pair { self.pair_at(c.mode) } else { None };
                 for &(i, q) in nodes {
                     let Some(bound) = th.bound(q, k) else {
                         continue;
                     };
-                    let slack = per_level.powi(q as i32) * floor;
-                    // (A NaN slack or bound: not compared.)
-                    let decidable = bound >= 1e3 * slack;
-                    if !decidable {
-                        c.at_floor += 1;
-                        continue;
-                    }
+                    let slack = rounding_slack(&th, q, floor);
                     let e = match pair {
                         Some(at) => {
                             self.modal_error(k, i, at)
@@ -1157,6 +1171,12 @@ impl ErrorTrace {
                         }
                         None => self.modal_error(k, i, c.mode),
                     };
+                    // (A NaN slack, or a bound past f64: not compared; a NaN error always.)
+                    let decidable = bound.is_finite() && bound >= 1e3 * slack;
+                    if !decidable && !e.is_nan() {
+                        c.at_floor += 1;
+                        continue;
+                    }
                     c.checked += 1;
                     // (A NaN error is no error under the bound.)
                     let under = e <= bound + slack;
