@@ -11,7 +11,8 @@
 //! the largest relative modal error over the regular nodes (the measure `converged` is
 //! judged on) and prints a few rounds of it. SW-LFSE filters the attack out; the plain mean
 //! is pulled far off whenever the lurker strikes (and recovers in between, so look at the
-//! largest error over the second half, not only at the last round).
+//! largest error over the second half, not only at the last round). Last, SW-LFSE's run is
+//! held against Theorem 1's rate bound (`ErrorTrace::theorem1_check`).
 
 use secest::adversary::{Custom, CustomContext, CustomStrategy, Forged, Strategy};
 use secest::rules::Rule;
@@ -105,6 +106,18 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         // The sink and the library agree on the last round.
         let last = *sink.per_round.last().ok_or("no rounds")?;
         assert!((last - verdict.max_mode_error).abs() <= 1e-12 * last.max(1.0));
+        // Theorem 1's rate bound against this run (SW-LFSE over a windowed channel; the
+        // orchestrator also asks for check's guarantee, which quickstart meets), with the
+        // constants estimated from it: the adversary of our own cannot push an estimate over.
+        if let (Rule::SwLfse, Some(t)) = (rule, sc.channel.window_guarantee()) {
+            let constants = trace.theorem1(&design, sc.f as u64, t);
+            let checks = trace.theorem1_check(&design, &constants, &design.regular);
+            let checked: u64 = checks.iter().map(|c| c.checked).sum();
+            let above: u64 = checks.iter().map(|c| c.violations).sum();
+            println!(
+                "{rule}: Theorem 1, {checked} (node, mode, round) triples compared with the bound of their MEDAG level, {above} above it"
+            );
+        }
     }
     Ok(())
 }

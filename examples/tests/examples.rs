@@ -32,6 +32,14 @@ fn custom_sink_runs_and_sw_lfse_filters_the_custom_adversary() {
         "{out}"
     );
     assert!(late("sw-lfse:") < 1e-6, "{out}");
+    let t1 = line("sw-lfse: Theorem 1");
+    let checked: u64 = t1
+        .split(", ")
+        .nth(1)
+        .and_then(|c| c.split(' ').next())
+        .and_then(|c| c.parse().ok())
+        .unwrap_or_else(|| panic!("{t1}"));
+    assert!(checked > 100 && t1.ends_with(", 0 above it"), "{t1}");
     assert!(
         late("mean:") > 1e-2,
         "the lurker pulls the mean away: {out}"
