@@ -417,7 +417,7 @@ pub struct Theorem1Summary {
     pub window: u64,
     /// `true`: every compared (node, mode, round) is under its bound; `false`: some are
     /// not (`violations`); null: none could be compared (every bound was within its rounding
-    /// slack).
+    /// slack, or no mode had a regular source to estimate its constants from).
     pub holds: Option<bool>,
     /// The (node, mode, round) triples compared, above the bound, and left out because the
     /// bound is within 1,000 times its rounding slack (rounding decides there).

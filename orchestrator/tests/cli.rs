@@ -10,6 +10,17 @@ fn orchestrator(args: &[&str]) -> Output {
         .expect("the orchestrator binary runs")
 }
 
+/// The orchestrator with `base` then `extra`, which must succeed.
+fn run_ok(base: &[&str], extra: &[&str]) {
+    let args: Vec<&str> = base.iter().chain(extra).copied().collect();
+    let o = orchestrator(&args);
+    assert!(
+        o.status.success(),
+        "{args:?}: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+}
+
 /// A fresh directory for one test. It stays while this test process lives (to look at after
 /// a failure); the first call removes those of test processes that are gone, so that runs of
 /// the suite do not pile up in the temporary directory (a run writes about 250 MB).
@@ -1536,11 +1547,7 @@ fn a_noisy_sweep_reports_the_price_of_resilience() {
         "algorithm.rule=\"sw-lfse\",\"mean\"",
         "-q",
     ];
-    let run = |extra: &[&str]| {
-        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
-        let o = orchestrator(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    };
+    let run = |extra: &[&str]| run_ok(&base, extra);
     run(&["--seeds", "12", "--out", &d("full")]);
     let rows = sweep_rows(&out.join("full"));
     let num = |r: &std::collections::BTreeMap<String, String>, k: &str| -> f64 {
@@ -1623,11 +1630,7 @@ fn sweep_rows_carry_theorem1_per_seed() {
         "3",
         "-q",
     ];
-    let run = |extra: &[&str]| {
-        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
-        let o = orchestrator(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    };
+    let run = |extra: &[&str]| run_ok(&base, extra);
     run(&["--out", &d("full")]);
     let rows = sweep_rows(&out.join("full"));
     assert_eq!(rows.len(), 2);
@@ -1688,11 +1691,7 @@ fn three_shards_merge_into_the_unsharded_sweep() {
         "40",
         "-q",
     ];
-    let run = |extra: &[&str]| {
-        let args: Vec<&str> = base.iter().copied().chain(extra.iter().copied()).collect();
-        let o = orchestrator(&args);
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    };
+    let run = |extra: &[&str]| run_ok(&base, extra);
     run(&["--out", &d("full")]);
     for i in 1..=3 {
         run(&["--shard", &format!("{i}/3"), "--out", &d(&format!("s{i}"))]);
