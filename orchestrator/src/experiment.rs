@@ -337,9 +337,7 @@ fn run_seed(
     // As a run's summary.json judges it (`crate::summary::Theorem1Summary::holds`).
     let theorem1 = theorem1.and_then(|t| {
         let constants = trace.theorem1(design, sc.f as u64, t);
-        let checks = trace.theorem1_check(design, &constants, &design.regular);
-        let checked: u64 = checks.iter().map(|c| c.checked).sum();
-        (checked > 0).then(|| checks.iter().all(|c| c.violations == 0))
+        secest::trace::rate_holds(&trace.theorem1_check(design, &constants, &design.regular))
     });
     if let Some(k) = at.iter().find(|&&k| k >= sc.rounds) {
         bail!("--at {k}: this point has rounds 0..{}", sc.rounds);

@@ -535,19 +535,18 @@ pub fn theorem1_checked(
     Ok(t)
 }
 
-/// [`Theorem1Summary`] of a run, where it is checked ([`theorem1_checked`]; `judged`: the
-/// nodes to check).
+/// [`Theorem1Summary`] of a run checked with window `t` ([`theorem1_checked`]; `judged`:
+/// the nodes to check).
 fn theorem1_summary(
     sc: &secest::sim::Scenario,
     design: &Design,
     trace: &ErrorTrace,
     judged: &[bool],
-    guarantee: bool,
-    processes: Option<&ProcessInfo>,
-) -> Option<Theorem1Summary> {
-    let t = theorem1_checked(sc, design, guarantee, processes).ok()?;
+    t: u64,
+) -> Theorem1Summary {
     let constants = trace.theorem1(design, sc.f as u64, t);
     let checks = trace.theorem1_check(design, &constants, judged);
+    let holds = secest::trace::rate_holds(&checks);
     let modes: Vec<Theorem1Mode> = checks
         .iter()
         .map(|c| Theorem1Mode {
@@ -569,17 +568,15 @@ fn theorem1_summary(
             }),
         })
         .collect();
-    let checked = modes.iter().map(|m| m.checked).sum();
-    let violations = modes.iter().map(|m| m.violations).sum();
-    Some(Theorem1Summary {
+    Theorem1Summary {
         window: t,
-        holds: (checked > 0).then_some(violations == 0),
-        checked,
-        violations,
+        holds,
+        checked: modes.iter().map(|m| m.checked).sum(),
+        violations: modes.iter().map(|m| m.violations).sum(),
         at_floor: modes.iter().map(|m| m.at_floor).sum(),
         rounds_compared: trace.kept_rounds().len() as u64,
         modes,
-    })
+    }
 }
 
 #[derive(Serialize, Clone, Debug)]
@@ -1082,6 +1079,7 @@ pub fn summarize(
         Ok(r) => (r.human(), r.guarantee.holds),
         Err(e) => (format!("{e:#}"), false),
     };
+    let theorem1 = theorem1_checked(sc, design, guarantee, processes.as_ref());
     let summary = Summary {
         scenario: sc.name.clone(),
         source: loaded.source.clone(),
@@ -1142,10 +1140,10 @@ pub fn summarize(
         wall_seconds,
         trace_digest: trace.digest.hex(),
         rows_every: 1,
-        theorem1: theorem1_summary(sc, design, &trace, &regular, guarantee, processes.as_ref()),
-        theorem1_not_checked: theorem1_checked(sc, design, guarantee, processes.as_ref())
-            .err()
-            .flatten(),
+        theorem1_not_checked: theorem1.clone().err().flatten(),
+        theorem1: theorem1
+            .ok()
+            .map(|t| theorem1_summary(sc, design, &trace, &regular, t)),
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
     };
@@ -1479,13 +1477,7 @@ impl RunResult {
                 // A pair's second coordinate: the first's figure is the pair's.
                 continue;
             }
-            let error = |k: u64, i: usize| match pair {
-                Some(at) => self
-                    .trace
-                    .modal_error(k, i, at)
-                    .hypot(self.trace.modal_error(k, i, at + 1)),
-                None => self.trace.modal_error(k, i, *j),
-            };
+            let error = |k: u64, i: usize| self.trace.block_error(k, i, *j);
             let depth = medag.depth();
             // At most eight levels: every one, or the sources, the deepest and six between.
             let mut qs: Vec<usize> = if depth < 8 {

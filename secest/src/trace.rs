@@ -1040,6 +1040,13 @@ pub struct RateCheck {
     pub tightest: Option<f64>,
 }
 
+/// The verdict of a run's [`RateCheck`]s: every compared triple under its bound (`true`),
+/// some above it (`false`), or none compared (`None`).
+pub fn rate_holds(checks: &[RateCheck]) -> Option<bool> {
+    let checked: u64 = checks.iter().map(|c| c.checked).sum();
+    (checked > 0).then(|| checks.iter().all(|c| c.violations == 0))
+}
+
 /// A (node, round) pair whose error is above Theorem 1's bound.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct RateViolation {
@@ -1158,19 +1165,12 @@ impl ErrorTrace {
             for (c, nodes) in checks.iter_mut().zip(&levels) {
                 let th = c.constants;
                 let floor = self.error_floor_of(&floors, c.mode);
-                let pair = if th.pair { self.pair_at(c.mode) } else { None };
                 for &(i, q) in nodes {
                     let Some(bound) = th.bound(q, k) else {
                         continue;
                     };
                     let slack = rounding_slack(&th, q, floor);
-                    let e = match pair {
-                        Some(at) => {
-                            self.modal_error(k, i, at)
-                                .hypot(self.modal_error(k, i, at + 1))
-                        }
-                        None => self.modal_error(k, i, c.mode),
-                    };
+                    let e = self.block_error(k, i, c.mode);
                     // (A NaN slack, or a bound past f64: not compared; a NaN error always.)
                     let decidable = bound.is_finite() && bound >= 1e3 * slack;
                     if !decidable && !e.is_nan() {
@@ -1202,6 +1202,17 @@ impl ErrorTrace {
         checks
     }
 
+    /// `|e_node^(mode)[k]|`, or for a mode of a complex pair the 2-norm of its two
+    /// coordinates' errors: what Theorem 1's `beta` is fitted on and its bound holds for.
+    pub fn block_error(&self, k: u64, node: usize, mode: usize) -> f64 {
+        match self.pair_at(mode) {
+            Some(at) => self
+                .modal_error(k, node, at)
+                .hypot(self.modal_error(k, node, at + 1)),
+            None => self.modal_error(k, node, mode),
+        }
+    }
+
     /// The first coordinate of `mode`'s block when it is a complex pair.
     fn pair_at(&self, mode: usize) -> Option<usize> {
         match self.modal.block_of(mode) {
@@ -1219,15 +1230,8 @@ impl ErrorTrace {
         let floors = self.floors_of_slot(s);
         for a in accs.iter_mut() {
             let floor = self.error_floor_of(&floors, a.mode);
-            let pair = self.pair_at(a.mode);
             for &l in &a.sources {
-                // A complex pair's error is the 2-norm of its two coordinates'.
-                let e = match pair {
-                    Some(at) => self
-                        .modal_error(k, l, at)
-                        .hypot(self.modal_error(k, l, at + 1)),
-                    None => self.modal_error(k, l, a.mode),
-                };
+                let e = self.block_error(k, l, a.mode);
                 if e > floor {
                     a.beta = a.beta.max(e / a.gamma.powi(k as i32));
                 }
