@@ -78,6 +78,10 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
             .sum();
         assert_eq!(count("on_time") + late + count("lost"), 300, "{csv}");
         assert_eq!(count("lost"), l["lost"].as_u64().expect("lost"));
+        assert_eq!(
+            count("age_bound"),
+            l["age_bound"].as_u64().expect("age_bound")
+        );
     }
     assert!(page.contains("network-links.csv") && page.contains("links.csv"));
     // The deadline section is for deadline runs only.
@@ -130,40 +134,10 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
         assert!(line.contains(&format!("{v} {word}")), "{key} = {v}: {line}");
     }
     assert!(stdout.contains("messages (the scenario's channel, on what the network delivered)"));
-    // Theorem 1 is checked only when the real network kept the scenario's window: no frame
-    // late or lost.
-    // (Of regular senders: an adversary's frames may be anything.)
-    let adversary = |i: u64| s["per_node"][i as usize]["role"] == "adversary";
-    let broke = s["processes"]["deadline"]["per_link"]
-        .as_array()
-        .expect("per_link")
-        .iter()
-        .filter(|l| !adversary(l["from"].as_u64().expect("from")))
-        .any(|l| {
-            l["lost"].as_u64().expect("lost") > 0
-                || l["late"].as_array().expect("late").iter().any(|c| c != 0)
-        });
-    // Either it is checked and holds, or the summary says why not (a missed report counts
-    // too), and it is never checked where the network broke the window.
-    match s["theorem1_not_checked"].as_str() {
-        Some(why) => {
-            assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
-            assert!(
-                stdout.contains(&format!("Theorem 1 not checked: {why}")),
-                "{stdout}"
-            );
-            if broke {
-                assert!(
-                    why.contains("the real network") || why.contains("missed"),
-                    "{why}"
-                );
-            }
-        }
-        None => {
-            assert!(!broke, "checked although the network broke the window");
-            assert_eq!(s["theorem1"]["holds"], true, "{}", s["theorem1"]);
-        }
-    }
+    // Theorem 1 is checked with the window the run had: the delay bound the receivers
+    // measured on the links between regular nodes (the network in series with the
+    // scenario's channel), unless some reports missed their recording deadline.
+    secest_tests::assert_measured_theorem1(&s, Some(&stdout));
     // --period needs deadline timing, and deadline timing a period.
     for args in [
         &["quickstart", "--period", "10"][..],

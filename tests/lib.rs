@@ -127,6 +127,58 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
     }
 }
 
+/// A deadline run's Theorem 1: checked with the window the receivers measured (the largest
+/// `age_bound` of a link between regular nodes), and never above its bound; or not checked
+/// because reports missed their deadline, which the console (`stdout`, where given) says too.
+pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
+    let regular = |i: u64| s["per_node"][i as usize]["role"] == "regular";
+    let links = s["processes"]["deadline"]["per_link"]
+        .as_array()
+        .expect("per_link");
+    let bound = links
+        .iter()
+        .filter(|l| {
+            regular(l["from"].as_u64().expect("from")) && regular(l["to"].as_u64().expect("to"))
+        })
+        .map(|l| l["age_bound"].as_u64().expect("age_bound"))
+        .max()
+        .expect("links between regular nodes");
+    // A link with nothing late and nothing lost has at most the scenario's own window
+    // (quickstart's random schedule: T = 3).
+    for l in links {
+        let clean = l["lost"] == 0 && l["late"].as_array().expect("late").iter().all(|c| c == 0);
+        if clean {
+            assert!(l["age_bound"].as_u64().expect("age_bound") <= 3, "{l}");
+        }
+    }
+    match s["theorem1_not_checked"].as_str() {
+        Some(why) => {
+            assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
+            assert!(why.contains("missed"), "{why}");
+            if let Some(out) = stdout {
+                assert!(
+                    out.contains(&format!("Theorem 1 not checked: {why}")),
+                    "{out}"
+                );
+            }
+        }
+        None => {
+            let t = &s["theorem1"];
+            assert_eq!(t["window_from"], "measured", "{t}");
+            assert_eq!(t["window"], bound, "{t}");
+            assert_ne!(t["holds"], false, "{t}");
+            if let Some(out) = stdout {
+                assert!(
+                    out.contains(&format!(
+                        "Theorem 1 (T = {bound}, the delay bound measured on the run's links)"
+                    )),
+                    "{out}"
+                );
+            }
+        }
+    }
+}
+
 pub fn run(scenario: Scenario) -> Run {
     let design = Design::new(&scenario).unwrap_or_else(|e| panic!("{}: {e}", scenario.name));
     let mut trace = ErrorTrace::new(&scenario, &design);

@@ -158,14 +158,13 @@ fn injected_wire_loss_is_measured_as_lost_frames() {
         Some(0),
         "{d}"
     );
-    // Regular senders' frames were lost beyond the scenario's channel: its window is not
-    // the channel the nodes saw, and Theorem 1 is not checked (the guarantee holds).
+    // Regular senders' frames were lost beyond the scenario's channel: Theorem 1 is checked
+    // with the delay bound the receivers measured (the guarantee holds), never above it.
     assert_eq!(s["guarantee_holds"], true);
-    assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
-    let why = s["theorem1_not_checked"].as_str().unwrap_or_default();
-    assert!(
-        why.contains("the real network") || why.contains("missed"),
-        "{why}"
+    secest_tests::assert_measured_theorem1(&s, None);
+    eprintln!(
+        "measured window {} (scenario's T = 3), theorem1 {}",
+        s["theorem1"]["window"], s["theorem1"]
     );
 
     // What the rules did: datagrams sent to the nodes' ports, and dropped.

@@ -171,6 +171,11 @@ pub struct NetLink {
     /// Frames that arrived after their round's late window had closed (already counted in
     /// `lost`: too late for the memory, an erasure).
     pub expired: u64,
+    /// The delay bound the link had, after the network and the modelled channel: the
+    /// smallest `T` such that at every round `k >= T` the receiver closed, the freshest value
+    /// its memory held from this sender was at most `T` rounds old (Theorem 1's window
+    /// condition, measured; one past the last round when the link went silent at the end).
+    pub age_bound: u64,
 }
 
 impl NetLink {
@@ -184,11 +189,12 @@ impl NetLink {
             .saturating_add(self.late_total())
             .saturating_add(self.lost)
     }
-    /// Saturating (the counts come from another process).
+    /// Saturating (the counts come from another process); the largest `age_bound`.
     pub fn add(&mut self, o: &NetLink) {
         self.on_time = self.on_time.saturating_add(o.on_time);
         self.lost = self.lost.saturating_add(o.lost);
         self.expired = self.expired.saturating_add(o.expired);
+        self.age_bound = self.age_bound.max(o.age_bound);
         if self.late.len() < o.late.len() {
             self.late.resize(o.late.len(), 0);
         }

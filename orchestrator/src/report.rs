@@ -160,6 +160,7 @@ const DEADLINE: &[(&str, Want)] = &[
             ("lost", Count),
             ("expired", Count),
             ("loss_rate", NonNegative),
+            ("age_bound", Count),
         ])),
     ),
     ("unreported_links", List(&Count)),
@@ -352,6 +353,7 @@ const SUMMARY: &[(&str, Want)] = &[
         "theorem1",
         Fields(&[
             ("window", Count),
+            ("window_from", Text),
             ("holds", Maybe(&Bool)),
             ("checked", Count),
             ("violations", Count),
@@ -606,8 +608,11 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
             };
             let _ = write!(
                 h,
-                "<p>Theorem 1 (T = {}): {text}{left} (the figures per mode below).</p>",
-                num(&t["window"]),
+                "<p>Theorem 1 ({}): {text}{left} (the figures per mode below).</p>",
+                esc(&crate::summary::window_text(
+                    t["window"].as_u64().unwrap_or(0),
+                    t["window_from"].as_str() == Some("measured")
+                )),
             );
         }
         if let Some(why) = s["theorem1_not_checked"].as_str() {
@@ -1030,7 +1035,7 @@ fn deadline_section(h: &mut String, d: &Value) {
         .collect();
     let _ = write!(
         h,
-        "<div class=\"scroll\"><table><tr><th>link</th><th>on time</th><th>late by 1, 2, .. rounds</th><th>mean lateness</th><th>lost</th><th>after the window</th><th>loss rate</th></tr>"
+        "<div class=\"scroll\"><table><tr><th>link</th><th>on time</th><th>late by 1, 2, .. rounds</th><th>mean lateness</th><th>lost</th><th>after the window</th><th>loss rate</th><th>delay bound (rounds)</th></tr>"
     );
     for l in shown {
         let late: Vec<String> = l["late"]
@@ -1042,7 +1047,7 @@ fn deadline_section(h: &mut String, d: &Value) {
             .collect();
         let _ = write!(
             h,
-            "<tr><td>{} &rarr; {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{} &rarr; {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             num(&l["from"]),
             num(&l["to"]),
             num(&l["on_time"]),
@@ -1050,7 +1055,8 @@ fn deadline_section(h: &mut String, d: &Value) {
             num(&l["late_mean_rounds"]),
             num(&l["lost"]),
             num(&l["expired"]),
-            num(&l["loss_rate"])
+            num(&l["loss_rate"]),
+            num(&l["age_bound"])
         );
     }
     h.push_str("</table></div>");

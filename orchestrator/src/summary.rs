@@ -242,6 +242,12 @@ pub struct NetLinkSummary {
     pub lost: u64,
     pub expired: u64,
     pub loss_rate: f64,
+    /// The delay bound the link had, as its receiver measured it after the network and the
+    /// modelled channel: the smallest `T` such that from round `T` on, the freshest value
+    /// the receiver held from this sender was never more than `T` rounds old (one past the
+    /// last round when the link was silent at the end). Theorem 1's window is the largest
+    /// over the links between regular nodes.
+    pub age_bound: u64,
 }
 
 /// One node in a deadline-timed run.
@@ -339,6 +345,7 @@ pub fn deadline_summary(
                 } else {
                     0.0
                 },
+                age_bound: l.age_bound,
             }
         })
         .collect();
@@ -415,6 +422,11 @@ pub struct Sleeps {
 pub struct Theorem1Summary {
     /// `T` of the bound.
     pub window: u64,
+    /// Where `window` comes from: `"channel"`, the scenario's channel model's window or delay
+    /// bound; `"measured"` (deadline timing, where the real network comes before the modelled
+    /// channel), the largest delay bound the regular nodes measured on their links from
+    /// regular senders ([`measured_window`]).
+    pub window_from: String,
     /// `true`: every compared (node, mode, round) is under its bound; `false`: some are
     /// not (`violations`); null: none could be compared (every bound was within its rounding
     /// slack, or no mode had a regular source to estimate its constants from).
@@ -427,6 +439,22 @@ pub struct Theorem1Summary {
     /// The rounds looked at (every round, or those the trace kept for a large network).
     pub rounds_compared: u64,
     pub modes: Vec<Theorem1Mode>,
+}
+
+impl Theorem1Summary {
+    /// `T = 3`, or, measured, `T = 5, the delay bound measured on the run's links`.
+    pub fn window_text(&self) -> String {
+        window_text(self.window, self.window_from == "measured")
+    }
+}
+
+/// [`Theorem1Summary::window_text`] (also for the page, from `summary.json`).
+pub fn window_text(t: u64, measured: bool) -> String {
+    if measured {
+        format!("T = {t}, the delay bound measured on the run's links")
+    } else {
+        format!("T = {t}")
+    }
 }
 
 #[derive(Serialize, Clone, Debug)]
@@ -458,24 +486,21 @@ pub struct Theorem1Violation {
     pub bound: f64,
 }
 
-/// A deadline run whose real network delivered a regular sender's frames late or lost them:
-/// the channel the nodes saw is the scenario's on top of the network's, so its window `T` is
-/// no longer guaranteed, and Theorem 1 says nothing. The frames late and lost, if any (an
-/// adversary's frames may be anything, late ones too: `--transport-adversary N:late:R`).
-pub fn network_broke_the_window(
-    processes: Option<&ProcessInfo>,
-    regular: &[bool],
-) -> Option<(u64, u64)> {
+/// Deadline timing: Theorem 1's window as the run had it, the largest
+/// [`age_bound`](NetLinkSummary::age_bound) of a link from a regular sender to a regular
+/// receiver (the network in series with the modelled channel, as the receivers measured it);
+/// `None` in lockstep, where the scenario's channel is the whole channel.
+pub fn measured_window(processes: Option<&ProcessInfo>, regular: &[bool]) -> Option<u64> {
     let links = &processes?.deadline.as_ref()?.per_link;
-    let (mut late, mut lost) = (0, 0);
-    for l in links
-        .iter()
-        .filter(|l| regular.get(l.from).copied().unwrap_or(true))
-    {
-        late += l.late.iter().sum::<u64>();
-        lost += l.lost;
-    }
-    (late + lost > 0).then_some((late, lost))
+    let regular = |i: usize| regular.get(i).copied().unwrap_or(true);
+    Some(
+        links
+            .iter()
+            .filter(|l| regular(l.from) && regular(l.to))
+            .map(|l| l.age_bound)
+            .max()
+            .unwrap_or(0),
+    )
 }
 
 /// The most modes [`RunResult::theorem1_figures`] draws (a figure each).
@@ -497,9 +522,10 @@ pub fn theorem1_window(sc: &secest::sim::Scenario, guarantee: bool) -> Option<u6
 /// Whether Theorem 1 is checked on a run: its window `T` ([`theorem1_window`]), or why not.
 /// `Err(None)`: it does not apply to the scenario; `Err(Some(why))`: it does, but the run
 /// left its hypotheses: a node died (a crashed regular node is an adversary the design did
-/// not count, its last values still in its neighbours' memories), a deadline run's reports
-/// missed their deadlines (those rounds were recorded without them) or its real network
-/// delayed or lost a regular sender's frames ([`network_broke_the_window`]).
+/// not count, its last values still in its neighbours' memories) or a deadline run's reports
+/// missed their deadlines (those rounds were recorded without them). In deadline timing the
+/// window is the one the run had ([`measured_window`]): the real network's delays and losses
+/// come before the modelled channel, and Corollary 1 holds with the delay bound of the two.
 pub fn theorem1_checked(
     sc: &secest::sim::Scenario,
     design: &Design,
@@ -527,22 +553,18 @@ pub fn theorem1_checked(
             )));
         }
     }
-    if let Some((late, lost)) = network_broke_the_window(processes, &design.regular) {
-        return Err(Some(format!(
-            "the real network delivered {late} frames of regular senders late and lost {lost}, so the channel the nodes saw has no window T"
-        )));
-    }
-    Ok(t)
+    Ok(measured_window(processes, &design.regular).unwrap_or(t))
 }
 
 /// [`Theorem1Summary`] of a run checked with window `t` ([`theorem1_checked`]; `judged`:
-/// the nodes to check).
+/// the nodes to check; `measured`: `t` is the run's measured window).
 fn theorem1_summary(
     sc: &secest::sim::Scenario,
     design: &Design,
     trace: &ErrorTrace,
     judged: &[bool],
     t: u64,
+    measured: bool,
 ) -> Theorem1Summary {
     let constants = trace.theorem1(design, sc.f as u64, t);
     let checks = trace.theorem1_check(design, &constants, judged);
@@ -570,6 +592,7 @@ fn theorem1_summary(
         .collect();
     Theorem1Summary {
         window: t,
+        window_from: if measured { "measured" } else { "channel" }.into(),
         holds,
         checked: modes.iter().map(|m| m.checked).sum(),
         violations: modes.iter().map(|m| m.violations).sum(),
@@ -782,14 +805,15 @@ pub fn links_csv(channel: &ChannelSummary, roles: &[&str]) -> String {
 
 /// `network-links.csv` (`run --timing deadline`): what the real network did per link, as
 /// `processes.deadline.per_link` has it: on time, late by 1 .. W rounds (`late_W`: W or
-/// more), lost, of them after the late window, and the loss rate.
+/// more), lost, of them after the late window, the loss rate, and the delay bound the link
+/// had (`age_bound`, after the modelled channel too).
 pub fn network_links_csv(d: &DeadlineSummary, roles: &[&str]) -> String {
     let classes = d.per_link.iter().map(|l| l.late.len()).max().unwrap_or(0);
     let mut s = String::from("from,to,from_role,to_role,on_time");
     for c in 1..=classes {
         let _ = write!(s, ",late_{c}");
     }
-    s.push_str(",late_mean_rounds,lost,expired,loss_rate\n");
+    s.push_str(",late_mean_rounds,lost,expired,loss_rate,age_bound\n");
     for l in &d.per_link {
         let _ = write!(
             s,
@@ -805,11 +829,12 @@ pub fn network_links_csv(d: &DeadlineSummary, roles: &[&str]) -> String {
         }
         let _ = writeln!(
             s,
-            ",{},{},{},{}",
+            ",{},{},{},{},{}",
             rate_cell(l.late_mean_rounds),
             l.lost,
             l.expired,
-            rate_cell(l.loss_rate)
+            rate_cell(l.loss_rate),
+            l.age_bound
         );
     }
     s
@@ -1141,9 +1166,10 @@ pub fn summarize(
         trace_digest: trace.digest.hex(),
         rows_every: 1,
         theorem1_not_checked: theorem1.clone().err().flatten(),
-        theorem1: theorem1
-            .ok()
-            .map(|t| theorem1_summary(sc, design, &trace, &regular, t)),
+        theorem1: theorem1.ok().map(|t| {
+            let measured = processes.as_ref().is_some_and(|p| p.deadline.is_some());
+            theorem1_summary(sc, design, &trace, &regular, t, measured)
+        }),
         processes,
         noise: noise_summary(sc, design, &trace, &roles),
     };
@@ -1733,15 +1759,18 @@ impl RunResult {
                     };
                     let _ = writeln!(
                         o,
-                        "  Theorem 1 (T = {}): every regular node's error under the bound of its MEDAG level, at all {} (node, mode, round) triples compared{rounding}{tight}",
-                        t.window, t.checked
+                        "  Theorem 1 ({}): every regular node's error under the bound of its MEDAG level, at all {} (node, mode, round) triples compared{rounding}{tight}",
+                        t.window_text(),
+                        t.checked
                     );
                 }
                 Some(false) => {
                     let _ = writeln!(
                         o,
-                        "  Theorem 1 (T = {}): {} of {} (node, mode, round) triples compared are ABOVE the bound of their MEDAG level{rounding}",
-                        t.window, t.violations, t.checked
+                        "  Theorem 1 ({}): {} of {} (node, mode, round) triples compared are ABOVE the bound of their MEDAG level{rounding}",
+                        t.window_text(),
+                        t.violations,
+                        t.checked
                     );
                     for m in &t.modes {
                         if let Some(v) = &m.first_violation {
@@ -1756,8 +1785,8 @@ impl RunResult {
                 None => {
                     let _ = writeln!(
                         o,
-                        "  Theorem 1 (T = {}): undecided, no (node, mode, round) triple could be compared{rounding}",
-                        t.window
+                        "  Theorem 1 ({}): undecided, no (node, mode, round) triple could be compared{rounding}",
+                        t.window_text()
                     );
                 }
             }
@@ -2012,6 +2041,61 @@ mod tests {
     /// channel's totals, its roles are the nodes', and its erasure frequencies are the
     /// links' own (about the scenario's `p = 0.3`, each inside its interval for all but a
     /// few links).
+    #[test]
+    fn a_deadline_run_is_checked_with_the_window_its_links_had() {
+        use super::*;
+        let loaded =
+            scenario::parse(scenario::embedded("quickstart").unwrap(), "quickstart").unwrap();
+        let sc = &loaded.scenario;
+        let design = Design::new(sc).expect("design");
+        let t = theorem1_window(sc, true).expect("quickstart's window");
+        let regular = &design.regular;
+        let adversary = regular.iter().position(|r| !r).expect("an adversary");
+        let friend = regular.iter().position(|r| *r).expect("a regular node");
+        let link = |from, to, age_bound| NetLinkSummary {
+            from,
+            to,
+            age_bound,
+            ..NetLinkSummary::default()
+        };
+        let mut p = ProcessInfo::default();
+        // Lockstep: the scenario's window.
+        assert_eq!(measured_window(Some(&p), regular), None);
+        assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(t));
+        // Deadline timing: the largest age bound between regular nodes; an adversary's links,
+        // either way, are not the theorem's.
+        p.deadline = Some(DeadlineSummary {
+            per_link: vec![
+                link(friend, friend + 1, 5),
+                link(friend + 1, friend, 2),
+                link(adversary, friend, 40),
+                link(friend, adversary, 50),
+            ],
+            ..DeadlineSummary::default()
+        });
+        assert_eq!(measured_window(Some(&p), regular), Some(5));
+        assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(5));
+        // Below the scenario's own window, too: what the run had.
+        if let Some(d) = p.deadline.as_mut() {
+            d.per_link.truncate(0);
+            d.per_link.push(link(friend, friend + 1, 1));
+        }
+        assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(1));
+        // A missed report still leaves it unchecked.
+        if let Some(d) = p.deadline.as_mut() {
+            d.per_node.push(DeadlineNode {
+                node: friend,
+                missing_reports: 1,
+                ..DeadlineNode::default()
+            });
+        }
+        let why = theorem1_checked(sc, &design, true, Some(&p));
+        assert!(
+            matches!(&why, Err(Some(w)) if w.contains("missed")),
+            "{why:?}"
+        );
+    }
+
     #[test]
     fn links_csv_is_the_channel_link_by_link() {
         // An erasure channel (p = 0.3), and one that also delays (so `on_time` is not

@@ -65,7 +65,14 @@ fn a_clean_network_delivers_every_frame_on_time_and_the_run_converges() {
             (sc.rounds, 0, 0, 0),
             "link {a} -> {b}"
         );
+        // The network added nothing: the ages are the modelled channel's (a random schedule
+        // of window 3).
+        assert!(l.age_bound <= 3, "link {a} -> {b}: {l:?}");
     }
+    assert!(
+        d.links.iter().any(|(_, l)| l.age_bound > 0),
+        "the schedule's down rounds are measured"
+    );
     assert!(d.missing_reports.iter().all(|&m| m == 0));
     let v = o.trace.verdict(&design.regular, sc.tolerance);
     assert!(v.converged, "max error {}", v.max_mode_error);
@@ -94,6 +101,8 @@ fn frames_d_rounds_late_are_used_with_delay_d_and_the_run_still_converges() {
         assert_eq!(l.late[1], sc.rounds - 2, "{j} -> {me}: {l:?}");
         assert_eq!(l.late_total(), l.late[1]);
         assert_eq!(l.lost, 2);
+        // Two rounds of the network in series with the schedule's window of 3.
+        assert!((2..=5).contains(&l.age_bound), "{j} -> {me}: {l:?}");
     }
     let v = r.outcome.trace.verdict(&design.regular, sc.tolerance);
     assert!(v.converged, "max error {}", v.max_mode_error);
@@ -407,7 +416,12 @@ fn a_frame_d_rounds_late_enters_the_memory_with_its_stamp() {
         let (got, want, l) = delayed_run(d, 3, 12);
         assert_eq!(got, want, "delay {d}");
         assert_eq!(l.late[d as usize - 1], 12 - d, "delay {d}: {l:?}");
+        // Nothing before round d, then a value d rounds old every round: Theorem 1's
+        // window condition holds with T = d (the perfect channel adds nothing).
+        assert_eq!(l.age_bound, d, "delay {d}: {l:?}");
     }
+    let (_, _, on_time) = delayed_run(0, 3, 12);
+    assert_eq!(on_time.age_bound, 0, "{on_time:?}");
     // The same with the stamp ignored (delivered as if on time) differs: the test sees it.
     let (got, _, _) = delayed_run(2, 3, 12);
     let (on_time, _, _) = delayed_run(0, 3, 12);
@@ -420,6 +434,8 @@ fn a_frame_later_than_the_window_is_an_erasure() {
     assert_eq!(got, want);
     assert_eq!((l.late_total(), l.expired), (0, 8), "{l:?}");
     assert_eq!(l.lost, 12, "{l:?}");
+    // Nothing ever reached the memory: no bound short of the run's end.
+    assert_eq!(l.age_bound, 12, "{l:?}");
 }
 
 #[test]

@@ -24,6 +24,7 @@ pub mod harness;
 mod node;
 mod plant;
 mod recorder;
+mod staleness;
 
 pub use node::{NodeMachine, TransportFault};
 pub use plant::PlantMachine;

@@ -1,5 +1,6 @@
 //! One node's side of the round protocol.
 
+use super::staleness::AgeWindow;
 use super::{key_of, reads_estimates, Gate, Keys, Timing, Transmit, Wanted};
 use crate::wire::{
     encode, seal_encoded, Body, BodyRef, Endpoint, Key, NetLink, WireLink, WireStats, LATE_CLASSES,
@@ -115,6 +116,9 @@ struct Deadline {
     /// Per in-link: the freshest frame that arrived late (after its round closed), handed
     /// over at the close of the current round unless that round's own frame is in.
     late: Vec<Option<(u64, Option<Msg>)>>,
+    /// Per in-link: the ages of the freshest values delivered, round by round
+    /// ([`NetLink::age_bound`]).
+    ages: Vec<AgeWindow>,
     /// A compromised node's transport misbehaviour, and the frames it holds for it (at most
     /// `age + 1` or `rounds + 1` rounds of them).
     fault: Option<TransportFault>,
@@ -503,6 +507,7 @@ impl NodeMachine {
                 .collect(),
             seen: vec![BTreeSet::new(); links],
             late: (0..links).map(|_| None).collect(),
+            ages: vec![AgeWindow::default(); links],
             fault: None,
             held: VecDeque::new(),
             predicted: 0,
@@ -769,6 +774,22 @@ impl NodeMachine {
             |idx| handed.get_mut(idx).and_then(Option::take),
             &mut deliveries,
         );
+        for (from, _, m) in &deliveries {
+            let (Some(idx), Msg::Estimate { stamp, .. }) =
+                (self.in_nbrs.iter().position(|j| j == from), m)
+            else {
+                continue;
+            };
+            // The memory refuses stamps after the round (a sender's lie).
+            if *stamp <= k {
+                if let Some(a) = d.ages.get_mut(idx) {
+                    a.delivered(*stamp);
+                }
+            }
+        }
+        for a in &mut d.ages {
+            a.closed(k);
+        }
         self.step(k, &deliveries)
     }
 
@@ -996,8 +1017,10 @@ impl NodeMachine {
         d.net
             .iter()
             .zip(&d.seen)
-            .map(|(n, seen)| {
+            .zip(&d.ages)
+            .map(|((n, seen), ages)| {
                 let mut n = n.clone();
+                n.age_bound = ages.window();
                 let open = k.saturating_sub(d.window)..k;
                 let missing = open.filter(|s| !seen.contains(s)).count() as u64;
                 n.lost = n.lost.saturating_add(missing);
