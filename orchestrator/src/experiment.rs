@@ -615,6 +615,7 @@ fn check_seed_memory(points: &[Point], opts: &SweepOptions, available: Option<u6
 /// results come back in the order of `offsets`.
 fn seed_runs(
     loaded: &scenario::Loaded,
+    holds: bool,
     offsets: &[u64],
     at: &[u64],
     interrupt: &AtomicBool,
@@ -627,7 +628,7 @@ fn seed_runs(
     // So is the centralized filter a noisy point's seeds are measured against.
     let yardstick = ErrorTrace::yardstick(sc, &design);
     // And whether Theorem 1 applies, with its window.
-    let theorem1 = crate::summary::theorem1_window(sc, guarantee(loaded));
+    let theorem1 = crate::summary::theorem1_window(sc, holds);
     let results: Vec<Result<SeedResult>> = offsets
         .par_iter()
         .map(|&s| {
@@ -656,8 +657,10 @@ fn run_point(
 ) -> Result<PointOut> {
     check_point_rounds(loaded, opts, at)?;
     let offsets: Vec<u64> = (0..opts.seeds).collect();
-    let results = seed_runs(loaded, &offsets, at, interrupt, bar)?;
-    point_row(loaded, opts, at, key, id, &results)
+    // check's analysis once per point, for the seeds and the row.
+    let holds = guarantee(loaded);
+    let results = seed_runs(loaded, holds, &offsets, at, interrupt, bar)?;
+    point_row(loaded, holds, opts, at, key, id, &results)
 }
 
 /// Which mode's estimate a point's row reports, the greater first: a mode that grows, then
@@ -688,10 +691,11 @@ fn guarantee(loaded: &scenario::Loaded) -> bool {
         .unwrap_or(false)
 }
 
-/// A point's row from its seeds' results (in seed order): the same computation whether the
-/// seeds ran here or in shards.
+/// A point's row from its seeds' results (in seed order; `holds`: check's guarantee for the
+/// point, [`guarantee`]): the same computation whether the seeds ran here or in shards.
 fn point_row(
     loaded: &scenario::Loaded,
+    holds: bool,
     opts: &SweepOptions,
     at: &[u64],
     key: &str,
@@ -822,7 +826,6 @@ fn point_row(
     c.push(format!("{worst}"));
     c.push(format!("{}", rho * rho * worst));
     c.push(format!("{rho}"));
-    let holds = guarantee(loaded);
     match (sc.rule, sc.channel) {
         (Rule::ErasureLfse, ChannelModel::Erasure { p }) => {
             let v = MssVerdict::new(rho, p, sc.f as u64, sc.m as u64);
@@ -2741,7 +2744,9 @@ fn sweep_shard(
         }
         let outcome = match parsed {
             Ok((loaded, _)) => check_point_rounds(loaded, opts, &point.at)
-                .and_then(|()| seed_runs(loaded, &mine, &point.at, interrupt, None))
+                .and_then(|()| {
+                    seed_runs(loaded, guarantee(loaded), &mine, &point.at, interrupt, None)
+                })
                 .map_err(|e| format!("{e:#}").replace(['\n', '\r'], " ")),
             Err(e) => Err(e.replace(['\n', '\r'], " ")),
         };
@@ -2943,7 +2948,10 @@ pub fn merge(dirs: &[PathBuf], out: &Path, force: bool) -> Result<SweepDone> {
         let outcome = match &point.parsed {
             Ok((loaded, id)) => seeds_of(&point.key).and_then(|results| {
                 check_point_rounds(loaded, &opts, &point.at)
-                    .and_then(|()| point_row(loaded, &opts, &point.at, &point.key, id, &results))
+                    .and_then(|()| {
+                        let holds = guarantee(loaded);
+                        point_row(loaded, holds, &opts, &point.at, &point.key, id, &results)
+                    })
                     .map_err(|e| format!("{e:#}"))
             }),
             Err(e) => Err(e.clone()),
