@@ -503,6 +503,32 @@ pub fn measured_window(processes: Option<&ProcessInfo>, regular: &[bool]) -> Opt
     )
 }
 
+/// The worst error of a MEDAG level's nodes at one round, as the Theorem 1 figure draws it.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum LevelWorst {
+    /// The largest error, above 0.
+    Finite(f64),
+    /// Some node's error is NaN or infinite: a violation, whatever the others are.
+    NotFinite,
+    /// Every error is 0 (nothing to draw on a log scale).
+    Zero,
+}
+
+fn level_worst(errors: impl IntoIterator<Item = f64>) -> LevelWorst {
+    let mut worst = 0.0_f64;
+    for e in errors {
+        if !e.is_finite() {
+            return LevelWorst::NotFinite;
+        }
+        worst = worst.max(e.abs());
+    }
+    if worst > 0.0 {
+        LevelWorst::Finite(worst)
+    } else {
+        LevelWorst::Zero
+    }
+}
+
 /// The most modes [`RunResult::theorem1_figures`] draws (a figure each).
 pub const THEOREM1_FIGURES: usize = 8;
 
@@ -1514,6 +1540,9 @@ impl RunResult {
             qs.dedup();
             let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
             let mut series = Vec::new();
+            // (level, round) where some node's error is NaN or infinite: no point of the
+            // curve, a violation of the check; marked at the top of the figure.
+            let mut not_finite: Vec<(usize, u64)> = Vec::new();
             for &q in &qs {
                 let nodes: Vec<usize> = (0..medag.level.len())
                     .filter(|&i| judged(i) && medag.level[i] == Some(q))
@@ -1521,19 +1550,14 @@ impl RunResult {
                 if nodes.is_empty() {
                     continue;
                 }
-                let worst: Vec<(f64, f64)> = ks
-                    .iter()
-                    .filter_map(|&k| {
-                        let e = nodes.iter().map(|&i| error(k, i)).fold(0.0_f64, |a, e| {
-                            if e.is_nan() {
-                                e
-                            } else {
-                                a.max(e)
-                            }
-                        });
-                        (e > 0.0).then_some((k as f64, e))
-                    })
-                    .collect();
+                let mut worst: Vec<(f64, f64)> = Vec::new();
+                for &k in &ks {
+                    match level_worst(nodes.iter().map(|&i| error(k, i))) {
+                        LevelWorst::Finite(e) => worst.push((k as f64, e)),
+                        LevelWorst::NotFinite => not_finite.push((q, k)),
+                        LevelWorst::Zero => {}
+                    }
+                }
                 let bound: Vec<(f64, f64)> = ks
                     .iter()
                     .filter_map(|&k| {
@@ -1573,6 +1597,24 @@ impl RunResult {
                         line: true,
                     });
                 }
+            }
+            if !not_finite.is_empty() {
+                let top = series
+                    .iter()
+                    .flat_map(|s| s.points.iter().map(|p| p.1))
+                    .filter(|y| y.is_finite())
+                    .fold(f64::MIN_POSITIVE, f64::max);
+                series.push(Series {
+                    label: format!(
+                        "NaN or infinite error (a violation), at {} (level, round)s: drawn at the top",
+                        not_finite.len()
+                    ),
+                    points: not_finite.iter().map(|&(_, k)| (k as f64, top)).collect(),
+                    color: plotters::style::BLACK,
+                    dashed: false,
+                    markers: true,
+                    line: false,
+                });
             }
             let mut notes = vec![
                 format!("{} over {} (f = {})", sc.rule, sc.channel, sc.f),
@@ -2041,6 +2083,22 @@ mod tests {
     /// channel's totals, its roles are the nodes', and its erasure frequencies are the
     /// links' own (about the scenario's `p = 0.3`, each inside its interval for all but a
     /// few links).
+    #[test]
+    fn a_level_with_a_nan_or_infinite_error_is_marked_not_dropped() {
+        use super::{level_worst, LevelWorst};
+        assert_eq!(level_worst([1.0, 3.0, 2.0]), LevelWorst::Finite(3.0));
+        assert_eq!(level_worst([0.0, 0.0]), LevelWorst::Zero);
+        assert_eq!(level_worst([]), LevelWorst::Zero);
+        // Wherever the NaN is: f64::max would have dropped it for the other values.
+        for at in 0..3 {
+            let mut e = [1.0, 2.0, 3.0];
+            e[at] = f64::NAN;
+            assert_eq!(level_worst(e), LevelWorst::NotFinite, "NaN at {at}");
+            e[at] = f64::INFINITY;
+            assert_eq!(level_worst(e), LevelWorst::NotFinite, "inf at {at}");
+        }
+    }
+
     #[test]
     fn a_deadline_run_is_checked_with_the_window_its_links_had() {
         use super::*;
