@@ -25,9 +25,54 @@ fn main() {
         (false, true) => format!("{version} ({commit}, modified)"),
     };
     println!("cargo:rustc-env=SECEST_VERSION={long}");
-    // A new commit or checkout changes HEAD (or what it points to).
-    for p in ["../.git/HEAD", "../.git/index"] {
-        if std::path::Path::new(p).exists() {
+    // Rerun when the answer can change: a checkout moves HEAD, a commit moves the branch HEAD
+    // points at (a loose ref or packed-refs), staging rewrites the index, and editing any
+    // tracked file of the workspace changes "modified" (cargo scans a directory for changes;
+    // a build that changes nothing else reruns these two git commands only).
+    let git = |args: &[&str]| {
+        Command::new("git")
+            .args(args)
+            .output()
+            .ok()
+            .filter(|o| o.status.success())
+            .and_then(|o| String::from_utf8(o.stdout).ok())
+            .map(|s| s.trim().to_string())
+            .filter(|s| !s.is_empty())
+    };
+    let mut watched: Vec<String> = ["HEAD", "index", "packed-refs"]
+        .iter()
+        .filter_map(|p| git(&["rev-parse", "--path-format=absolute", "--git-path", p]))
+        .collect();
+    if let Some(branch) = git(&["symbolic-ref", "-q", "HEAD"]) {
+        watched.extend(git(&[
+            "rev-parse",
+            "--path-format=absolute",
+            "--git-path",
+            &branch,
+        ]));
+    }
+    if let Some(top) = git(&["rev-parse", "--show-toplevel"]) {
+        let top = std::path::Path::new(&top);
+        for member in [
+            "Cargo.toml",
+            "Cargo.lock",
+            "secest",
+            "scenario",
+            "ipc",
+            "node",
+            "plant",
+            "orchestrator/src",
+            "orchestrator/Cargo.toml",
+            "tests",
+            "examples",
+            "agent",
+            "configs",
+        ] {
+            watched.push(top.join(member).to_string_lossy().into_owned());
+        }
+    }
+    for p in watched {
+        if std::path::Path::new(&p).exists() {
             println!("cargo:rerun-if-changed={p}");
         }
     }
