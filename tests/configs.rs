@@ -214,6 +214,93 @@ fn theorem1_check_fails_on_a_bound_too_small() {
     }
 }
 
+/// A deadline run records a report that missed its deadline as zeros and the node as not
+/// regular in that round: the check leaves those (node, round)s out (`unobserved`) and the
+/// fit of `beta` does not see them, where judging the zeros would be a violation of the
+/// theorem that never happened and a `beta` inflated by a source's missing rounds.
+#[test]
+fn rounds_without_a_nodes_report_are_left_out_of_theorem1_not_judged() {
+    use secest::sim::{simulate, Design, RoundView, Sink};
+    use secest::trace::ErrorTrace;
+    struct Missing<'a> {
+        trace: &'a mut ErrorTrace,
+        nodes: Vec<usize>,
+        rounds: std::ops::Range<u64>,
+        marked: bool,
+    }
+    impl Sink for Missing<'_> {
+        fn round(&mut self, view: &RoundView<'_>) {
+            if !self.rounds.contains(&view.round) {
+                return self.trace.round(view);
+            }
+            let n = view.z.len();
+            let mut estimates = view.estimates.to_vec();
+            let mut regular = view.regular.to_vec();
+            for &i in &self.nodes {
+                estimates[i * n..(i + 1) * n].fill(0.0);
+                regular[i] &= !self.marked;
+            }
+            self.trace.round(&RoundView {
+                estimates: &estimates,
+                regular: &regular,
+                ..*view
+            });
+        }
+    }
+    let sc = config("quickstart");
+    let design = Design::new(&sc).unwrap();
+    let t = sc.channel.window_guarantee().unwrap();
+    let medag = &design.medags[0];
+    let pick = |q: usize| {
+        (0..sc.graph.len())
+            .find(|&i| design.regular[i] && medag.level[i] == Some(q))
+            .unwrap()
+    };
+    let (source, level1) = (pick(0), pick(1));
+    let judge = |nodes: Vec<usize>, marked: bool| {
+        let mut trace = ErrorTrace::new(&sc, &design);
+        let mut sink = Missing {
+            trace: &mut trace,
+            nodes,
+            rounds: 40..50,
+            marked,
+        };
+        simulate(&sc, &design, &mut sink).unwrap();
+        let constants = trace.theorem1(&design, sc.f as u64, t);
+        let checks = trace.theorem1_check(&design, &constants, &design.regular);
+        (trace, constants, checks)
+    };
+    let honest = secest_tests::run(sc.clone());
+    let honest_constants = honest.trace.theorem1(&design, sc.f as u64, t);
+    let (trace, constants, checks) = judge(vec![source, level1], true);
+    assert!(!trace.observed(45, level1) && !trace.observed(40, source));
+    assert!(trace.observed(39, level1) && trace.observed(50, level1));
+    let adversary = design.regular.iter().position(|r| !r).unwrap();
+    assert!(!trace.observed(0, adversary) && !trace.observed(299, adversary));
+    assert_eq!(
+        constants, honest_constants,
+        "beta fitted without the missing rounds"
+    );
+    let mode0 = checks.iter().find(|c| c.mode == medag.mode).unwrap();
+    assert_eq!(mode0.violations, 0, "{mode0:?}");
+    assert!(mode0.unobserved > 0 && mode0.unobserved <= 10, "{mode0:?}");
+    // The same zeros counted as the nodes' own estimates: the source's inflate beta (from
+    // about 0.8 to about 1e4, which then hides everything), the level-1 node's alone are
+    // violations.
+    let beta = |cs: &[(usize, secest::theory::Theorem1)]| {
+        cs.iter().find(|(j, _)| *j == medag.mode).unwrap().1.beta
+    };
+    let (_, constants, _) = judge(vec![source], false);
+    assert!(
+        beta(&constants) > 100.0 * beta(&honest_constants),
+        "{constants:?}"
+    );
+    let (_, _, checks) = judge(vec![level1], false);
+    let mode0 = checks.iter().find(|c| c.mode == medag.mode).unwrap();
+    assert!(mode0.violations > 0, "{mode0:?}");
+    assert_eq!(mode0.unobserved, 0);
+}
+
 /// Beyond Assumption 1: a complex pair (|lambda| = 1.05 at 30 degrees) beside a real mode,
 /// with a two-faced source and forged fresh stamps, converges within Theorem 1's bound
 /// (the pair's 2-norm, `sqrt(2)` more per level).

@@ -230,6 +230,9 @@ fn a_sigstopped_node_stalls_no_one() {
         "node {victim} missed {missing} reports: {d}"
     );
     assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    // The stopped node is the adversary: its links are not the theorem's, and the regular
+    // nodes' Theorem 1 is still checked.
+    secest_tests::assert_measured_theorem1(&s, None);
 }
 
 #[test]
@@ -255,6 +258,7 @@ fn a_silent_node_that_stays_alive_stalls_no_one() {
     assert!(st.success(), "exit {st}; stderr:\n{err}");
     assert_eq!(s["processes"]["rounds_completed"], 300);
     assert_eq!(s["converged"], true, "{}", s["final_max_mode_error"]);
+    secest_tests::assert_measured_theorem1(&s, None);
     // The summary says which attack ran, beside the node's strategy.
     let adv = s["adversaries"].as_array().expect("adversaries");
     assert!(

@@ -129,7 +129,8 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
 
 /// A deadline run's Theorem 1: checked with the window the receivers measured (the largest
 /// `age_bound` of a link between regular nodes), and never above its bound; or not checked
-/// because reports missed their deadline, which the console (`stdout`, where given) says too.
+/// because a regular node sent no network counts, which the console (`stdout`, where given)
+/// says too.
 pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
     let regular = |i: u64| s["per_node"][i as usize]["role"] == "regular";
     let links = s["processes"]["deadline"]["per_link"]
@@ -154,7 +155,7 @@ pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
     match s["theorem1_not_checked"].as_str() {
         Some(why) => {
             assert!(s["theorem1"].is_null(), "{}", s["theorem1"]);
-            assert!(why.contains("missed"), "{why}");
+            assert!(why.contains("sent no network counts"), "{why}");
             if let Some(out) = stdout {
                 assert!(
                     out.contains(&format!("Theorem 1 not checked: {why}")),
@@ -165,6 +166,17 @@ pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
         None => {
             let t = &s["theorem1"];
             assert_eq!(t["window_from"], "measured", "{t}");
+            // The rounds of reports that missed their deadline are left out, node by node.
+            let missed: u64 = s["processes"]["deadline"]["per_node"]
+                .as_array()
+                .expect("per_node")
+                .iter()
+                .filter(|n| regular(n["node"].as_u64().expect("node")))
+                .map(|n| n["missing_reports"].as_u64().expect("missing_reports"))
+                .sum();
+            if missed == 0 {
+                assert_eq!(t["unobserved"], 0, "{t}");
+            }
             assert_eq!(t["window"], bound, "{t}");
             assert_ne!(t["holds"], false, "{t}");
             if let Some(out) = stdout {

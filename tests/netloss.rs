@@ -299,6 +299,9 @@ fn frames_delayed_by_a_relay_are_late_and_used_by_the_memory() {
     // receiver's round s + 2 (late by 2), or in s + 3 when someone ran late. A delay of
     // exactly k periods would land on the boundary of two rounds (measured: a fifth of the
     // frames counted k - 1 rounds late, the rest k).
+    // On a loaded machine a receiver that fell behind reads it in s + 1 (seen in CI with
+    // another build on the other core: 14 % late by 1): late by 1 to 3 counts as the
+    // relay's delay; what it may not be is on time.
     let (period_ms, delay_ms, delay_rounds) = (10u64, 25u64, 2u64);
     let stop = Arc::new(AtomicBool::new(false));
     let relays: Vec<_> = (0..nodes)
@@ -363,14 +366,15 @@ fn frames_delayed_by_a_relay_are_late_and_used_by_the_memory() {
             cross += counted;
             on_time_cross += u(&l["on_time"]);
             let d = delay_rounds as usize;
-            near += late[d - 1] + late[d];
+            near += late[d - 2] + late[d - 1] + late[d];
             for (h, n) in histogram.iter_mut().zip(&late) {
                 *h += n;
             }
         }
     }
     let report = format!(
-        "relay forwarded {forwarded}; cross-host: {cross} rounds, {near} late by {delay_rounds} or {} rounds, {on_time_cross} on time (late by 1, 2, .. rounds: {histogram:?}); within hosts: {within} rounds, {on_time_within} on time",
+        "relay forwarded {forwarded}; cross-host: {cross} rounds, {near} late by {} to {} rounds, {on_time_cross} on time (late by 1, 2, .. rounds: {histogram:?}); within hosts: {within} rounds, {on_time_within} on time",
+        delay_rounds - 1,
         delay_rounds + 1
     );
     eprintln!("{report}");

@@ -358,6 +358,7 @@ const SUMMARY: &[(&str, Want)] = &[
             ("checked", Count),
             ("violations", Count),
             ("at_floor", Count),
+            ("unobserved", Count),
         ]),
     ),
     ("theorem1_not_checked", Text),
@@ -602,10 +603,16 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 ),
                 None => "undecided: no (node, mode, round) triple could be compared".to_string(),
             };
-            let left = match t["at_floor"].as_u64() {
+            let mut left = match t["at_floor"].as_u64() {
                 Some(n) if n > 0 => format!("; {n} more left out, their bound within rounding"),
                 _ => String::new(),
             };
+            if let Some(n) = t["unobserved"].as_u64().filter(|&n| n > 0) {
+                let _ = write!(
+                    left,
+                    "; {n} without the node's report, which missed its recording deadline"
+                );
+            }
             let _ = write!(
                 h,
                 "<p>Theorem 1 ({}): {text}{left} (the figures per mode below).</p>",

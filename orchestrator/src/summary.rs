@@ -436,6 +436,9 @@ pub struct Theorem1Summary {
     pub checked: u64,
     pub violations: u64,
     pub at_floor: u64,
+    /// Left out because the node's report of the round missed its recording deadline
+    /// (deadline timing: the node computed it, the orchestrator never saw it).
+    pub unobserved: u64,
     /// The rounds looked at (every round, or those the trace kept for a large network).
     pub rounds_compared: u64,
     pub modes: Vec<Theorem1Mode>,
@@ -471,6 +474,7 @@ pub struct Theorem1Mode {
     pub checked: u64,
     pub violations: u64,
     pub at_floor: u64,
+    pub unobserved: u64,
     /// The smallest bound / error over the compared triples whose error is well above the
     /// rounding floor: how close the errors come to the bound (null: none that large).
     pub tightest: Option<f64>,
@@ -548,8 +552,9 @@ pub fn theorem1_window(sc: &secest::sim::Scenario, guarantee: bool) -> Option<u6
 /// Whether Theorem 1 is checked on a run: its window `T` ([`theorem1_window`]), or why not.
 /// `Err(None)`: it does not apply to the scenario; `Err(Some(why))`: it does, but the run
 /// left its hypotheses: a node died (a crashed regular node is an adversary the design did
-/// not count, its last values still in its neighbours' memories) or a deadline run's reports
-/// missed their deadlines (those rounds were recorded without them). In deadline timing the
+/// not count, its last values still in its neighbours' memories) or a regular node of a
+/// deadline run sent no network counts (its in-links' delay bound is unknown; a report that
+/// missed its deadline only leaves that round of that node out). In deadline timing the
 /// window is the one the run had ([`measured_window`]): the real network's delays and losses
 /// come before the modelled channel, and Corollary 1 holds with the delay bound of the two.
 pub fn theorem1_checked(
@@ -571,11 +576,18 @@ pub fn theorem1_checked(
         )));
     }
     if let Some(d) = &p.deadline {
-        let missed: u64 = d.per_node.iter().map(|n| n.missing_reports).sum();
-        if missed > 0 || !d.unreported_links.is_empty() {
+        // (A report that missed its deadline leaves out that node's round, not the run:
+        // `unobserved`.) A regular node's delay bound is its own count.
+        let silent: Vec<usize> = d
+            .unreported_links
+            .iter()
+            .copied()
+            .filter(|&i| design.regular.get(i).copied().unwrap_or(true))
+            .collect();
+        if let Some(i) = silent.first() {
             return Err(Some(format!(
-                "{missed} reports missed their recording deadline and {} nodes sent no network counts: rounds were recorded without some nodes' estimates",
-                d.unreported_links.len()
+                "{} regular node(s) sent no network counts (node {i}): the delay bound of their in-links is not known",
+                silent.len()
             )));
         }
     }
@@ -606,6 +618,7 @@ fn theorem1_summary(
             checked: c.checked,
             violations: c.violations,
             at_floor: c.at_floor,
+            unobserved: c.unobserved,
             tightest: c.tightest,
             first_violation: c.first_violation.map(|v| Theorem1Violation {
                 node: v.node,
@@ -623,6 +636,7 @@ fn theorem1_summary(
         checked: modes.iter().map(|m| m.checked).sum(),
         violations: modes.iter().map(|m| m.violations).sum(),
         at_floor: modes.iter().map(|m| m.at_floor).sum(),
+        unobserved: modes.iter().map(|m| m.unobserved).sum(),
         rounds_compared: trace.kept_rounds().len() as u64,
         modes,
     }
@@ -1552,7 +1566,12 @@ impl RunResult {
                 }
                 let mut worst: Vec<(f64, f64)> = Vec::new();
                 for &k in &ks {
-                    match level_worst(nodes.iter().map(|&i| error(k, i))) {
+                    // (Without the rounds whose reports missed their deadline, as the check.)
+                    let errors = nodes
+                        .iter()
+                        .filter(|&&i| self.trace.observed(k, i))
+                        .map(|&i| error(k, i));
+                    match level_worst(errors) {
                         LevelWorst::Finite(e) => worst.push((k as f64, e)),
                         LevelWorst::NotFinite => not_finite.push((q, k)),
                         LevelWorst::Zero => {}
@@ -1779,7 +1798,7 @@ impl RunResult {
             let _ = writeln!(o, "  Theorem 1 not checked: {why}");
         }
         if let Some(t) = &s.theorem1 {
-            let rounding = if t.at_floor > 0 {
+            let mut rounding = if t.at_floor > 0 {
                 format!(
                     "; {} more left out, their bound within rounding",
                     t.at_floor
@@ -1787,6 +1806,13 @@ impl RunResult {
             } else {
                 String::new()
             };
+            if t.unobserved > 0 {
+                let _ = write!(
+                    rounding,
+                    "; {} without the node's report, which missed its recording deadline",
+                    t.unobserved
+                );
+            }
             match t.holds {
                 Some(true) => {
                     let tight = t
@@ -2139,17 +2165,24 @@ mod tests {
             d.per_link.push(link(friend, friend + 1, 1));
         }
         assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(1));
-        // A missed report still leaves it unchecked.
+        // A missed report leaves that node's round out (the trace's `observed`), not the
+        // run; a regular node that sent no network counts leaves its in-links' bound
+        // unknown, an adversary's does not matter.
         if let Some(d) = p.deadline.as_mut() {
             d.per_node.push(DeadlineNode {
                 node: friend,
                 missing_reports: 1,
                 ..DeadlineNode::default()
             });
+            d.unreported_links.push(adversary);
+        }
+        assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(1));
+        if let Some(d) = p.deadline.as_mut() {
+            d.unreported_links.push(friend);
         }
         let why = theorem1_checked(sc, &design, true, Some(&p));
         assert!(
-            matches!(&why, Err(Some(w)) if w.contains("missed")),
+            matches!(&why, Err(Some(w)) if w.contains(&format!("no network counts (node {friend})"))),
             "{why:?}"
         );
     }

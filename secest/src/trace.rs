@@ -544,6 +544,10 @@ pub struct ErrorTrace {
     settling: Option<Settling>,
     mse: Option<SteadyMse>,
     hook: Option<Box<dyn RoundHook>>,
+    /// Per node, the rounds in which the round's view did not count it regular, as
+    /// inclusive intervals in order (an adversary's one interval, a dead node's from its
+    /// death, a deadline run's missing reports): [`ErrorTrace::observed`].
+    unobserved: Vec<Vec<(u64, u64)>>,
 }
 
 /// The mean-square modal error per node and mode over the rounds from `from` on, and the
@@ -633,6 +637,7 @@ impl ErrorTrace {
             settling: None,
             mse: None,
             hook: None,
+            unobserved: vec![Vec::new(); nodes],
         }
     }
     /// Keeps only the rounds `retain` says (the digest still covers every round).
@@ -749,6 +754,18 @@ impl ErrorTrace {
                 _ => self.kept.binary_search(&k).ok(),
             },
         }
+    }
+    /// Whether node `i`'s estimate of round `k` is the node's own as a regular node: the
+    /// round's view counted it regular (a deadline run records a report that missed its
+    /// deadline as missing, zeros in its place, and the node as not regular in that round;
+    /// an adversary is never observed, a dead node not after its death).
+    pub fn observed(&self, k: u64, i: usize) -> bool {
+        let Some(gaps) = self.unobserved.get(i) else {
+            return false;
+        };
+        // The last interval starting at or before k.
+        let at = gaps.partition_point(|&(a, _)| a <= k);
+        at == 0 || gaps[at - 1].1 < k
     }
     /// The rounds kept, in order.
     pub fn kept_rounds(&self) -> Vec<u64> {
@@ -1035,6 +1052,9 @@ pub struct RateCheck {
     pub first_violation: Option<RateViolation>,
     /// The pairs left out because the bound is within 1,000 times its rounding slack.
     pub at_floor: u64,
+    /// The pairs left out because the round's view did not have the node's estimate
+    /// ([`ErrorTrace::observed`]: a deadline run's report that missed its deadline).
+    pub unobserved: u64,
     /// The smallest `bound / error` over the compared pairs whose error is above 1,000 times
     /// the rounding floor: how tight the bound is (`None`: no error that large).
     pub tightest: Option<f64>,
@@ -1140,6 +1160,7 @@ impl ErrorTrace {
                     violations: 0,
                     first_violation: None,
                     at_floor: 0,
+                    unobserved: 0,
                     tightest: None,
                 })
             })
@@ -1169,6 +1190,10 @@ impl ErrorTrace {
                     let Some(bound) = th.bound(q, k) else {
                         continue;
                     };
+                    if !self.observed(k, i) {
+                        c.unobserved += 1;
+                        continue;
+                    }
                     let slack = rounding_slack(&th, q, floor);
                     let e = self.block_error(k, i, c.mode);
                     // (A NaN slack, or a bound past f64: not compared; a NaN error always.)
@@ -1231,6 +1256,10 @@ impl ErrorTrace {
         for a in accs.iter_mut() {
             let floor = self.error_floor_of(&floors, a.mode);
             for &l in &a.sources {
+                // A source without its report this round: nothing of it to fit.
+                if !self.observed(k, l) {
+                    continue;
+                }
                 let e = self.block_error(k, l, a.mode);
                 if e > floor {
                     a.beta = a.beta.max(e / a.gamma.powi(k as i32));
@@ -1291,6 +1320,16 @@ impl Sink for ErrorTrace {
         let seen = self.floors.observed(view.x, view.z, errors);
         self.floor_seen.extend_from_slice(&seen);
         self.digest.round(view);
+        let k = view.round;
+        for (i, gaps) in self.unobserved.iter_mut().enumerate() {
+            if view.regular.get(i).copied().unwrap_or(false) {
+                continue;
+            }
+            match gaps.last_mut() {
+                Some((_, b)) if b.checked_add(1) == Some(k) => *b = k,
+                _ => gaps.push((k, k)),
+            }
+        }
         if matches!(self.retain, Retain::Every(_)) {
             self.kept.push(view.round);
         }
