@@ -428,6 +428,70 @@ fn a_frame_d_rounds_late_enters_the_memory_with_its_stamp() {
     assert_ne!(got, on_time);
 }
 
+/// The frames a memory refuses give a link no age: on time every round, but a stamp after
+/// the round, a vector of the wrong length or a non-finite value never reaches the memory,
+/// so the link's bound is the run's end (where the other links', on time, is 0).
+#[test]
+fn frames_the_memory_refuses_do_not_shorten_the_age_bound() {
+    type Bad = fn(u64, usize) -> Body;
+    let future: Bad = |s, n| Body::Estimate {
+        stamp: s + 1,
+        values: vec![1.0; n],
+    };
+    let short: Bad = |s, n| Body::Estimate {
+        stamp: s,
+        values: vec![1.0; n - 1],
+    };
+    let nan: Bad = |s, n| Body::Estimate {
+        stamp: s,
+        values: vec![f64::NAN; n],
+    };
+    for (what, bad) in [
+        ("future stamp", future),
+        ("wrong length", short),
+        ("NaN", nan),
+    ] {
+        let rounds = 8;
+        let (sc, me, mut m, _, keys) = one_node(3);
+        let me_ep = Endpoint::Node(me as u32);
+        let senders = sc.graph.in_neighbours(me).to_vec();
+        let (j, other) = (senders[0], senders[1]);
+        let (n, rows) = (sc.system.dim(), sc.system.c(me).nrows());
+        m.handle_timeout(Duration::ZERO)
+            .unwrap_or_else(|e| panic!("{e}"));
+        for k in 0..rounds {
+            let y = vec![0.25 * k as f64; rows];
+            m.handle_frame(&seal(
+                &keys,
+                Endpoint::Plant,
+                me_ep,
+                k,
+                &Body::Measurement(y),
+            ));
+            for &from in &senders {
+                let body = if from == j {
+                    bad(k, n)
+                } else {
+                    Body::Estimate {
+                        stamp: k,
+                        values: vec![1.0; n],
+                    }
+                };
+                m.handle_frame(&seal(&keys, Endpoint::Node(from as u32), me_ep, k, &body));
+            }
+            m.handle_timeout(P * (k as u32 + 1))
+                .unwrap_or_else(|e| panic!("{e}"));
+            while m.poll_transmit().is_some() {}
+        }
+        let links = m.net_links();
+        let of = |i: usize| links.iter().find(|l| l.from as usize == i).cloned();
+        let (bad_link, good_link) = (of(j).unwrap_or_default(), of(other).unwrap_or_default());
+        assert_eq!(bad_link.on_time, rounds, "{what}: {bad_link:?}");
+        assert_eq!(bad_link.age_bound, rounds, "{what}: {bad_link:?}");
+        assert_eq!(good_link.age_bound, 0, "{what}: {good_link:?}");
+    }
+}
+
 #[test]
 fn a_frame_later_than_the_window_is_an_erasure() {
     let (got, want, l) = delayed_run(4, 3, 12);

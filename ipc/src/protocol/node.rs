@@ -774,14 +774,17 @@ impl NodeMachine {
             |idx| handed.get_mut(idx).and_then(Option::take),
             &mut deliveries,
         );
+        let n = self.sc.system.dim();
         for (from, _, m) in &deliveries {
-            let (Some(idx), Msg::Estimate { stamp, .. }) =
+            let (Some(idx), Msg::Estimate { stamp, values }) =
                 (self.in_nbrs.iter().position(|j| j == from), m)
             else {
                 continue;
             };
-            // The memory refuses stamps after the round (a sender's lie).
-            if *stamp <= k {
+            // Only what the memory takes (`secest::node::Intake`): it refuses a stamp after
+            // the round (a sender's lie), a vector of the wrong length, and a non-finite value
+            // (per mode; here the whole frame, so a bound can only come out larger).
+            if *stamp <= k && values.len() == n && values.iter().all(|v| v.is_finite()) {
                 if let Some(a) = d.ages.get_mut(idx) {
                     a.delivered(*stamp);
                 }
