@@ -128,7 +128,7 @@ pub fn assert_counts_and_verdict(what: &str, summary: &serde_json::Value, sim: &
 }
 
 /// A deadline run's Theorem 1: checked with the window the receivers measured (the largest
-/// `age_bound` of a link between regular nodes), and never above its bound; or not checked
+/// `age_bound` of a MEDAG link between regular nodes), and never above its bound; or not checked
 /// because a regular node sent no network counts, which the console (`stdout`, where given)
 /// says too.
 pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
@@ -136,17 +136,20 @@ pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
     let links = s["processes"]["deadline"]["per_link"]
         .as_array()
         .expect("per_link");
+    let between_regular = |l: &&serde_json::Value| {
+        regular(l["from"].as_u64().expect("from")) && regular(l["to"].as_u64().expect("to"))
+    };
     let bound = links
         .iter()
-        .filter(|l| {
-            regular(l["from"].as_u64().expect("from")) && regular(l["to"].as_u64().expect("to"))
-        })
+        .filter(between_regular)
+        .filter(|l| l["in_medag"] == true)
         .map(|l| l["age_bound"].as_u64().expect("age_bound"))
         .max()
-        .expect("links between regular nodes");
-    // A link with nothing late and nothing lost has at most the scenario's own window
-    // (quickstart's random schedule: T = 3).
-    for l in links {
+        .expect("MEDAG links between regular nodes");
+    // A link between regular nodes with nothing late and nothing lost has at most the
+    // scenario's own window (quickstart's random schedule: T = 3; an adversary sender's
+    // stamps are its own).
+    for l in links.iter().filter(between_regular) {
         let clean = l["lost"] == 0 && l["late"].as_array().expect("late").iter().all(|c| c == 0);
         if clean {
             assert!(l["age_bound"].as_u64().expect("age_bound") <= 3, "{l}");

@@ -161,6 +161,7 @@ const DEADLINE: &[(&str, Want)] = &[
             ("expired", Count),
             ("loss_rate", NonNegative),
             ("age_bound", Count),
+            ("in_medag", Bool),
         ])),
     ),
     ("unreported_links", List(&Count)),

@@ -205,7 +205,8 @@ pub struct DeadlineSummary {
     /// Over every link that reported.
     pub network: NetTotals,
     pub per_link: Vec<NetLinkSummary>,
-    /// Nodes that sent no network counts (stopped, or dead): their in-links are missing.
+    /// Nodes that sent no network counts (stopped, or dead), or counts of only some of their
+    /// in-links: their in-links are missing.
     pub unreported_links: Vec<usize>,
     pub per_node: Vec<DeadlineNode>,
     /// Reports that came after their round had been recorded without them.
@@ -246,8 +247,11 @@ pub struct NetLinkSummary {
     /// modelled channel: the smallest `T` such that from round `T` on, the freshest value
     /// the receiver held from this sender was never more than `T` rounds old (one past the
     /// last round when the link was silent at the end). Theorem 1's window is the largest
-    /// over the links between regular nodes.
+    /// over the links between regular nodes that are `in_medag`.
     pub age_bound: u64,
+    /// The sender is in one of the receiver's consensus neighbour sets `N_i^(j)`: the
+    /// receiver's update uses its values (another in-neighbour's go unused).
+    pub in_medag: bool,
 }
 
 /// One node in a deadline-timed run.
@@ -346,6 +350,10 @@ pub fn deadline_summary(
                     0.0
                 },
                 age_bound: l.age_bound,
+                in_medag: design
+                    .plans
+                    .get(to)
+                    .is_some_and(|p| p.consensus.iter().any(|c| c.neighbours.contains(&from))),
             }
         })
         .collect();
@@ -492,15 +500,16 @@ pub struct Theorem1Violation {
 
 /// Deadline timing: Theorem 1's window as the run had it, the largest
 /// [`age_bound`](NetLinkSummary::age_bound) of a link from a regular sender to a regular
-/// receiver (the network in series with the modelled channel, as the receivers measured it);
-/// `None` in lockstep, where the scenario's channel is the whole channel.
+/// receiver whose update uses its values ([`in_medag`](NetLinkSummary::in_medag); the
+/// network in series with the modelled channel, as the receivers measured it); `None` in
+/// lockstep, where the scenario's channel is the whole channel.
 pub fn measured_window(processes: Option<&ProcessInfo>, regular: &[bool]) -> Option<u64> {
     let links = &processes?.deadline.as_ref()?.per_link;
     let regular = |i: usize| regular.get(i).copied().unwrap_or(true);
     Some(
         links
             .iter()
-            .filter(|l| regular(l.from) && regular(l.to))
+            .filter(|l| l.in_medag && regular(l.from) && regular(l.to))
             .map(|l| l.age_bound)
             .max()
             .unwrap_or(0),
@@ -591,7 +600,9 @@ pub fn theorem1_checked(
             )));
         }
     }
-    Ok(measured_window(processes, &design.regular).unwrap_or(t))
+    // (A bound past the run's end compares nothing; capped there, a count from another
+    // process cannot overflow the bound's `T + 1`.)
+    Ok(measured_window(processes, &design.regular).map_or(t, |w| w.min(sc.rounds)))
 }
 
 /// [`Theorem1Summary`] of a run checked with window `t` ([`theorem1_checked`]; `judged`:
@@ -853,7 +864,7 @@ pub fn network_links_csv(d: &DeadlineSummary, roles: &[&str]) -> String {
     for c in 1..=classes {
         let _ = write!(s, ",late_{c}");
     }
-    s.push_str(",late_mean_rounds,lost,expired,loss_rate,age_bound\n");
+    s.push_str(",late_mean_rounds,lost,expired,loss_rate,age_bound,in_medag\n");
     for l in &d.per_link {
         let _ = write!(
             s,
@@ -869,12 +880,13 @@ pub fn network_links_csv(d: &DeadlineSummary, roles: &[&str]) -> String {
         }
         let _ = writeln!(
             s,
-            ",{},{},{},{},{}",
+            ",{},{},{},{},{},{}",
             rate_cell(l.late_mean_rounds),
             l.lost,
             l.expired,
             rate_cell(l.loss_rate),
-            l.age_bound
+            l.age_bound,
+            l.in_medag
         );
     }
     s
@@ -2140,6 +2152,7 @@ mod tests {
             from,
             to,
             age_bound,
+            in_medag: true,
             ..NetLinkSummary::default()
         };
         let mut p = ProcessInfo::default();
@@ -2154,11 +2167,22 @@ mod tests {
                 link(friend + 1, friend, 2),
                 link(adversary, friend, 40),
                 link(friend, adversary, 50),
+                // A sender whose values the receiver's update does not use.
+                NetLinkSummary {
+                    in_medag: false,
+                    ..link(friend + 2, friend, 60)
+                },
             ],
             ..DeadlineSummary::default()
         });
         assert_eq!(measured_window(Some(&p), regular), Some(5));
         assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(5));
+        // A count from another process is capped at the run's end (past it nothing is
+        // compared; `T + 1` cannot overflow).
+        if let Some(d) = p.deadline.as_mut() {
+            d.per_link.push(link(friend, friend + 1, u64::MAX));
+        }
+        assert_eq!(theorem1_checked(sc, &design, true, Some(&p)), Ok(sc.rounds));
         // Below the scenario's own window, too: what the run had.
         if let Some(d) = p.deadline.as_mut() {
             d.per_link.truncate(0);

@@ -215,7 +215,7 @@ pub fn max_frame_len(graph: &Graph, n: usize, rows: usize, from: Endpoint, to: E
     let base = 256;
     match (from, to) {
         // A batch of reports, or the final `Stats` (64 bytes per link), or in deadline
-        // timing the `NetStats` (at most 4 + 19 varints of 10 bytes per link).
+        // timing the `NetStats` (at most 22 varints of 10 bytes per link).
         (Endpoint::Node(i), Endpoint::Orchestrator) => {
             base + 16 * n * REPORT_BATCH as usize + 256 * graph.in_neighbours(i as usize).len()
         }

@@ -62,7 +62,8 @@ pub struct DeadlineOutcome {
     /// Per link `(from, to)` whose receiver sent its counts, in the order of each
     /// recipient's in-neighbours: on time, late by how many rounds, lost.
     pub links: Vec<((usize, usize), NetLink)>,
-    /// Nodes that sent no network counts (stopped, or dead).
+    /// Nodes that sent no network counts (stopped, or dead), or counts of only some of
+    /// their in-links.
     pub unreported_links: Vec<usize>,
     /// Per node: rounds recorded without its report (it was not in by the round's recording
     /// deadline).
@@ -793,10 +794,17 @@ impl Recorder {
                     unreported.push(to);
                     continue;
                 };
+                let mut all = true;
                 for &from in self.sc.graph.in_neighbours(to) {
-                    if let Some(l) = in_links.iter().find(|l| l.from as usize == from) {
-                        links.push(((from, to), l.clone()));
+                    match in_links.iter().find(|l| l.from as usize == from) {
+                        Some(l) => links.push(((from, to), l.clone())),
+                        None => all = false,
                     }
+                }
+                // Counts of only some in-links (a build that is not this one): the others
+                // are unknown, as an unreported node's.
+                if !all {
+                    unreported.push(to);
                 }
             }
             DeadlineOutcome {
