@@ -185,7 +185,7 @@ pub fn assert_measured_theorem1(s: &serde_json::Value, stdout: Option<&str>) {
             if let Some(out) = stdout {
                 assert!(
                     out.contains(&format!(
-                        "Theorem 1 (T = {bound}, the delay bound measured on the run's links)"
+                        "Theorem 1 (T = {bound}, the delay bound measured on the run's links; the scenario's channel alone: 3)"
                     )),
                     "{out}"
                 );

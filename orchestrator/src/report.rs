@@ -355,6 +355,7 @@ const SUMMARY: &[(&str, Want)] = &[
         Fields(&[
             ("window", Count),
             ("window_from", Text),
+            ("channel_window", Count),
             ("holds", Maybe(&Bool)),
             ("checked", Count),
             ("violations", Count),
@@ -619,7 +620,8 @@ whole state (no verdict: the fastest mode dominates it): relative {}, absolute {
                 "<p>Theorem 1 ({}): {text}{left} (the figures per mode below).</p>",
                 esc(&crate::summary::window_text(
                     t["window"].as_u64().unwrap_or(0),
-                    t["window_from"].as_str() == Some("measured")
+                    (t["window_from"].as_str() == Some("measured"))
+                        .then(|| t["channel_window"].as_u64().unwrap_or(0))
                 )),
             );
         }

@@ -435,6 +435,8 @@ pub struct Theorem1Summary {
     /// channel), the largest delay bound the regular nodes measured on their links from
     /// regular senders ([`measured_window`]).
     pub window_from: String,
+    /// The scenario's channel's own window or delay bound (`window` itself unless measured).
+    pub channel_window: u64,
     /// `true`: every compared (node, mode, round) is under its bound; `false`: some are
     /// not (`violations`); null: none could be compared (every bound was within its rounding
     /// slack, or no mode had a regular source to estimate its constants from).
@@ -453,18 +455,23 @@ pub struct Theorem1Summary {
 }
 
 impl Theorem1Summary {
-    /// `T = 3`, or, measured, `T = 5, the delay bound measured on the run's links`.
+    /// `T = 3`, or, measured, `T = 5, the delay bound measured on the run's links; ...`.
     pub fn window_text(&self) -> String {
-        window_text(self.window, self.window_from == "measured")
+        window_text(
+            self.window,
+            (self.window_from == "measured").then_some(self.channel_window),
+        )
     }
 }
 
-/// [`Theorem1Summary::window_text`] (also for the page, from `summary.json`).
-pub fn window_text(t: u64, measured: bool) -> String {
-    if measured {
-        format!("T = {t}, the delay bound measured on the run's links")
-    } else {
-        format!("T = {t}")
+/// [`Theorem1Summary::window_text`] (also for the page, from `summary.json`; `channel`: the
+/// channel's own `T` when `t` was measured).
+pub fn window_text(t: u64, channel: Option<u64>) -> String {
+    match channel {
+        Some(c) => format!(
+            "T = {t}, the delay bound measured on the run's links; the scenario's channel alone: {c}"
+        ),
+        None => format!("T = {t}"),
     }
 }
 
@@ -643,6 +650,7 @@ fn theorem1_summary(
     Theorem1Summary {
         window: t,
         window_from: if measured { "measured" } else { "channel" }.into(),
+        channel_window: sc.channel.window_guarantee().unwrap_or(t),
         holds,
         checked: modes.iter().map(|m| m.checked).sum(),
         violations: modes.iter().map(|m| m.violations).sum(),
