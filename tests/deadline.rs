@@ -57,6 +57,8 @@ fn deadline_rounds_converge_and_lockstep_summaries_are_unchanged() {
     assert_eq!(d["period_ms"], 10.0);
     let page = std::fs::read_to_string(dir.join("out/index.html")).expect("index.html");
     assert!(page.contains("Deadline rounds: what the network did"));
+    assert!(page.contains("<th>delay bound (rounds)</th>"));
+    assert!(page.contains("the delay bound measured on the run's links"));
     // network-links.csv is processes.deadline.per_link, row by row: every round of a link
     // counted once.
     let csv =

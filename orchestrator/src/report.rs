@@ -1045,7 +1045,7 @@ fn deadline_section(h: &mut String, d: &Value) {
         .collect();
     let _ = write!(
         h,
-        "<div class=\"scroll\"><table><tr><th>link</th><th>on time</th><th>late by 1, 2, .. rounds</th><th>mean lateness</th><th>lost</th><th>after the window</th><th>loss rate</th><th>delay bound (rounds)</th></tr>"
+        "<div class=\"scroll\"><table><tr><th>link</th><th>on time</th><th>late by 1, 2, .. rounds</th><th>mean lateness</th><th>lost</th><th>after the window</th><th>loss rate</th><th>delay bound (rounds)</th><th>values used (MEDAG link)</th></tr>"
     );
     for l in shown {
         let late: Vec<String> = l["late"]
@@ -1057,7 +1057,7 @@ fn deadline_section(h: &mut String, d: &Value) {
             .collect();
         let _ = write!(
             h,
-            "<tr><td>{} &rarr; {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
+            "<tr><td>{} &rarr; {}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td><td>{}</td></tr>",
             num(&l["from"]),
             num(&l["to"]),
             num(&l["on_time"]),
@@ -1066,7 +1066,12 @@ fn deadline_section(h: &mut String, d: &Value) {
             num(&l["lost"]),
             num(&l["expired"]),
             num(&l["loss_rate"]),
-            num(&l["age_bound"])
+            num(&l["age_bound"]),
+            match l["in_medag"].as_bool() {
+                Some(true) => "yes",
+                Some(false) => "no",
+                None => "",
+            }
         );
     }
     h.push_str("</table></div>");
