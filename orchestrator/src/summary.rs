@@ -774,8 +774,6 @@ pub struct RunResult {
     scenario: secest::sim::Scenario,
     /// `orchestrator check`'s text for this scenario, kept beside the results.
     check_text: String,
-    /// Whether every condition of the algorithm's guarantee holds.
-    guarantee: bool,
     /// The scenario text as run (before `--seed`/`--rounds` overrides, which summary.json
     /// records).
     scenario_text: String,
@@ -1239,7 +1237,6 @@ pub fn summarize(
         design: design.clone(),
         scenario: sc.clone(),
         check_text,
-        guarantee,
         scenario_text: loaded.text.clone(),
         streamed: Vec::new(),
         roles,
@@ -1432,13 +1429,8 @@ impl RunResult {
         }
         // Theorem 1 / Corollary 1 / Proposition 1 where they apply: the bound on the
         // consensus-mode part of the error, in the plotted (relative) units.
-        let window = theorem1_checked(
-            sc,
-            &self.design,
-            self.guarantee,
-            self.summary.processes.as_ref(),
-        );
-        if let Ok(t) = window {
+        // (The window summary.json's check used: `theorem1_checked`, once per run.)
+        if let Some(t) = self.summary.theorem1.as_ref().map(|t| t.window) {
             let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
             let depth = self
                 .design
@@ -1534,12 +1526,7 @@ impl RunResult {
     pub fn theorem1_figures(&self) -> Vec<(usize, crate::plot::Figure)> {
         use crate::plot::{palette, Figure, Series};
         let sc = &self.scenario;
-        let Ok(t) = theorem1_checked(
-            sc,
-            &self.design,
-            self.guarantee,
-            self.summary.processes.as_ref(),
-        ) else {
+        let Some(t) = self.summary.theorem1.as_ref().map(|t| t.window) else {
             return Vec::new();
         };
         let constants = self.trace.theorem1(&self.design, sc.f as u64, t);
@@ -1574,9 +1561,9 @@ impl RunResult {
             qs.dedup();
             let width = th.nodes.saturating_sub(2 * th.f + 1).max(1) as f64;
             let mut series = Vec::new();
-            // (level, round) where some node's error is NaN or infinite: no point of the
-            // curve, a violation of the check; marked at the top of the figure.
-            let mut not_finite: Vec<(usize, u64)> = Vec::new();
+            // The rounds where some level's node has a NaN or infinite error (once per level):
+            // no point of the curve, a violation of the check; marked at the top of the figure.
+            let mut not_finite: Vec<u64> = Vec::new();
             for &q in &qs {
                 let nodes: Vec<usize> = (0..medag.level.len())
                     .filter(|&i| judged(i) && medag.level[i] == Some(q))
@@ -1593,7 +1580,7 @@ impl RunResult {
                         .map(|&i| error(k, i));
                     match level_worst(errors) {
                         LevelWorst::Finite(e) => worst.push((k as f64, e)),
-                        LevelWorst::NotFinite => not_finite.push((q, k)),
+                        LevelWorst::NotFinite => not_finite.push(k),
                         LevelWorst::Zero => {}
                     }
                 }
@@ -1648,7 +1635,7 @@ impl RunResult {
                         "NaN or infinite error (a violation), at {} (level, round)s: drawn at the top",
                         not_finite.len()
                     ),
-                    points: not_finite.iter().map(|&(_, k)| (k as f64, top)).collect(),
+                    points: not_finite.iter().map(|&k| (k as f64, top)).collect(),
                     color: plotters::style::BLACK,
                     dashed: false,
                     markers: true,
@@ -2083,7 +2070,7 @@ mod tests {
             if figures == 0 {
                 assert!(t.is_none(), "{name}: no Theorem 1 for a noisy plant");
                 assert!(
-                    result.guarantee,
+                    result.summary.guarantee_holds,
                     "{name}: left out for the noise, not the guarantee"
                 );
                 assert!(!result

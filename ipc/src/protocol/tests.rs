@@ -2,7 +2,7 @@
 
 use super::harness::harness_keys;
 use super::*;
-use crate::wire::{decode, encode, Body, Frame, FrameView};
+use crate::wire::{decode, encode, Body, Frame, FrameView, NetLink};
 use secest::sim::{Design, Scenario};
 use secest::trace::ErrorTrace;
 use std::sync::Arc;
@@ -717,4 +717,53 @@ fn a_node_that_sent_its_stats_early_and_died_is_dead() {
         std::iter::from_fn(|| r.poll_transmit()).count() >= sc.graph.len(),
         "and everyone is told"
     );
+}
+
+#[test]
+fn a_node_that_counts_only_some_of_its_in_links_is_unreported() {
+    let (sc, mut r, keys) = recorder(Duration::from_secs(60));
+    r.set_timing(
+        Timing::Deadline {
+            period_ns: 10_000_000,
+            epoch_unix_ns: 0,
+        },
+        4,
+    );
+    let counts = |to: usize, skip: Option<usize>| -> Vec<NetLink> {
+        sc.graph
+            .in_neighbours(to)
+            .iter()
+            .filter(|&&j| Some(j) != skip)
+            .map(|&j| NetLink {
+                from: j as u32,
+                on_time: sc.rounds,
+                late: vec![0; 4],
+                ..NetLink::default()
+            })
+            .collect()
+    };
+    // Node `a` counts all its in-links, node `b` all but one; the others send nothing.
+    let with_in = |i: usize| sc.graph.in_neighbours(i).len() >= 2;
+    let a = (0..sc.graph.len()).find(|&i| with_in(i)).unwrap_or(0);
+    let b = (a + 1..sc.graph.len()).find(|&i| with_in(i)).unwrap_or(1);
+    let dropped = sc.graph.in_neighbours(b)[0];
+    for (i, skip) in [(a, None), (b, Some(dropped))] {
+        let body = Body::NetStats {
+            links: counts(i, skip),
+            predicted_measurements: 0,
+        };
+        let from = Endpoint::Node(i as u32);
+        r.handle_frame(
+            &seal(&keys, from, Endpoint::Orchestrator, sc.rounds, &body),
+            Duration::from_secs(1),
+        );
+    }
+    let d = r.finish().deadline.expect("deadline outcome");
+    assert!(!d.unreported_links.contains(&a), "{:?}", d.unreported_links);
+    assert!(d.unreported_links.contains(&b), "{:?}", d.unreported_links);
+    let has = |from: usize, to: usize| d.links.iter().any(|((f, t), _)| (*f, *t) == (from, to));
+    // What node b did count is still there; the link it left out is not made up.
+    assert!(sc.graph.in_neighbours(b)[1..].iter().all(|&j| has(j, b)));
+    assert!(!has(dropped, b));
+    assert!(sc.graph.in_neighbours(a).iter().all(|&j| has(j, a)));
 }
